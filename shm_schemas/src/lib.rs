@@ -1,0 +1,744 @@
+//! # Apprentice bus contract
+//!
+//! The `#[repr(C)]` payloads that every Apprentice process (Rust, Python through
+//! ctypes, C++) exchanges over iceoryx2, the service names, and the quality of
+//! service each service is created with. There is no control logic here.
+//!
+//! ## Conventions
+//!
+//! - Every payload carries `stamp_ns` (CLOCK_MONOTONIC, nanoseconds) and `seq`
+//!   (incremented by one per sample by its publisher), so receivers can reject
+//!   stale, duplicated or reordered samples.
+//! - Fixed-size arrays only; arrays of joints have [`MAX_JOINTS`] slots and a
+//!   `joint_count` saying how many are in use (unused slots are zero).
+//! - Units and frames are part of field names: `q_rad`, `qd_rad_s`, `tau_nm`,
+//!   `base_p_ee_m` (position of the end effector, in metres, in the robot base
+//!   frame), `base_quat_ee_xyzw` (unit quaternion, x y z w order).
+//! - Frames: `base` is the robot's base link (the URDF root); `ee` is the
+//!   flange (`panda_link8` for the Panda, `tool0` for the UR5).
+//! - Type names are versioned (`apprentice::JointState/1`). A change to a
+//!   layout bumps the version, so old and new peers refuse each other instead of
+//!   misreading bytes.
+//!
+//! `docs/SCHEMAS.md` documents the byte layouts for non-Rust clients.
+//!
+//! ```
+//! use shm_schemas::{JointState, MAX_JOINTS};
+//! let s = JointState::default();
+//! assert_eq!(s.q_rad.len(), MAX_JOINTS);
+//! assert_eq!(core::mem::size_of::<JointState>(), 224);
+//! ```
+#![warn(missing_docs)]
+
+pub mod services;
+
+use iceoryx2::prelude::*;
+
+/// Joint slots in every joint array on the bus.
+pub const MAX_JOINTS: usize = 8;
+
+// ---------------------------------------------------------------------------
+// Joint state (servo -> daemon, 250 Hz)
+// ---------------------------------------------------------------------------
+
+/// Bits of [`JointState::status_flags`].
+pub mod joint_state_flags {
+    /// The servo's command watchdog fired: it holds position on its own.
+    pub const WATCHDOG_HOLD: u32 = 1 << 0;
+    /// A fault is being injected (latency, noise or drops): test runs only.
+    pub const FAULT_INJECTION_ACTIVE: u32 = 1 << 1;
+    /// At least one joint is at its acceleration or effort limit.
+    pub const SATURATED: u32 = 1 << 2;
+    /// The servo has not received any command since it started.
+    pub const NO_COMMAND_YET: u32 = 1 << 3;
+}
+
+/// Measured joint state, published by the servo (or the hardware driver).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::JointState/1")]
+pub struct JointState {
+    /// CLOCK_MONOTONIC time of the measurement, ns.
+    pub stamp_ns: u64,
+    /// Sample counter of the publisher.
+    pub seq: u64,
+    /// Joint positions, rad (m for prismatic joints).
+    pub q_rad: [f64; MAX_JOINTS],
+    /// Joint velocities, rad/s.
+    pub qd_rad_s: [f64; MAX_JOINTS],
+    /// Joint efforts, N m.
+    pub tau_nm: [f64; MAX_JOINTS],
+    /// Number of joints in use.
+    pub joint_count: u32,
+    /// [`joint_state_flags`] bits.
+    pub status_flags: u32,
+    /// Sequence number of the last [`JointCommand`] the servo applied.
+    pub last_command_seq: u64,
+}
+
+impl Default for JointState {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            q_rad: [0.0; MAX_JOINTS],
+            qd_rad_s: [0.0; MAX_JOINTS],
+            tau_nm: [0.0; MAX_JOINTS],
+            joint_count: 0,
+            status_flags: 0,
+            last_command_seq: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<JointState>() == 224);
+const _: () = assert!(core::mem::align_of::<JointState>() == 8);
+
+// ---------------------------------------------------------------------------
+// Joint command (daemon IK thread -> servo, 250 Hz)
+// ---------------------------------------------------------------------------
+
+/// How the servo should use a [`JointCommand`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointCommandMode {
+    /// Track `q_rad` with `qd_ff_rad_s` as velocity feed-forward.
+    Position = 0,
+    /// Hold `q_rad` with zero velocity (safe hold, e-stop).
+    Hold = 1,
+}
+
+impl JointCommandMode {
+    /// Decodes the wire value; `None` for an unknown mode.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Position),
+            1 => Some(Self::Hold),
+            _ => None,
+        }
+    }
+}
+
+/// A joint position command with velocity feed-forward.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::JointCommand/1")]
+pub struct JointCommand {
+    /// CLOCK_MONOTONIC time the command was computed, ns.
+    pub stamp_ns: u64,
+    /// Sample counter of the publisher.
+    pub seq: u64,
+    /// Commanded joint positions, rad.
+    pub q_rad: [f64; MAX_JOINTS],
+    /// Feed-forward joint velocities, rad/s.
+    pub qd_ff_rad_s: [f64; MAX_JOINTS],
+    /// Number of joints in use.
+    pub joint_count: u32,
+    /// [`JointCommandMode`] as u32.
+    pub mode: u32,
+}
+
+impl Default for JointCommand {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            q_rad: [0.0; MAX_JOINTS],
+            qd_ff_rad_s: [0.0; MAX_JOINTS],
+            joint_count: 0,
+            mode: JointCommandMode::Hold as u32,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<JointCommand>() == 152);
+const _: () = assert!(core::mem::align_of::<JointCommand>() == 8);
+
+// ---------------------------------------------------------------------------
+// Cartesian target (client -> daemon, inside a command request)
+// ---------------------------------------------------------------------------
+
+/// Bits of [`CartesianTarget::flags`].
+pub mod target_flags {
+    /// `base_quat_target_xyzw` is meaningful; otherwise orientation is kept.
+    pub const HAS_ORIENTATION: u32 = 1 << 0;
+}
+
+/// A desired flange pose in the robot base frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::CartesianTarget/1")]
+pub struct CartesianTarget {
+    /// CLOCK_MONOTONIC time the target was issued, ns.
+    pub stamp_ns: u64,
+    /// Sample counter of the issuer.
+    pub seq: u64,
+    /// Flange position in the base frame, m.
+    pub base_p_target_m: [f64; 3],
+    /// Flange orientation in the base frame, unit quaternion x y z w.
+    pub base_quat_target_xyzw: [f64; 4],
+    /// Peak Cartesian speed for the motion, m/s; 0 selects the daemon default.
+    pub max_speed_m_s: f64,
+    /// [`target_flags`] bits.
+    pub flags: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+impl Default for CartesianTarget {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            base_p_target_m: [0.0; 3],
+            base_quat_target_xyzw: [0.0, 0.0, 0.0, 1.0],
+            max_speed_m_s: 0.0,
+            flags: 0,
+            reserved: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<CartesianTarget>() == 88);
+const _: () = assert!(core::mem::align_of::<CartesianTarget>() == 8);
+
+// ---------------------------------------------------------------------------
+// Task-space setpoint (soft-RT 50 Hz loop -> hard-RT IK loop)
+// ---------------------------------------------------------------------------
+
+/// Bits of [`TaskSetpoint::flags`].
+pub mod setpoint_flags {
+    /// `q_posture_rad` is a valid null-space posture reference.
+    pub const POSTURE_VALID: u32 = 1 << 0;
+    /// This is the last setpoint of a motion: the pose is the goal.
+    pub const FINAL: u32 = 1 << 1;
+}
+
+/// One sample of the task-space reference stream.
+///
+/// The IK loop applies a first-order hold: between samples it uses
+/// `base_p_ee_m + base_v_ee_m_s * (t - stamp_ns)` (and the same for the
+/// orientation with `base_w_ee_rad_s`), for at most `valid_for_ns`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::TaskSetpoint/1")]
+pub struct TaskSetpoint {
+    /// CLOCK_MONOTONIC time at which the pose holds, ns.
+    pub stamp_ns: u64,
+    /// Sample counter of the publisher.
+    pub seq: u64,
+    /// Motion this setpoint belongs to (0: none).
+    pub motion_id: u64,
+    /// How long after `stamp_ns` the sample may be extrapolated, ns.
+    pub valid_for_ns: u64,
+    /// Flange position in the base frame, m.
+    pub base_p_ee_m: [f64; 3],
+    /// Flange orientation in the base frame, unit quaternion x y z w.
+    pub base_quat_ee_xyzw: [f64; 4],
+    /// Flange linear velocity in the base frame, m/s.
+    pub base_v_ee_m_s: [f64; 3],
+    /// Flange angular velocity in the base frame, rad/s.
+    pub base_w_ee_rad_s: [f64; 3],
+    /// Null-space posture reference, rad (when `POSTURE_VALID`).
+    pub q_posture_rad: [f64; MAX_JOINTS],
+    /// Number of joints in `q_posture_rad`.
+    pub joint_count: u32,
+    /// [`setpoint_flags`] bits.
+    pub flags: u32,
+}
+
+impl Default for TaskSetpoint {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            motion_id: 0,
+            valid_for_ns: 0,
+            base_p_ee_m: [0.0; 3],
+            base_quat_ee_xyzw: [0.0, 0.0, 0.0, 1.0],
+            base_v_ee_m_s: [0.0; 3],
+            base_w_ee_rad_s: [0.0; 3],
+            q_posture_rad: [0.0; MAX_JOINTS],
+            joint_count: 0,
+            flags: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<TaskSetpoint>() == 208);
+const _: () = assert!(core::mem::align_of::<TaskSetpoint>() == 8);
+
+// ---------------------------------------------------------------------------
+// Daemon status (daemon non-RT thread -> anyone, 10 Hz)
+// ---------------------------------------------------------------------------
+
+/// The daemon's operating mode, [`DaemonStatus::mode`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DaemonMode {
+    /// Waiting for the first joint state.
+    Starting = 0,
+    /// Holding the measured pose, no motion requested.
+    Idle = 1,
+    /// Following the task-space setpoint stream.
+    Tracking = 2,
+    /// Holding on request (`hold`); `resume` continues.
+    Hold = 3,
+    /// Safe hold after a fault (stale joint state); clears by itself once
+    /// fresh state arrives, into `Hold`.
+    FaultHold = 4,
+    /// Emergency stop, latched until `reset`.
+    EStop = 5,
+}
+
+impl DaemonMode {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => Self::Starting,
+            1 => Self::Idle,
+            2 => Self::Tracking,
+            3 => Self::Hold,
+            4 => Self::FaultHold,
+            5 => Self::EStop,
+            _ => return None,
+        })
+    }
+
+    /// Lower-case name for humans and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Idle => "idle",
+            Self::Tracking => "tracking",
+            Self::Hold => "hold",
+            Self::FaultHold => "fault_hold",
+            Self::EStop => "estop",
+        }
+    }
+}
+
+/// Bits of [`DaemonStatus::safety_flags`] (sticky until the next status).
+pub mod safety_flags {
+    /// No fresh joint state for 3 IK cycles.
+    pub const JOINT_STATE_STALE: u32 = 1 << 0;
+    /// The setpoint stream is older than its validity.
+    pub const SETPOINT_STALE: u32 = 1 << 1;
+    /// An IK output failed validation and was replaced by a hold.
+    pub const COMMAND_REJECTED: u32 = 1 << 2;
+    /// The e-stop latch is set.
+    pub const ESTOP_LATCHED: u32 = 1 << 3;
+    /// The IK thread runs without SCHED_FIFO (no RT privileges).
+    pub const NO_RT_PRIORITY: u32 = 1 << 4;
+    /// A received sample had the wrong joint count or non-finite values.
+    pub const BAD_PEER_SAMPLE: u32 = 1 << 5;
+}
+
+/// Bits of [`DaemonStatus::ik_flags`] (of the last IK step).
+pub mod ik_flags {
+    /// Damping was raised near a singularity.
+    pub const NEAR_SINGULAR: u32 = 1 << 0;
+    /// At least one joint was held at a position limit.
+    pub const JOINT_LIMIT_ACTIVE: u32 = 1 << 1;
+    /// The step was scaled to respect joint velocity limits.
+    pub const VELOCITY_LIMITED: u32 = 1 << 2;
+    /// The target could not be reached exactly; best feasible motion.
+    pub const TARGET_NOT_REACHED: u32 = 1 << 3;
+}
+
+/// Progress of the current motion, [`DaemonStatus::motion_state`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotionState {
+    /// No motion has been requested.
+    None = 0,
+    /// Moving toward the target.
+    Moving = 1,
+    /// Within tolerance of the target.
+    Arrived = 2,
+    /// Stopped before arrival; `motion_error` says why.
+    Failed = 3,
+}
+
+impl MotionState {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => Self::None,
+            1 => Self::Moving,
+            2 => Self::Arrived,
+            3 => Self::Failed,
+            _ => return None,
+        })
+    }
+
+    /// Lower-case name for humans and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Moving => "moving",
+            Self::Arrived => "arrived",
+            Self::Failed => "failed",
+        }
+    }
+}
+
+/// Percentiles of one latency figure over the status window, ns.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::LatencySummary/1")]
+pub struct LatencySummary {
+    /// Median, ns.
+    pub p50_ns: u64,
+    /// 99th percentile, ns.
+    pub p99_ns: u64,
+    /// 99.9th percentile, ns.
+    pub p999_ns: u64,
+    /// Maximum, ns.
+    pub max_ns: u64,
+}
+
+/// Daemon health and loop statistics.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::DaemonStatus/1")]
+pub struct DaemonStatus {
+    /// CLOCK_MONOTONIC time of the status, ns.
+    pub stamp_ns: u64,
+    /// Sample counter.
+    pub seq: u64,
+    /// IK cycles run since start.
+    pub ik_cycles: u64,
+    /// Cycles whose step finished after the next deadline.
+    pub ik_overruns: u64,
+    /// Deadlines skipped after overruns (never caught up).
+    pub ik_skipped_cycles: u64,
+    /// Times the joint state went stale.
+    pub stale_events: u64,
+    /// IK outputs or requests refused by the safety layer.
+    pub rejected_commands: u64,
+    /// Current or last motion id (0: none).
+    pub motion_id: u64,
+    /// IK period, ns.
+    pub ik_period_ns: u64,
+    /// Measured IK loop rate over the last window, Hz.
+    pub ik_rate_hz: f64,
+    /// Wake-up lateness of the IK thread since start, ns.
+    pub ik_lateness: LatencySummary,
+    /// Compute time of one IK cycle (read, IK, safety, publish) since start, ns.
+    pub ik_compute: LatencySummary,
+    /// Measured joint positions, rad.
+    pub q_measured_rad: [f64; MAX_JOINTS],
+    /// Last commanded joint positions, rad.
+    pub q_command_rad: [f64; MAX_JOINTS],
+    /// Measured flange position (FK of `q_measured_rad`), base frame, m.
+    pub base_p_ee_m: [f64; 3],
+    /// Measured flange orientation, base frame, x y z w.
+    pub base_quat_ee_xyzw: [f64; 4],
+    /// Current motion goal position, base frame, m.
+    pub base_p_goal_m: [f64; 3],
+    /// Flange position error to the goal, m.
+    pub goal_position_error_m: f64,
+    /// Flange orientation error to the goal, rad.
+    pub goal_orientation_error_rad: f64,
+    /// [`DaemonMode`] as u32.
+    pub mode: u32,
+    /// [`safety_flags`] bits.
+    pub safety_flags: u32,
+    /// [`ik_flags`] bits.
+    pub ik_flags: u32,
+    /// [`MotionState`] as u32.
+    pub motion_state: u32,
+    /// [`ErrorCode`] why the motion failed, as u32 (0 while fine).
+    pub motion_error: u32,
+    /// Number of joints of the loaded robot.
+    pub joint_count: u32,
+}
+
+impl Default for DaemonStatus {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            ik_cycles: 0,
+            ik_overruns: 0,
+            ik_skipped_cycles: 0,
+            stale_events: 0,
+            rejected_commands: 0,
+            motion_id: 0,
+            ik_period_ns: 0,
+            ik_rate_hz: 0.0,
+            ik_lateness: LatencySummary::default(),
+            ik_compute: LatencySummary::default(),
+            q_measured_rad: [0.0; MAX_JOINTS],
+            q_command_rad: [0.0; MAX_JOINTS],
+            base_p_ee_m: [0.0; 3],
+            base_quat_ee_xyzw: [0.0, 0.0, 0.0, 1.0],
+            base_p_goal_m: [0.0; 3],
+            goal_position_error_m: 0.0,
+            goal_orientation_error_rad: 0.0,
+            mode: DaemonMode::Starting as u32,
+            safety_flags: 0,
+            ik_flags: 0,
+            motion_state: MotionState::None as u32,
+            motion_error: 0,
+            joint_count: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<LatencySummary>() == 32);
+const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 392);
+const _: () = assert!(core::mem::align_of::<DaemonStatus>() == 8);
+
+// ---------------------------------------------------------------------------
+// Commands: request / response
+// ---------------------------------------------------------------------------
+
+/// What a [`CommandRequest`] asks for.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandKind {
+    /// Move the flange to `target` (Cartesian).
+    MoveCartesian = 1,
+    /// Move the joints to `q_target_rad`.
+    MoveJoints = 2,
+    /// Stop and hold the current pose.
+    Hold = 3,
+    /// Continue after `Hold` or a cleared fault.
+    Resume = 4,
+    /// Emergency stop: hold and latch until `Reset`.
+    EStop = 5,
+    /// Clear the e-stop latch (the arm stays in `Hold`).
+    Reset = 6,
+}
+
+impl CommandKind {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            1 => Self::MoveCartesian,
+            2 => Self::MoveJoints,
+            3 => Self::Hold,
+            4 => Self::Resume,
+            5 => Self::EStop,
+            6 => Self::Reset,
+            _ => return None,
+        })
+    }
+}
+
+/// Typed result of a command, [`CommandResponse::error`]; also used for
+/// [`DaemonStatus::motion_error`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorCode {
+    /// Accepted.
+    Ok = 0,
+    /// A value was NaN or infinite (`detail_index` says which).
+    NonFinite = 1,
+    /// The target position is outside the configured workspace box
+    /// (`detail_index` = axis 0..2, `detail_value` = the value, m).
+    OutsideWorkspace = 2,
+    /// A joint target is outside its limits (`detail_index` = joint,
+    /// `detail_value` = the value, rad).
+    OutsideJointLimits = 3,
+    /// No joint configuration within limits reaches the target
+    /// (`detail_value` = best position error found, m).
+    Unreachable = 4,
+    /// The e-stop latch is set; only `Reset` is accepted.
+    EStopLatched = 5,
+    /// The daemon has no joint state yet, or it is stale.
+    NotReady = 6,
+    /// The quaternion is not of unit length (`detail_value` = its norm).
+    InvalidQuaternion = 7,
+    /// Unknown `kind`.
+    UnknownCommand = 8,
+    /// `joint_count` does not match the robot (`detail_value` = expected).
+    WrongJointCount = 9,
+    /// The motion stopped because the joint state went stale.
+    JointStateStale = 10,
+    /// The motion was cancelled by `hold`, `estop` or a newer motion.
+    Cancelled = 11,
+    /// The daemon could not hand the command to its loops.
+    Internal = 12,
+}
+
+impl ErrorCode {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => Self::Ok,
+            1 => Self::NonFinite,
+            2 => Self::OutsideWorkspace,
+            3 => Self::OutsideJointLimits,
+            4 => Self::Unreachable,
+            5 => Self::EStopLatched,
+            6 => Self::NotReady,
+            7 => Self::InvalidQuaternion,
+            8 => Self::UnknownCommand,
+            9 => Self::WrongJointCount,
+            10 => Self::JointStateStale,
+            11 => Self::Cancelled,
+            12 => Self::Internal,
+            _ => return None,
+        })
+    }
+
+    /// Snake-case name for humans and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ok => "ok",
+            Self::NonFinite => "non_finite",
+            Self::OutsideWorkspace => "outside_workspace",
+            Self::OutsideJointLimits => "outside_joint_limits",
+            Self::Unreachable => "unreachable",
+            Self::EStopLatched => "estop_latched",
+            Self::NotReady => "not_ready",
+            Self::InvalidQuaternion => "invalid_quaternion",
+            Self::UnknownCommand => "unknown_command",
+            Self::WrongJointCount => "wrong_joint_count",
+            Self::JointStateStale => "joint_state_stale",
+            Self::Cancelled => "cancelled",
+            Self::Internal => "internal",
+        }
+    }
+}
+
+/// A command to the daemon.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::CommandRequest/1")]
+pub struct CommandRequest {
+    /// CLOCK_MONOTONIC time of the request, ns.
+    pub stamp_ns: u64,
+    /// Request counter of the client; echoed in the response.
+    pub seq: u64,
+    /// Target for `MoveCartesian`.
+    pub target: CartesianTarget,
+    /// Joint target for `MoveJoints`, rad.
+    pub q_target_rad: [f64; MAX_JOINTS],
+    /// Number of joints in `q_target_rad`.
+    pub joint_count: u32,
+    /// [`CommandKind`] as u32.
+    pub kind: u32,
+}
+
+impl Default for CommandRequest {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            target: CartesianTarget::default(),
+            q_target_rad: [0.0; MAX_JOINTS],
+            joint_count: 0,
+            kind: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<CommandRequest>() == 176);
+const _: () = assert!(core::mem::align_of::<CommandRequest>() == 8);
+
+/// The daemon's answer to a [`CommandRequest`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::CommandResponse/1")]
+pub struct CommandResponse {
+    /// CLOCK_MONOTONIC time of the response, ns.
+    pub stamp_ns: u64,
+    /// `seq` of the request this answers.
+    pub request_seq: u64,
+    /// Motion id given to an accepted move (0 otherwise).
+    pub motion_id: u64,
+    /// The offending value for errors that have one (see [`ErrorCode`]).
+    pub detail_value: f64,
+    /// The offending index (joint or axis), -1 when none.
+    pub detail_index: i32,
+    /// [`ErrorCode`] as u32.
+    pub error: u32,
+}
+
+impl Default for CommandResponse {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            request_seq: 0,
+            motion_id: 0,
+            detail_value: 0.0,
+            detail_index: -1,
+            error: ErrorCode::Ok as u32,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<CommandResponse>() == 40);
+const _: () = assert!(core::mem::align_of::<CommandResponse>() == 8);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::offset_of;
+
+    #[test]
+    fn type_names_are_versioned_and_module_free() {
+        let names = unsafe {
+            [
+                JointState::type_name(),
+                JointCommand::type_name(),
+                CartesianTarget::type_name(),
+                TaskSetpoint::type_name(),
+                DaemonStatus::type_name(),
+                CommandRequest::type_name(),
+                CommandResponse::type_name(),
+            ]
+        };
+        for n in names {
+            assert!(n.starts_with("apprentice::"), "{n}");
+            assert!(n.ends_with("/1"), "{n}");
+            assert_eq!(n.matches("::").count(), 1, "{n}");
+        }
+    }
+
+    #[test]
+    fn offsets_match_the_documented_layout() {
+        // docs/SCHEMAS.md is generated from the same numbers; keep in step.
+        assert_eq!(offset_of!(JointState, q_rad), 16);
+        assert_eq!(offset_of!(JointState, qd_rad_s), 80);
+        assert_eq!(offset_of!(JointState, tau_nm), 144);
+        assert_eq!(offset_of!(JointState, joint_count), 208);
+        assert_eq!(offset_of!(JointState, status_flags), 212);
+        assert_eq!(offset_of!(JointState, last_command_seq), 216);
+        assert_eq!(offset_of!(JointCommand, joint_count), 144);
+        assert_eq!(offset_of!(JointCommand, mode), 148);
+        assert_eq!(offset_of!(CartesianTarget, max_speed_m_s), 72);
+        assert_eq!(offset_of!(TaskSetpoint, q_posture_rad), 136);
+        assert_eq!(offset_of!(TaskSetpoint, flags), 204);
+        assert_eq!(offset_of!(DaemonStatus, ik_lateness), 80);
+        assert_eq!(offset_of!(DaemonStatus, q_measured_rad), 144);
+        assert_eq!(offset_of!(DaemonStatus, mode), 368);
+        assert_eq!(offset_of!(CommandRequest, target), 16);
+        assert_eq!(offset_of!(CommandRequest, q_target_rad), 104);
+        assert_eq!(offset_of!(CommandRequest, kind), 172);
+        assert_eq!(offset_of!(CommandResponse, error), 36);
+    }
+
+    #[test]
+    fn enums_round_trip_through_their_wire_values() {
+        for v in 0..16 {
+            if let Some(k) = ErrorCode::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+            if let Some(k) = CommandKind::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+            if let Some(k) = DaemonMode::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+            if let Some(k) = MotionState::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+        }
+        assert_eq!(ErrorCode::from_u32(99), None);
+    }
+}

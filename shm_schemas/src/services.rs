@@ -1,0 +1,224 @@
+//! Every service on the Apprentice bus, with its name and its QoS, in one place.
+//!
+//! Peers open services through these functions only, so creator and opener
+//! always ask for the same settings (iceoryx2 refuses an opener that asks for
+//! more than the creator set up).
+//!
+//! | service | pattern | payload | writer -> readers |
+//! | --- | --- | --- | --- |
+//! | `apprentice/joint_state` | pub/sub + event | [`JointState`] | servo -> daemon, tools |
+//! | `apprentice/joint_command` | pub/sub + event | [`JointCommand`] | daemon IK thread -> servo |
+//! | `apprentice/task_setpoint` | pub/sub | [`TaskSetpoint`] | daemon soft-RT -> daemon IK |
+//! | `apprentice/status` | pub/sub | [`DaemonStatus`] | daemon -> CLI, tools |
+//! | `apprentice/command` | request/response | [`CommandRequest`] / [`CommandResponse`] | clients -> daemon |
+//!
+//! The event services (`.../event` suffix) are notified after each sample is
+//! sent, so a reader can sleep in a WaitSet or `timed_wait` instead of
+//! spinning.
+
+use core::fmt;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+
+use crate::{
+    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskSetpoint,
+};
+
+/// Service name of [`JointState`].
+pub const JOINT_STATE: &str = "apprentice/joint_state";
+/// Event service paired with [`JOINT_STATE`].
+pub const JOINT_STATE_EVENT: &str = "apprentice/joint_state/event";
+/// Service name of [`JointCommand`].
+pub const JOINT_COMMAND: &str = "apprentice/joint_command";
+/// Event service paired with [`JOINT_COMMAND`].
+pub const JOINT_COMMAND_EVENT: &str = "apprentice/joint_command/event";
+/// Service name of [`TaskSetpoint`].
+pub const TASK_SETPOINT: &str = "apprentice/task_setpoint";
+/// Service name of [`DaemonStatus`].
+pub const STATUS: &str = "apprentice/status";
+/// Request/response service of [`CommandRequest`] / [`CommandResponse`].
+pub const COMMAND: &str = "apprentice/command";
+
+/// Environment variable that selects the bus prefix (tests use one each).
+pub const PREFIX_ENV: &str = "APPRENTICE_BUS_PREFIX";
+
+/// Upper bound of nodes on one service: the daemon's three threads, the servo
+/// (plus a crashed one not yet cleaned up), CLI calls, recorders, tests.
+const MAX_NODES: usize = 32;
+
+/// A service could not be opened or created.
+#[derive(Debug, Clone)]
+pub struct OpenError {
+    /// The service name.
+    pub service: &'static str,
+    /// What iceoryx2 reported.
+    pub reason: String,
+}
+
+impl fmt::Display for OpenError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "cannot open bus service '{}': {}", self.service, self.reason)
+    }
+}
+
+impl std::error::Error for OpenError {}
+
+fn err(service: &'static str, e: impl fmt::Debug) -> OpenError {
+    OpenError {
+        service,
+        reason: format!("{e:?}"),
+    }
+}
+
+fn name(service: &'static str) -> Result<ServiceName, OpenError> {
+    ServiceName::new(service).map_err(|e| err(service, e))
+}
+
+/// iceoryx2 configuration for the given bus prefix (`None`: the value of
+/// [`PREFIX_ENV`], or the default `apprentice_`).
+///
+/// Processes with different prefixes never see each other's services, which
+/// lets tests run side by side.
+pub fn bus_config(prefix: Option<&str>) -> Result<Config, OpenError> {
+    let from_env = std::env::var(PREFIX_ENV).ok();
+    let prefix = prefix
+        .map(str::to_owned)
+        .or(from_env)
+        .unwrap_or_else(|| "apprentice_".to_owned());
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| OpenError {
+        service: "<config>",
+        reason: format!("bus prefix '{prefix}' is not a valid file name prefix: {e:?}"),
+    })?;
+    Ok(config)
+}
+
+/// Creates a node on the bus. Signal handling is off: each process decides
+/// itself who owns SIGINT/SIGTERM.
+pub fn node<S: Service>(node_name: &str, config: &Config) -> Result<Node<S>, OpenError> {
+    let n = NodeName::new(node_name).map_err(|e| err("<node>", e))?;
+    NodeBuilder::new()
+        .name(&n)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<S>()
+        .map_err(|e| err("<node>", e))
+}
+
+/// Pub/sub factory of a joint-rate topic: a reader keeps the newest few
+/// samples and never blocks the writer (safe overflow drops the oldest).
+fn joint_rate_topic<S: Service, T: core::fmt::Debug + ZeroCopySend>(
+    node: &Node<S>,
+    service: &'static str,
+) -> Result<publish_subscribe::PortFactory<S, T, ()>, OpenError> {
+    node.service_builder(&name(service)?)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(4)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(4)
+        .max_subscribers(16)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(service, e))
+}
+
+fn event_service<S: Service>(
+    node: &Node<S>,
+    service: &'static str,
+) -> Result<event::PortFactory<S>, OpenError> {
+    node.service_builder(&name(service)?)
+        .event()
+        .max_notifiers(4)
+        .max_listeners(16)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(service, e))
+}
+
+/// [`JOINT_STATE`]: history 1, buffer 4, 4 publishers, 16 subscribers.
+pub fn joint_state<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, JointState, ()>, OpenError> {
+    joint_rate_topic(node, JOINT_STATE)
+}
+
+/// [`JOINT_COMMAND`]: history 1, buffer 4, 4 publishers, 16 subscribers.
+pub fn joint_command<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, JointCommand, ()>, OpenError> {
+    joint_rate_topic(node, JOINT_COMMAND)
+}
+
+/// [`TASK_SETPOINT`]: history 1, buffer 4, 4 publishers, 16 subscribers.
+pub fn task_setpoint<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, TaskSetpoint, ()>, OpenError> {
+    joint_rate_topic(node, TASK_SETPOINT)
+}
+
+/// [`STATUS`]: history 1 so a late reader sees the newest status at once.
+pub fn status<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, DaemonStatus, ()>, OpenError> {
+    joint_rate_topic(node, STATUS)
+}
+
+/// [`JOINT_STATE_EVENT`].
+pub fn joint_state_event<S: Service>(
+    node: &Node<S>,
+) -> Result<event::PortFactory<S>, OpenError> {
+    event_service(node, JOINT_STATE_EVENT)
+}
+
+/// [`JOINT_COMMAND_EVENT`].
+pub fn joint_command_event<S: Service>(
+    node: &Node<S>,
+) -> Result<event::PortFactory<S>, OpenError> {
+    event_service(node, JOINT_COMMAND_EVENT)
+}
+
+/// [`COMMAND`]: up to 16 clients, 4 requests in flight each, 4 buffered
+/// responses per request.
+pub fn command<S: Service>(
+    node: &Node<S>,
+) -> Result<request_response::PortFactory<S, CommandRequest, (), CommandResponse, ()>, OpenError>
+{
+    node.service_builder(&name(COMMAND)?)
+        .request_response::<CommandRequest, CommandResponse>()
+        .enable_safe_overflow_for_requests(true)
+        .enable_safe_overflow_for_responses(true)
+        .max_active_requests_per_client(4)
+        .max_response_buffer_size(4)
+        .max_servers(2)
+        .max_clients(16)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(COMMAND, e))
+}
+
+/// A notifier on an event service, for the writer side of a topic pair.
+pub fn notifier<S: Service>(
+    factory: &event::PortFactory<S>,
+    service: &'static str,
+) -> Result<Notifier<S>, OpenError> {
+    factory
+        .notifier_builder()
+        .create()
+        .map_err(|e| err(service, e))
+}
+
+/// A listener on an event service, for a reader that sleeps.
+pub fn listener<S: Service>(
+    factory: &event::PortFactory<S>,
+    service: &'static str,
+) -> Result<Listener<S>, OpenError> {
+    factory
+        .listener_builder()
+        .create()
+        .map_err(|e| err(service, e))
+}
