@@ -419,6 +419,9 @@ pub struct DaemonStatus {
     pub rejected_commands: u64,
     /// Current or last motion id (0: none).
     pub motion_id: u64,
+    /// Heap allocations made inside IK steps since start (must stay 0;
+    /// counted by the daemon's counting allocator).
+    pub ik_step_allocations: u64,
     /// IK period, ns.
     pub ik_period_ns: u64,
     /// Measured IK loop rate over the last window, Hz.
@@ -466,6 +469,7 @@ impl Default for DaemonStatus {
             stale_events: 0,
             rejected_commands: 0,
             motion_id: 0,
+            ik_step_allocations: 0,
             ik_period_ns: 0,
             ik_rate_hz: 0.0,
             ik_lateness: LatencySummary::default(),
@@ -488,7 +492,7 @@ impl Default for DaemonStatus {
 }
 
 const _: () = assert!(core::mem::size_of::<LatencySummary>() == 32);
-const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 392);
+const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 400);
 const _: () = assert!(core::mem::align_of::<DaemonStatus>() == 8);
 
 // ---------------------------------------------------------------------------
@@ -714,9 +718,9 @@ mod tests {
         assert_eq!(offset_of!(CartesianTarget, max_speed_m_s), 72);
         assert_eq!(offset_of!(TaskSetpoint, q_posture_rad), 136);
         assert_eq!(offset_of!(TaskSetpoint, flags), 204);
-        assert_eq!(offset_of!(DaemonStatus, ik_lateness), 80);
-        assert_eq!(offset_of!(DaemonStatus, q_measured_rad), 144);
-        assert_eq!(offset_of!(DaemonStatus, mode), 368);
+        assert_eq!(offset_of!(DaemonStatus, ik_lateness), 88);
+        assert_eq!(offset_of!(DaemonStatus, q_measured_rad), 152);
+        assert_eq!(offset_of!(DaemonStatus, mode), 376);
         assert_eq!(offset_of!(CommandRequest, target), 16);
         assert_eq!(offset_of!(CommandRequest, q_target_rad), 104);
         assert_eq!(offset_of!(CommandRequest, kind), 172);

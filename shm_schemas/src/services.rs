@@ -60,7 +60,11 @@ pub struct OpenError {
 
 impl fmt::Display for OpenError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "cannot open bus service '{}': {}", self.service, self.reason)
+        write!(
+            f,
+            "cannot open bus service '{}': {}",
+            self.service, self.reason
+        )
     }
 }
 
@@ -169,16 +173,12 @@ pub fn status<S: Service>(
 }
 
 /// [`JOINT_STATE_EVENT`].
-pub fn joint_state_event<S: Service>(
-    node: &Node<S>,
-) -> Result<event::PortFactory<S>, OpenError> {
+pub fn joint_state_event<S: Service>(node: &Node<S>) -> Result<event::PortFactory<S>, OpenError> {
     event_service(node, JOINT_STATE_EVENT)
 }
 
 /// [`JOINT_COMMAND_EVENT`].
-pub fn joint_command_event<S: Service>(
-    node: &Node<S>,
-) -> Result<event::PortFactory<S>, OpenError> {
+pub fn joint_command_event<S: Service>(node: &Node<S>) -> Result<event::PortFactory<S>, OpenError> {
     event_service(node, JOINT_COMMAND_EVENT)
 }
 
@@ -186,8 +186,7 @@ pub fn joint_command_event<S: Service>(
 /// responses per request.
 pub fn command<S: Service>(
     node: &Node<S>,
-) -> Result<request_response::PortFactory<S, CommandRequest, (), CommandResponse, ()>, OpenError>
-{
+) -> Result<request_response::PortFactory<S, CommandRequest, (), CommandResponse, ()>, OpenError> {
     node.service_builder(&name(COMMAND)?)
         .request_response::<CommandRequest, CommandResponse>()
         .enable_safe_overflow_for_requests(true)
