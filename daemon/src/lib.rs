@@ -3,4 +3,5 @@
 //! The controller daemon (library part).
 #![warn(missing_docs)]
 
+pub mod ik;
 pub mod robot;
