@@ -1,0 +1,249 @@
+//! The daemon's iceoryx2 ports: the only daemon module that imports iceoryx2.
+//!
+//! Each thread opens its own ports (`ipc::Service` ports are not `Send`), with
+//! the service settings from [`shm_schemas::services`].
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shm_schemas::services::{self, OpenError};
+use shm_schemas::{
+    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskSetpoint,
+};
+
+pub use iceoryx2::config::Config as BusConfig;
+
+type Svc = ipc::Service;
+
+/// A bus operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// Opening a service or creating a port failed.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// A port could not be created.
+    #[error("cannot create a port on '{service}': {reason}")]
+    Port {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+}
+
+/// A real-time send or receive failed; small and `Copy` so the RT loop can
+/// count it without formatting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IoFault {
+    /// Receiving a sample failed.
+    Receive,
+    /// Loaning or sending a sample failed.
+    Send,
+}
+
+fn port_err(service: &'static str, e: impl core::fmt::Debug) -> BusError {
+    BusError::Port {
+        service,
+        reason: format!("{e:?}"),
+    }
+}
+
+/// Builds the iceoryx2 configuration for a bus prefix.
+pub fn config(prefix: Option<&str>) -> Result<BusConfig, BusError> {
+    Ok(services::bus_config(prefix)?)
+}
+
+/// Drains a subscriber and returns a copy of the newest sample.
+///
+/// # Real-time
+/// No allocation, no lock (iceoryx2 receive is lock-free).
+fn newest<T: Copy + core::fmt::Debug + ZeroCopySend>(
+    sub: &Subscriber<Svc, T, ()>,
+) -> Result<Option<T>, IoFault> {
+    let mut newest = None;
+    loop {
+        match sub.receive() {
+            Ok(Some(sample)) => newest = Some(*sample),
+            Ok(None) => return Ok(newest),
+            Err(_) => return Err(IoFault::Receive),
+        }
+    }
+}
+
+/// Copies `value` into a loaned sample and sends it.
+///
+/// # Real-time
+/// No allocation, no lock.
+fn publish<T: Copy + core::fmt::Debug + ZeroCopySend>(
+    publisher: &Publisher<Svc, T, ()>,
+    value: &T,
+) -> Result<(), IoFault> {
+    let sample = publisher.loan_uninit().map_err(|_| IoFault::Send)?;
+    sample
+        .write_payload(*value)
+        .send()
+        .map(|_| ())
+        .map_err(|_| IoFault::Send)
+}
+
+/// Ports of the hard-RT IK thread.
+pub struct IkPorts {
+    _node: Node<Svc>,
+    joint_state: Subscriber<Svc, JointState, ()>,
+    setpoint: Subscriber<Svc, TaskSetpoint, ()>,
+    command: Publisher<Svc, JointCommand, ()>,
+    command_event: Notifier<Svc>,
+}
+
+impl IkPorts {
+    /// Opens the services and creates the ports (allocates; before the loop).
+    pub fn open(config: &BusConfig) -> Result<Self, BusError> {
+        let node = services::node::<Svc>("apprentice-daemon-ik", config)?;
+        let joint_state = services::joint_state(&node)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(services::JOINT_STATE, e))?;
+        let setpoint = services::task_setpoint(&node)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(services::TASK_SETPOINT, e))?;
+        let command = services::joint_command(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::JOINT_COMMAND, e))?;
+        let event = services::joint_command_event(&node)?;
+        let command_event = services::notifier(&event, services::JOINT_COMMAND_EVENT)?;
+        Ok(Self {
+            _node: node,
+            joint_state,
+            setpoint,
+            command,
+            command_event,
+        })
+    }
+
+    /// The newest joint state received since the last call.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn newest_joint_state(&self) -> Result<Option<JointState>, IoFault> {
+        newest(&self.joint_state)
+    }
+
+    /// The newest setpoint received since the last call.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn newest_setpoint(&self) -> Result<Option<TaskSetpoint>, IoFault> {
+        newest(&self.setpoint)
+    }
+
+    /// Sends a joint command and notifies its event service.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn send_command(&self, command: &JointCommand) -> Result<(), IoFault> {
+        publish(&self.command, command)?;
+        self.command_event
+            .notify()
+            .map(|_| ())
+            .map_err(|_| IoFault::Send)
+    }
+}
+
+/// Ports of the soft-RT task thread.
+pub struct TaskPorts {
+    _node: Node<Svc>,
+    joint_state: Subscriber<Svc, JointState, ()>,
+    setpoint: Publisher<Svc, TaskSetpoint, ()>,
+}
+
+impl TaskPorts {
+    /// Opens the services and creates the ports.
+    pub fn open(config: &BusConfig) -> Result<Self, BusError> {
+        let node = services::node::<Svc>("apprentice-daemon-task", config)?;
+        let joint_state = services::joint_state(&node)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(services::JOINT_STATE, e))?;
+        let setpoint = services::task_setpoint(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::TASK_SETPOINT, e))?;
+        Ok(Self {
+            _node: node,
+            joint_state,
+            setpoint,
+        })
+    }
+
+    /// The newest joint state received since the last call.
+    pub fn newest_joint_state(&self) -> Result<Option<JointState>, IoFault> {
+        newest(&self.joint_state)
+    }
+
+    /// Sends a setpoint.
+    pub fn send_setpoint(&self, sp: &TaskSetpoint) -> Result<(), IoFault> {
+        publish(&self.setpoint, sp)
+    }
+}
+
+/// Ports of the non-RT thread: status out, commands in.
+pub struct ServicePorts {
+    node: Node<Svc>,
+    status: Publisher<Svc, DaemonStatus, ()>,
+    server: Server<Svc, CommandRequest, (), CommandResponse, ()>,
+}
+
+impl ServicePorts {
+    /// Opens the services and creates the ports.
+    pub fn open(config: &BusConfig) -> Result<Self, BusError> {
+        let node = services::node::<Svc>("apprentice-daemon", config)?;
+        let status = services::status(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::STATUS, e))?;
+        let server = services::command(&node)?
+            .server_builder()
+            .create()
+            .map_err(|e| port_err(services::COMMAND, e))?;
+        Ok(Self {
+            node,
+            status,
+            server,
+        })
+    }
+
+    /// Publishes a status sample.
+    pub fn send_status(&self, status: &DaemonStatus) -> Result<(), IoFault> {
+        publish(&self.status, status)
+    }
+
+    /// Answers every pending request with `handle`.
+    pub fn serve(
+        &self,
+        mut handle: impl FnMut(&CommandRequest) -> CommandResponse,
+    ) -> Result<usize, IoFault> {
+        let mut served = 0;
+        loop {
+            match self.server.receive() {
+                Ok(Some(active)) => {
+                    let response = handle(active.payload());
+                    // A client that went away is not our fault; drop the answer.
+                    let _ = active.send_copy(response);
+                    served += 1;
+                }
+                Ok(None) => return Ok(served),
+                Err(_) => return Err(IoFault::Receive),
+            }
+        }
+    }
+
+    /// Removes the resources of dead nodes on this bus (crashed peers).
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        let state = self.node.try_cleanup_dead_nodes();
+        state.cleanups
+    }
+}

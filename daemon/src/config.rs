@@ -1,0 +1,313 @@
+//! Daemon configuration (TOML). The embedded default is
+//! `config/daemon.toml`; a file given with `--config` replaces it whole, and
+//! every value is checked with an error naming the file and the key.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// The embedded default configuration.
+pub const DEFAULT_TOML: &str = include_str!("../../config/daemon.toml");
+
+/// A configuration that could not be read or is invalid.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is over the size limit.
+    #[error("config file {path} is {size} bytes; the limit is {limit} bytes")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size.
+        size: u64,
+        /// The limit.
+        limit: u64,
+    },
+    /// TOML syntax error or unknown / mistyped key.
+    #[error("config {origin}: {message}")]
+    Parse {
+        /// File name or `<embedded>`.
+        origin: String,
+        /// The parser's message (it names line, column and key).
+        message: String,
+    },
+    /// A value outside its allowed range.
+    #[error("config {origin}: `{key}` = {value}: {reason}")]
+    Invalid {
+        /// File name or `<embedded>`.
+        origin: String,
+        /// Dotted key.
+        key: &'static str,
+        /// The value as written.
+        value: String,
+        /// What is allowed.
+        reason: &'static str,
+    },
+}
+
+/// Hard-RT IK loop settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IkLoopSection {
+    /// Loop rate, Hz (50..=1000).
+    pub rate_hz: f64,
+    /// SCHED_FIFO priority of the IK thread (1..=99).
+    pub fifo_priority: i32,
+    /// CPUs the IK thread is pinned to (empty: no pinning).
+    pub cpu_affinity: Vec<usize>,
+    /// `mlockall` the process.
+    pub lock_memory: bool,
+    /// Cycles without fresh joint state before the safe hold (>= 1).
+    pub stale_cycles: u32,
+    /// Position gain of the differential IK, 1/s.
+    pub position_gain_1_s: f64,
+    /// Orientation gain of the differential IK, 1/s.
+    pub orientation_gain_1_s: f64,
+    /// Null-space posture gain, 1/s.
+    pub posture_gain_1_s: f64,
+}
+
+/// Soft-RT task loop settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskLoopSection {
+    /// Loop rate, Hz (10..=200).
+    pub rate_hz: f64,
+    /// SCHED_FIFO priority (below the IK thread), 0 for none.
+    pub fifo_priority: i32,
+    /// Peak flange speed of generated motions, m/s.
+    pub max_speed_m_s: f64,
+    /// Peak flange angular speed, rad/s.
+    pub max_angular_speed_rad_s: f64,
+    /// Arrival tolerance on position, m.
+    pub arrival_position_tolerance_m: f64,
+    /// Arrival tolerance on orientation, rad.
+    pub arrival_orientation_tolerance_rad: f64,
+    /// How long after the planned end a motion may take to arrive, s.
+    pub arrival_timeout_s: f64,
+}
+
+/// Safety settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// Lower corner of the Cartesian workspace box, base frame, m.
+    pub workspace_min_m: [f64; 3],
+    /// Upper corner of the Cartesian workspace box, base frame, m.
+    pub workspace_max_m: [f64; 3],
+    /// Margin inside the joint limits for joint targets, rad.
+    pub joint_limit_margin_rad: f64,
+}
+
+/// Whole daemon configuration.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// Built-in robot name (`panda`, `ur5`) or a URDF path.
+    pub robot: String,
+    /// Status publish rate, Hz.
+    pub status_rate_hz: f64,
+    /// IK loop.
+    pub ik_loop: IkLoopSection,
+    /// Task loop.
+    pub task_loop: TaskLoopSection,
+    /// Safety.
+    pub safety: SafetySection,
+}
+
+const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+impl DaemonConfig {
+    /// The embedded default.
+    pub fn embedded() -> Self {
+        // The embedded file is tested below; failing here is a build defect.
+        Self::from_toml(DEFAULT_TOML, "<embedded>").expect("embedded config/daemon.toml is valid")
+    }
+
+    /// Reads and checks a file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let meta = std::fs::metadata(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        if meta.len() > MAX_CONFIG_BYTES {
+            return Err(ConfigError::TooLarge {
+                path: path.to_owned(),
+                size: meta.len(),
+                limit: MAX_CONFIG_BYTES,
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Parses and checks TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let c: DaemonConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        c.check(origin)?;
+        Ok(c)
+    }
+
+    fn check(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &'static str, value: String, reason: &'static str| ConfigError::Invalid {
+            origin: origin.to_owned(),
+            key,
+            value,
+            reason,
+        };
+        let k = &self.ik_loop;
+        if !(50.0..=1000.0).contains(&k.rate_hz) {
+            return Err(bad(
+                "ik_loop.rate_hz",
+                k.rate_hz.to_string(),
+                "must be 50..=1000",
+            ));
+        }
+        if !(1..=99).contains(&k.fifo_priority) {
+            return Err(bad(
+                "ik_loop.fifo_priority",
+                k.fifo_priority.to_string(),
+                "must be 1..=99",
+            ));
+        }
+        if k.stale_cycles == 0 {
+            return Err(bad("ik_loop.stale_cycles", "0".into(), "must be >= 1"));
+        }
+        for (key, v) in [
+            ("ik_loop.position_gain_1_s", k.position_gain_1_s),
+            ("ik_loop.orientation_gain_1_s", k.orientation_gain_1_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v * (1.0 / k.rate_hz) <= 1.0) {
+                return Err(bad(key, v.to_string(), "must be > 0 and gain/rate_hz <= 1"));
+            }
+        }
+        if !(k.posture_gain_1_s.is_finite() && k.posture_gain_1_s >= 0.0) {
+            return Err(bad(
+                "ik_loop.posture_gain_1_s",
+                k.posture_gain_1_s.to_string(),
+                "must be >= 0",
+            ));
+        }
+        let t = &self.task_loop;
+        if !(10.0..=200.0).contains(&t.rate_hz) || t.rate_hz > k.rate_hz {
+            return Err(bad(
+                "task_loop.rate_hz",
+                t.rate_hz.to_string(),
+                "must be 10..=200 and not above ik_loop.rate_hz",
+            ));
+        }
+        if !(0..=99).contains(&t.fifo_priority) || (t.fifo_priority >= k.fifo_priority) {
+            return Err(bad(
+                "task_loop.fifo_priority",
+                t.fifo_priority.to_string(),
+                "must be 0..=99 and below ik_loop.fifo_priority",
+            ));
+        }
+        for (key, v) in [
+            ("task_loop.max_speed_m_s", t.max_speed_m_s),
+            (
+                "task_loop.max_angular_speed_rad_s",
+                t.max_angular_speed_rad_s,
+            ),
+            (
+                "task_loop.arrival_position_tolerance_m",
+                t.arrival_position_tolerance_m,
+            ),
+            (
+                "task_loop.arrival_orientation_tolerance_rad",
+                t.arrival_orientation_tolerance_rad,
+            ),
+            ("task_loop.arrival_timeout_s", t.arrival_timeout_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, v.to_string(), "must be a positive number"));
+            }
+        }
+        let s = &self.safety;
+        for axis in 0..3 {
+            if !(s.workspace_min_m[axis].is_finite()
+                && s.workspace_max_m[axis].is_finite()
+                && s.workspace_min_m[axis] < s.workspace_max_m[axis])
+            {
+                return Err(bad(
+                    "safety.workspace_min_m",
+                    format!("{:?} .. {:?}", s.workspace_min_m, s.workspace_max_m),
+                    "each min must be finite and below its max",
+                ));
+            }
+        }
+        if !(s.joint_limit_margin_rad.is_finite() && (0.0..0.2).contains(&s.joint_limit_margin_rad))
+        {
+            return Err(bad(
+                "safety.joint_limit_margin_rad",
+                s.joint_limit_margin_rad.to_string(),
+                "must be 0 <= margin < 0.2",
+            ));
+        }
+        if !(self.status_rate_hz.is_finite() && (1.0..=100.0).contains(&self.status_rate_hz)) {
+            return Err(bad(
+                "status_rate_hz",
+                self.status_rate_hz.to_string(),
+                "must be 1..=100",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_is_valid() {
+        let c = DaemonConfig::embedded();
+        assert_eq!(c.robot, "panda");
+        assert_eq!(c.ik_loop.rate_hz, 250.0);
+        assert_eq!(c.task_loop.rate_hz, 50.0);
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_with_their_name() {
+        let text = DEFAULT_TOML.replace("[ik_loop]", "[ik_loop]\nrate_hzz = 3");
+        let e = DaemonConfig::from_toml(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.toml") && e.contains("rate_hzz"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_key() {
+        let text = DEFAULT_TOML.replace("rate_hz = 250", "rate_hz = 5000");
+        let e = DaemonConfig::from_toml(&text, "y.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ik_loop.rate_hz") && e.contains("5000"), "{e}");
+        let text = DEFAULT_TOML.replace("fifo_priority = 40", "fifo_priority = 90");
+        let e = DaemonConfig::from_toml(&text, "y.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("task_loop.fifo_priority"), "{e}");
+    }
+
+    #[test]
+    fn missing_file_is_a_clear_error() {
+        let e = DaemonConfig::from_file(Path::new("/nonexistent/daemon.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/daemon.toml"), "{e}");
+    }
+}

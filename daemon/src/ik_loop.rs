@@ -1,0 +1,321 @@
+//! The hard-RT IK cycle, as a pure step: peer-sample checks -> first-order
+//! hold of the 50 Hz setpoints -> differential IK -> safety -> joint command.
+//!
+//! The thread in [`crate::threads`] only moves samples between the bus and
+//! [`IkLoop::step`]; everything that decides what the arm does is here, so it
+//! is tested and allocation-checked without processes.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use shm_schemas::{
+    DaemonMode, JointCommand, JointCommandMode, JointState, MAX_JOINTS, TaskSetpoint, safety_flags,
+    setpoint_flags,
+};
+
+use crate::ik::{DiffIk, IkConfig, IkTarget};
+use crate::robot::{JointVector, RobotModel};
+use crate::safety::{self, Action, ModeRequest, Supervisor};
+
+/// First-order hold of the setpoint stream: the newest sample extrapolated
+/// with its own velocity for at most its validity, then held still.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SetpointHold {
+    latest: Option<TaskSetpoint>,
+}
+
+/// The reference the IK tracks this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    /// Flange pose, base frame.
+    pub base_t_ee: Isometry3<f64>,
+    /// Feed-forward linear velocity, m/s.
+    pub base_v_ee_m_s: Vector3<f64>,
+    /// Feed-forward angular velocity, rad/s.
+    pub base_w_ee_rad_s: Vector3<f64>,
+    /// Null-space posture, when the stream carries one.
+    pub posture_rad: Option<JointVector>,
+    /// The newest sample is older than its validity.
+    pub stale: bool,
+}
+
+impl SetpointHold {
+    /// Replaces the held sample.
+    pub fn push(&mut self, sp: &TaskSetpoint) {
+        self.latest = Some(*sp);
+    }
+
+    /// Forgets the stream (after a hold, the next motion starts afresh).
+    pub fn clear(&mut self) {
+        self.latest = None;
+    }
+
+    /// Motion id of the held sample (0 when none).
+    pub fn motion_id(&self) -> u64 {
+        self.latest.map_or(0, |s| s.motion_id)
+    }
+
+    /// The reference at `now_ns`.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn reference(&self, now_ns: u64) -> Option<Reference> {
+        let sp = self.latest.as_ref()?;
+        let age_ns = now_ns.saturating_sub(sp.stamp_ns);
+        let stale = age_ns > sp.valid_for_ns;
+        let dt_s = age_ns.min(sp.valid_for_ns) as f64 * 1e-9;
+        let v = Vector3::from(sp.base_v_ee_m_s);
+        let w = Vector3::from(sp.base_w_ee_rad_s);
+        let p = Vector3::from(sp.base_p_ee_m) + v * dt_s;
+        let q = sp.base_quat_ee_xyzw;
+        let r0 = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+        let r = UnitQuaternion::from_scaled_axis(w * dt_s) * r0;
+        let posture_rad = (sp.flags & setpoint_flags::POSTURE_VALID != 0)
+            .then(|| JointVector::from_column_slice(&sp.q_posture_rad));
+        let (v, w) = if stale {
+            (Vector3::zeros(), Vector3::zeros())
+        } else {
+            (v, w)
+        };
+        Some(Reference {
+            base_t_ee: Isometry3::from_parts(Translation3::from(p), r),
+            base_v_ee_m_s: v,
+            base_w_ee_rad_s: w,
+            posture_rad,
+            stale,
+        })
+    }
+}
+
+/// What one cycle did, for status and statistics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleReport {
+    /// Mode after the cycle.
+    pub mode: DaemonMode,
+    /// [`safety_flags`] raised this cycle.
+    pub safety_flags: u32,
+    /// [`ik_flags`] of this cycle's IK step (0 when holding).
+    pub ik_flags: u32,
+    /// Newest measured joint positions, rad.
+    pub q_measured_rad: [f64; MAX_JOINTS],
+    /// Commanded joint positions, rad.
+    pub q_command_rad: [f64; MAX_JOINTS],
+    /// Motion id of the tracked stream.
+    pub motion_id: u64,
+    /// Stale-state events so far.
+    pub stale_events: u64,
+    /// Commands or samples refused so far.
+    pub rejected: u64,
+}
+
+/// Configuration of the IK cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkLoopConfig {
+    /// IK period, s.
+    pub dt_s: f64,
+    /// Cycles without fresh joint state before a safe hold.
+    pub stale_cycles: u32,
+    /// IK gains and damping.
+    pub ik: IkConfig,
+}
+
+/// The hard-RT cycle: owns the commanded position and the safety state.
+pub struct IkLoop {
+    model: RobotModel,
+    joint_count: usize,
+    dt_s: f64,
+    ik: DiffIk,
+    supervisor: Supervisor,
+    hold: SetpointHold,
+    q_command_rad: JointVector,
+    q_measured_rad: JointVector,
+    last_state_seq: Option<u64>,
+    last_setpoint_seq: Option<u64>,
+    command_seq: u64,
+    rejected: u64,
+    command: JointCommand,
+}
+
+impl IkLoop {
+    /// Builds the cycle for `model` (allocates; call before the loop).
+    pub fn new(model: &RobotModel, config: &IkLoopConfig) -> Self {
+        let mut ik_config = config.ik;
+        ik_config.dt_s = config.dt_s;
+        Self {
+            model: model.clone(),
+            joint_count: model.joint_count(),
+            dt_s: config.dt_s,
+            ik: DiffIk::new(model, ik_config),
+            supervisor: Supervisor::new(config.stale_cycles),
+            hold: SetpointHold::default(),
+            q_command_rad: JointVector::zeros(),
+            q_measured_rad: JointVector::zeros(),
+            last_state_seq: None,
+            last_setpoint_seq: None,
+            command_seq: 0,
+            rejected: 0,
+            command: JointCommand::default(),
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> DaemonMode {
+        self.supervisor.mode()
+    }
+
+    /// Applies a mode request at the cycle boundary.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn request(&mut self, request: ModeRequest) -> Result<(), shm_schemas::ErrorCode> {
+        let r = self.supervisor.request(request, &self.q_command_rad);
+        if r.is_ok() && matches!(request, ModeRequest::Hold | ModeRequest::EStop) {
+            self.hold.clear();
+        }
+        r
+    }
+
+    fn accept_state(&mut self, s: &JointState, flags: &mut u32) -> Option<JointVector> {
+        if s.joint_count as usize != self.joint_count
+            || s.q_rad[..self.joint_count].iter().any(|v| !v.is_finite())
+        {
+            *flags |= safety_flags::BAD_PEER_SAMPLE;
+            self.rejected += 1;
+            return None;
+        }
+        if self.last_state_seq.is_some_and(|last| s.seq == last) {
+            return None; // duplicate: not fresh
+        }
+        self.last_state_seq = Some(s.seq);
+        Some(JointVector::from_column_slice(&s.q_rad))
+    }
+
+    fn accept_setpoint(&mut self, sp: &TaskSetpoint, flags: &mut u32) -> bool {
+        let finite = sp.base_p_ee_m.iter().all(|v| v.is_finite())
+            && sp.base_quat_ee_xyzw.iter().all(|v| v.is_finite())
+            && sp.base_v_ee_m_s.iter().all(|v| v.is_finite())
+            && sp.base_w_ee_rad_s.iter().all(|v| v.is_finite())
+            && sp.q_posture_rad.iter().all(|v| v.is_finite());
+        let quat_norm = sp
+            .base_quat_ee_xyzw
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        let posture_ok = sp.flags & setpoint_flags::POSTURE_VALID == 0
+            || sp.joint_count as usize == self.joint_count;
+        if !finite || (quat_norm - 1.0).abs() > 1e-6 || !posture_ok {
+            *flags |= safety_flags::BAD_PEER_SAMPLE;
+            self.rejected += 1;
+            return false;
+        }
+        if self.last_setpoint_seq.is_some_and(|last| sp.seq <= last) {
+            return false; // old or duplicate
+        }
+        self.last_setpoint_seq = Some(sp.seq);
+        true
+    }
+
+    /// One IK cycle. `state` and `setpoint` are the newest samples received
+    /// this cycle, if any. Returns the command to publish.
+    ///
+    /// # Real-time
+    /// No allocation, no lock, no I/O, no formatting (checked by the counting
+    /// allocator test and in the daemon's status).
+    pub fn step(
+        &mut self,
+        now_ns: u64,
+        state: Option<&JointState>,
+        setpoint: Option<&TaskSetpoint>,
+    ) -> (&JointCommand, CycleReport) {
+        let mut s_flags = 0u32;
+        let mut i_flags = 0u32;
+        let fresh = state.and_then(|s| self.accept_state(s, &mut s_flags));
+        if let Some(q) = fresh {
+            self.q_measured_rad = q;
+        }
+        if let Some(sp) = setpoint
+            && self.accept_setpoint(sp, &mut s_flags)
+        {
+            self.hold.push(sp);
+            if sp.motion_id != 0 {
+                self.supervisor.on_motion();
+            }
+        }
+        let action = self.supervisor.on_cycle(fresh.as_ref());
+        if self.supervisor.mode() != DaemonMode::Tracking {
+            // Outside tracking the stream is ignored; on resume only samples
+            // that arrive after it count, so the arm never heads back to an
+            // old reference.
+            self.hold.clear();
+        }
+        if self.supervisor.joint_state_stale() {
+            s_flags |= safety_flags::JOINT_STATE_STALE;
+        }
+        let mut mode = JointCommandMode::Hold;
+        let mut qd = JointVector::zeros();
+        match (action, self.hold.reference(now_ns)) {
+            (Action::Track, Some(reference)) => {
+                if reference.stale {
+                    s_flags |= safety_flags::SETPOINT_STALE;
+                }
+                let target = IkTarget {
+                    base_t_target: reference.base_t_ee,
+                    base_v_target_m_s: reference.base_v_ee_m_s,
+                    base_w_target_rad_s: reference.base_w_ee_rad_s,
+                    posture_rad: reference.posture_rad,
+                };
+                let out = self.ik.step(&self.q_command_rad, &target);
+                i_flags = out.flags;
+                match safety::check_command(
+                    &out.q_rad,
+                    &self.q_command_rad,
+                    self.joint_count,
+                    &self.model.limits,
+                    self.dt_s,
+                ) {
+                    Ok(()) => {
+                        self.q_command_rad = out.q_rad;
+                        qd = out.qd_rad_s;
+                        mode = JointCommandMode::Position;
+                    }
+                    Err(_) => {
+                        s_flags |= safety_flags::COMMAND_REJECTED;
+                        self.rejected += 1;
+                        self.supervisor.on_rejected_command(&self.q_command_rad);
+                    }
+                }
+            }
+            (Action::Track, None) => {
+                // Tracking without any setpoint: hold where commanded.
+                s_flags |= safety_flags::SETPOINT_STALE;
+            }
+            (Action::Hold { q_rad }, _) => self.q_command_rad = q_rad,
+        }
+        if self.supervisor.mode() == DaemonMode::EStop {
+            s_flags |= safety_flags::ESTOP_LATCHED;
+        }
+        for i in self.joint_count..MAX_JOINTS {
+            self.q_command_rad[i] = 0.0;
+            qd[i] = 0.0;
+        }
+        self.command_seq += 1;
+        self.command = JointCommand {
+            stamp_ns: now_ns,
+            seq: self.command_seq,
+            q_rad: self.q_command_rad.into(),
+            qd_ff_rad_s: qd.into(),
+            joint_count: self.joint_count as u32,
+            mode: mode as u32,
+        };
+        let report = CycleReport {
+            mode: self.supervisor.mode(),
+            safety_flags: s_flags,
+            ik_flags: i_flags,
+            q_measured_rad: self.q_measured_rad.into(),
+            q_command_rad: self.q_command_rad.into(),
+            motion_id: self.hold.motion_id(),
+            stale_events: self.supervisor.stale_events(),
+            rejected: self.rejected,
+        };
+        (&self.command, report)
+    }
+}

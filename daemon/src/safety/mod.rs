@@ -1,0 +1,472 @@
+//! Safety layer: validation of everything that can reach the servo, the
+//! joint-state staleness watchdog, and the hold / fault-hold / e-stop state
+//! machine.
+//!
+//! Pure: no IPC, no OS. [`Supervisor::on_cycle`] runs inside the IK step.
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use shm_schemas::{DaemonMode, ErrorCode};
+
+use crate::robot::{JointLimits, JointVector};
+
+/// A refused request or command: the typed code plus where it went wrong.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rejection {
+    /// What was wrong.
+    pub code: ErrorCode,
+    /// Joint or axis index, -1 when none.
+    pub index: i32,
+    /// The offending value (or the expected one, see [`ErrorCode`]).
+    pub value: f64,
+}
+
+impl Rejection {
+    fn new(code: ErrorCode, index: i32, value: f64) -> Self {
+        Self { code, index, value }
+    }
+}
+
+/// The Cartesian box the flange must stay in, base frame, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Workspace {
+    /// Lower corner, m.
+    pub min_m: [f64; 3],
+    /// Upper corner, m.
+    pub max_m: [f64; 3],
+}
+
+impl Workspace {
+    /// Checks a position against the box.
+    pub fn check(&self, p_m: &[f64; 3]) -> Result<(), Rejection> {
+        for (axis, &v) in p_m.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(Rejection::new(ErrorCode::NonFinite, axis as i32, v));
+            }
+            if v < self.min_m[axis] || v > self.max_m[axis] {
+                return Err(Rejection::new(ErrorCode::OutsideWorkspace, axis as i32, v));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Validates a Cartesian target: finite, inside the workspace, unit quaternion
+/// (norm within 1e-3 of one; it is then normalised).
+pub fn validate_cartesian_target(
+    position_m: &[f64; 3],
+    quat_xyzw: Option<&[f64; 4]>,
+    workspace: &Workspace,
+) -> Result<Option<UnitQuaternion<f64>>, Rejection> {
+    workspace.check(position_m)?;
+    let Some(q) = quat_xyzw else {
+        return Ok(None);
+    };
+    for (i, v) in q.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(Rejection::new(ErrorCode::NonFinite, 3 + i as i32, *v));
+        }
+    }
+    let norm = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if (norm - 1.0).abs() > 1e-3 {
+        return Err(Rejection::new(ErrorCode::InvalidQuaternion, -1, norm));
+    }
+    Ok(Some(UnitQuaternion::from_quaternion(Quaternion::new(
+        q[3], q[0], q[1], q[2],
+    ))))
+}
+
+/// Validates a joint vector: right count, finite, inside the limits shrunk by
+/// `margin_rad`.
+pub fn validate_joints(
+    q_rad: &[f64],
+    joint_count: usize,
+    limits: &JointLimits,
+    margin_rad: f64,
+) -> Result<(), Rejection> {
+    if q_rad.len() != joint_count {
+        return Err(Rejection::new(
+            ErrorCode::WrongJointCount,
+            -1,
+            joint_count as f64,
+        ));
+    }
+    for (i, &v) in q_rad.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(Rejection::new(ErrorCode::NonFinite, i as i32, v));
+        }
+        if v < limits.lower_rad[i] + margin_rad || v > limits.upper_rad[i] - margin_rad {
+            return Err(Rejection::new(ErrorCode::OutsideJointLimits, i as i32, v));
+        }
+    }
+    Ok(())
+}
+
+/// Checks a joint command just before it goes to the servo: finite, inside
+/// the limits, and no faster than the velocity limits allow from the previous
+/// command (with 1 % slack for rounding).
+///
+/// # Real-time
+/// No allocation, no lock.
+pub fn check_command(
+    q_rad: &JointVector,
+    q_prev_rad: &JointVector,
+    joint_count: usize,
+    limits: &JointLimits,
+    dt_s: f64,
+) -> Result<(), Rejection> {
+    for i in 0..joint_count {
+        let v = q_rad[i];
+        if !v.is_finite() {
+            return Err(Rejection::new(ErrorCode::NonFinite, i as i32, v));
+        }
+        if v < limits.lower_rad[i] || v > limits.upper_rad[i] {
+            return Err(Rejection::new(ErrorCode::OutsideJointLimits, i as i32, v));
+        }
+        let step = (v - q_prev_rad[i]).abs();
+        if step > limits.velocity_rad_s[i] * dt_s * 1.01 + 1e-12 {
+            return Err(Rejection::new(
+                ErrorCode::OutsideJointLimits,
+                i as i32,
+                step / dt_s,
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Mode changes asked for by a request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeRequest {
+    /// Stop and hold.
+    Hold,
+    /// Continue tracking.
+    Resume,
+    /// Emergency stop (latches).
+    EStop,
+    /// Clear the e-stop latch.
+    Reset,
+}
+
+/// What the IK step must do this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Hold `q_rad` with zero velocity.
+    Hold {
+        /// Position to hold, rad.
+        q_rad: JointVector,
+    },
+    /// Follow the setpoint stream from the commanded position.
+    Track,
+}
+
+/// The daemon's safety state machine.
+///
+/// - `Starting` until the first joint state, then `Idle` holding the measured
+///   position (the first command equals the measurement).
+/// - A joint state older than `stale_cycles` IK cycles puts any mode but
+///   `EStop` into `FaultHold` at the last measured position.
+/// - `FaultHold` clears into `Hold` at the measured position once fresh state
+///   has arrived for `stale_cycles` cycles in a row.
+/// - `EStop` latches until `Reset`, which goes to `Hold`.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    mode: DaemonMode,
+    stale_cycles: u32,
+    cycles_since_state: u32,
+    fresh_streak: u32,
+    hold_q_rad: JointVector,
+    last_measured_q_rad: JointVector,
+    have_state: bool,
+    stale_events: u64,
+}
+
+impl Supervisor {
+    /// A supervisor that declares the joint state stale after
+    /// `stale_cycles` cycles without a fresh sample.
+    pub fn new(stale_cycles: u32) -> Self {
+        Self {
+            mode: DaemonMode::Starting,
+            stale_cycles: stale_cycles.max(1),
+            cycles_since_state: 0,
+            fresh_streak: 0,
+            hold_q_rad: JointVector::zeros(),
+            last_measured_q_rad: JointVector::zeros(),
+            have_state: false,
+            stale_events: 0,
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> DaemonMode {
+        self.mode
+    }
+
+    /// Times the joint state went stale.
+    pub fn stale_events(&self) -> u64 {
+        self.stale_events
+    }
+
+    /// Applies a mode request; `Err` when it is not allowed now.
+    ///
+    /// `q_command_rad` is the position commanded last cycle (where a `Hold`
+    /// freezes the arm).
+    pub fn request(
+        &mut self,
+        request: ModeRequest,
+        q_command_rad: &JointVector,
+    ) -> Result<(), ErrorCode> {
+        use DaemonMode as M;
+        match (request, self.mode) {
+            (ModeRequest::EStop, _) => {
+                if self.mode != M::EStop {
+                    self.hold_q_rad = if self.have_state {
+                        self.last_measured_q_rad
+                    } else {
+                        *q_command_rad
+                    };
+                }
+                self.mode = M::EStop;
+                Ok(())
+            }
+            (ModeRequest::Reset, M::EStop) => {
+                self.mode = M::Hold;
+                Ok(())
+            }
+            (ModeRequest::Reset, _) => Ok(()),
+            (_, M::EStop) => Err(ErrorCode::EStopLatched),
+            (_, M::Starting) | (_, M::FaultHold) => Err(ErrorCode::NotReady),
+            (ModeRequest::Hold, M::Hold) => Ok(()),
+            (ModeRequest::Hold, _) => {
+                self.hold_q_rad = *q_command_rad;
+                self.mode = M::Hold;
+                Ok(())
+            }
+            (ModeRequest::Resume, M::Hold) => {
+                self.mode = M::Tracking;
+                Ok(())
+            }
+            (ModeRequest::Resume, _) => Ok(()),
+        }
+    }
+
+    /// A motion setpoint arrived: `Idle` starts tracking.
+    pub fn on_motion(&mut self) {
+        if self.mode == DaemonMode::Idle {
+            self.mode = DaemonMode::Tracking;
+        }
+    }
+
+    /// Runs once per IK cycle with the newest measurement (`Some` only when a
+    /// new sample arrived this cycle) and returns what to command.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn on_cycle(&mut self, fresh_q_rad: Option<&JointVector>) -> Action {
+        use DaemonMode as M;
+        match fresh_q_rad {
+            Some(q) => {
+                self.last_measured_q_rad = *q;
+                self.cycles_since_state = 0;
+                self.fresh_streak = self.fresh_streak.saturating_add(1);
+                if !self.have_state {
+                    self.have_state = true;
+                    if self.mode == M::Starting {
+                        self.hold_q_rad = *q;
+                        self.mode = M::Idle;
+                    }
+                }
+            }
+            None => {
+                self.cycles_since_state = self.cycles_since_state.saturating_add(1);
+                self.fresh_streak = 0;
+            }
+        }
+        let stale = self.have_state && self.cycles_since_state >= self.stale_cycles;
+        if stale && !matches!(self.mode, M::FaultHold | M::EStop | M::Starting) {
+            self.mode = M::FaultHold;
+            self.hold_q_rad = self.last_measured_q_rad;
+            self.stale_events += 1;
+        }
+        if self.mode == M::FaultHold && self.fresh_streak >= self.stale_cycles {
+            // Recovery: the first command equals the measurement.
+            self.hold_q_rad = self.last_measured_q_rad;
+            self.mode = M::Hold;
+        }
+        match self.mode {
+            M::Tracking => Action::Track,
+            _ => Action::Hold {
+                q_rad: self.hold_q_rad,
+            },
+        }
+    }
+
+    /// Whether the joint state is currently stale.
+    pub fn joint_state_stale(&self) -> bool {
+        self.have_state && self.cycles_since_state >= self.stale_cycles
+    }
+
+    /// After the IK output was refused: hold where the arm was commanded.
+    pub fn on_rejected_command(&mut self, q_command_rad: &JointVector) {
+        if self.mode == DaemonMode::Tracking {
+            self.hold_q_rad = *q_command_rad;
+            self.mode = DaemonMode::Hold;
+        }
+    }
+}
+
+/// Rotation angle between two orientations, rad.
+pub fn orientation_error_rad(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
+    a.angle_to(b)
+}
+
+/// Euclidean distance, m.
+pub fn position_error_m(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    (a - b).norm()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits() -> JointLimits {
+        let mut l = JointLimits {
+            lower_rad: JointVector::repeat(-1.0),
+            upper_rad: JointVector::repeat(1.0),
+            velocity_rad_s: JointVector::repeat(2.0),
+            effort_nm: JointVector::repeat(10.0),
+        };
+        l.lower_rad[7] = 0.0;
+        l.upper_rad[7] = 0.0;
+        l
+    }
+
+    const BOX: Workspace = Workspace {
+        min_m: [-1.0, -1.0, 0.0],
+        max_m: [1.0, 1.0, 1.5],
+    };
+
+    #[test]
+    fn nan_and_out_of_box_targets_are_rejected_with_the_axis() {
+        let e = validate_cartesian_target(&[0.1, f64::NAN, 0.3], None, &BOX).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::NonFinite, 1));
+        let e = validate_cartesian_target(&[0.1, 0.2, -0.3], None, &BOX).unwrap_err();
+        assert_eq!(
+            (e.code, e.index, e.value),
+            (ErrorCode::OutsideWorkspace, 2, -0.3)
+        );
+        let e = validate_cartesian_target(&[0.1, 0.2, 0.3], Some(&[0.0, 0.0, 0.0, 2.0]), &BOX)
+            .unwrap_err();
+        assert_eq!(e.code, ErrorCode::InvalidQuaternion);
+        assert_eq!(e.value, 2.0);
+        let q = validate_cartesian_target(&[0.1, 0.2, 0.3], Some(&[1.0, 0.0, 0.0, 0.0]), &BOX)
+            .unwrap()
+            .unwrap();
+        assert!((q.angle() - core::f64::consts::PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn joint_targets_outside_limits_name_the_joint() {
+        let l = limits();
+        let e = validate_joints(&[0.0, 0.5, 1.2], 3, &l, 0.0).unwrap_err();
+        assert_eq!(
+            (e.code, e.index, e.value),
+            (ErrorCode::OutsideJointLimits, 2, 1.2)
+        );
+        let e = validate_joints(&[0.0, 0.5], 3, &l, 0.0).unwrap_err();
+        assert_eq!(e.code, ErrorCode::WrongJointCount);
+        let e = validate_joints(&[0.0, 0.99, 0.0], 3, &l, 0.02).unwrap_err();
+        assert_eq!(e.index, 1);
+        assert!(validate_joints(&[0.0, 0.5, -0.5], 3, &l, 0.02).is_ok());
+    }
+
+    #[test]
+    fn commands_faster_than_the_velocity_limit_are_refused() {
+        let l = limits();
+        let prev = JointVector::zeros();
+        let mut q = JointVector::zeros();
+        q[0] = 2.0 * 0.004; // exactly the limit
+        assert!(check_command(&q, &prev, 7, &l, 0.004).is_ok());
+        q[0] = 2.1 * 0.004;
+        assert_eq!(check_command(&q, &prev, 7, &l, 0.004).unwrap_err().index, 0);
+        q[0] = f64::INFINITY;
+        assert_eq!(
+            check_command(&q, &prev, 7, &l, 0.004).unwrap_err().code,
+            ErrorCode::NonFinite
+        );
+    }
+
+    #[test]
+    fn first_command_equals_the_measurement() {
+        let mut s = Supervisor::new(3);
+        let q = JointVector::repeat(0.3);
+        assert_eq!(s.mode(), DaemonMode::Starting);
+        assert_eq!(
+            s.on_cycle(None),
+            Action::Hold {
+                q_rad: JointVector::zeros()
+            }
+        );
+        assert_eq!(s.mode(), DaemonMode::Starting);
+        assert_eq!(s.on_cycle(Some(&q)), Action::Hold { q_rad: q });
+        assert_eq!(s.mode(), DaemonMode::Idle);
+        s.on_motion();
+        assert_eq!(s.on_cycle(Some(&q)), Action::Track);
+    }
+
+    #[test]
+    fn stale_state_faults_and_recovers_into_hold_at_the_new_measurement() {
+        let mut s = Supervisor::new(3);
+        let q = JointVector::repeat(0.3);
+        s.on_cycle(Some(&q));
+        s.on_motion();
+        assert_eq!(s.on_cycle(None), Action::Track);
+        assert_eq!(s.on_cycle(None), Action::Track);
+        assert_eq!(s.on_cycle(None), Action::Hold { q_rad: q });
+        assert_eq!(s.mode(), DaemonMode::FaultHold);
+        assert_eq!(s.stale_events(), 1);
+        assert_eq!(s.request(ModeRequest::Resume, &q), Err(ErrorCode::NotReady));
+        let q2 = JointVector::repeat(0.25);
+        s.on_cycle(Some(&q2));
+        s.on_cycle(Some(&q2));
+        assert_eq!(s.mode(), DaemonMode::FaultHold);
+        assert_eq!(s.on_cycle(Some(&q2)), Action::Hold { q_rad: q2 });
+        assert_eq!(s.mode(), DaemonMode::Hold);
+        s.request(ModeRequest::Resume, &q2).unwrap();
+        assert_eq!(s.on_cycle(Some(&q2)), Action::Track);
+    }
+
+    #[test]
+    fn estop_latches_until_reset() {
+        let mut s = Supervisor::new(3);
+        let q = JointVector::repeat(0.1);
+        s.on_cycle(Some(&q));
+        s.request(ModeRequest::EStop, &q).unwrap();
+        assert_eq!(
+            s.request(ModeRequest::Resume, &q),
+            Err(ErrorCode::EStopLatched)
+        );
+        assert_eq!(
+            s.request(ModeRequest::Hold, &q),
+            Err(ErrorCode::EStopLatched)
+        );
+        // Staleness does not clear or change the latch.
+        for _ in 0..5 {
+            s.on_cycle(None);
+        }
+        assert_eq!(s.mode(), DaemonMode::EStop);
+        s.on_cycle(Some(&q));
+        s.request(ModeRequest::Reset, &q).unwrap();
+        assert_eq!(s.mode(), DaemonMode::Hold);
+    }
+
+    #[test]
+    fn hold_freezes_at_the_commanded_position() {
+        let mut s = Supervisor::new(3);
+        let q = JointVector::repeat(0.1);
+        s.on_cycle(Some(&q));
+        s.on_motion();
+        let q_cmd = JointVector::repeat(0.2);
+        s.request(ModeRequest::Hold, &q_cmd).unwrap();
+        assert_eq!(s.on_cycle(Some(&q)), Action::Hold { q_rad: q_cmd });
+    }
+}

@@ -1,0 +1,913 @@
+//! The daemon's three threads and the lock-free handoffs between them.
+//!
+//! ```text
+//!  non-RT (main)  --ModeRequest-->  IK (hard RT, 250 Hz)  --CycleSample-->  non-RT
+//!  non-RT         --MotionRequest-> task (soft RT, 50 Hz) --MotionBoard-->  non-RT
+//!  task  --TaskSetpoint (iceoryx2)--> IK --JointCommand (iceoryx2)--> servo
+//! ```
+//!
+//! Handoffs are bounded crossbeam `ArrayQueue`s (never grow; a full queue
+//! drops and counts) and atomics; nothing here blocks the IK thread.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::time::Duration;
+
+use crossbeam::queue::ArrayQueue;
+use nalgebra::{Isometry3, Vector3};
+use shm_schemas::{
+    CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
+    MotionState, TaskSetpoint, safety_flags, setpoint_flags, target_flags,
+};
+
+use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
+use crate::config::DaemonConfig;
+use crate::ik::{self, IkConfig, SolveOptions};
+use crate::ik_loop::{IkLoop, IkLoopConfig};
+use crate::robot::{JointVector, RobotModel, pose_to_arrays};
+use crate::rt::alloc_counter::{claim_rt_pool, count_allocations_in, step_heap_allocations};
+use crate::rt::stats::LatencyHistogram;
+use crate::rt::{self, PeriodicClock, RtConfig, monotonic_ns};
+use crate::safety::{self, ModeRequest, Workspace};
+use crate::tgp::{MinJerkMotion, MotionLimits};
+
+/// Per-cycle figures the IK thread hands to the non-RT thread.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleSample {
+    /// Wake-up lateness, ns.
+    pub lateness_ns: u64,
+    /// Compute time of the cycle, ns.
+    pub compute_ns: u64,
+    /// Deadlines skipped before this cycle.
+    pub skipped: u64,
+    /// The cycle finished after the next deadline.
+    pub overrun: bool,
+    /// What the cycle did.
+    pub report: crate::ik_loop::CycleReport,
+    /// Bus faults so far.
+    pub io_faults: u64,
+}
+
+/// A motion for the task thread.
+#[derive(Debug, Clone, Copy)]
+pub struct MotionRequest {
+    /// Id given by the non-RT thread.
+    pub id: u64,
+    /// Goal.
+    pub goal: MotionGoal,
+    /// Peak speed, m/s (None: default).
+    pub speed_m_s: Option<f64>,
+}
+
+/// Where a motion goes.
+#[derive(Debug, Clone, Copy)]
+pub enum MotionGoal {
+    /// A flange pose (orientation `None`: keep the current one).
+    Cartesian {
+        /// Position, base frame, m.
+        position_m: Vector3<f64>,
+        /// Orientation, base frame.
+        orientation: Option<nalgebra::UnitQuaternion<f64>>,
+        /// Posture (joint solution found when checking reachability).
+        posture_rad: JointVector,
+    },
+    /// A joint configuration.
+    Joint {
+        /// Joint goal, rad.
+        q_rad: JointVector,
+    },
+}
+
+/// Progress of the current motion, written only by the task thread.
+#[derive(Debug, Default)]
+pub struct MotionBoard {
+    motion_id: AtomicU64,
+    state: AtomicU32,
+    error: AtomicU32,
+    goal_m: [AtomicU64; 3],
+    position_error_m: AtomicU64,
+    orientation_error_rad: AtomicU64,
+}
+
+impl MotionBoard {
+    fn set(&self, id: u64, state: MotionState, error: ErrorCode) {
+        // SYNC: Release pairs with the Acquire in `read`: a reader that sees
+        // the new state sees the id and goal written before it.
+        self.motion_id.store(id, Ordering::Relaxed);
+        self.error.store(error as u32, Ordering::Relaxed);
+        self.state.store(state as u32, Ordering::Release);
+    }
+
+    fn set_goal(&self, goal_m: &Vector3<f64>) {
+        for (slot, v) in self.goal_m.iter().zip(goal_m.iter()) {
+            slot.store(v.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    fn set_errors(&self, position_m: f64, orientation_rad: f64) {
+        self.position_error_m
+            .store(position_m.to_bits(), Ordering::Relaxed);
+        self.orientation_error_rad
+            .store(orientation_rad.to_bits(), Ordering::Relaxed);
+    }
+
+    fn read(&self, status: &mut DaemonStatus) {
+        // SYNC: Acquire pairs with the Release in `set`.
+        status.motion_state = self.state.load(Ordering::Acquire);
+        status.motion_id = self.motion_id.load(Ordering::Relaxed);
+        status.motion_error = self.error.load(Ordering::Relaxed);
+        for (dst, slot) in status.base_p_goal_m.iter_mut().zip(self.goal_m.iter()) {
+            *dst = f64::from_bits(slot.load(Ordering::Relaxed));
+        }
+        status.goal_position_error_m =
+            f64::from_bits(self.position_error_m.load(Ordering::Relaxed));
+        status.goal_orientation_error_rad =
+            f64::from_bits(self.orientation_error_rad.load(Ordering::Relaxed));
+    }
+}
+
+/// Everything the threads share.
+pub struct Shared {
+    /// Set by the signal handler or a fatal error: all threads stop.
+    pub stop: AtomicBool,
+    /// The IK thread's mode, for the other threads.
+    pub ik_mode: AtomicU32,
+    /// The IK thread runs under SCHED_FIFO.
+    pub ik_rt_ok: AtomicBool,
+    mode_requests: ArrayQueue<(u64, ModeRequest)>,
+    mode_replies: ArrayQueue<(u64, Result<(), ErrorCode>)>,
+    cycles: ArrayQueue<CycleSample>,
+    dropped_cycle_samples: AtomicU64,
+    motions: ArrayQueue<MotionRequest>,
+    board: MotionBoard,
+}
+
+impl Shared {
+    /// Preallocated queues (allocates; before the threads start).
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            stop: AtomicBool::new(false),
+            ik_mode: AtomicU32::new(DaemonMode::Starting as u32),
+            ik_rt_ok: AtomicBool::new(false),
+            mode_requests: ArrayQueue::new(16),
+            mode_replies: ArrayQueue::new(16),
+            cycles: ArrayQueue::new(4096),
+            dropped_cycle_samples: AtomicU64::new(0),
+            motions: ArrayQueue::new(16),
+            board: MotionBoard::default(),
+        })
+    }
+
+    fn mode(&self) -> DaemonMode {
+        // SYNC: Acquire pairs with the IK thread's Release store of its mode.
+        DaemonMode::from_u32(self.ik_mode.load(Ordering::Acquire)).unwrap_or(DaemonMode::Starting)
+    }
+
+    fn stopping(&self) -> bool {
+        // SYNC: Relaxed: a flag polled every cycle; no data is published with it.
+        self.stop.load(Ordering::Relaxed)
+    }
+}
+
+/// A fatal start-up failure of a thread.
+#[derive(Debug, thiserror::Error)]
+pub enum ThreadError {
+    /// Bus ports could not be opened.
+    #[error("{thread} thread: {source}")]
+    Bus {
+        /// Which thread.
+        thread: &'static str,
+        /// The bus error.
+        source: bus::BusError,
+    },
+    /// RT set-up was refused and `--require-rt` was given.
+    #[error(
+        "{thread} thread: real-time set-up refused ({reasons}); run as root or with CAP_SYS_NICE + RLIMIT_MEMLOCK, or drop --require-rt"
+    )]
+    Rt {
+        /// Which thread.
+        thread: &'static str,
+        /// The refused steps.
+        reasons: String,
+    },
+}
+
+fn apply_rt(thread: &'static str, config: &RtConfig) -> Result<bool, ThreadError> {
+    let (report, errors) = config.apply();
+    if errors.is_empty() {
+        return Ok(report.fifo);
+    }
+    let reasons = errors
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("; ");
+    if config.require_rt {
+        return Err(ThreadError::Rt { thread, reasons });
+    }
+    tracing::warn!(
+        "!!! {thread} thread runs WITHOUT full real-time set-up: {reasons}. Timing will suffer; --require-rt makes this fatal."
+    );
+    Ok(report.fifo)
+}
+
+/// Runs the IK thread until `shared.stop`.
+pub fn run_ik_thread(
+    model: &RobotModel,
+    config: &DaemonConfig,
+    bus_config: &BusConfig,
+    rt_config: &RtConfig,
+    shared: &Shared,
+    ready: &AtomicBool,
+) -> Result<(), ThreadError> {
+    let fifo = apply_rt("ik", rt_config)?;
+    if !claim_rt_pool() {
+        tracing::warn!(
+            "the RT allocation pool is already claimed; IK-step allocations will reach the heap"
+        );
+    }
+    // SYNC: Relaxed: informational flag for the status.
+    shared.ik_rt_ok.store(fifo, Ordering::Relaxed);
+    let ports = IkPorts::open(bus_config).map_err(|source| ThreadError::Bus {
+        thread: "ik",
+        source,
+    })?;
+    let period_ns = (1e9 / config.ik_loop.rate_hz).round() as u64;
+    let loop_config = IkLoopConfig {
+        dt_s: period_ns as f64 * 1e-9,
+        stale_cycles: config.ik_loop.stale_cycles,
+        ik: IkConfig {
+            position_gain_1_s: config.ik_loop.position_gain_1_s,
+            orientation_gain_1_s: config.ik_loop.orientation_gain_1_s,
+            posture_gain_1_s: config.ik_loop.posture_gain_1_s,
+            ..IkConfig::default()
+        },
+    };
+    let mut ik_loop = IkLoop::new(model, &loop_config);
+    // SYNC: Release: the other threads may start using the bus now.
+    ready.store(true, Ordering::Release);
+    let mut clock = PeriodicClock::new(period_ns);
+    let mut io_faults = 0u64;
+    while !shared.stopping() {
+        let tick = clock.wait();
+        let t0 = monotonic_ns();
+        count_allocations_in(|| {
+            while let Some((id, request)) = shared.mode_requests.pop() {
+                let result = ik_loop.request(request);
+                let _ = shared.mode_replies.push((id, result));
+            }
+            let state = ports.newest_joint_state().unwrap_or_else(|_| {
+                io_faults += 1;
+                None
+            });
+            let setpoint = ports.newest_setpoint().unwrap_or_else(|_| {
+                io_faults += 1;
+                None
+            });
+            let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
+            if ports.send_command(command).is_err() {
+                io_faults += 1;
+            }
+            // SYNC: Release pairs with `Shared::mode`.
+            shared.ik_mode.store(report.mode as u32, Ordering::Release);
+            let t1 = monotonic_ns();
+            let sample = CycleSample {
+                lateness_ns: tick.lateness_ns(),
+                compute_ns: t1 - t0,
+                skipped: tick.skipped,
+                overrun: t1 > tick.deadline_ns + period_ns,
+                report,
+                io_faults,
+            };
+            if shared.cycles.push(sample).is_err() {
+                // SYNC: Relaxed: a statistic.
+                shared.dropped_cycle_samples.fetch_add(1, Ordering::Relaxed);
+            }
+        });
+    }
+    Ok(())
+}
+
+struct ActiveMotion {
+    id: u64,
+    request: MotionRequest,
+    motion: MinJerkMotion,
+    goal: Isometry3<f64>,
+    state: MotionState,
+    need_replan: bool,
+}
+
+/// Runs the soft-RT task thread until `shared.stop`.
+pub fn run_task_thread(
+    model: &RobotModel,
+    config: &DaemonConfig,
+    bus_config: &BusConfig,
+    rt_config: &RtConfig,
+    shared: &Shared,
+) -> Result<(), ThreadError> {
+    apply_rt("task", rt_config)?;
+    let ports = TaskPorts::open(bus_config).map_err(|source| ThreadError::Bus {
+        thread: "task",
+        source,
+    })?;
+    let t = &config.task_loop;
+    let limits = MotionLimits {
+        max_speed_m_s: t.max_speed_m_s,
+        max_angular_speed_rad_s: t.max_angular_speed_rad_s,
+        ..MotionLimits::default()
+    };
+    let period_ns = (1e9 / t.rate_hz).round() as u64;
+    let n = model.joint_count();
+    let mut clock = PeriodicClock::new(period_ns);
+    let mut measured: Option<JointVector> = None;
+    let mut active: Option<ActiveMotion> = None;
+    let mut last_setpoint: Option<(u64, Isometry3<f64>)> = None;
+    let mut seq = 0u64;
+    while !shared.stopping() {
+        let tick = clock.wait();
+        let now = tick.woke_ns;
+        if let Ok(Some(js)) = ports.newest_joint_state()
+            && js.joint_count as usize == n
+            && js.q_rad[..n].iter().all(|v| v.is_finite())
+        {
+            measured = Some(JointVector::from_column_slice(&js.q_rad));
+        }
+        let mode = shared.mode();
+        let measured_pose = measured.map(|q| model.fk(&q));
+
+        // Newest motion request wins; an unfinished older one is cancelled.
+        let mut newest = None;
+        while let Some(r) = shared.motions.pop() {
+            if let Some(old) = newest.replace(r) {
+                shared
+                    .board
+                    .set(old.id, MotionState::Failed, ErrorCode::Cancelled);
+            }
+        }
+        if let Some(request) = newest {
+            if let Some(a) = &active
+                && a.state == MotionState::Moving
+            {
+                shared
+                    .board
+                    .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
+            }
+            // Start where the reference is, so the stream stays continuous.
+            let start = match (last_setpoint, measured_pose) {
+                (Some((stamp, pose)), _)
+                    if mode == DaemonMode::Tracking
+                        && now.saturating_sub(stamp) < 3 * period_ns =>
+                {
+                    Some(pose)
+                }
+                (_, Some(pose)) => Some(pose),
+                _ => None,
+            };
+            match (start, measured) {
+                (Some(start), Some(q_now)) => {
+                    let (motion, goal) = plan(model, &request, &start, &q_now, now, &limits);
+                    shared.board.set_goal(&goal.translation.vector);
+                    shared
+                        .board
+                        .set(request.id, MotionState::Moving, ErrorCode::Ok);
+                    active = Some(ActiveMotion {
+                        id: request.id,
+                        request,
+                        motion,
+                        goal,
+                        state: MotionState::Moving,
+                        need_replan: false,
+                    });
+                }
+                _ => shared
+                    .board
+                    .set(request.id, MotionState::Failed, ErrorCode::NotReady),
+            }
+        }
+
+        let Some(a) = active.as_mut() else {
+            continue;
+        };
+        match mode {
+            DaemonMode::EStop | DaemonMode::FaultHold => {
+                if a.state == MotionState::Moving {
+                    let why = if mode == DaemonMode::EStop {
+                        ErrorCode::Cancelled
+                    } else {
+                        ErrorCode::JointStateStale
+                    };
+                    shared.board.set(a.id, MotionState::Failed, why);
+                }
+                active = None;
+                last_setpoint = None;
+                continue;
+            }
+            DaemonMode::Hold | DaemonMode::Starting => {
+                a.need_replan = true;
+                continue;
+            }
+            DaemonMode::Idle | DaemonMode::Tracking => {}
+        }
+        if a.need_replan {
+            if let (Some(start), Some(q_now)) = (measured_pose, measured) {
+                let (motion, _) = plan(model, &a.request, &start, &q_now, now, &limits);
+                a.motion = motion;
+                a.need_replan = false;
+            } else {
+                continue;
+            }
+        }
+        let sample = a.motion.sample(model, now);
+        let (p, quat) = pose_to_arrays(&sample.base_t_ee);
+        seq += 1;
+        let mut sp = TaskSetpoint {
+            stamp_ns: now,
+            seq,
+            motion_id: a.id,
+            // One missed task cycle is bridged by extrapolation, then the
+            // IK holds the last pose.
+            valid_for_ns: period_ns * 5 / 2,
+            base_p_ee_m: p,
+            base_quat_ee_xyzw: quat,
+            base_v_ee_m_s: sample.base_v_ee_m_s.into(),
+            base_w_ee_rad_s: sample.base_w_ee_rad_s.into(),
+            q_posture_rad: [0.0; MAX_JOINTS],
+            joint_count: n as u32,
+            flags: if sample.finished {
+                setpoint_flags::FINAL
+            } else {
+                0
+            },
+        };
+        if let Some(q) = sample.posture_rad {
+            sp.q_posture_rad.copy_from_slice(q.as_slice());
+            sp.flags |= setpoint_flags::POSTURE_VALID;
+        }
+        if ports.send_setpoint(&sp).is_ok() {
+            last_setpoint = Some((now, sample.base_t_ee));
+        }
+        if let Some(pose) = measured_pose {
+            let pe = safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
+            let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
+            shared.board.set_errors(pe, oe);
+            if a.state == MotionState::Moving && sample.finished {
+                if pe <= t.arrival_position_tolerance_m && oe <= t.arrival_orientation_tolerance_rad
+                {
+                    a.state = MotionState::Arrived;
+                    shared.board.set(a.id, MotionState::Arrived, ErrorCode::Ok);
+                } else if now
+                    > a.motion_end_ns()
+                        .saturating_add((t.arrival_timeout_s * 1e9) as u64)
+                {
+                    a.state = MotionState::Failed;
+                    shared
+                        .board
+                        .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+impl ActiveMotion {
+    fn motion_end_ns(&self) -> u64 {
+        self.motion.start_ns() + (self.motion.duration_s() * 1e9) as u64
+    }
+}
+
+fn plan(
+    model: &RobotModel,
+    request: &MotionRequest,
+    start: &Isometry3<f64>,
+    q_now: &JointVector,
+    now_ns: u64,
+    limits: &MotionLimits,
+) -> (MinJerkMotion, Isometry3<f64>) {
+    match request.goal {
+        MotionGoal::Cartesian {
+            position_m,
+            orientation,
+            posture_rad,
+        } => {
+            let goal =
+                Isometry3::from_parts(position_m.into(), orientation.unwrap_or(start.rotation));
+            let m = MinJerkMotion::cartesian(
+                start,
+                &goal,
+                now_ns,
+                limits,
+                request.speed_m_s,
+                Some(posture_rad),
+            );
+            (m, goal)
+        }
+        MotionGoal::Joint { q_rad } => {
+            let m = MinJerkMotion::joint(model, q_now, &q_rad, now_ns, limits);
+            (m, model.fk(&q_rad))
+        }
+    }
+}
+
+/// Non-RT side: request handling and status.
+pub struct Service<'a> {
+    model: &'a RobotModel,
+    config: &'a DaemonConfig,
+    shared: &'a Shared,
+    ports: ServicePorts,
+    lateness: LatencyHistogram,
+    compute: LatencyHistogram,
+    status: DaemonStatus,
+    cycles: u64,
+    overruns: u64,
+    skipped: u64,
+    window_start_ns: u64,
+    window_cycles: u64,
+    sticky_safety_flags: u32,
+    requests: RequestHandler<'a>,
+}
+
+/// Validates requests and hands them to the loops.
+struct RequestHandler<'a> {
+    model: &'a RobotModel,
+    config: &'a DaemonConfig,
+    shared: &'a Shared,
+    next_motion_id: u64,
+    next_mode_request_id: u64,
+    rejected_requests: u64,
+    latest_q: Option<JointVector>,
+}
+
+impl<'a> Service<'a> {
+    /// Opens the non-RT ports.
+    pub fn new(
+        model: &'a RobotModel,
+        config: &'a DaemonConfig,
+        bus_config: &BusConfig,
+        shared: &'a Shared,
+    ) -> Result<Self, ThreadError> {
+        let ports = ServicePorts::open(bus_config).map_err(|source| ThreadError::Bus {
+            thread: "service",
+            source,
+        })?;
+        let cleaned = ports.cleanup_dead_nodes();
+        if cleaned > 0 {
+            tracing::info!("removed the resources of {cleaned} dead bus node(s)");
+        }
+        let mut status = DaemonStatus {
+            joint_count: model.joint_count() as u32,
+            ik_period_ns: (1e9 / config.ik_loop.rate_hz).round() as u64,
+            ..DaemonStatus::default()
+        };
+        status.base_quat_ee_xyzw = [0.0, 0.0, 0.0, 1.0];
+        Ok(Self {
+            model,
+            config,
+            shared,
+            ports,
+            lateness: LatencyHistogram::new(),
+            compute: LatencyHistogram::new(),
+            status,
+            cycles: 0,
+            overruns: 0,
+            skipped: 0,
+            window_start_ns: monotonic_ns(),
+            window_cycles: 0,
+            sticky_safety_flags: 0,
+            requests: RequestHandler {
+                model,
+                config,
+                shared,
+                next_motion_id: 1,
+                next_mode_request_id: 1,
+                rejected_requests: 0,
+                latest_q: None,
+            },
+        })
+    }
+
+    /// Runs until `shared.stop`: serves requests every 2 ms, publishes the
+    /// status at the configured rate.
+    pub fn run(&mut self) {
+        let status_period_ns = (1e9 / self.config.status_rate_hz) as u64;
+        let mut next_status_ns = monotonic_ns();
+        while !self.shared.stopping() {
+            self.drain_cycles();
+            let _ = self.ports.serve(|req| self.requests.handle(req));
+            let now = monotonic_ns();
+            if now >= next_status_ns {
+                self.publish_status(now);
+                next_status_ns = now + status_period_ns;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        // A last status so readers see the daemon stopping in a known state.
+        self.drain_cycles();
+        self.publish_status(monotonic_ns());
+    }
+
+    fn drain_cycles(&mut self) {
+        while let Some(c) = self.shared.cycles.pop() {
+            self.cycles += 1;
+            self.window_cycles += 1;
+            self.lateness.record(c.lateness_ns);
+            self.compute.record(c.compute_ns);
+            self.skipped += c.skipped;
+            if c.overrun {
+                self.overruns += 1;
+            }
+            self.sticky_safety_flags |= c.report.safety_flags;
+            let s = &mut self.status;
+            s.mode = c.report.mode as u32;
+            s.ik_flags = c.report.ik_flags;
+            s.q_measured_rad = c.report.q_measured_rad;
+            s.q_command_rad = c.report.q_command_rad;
+            s.stale_events = c.report.stale_events;
+            s.rejected_commands = c.report.rejected + self.requests.rejected_requests;
+            if c.report.mode != DaemonMode::Starting {
+                self.requests.latest_q =
+                    Some(JointVector::from_column_slice(&c.report.q_measured_rad));
+            }
+        }
+    }
+
+    fn publish_status(&mut self, now: u64) {
+        let window_s = (now - self.window_start_ns) as f64 * 1e-9;
+        if window_s > 0.5 {
+            self.status.ik_rate_hz = self.window_cycles as f64 / window_s;
+            self.window_start_ns = now;
+            self.window_cycles = 0;
+        }
+        let s = &mut self.status;
+        s.stamp_ns = now;
+        s.seq += 1;
+        s.ik_cycles = self.cycles;
+        s.ik_overruns = self.overruns;
+        s.ik_skipped_cycles = self.skipped;
+        s.ik_lateness = self.lateness.summary();
+        s.ik_compute = self.compute.summary();
+        s.ik_step_allocations = step_heap_allocations();
+        let mut flags = self.sticky_safety_flags;
+        // SYNC: Relaxed: informational.
+        if !self.shared.ik_rt_ok.load(Ordering::Relaxed) {
+            flags |= safety_flags::NO_RT_PRIORITY;
+        }
+        if self.shared.mode() == DaemonMode::EStop {
+            flags |= safety_flags::ESTOP_LATCHED;
+        }
+        s.safety_flags = flags;
+        self.sticky_safety_flags = 0;
+        if let Some(q) = &self.requests.latest_q {
+            let (p, quat) = pose_to_arrays(&self.model.fk(q));
+            s.base_p_ee_m = p;
+            s.base_quat_ee_xyzw = quat;
+        }
+        self.shared.board.read(s);
+        let _ = self.ports.send_status(s);
+    }
+}
+
+impl RequestHandler<'_> {
+    fn handle(&mut self, req: &CommandRequest) -> CommandResponse {
+        let mut resp = CommandResponse {
+            stamp_ns: monotonic_ns(),
+            request_seq: req.seq,
+            ..CommandResponse::default()
+        };
+        let result = self.decide(req);
+        match result {
+            Ok(motion_id) => resp.motion_id = motion_id,
+            Err(r) => {
+                self.rejected_requests += 1;
+                resp.error = r.code as u32;
+                resp.detail_index = r.index;
+                resp.detail_value = r.value;
+                tracing::info!(
+                    "refused request seq {} kind {}: {} (index {}, value {})",
+                    req.seq,
+                    req.kind,
+                    r.code.name(),
+                    r.index,
+                    r.value
+                );
+            }
+        }
+        resp
+    }
+
+    fn decide(&mut self, req: &CommandRequest) -> Result<u64, safety::Rejection> {
+        let reject = |code| safety::Rejection {
+            code,
+            index: -1,
+            value: 0.0,
+        };
+        let Some(kind) = CommandKind::from_u32(req.kind) else {
+            return Err(safety::Rejection {
+                code: ErrorCode::UnknownCommand,
+                index: -1,
+                value: req.kind as f64,
+            });
+        };
+        let mode_request = match kind {
+            CommandKind::Hold => Some(ModeRequest::Hold),
+            CommandKind::Resume => Some(ModeRequest::Resume),
+            CommandKind::EStop => Some(ModeRequest::EStop),
+            CommandKind::Reset => Some(ModeRequest::Reset),
+            CommandKind::MoveCartesian | CommandKind::MoveJoints => None,
+        };
+        if let Some(m) = mode_request {
+            return self.mode_request(m).map(|()| 0).map_err(reject);
+        }
+        match self.shared.mode() {
+            DaemonMode::EStop => return Err(reject(ErrorCode::EStopLatched)),
+            DaemonMode::Starting | DaemonMode::FaultHold => {
+                return Err(reject(ErrorCode::NotReady));
+            }
+            _ => {}
+        }
+        let Some(q_now) = self.latest_q else {
+            return Err(reject(ErrorCode::NotReady));
+        };
+        let n = self.model.joint_count();
+        let goal = if kind == CommandKind::MoveJoints {
+            if req.joint_count as usize != n {
+                return Err(safety::Rejection {
+                    code: ErrorCode::WrongJointCount,
+                    index: -1,
+                    value: n as f64,
+                });
+            }
+            let q = &req.q_target_rad[..n];
+            safety::validate_joints(
+                q,
+                n,
+                &self.model.limits,
+                self.config.safety.joint_limit_margin_rad,
+            )?;
+            let q = JointVector::from_column_slice(&req.q_target_rad);
+            let (p, _) = pose_to_arrays(&self.model.fk(&q));
+            self.workspace().check(&p)?;
+            MotionGoal::Joint { q_rad: q }
+        } else {
+            let t = &req.target;
+            let has_orientation = t.flags & target_flags::HAS_ORIENTATION != 0;
+            let orientation = safety::validate_cartesian_target(
+                &t.base_p_target_m,
+                has_orientation.then_some(&t.base_quat_target_xyzw),
+                &self.workspace(),
+            )?;
+            if !t.max_speed_m_s.is_finite() || t.max_speed_m_s < 0.0 {
+                return Err(safety::Rejection {
+                    code: ErrorCode::NonFinite,
+                    index: -1,
+                    value: t.max_speed_m_s,
+                });
+            }
+            let position = Vector3::from(t.base_p_target_m);
+            let current = self.model.fk(&q_now);
+            let goal =
+                Isometry3::from_parts(position.into(), orientation.unwrap_or(current.rotation));
+            let opts = SolveOptions {
+                seed: req.seq,
+                ..SolveOptions::default()
+            };
+            let posture = ik::solve(self.model, &goal, &q_now, &opts).map_err(|e| match e {
+                ik::IkError::Unreachable {
+                    best_position_error_m,
+                    ..
+                } => safety::Rejection {
+                    code: ErrorCode::Unreachable,
+                    index: -1,
+                    value: best_position_error_m,
+                },
+            })?;
+            MotionGoal::Cartesian {
+                position_m: position,
+                orientation,
+                posture_rad: posture,
+            }
+        };
+        let id = self.next_motion_id;
+        self.next_motion_id += 1;
+        let speed = (req.target.max_speed_m_s > 0.0).then_some(req.target.max_speed_m_s);
+        self.shared
+            .motions
+            .push(MotionRequest {
+                id,
+                goal,
+                speed_m_s: speed,
+            })
+            .map_err(|_| reject(ErrorCode::Internal))?;
+        // A motion from Hold continues only after `resume`; from Idle or
+        // Tracking it starts now.
+        Ok(id)
+    }
+
+    fn workspace(&self) -> Workspace {
+        Workspace {
+            min_m: self.config.safety.workspace_min_m,
+            max_m: self.config.safety.workspace_max_m,
+        }
+    }
+
+    fn mode_request(&mut self, m: ModeRequest) -> Result<(), ErrorCode> {
+        let id = self.next_mode_request_id;
+        self.next_mode_request_id += 1;
+        if self.shared.mode_requests.push((id, m)).is_err() {
+            return Err(ErrorCode::Internal);
+        }
+        // The IK thread answers at its next cycle boundary (<= one period
+        // plus wake-up latency); give it generous slack.
+        let deadline = monotonic_ns() + 500_000_000;
+        while monotonic_ns() < deadline {
+            while let Some((rid, result)) = self.shared.mode_replies.pop() {
+                if rid == id {
+                    return result;
+                }
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        Err(ErrorCode::Internal)
+    }
+}
+
+/// Runs the daemon until SIGINT/SIGTERM (`shared.stop`).
+pub fn run_daemon(
+    model: RobotModel,
+    config: DaemonConfig,
+    bus_config: BusConfig,
+    require_rt: bool,
+    no_rt: bool,
+    shared: Arc<Shared>,
+) -> Result<(), ThreadError> {
+    let ik_rt = RtConfig {
+        fifo_priority: (!no_rt).then_some(config.ik_loop.fifo_priority),
+        cpu_affinity: config.ik_loop.cpu_affinity.clone(),
+        lock_memory: config.ik_loop.lock_memory,
+        require_rt,
+    };
+    let task_rt = RtConfig {
+        fifo_priority: (!no_rt && config.task_loop.fifo_priority > 0)
+            .then_some(config.task_loop.fifo_priority),
+        cpu_affinity: Vec::new(),
+        lock_memory: false,
+        require_rt,
+    };
+    let ready = Arc::new(AtomicBool::new(false));
+    let model = Arc::new(model);
+    let config = Arc::new(config);
+    let ik = {
+        let (model, config, bus, shared, ready) = (
+            model.clone(),
+            config.clone(),
+            bus_config.clone(),
+            shared.clone(),
+            ready.clone(),
+        );
+        std::thread::Builder::new()
+            .name("apprentice-ik".into())
+            .spawn(move || {
+                let r = run_ik_thread(&model, &config, &bus, &ik_rt, &shared, &ready);
+                if r.is_err() {
+                    shared.stop.store(true, Ordering::Relaxed);
+                }
+                r
+            })
+            .expect("spawning a thread at start-up")
+    };
+    let task = {
+        let (model, config, bus, shared) = (
+            model.clone(),
+            config.clone(),
+            bus_config.clone(),
+            shared.clone(),
+        );
+        std::thread::Builder::new()
+            .name("apprentice-task".into())
+            .spawn(move || {
+                let r = run_task_thread(&model, &config, &bus, &task_rt, &shared);
+                if r.is_err() {
+                    shared.stop.store(true, Ordering::Relaxed);
+                }
+                r
+            })
+            .expect("spawning a thread at start-up")
+    };
+    let service_result = Service::new(&model, &config, &bus_config, &shared).map(|mut s| {
+        tracing::info!(
+            "apprentice-daemon: {} ({} joints), IK at {} Hz, task loop at {} Hz",
+            model.name,
+            model.joint_count(),
+            config.ik_loop.rate_hz,
+            config.task_loop.rate_hz
+        );
+        s.run()
+    });
+    if service_result.is_err() {
+        shared.stop.store(true, Ordering::Relaxed);
+    }
+    let ik_result = ik.join().unwrap_or(Ok(()));
+    let task_result = task.join().unwrap_or(Ok(()));
+    let _ = rt::set_nice(0);
+    service_result.and(ik_result).and(task_result)
+}

@@ -1,0 +1,129 @@
+//! The whole IK cycle as the daemon runs it (bus receive -> IkLoop::step ->
+//! bus send) allocates nothing in steady state: counted by a global allocator
+//! over 10,000 cycles, with a peer publishing joint state and setpoints.
+
+use apprentice_daemon::bus::{self, IkPorts};
+use apprentice_daemon::ik::IkConfig;
+use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
+use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
+use apprentice_daemon::rt::alloc_counter::{
+    CountingAllocator, claim_rt_pool, count_allocations_in, pool_free_blocks,
+    step_heap_allocations, step_pool_allocations,
+};
+use iceoryx2::prelude::*;
+use shm_schemas::{JointState, TaskSetpoint, services};
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+#[test]
+fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
+    assert!(claim_rt_pool());
+    let prefix = format!("test_cyclealloc_{}_", std::process::id());
+    let config = bus::config(Some(&prefix)).unwrap();
+    let model = RobotModel::builtin("panda").unwrap();
+    let ports = IkPorts::open(&config).unwrap();
+
+    // The peer: a servo and a task loop in one node.
+    let node = services::node::<ipc::Service>("peer", &config).unwrap();
+    let state_pub = services::joint_state(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let sp_pub = services::task_setpoint(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let cmd_sub = services::joint_command(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+
+    let mut ik_loop = IkLoop::new(
+        &model,
+        &IkLoopConfig {
+            dt_s: 0.004,
+            stale_cycles: 3,
+            ik: IkConfig::default(),
+        },
+    );
+    let q0 = JointVector::from_column_slice(&[0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0]);
+    let home = model.fk(&q0);
+    let mut state = JointState {
+        joint_count: 7,
+        ..JointState::default()
+    };
+    state.q_rad.copy_from_slice(q0.as_slice());
+    let mut counts = [0u64; 4];
+    let mut free_after_warmup = 0;
+    let cycles = 10_500u64;
+    for k in 0..cycles {
+        let now = k * 4_000_000 + 1;
+        // Peer side (not counted).
+        state.seq = k + 1;
+        state.stamp_ns = now;
+        state_pub.send_copy(state).unwrap();
+        let t = k as f64 * 0.004;
+        let mut pose = home;
+        pose.translation.vector.y += 0.05 * (t * 1.5).sin();
+        pose.translation.vector.z += 0.05 * (t * 1.5).cos() - 0.05;
+        let (p, q) = pose_to_arrays(&pose);
+        let sp = TaskSetpoint {
+            stamp_ns: now,
+            seq: k + 1,
+            motion_id: 1,
+            valid_for_ns: 50_000_000,
+            base_p_ee_m: p,
+            base_quat_ee_xyzw: q,
+            joint_count: 7,
+            ..TaskSetpoint::default()
+        };
+        sp_pub.send_copy(sp).unwrap();
+        // The counted cycle, exactly as in threads::run_ik_thread.
+        let before = step_heap_allocations();
+        let (s, sp_in) = count_allocations_in(|| {
+            (
+                ports.newest_joint_state().unwrap(),
+                ports.newest_setpoint().unwrap(),
+            )
+        });
+        let after_rx = step_heap_allocations();
+        let cmd = count_allocations_in(|| *ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0);
+        let after_step = step_heap_allocations();
+        count_allocations_in(|| ports.send_command(&cmd).unwrap());
+        let after_tx = step_heap_allocations();
+        while let Some(c) = cmd_sub.receive().unwrap() {
+            // Follow the command like a perfect servo.
+            state.q_rad = c.q_rad;
+        }
+        if k == 500 {
+            free_after_warmup = pool_free_blocks();
+        }
+        if k >= 500 {
+            counts[0] += after_rx - before;
+            counts[1] += after_step - after_rx;
+            counts[2] += after_tx - after_step;
+            counts[3] += 1;
+        }
+    }
+    assert_eq!(
+        counts[..3],
+        [0, 0, 0],
+        "allocations in (receive, step, send) over {} cycles",
+        counts[3]
+    );
+    assert_eq!(ik_loop.mode(), shm_schemas::DaemonMode::Tracking);
+    // iceoryx2 0.10 allocates one small Arc per loaned sample: those came
+    // from the RT pool, and every block went back to it.
+    assert!(
+        step_pool_allocations() >= counts[3],
+        "{}",
+        step_pool_allocations()
+    );
+    // Pool use does not grow in steady state (long-lived blocks taken while
+    // connecting, before cycle 500, may stay).
+    assert_eq!(pool_free_blocks(), free_after_warmup);
+}
