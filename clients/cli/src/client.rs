@@ -1,0 +1,278 @@
+//! A bus client of the daemon: status reader and command requester.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::client::Client as RrClient;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shm_schemas::services;
+use shm_schemas::{
+    CommandKind, CommandRequest, CommandResponse, DaemonStatus, ErrorCode, MotionState,
+};
+
+use apprentice_daemon::rt::monotonic_ns;
+
+type Svc = ipc::Service;
+
+/// What went wrong talking to the daemon.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The bus could not be opened.
+    #[error("{0}")]
+    Bus(String),
+    /// No daemon answers on this bus prefix.
+    #[error(
+        "no daemon is running on bus prefix '{prefix}' (no {what} within {waited_ms} ms); start one with `apprentice up`"
+    )]
+    NotRunning {
+        /// The prefix.
+        prefix: String,
+        /// What was awaited.
+        what: &'static str,
+        /// How long.
+        waited_ms: u64,
+    },
+    /// The daemon refused the command.
+    #[error("daemon refused the command: {}{}", .code.name(), detail(.index, .value, *.code))]
+    Refused {
+        /// Typed reason.
+        code: ErrorCode,
+        /// Joint / axis index, -1 if none.
+        index: i32,
+        /// Offending value.
+        value: f64,
+    },
+    /// The motion stopped before arriving.
+    #[error("motion {motion_id} failed: {}", .code.name())]
+    MotionFailed {
+        /// Motion id.
+        motion_id: u64,
+        /// Why.
+        code: ErrorCode,
+        /// The last status.
+        status: Box<DaemonStatus>,
+    },
+    /// The motion did not finish in time.
+    #[error("motion {motion_id} did not finish within {timeout_s} s")]
+    Timeout {
+        /// Motion id.
+        motion_id: u64,
+        /// The timeout.
+        timeout_s: f64,
+    },
+}
+
+fn detail(index: &i32, value: &f64, code: ErrorCode) -> String {
+    match code {
+        ErrorCode::OutsideWorkspace => {
+            format!(
+                " (axis {} = {} m is outside the workspace box)",
+                ["x", "y", "z"].get(*index as usize).unwrap_or(&"?"),
+                value
+            )
+        }
+        ErrorCode::OutsideJointLimits => format!(" (joint {} = {} rad)", index + 1, value),
+        ErrorCode::NonFinite => format!(" (value {index} is {value})"),
+        ErrorCode::Unreachable => format!(" (best position error {:.4} m)", value),
+        ErrorCode::InvalidQuaternion => format!(" (norm {value})"),
+        ErrorCode::WrongJointCount => format!(" (the robot has {value} joints)"),
+        ErrorCode::UnknownCommand => format!(" (kind {value})"),
+        _ => String::new(),
+    }
+}
+
+/// A connection to the daemon's status and command services.
+pub struct DaemonClient {
+    _node: Node<Svc>,
+    prefix: String,
+    status: Subscriber<Svc, DaemonStatus, ()>,
+    client: RrClient<Svc, CommandRequest, (), CommandResponse, ()>,
+    seq: u64,
+    latest: Option<DaemonStatus>,
+}
+
+fn bus_err(e: impl std::fmt::Display) -> ClientError {
+    ClientError::Bus(e.to_string())
+}
+
+/// The bus prefix that will be used for `explicit`.
+pub fn effective_prefix(explicit: Option<&str>) -> String {
+    explicit
+        .map(str::to_owned)
+        .or_else(|| std::env::var(services::PREFIX_ENV).ok())
+        .unwrap_or_else(|| "apprentice_".to_owned())
+}
+
+impl DaemonClient {
+    /// Attaches to the bus (does not yet check that a daemon is there).
+    pub fn connect(prefix: Option<&str>) -> Result<Self, ClientError> {
+        let prefix = effective_prefix(prefix);
+        let config = services::bus_config(Some(&prefix)).map_err(bus_err)?;
+        let name = format!("apprentice-cli-{}", std::process::id());
+        let node = services::node::<Svc>(&name, &config).map_err(bus_err)?;
+        let status = services::status(&node)
+            .map_err(bus_err)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ClientError::Bus(format!("status subscriber: {e:?}")))?;
+        let client = services::command(&node)
+            .map_err(bus_err)?
+            .client_builder()
+            .create()
+            .map_err(|e| ClientError::Bus(format!("command client: {e:?}")))?;
+        Ok(Self {
+            _node: node,
+            prefix,
+            status,
+            client,
+            seq: 0,
+            latest: None,
+        })
+    }
+
+    /// The bus prefix in use.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    fn poll_status(&mut self) -> Result<Option<DaemonStatus>, ClientError> {
+        let mut fresh = None;
+        loop {
+            match self.status.receive() {
+                Ok(Some(s)) => fresh = Some(*s),
+                Ok(None) => break,
+                Err(e) => return Err(ClientError::Bus(format!("status receive: {e:?}"))),
+            }
+        }
+        if let Some(s) = fresh {
+            self.latest = Some(s);
+        }
+        Ok(fresh)
+    }
+
+    /// Waits for a status sample newer than `after_stamp_ns`.
+    pub fn status_after(
+        &mut self,
+        after_stamp_ns: u64,
+        timeout: Duration,
+    ) -> Result<DaemonStatus, ClientError> {
+        let start = Instant::now();
+        loop {
+            self.poll_status()?;
+            if let Some(s) = self.latest
+                && s.stamp_ns > after_stamp_ns
+            {
+                return Ok(s);
+            }
+            if start.elapsed() >= timeout {
+                return Err(ClientError::NotRunning {
+                    prefix: self.prefix.clone(),
+                    what: "status",
+                    waited_ms: timeout.as_millis() as u64,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// A current status: newer than one second ago.
+    pub fn status(&mut self, timeout: Duration) -> Result<DaemonStatus, ClientError> {
+        let recent = monotonic_ns().saturating_sub(1_000_000_000);
+        self.status_after(recent, timeout)
+    }
+
+    /// Sends a request and waits for the daemon's answer.
+    pub fn request(
+        &mut self,
+        mut req: CommandRequest,
+        timeout: Duration,
+    ) -> Result<CommandResponse, ClientError> {
+        self.seq += 1;
+        req.seq = self.seq;
+        req.stamp_ns = monotonic_ns();
+        let not_running = |prefix: &str| ClientError::NotRunning {
+            prefix: prefix.to_owned(),
+            what: "answer to the command",
+            waited_ms: timeout.as_millis() as u64,
+        };
+        let pending = self
+            .client
+            .send_copy(req)
+            .map_err(|e| ClientError::Bus(format!("sending the command: {e:?}")))?;
+        let start = Instant::now();
+        loop {
+            match pending.receive() {
+                Ok(Some(r)) => {
+                    let r = *r;
+                    let code = ErrorCode::from_u32(r.error).unwrap_or(ErrorCode::Internal);
+                    if code != ErrorCode::Ok {
+                        return Err(ClientError::Refused {
+                            code,
+                            index: r.detail_index,
+                            value: r.detail_value,
+                        });
+                    }
+                    return Ok(r);
+                }
+                Ok(None) => {}
+                Err(e) => return Err(ClientError::Bus(format!("receiving the answer: {e:?}"))),
+            }
+            if start.elapsed() >= timeout
+                || (start.elapsed() > Duration::from_millis(200)
+                    && pending.number_of_server_connections() == 0)
+            {
+                return Err(not_running(&self.prefix));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// A simple command (hold, resume, estop, reset).
+    pub fn simple(&mut self, kind: CommandKind) -> Result<CommandResponse, ClientError> {
+        let req = CommandRequest {
+            kind: kind as u32,
+            ..CommandRequest::default()
+        };
+        self.request(req, Duration::from_secs(2))
+    }
+
+    /// Waits until motion `motion_id` arrives or fails.
+    pub fn wait_motion(
+        &mut self,
+        motion_id: u64,
+        timeout: Duration,
+    ) -> Result<DaemonStatus, ClientError> {
+        let start = Instant::now();
+        let mut last_stamp = 0;
+        loop {
+            let s = self.status_after(last_stamp, Duration::from_secs(2))?;
+            last_stamp = s.stamp_ns;
+            if s.motion_id == motion_id {
+                match MotionState::from_u32(s.motion_state) {
+                    Some(MotionState::Arrived) => return Ok(s),
+                    Some(MotionState::Failed) => {
+                        return Err(ClientError::MotionFailed {
+                            motion_id,
+                            code: ErrorCode::from_u32(s.motion_error)
+                                .unwrap_or(ErrorCode::Internal),
+                            status: Box::new(s),
+                        });
+                    }
+                    _ => {}
+                }
+            } else if s.motion_id > motion_id {
+                return Err(ClientError::MotionFailed {
+                    motion_id,
+                    code: ErrorCode::Cancelled,
+                    status: Box::new(s),
+                });
+            }
+            if start.elapsed() >= timeout {
+                return Err(ClientError::Timeout {
+                    motion_id,
+                    timeout_s: timeout.as_secs_f64(),
+                });
+            }
+        }
+    }
+}

@@ -1,0 +1,594 @@
+//! `apprentice`: start the controller, command the arm, inspect the loops.
+//!
+//! Every command that reports figures takes `--json` and then prints exactly
+//! one JSON object on stdout; errors go to stderr with a non-zero exit.
+
+mod client;
+mod demo;
+mod supervise;
+
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use apprentice_daemon::ik::{self, SolveOptions};
+use apprentice_daemon::robot::{JointVector, RobotModel, pose_from_arrays, pose_to_arrays};
+use apprentice_daemon::rt;
+use clap::{Args, Parser, Subcommand};
+use serde_json::json;
+use shm_schemas::{
+    CartesianTarget, CommandKind, CommandRequest, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
+    MotionState, safety_flags, target_flags,
+};
+
+use client::{ClientError, DaemonClient};
+use supervise::{Stack, UpOptions};
+
+/// Apprentice: a real-time robot controller that learns from demonstrations.
+#[derive(Debug, Parser)]
+#[command(name = "apprentice", version, propagate_version = true)]
+struct Cli {
+    /// Bus prefix (default: $APPRENTICE_BUS_PREFIX or "apprentice_").
+    #[arg(long, global = true)]
+    bus_prefix: Option<String>,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Start the daemon and the sim-servo; Ctrl-C stops both.
+    Up(UpArgs),
+    /// Show loop rate, lateness percentiles, overruns and safety state.
+    Status {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Move the flange to a Cartesian target (or the joints to a joint target).
+    Move(MoveArgs),
+    /// Stop and hold the current pose.
+    Hold,
+    /// Continue after `hold` or a cleared fault.
+    Resume,
+    /// Emergency stop: hold and latch until `reset`.
+    Estop,
+    /// Clear the e-stop latch (the arm stays in hold until `resume`).
+    Reset,
+    /// Kinematics of a robot model (no daemon needed).
+    #[command(subcommand)]
+    Kin(KinCmd),
+    /// Scripted demonstrations.
+    #[command(subcommand)]
+    Demo(DemoCmd),
+}
+
+#[derive(Debug, Args, Clone)]
+struct UpArgs {
+    /// Robot (built-in name or URDF path).
+    #[arg(long)]
+    robot: Option<String>,
+    /// Daemon configuration file.
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Run the daemon without SCHED_FIFO / mlockall.
+    #[arg(long)]
+    no_rt: bool,
+    /// Make missing RT privileges fatal.
+    #[arg(long, conflicts_with = "no_rt")]
+    require_rt: bool,
+}
+
+#[derive(Debug, Args)]
+struct MoveArgs {
+    /// Target flange position in the base frame, m: x,y,z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, conflicts_with = "joints")]
+    xyz: Option<[f64; 3]>,
+    /// Target orientation, unit quaternion x,y,z,w (default: keep the current one).
+    #[arg(long, value_parser = parse_vec4, allow_hyphen_values = true, requires = "xyz")]
+    quat: Option<[f64; 4]>,
+    /// Joint target, rad: q1,...,qn.
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+    joints: Option<Floats>,
+    /// Peak speed, m/s (default: the daemon's).
+    #[arg(long)]
+    speed: Option<f64>,
+    /// Give up waiting for arrival after this long, s.
+    #[arg(long, default_value_t = 30.0)]
+    timeout: f64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+enum KinCmd {
+    /// Forward kinematics: flange pose in the base frame.
+    Fk {
+        /// Robot (built-in name or URDF path).
+        #[arg(long, default_value = "panda")]
+        robot: String,
+        /// Joint positions, rad: q1,...,qn.
+        #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+        q: Floats,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Inverse kinematics: a joint solution within limits, or "unreachable".
+    Ik {
+        /// Robot (built-in name or URDF path).
+        #[arg(long, default_value = "panda")]
+        robot: String,
+        /// Flange position in the base frame, m: x,y,z.
+        #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+        xyz: [f64; 3],
+        /// Flange orientation, unit quaternion x,y,z,w (default: position only).
+        #[arg(long, value_parser = parse_vec4, allow_hyphen_values = true)]
+        quat: Option<[f64; 4]>,
+        /// Seed configuration, rad (default: the joint-range midpoint).
+        #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+        seed: Option<Floats>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum DemoCmd {
+    /// Start everything, visit a few targets (one unreachable), print a summary, stop.
+    Reach {
+        #[command(flatten)]
+        up: UpArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// A comma-separated list of numbers (one clap value).
+#[derive(Debug, Clone)]
+pub struct Floats(pub Vec<f64>);
+
+fn parse_list(s: &str) -> Result<Floats, String> {
+    let values: Result<Vec<f64>, String> = s
+        .split(',')
+        .map(|t| {
+            let t = t.trim();
+            let v: f64 = t.parse().map_err(|_| format!("'{t}' is not a number"))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("'{t}' is not finite"))
+            }
+        })
+        .collect();
+    let values = values?;
+    if values.len() > MAX_JOINTS {
+        return Err(format!("{} values; at most {MAX_JOINTS}", values.len()));
+    }
+    Ok(Floats(values))
+}
+
+fn parse_fixed<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v = parse_list(s)?.0;
+    v.as_slice()
+        .try_into()
+        .map_err(|_| format!("expected {N} comma-separated numbers, got {}", v.len()))
+}
+
+fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    parse_fixed::<3>(s)
+}
+
+fn parse_vec4(s: &str) -> Result<[f64; 4], String> {
+    parse_fixed::<4>(s)
+}
+
+type AnyError = Box<dyn std::error::Error>;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("apprentice: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode, AnyError> {
+    let prefix = cli.bus_prefix.as_deref();
+    match cli.command {
+        Cmd::Up(args) => up(prefix, &args),
+        Cmd::Status { json } => status(prefix, json),
+        Cmd::Move(args) => move_cmd(prefix, &args),
+        Cmd::Hold => simple(prefix, CommandKind::Hold, "holding"),
+        Cmd::Resume => simple(prefix, CommandKind::Resume, "resumed"),
+        Cmd::Estop => simple(
+            prefix,
+            CommandKind::EStop,
+            "E-STOP latched; `apprentice reset` clears it",
+        ),
+        Cmd::Reset => simple(
+            prefix,
+            CommandKind::Reset,
+            "e-stop cleared; holding (use `apprentice resume`)",
+        ),
+        Cmd::Kin(KinCmd::Fk { robot, q, json }) => kin_fk(&robot, &q.0, json),
+        Cmd::Kin(KinCmd::Ik {
+            robot,
+            xyz,
+            quat,
+            seed,
+            json,
+        }) => kin_ik(&robot, xyz, quat, seed.map(|s| s.0), json),
+        Cmd::Demo(DemoCmd::Reach { up, json }) => {
+            demo::reach(prefix, &up_options(prefix, &up, true), json)
+        }
+    }
+}
+
+fn up_options(prefix: Option<&str>, args: &UpArgs, quiet: bool) -> UpOptions {
+    UpOptions {
+        prefix: prefix.map(str::to_owned),
+        robot: args.robot.clone(),
+        config: args.config.clone(),
+        no_rt: args.no_rt,
+        require_rt: args.require_rt,
+        servo_args: Vec::new(),
+        quiet,
+    }
+}
+
+fn up(prefix: Option<&str>, args: &UpArgs) -> Result<ExitCode, AnyError> {
+    let stop = rt::install_stop_signals();
+    let mut stack = Stack::start(&up_options(prefix, args, false))?;
+    eprintln!(
+        "apprentice: daemon and sim-servo are up on bus prefix '{}'; Ctrl-C stops both",
+        stack.prefix
+    );
+    let mut code = ExitCode::SUCCESS;
+    while !stop.load(Ordering::Relaxed) {
+        if let Some((name, status)) = stack.exited_child() {
+            eprintln!("apprentice: {name} exited unexpectedly ({status}); stopping the rest");
+            code = ExitCode::from(1);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    for (name, status) in stack.stop() {
+        match status {
+            Some(s) if s.success() => {}
+            Some(s) => eprintln!("apprentice: {name} ended with {s}"),
+            None => eprintln!("apprentice: {name}: could not collect its exit status"),
+        }
+    }
+    Ok(code)
+}
+
+fn mode_name(s: &DaemonStatus) -> &'static str {
+    DaemonMode::from_u32(s.mode).map_or("unknown", DaemonMode::name)
+}
+
+fn safety_names(flags: u32) -> Vec<&'static str> {
+    [
+        (safety_flags::JOINT_STATE_STALE, "joint_state_stale"),
+        (safety_flags::SETPOINT_STALE, "setpoint_stale"),
+        (safety_flags::COMMAND_REJECTED, "command_rejected"),
+        (safety_flags::ESTOP_LATCHED, "estop_latched"),
+        (safety_flags::NO_RT_PRIORITY, "no_rt_priority"),
+        (safety_flags::BAD_PEER_SAMPLE, "bad_peer_sample"),
+    ]
+    .into_iter()
+    .filter(|(bit, _)| flags & bit != 0)
+    .map(|(_, n)| n)
+    .collect()
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+/// The status as one JSON object (units in key names).
+pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
+    let n = (s.joint_count as usize).min(MAX_JOINTS);
+    json!({
+        "mode": mode_name(s),
+        "safety_flags": safety_names(s.safety_flags),
+        "ik_rate_hz": s.ik_rate_hz,
+        "ik_period_ns": s.ik_period_ns,
+        "ik_cycles": s.ik_cycles,
+        "ik_overruns": s.ik_overruns,
+        "ik_skipped_cycles": s.ik_skipped_cycles,
+        "ik_step_allocations": s.ik_step_allocations,
+        "lateness_p50_us": us(s.ik_lateness.p50_ns),
+        "lateness_p99_us": us(s.ik_lateness.p99_ns),
+        "lateness_p999_us": us(s.ik_lateness.p999_ns),
+        "lateness_max_us": us(s.ik_lateness.max_ns),
+        "compute_p50_us": us(s.ik_compute.p50_ns),
+        "compute_p99_us": us(s.ik_compute.p99_ns),
+        "compute_p999_us": us(s.ik_compute.p999_ns),
+        "compute_max_us": us(s.ik_compute.max_ns),
+        "stale_events": s.stale_events,
+        "rejected_commands": s.rejected_commands,
+        "q_measured_rad": &s.q_measured_rad[..n],
+        "q_command_rad": &s.q_command_rad[..n],
+        "position_m": s.base_p_ee_m,
+        "orientation_xyzw": s.base_quat_ee_xyzw,
+        "motion_id": s.motion_id,
+        "motion_state": MotionState::from_u32(s.motion_state).map_or("unknown", MotionState::name),
+        "motion_error": ErrorCode::from_u32(s.motion_error).map_or("unknown", ErrorCode::name),
+        "goal_position_m": s.base_p_goal_m,
+        "goal_position_error_m": s.goal_position_error_m,
+        "goal_orientation_error_rad": s.goal_orientation_error_rad,
+    })
+}
+
+fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
+    let mut c = DaemonClient::connect(prefix)?;
+    let s = c.status(Duration::from_secs(1))?;
+    if json {
+        println!("{}", status_json(&s));
+        return Ok(ExitCode::SUCCESS);
+    }
+    let flags = safety_names(s.safety_flags);
+    println!("daemon on bus prefix '{}'", c.prefix());
+    println!("  mode            {}", mode_name(&s));
+    println!(
+        "  safety          {}",
+        if flags.is_empty() {
+            "ok".to_string()
+        } else {
+            flags.join(", ")
+        }
+    );
+    println!(
+        "  IK loop         {:.1} Hz (period {} us), {} cycles, {} overruns, {} skipped",
+        s.ik_rate_hz,
+        s.ik_period_ns / 1000,
+        s.ik_cycles,
+        s.ik_overruns,
+        s.ik_skipped_cycles
+    );
+    println!(
+        "  wake lateness   p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+        us(s.ik_lateness.p50_ns),
+        us(s.ik_lateness.p99_ns),
+        us(s.ik_lateness.p999_ns),
+        us(s.ik_lateness.max_ns)
+    );
+    println!(
+        "  compute         p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
+        us(s.ik_compute.p50_ns),
+        us(s.ik_compute.p99_ns),
+        us(s.ik_compute.p999_ns),
+        us(s.ik_compute.max_ns)
+    );
+    println!("  step allocs     {}", s.ik_step_allocations);
+    println!(
+        "  flange          [{:.4}, {:.4}, {:.4}] m",
+        s.base_p_ee_m[0], s.base_p_ee_m[1], s.base_p_ee_m[2]
+    );
+    println!(
+        "  motion          #{} {} (error to goal {:.2} mm)",
+        s.motion_id,
+        MotionState::from_u32(s.motion_state).map_or("unknown", MotionState::name),
+        s.goal_position_error_m * 1e3
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Builds the request for a Cartesian move.
+pub fn cartesian_request(
+    xyz: [f64; 3],
+    quat: Option<[f64; 4]>,
+    speed: Option<f64>,
+) -> CommandRequest {
+    CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: xyz,
+            base_quat_target_xyzw: quat.unwrap_or([0.0, 0.0, 0.0, 1.0]),
+            flags: if quat.is_some() {
+                target_flags::HAS_ORIENTATION
+            } else {
+                0
+            },
+            max_speed_m_s: speed.unwrap_or(0.0),
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    }
+}
+
+fn move_cmd(prefix: Option<&str>, args: &MoveArgs) -> Result<ExitCode, AnyError> {
+    let req = match (&args.xyz, &args.joints) {
+        (Some(xyz), _) => cartesian_request(*xyz, args.quat, args.speed),
+        (None, Some(Floats(q))) => {
+            let mut req = CommandRequest {
+                kind: CommandKind::MoveJoints as u32,
+                joint_count: q.len() as u32,
+                ..CommandRequest::default()
+            };
+            req.q_target_rad[..q.len()].copy_from_slice(q);
+            req
+        }
+        (None, None) => {
+            return Err("give --xyz x,y,z (with optional --quat) or --joints q1,...".into());
+        }
+    };
+    if !(args.timeout.is_finite() && args.timeout > 0.0) {
+        return Err(format!(
+            "--timeout {}: must be a positive number of seconds",
+            args.timeout
+        )
+        .into());
+    }
+    let mut c = DaemonClient::connect(prefix)?;
+    let started = std::time::Instant::now();
+    let result = c.request(req, Duration::from_secs(5)).and_then(|r| {
+        c.wait_motion(r.motion_id, Duration::from_secs_f64(args.timeout))
+            .map(|s| (r, s))
+    });
+    match result {
+        Ok((r, s)) => {
+            let elapsed = started.elapsed().as_secs_f64();
+            if args.json {
+                println!(
+                    "{}",
+                    json!({
+                        "arrived": true,
+                        "motion_id": r.motion_id,
+                        "duration_s": elapsed,
+                        "position_m": s.base_p_ee_m,
+                        "orientation_xyzw": s.base_quat_ee_xyzw,
+                        "position_error_m": s.goal_position_error_m,
+                        "orientation_error_rad": s.goal_orientation_error_rad,
+                    })
+                );
+            } else {
+                println!(
+                    "arrived (motion #{}) in {:.2} s: flange [{:.4}, {:.4}, {:.4}] m, error {:.3} mm / {:.3} deg",
+                    r.motion_id,
+                    elapsed,
+                    s.base_p_ee_m[0],
+                    s.base_p_ee_m[1],
+                    s.base_p_ee_m[2],
+                    s.goal_position_error_m * 1e3,
+                    s.goal_orientation_error_rad.to_degrees()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            if args.json {
+                println!("{}", error_json(&e));
+            }
+            Err(e.into())
+        }
+    }
+}
+
+/// A client error as one JSON object.
+pub fn error_json(e: &ClientError) -> serde_json::Value {
+    let code = match e {
+        ClientError::Refused { code, .. } | ClientError::MotionFailed { code, .. } => code.name(),
+        ClientError::NotRunning { .. } => "not_running",
+        ClientError::Timeout { .. } => "timeout",
+        ClientError::Bus(_) => "bus",
+    };
+    json!({"arrived": false, "error": code, "message": e.to_string()})
+}
+
+fn simple(prefix: Option<&str>, kind: CommandKind, done: &str) -> Result<ExitCode, AnyError> {
+    let mut c = DaemonClient::connect(prefix)?;
+    c.simple(kind)?;
+    println!("{done}");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn joints_for(model: &RobotModel, q: &[f64]) -> Result<JointVector, AnyError> {
+    let n = model.joint_count();
+    if q.len() != n {
+        return Err(format!(
+            "--q has {} values; robot '{}' has {n} joints",
+            q.len(),
+            model.name
+        )
+        .into());
+    }
+    let mut v = JointVector::zeros();
+    v.as_mut_slice()[..n].copy_from_slice(q);
+    Ok(v)
+}
+
+fn kin_fk(robot: &str, q: &[f64], json: bool) -> Result<ExitCode, AnyError> {
+    let model = RobotModel::load(robot)?;
+    let q = joints_for(&model, q)?;
+    let (p, quat) = pose_to_arrays(&model.fk(&q));
+    if json {
+        println!("{}", json!({"position_m": p, "orientation_xyzw": quat}));
+    } else {
+        println!(
+            "{} flange ({}) in {}:",
+            model.name, model.flange_link, model.base_link
+        );
+        println!("  position_m       [{:.9}, {:.9}, {:.9}]", p[0], p[1], p[2]);
+        println!(
+            "  orientation_xyzw [{:.9}, {:.9}, {:.9}, {:.9}]",
+            quat[0], quat[1], quat[2], quat[3]
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn kin_ik(
+    robot: &str,
+    xyz: [f64; 3],
+    quat: Option<[f64; 4]>,
+    seed: Option<Vec<f64>>,
+    json: bool,
+) -> Result<ExitCode, AnyError> {
+    let model = RobotModel::load(robot)?;
+    let n = model.joint_count();
+    let q_seed = match seed {
+        Some(s) => joints_for(&model, &s)?,
+        None => (model.limits.lower_rad + model.limits.upper_rad) * 0.5,
+    };
+    let orientation = quat.unwrap_or([0.0, 0.0, 0.0, 1.0]);
+    if let Some(q) = quat {
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(format!("--quat has norm {norm}; it must be a unit quaternion").into());
+        }
+    }
+    let target = pose_from_arrays(&xyz, &orientation).ok_or("--xyz/--quat are not a valid pose")?;
+    let opts = SolveOptions {
+        ignore_orientation: quat.is_none(),
+        ..SolveOptions::default()
+    };
+    match ik::solve(&model, &target, &q_seed, &opts) {
+        Ok(q) => {
+            let pose = model.fk(&q);
+            let (p, o) = pose_to_arrays(&pose);
+            let pos_err = (pose.translation.vector - target.translation.vector).norm();
+            let ori_err = pose.rotation.angle_to(&target.rotation);
+            if json {
+                println!(
+                    "{}",
+                    json!({
+                        "q_rad": &q.as_slice()[..n],
+                        "position_m": p,
+                        "orientation_xyzw": o,
+                        "position_error_m": pos_err,
+                        "orientation_error_rad": if quat.is_some() { ori_err } else { 0.0 },
+                    })
+                );
+            } else {
+                let qs: Vec<String> = q.as_slice()[..n]
+                    .iter()
+                    .map(|v| format!("{v:.6}"))
+                    .collect();
+                println!("q_rad {}", qs.join(","));
+                println!("  position error {:.3e} m", pos_err);
+                if quat.is_some() {
+                    println!("  orientation error {:.3e} rad", ori_err);
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            if json {
+                println!(
+                    "{}",
+                    json!({"error": "unreachable", "message": e.to_string()})
+                );
+            }
+            eprintln!("apprentice: unreachable: {e}");
+            Ok(ExitCode::from(3))
+        }
+    }
+}

@@ -1,0 +1,239 @@
+//! Starting the daemon and the sim-servo as supervised child processes.
+//!
+//! Children are reaped (`try_wait`), stopped with SIGTERM then SIGKILL after a
+//! grace period, and a child that exits on its own is reported by name.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use shm_schemas::{DaemonMode, DaemonStatus, services};
+
+use crate::client::{ClientError, DaemonClient};
+
+/// How to start the stack.
+#[derive(Debug, Clone, Default)]
+pub struct UpOptions {
+    /// Bus prefix (None: environment or default).
+    pub prefix: Option<String>,
+    /// Robot name or URDF path.
+    pub robot: Option<String>,
+    /// Daemon config file.
+    pub config: Option<PathBuf>,
+    /// Pass `--no-rt` to the daemon.
+    pub no_rt: bool,
+    /// Pass `--require-rt` to the daemon.
+    pub require_rt: bool,
+    /// Extra arguments for the sim-servo.
+    pub servo_args: Vec<String>,
+    /// Silence the children's stderr.
+    pub quiet: bool,
+}
+
+/// Start-up or supervision failure.
+#[derive(Debug, thiserror::Error)]
+pub enum SuperviseError {
+    /// A binary is missing.
+    #[error(
+        "cannot find {name} next to {dir} (build the workspace first: `cargo build --release`)"
+    )]
+    MissingBinary {
+        /// Binary name.
+        name: &'static str,
+        /// Where it was looked for.
+        dir: String,
+    },
+    /// Spawning failed.
+    #[error("cannot start {name}: {source}")]
+    Spawn {
+        /// Binary name.
+        name: &'static str,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// A child exited during start-up or operation.
+    #[error("{name} exited unexpectedly ({status})")]
+    ChildExited {
+        /// Which child.
+        name: &'static str,
+        /// How.
+        status: ExitStatus,
+    },
+    /// A daemon already runs on the prefix.
+    #[error("a daemon is already running on bus prefix '{0}'; stop it first or use --bus-prefix")]
+    AlreadyRunning(String),
+    /// The daemon did not become ready.
+    #[error("the daemon did not become ready within {0} s")]
+    NotReady(u64),
+    /// Bus problem.
+    #[error(transparent)]
+    Client(#[from] ClientError),
+}
+
+/// Finds a sibling binary of the running executable.
+pub fn sibling_binary(name: &'static str) -> Result<PathBuf, SuperviseError> {
+    let exe = std::env::current_exe().map_err(|source| SuperviseError::Spawn { name, source })?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
+    // Test binaries live in target/<profile>/deps; the programs one level up.
+    for d in [dir.to_path_buf(), dir.join("..")] {
+        let p = d.join(name);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    Err(SuperviseError::MissingBinary {
+        name,
+        dir: dir.display().to_string(),
+    })
+}
+
+/// The running daemon + sim-servo.
+pub struct Stack {
+    children: Vec<(&'static str, Child)>,
+    /// Bus prefix used.
+    pub prefix: String,
+}
+
+fn cleanup_dead_nodes(prefix: &str) -> u64 {
+    let Ok(config) = services::bus_config(Some(prefix)) else {
+        return 0;
+    };
+    let name = format!("apprentice-up-{}", std::process::id());
+    match services::node::<ipc::Service>(&name, &config) {
+        Ok(node) => node.try_cleanup_dead_nodes().cleanups,
+        Err(_) => 0,
+    }
+}
+
+impl Stack {
+    /// Starts daemon and servo and waits until the daemon has joint state.
+    pub fn start(opts: &UpOptions) -> Result<Self, SuperviseError> {
+        let prefix = crate::client::effective_prefix(opts.prefix.as_deref());
+        let cleaned = cleanup_dead_nodes(&prefix);
+        if cleaned > 0 {
+            eprintln!("apprentice: removed {cleaned} dead bus node(s) left by crashed processes");
+        }
+        {
+            let mut probe = DaemonClient::connect(Some(&prefix))?;
+            if probe.status(Duration::from_millis(300)).is_ok() {
+                return Err(SuperviseError::AlreadyRunning(prefix));
+            }
+        }
+        let daemon = sibling_binary("apprentice-daemon")?;
+        let servo = sibling_binary("apprentice-sim-servo")?;
+        let mut stack = Stack {
+            children: Vec::new(),
+            prefix: prefix.clone(),
+        };
+        let stderr = || {
+            if opts.quiet {
+                Stdio::null()
+            } else {
+                Stdio::inherit()
+            }
+        };
+        let mut cmd = Command::new(&daemon);
+        cmd.arg("--bus-prefix")
+            .arg(&prefix)
+            .stderr(stderr())
+            .stdout(stderr());
+        if let Some(r) = &opts.robot {
+            cmd.arg("--robot").arg(r);
+        }
+        if let Some(c) = &opts.config {
+            cmd.arg("--config").arg(c);
+        }
+        if opts.no_rt {
+            cmd.arg("--no-rt");
+        }
+        if opts.require_rt {
+            cmd.arg("--require-rt");
+        }
+        let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
+            name: "apprentice-daemon",
+            source,
+        })?;
+        stack.children.push(("apprentice-daemon", child));
+        let mut cmd = Command::new(&servo);
+        cmd.arg("--bus-prefix")
+            .arg(&prefix)
+            .args(&opts.servo_args)
+            .stderr(stderr())
+            .stdout(stderr());
+        if let Some(r) = &opts.robot {
+            cmd.arg("--robot").arg(r);
+        }
+        let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
+            name: "apprentice-sim-servo",
+            source,
+        })?;
+        stack.children.push(("apprentice-sim-servo", child));
+        stack.wait_ready(Duration::from_secs(15))?;
+        Ok(stack)
+    }
+
+    /// Waits until the daemon reports a mode past `Starting`.
+    pub fn wait_ready(&mut self, timeout: Duration) -> Result<DaemonStatus, SuperviseError> {
+        let mut client = DaemonClient::connect(Some(&self.prefix))?;
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if let Some((name, status)) = self.exited_child() {
+                return Err(SuperviseError::ChildExited { name, status });
+            }
+            if let Ok(s) = client.status(Duration::from_millis(200))
+                && DaemonMode::from_u32(s.mode).is_some_and(|m| m != DaemonMode::Starting)
+            {
+                return Ok(s);
+            }
+        }
+        Err(SuperviseError::NotReady(timeout.as_secs()))
+    }
+
+    /// A child that has exited (reaped), if any.
+    pub fn exited_child(&mut self) -> Option<(&'static str, ExitStatus)> {
+        for (name, child) in &mut self.children {
+            if let Ok(Some(status)) = child.try_wait() {
+                return Some((name, status));
+            }
+        }
+        None
+    }
+
+    /// Stops all children: SIGTERM, then SIGKILL after 3 s. Returns how each ended.
+    pub fn stop(&mut self) -> Vec<(&'static str, Option<ExitStatus>)> {
+        // Servo first, like switching off the drive before the controller.
+        for (_, child) in self.children.iter_mut().rev() {
+            if let Ok(None) = child.try_wait() {
+                // SAFETY: plain kill(2) on our own child's pid.
+                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(3);
+        let mut out = Vec::new();
+        for (name, mut child) in self.children.drain(..) {
+            let status = loop {
+                match child.try_wait() {
+                    Ok(Some(s)) => break Some(s),
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(10))
+                    }
+                    _ => {
+                        let _ = child.kill();
+                        break child.wait().ok();
+                    }
+                }
+            };
+            out.push((name, status));
+        }
+        out
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        if !self.children.is_empty() {
+            self.stop();
+        }
+    }
+}
