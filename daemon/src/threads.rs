@@ -617,6 +617,15 @@ impl<'a> Service<'a> {
                 self.overruns += 1;
             }
             self.sticky_safety_flags |= c.report.safety_flags;
+            if c.report.mode as u32 != self.status.mode {
+                let from = DaemonMode::from_u32(self.status.mode).map_or("?", DaemonMode::name);
+                let why = if c.report.safety_flags & safety_flags::JOINT_STATE_STALE != 0 {
+                    " (joint state stale)"
+                } else {
+                    ""
+                };
+                tracing::info!("mode {from} -> {}{why}", c.report.mode.name());
+            }
             let s = &mut self.status;
             s.mode = c.report.mode as u32;
             s.ik_flags = c.report.ik_flags;
@@ -798,8 +807,10 @@ impl RequestHandler<'_> {
                 speed_m_s: speed,
             })
             .map_err(|_| reject(ErrorCode::Internal))?;
-        // A motion from Hold continues only after `resume`; from Idle or
-        // Tracking it starts now.
+        // A new move is an explicit wish to move: from Hold it resumes.
+        if self.shared.mode() == DaemonMode::Hold {
+            self.mode_request(ModeRequest::Resume).map_err(reject)?;
+        }
         Ok(id)
     }
 

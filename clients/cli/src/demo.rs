@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use serde_json::json;
-use shm_schemas::ErrorCode;
+use shm_schemas::{DaemonMode, ErrorCode};
 
 use crate::client::{ClientError, DaemonClient};
 use crate::supervise::{Stack, UpOptions};
@@ -66,14 +66,36 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
             error_code: None,
         },
     );
+    let mut stale_recoveries = 0u32;
     for v in &mut visits {
         let t0 = Instant::now();
-        let result = client
-            .request(
-                cartesian_request(v.target_m, None, None),
-                Duration::from_secs(5),
-            )
-            .and_then(|r| client.wait_motion(r.motion_id, Duration::from_secs(30)));
+        let mut attempts = 0;
+        let result = loop {
+            attempts += 1;
+            let r = client
+                .request(
+                    cartesian_request(v.target_m, None, None),
+                    Duration::from_secs(5),
+                )
+                .and_then(|r| client.wait_motion(r.motion_id, Duration::from_secs(30)));
+            match r {
+                // The safety layer stopped the arm because joint state was
+                // late (a scheduling stall of this host); it recovers into
+                // hold by itself. A new move resumes from there.
+                Err(ClientError::MotionFailed {
+                    code: ErrorCode::JointStateStale,
+                    ..
+                }) if attempts <= 3 => {
+                    stale_recoveries += 1;
+                    say(&format!(
+                        "  {:<18} joint state went stale (safe hold); retrying from where the arm stopped",
+                        v.name
+                    ));
+                    wait_recovered(&mut client)?;
+                }
+                other => break other,
+            }
+        };
         match result {
             Ok(s) => {
                 v.outcome = Ok((
@@ -134,7 +156,8 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
             .collect();
         println!(
             "{}",
-            json!({"ok": ok && clean, "clean_shutdown": clean, "visits": visits_json, "status": status_json(&end)})
+            json!({"ok": ok && clean, "clean_shutdown": clean, "stale_recoveries": stale_recoveries,
+                "visits": visits_json, "status": status_json(&end)})
         );
     } else {
         println!("summary:");
@@ -177,4 +200,16 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
     } else {
         ExitCode::from(1)
     })
+}
+
+/// Waits until the daemon has left the fault hold (fresh joint state again).
+fn wait_recovered(client: &mut DaemonClient) -> Result<(), ClientError> {
+    let start = Instant::now();
+    loop {
+        let s = client.status(Duration::from_secs(2))?;
+        if s.mode != DaemonMode::FaultHold as u32 || start.elapsed() > Duration::from_secs(5) {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }

@@ -156,11 +156,16 @@ impl Stack {
         })?;
         stack.children.push(("apprentice-daemon", child));
         let mut cmd = Command::new(&servo);
-        cmd.arg("--bus-prefix")
-            .arg(&prefix)
-            .args(&opts.servo_args)
-            .stderr(stderr())
-            .stdout(stderr());
+        cmd.arg("--bus-prefix").arg(&prefix);
+        if !opts.no_rt {
+            // The servo stands in for hardware: real-time, between the IK
+            // thread (80) and the task thread (40).
+            cmd.arg("--fifo-priority").arg("70");
+            // On the IK thread's CPU: a stall of that CPU then delays the
+            // simulated hardware and its controller alike, as one clock.
+            cmd.arg("--cpu-affinity").arg("1");
+        }
+        cmd.args(&opts.servo_args).stderr(stderr()).stdout(stderr());
         if let Some(r) = &opts.robot {
             cmd.arg("--robot").arg(r);
         }

@@ -64,6 +64,9 @@ struct Args {
     /// (no privileges) is a warning.
     #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
     fifo_priority: Option<i32>,
+    /// Pin the loop thread to these CPUs (comma-separated indices).
+    #[arg(long, value_delimiter = ',', value_name = "CPU,...")]
+    cpu_affinity: Vec<usize>,
     /// Servo natural frequency wn, rad/s.
     #[arg(long, default_value_t = 50.0)]
     natural_frequency_rad_s: f64,
@@ -405,6 +408,7 @@ fn run(args: Args) -> Result<(), AppError> {
     // After spawning the reporter: threads inherit the scheduling policy.
     let rt = RtConfig {
         fifo_priority: args.fifo_priority,
+        cpu_affinity: args.cpu_affinity.clone(),
         ..RtConfig::none()
     };
     let (_report, rt_errors) = rt.apply();

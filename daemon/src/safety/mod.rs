@@ -165,15 +165,15 @@ pub enum Action {
 ///   position (the first command equals the measurement).
 /// - A joint state older than `stale_cycles` IK cycles puts any mode but
 ///   `EStop` into `FaultHold` at the last measured position.
-/// - `FaultHold` clears into `Hold` at the measured position once fresh state
-///   has arrived for `stale_cycles` cycles in a row.
+/// - `FaultHold` clears into `Hold` at the measured position once
+///   `stale_cycles` fresh samples have arrived without another stale gap.
 /// - `EStop` latches until `Reset`, which goes to `Hold`.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     mode: DaemonMode,
     stale_cycles: u32,
     cycles_since_state: u32,
-    fresh_streak: u32,
+    fresh_since_stale: u32,
     hold_q_rad: JointVector,
     last_measured_q_rad: JointVector,
     have_state: bool,
@@ -188,7 +188,7 @@ impl Supervisor {
             mode: DaemonMode::Starting,
             stale_cycles: stale_cycles.max(1),
             cycles_since_state: 0,
-            fresh_streak: 0,
+            fresh_since_stale: 0,
             hold_q_rad: JointVector::zeros(),
             last_measured_q_rad: JointVector::zeros(),
             have_state: false,
@@ -267,7 +267,7 @@ impl Supervisor {
             Some(q) => {
                 self.last_measured_q_rad = *q;
                 self.cycles_since_state = 0;
-                self.fresh_streak = self.fresh_streak.saturating_add(1);
+                self.fresh_since_stale = self.fresh_since_stale.saturating_add(1);
                 if !self.have_state {
                     self.have_state = true;
                     if self.mode == M::Starting {
@@ -278,16 +278,21 @@ impl Supervisor {
             }
             None => {
                 self.cycles_since_state = self.cycles_since_state.saturating_add(1);
-                self.fresh_streak = 0;
             }
         }
         let stale = self.have_state && self.cycles_since_state >= self.stale_cycles;
+        if stale {
+            self.fresh_since_stale = 0;
+        }
         if stale && !matches!(self.mode, M::FaultHold | M::EStop | M::Starting) {
             self.mode = M::FaultHold;
             self.hold_q_rad = self.last_measured_q_rad;
             self.stale_events += 1;
         }
-        if self.mode == M::FaultHold && self.fresh_streak >= self.stale_cycles {
+        // Recovery needs `stale_cycles` fresh samples without a new stale gap
+        // (not in consecutive cycles: servo and IK clocks drift in phase, so
+        // some cycles see two samples and the next none).
+        if self.mode == M::FaultHold && self.fresh_since_stale >= self.stale_cycles {
             // Recovery: the first command equals the measurement.
             self.hold_q_rad = self.last_measured_q_rad;
             self.mode = M::Hold;
@@ -433,6 +438,25 @@ mod tests {
         assert_eq!(s.mode(), DaemonMode::Hold);
         s.request(ModeRequest::Resume, &q2).unwrap();
         assert_eq!(s.on_cycle(Some(&q2)), Action::Track);
+    }
+
+    #[test]
+    fn recovery_tolerates_cycles_without_a_new_sample() {
+        let mut s = Supervisor::new(3);
+        let q = JointVector::repeat(0.3);
+        s.on_cycle(Some(&q));
+        for _ in 0..3 {
+            s.on_cycle(None);
+        }
+        assert_eq!(s.mode(), DaemonMode::FaultHold);
+        // Samples arrive at the IK rate but out of phase: fresh, none, fresh, ...
+        for _ in 0..2 {
+            s.on_cycle(Some(&q));
+            s.on_cycle(None);
+        }
+        assert_eq!(s.mode(), DaemonMode::FaultHold);
+        s.on_cycle(Some(&q));
+        assert_eq!(s.mode(), DaemonMode::Hold);
     }
 
     #[test]
