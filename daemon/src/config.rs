@@ -90,6 +90,8 @@ pub struct TaskLoopSection {
     pub arrival_position_tolerance_m: f64,
     /// Arrival tolerance on orientation, rad.
     pub arrival_orientation_tolerance_rad: f64,
+    /// Arrival tolerance on each joint for joint-space moves, rad.
+    pub arrival_joint_tolerance_rad: f64,
     /// How long after the planned end a motion may take to arrive, s.
     pub arrival_timeout_s: f64,
 }
@@ -229,6 +231,10 @@ impl DaemonConfig {
             (
                 "task_loop.arrival_orientation_tolerance_rad",
                 t.arrival_orientation_tolerance_rad,
+            ),
+            (
+                "task_loop.arrival_joint_tolerance_rad",
+                t.arrival_joint_tolerance_rad,
             ),
             ("task_loop.arrival_timeout_s", t.arrival_timeout_s),
         ] {

@@ -134,6 +134,9 @@ pub struct Shared {
     pub ik_mode: AtomicU32,
     /// The IK thread runs under SCHED_FIFO.
     pub ik_rt_ok: AtomicBool,
+    /// Stale-joint-state events so far (IK thread -> task thread): a motion
+    /// that saw one fails even if the fault hold was too brief to observe.
+    pub stale_events: AtomicU64,
     mode_requests: ArrayQueue<(u64, ModeRequest)>,
     mode_replies: ArrayQueue<(u64, Result<(), ErrorCode>)>,
     cycles: ArrayQueue<CycleSample>,
@@ -149,6 +152,7 @@ impl Shared {
             stop: AtomicBool::new(false),
             ik_mode: AtomicU32::new(DaemonMode::Starting as u32),
             ik_rt_ok: AtomicBool::new(false),
+            stale_events: AtomicU64::new(0),
             mode_requests: ArrayQueue::new(16),
             mode_replies: ArrayQueue::new(16),
             cycles: ArrayQueue::new(4096),
@@ -268,6 +272,9 @@ pub fn run_ik_thread(
             if ports.send_command(command).is_err() {
                 io_faults += 1;
             }
+            // SYNC: Relaxed: a counter compared by the task thread; no data
+            // is published through it.
+            shared.stale_events.store(report.stale_events, Ordering::Relaxed);
             // SYNC: Release pairs with `Shared::mode`.
             shared.ik_mode.store(report.mode as u32, Ordering::Release);
             let t1 = monotonic_ns();
@@ -295,6 +302,7 @@ struct ActiveMotion {
     goal: Isometry3<f64>,
     state: MotionState,
     need_replan: bool,
+    stale_events_at_start: u64,
 }
 
 /// Runs the soft-RT task thread until `shared.stop`.
@@ -377,6 +385,8 @@ pub fn run_task_thread(
                         goal,
                         state: MotionState::Moving,
                         need_replan: false,
+                        // SYNC: Relaxed, see `Shared::stale_events`.
+                        stale_events_at_start: shared.stale_events.load(Ordering::Relaxed),
                     });
                 }
                 _ => shared
@@ -387,6 +397,14 @@ pub fn run_task_thread(
 
         let Some(a) = active.as_mut() else {
             continue;
+        };
+        // SYNC: Relaxed, see `Shared::stale_events`.
+        let stale_since_start =
+            shared.stale_events.load(Ordering::Relaxed) > a.stale_events_at_start;
+        let mode = if stale_since_start && a.state == MotionState::Moving {
+            DaemonMode::FaultHold
+        } else {
+            mode
         };
         match mode {
             DaemonMode::EStop | DaemonMode::FaultHold => {
@@ -450,8 +468,17 @@ pub fn run_task_thread(
             let pe = safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
             let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
             shared.board.set_errors(pe, oe);
+            // A joint goal also needs the posture (the null space) to arrive.
+            let joints_there = match (a.request.goal, measured) {
+                (MotionGoal::Joint { q_rad }, Some(q)) => {
+                    (q - q_rad).amax() <= t.arrival_joint_tolerance_rad
+                }
+                _ => true,
+            };
             if a.state == MotionState::Moving && sample.finished {
-                if pe <= t.arrival_position_tolerance_m && oe <= t.arrival_orientation_tolerance_rad
+                if pe <= t.arrival_position_tolerance_m
+                    && oe <= t.arrival_orientation_tolerance_rad
+                    && joints_there
                 {
                     a.state = MotionState::Arrived;
                     shared.board.set(a.id, MotionState::Arrived, ErrorCode::Ok);

@@ -85,7 +85,11 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
                 Err(ClientError::MotionFailed {
                     code: ErrorCode::JointStateStale,
                     ..
-                }) if attempts <= 3 => {
+                })
+                | Err(ClientError::Refused {
+                    code: ErrorCode::NotReady,
+                    ..
+                }) if attempts <= 5 => {
                     stale_recoveries += 1;
                     say(&format!(
                         "  {:<18} joint state went stale (safe hold); retrying from where the arm stopped",
@@ -205,11 +209,16 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
 /// Waits until the daemon has left the fault hold (fresh joint state again).
 fn wait_recovered(client: &mut DaemonClient) -> Result<(), ClientError> {
     let start = Instant::now();
+    let mut after = apprentice_daemon::rt::monotonic_ns();
     loop {
-        let s = client.status(Duration::from_secs(2))?;
-        if s.mode != DaemonMode::FaultHold as u32 || start.elapsed() > Duration::from_secs(5) {
+        let s = client.status_after(after, Duration::from_secs(2))?;
+        after = s.stamp_ns;
+        let recovered = !matches!(
+            DaemonMode::from_u32(s.mode),
+            Some(DaemonMode::FaultHold | DaemonMode::Starting)
+        );
+        if recovered || start.elapsed() > Duration::from_secs(5) {
             return Ok(());
         }
-        std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -416,6 +416,8 @@ fn run(args: Args) -> Result<(), AppError> {
         tracing::warn!("{e}: running without real-time priority");
     }
 
+    let mut first_state_ns: Option<u64> = None;
+    let mut predating_commands = 0u64;
     let emit = |ev: LoopEvent| {
         if events.push(ev).is_err() {
             // SYNC: Relaxed: a statistic.
@@ -438,6 +440,14 @@ fn run(args: Args) -> Result<(), AppError> {
         loop {
             match command_sub.receive() {
                 Ok(Some(sample)) => {
+                    // A command stamped before our first published state was
+                    // computed without seeing this servo (a controller's
+                    // history sample, or in-flight commands meant for a
+                    // previous servo): following it could jump the arm.
+                    if first_state_ns.is_none_or(|t| sample.stamp_ns <= t) {
+                        predating_commands += 1;
+                        continue;
+                    }
                     if let Err(e) = servo.apply_command(&sample, now_ns) {
                         emit(LoopEvent::Rejected(e));
                     }
@@ -469,10 +479,14 @@ fn run(args: Args) -> Result<(), AppError> {
         if publish_due && let Emission::Publish(state) = injector.emit(now_ns) {
             match state_pub.loan_uninit() {
                 Ok(sample) => {
+                    let stamp_ns = state.stamp_ns;
                     if sample.write_payload(state).send().is_err() {
                         emit(LoopEvent::SendFailed);
-                    } else if notifier.notify().is_err() {
-                        emit(LoopEvent::NotifyFailed);
+                    } else {
+                        first_state_ns.get_or_insert(stamp_ns);
+                        if notifier.notify().is_err() {
+                            emit(LoopEvent::NotifyFailed);
+                        }
                     }
                 }
                 Err(_) => emit(LoopEvent::SendFailed),
@@ -485,9 +499,10 @@ fn run(args: Args) -> Result<(), AppError> {
     let _ = reporter.join();
     let c = servo.counters();
     tracing::info!(
-        "stopping: {} commands applied, {} ignored, {} watchdog holds",
+        "stopping: {} commands applied, {} ignored, {} stamped before our first state, {} watchdog holds",
         c.accepted,
         c.rejected(),
+        predating_commands,
         c.watchdog_trips
     );
     Ok(())

@@ -165,6 +165,9 @@ pub enum Action {
 ///   position (the first command equals the measurement).
 /// - A joint state older than `stale_cycles` IK cycles puts any mode but
 ///   `EStop` into `FaultHold` at the last measured position.
+/// - In `FaultHold` (and in `EStop` after a stale gap) every fresh sample
+///   becomes the hold position, so a restarted servo's first command is its
+///   own measurement.
 /// - `FaultHold` clears into `Hold` at the measured position once
 ///   `stale_cycles` fresh samples have arrived without another stale gap.
 /// - `EStop` latches until `Reset`, which goes to `Hold`.
@@ -265,6 +268,13 @@ impl Supervisor {
         use DaemonMode as M;
         match fresh_q_rad {
             Some(q) => {
+                // A servo that comes back (restart, reconnect) must first be
+                // told to stay where it is, not to return to the old hold.
+                if self.mode == M::FaultHold
+                    || (self.mode == M::EStop && self.cycles_since_state >= self.stale_cycles)
+                {
+                    self.hold_q_rad = *q;
+                }
                 self.last_measured_q_rad = *q;
                 self.cycles_since_state = 0;
                 self.fresh_since_stale = self.fresh_since_stale.saturating_add(1);
@@ -431,7 +441,8 @@ mod tests {
         assert_eq!(s.stale_events(), 1);
         assert_eq!(s.request(ModeRequest::Resume, &q), Err(ErrorCode::NotReady));
         let q2 = JointVector::repeat(0.25);
-        s.on_cycle(Some(&q2));
+        // The first command after the servo is back is its own measurement.
+        assert_eq!(s.on_cycle(Some(&q2)), Action::Hold { q_rad: q2 });
         s.on_cycle(Some(&q2));
         assert_eq!(s.mode(), DaemonMode::FaultHold);
         assert_eq!(s.on_cycle(Some(&q2)), Action::Hold { q_rad: q2 });
