@@ -1,0 +1,343 @@
+//! Harness for the end-to-end tests: start the real processes, each test on
+//! its own iceoryx2 bus prefix so tests run in parallel, and watch the bus.
+//!
+//! The binaries come from the same `target/<profile>/` directory as the test
+//! executable: build the workspace first (`cargo build --workspace`).
+
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use apprentice_daemon::rt::monotonic_ns;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shm_schemas::services;
+use shm_schemas::{
+    CommandRequest, CommandResponse, DaemonMode, DaemonStatus, JointCommand, JointState,
+};
+
+/// The Panda home configuration the sim-servo starts in, rad.
+pub const PANDA_HOME_RAD: [f64; 7] = [
+    0.0,
+    -core::f64::consts::FRAC_PI_4,
+    0.0,
+    -3.0 * core::f64::consts::FRAC_PI_4,
+    0.0,
+    core::f64::consts::FRAC_PI_2,
+    core::f64::consts::FRAC_PI_4,
+];
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// A bus prefix no other test or process uses.
+pub fn unique_prefix(test: &str) -> String {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let short: String = test
+        .chars()
+        .filter(char::is_ascii_alphanumeric)
+        .take(12)
+        .collect();
+    format!("rt_{short}_{}_{n}_", std::process::id())
+}
+
+/// Path of a workspace binary next to the test executable.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test>-<hash> -> target/<profile>/<name>
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/<profile> directory");
+    let p = dir.join(name);
+    assert!(
+        p.is_file(),
+        "{} is missing: build the workspace first (cargo build --workspace)",
+        p.display()
+    );
+    p
+}
+
+/// A child process that is killed and reaped when dropped.
+pub struct Proc {
+    /// Binary name, for messages.
+    pub name: &'static str,
+    child: Option<Child>,
+}
+
+impl Proc {
+    /// Starts `name` with `args`; stderr is kept in the test's output.
+    pub fn start(name: &'static str, args: &[String]) -> Self {
+        let child = Command::new(binary(name))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Self {
+            name,
+            child: Some(child),
+        }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().map_or(0, |c| c.id() as i32)
+    }
+
+    /// Sends a signal.
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.pid(), sig) };
+    }
+
+    /// SIGKILL and reap: a crash.
+    pub fn kill9(mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// SIGTERM and wait for the exit status.
+    pub fn terminate(mut self, timeout: Duration) -> Option<ExitStatus> {
+        let mut c = self.child.take()?;
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        let start = Instant::now();
+        loop {
+            if let Ok(Some(s)) = c.try_wait() {
+                return Some(s);
+            }
+            if start.elapsed() > timeout {
+                let _ = c.kill();
+                let _ = c.wait();
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Whether it has exited (reaps it).
+    pub fn exited(&mut self) -> Option<ExitStatus> {
+        self.child
+            .as_mut()
+            .and_then(|c| c.try_wait().ok().flatten())
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A daemon config file with `stale_cycles` replaced (other values default).
+pub fn config_file(prefix: &str, stale_cycles: u32) -> PathBuf {
+    let text = apprentice_daemon::config::DEFAULT_TOML.replace(
+        "stale_cycles = 3",
+        &format!("stale_cycles = {stale_cycles}"),
+    );
+    let path = std::env::temp_dir().join(format!("{prefix}daemon.toml"));
+    std::fs::write(&path, text).expect("write temp config");
+    path
+}
+
+/// Starts the daemon on `prefix` with extra arguments.
+pub fn start_daemon(prefix: &str, extra: &[&str]) -> Proc {
+    let mut args = vec!["--bus-prefix".to_string(), prefix.to_string()];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    Proc::start("apprentice-daemon", &args)
+}
+
+/// Starts the sim-servo on `prefix` (SCHED_FIFO 70 on CPU 1, like `apprentice up`).
+pub fn start_servo(prefix: &str, extra: &[&str]) -> Proc {
+    let mut args: Vec<String> = [
+        "--bus-prefix",
+        prefix,
+        "--fifo-priority",
+        "70",
+        "--cpu-affinity",
+        "1",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend(extra.iter().map(|s| s.to_string()));
+    Proc::start("apprentice-sim-servo", &args)
+}
+
+/// Runs the `apprentice` CLI to completion.
+pub fn cli(prefix: &str, args: &[&str]) -> Output {
+    Command::new(binary("apprentice"))
+        .arg("--bus-prefix")
+        .arg(prefix)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run apprentice")
+}
+
+/// Runs the CLI with `--json` and parses its single stdout object.
+pub fn cli_json(prefix: &str, args: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let mut a: Vec<&str> = args.to_vec();
+    a.push("--json");
+    let out = cli(prefix, &a);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| {
+        panic!(
+            "apprentice {args:?} did not print one JSON object ({e}): stdout {stdout:?}, stderr {:?}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    (out.status.code(), v)
+}
+
+type Svc = ipc::Service;
+
+/// The test's own view of the bus.
+pub struct Probe {
+    _node: Node<Svc>,
+    status: Subscriber<Svc, DaemonStatus, ()>,
+    joint_state: Subscriber<Svc, JointState, ()>,
+    joint_command: Subscriber<Svc, JointCommand, ()>,
+    client: Client<Svc, CommandRequest, (), CommandResponse, ()>,
+    /// Every joint command seen so far, in order.
+    pub commands: Vec<JointCommand>,
+    /// The newest joint state seen.
+    pub last_state: Option<JointState>,
+    /// The newest status seen.
+    pub last_status: Option<DaemonStatus>,
+    seq: u64,
+}
+
+impl Probe {
+    /// Attaches to the bus of `prefix`.
+    pub fn new(prefix: &str) -> Self {
+        let config = services::bus_config(Some(prefix)).expect("bus config");
+        let node = services::node::<Svc>(&format!("rt-probe-{}", std::process::id()), &config)
+            .expect("probe node");
+        let status = services::status(&node)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let joint_state = services::joint_state(&node)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let joint_command = services::joint_command(&node)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let client = services::command(&node)
+            .unwrap()
+            .client_builder()
+            .create()
+            .unwrap();
+        Self {
+            _node: node,
+            status,
+            joint_state,
+            joint_command,
+            client,
+            commands: Vec::new(),
+            last_state: None,
+            last_status: None,
+            seq: 0,
+        }
+    }
+
+    /// Drains every subscriber once.
+    pub fn poll(&mut self) {
+        while let Ok(Some(s)) = self.status.receive() {
+            self.last_status = Some(*s);
+        }
+        while let Ok(Some(s)) = self.joint_state.receive() {
+            self.last_state = Some(*s);
+        }
+        while let Ok(Some(c)) = self.joint_command.receive() {
+            self.commands.push(*c);
+        }
+    }
+
+    /// Polls every 2 ms until `pred` holds on the newest status; panics with
+    /// `what` after `timeout` (a hang guard, not a latency bound).
+    pub fn wait_status(
+        &mut self,
+        what: &str,
+        timeout: Duration,
+        mut pred: impl FnMut(&DaemonStatus) -> bool,
+    ) -> DaemonStatus {
+        let start = Instant::now();
+        loop {
+            self.poll();
+            if let Some(s) = self.last_status
+                && pred(&s)
+            {
+                return s;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "timed out waiting for {what}; last status: {:?}",
+                self.last_status
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Waits until the daemon has joint state (mode past Starting).
+    pub fn wait_ready(&mut self) -> DaemonStatus {
+        self.wait_status("daemon ready", Duration::from_secs(20), |s| {
+            s.mode != DaemonMode::Starting as u32 && s.stamp_ns + 500_000_000 > monotonic_ns()
+        })
+    }
+
+    /// Collects joint commands for `d`.
+    pub fn watch(&mut self, d: Duration) {
+        let start = Instant::now();
+        while start.elapsed() < d {
+            self.poll();
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Sends a raw request (bypassing the CLI's own checks) and waits for the answer.
+    pub fn request(&mut self, mut req: CommandRequest) -> CommandResponse {
+        self.seq += 1;
+        req.seq = self.seq;
+        req.stamp_ns = monotonic_ns();
+        let pending = self.client.send_copy(req).expect("send request");
+        let start = Instant::now();
+        loop {
+            if let Ok(Some(r)) = pending.receive() {
+                return *r;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "no answer to {req:?}"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+/// The largest joint step between consecutive Position commands, rad.
+pub fn max_command_step_rad(commands: &[JointCommand]) -> f64 {
+    commands
+        .windows(2)
+        .map(|w| {
+            let n = w[0].joint_count as usize;
+            (0..n)
+                .map(|i| (w[1].q_rad[i] - w[0].q_rad[i]).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max)
+}

@@ -1,0 +1,530 @@
+//! End-to-end tests over the real processes: daemon, sim-servo and CLI, each
+//! test on its own bus prefix. No wall-clock latency bounds here (those are
+//! benchmarks); timeouts only guard against hangs.
+
+use std::time::Duration;
+
+use apprentice_daemon::robot::{JointVector, RobotModel};
+use apprentice_rt_tests::*;
+use shm_schemas::{
+    CartesianTarget, CommandKind, CommandRequest, DaemonMode, ErrorCode, JointCommandMode,
+    MotionState, safety_flags, target_flags,
+};
+
+/// Tolerant of scheduling stalls on shared VMs (the 3-cycle default is
+/// unit-tested in `apprentice_daemon::safety`).
+const RELAXED_STALE_CYCLES: u32 = 50;
+
+fn relaxed_stack(prefix: &str) -> (Proc, Proc) {
+    let cfg = config_file(prefix, RELAXED_STALE_CYCLES);
+    let daemon = start_daemon(prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(prefix, &[]);
+    (daemon, servo)
+}
+
+#[test]
+fn daemon_and_servo_move_the_arm_to_commanded_poses() {
+    let prefix = unique_prefix("move");
+    let (daemon, servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.45,0.1,0.45"]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["arrived"], true, "{v}");
+    let p: Vec<f64> = serde_json::from_value(v["position_m"].clone()).unwrap();
+    let target = [0.45, 0.1, 0.45];
+    let err = p
+        .iter()
+        .zip(target)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(err < 1e-3, "arrived {err} m from the target: {v}");
+
+    // With an orientation: flange pointing down, rotated 90 deg about z.
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    let quat = format!("{s},{s},0,0");
+    let (code, v) = cli_json(
+        &prefix,
+        &["move", "--xyz", "0.35,-0.15,0.5", "--quat", &quat],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    assert!(v["orientation_error_rad"].as_f64().unwrap() < 0.0087, "{v}");
+    assert!(v["position_error_m"].as_f64().unwrap() < 1e-3, "{v}");
+
+    // A joint-space move ends at the joint target.
+    let q = "0.3,-0.5,0.2,-2.0,0.1,1.6,0.5";
+    let (code, v) = cli_json(&prefix, &["move", "--joints", q]);
+    assert_eq!(code, Some(0), "{v}");
+    let (code, st) = cli_json(&prefix, &["status"]);
+    assert_eq!(code, Some(0));
+    let qm: Vec<f64> = serde_json::from_value(st["q_measured_rad"].clone()).unwrap();
+    for (a, b) in qm.iter().zip([0.3, -0.5, 0.2, -2.0, 0.1, 1.6, 0.5]) {
+        assert!((a - b).abs() < 5e-3, "joint at {a}, target {b}: {st}");
+    }
+    assert_eq!(st["mode"], "tracking");
+    assert_eq!(st["ik_step_allocations"], 0);
+    drop(servo);
+    assert!(
+        daemon
+            .terminate(Duration::from_secs(5))
+            .is_some_and(|s| s.success())
+    );
+}
+
+#[test]
+fn servo_crash_puts_daemon_in_safe_hold_and_a_restarted_servo_resumes_without_a_jump() {
+    let prefix = unique_prefix("crash");
+    // 25 cycles (100 ms) instead of the default 3: this shared VM stalls a
+    // vCPU for 10-80 ms now and then, which would trip the 3-cycle rule
+    // before the kill. The 3-cycle rule itself is unit-tested in safety/.
+    let cfg = config_file(&prefix, 25);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let model = RobotModel::builtin("panda").unwrap();
+    let limits = model.limits;
+
+    // A slow move so the crash happens mid-motion.
+    let mover = std::thread::spawn({
+        let prefix = prefix.clone();
+        move || {
+            cli_json(
+                &prefix,
+                &["move", "--xyz", "0.5,0.2,0.35", "--speed", "0.05"],
+            )
+        }
+    });
+    probe.wait_status("motion under way", Duration::from_secs(20), |s| {
+        s.motion_state == MotionState::Moving as u32 && s.mode == DaemonMode::Tracking as u32
+    });
+    probe.watch(Duration::from_millis(600));
+    servo.kill9();
+    let held = probe.wait_status("fault hold", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::FaultHold as u32
+    });
+    assert!(held.stale_events >= 1);
+    // The motion is reported as failed because of the stale joint state.
+    let (code, v) = mover.join().unwrap();
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "joint_state_stale", "{v}");
+
+    // While the servo is gone the daemon commands a hold at the last
+    // measured position, with zero velocity.
+    probe.commands.clear();
+    probe.watch(Duration::from_millis(300));
+    let last_state = probe.last_state.expect("joint state seen before the crash");
+    assert!(!probe.commands.is_empty());
+    for c in &probe.commands {
+        assert_eq!(c.mode, JointCommandMode::Hold as u32);
+        for i in 0..7 {
+            assert!((c.q_rad[i] - last_state.q_rad[i]).abs() < 1e-9);
+            assert_eq!(c.qd_ff_rad_s[i], 0.0);
+        }
+    }
+
+    // The arm did not move while its drive was off (brakes): restart the
+    // servo where it stopped, slightly displaced as a real arm settles.
+    let mut q0 = last_state.q_rad;
+    q0[0] += 0.002;
+    let q0_arg: Vec<String> = q0[..7].iter().map(|v| format!("{v}")).collect();
+    let q0_arg = q0_arg.join(",");
+    let _servo = start_servo(&prefix, &["--q0", &q0_arg]);
+    probe.commands.clear();
+    probe.wait_status("recovery into hold", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    probe.watch(Duration::from_millis(100));
+    // After recovery the command equals the new measurement: nothing jumps
+    // back to the pre-crash position.
+    let after: Vec<_> = probe
+        .commands
+        .iter()
+        .filter(|c| (c.q_rad[0] - q0[0]).abs() < 1e-9)
+        .collect();
+    assert!(
+        !after.is_empty(),
+        "no command at the restarted servo's position {q0:?}; state {:?}; commands {:?}",
+        probe.last_state.map(|s| s.q_rad),
+        probe.commands.iter().rev().take(3).collect::<Vec<_>>()
+    );
+    let first_at_new = after[0];
+    for (c, q) in first_at_new.q_rad.iter().zip(&q0).take(7) {
+        assert!((c - q).abs() < 1e-9);
+    }
+
+    // Resume with a new move: it arrives, and no command ever steps faster
+    // than the joint velocity limits allow.
+    probe.commands.clear();
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"]);
+    probe.poll();
+    if code != Some(0) {
+        // A scheduling stall on this host may trip the 3-cycle staleness
+        // again; the daemon then recovers by itself and a new move resumes.
+        assert_eq!(v["error"], "joint_state_stale", "{v}");
+        probe.wait_status("recovery", Duration::from_secs(10), |s| {
+            s.mode == DaemonMode::Hold as u32
+        });
+        let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"]);
+        assert_eq!(code, Some(0), "{v}");
+    }
+    probe.poll();
+    let max_step = max_command_step_rad(&probe.commands);
+    let vmax = (0..7).map(|i| limits.velocity_rad_s[i]).fold(0.0, f64::max);
+    assert!(
+        max_step <= vmax * 0.004 * 1.01,
+        "a command stepped {max_step} rad in one cycle"
+    );
+    assert!(
+        daemon
+            .terminate(Duration::from_secs(5))
+            .is_some_and(|s| s.success())
+    );
+}
+
+#[test]
+fn bad_commands_are_refused_with_typed_errors_and_never_reach_the_servo() {
+    let prefix = unique_prefix("bad");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    let ready = probe.wait_ready();
+    assert_eq!(ready.mode, DaemonMode::Idle as u32);
+
+    let cart = |p: [f64; 3], q: Option<[f64; 4]>| CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: p,
+            base_quat_target_xyzw: q.unwrap_or([0.0, 0.0, 0.0, 1.0]),
+            flags: if q.is_some() {
+                target_flags::HAS_ORIENTATION
+            } else {
+                0
+            },
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    };
+    let joints = |q: &[f64]| {
+        let mut r = CommandRequest {
+            kind: CommandKind::MoveJoints as u32,
+            joint_count: q.len() as u32,
+            ..CommandRequest::default()
+        };
+        r.q_target_rad[..q.len()].copy_from_slice(q);
+        r
+    };
+    let cases: Vec<(&str, CommandRequest, ErrorCode, i32)> = vec![
+        (
+            "NaN position",
+            cart([0.4, f64::NAN, 0.4], None),
+            ErrorCode::NonFinite,
+            1,
+        ),
+        (
+            "infinite quaternion",
+            cart([0.4, 0.0, 0.4], Some([f64::INFINITY, 0.0, 0.0, 1.0])),
+            ErrorCode::NonFinite,
+            3,
+        ),
+        (
+            "below the table",
+            cart([0.4, 0.0, -0.3], None),
+            ErrorCode::OutsideWorkspace,
+            2,
+        ),
+        (
+            "outside the box",
+            cart([2.0, 0.0, 0.4], None),
+            ErrorCode::OutsideWorkspace,
+            0,
+        ),
+        (
+            "non-unit quaternion",
+            cart([0.4, 0.0, 0.4], Some([0.0, 0.0, 0.0, 2.0])),
+            ErrorCode::InvalidQuaternion,
+            -1,
+        ),
+        (
+            "beyond reach",
+            cart([0.85, 0.0, 1.1], None),
+            ErrorCode::Unreachable,
+            -1,
+        ),
+        (
+            "joint 4 beyond its limit",
+            joints(&[0.0, 0.0, 0.0, 0.5, 0.0, 1.5, 0.0]),
+            ErrorCode::OutsideJointLimits,
+            3,
+        ),
+        (
+            "NaN joint",
+            joints(&[0.0, f64::NAN, 0.0, -2.0, 0.0, 1.5, 0.0]),
+            ErrorCode::NonFinite,
+            1,
+        ),
+        (
+            "wrong joint count",
+            joints(&[0.0, 0.0, 0.0]),
+            ErrorCode::WrongJointCount,
+            -1,
+        ),
+        (
+            "unknown kind",
+            CommandRequest {
+                kind: 77,
+                ..CommandRequest::default()
+            },
+            ErrorCode::UnknownCommand,
+            -1,
+        ),
+    ];
+    probe.commands.clear();
+    for (what, req, code, index) in cases {
+        let r = probe.request(req);
+        assert_eq!(ErrorCode::from_u32(r.error), Some(code), "{what}: {r:?}");
+        assert_eq!(r.detail_index, index, "{what}: {r:?}");
+        assert_eq!(r.motion_id, 0, "{what}");
+    }
+    probe.watch(Duration::from_millis(300));
+    // Nothing moved: every command is a hold at the start position.
+    let home = ready.q_measured_rad;
+    assert!(!probe.commands.is_empty());
+    for c in &probe.commands {
+        assert_eq!(c.mode, JointCommandMode::Hold as u32, "{c:?}");
+        for (q, h) in c.q_rad.iter().zip(&home).take(7) {
+            assert!(q.is_finite());
+            assert!((q - h).abs() < 1e-9, "{c:?}");
+        }
+    }
+    let s = probe.wait_status("rejections counted", Duration::from_secs(5), |s| {
+        s.rejected_commands >= 10
+    });
+    assert_eq!(s.mode, DaemonMode::Idle as u32);
+
+    // The CLI reports them as typed errors too.
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.0,-0.3"]);
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "outside_workspace", "{v}");
+    let out = cli(&prefix, &["move", "--joints", "0,0,0,0.5,0,1.5,0"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("outside_joint_limits") && err.contains("joint 4"),
+        "{err}"
+    );
+}
+
+#[test]
+fn estop_latches_until_reset() {
+    let prefix = unique_prefix("estop");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    assert!(cli(&prefix, &["estop"]).status.success());
+    let s = probe.wait_status("estop", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::EStop as u32
+    });
+    assert_ne!(s.safety_flags & safety_flags::ESTOP_LATCHED, 0);
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.0,0.45"]);
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "estop_latched", "{v}");
+    let out = cli(&prefix, &["resume"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("estop_latched"));
+    assert!(cli(&prefix, &["reset"]).status.success());
+    probe.wait_status("hold after reset", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.0,0.45"]);
+    assert_eq!(code, Some(0), "{v}");
+}
+
+#[test]
+fn hold_stops_the_arm_and_resume_finishes_the_motion() {
+    let prefix = unique_prefix("hold");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let mover = std::thread::spawn({
+        let prefix = prefix.clone();
+        move || {
+            cli_json(
+                &prefix,
+                &["move", "--xyz", "0.45,-0.2,0.4", "--speed", "0.05"],
+            )
+        }
+    });
+    probe.wait_status("moving", Duration::from_secs(20), |s| {
+        s.motion_state == MotionState::Moving as u32 && s.mode == DaemonMode::Tracking as u32
+    });
+    probe.watch(Duration::from_millis(500));
+    assert!(cli(&prefix, &["hold"]).status.success());
+    probe.wait_status("hold", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    probe.commands.clear();
+    probe.watch(Duration::from_millis(400));
+    let first = probe
+        .commands
+        .first()
+        .copied()
+        .expect("commands during hold");
+    for c in &probe.commands {
+        assert_eq!(c.mode, JointCommandMode::Hold as u32);
+        assert_eq!(c.q_rad, first.q_rad);
+    }
+    assert!(cli(&prefix, &["resume"]).status.success());
+    let (code, v) = mover.join().unwrap();
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["arrived"], true);
+}
+
+#[test]
+fn the_real_daemon_loop_allocates_nothing_over_ten_thousand_cycles() {
+    let prefix = unique_prefix("alloc");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let _daemon = start_daemon(
+        &prefix,
+        &["--config", cfg.to_str().unwrap(), "--ik-rate-hz", "1000"],
+    );
+    let _servo = start_servo(&prefix, &["--publish-hz", "1000"]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    // Keep the arm moving so every stage of the cycle runs.
+    let targets = ["0.45,0.1,0.45", "0.35,-0.15,0.5", "0.4,0.0,0.35"];
+    let mut k = 0;
+    loop {
+        let (code, v) = cli_json(&prefix, &["move", "--xyz", targets[k % 3]]);
+        assert_eq!(code, Some(0), "{v}");
+        k += 1;
+        probe.poll();
+        if probe.last_status.is_some_and(|s| s.ik_cycles >= 10_000) {
+            break;
+        }
+        assert!(k < 100, "fewer than 10,000 cycles after {k} moves");
+    }
+    let s = probe.wait_status("status", Duration::from_secs(5), |s| s.ik_cycles >= 10_000);
+    assert_eq!(
+        s.ik_step_allocations, 0,
+        "heap allocations inside IK steps: {s:?}"
+    );
+    assert_eq!(s.ik_period_ns, 1_000_000);
+}
+
+#[test]
+fn a_peer_publishing_nan_joint_state_is_flagged_and_never_forwarded() {
+    use iceoryx2::prelude::*;
+    let prefix = unique_prefix("nanpeer");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let config = shm_schemas::services::bus_config(Some(&prefix)).unwrap();
+    let node = shm_schemas::services::node::<ipc::Service>("rogue", &config).unwrap();
+    let publisher = shm_schemas::services::joint_state(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let mut probe = Probe::new(&prefix);
+    let mut state = shm_schemas::JointState {
+        joint_count: 7,
+        ..Default::default()
+    };
+    state.q_rad[..7].copy_from_slice(&PANDA_HOME_RAD);
+    for seq in 1..=200u64 {
+        state.seq = seq;
+        state.stamp_ns = apprentice_daemon::rt::monotonic_ns();
+        // Every other sample is poisoned.
+        state.q_rad[2] = if seq % 2 == 0 { f64::NAN } else { 0.0 };
+        publisher.send_copy(state).unwrap();
+        std::thread::sleep(Duration::from_millis(4));
+        probe.poll();
+    }
+    let s = probe.wait_status("status", Duration::from_secs(5), |s| {
+        s.mode != DaemonMode::Starting as u32
+    });
+    assert!(s.q_measured_rad.iter().all(|v| v.is_finite()));
+    assert!(s.rejected_commands >= 50, "{s:?}");
+    for c in &probe.commands {
+        assert!(c.q_rad.iter().all(|v| v.is_finite()), "{c:?}");
+    }
+    let mut seen_flag = false;
+    for _ in 0..5 {
+        state.seq += 1;
+        state.q_rad[2] = f64::NAN;
+        publisher.send_copy(state).unwrap();
+        let s = probe.wait_status("a fresh status", Duration::from_secs(5), |x| x.seq > s.seq);
+        seen_flag |= s.safety_flags & safety_flags::BAD_PEER_SAMPLE != 0;
+    }
+    assert!(seen_flag, "BAD_PEER_SAMPLE never reported");
+}
+
+#[test]
+fn cli_reports_a_missing_daemon_clearly() {
+    let prefix = unique_prefix("nodaemon");
+    for args in [&["status"][..], &["move", "--xyz", "0.4,0,0.4"], &["hold"]] {
+        let out = cli(&prefix, args);
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("no daemon is running") && err.contains(&prefix),
+            "{args:?}: {err}"
+        );
+    }
+}
+
+#[test]
+fn demo_reach_runs_end_to_end_and_reports_the_unreachable_target() {
+    let prefix = unique_prefix("demo");
+    let (code, v) = cli_json(&prefix, &["demo", "reach"]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["ok"], true, "{v}");
+    assert_eq!(v["clean_shutdown"], true);
+    let visits = v["visits"].as_array().unwrap();
+    assert_eq!(visits.len(), 4);
+    let unreachable: Vec<_> = visits.iter().filter(|x| x["arrived"] == false).collect();
+    assert_eq!(unreachable.len(), 1);
+    assert_eq!(unreachable[0]["error"], "unreachable");
+    // Nothing is left running on the demo's bus.
+    let out = cli(&prefix, &["status"]);
+    assert!(!out.status.success());
+}
+
+#[test]
+fn kin_fk_prints_the_published_panda_flange_pose() {
+    // q = 0: flange at x = 0.088, z = 0.333 + 0.316 + 0.384 - 0.107 = 0.926 m,
+    // pointing down (Franka's documented zero pose).
+    let out = cli(
+        "rt_kin_",
+        &[
+            "kin",
+            "fk",
+            "--robot",
+            "panda",
+            "--q",
+            "0,0,0,0,0,0,0",
+            "--json",
+        ],
+    );
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p: Vec<f64> = serde_json::from_value(v["position_m"].clone()).unwrap();
+    assert!(
+        (p[0] - 0.088).abs() < 1e-9 && p[1].abs() < 1e-9 && (p[2] - 0.926).abs() < 1e-9,
+        "{v}"
+    );
+    let out = cli("rt_kin_", &["kin", "ik", "--xyz", "2,0,0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unreachable"));
+    let out = cli("rt_kin_", &["kin", "ik", "--xyz", "0.4,0.1,0.4", "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let q: Vec<f64> = serde_json::from_value(v["q_rad"].clone()).unwrap();
+    let model = RobotModel::builtin("panda").unwrap();
+    let mut qv = JointVector::zeros();
+    qv.as_mut_slice()[..7].copy_from_slice(&q);
+    assert!(model.within_limits(&qv));
+    let pose = model.fk(&qv);
+    assert!((pose.translation.vector - nalgebra::Vector3::new(0.4, 0.1, 0.4)).norm() < 1e-4);
+}
