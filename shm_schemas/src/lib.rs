@@ -706,7 +706,7 @@ mod tests {
 
     #[test]
     fn offsets_match_the_documented_layout() {
-        // docs/SCHEMAS.md is generated from the same numbers; keep in step.
+        // docs/SCHEMAS.md documents these offsets (tests/layout_doc.rs checks it).
         assert_eq!(offset_of!(JointState, q_rad), 16);
         assert_eq!(offset_of!(JointState, qd_rad_s), 80);
         assert_eq!(offset_of!(JointState, tau_nm), 144);

@@ -1,0 +1,358 @@
+"""ctypes mirrors of the Apprentice bus payloads (shm_schemas, docs/SCHEMAS.md).
+
+Every class has the same field names, order, sizes and alignment as the Rust
+`#[repr(C)]` struct of the same name, and a `type_name()` static method that
+returns the exact Rust `#[type_name("...")]` string. iceoryx2's Python
+bindings (`iceoryx2.get_type_name`) call `type_name()` when the payload type
+has one, and compare that name, `ctypes.sizeof` and `ctypes.alignment` with
+what the Rust creator of the service registered.
+
+Importing this module asserts every size, so a layout drift fails loudly.
+Only the standard library is needed here; iceoryx2 is imported by the client.
+"""
+
+import ctypes
+import enum
+
+#: Joint slots in every joint array on the bus.
+MAX_JOINTS = 8
+
+#: Environment variable that selects the bus prefix (iceoryx2 `global.prefix`).
+PREFIX_ENV = "APPRENTICE_BUS_PREFIX"
+#: Bus prefix when neither `--bus-prefix` nor the environment says otherwise.
+DEFAULT_PREFIX = "apprentice_"
+
+# Service names (shm_schemas::services).
+JOINT_STATE = "apprentice/joint_state"
+JOINT_STATE_EVENT = "apprentice/joint_state/event"
+JOINT_COMMAND = "apprentice/joint_command"
+JOINT_COMMAND_EVENT = "apprentice/joint_command/event"
+TASK_SETPOINT = "apprentice/task_setpoint"
+STATUS = "apprentice/status"
+COMMAND = "apprentice/command"
+
+_f64 = ctypes.c_double
+_u64 = ctypes.c_uint64
+_u32 = ctypes.c_uint32
+_i32 = ctypes.c_int32
+_joints = ctypes.c_double * MAX_JOINTS
+
+
+# --------------------------------------------------------------------------
+# Enums (u32 on the wire) and flag bits
+# --------------------------------------------------------------------------
+
+
+class JointCommandMode(enum.IntEnum):
+    """`JointCommand.mode`."""
+
+    POSITION = 0
+    HOLD = 1
+
+
+class DaemonMode(enum.IntEnum):
+    """`DaemonStatus.mode`."""
+
+    STARTING = 0
+    IDLE = 1
+    TRACKING = 2
+    HOLD = 3
+    FAULT_HOLD = 4
+    ESTOP = 5
+
+
+class MotionState(enum.IntEnum):
+    """`DaemonStatus.motion_state`."""
+
+    NONE = 0
+    MOVING = 1
+    ARRIVED = 2
+    FAILED = 3
+
+
+class CommandKind(enum.IntEnum):
+    """`CommandRequest.kind` (0 is not a valid kind)."""
+
+    MOVE_CARTESIAN = 1
+    MOVE_JOINTS = 2
+    HOLD = 3
+    RESUME = 4
+    ESTOP = 5
+    RESET = 6
+
+
+class ErrorCode(enum.IntEnum):
+    """`CommandResponse.error` and `DaemonStatus.motion_error`."""
+
+    OK = 0
+    NON_FINITE = 1
+    OUTSIDE_WORKSPACE = 2
+    OUTSIDE_JOINT_LIMITS = 3
+    UNREACHABLE = 4
+    ESTOP_LATCHED = 5
+    NOT_READY = 6
+    INVALID_QUATERNION = 7
+    UNKNOWN_COMMAND = 8
+    WRONG_JOINT_COUNT = 9
+    JOINT_STATE_STALE = 10
+    CANCELLED = 11
+    INTERNAL = 12
+
+
+class JointStateFlags(enum.IntFlag):
+    """`JointState.status_flags` bits."""
+
+    WATCHDOG_HOLD = 1 << 0
+    FAULT_INJECTION_ACTIVE = 1 << 1
+    SATURATED = 1 << 2
+    NO_COMMAND_YET = 1 << 3
+
+
+class TargetFlags(enum.IntFlag):
+    """`CartesianTarget.flags` bits."""
+
+    HAS_ORIENTATION = 1 << 0
+
+
+class SetpointFlags(enum.IntFlag):
+    """`TaskSetpoint.flags` bits."""
+
+    POSTURE_VALID = 1 << 0
+    FINAL = 1 << 1
+
+
+class SafetyFlags(enum.IntFlag):
+    """`DaemonStatus.safety_flags` bits."""
+
+    JOINT_STATE_STALE = 1 << 0
+    SETPOINT_STALE = 1 << 1
+    COMMAND_REJECTED = 1 << 2
+    ESTOP_LATCHED = 1 << 3
+    NO_RT_PRIORITY = 1 << 4
+    BAD_PEER_SAMPLE = 1 << 5
+
+
+class IkFlags(enum.IntFlag):
+    """`DaemonStatus.ik_flags` bits."""
+
+    NEAR_SINGULAR = 1 << 0
+    JOINT_LIMIT_ACTIVE = 1 << 1
+    VELOCITY_LIMITED = 1 << 2
+    TARGET_NOT_REACHED = 1 << 3
+
+
+def enum_name(enum_type, value):
+    """Lower-case name of a wire value, or `unknown(<value>)`."""
+    try:
+        return enum_type(value).name.lower()
+    except ValueError:
+        return f"unknown({value})"
+
+
+def flag_names(flag_type, value):
+    """Names of the set bits, `|`-joined, or `-` when none."""
+    names = [f.name.lower() for f in flag_type if value & f.value]
+    unknown = value & ~sum(f.value for f in flag_type)
+    if unknown:
+        names.append(hex(unknown))
+    return "|".join(names) or "-"
+
+
+# --------------------------------------------------------------------------
+# Payloads
+# --------------------------------------------------------------------------
+
+
+class JointState(ctypes.Structure):
+    """Measured joint state, servo -> daemon, 250 Hz."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("q_rad", _joints),
+        ("qd_rad_s", _joints),
+        ("tau_nm", _joints),
+        ("joint_count", _u32),
+        ("status_flags", _u32),
+        ("last_command_seq", _u64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::JointState/1"
+
+
+class JointCommand(ctypes.Structure):
+    """Joint position command with velocity feed-forward, daemon -> servo."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("q_rad", _joints),
+        ("qd_ff_rad_s", _joints),
+        ("joint_count", _u32),
+        ("mode", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::JointCommand/1"
+
+
+class CartesianTarget(ctypes.Structure):
+    """Desired flange pose in the base frame (inside CommandRequest)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("base_p_target_m", _f64 * 3),
+        ("base_quat_target_xyzw", _f64 * 4),
+        ("max_speed_m_s", _f64),
+        ("flags", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::CartesianTarget/1"
+
+
+class TaskSetpoint(ctypes.Structure):
+    """Task-space reference sample, daemon soft-RT -> daemon IK."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("motion_id", _u64),
+        ("valid_for_ns", _u64),
+        ("base_p_ee_m", _f64 * 3),
+        ("base_quat_ee_xyzw", _f64 * 4),
+        ("base_v_ee_m_s", _f64 * 3),
+        ("base_w_ee_rad_s", _f64 * 3),
+        ("q_posture_rad", _joints),
+        ("joint_count", _u32),
+        ("flags", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::TaskSetpoint/1"
+
+
+class LatencySummary(ctypes.Structure):
+    """Percentiles of one latency figure, ns (inside DaemonStatus)."""
+
+    _fields_ = [
+        ("p50_ns", _u64),
+        ("p99_ns", _u64),
+        ("p999_ns", _u64),
+        ("max_ns", _u64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::LatencySummary/1"
+
+
+class DaemonStatus(ctypes.Structure):
+    """Daemon health and loop statistics, daemon -> anyone, 10 Hz."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("ik_cycles", _u64),
+        ("ik_overruns", _u64),
+        ("ik_skipped_cycles", _u64),
+        ("stale_events", _u64),
+        ("rejected_commands", _u64),
+        ("motion_id", _u64),
+        ("ik_step_allocations", _u64),
+        ("ik_period_ns", _u64),
+        ("ik_rate_hz", _f64),
+        ("ik_lateness", LatencySummary),
+        ("ik_compute", LatencySummary),
+        ("q_measured_rad", _joints),
+        ("q_command_rad", _joints),
+        ("base_p_ee_m", _f64 * 3),
+        ("base_quat_ee_xyzw", _f64 * 4),
+        ("base_p_goal_m", _f64 * 3),
+        ("goal_position_error_m", _f64),
+        ("goal_orientation_error_rad", _f64),
+        ("mode", _u32),
+        ("safety_flags", _u32),
+        ("ik_flags", _u32),
+        ("motion_state", _u32),
+        ("motion_error", _u32),
+        ("joint_count", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::DaemonStatus/1"
+
+
+class CommandRequest(ctypes.Structure):
+    """A command to the daemon (request of `apprentice/command`)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("target", CartesianTarget),
+        ("q_target_rad", _joints),
+        ("joint_count", _u32),
+        ("kind", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::CommandRequest/1"
+
+
+class CommandResponse(ctypes.Structure):
+    """The daemon's answer (response of `apprentice/command`)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("request_seq", _u64),
+        ("motion_id", _u64),
+        ("detail_value", _f64),
+        ("detail_index", _i32),
+        ("error", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::CommandResponse/1"
+
+
+#: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
+LAYOUTS = [
+    (JointState, 224, 8),
+    (JointCommand, 152, 8),
+    (CartesianTarget, 88, 8),
+    (TaskSetpoint, 208, 8),
+    (LatencySummary, 32, 8),
+    (DaemonStatus, 400, 8),
+    (CommandRequest, 176, 8),
+    (CommandResponse, 40, 8),
+]
+
+assert ctypes.sizeof(JointState) == 224
+assert ctypes.sizeof(JointCommand) == 152
+assert ctypes.sizeof(CartesianTarget) == 88
+assert ctypes.sizeof(TaskSetpoint) == 208
+assert ctypes.sizeof(LatencySummary) == 32
+assert ctypes.sizeof(DaemonStatus) == 400
+assert ctypes.sizeof(CommandRequest) == 176
+assert ctypes.sizeof(CommandResponse) == 40
+for _t, _size, _align in LAYOUTS:
+    assert ctypes.sizeof(_t) == _size, _t.__name__
+    assert ctypes.alignment(_t) == _align, _t.__name__
