@@ -2,7 +2,6 @@
 //! 10,000 steps along a moving target.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use apprentice_daemon::ik::{DiffIk, IkConfig, IkTarget};
@@ -54,15 +53,8 @@ fn diff_ik_step_does_not_allocate_along_a_moving_target() {
     let model = RobotModel::builtin("panda").expect("built-in panda");
     let mut ik = DiffIk::new(&model, IkConfig::default());
     let mut q = JointVector::zeros();
-    q.rows_mut(0, 7).copy_from_slice(&[
-        0.0,
-        -FRAC_PI_4,
-        0.0,
-        -3.0 * FRAC_PI_4,
-        0.0,
-        FRAC_PI_2,
-        FRAC_PI_4,
-    ]);
+    q.rows_mut(0, 7)
+        .copy_from_slice(&apprentice_daemon::robot::PANDA_READY_RAD);
     let start = model.fk(&q);
     let centre = start.translation.vector;
     let dt = ik.config().dt_s;

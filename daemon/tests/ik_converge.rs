@@ -4,7 +4,7 @@
 //!
 //! Run with `--nocapture` to see the measured convergence figures.
 
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+use std::f64::consts::FRAC_PI_2;
 
 use apprentice_daemon::ik::{self, DiffIk, IkConfig, IkOutput, IkTarget, SolveOptions};
 use apprentice_daemon::robot::{JointVector, RobotModel};
@@ -28,15 +28,7 @@ fn joints(values: &[f64]) -> JointVector {
 }
 
 fn panda_home() -> JointVector {
-    joints(&[
-        0.0,
-        -FRAC_PI_4,
-        0.0,
-        -3.0 * FRAC_PI_4,
-        0.0,
-        FRAC_PI_2,
-        FRAC_PI_4,
-    ])
+    joints(&apprentice_daemon::robot::PANDA_READY_RAD)
 }
 
 fn ur5_home() -> JointVector {

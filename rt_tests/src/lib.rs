@@ -19,15 +19,7 @@ use shm_schemas::{
 };
 
 /// The Panda home configuration the sim-servo starts in, rad.
-pub const PANDA_HOME_RAD: [f64; 7] = [
-    0.0,
-    -core::f64::consts::FRAC_PI_4,
-    0.0,
-    -3.0 * core::f64::consts::FRAC_PI_4,
-    0.0,
-    core::f64::consts::FRAC_PI_2,
-    core::f64::consts::FRAC_PI_4,
-];
+pub use apprentice_daemon::robot::PANDA_READY_RAD as PANDA_HOME_RAD;
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 

@@ -126,7 +126,7 @@ enum KinCmd {
         /// Flange orientation, unit quaternion x,y,z,w (default: position only).
         #[arg(long, value_parser = parse_vec4, allow_hyphen_values = true)]
         quat: Option<[f64; 4]>,
-        /// Seed configuration, rad (default: the joint-range midpoint).
+        /// Seed configuration, rad (default: the robot's home pose).
         #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
         seed: Option<Floats>,
         /// Print one JSON object.
@@ -536,7 +536,7 @@ fn kin_ik(
     let n = model.joint_count();
     let q_seed = match seed {
         Some(s) => joints_for(&model, &s)?,
-        None => (model.limits.lower_rad + model.limits.upper_rad) * 0.5,
+        None => model.home(),
     };
     let orientation = quat.unwrap_or([0.0, 0.0, 0.0, 1.0]);
     if let Some(q) = quat {

@@ -4,16 +4,8 @@ use shm_schemas::MAX_JOINTS;
 
 use crate::dynamics::{Joints, ServoLimits};
 
-/// The Panda's usual "ready" pose, rad: well inside every joint's limits.
-pub const PANDA_HOME_RAD: [f64; 7] = [
-    0.0,
-    -core::f64::consts::FRAC_PI_4,
-    0.0,
-    -3.0 * core::f64::consts::FRAC_PI_4,
-    0.0,
-    core::f64::consts::FRAC_PI_2,
-    core::f64::consts::FRAC_PI_4,
-];
+/// The Panda's usual "ready" pose, rad (the robot model's own constant).
+pub use apprentice_daemon::robot::PANDA_READY_RAD as PANDA_HOME_RAD;
 
 /// A joint list or initial position that could not be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

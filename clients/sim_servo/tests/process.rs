@@ -12,18 +12,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shm_schemas::{JointCommand, JointCommandMode, JointState, joint_state_flags, services};
 
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
-/// The documented default start of the Panda: [0, -pi/4, 0, -3 pi/4, 0, pi/2, pi/4].
-const PANDA_HOME: [f64; 7] = [
-    0.0,
-    -FRAC_PI_4,
-    0.0,
-    -3.0 * FRAC_PI_4,
-    0.0,
-    FRAC_PI_2,
-    FRAC_PI_4,
-];
+/// The documented default start of the Panda.
+const PANDA_HOME: [f64; 7] = apprentice_daemon::robot::PANDA_READY_RAD;
 
 /// The servo process; killed on drop if a test fails before stopping it.
 struct ServoProcess {

@@ -317,6 +317,38 @@ fn to_isometry(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
     )
 }
 
+/// The Panda's "ready" pose, rad: [0, -pi/4, 0, -3 pi/4, 0, pi/2, pi/4],
+/// well inside every joint's limits (Franka's documented default start).
+pub const PANDA_READY_RAD: [f64; 7] = [
+    0.0,
+    -core::f64::consts::FRAC_PI_4,
+    0.0,
+    -3.0 * core::f64::consts::FRAC_PI_4,
+    0.0,
+    core::f64::consts::FRAC_PI_2,
+    core::f64::consts::FRAC_PI_4,
+];
+
+impl RobotModel {
+    /// A safe start configuration: [`PANDA_READY_RAD`] for the 7-joint
+    /// Panda, otherwise the middle of each joint's range.
+    pub fn home(&self) -> JointVector {
+        let n = self.joint_count();
+        let mut q = JointVector::zeros();
+        let is_panda = self.name.to_ascii_lowercase().contains("panda") && n == 7;
+        for i in 0..n {
+            let (lo, hi) = (self.limits.lower_rad[i], self.limits.upper_rad[i]);
+            q[i] = if is_panda {
+                PANDA_READY_RAD[i]
+            } else {
+                0.5 * (lo + hi)
+            }
+            .clamp(lo, hi);
+        }
+        q
+    }
+}
+
 /// Position (m) and unit quaternion `[x, y, z, w]` of a pose.
 ///
 /// # Real-time
