@@ -274,7 +274,9 @@ pub fn run_ik_thread(
             }
             // SYNC: Relaxed: a counter compared by the task thread; no data
             // is published through it.
-            shared.stale_events.store(report.stale_events, Ordering::Relaxed);
+            shared
+                .stale_events
+                .store(report.stale_events, Ordering::Relaxed);
             // SYNC: Release pairs with `Shared::mode`.
             shared.ik_mode.store(report.mode as u32, Ordering::Release);
             let t1 = monotonic_ns();
@@ -552,6 +554,9 @@ pub struct Service<'a> {
     window_cycles: u64,
     sticky_safety_flags: u32,
     requests: RequestHandler<'a>,
+    warned_overruns: u64,
+    warned_skipped: u64,
+    next_overrun_warning_ns: u64,
 }
 
 /// Validates requests and hands them to the loops.
@@ -601,6 +606,9 @@ impl<'a> Service<'a> {
             window_start_ns: monotonic_ns(),
             window_cycles: 0,
             sticky_safety_flags: 0,
+            warned_overruns: 0,
+            warned_skipped: 0,
+            next_overrun_warning_ns: 0,
             requests: RequestHandler {
                 model,
                 config,
@@ -667,7 +675,25 @@ impl<'a> Service<'a> {
         }
     }
 
+    /// At most one overrun warning every 5 s, from this non-RT thread (the
+    /// IK thread only counts).
+    fn warn_overruns(&mut self, now: u64) {
+        if now < self.next_overrun_warning_ns || self.overruns == self.warned_overruns {
+            return;
+        }
+        tracing::warn!(
+            "IK loop: {} overrun(s), {} skipped cycle(s) since the last report (wake lateness p99.9 {} us so far)",
+            self.overruns - self.warned_overruns,
+            self.skipped - self.warned_skipped,
+            self.lateness.quantile_ns(0.999) / 1000
+        );
+        self.warned_overruns = self.overruns;
+        self.warned_skipped = self.skipped;
+        self.next_overrun_warning_ns = now + 5_000_000_000;
+    }
+
     fn publish_status(&mut self, now: u64) {
+        self.warn_overruns(now);
         let window_s = (now - self.window_start_ns) as f64 * 1e-9;
         if window_s > 0.5 {
             self.status.ik_rate_hz = self.window_cycles as f64 / window_s;

@@ -92,9 +92,13 @@ fn converge(
     ik: &mut DiffIk,
     q0: &JointVector,
     goal: &Isometry3<f64>,
+    posture: Option<JointVector>,
 ) -> Option<usize> {
     let cfg = *ik.config();
-    let target = IkTarget::pose(*goal);
+    let target = IkTarget {
+        posture_rad: posture,
+        ..IkTarget::pose(*goal)
+    };
     let mut q = *q0;
     for tick in 0..MAX_TICKS {
         let (p, o) = pose_distance(&m.fk(&q), goal);
@@ -115,22 +119,50 @@ fn percentile(sorted: &[usize], p: f64) -> usize {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
-fn convergence_fraction(name: &str, home: &JointVector, trials: usize, seed: u64) -> f64 {
+/// Posture reference of a trial.
+#[derive(Clone, Copy, PartialEq)]
+enum Posture {
+    /// The IK's default (joint-range midpoint).
+    Default,
+    /// What the daemon does: the offline `solve` solution for the goal,
+    /// seeded from the start configuration, as the null-space reference.
+    FromSolve,
+}
+
+fn convergence_fraction(
+    name: &str,
+    home: &JointVector,
+    trials: usize,
+    seed: u64,
+    posture: Posture,
+) -> f64 {
     let m = model(name);
     let mut ik = DiffIk::new(&m, IkConfig::default());
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut ticks = Vec::new();
     for _ in 0..trials {
         let goal = m.fk(&random_q(&mut rng, &m, 0.05));
-        if let Some(t) = converge(&m, &mut ik, home, &goal) {
+        let reference = match posture {
+            Posture::Default => None,
+            Posture::FromSolve => Some(
+                ik::solve(&m, &goal, home, &SolveOptions::default())
+                    .expect("a reachable goal has a solution"),
+            ),
+        };
+        if let Some(t) = converge(&m, &mut ik, home, &goal, reference) {
             ticks.push(t);
         }
     }
     ticks.sort_unstable();
     let fraction = ticks.len() as f64 / trials as f64;
     println!(
-        "{name}: RT step converged {}/{trials} = {:.3} (< {POSITION_TOL_M} m, < {ORIENTATION_TOL_DEG} deg, \
+        "{name} ({}): RT step converged {}/{trials} = {:.3} (< {POSITION_TOL_M} m, < {ORIENTATION_TOL_DEG} deg, \
          {MAX_TICKS} ticks max); ticks median {} p95 {} max {}",
+        if posture == Posture::Default {
+            "default posture"
+        } else {
+            "posture from solve"
+        },
         ticks.len(),
         fraction,
         percentile(&ticks, 0.5),
@@ -142,13 +174,28 @@ fn convergence_fraction(name: &str, home: &JointVector, trials: usize, seed: u64
 
 #[test]
 fn panda_rt_step_converges_to_most_random_reachable_targets() {
-    let fraction = convergence_fraction("panda", &panda_home(), 200, 1);
+    let fraction = convergence_fraction("panda", &panda_home(), 200, 1, Posture::Default);
     assert!(fraction >= 0.8, "converged fraction {fraction}");
 }
 
 #[test]
+fn panda_rt_step_with_the_solved_posture_converges_at_least_as_often() {
+    // The daemon checks reachability with `solve` and sends the solution as
+    // the null-space posture. Measured: 0.85 against 0.83 with the default
+    // posture; the remaining misses are wrist-limit minima that the 1-D
+    // null space cannot leave.
+    let default = convergence_fraction("panda", &panda_home(), 200, 1, Posture::Default);
+    let solved = convergence_fraction("panda", &panda_home(), 200, 1, Posture::FromSolve);
+    assert!(
+        solved >= default,
+        "solved posture {solved} < default {default}"
+    );
+    assert!(solved >= 0.8, "converged fraction {solved}");
+}
+
+#[test]
 fn ur5_rt_step_converges_to_most_random_reachable_targets() {
-    let fraction = convergence_fraction("ur5", &ur5_home(), 100, 2);
+    let fraction = convergence_fraction("ur5", &ur5_home(), 100, 2, Posture::Default);
     assert!(fraction >= 0.75, "converged fraction {fraction}");
 }
 

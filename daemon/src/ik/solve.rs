@@ -91,6 +91,10 @@ const SOLVE_STEP_SCALE: f64 = 0.2;
 const SOLVE_LIMIT_MARGIN_RAD: f64 = 1e-4;
 /// An attempt stops after this many iterations without improvement.
 const SOLVE_STALL_ITERATIONS: usize = 40;
+/// An attempt that ends closer than this is polished, m.
+const SOLVE_POLISH_BELOW_M: f64 = 0.01;
+/// Iterations of the polish.
+const SOLVE_POLISH_ITERATIONS: usize = 100;
 
 /// Joint position reaching `base_t_target` (flange pose in the base frame)
 /// within the tolerances and strictly inside the joint limits.
@@ -117,6 +121,19 @@ pub fn solve(
         ..IkConfig::default()
     };
     let mut ik = DiffIk::new(model, config);
+    // Near-singular targets make the damped step crawl the last fraction of a
+    // millimetre; a nearly undamped Gauss-Newton polish from the best point
+    // of an attempt finishes them (measured: tests/ik_converge.rs).
+    let mut polish = DiffIk::new(
+        model,
+        IkConfig {
+            damping_max: 1e-6,
+            singular_value_threshold: 1e-6,
+            posture_gain_1_s: 0.0,
+            velocity_limit_scale: 0.05,
+            ..config
+        },
+    );
     let n = ik.joint_count();
     let (lo, hi) = {
         let (lo, hi) = ik.commanded_range_rad();
@@ -147,12 +164,17 @@ pub fn solve(
             };
         }
         let mut run_best = f64::INFINITY;
+        let mut run_best_q = q;
+        let mut run_best_p = f64::INFINITY;
         let mut stall = 0;
+        let accept = |p: f64, o: f64, q: &JointVector| {
+            let ok_o = opts.ignore_orientation || o <= opts.orientation_tolerance_rad;
+            p <= opts.position_tolerance_m && ok_o && within(q, model, n)
+        };
         for _ in 0..=opts.max_iterations {
             let out = ik.step(&q, &target);
             let (p, o) = (out.position_error_m, out.orientation_error_rad);
-            let ok_o = opts.ignore_orientation || o <= opts.orientation_tolerance_rad;
-            if p <= opts.position_tolerance_m && ok_o && within(&q, model, n) {
+            if accept(p, o, &q) {
                 return Ok(q);
             }
             let c = cost(p, o);
@@ -161,6 +183,8 @@ pub fn solve(
             }
             if c < run_best * (1.0 - 1e-3) {
                 run_best = c;
+                run_best_q = q;
+                run_best_p = p;
                 stall = 0;
             } else {
                 stall += 1;
@@ -169,6 +193,21 @@ pub fn solve(
                 }
             }
             q = out.q_rad;
+        }
+        if run_best_p < SOLVE_POLISH_BELOW_M {
+            let mut q = run_best_q;
+            for _ in 0..SOLVE_POLISH_ITERATIONS {
+                let out = polish.step(&q, &target);
+                let (p, o) = (out.position_error_m, out.orientation_error_rad);
+                if accept(p, o, &q) {
+                    return Ok(q);
+                }
+                let c = cost(p, o);
+                if c < best.0 {
+                    best = (c, p, o);
+                }
+                q = out.q_rad;
+            }
         }
     }
     Err(IkError::Unreachable {
