@@ -319,3 +319,153 @@ impl IkLoop {
         (&self.command, report)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::{PANDA_READY_RAD, pose_to_arrays};
+    use shm_schemas::ErrorCode;
+
+    const PERIOD_NS: u64 = 4_000_000;
+
+    fn setpoint(stamp_ns: u64, seq: u64, p: [f64; 3], v: [f64; 3]) -> TaskSetpoint {
+        TaskSetpoint {
+            stamp_ns,
+            seq,
+            motion_id: 1,
+            valid_for_ns: 50_000_000,
+            base_p_ee_m: p,
+            base_v_ee_m_s: v,
+            joint_count: 7,
+            ..TaskSetpoint::default()
+        }
+    }
+
+    #[test]
+    fn first_order_hold_extrapolates_then_holds_still() {
+        let mut hold = SetpointHold::default();
+        assert!(hold.reference(0).is_none());
+        let mut sp = setpoint(1_000_000_000, 1, [0.4, 0.0, 0.5], [0.1, -0.2, 0.0]);
+        sp.base_w_ee_rad_s = [0.0, 0.0, 0.5];
+        hold.push(&sp);
+        let r = hold.reference(1_000_000_000 + 10_000_000).unwrap();
+        let p = r.base_t_ee.translation.vector;
+        assert!((p - Vector3::new(0.401, -0.002, 0.5)).norm() < 1e-12);
+        assert!((r.base_t_ee.rotation.angle() - 0.005).abs() < 1e-12);
+        assert!(!r.stale);
+        assert_eq!(r.base_v_ee_m_s, Vector3::new(0.1, -0.2, 0.0));
+        // Past its validity the reference stops where the extrapolation
+        // ended, with zero feed-forward: continuous, and never runs away.
+        let late = hold.reference(1_000_000_000 + 200_000_000).unwrap();
+        assert!(late.stale);
+        let end = late.base_t_ee.translation.vector;
+        assert!((end - Vector3::new(0.405, -0.01, 0.5)).norm() < 1e-12);
+        assert_eq!(late.base_v_ee_m_s, Vector3::zeros());
+        assert_eq!(late.base_w_ee_rad_s, Vector3::zeros());
+        // A sample stamped in the future is used as is (no negative time).
+        let early = hold.reference(999_000_000).unwrap();
+        assert!((early.base_t_ee.translation.vector - Vector3::new(0.4, 0.0, 0.5)).norm() < 1e-15);
+    }
+
+    fn panda_loop() -> (RobotModel, IkLoop, JointState) {
+        let model = RobotModel::builtin("panda").unwrap();
+        let ik = IkLoop::new(
+            &model,
+            &IkLoopConfig {
+                dt_s: PERIOD_NS as f64 * 1e-9,
+                stale_cycles: 3,
+                ik: IkConfig::default(),
+            },
+        );
+        let mut state = JointState {
+            seq: 0,
+            joint_count: 7,
+            ..JointState::default()
+        };
+        state.q_rad[..7].copy_from_slice(&PANDA_READY_RAD);
+        (model, ik, state)
+    }
+
+    #[test]
+    fn the_first_command_equals_the_measurement_and_tracking_moves_within_limits() {
+        let (model, mut ik, mut state) = panda_loop();
+        state.seq = 1;
+        let (cmd, report) = ik.step(PERIOD_NS, Some(&state), None);
+        assert_eq!(cmd.q_rad, state.q_rad);
+        assert_eq!(cmd.mode, JointCommandMode::Hold as u32);
+        assert_eq!(report.mode, DaemonMode::Idle);
+        // A setpoint 5 cm away: tracking starts, the command moves toward
+        // it but never faster than the velocity limits.
+        let home = model.fk(&JointVector::from_column_slice(&state.q_rad));
+        let mut goal = home;
+        goal.translation.vector.y += 0.05;
+        let (p, q) = pose_to_arrays(&goal);
+        let mut prev = JointVector::from_column_slice(&state.q_rad);
+        for k in 2..400u64 {
+            let now = k * PERIOD_NS;
+            let mut sp = setpoint(now, k, p, [0.0; 3]);
+            sp.base_quat_ee_xyzw = q;
+            state.seq = k;
+            let (cmd, report) = ik.step(now, Some(&state), Some(&sp));
+            let q_cmd = JointVector::from_column_slice(&cmd.q_rad);
+            for i in 0..7 {
+                assert!(
+                    (q_cmd[i] - prev[i]).abs() <= model.limits.velocity_rad_s[i] * 0.004 + 1e-12
+                );
+            }
+            prev = q_cmd;
+            state.q_rad = cmd.q_rad; // a perfect servo
+            if k > 2 {
+                assert_eq!(report.mode, DaemonMode::Tracking);
+                assert_eq!(cmd.mode, JointCommandMode::Position as u32);
+            }
+        }
+        let reached = model.fk(&prev);
+        assert!((reached.translation.vector - goal.translation.vector).norm() < 1e-4);
+    }
+
+    #[test]
+    fn a_nan_setpoint_or_state_is_refused_and_flagged() {
+        let (_, mut ik, mut state) = panda_loop();
+        state.seq = 1;
+        ik.step(PERIOD_NS, Some(&state), None);
+        let mut bad = setpoint(2 * PERIOD_NS, 1, [0.4, f64::NAN, 0.5], [0.0; 3]);
+        state.seq = 2;
+        let (cmd, report) = ik.step(2 * PERIOD_NS, Some(&state), Some(&bad));
+        assert_ne!(report.safety_flags & safety_flags::BAD_PEER_SAMPLE, 0);
+        assert_eq!(report.mode, DaemonMode::Idle);
+        assert!(cmd.q_rad.iter().all(|v| v.is_finite()));
+        bad.base_p_ee_m[1] = 0.0;
+        bad.base_quat_ee_xyzw = [0.0, 0.0, 0.0, 3.0];
+        bad.seq = 2;
+        let (_, report) = ik.step(3 * PERIOD_NS, None, Some(&bad));
+        assert_ne!(report.safety_flags & safety_flags::BAD_PEER_SAMPLE, 0);
+        state.seq = 3;
+        state.q_rad[0] = f64::INFINITY;
+        let (cmd, report) = ik.step(4 * PERIOD_NS, Some(&state), None);
+        assert_ne!(report.safety_flags & safety_flags::BAD_PEER_SAMPLE, 0);
+        assert!(cmd.q_rad.iter().all(|v| v.is_finite()));
+        assert_eq!(report.rejected, 3);
+    }
+
+    #[test]
+    fn stale_state_holds_the_last_measurement_and_estop_refuses_resume() {
+        let (_, mut ik, mut state) = panda_loop();
+        state.seq = 1;
+        ik.step(PERIOD_NS, Some(&state), None);
+        for k in 2..=4 {
+            let (cmd, _) = ik.step(k * PERIOD_NS, None, None);
+            assert_eq!(cmd.mode, JointCommandMode::Hold as u32);
+        }
+        let (cmd, report) = ik.step(5 * PERIOD_NS, None, None);
+        assert_eq!(report.mode, DaemonMode::FaultHold);
+        assert_ne!(report.safety_flags & safety_flags::JOINT_STATE_STALE, 0);
+        assert_eq!(cmd.q_rad, state.q_rad);
+        assert_eq!(cmd.qd_ff_rad_s, [0.0; MAX_JOINTS]);
+        ik.request(ModeRequest::EStop).unwrap();
+        assert_eq!(
+            ik.request(ModeRequest::Resume),
+            Err(ErrorCode::EStopLatched)
+        );
+    }
+}
