@@ -178,7 +178,8 @@ impl RtConfig {
     }
 }
 
-/// Lowers the calling thread to SCHED_IDLE-like background priority (nice).
+/// Sets the nice value of the calling thread (`setpriority`); positive values
+/// lower its priority for background work.
 pub fn set_nice(nice: i32) -> Result<(), RtError> {
     // SAFETY: plain syscall on the calling thread (tid 0).
     if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } == 0 {

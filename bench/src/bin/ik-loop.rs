@@ -1,0 +1,558 @@
+//! `ik-loop`: the daemon's hard-RT IK cycle against a bare `clock_nanosleep`
+//! thread at the same priority, period and CPU.
+//!
+//! Phases, one after the other (never concurrently), all in one process:
+//!
+//! 1. baseline, first half: a bare `clock_nanosleep(TIMER_ABSTIME)` thread;
+//! 2. the IK loop: exactly the cycle of `threads::run_ik_thread`
+//!    (`PeriodicClock::wait` -> `IkPorts` receive -> `IkLoop::step` ->
+//!    `IkPorts::send_command`), fed by an in-process peer thread (its own
+//!    iceoryx2 node) that answers each command like a perfect servo and
+//!    publishes a circular setpoint stream at 50 Hz;
+//! 3. baseline, second half (the halves bracket the IK run, so a VM that
+//!    gets noisier or quieter during the run affects both alike);
+//! 4. `IkLoop::step` alone, back to back, for the compute percentiles.
+//!
+//! The counting allocator of the daemon is the global allocator: every
+//! counted step must stay off the heap (`step_heap_allocations` = 0).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use apprentice_bench::{Figures, LatencyRecorder, Out, lock_memory, nproc, ratio, setup_rt_thread};
+use apprentice_daemon::bus::{self, BusConfig, IkPorts};
+use apprentice_daemon::config::DaemonConfig;
+use apprentice_daemon::ik::IkConfig;
+use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
+use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
+use apprentice_daemon::rt::alloc_counter::{
+    CountingAllocator, claim_rt_pool, count_allocations_in, step_heap_allocations,
+    step_pool_allocations,
+};
+use apprentice_daemon::rt::{PeriodicClock, monotonic_ns, sleep_until_ns};
+use apprentice_daemon::safety::ModeRequest;
+use clap::Parser;
+use iceoryx2::prelude::*;
+use nalgebra::Isometry3;
+use shm_schemas::services;
+use shm_schemas::{DaemonMode, JointState, TaskSetpoint, setpoint_flags};
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+/// The Panda's ready pose, rad.
+const Q_READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+/// Radius of the circular target, m.
+const CIRCLE_RADIUS_M: f64 = 0.05;
+/// Angular rate of the circular target, rad/s (one turn in ~6.3 s).
+const CIRCLE_RATE_RAD_S: f64 = 1.0;
+/// Setpoint stream rate, Hz (the daemon's task loop).
+const SETPOINT_RATE_HZ: f64 = 50.0;
+
+/// The IK cycle at its real rate beside a bare clock_nanosleep thread, plus
+/// the compute time of `IkLoop::step` back to back.
+#[derive(Debug, Parser)]
+#[command(name = "ik-loop")]
+struct Args {
+    /// Print only the final JSON line.
+    #[arg(long)]
+    json: bool,
+    /// IK cycles at `--rate-hz`.
+    #[arg(long, default_value_t = 10_000)]
+    cycles: u64,
+    /// IK rate, Hz.
+    #[arg(long, default_value_t = 250.0)]
+    rate_hz: f64,
+    /// Cycles of the bare clock_nanosleep baseline (half before, half after
+    /// the IK loop).
+    #[arg(long, default_value_t = 2_500)]
+    baseline_cycles: u64,
+    /// Back-to-back `IkLoop::step` calls for the compute percentiles.
+    #[arg(long, default_value_t = 100_000)]
+    compute_steps: u64,
+    /// SCHED_FIFO priority of the IK and baseline threads.
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo_priority: i32,
+    /// Run without SCHED_FIFO.
+    #[arg(long)]
+    no_fifo: bool,
+    /// CPU of the IK and baseline threads (the peer runs on the others).
+    #[arg(long, default_value_t = 1)]
+    cpu: usize,
+    /// Built-in robot.
+    #[arg(long, default_value = "panda")]
+    robot: String,
+}
+
+/// One timed cycle, recorded into a preallocated buffer by the RT thread.
+#[derive(Debug, Clone, Copy, Default)]
+struct CycleRecord {
+    lateness_ns: u64,
+    compute_ns: u64,
+    /// Receive, step, send parts of `compute_ns`, ns.
+    rx_ns: u64,
+    step_ns: u64,
+    tx_ns: u64,
+    skipped: u64,
+    overrun: bool,
+}
+
+#[derive(Debug, Default)]
+struct LoopResult {
+    fifo: bool,
+    pinned: bool,
+    refused: Vec<String>,
+    cycles: Vec<CycleRecord>,
+    heap_allocations: u64,
+    heap_allocation_cycles: Vec<u64>,
+    pool_allocations: u64,
+    tracking_cycles: u64,
+    resumes: u64,
+    final_mode: Option<DaemonMode>,
+    step_compute: Vec<u64>,
+    step_heap_allocations: u64,
+}
+
+fn period_ns(rate_hz: f64) -> u64 {
+    (1e9 / rate_hz).round() as u64
+}
+
+fn rt_priority(args: &Args) -> Option<i32> {
+    (!args.no_fifo).then_some(args.fifo_priority)
+}
+
+/// A bare periodic `clock_nanosleep` thread: the scheduler's and the VM's
+/// wake-up latency with nothing else in the cycle.
+fn baseline(args: &Args, cycles: u64) -> (Vec<u64>, bool) {
+    let (priority, cpu, period) = (rt_priority(args), args.cpu, period_ns(args.rate_hz));
+    std::thread::Builder::new()
+        .name("bench-baseline".into())
+        .spawn(move || {
+            let rt = setup_rt_thread(priority, Some(cpu));
+            let mut lateness = Vec::with_capacity(cycles as usize);
+            let mut deadline = monotonic_ns() + period;
+            for _ in 0..cycles {
+                sleep_until_ns(deadline);
+                let woke = monotonic_ns();
+                lateness.push(woke.saturating_sub(deadline));
+                deadline += period;
+                // Same policy as PeriodicClock: skip missed deadlines.
+                if woke >= deadline + period {
+                    deadline += (woke - deadline) / period * period;
+                }
+            }
+            (lateness, rt.fifo)
+        })
+        .expect("spawning the baseline thread")
+        .join()
+        .expect("baseline thread panicked")
+}
+
+fn circle_setpoint(home: &Isometry3<f64>, t_s: f64, seq: u64, now_ns: u64) -> TaskSetpoint {
+    let (s, c) = (t_s * CIRCLE_RATE_RAD_S).sin_cos();
+    let mut pose = *home;
+    pose.translation.vector.y += CIRCLE_RADIUS_M * s;
+    pose.translation.vector.z += CIRCLE_RADIUS_M * (c - 1.0);
+    let (p, q) = pose_to_arrays(&pose);
+    let w = CIRCLE_RADIUS_M * CIRCLE_RATE_RAD_S;
+    let mut sp = TaskSetpoint {
+        stamp_ns: now_ns,
+        seq,
+        motion_id: 1,
+        valid_for_ns: (2.0e9 / SETPOINT_RATE_HZ) as u64,
+        base_p_ee_m: p,
+        base_quat_ee_xyzw: q,
+        base_v_ee_m_s: [0.0, w * c, -w * s],
+        joint_count: Q_READY.len() as u32,
+        flags: setpoint_flags::POSTURE_VALID,
+        ..TaskSetpoint::default()
+    };
+    sp.q_posture_rad[..Q_READY.len()].copy_from_slice(&Q_READY);
+    sp
+}
+
+fn ready_state() -> JointState {
+    let mut s = JointState {
+        joint_count: Q_READY.len() as u32,
+        ..JointState::default()
+    };
+    s.q_rad[..Q_READY.len()].copy_from_slice(&Q_READY);
+    s
+}
+
+/// The servo and task loop stand-in: answers every joint command with a
+/// joint state at the commanded position (woken by the command event) and
+/// publishes the circular setpoint stream at 50 Hz.
+fn peer(
+    config: &BusConfig,
+    home: Isometry3<f64>,
+    stop: &AtomicBool,
+    ready: &AtomicBool,
+) -> Result<(), String> {
+    let e = |what: &'static str| move |err: services::OpenError| format!("{what}: {err}");
+    let node = services::node::<ipc::Service>("bench-ik-peer", config).map_err(e("node"))?;
+    let state_pub = services::joint_state(&node)
+        .map_err(e("joint_state"))?
+        .publisher_builder()
+        .create()
+        .map_err(|err| format!("joint_state publisher: {err:?}"))?;
+    let sp_pub = services::task_setpoint(&node)
+        .map_err(e("task_setpoint"))?
+        .publisher_builder()
+        .create()
+        .map_err(|err| format!("task_setpoint publisher: {err:?}"))?;
+    let cmd_sub = services::joint_command(&node)
+        .map_err(e("joint_command"))?
+        .subscriber_builder()
+        .create()
+        .map_err(|err| format!("joint_command subscriber: {err:?}"))?;
+    let cmd_listener = services::listener(
+        &services::joint_command_event(&node).map_err(e("joint_command_event"))?,
+        services::JOINT_COMMAND_EVENT,
+    )
+    .map_err(e("listener"))?;
+    let mut state = ready_state();
+    let sp_period_ns = period_ns(SETPOINT_RATE_HZ);
+    let t0 = monotonic_ns();
+    let mut next_sp_ns = t0;
+    let mut sp_seq = 0u64;
+    // SYNC: Release pairs with the Acquire in the IK thread: ports are open.
+    ready.store(true, Ordering::Release);
+    // SYNC: Relaxed: a stop flag, no data published with it.
+    while !stop.load(Ordering::Relaxed) {
+        let now = monotonic_ns();
+        if now >= next_sp_ns {
+            sp_seq += 1;
+            let sp = circle_setpoint(&home, (now - t0) as f64 * 1e-9, sp_seq, now);
+            let _ = sp_pub.send_copy(sp);
+            next_sp_ns += sp_period_ns;
+            if next_sp_ns <= now {
+                next_sp_ns = now + sp_period_ns;
+            }
+        }
+        let mut got = false;
+        while let Ok(Some(c)) = cmd_sub.receive() {
+            state.q_rad = c.q_rad;
+            state.last_command_seq = c.seq;
+            got = true;
+        }
+        if got || state.seq == 0 {
+            state.seq += 1;
+            state.stamp_ns = monotonic_ns();
+            let _ = state_pub.send_copy(state);
+        }
+        let wait_ns = next_sp_ns.saturating_sub(monotonic_ns()).max(100_000);
+        let _ = cmd_listener.timed_wait(|_| {}, Duration::from_nanos(wait_ns));
+    }
+    Ok(())
+}
+
+fn loop_config(rate_hz: f64) -> IkLoopConfig {
+    let d = DaemonConfig::embedded().ik_loop;
+    IkLoopConfig {
+        dt_s: period_ns(rate_hz) as f64 * 1e-9,
+        stale_cycles: d.stale_cycles,
+        ik: IkConfig {
+            position_gain_1_s: d.position_gain_1_s,
+            orientation_gain_1_s: d.orientation_gain_1_s,
+            posture_gain_1_s: d.posture_gain_1_s,
+            ..IkConfig::default()
+        },
+    }
+}
+
+/// The IK thread: the timed loop, then the back-to-back step phase.
+fn ik_thread(
+    args: &Args,
+    model: &RobotModel,
+    config: &BusConfig,
+    peer_ready: &AtomicBool,
+) -> Result<LoopResult, String> {
+    let rt = setup_rt_thread(rt_priority(args), Some(args.cpu));
+    let mut r = LoopResult {
+        fifo: rt.fifo,
+        pinned: rt.pinned,
+        refused: rt.refused,
+        ..LoopResult::default()
+    };
+    if !claim_rt_pool() {
+        return Err("the RT allocation pool is already claimed".into());
+    }
+    let ports = IkPorts::open(config).map_err(|e| e.to_string())?;
+    let period = period_ns(args.rate_hz);
+    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
+    let t_wait = monotonic_ns();
+    // SYNC: Acquire pairs with the peer's Release: its ports exist.
+    while !peer_ready.load(Ordering::Acquire) {
+        if monotonic_ns() - t_wait > 5_000_000_000 {
+            return Err("the peer thread did not start within 5 s".into());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    r.cycles = Vec::with_capacity(args.cycles as usize);
+    let heap0 = step_heap_allocations();
+    let pool0 = step_pool_allocations();
+    let mut clock = PeriodicClock::new(period);
+    let mut io_faults = 0u64;
+    let mut heap_seen = heap0;
+    r.heap_allocation_cycles = Vec::with_capacity(16);
+    for k in 0..args.cycles {
+        let tick = clock.wait();
+        let t0 = monotonic_ns();
+        let (mode, resumed, ta, tb) = count_allocations_in(|| {
+            // The daemon's non-RT thread would forward a client's resume;
+            // here the bench resumes after a stale-state hold itself so the
+            // workload stays "tracking".
+            let resumed =
+                ik_loop.mode() == DaemonMode::Hold && ik_loop.request(ModeRequest::Resume).is_ok();
+            let state = ports.newest_joint_state().unwrap_or_else(|_| {
+                io_faults += 1;
+                None
+            });
+            let setpoint = ports.newest_setpoint().unwrap_or_else(|_| {
+                io_faults += 1;
+                None
+            });
+            let ta = monotonic_ns();
+            let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
+            let tb = monotonic_ns();
+            if ports.send_command(command).is_err() {
+                io_faults += 1;
+            }
+            (report.mode, resumed, ta, tb)
+        });
+        let t1 = monotonic_ns();
+        let heap_now = step_heap_allocations();
+        if heap_now != heap_seen && r.heap_allocation_cycles.len() < 16 {
+            r.heap_allocation_cycles.push(k);
+        }
+        heap_seen = heap_now;
+        r.resumes += u64::from(resumed);
+        if mode == DaemonMode::Tracking {
+            r.tracking_cycles += 1;
+        }
+        // Capacity reserved above: no allocation.
+        r.cycles.push(CycleRecord {
+            lateness_ns: tick.lateness_ns(),
+            compute_ns: t1 - t0,
+            rx_ns: ta - t0,
+            step_ns: tb - ta,
+            tx_ns: t1 - tb,
+            skipped: tick.skipped,
+            overrun: t1 > tick.deadline_ns + period,
+        });
+    }
+    r.final_mode = Some(ik_loop.mode());
+    r.heap_allocations = step_heap_allocations() - heap0;
+    r.pool_allocations = step_pool_allocations() - pool0;
+    if io_faults > 0 {
+        r.refused
+            .push(format!("{io_faults} bus faults in the timed loop"));
+    }
+
+    // Back to back, no bus: `IkLoop::step` alone, on simulated time, with a
+    // perfect servo and the 50 Hz circle, on the same RT thread.
+    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
+    let home = model.fk(&JointVector::from_column_slice(&ready_state().q_rad));
+    let mut state = ready_state();
+    let sp_every = (args.rate_hz / SETPOINT_RATE_HZ).round().max(1.0) as u64;
+    r.step_compute = Vec::with_capacity(args.compute_steps as usize);
+    let heap0 = step_heap_allocations();
+    for k in 0..args.compute_steps {
+        let now = 1 + k * period;
+        state.seq = k + 1;
+        state.stamp_ns = now;
+        let sp = k
+            .is_multiple_of(sp_every)
+            .then(|| circle_setpoint(&home, now as f64 * 1e-9, k / sp_every + 1, now));
+        let t0 = monotonic_ns();
+        let q = count_allocations_in(|| ik_loop.step(now, Some(&state), sp.as_ref()).0.q_rad);
+        let t1 = monotonic_ns();
+        state.q_rad = q;
+        r.step_compute.push(t1 - t0);
+    }
+    r.step_heap_allocations = step_heap_allocations() - heap0;
+    if ik_loop.mode() != DaemonMode::Tracking {
+        r.refused.push(format!(
+            "back-to-back phase ended in mode {:?}, not tracking",
+            ik_loop.mode()
+        ));
+    }
+    Ok(r)
+}
+
+fn summarize(values: impl IntoIterator<Item = u64>) -> apprentice_bench::Summary {
+    let mut rec = LatencyRecorder::new();
+    for v in values {
+        rec.record_ns(v);
+    }
+    rec.summary()
+}
+
+fn main() {
+    let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("ik-loop: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let out = Out {
+        json_only: args.json,
+    };
+    if !(1.0..=10_000.0).contains(&args.rate_hz) {
+        return Err(format!("--rate-hz {} is outside 1..=10000", args.rate_hz));
+    }
+    if args.cpu >= nproc() {
+        return Err(format!(
+            "--cpu {} does not exist ({} CPUs)",
+            args.cpu,
+            nproc()
+        ));
+    }
+    let locked = lock_memory();
+    if let Err(e) = &locked {
+        eprintln!("ik-loop: WARNING: {e}");
+    }
+    let model = RobotModel::builtin(&args.robot).map_err(|e| e.to_string())?;
+    if model.joint_count() != Q_READY.len() {
+        return Err(format!(
+            "robot '{}' has {} joints; the bench's ready pose is for the 7-joint Panda",
+            args.robot,
+            model.joint_count()
+        ));
+    }
+    let period = period_ns(args.rate_hz);
+    out.say(format!(
+        "ik-loop: {} cycles at {} Hz on CPU {}, SCHED_FIFO {}; baseline {} cycles (half before, half after); {} back-to-back steps",
+        args.cycles,
+        args.rate_hz,
+        args.cpu,
+        rt_priority(args).map_or("off".to_owned(), |p| p.to_string()),
+        args.baseline_cycles,
+        args.compute_steps
+    ));
+
+    let first = args.baseline_cycles / 2;
+    let (mut base, base_fifo_a) = baseline(args, first);
+
+    let prefix = format!("bench_ik_{}_", std::process::id());
+    let config = bus::config(Some(&prefix)).map_err(|e| e.to_string())?;
+    let home = model.fk(&JointVector::from_column_slice(&ready_state().q_rad));
+    let stop = Arc::new(AtomicBool::new(false));
+    let peer_ready = Arc::new(AtomicBool::new(false));
+    let peer_cpu = (0..nproc()).find(|&c| c != args.cpu);
+    let peer_handle = {
+        let (config, stop, ready) = (config.clone(), stop.clone(), peer_ready.clone());
+        let priority = rt_priority(args).map(|p| (p - 10).max(1));
+        std::thread::Builder::new()
+            .name("bench-ik-peer".into())
+            .spawn(move || {
+                let _ = setup_rt_thread(priority, peer_cpu);
+                let r = peer(&config, home, &stop, &ready);
+                // SYNC: Relaxed: wakes nobody; the IK thread times out on its own.
+                ready.store(true, Ordering::Relaxed);
+                r
+            })
+            .map_err(|e| e.to_string())?
+    };
+    let ik = std::thread::scope(|s| {
+        let h = std::thread::Builder::new()
+            .name("bench-ik".into())
+            .spawn_scoped(s, || ik_thread(args, &model, &config, &peer_ready))
+            .map_err(|e| e.to_string())?;
+        h.join().map_err(|_| "IK thread panicked".to_owned())?
+    });
+    // SYNC: Relaxed: see the peer loop.
+    stop.store(true, Ordering::Relaxed);
+    let peer_result = peer_handle
+        .join()
+        .map_err(|_| "peer thread panicked".to_owned())?;
+    let ik = ik?;
+    peer_result?;
+
+    let (base_b, base_fifo_b) = baseline(args, args.baseline_cycles - first);
+    base.extend(base_b);
+
+    for r in &ik.refused {
+        eprintln!("ik-loop: WARNING: {r}");
+    }
+    let lateness = summarize(ik.cycles.iter().map(|c| c.lateness_ns));
+    let compute = summarize(ik.cycles.iter().map(|c| c.compute_ns));
+    let rx = summarize(ik.cycles.iter().map(|c| c.rx_ns));
+    let step_in_loop = summarize(ik.cycles.iter().map(|c| c.step_ns));
+    let tx = summarize(ik.cycles.iter().map(|c| c.tx_ns));
+    let base_lateness = summarize(base.iter().copied());
+    let step = summarize(ik.step_compute.iter().copied());
+    let overruns = ik.cycles.iter().filter(|c| c.overrun).count() as u64;
+    let skipped: u64 = ik.cycles.iter().map(|c| c.skipped).sum();
+    let ratio_p99 = ratio(lateness.p99_ns, base_lateness.p99_ns);
+
+    out.say(format!(
+        "IK thread: SCHED_FIFO {}, pinned {}, memory locked {}",
+        ik.fifo,
+        ik.pinned,
+        locked.is_ok()
+    ));
+    out.say(lateness.line("IK wake-up lateness"));
+    out.say(base_lateness.line("bare nanosleep lateness"));
+    out.say(compute.line("IK cycle compute (w/ bus)"));
+    out.say(rx.line("  of which receive"));
+    out.say(step_in_loop.line("  of which IkLoop::step"));
+    out.say(tx.line("  of which send + notify"));
+    out.say(step.line("IkLoop::step back-to-back"));
+    out.say(format!(
+        "overruns {overruns}, skipped {skipped}, tracking {}/{} cycles, resumes after stale holds {}, final mode {:?}",
+        ik.tracking_cycles, args.cycles, ik.resumes, ik.final_mode
+    ));
+    out.say(format!(
+        "heap allocations in steps: timed loop {} (in cycles {:?}), back-to-back {} (pool: {})",
+        ik.heap_allocations,
+        ik.heap_allocation_cycles,
+        ik.step_heap_allocations,
+        ik.pool_allocations
+    ));
+    out.say(format!(
+        "lateness p99 IK / baseline: {ratio_p99:?}; IkLoop::step p99.9 {:.3} us (target <= 50 us)",
+        step.p999_ns as f64 / 1e3
+    ));
+
+    let mut f = Figures::new("ik-loop");
+    f.set("robot", args.robot.clone());
+    f.set("cycles", args.cycles);
+    f.set("rate_hz", args.rate_hz);
+    f.set("period_ns", period);
+    f.set("cpu", args.cpu as u64);
+    f.set("fifo", ik.fifo);
+    f.set("fifo_priority", rt_priority(args).unwrap_or(0));
+    f.set("baseline_fifo", base_fifo_a && base_fifo_b);
+    f.set("pinned", ik.pinned);
+    f.set("memory_locked", locked.is_ok());
+    f.set("baseline_order", "half before and half after the IK loop");
+    f.latency("ik_lateness", &lateness);
+    f.latency("ik_cycle_compute", &compute);
+    f.latency("baseline_lateness", &base_lateness);
+    f.set("ratio_ik_to_baseline_lateness_p99", ratio_p99);
+    f.latency("ik_cycle_receive", &rx);
+    f.latency("ik_cycle_step", &step_in_loop);
+    f.latency("ik_cycle_send", &tx);
+    f.latency("ik_step_compute", &step);
+    f.set("overruns", overruns);
+    f.set("skipped_cycles", skipped);
+    f.set("tracking_cycles", ik.tracking_cycles);
+    f.set("stale_hold_resumes", ik.resumes);
+    f.set(
+        "step_heap_allocations",
+        ik.heap_allocations + ik.step_heap_allocations,
+    );
+    f.set(
+        "step_heap_allocation_cycles",
+        ik.heap_allocation_cycles.clone(),
+    );
+    f.set("step_pool_allocations", ik.pool_allocations);
+    f.host();
+    out.finish(&f);
+    Ok(())
+}

@@ -1,0 +1,336 @@
+//! Shared helpers of the Apprentice benchmarks.
+//!
+//! Every benchmark binary of this crate measures a figure *and* a baseline in
+//! the same run (a Unix socket, a bare `clock_nanosleep` thread), prints
+//! human-readable lines and ends with exactly one JSON line of figures on
+//! stdout, with units in the key names (`_us`, `_ns`). This module holds what
+//! they share: host description, percentile summaries, the JSON assembly and
+//! the real-time set-up of a bench thread.
+//!
+//! ```
+//! use apprentice_bench::{Figures, LatencyRecorder};
+//! let mut r = LatencyRecorder::new();
+//! for ns in [1_000, 2_000, 3_000] {
+//!     r.record_ns(ns);
+//! }
+//! let mut f = Figures::new("example");
+//! f.latency("rtt", &r.summary());
+//! assert!(f.to_json_line().starts_with("{\"bench\":\"example\""));
+//! ```
+#![warn(missing_docs)]
+
+use std::ffi::CStr;
+
+use apprentice_daemon::rt::RtConfig;
+use hdrhistogram::Histogram;
+use serde_json::{Map, Value, json};
+
+/// Largest value a [`LatencyRecorder`] keeps apart from the others, ns (60 s).
+const MAX_RECORDABLE_NS: u64 = 60_000_000_000;
+
+/// Histogram of durations in ns (1 ns .. 60 s, 3 significant figures).
+pub struct LatencyRecorder {
+    hist: Histogram<u64>,
+}
+
+impl Default for LatencyRecorder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl LatencyRecorder {
+    /// An empty recorder (allocates its buckets once; recording never grows it).
+    pub fn new() -> Self {
+        Self {
+            hist: Histogram::new_with_bounds(1, MAX_RECORDABLE_NS, 3)
+                .expect("constant histogram bounds are valid"),
+        }
+    }
+
+    /// Records one duration, ns (clamped into 1 ns .. 60 s).
+    pub fn record_ns(&mut self, ns: u64) {
+        // Cannot fail: the value is clamped into the bounds.
+        let _ = self.hist.record(ns.clamp(1, MAX_RECORDABLE_NS));
+    }
+
+    /// Number of recorded values.
+    pub fn len(&self) -> u64 {
+        self.hist.len()
+    }
+
+    /// True when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.hist.is_empty()
+    }
+
+    /// p50 / p99 / p99.9 / max and the count.
+    pub fn summary(&self) -> Summary {
+        if self.hist.is_empty() {
+            return Summary::default();
+        }
+        Summary {
+            count: self.hist.len(),
+            p50_ns: self.hist.value_at_quantile(0.5),
+            p99_ns: self.hist.value_at_quantile(0.99),
+            p999_ns: self.hist.value_at_quantile(0.999),
+            max_ns: self.hist.max(),
+        }
+    }
+}
+
+/// Percentiles of one latency figure, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Summary {
+    /// Number of samples.
+    pub count: u64,
+    /// Median, ns.
+    pub p50_ns: u64,
+    /// 99th percentile, ns.
+    pub p99_ns: u64,
+    /// 99.9th percentile, ns.
+    pub p999_ns: u64,
+    /// Maximum, ns.
+    pub max_ns: u64,
+}
+
+fn us(ns: u64) -> f64 {
+    // ns resolution: three decimals of µs.
+    ns as f64 / 1e3
+}
+
+impl Summary {
+    /// One human-readable line: `name: p50 .. max (n samples)` in µs.
+    pub fn line(&self, name: &str) -> String {
+        format!(
+            "{name:<28} p50 {:>9.3} us  p99 {:>9.3} us  p99.9 {:>9.3} us  max {:>10.3} us  (n = {})",
+            us(self.p50_ns),
+            us(self.p99_ns),
+            us(self.p999_ns),
+            us(self.max_ns),
+            self.count
+        )
+    }
+}
+
+/// `a / b`, rounded to 3 decimals; `None` (JSON null) when `b` is 0.
+pub fn ratio(a: u64, b: u64) -> Option<f64> {
+    (b > 0).then(|| (a as f64 / b as f64 * 1e3).round() / 1e3)
+}
+
+/// The figures of one bench run, assembled into the final JSON line.
+pub struct Figures {
+    map: Map<String, Value>,
+}
+
+impl Figures {
+    /// Starts the JSON object with `"bench": name`.
+    pub fn new(bench: &str) -> Self {
+        let mut map = Map::new();
+        map.insert("bench".into(), json!(bench));
+        Self { map }
+    }
+
+    /// Sets `key` to `value`.
+    pub fn set(&mut self, key: &str, value: impl Into<Value>) {
+        self.map.insert(key.to_owned(), value.into());
+    }
+
+    /// Adds `{prefix}_p50_us`, `_p99_us`, `_p999_us`, `_max_us` and
+    /// `{prefix}_samples`.
+    pub fn latency(&mut self, prefix: &str, s: &Summary) {
+        self.set(&format!("{prefix}_p50_us"), us(s.p50_ns));
+        self.set(&format!("{prefix}_p99_us"), us(s.p99_ns));
+        self.set(&format!("{prefix}_p999_us"), us(s.p999_ns));
+        self.set(&format!("{prefix}_max_us"), us(s.max_ns));
+        self.set(&format!("{prefix}_samples"), s.count);
+    }
+
+    /// Adds `"host"`: see [`host_info`].
+    pub fn host(&mut self) {
+        self.set("host", host_info());
+    }
+
+    /// The object as one line of JSON.
+    pub fn to_json_line(&self) -> String {
+        Value::Object(self.map.clone()).to_string()
+    }
+}
+
+/// Prints human-readable lines unless the bench runs with `--json`.
+#[derive(Debug, Clone, Copy)]
+pub struct Out {
+    /// Only the final JSON line goes to stdout.
+    pub json_only: bool,
+}
+
+impl Out {
+    /// Prints `line` to stdout unless `json_only`.
+    pub fn say(&self, line: impl AsRef<str>) {
+        if !self.json_only {
+            println!("{}", line.as_ref());
+        }
+    }
+
+    /// Prints the final JSON line (always).
+    pub fn finish(&self, figures: &Figures) {
+        println!("{}", figures.to_json_line());
+    }
+}
+
+/// `{"nproc", "kernel", "cpu_model", "date_utc"}` of this machine.
+pub fn host_info() -> Value {
+    json!({
+        "nproc": nproc(),
+        "kernel": kernel(),
+        "cpu_model": cpu_model(),
+        "date_utc": utc_date(),
+    })
+}
+
+fn kernel() -> String {
+    // SAFETY: utsname is plain data; uname fills it with NUL-terminated strings.
+    unsafe {
+        let mut u: libc::utsname = core::mem::zeroed();
+        if libc::uname(&mut u) != 0 {
+            return "unknown".into();
+        }
+        let field = |f: &[libc::c_char]| CStr::from_ptr(f.as_ptr()).to_string_lossy().into_owned();
+        format!(
+            "{} {} {} {}",
+            field(&u.sysname),
+            field(&u.release),
+            field(&u.version),
+            field(&u.machine)
+        )
+    }
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Today's date (UTC) as `YYYY-MM-DD`, from the realtime clock.
+pub fn utc_date() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let days = (secs / 86_400) as i64;
+    // Civil-from-days (H. Hinnant), proleptic Gregorian calendar.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+/// Number of online CPUs of the machine (at least 1), whatever the calling
+/// thread's affinity mask (`available_parallelism` would count only the CPUs
+/// a pinned thread may use).
+pub fn nproc() -> usize {
+    // SAFETY: sysconf has no preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
+/// What [`setup_rt_thread`] achieved for the calling thread.
+#[derive(Debug, Clone, Default)]
+pub struct RtOutcome {
+    /// SCHED_FIFO is in effect.
+    pub fifo: bool,
+    /// The CPU pinning is in effect.
+    pub pinned: bool,
+    /// The refused steps, for the report.
+    pub refused: Vec<String>,
+}
+
+/// Puts the calling thread under SCHED_FIFO `priority` (when `Some`) and pins
+/// it to `cpu` (when `Some`). Refusals are returned, never fatal: the bench
+/// reports them next to the figures.
+pub fn setup_rt_thread(priority: Option<i32>, cpu: Option<usize>) -> RtOutcome {
+    let config = RtConfig {
+        fifo_priority: priority,
+        cpu_affinity: cpu.into_iter().collect(),
+        lock_memory: false,
+        require_rt: false,
+    };
+    let (report, errors) = config.apply();
+    RtOutcome {
+        fifo: report.fifo,
+        pinned: report.affinity,
+        refused: errors.iter().map(ToString::to_string).collect(),
+    }
+}
+
+/// `mlockall(MCL_CURRENT | MCL_FUTURE)` for the process; the error text when refused.
+pub fn lock_memory() -> Result<(), String> {
+    let config = RtConfig {
+        lock_memory: true,
+        ..RtConfig::none()
+    };
+    let (_, errors) = config.apply();
+    match errors.first() {
+        None => Ok(()),
+        Some(e) => Err(e.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_of_a_known_distribution_is_within_histogram_precision() {
+        let mut r = LatencyRecorder::new();
+        for v in 1..=1000u64 {
+            r.record_ns(v * 1000);
+        }
+        let s = r.summary();
+        assert_eq!(s.count, 1000);
+        assert!((s.p50_ns as f64 - 500_000.0).abs() <= 500.0, "{s:?}");
+        assert!((s.p99_ns as f64 - 990_000.0).abs() <= 1000.0, "{s:?}");
+        assert!((s.max_ns as f64 - 1_000_000.0).abs() <= 1000.0, "{s:?}");
+    }
+
+    #[test]
+    fn figures_end_up_as_one_json_line_with_units_in_keys() {
+        let mut f = Figures::new("t");
+        f.latency(
+            "x",
+            &Summary {
+                count: 1,
+                p50_ns: 1500,
+                p99_ns: 2000,
+                p999_ns: 2000,
+                max_ns: 2000,
+            },
+        );
+        f.set("ratio", ratio(3, 2));
+        let line = f.to_json_line();
+        assert!(!line.contains('\n'));
+        let v: Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["x_p50_us"], json!(1.5));
+        assert_eq!(v["ratio"], json!(1.5));
+        assert_eq!(ratio(1, 0), None);
+    }
+
+    #[test]
+    fn utc_date_has_iso_shape() {
+        let d = utc_date();
+        assert_eq!(d.len(), 10);
+        assert!(d.starts_with("20"), "{d}");
+    }
+}
