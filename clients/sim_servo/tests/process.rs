@@ -12,7 +12,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shm_schemas::{JointCommand, JointCommandMode, JointState, joint_state_flags, services};
 
-
 /// The documented default start of the Panda.
 const PANDA_HOME: [f64; 7] = apprentice_daemon::robot::PANDA_READY_RAD;
 
