@@ -31,6 +31,11 @@
 #![warn(missing_docs)]
 
 pub mod services;
+pub mod world;
+
+pub use world::{
+    CameraFrameHeader, ENCODING_RGB8, MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags,
+};
 
 use iceoryx2::prelude::*;
 

@@ -11,6 +11,8 @@
 //! | `apprentice/task_setpoint` | pub/sub | [`TaskSetpoint`] | daemon soft-RT -> daemon IK |
 //! | `apprentice/status` | pub/sub | [`DaemonStatus`] | daemon -> CLI, tools |
 //! | `apprentice/command` | request/response | [`CommandRequest`] / [`CommandResponse`] | clients -> daemon |
+//! | `apprentice/camera/top` | pub/sub (`[u8]` + header) + event | [`CameraFrameHeader`](crate::CameraFrameHeader) | sim-world -> daemon task loop |
+//! | `apprentice/world/truth` | pub/sub | [`WorldTruth`](crate::WorldTruth) | sim-world -> tests, demo (never the controller) |
 //!
 //! The event services (`.../event` suffix) are notified after each sample is
 //! sent, so a reader can sleep in a WaitSet or `timed_wait` instead of
@@ -41,6 +43,14 @@ pub const TASK_SETPOINT: &str = "apprentice/task_setpoint";
 pub const STATUS: &str = "apprentice/status";
 /// Request/response service of [`CommandRequest`] / [`CommandResponse`].
 pub const COMMAND: &str = "apprentice/command";
+
+/// Service name of the top-down camera: `[u8]` pixels with a
+/// [`CameraFrameHeader`](crate::CameraFrameHeader) user header.
+pub const CAMERA_TOP: &str = "apprentice/camera/top";
+/// Event service paired with [`CAMERA_TOP`].
+pub const CAMERA_TOP_EVENT: &str = "apprentice/camera/top/event";
+/// Service name of the simulator's ground truth (evaluation only).
+pub const WORLD_TRUTH: &str = "apprentice/world/truth";
 
 /// Environment variable that selects the bus prefix (tests use one each).
 pub const PREFIX_ENV: &str = "APPRENTICE_BUS_PREFIX";
@@ -198,6 +208,38 @@ pub fn command<S: Service>(
         .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| err(COMMAND, e))
+}
+
+/// [`CAMERA_TOP`]: history 1, buffer 2 frames, 2 publishers, 8 subscribers.
+/// The publisher sets the slice length (`initial_max_slice_len`) to its
+/// image size; readers take whatever arrives and check the header.
+pub fn camera_top<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, [u8], crate::CameraFrameHeader>, OpenError> {
+    node.service_builder(&name(CAMERA_TOP)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<crate::CameraFrameHeader>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(2)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(2)
+        .max_subscribers(8)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(CAMERA_TOP, e))
+}
+
+/// [`CAMERA_TOP_EVENT`].
+pub fn camera_top_event<S: Service>(node: &Node<S>) -> Result<event::PortFactory<S>, OpenError> {
+    event_service(node, CAMERA_TOP_EVENT)
+}
+
+/// [`WORLD_TRUTH`]: like the joint-rate topics (history 1, buffer 4).
+pub fn world_truth<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::WorldTruth, ()>, OpenError> {
+    joint_rate_topic(node, WORLD_TRUTH)
 }
 
 /// A notifier on an event service, for the writer side of a topic pair.

@@ -6,6 +6,8 @@
 //!
 //! Pure: no IPC, no OS.
 
+pub mod camera;
+
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::robot::{Jacobian, JointVector, RobotModel};
