@@ -47,11 +47,7 @@ fn kinematics(c: &mut Criterion) {
     });
 
     // One IkLoop::step in tracking: a fresh joint state and a setpoint.
-    let config = IkLoopConfig {
-        dt_s: 0.004,
-        stale_cycles: 3,
-        ik: IkConfig::default(),
-    };
+    let config = IkLoopConfig::with_defaults(0.004, 3, IkConfig::default());
     let mut ik_loop = IkLoop::new(&panda, &config);
     let mut state = JointState {
         joint_count: 7,

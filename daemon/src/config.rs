@@ -106,6 +106,13 @@ pub struct SafetySection {
     pub workspace_max_m: [f64; 3],
     /// Margin inside the joint limits for joint targets, rad.
     pub joint_limit_margin_rad: f64,
+    /// Largest setpoint linear speed the IK loop accepts, m/s.
+    pub setpoint_max_speed_m_s: f64,
+    /// Largest setpoint angular speed the IK loop accepts, rad/s.
+    pub setpoint_max_angular_speed_rad_s: f64,
+    /// Command minus measurement beyond which the servo counts as not
+    /// following (fault hold), rad.
+    pub following_error_limit_rad: f64,
 }
 
 /// Whole daemon configuration.
@@ -261,6 +268,25 @@ impl DaemonConfig {
                 "safety.joint_limit_margin_rad",
                 s.joint_limit_margin_rad.to_string(),
                 "must be 0 <= margin < 0.2",
+            ));
+        }
+        for (key, v) in [
+            ("safety.setpoint_max_speed_m_s", s.setpoint_max_speed_m_s),
+            (
+                "safety.setpoint_max_angular_speed_rad_s",
+                s.setpoint_max_angular_speed_rad_s,
+            ),
+            ("safety.following_error_limit_rad", s.following_error_limit_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, v.to_string(), "must be a positive number"));
+            }
+        }
+        if s.setpoint_max_speed_m_s < t.max_speed_m_s {
+            return Err(bad(
+                "safety.setpoint_max_speed_m_s",
+                s.setpoint_max_speed_m_s.to_string(),
+                "must be at least task_loop.max_speed_m_s",
             ));
         }
         if !(self.status_rate_hz.is_finite() && (1.0..=100.0).contains(&self.status_rate_hz)) {

@@ -13,7 +13,11 @@ use shm_schemas::{
 
 use crate::ik::{DiffIk, IkConfig, IkTarget};
 use crate::robot::{JointVector, RobotModel};
-use crate::safety::{self, Action, ModeRequest, Supervisor};
+use crate::safety::{self, Action, ModeRequest, Supervisor, Workspace};
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
 
 /// First-order hold of the setpoint stream: the newest sample extrapolated
 /// with its own velocity for at most its validity, then held still.
@@ -98,8 +102,11 @@ pub struct CycleReport {
     pub q_measured_rad: [f64; MAX_JOINTS],
     /// Commanded joint positions, rad.
     pub q_command_rad: [f64; MAX_JOINTS],
-    /// Motion id of the tracked stream.
-    pub motion_id: u64,
+    /// The current hold was asked for by an operator.
+    pub operator_hold: bool,
+    /// A fault that began this cycle (stale state, following error, refused
+    /// command): motions in progress fail with it.
+    pub fault: Option<shm_schemas::ErrorCode>,
     /// Stale-state events so far.
     pub stale_events: u64,
     /// Commands or samples refused so far.
@@ -115,6 +122,65 @@ pub struct IkLoopConfig {
     pub stale_cycles: u32,
     /// IK gains and damping.
     pub ik: IkConfig,
+    /// Setpoints must stay inside this box.
+    pub workspace: Workspace,
+    /// Largest setpoint linear speed accepted, m/s.
+    pub max_setpoint_speed_m_s: f64,
+    /// Largest setpoint angular speed accepted, rad/s.
+    pub max_setpoint_angular_speed_rad_s: f64,
+    /// Largest `valid_for_ns` accepted (a sample may not be extrapolated
+    /// further), ns.
+    pub max_setpoint_validity_ns: u64,
+    /// Commanded minus measured joint position beyond which the servo is
+    /// taken as not following (fault hold), rad.
+    pub following_error_limit_rad: f64,
+}
+
+impl IkLoopConfig {
+    /// The IK cycle as the daemon configures it.
+    pub fn from_daemon_config(config: &crate::config::DaemonConfig) -> Self {
+        let k = &config.ik_loop;
+        let s = &config.safety;
+        let period_ns = (1e9 / k.rate_hz).round() as u64;
+        let task_period_ns = (1e9 / config.task_loop.rate_hz).round() as u64;
+        Self {
+            dt_s: period_ns as f64 * 1e-9,
+            stale_cycles: k.stale_cycles,
+            ik: IkConfig {
+                position_gain_1_s: k.position_gain_1_s,
+                orientation_gain_1_s: k.orientation_gain_1_s,
+                posture_gain_1_s: k.posture_gain_1_s,
+                ..IkConfig::default()
+            },
+            workspace: Workspace {
+                min_m: s.workspace_min_m,
+                max_m: s.workspace_max_m,
+            },
+            max_setpoint_speed_m_s: s.setpoint_max_speed_m_s,
+            max_setpoint_angular_speed_rad_s: s.setpoint_max_angular_speed_rad_s,
+            // Five task periods: a missed task cycle or two is bridged.
+            max_setpoint_validity_ns: 5 * task_period_ns,
+            following_error_limit_rad: s.following_error_limit_rad,
+        }
+    }
+
+    /// Bounds for a loop at `dt_s` with the given staleness and IK gains,
+    /// and permissive defaults for the rest (tests, tools).
+    pub fn with_defaults(dt_s: f64, stale_cycles: u32, ik: IkConfig) -> Self {
+        Self {
+            dt_s,
+            stale_cycles,
+            ik,
+            workspace: Workspace {
+                min_m: [-2.0, -2.0, -1.0],
+                max_m: [2.0, 2.0, 2.5],
+            },
+            max_setpoint_speed_m_s: 2.0,
+            max_setpoint_angular_speed_rad_s: 6.0,
+            max_setpoint_validity_ns: 100_000_000,
+            following_error_limit_rad: 0.25,
+        }
+    }
 }
 
 /// The hard-RT cycle: owns the commanded position and the safety state.
@@ -122,6 +188,7 @@ pub struct IkLoop {
     model: RobotModel,
     joint_count: usize,
     dt_s: f64,
+    config: IkLoopConfig,
     ik: DiffIk,
     supervisor: Supervisor,
     hold: SetpointHold,
@@ -143,6 +210,7 @@ impl IkLoop {
             model: model.clone(),
             joint_count: model.joint_count(),
             dt_s: config.dt_s,
+            config: *config,
             ik: DiffIk::new(model, ik_config),
             supervisor: Supervisor::new(config.stale_cycles),
             hold: SetpointHold::default(),
@@ -173,7 +241,20 @@ impl IkLoop {
         r
     }
 
-    fn accept_state(&mut self, s: &JointState, flags: &mut u32) -> Option<JointVector> {
+    /// Only the first `n` slots of a peer's joint array are read; the rest
+    /// stay zero whatever the peer wrote there.
+    fn joints(&self, values: &[f64; MAX_JOINTS]) -> JointVector {
+        let mut q = JointVector::zeros();
+        q.as_mut_slice()[..self.joint_count].copy_from_slice(&values[..self.joint_count]);
+        q
+    }
+
+    fn accept_state(
+        &mut self,
+        s: &JointState,
+        now_ns: u64,
+        flags: &mut u32,
+    ) -> Option<JointVector> {
         if s.joint_count as usize != self.joint_count
             || s.q_rad[..self.joint_count].iter().any(|v| !v.is_finite())
         {
@@ -185,24 +266,39 @@ impl IkLoop {
             return None; // duplicate: not fresh
         }
         self.last_state_seq = Some(s.seq);
-        Some(JointVector::from_column_slice(&s.q_rad))
+        // A sample measured longer ago than the staleness window is not
+        // fresh, however late it arrived (a delayed driver).
+        let max_age_ns = (self.config.stale_cycles as f64 * self.dt_s * 1e9) as u64;
+        if now_ns.saturating_sub(s.stamp_ns) > max_age_ns {
+            return None;
+        }
+        Some(self.joints(&s.q_rad))
     }
 
-    fn accept_setpoint(&mut self, sp: &TaskSetpoint, flags: &mut u32) -> bool {
+    fn accept_setpoint(&mut self, sp: &TaskSetpoint, now_ns: u64, flags: &mut u32) -> bool {
+        let n = self.joint_count;
+        let has_posture = sp.flags & setpoint_flags::POSTURE_VALID != 0;
         let finite = sp.base_p_ee_m.iter().all(|v| v.is_finite())
             && sp.base_quat_ee_xyzw.iter().all(|v| v.is_finite())
             && sp.base_v_ee_m_s.iter().all(|v| v.is_finite())
-            && sp.base_w_ee_rad_s.iter().all(|v| v.is_finite())
-            && sp.q_posture_rad.iter().all(|v| v.is_finite());
-        let quat_norm = sp
-            .base_quat_ee_xyzw
-            .iter()
-            .map(|v| v * v)
-            .sum::<f64>()
-            .sqrt();
-        let posture_ok = sp.flags & setpoint_flags::POSTURE_VALID == 0
-            || sp.joint_count as usize == self.joint_count;
-        if !finite || (quat_norm - 1.0).abs() > 1e-6 || !posture_ok {
+            && sp.base_w_ee_rad_s.iter().all(|v| v.is_finite());
+        let quat_norm = norm(&sp.base_quat_ee_xyzw);
+        let posture_ok = !has_posture
+            || (sp.joint_count as usize == n
+                && sp.q_posture_rad[..n].iter().all(|v| v.is_finite()));
+        let c = &self.config;
+        // Bounded extrapolation: speed, validity and stamp are limited, so a
+        // sample can never carry the reference far from where it says.
+        let bounded = norm(&sp.base_v_ee_m_s) <= c.max_setpoint_speed_m_s
+            && norm(&sp.base_w_ee_rad_s) <= c.max_setpoint_angular_speed_rad_s
+            && sp.valid_for_ns <= c.max_setpoint_validity_ns
+            && sp.stamp_ns <= now_ns.saturating_add(c.max_setpoint_validity_ns);
+        if !finite
+            || (quat_norm - 1.0).abs() > 1e-3
+            || !posture_ok
+            || !bounded
+            || c.workspace.check(&sp.base_p_ee_m).is_err()
+        {
             *flags |= safety_flags::BAD_PEER_SAMPLE;
             self.rejected += 1;
             return false;
@@ -228,19 +324,40 @@ impl IkLoop {
     ) -> (&JointCommand, CycleReport) {
         let mut s_flags = 0u32;
         let mut i_flags = 0u32;
-        let fresh = state.and_then(|s| self.accept_state(s, &mut s_flags));
+        let fresh = state.and_then(|s| self.accept_state(s, now_ns, &mut s_flags));
         if let Some(q) = fresh {
             self.q_measured_rad = q;
         }
         if let Some(sp) = setpoint
-            && self.accept_setpoint(sp, &mut s_flags)
+            && self.accept_setpoint(sp, now_ns, &mut s_flags)
         {
-            self.hold.push(sp);
+            let mut sp = *sp;
+            let posture = self.joints(&sp.q_posture_rad);
+            sp.q_posture_rad = posture.into();
+            self.hold.push(&sp);
             if sp.motion_id != 0 {
                 self.supervisor.on_motion();
             }
         }
+        // The servo must follow: a large gap between command and measurement
+        // (a drive in its own watchdog hold, refusing commands, or blocked)
+        // is a fault, held at the measurement.
+        if let Some(q) = fresh
+            && self.supervisor.mode() == DaemonMode::Tracking
+            && (self.q_command_rad - q).amax() > self.config.following_error_limit_rad
+        {
+            s_flags |= safety_flags::FOLLOWING_ERROR;
+            self.supervisor.on_following_error();
+        }
+        let stale_events_before = self.supervisor.stale_events();
         let action = self.supervisor.on_cycle(fresh.as_ref());
+        let mut fault = if s_flags & safety_flags::FOLLOWING_ERROR != 0 {
+            Some(shm_schemas::ErrorCode::FollowingError)
+        } else if self.supervisor.stale_events() > stale_events_before {
+            Some(shm_schemas::ErrorCode::JointStateStale)
+        } else {
+            None
+        };
         if self.supervisor.mode() != DaemonMode::Tracking {
             // Outside tracking the stream is ignored; on resume only samples
             // that arrive after it count, so the arm never heads back to an
@@ -281,6 +398,7 @@ impl IkLoop {
                         s_flags |= safety_flags::COMMAND_REJECTED;
                         self.rejected += 1;
                         self.supervisor.on_rejected_command(&self.q_command_rad);
+                        fault = Some(shm_schemas::ErrorCode::CommandRejected);
                     }
                 }
             }
@@ -288,7 +406,18 @@ impl IkLoop {
                 // Tracking without any setpoint: hold where commanded.
                 s_flags |= safety_flags::SETPOINT_STALE;
             }
-            (Action::Hold { q_rad }, _) => self.q_command_rad = q_rad,
+            (Action::Hold { q_rad }, _) => {
+                if self.supervisor.hold_adopts() {
+                    self.q_command_rad = q_rad;
+                } else {
+                    // Slew to the hold position within the velocity limits.
+                    for i in 0..self.joint_count {
+                        let step = self.model.limits.velocity_rad_s[i] * self.dt_s;
+                        let d = (q_rad[i] - self.q_command_rad[i]).clamp(-step, step);
+                        self.q_command_rad[i] += d;
+                    }
+                }
+            }
         }
         if self.supervisor.mode() == DaemonMode::EStop {
             s_flags |= safety_flags::ESTOP_LATCHED;
@@ -312,7 +441,8 @@ impl IkLoop {
             ik_flags: i_flags,
             q_measured_rad: self.q_measured_rad.into(),
             q_command_rad: self.q_command_rad.into(),
-            motion_id: self.hold.motion_id(),
+            operator_hold: self.supervisor.operator_hold(),
+            fault,
             stale_events: self.supervisor.stale_events(),
             rejected: self.rejected,
         };
@@ -371,11 +501,7 @@ mod tests {
         let model = RobotModel::builtin("panda").unwrap();
         let ik = IkLoop::new(
             &model,
-            &IkLoopConfig {
-                dt_s: PERIOD_NS as f64 * 1e-9,
-                stale_cycles: 3,
-                ik: IkConfig::default(),
-            },
+            &IkLoopConfig::with_defaults(PERIOD_NS as f64 * 1e-9, 3, IkConfig::default()),
         );
         let mut state = JointState {
             seq: 0,
@@ -390,6 +516,7 @@ mod tests {
     fn the_first_command_equals_the_measurement_and_tracking_moves_within_limits() {
         let (model, mut ik, mut state) = panda_loop();
         state.seq = 1;
+        state.stamp_ns = PERIOD_NS;
         let (cmd, report) = ik.step(PERIOD_NS, Some(&state), None);
         assert_eq!(cmd.q_rad, state.q_rad);
         assert_eq!(cmd.mode, JointCommandMode::Hold as u32);
@@ -406,6 +533,7 @@ mod tests {
             let mut sp = setpoint(now, k, p, [0.0; 3]);
             sp.base_quat_ee_xyzw = q;
             state.seq = k;
+            state.stamp_ns = now;
             let (cmd, report) = ik.step(now, Some(&state), Some(&sp));
             let q_cmd = JointVector::from_column_slice(&cmd.q_rad);
             for i in 0..7 {

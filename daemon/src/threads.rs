@@ -22,12 +22,12 @@ use shm_schemas::{
 
 use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
 use crate::config::DaemonConfig;
-use crate::ik::{self, IkConfig, SolveOptions};
+use crate::ik::{self, SolveOptions};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
 use crate::rt::alloc_counter::{claim_rt_pool, count_allocations_in, step_heap_allocations};
 use crate::rt::stats::LatencyHistogram;
-use crate::rt::{self, PeriodicClock, RtConfig, monotonic_ns};
+use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest, Workspace};
 use crate::tgp::{MinJerkMotion, MotionLimits};
 
@@ -81,9 +81,9 @@ pub enum MotionGoal {
 /// Progress of the current motion, written only by the task thread.
 #[derive(Debug, Default)]
 pub struct MotionBoard {
-    motion_id: AtomicU64,
-    state: AtomicU32,
-    error: AtomicU32,
+    /// id << 16 | state << 8 | error, in one word so readers never see the
+    /// state of one motion with the id of another.
+    packed: AtomicU64,
     goal_m: [AtomicU64; 3],
     position_error_m: AtomicU64,
     orientation_error_rad: AtomicU64,
@@ -91,11 +91,10 @@ pub struct MotionBoard {
 
 impl MotionBoard {
     fn set(&self, id: u64, state: MotionState, error: ErrorCode) {
+        let packed = (id << 16) | ((state as u64) << 8) | (error as u64 & 0xff);
         // SYNC: Release pairs with the Acquire in `read`: a reader that sees
-        // the new state sees the id and goal written before it.
-        self.motion_id.store(id, Ordering::Relaxed);
-        self.error.store(error as u32, Ordering::Relaxed);
-        self.state.store(state as u32, Ordering::Release);
+        // this word sees the goal written before it.
+        self.packed.store(packed, Ordering::Release);
     }
 
     fn set_goal(&self, goal_m: &Vector3<f64>) {
@@ -113,9 +112,10 @@ impl MotionBoard {
 
     fn read(&self, status: &mut DaemonStatus) {
         // SYNC: Acquire pairs with the Release in `set`.
-        status.motion_state = self.state.load(Ordering::Acquire);
-        status.motion_id = self.motion_id.load(Ordering::Relaxed);
-        status.motion_error = self.error.load(Ordering::Relaxed);
+        let packed = self.packed.load(Ordering::Acquire);
+        status.motion_id = packed >> 16;
+        status.motion_state = ((packed >> 8) & 0xff) as u32;
+        status.motion_error = (packed & 0xff) as u32;
         for (dst, slot) in status.base_p_goal_m.iter_mut().zip(self.goal_m.iter()) {
             *dst = f64::from_bits(slot.load(Ordering::Relaxed));
         }
@@ -134,9 +134,12 @@ pub struct Shared {
     pub ik_mode: AtomicU32,
     /// The IK thread runs under SCHED_FIFO.
     pub ik_rt_ok: AtomicBool,
-    /// Stale-joint-state events so far (IK thread -> task thread): a motion
-    /// that saw one fails even if the fault hold was too brief to observe.
-    pub stale_events: AtomicU64,
+    /// Faults so far, `count << 8 | ErrorCode` of the newest (IK thread ->
+    /// task thread): a motion that saw one fails with that code even if the
+    /// hold it caused was too brief for the task loop to observe.
+    pub faults: AtomicU64,
+    /// The IK thread holds on an operator's request.
+    pub operator_hold: AtomicBool,
     mode_requests: ArrayQueue<(u64, ModeRequest)>,
     mode_replies: ArrayQueue<(u64, Result<(), ErrorCode>)>,
     cycles: ArrayQueue<CycleSample>,
@@ -152,7 +155,8 @@ impl Shared {
             stop: AtomicBool::new(false),
             ik_mode: AtomicU32::new(DaemonMode::Starting as u32),
             ik_rt_ok: AtomicBool::new(false),
-            stale_events: AtomicU64::new(0),
+            faults: AtomicU64::new(0),
+            operator_hold: AtomicBool::new(false),
             mode_requests: ArrayQueue::new(16),
             mode_replies: ArrayQueue::new(16),
             cycles: ArrayQueue::new(4096),
@@ -183,6 +187,20 @@ pub enum ThreadError {
         thread: &'static str,
         /// The bus error.
         source: bus::BusError,
+    },
+    /// A thread could not be started.
+    #[error("cannot start the {thread} thread: {reason}")]
+    Spawn {
+        /// Which thread.
+        thread: &'static str,
+        /// The OS error.
+        reason: String,
+    },
+    /// A thread panicked (a defect: please report it with the log).
+    #[error("the {thread} thread panicked; the daemon stopped")]
+    Panicked {
+        /// Which thread.
+        thread: &'static str,
     },
     /// RT set-up was refused and `--require-rt` was given.
     #[error(
@@ -222,7 +240,6 @@ pub fn run_ik_thread(
     bus_config: &BusConfig,
     rt_config: &RtConfig,
     shared: &Shared,
-    ready: &AtomicBool,
 ) -> Result<(), ThreadError> {
     let fifo = apply_rt("ik", rt_config)?;
     if !claim_rt_pool() {
@@ -237,19 +254,9 @@ pub fn run_ik_thread(
         source,
     })?;
     let period_ns = (1e9 / config.ik_loop.rate_hz).round() as u64;
-    let loop_config = IkLoopConfig {
-        dt_s: period_ns as f64 * 1e-9,
-        stale_cycles: config.ik_loop.stale_cycles,
-        ik: IkConfig {
-            position_gain_1_s: config.ik_loop.position_gain_1_s,
-            orientation_gain_1_s: config.ik_loop.orientation_gain_1_s,
-            posture_gain_1_s: config.ik_loop.posture_gain_1_s,
-            ..IkConfig::default()
-        },
-    };
+    let loop_config = IkLoopConfig::from_daemon_config(config);
     let mut ik_loop = IkLoop::new(model, &loop_config);
-    // SYNC: Release: the other threads may start using the bus now.
-    ready.store(true, Ordering::Release);
+    let mut faults = 0u64;
     let mut clock = PeriodicClock::new(period_ns);
     let mut io_faults = 0u64;
     while !shared.stopping() {
@@ -272,11 +279,18 @@ pub fn run_ik_thread(
             if ports.send_command(command).is_err() {
                 io_faults += 1;
             }
-            // SYNC: Relaxed: a counter compared by the task thread; no data
-            // is published through it.
+            if let Some(code) = report.fault {
+                faults += 1;
+                // SYNC: Relaxed: a counter compared by the task thread; no
+                // data is published through it.
+                shared
+                    .faults
+                    .store((faults << 8) | code as u64, Ordering::Relaxed);
+            }
+            // SYNC: Relaxed: informational for request handling.
             shared
-                .stale_events
-                .store(report.stale_events, Ordering::Relaxed);
+                .operator_hold
+                .store(report.operator_hold, Ordering::Relaxed);
             // SYNC: Release pairs with `Shared::mode`.
             shared.ik_mode.store(report.mode as u32, Ordering::Release);
             let t1 = monotonic_ns();
@@ -304,7 +318,7 @@ struct ActiveMotion {
     goal: Isometry3<f64>,
     state: MotionState,
     need_replan: bool,
-    stale_events_at_start: u64,
+    faults_at_start: u64,
 }
 
 /// Runs the soft-RT task thread until `shared.stop`.
@@ -340,7 +354,9 @@ pub fn run_task_thread(
             && js.joint_count as usize == n
             && js.q_rad[..n].iter().all(|v| v.is_finite())
         {
-            measured = Some(JointVector::from_column_slice(&js.q_rad));
+            let mut q = JointVector::zeros();
+            q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
+            measured = Some(q);
         }
         let mode = shared.mode();
         let measured_pose = measured.map(|q| model.fk(&q));
@@ -387,8 +403,8 @@ pub fn run_task_thread(
                         goal,
                         state: MotionState::Moving,
                         need_replan: false,
-                        // SYNC: Relaxed, see `Shared::stale_events`.
-                        stale_events_at_start: shared.stale_events.load(Ordering::Relaxed),
+                        // SYNC: Relaxed, see `Shared::faults`.
+                        faults_at_start: shared.faults.load(Ordering::Relaxed) >> 8,
                     });
                 }
                 _ => shared
@@ -400,10 +416,11 @@ pub fn run_task_thread(
         let Some(a) = active.as_mut() else {
             continue;
         };
-        // SYNC: Relaxed, see `Shared::stale_events`.
-        let stale_since_start =
-            shared.stale_events.load(Ordering::Relaxed) > a.stale_events_at_start;
-        let mode = if stale_since_start && a.state == MotionState::Moving {
+        // SYNC: Relaxed, see `Shared::faults`.
+        let fault_word = shared.faults.load(Ordering::Relaxed);
+        let fault = (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start)
+            .then(|| ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal));
+        let mode = if fault.is_some() {
             DaemonMode::FaultHold
         } else {
             mode
@@ -411,10 +428,10 @@ pub fn run_task_thread(
         match mode {
             DaemonMode::EStop | DaemonMode::FaultHold => {
                 if a.state == MotionState::Moving {
-                    let why = if mode == DaemonMode::EStop {
-                        ErrorCode::Cancelled
-                    } else {
-                        ErrorCode::JointStateStale
+                    let why = match (mode, fault) {
+                        (DaemonMode::EStop, _) => ErrorCode::Cancelled,
+                        (_, Some(code)) => code,
+                        _ => ErrorCode::JointStateStale,
                     };
                     shared.board.set(a.id, MotionState::Failed, why);
                 }
@@ -806,7 +823,8 @@ impl RequestHandler<'_> {
                 &self.model.limits,
                 self.config.safety.joint_limit_margin_rad,
             )?;
-            let q = JointVector::from_column_slice(&req.q_target_rad);
+            let mut q = JointVector::zeros();
+            q.as_mut_slice()[..n].copy_from_slice(&req.q_target_rad[..n]);
             let (p, _) = pose_to_arrays(&self.model.fk(&q));
             self.workspace().check(&p)?;
             MotionGoal::Joint { q_rad: q }
@@ -818,19 +836,26 @@ impl RequestHandler<'_> {
                 has_orientation.then_some(&t.base_quat_target_xyzw),
                 &self.workspace(),
             )?;
-            if !t.max_speed_m_s.is_finite() || t.max_speed_m_s < 0.0 {
+            // 0 selects the default; anything else must be a real speed (a
+            // tiny one would make a motion that never ends).
+            let speed = t.max_speed_m_s;
+            if !speed.is_finite() || speed < 0.0 || (speed > 0.0 && speed < 1e-3) {
                 return Err(safety::Rejection {
-                    code: ErrorCode::NonFinite,
+                    code: ErrorCode::InvalidSpeed,
                     index: -1,
-                    value: t.max_speed_m_s,
+                    value: speed,
                 });
             }
             let position = Vector3::from(t.base_p_target_m);
             let current = self.model.fk(&q_now);
             let goal =
                 Isometry3::from_parts(position.into(), orientation.unwrap_or(current.rotation));
+            // Fewer restarts than the CLI's offline solve: this runs in the
+            // request path, ahead of any e-stop queued behind it (~50 ms
+            // worst case for an unreachable target).
             let opts = SolveOptions {
                 seed: req.seq,
+                restarts: 8,
                 ..SolveOptions::default()
             };
             let posture = ik::solve(self.model, &goal, &q_now, &opts).map_err(|e| match e {
@@ -849,6 +874,17 @@ impl RequestHandler<'_> {
                 posture_rad: posture,
             }
         };
+        // An operator's hold stays until `resume`; a hold the daemon went
+        // into by itself (fault recovery, e-stop reset, refused command) is
+        // left by a new move. Resume first, so a refused resume queues
+        // nothing.
+        if self.shared.mode() == DaemonMode::Hold {
+            // SYNC: Relaxed, see `Shared::operator_hold`.
+            if self.shared.operator_hold.load(Ordering::Relaxed) {
+                return Err(reject(ErrorCode::OnHold));
+            }
+            self.mode_request(ModeRequest::Resume).map_err(reject)?;
+        }
         let id = self.next_motion_id;
         self.next_motion_id += 1;
         let speed = (req.target.max_speed_m_s > 0.0).then_some(req.target.max_speed_m_s);
@@ -860,10 +896,6 @@ impl RequestHandler<'_> {
                 speed_m_s: speed,
             })
             .map_err(|_| reject(ErrorCode::Internal))?;
-        // A new move is an explicit wish to move: from Hold it resumes.
-        if self.shared.mode() == DaemonMode::Hold {
-            self.mode_request(ModeRequest::Resume).map_err(reject)?;
-        }
         Ok(id)
     }
 
@@ -917,45 +949,38 @@ pub fn run_daemon(
         lock_memory: false,
         require_rt,
     };
-    let ready = Arc::new(AtomicBool::new(false));
     let model = Arc::new(model);
     let config = Arc::new(config);
-    let ik = {
-        let (model, config, bus, shared, ready) = (
-            model.clone(),
-            config.clone(),
-            bus_config.clone(),
-            shared.clone(),
-            ready.clone(),
-        );
+    let spawn = |name: &'static str,
+                 body: Box<dyn FnOnce(&Shared) -> Result<(), ThreadError> + Send>|
+     -> Result<std::thread::JoinHandle<Result<(), ThreadError>>, ThreadError> {
+        let shared = shared.clone();
         std::thread::Builder::new()
-            .name("apprentice-ik".into())
+            .name(format!("apprentice-{name}"))
             .spawn(move || {
-                let r = run_ik_thread(&model, &config, &bus, &ik_rt, &shared, &ready);
-                if r.is_err() {
-                    shared.stop.store(true, Ordering::Relaxed);
-                }
-                r
+                // Any way out of the thread (error or panic) stops the daemon:
+                // a dead loop must never look alive in the status.
+                let _guard = StopOnExit(&shared);
+                body(&shared)
             })
-            .expect("spawning a thread at start-up")
+            .map_err(|e| ThreadError::Spawn {
+                thread: name,
+                reason: e.to_string(),
+            })
+    };
+    let ik = {
+        let (model, config, bus) = (model.clone(), config.clone(), bus_config.clone());
+        spawn(
+            "ik",
+            Box::new(move |shared| run_ik_thread(&model, &config, &bus, &ik_rt, shared)),
+        )?
     };
     let task = {
-        let (model, config, bus, shared) = (
-            model.clone(),
-            config.clone(),
-            bus_config.clone(),
-            shared.clone(),
-        );
-        std::thread::Builder::new()
-            .name("apprentice-task".into())
-            .spawn(move || {
-                let r = run_task_thread(&model, &config, &bus, &task_rt, &shared);
-                if r.is_err() {
-                    shared.stop.store(true, Ordering::Relaxed);
-                }
-                r
-            })
-            .expect("spawning a thread at start-up")
+        let (model, config, bus) = (model.clone(), config.clone(), bus_config.clone());
+        spawn(
+            "task",
+            Box::new(move |shared| run_task_thread(&model, &config, &bus, &task_rt, shared)),
+        )?
     };
     let service_result = Service::new(&model, &config, &bus_config, &shared).map(|mut s| {
         tracing::info!(
@@ -970,8 +995,21 @@ pub fn run_daemon(
     if service_result.is_err() {
         shared.stop.store(true, Ordering::Relaxed);
     }
-    let ik_result = ik.join().unwrap_or(Ok(()));
-    let task_result = task.join().unwrap_or(Ok(()));
-    let _ = rt::set_nice(0);
+    let joined = |name, h: std::thread::JoinHandle<Result<(), ThreadError>>| {
+        h.join()
+            .unwrap_or(Err(ThreadError::Panicked { thread: name }))
+    };
+    let ik_result = joined("ik", ik);
+    let task_result = joined("task", task);
     service_result.and(ik_result).and(task_result)
+}
+
+/// Sets `stop` when dropped: on a thread's normal exit, error or panic.
+struct StopOnExit<'a>(&'a Shared);
+
+impl Drop for StopOnExit<'_> {
+    fn drop(&mut self) {
+        // SYNC: Relaxed: a stop flag polled by every loop.
+        self.0.stop.store(true, Ordering::Relaxed);
+    }
 }

@@ -320,16 +320,3 @@ impl Probe {
         }
     }
 }
-
-/// The largest joint step between consecutive Position commands, rad.
-pub fn max_command_step_rad(commands: &[JointCommand]) -> f64 {
-    commands
-        .windows(2)
-        .map(|w| {
-            let n = w[0].joint_count as usize;
-            (0..n)
-                .map(|i| (w[1].q_rad[i] - w[0].q_rad[i]).abs())
-                .fold(0.0, f64::max)
-        })
-        .fold(0.0, f64::max)
-}

@@ -156,27 +156,51 @@ fn servo_crash_puts_daemon_in_safe_hold_and_a_restarted_servo_resumes_without_a_
     }
 
     // Resume with a new move: it arrives, and no command ever steps faster
-    // than the joint velocity limits allow.
+    // than each joint's velocity limit allows. Watch while it runs.
     probe.commands.clear();
-    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"]);
-    probe.poll();
-    if code != Some(0) {
-        // A scheduling stall on this host may trip the 3-cycle staleness
-        // again; the daemon then recovers by itself and a new move resumes.
+    let mut arrived = false;
+    for _attempt in 0..3 {
+        let mover = std::thread::spawn({
+            let prefix = prefix.clone();
+            move || cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"])
+        });
+        while !mover.is_finished() {
+            probe.watch(Duration::from_millis(20));
+        }
+        let (code, v) = mover.join().unwrap();
+        if code == Some(0) {
+            arrived = true;
+            break;
+        }
+        // A scheduling stall on this host may trip the staleness again; the
+        // daemon recovers by itself and a new move resumes.
         assert_eq!(v["error"], "joint_state_stale", "{v}");
         probe.wait_status("recovery", Duration::from_secs(10), |s| {
             s.mode == DaemonMode::Hold as u32
         });
-        let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"]);
-        assert_eq!(code, Some(0), "{v}");
     }
+    assert!(arrived);
     probe.poll();
-    let max_step = max_command_step_rad(&probe.commands);
-    let vmax = (0..7).map(|i| limits.velocity_rad_s[i]).fold(0.0, f64::max);
-    assert!(
-        max_step <= vmax * 0.004 * 1.01,
-        "a command stepped {max_step} rad in one cycle"
-    );
+    let moving = probe
+        .commands
+        .iter()
+        .filter(|c| c.mode == JointCommandMode::Position as u32)
+        .count();
+    assert!(moving > 100, "saw only {moving} position commands");
+    for w in probe.commands.windows(2) {
+        // Consecutive in seq only (the probe's buffer may drop under load).
+        if w[1].seq != w[0].seq + 1 {
+            continue;
+        }
+        for i in 0..7 {
+            let step = (w[1].q_rad[i] - w[0].q_rad[i]).abs();
+            let limit = limits.velocity_rad_s[i] * 0.004 * 1.01;
+            assert!(
+                step <= limit,
+                "joint {i} stepped {step} rad in one cycle (limit {limit})"
+            );
+        }
+    }
     assert!(
         daemon
             .terminate(Duration::from_secs(5))
@@ -382,6 +406,31 @@ fn hold_stops_the_arm_and_resume_finishes_the_motion() {
 }
 
 #[test]
+fn an_operator_hold_refuses_moves_until_resume() {
+    let prefix = unique_prefix("ophold");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    assert!(cli(&prefix, &["hold"]).status.success());
+    probe.wait_status("hold", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.05,0.45"]);
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "on_hold", "{v}");
+    assert!(cli(&prefix, &["resume"]).status.success());
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.05,0.45"]);
+    assert_eq!(code, Some(0), "{v}");
+    // A speed below 1 mm/s would never arrive: refused up front.
+    let (code, v) = cli_json(
+        &prefix,
+        &["move", "--xyz", "0.4,0.0,0.45", "--speed", "1e-9"],
+    );
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "invalid_speed", "{v}");
+}
+
+#[test]
 fn the_real_daemon_loop_allocates_nothing_over_ten_thousand_cycles() {
     let prefix = unique_prefix("alloc");
     let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
@@ -446,6 +495,7 @@ fn a_peer_publishing_nan_joint_state_is_flagged_and_never_forwarded() {
     });
     assert!(s.q_measured_rad.iter().all(|v| v.is_finite()));
     assert!(s.rejected_commands >= 50, "{s:?}");
+    assert!(!probe.commands.is_empty(), "the daemon published no command");
     for c in &probe.commands {
         assert!(c.q_rad.iter().all(|v| v.is_finite()), "{c:?}");
     }
@@ -477,7 +527,13 @@ fn cli_reports_a_missing_daemon_clearly() {
 #[test]
 fn demo_reach_runs_end_to_end_and_reports_the_unreachable_target() {
     let prefix = unique_prefix("demo");
-    let (code, v) = cli_json(&prefix, &["demo", "reach"]);
+    // The demo's own run uses the 3-cycle default; here other tests load
+    // the same two CPUs, so give the safety layer the relaxed staleness.
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let (code, v) = cli_json(
+        &prefix,
+        &["demo", "reach", "--config", cfg.to_str().unwrap()],
+    );
     assert_eq!(code, Some(0), "{v}");
     assert_eq!(v["ok"], true, "{v}");
     assert_eq!(v["clean_shutdown"], true);

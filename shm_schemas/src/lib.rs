@@ -335,8 +335,11 @@ pub mod safety_flags {
     pub const ESTOP_LATCHED: u32 = 1 << 3;
     /// The IK thread runs without SCHED_FIFO (no RT privileges).
     pub const NO_RT_PRIORITY: u32 = 1 << 4;
-    /// A received sample had the wrong joint count or non-finite values.
+    /// A received sample had the wrong joint count, non-finite values or
+    /// out-of-bounds contents.
     pub const BAD_PEER_SAMPLE: u32 = 1 << 5;
+    /// The servo did not follow the commands (following error): fault hold.
+    pub const FOLLOWING_ERROR: u32 = 1 << 6;
 }
 
 /// Bits of [`DaemonStatus::ik_flags`] (of the last IK step).
@@ -571,6 +574,15 @@ pub enum ErrorCode {
     Cancelled = 11,
     /// The daemon could not hand the command to its loops.
     Internal = 12,
+    /// An operator's `hold` is active: only `resume` continues.
+    OnHold = 13,
+    /// `max_speed_m_s` is negative, non-finite or below 1 mm/s
+    /// (`detail_value` = the value).
+    InvalidSpeed = 14,
+    /// The motion stopped because an IK output failed validation.
+    CommandRejected = 15,
+    /// The motion stopped because the servo did not follow the commands.
+    FollowingError = 16,
 }
 
 impl ErrorCode {
@@ -590,6 +602,10 @@ impl ErrorCode {
             10 => Self::JointStateStale,
             11 => Self::Cancelled,
             12 => Self::Internal,
+            13 => Self::OnHold,
+            14 => Self::InvalidSpeed,
+            15 => Self::CommandRejected,
+            16 => Self::FollowingError,
             _ => return None,
         })
     }
@@ -610,6 +626,10 @@ impl ErrorCode {
             Self::JointStateStale => "joint_state_stale",
             Self::Cancelled => "cancelled",
             Self::Internal => "internal",
+            Self::OnHold => "on_hold",
+            Self::InvalidSpeed => "invalid_speed",
+            Self::CommandRejected => "command_rejected",
+            Self::FollowingError => "following_error",
         }
     }
 }
@@ -734,7 +754,7 @@ mod tests {
 
     #[test]
     fn enums_round_trip_through_their_wire_values() {
-        for v in 0..16 {
+        for v in 0..32 {
             if let Some(k) = ErrorCode::from_u32(v) {
                 assert_eq!(k as u32, v);
             }

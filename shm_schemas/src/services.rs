@@ -124,6 +124,10 @@ pub fn node<S: Service>(node_name: &str, config: &Config) -> Result<Node<S>, Ope
 
 /// Pub/sub factory of a joint-rate topic: a reader keeps the newest few
 /// samples and never blocks the writer (safe overflow drops the oldest).
+/// One publisher only: a second writer (a rogue tool, a second daemon or
+/// servo) is refused at port creation instead of fighting over the arm. A
+/// crashed writer's port is freed by the dead-node cleanup every node runs
+/// when it is created.
 fn joint_rate_topic<S: Service, T: core::fmt::Debug + ZeroCopySend>(
     node: &Node<S>,
     service: &'static str,
@@ -134,7 +138,7 @@ fn joint_rate_topic<S: Service, T: core::fmt::Debug + ZeroCopySend>(
         .history_size(1)
         .subscriber_max_buffer_size(4)
         .subscriber_max_borrowed_samples(2)
-        .max_publishers(4)
+        .max_publishers(1)
         .max_subscribers(16)
         .max_nodes(MAX_NODES)
         .open_or_create()
@@ -154,21 +158,21 @@ fn event_service<S: Service>(
         .map_err(|e| err(service, e))
 }
 
-/// [`JOINT_STATE`]: history 1, buffer 4, 4 publishers, 16 subscribers.
+/// [`JOINT_STATE`]: history 1, buffer 4, 1 publisher, 16 subscribers.
 pub fn joint_state<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, JointState, ()>, OpenError> {
     joint_rate_topic(node, JOINT_STATE)
 }
 
-/// [`JOINT_COMMAND`]: history 1, buffer 4, 4 publishers, 16 subscribers.
+/// [`JOINT_COMMAND`]: history 1, buffer 4, 1 publisher, 16 subscribers.
 pub fn joint_command<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, JointCommand, ()>, OpenError> {
     joint_rate_topic(node, JOINT_COMMAND)
 }
 
-/// [`TASK_SETPOINT`]: history 1, buffer 4, 4 publishers, 16 subscribers.
+/// [`TASK_SETPOINT`]: history 1, buffer 4, 1 publisher, 16 subscribers.
 pub fn task_setpoint<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, TaskSetpoint, ()>, OpenError> {
@@ -192,8 +196,8 @@ pub fn joint_command_event<S: Service>(node: &Node<S>) -> Result<event::PortFact
     event_service(node, JOINT_COMMAND_EVENT)
 }
 
-/// [`COMMAND`]: up to 16 clients, 4 requests in flight each, 4 buffered
-/// responses per request.
+/// [`COMMAND`]: one server (the daemon; a second daemon is refused), up to
+/// 16 clients, 4 requests in flight each, 4 buffered responses per request.
 pub fn command<S: Service>(
     node: &Node<S>,
 ) -> Result<request_response::PortFactory<S, CommandRequest, (), CommandResponse, ()>, OpenError> {
@@ -203,14 +207,14 @@ pub fn command<S: Service>(
         .enable_safe_overflow_for_responses(true)
         .max_active_requests_per_client(4)
         .max_response_buffer_size(4)
-        .max_servers(2)
+        .max_servers(1)
         .max_clients(16)
         .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| err(COMMAND, e))
 }
 
-/// [`CAMERA_TOP`]: history 1, buffer 2 frames, 2 publishers, 8 subscribers.
+/// [`CAMERA_TOP`]: history 1, buffer 2 frames, 1 publisher, 8 subscribers.
 /// The publisher sets the slice length (`initial_max_slice_len`) to its
 /// image size; readers take whatever arrives and check the header.
 pub fn camera_top<S: Service>(
@@ -223,7 +227,7 @@ pub fn camera_top<S: Service>(
         .history_size(1)
         .subscriber_max_buffer_size(2)
         .subscriber_max_borrowed_samples(2)
-        .max_publishers(2)
+        .max_publishers(1)
         .max_subscribers(8)
         .max_nodes(MAX_NODES)
         .open_or_create()

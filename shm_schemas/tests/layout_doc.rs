@@ -509,6 +509,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("ESTOP_LATCHED", sf::ESTOP_LATCHED),
                 ("NO_RT_PRIORITY", sf::NO_RT_PRIORITY),
                 ("BAD_PEER_SAMPLE", sf::BAD_PEER_SAMPLE),
+                ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
             ],
         ),
         (

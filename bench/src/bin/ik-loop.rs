@@ -23,7 +23,6 @@ use std::time::Duration;
 use apprentice_bench::{Figures, LatencyRecorder, Out, lock_memory, nproc, ratio, setup_rt_thread};
 use apprentice_daemon::bus::{self, BusConfig, IkPorts};
 use apprentice_daemon::config::DaemonConfig;
-use apprentice_daemon::ik::IkConfig;
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::rt::alloc_counter::{
@@ -249,17 +248,9 @@ fn peer(
 }
 
 fn loop_config(rate_hz: f64) -> IkLoopConfig {
-    let d = DaemonConfig::embedded().ik_loop;
-    IkLoopConfig {
-        dt_s: period_ns(rate_hz) as f64 * 1e-9,
-        stale_cycles: d.stale_cycles,
-        ik: IkConfig {
-            position_gain_1_s: d.position_gain_1_s,
-            orientation_gain_1_s: d.orientation_gain_1_s,
-            posture_gain_1_s: d.posture_gain_1_s,
-            ..IkConfig::default()
-        },
-    }
+    let mut config = DaemonConfig::embedded();
+    config.ik_loop.rate_hz = rate_hz;
+    IkLoopConfig::from_daemon_config(&config)
 }
 
 /// The IK thread: the timed loop, then the back-to-back step phase.

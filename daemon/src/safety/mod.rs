@@ -181,6 +181,8 @@ pub struct Supervisor {
     last_measured_q_rad: JointVector,
     have_state: bool,
     stale_events: u64,
+    hold_adopt: bool,
+    operator_hold: bool,
 }
 
 impl Supervisor {
@@ -196,6 +198,8 @@ impl Supervisor {
             last_measured_q_rad: JointVector::zeros(),
             have_state: false,
             stale_events: 0,
+            hold_adopt: true,
+            operator_hold: false,
         }
     }
 
@@ -222,13 +226,17 @@ impl Supervisor {
         match (request, self.mode) {
             (ModeRequest::EStop, _) => {
                 if self.mode != M::EStop {
-                    self.hold_q_rad = if self.have_state {
-                        self.last_measured_q_rad
-                    } else {
-                        *q_command_rad
-                    };
+                    self.set_hold(
+                        if self.have_state {
+                            self.last_measured_q_rad
+                        } else {
+                            *q_command_rad
+                        },
+                        false,
+                    );
                 }
                 self.mode = M::EStop;
+                self.operator_hold = false;
                 Ok(())
             }
             (ModeRequest::Reset, M::EStop) => {
@@ -240,12 +248,14 @@ impl Supervisor {
             (_, M::Starting) | (_, M::FaultHold) => Err(ErrorCode::NotReady),
             (ModeRequest::Hold, M::Hold) => Ok(()),
             (ModeRequest::Hold, _) => {
-                self.hold_q_rad = *q_command_rad;
+                self.set_hold(*q_command_rad, false);
                 self.mode = M::Hold;
+                self.operator_hold = true;
                 Ok(())
             }
             (ModeRequest::Resume, M::Hold) => {
                 self.mode = M::Tracking;
+                self.operator_hold = false;
                 Ok(())
             }
             (ModeRequest::Resume, _) => Ok(()),
@@ -273,7 +283,7 @@ impl Supervisor {
                 if self.mode == M::FaultHold
                     || (self.mode == M::EStop && self.cycles_since_state >= self.stale_cycles)
                 {
-                    self.hold_q_rad = *q;
+                    self.set_hold(*q, true);
                 }
                 self.last_measured_q_rad = *q;
                 self.cycles_since_state = 0;
@@ -281,7 +291,7 @@ impl Supervisor {
                 if !self.have_state {
                     self.have_state = true;
                     if self.mode == M::Starting {
-                        self.hold_q_rad = *q;
+                        self.set_hold(*q, true);
                         self.mode = M::Idle;
                     }
                 }
@@ -296,7 +306,8 @@ impl Supervisor {
         }
         if stale && !matches!(self.mode, M::FaultHold | M::EStop | M::Starting) {
             self.mode = M::FaultHold;
-            self.hold_q_rad = self.last_measured_q_rad;
+            self.operator_hold = false;
+            self.set_hold(self.last_measured_q_rad, false);
             self.stale_events += 1;
         }
         // Recovery needs `stale_cycles` fresh samples without a new stale gap
@@ -304,7 +315,7 @@ impl Supervisor {
         // some cycles see two samples and the next none).
         if self.mode == M::FaultHold && self.fresh_since_stale >= self.stale_cycles {
             // Recovery: the first command equals the measurement.
-            self.hold_q_rad = self.last_measured_q_rad;
+            self.set_hold(self.last_measured_q_rad, true);
             self.mode = M::Hold;
         }
         match self.mode {
@@ -323,9 +334,40 @@ impl Supervisor {
     /// After the IK output was refused: hold where the arm was commanded.
     pub fn on_rejected_command(&mut self, q_command_rad: &JointVector) {
         if self.mode == DaemonMode::Tracking {
-            self.hold_q_rad = *q_command_rad;
+            self.set_hold(*q_command_rad, false);
             self.mode = DaemonMode::Hold;
         }
+    }
+
+    /// After a following error (the servo does not follow the commands):
+    /// fault hold at the measurement, which is where the arm really is.
+    pub fn on_following_error(&mut self) {
+        if matches!(self.mode, DaemonMode::Tracking | DaemonMode::Hold | DaemonMode::Idle) {
+            self.mode = DaemonMode::FaultHold;
+            self.operator_hold = false;
+            self.set_hold(self.last_measured_q_rad, true);
+            self.stale_events += 1;
+            self.fresh_since_stale = 0;
+        }
+    }
+
+    fn set_hold(&mut self, q_rad: JointVector, adopt: bool) {
+        self.hold_q_rad = q_rad;
+        self.hold_adopt = adopt;
+    }
+
+    /// Whether the hold position is a fresh measurement of where the arm is
+    /// (at start, after a gap, on recovery): the command takes it at once.
+    /// Otherwise the command slews to it at the velocity limits, so entering
+    /// a hold never steps the command.
+    pub fn hold_adopts(&self) -> bool {
+        self.hold_adopt
+    }
+
+    /// The current `Hold` was asked for by an operator (`hold`): only
+    /// `resume` leaves it, a new move does not.
+    pub fn operator_hold(&self) -> bool {
+        self.operator_hold && self.mode == DaemonMode::Hold
     }
 }
 

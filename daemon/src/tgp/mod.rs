@@ -155,14 +155,6 @@ impl MinJerkMotion {
         self.duration_s
     }
 
-    /// The goal pose (for a joint motion: FK of the joint goal).
-    pub fn goal(&self, model: &RobotModel) -> Isometry3<f64> {
-        match self.path {
-            Path::Cartesian { p1_m, r1, .. } => Isometry3::from_parts(Translation3::from(p1_m), r1),
-            Path::Joint { q1_rad, .. } => model.fk(&q1_rad),
-        }
-    }
-
     /// The sample at `now_ns`.
     ///
     /// # Real-time
