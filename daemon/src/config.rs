@@ -276,7 +276,10 @@ impl DaemonConfig {
                 "safety.setpoint_max_angular_speed_rad_s",
                 s.setpoint_max_angular_speed_rad_s,
             ),
-            ("safety.following_error_limit_rad", s.following_error_limit_rad),
+            (
+                "safety.following_error_limit_rad",
+                s.following_error_limit_rad,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, v.to_string(), "must be a positive number"));

@@ -418,8 +418,10 @@ pub fn run_task_thread(
         };
         // SYNC: Relaxed, see `Shared::faults`.
         let fault_word = shared.faults.load(Ordering::Relaxed);
-        let fault = (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start)
-            .then(|| ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal));
+        let fault =
+            (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start).then(|| {
+                ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal)
+            });
         let mode = if fault.is_some() {
             DaemonMode::FaultHold
         } else {
@@ -952,7 +954,7 @@ pub fn run_daemon(
     let model = Arc::new(model);
     let config = Arc::new(config);
     let spawn = |name: &'static str,
-                 body: Box<dyn FnOnce(&Shared) -> Result<(), ThreadError> + Send>|
+                 body: ThreadBody|
      -> Result<std::thread::JoinHandle<Result<(), ThreadError>>, ThreadError> {
         let shared = shared.clone();
         std::thread::Builder::new()
@@ -1003,6 +1005,9 @@ pub fn run_daemon(
     let task_result = joined("task", task);
     service_result.and(ik_result).and(task_result)
 }
+
+/// What a daemon thread runs.
+type ThreadBody = Box<dyn FnOnce(&Shared) -> Result<(), ThreadError> + Send>;
 
 /// Sets `stop` when dropped: on a thread's normal exit, error or panic.
 struct StopOnExit<'a>(&'a Shared);

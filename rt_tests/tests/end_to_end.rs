@@ -495,7 +495,10 @@ fn a_peer_publishing_nan_joint_state_is_flagged_and_never_forwarded() {
     });
     assert!(s.q_measured_rad.iter().all(|v| v.is_finite()));
     assert!(s.rejected_commands >= 50, "{s:?}");
-    assert!(!probe.commands.is_empty(), "the daemon published no command");
+    assert!(
+        !probe.commands.is_empty(),
+        "the daemon published no command"
+    );
     for c in &probe.commands {
         assert!(c.q_rad.iter().all(|v| v.is_finite()), "{c:?}");
     }

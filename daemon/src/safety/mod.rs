@@ -342,7 +342,10 @@ impl Supervisor {
     /// After a following error (the servo does not follow the commands):
     /// fault hold at the measurement, which is where the arm really is.
     pub fn on_following_error(&mut self) {
-        if matches!(self.mode, DaemonMode::Tracking | DaemonMode::Hold | DaemonMode::Idle) {
+        if matches!(
+            self.mode,
+            DaemonMode::Tracking | DaemonMode::Hold | DaemonMode::Idle
+        ) {
             self.mode = DaemonMode::FaultHold;
             self.operator_hold = false;
             self.set_hold(self.last_measured_q_rad, true);
