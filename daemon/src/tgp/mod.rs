@@ -7,6 +7,7 @@
 //! Pure: no IPC, no OS.
 
 pub mod camera;
+pub mod kalman;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
