@@ -8,6 +8,7 @@
 
 pub mod camera;
 pub mod kalman;
+pub mod mpc;
 pub mod tracker;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};

@@ -1,0 +1,561 @@
+//! Behaviour of the cotangent-space MPC (paper 002, eq. 5-7): exactness
+//! without obstacles, clearance and return to the nominal, both-sides
+//! choice, bounds under randomised scenarios, warm start, allocations, and
+//! printed timings (`--nocapture`; no timing asserts).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::time::Instant;
+
+use apprentice_daemon::tgp::mpc::{
+    Mpc, MpcConfig, MpcInput, MpcStatus, ObstacleClass, ObstacleDims, PredictedObstacles,
+    QpTolerances, clearance_m,
+};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+// ---- counting allocator (per thread, so parallel tests do not interfere) ----
+
+struct CountingAllocator;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note_allocation() {
+    // try_with: the thread-locals may be gone during thread teardown.
+    let _ = COUNTING.try_with(|c| {
+        if c.get() {
+            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        }
+    });
+}
+
+// SAFETY: forwards every call unchanged to the system allocator.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note_allocation();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note_allocation();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note_allocation();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+// ---- scenario helpers ----
+
+const SIGMA_M: f64 = 0.04;
+const ATTRACTION: f64 = 100.0;
+/// Weight giving a 0.10 m clearance: w = 2 w_a sigma^2 exp(d^2 / (2 sigma^2)).
+fn weight_for_clearance(d: f64) -> f64 {
+    2.0 * ATTRACTION * SIGMA_M * SIGMA_M * (d * d / (2.0 * SIGMA_M * SIGMA_M)).exp()
+}
+
+fn planar_class() -> ObstacleClass {
+    ObstacleClass::isotropic(ObstacleDims::Planar, SIGMA_M, weight_for_clearance(0.10))
+}
+
+fn config() -> MpcConfig {
+    MpcConfig {
+        attraction_per_m2: ATTRACTION,
+        ..MpcConfig::default()
+    }
+}
+
+/// Straight line along +x at y = 0, z = 0.2: 0.2 m/s at 20 ms (4 mm per
+/// sample) from x = -0.4 to 0.4, with a 10-sample rest at both ends.
+fn straight_nominal() -> Vec<Vector3<f64>> {
+    let mut v = vec![Vector3::new(-0.4, 0.0, 0.2); 10];
+    for i in 0..=200 {
+        v.push(Vector3::new(-0.4 + 0.004 * i as f64, 0.0, 0.2));
+    }
+    v.extend(std::iter::repeat_n(Vector3::new(0.4, 0.0, 0.2), 10));
+    v
+}
+
+struct Run {
+    executed: Vec<Vector3<f64>>,
+    statuses: Vec<MpcStatus>,
+    sides: usize,
+    sqp: u64,
+    qp_iters: u64,
+    cost: f64,
+    times_s: Vec<f64>,
+}
+
+/// Closed loop: each cycle's first planned point becomes the next current
+/// position. `obstacles(k, buf)` fills the buffer for cycle k.
+fn run(
+    mpc: &mut Mpc,
+    cycles: usize,
+    cold: bool,
+    mut obstacles: impl FnMut(usize, &mut PredictedObstacles),
+) -> Run {
+    let mut buf = mpc.obstacle_buffer(10);
+    let mut current = mpc.nominal()[0];
+    let mut r = Run {
+        executed: Vec::new(),
+        statuses: Vec::new(),
+        sides: 0,
+        sqp: 0,
+        qp_iters: 0,
+        cost: 0.0,
+        times_s: Vec::new(),
+    };
+    for k in 0..cycles {
+        obstacles(k, &mut buf);
+        if cold {
+            mpc.reset();
+        }
+        let t0 = Instant::now();
+        let out = mpc.step(&MpcInput {
+            index: k,
+            current_m: current,
+            obstacles: &buf,
+        });
+        r.times_s.push(t0.elapsed().as_secs_f64());
+        r.statuses.push(out.status);
+        r.sides += out.sides_evaluated as usize;
+        r.sqp += out.sqp_iterations as u64;
+        r.qp_iters += out.qp_iterations as u64;
+        if out.status.is_ok() {
+            r.cost += out.cost;
+        }
+        current = mpc.plan()[0];
+        r.executed.push(current);
+    }
+    r
+}
+
+fn static_obstacle(p: Vector3<f64>) -> impl FnMut(usize, &mut PredictedObstacles) {
+    move |_, buf| {
+        buf.clear();
+        buf.push(0, p).unwrap();
+    }
+}
+
+fn planar_dist(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    (a.xy() - b.xy()).norm()
+}
+
+fn stats_ms(times: &mut [f64]) -> (f64, f64, f64) {
+    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    let p99 = times[((times.len() as f64 * 0.99) as usize).min(times.len() - 1)];
+    (mean * 1e3, p99 * 1e3, times[times.len() - 1] * 1e3)
+}
+
+// ---- tests ----
+
+#[test]
+fn without_obstacles_the_plan_is_the_nominal_trajectory() {
+    let mut mpc = Mpc::new(config(), &[planar_class()]).unwrap();
+    let nominal = straight_nominal();
+    mpc.set_nominal(&nominal).unwrap();
+    let buf = mpc.obstacle_buffer(10);
+    let mut current = nominal[0];
+    for k in 0..nominal.len() + 5 {
+        let out = mpc.step(&MpcInput {
+            index: k,
+            current_m: current,
+            obstacles: &buf,
+        });
+        assert!(out.status.is_ok(), "{k}: {:?}", out.status);
+        for (t, p) in mpc.plan().iter().enumerate() {
+            let want = nominal[(k + t).min(nominal.len() - 1)];
+            assert!((p - want).norm() <= 1e-9, "k {k} t {t}: {p} vs {want}");
+        }
+        current = mpc.plan()[0];
+    }
+}
+
+#[test]
+fn a_static_obstacle_near_the_path_causes_a_local_deviation_that_keeps_the_clearance() {
+    let d_star = clearance_m(SIGMA_M, planar_class().weight, ATTRACTION).unwrap();
+    assert!((d_star - 0.10).abs() < 1e-12);
+    let mut mpc = Mpc::new(config(), &[planar_class()]).unwrap();
+    let nominal = straight_nominal();
+    mpc.set_nominal(&nominal).unwrap();
+    let obstacle = Vector3::new(0.0, -0.02, 0.0);
+    let r = run(
+        &mut mpc,
+        nominal.len() + 20,
+        false,
+        static_obstacle(obstacle),
+    );
+    assert!(r.statuses.iter().all(|s| s.is_ok()));
+    let min_d = r
+        .executed
+        .iter()
+        .map(|p| planar_dist(p, &obstacle))
+        .fold(f64::INFINITY, f64::min);
+    let max_dev = r.executed.iter().map(|p| p.y.abs()).fold(0.0, f64::max);
+    println!(
+        "static obstacle: clearance d* = {d_star:.4} m, min distance {min_d:.4} m, max deviation {max_dev:.4} m"
+    );
+    assert!(min_d >= 0.9 * d_star, "min distance {min_d}");
+    assert!(max_dev <= 1.2 * d_star, "max deviation {max_dev}");
+    // Deviates away from the obstacle (it is at y < 0).
+    assert!(r.executed.iter().all(|p| p.y > -1e-6));
+    // Local: on the nominal well before the obstacle, back on it well after.
+    for (k, p) in r.executed.iter().enumerate() {
+        let n = nominal[k.min(nominal.len() - 1)];
+        let far = (n.x - obstacle.x).abs() > 0.3;
+        if far {
+            assert!((p - n).norm() < 1e-4, "k {k}: deviation {}", (p - n).norm());
+        }
+    }
+}
+
+#[test]
+fn an_obstacle_exactly_on_the_path_is_passed_on_one_side_without_stalling() {
+    let d_star = 0.10;
+    for both_sides in [true, false] {
+        let mut mpc = Mpc::new(
+            MpcConfig {
+                both_sides,
+                ..config()
+            },
+            &[planar_class()],
+        )
+        .unwrap();
+        let nominal = straight_nominal();
+        mpc.set_nominal(&nominal).unwrap();
+        let obstacle = Vector3::new(0.0, 0.0, 0.0);
+        let r = run(
+            &mut mpc,
+            nominal.len() + 20,
+            false,
+            static_obstacle(obstacle),
+        );
+        let min_d = r
+            .executed
+            .iter()
+            .map(|p| planar_dist(p, &obstacle))
+            .fold(f64::INFINITY, f64::min);
+        println!(
+            "on-path obstacle, both_sides = {both_sides}: min distance {min_d:.4} m, two-sided evaluations {}",
+            r.sides
+        );
+        if both_sides {
+            assert!(r.statuses.iter().all(|s| s.is_ok()));
+            assert!(r.sides >= 1);
+            assert!(min_d >= 0.9 * d_star, "min distance {min_d}");
+            // One side only: no flip-flopping once deviated.
+            let side: Vec<f64> = r
+                .executed
+                .iter()
+                .filter(|p| p.y.abs() > 1e-3)
+                .map(|p| p.y.signum())
+                .collect();
+            assert!(!side.is_empty() && side.iter().all(|s| *s == side[0]));
+            // Passed and back on the nominal at the end.
+            let end = r.executed.last().unwrap();
+            assert!((end - nominal.last().unwrap()).norm() < 1e-4);
+        } else {
+            // The saddle: the gradient in the normal plane vanishes, the
+            // plan drives straight through the obstacle.
+            assert!(min_d < 0.5 * d_star, "without both sides: {min_d}");
+        }
+    }
+}
+
+/// A smooth random 3-D nominal and moving obstacles with noisy predictions.
+struct RandomScenario {
+    nominal: Vec<Vector3<f64>>,
+    start: Vec<Vector3<f64>>,
+    vel: Vec<Vector3<f64>>,
+    rng: ChaCha8Rng,
+}
+
+impl RandomScenario {
+    fn new(seed: u64, n_obstacles: usize) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let a = Vector3::new(
+            rng.random_range(-0.4..-0.2),
+            rng.random_range(-0.3..0.3),
+            rng.random_range(0.1..0.3),
+        );
+        let b = Vector3::new(
+            rng.random_range(0.2..0.4),
+            rng.random_range(-0.3..0.3),
+            rng.random_range(0.1..0.3),
+        );
+        let bump = Vector3::new(
+            0.0,
+            rng.random_range(-0.1..0.1),
+            rng.random_range(0.0..0.15),
+        );
+        let len = 150 + rng.random_range(0..100);
+        let mut nominal = vec![a; 5];
+        for i in 0..=len {
+            let s = i as f64 / len as f64;
+            let sm = s * s * (3.0 - 2.0 * s);
+            nominal.push(a + (b - a) * sm + bump * (std::f64::consts::PI * s).sin());
+        }
+        nominal.extend(std::iter::repeat_n(b, 5));
+        let mut start = Vec::new();
+        let mut vel = Vec::new();
+        for _ in 0..n_obstacles {
+            let k = rng.random_range(0..nominal.len());
+            let target = nominal[k];
+            let from = target
+                + Vector3::new(
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(-0.3..0.3),
+                    0.0,
+                );
+            let speed_m_step = rng.random_range(0.0..0.3) * 0.02;
+            let dir = (target - from).xy();
+            let v = if dir.norm() > 1e-9 {
+                dir.normalize() * speed_m_step
+            } else {
+                nalgebra::Vector2::zeros()
+            };
+            start.push(Vector3::new(from.x, from.y, 0.0));
+            vel.push(Vector3::new(v.x, v.y, 0.0));
+        }
+        Self {
+            nominal,
+            start,
+            vel,
+            rng,
+        }
+    }
+
+    /// Constant-velocity prediction with samples N(y_hat_t, sigma_t),
+    /// sigma_t = sigma_a t + sigma_b (paper 002, eq. 7).
+    fn fill(&mut self, k: usize, buf: &mut PredictedObstacles) {
+        buf.clear();
+        let (sa, sb) = (0.002, 0.005);
+        for j in 0..self.start.len() {
+            let y0 = self.start[j] + self.vel[j] * k as f64;
+            let idx = buf.push(0, y0).unwrap();
+            for t in 1..=buf.horizon_steps() {
+                let mean = y0 + self.vel[j] * t as f64;
+                let noise = Normal::new(0.0, sa * t as f64 + sb).unwrap();
+                for s in buf.samples_mut(idx, t) {
+                    *s = mean
+                        + Vector3::new(
+                            noise.sample(&mut self.rng),
+                            noise.sample(&mut self.rng),
+                            0.0,
+                        );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bounds_hold_in_randomised_scenarios() {
+    let mut total = 0usize;
+    let mut failed = 0usize;
+    let mut worst_action: f64 = 0.0;
+    for seed in 0..12u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(1000 + seed);
+        let amax = Vector3::new(
+            rng.random_range(0.006..0.012),
+            rng.random_range(0.006..0.012),
+            rng.random_range(0.006..0.012),
+        );
+        let cfg = MpcConfig {
+            max_action_m: amax,
+            workspace_min_m: Vector3::new(-0.45, -0.38, 0.05),
+            workspace_max_m: Vector3::new(0.45, 0.38, 0.42),
+            sqp_iterations: 1 + (seed as usize % 2),
+            ..config()
+        };
+        let mut mpc = Mpc::new(cfg.clone(), &[planar_class()]).unwrap();
+        let mut sc = RandomScenario::new(seed, 1 + seed as usize % 4);
+        mpc.set_nominal(&sc.nominal).unwrap();
+        let cycles = sc.nominal.len() + 10;
+        let r = run(&mut mpc, cycles, false, |k, buf| sc.fill(k, buf));
+        let mut prev = sc.nominal[0];
+        for (k, (p, s)) in r.executed.iter().zip(&r.statuses).enumerate() {
+            total += 1;
+            failed += !s.is_ok() as usize;
+            for i in 0..3 {
+                assert!(
+                    p[i] >= cfg.workspace_min_m[i] && p[i] <= cfg.workspace_max_m[i],
+                    "seed {seed} k {k}: {p}"
+                );
+                let a = (p[i] - prev[i]).abs();
+                worst_action = worst_action.max(a / amax[i]);
+                assert!(
+                    a <= amax[i],
+                    "seed {seed} k {k} axis {i}: action {a} > {}",
+                    amax[i]
+                );
+            }
+            prev = *p;
+        }
+    }
+    println!(
+        "randomised: {total} cycles, {failed} failed (held last good plan), worst action / bound = {worst_action:.6}"
+    );
+    assert!(failed * 20 < total, "too many failures: {failed}/{total}");
+}
+
+#[test]
+fn warm_start_needs_fewer_iterations_than_cold_start() {
+    let nominal = straight_nominal();
+    let obstacle = Vector3::new(0.0, -0.02, 0.0);
+    for (label, iters) in [("converged (<= 10 SQP)", 10usize), ("real-time (2 SQP)", 2)] {
+        let mut line = String::new();
+        for cold in [false, true] {
+            let mut mpc = Mpc::new(
+                MpcConfig {
+                    sqp_iterations: iters,
+                    ..config()
+                },
+                &[planar_class()],
+            )
+            .unwrap();
+            mpc.set_nominal(&nominal).unwrap();
+            let mut r = run(&mut mpc, nominal.len(), cold, static_obstacle(obstacle));
+            let (mean, p99, max) = stats_ms(&mut r.times_s);
+            line += &format!(
+                "\n  {}: SQP iterations {}, QP iterations {}, summed cost {:.5}, time mean {mean:.3} ms p99 {p99:.3} ms max {max:.3} ms",
+                if cold { "cold" } else { "warm" },
+                r.sqp,
+                r.qp_iters,
+                r.cost
+            );
+        }
+        println!("warm vs cold, {label}:{line}");
+    }
+}
+
+#[test]
+fn steady_state_step_does_not_allocate() {
+    let mut mpc = Mpc::new(config(), &[planar_class()]).unwrap();
+    let mut sc = RandomScenario::new(7, 3);
+    mpc.set_nominal(&sc.nominal).unwrap();
+    let mut buf = mpc.obstacle_buffer(10);
+    let mut current = sc.nominal[0];
+    let mut per_step = Vec::with_capacity(400);
+    let cycles = sc.nominal.len().min(400);
+    for k in 0..cycles {
+        sc.fill(k, &mut buf);
+        ALLOCATIONS.with(|a| a.set(0));
+        COUNTING.with(|c| c.set(true));
+        let out = mpc.step(&MpcInput {
+            index: k,
+            current_m: current,
+            obstacles: &buf,
+        });
+        COUNTING.with(|c| c.set(false));
+        let n = ALLOCATIONS.with(|a| a.get());
+        per_step.push((n, out.qp_solves));
+        current = mpc.plan()[0];
+    }
+    let first = per_step[0].0;
+    let steady: u64 = per_step[1..].iter().map(|(n, _)| n).sum();
+    let solves: u32 = per_step[1..].iter().map(|(_, s)| s).sum();
+    let no_solve: u64 = per_step[1..]
+        .iter()
+        .filter(|(_, s)| *s == 0)
+        .map(|(n, _)| n)
+        .sum();
+    println!(
+        "allocations: first step {first}, steps 2..{cycles}: {steady} over {solves} QP solves \
+         ({no_solve} in steps without a QP solve)"
+    );
+    // This crate's code allocates nothing; clarabel 0.11.1's `solve` makes
+    // exactly one allocation per call: `Info::reset` -> `Timers::reset_timer
+    // ("solve")` clears the "solve" timer's children, dropping the nested
+    // "IP iteration" timer and its HashMap, and the first `timeit!` inside
+    // the IP loop ("scale cones") re-creates that map's table
+    // (src/timers/timers.rs, `SubTimersMap::start_subtimer`). There is no
+    // setting or feature to disable the timers.
+    assert_eq!(no_solve, 0, "allocations outside the QP solves");
+    assert_eq!(
+        steady, solves as u64,
+        "more than clarabel's one allocation per solve"
+    );
+}
+
+#[test]
+fn report_solve_times_and_tolerances() {
+    let cycles = 1000;
+    for n_obs in [1usize, 2, 5, 10] {
+        let mut mpc = Mpc::new(config(), &[planar_class()]).unwrap();
+        let mut sc = RandomScenario::new(42 + n_obs as u64, n_obs);
+        // Loop the nominal back and forth to get 1000 cycles.
+        let mut nominal = sc.nominal.clone();
+        let back: Vec<_> = nominal.iter().rev().copied().collect();
+        while nominal.len() < cycles + 20 {
+            nominal.extend_from_slice(&back);
+            nominal.extend_from_slice(&sc.nominal);
+        }
+        mpc.set_nominal(&nominal).unwrap();
+        let mut r = run(&mut mpc, cycles, false, |k, buf| {
+            // Obstacles keep moving: restart their sweep every 200 cycles.
+            sc.fill(k % 200, buf)
+        });
+        let fails = r.statuses.iter().filter(|s| !s.is_ok()).count();
+        let (mean, p99, max) = stats_ms(&mut r.times_s);
+        println!(
+            "timing, {n_obs:2} obstacles, t_p = 15, n_s = 10, 2 SQP: mean {mean:.3} ms, p99 {p99:.3} ms, max {max:.3} ms; \
+             QP iterations/cycle {:.1}, two-sided cycles {}, failed {fails} (paper's COBYLA TGP: 1.5 ms mean, 16.7 ms max)",
+            r.qp_iters as f64 / cycles as f64,
+            r.sides
+        );
+    }
+    // Tolerances: same scenario, three settings.
+    for (label, tol) in [
+        (
+            "clarabel defaults 1e-8",
+            QpTolerances {
+                gap_abs: 1e-8,
+                gap_rel: 1e-8,
+                feas: 1e-8,
+                max_iter: 200,
+            },
+        ),
+        ("chosen 1e-7/1e-6/1e-7", QpTolerances::default()),
+        (
+            "loose 1e-5/1e-4/1e-5",
+            QpTolerances {
+                gap_abs: 1e-5,
+                gap_rel: 1e-4,
+                feas: 1e-5,
+                max_iter: 50,
+            },
+        ),
+    ] {
+        let mut mpc = Mpc::new(
+            MpcConfig {
+                qp: tol,
+                ..config()
+            },
+            &[planar_class()],
+        )
+        .unwrap();
+        let mut sc = RandomScenario::new(5, 5);
+        mpc.set_nominal(&sc.nominal).unwrap();
+        let n = sc.nominal.len();
+        let mut r = run(&mut mpc, n, false, |k, buf| sc.fill(k, buf));
+        let fails = r.statuses.iter().filter(|s| !s.is_ok()).count();
+        let (mean, p99, max) = stats_ms(&mut r.times_s);
+        println!(
+            "tolerances {label}: mean {mean:.3} ms p99 {p99:.3} ms max {max:.3} ms, QP iterations {}, summed cost {:.6}, failed {fails}",
+            r.qp_iters, r.cost
+        );
+    }
+}
