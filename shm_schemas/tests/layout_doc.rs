@@ -14,10 +14,11 @@ use std::mem::{align_of, offset_of, size_of};
 
 use iceoryx2::prelude::ZeroCopySend;
 use shm_schemas::{
-    CartesianTarget, CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus,
-    ErrorCode, JointCommand, JointCommandMode, JointState, LatencySummary, MAX_JOINTS, MotionState,
-    TaskSetpoint, ik_flags, joint_state_flags, safety_flags, services, setpoint_flags,
-    target_flags,
+    CameraFrameHeader, CartesianTarget, CommandKind, CommandRequest, CommandResponse, DaemonMode,
+    DaemonStatus, ENCODING_RGB8, ErrorCode, JointCommand, JointCommandMode, JointState,
+    LatencySummary, MAX_JOINTS, MAX_OBSTACLES, MotionState, ObstacleTruth, TaskSetpoint,
+    WorldTruth, ik_flags, joint_state_flags, safety_flags, services, setpoint_flags, target_flags,
+    world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -158,6 +159,41 @@ fn layouts() -> Vec<Layout> {
             detail_value,
             detail_index,
             error,
+        }),
+        layout!(CameraFrameHeader {
+            stamp_ns,
+            seq,
+            width_px,
+            height_px,
+            stride_bytes,
+            encoding,
+            fx_px,
+            fy_px,
+            cx_px,
+            cy_px,
+            base_p_camera_m,
+            base_quat_camera_xyzw,
+        }),
+        layout!(ObstacleTruth {
+            base_p_m,
+            base_v_m_s,
+            radius_m,
+            height_m,
+            class_id,
+            active,
+        }),
+        layout!(WorldTruth {
+            stamp_ns,
+            seq,
+            obstacles,
+            object_base_p_m,
+            goal_base_p_m,
+            ee_base_p_m,
+            min_separation_m,
+            obstacle_count,
+            collisions,
+            flags,
+            reserved,
         }),
     ]
 }
@@ -323,16 +359,33 @@ fn parse(text: &str) -> Doc {
     doc
 }
 
-/// `f64[8]` -> `[f64; 8]`; a struct name -> its path; a primitive as is.
+/// `f64[8]` -> `[f64; 8]`, `ObstacleTruth[10]` -> `[ObstacleTruth; 10]`; a
+/// struct name or a primitive as is.
 fn rust_type_of_doc_type(ty: &str) -> String {
     if let Some((elem, rest)) = ty.split_once('[') {
         let count = rest.trim_end_matches(']');
         format!("[{elem}; {count}]")
-    } else if ty.chars().next().is_some_and(char::is_uppercase) {
-        format!("shm_schemas::{ty}")
     } else {
         ty.to_owned()
     }
+}
+
+/// `core::any::type_name` without module paths:
+/// `[shm_schemas::world::ObstacleTruth; 10]` -> `[ObstacleTruth; 10]`.
+fn without_paths(rust_type: &str) -> String {
+    let mut out = String::new();
+    let mut word = String::new();
+    for ch in rust_type.chars().chain(core::iter::once(' ')) {
+        if ch.is_alphanumeric() || ch == '_' || ch == ':' {
+            word.push(ch);
+        } else {
+            out.push_str(word.rsplit("::").next().unwrap_or_default());
+            word.clear();
+            out.push(ch);
+        }
+    }
+    out.pop();
+    out
 }
 
 #[test]
@@ -371,7 +424,7 @@ fn documented_layouts_match_the_rust_structs() {
                         ));
                     }
                     let want = rust_type_of_doc_type(&r.ty);
-                    if want != f.rust_type {
+                    if want != without_paths(f.rust_type) {
                         problems.push(format!(
                             "line {}: {}.{} documented as type `{}` ({want}); Rust says `{}`",
                             r.line, l.name, f.name, r.ty, f.rust_type
@@ -510,6 +563,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("NO_RT_PRIORITY", sf::NO_RT_PRIORITY),
                 ("BAD_PEER_SAMPLE", sf::BAD_PEER_SAMPLE),
                 ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
+                ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
             ],
         ),
         (
@@ -519,6 +573,15 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("JOINT_LIMIT_ACTIVE", ik_flags::JOINT_LIMIT_ACTIVE),
                 ("VELOCITY_LIMITED", ik_flags::VELOCITY_LIMITED),
                 ("TARGET_NOT_REACHED", ik_flags::TARGET_NOT_REACHED),
+            ],
+        ),
+        (
+            "world_flags",
+            &[
+                ("GRASPED", world_flags::GRASPED),
+                ("PLACED", world_flags::PLACED),
+                ("DROPPED", world_flags::DROPPED),
+                ("IN_COLLISION", world_flags::IN_COLLISION),
             ],
         ),
     ];
@@ -576,6 +639,9 @@ fn documented_services_and_constants_match_shm_schemas() {
         services::TASK_SETPOINT,
         services::STATUS,
         services::COMMAND,
+        services::CAMERA_TOP,
+        services::CAMERA_TOP_EVENT,
+        services::WORLD_TRUTH,
     ] {
         assert!(
             service_rows.iter().any(|c| c[0] == service),
@@ -590,5 +656,34 @@ fn documented_services_and_constants_match_shm_schemas() {
     assert!(
         text.contains(&format!("MAX_JOINTS = {MAX_JOINTS}")),
         "the doc must state MAX_JOINTS = {MAX_JOINTS}"
+    );
+    assert!(
+        text.contains(&format!("MAX_OBSTACLES = {MAX_OBSTACLES}")),
+        "the doc must state MAX_OBSTACLES = {MAX_OBSTACLES}"
+    );
+    assert!(
+        text.contains(&format!("ObstacleTruth[{MAX_OBSTACLES}]")),
+        "WorldTruth.obstacles must be documented as ObstacleTruth[{MAX_OBSTACLES}]"
+    );
+    assert!(
+        text.contains(&format!("ENCODING_RGB8 = {ENCODING_RGB8}")),
+        "the doc must state ENCODING_RGB8 = {ENCODING_RGB8}"
+    );
+}
+
+#[test]
+fn path_free_type_names_compare_nested_structs() {
+    assert_eq!(
+        without_paths("[shm_schemas::world::ObstacleTruth; 10]"),
+        "[ObstacleTruth; 10]"
+    );
+    assert_eq!(
+        without_paths("shm_schemas::LatencySummary"),
+        "LatencySummary"
+    );
+    assert_eq!(without_paths("[f64; 8]"), "[f64; 8]");
+    assert_eq!(
+        rust_type_of_doc_type("ObstacleTruth[10]"),
+        "[ObstacleTruth; 10]"
     );
 }

@@ -1,0 +1,528 @@
+//! `apprentice-sim-world`: the simulated scene process.
+//!
+//! Thin adapter: it parses the arguments, loads the scene and the robot
+//! model, and runs two loops on absolute-deadline clocks:
+//!
+//! - the **world** loop (`physics.rate_hz`, 200 Hz by default, main thread):
+//!   takes the newest joint state, computes the flange with the robot's FK,
+//!   steps the [`World`] (person, contacts, grasp / place) and publishes the
+//!   [`WorldTruth`](shm_schemas::WorldTruth) on `apprentice/world/truth`;
+//! - the **camera** loop (`camera.rate_hz`, 30 Hz, own thread and node):
+//!   renders the newest world snapshot straight into a loaned iceoryx2
+//!   slice, fills the [`CameraFrameHeader`] (stamp = the snapshot's stamp,
+//!   i.e. the instant the rendered scene held), sends it on
+//!   `apprentice/camera/top` and notifies `apprentice/camera/top/event`.
+//!
+//! The loops hand snapshots over through a one-slot lossy queue (newest
+//! wins). Warnings go through a bounded lossy queue to a reporter thread that
+//! throttles them. SIGINT / SIGTERM end the loops; the exit code is then 0.
+//! Bad arguments, a bad scene file and bus failures exit with code 2.
+
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use apprentice_daemon::robot::{JointVector, RobotError, RobotModel};
+use apprentice_daemon::rt::{PeriodicClock, monotonic_ns};
+use apprentice_sim_world::config::{ConfigError, MotionKind, Overrides, WorldConfig};
+use apprentice_sim_world::render::Renderer;
+use apprentice_sim_world::world::World;
+use clap::Parser;
+use crossbeam::queue::ArrayQueue;
+use iceoryx2::prelude::*;
+use shm_schemas::services::{self, OpenError};
+use shm_schemas::{CameraFrameHeader, MAX_JOINTS, WorldTruth};
+
+const NODE_NAME: &str = "apprentice-sim-world";
+const CAMERA_NODE_NAME: &str = "apprentice-sim-world-camera";
+
+/// World steps run at most per tick to make up for skipped deadlines.
+const MAX_CATCH_UP_STEPS: u64 = 20;
+
+/// Capacity of the loops -> reporter event queue.
+const EVENT_QUEUE_CAPACITY: usize = 256;
+
+/// Minimum time between two warnings of one kind.
+const WARN_INTERVAL: Duration = Duration::from_secs(1);
+
+/// Simulated scene: table, object, goal box, obstacles moved by a scripted
+/// person, a synthetic top-down camera and the ground truth.
+#[derive(Debug, Parser)]
+#[command(name = "apprentice-sim-world", version, about)]
+struct Args {
+    /// Scene file (TOML) replacing the embedded `config/world.toml`.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+    /// iceoryx2 prefix of the bus (default: $APPRENTICE_BUS_PREFIX, else
+    /// `apprentice_`).
+    #[arg(long)]
+    bus_prefix: Option<String>,
+    /// Seed of the person's random walk and the camera noise (replaces the
+    /// scene's `seed`).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Motion of the first obstacle: line, sine, walk or adversarial.
+    #[arg(long, value_parser = ["line", "sine", "walk", "adversarial"])]
+    obstacle: Option<String>,
+    /// Speed of the first obstacle, m/s (0.1..=1.0).
+    #[arg(long, value_name = "M_S")]
+    speed: Option<f64>,
+    /// Camera frame rate, Hz.
+    #[arg(long)]
+    camera_hz: Option<f64>,
+    /// Camera pixel noise (std), grey levels.
+    #[arg(long)]
+    noise_std: Option<f64>,
+    /// Robot model: a built-in name (panda, ur5) or a path to a URDF file.
+    #[arg(long, default_value = "panda")]
+    robot: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+enum AppError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("--config {path}: {source}")]
+    ConfigFile {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("--robot {spec}: {source}")]
+    Robot {
+        spec: String,
+        #[source]
+        source: RobotError,
+    },
+    #[error(transparent)]
+    Bus(#[from] OpenError),
+    #[error("cannot create the {port} port: {reason}")]
+    Port { port: &'static str, reason: String },
+    #[error("cannot install the signal handler for {signal}: {reason}")]
+    Signal {
+        signal: &'static str,
+        reason: String,
+    },
+    #[error("cannot start the {what} thread: {reason}")]
+    Thread { what: &'static str, reason: String },
+}
+
+fn port_err<E: core::fmt::Debug>(port: &'static str) -> impl FnOnce(E) -> AppError {
+    move |e| AppError::Port {
+        port,
+        reason: format!("{e:?}"),
+    }
+}
+
+// SYNC: Relaxed: the flag carries no data; the loops poll it once a cycle
+// and only need to see the store eventually.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_signal: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn install_signal_handlers() -> Result<(), AppError> {
+    for (signal, name) in [(libc::SIGINT, "SIGINT"), (libc::SIGTERM, "SIGTERM")] {
+        // SAFETY: a zeroed sigaction is a valid "no flags, empty mask" value;
+        // the handler only stores to an atomic, which is async-signal-safe.
+        let rc = unsafe {
+            let mut action: libc::sigaction = core::mem::zeroed();
+            action.sa_sigaction =
+                on_stop_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            libc::sigemptyset(&mut action.sa_mask);
+            libc::sigaction(signal, &action, core::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(AppError::Signal {
+                signal: name,
+                reason: std::io::Error::last_os_error().to_string(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Something a loop wants logged; `Copy` so pushing it never allocates.
+#[derive(Debug, Clone, Copy)]
+enum LoopEvent {
+    WorldOverrun { skipped: u64 },
+    CameraOverrun { skipped: u64 },
+    BadJointState { joint_count: u32 },
+    ReceiveFailed,
+    TruthSendFailed,
+    FrameLoanFailed,
+    FrameSendFailed,
+    NotifyFailed,
+}
+
+const EVENT_KINDS: usize = 8;
+
+impl LoopEvent {
+    fn kind(&self) -> usize {
+        match self {
+            Self::WorldOverrun { .. } => 0,
+            Self::CameraOverrun { .. } => 1,
+            Self::BadJointState { .. } => 2,
+            Self::ReceiveFailed => 3,
+            Self::TruthSendFailed => 4,
+            Self::FrameLoanFailed => 5,
+            Self::FrameSendFailed => 6,
+            Self::NotifyFailed => 7,
+        }
+    }
+}
+
+#[derive(Clone)]
+struct Events {
+    queue: Arc<ArrayQueue<LoopEvent>>,
+    lost: Arc<AtomicU64>,
+}
+
+impl Events {
+    /// # Real-time
+    /// Lock-free, no allocation.
+    fn emit(&self, ev: LoopEvent) {
+        if self.queue.push(ev).is_err() {
+            // SYNC: Relaxed: a statistic.
+            self.lost.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Logs loop events, at most one per kind and [`WARN_INTERVAL`], with the
+/// number suppressed in between.
+fn report(events: Events, done: Arc<AtomicBool>) {
+    let mut last_log: [Option<std::time::Instant>; EVENT_KINDS] = [None; EVENT_KINDS];
+    let mut suppressed = [0u64; EVENT_KINDS];
+    let mut lost_seen = 0;
+    // SYNC: Relaxed: `done` carries no data.
+    while !done.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(50));
+        while let Some(ev) = events.queue.pop() {
+            let k = ev.kind();
+            let now = std::time::Instant::now();
+            if last_log[k].is_some_and(|t| now.duration_since(t) < WARN_INTERVAL) {
+                suppressed[k] += 1;
+                continue;
+            }
+            let more = std::mem::take(&mut suppressed[k]);
+            last_log[k] = Some(now);
+            match ev {
+                LoopEvent::WorldOverrun { skipped } => tracing::warn!(
+                    "world loop overrun: skipped {skipped} deadline(s) ({more} more overruns since)"
+                ),
+                LoopEvent::CameraOverrun { skipped } => tracing::warn!(
+                    "camera loop overrun: skipped {skipped} frame(s) ({more} more overruns since)"
+                ),
+                LoopEvent::BadJointState { joint_count } => tracing::warn!(
+                    "ignored a joint state with {joint_count} joints or non-finite values ({more} more)"
+                ),
+                LoopEvent::ReceiveFailed => {
+                    tracing::warn!("receiving the joint state failed ({more} more)")
+                }
+                LoopEvent::TruthSendFailed => {
+                    tracing::warn!("publishing the world truth failed ({more} more)")
+                }
+                LoopEvent::FrameLoanFailed => {
+                    tracing::warn!("loaning a camera frame failed ({more} more)")
+                }
+                LoopEvent::FrameSendFailed => {
+                    tracing::warn!("sending a camera frame failed ({more} more)")
+                }
+                LoopEvent::NotifyFailed => {
+                    tracing::warn!("notifying the camera event failed ({more} more)")
+                }
+            }
+        }
+        // SYNC: Relaxed: a statistic.
+        let lost_now = events.lost.load(Ordering::Relaxed);
+        if lost_now != lost_seen {
+            tracing::warn!("{} loop event(s) lost (queue full)", lost_now - lost_seen);
+            lost_seen = lost_now;
+        }
+    }
+}
+
+fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
+    let overrides = Overrides {
+        seed: args.seed,
+        motion: args.obstacle.as_deref().and_then(MotionKind::from_name),
+        speed_m_s: args.speed,
+        camera_hz: args.camera_hz,
+        noise_std: args.noise_std,
+    };
+    Ok(match &args.config {
+        None => WorldConfig::default_with(&overrides)?,
+        Some(path) => {
+            let name = path.display().to_string();
+            let text = std::fs::read_to_string(path).map_err(|source| AppError::ConfigFile {
+                path: name.clone(),
+                source,
+            })?;
+            WorldConfig::parse(&text, &name, &overrides)?
+        }
+    })
+}
+
+/// The camera loop; runs on its own thread with its own node (iceoryx2 ports
+/// of the `ipc` service are not `Send`). Reports its set-up result on
+/// `ready` before looping.
+fn camera_loop(
+    config: Config,
+    mut renderer: Renderer,
+    period_ns: u64,
+    snapshots: Arc<ArrayQueue<WorldTruth>>,
+    events: Events,
+    ready: std::sync::mpsc::SyncSender<Result<(), AppError>>,
+) {
+    let setup = || -> Result<_, AppError> {
+        let node = services::node::<ipc::Service>(CAMERA_NODE_NAME, &config)?;
+        let publisher = services::camera_top(&node)?
+            .publisher_builder()
+            .initial_max_slice_len(renderer.frame_len())
+            .create()
+            .map_err(port_err("camera publisher"))?;
+        let event = services::camera_top_event(&node)?;
+        let notifier = services::notifier(&event, services::CAMERA_TOP_EVENT)?;
+        Ok((node, publisher, notifier))
+    };
+    let (_node, publisher, notifier) = match setup() {
+        Ok(ports) => {
+            let _ = ready.send(Ok(()));
+            ports
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let len = renderer.frame_len();
+    let cam = *renderer.camera();
+    let mut latest: Option<WorldTruth> = None;
+    let mut seq: u64 = 0;
+    let mut clock = PeriodicClock::new(period_ns);
+    // SYNC: Relaxed, see STOP.
+    while !STOP.load(Ordering::Relaxed) {
+        let tick = clock.wait();
+        if tick.skipped > 0 {
+            events.emit(LoopEvent::CameraOverrun {
+                skipped: tick.skipped,
+            });
+        }
+        while let Some(s) = snapshots.pop() {
+            latest = Some(s);
+        }
+        let Some(snapshot) = latest.as_ref() else {
+            continue;
+        };
+        let mut sample = match publisher.loan_slice_uninit(len) {
+            Ok(s) => s,
+            Err(_) => {
+                events.emit(LoopEvent::FrameLoanFailed);
+                continue;
+            }
+        };
+        seq += 1;
+        let header = sample.user_header_mut();
+        *header = CameraFrameHeader {
+            stamp_ns: snapshot.stamp_ns,
+            seq,
+            ..CameraFrameHeader::default()
+        };
+        cam.fill_header(header);
+        renderer.render(snapshot, sample.payload_mut());
+        // SAFETY: `render` wrote every byte of the `len`-byte slice
+        // (`len` = width * height * 3 = the rows it renders).
+        let sample = unsafe { sample.assume_init() };
+        if sample.send().is_err() {
+            events.emit(LoopEvent::FrameSendFailed);
+        } else if notifier.notify().is_err() {
+            events.emit(LoopEvent::NotifyFailed);
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), AppError> {
+    let cfg = load_config(&args)?;
+    let model = RobotModel::load(&args.robot).map_err(|source| AppError::Robot {
+        spec: args.robot.clone(),
+        source,
+    })?;
+    let n_joints = model.joint_count();
+    let mut world = World::new(&cfg);
+    let renderer = Renderer::new(&cfg, cfg.seed);
+    let world_period_ns = (1e9 / cfg.physics.rate_hz).round() as u64;
+    let camera_period_ns = (1e9 / cfg.camera.rate_hz).round() as u64;
+    let dt_s = world_period_ns as f64 * 1e-9;
+
+    let config = services::bus_config(args.bus_prefix.as_deref())?;
+    let prefix = config.global.prefix.to_string();
+    let node = services::node::<ipc::Service>(NODE_NAME, &config)?;
+    let truth_pub = services::world_truth(&node)?
+        .publisher_builder()
+        .create()
+        .map_err(port_err("world truth publisher"))?;
+    let state_sub = services::joint_state(&node)?
+        .subscriber_builder()
+        .create()
+        .map_err(port_err("joint state subscriber"))?;
+
+    install_signal_handlers()?;
+
+    let events = Events {
+        queue: Arc::new(ArrayQueue::new(EVENT_QUEUE_CAPACITY)),
+        lost: Arc::new(AtomicU64::new(0)),
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let reporter = {
+        let (events, done) = (events.clone(), done.clone());
+        std::thread::Builder::new()
+            .name("world-report".into())
+            .spawn(move || report(events, done))
+            .map_err(|e| AppError::Thread {
+                what: "reporter",
+                reason: e.to_string(),
+            })?
+    };
+    let snapshots = Arc::new(ArrayQueue::new(1));
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+    let camera = {
+        let (snapshots, events) = (snapshots.clone(), events.clone());
+        let config = config.clone();
+        std::thread::Builder::new()
+            .name("world-camera".into())
+            .spawn(move || {
+                camera_loop(
+                    config,
+                    renderer,
+                    camera_period_ns,
+                    snapshots,
+                    events,
+                    ready_tx,
+                )
+            })
+            .map_err(|e| AppError::Thread {
+                what: "camera",
+                reason: e.to_string(),
+            })?
+    };
+    let stop_threads = |done: &AtomicBool| {
+        // SYNC: Relaxed, see STOP / `report`.
+        STOP.store(true, Ordering::Relaxed);
+        done.store(true, Ordering::Relaxed);
+    };
+    match ready_rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            stop_threads(&done);
+            let _ = reporter.join();
+            let _ = camera.join();
+            return Err(e);
+        }
+        Err(_) => {
+            stop_threads(&done);
+            let _ = reporter.join();
+            return Err(AppError::Thread {
+                what: "camera",
+                reason: "it ended before reporting its set-up".into(),
+            });
+        }
+    }
+
+    let motions: Vec<String> = cfg
+        .obstacle
+        .iter()
+        .map(|o| format!("{} {:?} {} m/s", o.class, o.motion, o.speed_m_s).to_lowercase())
+        .collect();
+    eprintln!(
+        "apprentice-sim-world: robot {}, {} obstacle(s) [{}], world {} Hz, camera {}x{} at {} Hz (noise {}), seed {}, prefix '{prefix}'",
+        model.name,
+        cfg.obstacle.len(),
+        motions.join(", "),
+        cfg.physics.rate_hz,
+        cfg.camera.width_px,
+        cfg.camera.height_px,
+        cfg.camera.rate_hz,
+        cfg.camera.noise_std,
+        cfg.seed,
+    );
+
+    let mut clock = PeriodicClock::new(world_period_ns);
+    let mut seq: u64 = 0;
+    // SYNC: Relaxed, see STOP.
+    while !STOP.load(Ordering::Relaxed) {
+        let tick = clock.wait();
+        if tick.skipped > 0 {
+            events.emit(LoopEvent::WorldOverrun {
+                skipped: tick.skipped,
+            });
+        }
+        let mut newest = None;
+        loop {
+            match state_sub.receive() {
+                Ok(Some(sample)) => newest = Some(*sample.payload()),
+                Ok(None) => break,
+                Err(_) => {
+                    events.emit(LoopEvent::ReceiveFailed);
+                    break;
+                }
+            }
+        }
+        if let Some(state) = newest {
+            let ok =
+                state.joint_count as usize == n_joints && state.q_rad.iter().all(|q| q.is_finite());
+            if ok {
+                let mut q = JointVector::zeros();
+                for j in 0..n_joints.min(MAX_JOINTS) {
+                    q[j] = state.q_rad[j];
+                }
+                world.set_flange(model.fk(&q).translation.vector);
+            } else {
+                events.emit(LoopEvent::BadJointState {
+                    joint_count: state.joint_count,
+                });
+            }
+        }
+        for _ in 0..1 + tick.skipped.min(MAX_CATCH_UP_STEPS) {
+            world.step(dt_s);
+        }
+        seq += 1;
+        let truth = world.truth(monotonic_ns(), seq);
+        if truth_pub.send_copy(truth).is_err() {
+            events.emit(LoopEvent::TruthSendFailed);
+        }
+        // Newest wins: the camera renders the latest snapshot.
+        snapshots.force_push(truth);
+    }
+
+    let _ = camera.join();
+    stop_threads(&done);
+    let _ = reporter.join();
+    tracing::info!(
+        "stopping: {} collision(s), min separation {:.3} m, object {:?}",
+        world.collisions(),
+        world.min_separation_m(),
+        world.object_state()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    // Bad arguments: clap prints usage and exits with code 2.
+    let args = Args::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("apprentice-sim-world: error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
