@@ -30,6 +30,14 @@ JOINT_COMMAND_EVENT = "apprentice/joint_command/event"
 TASK_SETPOINT = "apprentice/task_setpoint"
 STATUS = "apprentice/status"
 COMMAND = "apprentice/command"
+CAMERA_TOP = "apprentice/camera/top"
+CAMERA_TOP_EVENT = "apprentice/camera/top/event"
+WORLD_TRUTH = "apprentice/world/truth"
+
+#: `CameraFrameHeader.encoding`: 8-bit R, G, B per pixel, row-major.
+ENCODING_RGB8 = 1
+#: Obstacle slots in `WorldTruth`.
+MAX_OBSTACLES = 10
 
 _f64 = ctypes.c_double
 _u64 = ctypes.c_uint64
@@ -79,6 +87,7 @@ class CommandKind(enum.IntEnum):
     RESUME = 4
     ESTOP = 5
     RESET = 6
+    RUN_TASK = 7
 
 
 class ErrorCode(enum.IntEnum):
@@ -97,6 +106,10 @@ class ErrorCode(enum.IntEnum):
     JOINT_STATE_STALE = 10
     CANCELLED = 11
     INTERNAL = 12
+    ON_HOLD = 13
+    INVALID_SPEED = 14
+    COMMAND_REJECTED = 15
+    FOLLOWING_ERROR = 16
 
 
 class JointStateFlags(enum.IntFlag):
@@ -130,6 +143,16 @@ class SafetyFlags(enum.IntFlag):
     ESTOP_LATCHED = 1 << 3
     NO_RT_PRIORITY = 1 << 4
     BAD_PEER_SAMPLE = 1 << 5
+    FOLLOWING_ERROR = 1 << 6
+
+
+class WorldFlags(enum.IntFlag):
+    """`WorldTruth.flags` bits."""
+
+    GRASPED = 1 << 0
+    PLACED = 1 << 1
+    DROPPED = 1 << 2
+    IN_COLLISION = 1 << 3
 
 
 class IkFlags(enum.IntFlag):
@@ -289,12 +312,15 @@ class DaemonStatus(ctypes.Structure):
         ("motion_state", _u32),
         ("motion_error", _u32),
         ("joint_count", _u32),
+        ("task_cycles", _u64),
+        ("task_overruns", _u64),
+        ("task_compute", LatencySummary),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::DaemonStatus/1"
+        return "apprentice::DaemonStatus/2"
 
 
 class CommandRequest(ctypes.Structure):
@@ -333,6 +359,71 @@ class CommandResponse(ctypes.Structure):
         return "apprentice::CommandResponse/1"
 
 
+class CameraFrameHeader(ctypes.Structure):
+    """User header of an `apprentice/camera/top` sample (pixels: the `[u8]` payload)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("width_px", _u32),
+        ("height_px", _u32),
+        ("stride_bytes", _u32),
+        ("encoding", _u32),
+        ("fx_px", _f64),
+        ("fy_px", _f64),
+        ("cx_px", _f64),
+        ("cy_px", _f64),
+        ("base_p_camera_m", _f64 * 3),
+        ("base_quat_camera_xyzw", _f64 * 4),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::CameraFrameHeader/1"
+
+
+class ObstacleTruth(ctypes.Structure):
+    """Ground truth of one obstacle (inside `WorldTruth`)."""
+
+    _fields_ = [
+        ("base_p_m", _f64 * 3),
+        ("base_v_m_s", _f64 * 3),
+        ("radius_m", _f64),
+        ("height_m", _f64),
+        ("class_id", _u32),
+        ("active", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::ObstacleTruth/1"
+
+
+class WorldTruth(ctypes.Structure):
+    """The simulator's ground truth (evaluation only)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("obstacles", ObstacleTruth * MAX_OBSTACLES),
+        ("object_base_p_m", _f64 * 3),
+        ("goal_base_p_m", _f64 * 3),
+        ("ee_base_p_m", _f64 * 3),
+        ("min_separation_m", _f64),
+        ("obstacle_count", _u32),
+        ("collisions", _u32),
+        ("flags", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::WorldTruth/1"
+
+
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
 LAYOUTS = [
     (JointState, 224, 8),
@@ -340,9 +431,12 @@ LAYOUTS = [
     (CartesianTarget, 88, 8),
     (TaskSetpoint, 208, 8),
     (LatencySummary, 32, 8),
-    (DaemonStatus, 400, 8),
+    (DaemonStatus, 448, 8),
     (CommandRequest, 176, 8),
     (CommandResponse, 40, 8),
+    (CameraFrameHeader, 120, 8),
+    (ObstacleTruth, 72, 8),
+    (WorldTruth, 832, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
@@ -350,7 +444,10 @@ assert ctypes.sizeof(JointCommand) == 152
 assert ctypes.sizeof(CartesianTarget) == 88
 assert ctypes.sizeof(TaskSetpoint) == 208
 assert ctypes.sizeof(LatencySummary) == 32
-assert ctypes.sizeof(DaemonStatus) == 400
+assert ctypes.sizeof(DaemonStatus) == 448
+assert ctypes.sizeof(CameraFrameHeader) == 120
+assert ctypes.sizeof(ObstacleTruth) == 72
+assert ctypes.sizeof(WorldTruth) == 832
 assert ctypes.sizeof(CommandRequest) == 176
 assert ctypes.sizeof(CommandResponse) == 40
 for _t, _size, _align in LAYOUTS:

@@ -41,6 +41,7 @@ FLAGS = {
     "setpoint_flags": s.SetpointFlags,
     "safety_flags": s.SafetyFlags,
     "ik_flags": s.IkFlags,
+    "world_flags": s.WorldFlags,
 }
 
 
@@ -109,7 +110,8 @@ def parse_doc(path):
 def expected_ctype(doc_type):
     m = re.fullmatch(r"(\w+)\[(\d+)\]", doc_type)
     if m:
-        return CTYPE_OF_DOC[m.group(1)] * int(m.group(2))
+        element = CTYPE_OF_DOC.get(m.group(1)) or getattr(s, m.group(1))
+        return element * int(m.group(2))
     if doc_type in CTYPE_OF_DOC:
         return CTYPE_OF_DOC[doc_type]
     return getattr(s, doc_type)

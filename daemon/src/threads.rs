@@ -48,6 +48,15 @@ pub struct CycleSample {
     pub io_faults: u64,
 }
 
+/// Per-cycle figures of the task thread.
+#[derive(Debug, Clone, Copy)]
+pub struct TaskCycleSample {
+    /// Compute time of the cycle, ns.
+    pub compute_ns: u64,
+    /// The cycle finished after the next deadline.
+    pub overrun: bool,
+}
+
 /// A motion for the task thread.
 #[derive(Debug, Clone, Copy)]
 pub struct MotionRequest {
@@ -143,6 +152,7 @@ pub struct Shared {
     mode_requests: ArrayQueue<(u64, ModeRequest)>,
     mode_replies: ArrayQueue<(u64, Result<(), ErrorCode>)>,
     cycles: ArrayQueue<CycleSample>,
+    task_cycles: ArrayQueue<TaskCycleSample>,
     dropped_cycle_samples: AtomicU64,
     motions: ArrayQueue<MotionRequest>,
     board: MotionBoard,
@@ -160,6 +170,7 @@ impl Shared {
             mode_requests: ArrayQueue::new(16),
             mode_replies: ArrayQueue::new(16),
             cycles: ArrayQueue::new(4096),
+            task_cycles: ArrayQueue::new(1024),
             dropped_cycle_samples: AtomicU64::new(0),
             motions: ArrayQueue::new(16),
             board: MotionBoard::default(),
@@ -350,169 +361,182 @@ pub fn run_task_thread(
     while !shared.stopping() {
         let tick = clock.wait();
         let now = tick.woke_ns;
-        if let Ok(Some(js)) = ports.newest_joint_state()
-            && js.joint_count as usize == n
-            && js.q_rad[..n].iter().all(|v| v.is_finite())
-        {
-            let mut q = JointVector::zeros();
-            q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
-            measured = Some(q);
-        }
-        let mode = shared.mode();
-        let measured_pose = measured.map(|q| model.fk(&q));
-
-        // Newest motion request wins; an unfinished older one is cancelled.
-        let mut newest = None;
-        while let Some(r) = shared.motions.pop() {
-            if let Some(old) = newest.replace(r) {
-                shared
-                    .board
-                    .set(old.id, MotionState::Failed, ErrorCode::Cancelled);
-            }
-        }
-        if let Some(request) = newest {
-            if let Some(a) = &active
-                && a.state == MotionState::Moving
+        let t0 = monotonic_ns();
+        'cycle: {
+            if let Ok(Some(js)) = ports.newest_joint_state()
+                && js.joint_count as usize == n
+                && js.q_rad[..n].iter().all(|v| v.is_finite())
             {
-                shared
-                    .board
-                    .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
+                let mut q = JointVector::zeros();
+                q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
+                measured = Some(q);
             }
-            // Start where the reference is, so the stream stays continuous.
-            let start = match (last_setpoint, measured_pose) {
-                (Some((stamp, pose)), _)
-                    if mode == DaemonMode::Tracking
-                        && now.saturating_sub(stamp) < 3 * period_ns =>
-                {
-                    Some(pose)
-                }
-                (_, Some(pose)) => Some(pose),
-                _ => None,
-            };
-            match (start, measured) {
-                (Some(start), Some(q_now)) => {
-                    let (motion, goal) = plan(model, &request, &start, &q_now, now, &limits);
-                    shared.board.set_goal(&goal.translation.vector);
-                    shared
-                        .board
-                        .set(request.id, MotionState::Moving, ErrorCode::Ok);
-                    active = Some(ActiveMotion {
-                        id: request.id,
-                        request,
-                        motion,
-                        goal,
-                        state: MotionState::Moving,
-                        need_replan: false,
-                        // SYNC: Relaxed, see `Shared::faults`.
-                        faults_at_start: shared.faults.load(Ordering::Relaxed) >> 8,
-                    });
-                }
-                _ => shared
-                    .board
-                    .set(request.id, MotionState::Failed, ErrorCode::NotReady),
-            }
-        }
+            let mode = shared.mode();
+            let measured_pose = measured.map(|q| model.fk(&q));
 
-        let Some(a) = active.as_mut() else {
-            continue;
-        };
-        // SYNC: Relaxed, see `Shared::faults`.
-        let fault_word = shared.faults.load(Ordering::Relaxed);
-        let fault =
-            (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start).then(|| {
-                ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal)
-            });
-        let mode = if fault.is_some() {
-            DaemonMode::FaultHold
-        } else {
-            mode
-        };
-        match mode {
-            DaemonMode::EStop | DaemonMode::FaultHold => {
-                if a.state == MotionState::Moving {
-                    let why = match (mode, fault) {
-                        (DaemonMode::EStop, _) => ErrorCode::Cancelled,
-                        (_, Some(code)) => code,
-                        _ => ErrorCode::JointStateStale,
-                    };
-                    shared.board.set(a.id, MotionState::Failed, why);
-                }
-                active = None;
-                last_setpoint = None;
-                continue;
-            }
-            DaemonMode::Hold | DaemonMode::Starting => {
-                a.need_replan = true;
-                continue;
-            }
-            DaemonMode::Idle | DaemonMode::Tracking => {}
-        }
-        if a.need_replan {
-            if let (Some(start), Some(q_now)) = (measured_pose, measured) {
-                let (motion, _) = plan(model, &a.request, &start, &q_now, now, &limits);
-                a.motion = motion;
-                a.need_replan = false;
-            } else {
-                continue;
-            }
-        }
-        let sample = a.motion.sample(model, now);
-        let (p, quat) = pose_to_arrays(&sample.base_t_ee);
-        seq += 1;
-        let mut sp = TaskSetpoint {
-            stamp_ns: now,
-            seq,
-            motion_id: a.id,
-            // One missed task cycle is bridged by extrapolation, then the
-            // IK holds the last pose.
-            valid_for_ns: period_ns * 5 / 2,
-            base_p_ee_m: p,
-            base_quat_ee_xyzw: quat,
-            base_v_ee_m_s: sample.base_v_ee_m_s.into(),
-            base_w_ee_rad_s: sample.base_w_ee_rad_s.into(),
-            q_posture_rad: [0.0; MAX_JOINTS],
-            joint_count: n as u32,
-            flags: if sample.finished {
-                setpoint_flags::FINAL
-            } else {
-                0
-            },
-        };
-        if let Some(q) = sample.posture_rad {
-            sp.q_posture_rad.copy_from_slice(q.as_slice());
-            sp.flags |= setpoint_flags::POSTURE_VALID;
-        }
-        if ports.send_setpoint(&sp).is_ok() {
-            last_setpoint = Some((now, sample.base_t_ee));
-        }
-        if let Some(pose) = measured_pose {
-            let pe = safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
-            let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
-            shared.board.set_errors(pe, oe);
-            // A joint goal also needs the posture (the null space) to arrive.
-            let joints_there = match (a.request.goal, measured) {
-                (MotionGoal::Joint { q_rad }, Some(q)) => {
-                    (q - q_rad).amax() <= t.arrival_joint_tolerance_rad
-                }
-                _ => true,
-            };
-            if a.state == MotionState::Moving && sample.finished {
-                if pe <= t.arrival_position_tolerance_m
-                    && oe <= t.arrival_orientation_tolerance_rad
-                    && joints_there
-                {
-                    a.state = MotionState::Arrived;
-                    shared.board.set(a.id, MotionState::Arrived, ErrorCode::Ok);
-                } else if now
-                    > a.motion_end_ns()
-                        .saturating_add((t.arrival_timeout_s * 1e9) as u64)
-                {
-                    a.state = MotionState::Failed;
+            // Newest motion request wins; an unfinished older one is cancelled.
+            let mut newest = None;
+            while let Some(r) = shared.motions.pop() {
+                if let Some(old) = newest.replace(r) {
                     shared
                         .board
-                        .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
+                        .set(old.id, MotionState::Failed, ErrorCode::Cancelled);
                 }
             }
+            if let Some(request) = newest {
+                if let Some(a) = &active
+                    && a.state == MotionState::Moving
+                {
+                    shared
+                        .board
+                        .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
+                }
+                // Start where the reference is, so the stream stays continuous.
+                let start = match (last_setpoint, measured_pose) {
+                    (Some((stamp, pose)), _)
+                        if mode == DaemonMode::Tracking
+                            && now.saturating_sub(stamp) < 3 * period_ns =>
+                    {
+                        Some(pose)
+                    }
+                    (_, Some(pose)) => Some(pose),
+                    _ => None,
+                };
+                match (start, measured) {
+                    (Some(start), Some(q_now)) => {
+                        let (motion, goal) = plan(model, &request, &start, &q_now, now, &limits);
+                        shared.board.set_goal(&goal.translation.vector);
+                        shared
+                            .board
+                            .set(request.id, MotionState::Moving, ErrorCode::Ok);
+                        active = Some(ActiveMotion {
+                            id: request.id,
+                            request,
+                            motion,
+                            goal,
+                            state: MotionState::Moving,
+                            need_replan: false,
+                            // SYNC: Relaxed, see `Shared::faults`.
+                            faults_at_start: shared.faults.load(Ordering::Relaxed) >> 8,
+                        });
+                    }
+                    _ => shared
+                        .board
+                        .set(request.id, MotionState::Failed, ErrorCode::NotReady),
+                }
+            }
+
+            let Some(a) = active.as_mut() else {
+                break 'cycle;
+            };
+            // SYNC: Relaxed, see `Shared::faults`.
+            let fault_word = shared.faults.load(Ordering::Relaxed);
+            let fault = (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start)
+                .then(|| {
+                    ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal)
+                });
+            let mode = if fault.is_some() {
+                DaemonMode::FaultHold
+            } else {
+                mode
+            };
+            match mode {
+                DaemonMode::EStop | DaemonMode::FaultHold => {
+                    if a.state == MotionState::Moving {
+                        let why = match (mode, fault) {
+                            (DaemonMode::EStop, _) => ErrorCode::Cancelled,
+                            (_, Some(code)) => code,
+                            _ => ErrorCode::JointStateStale,
+                        };
+                        shared.board.set(a.id, MotionState::Failed, why);
+                    }
+                    active = None;
+                    last_setpoint = None;
+                    break 'cycle;
+                }
+                DaemonMode::Hold | DaemonMode::Starting => {
+                    a.need_replan = true;
+                    break 'cycle;
+                }
+                DaemonMode::Idle | DaemonMode::Tracking => {}
+            }
+            if a.need_replan {
+                if let (Some(start), Some(q_now)) = (measured_pose, measured) {
+                    let (motion, _) = plan(model, &a.request, &start, &q_now, now, &limits);
+                    a.motion = motion;
+                    a.need_replan = false;
+                } else {
+                    break 'cycle;
+                }
+            }
+            let sample = a.motion.sample(model, now);
+            let (p, quat) = pose_to_arrays(&sample.base_t_ee);
+            seq += 1;
+            let mut sp = TaskSetpoint {
+                stamp_ns: now,
+                seq,
+                motion_id: a.id,
+                // One missed task cycle is bridged by extrapolation, then the
+                // IK holds the last pose.
+                valid_for_ns: period_ns * 5 / 2,
+                base_p_ee_m: p,
+                base_quat_ee_xyzw: quat,
+                base_v_ee_m_s: sample.base_v_ee_m_s.into(),
+                base_w_ee_rad_s: sample.base_w_ee_rad_s.into(),
+                q_posture_rad: [0.0; MAX_JOINTS],
+                joint_count: n as u32,
+                flags: if sample.finished {
+                    setpoint_flags::FINAL
+                } else {
+                    0
+                },
+            };
+            if let Some(q) = sample.posture_rad {
+                sp.q_posture_rad.copy_from_slice(q.as_slice());
+                sp.flags |= setpoint_flags::POSTURE_VALID;
+            }
+            if ports.send_setpoint(&sp).is_ok() {
+                last_setpoint = Some((now, sample.base_t_ee));
+            }
+            if let Some(pose) = measured_pose {
+                let pe =
+                    safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
+                let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
+                shared.board.set_errors(pe, oe);
+                // A joint goal also needs the posture (the null space) to arrive.
+                let joints_there = match (a.request.goal, measured) {
+                    (MotionGoal::Joint { q_rad }, Some(q)) => {
+                        (q - q_rad).amax() <= t.arrival_joint_tolerance_rad
+                    }
+                    _ => true,
+                };
+                if a.state == MotionState::Moving && sample.finished {
+                    if pe <= t.arrival_position_tolerance_m
+                        && oe <= t.arrival_orientation_tolerance_rad
+                        && joints_there
+                    {
+                        a.state = MotionState::Arrived;
+                        shared.board.set(a.id, MotionState::Arrived, ErrorCode::Ok);
+                    } else if now
+                        > a.motion_end_ns()
+                            .saturating_add((t.arrival_timeout_s * 1e9) as u64)
+                    {
+                        a.state = MotionState::Failed;
+                        shared
+                            .board
+                            .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
+                    }
+                }
+            }
+        }
+        let t1 = monotonic_ns();
+        let sample = TaskCycleSample {
+            compute_ns: t1 - t0,
+            overrun: t1 > tick.deadline_ns + period_ns,
+        };
+        if shared.task_cycles.push(sample).is_err() {
+            // SYNC: Relaxed: a statistic.
+            shared.dropped_cycle_samples.fetch_add(1, Ordering::Relaxed);
         }
     }
     Ok(())
@@ -565,6 +589,7 @@ pub struct Service<'a> {
     ports: ServicePorts,
     lateness: LatencyHistogram,
     compute: LatencyHistogram,
+    task_compute: LatencyHistogram,
     status: DaemonStatus,
     cycles: u64,
     overruns: u64,
@@ -618,6 +643,7 @@ impl<'a> Service<'a> {
             ports,
             lateness: LatencyHistogram::new(),
             compute: LatencyHistogram::new(),
+            task_compute: LatencyHistogram::new(),
             status,
             cycles: 0,
             overruns: 0,
@@ -661,6 +687,13 @@ impl<'a> Service<'a> {
     }
 
     fn drain_cycles(&mut self) {
+        while let Some(c) = self.shared.task_cycles.pop() {
+            self.status.task_cycles += 1;
+            self.task_compute.record(c.compute_ns);
+            if c.overrun {
+                self.status.task_overruns += 1;
+            }
+        }
         while let Some(c) = self.shared.cycles.pop() {
             self.cycles += 1;
             self.window_cycles += 1;
@@ -727,6 +760,7 @@ impl<'a> Service<'a> {
         s.ik_skipped_cycles = self.skipped;
         s.ik_lateness = self.lateness.summary();
         s.ik_compute = self.compute.summary();
+        s.task_compute = self.task_compute.summary();
         s.ik_step_allocations = step_heap_allocations();
         let mut flags = self.sticky_safety_flags;
         // SYNC: Relaxed: informational.
@@ -795,6 +829,14 @@ impl RequestHandler<'_> {
             CommandKind::EStop => Some(ModeRequest::EStop),
             CommandKind::Reset => Some(ModeRequest::Reset),
             CommandKind::MoveCartesian | CommandKind::MoveJoints => None,
+            // The task pipeline is not wired into the task thread yet.
+            CommandKind::RunTask => {
+                return Err(safety::Rejection {
+                    code: ErrorCode::UnknownCommand,
+                    index: -1,
+                    value: req.kind as f64,
+                });
+            }
         };
         if let Some(m) = mode_request {
             return self.mode_request(m).map(|()| 0).map_err(reject);

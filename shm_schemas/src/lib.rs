@@ -409,7 +409,7 @@ pub struct LatencySummary {
 /// Daemon health and loop statistics.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::DaemonStatus/1")]
+#[type_name("apprentice::DaemonStatus/2")]
 pub struct DaemonStatus {
     /// CLOCK_MONOTONIC time of the status, ns.
     pub stamp_ns: u64,
@@ -464,6 +464,12 @@ pub struct DaemonStatus {
     pub motion_error: u32,
     /// Number of joints of the loaded robot.
     pub joint_count: u32,
+    /// Task-generation (50 Hz) cycles run since start.
+    pub task_cycles: u64,
+    /// Task cycles that finished after their next deadline.
+    pub task_overruns: u64,
+    /// Compute time of one task-generation cycle since start, ns.
+    pub task_compute: LatencySummary,
 }
 
 impl Default for DaemonStatus {
@@ -495,12 +501,15 @@ impl Default for DaemonStatus {
             motion_state: MotionState::None as u32,
             motion_error: 0,
             joint_count: 0,
+            task_cycles: 0,
+            task_overruns: 0,
+            task_compute: LatencySummary::default(),
         }
     }
 }
 
 const _: () = assert!(core::mem::size_of::<LatencySummary>() == 32);
-const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 400);
+const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 448);
 const _: () = assert!(core::mem::align_of::<DaemonStatus>() == 8);
 
 // ---------------------------------------------------------------------------
@@ -523,6 +532,9 @@ pub enum CommandKind {
     EStop = 5,
     /// Clear the e-stop latch (the arm stays in `Hold`).
     Reset = 6,
+    /// Run the configured task (pick-and-place around moving obstacles) from
+    /// the current pose; progress as a motion in the status.
+    RunTask = 7,
 }
 
 impl CommandKind {
@@ -535,6 +547,7 @@ impl CommandKind {
             4 => Self::Resume,
             5 => Self::EStop,
             6 => Self::Reset,
+            7 => Self::RunTask,
             _ => return None,
         })
     }
@@ -724,7 +737,8 @@ mod tests {
         };
         for n in names {
             assert!(n.starts_with("apprentice::"), "{n}");
-            assert!(n.ends_with("/1"), "{n}");
+            let version = n.rsplit('/').next().unwrap_or("");
+            assert!(version.parse::<u32>().is_ok_and(|v| v >= 1), "{n}");
             assert_eq!(n.matches("::").count(), 1, "{n}");
         }
     }

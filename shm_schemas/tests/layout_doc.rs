@@ -143,6 +143,9 @@ fn layouts() -> Vec<Layout> {
             motion_state,
             motion_error,
             joint_count,
+            task_cycles,
+            task_overruns,
+            task_compute,
         }),
         layout!(CommandRequest {
             stamp_ns,

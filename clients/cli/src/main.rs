@@ -312,6 +312,12 @@ pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
         "compute_p99_us": us(s.ik_compute.p99_ns),
         "compute_p999_us": us(s.ik_compute.p999_ns),
         "compute_max_us": us(s.ik_compute.max_ns),
+        "task_cycles": s.task_cycles,
+        "task_overruns": s.task_overruns,
+        "task_compute_p50_us": us(s.task_compute.p50_ns),
+        "task_compute_p99_us": us(s.task_compute.p99_ns),
+        "task_compute_p999_us": us(s.task_compute.p999_ns),
+        "task_compute_max_us": us(s.task_compute.max_ns),
         "stale_events": s.stale_events,
         "rejected_commands": s.rejected_commands,
         "q_measured_rad": &s.q_measured_rad[..n],
@@ -366,6 +372,14 @@ fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
         us(s.ik_compute.p99_ns),
         us(s.ik_compute.p999_ns),
         us(s.ik_compute.max_ns)
+    );
+    println!(
+        "  task loop       {} cycles, {} overruns; compute p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+        s.task_cycles,
+        s.task_overruns,
+        us(s.task_compute.p50_ns),
+        us(s.task_compute.p99_ns),
+        us(s.task_compute.max_ns)
     );
     println!("  step allocs     {}", s.ik_step_allocations);
     println!(
