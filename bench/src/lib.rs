@@ -118,6 +118,83 @@ pub fn ratio(a: u64, b: u64) -> Option<f64> {
     (b > 0).then(|| (a as f64 / b as f64 * 1e3).round() / 1e3)
 }
 
+/// Moments and exact order statistics of raw samples, for figures that
+/// report mean and standard deviation next to the percentiles (the paper's
+/// Table 1 gives mean, std, min, max).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SampleStats {
+    /// Number of samples.
+    pub count: usize,
+    /// Arithmetic mean, ns.
+    pub mean_ns: f64,
+    /// Sample standard deviation (n - 1 in the denominator), ns; 0 for one sample.
+    pub std_ns: f64,
+    /// Smallest sample, ns.
+    pub min_ns: u64,
+    /// Median (nearest rank), ns.
+    pub p50_ns: u64,
+    /// 99th percentile (nearest rank), ns.
+    pub p99_ns: u64,
+    /// 99.9th percentile (nearest rank), ns.
+    pub p999_ns: u64,
+    /// Largest sample, ns.
+    pub max_ns: u64,
+}
+
+impl SampleStats {
+    /// Statistics of `samples_ns` (sorts a copy; not for RT code). All zero
+    /// when empty.
+    pub fn of(samples_ns: &[u64]) -> Self {
+        let n = samples_ns.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let mut sorted = samples_ns.to_vec();
+        sorted.sort_unstable();
+        let mean = sorted.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let var = if n > 1 {
+            sorted
+                .iter()
+                .map(|&v| (v as f64 - mean).powi(2))
+                .sum::<f64>()
+                / (n - 1) as f64
+        } else {
+            0.0
+        };
+        // Nearest rank: the smallest value with at least q n samples <= it.
+        let rank = |q: f64| sorted[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        Self {
+            count: n,
+            mean_ns: mean,
+            std_ns: var.sqrt(),
+            min_ns: sorted[0],
+            p50_ns: rank(0.5),
+            p99_ns: rank(0.99),
+            p999_ns: rank(0.999),
+            max_ns: sorted[n - 1],
+        }
+    }
+
+    /// One human-readable line in µs.
+    pub fn line(&self, name: &str) -> String {
+        format!(
+            "{name:<28} mean {:>9.1} std {:>9.1} min {:>8.1} p50 {:>8.1} p99 {:>9.1} p99.9 {:>9.1} max {:>9.1} us (n = {})",
+            self.mean_ns / 1e3,
+            self.std_ns / 1e3,
+            us(self.min_ns),
+            us(self.p50_ns),
+            us(self.p99_ns),
+            us(self.p999_ns),
+            us(self.max_ns),
+            self.count
+        )
+    }
+}
+
+fn us_f(ns: f64) -> f64 {
+    (ns * 1e3).round() / 1e6
+}
+
 /// The figures of one bench run, assembled into the final JSON line.
 pub struct Figures {
     map: Map<String, Value>,
@@ -139,6 +216,19 @@ impl Figures {
     /// Adds `{prefix}_p50_us`, `_p99_us`, `_p999_us`, `_max_us` and
     /// `{prefix}_samples`.
     pub fn latency(&mut self, prefix: &str, s: &Summary) {
+        self.set(&format!("{prefix}_p50_us"), us(s.p50_ns));
+        self.set(&format!("{prefix}_p99_us"), us(s.p99_ns));
+        self.set(&format!("{prefix}_p999_us"), us(s.p999_ns));
+        self.set(&format!("{prefix}_max_us"), us(s.max_ns));
+        self.set(&format!("{prefix}_samples"), s.count);
+    }
+
+    /// Adds `{prefix}_mean_us`, `_std_us`, `_min_us`, `_p50_us`, `_p99_us`,
+    /// `_p999_us`, `_max_us` and `{prefix}_samples`.
+    pub fn stats(&mut self, prefix: &str, s: &SampleStats) {
+        self.set(&format!("{prefix}_mean_us"), us_f(s.mean_ns));
+        self.set(&format!("{prefix}_std_us"), us_f(s.std_ns));
+        self.set(&format!("{prefix}_min_us"), us(s.min_ns));
         self.set(&format!("{prefix}_p50_us"), us(s.p50_ns));
         self.set(&format!("{prefix}_p99_us"), us(s.p99_ns));
         self.set(&format!("{prefix}_p999_us"), us(s.p999_ns));
@@ -325,6 +415,25 @@ mod tests {
         assert_eq!(v["x_p50_us"], json!(1.5));
         assert_eq!(v["ratio"], json!(1.5));
         assert_eq!(ratio(1, 0), None);
+    }
+
+    #[test]
+    fn sample_stats_match_hand_computed_moments_and_ranks() {
+        let s = SampleStats::of(&[4_000, 1_000, 3_000, 2_000]);
+        assert_eq!(s.count, 4);
+        assert_eq!(s.mean_ns, 2_500.0);
+        // Sample variance: (2.25 + 0.25 + 0.25 + 2.25) / 3 * 1e6.
+        assert!((s.std_ns - (5.0f64 / 3.0).sqrt() * 1e3).abs() < 1e-9);
+        assert_eq!(
+            (s.min_ns, s.p50_ns, s.p99_ns, s.max_ns),
+            (1_000, 2_000, 4_000, 4_000)
+        );
+        assert_eq!(SampleStats::of(&[]), SampleStats::default());
+        let mut f = Figures::new("t");
+        f.stats("x", &s);
+        let v: Value = serde_json::from_str(&f.to_json_line()).unwrap();
+        assert_eq!(v["x_mean_us"], json!(2.5));
+        assert_eq!(v["x_min_us"], json!(1.0));
     }
 
     #[test]
