@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod kalman;
 pub mod mpc;
+pub mod pipeline;
 pub mod tracker;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};

@@ -1,0 +1,980 @@
+//! The 50 Hz task-generation pipeline (paper 002, sections 5-6, Fig. 6b):
+//! camera frame -> [`Tracker`] -> one [`KalmanTrack`] per confirmed track
+//! (filtered position `y_hat_{j,0}` and `t_p x n_s` feed-forward samples) ->
+//! [`Mpc`] over the cotangent space of the nominal pick-and-place trajectory
+//! -> one validated task-space setpoint per period.
+//!
+//! Lifecycle: [`TaskGenerator::new`] (allocates everything) ->
+//! [`TaskGenerator::start`] -> per camera frame [`TaskGenerator::on_frame`],
+//! per period [`TaskGenerator::step`].
+//!
+//! # Nominal trajectory
+//!
+//! `zeta^N` is a chain of minimum-jerk segments between the waypoints of
+//! `[task]` (peak speed `cruise_speed_m_s`, at least `min_segment_s`),
+//! sampled at `period_s`, each waypoint held for its `dwell_s`. Index 0 is
+//! waypoint 0. The flange orientation is not planned: it stays fixed
+//! (pointing down, as at the ready pose); the pipeline outputs positions.
+//!
+//! The nominal index advances by one per elapsed period, except at a
+//! waypoint marked `wait`: there it is held until the setpoint is within
+//! `arrival_tolerance_m` of the waypoint (the sim grasps / releases only
+//! close to it), or `wait_timeout_s` passed. The task is finished when the
+//! index is at the end and the setpoint within `arrival_tolerance_m` of the
+//! last waypoint.
+//!
+//! # Start
+//!
+//! [`TaskGenerator::start`] requires the current flange position within
+//! `start_tolerance_m` of waypoint 0 and refuses otherwise
+//! ([`StartError::FarFromStart`]): bringing the arm to the ready pose is the
+//! point-to-point generator's job ([`super::MinJerkMotion`]), not the MPC's.
+//!
+//! # Setpoint validation
+//!
+//! A setpoint is output only if it is finite, inside the MPC workspace box
+//! and within the per-axis action bound of the previous setpoint; otherwise
+//! the previous setpoint is held ([`TaskStatus::HoldingLastPlan`], counted
+//! in [`TaskDiagnostics::rejected_setpoints`]).
+//!
+//! Pure: no IPC, no OS.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+use shm_schemas::CameraFrameHeader;
+
+use super::MIN_JERK_PEAK_RATE;
+use super::kalman::{
+    CvModel, KalmanConfig, KalmanConfigError, KalmanTrack, MAX_HORIZON, MAX_SAMPLES, Position,
+    Prediction, UncertaintySampler,
+};
+use super::min_jerk;
+use super::mpc::{
+    Mpc, MpcConfig, MpcError, MpcInput, MpcStatus, ObstacleClass, ObstacleDims, PredictedObstacles,
+    clearance_m,
+};
+use super::tracker::{
+    FrameError, MAX_TRACKS, Tracker, TrackerConfig, TrackerConfigError, TrackerOutput,
+};
+
+/// The embedded default, `config/task.toml`.
+pub const EMBEDDED_TASK_TOML: &str = include_str!("../../../config/task.toml");
+
+/// Most waypoints in `[task]`.
+pub const MAX_WAYPOINTS: usize = 64;
+
+/// Most periods a single [`TaskGenerator::step`] advances (a longer gap is
+/// treated as this many periods: no catching up in a burst).
+const MAX_ADVANCE: u64 = 5;
+
+// ---------------------------------------------------------------- config --
+
+/// `[mpc]`: the [`MpcConfig`] values that matter; the rest keep their
+/// defaults.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcSection {
+    /// Prediction horizon t_p, steps (= `kalman.horizon_steps`).
+    pub horizon_steps: usize,
+    /// Attraction weight w_a, 1/m^2.
+    pub attraction_per_m2: f64,
+    /// Action-smoothness weight w_s, 1/m^2.
+    pub smoothness_per_m2: f64,
+    /// Per-axis action bound per period, m.
+    pub max_action_m: [f64; 3],
+    /// Workspace box, lower corner, m.
+    pub workspace_min_m: [f64; 3],
+    /// Workspace box, upper corner, m.
+    pub workspace_max_m: [f64; 3],
+    /// Largest deviation per normal-plane coordinate, m.
+    pub max_deviation_m: f64,
+    /// SQP trust region, m.
+    pub trust_region_m: f64,
+    /// SQP iterations per cycle.
+    pub sqp_iterations: usize,
+}
+
+/// `[[obstacle_term]]`: the utility term of one tracker class.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleTermConfig {
+    /// Tracker class name (same order as `[[tracker.classes]]`).
+    pub class: String,
+    /// Isotropic planar standard deviation, theta = sigma^2 I, m.
+    pub sigma_m: f64,
+    /// Peak value of the term (cost units).
+    pub weight: f64,
+}
+
+/// One `[[task.waypoints]]` entry.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    /// Name, for logs.
+    pub name: String,
+    /// Flange position, base frame, m.
+    pub p_m: [f64; 3],
+    /// Time held at the waypoint, s.
+    pub dwell_s: f64,
+    /// Hold the nominal index here until the setpoint arrives.
+    pub wait: bool,
+}
+
+/// `[task]`: the nominal pick-and-place task.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSection {
+    /// Peak speed of each minimum-jerk segment, m/s.
+    pub cruise_speed_m_s: f64,
+    /// Shortest segment, s.
+    pub min_segment_s: f64,
+    /// Flange sphere radius, m.
+    pub flange_radius_m: f64,
+    /// Required clearance beyond obstacle radius + flange radius, m.
+    pub min_clearance_margin_m: f64,
+    /// Largest distance of the start position from waypoint 0, m.
+    pub start_tolerance_m: f64,
+    /// Arrival tolerance at `wait` waypoints and at the end, m.
+    pub arrival_tolerance_m: f64,
+    /// Longest hold at a `wait` waypoint, s.
+    pub wait_timeout_s: f64,
+    /// Waypoints, 2..=[`MAX_WAYPOINTS`].
+    pub waypoints: Vec<Waypoint>,
+}
+
+/// The whole task-generation configuration (`config/task.toml`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Task period, s.
+    pub period_s: f64,
+    /// `[tracker]`.
+    pub tracker: TrackerConfig,
+    /// `[kalman]`.
+    pub kalman: KalmanConfig,
+    /// `[mpc]`.
+    pub mpc: MpcSection,
+    /// `[[obstacle_term]]`, one per tracker class.
+    pub obstacle_term: Vec<ObstacleTermConfig>,
+    /// `[task]`.
+    pub task: TaskSection,
+}
+
+/// A task configuration that could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskConfigError {
+    /// The file could not be read.
+    #[error("{file}: {source}")]
+    Io {
+        /// File.
+        file: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TOML syntax, a missing or unknown key, or a wrong type.
+    #[error("{file}: {source}")]
+    Parse {
+        /// File.
+        file: String,
+        /// Cause (with line and key).
+        #[source]
+        source: toml::de::Error,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{file}: `{key}` = {value}: {problem}")]
+    Invalid {
+        /// File.
+        file: String,
+        /// Key, dotted.
+        key: String,
+        /// Value, formatted.
+        value: String,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+impl TaskConfig {
+    /// The embedded `config/task.toml`.
+    pub fn embedded() -> Result<Self, TaskConfigError> {
+        Self::parse(EMBEDDED_TASK_TOML, "config/task.toml (embedded)")
+    }
+
+    /// Reads and validates a task file.
+    pub fn from_file(path: &Path) -> Result<Self, TaskConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| TaskConfigError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Self::parse(&text, &file)
+    }
+
+    /// Parses and validates TOML text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self, TaskConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|source| TaskConfigError::Parse {
+            file: file.to_string(),
+            source,
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// The [`MpcConfig`] this file describes.
+    pub fn mpc_config(&self) -> MpcConfig {
+        let m = &self.mpc;
+        MpcConfig {
+            horizon_steps: m.horizon_steps,
+            max_obstacles: self.tracker.max_tracks,
+            attraction_per_m2: m.attraction_per_m2,
+            smoothness_per_m2: m.smoothness_per_m2,
+            max_action_m: Vector3::from(m.max_action_m),
+            workspace_min_m: Vector3::from(m.workspace_min_m),
+            workspace_max_m: Vector3::from(m.workspace_max_m),
+            max_deviation_m: m.max_deviation_m,
+            trust_region_m: m.trust_region_m,
+            sqp_iterations: m.sqp_iterations,
+            ..MpcConfig::default()
+        }
+    }
+
+    /// The MPC obstacle classes (index = tracker class id).
+    pub fn obstacle_classes(&self) -> Vec<ObstacleClass> {
+        self.obstacle_term
+            .iter()
+            .map(|t| ObstacleClass::isotropic(ObstacleDims::Planar, t.sigma_m, t.weight))
+            .collect()
+    }
+
+    /// Clearance (m, flange centre to obstacle axis) the term of class
+    /// `class_id` keeps at equilibrium against the attraction; `None` if it
+    /// does not deflect the path.
+    pub fn class_clearance_m(&self, class_id: usize) -> Option<f64> {
+        let t = self.obstacle_term.get(class_id)?;
+        clearance_m(t.sigma_m, t.weight, self.mpc.attraction_per_m2)
+    }
+
+    /// The nominal trajectory zeta^N and, per sample, the waypoint index it
+    /// holds at when the sample is the last dwell sample of a `wait`
+    /// waypoint (else `None`). See the module docs.
+    pub fn nominal(&self) -> (Vec<Vector3<f64>>, Vec<Option<usize>>) {
+        let t = &self.task;
+        let mut pts = Vec::new();
+        let mut gates = Vec::new();
+        let dwell = |pts: &mut Vec<Vector3<f64>>, gates: &mut Vec<Option<usize>>, i: usize| {
+            let w = &t.waypoints[i];
+            let n = (w.dwell_s / self.period_s).round() as usize;
+            let p = Vector3::from(w.p_m);
+            for _ in 0..n {
+                pts.push(p);
+                gates.push(None);
+            }
+            if w.wait
+                && let Some(g) = gates.last_mut()
+            {
+                *g = Some(i);
+            }
+        };
+        pts.push(Vector3::from(t.waypoints[0].p_m));
+        gates.push(None);
+        dwell(&mut pts, &mut gates, 0);
+        for i in 1..t.waypoints.len() {
+            let p0 = Vector3::from(t.waypoints[i - 1].p_m);
+            let p1 = Vector3::from(t.waypoints[i].p_m);
+            let dur =
+                (MIN_JERK_PEAK_RATE * (p1 - p0).norm() / t.cruise_speed_m_s).max(t.min_segment_s);
+            let n = (dur / self.period_s).ceil().max(1.0) as usize;
+            for k in 1..=n {
+                let (s, _) = min_jerk(k as f64 / n as f64);
+                pts.push(p0 + (p1 - p0) * s);
+                gates.push(None);
+            }
+            dwell(&mut pts, &mut gates, i);
+            if t.waypoints[i].wait && t.waypoints[i].dwell_s / self.period_s < 0.5 {
+                // No dwell sample: gate at the arrival sample.
+                if let Some(g) = gates.last_mut() {
+                    *g = Some(i);
+                }
+            }
+        }
+        (pts, gates)
+    }
+
+    fn validate(&self, file: &str) -> Result<(), TaskConfigError> {
+        let bad =
+            |key: &str, value: &dyn std::fmt::Debug, problem: &str| TaskConfigError::Invalid {
+                file: file.to_string(),
+                key: key.to_string(),
+                value: format!("{value:?}"),
+                problem: problem.to_string(),
+            };
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !(pos(self.period_s) && self.period_s <= 1.0) {
+            return Err(bad("period_s", &self.period_s, "must be in (0, 1]"));
+        }
+        self.tracker
+            .validate()
+            .map_err(|e: TrackerConfigError| bad("tracker", &"..", &e.to_string()))?;
+        if self.tracker.max_tracks > MAX_TRACKS {
+            return Err(bad(
+                "tracker.max_tracks",
+                &self.tracker.max_tracks,
+                "too many",
+            ));
+        }
+        self.kalman.validate().map_err(|e: KalmanConfigError| {
+            bad(&format!("kalman.{}", e.field()), &"..", &e.to_string())
+        })?;
+        if (self.kalman.dt_s - self.period_s).abs() > 1e-12 {
+            return Err(bad("kalman.dt_s", &self.kalman.dt_s, "must equal period_s"));
+        }
+        if self.kalman.horizon_steps != self.mpc.horizon_steps
+            || self.mpc.horizon_steps > MAX_HORIZON
+        {
+            return Err(bad(
+                "mpc.horizon_steps",
+                &self.mpc.horizon_steps,
+                "must equal kalman.horizon_steps (at most 32)",
+            ));
+        }
+        if self.kalman.samples_per_step > MAX_SAMPLES {
+            return Err(bad(
+                "kalman.samples_per_step",
+                &self.kalman.samples_per_step,
+                "too many",
+            ));
+        }
+        let m = &self.mpc;
+        if !m.max_action_m.iter().all(|v| pos(*v)) {
+            return Err(bad("mpc.max_action_m", &m.max_action_m, "must be > 0"));
+        }
+        if !(0..3).all(|i| {
+            m.workspace_min_m[i].is_finite()
+                && m.workspace_max_m[i].is_finite()
+                && m.workspace_min_m[i] < m.workspace_max_m[i]
+        }) {
+            return Err(bad(
+                "mpc.workspace_min_m",
+                &(m.workspace_min_m, m.workspace_max_m),
+                "must be finite and below mpc.workspace_max_m",
+            ));
+        }
+        if self.obstacle_term.len() != self.tracker.classes.len() {
+            return Err(bad(
+                "obstacle_term",
+                &self.obstacle_term.len(),
+                "needs one entry per tracker class",
+            ));
+        }
+        let t = &self.task;
+        for (i, (term, class)) in self
+            .obstacle_term
+            .iter()
+            .zip(&self.tracker.classes)
+            .enumerate()
+        {
+            let key = |k: &str| format!("obstacle_term[{i}].{k}");
+            if term.class != class.name {
+                return Err(bad(
+                    &key("class"),
+                    &term.class,
+                    &format!("must name tracker class {i}, {:?}", class.name),
+                ));
+            }
+            if !pos(term.sigma_m) {
+                return Err(bad(&key("sigma_m"), &term.sigma_m, "must be > 0"));
+            }
+            if !(term.weight.is_finite() && term.weight >= 0.0) {
+                return Err(bad(&key("weight"), &term.weight, "must be >= 0"));
+            }
+            let need = class.radius_m + t.flange_radius_m + t.min_clearance_margin_m;
+            let have = clearance_m(term.sigma_m, term.weight, m.attraction_per_m2);
+            if have.is_none_or(|c| c < need) {
+                return Err(bad(
+                    &key("weight"),
+                    &term.weight,
+                    &format!(
+                        "the term's clearance {have:?} m is below radius + flange radius + margin = {need:.3} m"
+                    ),
+                ));
+            }
+        }
+        for (k, v) in [
+            ("task.cruise_speed_m_s", t.cruise_speed_m_s),
+            ("task.min_segment_s", t.min_segment_s),
+            ("task.flange_radius_m", t.flange_radius_m),
+            ("task.start_tolerance_m", t.start_tolerance_m),
+            ("task.arrival_tolerance_m", t.arrival_tolerance_m),
+            ("task.wait_timeout_s", t.wait_timeout_s),
+        ] {
+            if !pos(v) {
+                return Err(bad(k, &v, "must be finite and > 0"));
+            }
+        }
+        if !(t.min_clearance_margin_m.is_finite() && t.min_clearance_margin_m >= 0.0) {
+            return Err(bad(
+                "task.min_clearance_margin_m",
+                &t.min_clearance_margin_m,
+                "must be >= 0",
+            ));
+        }
+        if t.waypoints.len() < 2 || t.waypoints.len() > MAX_WAYPOINTS {
+            return Err(bad(
+                "task.waypoints",
+                &t.waypoints.len(),
+                "needs 2..=64 waypoints",
+            ));
+        }
+        for (i, w) in t.waypoints.iter().enumerate() {
+            let inside = (0..3).all(|a| {
+                w.p_m[a].is_finite()
+                    && w.p_m[a] > m.workspace_min_m[a]
+                    && w.p_m[a] < m.workspace_max_m[a]
+            });
+            if !inside {
+                return Err(bad(
+                    &format!("task.waypoints[{i}].p_m"),
+                    &w.p_m,
+                    "must be inside the MPC workspace",
+                ));
+            }
+            if !(w.dwell_s.is_finite() && (0.0..=10.0).contains(&w.dwell_s)) {
+                return Err(bad(
+                    &format!("task.waypoints[{i}].dwell_s"),
+                    &w.dwell_s,
+                    "must be in 0..=10",
+                ));
+            }
+        }
+        let (pts, _) = self.nominal();
+        for (i, w) in pts.windows(2).enumerate() {
+            let a = w[1] - w[0];
+            if (0..3).any(|k| a[k].abs() > 0.9 * m.max_action_m[k]) {
+                return Err(bad(
+                    "task.cruise_speed_m_s",
+                    &t.cruise_speed_m_s,
+                    &format!(
+                        "nominal step {i} ({:.4} m) exceeds 90 % of mpc.max_action_m",
+                        a.amax()
+                    ),
+                ));
+            }
+        }
+        if pts.len() > MpcConfig::default().max_nominal_len {
+            return Err(bad(
+                "task.waypoints",
+                &pts.len(),
+                "nominal trajectory too long",
+            ));
+        }
+        Ok(())
+    }
+}
+
+// ----------------------------------------------------------------- errors --
+
+/// Setting up a [`TaskGenerator`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] TaskConfigError),
+    /// The tracker refused its configuration.
+    #[error("tracker: {0}")]
+    Tracker(#[from] TrackerConfigError),
+    /// The Kalman stage refused its configuration.
+    #[error("kalman: {0}")]
+    Kalman(#[from] KalmanConfigError),
+    /// The MPC refused its configuration or the nominal trajectory.
+    #[error("mpc: {0}")]
+    Mpc(#[from] MpcError),
+}
+
+/// Why [`TaskGenerator::start`] refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum StartError {
+    /// The current position is not finite.
+    #[error("current position is not finite")]
+    NotFinite,
+    /// The current position is too far from the nominal start.
+    #[error(
+        "current position is {distance_m:.3} m from the nominal start (tolerance {tolerance_m} m)"
+    )]
+    FarFromStart {
+        /// Distance, m.
+        distance_m: f64,
+        /// `task.start_tolerance_m`.
+        tolerance_m: f64,
+    },
+}
+
+// ----------------------------------------------------------------- output --
+
+/// What a [`TaskGenerator::step`] produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskStatus {
+    /// Not started: the setpoint is meaningless.
+    Idle,
+    /// A new validated plan; the setpoint is its first point. Includes the
+    /// MPC's `MaxIterations` (real-time iteration: the plan is valid,
+    /// validated by the MPC and is its last good plan).
+    Planned,
+    /// The MPC failed (its shifted last good plan is used) or the setpoint
+    /// failed validation (the previous setpoint is held).
+    HoldingLastPlan,
+    /// At the end of the nominal trajectory: the setpoint is its last point.
+    Finished,
+}
+
+/// Diagnostics of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskDiagnostics {
+    /// MPC status this step (`None` when the MPC did not run).
+    pub mpc_status: Option<MpcStatus>,
+    /// MPC cost (NaN when it failed or did not run).
+    pub mpc_cost: f64,
+    /// SQP iterations this step.
+    pub sqp_iterations: u32,
+    /// QP solves this step.
+    pub qp_solves: u32,
+    /// Kalman tracks fed to the MPC.
+    pub tracks: u32,
+    /// Smallest planar distance (m) between a plan point and an obstacle's
+    /// predicted mean at that step, minus the obstacle radius and the
+    /// flange radius (infinite without obstacles).
+    pub min_predicted_clearance_m: f64,
+    /// Nominal index of the setpoint.
+    pub nominal_index: usize,
+    /// Setpoints rejected by validation since start.
+    pub rejected_setpoints: u64,
+    /// Tracks not fed to the MPC because it was full, since start.
+    pub dropped_tracks: u64,
+}
+
+/// One setpoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskOutput {
+    /// Status.
+    pub status: TaskStatus,
+    /// Flange position setpoint for the end of this period, base frame, m.
+    pub base_p_ee_m: Vector3<f64>,
+    /// Flange velocity, (setpoint - previous setpoint) / period, m/s.
+    pub base_v_ee_m_s: Vector3<f64>,
+    /// Diagnostics.
+    pub diag: TaskDiagnostics,
+}
+
+// -------------------------------------------------------------- generator --
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    id: u32,
+    class_id: usize,
+    track: KalmanTrack,
+    /// Newest measurement not yet fused: position and stamp.
+    pending: Option<(Position, u64)>,
+    /// Seen by the tracker in its last output.
+    alive: bool,
+}
+
+/// The pipeline; see the module docs.
+#[derive(Debug)]
+pub struct TaskGenerator {
+    period_ns: u64,
+    period_s: f64,
+    table_z_m: f64,
+    flange_radius_m: f64,
+    radii_m: Vec<f64>,
+    arrival_tol_m: f64,
+    start_tol_m: f64,
+    wait_timeout_cycles: u64,
+    workspace_min: Vector3<f64>,
+    workspace_max: Vector3<f64>,
+    max_action: Vector3<f64>,
+    tracker: Tracker,
+    tracker_out: Box<TrackerOutput>,
+    model: CvModel,
+    slots: [Option<Slot>; MAX_TRACKS],
+    sampler: UncertaintySampler,
+    prediction: Box<Prediction>,
+    obstacles: PredictedObstacles,
+    mpc: Mpc,
+    gates: Vec<Option<usize>>,
+    len: usize,
+    // Run state.
+    started: bool,
+    finished: bool,
+    last_step_ns: u64,
+    index: usize,
+    waited_cycles: u64,
+    setpoint: Vector3<f64>,
+    rejected: u64,
+    dropped: u64,
+}
+
+impl TaskGenerator {
+    /// Validates the pieces and allocates everything (tracker buffers, the
+    /// Kalman slots, the sampler, the prediction scratch, the obstacle
+    /// buffer, the MPC with the nominal trajectory).
+    pub fn new(cfg: &TaskConfig) -> Result<Self, TaskError> {
+        cfg.validate("task config")?;
+        let tracker = Tracker::new(cfg.tracker.clone())?;
+        let model = CvModel::new(&cfg.kalman)?;
+        let sampler = UncertaintySampler::new(&cfg.kalman)?;
+        let mut mpc = Mpc::new(cfg.mpc_config(), &cfg.obstacle_classes())?;
+        let (nominal, gates) = cfg.nominal();
+        mpc.set_nominal(&nominal)?;
+        let obstacles = mpc.obstacle_buffer(cfg.kalman.samples_per_step);
+        Ok(Self {
+            period_ns: (cfg.period_s * 1e9).round() as u64,
+            period_s: cfg.period_s,
+            table_z_m: cfg.tracker.table_z_m,
+            flange_radius_m: cfg.task.flange_radius_m,
+            radii_m: cfg.tracker.classes.iter().map(|c| c.radius_m).collect(),
+            arrival_tol_m: cfg.task.arrival_tolerance_m,
+            start_tol_m: cfg.task.start_tolerance_m,
+            wait_timeout_cycles: (cfg.task.wait_timeout_s / cfg.period_s).ceil() as u64,
+            workspace_min: Vector3::from(cfg.mpc.workspace_min_m),
+            workspace_max: Vector3::from(cfg.mpc.workspace_max_m),
+            max_action: Vector3::from(cfg.mpc.max_action_m),
+            tracker,
+            tracker_out: Box::default(),
+            model,
+            slots: [None; MAX_TRACKS],
+            sampler,
+            prediction: Box::default(),
+            obstacles,
+            len: nominal.len(),
+            gates,
+            mpc,
+            started: false,
+            finished: false,
+            last_step_ns: 0,
+            index: 0,
+            waited_cycles: 0,
+            setpoint: nominal[0],
+            rejected: 0,
+            dropped: 0,
+        })
+    }
+
+    /// The nominal trajectory zeta^N.
+    pub fn nominal(&self) -> &[Vector3<f64>] {
+        self.mpc.nominal()
+    }
+
+    /// The MPC (plan, deviations, config).
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
+    /// The tracker's output of the last accepted frame.
+    pub fn tracker_output(&self) -> &TrackerOutput {
+        &self.tracker_out
+    }
+
+    /// The obstacles fed to the MPC in the last step.
+    pub fn obstacles(&self) -> &PredictedObstacles {
+        &self.obstacles
+    }
+
+    /// True once [`step`](Self::step) reported [`TaskStatus::Finished`].
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+
+    /// Begins the task at nominal index 0 from `current_base_p_m` (must be
+    /// within `task.start_tolerance_m` of waypoint 0, see the module docs).
+    /// Forgets the MPC warm start; keeps the tracks.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn start(&mut self, now_ns: u64, current_base_p_m: Vector3<f64>) -> Result<(), StartError> {
+        if !current_base_p_m.iter().all(|v| v.is_finite()) {
+            return Err(StartError::NotFinite);
+        }
+        let start = self.mpc.nominal()[0];
+        let d = (current_base_p_m - start).norm();
+        let tol = self.start_tol_m;
+        if d > tol {
+            return Err(StartError::FarFromStart {
+                distance_m: d,
+                tolerance_m: tol,
+            });
+        }
+        self.mpc.reset();
+        self.started = true;
+        self.finished = false;
+        self.last_step_ns = now_ns;
+        self.index = 0;
+        self.waited_cycles = 0;
+        self.setpoint = current_base_p_m;
+        self.rejected = 0;
+        self.dropped = 0;
+        Ok(())
+    }
+
+    /// Processes one camera frame: the tracker, then the Kalman bookkeeping
+    /// (a track the tracker confirmed gets a Kalman track under the same
+    /// id, started at its measurement; a track the tracker dropped loses
+    /// its Kalman track; a measurement is kept for the next
+    /// [`step`](Self::step) to fuse). A refused frame changes nothing.
+    ///
+    /// # Real-time
+    /// No allocation, no lock, no syscall.
+    pub fn on_frame(
+        &mut self,
+        header: &CameraFrameHeader,
+        pixels: &[u8],
+    ) -> Result<(), FrameError> {
+        self.tracker
+            .process(header, pixels, &mut self.tracker_out)?;
+        self.absorb_tracks();
+        Ok(())
+    }
+
+    /// Kalman bookkeeping for tracker output produced elsewhere (tests,
+    /// replay): as [`on_frame`](Self::on_frame) after the tracker ran.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn on_tracker_output(&mut self, out: &TrackerOutput) {
+        (*self.tracker_out).clone_from(out);
+        self.absorb_tracks();
+    }
+
+    fn absorb_tracks(&mut self) {
+        let out = &*self.tracker_out;
+        for s in self.slots.iter_mut().flatten() {
+            s.alive = false;
+        }
+        for t in out.tracks() {
+            let class_id = t.class_id as usize;
+            if class_id >= self.radii_m.len() {
+                continue;
+            }
+            let z = t.measured_base_p_m.map(|p| Position::new(p.x, p.y));
+            if let Some(s) = self.slots.iter_mut().flatten().find(|s| s.id == t.id) {
+                s.alive = true;
+                if let Some(z) = z {
+                    s.pending = Some((z, out.stamp_ns));
+                }
+                continue;
+            }
+            // Born: start at the measurement (or the tracker's estimate).
+            let z0 = z.unwrap_or(Position::new(t.base_p_m.x, t.base_p_m.y));
+            if !(z0.x.is_finite() && z0.y.is_finite()) {
+                continue;
+            }
+            let mut track = KalmanTrack::from_measurement(&self.model, &z0);
+            // The tracker's smoothed velocity is a better prior than zero.
+            let v = t.base_v_m_s;
+            if v.iter().all(|c| c.is_finite()) {
+                let x = nalgebra::Vector4::new(z0.x, z0.y, v.x, v.y);
+                track = KalmanTrack::from_state(&self.model, &x, &self.model.initial_covariance());
+            }
+            if let Some(free) = self.slots.iter_mut().find(|s| s.is_none()) {
+                *free = Some(Slot {
+                    id: t.id,
+                    class_id,
+                    track,
+                    pending: None,
+                    alive: true,
+                });
+            } else {
+                self.dropped += 1;
+            }
+        }
+        for s in self.slots.iter_mut() {
+            if s.is_some_and(|s| !s.alive) {
+                *s = None;
+            }
+        }
+    }
+
+    /// One task period at `now_ns`: advances the nominal index with time,
+    /// runs the Kalman predict / update and the feed-forward sampling,
+    /// the MPC, and validates the setpoint (module docs).
+    ///
+    /// # Real-time
+    /// No allocation in this crate's code; clarabel makes one allocation
+    /// per QP solve (its solve timer, see tests/mpc.rs). No lock, no
+    /// syscall. Bounded: at most `2 sqp_iterations + 1` QP solves.
+    pub fn step(&mut self, now_ns: u64) -> TaskOutput {
+        let mut diag = TaskDiagnostics {
+            mpc_status: None,
+            mpc_cost: f64::NAN,
+            sqp_iterations: 0,
+            qp_solves: 0,
+            tracks: 0,
+            min_predicted_clearance_m: f64::INFINITY,
+            nominal_index: self.index,
+            rejected_setpoints: self.rejected,
+            dropped_tracks: self.dropped,
+        };
+        if !self.started {
+            return TaskOutput {
+                status: TaskStatus::Idle,
+                base_p_ee_m: self.setpoint,
+                base_v_ee_m_s: Vector3::zeros(),
+                diag,
+            };
+        }
+        let last = self.len - 1;
+        if self.finished {
+            diag.nominal_index = last;
+            return TaskOutput {
+                status: TaskStatus::Finished,
+                base_p_ee_m: self.setpoint,
+                base_v_ee_m_s: Vector3::zeros(),
+                diag,
+            };
+        }
+        // Periods elapsed since the last step (at least one: a step is a
+        // period), capped: no catching up in a burst.
+        let elapsed = now_ns.saturating_sub(self.last_step_ns);
+        let periods = ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE);
+        self.last_step_ns = now_ns;
+        for _ in 0..periods {
+            self.advance_index();
+        }
+        diag.nominal_index = self.index;
+
+        self.fill_obstacles(now_ns, periods);
+        diag.tracks = self.obstacles.len() as u32;
+
+        let prev = self.setpoint;
+        let out = self.mpc.step(&MpcInput {
+            index: self.index,
+            current_m: prev,
+            obstacles: &self.obstacles,
+        });
+        diag.mpc_status = Some(out.status);
+        diag.mpc_cost = out.cost;
+        diag.sqp_iterations = out.sqp_iterations;
+        diag.qp_solves = out.qp_solves;
+        let mut status = if out.status.is_ok() {
+            TaskStatus::Planned
+        } else {
+            TaskStatus::HoldingLastPlan
+        };
+        let have_plan = out.status.is_ok() || self.mpc.last_good_plan().is_some();
+        let candidate = if have_plan { self.mpc.plan()[0] } else { prev };
+        if self.valid_setpoint(&prev, &candidate) {
+            self.setpoint = candidate;
+        } else {
+            self.rejected += 1;
+            status = TaskStatus::HoldingLastPlan;
+        }
+        if !have_plan {
+            status = TaskStatus::HoldingLastPlan;
+        }
+        diag.rejected_setpoints = self.rejected;
+        diag.dropped_tracks = self.dropped;
+        diag.min_predicted_clearance_m = self.min_predicted_clearance();
+        if self.index == last
+            && (self.setpoint - self.mpc.nominal()[last]).norm() <= self.arrival_tol_m
+        {
+            self.finished = true;
+            status = TaskStatus::Finished;
+        }
+        TaskOutput {
+            status,
+            base_p_ee_m: self.setpoint,
+            base_v_ee_m_s: (self.setpoint - prev) / self.period_s,
+            diag,
+        }
+    }
+
+    fn advance_index(&mut self) {
+        let last = self.len - 1;
+        if self.index >= last {
+            return;
+        }
+        if self.gates[self.index].is_some() {
+            let target = self.mpc.nominal()[self.index];
+            let arrived = (self.setpoint - target).norm() <= self.arrival_tol_m;
+            if !arrived && self.waited_cycles < self.wait_timeout_cycles {
+                self.waited_cycles += 1;
+                return;
+            }
+        }
+        self.waited_cycles = 0;
+        self.index += 1;
+    }
+
+    /// Kalman predict (one per elapsed period) and update with the newest
+    /// measurement (moved to `now` by the filter's velocity), then the
+    /// filtered positions and feed-forward samples into the MPC buffer.
+    fn fill_obstacles(&mut self, now_ns: u64, periods: u64) {
+        self.obstacles.clear();
+        let z_m = self.table_z_m;
+        let horizon = self.obstacles.horizon_steps();
+        for slot in self.slots.iter_mut().flatten() {
+            for _ in 0..periods {
+                slot.track.predict();
+            }
+            if let Some((z, stamp_ns)) = slot.pending.take() {
+                let age_s = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
+                let z_now = z + slot.track.velocity_m_s() * age_s.min(0.2);
+                // A refused measurement (not finite) just leaves the track
+                // coasting.
+                let _ = slot.track.update(&z_now);
+            }
+            let p = slot.track.position_m();
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                continue;
+            }
+            let Ok(j) = self
+                .obstacles
+                .push(slot.class_id, Vector3::new(p.x, p.y, z_m))
+            else {
+                self.dropped += 1;
+                continue;
+            };
+            self.sampler
+                .predict_and_sample(&slot.track, &mut *self.prediction);
+            let steps = self.prediction.steps().min(horizon);
+            for t in 1..=steps {
+                let src = self.prediction.samples_m(t);
+                let dst = self.obstacles.samples_mut(j, t);
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d = Vector3::new(s.x, s.y, z_m);
+                }
+            }
+        }
+    }
+
+    fn valid_setpoint(&self, prev: &Vector3<f64>, x: &Vector3<f64>) -> bool {
+        const EPS: f64 = 1e-9;
+        (0..3).all(|i| {
+            x[i].is_finite()
+                && x[i] >= self.workspace_min[i] - EPS
+                && x[i] <= self.workspace_max[i] + EPS
+                && (x[i] - prev[i]).abs() <= self.max_action[i] + EPS
+        })
+    }
+
+    fn min_predicted_clearance(&self) -> f64 {
+        let plan = self.mpc.plan();
+        let mut best = f64::INFINITY;
+        for j in 0..self.obstacles.len() {
+            let r = self.radii_m[self.obstacles.class(j)] + self.flange_radius_m;
+            for (t, x) in plan.iter().enumerate() {
+                let y = if t == 0 {
+                    *self.obstacles.filtered(j)
+                } else {
+                    let s = self
+                        .obstacles
+                        .samples(j, t.min(self.obstacles.horizon_steps()));
+                    s.iter().sum::<Vector3<f64>>() / s.len() as f64
+                };
+                best = best.min((x.xy() - y.xy()).norm() - r);
+            }
+        }
+        best
+    }
+}
