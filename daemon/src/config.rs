@@ -72,6 +72,9 @@ pub struct IkLoopSection {
     pub orientation_gain_1_s: f64,
     /// Null-space posture gain, 1/s.
     pub posture_gain_1_s: f64,
+    /// Largest change of commanded joint velocity, rad/s^2 (keep it below
+    /// the drive's acceleration limit so it can follow).
+    pub joint_accel_limit_rad_s2: f64,
 }
 
 /// Soft-RT task loop settings.
@@ -202,6 +205,13 @@ impl DaemonConfig {
             if !(v.is_finite() && v > 0.0 && v * (1.0 / k.rate_hz) <= 1.0) {
                 return Err(bad(key, v.to_string(), "must be > 0 and gain/rate_hz <= 1"));
             }
+        }
+        if !(k.joint_accel_limit_rad_s2.is_finite() && k.joint_accel_limit_rad_s2 > 0.0) {
+            return Err(bad(
+                "ik_loop.joint_accel_limit_rad_s2",
+                k.joint_accel_limit_rad_s2.to_string(),
+                "must be a positive number",
+            ));
         }
         if !(k.posture_gain_1_s.is_finite() && k.posture_gain_1_s >= 0.0) {
             return Err(bad(

@@ -134,6 +134,9 @@ pub struct IkLoopConfig {
     /// Commanded minus measured joint position beyond which the servo is
     /// taken as not following (fault hold), rad.
     pub following_error_limit_rad: f64,
+    /// Largest change of commanded joint velocity per second, rad/s^2
+    /// (drives have acceleration limits: a velocity step makes them lag).
+    pub joint_accel_limit_rad_s2: f64,
 }
 
 impl IkLoopConfig {
@@ -161,6 +164,7 @@ impl IkLoopConfig {
             // Five task periods: a missed task cycle or two is bridged.
             max_setpoint_validity_ns: 5 * task_period_ns,
             following_error_limit_rad: s.following_error_limit_rad,
+            joint_accel_limit_rad_s2: k.joint_accel_limit_rad_s2,
         }
     }
 
@@ -179,6 +183,7 @@ impl IkLoopConfig {
             max_setpoint_angular_speed_rad_s: 6.0,
             max_setpoint_validity_ns: 100_000_000,
             following_error_limit_rad: 0.25,
+            joint_accel_limit_rad_s2: 8.0,
         }
     }
 }
@@ -193,6 +198,7 @@ pub struct IkLoop {
     supervisor: Supervisor,
     hold: SetpointHold,
     q_command_rad: JointVector,
+    qd_command_rad_s: JointVector,
     q_measured_rad: JointVector,
     last_state_seq: Option<u64>,
     last_setpoint_seq: Option<u64>,
@@ -215,6 +221,7 @@ impl IkLoop {
             supervisor: Supervisor::new(config.stale_cycles),
             hold: SetpointHold::default(),
             q_command_rad: JointVector::zeros(),
+            qd_command_rad_s: JointVector::zeros(),
             q_measured_rad: JointVector::zeros(),
             last_state_seq: None,
             last_setpoint_seq: None,
@@ -310,6 +317,24 @@ impl IkLoop {
         true
     }
 
+    /// Limits the change of commanded joint velocity to the acceleration
+    /// limit, keeping the position inside the joint limits.
+    ///
+    /// # Real-time
+    /// No allocation.
+    fn limit_acceleration(&self, q_rad: &mut JointVector, qd_rad_s: &mut JointVector) {
+        let dv = self.config.joint_accel_limit_rad_s2 * self.dt_s;
+        let l = &self.model.limits;
+        for i in 0..self.joint_count {
+            let prev = self.qd_command_rad_s[i];
+            let vmax = l.velocity_rad_s[i];
+            let v = qd_rad_s[i].clamp(prev - dv, prev + dv).clamp(-vmax, vmax);
+            let q = (self.q_command_rad[i] + v * self.dt_s).clamp(l.lower_rad[i], l.upper_rad[i]);
+            qd_rad_s[i] = (q - self.q_command_rad[i]) / self.dt_s;
+            q_rad[i] = q;
+        }
+    }
+
     /// One IK cycle. `state` and `setpoint` are the newest samples received
     /// this cycle, if any. Returns the command to publish.
     ///
@@ -380,8 +405,9 @@ impl IkLoop {
                     base_w_target_rad_s: reference.base_w_ee_rad_s,
                     posture_rad: reference.posture_rad,
                 };
-                let out = self.ik.step(&self.q_command_rad, &target);
+                let mut out = self.ik.step(&self.q_command_rad, &target);
                 i_flags = out.flags;
+                self.limit_acceleration(&mut out.q_rad, &mut out.qd_rad_s);
                 match safety::check_command(
                     &out.q_rad,
                     &self.q_command_rad,
@@ -426,6 +452,8 @@ impl IkLoop {
             self.q_command_rad[i] = 0.0;
             qd[i] = 0.0;
         }
+        // Holds command zero velocity: tracking restarts from rest.
+        self.qd_command_rad_s = qd;
         self.command_seq += 1;
         self.command = JointCommand {
             stamp_ns: now_ns,
