@@ -29,6 +29,7 @@ use crate::rt::alloc_counter::{claim_rt_pool, count_allocations_in, step_heap_al
 use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest, Workspace};
+use crate::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
 use crate::tgp::{MinJerkMotion, MotionLimits};
 
 /// Per-cycle figures the IK thread hands to the non-RT thread.
@@ -85,6 +86,9 @@ pub enum MotionGoal {
         /// Joint goal, rad.
         q_rad: JointVector,
     },
+    /// The configured task (pick-and-place): approach the nominal
+    /// trajectory's start, then follow the task-generation pipeline.
+    Task,
 }
 
 /// Progress of the current motion, written only by the task thread.
@@ -149,6 +153,8 @@ pub struct Shared {
     pub faults: AtomicU64,
     /// The IK thread holds on an operator's request.
     pub operator_hold: AtomicBool,
+    /// The task thread has a task-generation pipeline (RunTask possible).
+    pub task_available: AtomicBool,
     mode_requests: ArrayQueue<(u64, ModeRequest)>,
     mode_replies: ArrayQueue<(u64, Result<(), ErrorCode>)>,
     cycles: ArrayQueue<CycleSample>,
@@ -167,6 +173,7 @@ impl Shared {
             ik_rt_ok: AtomicBool::new(false),
             faults: AtomicU64::new(0),
             operator_hold: AtomicBool::new(false),
+            task_available: AtomicBool::new(false),
             mode_requests: ArrayQueue::new(16),
             mode_replies: ArrayQueue::new(16),
             cycles: ArrayQueue::new(4096),
@@ -330,6 +337,8 @@ struct ActiveMotion {
     state: MotionState,
     need_replan: bool,
     faults_at_start: u64,
+    /// For a task: the pipeline drives the setpoints (after the approach).
+    task_running: bool,
 }
 
 /// Runs the soft-RT task thread until `shared.stop`.
@@ -358,11 +367,38 @@ pub fn run_task_thread(
     let mut active: Option<ActiveMotion> = None;
     let mut last_setpoint: Option<(u64, Isometry3<f64>)> = None;
     let mut seq = 0u64;
+    // The task-generation pipeline (tracker -> Kalman -> MPC), built once.
+    let mut generator = match TaskConfig::embedded()
+        .map_err(|e| e.to_string())
+        .and_then(|c| {
+            TaskGenerator::new(&c)
+                .map(|g| (g, c.task.start_tolerance_m))
+                .map_err(|e| e.to_string())
+        }) {
+        Ok(g) => {
+            // SYNC: Relaxed: read by the request handler, no data with it.
+            shared.task_available.store(true, Ordering::Relaxed);
+            Some(g)
+        }
+        Err(e) => {
+            tracing::warn!("task pipeline unavailable (RunTask will be refused): {e}");
+            None
+        }
+    };
+    let mut frame_errors = 0u64;
     while !shared.stopping() {
         let tick = clock.wait();
         let now = tick.woke_ns;
         let t0 = monotonic_ns();
         'cycle: {
+            if let Some((g, _)) = generator.as_mut() {
+                // Frames keep the tracks current even between tasks.
+                let _ = ports.for_each_camera_frame(|header, pixels| {
+                    if g.on_frame(header, pixels).is_err() {
+                        frame_errors += 1;
+                    }
+                });
+            }
             if let Ok(Some(js)) = ports.newest_joint_state()
                 && js.joint_count as usize == n
                 && js.q_rad[..n].iter().all(|v| v.is_finite())
@@ -402,9 +438,11 @@ pub fn run_task_thread(
                     (_, Some(pose)) => Some(pose),
                     _ => None,
                 };
+                let task_start = generator.as_ref().map(|(g, _)| g.nominal()[0]);
                 match (start, measured) {
                     (Some(start), Some(q_now)) => {
-                        let (motion, goal) = plan(model, &request, &start, &q_now, now, &limits);
+                        let (motion, goal) =
+                            plan(model, &request, &start, &q_now, now, &limits, task_start);
                         shared.board.set_goal(&goal.translation.vector);
                         shared
                             .board
@@ -418,6 +456,7 @@ pub fn run_task_thread(
                             need_replan: false,
                             // SYNC: Relaxed, see `Shared::faults`.
                             faults_at_start: shared.faults.load(Ordering::Relaxed) >> 8,
+                            task_running: false,
                         });
                     }
                     _ => shared
@@ -455,6 +494,15 @@ pub fn run_task_thread(
                     break 'cycle;
                 }
                 DaemonMode::Hold | DaemonMode::Starting => {
+                    if a.task_running && a.state == MotionState::Moving {
+                        // The pipeline follows time along its nominal; it is
+                        // not paused: a held task ends here.
+                        shared
+                            .board
+                            .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
+                        active = None;
+                        break 'cycle;
+                    }
                     a.need_replan = true;
                     break 'cycle;
                 }
@@ -462,14 +510,45 @@ pub fn run_task_thread(
             }
             if a.need_replan {
                 if let (Some(start), Some(q_now)) = (measured_pose, measured) {
-                    let (motion, _) = plan(model, &a.request, &start, &q_now, now, &limits);
+                    let task_start = generator.as_ref().map(|(g, _)| g.nominal()[0]);
+                    let (motion, _) =
+                        plan(model, &a.request, &start, &q_now, now, &limits, task_start);
                     a.motion = motion;
                     a.need_replan = false;
                 } else {
                     break 'cycle;
                 }
             }
-            let sample = a.motion.sample(model, now);
+            let mut sample = a.motion.sample(model, now);
+            if matches!(a.request.goal, MotionGoal::Task)
+                && let Some((g, start_tol)) = generator.as_mut()
+            {
+                if !a.task_running
+                    && sample.finished
+                    && let Some(pose) = measured_pose
+                    && (pose.translation.vector - g.nominal()[0]).norm() <= *start_tol
+                    && g.start(now, pose.translation.vector).is_ok()
+                {
+                    a.task_running = true;
+                }
+                if a.task_running {
+                    let out = g.step(now);
+                    sample.base_t_ee =
+                        Isometry3::from_parts(out.base_p_ee_m.into(), a.goal.rotation);
+                    sample.base_v_ee_m_s = out.base_v_ee_m_s;
+                    sample.base_w_ee_rad_s = Vector3::zeros();
+                    // Keep the posture the approach ended with.
+                    sample.posture_rad = a.motion.sample(model, now).posture_rad;
+                    let end = *g.nominal().last().unwrap_or(&out.base_p_ee_m);
+                    sample.finished = out.status == TaskStatus::Finished;
+                    // Arrival at the end of the task: the goal is the last
+                    // nominal point.
+                    a.goal = Isometry3::from_parts(end.into(), a.goal.rotation);
+                    if sample.finished {
+                        shared.board.set_goal(&end);
+                    }
+                }
+            }
             let (p, quat) = pose_to_arrays(&sample.base_t_ee);
             seq += 1;
             let mut sp = TaskSetpoint {
@@ -555,8 +634,25 @@ fn plan(
     q_now: &JointVector,
     now_ns: u64,
     limits: &MotionLimits,
+    task_start_m: Option<Vector3<f64>>,
 ) -> (MinJerkMotion, Isometry3<f64>) {
     match request.goal {
+        MotionGoal::Task => {
+            // Approach the task's start keeping the current orientation.
+            let p = task_start_m.unwrap_or(start.translation.vector);
+            let goal = Isometry3::from_parts(p.into(), start.rotation);
+            // The null space keeps the arm's current posture: a jump of the
+            // posture reference would be a jump of joint velocity.
+            let m = MinJerkMotion::cartesian(
+                start,
+                &goal,
+                now_ns,
+                limits,
+                request.speed_m_s,
+                Some(*q_now),
+            );
+            (m, goal)
+        }
         MotionGoal::Cartesian {
             position_m,
             orientation,
@@ -829,14 +925,7 @@ impl RequestHandler<'_> {
             CommandKind::EStop => Some(ModeRequest::EStop),
             CommandKind::Reset => Some(ModeRequest::Reset),
             CommandKind::MoveCartesian | CommandKind::MoveJoints => None,
-            // The task pipeline is not wired into the task thread yet.
-            CommandKind::RunTask => {
-                return Err(safety::Rejection {
-                    code: ErrorCode::UnknownCommand,
-                    index: -1,
-                    value: req.kind as f64,
-                });
-            }
+            CommandKind::RunTask => None,
         };
         if let Some(m) = mode_request {
             return self.mode_request(m).map(|()| 0).map_err(reject);
@@ -852,7 +941,13 @@ impl RequestHandler<'_> {
             return Err(reject(ErrorCode::NotReady));
         };
         let n = self.model.joint_count();
-        let goal = if kind == CommandKind::MoveJoints {
+        let goal = if kind == CommandKind::RunTask {
+            // SYNC: Relaxed, see `Shared::task_available`.
+            if !self.shared.task_available.load(Ordering::Relaxed) {
+                return Err(reject(ErrorCode::NotReady));
+            }
+            MotionGoal::Task
+        } else if kind == CommandKind::MoveJoints {
             if req.joint_count as usize != n {
                 return Err(safety::Rejection {
                     code: ErrorCode::WrongJointCount,

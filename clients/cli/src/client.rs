@@ -276,3 +276,38 @@ impl DaemonClient {
         }
     }
 }
+
+/// Reads the simulator's ground truth (evaluation only: demos and tests).
+pub struct TruthReader {
+    _node: Node<Svc>,
+    sub: Subscriber<Svc, shm_schemas::WorldTruth, ()>,
+    /// The newest sample.
+    pub latest: Option<shm_schemas::WorldTruth>,
+}
+
+impl TruthReader {
+    /// Attaches to `apprentice/world/truth` on `prefix`.
+    pub fn connect(prefix: &str) -> Result<Self, ClientError> {
+        let config = services::bus_config(Some(prefix)).map_err(bus_err)?;
+        let name = format!("apprentice-cli-truth-{}", std::process::id());
+        let node = services::node::<Svc>(&name, &config).map_err(bus_err)?;
+        let sub = services::world_truth(&node)
+            .map_err(bus_err)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ClientError::Bus(format!("truth subscriber: {e:?}")))?;
+        Ok(Self {
+            _node: node,
+            sub,
+            latest: None,
+        })
+    }
+
+    /// Takes every pending sample; returns the newest.
+    pub fn poll(&mut self) -> Option<shm_schemas::WorldTruth> {
+        while let Ok(Some(s)) = self.sub.receive() {
+            self.latest = Some(*s);
+        }
+        self.latest
+    }
+}

@@ -5,6 +5,7 @@
 
 mod client;
 mod demo;
+mod pick_place;
 mod supervise;
 
 use std::process::ExitCode;
@@ -137,6 +138,26 @@ enum KinCmd {
 
 #[derive(Debug, Subcommand)]
 enum DemoCmd {
+    /// Pick the object and place it in the goal box while a person moves an obstacle.
+    PickPlace {
+        #[command(flatten)]
+        up: UpArgs,
+        /// Obstacle motion: line, sine, walk or adversarial.
+        #[arg(long, default_value = "adversarial")]
+        obstacle: String,
+        /// Obstacle speed, m/s (0.1..=1.0).
+        #[arg(long, default_value_t = 0.45)]
+        speed: f64,
+        /// Scene seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Give up after this long, s.
+        #[arg(long, default_value_t = 60.0)]
+        timeout: f64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Start everything, visit a few targets (one unreachable), print a summary, stop.
     Reach {
         #[command(flatten)]
@@ -225,6 +246,24 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             seed,
             json,
         }) => kin_ik(&robot, xyz, quat, seed.map(|s| s.0), json),
+        Cmd::Demo(DemoCmd::PickPlace {
+            up,
+            obstacle,
+            speed,
+            seed,
+            timeout,
+            json,
+        }) => pick_place::run(
+            prefix,
+            &up_options(prefix, &up, true),
+            &pick_place::PickPlaceOptions {
+                obstacle,
+                speed_m_s: speed,
+                seed,
+                timeout_s: timeout,
+            },
+            json,
+        ),
         Cmd::Demo(DemoCmd::Reach { up, json }) => {
             demo::reach(prefix, &up_options(prefix, &up, true), json)
         }
@@ -239,6 +278,7 @@ fn up_options(prefix: Option<&str>, args: &UpArgs, quiet: bool) -> UpOptions {
         no_rt: args.no_rt,
         require_rt: args.require_rt,
         servo_args: Vec::new(),
+        world_args: None,
         quiet,
     }
 }

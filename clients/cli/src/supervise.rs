@@ -27,6 +27,8 @@ pub struct UpOptions {
     pub require_rt: bool,
     /// Extra arguments for the sim-servo.
     pub servo_args: Vec<String>,
+    /// Also start `apprentice-sim-world` with these arguments.
+    pub world_args: Option<Vec<String>>,
     /// Silence the children's stderr.
     pub quiet: bool,
 }
@@ -86,6 +88,19 @@ pub fn sibling_binary(name: &'static str) -> Result<PathBuf, SuperviseError> {
         name,
         dir: dir.display().to_string(),
     })
+}
+
+/// Makes a child get SIGTERM when this process dies, however it dies (a
+/// killed CLI must not leave a daemon driving the arm).
+fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: prctl is async-signal-safe; nothing else runs in the hook.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
 }
 
 /// The running daemon + sim-servo.
@@ -150,6 +165,7 @@ impl Stack {
         if opts.require_rt {
             cmd.arg("--require-rt");
         }
+        die_with_parent(&mut cmd);
         let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
             name: "apprentice-daemon",
             source,
@@ -169,11 +185,30 @@ impl Stack {
         if let Some(r) = &opts.robot {
             cmd.arg("--robot").arg(r);
         }
+        die_with_parent(&mut cmd);
         let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
             name: "apprentice-sim-servo",
             source,
         })?;
         stack.children.push(("apprentice-sim-servo", child));
+        if let Some(world_args) = &opts.world_args {
+            let world = sibling_binary("apprentice-sim-world")?;
+            let mut cmd = Command::new(&world);
+            cmd.arg("--bus-prefix")
+                .arg(&prefix)
+                .args(world_args)
+                .stderr(stderr())
+                .stdout(stderr());
+            if let Some(r) = &opts.robot {
+                cmd.arg("--robot").arg(r);
+            }
+            die_with_parent(&mut cmd);
+            let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
+                name: "apprentice-sim-world",
+                source,
+            })?;
+            stack.children.push(("apprentice-sim-world", child));
+        }
         stack.wait_ready(Duration::from_secs(15))?;
         Ok(stack)
     }

@@ -158,6 +158,7 @@ pub struct TaskPorts {
     _node: Node<Svc>,
     joint_state: Subscriber<Svc, JointState, ()>,
     setpoint: Publisher<Svc, TaskSetpoint, ()>,
+    camera: Subscriber<Svc, [u8], shm_schemas::CameraFrameHeader>,
 }
 
 impl TaskPorts {
@@ -172,10 +173,15 @@ impl TaskPorts {
             .publisher_builder()
             .create()
             .map_err(|e| port_err(services::TASK_SETPOINT, e))?;
+        let camera = services::camera_top(&node)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(services::CAMERA_TOP, e))?;
         Ok(Self {
             _node: node,
             joint_state,
             setpoint,
+            camera,
         })
     }
 
@@ -187,6 +193,28 @@ impl TaskPorts {
     /// Sends a setpoint.
     pub fn send_setpoint(&self, sp: &TaskSetpoint) -> Result<(), IoFault> {
         publish(&self.setpoint, sp)
+    }
+
+    /// Hands every camera frame received since the last call, oldest first,
+    /// to `f` (zero-copy: the pixels are the shared-memory sample).
+    ///
+    /// # Real-time
+    /// No allocation besides what `f` does.
+    pub fn for_each_camera_frame(
+        &self,
+        mut f: impl FnMut(&shm_schemas::CameraFrameHeader, &[u8]),
+    ) -> Result<usize, IoFault> {
+        let mut n = 0;
+        loop {
+            match self.camera.receive() {
+                Ok(Some(sample)) => {
+                    f(sample.user_header(), sample.payload());
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(_) => return Err(IoFault::Receive),
+            }
+        }
     }
 }
 
