@@ -77,7 +77,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let model = RobotModel::load(&config.robot)?;
     let bus_config = bus::config(args.bus_prefix.as_deref())?;
-    let stop_signal = rt::install_stop_signals();
+    let stop_signal = rt::install_stop_signals()?;
     let shared = threads::Shared::new();
     {
         let shared = shared.clone();

@@ -284,7 +284,7 @@ fn up_options(prefix: Option<&str>, args: &UpArgs, quiet: bool) -> UpOptions {
 }
 
 fn up(prefix: Option<&str>, args: &UpArgs) -> Result<ExitCode, AnyError> {
-    let stop = rt::install_stop_signals();
+    let stop = rt::install_stop_signals()?;
     let mut stack = Stack::start(&up_options(prefix, args, false))?;
     eprintln!(
         "apprentice: daemon and sim-servo are up on bus prefix '{}'; Ctrl-C stops both",

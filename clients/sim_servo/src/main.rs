@@ -134,35 +134,6 @@ fn port_err<E: core::fmt::Debug>(port: &'static str) -> impl FnOnce(E) -> AppErr
     }
 }
 
-// SYNC: Relaxed: the flag carries no data; the loop polls it once a cycle and
-// only needs to see the store eventually.
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_stop_signal(_signal: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-fn install_signal_handlers() -> Result<(), AppError> {
-    for (signal, name) in [(libc::SIGINT, "SIGINT"), (libc::SIGTERM, "SIGTERM")] {
-        // SAFETY: a zeroed sigaction is a valid "no flags, empty mask" value;
-        // the handler only stores to an atomic, which is async-signal-safe.
-        let rc = unsafe {
-            let mut action: libc::sigaction = core::mem::zeroed();
-            action.sa_sigaction =
-                on_stop_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-            libc::sigemptyset(&mut action.sa_mask);
-            libc::sigaction(signal, &action, core::ptr::null_mut())
-        };
-        if rc != 0 {
-            return Err(AppError::Signal {
-                signal: name,
-                reason: std::io::Error::last_os_error().to_string(),
-            });
-        }
-    }
-    Ok(())
-}
-
 /// Something the loop wants logged; `Copy` so pushing it never allocates.
 #[derive(Debug, Clone, Copy)]
 enum LoopEvent {
@@ -370,7 +341,10 @@ fn run(args: Args) -> Result<(), AppError> {
         .create()
         .map_err(port_err("joint command subscriber"))?;
 
-    install_signal_handlers()?;
+    apprentice_daemon::rt::install_stop_signals().map_err(|e| AppError::Signal {
+        signal: e.step,
+        reason: e.reason,
+    })?;
 
     let faults = injector.config();
     let fault_note = if faults.active() {
@@ -427,8 +401,7 @@ fn run(args: Args) -> Result<(), AppError> {
 
     let mut clock = PeriodicClock::new(period_ns);
     let mut steps: u64 = 0;
-    // SYNC: Relaxed, see STOP.
-    while !STOP.load(Ordering::Relaxed) {
+    while !apprentice_daemon::rt::stop_requested() {
         let tick = clock.wait();
         if tick.skipped > 0 {
             emit(LoopEvent::Overrun {

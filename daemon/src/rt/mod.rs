@@ -196,20 +196,39 @@ extern "C" fn on_stop_signal(_signal: libc::c_int) {
     STOP_REQUESTED.store(true, Ordering::Relaxed);
 }
 
-/// Installs SIGINT and SIGTERM handlers that only set a flag, and returns it.
-/// This process owns its signals (iceoryx2's own handling is disabled in
-/// `shm_schemas::services::node`).
-pub fn install_stop_signals() -> &'static AtomicBool {
-    // SAFETY: the handler is async-signal-safe (one atomic store); the
-    // sigaction struct is fully initialised.
-    unsafe {
-        let mut action: libc::sigaction = core::mem::zeroed();
-        action.sa_sigaction = on_stop_signal as *const () as usize;
-        libc::sigemptyset(&mut action.sa_mask);
-        libc::sigaction(libc::SIGINT, &action, core::ptr::null_mut());
-        libc::sigaction(libc::SIGTERM, &action, core::ptr::null_mut());
+/// Installs SIGINT and SIGTERM handlers that only set a flag, and returns
+/// the flag ([`stop_requested`] reads it too). The process owns its signals
+/// (iceoryx2's own handling is disabled in `shm_schemas::services::node`).
+pub fn install_stop_signals() -> Result<&'static AtomicBool, RtError> {
+    for (signal, name) in [
+        (libc::SIGINT, "sigaction(SIGINT)"),
+        (libc::SIGTERM, "sigaction(SIGTERM)"),
+    ] {
+        // SAFETY: the handler is async-signal-safe (one atomic store); the
+        // sigaction struct is fully initialised.
+        let rc = unsafe {
+            let mut action: libc::sigaction = core::mem::zeroed();
+            action.sa_sigaction = on_stop_signal as *const () as usize;
+            libc::sigemptyset(&mut action.sa_mask);
+            libc::sigaction(signal, &action, core::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(last_os_error(name));
+        }
     }
-    &STOP_REQUESTED
+    Ok(&STOP_REQUESTED)
+}
+
+/// Whether SIGINT / SIGTERM arrived or [`request_stop`] was called.
+pub fn stop_requested() -> bool {
+    // SYNC: Relaxed: a flag polled by loops; no data is published with it.
+    STOP_REQUESTED.load(Ordering::Relaxed)
+}
+
+/// Asks every loop polling [`stop_requested`] to stop.
+pub fn request_stop() {
+    // SYNC: Relaxed, see `stop_requested`.
+    STOP_REQUESTED.store(true, Ordering::Relaxed);
 }
 
 /// Timing of one cycle of a [`PeriodicClock`].
