@@ -3,8 +3,9 @@
 //! choice, bounds under randomised scenarios, warm start, allocations, and
 //! printed timings (`--nocapture`; no timing asserts).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use apprentice_daemon::rt::alloc_counter::{
+    CountingAllocator, count_allocations_in, thread_heap_allocations,
+};
 use std::time::Instant;
 
 use apprentice_daemon::tgp::mpc::{
@@ -16,45 +17,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-// ---- counting allocator (per thread, so parallel tests do not interfere) ----
-
-struct CountingAllocator;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note_allocation() {
-    // try_with: the thread-locals may be gone during thread teardown.
-    let _ = COUNTING.try_with(|c| {
-        if c.get() {
-            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
+// The crate's counting allocator; each test thread reads its own count.
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
+
+/// Runs `f`, counting its heap allocations on this thread when `on`.
+fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
+    if on { count_allocations_in(f) } else { f() }
+}
 
 // ---- scenario helpers ----
 
@@ -452,15 +422,15 @@ fn steady_state_step_does_not_allocate() {
     let cycles = sc.nominal.len().min(400);
     for k in 0..cycles {
         sc.fill(k, &mut buf);
-        ALLOCATIONS.with(|a| a.set(0));
-        COUNTING.with(|c| c.set(true));
-        let out = mpc.step(&MpcInput {
-            index: k,
-            current_m: current,
-            obstacles: &buf,
+        let a0 = thread_heap_allocations();
+        let out = counted(true, || {
+            mpc.step(&MpcInput {
+                index: k,
+                current_m: current,
+                obstacles: &buf,
+            })
         });
-        COUNTING.with(|c| c.set(false));
-        let n = ALLOCATIONS.with(|a| a.get());
+        let n = thread_heap_allocations() - a0;
         per_step.push((n, out.qp_solves));
         current = mpc.plan()[0];
     }

@@ -4,8 +4,9 @@
 //! (rendered here, independently of the tracker), setpoint invariants, and
 //! the allocation count of steady-state `on_frame` + `step`.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use apprentice_daemon::rt::alloc_counter::{
+    CountingAllocator, count_allocations_in, thread_heap_allocations,
+};
 
 use apprentice_daemon::tgp::camera::PinholeCamera;
 use apprentice_daemon::tgp::pipeline::{
@@ -14,44 +15,14 @@ use apprentice_daemon::tgp::pipeline::{
 use nalgebra::Vector3;
 use shm_schemas::CameraFrameHeader;
 
-// ---- counting allocator (per thread, so parallel tests do not interfere) ----
-
-struct CountingAllocator;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note_allocation() {
-    let _ = COUNTING.try_with(|c| {
-        if c.get() {
-            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
+// The crate's counting allocator; each test thread reads its own count.
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
+
+/// Runs `f`, counting its heap allocations on this thread when `on`.
+fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
+    if on { count_allocations_in(f) } else { f() }
+}
 
 // ---- helpers ----
 
@@ -375,18 +346,16 @@ fn steady_state_frame_and_step_allocate_only_clarabels_timer() {
             header = Some(scene.render(now - 1, &[(0.45, y, c.radius_m, c.height_m, RED)]));
         }
         let counting = k > 10;
-        ALLOCATIONS.with(|a| a.set(0));
-        COUNTING.with(|c| c.set(counting));
+        let a0 = thread_heap_allocations();
         if let Some(h) = header {
-            tg.on_frame(&h, &scene.image).unwrap();
+            counted(counting, || tg.on_frame(&h, &scene.image)).unwrap();
         }
-        let after_frame = ALLOCATIONS.with(|a| a.get());
-        let out = tg.step(now);
-        COUNTING.with(|c| c.set(false));
+        let after_frame = thread_heap_allocations() - a0;
+        let out = counted(counting, || tg.step(now));
         if counting {
             frames += header.is_some() as u64;
             frame_allocs += after_frame;
-            step_allocs += ALLOCATIONS.with(|a| a.get()) - after_frame;
+            step_allocs += thread_heap_allocations() - a0 - after_frame;
             solves += out.diag.qp_solves as u64;
         }
     }

@@ -44,6 +44,14 @@ thread_local! {
     static POOL_OWNER: Cell<bool> = const { Cell::new(false) };
     /// Bit i set: block i is free. Only the owner thread touches it.
     static POOL_FREE: Cell<u64> = const { Cell::new(u64::MAX) };
+    /// This thread's share of `STEP_HEAP_ALLOCATIONS` (tests run in
+    /// parallel threads and each reads its own).
+    static THREAD_HEAP: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note_heap_allocation() {
+    STEP_HEAP_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_HEAP.try_with(|c| c.set(c.get() + 1));
 }
 
 /// Forwards to [`System`], serving RT-step allocations from the pool.
@@ -106,7 +114,7 @@ fn alloc_impl(layout: Layout, zeroed: bool) -> *mut u8 {
             }
             return p;
         }
-        STEP_HEAP_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        note_heap_allocation();
     }
     // SAFETY: forwarded with the caller's (valid, non-zero-size) layout.
     unsafe {
@@ -146,7 +154,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
             return new;
         }
         if in_step() {
-            STEP_HEAP_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+            note_heap_allocation();
         }
         // SAFETY: `ptr` came from `System` with `layout`.
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -190,6 +198,11 @@ pub fn count_allocations_in<R>(f: impl FnOnce() -> R) -> R {
 /// meaningful when [`CountingAllocator`] is the global allocator).
 pub fn step_heap_allocations() -> u64 {
     STEP_HEAP_ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+/// System-allocator allocations made inside steps on the calling thread.
+pub fn thread_heap_allocations() -> u64 {
+    THREAD_HEAP.with(Cell::get)
 }
 
 /// Allocations inside steps served from the preallocated pool so far.
