@@ -10,10 +10,11 @@
 
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use apprentice_daemon::robot::{RobotError, RobotModel};
+use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use apprentice_sim_servo::dynamics::{
     CommandRejection, ConfigError, Servo, ServoLimits, ServoParams,
@@ -21,7 +22,6 @@ use apprentice_sim_servo::dynamics::{
 use apprentice_sim_servo::fault::{Emission, FaultConfig, FaultConfigError, FaultInjector};
 use apprentice_sim_servo::setup::{self, SetupError};
 use clap::Parser;
-use crossbeam::queue::ArrayQueue;
 use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{MAX_JOINTS, joint_state_flags};
@@ -146,7 +146,8 @@ enum LoopEvent {
     CommandsResumed,
 }
 
-impl LoopEvent {
+impl apprentice_daemon::rt::events::LoopEvent for LoopEvent {
+    const KINDS: usize = 7;
     fn kind(&self) -> usize {
         match self {
             Self::Rejected(_) => 0,
@@ -161,56 +162,33 @@ impl LoopEvent {
 }
 
 /// Logs loop events, at most one per kind and [`WARN_INTERVAL`], with the
-/// number suppressed in between.
-fn report(events: Arc<ArrayQueue<LoopEvent>>, lost: Arc<AtomicU64>, done: Arc<AtomicBool>) {
-    let mut last_log: [Option<std::time::Instant>; 7] = [None; 7];
-    let mut suppressed = [0u64; 7];
-    let mut lost_seen = 0;
-    // SYNC: Relaxed: `done` carries no data (the queue is drained once more).
-    while !done.load(Ordering::Relaxed) {
-        std::thread::sleep(Duration::from_millis(50));
-        while let Some(ev) = events.pop() {
-            let k = ev.kind();
-            let now = std::time::Instant::now();
-            if last_log[k].is_some_and(|t| now.duration_since(t) < WARN_INTERVAL) {
-                suppressed[k] += 1;
-                continue;
-            }
-            let more = std::mem::take(&mut suppressed[k]);
-            last_log[k] = Some(now);
-            match ev {
-                LoopEvent::Rejected(e) => {
-                    tracing::warn!(
-                        "ignored a joint command: {e} ({more} more ignored since the last warning)"
-                    )
-                }
-                LoopEvent::Overrun { skipped } => {
-                    tracing::warn!(
-                        "loop overrun: skipped {skipped} deadline(s) ({more} more overruns since)"
-                    )
-                }
-                LoopEvent::ReceiveFailed => {
-                    tracing::warn!("receiving a joint command failed ({more} more)")
-                }
-                LoopEvent::SendFailed => {
-                    tracing::warn!("publishing the joint state failed ({more} more)")
-                }
-                LoopEvent::NotifyFailed => {
-                    tracing::warn!("notifying the joint state event failed ({more} more)")
-                }
-                LoopEvent::WatchdogHold { last_command_seq } => tracing::warn!(
-                    "no joint command for the watchdog time after seq {last_command_seq}: holding position"
-                ),
-                LoopEvent::CommandsResumed => tracing::info!("joint commands resumed"),
-            }
+/// number held back in between.
+fn report(events: &EventQueue<LoopEvent>, done: &AtomicBool) {
+    events.report(done, WARN_INTERVAL, |ev, more| match ev {
+        LoopEvent::Rejected(e) => {
+            tracing::warn!(
+                "ignored a joint command: {e} ({more} more ignored since the last warning)"
+            )
         }
-        // SYNC: Relaxed: a statistic.
-        let lost_now = lost.load(Ordering::Relaxed);
-        if lost_now != lost_seen {
-            tracing::warn!("{} loop event(s) lost (queue full)", lost_now - lost_seen);
-            lost_seen = lost_now;
+        LoopEvent::Overrun { skipped } => {
+            tracing::warn!(
+                "loop overrun: skipped {skipped} deadline(s) ({more} more overruns since)"
+            )
         }
-    }
+        LoopEvent::ReceiveFailed => {
+            tracing::warn!("receiving a joint command failed ({more} more)")
+        }
+        LoopEvent::SendFailed => {
+            tracing::warn!("publishing the joint state failed ({more} more)")
+        }
+        LoopEvent::NotifyFailed => {
+            tracing::warn!("notifying the joint state event failed ({more} more)")
+        }
+        LoopEvent::WatchdogHold { last_command_seq } => tracing::warn!(
+            "no joint command for the watchdog time after seq {last_command_seq}: holding position"
+        ),
+        LoopEvent::CommandsResumed => tracing::info!("joint commands resumed"),
+    });
 }
 
 struct Setup {
@@ -366,14 +344,13 @@ fn run(args: Args) -> Result<(), AppError> {
         servo.joint_count()
     );
 
-    let events = Arc::new(ArrayQueue::new(EVENT_QUEUE_CAPACITY));
-    let lost = Arc::new(AtomicU64::new(0));
+    let events = EventQueue::new(EVENT_QUEUE_CAPACITY);
     let done = Arc::new(AtomicBool::new(false));
     let reporter = {
-        let (events, lost, done) = (events.clone(), lost.clone(), done.clone());
+        let (events, done) = (events.clone(), done.clone());
         std::thread::Builder::new()
             .name("servo-report".into())
-            .spawn(move || report(events, lost, done))
+            .spawn(move || report(&events, &done))
             .map_err(|e| AppError::Arg {
                 flag: "<thread>",
                 problem: format!("cannot start the reporter thread: {e}"),
@@ -392,12 +369,7 @@ fn run(args: Args) -> Result<(), AppError> {
 
     let mut first_state_ns: Option<u64> = None;
     let mut predating_commands = 0u64;
-    let emit = |ev: LoopEvent| {
-        if events.push(ev).is_err() {
-            // SYNC: Relaxed: a statistic.
-            lost.fetch_add(1, Ordering::Relaxed);
-        }
-    };
+    let emit = |ev: LoopEvent| events.emit(ev);
 
     let mut clock = PeriodicClock::new(period_ns);
     let mut steps: u64 = 0;

@@ -20,10 +20,11 @@
 
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use apprentice_daemon::robot::{JointVector, RobotError, RobotModel};
+use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns};
 use apprentice_sim_world::config::{ConfigError, MotionKind, Overrides, WorldConfig};
 use apprentice_sim_world::render::Renderer;
@@ -128,9 +129,8 @@ enum LoopEvent {
     NotifyFailed,
 }
 
-const EVENT_KINDS: usize = 8;
-
-impl LoopEvent {
+impl apprentice_daemon::rt::events::LoopEvent for LoopEvent {
+    const KINDS: usize = 8;
     fn kind(&self) -> usize {
         match self {
             Self::WorldOverrun { .. } => 0,
@@ -145,75 +145,37 @@ impl LoopEvent {
     }
 }
 
-#[derive(Clone)]
-struct Events {
-    queue: Arc<ArrayQueue<LoopEvent>>,
-    lost: Arc<AtomicU64>,
-}
-
-impl Events {
-    /// # Real-time
-    /// Lock-free, no allocation.
-    fn emit(&self, ev: LoopEvent) {
-        if self.queue.push(ev).is_err() {
-            // SYNC: Relaxed: a statistic.
-            self.lost.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-}
+type Events = EventQueue<LoopEvent>;
 
 /// Logs loop events, at most one per kind and [`WARN_INTERVAL`], with the
-/// number suppressed in between.
-fn report(events: Events, done: Arc<AtomicBool>) {
-    let mut last_log: [Option<std::time::Instant>; EVENT_KINDS] = [None; EVENT_KINDS];
-    let mut suppressed = [0u64; EVENT_KINDS];
-    let mut lost_seen = 0;
-    // SYNC: Relaxed: `done` carries no data.
-    while !done.load(Ordering::Relaxed) {
-        std::thread::sleep(Duration::from_millis(50));
-        while let Some(ev) = events.queue.pop() {
-            let k = ev.kind();
-            let now = std::time::Instant::now();
-            if last_log[k].is_some_and(|t| now.duration_since(t) < WARN_INTERVAL) {
-                suppressed[k] += 1;
-                continue;
-            }
-            let more = std::mem::take(&mut suppressed[k]);
-            last_log[k] = Some(now);
-            match ev {
-                LoopEvent::WorldOverrun { skipped } => tracing::warn!(
-                    "world loop overrun: skipped {skipped} deadline(s) ({more} more overruns since)"
-                ),
-                LoopEvent::CameraOverrun { skipped } => tracing::warn!(
-                    "camera loop overrun: skipped {skipped} frame(s) ({more} more overruns since)"
-                ),
-                LoopEvent::BadJointState { joint_count } => tracing::warn!(
-                    "ignored a joint state with {joint_count} joints or non-finite values ({more} more)"
-                ),
-                LoopEvent::ReceiveFailed => {
-                    tracing::warn!("receiving the joint state failed ({more} more)")
-                }
-                LoopEvent::TruthSendFailed => {
-                    tracing::warn!("publishing the world truth failed ({more} more)")
-                }
-                LoopEvent::FrameLoanFailed => {
-                    tracing::warn!("loaning a camera frame failed ({more} more)")
-                }
-                LoopEvent::FrameSendFailed => {
-                    tracing::warn!("sending a camera frame failed ({more} more)")
-                }
-                LoopEvent::NotifyFailed => {
-                    tracing::warn!("notifying the camera event failed ({more} more)")
-                }
-            }
+/// number held back in between.
+fn report(events: &Events, done: &AtomicBool) {
+    events.report(done, WARN_INTERVAL, |ev, more| match ev {
+        LoopEvent::WorldOverrun { skipped } => tracing::warn!(
+            "world loop overrun: skipped {skipped} deadline(s) ({more} more overruns since)"
+        ),
+        LoopEvent::CameraOverrun { skipped } => tracing::warn!(
+            "camera loop overrun: skipped {skipped} frame(s) ({more} more overruns since)"
+        ),
+        LoopEvent::BadJointState { joint_count } => tracing::warn!(
+            "ignored a joint state with {joint_count} joints or non-finite values ({more} more)"
+        ),
+        LoopEvent::ReceiveFailed => {
+            tracing::warn!("receiving the joint state failed ({more} more)")
         }
-        // SYNC: Relaxed: a statistic.
-        let lost_now = events.lost.load(Ordering::Relaxed);
-        if lost_now != lost_seen {
-            tracing::warn!("{} loop event(s) lost (queue full)", lost_now - lost_seen);
-            lost_seen = lost_now;
+        LoopEvent::TruthSendFailed => {
+            tracing::warn!("publishing the world truth failed ({more} more)")
         }
-    }
+        LoopEvent::FrameLoanFailed => {
+            tracing::warn!("loaning a camera frame failed ({more} more)")
+        }
+        LoopEvent::FrameSendFailed => {
+            tracing::warn!("sending a camera frame failed ({more} more)")
+        }
+        LoopEvent::NotifyFailed => {
+            tracing::warn!("notifying the camera event failed ({more} more)")
+        }
+    });
 }
 
 fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
@@ -344,16 +306,13 @@ fn run(args: Args) -> Result<(), AppError> {
         reason: e.reason,
     })?;
 
-    let events = Events {
-        queue: Arc::new(ArrayQueue::new(EVENT_QUEUE_CAPACITY)),
-        lost: Arc::new(AtomicU64::new(0)),
-    };
+    let events = Events::new(EVENT_QUEUE_CAPACITY);
     let done = Arc::new(AtomicBool::new(false));
     let reporter = {
         let (events, done) = (events.clone(), done.clone());
         std::thread::Builder::new()
             .name("world-report".into())
-            .spawn(move || report(events, done))
+            .spawn(move || report(&events, &done))
             .map_err(|e| AppError::Thread {
                 what: "reporter",
                 reason: e.to_string(),

@@ -6,6 +6,7 @@
 //! missed after an overrun.
 
 pub mod alloc_counter;
+pub mod events;
 pub mod stats;
 
 use std::fmt;
