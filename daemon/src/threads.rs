@@ -25,7 +25,10 @@ use crate::config::DaemonConfig;
 use crate::ik::{self, SolveOptions};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
-use crate::rt::alloc_counter::{claim_rt_pool, count_allocations_in, step_heap_allocations};
+use crate::rt::alloc_counter::{
+    claim_rt_pool, count_allocations_in, last_step_heap_allocation, set_step_phase,
+    step_heap_allocations,
+};
 use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest, Workspace};
@@ -251,6 +254,45 @@ fn apply_rt(thread: &'static str, config: &RtConfig) -> Result<bool, ThreadError
     Ok(report.fifo)
 }
 
+/// What an IK step is doing, for attributing a heap allocation (see
+/// [`crate::rt::alloc_counter::set_step_phase`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum IkPhase {
+    /// Outside the named phases.
+    Other = 0,
+    /// Mode requests from the service thread.
+    Requests = 1,
+    /// Receiving joint state.
+    ReceiveJointState = 2,
+    /// Receiving task setpoints.
+    ReceiveSetpoint = 3,
+    /// Safety checks, hold and IK (`IkLoop::step`).
+    Solve = 4,
+    /// Loaning and sending the joint command.
+    SendCommand = 5,
+    /// Notifying the joint-command event.
+    NotifyCommand = 6,
+    /// Publishing the cycle sample to the service thread.
+    Report = 7,
+}
+
+impl IkPhase {
+    /// Lower-case name for logs.
+    pub fn name_of(code: u8) -> &'static str {
+        match code {
+            1 => "mode requests",
+            2 => "receive joint state",
+            3 => "receive setpoint",
+            4 => "solve",
+            5 => "send command",
+            6 => "notify command",
+            7 => "report",
+            _ => "other",
+        }
+    }
+}
+
 /// Runs the IK thread until `shared.stop`.
 pub fn run_ik_thread(
     model: &RobotModel,
@@ -280,23 +322,38 @@ pub fn run_ik_thread(
     while !shared.stopping() {
         let tick = clock.wait();
         let t0 = monotonic_ns();
+        // Peers joining or leaving are handled here, before the step: it
+        // maps shared memory and allocates (only when a peer changed).
+        if ports.maintain_connections().is_err() {
+            io_faults += 1;
+        }
         count_allocations_in(|| {
+            set_step_phase(IkPhase::Requests as u8);
             while let Some((id, request)) = shared.mode_requests.pop() {
                 let result = ik_loop.request(request);
                 let _ = shared.mode_replies.push((id, result));
             }
+            set_step_phase(IkPhase::ReceiveJointState as u8);
             let state = ports.newest_joint_state().unwrap_or_else(|_| {
                 io_faults += 1;
                 None
             });
+            set_step_phase(IkPhase::ReceiveSetpoint as u8);
             let setpoint = ports.newest_setpoint().unwrap_or_else(|_| {
                 io_faults += 1;
                 None
             });
+            set_step_phase(IkPhase::Solve as u8);
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
+            set_step_phase(IkPhase::SendCommand as u8);
             if ports.send_command(command).is_err() {
                 io_faults += 1;
             }
+            set_step_phase(IkPhase::NotifyCommand as u8);
+            if ports.notify_command().is_err() {
+                io_faults += 1;
+            }
+            set_step_phase(IkPhase::Report as u8);
             if let Some(code) = report.fault {
                 faults += 1;
                 // SYNC: Relaxed: a counter compared by the task thread; no
@@ -697,6 +754,7 @@ pub struct Service<'a> {
     warned_overruns: u64,
     warned_skipped: u64,
     next_overrun_warning_ns: u64,
+    warned_step_allocations: u64,
 }
 
 /// Validates requests and hands them to the loops.
@@ -750,6 +808,7 @@ impl<'a> Service<'a> {
             warned_overruns: 0,
             warned_skipped: 0,
             next_overrun_warning_ns: 0,
+            warned_step_allocations: 0,
             requests: RequestHandler {
                 model,
                 config,
@@ -840,8 +899,25 @@ impl<'a> Service<'a> {
         self.next_overrun_warning_ns = now + 5_000_000_000;
     }
 
+    /// Names the phase of the newest IK-step heap allocation, once per new
+    /// count (the count itself is in the status and must stay 0).
+    fn warn_step_allocations(&mut self) {
+        let n = step_heap_allocations();
+        if n == self.warned_step_allocations {
+            return;
+        }
+        let (phase, bytes) = last_step_heap_allocation().unwrap_or((0, 0));
+        tracing::error!(
+            "IK steps reached the heap: {} allocation(s) so far, the newest {bytes} bytes in phase '{}'",
+            n,
+            IkPhase::name_of(phase)
+        );
+        self.warned_step_allocations = n;
+    }
+
     fn publish_status(&mut self, now: u64) {
         self.warn_overruns(now);
+        self.warn_step_allocations();
         let window_s = (now - self.window_start_ns) as f64 * 1e-9;
         if window_s > 0.5 {
             self.status.ik_rate_hz = self.window_cycles as f64 / window_s;

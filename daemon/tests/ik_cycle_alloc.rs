@@ -89,7 +89,10 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
         let after_rx = step_heap_allocations();
         let cmd = count_allocations_in(|| *ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0);
         let after_step = step_heap_allocations();
-        count_allocations_in(|| ports.send_command(&cmd).unwrap());
+        count_allocations_in(|| {
+            ports.send_command(&cmd).unwrap();
+            ports.notify_command().unwrap();
+        });
         let after_tx = step_heap_allocations();
         while let Some(c) = cmd_sub.receive().unwrap() {
             // Follow the command like a perfect servo.

@@ -587,3 +587,31 @@ fn kin_fk_prints_the_published_panda_flange_pose() {
     let pose = model.fk(&qv);
     assert!((pose.translation.vector - nalgebra::Vector3::new(0.4, 0.1, 0.4)).norm() < 1e-4);
 }
+
+#[test]
+fn peers_joining_and_leaving_put_no_allocation_in_an_ik_step() {
+    let prefix = unique_prefix("churn");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    // Each probe subscribes to the joint commands the IK thread publishes;
+    // the IK thread's ports see a new and then a departed subscriber.
+    for _ in 0..20 {
+        let mut peer = Probe::new(&prefix);
+        peer.watch(Duration::from_millis(30));
+        drop(peer);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // A servo restart: a new publisher of joint state, a new command listener.
+    drop(_servo);
+    std::thread::sleep(Duration::from_millis(200));
+    let _servo = start_servo(&prefix, &[]);
+    let before = probe.wait_status("status", Duration::from_secs(5), |_| true);
+    let s = probe.wait_status("cycles after the churn", Duration::from_secs(20), |s| {
+        s.ik_cycles > before.ik_cycles + 500
+    });
+    assert_eq!(
+        s.ik_step_allocations, 0,
+        "heap allocations inside IK steps: {s:?}"
+    );
+}

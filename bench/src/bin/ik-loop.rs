@@ -26,11 +26,12 @@ use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, claim_rt_pool, count_allocations_in, step_heap_allocations,
-    step_pool_allocations,
+    CountingAllocator, claim_rt_pool, count_allocations_in, last_step_heap_allocation,
+    set_step_phase, step_heap_allocations, step_pool_allocations,
 };
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns, sleep_until_ns};
 use apprentice_daemon::safety::ModeRequest;
+use apprentice_daemon::threads::IkPhase;
 use clap::Parser;
 use iceoryx2::prelude::*;
 use nalgebra::Isometry3;
@@ -291,26 +292,38 @@ fn ik_thread(
     for k in 0..args.cycles {
         let tick = clock.wait();
         let t0 = monotonic_ns();
+        if ports.maintain_connections().is_err() {
+            io_faults += 1;
+        }
         let (mode, resumed, ta, tb) = count_allocations_in(|| {
             // The daemon's non-RT thread would forward a client's resume;
             // here the bench resumes after a stale-state hold itself so the
             // workload stays "tracking".
             let resumed =
                 ik_loop.mode() == DaemonMode::Hold && ik_loop.request(ModeRequest::Resume).is_ok();
+            set_step_phase(IkPhase::ReceiveJointState as u8);
             let state = ports.newest_joint_state().unwrap_or_else(|_| {
                 io_faults += 1;
                 None
             });
+            set_step_phase(IkPhase::ReceiveSetpoint as u8);
             let setpoint = ports.newest_setpoint().unwrap_or_else(|_| {
                 io_faults += 1;
                 None
             });
+            set_step_phase(IkPhase::Solve as u8);
             let ta = monotonic_ns();
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
             let tb = monotonic_ns();
+            set_step_phase(IkPhase::SendCommand as u8);
             if ports.send_command(command).is_err() {
                 io_faults += 1;
             }
+            set_step_phase(IkPhase::NotifyCommand as u8);
+            if ports.notify_command().is_err() {
+                io_faults += 1;
+            }
+            set_step_phase(IkPhase::Other as u8);
             (report.mode, resumed, ta, tb)
         });
         let t1 = monotonic_ns();
@@ -541,6 +554,11 @@ fn run(args: &Args) -> Result<(), String> {
     f.set(
         "step_heap_allocation_cycles",
         ik.heap_allocation_cycles.clone(),
+    );
+    let (phase, bytes) = last_step_heap_allocation().unwrap_or((0, 0));
+    f.set(
+        "step_heap_allocation_last",
+        format!("{} ({bytes} B)", IkPhase::name_of(phase)),
     );
     f.set("step_pool_allocations", ik.pool_allocations);
     f.host();

@@ -7,6 +7,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
@@ -41,6 +42,8 @@ pub enum IoFault {
     Receive,
     /// Loaning or sending a sample failed.
     Send,
+    /// Connecting to a new peer failed (iceoryx2 logged why).
+    Connect,
 }
 
 fn port_err(service: &'static str, e: impl core::fmt::Debug) -> BusError {
@@ -124,6 +127,27 @@ impl IkPorts {
         })
     }
 
+    /// Connects to peers that joined and drops those that left, for every
+    /// port of this thread. Call it at the cycle boundary, outside the
+    /// counted step: iceoryx2 would otherwise do this inside the first
+    /// receive or send after a change.
+    ///
+    /// # Real-time
+    /// With no peer change: no allocation, no syscall (a few atomic loads
+    /// per port). On a change it maps or unmaps shared memory and allocates,
+    /// and a failed connection makes iceoryx2 log a warning (formatted).
+    pub fn maintain_connections(&self) -> Result<(), IoFault> {
+        let a = self.joint_state.update_connections();
+        let b = self.setpoint.update_connections();
+        let c = self.command.update_connections();
+        let d = self.command_event.update_connections();
+        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() {
+            Ok(())
+        } else {
+            Err(IoFault::Connect)
+        }
+    }
+
     /// The newest joint state received since the last call.
     ///
     /// # Real-time
@@ -140,12 +164,19 @@ impl IkPorts {
         newest(&self.setpoint)
     }
 
-    /// Sends a joint command and notifies its event service.
+    /// Sends a joint command (follow with [`Self::notify_command`]).
     ///
     /// # Real-time
     /// No allocation, no lock.
     pub fn send_command(&self, command: &JointCommand) -> Result<(), IoFault> {
-        publish(&self.command, command)?;
+        publish(&self.command, command)
+    }
+
+    /// Wakes the joint-command listeners (the servo sleeps on this event).
+    ///
+    /// # Real-time
+    /// No allocation, no lock; one datagram per listener.
+    pub fn notify_command(&self) -> Result<(), IoFault> {
         self.command_event
             .notify()
             .map(|_| ())

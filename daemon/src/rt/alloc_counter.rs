@@ -38,6 +38,9 @@ static POOL_CLAIMED: AtomicBool = AtomicBool::new(false);
 static STEP_HEAP_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 static STEP_POOL_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 static POOL_FOREIGN_FREES: AtomicU64 = AtomicU64::new(0);
+/// Phase and size of the newest heap allocation inside a step, packed as
+/// `(phase << 56) | size_bytes`, 0 if none (see [`last_step_heap_allocation`]).
+static LAST_STEP_HEAP: AtomicU64 = AtomicU64::new(0);
 
 thread_local! {
     static IN_STEP: Cell<bool> = const { Cell::new(false) };
@@ -47,10 +50,15 @@ thread_local! {
     /// This thread's share of `STEP_HEAP_ALLOCATIONS` (tests run in
     /// parallel threads and each reads its own).
     static THREAD_HEAP: Cell<u64> = const { Cell::new(0) };
+    /// What the step is doing now (caller-defined code, see [`set_step_phase`]).
+    static STEP_PHASE: Cell<u8> = const { Cell::new(0) };
 }
 
-fn note_heap_allocation() {
+fn note_heap_allocation(size: usize) {
     STEP_HEAP_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    let phase = STEP_PHASE.try_with(Cell::get).unwrap_or(0);
+    let size = (size as u64).min((1 << 56) - 1);
+    LAST_STEP_HEAP.store((u64::from(phase) << 56) | size, Ordering::Relaxed);
     let _ = THREAD_HEAP.try_with(|c| c.set(c.get() + 1));
 }
 
@@ -114,7 +122,7 @@ fn alloc_impl(layout: Layout, zeroed: bool) -> *mut u8 {
             }
             return p;
         }
-        note_heap_allocation();
+        note_heap_allocation(layout.size());
     }
     // SAFETY: forwarded with the caller's (valid, non-zero-size) layout.
     unsafe {
@@ -154,7 +162,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
             return new;
         }
         if in_step() {
-            note_heap_allocation();
+            note_heap_allocation(new_size);
         }
         // SAFETY: `ptr` came from `System` with `layout`.
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -192,6 +200,23 @@ pub fn count_allocations_in<R>(f: impl FnOnce() -> R) -> R {
     let r = f();
     IN_STEP.with(|s| s.set(false));
     r
+}
+
+/// Marks what the current step is doing, so that a heap allocation can be
+/// attributed (reported by [`last_step_heap_allocation`]).
+///
+/// # Real-time
+/// One thread-local write.
+#[inline]
+pub fn set_step_phase(phase: u8) {
+    STEP_PHASE.with(|p| p.set(phase));
+}
+
+/// The phase (as passed to [`set_step_phase`]) and size in bytes of the
+/// newest heap allocation made inside a step, if any.
+pub fn last_step_heap_allocation() -> Option<(u8, usize)> {
+    let v = LAST_STEP_HEAP.load(Ordering::Relaxed);
+    (v != 0).then_some(((v >> 56) as u8, (v & ((1 << 56) - 1)) as usize))
 }
 
 /// System-allocator allocations made inside steps so far (must stay 0; only
