@@ -39,6 +39,7 @@
 //!
 //! Pure: no IPC, no OS.
 
+mod model;
 use std::path::Path;
 
 use nalgebra::Vector3;
@@ -613,6 +614,9 @@ pub struct TaskGenerator {
     setpoint: Vector3<f64>,
     rejected: u64,
     dropped: u64,
+    /// Stamp of the newest camera frame whose measurement a step has fused
+    /// (0: none yet); the e2e latency is measured from it.
+    fused_frame_stamp_ns: u64,
 }
 
 impl TaskGenerator {
@@ -658,6 +662,7 @@ impl TaskGenerator {
             setpoint: nominal[0],
             rejected: 0,
             dropped: 0,
+            fused_frame_stamp_ns: 0,
         })
     }
 
@@ -918,6 +923,7 @@ impl TaskGenerator {
                 slot.track.predict();
             }
             if let Some((z, stamp_ns)) = slot.pending.take() {
+                self.fused_frame_stamp_ns = self.fused_frame_stamp_ns.max(stamp_ns);
                 let age_s = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
                 let z_now = z + slot.track.velocity_m_s() * age_s.min(0.2);
                 // A refused measurement (not finite) just leaves the track
@@ -946,6 +952,13 @@ impl TaskGenerator {
                 }
             }
         }
+    }
+
+    /// Stamp (CLOCK_MONOTONIC, ns) of the newest camera frame whose
+    /// measurement has reached the plan, i.e. the newest frame the last
+    /// setpoint reflects; 0 before the first.
+    pub fn fused_frame_stamp_ns(&self) -> u64 {
+        self.fused_frame_stamp_ns
     }
 
     fn valid_setpoint(&self, prev: &Vector3<f64>, x: &Vector3<f64>) -> bool {
