@@ -74,6 +74,12 @@ pub struct WorldConfig {
 pub struct PhysicsConfig {
     /// Person / grasp update rate and WorldTruth rate, Hz.
     pub rate_hz: f64,
+    /// The person keeps every obstacle at least this far (surface to
+    /// footprint edge) from the goal box and from the object while it rests
+    /// on the table, m: obstacles get in the way of the transfer but do not
+    /// block the grasp or the goal, which would leave no contact-free
+    /// completion at all.
+    pub keep_clear_m: f64,
 }
 
 /// `[table]`: the table top, the plane z = `z_m` of the base frame.
@@ -420,6 +426,8 @@ impl WorldConfig {
         c.range("camera.y_m", cam.y_m, -5.0, 5.0)?;
         c.range("camera.z_m", cam.z_m, t.z_m + 0.3, t.z_m + 10.0)?;
         c.range("camera.noise_std", cam.noise_std, 0.0, 100.0)?;
+
+        c.range("physics.keep_clear_m", self.physics.keep_clear_m, 0.0, 0.5)?;
 
         let a = &self.arm;
         c.positive("arm.flange_radius_m", a.flange_radius_m, 0.5)?;

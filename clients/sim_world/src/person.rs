@@ -1,7 +1,9 @@
 //! The scripted "person" who moves an obstacle over the table.
 //!
 //! Positions are (x, y) on the table in the base frame, m. Every motion keeps
-//! the obstacle's disc fully on the table and never exceeds its speed. The
+//! the obstacle's disc fully on the table and out of the keep-out regions
+//! (the goal box, the resting object: solid things the person cannot push
+//! an obstacle through), and never exceeds its speed. The
 //! random walk is seeded: the same seed and the same step sizes give the
 //! same trajectory.
 //!
@@ -47,6 +49,51 @@ impl Bounds {
             && p[1] <= self.y_max_m + 1e-9
     }
 
+    /// A rectangle around `centre_m` with half sizes `half_m`, grown by
+    /// `inflate_m` on every side.
+    pub fn around(centre_m: [f64; 2], half_m: [f64; 2], inflate_m: f64) -> Self {
+        Self {
+            x_min_m: centre_m[0] - half_m[0] - inflate_m,
+            x_max_m: centre_m[0] + half_m[0] + inflate_m,
+            y_min_m: centre_m[1] - half_m[1] - inflate_m,
+            y_max_m: centre_m[1] + half_m[1] + inflate_m,
+        }
+    }
+
+    fn strictly_inside(&self, p: [f64; 2]) -> bool {
+        p[0] > self.x_min_m && p[0] < self.x_max_m && p[1] > self.y_min_m && p[1] < self.y_max_m
+    }
+
+    /// A move from `old` to `new` that may not end strictly inside: the
+    /// coordinate that crossed the edge on `old`'s side is stopped at that
+    /// edge, so the centre slides along it (never farther than the move).
+    /// From inside (`old` inside too) it leaves by the nearest edge.
+    fn slide(&self, old: [f64; 2], new: [f64; 2]) -> [f64; 2] {
+        if !self.strictly_inside(new) {
+            return new;
+        }
+        // Candidates: (penetration of `new` past an edge, `new` stopped at
+        // it), for the edges `old` is beyond; all four from inside.
+        let x0 = (new[0] - self.x_min_m, [self.x_min_m, new[1]]);
+        let x1 = (self.x_max_m - new[0], [self.x_max_m, new[1]]);
+        let y0 = (new[1] - self.y_min_m, [new[0], self.y_min_m]);
+        let y1 = (self.y_max_m - new[1], [new[0], self.y_max_m]);
+        let beyond = [
+            old[0] <= self.x_min_m,
+            old[0] >= self.x_max_m,
+            old[1] <= self.y_min_m,
+            old[1] >= self.y_max_m,
+        ];
+        let from_inside = !beyond.iter().any(|b| *b);
+        let mut best: Option<(f64, [f64; 2])> = None;
+        for (c, b) in [x0, x1, y0, y1].into_iter().zip(beyond) {
+            if (b || from_inside) && best.is_none_or(|(d, _)| c.0 < d) {
+                best = Some(c);
+            }
+        }
+        best.map_or(new, |(_, p)| p)
+    }
+
     fn clamp(&self, p: [f64; 2]) -> [f64; 2] {
         [
             p[0].clamp(self.x_min_m, self.x_max_m),
@@ -85,6 +132,9 @@ enum Mode {
 pub struct PersonMotion {
     mode: Mode,
     bounds: Bounds,
+    /// Regions the centre may not enter (solid things on the table: the goal
+    /// box, the resting object), already grown by the obstacle radius.
+    keep_out: [Option<Bounds>; 2],
     speed_m_s: f64,
     t_s: f64,
     pos: [f64; 2],
@@ -135,6 +185,7 @@ impl PersonMotion {
         Self {
             mode,
             bounds,
+            keep_out: [None; 2],
             speed_m_s: cfg.speed_m_s,
             t_s: 0.0,
             pos: start,
@@ -150,6 +201,15 @@ impl PersonMotion {
     /// Velocity over the last step (x, y), m/s.
     pub fn velocity_m_s(&self) -> [f64; 2] {
         self.vel
+    }
+
+    /// Sets keep-out region `slot` (0 or 1; others are ignored); `None`
+    /// clears it. The centre slides along a keep-out's edge instead of
+    /// entering it (and is pushed out at the next step if already inside).
+    pub fn set_keep_out(&mut self, slot: usize, region: Option<Bounds>) {
+        if let Some(k) = self.keep_out.get_mut(slot) {
+            *k = region;
+        }
     }
 
     /// The bounds the centre stays in.
@@ -248,7 +308,10 @@ impl PersonMotion {
                 _ => old,
             },
         };
-        let new = self.bounds.clamp(new);
+        let mut new = self.bounds.clamp(new);
+        for k in self.keep_out.iter().flatten() {
+            new = self.bounds.clamp(k.slide(old, new));
+        }
         self.vel = [(new[0] - old[0]) / dt_s, (new[1] - old[1]) / dt_s];
         self.pos = new;
     }
@@ -307,6 +370,33 @@ mod tests {
                 let mut m = PersonMotion::new(&obstacle(kind, speed), &w.table, r, 3);
                 // An adversarial target off the table: it must stop at the edge.
                 run(&mut m, speed, Some([0.9, 0.5]));
+            }
+        }
+    }
+
+    #[test]
+    fn obstacles_slide_around_keep_outs_without_entering_them() {
+        let w = scene();
+        let r = 0.05;
+        let goal = Bounds::around([0.45, -0.25], [0.06, 0.06], r);
+        for kind in [MotionKind::Line, MotionKind::Walk, MotionKind::Adversarial] {
+            let mut o = obstacle(kind, 0.45);
+            o.start_m = [0.45, 0.1];
+            o.end_m = Some([0.45, -0.38]);
+            let mut m = PersonMotion::new(&o, &w.table, r, 5);
+            m.set_keep_out(0, Some(goal));
+            // The adversary chases a target at the box centre.
+            let path = run(&mut m, 0.45, Some([0.45, -0.25]));
+            for p in &path {
+                assert!(
+                    !goal.strictly_inside(*p),
+                    "{kind:?}: centre {p:?} inside the keep-out {goal:?}"
+                );
+            }
+            if kind == MotionKind::Adversarial {
+                // It ends pressed against the box, as close as it can get.
+                let end = path[path.len() - 1];
+                assert!((end[1] - goal.y_max_m).abs() < 1e-9, "{end:?}");
             }
         }
     }

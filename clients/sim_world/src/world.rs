@@ -4,7 +4,9 @@
 //!
 //! Geometry (base frame, m):
 //! - An obstacle is a solid upright cylinder standing on the table
-//!   (z = `table.z_m`), radius and height of its class.
+//!   (z = `table.z_m`), radius and height of its class. The person keeps it
+//!   `physics.keep_clear_m` away from the goal box, and from the object while
+//!   the object rests on the table, sliding it along those keep-outs.
 //! - The flange is a point `p` (FK of the measured joints) with a radius
 //!   `arm.flange_radius_m`. It is **in contact** with an obstacle when its
 //!   horizontal distance to the cylinder axis is below `radius +
@@ -29,7 +31,7 @@ use nalgebra::Vector3;
 use shm_schemas::{MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags};
 
 use crate::config::WorldConfig;
-use crate::person::PersonMotion;
+use crate::person::{Bounds, PersonMotion};
 
 /// Distance from `p` to the surface of an upright solid cylinder with the
 /// bottom-face centre `base`, radius `r`, height `h`; negative inside.
@@ -118,8 +120,28 @@ impl World {
                 .seed
                 .wrapping_mul(0x9E37_79B9_7F4A_7C15)
                 .wrapping_add(i as u64 + 1);
+            let mut motion = PersonMotion::new(ob, &cfg.table, class.radius_m, seed);
+            // The goal box and the resting object are solid: obstacles go
+            // around them (slot 1 is cleared once the object is grasped).
+            motion.set_keep_out(
+                0,
+                Some(Bounds::around(
+                    cfg.goal.position_m,
+                    [0.5 * cfg.goal.size_m[0], 0.5 * cfg.goal.size_m[1]],
+                    class.radius_m + cfg.physics.keep_clear_m,
+                )),
+            );
+            let object_half = 0.5 * cfg.object.size_m;
+            motion.set_keep_out(
+                1,
+                Some(Bounds::around(
+                    cfg.object.position_m,
+                    [object_half, object_half],
+                    class.radius_m + cfg.physics.keep_clear_m,
+                )),
+            );
             obstacles[i] = Some(Obstacle {
-                motion: PersonMotion::new(ob, &cfg.table, class.radius_m, seed),
+                motion,
                 class_id: class_id as u32,
                 radius_m: class.radius_m,
                 height_m: class.height_m,
@@ -234,6 +256,9 @@ impl World {
                 let top = self.object_p + Vector3::new(0.0, 0.0, self.object_height_m);
                 if (p - top).norm() <= self.grasp_tol_m {
                     self.object_state = ObjectState::Grasped;
+                    for o in self.obstacles.iter_mut().flatten() {
+                        o.motion.set_keep_out(1, None);
+                    }
                     self.object_p = p - Vector3::new(0.0, 0.0, self.object_height_m);
                 }
             }
