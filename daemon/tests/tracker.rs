@@ -5,8 +5,9 @@
 //!
 //! Accuracy target: the measured base position within 5 mm of the truth at
 //! 320x240 (the ground sample distance at the top faces is ~5 mm/px, so this
-//! is a one-pixel bound). `process` is also proven allocation-free over 1,000
-//! frames and timed (printed only).
+//! is a one-pixel bound). The coarse pass must find exactly the blobs that
+//! labelling every pixel finds. `process` is also proven allocation-free
+//! over 1,000 frames and timed (printed only).
 
 use std::time::Instant;
 
@@ -596,16 +597,79 @@ fn process_allocates_nothing_over_1000_frames_and_is_timed() {
     assert!(!out.tracks().is_empty());
     times_ns.sort_unstable();
     println!(
-        "process 320x240, 2 classes: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (full resolution, {} profile)",
+        "process 320x240, 2 classes: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (coarse grid {}x{} px, {} px labelled at full resolution, {} profile)",
         times_ns[500] as f64 * 1e-6,
         times_ns[990] as f64 * 1e-6,
         times_ns[999] as f64 * 1e-6,
+        tracker.config().coarse_step_u_px,
+        tracker.config().coarse_step_v_px,
+        out.stats.region_px,
         if cfg!(debug_assertions) {
             "dev"
         } else {
             "release"
         }
     );
+}
+
+#[test]
+fn the_coarse_pass_finds_exactly_the_blobs_of_labelling_every_pixel() {
+    const GRIDS: [(u32, u32); 6] = [(2, 2), (2, 3), (3, 3), (3, 4), (4, 3), (4, 4)];
+    // Layouts over the whole image, discs cut by every border, two discs
+    // side by side, and no disc; grids up to the largest that
+    // min_blob_area_px = 30 allows (4 x 4: pi / 4 * 32 = 25.1 px).
+    let layouts = [
+        vec![
+            Disc::new(0, 0.5, 0.0),
+            Disc::new(1, 0.2, 0.5),
+            Disc::new(0, 0.85, -0.6),
+            Disc::new(1, 0.73, 0.31),
+        ],
+        // The view of the top faces ends near x = -0.1 and 1.1, y = +-0.8.
+        vec![
+            Disc::new(0, -0.1, 0.1),
+            Disc::new(1, 1.08, -0.2),
+            Disc::new(0, 0.4, 0.8),
+            Disc::new(1, 0.6, -0.77),
+        ],
+        vec![Disc::new(0, 0.45, 0.1), Disc::new(1, 0.45, 0.165)],
+        vec![],
+    ];
+    let mut r = Renderer::new(10, 10.0);
+    let mut px = pixels();
+    let h = r.header(DT_NS);
+    let mut exhaustive_cfg = config();
+    exhaustive_cfg.coarse_step_u_px = 1;
+    exhaustive_cfg.coarse_step_v_px = 1;
+    let mut exhaustive = Tracker::new(exhaustive_cfg).unwrap();
+    let mut all = TrackerOutput::default();
+    let mut out = TrackerOutput::default();
+    let mut compared = 0;
+    for (k, discs) in layouts.iter().enumerate() {
+        for frame in 0..3 {
+            r.render(discs, &mut px);
+            exhaustive.reset();
+            exhaustive.process(&h, &px, &mut all).unwrap();
+            assert!(all.stats.full_frame);
+            assert_eq!(all.stats.region_px, W * H);
+            for (step_u, step_v) in GRIDS {
+                let mut cfg = config();
+                cfg.coarse_step_u_px = step_u;
+                cfg.coarse_step_v_px = step_v;
+                let mut coarse = Tracker::new(cfg).unwrap();
+                coarse.process(&h, &px, &mut out).unwrap();
+                let at = format!("layout {k} frame {frame} grid {step_u}x{step_v}");
+                assert_eq!(out.detections(), all.detections(), "{at}");
+                assert!(!out.stats.full_frame, "{at}");
+                assert!(out.stats.region_px < W * H / 8, "{at}: {:?}", out.stats);
+                assert_eq!(out.detections().len(), discs.len(), "{at}");
+                let cut = out.detections().iter().filter(|d| d.truncated).count();
+                assert_eq!(cut, if k == 1 { 4 } else { 0 }, "{at}");
+                compared += out.detections().len();
+            }
+        }
+    }
+    assert_eq!(compared, 3 * GRIDS.len() * (4 + 4 + 2));
 }
 
 #[test]

@@ -6,21 +6,45 @@
 //! One call of [`Tracker::process`] per camera frame:
 //!
 //! 1. **Check** the header against the pixel slice ([`FrameError`]).
-//! 2. **Colour test** per pixel (see below): each pixel gets at most one
-//!    class, the nearest whose window contains it.
-//! 3. **Connected components** (4-connected, same class): a single raster
-//!    pass with union-find over provisional labels; the blob statistics
-//!    (area, sum of u, sum of v, border contact) are accumulated per
-//!    provisional label during the pass and merged into the roots afterwards,
-//!    so only two label rows are kept, not a label image. No recursion, no
-//!    growth: at most [`TrackerConfig::max_labels`] provisional labels; pixels
-//!    beyond that are counted in [`FrameStats::label_overflow_px`].
-//! 4. **Detections**: blobs with `min_blob_area_px <= area <= max_blob_area_px`;
-//!    the pixel centroid is back-projected with
-//!    [`PinholeCamera::pixel_to_plane`] onto the class's top-face plane
-//!    z = `table_z_m + height_m`. A top-down camera sees the top face as a
-//!    similar copy of the circle, so the centroid of its pixels is the image
-//!    of the axis. Blobs touching the image border are reported
+//! 2. **Coarse pass**: the colour test (see below) on a grid of samples,
+//!    every `coarse_step_u_px`-th pixel of every `coarse_step_v_px`-th row;
+//!    the samples that pass are grouped (8-connected on the grid, any class)
+//!    and the bounding box of each group, widened by one grid step on every
+//!    side, is a *region*. Touching or overlapping regions are merged. Why:
+//!    the obstacles cover a few per cent of the image, so testing every
+//!    pixel (the tracker's cost before) is mostly spent on the table; the
+//!    grid of the default config holds 1/12 of the pixels.
+//! 3. **Connected components at full resolution inside the regions**
+//!    (4-connected, same class), on pixel runs: each row of a region is
+//!    classified and cut into runs of one class; a run joins the runs of
+//!    the row above that share a column, through union-find over provisional
+//!    labels. The blob statistics (area, sum of u, sum of v, border contact,
+//!    first pixel) are accumulated per provisional label and merged into the
+//!    roots afterwards. No recursion, no growth: at most
+//!    [`TrackerConfig::max_labels`] provisional labels; pixels beyond that
+//!    are counted in [`FrameStats::label_overflow_px`].
+//!
+//!    A region is checked to hold its blobs whole: where a class pixel on
+//!    its edge has a pixel of the same class just outside, that side grows
+//!    and the regions are labelled again (at most [`GROWTH_ROUNDS`] times).
+//!    So every blob that contains a passing sample is measured exactly as a
+//!    full-image labelling would measure it (same pixels, same centroid).
+//!    No point of the image is farther than half a grid cell's diagonal,
+//!    d = sqrt(step_u^2 + step_v^2) / 2, from a sample, so a disc of radius
+//!    at least d always contains one; hence the rule
+//!    `min_blob_area_px >= pi d^2`.
+//!    Thinner blobs may fall between the samples and are then not seen.
+//!
+//!    The whole image is labelled instead (exhaustive, and bounded in time)
+//!    when both steps are 1, when there are more than [`MAX_REGIONS`]
+//!    regions, when the regions cover more than half the image, or when they
+//!    still grow after [`GROWTH_ROUNDS`] rounds ([`FrameStats::full_frame`]).
+//! 4. **Detections**: blobs with `min_blob_area_px <= area <= max_blob_area_px`,
+//!    in raster order of their first pixel; the pixel centroid is
+//!    back-projected with [`PinholeCamera::pixel_to_plane`] onto the class's
+//!    top-face plane z = `table_z_m + height_m`. A top-down camera sees the
+//!    top face as a similar copy of the circle, so the centroid of its pixels
+//!    is the image of the axis. Blobs touching the image border are reported
 //!    (`truncated`) but never associated: a cut disc has a biased centroid.
 //! 5. **Association** per class: all (track, detection) pairs whose distance
 //!    from the track's prediction (last position + velocity x elapsed time)
@@ -38,9 +62,10 @@
 //!
 //! Normalised-RGB chromaticity: a pixel (R, G, B) with S = R + G + B is in
 //! class k when S >= `min_rgb_sum` and
-//! `(R/S - r_k)^2 + (G/S - g_k)^2 <= tol_k^2`, with (r_k, g_k) the
-//! chromaticity of the class's reference colour (evaluated without
-//! division, `(R - r_k S)^2 + (G - g_k S)^2 <= tol_k^2 S^2`).
+//! `(R/S - r_k)^2 + (G/S - g_k)^2 <= tol_k^2`, with (r_k, g_k) = (R_k/S_k,
+//! G_k/S_k) the chromaticity of the class's reference colour. It is
+//! evaluated without division and exactly, in integers:
+//! `(R S_k - R_k S)^2 + (G S_k - G_k S)^2 <= tol_k^2 S_k^2 S^2`.
 //!
 //! Why this and not HSV windows: shading scales the three channels by a
 //! common factor, which leaves (R/S, G/S) unchanged, so one window covers the
@@ -53,7 +78,18 @@
 //! pixels. Dark pixels have unstable chromaticity; `min_rgb_sum` rejects
 //! them. Validation refuses a class whose window contains neutral grey
 //! (1/3, 1/3) (a grey table would match at any brightness) and classes whose
-//! windows overlap.
+//! windows overlap (so a pixel passes at most one class).
+//!
+//! Per pixel the test is one lookup (the idea of CMVision's colour tables,
+//! Bruce, Balch and Veloso 2000): the RGB cube is cut into 32^3 cells of
+//! 8^3 colours, and [`Tracker::new`] marks each cell "all in class k", "all
+//! in no class" or "mixed"; only pixels in mixed cells (near a window's edge
+//! or near `min_rgb_sum`) run the arithmetic. A cell is "all in k" when its
+//! 8 corners pass k (the window is a convex cone in RGB space) and "all out"
+//! when the bounding box of its corners' chromaticities (which holds the
+//! chromaticity of every colour of the cell) misses the window; both with a
+//! margin, so the table never disagrees with the arithmetic (a unit test
+//! checks all 2^24 colours).
 //!
 //! Frames: positions are in the robot base frame, m; a track's position is
 //! the centre of the cylinder's base on the table (like
@@ -75,8 +111,25 @@ pub const MAX_TRACKS: usize = 32;
 /// Most detections reported per frame; further blobs are counted in
 /// [`FrameStats::detections_dropped`].
 pub const MAX_DETECTIONS: usize = 64;
+/// Most regions labelled at full resolution; with more, the whole image is
+/// labelled.
+pub const MAX_REGIONS: usize = 32;
+/// Largest `coarse_step_u_px` and `coarse_step_v_px`.
+pub const MAX_COARSE_STEP_PX: u32 = 16;
+/// Times the regions may grow (a blob reaching past a region's edge) before
+/// the whole image is labelled instead.
+pub const GROWTH_ROUNDS: usize = 2;
 
 const NO_CLASS: u8 = u8::MAX;
+/// Colour-table entry of a cell whose colours do not all give one answer.
+const MIXED: u8 = u8::MAX - 1;
+/// Colour-table cells: 5 bits per channel.
+const CELL_BITS: u32 = 5;
+const CELL_SHIFT: u32 = 8 - CELL_BITS;
+const TABLE_LEN: usize = 1 << (3 * CELL_BITS);
+/// Relative margin of the colour table's cell decisions, far above the
+/// rounding of the f64 arithmetic (~1e-16) and far below any colour step.
+const TABLE_MARGIN: f64 = 1e-9;
 
 /// One obstacle class: a coloured upright cylinder.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -109,6 +162,15 @@ pub struct TrackerConfig {
     pub min_blob_area_px: u32,
     /// Largest blob taken as an obstacle, px.
     pub max_blob_area_px: u32,
+    /// Coarse pass: distance between two samples of a row, px, in
+    /// 1..=[`MAX_COARSE_STEP_PX`].
+    pub coarse_step_u_px: u32,
+    /// Coarse pass: distance between two sampled rows, px, in
+    /// 1..=[`MAX_COARSE_STEP_PX`]. Both steps 1: the whole image is labelled.
+    /// Else `min_blob_area_px` must be at least
+    /// pi / 4 * (coarse_step_u_px^2 + coarse_step_v_px^2), the area of the
+    /// largest disc that can fall between the samples.
+    pub coarse_step_v_px: u32,
     /// Association gate: largest distance between a track's prediction and
     /// a detection, m.
     pub gate_m: f64,
@@ -130,8 +192,9 @@ pub struct TrackerConfig {
 
 impl TrackerConfig {
     /// Defaults for everything but the classes: 640x480 images, table at
-    /// z = 0, blobs of 20..=20,000 px, a 5 cm gate, birth after 3 frames,
-    /// loss after 10 missed frames, 16 tracks.
+    /// z = 0, blobs of 20..=20,000 px, a coarse pass on every third pixel
+    /// of every fourth row (the largest grid that 20 px allows), a 5 cm
+    /// gate, birth after 3 frames, loss after 10 missed frames, 16 tracks.
     pub fn with_classes(classes: Vec<ObstacleClassConfig>) -> Self {
         Self {
             classes,
@@ -139,6 +202,8 @@ impl TrackerConfig {
             min_rgb_sum: 90,
             min_blob_area_px: 20,
             max_blob_area_px: 20_000,
+            coarse_step_u_px: 3,
+            coarse_step_v_px: 4,
             gate_m: 0.05,
             birth_frames: 3,
             loss_frames: 10,
@@ -177,6 +242,25 @@ impl TrackerConfig {
                 "max_blob_area_px",
                 self.max_blob_area_px as f64,
                 "must be >= min_blob_area_px",
+            );
+        }
+        for (name, step) in [
+            ("coarse_step_u_px", self.coarse_step_u_px),
+            ("coarse_step_v_px", self.coarse_step_v_px),
+        ] {
+            if !(1..=MAX_COARSE_STEP_PX).contains(&step) {
+                return field(name, step as f64, "must be in 1..=MAX_COARSE_STEP_PX (16)");
+            }
+        }
+        let (step_u, step_v) = (self.coarse_step_u_px, self.coarse_step_v_px);
+        if (step_u, step_v) != (1, 1)
+            && (self.min_blob_area_px as f64) < largest_missable_disc_px(step_u, step_v)
+        {
+            return field(
+                "coarse_step_v_px",
+                step_v as f64,
+                "needs min_blob_area_px >= pi / 4 * (coarse_step_u_px^2 + coarse_step_v_px^2): \
+                 a disc of min_blob_area_px could fall between the coarse samples",
             );
         }
         if !(self.gate_m.is_finite() && self.gate_m > 0.0) {
@@ -286,6 +370,13 @@ impl TrackerConfig {
         }
         Ok(())
     }
+}
+
+/// Area of the largest disc that can lie between the samples of a coarse
+/// pass (its radius is half the diagonal of a grid cell), px.
+fn largest_missable_disc_px(step_u_px: u32, step_v_px: u32) -> f64 {
+    let diagonal2 = (step_u_px as f64).powi(2) + (step_v_px as f64).powi(2);
+    core::f64::consts::FRAC_PI_4 * diagonal2
 }
 
 fn chromaticity(rgb: [u8; 3]) -> (f64, f64) {
@@ -441,13 +532,20 @@ impl Default for TrackEstimate {
 /// Counters of one frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FrameStats {
-    /// Pixels that passed some class's colour test.
+    /// Pixels labelled at full resolution (inside the regions, or the whole
+    /// image) that passed some class's colour test.
     pub classified_px: u32,
+    /// Regions labelled at full resolution (1 when the whole image was).
+    pub regions: u32,
+    /// Pixels labelled at full resolution.
+    pub region_px: u32,
+    /// The whole image was labelled (see the module docs for when).
+    pub full_frame: bool,
     /// Provisional labels used.
     pub labels_used: u32,
     /// Class pixels left unlabelled because `max_labels` ran out.
     pub label_overflow_px: u32,
-    /// Blobs outside the area window.
+    /// Blobs outside the area window (among those labelled).
     pub blobs_rejected_area: u32,
     /// Blobs beyond [`MAX_DETECTIONS`] or whose ray misses the plane.
     pub detections_dropped: u32,
@@ -498,12 +596,376 @@ impl TrackerOutput {
     }
 }
 
+/// One class in the integer form of the colour test.
 #[derive(Debug, Clone, Copy)]
 struct ClassParams {
-    r: f32,
-    g: f32,
-    tol2: f32,
-    plane_z_m: f64,
+    /// Reference colour's R, G and S = R + G + B.
+    ref_r: i64,
+    ref_g: i64,
+    ref_s: i64,
+    /// S_k^2 and tol^2 S_k^2.
+    ref_s2: f64,
+    tol2_ref_s2: f64,
+    /// Reference chromaticity (R_k/S_k, G_k/S_k) and tolerance, for the table.
+    chroma_r: f64,
+    chroma_g: f64,
+    tol: f64,
+}
+
+impl ClassParams {
+    const UNUSED: Self = Self {
+        ref_r: 0,
+        ref_g: 0,
+        ref_s: 1,
+        ref_s2: 1.0,
+        tol2_ref_s2: 0.0,
+        chroma_r: 0.0,
+        chroma_g: 0.0,
+        tol: 0.0,
+    };
+
+    /// `(R S_k - R_k S)^2 + (G S_k - G_k S)^2`, exact: both terms are at most
+    /// 765 * 255 in magnitude, so the sum is below 2^37 and an f64 holds it.
+    #[inline]
+    fn deviation(&self, r: i64, g: i64, s: i64) -> f64 {
+        let dr = r * self.ref_s - self.ref_r * s;
+        let dg = g * self.ref_s - self.ref_g * s;
+        (dr * dr + dg * dg) as f64
+    }
+}
+
+/// The colour test of the module docs: a table per cell of the RGB cube,
+/// and the arithmetic for the cells that are mixed.
+#[derive(Clone)]
+struct ColourTest {
+    classes: [ClassParams; MAX_CLASSES],
+    class_count: usize,
+    min_rgb_sum: i64,
+    /// Per cell: a class id, `NO_CLASS`, or `MIXED`.
+    table: Box<[u8; TABLE_LEN]>,
+}
+
+impl core::fmt::Debug for ColourTest {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let mixed = self.table.iter().filter(|&&c| c == MIXED).count();
+        f.debug_struct("ColourTest")
+            .field("classes", &&self.classes[..self.class_count])
+            .field("min_rgb_sum", &self.min_rgb_sum)
+            .field("mixed_cells", &mixed)
+            .finish()
+    }
+}
+
+impl ColourTest {
+    /// Builds the table (32,768 cells x 8 corners x classes: about a
+    /// millisecond; set-up only).
+    fn new(config: &TrackerConfig) -> Self {
+        let mut classes = [ClassParams::UNUSED; MAX_CLASSES];
+        for (p, c) in classes.iter_mut().zip(&config.classes) {
+            let [r, g, b] = c.rgb.map(i64::from);
+            let s = r + g + b;
+            let (chroma_r, chroma_g) = chromaticity(c.rgb);
+            *p = ClassParams {
+                ref_r: r,
+                ref_g: g,
+                ref_s: s,
+                ref_s2: (s * s) as f64,
+                tol2_ref_s2: c.chroma_tolerance * c.chroma_tolerance * (s * s) as f64,
+                chroma_r,
+                chroma_g,
+                tol: c.chroma_tolerance,
+            };
+        }
+        let mut test = Self {
+            classes,
+            class_count: config.classes.len(),
+            min_rgb_sum: config.min_rgb_sum as i64,
+            table: Box::new([MIXED; TABLE_LEN]),
+        };
+        for cell in 0..TABLE_LEN {
+            test.table[cell] = test.cell_answer(cell);
+        }
+        test
+    }
+
+    /// The class of a pixel.
+    ///
+    /// # Real-time
+    /// No allocation.
+    #[inline]
+    fn classify(&self, r: u8, g: u8, b: u8) -> u8 {
+        let cell = ((r as usize >> CELL_SHIFT) << (2 * CELL_BITS))
+            | ((g as usize >> CELL_SHIFT) << CELL_BITS)
+            | (b as usize >> CELL_SHIFT);
+        // The mask only proves the index in range to the compiler.
+        let c = self.table[cell & (TABLE_LEN - 1)];
+        if c == MIXED { self.exact(r, g, b) } else { c }
+    }
+
+    /// The arithmetic test: the nearest class whose window holds the pixel
+    /// (windows do not overlap, so there is at most one).
+    ///
+    /// # Real-time
+    /// No allocation.
+    #[inline(never)]
+    fn exact(&self, r: u8, g: u8, b: u8) -> u8 {
+        let (r, g) = (r as i64, g as i64);
+        let s = r + g + b as i64;
+        if s < self.min_rgb_sum {
+            return NO_CLASS;
+        }
+        let s2 = (s * s) as f64;
+        let mut best = NO_CLASS;
+        let mut best_d = f64::MAX;
+        for (k, c) in self.classes[..self.class_count].iter().enumerate() {
+            let d = c.deviation(r, g, s);
+            if d <= c.tol2_ref_s2 * s2 && d / c.ref_s2 < best_d {
+                best_d = d / c.ref_s2;
+                best = k as u8;
+            }
+        }
+        best
+    }
+
+    /// The table entry of one cell: `NO_CLASS` or class k when every colour
+    /// of the cell gives that answer, else `MIXED`.
+    fn cell_answer(&self, cell: usize) -> u8 {
+        let size = 1i64 << CELL_SHIFT;
+        let lo = [
+            (cell >> (2 * CELL_BITS)) as i64,
+            ((cell >> CELL_BITS) & ((1 << CELL_BITS) - 1)) as i64,
+            (cell & ((1 << CELL_BITS) - 1)) as i64,
+        ]
+        .map(|i| i * size);
+        let hi = lo.map(|v| v + size - 1);
+        if hi.iter().sum::<i64>() < self.min_rgb_sum {
+            return NO_CLASS;
+        }
+        if lo.iter().sum::<i64>() < self.min_rgb_sum {
+            return MIXED;
+        }
+        let classes = &self.classes[..self.class_count];
+        // Chromaticity box of the corners; which classes hold all corners.
+        let (mut r0, mut r1, mut g0, mut g1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        let mut holds_corners = [true; MAX_CLASSES];
+        for corner in 0..8 {
+            let pick = |axis: usize| {
+                if corner & (1 << axis) == 0 {
+                    lo[axis]
+                } else {
+                    hi[axis]
+                }
+            };
+            let (r, g, b) = (pick(0), pick(1), pick(2));
+            let s = r + g + b;
+            let (cr, cg) = (r as f64 / s as f64, g as f64 / s as f64);
+            r0 = r0.min(cr);
+            r1 = r1.max(cr);
+            g0 = g0.min(cg);
+            g1 = g1.max(cg);
+            for (k, c) in classes.iter().enumerate() {
+                if c.deviation(r, g, s) > c.tol2_ref_s2 * (s * s) as f64 * (1.0 - TABLE_MARGIN) {
+                    holds_corners[k] = false;
+                }
+            }
+        }
+        // The one class whose window may meet the cell, if any.
+        let mut near = NO_CLASS;
+        for (k, c) in classes.iter().enumerate() {
+            let dr = (r0 - c.chroma_r).max(c.chroma_r - r1).max(0.0);
+            let dg = (g0 - c.chroma_g).max(c.chroma_g - g1).max(0.0);
+            let clear = (dr * dr + dg * dg).sqrt() > c.tol * (1.0 + TABLE_MARGIN) + 1e-12;
+            if !clear {
+                if near != NO_CLASS {
+                    return MIXED;
+                }
+                near = k as u8;
+            }
+        }
+        if near == NO_CLASS || holds_corners[near as usize] {
+            near
+        } else {
+            MIXED
+        }
+    }
+}
+
+/// A pixel rectangle examined at full resolution, inclusive bounds, px.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Region {
+    u0: usize,
+    u1: usize,
+    v0: usize,
+    v1: usize,
+    // A blob reaches past this side: found by the labelling, applied by
+    // `Tracker::grow_regions`.
+    grow_top: bool,
+    grow_bottom: bool,
+    grow_left: bool,
+    grow_right: bool,
+}
+
+impl Region {
+    fn whole(w: usize, h: usize) -> Self {
+        Self {
+            u1: w - 1,
+            v1: h - 1,
+            ..Self::default()
+        }
+    }
+
+    /// The pixels of a group of coarse samples and one step around them.
+    fn around(b: &GridBox, step_u: usize, step_v: usize, w: usize, h: usize) -> Self {
+        Self {
+            u0: (b.u0 as usize * step_u).saturating_sub(step_u),
+            u1: (b.u1 as usize * step_u + step_u).min(w - 1),
+            v0: (b.v0 as usize * step_v).saturating_sub(step_v),
+            v1: (b.v1 as usize * step_v + step_v).min(h - 1),
+            ..Self::default()
+        }
+    }
+
+    fn area_px(&self) -> usize {
+        (self.u1 - self.u0 + 1) * (self.v1 - self.v0 + 1)
+    }
+
+    /// Overlapping or side by side (a blob could cross from one to the other).
+    fn touches(&self, o: &Self) -> bool {
+        self.u0 <= o.u1 + 1 && o.u0 <= self.u1 + 1 && self.v0 <= o.v1 + 1 && o.v0 <= self.v1 + 1
+    }
+
+    fn union(&self, o: &Self) -> Self {
+        Self {
+            u0: self.u0.min(o.u0),
+            u1: self.u1.max(o.u1),
+            v0: self.v0.min(o.v0),
+            v1: self.v1.max(o.v1),
+            ..Self::default()
+        }
+    }
+}
+
+/// Merges touching regions until none touch (at most [`MAX_REGIONS`]
+/// merges of O(regions^2) checks).
+fn merge_regions(regions: &mut [Region; MAX_REGIONS], count: &mut usize) {
+    'restart: loop {
+        for i in 0..*count {
+            for j in i + 1..*count {
+                if regions[i].touches(&regions[j]) {
+                    regions[i] = regions[i].union(&regions[j]);
+                    regions[j] = regions[*count - 1];
+                    *count -= 1;
+                    continue 'restart;
+                }
+            }
+        }
+        return;
+    }
+}
+
+/// Bounding box of a group of coarse samples, in sample-grid units.
+#[derive(Debug, Clone, Copy, Default)]
+struct GridBox {
+    u0: u16,
+    u1: u16,
+    v0: u16,
+    v1: u16,
+}
+
+impl GridBox {
+    fn at(gu: usize, gv: usize) -> Self {
+        // Grid coordinates are below 8192 (the largest image side).
+        let (u, v) = (gu as u16, gv as u16);
+        Self {
+            u0: u,
+            u1: u,
+            v0: v,
+            v1: v,
+        }
+    }
+
+    fn include(&mut self, o: &Self) {
+        self.u0 = self.u0.min(o.u0);
+        self.u1 = self.u1.max(o.u1);
+        self.v0 = self.v0.min(o.v0);
+        self.v1 = self.v1.max(o.v1);
+    }
+}
+
+/// A run of one class in one row of a region, inclusive columns, px.
+#[derive(Debug, Clone, Copy, Default)]
+struct Run {
+    u0: u32,
+    u1: u32,
+    class: u8,
+    /// Provisional label, 0 = none (`max_labels` ran out).
+    label: u32,
+}
+
+/// Provisional labels of the full-resolution labelling and their blob
+/// statistics (index 0 unused = no label).
+#[derive(Debug, Clone)]
+struct Labels {
+    parent: Vec<u32>,
+    class: Vec<u8>,
+    area: Vec<u32>,
+    sum_u: Vec<u64>,
+    sum_v: Vec<u64>,
+    border: Vec<bool>,
+    /// Raster index v * width + u of the first pixel.
+    first_px: Vec<u32>,
+}
+
+impl Labels {
+    fn new(max_labels: usize) -> Self {
+        let n = max_labels + 1;
+        Self {
+            parent: vec![0; n],
+            class: vec![NO_CLASS; n],
+            area: vec![0; n],
+            sum_u: vec![0; n],
+            sum_v: vec![0; n],
+            border: vec![false; n],
+            first_px: vec![0; n],
+        }
+    }
+
+    fn start(&mut self, l: u32, class: u8, first_px: u32) {
+        let i = l as usize;
+        self.parent[i] = l;
+        self.class[i] = class;
+        self.area[i] = 0;
+        self.sum_u[i] = 0;
+        self.sum_v[i] = 0;
+        self.border[i] = false;
+        self.first_px[i] = first_px;
+    }
+
+    fn add_run(&mut self, l: u32, u0: usize, u1: usize, v: usize, border: bool) {
+        let i = l as usize;
+        let len = (u1 - u0 + 1) as u64;
+        self.area[i] += len as u32;
+        // u0 + ... + u1; one of the two factors is even.
+        self.sum_u[i] += (u0 + u1) as u64 * len / 2;
+        self.sum_v[i] += v as u64 * len;
+        self.border[i] |= border;
+    }
+
+    /// Moves the statistics of labels 1..=n into their roots.
+    fn merge_into_roots(&mut self, n: u32) {
+        for l in 1..=n {
+            let r = find(&mut self.parent, l);
+            if r != l {
+                let (l, r) = (l as usize, r as usize);
+                self.area[r] += self.area[l];
+                self.sum_u[r] += self.sum_u[l];
+                self.sum_v[r] += self.sum_v[l];
+                self.border[r] |= self.border[l];
+                self.first_px[r] = self.first_px[r].min(self.first_px[l]);
+                self.area[l] = 0;
+            }
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -543,17 +1005,25 @@ impl Track {
 #[derive(Debug, Clone)]
 pub struct Tracker {
     config: TrackerConfig,
-    classes: [ClassParams; MAX_CLASSES],
-    class_count: usize,
-    prev_row: Vec<u32>,
-    cur_row: Vec<u32>,
-    // Per provisional label (index 0 unused = background).
-    parent: Vec<u32>,
-    label_class: Vec<u8>,
-    label_area: Vec<u32>,
-    label_sum_u: Vec<u64>,
-    label_sum_v: Vec<u64>,
-    label_border: Vec<bool>,
+    colour: ColourTest,
+    /// Top-face plane height per class, m.
+    plane_z_m: [f64; MAX_CLASSES],
+    // Coarse pass: label rows on the sample grid, and union-find and
+    // bounding box per provisional label (index 0 unused).
+    sample_class: Vec<u8>,
+    coarse_prev_row: Vec<u32>,
+    coarse_cur_row: Vec<u32>,
+    coarse_parent: Vec<u32>,
+    coarse_box: Vec<GridBox>,
+    regions: [Region; MAX_REGIONS],
+    region_count: usize,
+    // Full-resolution pass: one row's classes, the runs of two rows.
+    class_row: Vec<u8>,
+    prev_runs: Vec<Run>,
+    cur_runs: Vec<Run>,
+    labels: Labels,
+    // Root labels of the accepted blobs, sorted into raster order.
+    blob_order: Vec<u32>,
     tracks: [Track; MAX_TRACKS],
     // Association scratch: (distance, track slot, detection index).
     pairs: Vec<(f64, u8, u8)>,
@@ -562,37 +1032,41 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    /// Validates `config` and preallocates every buffer.
+    /// Validates `config`, builds the colour table and preallocates every
+    /// buffer.
     pub fn new(config: TrackerConfig) -> Result<Self, TrackerConfigError> {
         config.validate()?;
-        let mut classes = [ClassParams {
-            r: 0.0,
-            g: 0.0,
-            tol2: 0.0,
-            plane_z_m: 0.0,
-        }; MAX_CLASSES];
-        for (p, c) in classes.iter_mut().zip(&config.classes) {
-            let (r, g) = chromaticity(c.rgb);
-            *p = ClassParams {
-                r: r as f32,
-                g: g as f32,
-                tol2: (c.chroma_tolerance * c.chroma_tolerance) as f32,
-                plane_z_m: config.table_z_m + c.height_m,
-            };
+        let mut plane_z_m = [0.0; MAX_CLASSES];
+        for (z, c) in plane_z_m.iter_mut().zip(&config.classes) {
+            *z = config.table_z_m + c.height_m;
         }
         let w = config.max_width_px as usize;
-        let labels = config.max_labels + 1;
+        let h = config.max_height_px as usize;
+        let (step_u, step_v) = (
+            config.coarse_step_u_px as usize,
+            config.coarse_step_v_px as usize,
+        );
+        // A 1 x 1 grid labels the whole image and needs no sample buffers.
+        let (grid_w, grid_cells) = if (step_u, step_v) != (1, 1) {
+            (w.div_ceil(step_u), w.div_ceil(step_u) * h.div_ceil(step_v))
+        } else {
+            (0, 0)
+        };
         Ok(Self {
-            class_count: config.classes.len(),
-            classes,
-            prev_row: vec![0; w],
-            cur_row: vec![0; w],
-            parent: vec![0; labels],
-            label_class: vec![NO_CLASS; labels],
-            label_area: vec![0; labels],
-            label_sum_u: vec![0; labels],
-            label_sum_v: vec![0; labels],
-            label_border: vec![false; labels],
+            colour: ColourTest::new(&config),
+            plane_z_m,
+            sample_class: vec![NO_CLASS; grid_cells],
+            coarse_prev_row: vec![0; grid_w],
+            coarse_cur_row: vec![0; grid_w],
+            coarse_parent: vec![0; grid_cells + 1],
+            coarse_box: vec![GridBox::default(); grid_cells + 1],
+            regions: [Region::default(); MAX_REGIONS],
+            region_count: 0,
+            class_row: vec![NO_CLASS; w],
+            prev_runs: vec![Run::default(); w],
+            cur_runs: vec![Run::default(); w],
+            labels: Labels::new(config.max_labels),
+            blob_order: vec![0; config.max_labels],
             tracks: [Track::empty(); MAX_TRACKS],
             pairs: vec![(0.0, 0, 0); MAX_TRACKS * MAX_DETECTIONS],
             next_id: 1,
@@ -618,31 +1092,8 @@ impl Tracker {
     /// # Real-time
     /// No allocation.
     pub fn classify(&self, rgb: [u8; 3]) -> Option<u8> {
-        let c = self.classify_px(rgb[0], rgb[1], rgb[2]);
+        let c = self.colour.classify(rgb[0], rgb[1], rgb[2]);
         (c != NO_CLASS).then_some(c)
-    }
-
-    #[inline]
-    fn classify_px(&self, r: u8, g: u8, b: u8) -> u8 {
-        let s = r as u32 + g as u32 + b as u32;
-        if s < self.config.min_rgb_sum {
-            return NO_CLASS;
-        }
-        let sf = s as f32;
-        let s2 = sf * sf;
-        let (rf, gf) = (r as f32, g as f32);
-        let mut best = NO_CLASS;
-        let mut best_d = f32::MAX;
-        for (k, c) in self.classes[..self.class_count].iter().enumerate() {
-            let dr = rf - c.r * sf;
-            let dg = gf - c.g * sf;
-            let d = dr * dr + dg * dg;
-            if d <= c.tol2 * s2 && d < best_d {
-                best_d = d;
-                best = k as u8;
-            }
-        }
-        best
     }
 
     /// Processes one RGB8 frame: detection, association, track update; the
@@ -650,8 +1101,10 @@ impl Tracker {
     /// tracker unchanged and `out` untouched.
     ///
     /// # Real-time
-    /// No allocation, no lock, no syscall; O(pixels x classes) plus
-    /// O(tracks x detections x log) for the association.
+    /// No allocation, no lock, no syscall. Typically O(pixels / stride^2 +
+    /// pixels of the regions); at worst (the whole image labelled after
+    /// every growth round) a few times O(pixels); plus O(tracks x
+    /// detections x log) for the association.
     pub fn process(
         &mut self,
         header: &CameraFrameHeader,
@@ -692,117 +1145,333 @@ impl Tracker {
         out.detection_count = 0;
         out.track_count = 0;
 
-        let n_labels = self.label_components(pixels, w, h, stride, &mut out.stats);
+        let image = Image {
+            pixels,
+            w,
+            h,
+            stride,
+        };
+        let n_labels = self.find_blobs(&image, &mut out.stats);
         self.collect_detections(&cam, n_labels, out);
         self.associate(header.stamp_ns, out);
         Ok(())
     }
 
-    /// Colour test and connected components in one raster pass; returns the
-    /// number of provisional labels (1..=n).
-    fn label_components(
-        &mut self,
-        pixels: &[u8],
-        w: usize,
-        h: usize,
-        stride: usize,
-        stats: &mut FrameStats,
-    ) -> u32 {
-        let max_labels = self.config.max_labels as u32;
+    /// Steps 2 and 3 of the module docs; returns the number of provisional
+    /// labels (1..=n), merged into their roots.
+    fn find_blobs(&mut self, image: &Image, stats: &mut FrameStats) -> u32 {
+        let (step_u, step_v) = (self.config.coarse_step_u_px, self.config.coarse_step_v_px);
+        let mut labelled = None;
+        if (step_u, step_v) != (1, 1) && self.coarse_regions(image) {
+            for round in 0..=GROWTH_ROUNDS {
+                merge_regions(&mut self.regions, &mut self.region_count);
+                let area: usize = self.regions[..self.region_count]
+                    .iter()
+                    .map(Region::area_px)
+                    .sum();
+                if 2 * area > image.w * image.h {
+                    break;
+                }
+                let n = self.label_regions(image, stats);
+                // The growth doubles each round: few rounds even for long blobs.
+                let margin_px = (step_u.max(step_v) as usize) << (round + 1);
+                if !self.grow_regions(margin_px, image) {
+                    labelled = Some(n);
+                    break;
+                }
+            }
+        }
+        let n = match labelled {
+            Some(n) => n,
+            None => {
+                self.regions[0] = Region::whole(image.w, image.h);
+                self.region_count = 1;
+                stats.full_frame = true;
+                self.label_regions(image, stats)
+            }
+        };
+        self.labels.merge_into_roots(n);
+        n
+    }
+
+    /// The coarse pass: colour test on the sample grid, 8-connected groups
+    /// of passing samples (any class), one region per group. False when
+    /// there are more than [`MAX_REGIONS`] groups.
+    fn coarse_regions(&mut self, image: &Image) -> bool {
+        let step_u = self.config.coarse_step_u_px as usize;
+        let step_v = self.config.coarse_step_v_px as usize;
+        let grid_w = image.w.div_ceil(step_u);
+        let grid_h = image.h.div_ceil(step_v);
+        let colour = &self.colour;
+        let sample_class = &mut self.sample_class;
+        let parent = &mut self.coarse_parent;
+        let boxes = &mut self.coarse_box;
+        let mut prev = &mut self.coarse_prev_row;
+        let mut cur = &mut self.coarse_cur_row;
+        // Pass 1, the colour test on every sample, the rows fetched first.
+        for gv in 0..grid_h {
+            fetch_lines(image.row(gv * step_v, 0, image.w - 1));
+        }
+        for gv in 0..grid_h {
+            let row = image.row(gv * step_v, 0, image.w - 1);
+            let classes = &mut sample_class[gv * grid_w..(gv + 1) * grid_w];
+            let mut cells = row.chunks_exact(3 * step_u);
+            for (c, p) in classes.iter_mut().zip(&mut cells) {
+                *c = colour.classify(p[0], p[1], p[2]);
+            }
+            // A last, narrower cell when the width is not a multiple of the step.
+            if let [r, g, b, ..] = *cells.remainder() {
+                classes[grid_w - 1] = colour.classify(r, g, b);
+            }
+        }
+        // Pass 2, 8-connected groups of passing samples (any class).
         let mut n: u32 = 0;
-        let mut prev = core::mem::take(&mut self.prev_row);
-        let mut cur = core::mem::take(&mut self.cur_row);
-        for v in 0..h {
-            let row = &pixels[v * stride..v * stride + w * 3];
-            let border_row = v == 0 || v + 1 == h;
-            let mut left: u32 = 0;
-            for (u, px) in row.chunks_exact(3).enumerate() {
-                let c = self.classify_px(px[0], px[1], px[2]);
+        for gv in 0..grid_h {
+            let classes = &sample_class[gv * grid_w..(gv + 1) * grid_w];
+            // Most rows have no hit: one vectorised test instead of a branch per sample.
+            if classes.iter().all(|&c| c == NO_CLASS) {
+                cur[..grid_w].fill(0);
+                core::mem::swap(&mut prev, &mut cur);
+                continue;
+            }
+            let mut left = 0;
+            for (gu, &c) in classes.iter().enumerate() {
                 if c == NO_CLASS {
-                    cur[u] = 0;
+                    cur[gu] = 0;
                     left = 0;
                     continue;
                 }
-                stats.classified_px += 1;
-                let up = if v > 0 { prev[u] } else { 0 };
-                let up_ok = up != 0 && self.label_class[up as usize] == c;
-                let left_ok = left != 0 && self.label_class[left as usize] == c;
-                let lab = match (left_ok, up_ok) {
-                    (true, true) => {
-                        if left != up {
-                            union(&mut self.parent, left, up);
-                        }
-                        left
-                    }
-                    (true, false) => left,
-                    (false, true) => up,
-                    (false, false) => {
-                        if n >= max_labels {
-                            stats.label_overflow_px += 1;
-                            cur[u] = 0;
-                            left = 0;
+                let mut lab = left;
+                if gv > 0 {
+                    let above = &prev[gu.saturating_sub(1)..=(gu + 1).min(grid_w - 1)];
+                    for &a in above {
+                        if a == 0 {
                             continue;
                         }
-                        n += 1;
-                        let l = n as usize;
-                        self.parent[l] = n;
-                        self.label_class[l] = c;
-                        self.label_area[l] = 0;
-                        self.label_sum_u[l] = 0;
-                        self.label_sum_v[l] = 0;
-                        self.label_border[l] = false;
-                        n
+                        if lab == 0 {
+                            lab = a;
+                        } else if lab != a {
+                            union(parent, lab, a);
+                        }
                     }
-                };
-                let l = lab as usize;
-                self.label_area[l] += 1;
-                self.label_sum_u[l] += u as u64;
-                self.label_sum_v[l] += v as u64;
-                if border_row || u == 0 || u + 1 == w {
-                    self.label_border[l] = true;
                 }
-                cur[u] = lab;
+                let here = GridBox::at(gu, gv);
+                if lab == 0 {
+                    // At most one label per sample: the buffers cannot run out.
+                    n += 1;
+                    lab = n;
+                    parent[n as usize] = n;
+                    boxes[n as usize] = here;
+                } else {
+                    boxes[lab as usize].include(&here);
+                }
+                cur[gu] = lab;
                 left = lab;
             }
             core::mem::swap(&mut prev, &mut cur);
         }
-        self.prev_row = prev;
-        self.cur_row = cur;
-        // Merge the statistics into the roots. Roots are the smallest label
-        // of their set, so every root precedes its members.
         for l in 1..=n {
-            let r = find(&mut self.parent, l);
+            let r = find(parent, l);
             if r != l {
-                let (l, r) = (l as usize, r as usize);
-                self.label_area[r] += self.label_area[l];
-                self.label_sum_u[r] += self.label_sum_u[l];
-                self.label_sum_v[r] += self.label_sum_v[l];
-                self.label_border[r] |= self.label_border[l];
-                self.label_area[l] = 0;
+                let b = boxes[l as usize];
+                boxes[r as usize].include(&b);
             }
+        }
+        self.region_count = 0;
+        for l in 1..=n as usize {
+            if parent[l] as usize != l {
+                continue;
+            }
+            if self.region_count == MAX_REGIONS {
+                return false;
+            }
+            self.regions[self.region_count] =
+                Region::around(&boxes[l], step_u, step_v, image.w, image.h);
+            self.region_count += 1;
+        }
+        true
+    }
+
+    /// Full-resolution labelling of every region; returns the number of
+    /// provisional labels.
+    fn label_regions(&mut self, image: &Image, stats: &mut FrameStats) -> u32 {
+        stats.classified_px = 0;
+        stats.label_overflow_px = 0;
+        stats.regions = 0;
+        stats.region_px = 0;
+        // Fetch the regions' rows first (see `fetch_lines`).
+        for r in &self.regions[..self.region_count] {
+            for v in r.v0..=r.v1 {
+                fetch_lines(image.row(v, r.u0, r.u1));
+            }
+        }
+        let mut n = 0;
+        for i in 0..self.region_count {
+            n = self.label_region(i, n, image, stats);
         }
         stats.labels_used = n;
         n
     }
 
+    /// Connected components of one region on pixel runs, continuing the
+    /// provisional labels after `n`; flags the sides a blob reaches past.
+    fn label_region(
+        &mut self,
+        index: usize,
+        mut n: u32,
+        image: &Image,
+        stats: &mut FrameStats,
+    ) -> u32 {
+        let max_labels = self.config.max_labels as u32;
+        let colour = &self.colour;
+        let labels = &mut self.labels;
+        let region = &mut self.regions[index];
+        region.grow_top = false;
+        region.grow_bottom = false;
+        region.grow_left = false;
+        region.grow_right = false;
+        let Region { u0, u1, v0, v1, .. } = *region;
+        let width = u1 - u0 + 1;
+        let class_row = &mut self.class_row[..width];
+        let mut prev_runs = &mut self.prev_runs;
+        let mut cur_runs = &mut self.cur_runs;
+        let mut n_prev = 0;
+        let class_at = |u: usize, v: usize| {
+            let p = image.row(v, u, u);
+            colour.classify(p[0], p[1], p[2])
+        };
+        for v in v0..=v1 {
+            let row = image.row(v, u0, u1);
+            for (c, p) in class_row.iter_mut().zip(row.chunks_exact(3)) {
+                *c = colour.classify(p[0], p[1], p[2]);
+            }
+            let border_row = v == 0 || v + 1 == image.h;
+            let mut n_cur = 0;
+            let mut first_above = 0;
+            let mut k = 0;
+            while k < width {
+                let c = class_row[k];
+                if c == NO_CLASS {
+                    k += 1;
+                    continue;
+                }
+                let start = k;
+                while k < width && class_row[k] == c {
+                    k += 1;
+                }
+                let (run_u0, run_u1) = (u0 + start, u0 + k - 1);
+                let len = (k - start) as u32;
+                stats.classified_px += len;
+                // Join the runs of the row above that share a column.
+                while first_above < n_prev && (prev_runs[first_above].u1 as usize) < run_u0 {
+                    first_above += 1;
+                }
+                let mut label = 0;
+                for above in &prev_runs[first_above..n_prev] {
+                    if above.u0 as usize > run_u1 {
+                        break;
+                    }
+                    if above.class != c || above.label == 0 {
+                        continue;
+                    }
+                    if label == 0 {
+                        label = above.label;
+                    } else if label != above.label {
+                        union(&mut labels.parent, label, above.label);
+                    }
+                }
+                if label == 0 && n < max_labels {
+                    n += 1;
+                    label = n;
+                    labels.start(n, c, (v * image.w + run_u0) as u32);
+                }
+                if label == 0 {
+                    stats.label_overflow_px += len;
+                } else {
+                    let border = border_row || run_u0 == 0 || run_u1 + 1 == image.w;
+                    labels.add_run(label, run_u0, run_u1, v, border);
+                }
+                // The blob goes on past the region where the pixel just
+                // outside an edge pixel has the same class.
+                if v == v0 && v0 > 0 && !region.grow_top {
+                    region.grow_top = (run_u0..=run_u1).any(|u| class_at(u, v0 - 1) == c);
+                }
+                if v == v1 && v1 + 1 < image.h && !region.grow_bottom {
+                    region.grow_bottom = (run_u0..=run_u1).any(|u| class_at(u, v1 + 1) == c);
+                }
+                if run_u0 == u0 && u0 > 0 && !region.grow_left {
+                    region.grow_left = class_at(u0 - 1, v) == c;
+                }
+                if run_u1 == u1 && u1 + 1 < image.w && !region.grow_right {
+                    region.grow_right = class_at(u1 + 1, v) == c;
+                }
+                cur_runs[n_cur] = Run {
+                    u0: run_u0 as u32,
+                    u1: run_u1 as u32,
+                    class: c,
+                    label,
+                };
+                n_cur += 1;
+            }
+            core::mem::swap(&mut prev_runs, &mut cur_runs);
+            n_prev = n_cur;
+        }
+        stats.regions += 1;
+        stats.region_px += (width * (v1 - v0 + 1)) as u32;
+        n
+    }
+
+    /// Moves the flagged sides of the regions out by `margin_px`; true if
+    /// any moved.
+    fn grow_regions(&mut self, margin_px: usize, image: &Image) -> bool {
+        let mut grew = false;
+        for r in &mut self.regions[..self.region_count] {
+            if r.grow_top {
+                r.v0 = r.v0.saturating_sub(margin_px);
+            }
+            if r.grow_bottom {
+                r.v1 = (r.v1 + margin_px).min(image.h - 1);
+            }
+            if r.grow_left {
+                r.u0 = r.u0.saturating_sub(margin_px);
+            }
+            if r.grow_right {
+                r.u1 = (r.u1 + margin_px).min(image.w - 1);
+            }
+            grew |= r.grow_top || r.grow_bottom || r.grow_left || r.grow_right;
+        }
+        grew
+    }
+
     fn collect_detections(&mut self, cam: &PinholeCamera, n: u32, out: &mut TrackerOutput) {
+        let mut accepted = 0;
         for l in 1..=n as usize {
-            if self.parent[l] as usize != l {
+            if self.labels.parent[l] as usize != l {
                 continue;
             }
-            let area = self.label_area[l];
+            let area = self.labels.area[l];
             if area < self.config.min_blob_area_px || area > self.config.max_blob_area_px {
                 out.stats.blobs_rejected_area += 1;
                 continue;
             }
+            self.blob_order[accepted] = l as u32;
+            accepted += 1;
+        }
+        // Raster order of the first pixel, as one labelling of the whole
+        // image would give (regions are labelled one after the other).
+        let order = &mut self.blob_order[..accepted];
+        order.sort_unstable_by_key(|&l| self.labels.first_px[l as usize]);
+        for &l in order.iter() {
+            let l = l as usize;
             if out.detection_count >= MAX_DETECTIONS {
                 out.stats.detections_dropped += 1;
                 continue;
             }
-            let class = self.label_class[l];
-            let u = self.label_sum_u[l] as f64 / area as f64;
-            let v = self.label_sum_v[l] as f64 / area as f64;
-            let Some(p) = cam.pixel_to_plane(u, v, self.classes[class as usize].plane_z_m) else {
+            let area = self.labels.area[l];
+            let class = self.labels.class[l];
+            let u = self.labels.sum_u[l] as f64 / area as f64;
+            let v = self.labels.sum_v[l] as f64 / area as f64;
+            let Some(p) = cam.pixel_to_plane(u, v, self.plane_z_m[class as usize]) else {
                 out.stats.detections_dropped += 1;
                 continue;
             };
@@ -812,7 +1481,7 @@ impl Tracker {
                 v_px: v,
                 area_px: area,
                 base_p_m: Vector3::new(p.x, p.y, self.config.table_z_m),
-                truncated: self.label_border[l],
+                truncated: self.labels.border[l],
             };
             out.detection_count += 1;
         }
@@ -942,6 +1611,46 @@ fn planar_distance(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt()
 }
 
+/// One frame's pixels as `process` checked them.
+struct Image<'a> {
+    pixels: &'a [u8],
+    w: usize,
+    h: usize,
+    /// Bytes per row.
+    stride: usize,
+}
+
+impl Image<'_> {
+    /// Pixels `u0..=u1` of row `v`, RGB8.
+    #[inline]
+    fn row(&self, v: usize, u0: usize, u1: usize) -> &[u8] {
+        let start = v * self.stride;
+        &self.pixels[start + u0 * 3..start + (u1 + 1) * 3]
+    }
+}
+
+/// Reads one byte of each 64-byte cache line of `bytes`, in a loop so tight
+/// that the CPU has all of them in flight at once. On a frame not yet in
+/// cache this halves the coarse pass: the colour test's own loop runs too
+/// many instructions between two new lines to look that far ahead, so it
+/// would wait for the lines one by one. Nothing is computed; `black_box`
+/// only keeps the compiler from dropping the loads (if it did anyway, only
+/// speed would suffer).
+///
+/// # Real-time
+/// No allocation.
+#[inline]
+fn fetch_lines(bytes: &[u8]) {
+    let mut x = 0u8;
+    for &b in bytes.iter().step_by(64) {
+        x ^= b;
+    }
+    if let Some(&last) = bytes.last() {
+        x ^= last;
+    }
+    core::hint::black_box(x);
+}
+
 /// Root of `x`, halving the path on the way.
 fn find(parent: &mut [u32], mut x: u32) -> u32 {
     while parent[x as usize] != x {
@@ -988,10 +1697,23 @@ mod tests {
         }
     }
 
+    /// Blobs down to 2 px, so every pixel is labelled (a 1 x 1 grid).
     fn config() -> TrackerConfig {
         let mut c = TrackerConfig::with_classes(vec![red(), blue()]);
         c.min_blob_area_px = 2;
+        c.coarse_step_u_px = 1;
+        c.coarse_step_v_px = 1;
         c.birth_frames = 1;
+        c
+    }
+
+    /// The coarse pass on a `step` x `step` grid, with the smallest blob it
+    /// allows.
+    fn coarse_config(step: u32) -> TrackerConfig {
+        let mut c = config();
+        c.coarse_step_u_px = step;
+        c.coarse_step_v_px = step;
+        c.min_blob_area_px = largest_missable_disc_px(step, step).ceil() as u32;
         c
     }
 
@@ -1026,6 +1748,24 @@ mod tests {
         let mut c = config();
         c.max_labels = 0;
         assert_eq!(field_of(c), "max_labels");
+        for step in [0, MAX_COARSE_STEP_PX + 1] {
+            let mut c = config();
+            c.coarse_step_u_px = step;
+            assert_eq!(field_of(c), "coarse_step_u_px");
+            let mut c = config();
+            c.coarse_step_v_px = step;
+            assert_eq!(field_of(c), "coarse_step_v_px");
+        }
+        // Steps 3 and 4 need blobs of at least pi / 4 * 25 = 19.6 px.
+        let mut c = config();
+        c.coarse_step_u_px = 3;
+        c.coarse_step_v_px = 4;
+        c.min_blob_area_px = 19;
+        assert_eq!(field_of(c.clone()), "coarse_step_v_px");
+        let msg = c.validate().unwrap_err().to_string();
+        assert!(msg.contains("min_blob_area_px"), "{msg}");
+        c.min_blob_area_px = 20;
+        c.validate().unwrap();
         let mut c = config();
         c.classes[1].radius_m = -1.0;
         assert_eq!(field_of(c.clone()), "radius_m");
@@ -1062,6 +1802,37 @@ mod tests {
         assert_eq!(t.classify([40, 8, 8]), None);
     }
 
+    #[test]
+    fn colour_table_agrees_with_the_arithmetic_for_every_colour() {
+        // The test classes, and the task config's (wider windows, darker
+        // colours).
+        let mut task = config();
+        task.classes[0].rgb = [210, 30, 30];
+        task.classes[1].rgb = [30, 60, 210];
+        task.classes[1].chroma_tolerance = 0.15;
+        for c in [config(), task] {
+            let t = ColourTest::new(&c);
+            let mut mixed_hits = 0u32;
+            for r in 0..=255u8 {
+                for g in 0..=255u8 {
+                    for b in 0..=255u8 {
+                        let exact = t.exact(r, g, b);
+                        assert_eq!(t.classify(r, g, b), exact, "{:?}", [r, g, b]);
+                        mixed_hits += u32::from(t.table[cell_of(r, g, b)] == MIXED);
+                    }
+                }
+            }
+            // The table decides most colours without the arithmetic.
+            assert!(mixed_hits < (1 << 24) / 10, "{mixed_hits}");
+        }
+    }
+
+    fn cell_of(r: u8, g: u8, b: u8) -> usize {
+        ((r as usize >> CELL_SHIFT) << (2 * CELL_BITS))
+            | ((g as usize >> CELL_SHIFT) << CELL_BITS)
+            | (b as usize >> CELL_SHIFT)
+    }
+
     fn frame(w: u32, h: u32, stamp_ns: u64) -> (CameraFrameHeader, Vec<u8>) {
         let cam = PinholeCamera::top_down(w, h, 60f64.to_radians(), 0.5, 0.0, 1.5);
         let mut hd = CameraFrameHeader::default();
@@ -1077,7 +1848,14 @@ mod tests {
 
     #[test]
     fn u_shaped_blob_is_one_component_and_separate_blobs_are_two() {
-        let mut t = Tracker::new(config()).unwrap();
+        // Every pixel, and the coarse pass (whose samples miss both arms).
+        for c in [config(), coarse_config(2)] {
+            u_shaped_blob_case(c);
+        }
+    }
+
+    fn u_shaped_blob_case(c: TrackerConfig) {
+        let mut t = Tracker::new(c).unwrap();
         let (hd, mut px) = frame(20, 12, 1);
         // A "U": two columns joined only at the bottom, so the raster pass
         // sees two labels first and merges them later.
@@ -1127,6 +1905,102 @@ mod tests {
         t.process(&hd, &px, &mut out).unwrap();
         assert_eq!(out.stats.labels_used, 2);
         assert_eq!(out.stats.label_overflow_px, 2);
+        // Through the coarse pass: the same pixels on samples.
+        let mut c = coarse_config(2);
+        c.max_labels = 2;
+        let mut t = Tracker::new(c).unwrap();
+        let (hd, mut px) = frame(20, 12, 1);
+        for u in [2, 6, 10, 14] {
+            paint(&mut px, 20, u, 4, [200, 40, 40]);
+        }
+        t.process(&hd, &px, &mut out).unwrap();
+        assert!(!out.stats.full_frame);
+        assert_eq!(out.stats.labels_used, 2);
+        assert_eq!(out.stats.label_overflow_px, 2);
+    }
+
+    /// Detections of one frame with every pixel labelled and through the
+    /// coarse pass at `stride`; the frame stats of the latter.
+    fn both_ways(
+        w: u32,
+        h: u32,
+        px: &[u8],
+        stride: u32,
+    ) -> (Vec<Detection>, Vec<Detection>, FrameStats) {
+        let (hd, _) = frame(w, h, 1);
+        let mut exhaustive = config();
+        exhaustive.min_blob_area_px = largest_missable_disc_px(stride, stride).ceil() as u32;
+        let mut out = TrackerOutput::default();
+        Tracker::new(exhaustive)
+            .unwrap()
+            .process(&hd, px, &mut out)
+            .unwrap();
+        let all = out.detections().to_vec();
+        Tracker::new(coarse_config(stride))
+            .unwrap()
+            .process(&hd, px, &mut out)
+            .unwrap();
+        (all, out.detections().to_vec(), out.stats)
+    }
+
+    #[test]
+    fn regions_grow_until_they_hold_their_blobs() {
+        // A 5x5 square with a 1-px tail along an odd row: no sample lies on
+        // the tail, so the region around the square must grow along it.
+        let (w, h) = (60, 20);
+        for (tail_end, full_frame) in [(14, false), (55, true)] {
+            let (_, mut px) = frame(w, h, 1);
+            for v in 6..11 {
+                for u in 6..11 {
+                    paint(&mut px, w, u, v, [200, 40, 40]);
+                }
+            }
+            for u in 11..=tail_end {
+                paint(&mut px, w, u, 7, [200, 40, 40]);
+            }
+            let (all, coarse, stats) = both_ways(w, h, &px, 2);
+            assert_eq!(all.len(), 1);
+            assert_eq!(all[0].area_px, 25 + tail_end - 10);
+            assert_eq!(coarse, all, "tail to {tail_end}");
+            // A short tail: one growth; a long one: more than GROWTH_ROUNDS,
+            // so the whole image is labelled.
+            assert_eq!(stats.full_frame, full_frame, "tail to {tail_end}");
+        }
+    }
+
+    #[test]
+    fn blobs_meeting_across_regions_and_many_regions_give_the_same_detections() {
+        let (w, h) = (120, 60);
+        // Two squares joined by a 1-px bridge on an odd row, a blue square
+        // touching one of them, and far away a disc at the border.
+        let (_, mut px) = frame(w, h, 1);
+        let fill = |px: &mut [u8], us: core::ops::Range<u32>, vs: core::ops::Range<u32>, rgb| {
+            for v in vs {
+                for u in us.clone() {
+                    paint(px, w, u, v, rgb);
+                }
+            }
+        };
+        fill(&mut px, 10..16, 10..16, [200, 40, 40]);
+        fill(&mut px, 30..36, 10..16, [200, 40, 40]);
+        fill(&mut px, 16..30, 13..14, [200, 40, 40]);
+        fill(&mut px, 16..22, 16..22, [40, 70, 200]);
+        fill(&mut px, 110..120, 40..50, [200, 40, 40]);
+        let (all, coarse, stats) = both_ways(w, h, &px, 2);
+        assert_eq!(all.len(), 3, "{all:?}");
+        assert_eq!(coarse, all);
+        assert!(!stats.full_frame);
+        assert!(all.iter().any(|d| d.truncated));
+        // More groups than MAX_REGIONS: the whole image, same result.
+        let (_, mut px) = frame(w, h, 1);
+        for k in 0..40 {
+            let (u, v) = (2 + (k % 20) * 6, 4 + (k / 20) * 30);
+            fill(&mut px, u..u + 3, v..v + 3, [40, 70, 200]);
+        }
+        let (all, coarse, stats) = both_ways(w, h, &px, 2);
+        assert_eq!(all.len(), 40);
+        assert_eq!(coarse, all);
+        assert!(stats.full_frame);
     }
 
     #[test]
