@@ -1,6 +1,7 @@
 //! Behaviour of the cotangent-space MPC (paper 002, eq. 5-7): exactness
 //! without obstacles, clearance and return to the nominal, both-sides
-//! choice, bounds under randomised scenarios, warm start, allocations, and
+//! choice, bounds under randomised scenarios, the exact QP paths (Newton
+//! step, dual active set) against clarabel, warm start, allocations, and
 //! printed timings (`--nocapture`; no timing asserts).
 
 use apprentice_daemon::rt::alloc_counter::{
@@ -46,6 +47,15 @@ fn config() -> MpcConfig {
     }
 }
 
+/// `config()` with clarabel solving every QP that has a gradient.
+fn clarabel_config() -> MpcConfig {
+    MpcConfig {
+        newton_shortcut: false,
+        active_set_qp: false,
+        ..config()
+    }
+}
+
 /// Straight line along +x at y = 0, z = 0.2: 0.2 m/s at 20 ms (4 mm per
 /// sample) from x = -0.4 to 0.4, with a 10-sample rest at both ends.
 fn straight_nominal() -> Vec<Vector3<f64>> {
@@ -62,7 +72,9 @@ struct Run {
     statuses: Vec<MpcStatus>,
     sides: usize,
     sqp: u64,
+    /// clarabel interior-point and dual active-set iterations.
     qp_iters: u64,
+    active_set_iters: u64,
     cost: f64,
     times_s: Vec<f64>,
 }
@@ -83,6 +95,7 @@ fn run(
         sides: 0,
         sqp: 0,
         qp_iters: 0,
+        active_set_iters: 0,
         cost: 0.0,
         times_s: Vec::new(),
     };
@@ -102,6 +115,7 @@ fn run(
         r.sides += out.sides_evaluated as usize;
         r.sqp += out.sqp_iterations as u64;
         r.qp_iters += out.qp_iterations as u64;
+        r.active_set_iters += out.active_set_iterations as u64;
         if out.status.is_ok() {
             r.cost += out.cost;
         }
@@ -343,12 +357,18 @@ fn bounds_hold_in_randomised_scenarios() {
             rng.random_range(0.006..0.012),
             rng.random_range(0.006..0.012),
         );
+        // Odd seeds: clarabel for every QP; even: the exact paths.
+        let base = if seed % 2 == 1 {
+            clarabel_config()
+        } else {
+            config()
+        };
         let cfg = MpcConfig {
             max_action_m: amax,
             workspace_min_m: Vector3::new(-0.45, -0.38, 0.05),
             workspace_max_m: Vector3::new(0.45, 0.38, 0.42),
-            sqp_iterations: 1 + (seed as usize % 2),
-            ..config()
+            sqp_iterations: 1 + (seed as usize / 2 % 2),
+            ..base
         };
         let mut mpc = Mpc::new(cfg.clone(), &[planar_class()]).unwrap();
         let mut sc = RandomScenario::new(seed, 1 + seed as usize % 4);
@@ -385,12 +405,16 @@ fn bounds_hold_in_randomised_scenarios() {
 fn warm_start_needs_fewer_iterations_than_cold_start() {
     let nominal = straight_nominal();
     let obstacle = Vector3::new(0.0, -0.02, 0.0);
-    for (label, iters) in [("converged (<= 10 SQP)", 10usize), ("real-time (2 SQP)", 2)] {
+    for (label, iters, continue_m) in [
+        ("converged (<= 10 SQP)", 10usize, 0.0),
+        ("real-time (1 SQP, a 2nd after a step > 2 mm)", 2, 2e-3),
+    ] {
         let mut line = String::new();
         for cold in [false, true] {
             let mut mpc = Mpc::new(
                 MpcConfig {
                     sqp_iterations: iters,
+                    sqp_continue_step_m: continue_m,
                     ..config()
                 },
                 &[planar_class()],
@@ -400,9 +424,10 @@ fn warm_start_needs_fewer_iterations_than_cold_start() {
             let mut r = run(&mut mpc, nominal.len(), cold, static_obstacle(obstacle));
             let (mean, p99, max) = stats_ms(&mut r.times_s);
             line += &format!(
-                "\n  {}: SQP iterations {}, QP iterations {}, summed cost {:.5}, time mean {mean:.3} ms p99 {p99:.3} ms max {max:.3} ms",
+                "\n  {}: SQP iterations {}, active-set iterations {}, clarabel iterations {}, summed cost {:.5}, time mean {mean:.3} ms p99 {p99:.3} ms max {max:.3} ms",
                 if cold { "cold" } else { "warm" },
                 r.sqp,
+                r.active_set_iters,
                 r.qp_iters,
                 r.cost
             );
@@ -411,53 +436,116 @@ fn warm_start_needs_fewer_iterations_than_cold_start() {
     }
 }
 
+/// Same problems (inputs of a closed loop run with the default solver) for
+/// both solvers, each with its own warm start: the exact QP paths reach
+/// clarabel's cost (clarabel stops at its tolerances).
 #[test]
-fn steady_state_step_does_not_allocate() {
-    let mut mpc = Mpc::new(config(), &[planar_class()]).unwrap();
-    let mut sc = RandomScenario::new(7, 3);
-    mpc.set_nominal(&sc.nominal).unwrap();
-    let mut buf = mpc.obstacle_buffer(10);
-    let mut current = sc.nominal[0];
-    let mut per_step = Vec::with_capacity(400);
-    let cycles = sc.nominal.len().min(400);
-    for k in 0..cycles {
-        sc.fill(k, &mut buf);
-        let a0 = thread_heap_allocations();
-        let out = counted(true, || {
-            mpc.step(&MpcInput {
+fn the_exact_qp_paths_reach_clarabels_cost_on_the_same_problems() {
+    let (mut sum_exact, mut sum_clarabel, mut cycles, mut worse) = (0.0, 0.0, 0usize, 0usize);
+    let (mut newton, mut active_set, mut fallbacks, mut solves) = (0u64, 0u64, 0u64, 0u64);
+    for seed in 0..6u64 {
+        let mut exact = Mpc::new(config(), &[planar_class()]).unwrap();
+        let mut reference = Mpc::new(clarabel_config(), &[planar_class()]).unwrap();
+        let mut sc = RandomScenario::new(300 + seed, 1 + seed as usize % 3);
+        exact.set_nominal(&sc.nominal).unwrap();
+        reference.set_nominal(&sc.nominal).unwrap();
+        let mut buf = exact.obstacle_buffer(10);
+        let mut current = sc.nominal[0];
+        for k in 0..sc.nominal.len() {
+            sc.fill(k, &mut buf);
+            let input = MpcInput {
                 index: k,
                 current_m: current,
                 obstacles: &buf,
-            })
-        });
-        let n = thread_heap_allocations() - a0;
-        per_step.push((n, out.qp_solves));
-        current = mpc.plan()[0];
+            };
+            let a = exact.step(&input);
+            let b = reference.step(&input);
+            assert!(a.status.is_ok() && b.status.is_ok(), "seed {seed} k {k}");
+            newton += u64::from(a.newton_steps);
+            active_set += u64::from(a.active_set_solves);
+            fallbacks += u64::from(a.active_set_fallbacks);
+            solves += u64::from(b.qp_solves);
+            sum_exact += a.cost;
+            sum_clarabel += b.cost;
+            cycles += 1;
+            worse += usize::from(a.cost > b.cost * (1.0 + 1e-6) + 1e-9);
+            current = exact.plan()[0];
+        }
     }
-    let first = per_step[0].0;
-    let steady: u64 = per_step[1..].iter().map(|(n, _)| n).sum();
-    let solves: u32 = per_step[1..].iter().map(|(_, s)| s).sum();
-    let no_solve: u64 = per_step[1..]
-        .iter()
-        .filter(|(_, s)| *s == 0)
-        .map(|(n, _)| n)
-        .sum();
     println!(
-        "allocations: first step {first}, steps 2..{cycles}: {steady} over {solves} QP solves \
-         ({no_solve} in steps without a QP solve)"
+        "exact paths vs clarabel over {cycles} cycles: summed cost {sum_exact:.6} vs {sum_clarabel:.6}, \
+         worse in {worse}; {newton} Newton steps, {active_set} active-set solves, {fallbacks} \
+         fallbacks; clarabel {solves} solves"
     );
-    // This crate's code allocates nothing; clarabel 0.11.1's `solve` makes
-    // exactly one allocation per call: `Info::reset` -> `Timers::reset_timer
-    // ("solve")` clears the "solve" timer's children, dropping the nested
-    // "IP iteration" timer and its HashMap, and the first `timeit!` inside
-    // the IP loop ("scale cones") re-creates that map's table
-    // (src/timers/timers.rs, `SubTimersMap::start_subtimer`). There is no
-    // setting or feature to disable the timers.
-    assert_eq!(no_solve, 0, "allocations outside the QP solves");
-    assert_eq!(
-        steady, solves as u64,
-        "more than clarabel's one allocation per solve"
+    assert!(
+        active_set > 100 && newton > 100,
+        "the exact paths were not exercised"
     );
+    assert!((sum_exact - sum_clarabel).abs() <= 1e-4 * sum_clarabel);
+    // Different warm starts may pick different local minima now and then.
+    assert!(
+        worse * 50 <= cycles,
+        "worse than clarabel in {worse} of {cycles} cycles"
+    );
+}
+
+#[test]
+fn steady_state_step_does_not_allocate() {
+    for (label, cfg) in [("default", config()), ("clarabel", clarabel_config())] {
+        let mut mpc = Mpc::new(cfg, &[planar_class()]).unwrap();
+        let mut sc = RandomScenario::new(7, 3);
+        mpc.set_nominal(&sc.nominal).unwrap();
+        let mut buf = mpc.obstacle_buffer(10);
+        let mut current = sc.nominal[0];
+        let mut per_step = Vec::with_capacity(400);
+        let cycles = sc.nominal.len().min(400);
+        for k in 0..cycles {
+            sc.fill(k, &mut buf);
+            let a0 = thread_heap_allocations();
+            let out = counted(true, || {
+                mpc.step(&MpcInput {
+                    index: k,
+                    current_m: current,
+                    obstacles: &buf,
+                })
+            });
+            let n = thread_heap_allocations() - a0;
+            per_step.push((n, out.qp_solves, out.active_set_solves));
+            current = mpc.plan()[0];
+        }
+        let total: u64 = per_step.iter().map(|(n, _, _)| n).sum();
+        let solves: u32 = per_step.iter().map(|(_, s, _)| s).sum();
+        let active_set: u32 = per_step.iter().map(|(_, _, a)| a).sum();
+        let no_solve: u64 = per_step
+            .iter()
+            .filter(|(_, s, _)| *s == 0)
+            .map(|(n, _, _)| n)
+            .sum();
+        println!(
+            "allocations, {label}: {total} over {cycles} steps with {solves} clarabel solves and \
+             {active_set} active-set solves ({no_solve} in steps without a clarabel solve)"
+        );
+        // This crate's code allocates nothing, from the first step on
+        // (clarabel's set-up solve in `Mpc::new` built its timer maps).
+        // clarabel 0.11.1's `solve` makes exactly one allocation per call:
+        // `Info::reset` -> `Timers::reset_timer("solve")` clears the "solve"
+        // timer's children, dropping the nested "IP iteration" timer and
+        // its HashMap, and the first `timeit!` inside the IP loop ("scale
+        // cones") re-creates that map's table (src/timers/timers.rs,
+        // `SubTimersMap::start_subtimer`). There is no setting or feature to
+        // disable the timers; the task thread's pool serves it
+        // (`rt::alloc_counter::claim_task_pool`, tests/task_step_alloc.rs).
+        assert_eq!(no_solve, 0, "allocations outside the clarabel solves");
+        assert_eq!(
+            total, solves as u64,
+            "more than clarabel's one allocation per solve"
+        );
+        if label == "clarabel" {
+            assert!(solves > 100);
+        } else {
+            assert!(active_set > 10);
+        }
+    }
 }
 
 #[test]
@@ -481,13 +569,15 @@ fn report_solve_times_and_tolerances() {
         let fails = r.statuses.iter().filter(|s| !s.is_ok()).count();
         let (mean, p99, max) = stats_ms(&mut r.times_s);
         println!(
-            "timing, {n_obs:2} obstacles, t_p = 15, n_s = 10, 2 SQP: mean {mean:.3} ms, p99 {p99:.3} ms, max {max:.3} ms; \
-             QP iterations/cycle {:.1}, two-sided cycles {}, failed {fails} (paper's COBYLA TGP: 1.5 ms mean, 16.7 ms max)",
+            "timing, {n_obs:2} obstacles, t_p = 15, n_s = 10: mean {mean:.3} ms, p99 {p99:.3} ms, max {max:.3} ms; \
+             clarabel iterations/cycle {:.1}, two-sided cycles {}, failed {fails} (paper's COBYLA TGP: 1.5 ms mean, 16.7 ms max)",
             r.qp_iters as f64 / cycles as f64,
             r.sides
         );
     }
-    // Tolerances: same scenario, three settings.
+    // clarabel's tolerances (every QP by clarabel): same scenario, four
+    // settings; the margin twice the feasibility tolerance. The bench `tgp`
+    // measures every setting on the pipeline's problems (`ablation_*`).
     for (label, tol) in [
         (
             "clarabel defaults 1e-8",
@@ -496,23 +586,33 @@ fn report_solve_times_and_tolerances() {
                 gap_rel: 1e-8,
                 feas: 1e-8,
                 max_iter: 200,
+                refinement_steps: 10,
+                ..QpTolerances::default()
             },
         ),
-        ("chosen 1e-7/1e-6/1e-7", QpTolerances::default()),
         (
-            "loose 1e-5/1e-4/1e-5",
+            "untuned 1e-7/1e-6/1e-7, refinement 10",
+            QpTolerances::untuned(),
+        ),
+        (
+            "chosen 1e-7/1e-6/1e-7, refinement off",
+            QpTolerances::default(),
+        ),
+        (
+            "loose 1e-5/1e-4/1e-5, refinement off",
             QpTolerances {
                 gap_abs: 1e-5,
                 gap_rel: 1e-4,
                 feas: 1e-5,
-                max_iter: 50,
+                ..QpTolerances::default()
             },
         ),
     ] {
         let mut mpc = Mpc::new(
             MpcConfig {
                 qp: tol,
-                ..config()
+                constraint_margin_m: (2.0 * tol.feas).max(1e-6),
+                ..clarabel_config()
             },
             &[planar_class()],
         )

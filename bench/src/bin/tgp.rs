@@ -26,17 +26,37 @@
 //!    (predicted and sampled by the real Kalman code), `--scaling-iterations`
 //!    each, plus COBYLA on a few of those problems.
 //!
-//! The daemon's counting allocator is the global allocator; each stage runs
-//! inside `count_allocations_in`, so `{tracker,kalman,mpc}_heap_allocations`
-//! count heap allocations in the timed stages (no RT pool is claimed: every
-//! allocation is counted).
+//! 5. ablation (`--no-ablation` skips it): the MPC alone replaying the
+//!    run's inputs (nominal index, current position, obstacles of every
+//!    iteration, warm-up included) per solver variant: the untuned solver
+//!    (the solver before tuning: clarabel for every QP, all rows, always
+//!    two SQP iterations, tolerances 1e-7/1e-6/1e-7 with refinement), the
+//!    chosen one, the chosen one without each choice, the untuned one with
+//!    only that choice, clarabel's settings where clarabel solves every
+//!    constrained QP, and sweeps of the real-time-iteration threshold and
+//!    the two-sided threat radius (`ablation_<variant>_*`). Every variant
+//!    sees the same problems, so its costs are directly comparable (also
+//!    with COBYLA's on the instances of phase 3); its times are of the MPC
+//!    alone (warmer caches than inside the TGP loop), the least disturbed
+//!    of `--ablation-repeats` round-robin rounds. The replayed steps run
+//!    counted on the task-pool thread (`_heap_allocations`,
+//!    `_pool_allocations`).
+//!
+//! The daemon's counting allocator is the global allocator and the bench
+//! thread claims the task pool, as the daemon's task thread does; each
+//! stage runs inside `count_allocations_in`, so
+//! `{tracker,kalman,mpc}_heap_allocations` count the timed stages'
+//! allocations that reached the system heap (clarabel's per-solve timer map
+//! is served by the pool: `tgp_pool_allocations`).
 
 use std::cell::Cell;
 use std::time::Instant;
 
 use apprentice_bench::{Figures, Out, SampleStats, lock_memory, nproc, ratio, setup_rt_thread};
 use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, count_allocations_in, step_heap_allocations,
+    CountingAllocator, TASK_POOL_BLOCK_BYTES, TASK_POOL_BLOCKS, claim_task_pool,
+    count_allocations_in, last_task_step_heap_allocation, pool_free_blocks, pool_min_free_blocks,
+    task_step_heap_allocations, task_step_pool_allocations,
 };
 use apprentice_daemon::tgp::kalman::{
     CvModel, KalmanConfig, KalmanTrack, Position, Prediction, State, UncertaintySampler,
@@ -44,7 +64,7 @@ use apprentice_daemon::tgp::kalman::{
 use apprentice_daemon::tgp::min_jerk;
 use apprentice_daemon::tgp::mpc::{
     GaussianTerm, Mpc, MpcConfig, MpcInput, MpcOutcome, MpcStatus, NormalFrame, ObstacleClass,
-    ObstacleDims, PredictedObstacles,
+    ObstacleDims, PredictedObstacles, QpTolerances,
 };
 use apprentice_daemon::tgp::tracker::{
     MAX_TRACKS, ObstacleClassConfig, Tracker, TrackerConfig, TrackerOutput,
@@ -133,6 +153,13 @@ struct Args {
     /// CPU the bench thread is pinned to.
     #[arg(long, default_value_t = 1)]
     cpu: usize,
+    /// Skip the solver ablation (phase 5).
+    #[arg(long)]
+    no_ablation: bool,
+    /// Rounds of ablation replays (round-robin over the variants); each
+    /// variant's least disturbed replay is reported.
+    #[arg(long, default_value_t = 3)]
+    ablation_repeats: usize,
 }
 
 fn main() {
@@ -317,6 +344,8 @@ struct Problem {
     sides: bool,
     /// Tracker + Kalman time of the same iteration, ns (0 in scaling).
     front_ns: u64,
+    /// Timed step of the run.
+    step: usize,
 }
 
 /// Weights, terms and bounds of the MPC, read through its public API.
@@ -377,6 +406,7 @@ impl CostModel {
             sqp_ns: 0,
             sides: false,
             front_ns: 0,
+            step: 0,
         }
     }
 
@@ -598,6 +628,8 @@ struct Comparison {
     cobyla_max_violation_m: f64,
     cobyla_infeasible: usize,
     sqp_max_violation_m: f64,
+    /// Timed step and COBYLA's cost per instance.
+    cobyla_costs: Vec<(usize, f64)>,
 }
 
 fn compare(
@@ -616,6 +648,7 @@ fn compare(
         c.total_cobyla_ns.push(p.front_ns + r.ns);
         c.sqp_cost_sum += p.sqp_cost;
         c.cobyla_cost_sum += r.cost;
+        c.cobyla_costs.push((p.step, r.cost));
         if p.sqp_cost <= r.cost + COST_REL_TOL * r.cost.abs().max(1e-12) {
             c.sqp_no_worse += 1;
         } else {
@@ -803,6 +836,367 @@ fn fill_samples(obs: &mut PredictedObstacles, j: usize, pred: &Pred, z: f64) {
     }
 }
 
+// ------------------------------------------------------------ ablation ----
+
+/// One iteration's MPC input, for replays.
+struct RecordedStep {
+    index: usize,
+    current: Vector3<f64>,
+    /// First obstacle in `Recording::obstacles` and their count.
+    first: usize,
+    count: usize,
+}
+
+/// The MPC inputs of every iteration of the run (warm-up included).
+struct Recording {
+    samples_per_step: usize,
+    steps: Vec<RecordedStep>,
+    /// Class id and filtered position per obstacle.
+    obstacles: Vec<(usize, Vector3<f64>)>,
+    /// Per obstacle its `t_p n_s` predicted samples, step-major.
+    samples: Vec<Vector3<f64>>,
+}
+
+impl Recording {
+    fn with_capacity(steps: usize, samples_per_step: usize) -> Self {
+        Self {
+            samples_per_step,
+            steps: Vec::with_capacity(steps),
+            obstacles: Vec::with_capacity(2 * steps),
+            samples: Vec::new(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.steps.len()
+    }
+
+    fn push(&mut self, index: usize, current: Vector3<f64>, obs: &PredictedObstacles) {
+        let first = self.obstacles.len();
+        for j in 0..obs.len() {
+            self.obstacles.push((obs.class(j), *obs.filtered(j)));
+            for t in 1..=obs.horizon_steps() {
+                self.samples.extend_from_slice(obs.samples(j, t));
+            }
+        }
+        self.steps.push(RecordedStep {
+            index,
+            current,
+            first,
+            count: obs.len(),
+        });
+    }
+
+    /// Fills `obs` with step `s`'s obstacles; returns its index and current
+    /// position.
+    fn load(&self, s: usize, obs: &mut PredictedObstacles) -> (usize, Vector3<f64>) {
+        let st = &self.steps[s];
+        let sps = self.samples_per_step;
+        let per = obs.horizon_steps() * sps;
+        obs.clear();
+        for o in st.first..st.first + st.count {
+            let (class, y) = self.obstacles[o];
+            let Ok(j) = obs.push(class, y) else {
+                break;
+            };
+            for t in 1..=obs.horizon_steps() {
+                let at = o * per + (t - 1) * sps;
+                obs.samples_mut(j, t)
+                    .copy_from_slice(&self.samples[at..at + sps]);
+            }
+        }
+        (st.index, st.current)
+    }
+}
+
+/// Figures of one replay.
+struct ReplayResult {
+    stats: SampleStats,
+    /// Times of the cycles with and without the two-sided evaluation.
+    two_sided: SampleStats,
+    one_sided: SampleStats,
+    /// Mean cost over the timed steps that produced a plan.
+    cost_mean: f64,
+    /// Cost per timed step (NaN when the step failed).
+    costs: Vec<f64>,
+    qp_solves_mean: f64,
+    reduced_qp_solves_mean: f64,
+    newton_steps_mean: f64,
+    active_set_solves_mean: f64,
+    active_set_iterations_mean: f64,
+    active_set_fallbacks: u64,
+    qp_iterations_mean: f64,
+    sides: u64,
+    failed: u64,
+    /// Allocations of the timed steps that reached the system heap, and
+    /// those the task pool served (the steps run counted, on the pool's
+    /// owner thread).
+    heap_allocations: u64,
+    pool_allocations: u64,
+}
+
+/// The MPC alone with `cfg` on the recorded inputs (closed loop as
+/// recorded: the current position is the run's, the warm start its own).
+fn replay(
+    rec: &Recording,
+    cfg: &MpcConfig,
+    classes: &[ObstacleClass],
+    nom: &[Vector3<f64>],
+    warmup: usize,
+) -> Result<ReplayResult, String> {
+    let mut mpc = Mpc::new(cfg.clone(), classes).map_err(|e| e.to_string())?;
+    mpc.set_nominal(nom).map_err(|e| e.to_string())?;
+    let mut obs = mpc.obstacle_buffer(rec.samples_per_step);
+    let mut ns = Vec::with_capacity(rec.len());
+    let (mut ns_two, mut ns_one) = (Vec::new(), Vec::with_capacity(rec.len()));
+    let mut costs = Vec::with_capacity(rec.len());
+    let mut sum = MpcCounters::default();
+    let (mut active_set, mut active_set_iterations, mut fallbacks) = (0u64, 0u64, 0u64);
+    let (mut cost, mut ok, mut iters) = (0.0, 0u64, 0u64);
+    let (mut heap, mut pool) = (0u64, 0u64);
+    for s in 0..rec.len() {
+        let (index, current) = rec.load(s, &mut obs);
+        let (h0, p0) = (task_step_heap_allocations(), task_step_pool_allocations());
+        let t0 = Instant::now();
+        let o = count_allocations_in(|| {
+            mpc.step(&MpcInput {
+                index,
+                current_m: current,
+                obstacles: &obs,
+            })
+        });
+        let dt = t0.elapsed().as_nanos() as u64;
+        if s < warmup {
+            continue;
+        }
+        heap += task_step_heap_allocations() - h0;
+        pool += task_step_pool_allocations() - p0;
+        ns.push(dt);
+        if o.sides_evaluated {
+            ns_two.push(dt);
+        } else {
+            ns_one.push(dt);
+        }
+        sum.note(&o);
+        active_set += u64::from(o.active_set_solves);
+        active_set_iterations += u64::from(o.active_set_iterations);
+        fallbacks += u64::from(o.active_set_fallbacks);
+        iters += u64::from(o.qp_iterations);
+        if o.status.is_ok() {
+            cost += o.cost;
+            ok += 1;
+            costs.push(o.cost);
+        } else {
+            costs.push(f64::NAN);
+        }
+    }
+    let n = ns.len().max(1) as f64;
+    Ok(ReplayResult {
+        stats: SampleStats::of(&ns),
+        two_sided: SampleStats::of(&ns_two),
+        one_sided: SampleStats::of(&ns_one),
+        cost_mean: cost / ok.max(1) as f64,
+        costs,
+        qp_solves_mean: sum.qp_solves as f64 / n,
+        reduced_qp_solves_mean: sum.reduced_qp_solves as f64 / n,
+        newton_steps_mean: sum.newton_steps as f64 / n,
+        active_set_solves_mean: active_set as f64 / n,
+        active_set_iterations_mean: active_set_iterations as f64 / n,
+        active_set_fallbacks: fallbacks,
+        qp_iterations_mean: iters as f64 / n,
+        sides: sum.sides,
+        failed: sum.failed,
+        heap_allocations: heap,
+        pool_allocations: pool,
+    })
+}
+
+/// `repeats` rounds of replays of every variant, round-robin (a burst of
+/// load on the machine then hits all variants alike); keeps each variant's
+/// least disturbed (smallest mean time) replay: the noise only ever adds
+/// time, the costs are the same in every round.
+fn replay_all(
+    rec: &Recording,
+    variants: &[(String, MpcConfig)],
+    classes: &[ObstacleClass],
+    nom: &[Vector3<f64>],
+    warmup: usize,
+    repeats: usize,
+) -> Result<Vec<ReplayResult>, String> {
+    let mut best: Vec<ReplayResult> = Vec::with_capacity(variants.len());
+    for round in 0..repeats.max(1) {
+        for (i, (_, cfg)) in variants.iter().enumerate() {
+            let r = replay(rec, cfg, classes, nom, warmup)?;
+            if round == 0 {
+                best.push(r);
+            } else if r.stats.mean_ns < best[i].stats.mean_ns {
+                best[i] = r;
+            }
+        }
+    }
+    Ok(best)
+}
+
+/// Fraction of the COBYLA instances (timed step, COBYLA's cost) where
+/// `costs` (per timed step) is no worse than COBYLA's.
+fn fraction_le_cobyla(costs: &[f64], cobyla: &[(usize, f64)]) -> f64 {
+    let n = cobyla.len().max(1) as f64;
+    let le = cobyla
+        .iter()
+        .filter(|&&(i, c)| {
+            costs
+                .get(i)
+                .is_some_and(|&s| s <= c + COST_REL_TOL * c.abs().max(1e-12))
+        })
+        .count();
+    le as f64 / n
+}
+
+/// The solver choices measured one by one.
+#[derive(Clone, Copy)]
+enum Choice {
+    /// QP gap / feasibility tolerances (with the constraint margin that
+    /// absorbs the feasibility error).
+    QpTolerances,
+    /// Iterative-refinement steps per KKT solve.
+    Refinement,
+    /// The QP without the workspace rows when they cannot bind.
+    ReducedRows,
+    /// Real-time iteration: a second SQP iteration only after a large step.
+    Rti,
+    /// Two-sided evaluation only when the obstacle threatens the warm start.
+    SideThreat,
+    /// The unconstrained Newton step when it satisfies every row.
+    NewtonShortcut,
+    /// The dual active-set QP method before clarabel.
+    ActiveSet,
+}
+
+const CHOICES: [(&str, Choice); 7] = [
+    ("active_set", Choice::ActiveSet),
+    ("qp_tolerances", Choice::QpTolerances),
+    ("refinement", Choice::Refinement),
+    ("reduced_rows", Choice::ReducedRows),
+    ("rti", Choice::Rti),
+    ("side_threat", Choice::SideThreat),
+    ("newton_shortcut", Choice::NewtonShortcut),
+];
+
+/// `cfg` with `choice` taken from `from`.
+fn with_choice(cfg: &MpcConfig, choice: Choice, from: &MpcConfig) -> MpcConfig {
+    let mut c = cfg.clone();
+    match choice {
+        Choice::QpTolerances => {
+            c.qp = QpTolerances {
+                refinement_steps: cfg.qp.refinement_steps,
+                ..from.qp
+            };
+            c.constraint_margin_m = from.constraint_margin_m;
+        }
+        Choice::Refinement => c.qp.refinement_steps = from.qp.refinement_steps,
+        Choice::ReducedRows => c.drop_slack_workspace_rows = from.drop_slack_workspace_rows,
+        Choice::Rti => c.sqp_continue_step_m = from.sqp_continue_step_m,
+        Choice::SideThreat => c.side_threat_sigmas = from.side_threat_sigmas,
+        Choice::NewtonShortcut => c.newton_shortcut = from.newton_shortcut,
+        Choice::ActiveSet => c.active_set_qp = from.active_set_qp,
+    }
+    c
+}
+
+/// The replayed variants: untuned, chosen, each choice left out of the
+/// chosen solver and added alone to the untuned one, then sweeps around
+/// the chosen values.
+fn ablation_variants(chosen: &MpcConfig) -> Vec<(String, MpcConfig)> {
+    let untuned = chosen.untuned();
+    let mut v = vec![
+        ("untuned".to_string(), untuned.clone()),
+        ("chosen".to_string(), chosen.clone()),
+    ];
+    for (name, choice) in CHOICES {
+        v.push((
+            format!("without_{name}"),
+            with_choice(chosen, choice, &untuned),
+        ));
+        v.push((
+            format!("only_{name}"),
+            with_choice(&untuned, choice, chosen),
+        ));
+    }
+    // clarabel's settings, measured where clarabel solves every constrained
+    // QP (the chosen solver without the active-set method); the margin is
+    // 2 feas, at least the chosen one.
+    let mut clarabel = chosen.clone();
+    clarabel.active_set_qp = false;
+    v.push(("clarabel".to_string(), clarabel.clone()));
+    for (name, gap_abs, gap_rel, feas) in [
+        ("1e-8", 1e-8, 1e-8, 1e-8),
+        ("1e-7", 1e-7, 1e-6, 1e-7),
+        ("1e-6", 1e-6, 1e-5, 1e-6),
+        ("1e-5", 1e-5, 1e-4, 1e-5),
+        ("1e-4", 1e-4, 1e-3, 1e-4),
+    ] {
+        let mut c = clarabel.clone();
+        c.qp.gap_abs = gap_abs;
+        c.qp.gap_rel = gap_rel;
+        c.qp.feas = feas;
+        c.constraint_margin_m = (2.0 * feas).max(chosen.constraint_margin_m);
+        v.push((format!("clarabel_tol_{name}"), c));
+    }
+    for steps in [0u32, 1, 2, 10] {
+        let mut c = clarabel.clone();
+        c.qp.refinement_steps = steps;
+        v.push((format!("clarabel_refinement_{steps}"), c));
+    }
+    for max_iter in [8u32, 12, 20] {
+        let mut c = clarabel.clone();
+        c.qp.max_iter = max_iter;
+        v.push((format!("clarabel_max_iter_{max_iter}"), c));
+    }
+    for (name, reg) in [("1e-7", 1e-7), ("1e-6", 1e-6)] {
+        let mut c = clarabel.clone();
+        c.qp.static_regularization = reg;
+        v.push((format!("clarabel_static_reg_{name}"), c));
+    }
+    let mut c = clarabel.clone();
+    c.qp.ktratio = 1e-3;
+    v.push(("clarabel_ktratio_1e-3".to_string(), c));
+    let mut c = clarabel.clone();
+    c.qp.equilibrate = true;
+    v.push(("clarabel_equilibrate".to_string(), c));
+    let mut c = clarabel.clone();
+    c.drop_slack_workspace_rows = false;
+    v.push(("clarabel_all_rows".to_string(), c));
+    // The real-time iteration and the two-sided evaluation, on the chosen
+    // solver.
+    for (name, step_m) in [
+        ("always_2", 0.0),
+        ("0p5mm", 0.5e-3),
+        ("1mm", 1e-3),
+        ("2mm", 2e-3),
+        ("5mm", 5e-3),
+        ("always_1", f64::INFINITY),
+    ] {
+        let mut c = chosen.clone();
+        c.sqp_continue_step_m = step_m;
+        v.push((format!("rti_{name}"), c));
+    }
+    for (name, sigmas) in [
+        ("0p5", 0.5),
+        ("1", 1.0),
+        ("1p5", 1.5),
+        ("2", 2.0),
+        ("inf", f64::INFINITY),
+    ] {
+        let mut c = chosen.clone();
+        c.side_threat_sigmas = sigmas;
+        v.push((format!("side_threat_{name}_sigma"), c));
+    }
+    let mut c = chosen.clone();
+    c.both_sides = false;
+    v.push(("one_side_only".to_string(), c));
+    v
+}
+
 // ------------------------------------------------------------ the run ----
 
 #[derive(Default)]
@@ -813,6 +1207,10 @@ struct MpcCounters {
     sides: u64,
     sqp_iterations: u64,
     qp_solves: u64,
+    reduced_qp_solves: u64,
+    newton_steps: u64,
+    active_set_solves: u64,
+    active_set_fallbacks: u64,
     /// |our cost - MPC's cost| over solved steps.
     cost_max_abs_diff: f64,
     cost_max_rel_diff: f64,
@@ -829,6 +1227,10 @@ impl MpcCounters {
         self.sides += u64::from(o.sides_evaluated);
         self.sqp_iterations += u64::from(o.sqp_iterations);
         self.qp_solves += u64::from(o.qp_solves);
+        self.reduced_qp_solves += u64::from(o.reduced_qp_solves);
+        self.newton_steps += u64::from(o.newton_steps);
+        self.active_set_solves += u64::from(o.active_set_solves);
+        self.active_set_fallbacks += u64::from(o.active_set_fallbacks);
     }
 
     fn check_cost(&mut self, ours: f64, mpc: f64) {
@@ -851,6 +1253,22 @@ impl MpcCounters {
         f.set(
             &format!("{prefix}qp_solves_mean"),
             self.qp_solves as f64 / n,
+        );
+        f.set(
+            &format!("{prefix}reduced_qp_solves_mean"),
+            self.reduced_qp_solves as f64 / n,
+        );
+        f.set(
+            &format!("{prefix}newton_steps_mean"),
+            self.newton_steps as f64 / n,
+        );
+        f.set(
+            &format!("{prefix}active_set_solves_mean"),
+            self.active_set_solves as f64 / n,
+        );
+        f.set(
+            &format!("{prefix}active_set_fallbacks"),
+            self.active_set_fallbacks,
         );
         f.set(&format!("{prefix}cost_check_steps"), self.cost_checks);
         f.set(
@@ -968,33 +1386,52 @@ fn run(args: &Args) -> Result<(), String> {
         );
     }
 
+    // The task pool, as the daemon's task thread claims it: clarabel's
+    // per-solve timer map is served from it.
+    let pool_claimed = claim_task_pool();
+    if !pool_claimed {
+        eprintln!("tgp: WARNING: the task pool is already claimed; every allocation is counted");
+    }
+
     // ---- the TGP loop ----
     let mut current = nom[0];
     let mut last_ok: Option<usize> = None;
     let mut header = ring.header;
     let mut next_problem = 0;
-    let heap_before = step_heap_allocations();
+    let mut recording = Recording::with_capacity(
+        if args.no_ablation { 0 } else { steps_total },
+        kalman_cfg.samples_per_step,
+    );
+    let heap_before = task_step_heap_allocations();
     let mut heap_stage = [0u64; 3];
+    let mut pool_timed = 0u64;
+    let mut pool_free_after_warmup = pool_free_blocks();
+    let mut pool_min_free_after_warmup = pool_min_free_blocks();
     for k in 0..steps_total {
         let frame = &ring.frames[k % ring.frames.len()];
         header.stamp_ns = (k as u64 + 1) * (DT_S * 1e9) as u64;
         header.seq = k as u64;
         let timed = k >= args.warmup;
         let i = k.wrapping_sub(args.warmup);
+        if k == args.warmup {
+            pool_free_after_warmup = pool_free_blocks();
+            pool_min_free_after_warmup = pool_min_free_blocks();
+        }
         let capture = timed && cobyla_at.get(next_problem) == Some(&i);
         if capture {
             warm_start(&mpc, last_ok, k, &mut u_ws);
         }
         // Each stage in its own counted section, to attribute allocations.
-        let h0 = step_heap_allocations();
+        let pool0 = task_step_pool_allocations();
+        let h0 = task_step_heap_allocations();
         let t0 = Instant::now();
         let frame_ok =
             count_allocations_in(|| tracker.process(&header, frame, &mut tracks).is_ok());
         let t1 = Instant::now();
-        let h1 = step_heap_allocations();
+        let h1 = task_step_heap_allocations();
         count_allocations_in(|| kalman.step(&tracks, &mut obs));
         let t2 = Instant::now();
-        let h2 = step_heap_allocations();
+        let h2 = task_step_heap_allocations();
         let outcome = count_allocations_in(|| {
             mpc.step(&MpcInput {
                 index: k,
@@ -1003,7 +1440,11 @@ fn run(args: &Args) -> Result<(), String> {
             })
         });
         let t3 = Instant::now();
-        let h3 = step_heap_allocations();
+        let h3 = task_step_heap_allocations();
+        let pool3 = task_step_pool_allocations();
+        if !args.no_ablation {
+            recording.push(k, current, &obs);
+        }
         frame_errors += u64::from(!frame_ok);
         if capture {
             // The captured problem must be the one the MPC just solved: the
@@ -1014,6 +1455,7 @@ fn run(args: &Args) -> Result<(), String> {
             p.sqp_ns = (t3 - t2).as_nanos() as u64;
             p.sides = outcome.sides_evaluated;
             p.front_ns = (t2 - t0).as_nanos() as u64;
+            p.step = i;
             if outcome.status.is_ok() {
                 problems.push(p);
             }
@@ -1031,6 +1473,7 @@ fn run(args: &Args) -> Result<(), String> {
             heap_stage[0] += h1 - h0;
             heap_stage[1] += h2 - h1;
             heap_stage[2] += h3 - h2;
+            pool_timed += pool3 - pool0;
             counters.note(&outcome);
             tracker_ns[i] = (t1 - t0).as_nanos() as u64;
             kalman_ns[i] = (t2 - t1).as_nanos() as u64;
@@ -1039,7 +1482,9 @@ fn run(args: &Args) -> Result<(), String> {
             obstacle_counts[i] = obs.len() as u32;
         }
     }
-    let heap_total = step_heap_allocations() - heap_before;
+    let heap_total = task_step_heap_allocations() - heap_before;
+    let pool_free_end = pool_free_blocks();
+    let pool_min_free_end = pool_min_free_blocks();
     let heap_in_timed: u64 = heap_stage.iter().sum();
     let total = SampleStats::of(&total_ns);
     let st_tracker = SampleStats::of(&tracker_ns);
@@ -1067,6 +1512,14 @@ fn run(args: &Args) -> Result<(), String> {
         heap_stage[1],
         heap_stage[2]
     ));
+    out.say(format!(
+        "  task pool ({TASK_POOL_BLOCKS} x {TASK_POOL_BLOCK_BYTES} B, claimed {pool_claimed}): {pool_timed} allocations in the timed stages; blocks in use after warm-up {} (peak {}), at the end {} (peak {}); newest heap allocation in a step: {:?}",
+        TASK_POOL_BLOCKS as u32 - pool_free_after_warmup,
+        TASK_POOL_BLOCKS as u32 - pool_min_free_after_warmup,
+        TASK_POOL_BLOCKS as u32 - pool_free_end,
+        TASK_POOL_BLOCKS as u32 - pool_min_free_end,
+        last_task_step_heap_allocation()
+    ));
 
     // ---- COBYLA on the same problems ----
     out.say(format!(
@@ -1087,6 +1540,52 @@ fn run(args: &Args) -> Result<(), String> {
         for &n in &SCALING_COUNTS {
             let r = scaling_run(args, n, &nom, &mcfg, &kalman_cfg, &cobyla_settings, &out)?;
             scaling.push((n, r));
+        }
+    }
+
+    // ---- ablation ----
+    let mut ablation = Vec::new();
+    if !args.no_ablation {
+        out.say(format!(
+            "ablation: the MPC alone replaying the run's {} inputs per variant, best of {} round-robin rounds (mean / p50 / p99 / max us, mean cost over the {} timed steps, fraction of the COBYLA instances no worse than COBYLA)",
+            recording.len(),
+            args.ablation_repeats.max(1),
+            args.iterations
+        ));
+        let variants = ablation_variants(&mcfg);
+        let results = replay_all(
+            &recording,
+            &variants,
+            &classes,
+            &nom,
+            args.warmup,
+            args.ablation_repeats,
+        )?;
+        for ((name, _), r) in variants.into_iter().zip(results) {
+            out.say(format!(
+                "  {name:<30} {:7.1} {:7.1} {:7.1} {:7.1} us (two-sided {:7.1} us)  cost {:.6} <= COBYLA {:.2}  clarabel {:.3} (reduced {:.3}) IPM iterations {:.2}  Newton {:.3}  active set {:.3} ({:.2} iterations, {} fallbacks)  two-sided {}  failed {}",
+                r.stats.mean_ns / 1e3,
+                r.stats.p50_ns as f64 / 1e3,
+                r.stats.p99_ns as f64 / 1e3,
+                r.stats.max_ns as f64 / 1e3,
+                r.two_sided.mean_ns / 1e3,
+                r.cost_mean,
+                fraction_le_cobyla(&r.costs, &cmp.cobyla_costs),
+                r.qp_solves_mean,
+                r.reduced_qp_solves_mean,
+                r.qp_iterations_mean,
+                r.newton_steps_mean,
+                r.active_set_solves_mean,
+                r.active_set_iterations_mean,
+                r.active_set_fallbacks,
+                r.sides,
+                r.failed
+            ));
+            out.say(format!(
+                "  {:<30} heap allocations {}, pool allocations {}",
+                "", r.heap_allocations, r.pool_allocations
+            ));
+            ablation.push((name, r));
         }
     }
 
@@ -1123,6 +1622,26 @@ fn run(args: &Args) -> Result<(), String> {
     );
     counters.put(&mut f, "mpc_", args.iterations);
     f.set("tgp_heap_allocations", heap_in_timed);
+    f.set("tgp_pool_claimed", pool_claimed);
+    f.set("tgp_pool_allocations", pool_timed);
+    f.set("tgp_pool_block_bytes", TASK_POOL_BLOCK_BYTES);
+    f.set("tgp_pool_blocks", TASK_POOL_BLOCKS);
+    f.set(
+        "tgp_pool_blocks_in_use_after_warmup",
+        TASK_POOL_BLOCKS as u32 - pool_free_after_warmup,
+    );
+    f.set(
+        "tgp_pool_blocks_peak_after_warmup",
+        TASK_POOL_BLOCKS as u32 - pool_min_free_after_warmup,
+    );
+    f.set(
+        "tgp_pool_blocks_in_use_end",
+        TASK_POOL_BLOCKS as u32 - pool_free_end,
+    );
+    f.set(
+        "tgp_pool_blocks_peak_end",
+        TASK_POOL_BLOCKS as u32 - pool_min_free_end,
+    );
     f.set("tracker_heap_allocations", heap_stage[0]);
     f.set("kalman_heap_allocations", heap_stage[1]);
     f.set("mpc_heap_allocations", heap_stage[2]);
@@ -1146,6 +1665,59 @@ fn run(args: &Args) -> Result<(), String> {
         put_comparison(&mut f, &prefix, &r.cmp);
     }
     f.set("scaling_iterations", args.scaling_iterations);
+    for (name, r) in &ablation {
+        let prefix = format!("ablation_{name}_");
+        f.set(&format!("{prefix}mpc_mean_us"), r.stats.mean_ns / 1e3);
+        f.set(&format!("{prefix}mpc_p50_us"), r.stats.p50_ns as f64 / 1e3);
+        f.set(&format!("{prefix}mpc_p99_us"), r.stats.p99_ns as f64 / 1e3);
+        f.set(
+            &format!("{prefix}mpc_p999_us"),
+            r.stats.p999_ns as f64 / 1e3,
+        );
+        f.set(&format!("{prefix}mpc_max_us"), r.stats.max_ns as f64 / 1e3);
+        f.set(
+            &format!("{prefix}two_sided_mpc_mean_us"),
+            r.two_sided.mean_ns / 1e3,
+        );
+        f.set(
+            &format!("{prefix}one_sided_mpc_mean_us"),
+            r.one_sided.mean_ns / 1e3,
+        );
+        f.set(&format!("{prefix}cost_mean"), r.cost_mean);
+        f.set(
+            &format!("{prefix}cost_le_cobyla_fraction"),
+            fraction_le_cobyla(&r.costs, &cmp.cobyla_costs),
+        );
+        f.set(&format!("{prefix}qp_solves_per_cycle"), r.qp_solves_mean);
+        f.set(
+            &format!("{prefix}reduced_qp_solves_per_cycle"),
+            r.reduced_qp_solves_mean,
+        );
+        f.set(
+            &format!("{prefix}newton_steps_per_cycle"),
+            r.newton_steps_mean,
+        );
+        f.set(
+            &format!("{prefix}active_set_solves_per_cycle"),
+            r.active_set_solves_mean,
+        );
+        f.set(
+            &format!("{prefix}active_set_iterations_per_cycle"),
+            r.active_set_iterations_mean,
+        );
+        f.set(
+            &format!("{prefix}active_set_fallback_solves"),
+            r.active_set_fallbacks,
+        );
+        f.set(
+            &format!("{prefix}ipm_iterations_per_cycle"),
+            r.qp_iterations_mean,
+        );
+        f.set(&format!("{prefix}two_sided_cycles"), r.sides);
+        f.set(&format!("{prefix}failed_cycles"), r.failed);
+        f.set(&format!("{prefix}heap_allocations"), r.heap_allocations);
+        f.set(&format!("{prefix}pool_allocations"), r.pool_allocations);
+    }
     out.finish(&f);
     Ok(())
 }

@@ -57,24 +57,54 @@
 //! true Hessian is PSD (outside the obstacle's core) the model is exact
 //! Newton. `P` is therefore PSD and every QP is convex. Directions where the
 //! curvature was clamped are bounded by the trust-region box (`[I; -I]`
-//! rows merged with the deviation box). A backtracking line search on the
-//! true cost (`alpha = 1, 1/2, 1/4`) keeps the iterate feasible (convex
-//! combination of two feasible points) and the cost decreasing. An
-//! infeasible iterate (warm start after a disturbance) drops the trust
-//! region for that iteration and takes the full step to feasibility.
+//! rows merged with the deviation box: one row pair per variable, the
+//! tighter of the two bounds). A backtracking line search on the true cost
+//! (`alpha = 1, 1/2, 1/4`) keeps the iterate feasible (convex combination
+//! of two feasible points) and the cost decreasing. An infeasible iterate
+//! (warm start after a disturbance) drops the trust region for that
+//! iteration and takes the full step to feasibility.
+//!
+//! # Solving the QP
+//!
+//! P is positive definite (the attraction and the smoothness keep it so
+//! after the projection), so three exact paths, cheapest first:
+//!
+//! 1. the unconstrained Newton step `-P^-1 grad` by block elimination of
+//!    the block tridiagonal P (O(H)); when it satisfies every row it is the
+//!    QP's solution ([`MpcConfig::newton_shortcut`]);
+//! 2. otherwise the dense dual active-set method of Goldfarb and Idnani
+//!    (as in quadprog), which starts from that same minimiser and adds the
+//!    violated rows one at a time: the QPs have a few active rows (action
+//!    bounds while swerving, the trust region near an obstacle's core) out
+//!    of 256, so it costs a few microseconds ([`MpcConfig::active_set_qp`]);
+//! 3. clarabel, when the active-set method gives up (not numerically
+//!    positive definite, infeasible, iteration limit); it also decides
+//!    infeasibility. Its workspace rows (6 per step) are needed only near
+//!    the workspace boundary: when none of them can bind anywhere inside
+//!    the step's box (checked exactly per row from the box bounds, see
+//!    [`MpcConfig::drop_slack_workspace_rows`]) a second, smaller instance
+//!    without them solves the QP (160 instead of 256 rows for `t_p = 15`).
 //!
 //! # Real-time iteration
 //!
-//! The solver is built once in [`Mpc::new`] with the full sparsity pattern
-//! (structural zeros stored, presolve off) and updated in place with
-//! `update_P`/`update_q`/`update_A`/`update_b` (`A` once per cycle, the rest
-//! per SQP iteration). Each cycle warm starts from the previous solution
-//! shifted by one step and runs [`MpcConfig::sqp_iterations`] iterations.
-//! When an obstacle sits near the nominal path and the warm start has not yet
-//! chosen a side, two initial guesses, one deviating to each side, are
-//! iterated and the cheaper is kept, so an obstacle exactly on the path
-//! (where the gradient in the normal plane vanishes: a saddle) cannot stall
-//! the plan in front of it.
+//! Both clarabel instances are built once in [`Mpc::new`] with their full
+//! sparsity patterns (structural zeros stored, presolve off), solved once
+//! there (clarabel builds its timer maps on the first solve), and updated in
+//! place with `update_P`/`update_q`/`update_A`/`update_b` (`A` once per
+//! cycle and instance, the rest per solve). Each cycle warm starts from the
+//! previous solution shifted by one step and runs one SQP iteration, a
+//! further one (up to [`MpcConfig::sqp_iterations`]) only while the last
+//! step was larger than [`MpcConfig::sqp_continue_step_m`] (the plan keeps
+//! improving over the following cycles). When an obstacle sits near the
+//! nominal path and the warm start has not yet chosen a side, two initial
+//! guesses, one deviating to each side, are iterated and the cheaper is
+//! kept, so an obstacle exactly on the path (where the gradient in the
+//! normal plane vanishes: a saddle) cannot stall the plan in front of it.
+//!
+//! The Gaussian terms are evaluated once per iterate: the linearisation
+//! also yields the iterate's exact cost (same terms, same summation order
+//! as the line search), and per-cycle obstacle means are computed once.
+//! The bench `tgp` measures every choice (`ablation_*` keys).
 //!
 //! Pure: no IPC, no OS.
 
@@ -86,7 +116,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus,
 };
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Vector2, Vector3};
 
 pub use frame::NormalFrame;
 pub use utility::{
@@ -94,36 +124,82 @@ pub use utility::{
     clearance_m,
 };
 
-/// Constraint rows per horizon step: 6 action, 6 workspace, 4 box.
-const ROWS_PER_STEP: usize = 16;
+/// Action rows per horizon step (3 axes, both signs).
+const ACTION_ROWS: usize = 6;
+/// Workspace rows per horizon step (3 axes, both signs).
+const WORKSPACE_ROWS: usize = 6;
+/// Box rows per horizon step (2 coordinates, both signs).
+const BOX_ROWS: usize = 4;
+/// Rows per step of the full layout, the order [`Mpc::fill_b`] computes.
+const FULL_ROWS_PER_STEP: usize = ACTION_ROWS + WORKSPACE_ROWS + BOX_ROWS;
 /// Floor of the projected curvature, relative to `2 w_a`.
 const CURVATURE_FLOOR: f64 = 1e-9;
 /// A gradient below this (cost units per m) counts as stationary.
 const GRADIENT_ZERO: f64 = 1e-12;
 
-/// Tolerances and limits of the clarabel QP solves.
+/// Tolerances and limits of the clarabel QP solves (the fallback of the
+/// dual active-set method, or every constrained QP without it).
+///
+/// The task needs millimetre-level accuracy: each QP is a local model of a
+/// nonlinear cost, re-solved every 20 ms, and its feasibility error is
+/// absorbed by [`MpcConfig::constraint_margin_m`] (keep the margin at least
+/// twice `feas`). The bench `tgp` reports the effect of each setting
+/// (`ablation_clarabel_*` keys).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QpTolerances {
-    /// Absolute duality gap.
+    /// Absolute duality gap (cost units).
     pub gap_abs: f64,
     /// Relative duality gap.
     pub gap_rel: f64,
-    /// Primal/dual feasibility.
+    /// Primal/dual feasibility (m for the primal residual).
     pub feas: f64,
+    /// kappa/tau ratio (infeasibility detection).
+    pub ktratio: f64,
     /// Interior-point iterations per QP.
     pub max_iter: u32,
+    /// Iterative-refinement steps per KKT solve; 0 turns refinement off.
+    pub refinement_steps: u32,
+    /// Static regularisation of the KKT diagonal.
+    pub static_regularization: f64,
+    /// clarabel's Ruiz equilibration (computed once from the set-up
+    /// placeholder values, reapplied on every update).
+    pub equilibrate: bool,
 }
 
-impl Default for QpTolerances {
-    fn default() -> Self {
-        // Looser than clarabel's 1e-8 defaults: the QP is a local model of
-        // a nonlinear cost, re-solved every 20 ms; see the report in
-        // tests/mpc.rs for the effect on time and cost.
+impl QpTolerances {
+    /// The settings before tuning (1e-7 / 1e-6 / 1e-7, clarabel's
+    /// refinement and regularisation defaults), kept for comparison.
+    pub fn untuned() -> Self {
         Self {
             gap_abs: 1e-7,
             gap_rel: 1e-6,
             feas: 1e-7,
+            ktratio: 1e-6,
             max_iter: 50,
+            refinement_steps: 10,
+            static_regularization: 1e-8,
+            equilibrate: false,
+        }
+    }
+}
+
+impl Default for QpTolerances {
+    fn default() -> Self {
+        // From the bench `tgp` ablation: iterative refinement off halves the
+        // solve time at the same cost (the regularised KKT solves are
+        // accurate to ~1e-8, far below the task's millimetre); looser gaps
+        // save under 10 % of the iterations but need a larger margin, which
+        // costs more than they save; a lower max_iter fails cycles;
+        // regularisation, ktratio and equilibration change nothing.
+        Self {
+            gap_abs: 1e-7,
+            gap_rel: 1e-6,
+            feas: 1e-7,
+            ktratio: 1e-6,
+            max_iter: 50,
+            refinement_steps: 0,
+            static_regularization: 1e-8,
+            equilibrate: false,
         }
     }
 }
@@ -155,19 +231,59 @@ pub struct MpcConfig {
     /// Constraints are tightened by this much (m) so that the QP's
     /// feasibility tolerance cannot push the plan outside the true bounds.
     pub constraint_margin_m: f64,
-    /// SQP iterations per cycle (real-time iteration: 1-2).
+    /// Most SQP iterations per cycle (per side when both are evaluated).
     pub sqp_iterations: usize,
+    /// Real-time iteration: after the first SQP iteration of a cycle a
+    /// further one runs only when the last accepted step (max norm) was
+    /// larger than this, m; 0 runs all [`sqp_iterations`](Self::sqp_iterations).
+    pub sqp_continue_step_m: f64,
     /// An SQP step below this (max norm, m) counts as converged.
     pub step_tolerance_m: f64,
+    /// Solve without the workspace rows when none of them can bind inside
+    /// the step's box (a smaller QP, same solution).
+    pub drop_slack_workspace_rows: bool,
+    /// Try the unconstrained Newton step `-P^-1 grad` first (a block
+    /// tridiagonal solve): when it satisfies every row it is the QP's
+    /// solution (P is positive definite) and clarabel is not called.
+    pub newton_shortcut: bool,
+    /// Solve the QP with the dense dual active-set method (exact, work
+    /// grows with the active rows), clarabel only when it gives up.
+    pub active_set_qp: bool,
     /// Evaluate both sides of an obstacle near the path.
     pub both_sides: bool,
     /// An obstacle "is near the path" when its term at a nominal point
     /// exceeds this fraction of its weight.
     pub side_influence_fraction: f64,
+    /// ... and, for the two-sided evaluation to run, the warm start there
+    /// is closer to the obstacle than this many of the term's sigmas
+    /// (Mahalanobis distance: it threatens the plan). Infinite by default:
+    /// a finite radius halves the two-sided cycles' share of the p99 time,
+    /// but its effect on the cost depends on the scene (bench `tgp`,
+    /// `ablation_side_threat_*`: -0.3 % to +1.7 % in the recordings tried).
+    pub side_threat_sigmas: f64,
     /// Tangent used when the nominal trajectory never moves.
     pub fallback_tangent: Vector3<f64>,
     /// clarabel settings.
     pub qp: QpTolerances,
+}
+
+impl MpcConfig {
+    /// The solver before tuning, the rest as `self` (for comparisons):
+    /// clarabel solves every QP, with all rows and
+    /// [`QpTolerances::untuned`]; always `sqp_iterations` iterations; the
+    /// two-sided evaluation whenever the side is undecided.
+    pub fn untuned(&self) -> Self {
+        Self {
+            constraint_margin_m: 1e-6,
+            sqp_continue_step_m: 0.0,
+            drop_slack_workspace_rows: false,
+            newton_shortcut: false,
+            active_set_qp: false,
+            side_threat_sigmas: f64::INFINITY,
+            qp: QpTolerances::untuned(),
+            ..self.clone()
+        }
+    }
 }
 
 impl Default for MpcConfig {
@@ -185,15 +301,19 @@ impl Default for MpcConfig {
             trust_region_m: 0.05,
             constraint_margin_m: 1e-6,
             sqp_iterations: 2,
+            sqp_continue_step_m: 2e-3,
             step_tolerance_m: 1e-5,
+            drop_slack_workspace_rows: true,
+            newton_shortcut: true,
+            active_set_qp: true,
             both_sides: true,
             side_influence_fraction: 0.05,
+            side_threat_sigmas: f64::INFINITY,
             fallback_tangent: Vector3::z(),
             qp: QpTolerances::default(),
         }
     }
 }
-
 /// Setup errors.
 #[derive(Debug, thiserror::Error)]
 pub enum MpcError {
@@ -268,8 +388,18 @@ pub struct MpcOutcome {
     pub sqp_iterations: u32,
     /// Total clarabel interior-point iterations.
     pub qp_iterations: u32,
-    /// QP solves.
+    /// clarabel QP solves.
     pub qp_solves: u32,
+    /// QP solves without the workspace rows (they could not bind).
+    pub reduced_qp_solves: u32,
+    /// QPs solved by the unconstrained Newton step (no clarabel solve).
+    pub newton_steps: u32,
+    /// QPs solved by the dual active-set method (no clarabel solve).
+    pub active_set_solves: u32,
+    /// Rows added or dropped by the dual active-set method.
+    pub active_set_iterations: u32,
+    /// QPs the dual active-set method gave up on (clarabel solved them).
+    pub active_set_fallbacks: u32,
     /// True when the two-sided evaluation ran this cycle.
     pub sides_evaluated: bool,
 }
@@ -285,7 +415,99 @@ pub struct MpcInput<'a> {
     pub obstacles: &'a PredictedObstacles,
 }
 
-/// The MPC: solver, buffers and warm-start state. Lifecycle: `new` ->
+/// Which constraint rows a QP instance carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    /// Action, workspace and box rows.
+    Full,
+    /// Action and box rows (the workspace rows cannot bind).
+    Reduced,
+}
+
+impl Layout {
+    fn has_workspace(self) -> bool {
+        self == Layout::Full
+    }
+
+    fn rows_per_step(self) -> usize {
+        if self.has_workspace() {
+            FULL_ROWS_PER_STEP
+        } else {
+            ACTION_ROWS + BOX_ROWS
+        }
+    }
+
+    /// Offset of the box rows within a step.
+    fn box_offset(self) -> usize {
+        self.rows_per_step() - BOX_ROWS
+    }
+}
+
+/// One clarabel instance and its constraint data.
+struct Qp {
+    layout: Layout,
+    solver: DefaultSolver<f64>,
+    a_vals: Vec<f64>,
+    b: Vec<f64>,
+    /// The cycle whose `A` values the solver holds.
+    a_cycle: u64,
+}
+
+impl Qp {
+    fn new(
+        h: usize,
+        layout: Layout,
+        p: &CscMatrix<f64>,
+        settings: &DefaultSettings<f64>,
+    ) -> Result<Self, MpcError> {
+        let a = a_pattern(h, layout);
+        let m = a.m;
+        let q = vec![0.0; 2 * h];
+        let b = vec![1.0; m];
+        let cones = [NonnegativeConeT(m)];
+        let a_vals = a.nzval.clone();
+        let mut solver = DefaultSolver::new(p, &q, &a, &b, &cones, settings.clone())
+            .map_err(|e| MpcError::Solver(e.to_string()))?;
+        if !solver.is_data_update_allowed() {
+            return Err(MpcError::Solver(
+                "in-place data updates are not allowed".into(),
+            ));
+        }
+        // One solve of a trivial feasible QP (P = I, D = 0 feasible) at
+        // set-up: clarabel builds its timer maps on the first solve; later
+        // solves re-create only one small map each (see `rt::alloc_counter`).
+        // Every cycle overwrites P, q, A and b before solving.
+        let mut p_warm = vec![0.0; p.nzval.len()];
+        for col in 0..p.n {
+            // The diagonal is the last entry of each column (see `p_pattern`).
+            p_warm[p.colptr[col + 1] - 1] = 1.0;
+        }
+        let frames = vec![
+            NormalFrame {
+                tangent: Vector3::x(),
+                n1: Vector3::y(),
+                n2: Vector3::z(),
+            };
+            h
+        ];
+        let mut a_warm = a.nzval.clone();
+        fill_a(&frames, layout, &mut a_warm);
+        solver
+            .update_P(&p_warm)
+            .and_then(|_| solver.update_A(&a_warm))
+            .map_err(|e| MpcError::Solver(e.to_string()))?;
+        solver.solve();
+        Ok(Self {
+            layout,
+            solver,
+            a_vals,
+            b,
+            a_cycle: 0,
+        })
+    }
+}
+
+/// The MPC: solvers, buffers and warm-start state. Lifecycle: `new` ->
 /// `set_nominal` -> `step` per cycle.
 pub struct Mpc {
     cfg: MpcConfig,
@@ -293,24 +515,43 @@ pub struct Mpc {
     nominal: Vec<Vector3<f64>>,
     frames: Vec<NormalFrame>,
     h: usize,
-    solver: DefaultSolver<f64>,
+    full: Qp,
+    reduced: Option<Qp>,
     p_vals: Vec<f64>,
-    a_vals: Vec<f64>,
+    /// P in 2x2 blocks: diagonal block of step t, and the coupling block
+    /// `P[(t-1, .), (t, .)]` (index t, unused at 0).
+    p_diag: Vec<Matrix2<f64>>,
+    p_off: Vec<Matrix2<f64>>,
+    /// Block elimination scratch of the Newton step.
+    schur_inv: Vec<Matrix2<f64>>,
+    schur_rhs: Vec<Vector2<f64>>,
+    /// The dual active-set solver, P dense (column-major) and the rows.
+    dual: DualActiveSet,
+    p_dense: Vec<f64>,
+    rows: Vec<SparseRow>,
     q: Vec<f64>,
-    b: Vec<f64>,
+    /// Constraint right-hand sides at the iterate in the full layout,
+    /// without the trust region (see `fill_b`).
+    b_full: Vec<f64>,
+    /// Cycle counter (1 after the first `prepare`).
+    cycle: u64,
     // Per-cycle data.
     zeta: Vec<Vector3<f64>>,
     basis: Vec<NormalFrame>,
     prev_dev: Vector3<f64>,
     current: Vector3<f64>,
-    hess: Vec<Matrix2<f64>>,
+    /// Mean obstacle position per obstacle and step, index `j h + t`.
+    means: Vec<Vector3<f64>>,
+    /// Term value at the nominal point per obstacle and step, `j h + t`.
+    influence: Vec<f64>,
     // Iterates.
     u: Vec<f64>,
+    /// Exact cost f(u) of `u` (set by `sqp`).
+    u_cost: f64,
     u_trial: Vec<f64>,
     u_best: Vec<f64>,
     u_ws: Vec<f64>,
     delta: Vec<f64>,
-    influence: Vec<f64>,
     // Plans.
     plan: Vec<Vector3<f64>>,
     good: Vec<Vector3<f64>>,
@@ -357,34 +598,451 @@ fn p_pattern(h: usize) -> CscMatrix<f64> {
     CscMatrix::new(n, n, colptr, rowval, vec![1.0; nz])
 }
 
-/// Pattern of A. Rows of step t start at `16 t`: action `<=` (0..3),
-/// action `>=` (3..6), workspace `<=` (6..9), workspace `>=` (9..12), box
-/// `<=` (12 + c), box `>=` (14 + c). Column `(t, c)` touches the action,
-/// workspace and box rows of step t and the action rows of step t+1.
-fn a_pattern(h: usize) -> CscMatrix<f64> {
+/// Pattern of A. Rows of step t start at `rows_per_step t`: action `<=`
+/// (0..3), action `>=` (3..6), for the full layout workspace `<=` (6..9)
+/// and `>=` (9..12), then box `<=` (`box_offset + c`) and `>=`
+/// (`box_offset + 2 + c`). Column `(t, c)` touches the rows of step t and
+/// the action rows of step t+1.
+fn a_pattern(h: usize, layout: Layout) -> CscMatrix<f64> {
     let n = 2 * h;
+    let rps = layout.rows_per_step();
+    let bo = layout.box_offset();
     let mut colptr = Vec::with_capacity(n + 1);
     let mut rowval = Vec::new();
     colptr.push(0);
     for t in 0..h {
         for c in 0..2 {
-            let base = ROWS_PER_STEP * t;
-            rowval.extend(base..base + 12);
-            rowval.push(base + 12 + c);
-            rowval.push(base + 14 + c);
+            let base = rps * t;
+            rowval.extend(base..base + ACTION_ROWS);
+            if layout.has_workspace() {
+                rowval.extend(base + ACTION_ROWS..base + ACTION_ROWS + WORKSPACE_ROWS);
+            }
+            rowval.push(base + bo + c);
+            rowval.push(base + bo + 2 + c);
             if t + 1 < h {
-                let next = ROWS_PER_STEP * (t + 1);
-                rowval.extend(next..next + 6);
+                let next = rps * (t + 1);
+                rowval.extend(next..next + ACTION_ROWS);
             }
             colptr.push(rowval.len());
         }
     }
     let nz = rowval.len();
-    CscMatrix::new(ROWS_PER_STEP * h, n, colptr, rowval, vec![1.0; nz])
+    CscMatrix::new(rps * h, n, colptr, rowval, vec![1.0; nz])
+}
+
+/// A values of `layout` for the bases of one cycle, in pattern order (see
+/// [`a_pattern`]).
+fn fill_a(basis: &[NormalFrame], layout: Layout, a_vals: &mut [f64]) {
+    let h = basis.len();
+    let signs: &[f64] = if layout.has_workspace() {
+        &[1.0, -1.0, 1.0, -1.0]
+    } else {
+        &[1.0, -1.0]
+    };
+    let mut k = 0;
+    for (t, frame) in basis.iter().enumerate() {
+        for c in 0..2 {
+            let v = *frame.axis(c);
+            for s in signs {
+                for i in 0..3 {
+                    a_vals[k] = s * v[i];
+                    k += 1;
+                }
+            }
+            a_vals[k] = 1.0;
+            a_vals[k + 1] = -1.0;
+            k += 2;
+            if t + 1 < h {
+                for s in [-1.0, 1.0] {
+                    for i in 0..3 {
+                        a_vals[k] = s * v[i];
+                        k += 1;
+                    }
+                }
+            }
+        }
+    }
+    debug_assert_eq!(k, a_vals.len());
+}
+
+/// Projects the symmetric 2x2 matrix `m` onto `{M : M >= floor I}` in the
+/// Frobenius norm (eigenvalues clamped to `floor`), in closed form:
+/// `M - l2 I = (l1 - l2) P1` with `P1` the projector onto the eigenvector
+/// of the larger eigenvalue `l1`.
+fn project_psd(m: &Matrix2<f64>, floor: f64) -> Matrix2<f64> {
+    let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
+    let mid = 0.5 * (a + d);
+    let r = (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    let (l1, l2) = (mid + r, mid - r);
+    if l2 >= floor {
+        return Matrix2::new(a, b, b, d);
+    }
+    if l1 <= floor || r <= 0.0 {
+        return Matrix2::identity() * floor;
+    }
+    // P1 = (M - l2 I) / (l1 - l2), l1 - l2 = 2 r.
+    let s = (l1 - floor) / (2.0 * r);
+    Matrix2::new(floor + s * (a - l2), s * b, s * b, floor + s * (d - l2))
+}
+
+/// One constraint row `a^T x <= b` with at most four non-zeros.
+#[derive(Debug, Clone, Copy, Default)]
+struct SparseRow {
+    index: [usize; 4],
+    value: [f64; 4],
+    len: usize,
+    b: f64,
+}
+
+impl SparseRow {
+    fn push(&mut self, index: usize, value: f64) {
+        if value != 0.0 {
+            self.index[self.len] = index;
+            self.value[self.len] = value;
+            self.len += 1;
+        }
+    }
+
+    fn dot(&self, x: &[f64]) -> f64 {
+        let mut s = 0.0;
+        for k in 0..self.len {
+            s += self.value[k] * x[self.index[k]];
+        }
+        s
+    }
+}
+
+/// Why the dual active-set method gave up (the caller falls back to the
+/// interior-point solver).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum DualQpFailure {
+    /// The Hessian is not numerically positive definite.
+    NotPositiveDefinite,
+    /// No step can satisfy the chosen violated row: the QP is infeasible
+    /// (or degenerate beyond what this method resolves).
+    Infeasible,
+    /// The iteration limit.
+    IterationLimit,
+}
+
+/// Dense dual active-set QP solver (Goldfarb and Idnani 1983, the method
+/// of quadprog) for `min 0.5 x^T G x + g^T x  s.t.  a_i^T x <= b_i`, with G
+/// positive definite.
+///
+/// It starts at the unconstrained minimiser and adds the most violated row
+/// at a time (dropping rows whose multiplier would turn negative), so its
+/// work grows with the number of active rows only: the MPC's QPs have a
+/// few (action bounds while swerving, the trust region near an obstacle's
+/// core) out of hundreds. The result is the exact optimum up to rounding.
+/// State: `J = L^-T Q` (G = L L^T) with `J^T N = [R; 0]` for the active
+/// normals N; both updated by Givens rotations.
+///
+/// # Real-time
+/// All buffers are sized in `new`; `solve` does not allocate.
+#[derive(Debug)]
+struct DualActiveSet {
+    n: usize,
+    /// Column-major n x n scratch: the Cholesky factor, then J.
+    l: Vec<f64>,
+    j: Vec<f64>,
+    /// Column-major n x n, upper triangular in its leading q x q block.
+    r: Vec<f64>,
+    /// Active rows (indices into the row list) and their multipliers.
+    active: Vec<usize>,
+    u: Vec<f64>,
+    is_active: Vec<bool>,
+    d: Vec<f64>,
+    z: Vec<f64>,
+    rv: Vec<f64>,
+    /// Iterations (rows added or dropped) of the last solve.
+    iterations: u32,
+}
+
+impl DualActiveSet {
+    fn new(n: usize, max_rows: usize) -> Self {
+        Self {
+            n,
+            l: vec![0.0; n * n],
+            j: vec![0.0; n * n],
+            r: vec![0.0; n * n],
+            active: Vec::with_capacity(n),
+            u: Vec::with_capacity(n),
+            is_active: vec![false; max_rows],
+            d: vec![0.0; n],
+            z: vec![0.0; n],
+            rv: vec![0.0; n],
+            iterations: 0,
+        }
+    }
+
+    /// Factorises `g_dense` (column-major n x n, symmetric, zero outside
+    /// `band` sub-diagonals, which the Cholesky factor keeps) and sets
+    /// `J = L^-T`.
+    fn factor(&mut self, g_dense: &[f64], band: usize) -> Result<(), DualQpFailure> {
+        let n = self.n;
+        let l = &mut self.l;
+        l.copy_from_slice(g_dense);
+        // Banded Cholesky, lower triangle (column-major: l[c * n + r]).
+        for c in 0..n {
+            let k0 = c.saturating_sub(band);
+            let mut diag = l[c * n + c];
+            for k in k0..c {
+                diag -= l[k * n + c] * l[k * n + c];
+            }
+            if !(diag > 0.0 && diag.is_finite()) {
+                return Err(DualQpFailure::NotPositiveDefinite);
+            }
+            let diag = diag.sqrt();
+            l[c * n + c] = diag;
+            for r in c + 1..n.min(c + band + 1) {
+                let mut v = l[c * n + r];
+                for k in r.saturating_sub(band).max(k0)..c {
+                    v -= l[k * n + r] * l[k * n + c];
+                }
+                l[c * n + r] = v / diag;
+            }
+        }
+        // J = L^-T, i.e. (L^-1)[i][k] = J[k][i], stored at j[i * n + k].
+        // Column k of L^-1 by forward substitution of L y = e_k.
+        let j = &mut self.j;
+        j.fill(0.0);
+        for k in 0..n {
+            for i in k..n {
+                let mut v = if i == k { 1.0 } else { 0.0 };
+                for m in k.max(i.saturating_sub(band))..i {
+                    v -= l[m * n + i] * j[m * n + k];
+                }
+                j[i * n + k] = v / l[i * n + i];
+            }
+        }
+        Ok(())
+    }
+
+    /// Solves the QP for the factorised G: gradient `g`, rows `rows`;
+    /// the minimiser goes to `x`.
+    fn solve(
+        &mut self,
+        g: &[f64],
+        rows: &[SparseRow],
+        x: &mut [f64],
+        max_iterations: u32,
+    ) -> Result<(), DualQpFailure> {
+        let n = self.n;
+        self.iterations = 0;
+        self.active.clear();
+        self.u.clear();
+        for a in &mut self.is_active[..rows.len()] {
+            *a = false;
+        }
+        // Unconstrained minimiser x = -J J^T g.
+        for c in 0..n {
+            let col = &self.j[c * n..(c + 1) * n];
+            self.d[c] = col.iter().zip(g).map(|(a, b)| a * b).sum();
+        }
+        x.fill(0.0);
+        for c in 0..n {
+            let dc = self.d[c];
+            let col = &self.j[c * n..(c + 1) * n];
+            for (xi, jc) in x.iter_mut().zip(col) {
+                *xi -= jc * dc;
+            }
+        }
+        let tol = 1e-12;
+        loop {
+            // Step 1: the most violated inactive row.
+            let mut worst = -tol;
+            let mut p = usize::MAX;
+            for (i, row) in rows.iter().enumerate() {
+                if self.is_active[i] {
+                    continue;
+                }
+                let slack = row.b - row.dot(x);
+                if slack < worst {
+                    worst = slack;
+                    p = i;
+                }
+            }
+            if p == usize::MAX {
+                return Ok(());
+            }
+            let row = rows[p];
+            let mut slack = worst;
+            // Multiplier of the row being added.
+            let mut u_p = 0.0;
+            loop {
+                self.iterations += 1;
+                if self.iterations > max_iterations {
+                    return Err(DualQpFailure::IterationLimit);
+                }
+                let q = self.active.len();
+                // d = J^T n_p with the GI normal n_p = -a_p.
+                for c in 0..n {
+                    let col = &self.j[c * n..(c + 1) * n];
+                    let mut v = 0.0;
+                    for k in 0..row.len {
+                        v -= row.value[k] * col[row.index[k]];
+                    }
+                    self.d[c] = v;
+                }
+                // Primal direction z = J2 d2, dual direction r = R^-1 d1.
+                self.z.fill(0.0);
+                let mut d2 = 0.0;
+                let mut dd = 0.0;
+                for c in 0..n {
+                    let dc = self.d[c];
+                    dd += dc * dc;
+                    if c >= q {
+                        d2 += dc * dc;
+                        let col = &self.j[c * n..(c + 1) * n];
+                        for (zi, jc) in self.z.iter_mut().zip(col) {
+                            *zi += jc * dc;
+                        }
+                    }
+                }
+                for i in (0..q).rev() {
+                    let mut v = self.d[i];
+                    for k in i + 1..q {
+                        v -= self.r[k * n + i] * self.rv[k];
+                    }
+                    self.rv[i] = v / self.r[i * n + i];
+                }
+                // Partial (dual) step length: the first active multiplier
+                // to reach zero.
+                let mut t1 = f64::INFINITY;
+                let mut drop = usize::MAX;
+                for i in 0..q {
+                    if self.rv[i] > 0.0 {
+                        let t = self.u[i] / self.rv[i];
+                        if t < t1 {
+                            t1 = t;
+                            drop = i;
+                        }
+                    }
+                }
+                // Full step length: the row becomes satisfied (z^T n_p = |d2|^2).
+                let primal = d2 > 1e-14 * dd;
+                let t2 = if primal { -slack / d2 } else { f64::INFINITY };
+                let t = t1.min(t2);
+                if !t.is_finite() {
+                    return Err(DualQpFailure::Infeasible);
+                }
+                for i in 0..q {
+                    self.u[i] -= t * self.rv[i];
+                }
+                u_p += t;
+                if primal {
+                    for (xi, zi) in x.iter_mut().zip(&self.z) {
+                        *xi += t * zi;
+                    }
+                }
+                if primal && t2 <= t1 {
+                    self.add(p, u_p);
+                    break;
+                }
+                self.drop(drop);
+                slack = row.b - row.dot(x);
+                if slack >= -tol {
+                    // Satisfied by the partial steps alone (rounding when
+                    // t1 ~ t2): add it if it is independent of the active
+                    // rows and carries a multiplier, else leave it.
+                    self.d_for(&row);
+                    let q = self.active.len();
+                    let d2: f64 = self.d[q..].iter().map(|v| v * v).sum();
+                    let dd: f64 = self.d.iter().map(|v| v * v).sum();
+                    if u_p > 0.0 && d2 > 1e-14 * dd {
+                        self.add(p, u_p);
+                    }
+                    break;
+                }
+            }
+        }
+    }
+
+    /// d = J^T n_p for `row` (after J changed).
+    fn d_for(&mut self, row: &SparseRow) {
+        let n = self.n;
+        for c in 0..n {
+            let col = &self.j[c * n..(c + 1) * n];
+            let mut v = 0.0;
+            for k in 0..row.len {
+                v -= row.value[k] * col[row.index[k]];
+            }
+            self.d[c] = v;
+        }
+    }
+
+    /// Adds row `p` (its `d = J^T n_p` in `self.d`) with multiplier `u_p`.
+    fn add(&mut self, p: usize, u_p: f64) {
+        let n = self.n;
+        let q = self.active.len();
+        // Rotate columns q.. of J so that d[q+1..] = 0.
+        for c in (q + 1..n).rev() {
+            let (a, b) = (self.d[c - 1], self.d[c]);
+            if b == 0.0 {
+                continue;
+            }
+            let h = a.hypot(b);
+            let (cs, sn) = (a / h, b / h);
+            self.d[c - 1] = h;
+            self.d[c] = 0.0;
+            let (left, right) = self.j.split_at_mut(c * n);
+            let jl = &mut left[(c - 1) * n..];
+            let jr = &mut right[..n];
+            for (x, y) in jl.iter_mut().zip(jr.iter_mut()) {
+                let (va, vb) = (*x, *y);
+                *x = cs * va + sn * vb;
+                *y = -sn * va + cs * vb;
+            }
+        }
+        // The new column of R.
+        for i in 0..=q {
+            self.r[q * n + i] = self.d[i];
+        }
+        self.active.push(p);
+        self.u.push(u_p);
+        self.is_active[p] = true;
+    }
+
+    /// Drops the active row at position `l`, restoring R's triangularity
+    /// by rotations of its rows and the matching columns of J.
+    fn drop(&mut self, l: usize) {
+        let n = self.n;
+        let q = self.active.len();
+        self.is_active[self.active[l]] = false;
+        self.active.remove(l);
+        self.u.remove(l);
+        // Shift R's columns l+1.. left: upper Hessenberg from column l.
+        for c in l..q - 1 {
+            for i in 0..=c + 1 {
+                self.r[c * n + i] = self.r[(c + 1) * n + i];
+            }
+        }
+        for c in l..q - 1 {
+            let (a, b) = (self.r[c * n + c], self.r[c * n + c + 1]);
+            if b == 0.0 {
+                continue;
+            }
+            let h = a.hypot(b);
+            let (cs, sn) = (a / h, b / h);
+            for k in c..q - 1 {
+                let (va, vb) = (self.r[k * n + c], self.r[k * n + c + 1]);
+                self.r[k * n + c] = cs * va + sn * vb;
+                self.r[k * n + c + 1] = -sn * va + cs * vb;
+            }
+            let (left, right) = self.j.split_at_mut((c + 1) * n);
+            let jl = &mut left[c * n..];
+            let jr = &mut right[..n];
+            for (x, y) in jl.iter_mut().zip(jr.iter_mut()) {
+                let (va, vb) = (*x, *y);
+                *x = cs * va + sn * vb;
+                *y = -sn * va + cs * vb;
+            }
+        }
+    }
 }
 
 impl Mpc {
-    /// Builds the solver (full sparsity pattern) and all buffers.
+    /// Builds the solvers (full sparsity patterns) and all buffers.
     /// `classes[i]` is obstacle class id `i`.
     pub fn new(cfg: MpcConfig, classes: &[ObstacleClass]) -> Result<Self, MpcError> {
         if cfg.horizon_steps == 0 || cfg.horizon_steps > 200 {
@@ -429,8 +1087,21 @@ impl Mpc {
         if cfg.sqp_iterations == 0 {
             return Err(bad("sqp_iterations", cfg.sqp_iterations));
         }
+        if cfg.sqp_continue_step_m.is_nan() || cfg.sqp_continue_step_m < 0.0 {
+            return Err(bad("sqp_continue_step_m", cfg.sqp_continue_step_m));
+        }
+        if cfg.side_threat_sigmas.is_nan() || cfg.side_threat_sigmas <= 0.0 {
+            return Err(bad("side_threat_sigmas", cfg.side_threat_sigmas));
+        }
         if !positive(cfg.fallback_tangent.norm()) {
             return Err(bad("fallback_tangent", cfg.fallback_tangent));
+        }
+        let qp = cfg.qp;
+        if !(positive(qp.gap_abs) && positive(qp.gap_rel) && positive(qp.feas)) {
+            return Err(bad("qp tolerances", qp));
+        }
+        if !(positive(qp.ktratio) && qp.max_iter > 0 && positive(qp.static_regularization)) {
+            return Err(bad("qp settings", qp));
         }
         let terms = classes
             .iter()
@@ -442,61 +1113,67 @@ impl Mpc {
 
         let h = cfg.horizon_steps + 1;
         let n = 2 * h;
-        let m = ROWS_PER_STEP * h;
         let p = p_pattern(h);
-        let a = a_pattern(h);
         let settings: DefaultSettings<f64> = DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             // Equilibration is computed once from the set-up data and
-            // reapplied on every update; with placeholder set-up values it
-            // would be arbitrary, and the problem is well scaled anyway.
-            .equilibrate_enable(false)
-            .tol_gap_abs(cfg.qp.gap_abs)
-            .tol_gap_rel(cfg.qp.gap_rel)
-            .tol_feas(cfg.qp.feas)
-            .max_iter(cfg.qp.max_iter)
+            // reapplied on every update; the set-up values are placeholders
+            // (the problem is well scaled anyway: m and 1/m^2 weights).
+            .equilibrate_enable(qp.equilibrate)
+            .tol_gap_abs(qp.gap_abs)
+            .tol_gap_rel(qp.gap_rel)
+            .tol_feas(qp.feas)
+            .tol_ktratio(qp.ktratio)
+            .max_iter(qp.max_iter)
+            .iterative_refinement_enable(qp.refinement_steps > 0)
+            .iterative_refinement_max_iter(qp.refinement_steps.max(1))
+            .static_regularization_constant(qp.static_regularization)
             .build()
             .map_err(|e| MpcError::Solver(e.to_string()))?;
-        let q = vec![0.0; n];
-        let b = vec![1.0; m];
-        let cones = [NonnegativeConeT(m)];
-        let p_vals = p.nzval.clone();
-        let a_vals = a.nzval.clone();
-        let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings)
-            .map_err(|e| MpcError::Solver(e.to_string()))?;
-        if !solver.is_data_update_allowed() {
-            return Err(MpcError::Solver(
-                "in-place data updates are not allowed".into(),
-            ));
-        }
+        let full = Qp::new(h, Layout::Full, &p, &settings)?;
+        let reduced = if cfg.drop_slack_workspace_rows {
+            Some(Qp::new(h, Layout::Reduced, &p, &settings)?)
+        } else {
+            None
+        };
         let frame0 = NormalFrame {
             tangent: Vector3::x(),
             n1: Vector3::y(),
             n2: Vector3::z(),
         };
+        let per_obstacle = cfg.max_obstacles * h;
         Ok(Self {
             nominal: Vec::with_capacity(cfg.max_nominal_len),
             frames: Vec::with_capacity(cfg.max_nominal_len),
             terms,
             h,
-            solver,
-            p_vals,
-            a_vals,
-            q,
-            b,
+            full,
+            reduced,
+            p_vals: p.nzval.clone(),
+            p_diag: vec![Matrix2::zeros(); h],
+            p_off: vec![Matrix2::zeros(); h],
+            schur_inv: vec![Matrix2::zeros(); h],
+            schur_rhs: vec![Vector2::zeros(); h],
+            dual: DualActiveSet::new(n, FULL_ROWS_PER_STEP * h),
+            p_dense: vec![0.0; n * n],
+            rows: Vec::with_capacity(FULL_ROWS_PER_STEP * h),
+            q: vec![0.0; n],
+            b_full: vec![0.0; FULL_ROWS_PER_STEP * h],
+            cycle: 0,
             zeta: vec![Vector3::zeros(); h],
             basis: vec![frame0; h],
             prev_dev: Vector3::zeros(),
             current: Vector3::zeros(),
-            hess: vec![Matrix2::zeros(); h],
+            means: vec![Vector3::zeros(); per_obstacle],
+            influence: vec![0.0; per_obstacle],
             u: vec![0.0; n],
+            u_cost: f64::NAN,
             u_trial: vec![0.0; n],
             u_best: vec![0.0; n],
             u_ws: vec![0.0; n],
             delta: vec![0.0; n],
-            influence: vec![0.0; h],
             plan: vec![Vector3::zeros(); h],
             good: vec![Vector3::zeros(); h],
             has_good: false,
@@ -580,9 +1257,12 @@ impl Mpc {
     /// Runs one MPC cycle.
     ///
     /// # Real-time
-    /// No allocation in this crate's code (see tests/mpc.rs for the
-    /// measurement including clarabel), no lock, no syscall. Bounded: at most
-    /// `2 sqp_iterations + 1` QP solves.
+    /// No allocation in this crate's code (a clarabel solve, the fallback,
+    /// allocates one timer map, see tests/mpc.rs and `rt::alloc_counter`),
+    /// no lock, no syscall. Bounded: at most `2 (2 sqp_iterations)` QPs
+    /// (two sides, each iteration possibly retried without the trust
+    /// region), each at most `8 (t_p + 1)` active-set iterations and one
+    /// clarabel solve.
     pub fn step(&mut self, input: &MpcInput<'_>) -> MpcOutcome {
         let mut out = MpcOutcome {
             status: MpcStatus::Solved,
@@ -590,6 +1270,11 @@ impl Mpc {
             sqp_iterations: 0,
             qp_iterations: 0,
             qp_solves: 0,
+            reduced_qp_solves: 0,
+            newton_steps: 0,
+            active_set_solves: 0,
+            active_set_iterations: 0,
+            active_set_fallbacks: 0,
             sides_evaluated: false,
         };
         if let Err(f) = self.prepare(input) {
@@ -634,7 +1319,7 @@ impl Mpc {
                     self.seed_side(obs, j, &e3, sign);
                     let r = self.sqp(obs, &mut out);
                     if r.is_ok() {
-                        let c = self.cost(obs, &self.u);
+                        let c = self.u_cost;
                         if best.as_ref().is_none_or(|(bc, _)| c < *bc) {
                             best = Some((c, r));
                             self.u_best.copy_from_slice(&self.u);
@@ -646,6 +1331,7 @@ impl Mpc {
                 match best {
                     Some((c, r)) if c.is_finite() => {
                         self.u.copy_from_slice(&self.u_best);
+                        self.u_cost = c;
                         r
                     }
                     Some((_, r)) => r,
@@ -660,7 +1346,7 @@ impl Mpc {
                     return self.fail(out, MpcFailure::InvalidPlan);
                 }
                 out.status = status;
-                out.cost = self.cost(obs, &self.u);
+                out.cost = self.u_cost;
                 self.good.copy_from_slice(&self.plan);
                 self.has_good = true;
                 self.last_index = Some(input.index);
@@ -685,7 +1371,8 @@ impl Mpc {
         out
     }
 
-    /// Per-cycle data: nominal points, frames, A values, `x_{-1}` offset.
+    /// Per-cycle data: nominal points, frames, `x_{-1}` offset, obstacle
+    /// means.
     fn prepare(&mut self, input: &MpcInput<'_>) -> Result<(), MpcFailure> {
         if self.nominal.is_empty() {
             return Err(MpcFailure::NoNominal);
@@ -699,6 +1386,8 @@ impl Mpc {
         {
             return Err(MpcFailure::BadInput);
         }
+        // New A values for this cycle (loaded into a solver when used).
+        self.cycle += 1;
         let last = self.nominal.len() - 1;
         for t in 0..self.h {
             let i = (input.index + t).min(last);
@@ -712,34 +1401,14 @@ impl Mpc {
         };
         self.current = input.current_m;
         self.prev_dev = input.current_m - self.nominal[prev];
-        // A values in pattern order (see `a_pattern`).
-        let mut k = 0;
-        for t in 0..self.h {
-            for c in 0..2 {
-                let v = *self.basis[t].axis(c);
-                for s in [1.0, -1.0, 1.0, -1.0] {
-                    for i in 0..3 {
-                        self.a_vals[k] = s * v[i];
-                        k += 1;
-                    }
-                }
-                self.a_vals[k] = 1.0;
-                self.a_vals[k + 1] = -1.0;
-                k += 2;
-                if t + 1 < self.h {
-                    for s in [-1.0, 1.0] {
-                        for i in 0..3 {
-                            self.a_vals[k] = s * v[i];
-                            k += 1;
-                        }
-                    }
-                }
+        let h = self.h;
+        for j in 0..obs.len() {
+            self.means[j * h] = *obs.filtered(j);
+            for t in 1..h {
+                let s = obs.samples(j, t);
+                self.means[j * h + t] = s.iter().sum::<Vector3<f64>>() / s.len() as f64;
             }
         }
-        debug_assert_eq!(k, self.a_vals.len());
-        self.solver
-            .update_A(&self.a_vals)
-            .map_err(|_| MpcFailure::Numerical)?;
         Ok(())
     }
 
@@ -781,72 +1450,101 @@ impl Mpc {
         f
     }
 
-    /// Gradient into `self.q`, convexified Hessian blocks into `self.hess`,
-    /// P values into `self.p_vals`.
-    fn linearise(&mut self, obs: &PredictedObstacles) {
+    /// Gradient into `self.q`, the convexified Hessian into `self.p_vals`;
+    /// returns the true cost f(u) at the iterate, bit for bit what
+    /// [`cost`](Self::cost) returns (same terms in the same order), so that
+    /// every Gaussian term is evaluated once per iterate.
+    fn linearise(&mut self, obs: &PredictedObstacles) -> f64 {
         let (wa, ws) = (self.cfg.attraction_per_m2, self.cfg.smoothness_per_m2);
         let floor = CURVATURE_FLOOR * 2.0 * wa;
         self.q.fill(0.0);
         let mut prev = self.prev_dev;
+        let mut cost = 0.0;
+        let mut k = 0;
         for t in 0..self.h {
             let f = self.basis[t];
             let (u0, u1) = (self.u[2 * t], self.u[2 * t + 1]);
             let dev = f.offset(u0, u1);
             let x = self.zeta[t] + dev;
-            let mut g3 = Vector3::zeros();
-            let mut h3 = Matrix3::zeros();
+            // Obstacle terms reduced to the normal plane: gradient `grad`,
+            // Hessian `hess` = sum g (B^T S d)(B^T S d)^T - sum g B^T S B.
+            let mut obstacles = 0.0;
+            let mut grad = Vector2::zeros();
+            let mut hess = Matrix2::zeros();
             for j in 0..obs.len() {
                 let term = &self.terms[obs.class(j)];
-                if t == 0 {
-                    term.accumulate(&x, obs.filtered(j), 1.0, &mut g3, &mut h3);
+                let (s, w) = (&term.inv_theta, term.weight);
+                let g_sum = if t == 0 {
+                    let d = x - obs.filtered(j);
+                    let sd = s * d;
+                    let v = w * (-0.5 * d.dot(&sd)).exp();
+                    obstacles += v;
+                    let p = Vector2::new(f.n1.dot(&sd), f.n2.dot(&sd));
+                    grad -= p * v;
+                    hess += p * p.transpose() * v;
+                    v
                 } else {
-                    let s = obs.samples(j, t);
-                    let scale = 1.0 / s.len() as f64;
-                    for y in s {
-                        term.accumulate(&x, y, scale, &mut g3, &mut h3);
+                    let samples = obs.samples(j, t);
+                    let scale = 1.0 / samples.len() as f64;
+                    let mut acc = 0.0;
+                    for y in samples {
+                        let d = x - y;
+                        let sd = s * d;
+                        let v = w * (-0.5 * d.dot(&sd)).exp();
+                        acc += v;
+                        let g = v * scale;
+                        let p = Vector2::new(f.n1.dot(&sd), f.n2.dot(&sd));
+                        grad -= p * g;
+                        hess += p * p.transpose() * g;
                     }
+                    // The same expression as `obstacle_cost`.
+                    obstacles += acc / samples.len() as f64;
+                    acc * scale
+                };
+                if g_sum != 0.0 {
+                    let (sn1, sn2) = (s * f.n1, s * f.n2);
+                    let o = f.n1.dot(&sn2);
+                    hess -= Matrix2::new(f.n1.dot(&sn1), o, o, f.n2.dot(&sn2)) * g_sum;
                 }
             }
+            // The same expression and order as `cost`.
+            cost += wa * dev.norm_squared() + ws * (dev - prev).norm_squared();
+            cost += obstacles;
             // Smoothness of action t: w_s |dev_t - dev_{t-1}|^2.
             let dd = (dev - prev) * (2.0 * ws);
-            g3 += dd;
             if t > 0 {
                 let pf = self.basis[t - 1];
                 self.q[2 * t - 2] -= pf.n1.dot(&dd);
                 self.q[2 * t - 1] -= pf.n2.dot(&dd);
             }
             prev = dev;
-            self.q[2 * t] += f.n1.dot(&g3) + 2.0 * wa * u0;
-            self.q[2 * t + 1] += f.n2.dot(&g3) + 2.0 * wa * u1;
+            self.q[2 * t] += f.n1.dot(&dd) + grad[0] + 2.0 * wa * u0;
+            self.q[2 * t + 1] += f.n2.dot(&dd) + grad[1] + 2.0 * wa * u1;
             // Reduced obstacle Hessian plus attraction, projected PSD.
-            let hn1 = h3 * f.n1;
-            let hn2 = h3 * f.n2;
-            let m = Matrix2::new(
-                f.n1.dot(&hn1) + 2.0 * wa,
-                f.n1.dot(&hn2),
-                f.n2.dot(&hn1),
-                f.n2.dot(&hn2) + 2.0 * wa,
-            );
-            let m = (m + m.transpose()) * 0.5;
-            let eig = m.symmetric_eigen();
-            let l = eig.eigenvalues.map(|v| v.max(floor));
-            self.hess[t] =
-                eig.eigenvectors * Matrix2::from_diagonal(&l) * eig.eigenvectors.transpose();
-        }
-        // P values in pattern order (see `p_pattern`).
-        let mut k = 0;
-        for t in 0..self.h {
+            let m = project_psd(&(hess + Matrix2::identity() * (2.0 * wa)), floor);
+            // P values of step t's columns in pattern order (see
+            // `p_pattern`): the coupling to step t-1, then the diagonal block.
             let smooth_diag = if t + 1 < self.h { 4.0 * ws } else { 2.0 * ws };
+            self.p_diag[t] = m + Matrix2::identity() * smooth_diag;
+            if t > 0 {
+                let pf = self.basis[t - 1];
+                self.p_off[t] = Matrix2::new(
+                    pf.n1.dot(&f.n1),
+                    pf.n1.dot(&f.n2),
+                    pf.n2.dot(&f.n1),
+                    pf.n2.dot(&f.n2),
+                ) * (-2.0 * ws);
+            }
             for c in 0..2 {
                 if t > 0 {
                     let pf = self.basis[t - 1];
-                    let nc = self.basis[t].axis(c);
+                    let nc = f.axis(c);
                     self.p_vals[k] = -2.0 * ws * pf.n1.dot(nc);
                     self.p_vals[k + 1] = -2.0 * ws * pf.n2.dot(nc);
                     k += 2;
                 }
                 for r in 0..=c {
-                    let mut v = self.hess[t][(r, c)];
+                    let mut v = m[(r, c)];
                     if r == c {
                         v += smooth_diag;
                     }
@@ -856,11 +1554,14 @@ impl Mpc {
             }
         }
         debug_assert_eq!(k, self.p_vals.len());
+        debug_assert_eq!(cost.to_bits(), self.cost(obs, &self.u).to_bits());
+        cost
     }
 
-    /// Constraint right-hand sides at the iterate; returns the largest
-    /// violation of the tightened constraints at `D = 0` (trust region off).
-    fn fill_b(&mut self, trust: Option<f64>) -> f64 {
+    /// Constraint right-hand sides at the iterate (`D = 0`, no trust
+    /// region) into `b_full`; returns the largest violation of the
+    /// tightened constraints.
+    fn fill_b(&mut self) -> f64 {
         let cfg = &self.cfg;
         let mg = cfg.constraint_margin_m;
         let amax = cfg.max_action_m;
@@ -872,32 +1573,56 @@ impl Mpc {
             let x = self.point(&self.u, t);
             let a = x - prev;
             prev = x;
-            let base = ROWS_PER_STEP * t;
+            let b = &mut self.b_full[FULL_ROWS_PER_STEP * t..FULL_ROWS_PER_STEP * (t + 1)];
             for i in 0..3 {
-                self.b[base + i] = amax[i] - mg - a[i];
-                self.b[base + 3 + i] = amax[i] - mg + a[i];
-                self.b[base + 6 + i] = hi[i] - mg - x[i];
-                self.b[base + 9 + i] = x[i] - lo[i] - mg;
+                b[i] = amax[i] - mg - a[i];
+                b[3 + i] = amax[i] - mg + a[i];
+                b[6 + i] = hi[i] - mg - x[i];
+                b[9 + i] = x[i] - lo[i] - mg;
             }
             for c in 0..2 {
                 let u = self.u[2 * t + c];
-                self.b[base + 12 + c] = dmax - u;
-                self.b[base + 14 + c] = dmax + u;
+                b[12 + c] = dmax - u;
+                b[14 + c] = dmax + u;
             }
-            for r in base..base + ROWS_PER_STEP {
-                worst = worst.max(-self.b[r]);
-            }
-            if let Some(r) = trust {
-                for c in 0..2 {
-                    self.b[base + 12 + c] = self.b[base + 12 + c].min(r);
-                    self.b[base + 14 + c] = self.b[base + 14 + c].min(r);
-                }
+            for v in b.iter() {
+                worst = worst.max(-v);
             }
         }
         worst
     }
 
-    /// Runs the SQP from `self.u`.
+    /// True when some workspace row could bind inside the step's box (the
+    /// deviation box intersected with the trust region `r`): its largest
+    /// change over the box reaches its right-hand side. Exact per row.
+    fn workspace_can_bind(&self, r: f64) -> bool {
+        for t in 0..self.h {
+            let b = &self.b_full[FULL_ROWS_PER_STEP * t..FULL_ROWS_PER_STEP * (t + 1)];
+            // The step's box: -below_c <= D_c <= above_c.
+            let above = [b[12].min(r), b[13].min(r)];
+            let below = [b[14].min(r), b[15].min(r)];
+            let f = &self.basis[t];
+            for i in 0..3 {
+                let coef = [f.n1[i], f.n2[i]];
+                let (mut up, mut down) = (0.0, 0.0);
+                for c in 0..2 {
+                    if coef[c] >= 0.0 {
+                        up += coef[c] * above[c];
+                        down += coef[c] * below[c];
+                    } else {
+                        up -= coef[c] * below[c];
+                        down -= coef[c] * above[c];
+                    }
+                }
+                if up >= b[6 + i] || down >= b[9 + i] {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// Runs the SQP from `self.u`; leaves its cost in `self.u_cost`.
     fn sqp(
         &mut self,
         obs: &PredictedObstacles,
@@ -906,19 +1631,18 @@ impl Mpc {
         let n = 2 * self.h;
         for _ in 0..self.cfg.sqp_iterations {
             out.sqp_iterations += 1;
-            self.linearise(obs);
-            let violation = self.fill_b(None);
+            let f0 = self.linearise(obs);
+            self.u_cost = f0;
+            let violation = self.fill_b();
             let feasible = violation <= self.cfg.constraint_margin_m;
             if feasible && self.q.iter().all(|g| g.abs() <= GRADIENT_ZERO) {
                 // Stationary and feasible: the QP step is zero.
                 return Ok(MpcStatus::Solved);
             }
             let trust = feasible.then_some(self.cfg.trust_region_m);
-            self.fill_b(trust);
-            let mut status = self.solve_qp(out)?;
+            let mut status = self.solve_qp(trust, out)?;
             if status == SolverStatus::PrimalInfeasible && trust.is_some() {
-                self.fill_b(None);
-                status = self.solve_qp(out)?;
+                status = self.solve_qp(None, out)?;
             }
             match status {
                 SolverStatus::Solved | SolverStatus::AlmostSolved => {}
@@ -928,19 +1652,19 @@ impl Mpc {
                 }
                 _ => return Err(MpcFailure::Numerical),
             }
-            self.delta.copy_from_slice(&self.solver.solution.x);
             if !self.delta.iter().all(|v| v.is_finite()) {
                 return Err(MpcFailure::Numerical);
             }
             // Line search on the true cost.
-            let f0 = self.cost(obs, &self.u);
             let mut accepted = 0.0;
             for alpha in [1.0, 0.5, 0.25] {
                 for i in 0..n {
                     self.u_trial[i] = self.u[i] + alpha * self.delta[i];
                 }
-                if !feasible || self.cost(obs, &self.u_trial) < f0 {
+                let c = self.cost(obs, &self.u_trial);
+                if !feasible || c < f0 {
                     accepted = alpha;
+                    self.u_cost = c;
                     break;
                 }
             }
@@ -952,47 +1676,237 @@ impl Mpc {
             if feasible && step < self.cfg.step_tolerance_m {
                 return Ok(MpcStatus::Solved);
             }
+            if feasible && step <= self.cfg.sqp_continue_step_m {
+                // Real-time iteration: good enough for this cycle, the next
+                // cycle continues from here.
+                return Ok(MpcStatus::MaxIterations);
+            }
         }
         // One more check of the final iterate's feasibility happens in
         // `plan_is_valid`.
         Ok(MpcStatus::MaxIterations)
     }
 
-    fn solve_qp(&mut self, out: &mut MpcOutcome) -> Result<SolverStatus, MpcFailure> {
-        self.solver
+    /// Solves the QP at the iterate with the trust region `trust` (none:
+    /// only the true constraints); the step goes to `self.delta`.
+    fn solve_qp(
+        &mut self,
+        trust: Option<f64>,
+        out: &mut MpcOutcome,
+    ) -> Result<SolverStatus, MpcFailure> {
+        let r = trust.unwrap_or(f64::INFINITY);
+        if self.cfg.newton_shortcut && self.newton_step() && self.step_is_feasible(r) {
+            out.newton_steps += 1;
+            return Ok(SolverStatus::Solved);
+        }
+        if self.cfg.active_set_qp {
+            let r = self.solve_active_set(r);
+            out.active_set_iterations += self.dual.iterations;
+            if r.is_ok() {
+                out.active_set_solves += 1;
+                return Ok(SolverStatus::Solved);
+            }
+            out.active_set_fallbacks += 1;
+        }
+        let use_reduced = self.reduced.is_some() && trust.is_some() && !self.workspace_can_bind(r);
+        let qp = match (&mut self.reduced, use_reduced) {
+            (Some(qp), true) => qp,
+            _ => &mut self.full,
+        };
+        if qp.a_cycle != self.cycle {
+            fill_a(&self.basis, qp.layout, &mut qp.a_vals);
+            qp.solver
+                .update_A(&qp.a_vals)
+                .map_err(|_| MpcFailure::Numerical)?;
+            qp.a_cycle = self.cycle;
+        }
+        // Right-hand sides in this layout, the box rows clipped to the
+        // trust region.
+        let rps = qp.layout.rows_per_step();
+        let bo = qp.layout.box_offset();
+        for t in 0..self.h {
+            let src = &self.b_full[FULL_ROWS_PER_STEP * t..FULL_ROWS_PER_STEP * (t + 1)];
+            let dst = &mut qp.b[rps * t..rps * (t + 1)];
+            dst[..ACTION_ROWS].copy_from_slice(&src[..ACTION_ROWS]);
+            if qp.layout.has_workspace() {
+                dst[ACTION_ROWS..ACTION_ROWS + WORKSPACE_ROWS]
+                    .copy_from_slice(&src[ACTION_ROWS..ACTION_ROWS + WORKSPACE_ROWS]);
+            }
+            for i in 0..BOX_ROWS {
+                dst[bo + i] = src[FULL_ROWS_PER_STEP - BOX_ROWS + i].min(r);
+            }
+        }
+        qp.solver
             .update_P(&self.p_vals)
             .map_err(|_| MpcFailure::Numerical)?;
-        self.solver
+        qp.solver
             .update_q(&self.q)
             .map_err(|_| MpcFailure::Numerical)?;
-        self.solver
-            .update_b(&self.b)
+        qp.solver
+            .update_b(&qp.b)
             .map_err(|_| MpcFailure::Numerical)?;
-        self.solver.solve();
+        qp.solver.solve();
         out.qp_solves += 1;
-        out.qp_iterations += self.solver.solution.iterations;
-        Ok(self.solver.solution.status)
+        out.reduced_qp_solves += u32::from(qp.layout == Layout::Reduced);
+        out.qp_iterations += qp.solver.solution.iterations;
+        self.delta.copy_from_slice(&qp.solver.solution.x);
+        Ok(qp.solver.solution.status)
     }
 
-    /// Finds the most influential obstacle near the nominal path that the
-    /// warm start has not yet passed on either side. Returns the obstacle,
-    /// the step of its peak influence and the side direction (3-D, unit).
+    /// The unconstrained minimiser `D = -P^-1 q` of the QP into
+    /// `self.delta`, by block elimination of the block tridiagonal P
+    /// (2x2 blocks). False when a Schur complement is not positive
+    /// definite (P is, up to rounding, so only near-singular blocks fail).
+    fn newton_step(&mut self) -> bool {
+        let h = self.h;
+        let mut s = self.p_diag[0];
+        let mut y = -Vector2::new(self.q[0], self.q[1]);
+        for t in 0..h {
+            if t > 0 {
+                // S_t = D_t - C_t^T S_{t-1}^-1 C_t, y_t = -q_t - C_t^T S_{t-1}^-1 y_{t-1}.
+                let l = self.p_off[t].transpose() * self.schur_inv[t - 1];
+                s = self.p_diag[t] - l * self.p_off[t];
+                y = -Vector2::new(self.q[2 * t], self.q[2 * t + 1]) - l * self.schur_rhs[t - 1];
+            }
+            let det = s[(0, 0)] * s[(1, 1)] - s[(0, 1)] * s[(1, 0)];
+            if !(s[(0, 0)] > 0.0 && det > 0.0 && det.is_finite()) {
+                return false;
+            }
+            self.schur_inv[t] = Matrix2::new(s[(1, 1)], -s[(0, 1)], -s[(1, 0)], s[(0, 0)]) / det;
+            self.schur_rhs[t] = y;
+        }
+        let mut next = Vector2::zeros();
+        for t in (0..h).rev() {
+            let mut rhs = self.schur_rhs[t];
+            if t + 1 < h {
+                rhs -= self.p_off[t + 1] * next;
+            }
+            next = self.schur_inv[t] * rhs;
+            self.delta[2 * t] = next[0];
+            self.delta[2 * t + 1] = next[1];
+        }
+        self.delta.iter().all(|v| v.is_finite())
+    }
+
+    /// The QP by the dual active-set method; the step goes to `self.delta`.
+    fn solve_active_set(&mut self, r: f64) -> Result<(), DualQpFailure> {
+        let (h, n) = (self.h, 2 * self.h);
+        // P dense from its blocks (see `linearise`).
+        self.p_dense.fill(0.0);
+        for t in 0..h {
+            for (rr, cc) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                self.p_dense[(2 * t + cc) * n + 2 * t + rr] = self.p_diag[t][(rr, cc)];
+                if t > 0 {
+                    let v = self.p_off[t][(rr, cc)];
+                    self.p_dense[(2 * t + cc) * n + 2 * t - 2 + rr] = v;
+                    self.p_dense[(2 * t - 2 + rr) * n + 2 * t + cc] = v;
+                }
+            }
+        }
+        // Two coordinates per step, coupled to the neighbouring steps only.
+        self.dual.factor(&self.p_dense, 3)?;
+        // The rows of the full layout (see `fill_b`), the box clipped to
+        // the trust region.
+        self.rows.clear();
+        for t in 0..h {
+            let b = &self.b_full[FULL_ROWS_PER_STEP * t..FULL_ROWS_PER_STEP * (t + 1)];
+            let f = &self.basis[t];
+            for sign in [1.0, -1.0] {
+                let k = if sign > 0.0 { 0 } else { 3 };
+                for i in 0..3 {
+                    let mut row = SparseRow {
+                        b: b[k + i],
+                        ..SparseRow::default()
+                    };
+                    row.push(2 * t, sign * f.n1[i]);
+                    row.push(2 * t + 1, sign * f.n2[i]);
+                    if t > 0 {
+                        let pf = &self.basis[t - 1];
+                        row.push(2 * t - 2, -sign * pf.n1[i]);
+                        row.push(2 * t - 1, -sign * pf.n2[i]);
+                    }
+                    self.rows.push(row);
+                    let mut row = SparseRow {
+                        b: b[6 + k + i],
+                        ..SparseRow::default()
+                    };
+                    row.push(2 * t, sign * f.n1[i]);
+                    row.push(2 * t + 1, sign * f.n2[i]);
+                    if row.len == 0 && row.b >= 0.0 {
+                        // Constant and satisfied: never binds.
+                        continue;
+                    }
+                    self.rows.push(row);
+                }
+                for c in 0..2 {
+                    let mut row = SparseRow {
+                        b: b[12 + 2 * (k / 3) + c].min(r),
+                        ..SparseRow::default()
+                    };
+                    row.push(2 * t + c, sign);
+                    self.rows.push(row);
+                }
+            }
+        }
+        let max_iterations = 4 * n as u32;
+        self.dual
+            .solve(&self.q, &self.rows, &mut self.delta, max_iterations)?;
+        if self.delta.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(DualQpFailure::NotPositiveDefinite)
+        }
+    }
+
+    /// True when the step `self.delta` satisfies every row of the QP: the
+    /// tightened constraints (`b_full`) and the trust region `r`.
+    fn step_is_feasible(&self, r: f64) -> bool {
+        let mut prev = Vector3::zeros();
+        for t in 0..self.h {
+            let b = &self.b_full[FULL_ROWS_PER_STEP * t..FULL_ROWS_PER_STEP * (t + 1)];
+            let (d0, d1) = (self.delta[2 * t], self.delta[2 * t + 1]);
+            if d0 > b[12].min(r) || d1 > b[13].min(r) || -d0 > b[14].min(r) || -d1 > b[15].min(r) {
+                return false;
+            }
+            let x = self.basis[t].offset(d0, d1);
+            let a = x - prev;
+            prev = x;
+            for i in 0..3 {
+                if a[i] > b[i] || -a[i] > b[3 + i] || x[i] > b[6 + i] || -x[i] > b[9 + i] {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Finds the most influential obstacle near the nominal path that
+    /// threatens the warm start and that the warm start has not yet passed
+    /// on either side. Returns the obstacle and the side direction (3-D,
+    /// unit) at the step of its peak influence. Fills `self.influence`.
     fn side_candidate(&mut self, obs: &PredictedObstacles) -> Option<(usize, Vector3<f64>)> {
+        let h = self.h;
+        let threat_m2 = self.cfg.side_threat_sigmas * self.cfg.side_threat_sigmas;
         let mut best: Option<(usize, usize, f64)> = None;
         for j in 0..obs.len() {
-            let term = &self.terms[obs.class(j)];
-            if term.weight <= 0.0 {
-                continue;
-            }
-            for t in 0..self.h {
-                let y = Self::mean_position(obs, j, t);
-                let g = term.value(&self.zeta[t], &y) / term.weight;
+            let term = self.terms[obs.class(j)];
+            for t in 0..h {
+                let y = self.means[j * h + t];
+                let v = term.value(&self.zeta[t], &y);
+                self.influence[j * h + t] = v;
+                if term.weight <= 0.0 {
+                    continue;
+                }
+                let g = v / term.weight;
                 if g >= self.cfg.side_influence_fraction && best.is_none_or(|(_, _, bg)| g > bg) {
                     // Undecided: the warm start deviates by less than half a
-                    // sigma towards the obstacle's side at this step.
-                    let (dir, sigma) = self.side_direction(term, &y, t);
+                    // sigma towards the obstacle's side at this step; and
+                    // threatened: it is within `side_threat_sigmas` of it.
+                    let (dir, sigma) = self.side_direction(&term, &y, t);
                     let dev = self.basis[t].offset(self.u_ws[2 * t], self.u_ws[2 * t + 1]);
-                    if dev.dot(&dir).abs() < 0.5 * sigma {
+                    let d = self.zeta[t] + dev - y;
+                    let threatened = d.dot(&(term.inv_theta * d)) < threat_m2;
+                    if threatened && dev.dot(&dir).abs() < 0.5 * sigma {
                         best = Some((j, t, g));
                     }
                 }
@@ -1000,17 +1914,8 @@ impl Mpc {
         }
         let (j, t, _) = best?;
         let term = self.terms[obs.class(j)];
-        let (dir, _) = self.side_direction(&term, &Self::mean_position(obs, j, t), t);
+        let (dir, _) = self.side_direction(&term, &self.means[j * h + t], t);
         Some((j, dir))
-    }
-
-    fn mean_position(obs: &PredictedObstacles, j: usize, t: usize) -> Vector3<f64> {
-        if t == 0 {
-            *obs.filtered(j)
-        } else {
-            let s = obs.samples(j, t);
-            s.iter().sum::<Vector3<f64>>() / s.len() as f64
-        }
     }
 
     /// Unit direction in the normal plane at step `t` along which the term
@@ -1050,16 +1955,13 @@ impl Mpc {
 
     /// Sets `self.u` to the warm start with the deviation along `dir` at the
     /// steps the obstacle influences replaced by `sign` times the static
-    /// equilibrium deviation there (see [`clearance_m`]).
+    /// equilibrium deviation there (see [`clearance_m`]). Uses the
+    /// influences `side_candidate` computed.
     fn seed_side(&mut self, obs: &PredictedObstacles, j: usize, dir: &Vector3<f64>, sign: f64) {
         self.u.copy_from_slice(&self.u_ws);
         let term = self.terms[obs.class(j)];
         let wa = self.cfg.attraction_per_m2;
         let dmax = self.cfg.max_deviation_m;
-        for t in 0..self.h {
-            let y = Self::mean_position(obs, j, t);
-            self.influence[t] = term.value(&self.zeta[t], &y);
-        }
         for t in 0..self.h {
             let f = self.basis[t];
             let (a, b) = f.coords(dir);
@@ -1073,7 +1975,7 @@ impl Mpc {
             if !sigma.is_finite() {
                 continue;
             }
-            let ratio = self.influence[t] / (2.0 * wa * sigma * sigma);
+            let ratio = self.influence[j * self.h + t] / (2.0 * wa * sigma * sigma);
             if ratio <= 1.0 {
                 continue;
             }
@@ -1125,8 +2027,115 @@ mod tests {
         let p = p_pattern(h);
         assert!(p.check_format().is_ok());
         assert!(p.is_triu());
-        let a = a_pattern(h);
-        assert!(a.check_format().is_ok());
-        assert_eq!(a.m, ROWS_PER_STEP * h);
+        for (layout, rows) in [(Layout::Full, 16), (Layout::Reduced, 10)] {
+            let a = a_pattern(h, layout);
+            assert!(a.check_format().is_ok());
+            assert_eq!(a.m, rows * h);
+            let frames = vec![
+                NormalFrame {
+                    tangent: Vector3::x(),
+                    n1: Vector3::y(),
+                    n2: Vector3::z(),
+                };
+                h
+            ];
+            let mut vals = a.nzval.clone();
+            fill_a(&frames, layout, &mut vals);
+        }
+    }
+
+    /// Random banded positive-definite QPs with sparse rows: the dual
+    /// active-set solution satisfies the KKT conditions.
+    #[test]
+    fn dual_active_set_solutions_satisfy_the_kkt_conditions() {
+        let mut seed = 12345u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let (n, band) = (12, 3);
+        let mut qp = DualActiveSet::new(n, 60);
+        let mut solved = 0;
+        for _ in 0..200 {
+            // G = B B^T + I with B banded lower: banded, positive definite.
+            let mut bm = vec![0.0; n * n];
+            for c in 0..n {
+                for r in c..n.min(c + 2) {
+                    bm[c * n + r] = rnd();
+                }
+            }
+            let mut g = vec![0.0; n * n];
+            for c in 0..n {
+                for r in 0..n {
+                    let mut v = if r == c { 1.0 } else { 0.0 };
+                    for k in 0..n {
+                        v += bm[k * n + r] * bm[k * n + c];
+                    }
+                    g[c * n + r] = v;
+                }
+            }
+            let grad: Vec<f64> = (0..n).map(|_| 3.0 * rnd()).collect();
+            // Rows through a point near 0, so the QP is feasible.
+            let rows: Vec<SparseRow> = (0..40)
+                .map(|_| {
+                    let mut row = SparseRow::default();
+                    let i = ((rnd() + 1.0) * 0.5 * (n - 2) as f64) as usize;
+                    row.push(i, rnd());
+                    row.push(i + 1, rnd());
+                    row.b = 0.2 * (rnd() + 1.0);
+                    row
+                })
+                .collect();
+            qp.factor(&g, band).unwrap();
+            let mut x = vec![0.0; n];
+            if qp.solve(&grad, &rows, &mut x, 200).is_err() {
+                continue;
+            }
+            solved += 1;
+            // Primal feasibility.
+            for row in &rows {
+                assert!(row.dot(&x) <= row.b + 1e-9);
+            }
+            // Stationarity G x + g + sum u_i a_i = 0 with u >= 0 on active
+            // rows, which hold with equality.
+            let mut res: Vec<f64> = (0..n)
+                .map(|r| (0..n).map(|c| g[c * n + r] * x[c]).sum::<f64>() + grad[r])
+                .collect();
+            for (k, &i) in qp.active.iter().enumerate() {
+                let u = qp.u[k];
+                assert!(u >= -1e-9, "negative multiplier {u}");
+                assert!((rows[i].dot(&x) - rows[i].b).abs() < 1e-9);
+                for m in 0..rows[i].len {
+                    res[rows[i].index[m]] += u * rows[i].value[m];
+                }
+            }
+            let worst = res.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(worst < 1e-8, "stationarity residual {worst}");
+        }
+        assert!(solved > 150, "only {solved} solved");
+    }
+
+    #[test]
+    fn closed_form_psd_projection_matches_the_eigen_decomposition() {
+        let floor = 1e-7;
+        for m in [
+            Matrix2::new(3.0, 1.0, 1.0, 2.0),
+            Matrix2::new(-3.0, 0.5, 0.5, 2.0),
+            Matrix2::new(-3.0, 0.0, 0.0, -1.0),
+            Matrix2::new(1.0, 2.0, 2.0, 1.0),
+            Matrix2::new(0.0, 0.0, 0.0, 0.0),
+            Matrix2::new(200.0, -1e-3, -1e-3, -150.0),
+        ] {
+            let eig = m.symmetric_eigen();
+            let l = eig.eigenvalues.map(|v: f64| v.max(floor));
+            let want = eig.eigenvectors * Matrix2::from_diagonal(&l) * eig.eigenvectors.transpose();
+            let got = project_psd(&m, floor);
+            assert!(
+                (got - want).amax() <= 1e-12 * (1.0 + m.amax()),
+                "{m} {got} {want}"
+            );
+        }
     }
 }
