@@ -149,6 +149,18 @@ def print_status(st):
         f"goal            {fmt_vec(st.base_p_goal_m)}  error {st.goal_position_error_m * 1e3:.2f} mm,"
         f" {st.goal_orientation_error_rad:.4f} rad"
     )
+    pending = f", #{st.model_pending_id} pending" if st.model_pending_id else ""
+    last = ""
+    if st.models_rejected:
+        last = (
+            f" (last: #{st.model_rejected_id} {s.enum_name(s.ModelRejection, st.model_rejection)}"
+            f" index {st.model_rejection_index} axis {st.model_rejection_axis}"
+            f" value {st.model_rejection_value:g} limit {st.model_rejection_limit:g})"
+        )
+    print(
+        f"task model      #{st.model_id}{pending}; {st.models_adopted} adopted,"
+        f" {st.models_rejected} rejected{last}"
+    )
 
 
 def cmd_status(bus, args):

@@ -33,11 +33,16 @@ COMMAND = "apprentice/command"
 CAMERA_TOP = "apprentice/camera/top"
 CAMERA_TOP_EVENT = "apprentice/camera/top/event"
 WORLD_TRUTH = "apprentice/world/truth"
+TASK_MODEL = "apprentice/task_model"
 
 #: `CameraFrameHeader.encoding`: 8-bit R, G, B per pixel, row-major.
 ENCODING_RGB8 = 1
 #: Obstacle slots in `WorldTruth`.
 MAX_OBSTACLES = 10
+#: Point slots in `TaskModel.base_p_nominal_m` (x, y, z each) and `point_flags`.
+MAX_MODEL_POINTS = 2048
+#: Class slots in `TaskModel.classes`.
+MAX_MODEL_CLASSES = 8
 
 _f64 = ctypes.c_double
 _u64 = ctypes.c_uint64
@@ -110,6 +115,41 @@ class ErrorCode(enum.IntEnum):
     INVALID_SPEED = 14
     COMMAND_REJECTED = 15
     FOLLOWING_ERROR = 16
+
+
+class ClassDims(enum.IntEnum):
+    """`ObstacleClassModel.dims`."""
+
+    PLANAR = 2
+    SPATIAL = 3
+
+
+class ModelRejection(enum.IntEnum):
+    """`DaemonStatus.model_rejection`: why the daemon refused a `TaskModel`."""
+
+    NONE = 0
+    INVALID_ID = 1
+    WRONG_PERIOD = 2
+    TOO_FEW_POINTS = 3
+    TOO_MANY_POINTS = 4
+    NON_FINITE_POINT = 5
+    OUTSIDE_WORKSPACE = 6
+    STEP_TOO_LARGE = 7
+    UNKNOWN_POINT_FLAGS = 8
+    WRONG_CLASS_COUNT = 9
+    BAD_DIMS = 10
+    THETA_NOT_FINITE = 11
+    THETA_NOT_SYMMETRIC = 12
+    THETA_NOT_POSITIVE_DEFINITE = 13
+    BAD_WEIGHT = 14
+    SOLVER_SETUP = 15
+    NO_PIPELINE = 16
+
+
+class ModelPointFlags(enum.IntFlag):
+    """`TaskModel.point_flags` bits."""
+
+    WAIT = 1 << 0
 
 
 class JointStateFlags(enum.IntFlag):
@@ -216,12 +256,13 @@ class JointCommand(ctypes.Structure):
         ("qd_ff_rad_s", _joints),
         ("joint_count", _u32),
         ("mode", _u32),
+        ("source_frame_stamp_ns", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::JointCommand/1"
+        return "apprentice::JointCommand/2"
 
 
 class CartesianTarget(ctypes.Structure):
@@ -258,12 +299,13 @@ class TaskSetpoint(ctypes.Structure):
         ("q_posture_rad", _joints),
         ("joint_count", _u32),
         ("flags", _u32),
+        ("source_frame_stamp_ns", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::TaskSetpoint/1"
+        return "apprentice::TaskSetpoint/2"
 
 
 class LatencySummary(ctypes.Structure):
@@ -315,12 +357,23 @@ class DaemonStatus(ctypes.Structure):
         ("task_cycles", _u64),
         ("task_overruns", _u64),
         ("task_compute", LatencySummary),
+        ("model_id", _u64),
+        ("model_pending_id", _u64),
+        ("models_adopted", _u64),
+        ("models_rejected", _u64),
+        ("model_rejected_id", _u64),
+        ("model_rejection_value", _f64),
+        ("model_rejection_limit", _f64),
+        ("model_rejection", _u32),
+        ("model_rejection_index", _i32),
+        ("model_rejection_axis", _i32),
+        ("reserved", _u32),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::DaemonStatus/2"
+        return "apprentice::DaemonStatus/3"
 
 
 class CommandRequest(ctypes.Structure):
@@ -424,32 +477,73 @@ class WorldTruth(ctypes.Structure):
         return "apprentice::WorldTruth/1"
 
 
+class ObstacleClassModel(ctypes.Structure):
+    """The utility term of one obstacle class (inside `TaskModel`)."""
+
+    _fields_ = [
+        ("theta_m2", _f64 * 9),
+        ("weight", _f64),
+        ("dims", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::ObstacleClassModel/1"
+
+
+class TaskModel(ctypes.Structure):
+    """A complete task model (nominal + obstacle terms), learner -> daemon."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("model_id", _u64),
+        ("period_ns", _u64),
+        ("base_p_nominal_m", _f64 * (3 * MAX_MODEL_POINTS)),
+        ("point_flags", _u32 * MAX_MODEL_POINTS),
+        ("classes", ObstacleClassModel * MAX_MODEL_CLASSES),
+        ("point_count", _u32),
+        ("class_count", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::TaskModel/1"
+
+
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
 LAYOUTS = [
     (JointState, 224, 8),
-    (JointCommand, 152, 8),
+    (JointCommand, 160, 8),
     (CartesianTarget, 88, 8),
-    (TaskSetpoint, 208, 8),
+    (TaskSetpoint, 216, 8),
     (LatencySummary, 32, 8),
-    (DaemonStatus, 448, 8),
+    (DaemonStatus, 520, 8),
     (CommandRequest, 176, 8),
     (CommandResponse, 40, 8),
     (CameraFrameHeader, 120, 8),
     (ObstacleTruth, 72, 8),
     (WorldTruth, 832, 8),
+    (ObstacleClassModel, 88, 8),
+    (TaskModel, 58088, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
-assert ctypes.sizeof(JointCommand) == 152
+assert ctypes.sizeof(JointCommand) == 160
 assert ctypes.sizeof(CartesianTarget) == 88
-assert ctypes.sizeof(TaskSetpoint) == 208
+assert ctypes.sizeof(TaskSetpoint) == 216
 assert ctypes.sizeof(LatencySummary) == 32
-assert ctypes.sizeof(DaemonStatus) == 448
+assert ctypes.sizeof(DaemonStatus) == 520
 assert ctypes.sizeof(CameraFrameHeader) == 120
 assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 832
 assert ctypes.sizeof(CommandRequest) == 176
 assert ctypes.sizeof(CommandResponse) == 40
+assert ctypes.sizeof(ObstacleClassModel) == 88
+assert ctypes.sizeof(TaskModel) == 58088
 for _t, _size, _align in LAYOUTS:
     assert ctypes.sizeof(_t) == _size, _t.__name__
     assert ctypes.alignment(_t) == _align, _t.__name__

@@ -34,6 +34,8 @@ ENUMS = {
     "MotionState": s.MotionState,
     "CommandKind": s.CommandKind,
     "ErrorCode": s.ErrorCode,
+    "ClassDims": s.ClassDims,
+    "ModelRejection": s.ModelRejection,
 }
 FLAGS = {
     "joint_state_flags": s.JointStateFlags,
@@ -42,6 +44,7 @@ FLAGS = {
     "safety_flags": s.SafetyFlags,
     "ik_flags": s.IkFlags,
     "world_flags": s.WorldFlags,
+    "model_point_flags": s.ModelPointFlags,
 }
 
 
@@ -181,6 +184,11 @@ def check_offline(doc_path):
             problems.append(f"flags {name}: doc {doc_values} != python {py_values}")
     if s.MAX_JOINTS != 8:
         problems.append(f"MAX_JOINTS is {s.MAX_JOINTS}, the doc says 8")
+    with open(doc_path, encoding="utf-8") as f:
+        text = f.read()
+    for name in ("MAX_MODEL_POINTS", "MAX_MODEL_CLASSES"):
+        if f"{name} = {getattr(s, name)}" not in text:
+            problems.append(f"{name} is {getattr(s, name)} in Python; the doc does not say `{name} = {getattr(s, name)}`")
     print(f"offline: {len(layouts)} layouts, {len(enums)} enums, {len(flags)} flag sets checked against {doc_path}")
     return problems
 

@@ -39,6 +39,10 @@ pub struct Reference {
     pub posture_rad: Option<JointVector>,
     /// The newest sample is older than its validity.
     pub stale: bool,
+    /// `source_frame_stamp_ns` of the sample the reference comes from (the
+    /// hold extrapolates from one sample, the newest: the newer end of the
+    /// hold), 0 when it reflects no camera frame.
+    pub source_frame_stamp_ns: u64,
 }
 
 impl SetpointHold {
@@ -85,6 +89,7 @@ impl SetpointHold {
             base_w_ee_rad_s: w,
             posture_rad,
             stale,
+            source_frame_stamp_ns: sp.source_frame_stamp_ns,
         })
     }
 }
@@ -394,6 +399,8 @@ impl IkLoop {
         }
         let mut mode = JointCommandMode::Hold;
         let mut qd = JointVector::zeros();
+        // Only a command computed from a setpoint reflects its camera frame.
+        let mut source_frame_stamp_ns = 0;
         match (action, self.hold.reference(now_ns)) {
             (Action::Track, Some(reference)) => {
                 if reference.stale {
@@ -419,6 +426,7 @@ impl IkLoop {
                         self.q_command_rad = out.q_rad;
                         qd = out.qd_rad_s;
                         mode = JointCommandMode::Position;
+                        source_frame_stamp_ns = reference.source_frame_stamp_ns;
                     }
                     Err(_) => {
                         s_flags |= safety_flags::COMMAND_REJECTED;
@@ -462,6 +470,7 @@ impl IkLoop {
             qd_ff_rad_s: qd.into(),
             joint_count: self.joint_count as u32,
             mode: mode as u32,
+            source_frame_stamp_ns,
         };
         let report = CycleReport {
             mode: self.supervisor.mode(),
@@ -578,6 +587,46 @@ mod tests {
         }
         let reached = model.fk(&prev);
         assert!((reached.translation.vector - goal.translation.vector).norm() < 1e-4);
+    }
+
+    #[test]
+    fn commands_carry_the_camera_stamp_of_the_setpoint_they_track_and_holds_carry_none() {
+        let (model, mut ik, mut state) = panda_loop();
+        state.seq = 1;
+        state.stamp_ns = PERIOD_NS;
+        let (cmd, _) = ik.step(PERIOD_NS, Some(&state), None);
+        assert_eq!(cmd.source_frame_stamp_ns, 0);
+        let home = model.fk(&JointVector::from_column_slice(&state.q_rad));
+        let (p, q) = pose_to_arrays(&home);
+        let mut last_sent = 0;
+        for k in 2..20u64 {
+            let now = k * PERIOD_NS;
+            state.seq = k;
+            state.stamp_ns = now;
+            // A new setpoint every other cycle: in between, the hold
+            // extrapolates the newest one and keeps its stamp.
+            let sp = (k % 2 == 0).then(|| {
+                let mut sp = setpoint(now, k, p, [0.0; 3]);
+                sp.base_quat_ee_xyzw = q;
+                sp.source_frame_stamp_ns = 1_000 + k;
+                sp
+            });
+            if let Some(sp) = &sp {
+                last_sent = sp.source_frame_stamp_ns;
+            }
+            let (cmd, report) = ik.step(now, Some(&state), sp.as_ref());
+            state.q_rad = cmd.q_rad;
+            if k > 2 {
+                assert_eq!(report.mode, DaemonMode::Tracking);
+                assert_eq!(cmd.source_frame_stamp_ns, last_sent, "cycle {k}");
+            }
+        }
+        ik.request(ModeRequest::Hold).unwrap();
+        state.seq = 20;
+        state.stamp_ns = 20 * PERIOD_NS;
+        let (cmd, report) = ik.step(20 * PERIOD_NS, Some(&state), None);
+        assert_eq!(report.mode, DaemonMode::Hold);
+        assert_eq!(cmd.source_frame_stamp_ns, 0);
     }
 
     #[test]

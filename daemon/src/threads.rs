@@ -4,20 +4,33 @@
 //!  non-RT (main)  --ModeRequest-->  IK (hard RT, 250 Hz)  --CycleSample-->  non-RT
 //!  non-RT         --MotionRequest-> task (soft RT, 50 Hz) --MotionBoard-->  non-RT
 //!  task  --TaskSetpoint (iceoryx2)--> IK --JointCommand (iceoryx2)--> servo
+//!  learner / CLI --TaskModel (iceoryx2)--> task --ModelBoard (seqlock)--> non-RT
 //! ```
 //!
 //! Handoffs are bounded crossbeam `ArrayQueue`s (never grow; a full queue
 //! drops and counts) and atomics; nothing here blocks the IK thread.
+//!
+//! Camera stamps ride along the data: the task thread puts the generator's
+//! `fused_frame_stamp_ns` into each pipeline setpoint
+//! (`TaskSetpoint::source_frame_stamp_ns`), the IK loop copies it into the
+//! command it computes from that setpoint (the `e2e` bench measures it).
+//!
+//! Task models are checked by the task thread at the start of a cycle
+//! (non-blocking, the newest one only), validated at once, adopted at that
+//! boundary when no task runs and otherwise kept pending until the task
+//! ends (`handle_models`); the outcome reaches the status through
+//! [`ModelBoard`].
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering, fence};
 use std::time::Duration;
 
 use crossbeam::queue::ArrayQueue;
 use nalgebra::{Isometry3, Vector3};
 use shm_schemas::{
     CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
-    MotionState, TaskSetpoint, safety_flags, setpoint_flags, target_flags,
+    ModelRejection, MotionState, TaskModel, TaskSetpoint, safety_flags, setpoint_flags,
+    target_flags,
 };
 
 use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
@@ -26,13 +39,14 @@ use crate::ik::{self, SolveOptions};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
 use crate::rt::alloc_counter::{
-    claim_rt_pool, count_allocations_in, last_step_heap_allocation, set_step_phase,
-    step_heap_allocations,
+    claim_rt_pool, claim_task_pool, count_allocations_in, last_step_heap_allocation,
+    last_task_step_heap_allocation, set_step_phase, step_heap_allocations,
+    task_step_heap_allocations,
 };
 use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest, Workspace};
-use crate::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
+use crate::tgp::pipeline::{ModelError, ModelScratch, TaskConfig, TaskGenerator, TaskStatus};
 use crate::tgp::{MinJerkMotion, MotionLimits};
 
 /// Per-cycle figures the IK thread hands to the non-RT thread.
@@ -142,6 +156,162 @@ impl MotionBoard {
     }
 }
 
+/// What the task thread did with task models, for the status.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelReport {
+    /// Model in use (0: the built-in one).
+    pub active_id: u64,
+    /// Validated model waiting for the task to end (0: none).
+    pub pending_id: u64,
+    /// Models adopted since start.
+    pub adopted: u64,
+    /// Models refused since start.
+    pub rejected: u64,
+    /// Id of the last refused model.
+    pub rejected_id: u64,
+    /// [`ModelRejection`] of the last refusal, as u32.
+    pub code: u32,
+    /// Point or class index, -1 when none.
+    pub index: i32,
+    /// Axis or theta entry, -1 when none.
+    pub axis: i32,
+    /// Offending value.
+    pub value: f64,
+    /// Limit it broke.
+    pub limit: f64,
+}
+
+impl ModelReport {
+    const WORDS: usize = 10;
+
+    fn to_words(self) -> [u64; Self::WORDS] {
+        [
+            self.active_id,
+            self.pending_id,
+            self.adopted,
+            self.rejected,
+            self.rejected_id,
+            u64::from(self.code),
+            u64::from(self.index as u32),
+            u64::from(self.axis as u32),
+            self.value.to_bits(),
+            self.limit.to_bits(),
+        ]
+    }
+
+    fn from_words(w: [u64; Self::WORDS]) -> Self {
+        Self {
+            active_id: w[0],
+            pending_id: w[1],
+            adopted: w[2],
+            rejected: w[3],
+            rejected_id: w[4],
+            code: w[5] as u32,
+            index: w[6] as u32 as i32,
+            axis: w[7] as u32 as i32,
+            value: f64::from_bits(w[8]),
+            limit: f64::from_bits(w[9]),
+        }
+    }
+
+    fn reject(&mut self, model_id: u64, e: &ModelError) {
+        let w = e.to_wire();
+        self.rejected += 1;
+        self.rejected_id = model_id;
+        self.code = w.code as u32;
+        self.index = w.index;
+        self.axis = w.axis;
+        self.value = w.value;
+        self.limit = w.limit;
+    }
+
+    /// Copies the report into the status fields.
+    pub fn fill(&self, s: &mut DaemonStatus) {
+        s.model_id = self.active_id;
+        s.model_pending_id = self.pending_id;
+        s.models_adopted = self.adopted;
+        s.models_rejected = self.rejected;
+        s.model_rejected_id = self.rejected_id;
+        s.model_rejection = self.code;
+        s.model_rejection_index = self.index;
+        s.model_rejection_axis = self.axis;
+        s.model_rejection_value = self.value;
+        s.model_rejection_limit = self.limit;
+    }
+}
+
+impl Default for ModelReport {
+    fn default() -> Self {
+        Self {
+            active_id: 0,
+            pending_id: 0,
+            adopted: 0,
+            rejected: 0,
+            rejected_id: 0,
+            code: ModelRejection::None as u32,
+            index: -1,
+            axis: -1,
+            value: 0.0,
+            limit: 0.0,
+        }
+    }
+}
+
+/// The task thread's [`ModelReport`] for the service thread: a seqlock
+/// (one writer, the task thread; a reader retries while a write is under
+/// way), so a status never mixes two reports.
+#[derive(Debug, Default)]
+pub struct ModelBoard {
+    version: AtomicU64,
+    words: [AtomicU64; ModelReport::WORDS],
+}
+
+impl ModelBoard {
+    /// Publishes `r` (the task thread only).
+    ///
+    /// # Real-time
+    /// No allocation, no lock: a dozen atomic stores.
+    pub fn publish(&self, r: &ModelReport) {
+        // SYNC: only the task thread writes: Relaxed load of its own counter.
+        let v = self.version.load(Ordering::Relaxed);
+        // SYNC: an odd version marks a write in progress. The Release fence
+        // orders this store before the data stores below and pairs with the
+        // reader's Acquire fence: a reader that saw any new data word sees
+        // the odd (or a newer) version on its second load and retries.
+        self.version.store(v.wrapping_add(1), Ordering::Relaxed);
+        fence(Ordering::Release);
+        for (slot, w) in self.words.iter().zip(r.to_words()) {
+            // SYNC: Relaxed data stores, ordered by the fence and the
+            // Release store around them.
+            slot.store(w, Ordering::Relaxed);
+        }
+        // SYNC: Release pairs with the reader's first (Acquire) load: a
+        // reader that sees this even version sees every data store above.
+        self.version.store(v.wrapping_add(2), Ordering::Release);
+    }
+
+    /// A consistent copy of the newest report.
+    pub fn read(&self) -> ModelReport {
+        loop {
+            // SYNC: Acquire pairs with the writer's final Release store.
+            let v1 = self.version.load(Ordering::Acquire);
+            if v1 % 2 == 1 {
+                std::hint::spin_loop();
+                continue;
+            }
+            // SYNC: Relaxed data loads, checked by the version below.
+            let w = std::array::from_fn(|i| self.words[i].load(Ordering::Relaxed));
+            // SYNC: the Acquire fence keeps the data loads before the second
+            // version load (pairs with the writer's Release fence).
+            fence(Ordering::Acquire);
+            // SYNC: Relaxed, ordered by the fence above.
+            if self.version.load(Ordering::Relaxed) == v1 {
+                return ModelReport::from_words(w);
+            }
+        }
+    }
+}
+
 /// Everything the threads share.
 pub struct Shared {
     /// Set by the signal handler or a fatal error: all threads stop.
@@ -165,6 +335,8 @@ pub struct Shared {
     dropped_cycle_samples: AtomicU64,
     motions: ArrayQueue<MotionRequest>,
     board: MotionBoard,
+    /// Task-model outcomes (task thread -> status).
+    pub models: ModelBoard,
 }
 
 impl Shared {
@@ -184,6 +356,7 @@ impl Shared {
             dropped_cycle_samples: AtomicU64::new(0),
             motions: ArrayQueue::new(16),
             board: MotionBoard::default(),
+            models: ModelBoard::default(),
         })
     }
 
@@ -407,6 +580,15 @@ pub fn run_task_thread(
     shared: &Shared,
 ) -> Result<(), ThreadError> {
     apply_rt("task", rt_config)?;
+    // clarabel's per-solve timer map (the MPC's fallback solver) is served
+    // by this pool; the task step's heap allocations are counted apart from
+    // the IK thread's.
+    if !claim_task_pool() {
+        tracing::warn!(
+            "the task allocation pool is already claimed; task-step allocations will reach the heap"
+        );
+    }
+    let mut warned_task_heap = 0u64;
     let ports = TaskPorts::open(bus_config).map_err(|source| ThreadError::Bus {
         thread: "task",
         source,
@@ -429,7 +611,7 @@ pub fn run_task_thread(
         .map_err(|e| e.to_string())
         .and_then(|c| {
             TaskGenerator::new(&c)
-                .map(|g| (g, c.task.start_tolerance_m))
+                .map(|g| (g, c.task.start_tolerance_m, ModelScratch::new(&c)))
                 .map_err(|e| e.to_string())
         }) {
         Ok(g) => {
@@ -443,15 +625,20 @@ pub fn run_task_thread(
         }
     };
     let mut frame_errors = 0u64;
+    // Task models: a validated model that arrives while a task runs waits
+    // here (copied out of shared memory), allocated once.
+    let mut pending_model: Box<TaskModel> = Box::default();
+    let mut models = ModelReport::default();
+    shared.models.publish(&models);
     while !shared.stopping() {
         let tick = clock.wait();
         let now = tick.woke_ns;
         let t0 = monotonic_ns();
         'cycle: {
-            if let Some((g, _)) = generator.as_mut() {
+            if let Some((g, _, _)) = generator.as_mut() {
                 // Frames keep the tracks current even between tasks.
                 let _ = ports.for_each_camera_frame(|header, pixels| {
-                    if g.on_frame(header, pixels).is_err() {
+                    if count_allocations_in(|| g.on_frame(header, pixels)).is_err() {
                         frame_errors += 1;
                     }
                 });
@@ -463,6 +650,20 @@ pub fn run_task_thread(
                 let mut q = JointVector::zeros();
                 q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
                 measured = Some(q);
+            }
+            // Task models, at the cycle boundary (before this cycle's motion
+            // requests: a task started now runs on the newest model).
+            let task_busy = active.as_ref().is_some_and(|a| {
+                matches!(a.request.goal, MotionGoal::Task) && a.state == MotionState::Moving
+            });
+            if handle_models(
+                &ports,
+                &mut generator,
+                &mut pending_model,
+                &mut models,
+                task_busy,
+            ) {
+                shared.models.publish(&models);
             }
             let mode = shared.mode();
             let measured_pose = measured.map(|q| model.fk(&q));
@@ -495,7 +696,7 @@ pub fn run_task_thread(
                     (_, Some(pose)) => Some(pose),
                     _ => None,
                 };
-                let task_start = generator.as_ref().map(|(g, _)| g.nominal()[0]);
+                let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
                 match (start, measured) {
                     (Some(start), Some(q_now)) => {
                         let (motion, goal) =
@@ -567,7 +768,7 @@ pub fn run_task_thread(
             }
             if a.need_replan {
                 if let (Some(start), Some(q_now)) = (measured_pose, measured) {
-                    let task_start = generator.as_ref().map(|(g, _)| g.nominal()[0]);
+                    let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
                     let (motion, _) =
                         plan(model, &a.request, &start, &q_now, now, &limits, task_start);
                     a.motion = motion;
@@ -577,8 +778,10 @@ pub fn run_task_thread(
                 }
             }
             let mut sample = a.motion.sample(model, now);
+            // The camera frame the setpoint reflects (task pipeline only).
+            let mut source_frame_stamp_ns = 0;
             if matches!(a.request.goal, MotionGoal::Task)
-                && let Some((g, start_tol)) = generator.as_mut()
+                && let Some((g, start_tol, _)) = generator.as_mut()
             {
                 if !a.task_running
                     && sample.finished
@@ -589,7 +792,18 @@ pub fn run_task_thread(
                     a.task_running = true;
                 }
                 if a.task_running {
-                    let out = g.step(now);
+                    let out = count_allocations_in(|| g.step(now));
+                    let heap = task_step_heap_allocations();
+                    if heap != warned_task_heap {
+                        // Rare by construction (tests/task_step_alloc.rs);
+                        // logged once per new count, outside the step.
+                        let bytes = last_task_step_heap_allocation().map_or(0, |(_, b)| b);
+                        tracing::error!(
+                            "task steps reached the heap: {heap} allocation(s) so far, the newest {bytes} bytes"
+                        );
+                        warned_task_heap = heap;
+                    }
+                    source_frame_stamp_ns = g.fused_frame_stamp_ns();
                     sample.base_t_ee =
                         Isometry3::from_parts(out.base_p_ee_m.into(), a.goal.rotation);
                     sample.base_v_ee_m_s = out.base_v_ee_m_s;
@@ -626,6 +840,7 @@ pub fn run_task_thread(
                 } else {
                     0
                 },
+                source_frame_stamp_ns,
             };
             if let Some(q) = sample.posture_rad {
                 sp.q_posture_rad.copy_from_slice(q.as_slice());
@@ -676,6 +891,116 @@ pub fn run_task_thread(
         }
     }
     Ok(())
+}
+
+/// The task pipeline of the task thread: generator, start tolerance (m) and
+/// the model-swap scratch.
+type Pipeline = (TaskGenerator, f64, ModelScratch);
+
+/// The model hand-off at a task-cycle boundary. Takes the newest model that
+/// arrived since the last cycle (an older unread one is dropped): refused at
+/// once if invalid; if valid, adopted now when no task runs, else kept
+/// pending (a newer valid one replaces it). A pending model is adopted at
+/// the first boundary with no task running. Returns whether `report`
+/// changed.
+///
+/// # Real-time
+/// Soft-RT (task thread): no allocation on the common paths (a model
+/// copied into `pending`, a nominal swapped). Allocates when new obstacle
+/// terms rebuild the MPC (between tasks only) and formats one log line per
+/// outcome (rare).
+fn handle_models(
+    ports: &TaskPorts,
+    pipeline: &mut Option<Pipeline>,
+    pending: &mut TaskModel,
+    report: &mut ModelReport,
+    task_busy: bool,
+) -> bool {
+    let mut changed = false;
+    let _ = ports.with_newest_model(|m| {
+        changed = true;
+        let Some((g, _, scratch)) = pipeline.as_mut() else {
+            report.reject(m.model_id, &ModelError::NoPipeline);
+            tracing::warn!(
+                "task model {} rejected: {}",
+                m.model_id,
+                ModelError::NoPipeline
+            );
+            return;
+        };
+        if let Err(e) = g.validate_model(m) {
+            report.reject(m.model_id, &e);
+            tracing::warn!(
+                "task model {} rejected: {e}; model {} stays in use",
+                m.model_id,
+                report.active_id
+            );
+            return;
+        }
+        if report.pending_id != 0 {
+            tracing::info!(
+                "task model {} supersedes pending model {}",
+                m.model_id,
+                report.pending_id
+            );
+            report.pending_id = 0;
+        }
+        if task_busy {
+            *pending = *m;
+            report.pending_id = m.model_id;
+            tracing::info!(
+                "task model {} is valid; adopted when the running task ends",
+                m.model_id
+            );
+        } else {
+            adopt_model(g, scratch, m, report);
+        }
+    });
+    if report.pending_id != 0
+        && !task_busy
+        && let Some((g, _, scratch)) = pipeline.as_mut()
+    {
+        report.pending_id = 0;
+        adopt_model(g, scratch, pending, report);
+        changed = true;
+    }
+    changed
+}
+
+fn adopt_model(
+    g: &mut TaskGenerator,
+    scratch: &mut ModelScratch,
+    m: &TaskModel,
+    report: &mut ModelReport,
+) {
+    let t0 = monotonic_ns();
+    match g.try_replace_model(m, scratch) {
+        Ok(()) => {
+            report.active_id = m.model_id;
+            report.adopted += 1;
+            tracing::info!(
+                "task model {} adopted: {} points ({:.1} s), {} obstacle classes{}, in {} us",
+                m.model_id,
+                m.point_count,
+                m.point_count as f64 * m.period_ns as f64 * 1e-9,
+                m.class_count,
+                if scratch.mpc_rebuilt() {
+                    " (new terms: MPC rebuilt)"
+                } else {
+                    ""
+                },
+                (monotonic_ns() - t0) / 1000
+            );
+        }
+        Err(e) => {
+            report.reject(m.model_id, &e);
+            tracing::warn!(
+                "task model {} rejected: {e}; model {} stays in use",
+                m.model_id,
+                report.active_id
+            );
+        }
+    }
 }
 
 impl ActiveMotion {
@@ -950,6 +1275,7 @@ impl<'a> Service<'a> {
             s.base_quat_ee_xyzw = quat;
         }
         self.shared.board.read(s);
+        self.shared.models.read().fill(s);
         let _ = self.ports.send_status(s);
     }
 }
@@ -1229,5 +1555,64 @@ impl Drop for StopOnExit<'_> {
     fn drop(&mut self) {
         // SYNC: Relaxed: a stop flag polled by every loop.
         self.0.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_board_readers_never_see_a_torn_report() {
+        let board = Arc::new(ModelBoard::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let writer = {
+            let (board, stop) = (board.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let mut k = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    k += 1;
+                    // Every field derived from k: a torn read mixes two k.
+                    board.publish(&ModelReport {
+                        active_id: k,
+                        pending_id: k + 1,
+                        adopted: k + 2,
+                        rejected: k + 3,
+                        rejected_id: k + 4,
+                        code: k as u32,
+                        index: k as i32,
+                        axis: -(k as i32),
+                        value: k as f64,
+                        limit: -(k as f64),
+                    });
+                }
+            })
+        };
+        // Wait for the writer's first report (the machine may be busy).
+        let t0 = std::time::Instant::now();
+        while board.read().active_id == 0 {
+            assert!(t0.elapsed() < std::time::Duration::from_secs(10));
+            std::thread::yield_now();
+        }
+        let mut seen = 0;
+        for _ in 0..200_000 {
+            let r = board.read();
+            let k = r.active_id;
+            if k == 0 {
+                assert_eq!(r, ModelReport::from_words([0; ModelReport::WORDS]));
+                continue;
+            }
+            seen += 1;
+            assert_eq!(
+                (r.pending_id, r.adopted, r.rejected, r.rejected_id),
+                (k + 1, k + 2, k + 3, k + 4),
+                "{r:?}"
+            );
+            assert_eq!((r.code, r.index, r.axis), (k as u32, k as i32, -(k as i32)));
+            assert_eq!((r.value, r.limit), (k as f64, -(k as f64)));
+        }
+        stop.store(true, Ordering::Relaxed);
+        writer.join().unwrap();
+        assert!(seen > 0);
     }
 }

@@ -320,3 +320,11 @@ impl Probe {
         }
     }
 }
+
+/// Writes `text` to a file named `{prefix}{name}` in the temp directory
+/// (one per test: the prefix is unique) and returns its path.
+pub fn temp_file(prefix: &str, name: &str, text: &str) -> PathBuf {
+    let path = std::env::temp_dir().join(format!("{prefix}{name}"));
+    std::fs::write(&path, text).unwrap_or_else(|e| panic!("write {}: {e}", path.display()));
+    path
+}

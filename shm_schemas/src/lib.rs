@@ -30,9 +30,14 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod model;
 pub mod services;
 pub mod world;
 
+pub use model::{
+    ClassDims, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, ModelRejection, ObstacleClassModel, TaskModel,
+    model_point_flags,
+};
 pub use world::{
     CameraFrameHeader, ENCODING_RGB8, MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags,
 };
@@ -127,7 +132,7 @@ impl JointCommandMode {
 /// A joint position command with velocity feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::JointCommand/1")]
+#[type_name("apprentice::JointCommand/2")]
 pub struct JointCommand {
     /// CLOCK_MONOTONIC time the command was computed, ns.
     pub stamp_ns: u64,
@@ -141,6 +146,11 @@ pub struct JointCommand {
     pub joint_count: u32,
     /// [`JointCommandMode`] as u32.
     pub mode: u32,
+    /// `stamp_ns` of the newest camera frame this command reflects: the
+    /// [`TaskSetpoint::source_frame_stamp_ns`] of the setpoint the IK tracked
+    /// (0: the command does not come from a camera-driven setpoint, e.g. a
+    /// hold or a point-to-point motion).
+    pub source_frame_stamp_ns: u64,
 }
 
 impl Default for JointCommand {
@@ -152,11 +162,12 @@ impl Default for JointCommand {
             qd_ff_rad_s: [0.0; MAX_JOINTS],
             joint_count: 0,
             mode: JointCommandMode::Hold as u32,
+            source_frame_stamp_ns: 0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<JointCommand>() == 152);
+const _: () = assert!(core::mem::size_of::<JointCommand>() == 160);
 const _: () = assert!(core::mem::align_of::<JointCommand>() == 8);
 
 // ---------------------------------------------------------------------------
@@ -226,7 +237,7 @@ pub mod setpoint_flags {
 /// orientation with `base_w_ee_rad_s`), for at most `valid_for_ns`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::TaskSetpoint/1")]
+#[type_name("apprentice::TaskSetpoint/2")]
 pub struct TaskSetpoint {
     /// CLOCK_MONOTONIC time at which the pose holds, ns.
     pub stamp_ns: u64,
@@ -250,6 +261,10 @@ pub struct TaskSetpoint {
     pub joint_count: u32,
     /// [`setpoint_flags`] bits.
     pub flags: u32,
+    /// `stamp_ns` of the newest camera frame whose measurement reached the
+    /// plan this setpoint comes from (0: none, e.g. a point-to-point motion
+    /// or no obstacle seen yet).
+    pub source_frame_stamp_ns: u64,
 }
 
 impl Default for TaskSetpoint {
@@ -266,11 +281,12 @@ impl Default for TaskSetpoint {
             q_posture_rad: [0.0; MAX_JOINTS],
             joint_count: 0,
             flags: 0,
+            source_frame_stamp_ns: 0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<TaskSetpoint>() == 208);
+const _: () = assert!(core::mem::size_of::<TaskSetpoint>() == 216);
 const _: () = assert!(core::mem::align_of::<TaskSetpoint>() == 8);
 
 // ---------------------------------------------------------------------------
@@ -409,7 +425,7 @@ pub struct LatencySummary {
 /// Daemon health and loop statistics.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::DaemonStatus/2")]
+#[type_name("apprentice::DaemonStatus/3")]
 pub struct DaemonStatus {
     /// CLOCK_MONOTONIC time of the status, ns.
     pub stamp_ns: u64,
@@ -470,6 +486,30 @@ pub struct DaemonStatus {
     pub task_overruns: u64,
     /// Compute time of one task-generation cycle since start, ns.
     pub task_compute: LatencySummary,
+    /// Id of the task model in use ([`TaskModel::model_id`]; 0: the
+    /// daemon's built-in model from its task config).
+    pub model_id: u64,
+    /// Id of a validated model waiting for the running task to end (0: none).
+    pub model_pending_id: u64,
+    /// Task models adopted since start.
+    pub models_adopted: u64,
+    /// Task models rejected by validation since start.
+    pub models_rejected: u64,
+    /// Id of the last rejected model (0: none yet).
+    pub model_rejected_id: u64,
+    /// The offending value of the last rejection (see [`ModelRejection`]).
+    pub model_rejection_value: f64,
+    /// The limit the offending value broke (see [`ModelRejection`]).
+    pub model_rejection_limit: f64,
+    /// [`ModelRejection`] of the last rejection, as u32 (0: none yet).
+    pub model_rejection: u32,
+    /// Point or class index of the last rejection, -1 when none.
+    pub model_rejection_index: i32,
+    /// Axis (0..2) or theta entry (0..8, row-major) of the last rejection,
+    /// -1 when none.
+    pub model_rejection_axis: i32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 impl Default for DaemonStatus {
@@ -504,12 +544,23 @@ impl Default for DaemonStatus {
             task_cycles: 0,
             task_overruns: 0,
             task_compute: LatencySummary::default(),
+            model_id: 0,
+            model_pending_id: 0,
+            models_adopted: 0,
+            models_rejected: 0,
+            model_rejected_id: 0,
+            model_rejection_value: 0.0,
+            model_rejection_limit: 0.0,
+            model_rejection: ModelRejection::None as u32,
+            model_rejection_index: -1,
+            model_rejection_axis: -1,
+            reserved: 0,
         }
     }
 }
 
 const _: () = assert!(core::mem::size_of::<LatencySummary>() == 32);
-const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 448);
+const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 520);
 const _: () = assert!(core::mem::align_of::<DaemonStatus>() == 8);
 
 // ---------------------------------------------------------------------------
@@ -733,6 +784,8 @@ mod tests {
                 DaemonStatus::type_name(),
                 CommandRequest::type_name(),
                 CommandResponse::type_name(),
+                TaskModel::type_name(),
+                ObstacleClassModel::type_name(),
             ]
         };
         for n in names {
@@ -754,12 +807,22 @@ mod tests {
         assert_eq!(offset_of!(JointState, last_command_seq), 216);
         assert_eq!(offset_of!(JointCommand, joint_count), 144);
         assert_eq!(offset_of!(JointCommand, mode), 148);
+        assert_eq!(offset_of!(JointCommand, source_frame_stamp_ns), 152);
         assert_eq!(offset_of!(CartesianTarget, max_speed_m_s), 72);
         assert_eq!(offset_of!(TaskSetpoint, q_posture_rad), 136);
         assert_eq!(offset_of!(TaskSetpoint, flags), 204);
+        assert_eq!(offset_of!(TaskSetpoint, source_frame_stamp_ns), 208);
         assert_eq!(offset_of!(DaemonStatus, ik_lateness), 88);
         assert_eq!(offset_of!(DaemonStatus, q_measured_rad), 152);
         assert_eq!(offset_of!(DaemonStatus, mode), 376);
+        assert_eq!(offset_of!(DaemonStatus, model_id), 448);
+        assert_eq!(offset_of!(DaemonStatus, model_rejection), 504);
+        assert_eq!(offset_of!(TaskModel, base_p_nominal_m), 32);
+        assert_eq!(
+            offset_of!(TaskModel, point_flags),
+            32 + 24 * MAX_MODEL_POINTS
+        );
+        assert_eq!(offset_of!(TaskModel, point_count), 58080);
         assert_eq!(offset_of!(CommandRequest, target), 16);
         assert_eq!(offset_of!(CommandRequest, q_target_rad), 104);
         assert_eq!(offset_of!(CommandRequest, kind), 172);
@@ -779,6 +842,12 @@ mod tests {
                 assert_eq!(k as u32, v);
             }
             if let Some(k) = MotionState::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+            if let Some(k) = ModelRejection::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+            if let Some(k) = ClassDims::from_u32(v) {
                 assert_eq!(k as u32, v);
             }
         }

@@ -13,6 +13,7 @@
 //! | `apprentice/command` | request/response | [`CommandRequest`] / [`CommandResponse`] | clients -> daemon |
 //! | `apprentice/camera/top` | pub/sub (`[u8]` + header) + event | [`CameraFrameHeader`](crate::CameraFrameHeader) | sim-world -> daemon task loop |
 //! | `apprentice/world/truth` | pub/sub | [`WorldTruth`](crate::WorldTruth) | sim-world -> tests, demo (never the controller) |
+//! | `apprentice/task_model` | pub/sub | [`TaskModel`](crate::TaskModel) | learner or `apprentice model push` -> daemon task loop |
 //!
 //! The event services (`.../event` suffix) are notified after each sample is
 //! sent, so a reader can sleep in a WaitSet or `timed_wait` instead of
@@ -26,7 +27,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 
 use crate::{
-    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskSetpoint,
+    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskModel,
+    TaskSetpoint,
 };
 
 /// Service name of [`JointState`].
@@ -51,6 +53,8 @@ pub const CAMERA_TOP: &str = "apprentice/camera/top";
 pub const CAMERA_TOP_EVENT: &str = "apprentice/camera/top/event";
 /// Service name of the simulator's ground truth (evaluation only).
 pub const WORLD_TRUTH: &str = "apprentice/world/truth";
+/// Service name of [`TaskModel`]: models for the daemon's task loop.
+pub const TASK_MODEL: &str = "apprentice/task_model";
 
 /// Environment variable that selects the bus prefix (tests use one each).
 pub const PREFIX_ENV: &str = "APPRENTICE_BUS_PREFIX";
@@ -244,6 +248,27 @@ pub fn world_truth<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, crate::WorldTruth, ()>, OpenError> {
     joint_rate_topic(node, WORLD_TRUTH)
+}
+
+/// [`TASK_MODEL`]: one publisher (the learner, or `apprentice model push`;
+/// a second one is refused), history 1 so a daemon that subscribes after
+/// the publish still gets the newest model (delivered when the publisher
+/// next sends or updates its connections), buffer 2, 8 subscribers. A
+/// model is ~57 KiB; readers take it in place and keep only the newest.
+pub fn task_model<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, TaskModel, ()>, OpenError> {
+    node.service_builder(&name(TASK_MODEL)?)
+        .publish_subscribe::<TaskModel>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(2)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(1)
+        .max_subscribers(8)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(TASK_MODEL, e))
 }
 
 /// A notifier on an event service, for the writer side of a topic pair.

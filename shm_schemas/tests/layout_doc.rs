@@ -14,10 +14,11 @@ use std::mem::{align_of, offset_of, size_of};
 
 use iceoryx2::prelude::ZeroCopySend;
 use shm_schemas::{
-    CameraFrameHeader, CartesianTarget, CommandKind, CommandRequest, CommandResponse, DaemonMode,
-    DaemonStatus, ENCODING_RGB8, ErrorCode, JointCommand, JointCommandMode, JointState,
-    LatencySummary, MAX_JOINTS, MAX_OBSTACLES, MotionState, ObstacleTruth, TaskSetpoint,
-    WorldTruth, ik_flags, joint_state_flags, safety_flags, services, setpoint_flags, target_flags,
+    CameraFrameHeader, CartesianTarget, ClassDims, CommandKind, CommandRequest, CommandResponse,
+    DaemonMode, DaemonStatus, ENCODING_RGB8, ErrorCode, JointCommand, JointCommandMode, JointState,
+    LatencySummary, MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES, ModelRejection,
+    MotionState, ObstacleClassModel, ObstacleTruth, TaskModel, TaskSetpoint, WorldTruth, ik_flags,
+    joint_state_flags, model_point_flags, safety_flags, services, setpoint_flags, target_flags,
     world_flags,
 };
 
@@ -87,6 +88,7 @@ fn layouts() -> Vec<Layout> {
             qd_ff_rad_s,
             joint_count,
             mode,
+            source_frame_stamp_ns,
         }),
         layout!(CartesianTarget {
             stamp_ns,
@@ -109,6 +111,7 @@ fn layouts() -> Vec<Layout> {
             q_posture_rad,
             joint_count,
             flags,
+            source_frame_stamp_ns,
         }),
         layout!(LatencySummary {
             p50_ns,
@@ -146,6 +149,17 @@ fn layouts() -> Vec<Layout> {
             task_cycles,
             task_overruns,
             task_compute,
+            model_id,
+            model_pending_id,
+            models_adopted,
+            models_rejected,
+            model_rejected_id,
+            model_rejection_value,
+            model_rejection_limit,
+            model_rejection,
+            model_rejection_index,
+            model_rejection_axis,
+            reserved,
         }),
         layout!(CommandRequest {
             stamp_ns,
@@ -197,6 +211,23 @@ fn layouts() -> Vec<Layout> {
             collisions,
             flags,
             reserved,
+        }),
+        layout!(ObstacleClassModel {
+            theta_m2,
+            weight,
+            dims,
+            reserved,
+        }),
+        layout!(TaskModel {
+            stamp_ns,
+            seq,
+            model_id,
+            period_ns,
+            base_p_nominal_m,
+            point_flags,
+            classes,
+            point_count,
+            class_count,
         }),
     ]
 }
@@ -524,6 +555,8 @@ fn documented_enum_values_match_the_rust_enums() {
     check!(MotionState);
     check!(CommandKind);
     check!(ErrorCode);
+    check!(ModelRejection);
+    check!(ClassDims);
     assert!(
         problems.is_empty(),
         "docs/SCHEMAS.md enums disagree with shm_schemas:\n  {}",
@@ -566,7 +599,6 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("NO_RT_PRIORITY", sf::NO_RT_PRIORITY),
                 ("BAD_PEER_SAMPLE", sf::BAD_PEER_SAMPLE),
                 ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
-                ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
             ],
         ),
         (
@@ -578,6 +610,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("TARGET_NOT_REACHED", ik_flags::TARGET_NOT_REACHED),
             ],
         ),
+        ("model_point_flags", &[("WAIT", model_point_flags::WAIT)]),
         (
             "world_flags",
             &[
@@ -645,6 +678,7 @@ fn documented_services_and_constants_match_shm_schemas() {
         services::CAMERA_TOP,
         services::CAMERA_TOP_EVENT,
         services::WORLD_TRUTH,
+        services::TASK_MODEL,
     ] {
         assert!(
             service_rows.iter().any(|c| c[0] == service),
@@ -667,6 +701,19 @@ fn documented_services_and_constants_match_shm_schemas() {
     assert!(
         text.contains(&format!("ObstacleTruth[{MAX_OBSTACLES}]")),
         "WorldTruth.obstacles must be documented as ObstacleTruth[{MAX_OBSTACLES}]"
+    );
+    for (name, value) in [
+        ("MAX_MODEL_POINTS", MAX_MODEL_POINTS),
+        ("MAX_MODEL_CLASSES", MAX_MODEL_CLASSES),
+    ] {
+        assert!(
+            text.contains(&format!("{name} = {value}")),
+            "the doc must state {name} = {value}"
+        );
+    }
+    assert!(
+        text.contains(&format!("ObstacleClassModel[{MAX_MODEL_CLASSES}]")),
+        "TaskModel.classes must be documented as ObstacleClassModel[{MAX_MODEL_CLASSES}]"
     );
     assert!(
         text.contains(&format!("ENCODING_RGB8 = {ENCODING_RGB8}")),

@@ -5,6 +5,7 @@
 
 mod client;
 mod demo;
+mod model;
 mod pick_place;
 mod supervise;
 
@@ -19,7 +20,7 @@ use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use shm_schemas::{
     CartesianTarget, CommandKind, CommandRequest, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
-    MotionState, safety_flags, target_flags,
+    ModelRejection, MotionState, safety_flags, target_flags,
 };
 
 use client::{ClientError, DaemonClient};
@@ -62,6 +63,27 @@ enum Cmd {
     /// Scripted demonstrations.
     #[command(subcommand)]
     Demo(DemoCmd),
+    /// Task models (nominal trajectory and obstacle terms) for the daemon.
+    #[command(subcommand)]
+    Model(ModelCmd),
+}
+
+#[derive(Debug, Subcommand)]
+enum ModelCmd {
+    /// Publish a model file (TOML, see clients/cli/models/pick_place.toml)
+    /// and wait for the daemon to adopt or reject it. Exit 0 adopted,
+    /// 3 rejected (the reason on stderr), 1 other errors.
+    Push {
+        /// The model file.
+        file: std::path::PathBuf,
+        /// Give up waiting for the verdict after this long, s (a model
+        /// that arrives while a task runs waits for the task to end).
+        #[arg(long, default_value_t = 60.0)]
+        timeout: f64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Debug, Args, Clone)]
@@ -267,6 +289,11 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         Cmd::Demo(DemoCmd::Reach { up, json }) => {
             demo::reach(prefix, &up_options(prefix, &up, true), json)
         }
+        Cmd::Model(ModelCmd::Push {
+            file,
+            timeout,
+            json,
+        }) => model::push(prefix, &file, timeout, json),
     }
 }
 
@@ -370,6 +397,12 @@ pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
         "goal_position_m": s.base_p_goal_m,
         "goal_position_error_m": s.goal_position_error_m,
         "goal_orientation_error_rad": s.goal_orientation_error_rad,
+        "model_id": s.model_id,
+        "model_pending_id": s.model_pending_id,
+        "models_adopted": s.models_adopted,
+        "models_rejected": s.models_rejected,
+        "model_rejected_id": s.model_rejected_id,
+        "model_rejection": ModelRejection::from_u32(s.model_rejection).map_or("unknown", ModelRejection::name),
     })
 }
 
@@ -431,6 +464,35 @@ fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
         s.motion_id,
         MotionState::from_u32(s.motion_state).map_or("unknown", MotionState::name),
         s.goal_position_error_m * 1e3
+    );
+    println!(
+        "  task model      {}{}; {} adopted, {} rejected{}",
+        if s.model_id == 0 {
+            "built-in (0)".to_string()
+        } else {
+            format!("#{}", s.model_id)
+        },
+        if s.model_pending_id != 0 {
+            format!(", #{} pending until the task ends", s.model_pending_id)
+        } else {
+            String::new()
+        },
+        s.models_adopted,
+        s.models_rejected,
+        if s.models_rejected > 0 {
+            let w = apprentice_daemon::tgp::pipeline::WireRejection {
+                code: ModelRejection::from_u32(s.model_rejection).unwrap_or(ModelRejection::None),
+                index: s.model_rejection_index,
+                axis: s.model_rejection_axis,
+                value: s.model_rejection_value,
+                limit: s.model_rejection_limit,
+            };
+            let why = apprentice_daemon::tgp::pipeline::ModelError::from_wire(&w)
+                .map_or_else(|| w.code.name().to_string(), |e| e.to_string());
+            format!(" (last: #{}: {why})", s.model_rejected_id)
+        } else {
+            String::new()
+        }
     );
     Ok(ExitCode::SUCCESS)
 }

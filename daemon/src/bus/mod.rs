@@ -11,7 +11,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
-    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskSetpoint,
+    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskModel,
+    TaskSetpoint,
 };
 
 pub use iceoryx2::config::Config as BusConfig;
@@ -190,6 +191,7 @@ pub struct TaskPorts {
     joint_state: Subscriber<Svc, JointState, ()>,
     setpoint: Publisher<Svc, TaskSetpoint, ()>,
     camera: Subscriber<Svc, [u8], shm_schemas::CameraFrameHeader>,
+    model: Subscriber<Svc, TaskModel, ()>,
 }
 
 impl TaskPorts {
@@ -208,11 +210,16 @@ impl TaskPorts {
             .subscriber_builder()
             .create()
             .map_err(|e| port_err(services::CAMERA_TOP, e))?;
+        let model = services::task_model(&node)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(services::TASK_MODEL, e))?;
         Ok(Self {
             _node: node,
             joint_state,
             setpoint,
             camera,
+            model,
         })
     }
 
@@ -224,6 +231,28 @@ impl TaskPorts {
     /// Sends a setpoint.
     pub fn send_setpoint(&self, sp: &TaskSetpoint) -> Result<(), IoFault> {
         publish(&self.setpoint, sp)
+    }
+
+    /// Hands the newest task model received since the last call (older ones
+    /// are dropped unread) to `f`, in place in shared memory (a model is
+    /// ~57 KiB: it is never copied here). `Ok(None)` when none arrived.
+    ///
+    /// # Real-time
+    /// No allocation besides what `f` does; at most two samples borrowed.
+    pub fn with_newest_model<R>(
+        &self,
+        f: impl FnOnce(&TaskModel) -> R,
+    ) -> Result<Option<R>, IoFault> {
+        let mut newest = None;
+        loop {
+            match self.model.receive() {
+                // The previous one is released when replaced.
+                Ok(Some(sample)) => newest = Some(sample),
+                Ok(None) => break,
+                Err(_) => return Err(IoFault::Receive),
+            }
+        }
+        Ok(newest.map(|s| f(s.payload())))
     }
 
     /// Hands every camera frame received since the last call, oldest first,

@@ -40,6 +40,7 @@
 //! Pure: no IPC, no OS.
 
 mod model;
+pub use model::*;
 use std::path::Path;
 
 use nalgebra::Vector3;

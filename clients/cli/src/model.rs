@@ -1,0 +1,519 @@
+//! `apprentice model push FILE`: hand a task model (nominal trajectory and
+//! obstacle terms) to the daemon and report whether it was adopted.
+//!
+//! # Model file (TOML)
+//!
+//! ```toml
+//! model_id = 7                       # > 0, reported back in the status
+//!
+//! # The nominal trajectory, one of:
+//! # (a) a minimum-jerk path through waypoints, sampled at the daemon's task
+//! #     period exactly as config/task.toml's [task] (same keys and rules):
+//! [path]
+//! cruise_speed_m_s = 0.2             # peak speed of each segment, m/s
+//! min_segment_s = 0.3                # shortest segment, s
+//! [[path.waypoints]]
+//! name = "ready"
+//! p_m = [0.307, 0.0, 0.59]           # base frame, m
+//! dwell_s = 0.0                      # held this long, s (0..=10)
+//! wait = false                       # hold the nominal here until arrival
+//! # ... more waypoints
+//!
+//! # (b) or explicit points, one per task period (20 ms), base frame, m:
+//! # [nominal]
+//! # points_m = [[0.307, 0.0, 0.59], [0.307, 0.0, 0.589], ...]
+//! # wait = [120]                     # indices of `wait` points (optional)
+//!
+//! # One obstacle term per tracker class, in class order (red, blue):
+//! [[obstacle_term]]
+//! class = "red"                      # optional; checked against the tracker's class names
+//! theta_m2 = [[0.0025, 0.0, 0.0], [0.0, 0.0025, 0.0], [0.0, 0.0, 0.0025]]  # covariance, m^2
+//! # sigma_m = 0.05                   # instead of theta_m2: theta = sigma^2 I
+//! weight = 15.0                      # peak value, >= 0
+//! dims = "planar"                    # or "spatial" (default planar: x, y only)
+//! ```
+//!
+//! `clients/cli/models/pick_place.toml` is a complete example: the
+//! pick-and-place path of `config/task.toml` with hand-set obstacle terms. The file is checked for syntax, types, unknown
+//! keys and what a [`TaskModel`] can hold; the daemon validates the content
+//! (finite, inside the MPC workspace, per-step bound, theta positive
+//! definite, ...) and its verdict, with the reason, is what this command
+//! prints.
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use apprentice_daemon::rt::monotonic_ns;
+use apprentice_daemon::tgp::MIN_JERK_PEAK_RATE;
+use apprentice_daemon::tgp::mpc::{ObstacleClass, ObstacleDims};
+use apprentice_daemon::tgp::pipeline::{
+    ModelError, TaskConfig, Waypoint, WireRejection, task_model_from_parts,
+};
+use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
+use serde_json::json;
+use shm_schemas::{MAX_MODEL_CLASSES, MAX_MODEL_POINTS, ModelRejection, TaskModel};
+
+use crate::AnyError;
+use crate::client::{ClientError, DaemonClient, ModelPublisher};
+
+/// The model file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelFile {
+    model_id: u64,
+    path: Option<PathSection>,
+    nominal: Option<NominalSection>,
+    #[serde(default)]
+    obstacle_term: Vec<TermSection>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PathSection {
+    cruise_speed_m_s: f64,
+    min_segment_s: f64,
+    waypoints: Vec<Waypoint>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NominalSection {
+    points_m: Vec<[f64; 3]>,
+    #[serde(default)]
+    wait: Vec<usize>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TermSection {
+    class: Option<String>,
+    theta_m2: Option<[[f64; 3]; 3]>,
+    sigma_m: Option<f64>,
+    weight: f64,
+    dims: Option<String>,
+}
+
+/// A model file that cannot become a [`TaskModel`].
+#[derive(Debug, thiserror::Error)]
+pub enum ModelFileError {
+    /// The file could not be read.
+    #[error("{file}: {source}")]
+    Io {
+        /// File.
+        file: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TOML syntax, a missing or unknown key, a wrong type.
+    #[error("{file}: {source}")]
+    Parse {
+        /// File.
+        file: String,
+        /// Cause (with line and key).
+        #[source]
+        source: toml::de::Error,
+    },
+    /// A value does not fit or contradicts another.
+    #[error("{file}: `{key}`: {problem}")]
+    Invalid {
+        /// File.
+        file: String,
+        /// Key, dotted.
+        key: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The daemon's embedded task config (the period and tracker classes)
+    /// could not be loaded: a build defect.
+    #[error("the embedded task config: {0}")]
+    Config(String),
+}
+
+/// Reads `path` into a task model (see the module docs for the format).
+pub fn load(path: &Path) -> Result<Box<TaskModel>, ModelFileError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ModelFileError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    parse(&text, &file)
+}
+
+/// Parses model-file text; `file` names it in errors.
+pub fn parse(text: &str, file: &str) -> Result<Box<TaskModel>, ModelFileError> {
+    let f: ModelFile = toml::from_str(text).map_err(|source| ModelFileError::Parse {
+        file: file.to_owned(),
+        source,
+    })?;
+    let bad = |key: &str, problem: String| ModelFileError::Invalid {
+        file: file.to_owned(),
+        key: key.to_owned(),
+        problem,
+    };
+    let mut cfg = TaskConfig::embedded().map_err(|e| ModelFileError::Config(e.to_string()))?;
+    if f.model_id == 0 {
+        return Err(bad(
+            "model_id",
+            "0 is reserved for the daemon's built-in model; use an id > 0".into(),
+        ));
+    }
+    let (points, gates) = match (f.path, f.nominal) {
+        (Some(p), None) => path_nominal(&mut cfg, p, &bad)?,
+        (None, Some(n)) => {
+            if n.points_m.len() > MAX_MODEL_POINTS {
+                return Err(bad(
+                    "nominal.points_m",
+                    format!(
+                        "{} points; at most {MAX_MODEL_POINTS} fit ({:.1} s at the task period)",
+                        n.points_m.len(),
+                        MAX_MODEL_POINTS as f64 * cfg.period_s
+                    ),
+                ));
+            }
+            let mut gates = vec![None; n.points_m.len()];
+            for (k, &i) in n.wait.iter().enumerate() {
+                let g = gates.get_mut(i).ok_or_else(|| {
+                    bad(
+                        &format!("nominal.wait[{k}]"),
+                        format!("point {i} does not exist ({} points)", n.points_m.len()),
+                    )
+                })?;
+                *g = Some(i);
+            }
+            (n.points_m.into_iter().map(Vector3::from).collect(), gates)
+        }
+        (Some(_), Some(_)) => {
+            return Err(bad(
+                "path / nominal",
+                "give either [path] (waypoints) or [nominal] (points), not both".into(),
+            ));
+        }
+        (None, None) => {
+            return Err(bad(
+                "path / nominal",
+                "the nominal trajectory is missing: add [path] (waypoints) or [nominal] (points)"
+                    .into(),
+            ));
+        }
+    };
+    if f.obstacle_term.len() > MAX_MODEL_CLASSES {
+        return Err(bad(
+            "obstacle_term",
+            format!(
+                "{} terms; at most {MAX_MODEL_CLASSES} fit",
+                f.obstacle_term.len()
+            ),
+        ));
+    }
+    let mut classes = Vec::with_capacity(f.obstacle_term.len());
+    for (i, t) in f.obstacle_term.iter().enumerate() {
+        let key = |k: &str| format!("obstacle_term[{i}].{k}");
+        if let (Some(name), Some(tracker)) = (&t.class, cfg.tracker.classes.get(i))
+            && *name != tracker.name
+        {
+            return Err(bad(
+                &key("class"),
+                format!(
+                    "{name:?}, but the daemon's tracker class {i} is {:?} (terms go in class order: {})",
+                    tracker.name,
+                    cfg.tracker
+                        .classes
+                        .iter()
+                        .map(|c| c.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ));
+        }
+        let theta_m2 = match (t.theta_m2, t.sigma_m) {
+            (Some(rows), None) => Matrix3::from_fn(|r, c| rows[r][c]),
+            (None, Some(s)) => Matrix3::identity() * (s * s),
+            _ => {
+                return Err(bad(
+                    &key("theta_m2"),
+                    "give either theta_m2 (3x3, m^2) or sigma_m (theta = sigma^2 I), not both or neither".into(),
+                ));
+            }
+        };
+        let dims = match t.dims.as_deref() {
+            None | Some("planar") => ObstacleDims::Planar,
+            Some("spatial") => ObstacleDims::Spatial,
+            Some(other) => {
+                return Err(bad(
+                    &key("dims"),
+                    format!("{other:?}: expected \"planar\" or \"spatial\""),
+                ));
+            }
+        };
+        classes.push(ObstacleClass {
+            dims,
+            theta_m2,
+            weight: t.weight,
+        });
+    }
+    task_model_from_parts(&cfg, f.model_id, &points, &gates, &classes).ok_or_else(|| {
+        bad(
+            "nominal",
+            format!("{} points do not fit in {MAX_MODEL_POINTS}", points.len()),
+        )
+    })
+}
+
+type Nominal = (Vec<Vector3<f64>>, Vec<Option<usize>>);
+
+/// The minimum-jerk nominal of a `[path]`, with the task config's own
+/// sampler ([`TaskConfig::nominal`]), after checking it fits.
+fn path_nominal(
+    cfg: &mut TaskConfig,
+    p: PathSection,
+    bad: &dyn Fn(&str, String) -> ModelFileError,
+) -> Result<Nominal, ModelFileError> {
+    let pos = |v: f64| v.is_finite() && v > 0.0;
+    if !pos(p.cruise_speed_m_s) {
+        return Err(bad(
+            "path.cruise_speed_m_s",
+            format!("{} must be finite and > 0", p.cruise_speed_m_s),
+        ));
+    }
+    if !pos(p.min_segment_s) {
+        return Err(bad(
+            "path.min_segment_s",
+            format!("{} must be finite and > 0", p.min_segment_s),
+        ));
+    }
+    if p.waypoints.len() < 2 {
+        return Err(bad(
+            "path.waypoints",
+            format!("{} waypoint(s); a path needs at least 2", p.waypoints.len()),
+        ));
+    }
+    for (i, w) in p.waypoints.iter().enumerate() {
+        if !w.p_m.iter().all(|v| v.is_finite()) {
+            return Err(bad(
+                &format!("path.waypoints[{i}].p_m"),
+                format!("{:?} is not finite", w.p_m),
+            ));
+        }
+        if !(w.dwell_s.is_finite() && (0.0..=10.0).contains(&w.dwell_s)) {
+            return Err(bad(
+                &format!("path.waypoints[{i}].dwell_s"),
+                format!("{} must be in 0..=10", w.dwell_s),
+            ));
+        }
+    }
+    // The sample count, as `TaskConfig::nominal` will produce it, before
+    // producing it (a slow path would otherwise make millions of points).
+    let period = cfg.period_s;
+    let dwell = |w: &Waypoint| (w.dwell_s / period).round();
+    let mut count = 1.0 + dwell(&p.waypoints[0]);
+    for pair in p.waypoints.windows(2) {
+        let d = (Vector3::from(pair[1].p_m) - Vector3::from(pair[0].p_m)).norm();
+        let dur = (MIN_JERK_PEAK_RATE * d / p.cruise_speed_m_s).max(p.min_segment_s);
+        count += (dur / period).ceil().max(1.0) + dwell(&pair[1]);
+    }
+    if count > MAX_MODEL_POINTS as f64 {
+        return Err(bad(
+            "path",
+            format!(
+                "the path takes {count} points at the {} ms task period; at most {MAX_MODEL_POINTS} fit ({:.1} s): fewer or closer waypoints, or a higher cruise_speed_m_s",
+                period * 1e3,
+                MAX_MODEL_POINTS as f64 * period
+            ),
+        ));
+    }
+    cfg.task.cruise_speed_m_s = p.cruise_speed_m_s;
+    cfg.task.min_segment_s = p.min_segment_s;
+    cfg.task.waypoints = p.waypoints;
+    Ok(cfg.nominal())
+}
+
+/// What the daemon did with the model.
+enum Verdict {
+    Adopted,
+    Rejected(WireRejection),
+}
+
+/// `apprentice model push FILE`.
+pub fn push(
+    prefix: Option<&str>,
+    file: &Path,
+    timeout_s: f64,
+    json_out: bool,
+) -> Result<ExitCode, AnyError> {
+    if !(timeout_s.is_finite() && timeout_s > 0.0) {
+        return Err(format!("--timeout {timeout_s}: must be a positive number of seconds").into());
+    }
+    let mut model = load(file)?;
+    let id = model.model_id;
+    let (points, classes) = (model.point_count, model.class_count);
+    let period_s = model.period_ns as f64 * 1e-9;
+    let mut client = DaemonClient::connect(prefix)?;
+    let before = client.status(Duration::from_secs(2))?;
+    let publisher = ModelPublisher::connect(client.prefix())?;
+    model.stamp_ns = monotonic_ns();
+    model.seq = 1;
+    publisher.publish(&model)?;
+    drop(model);
+    let say = |s: &str| {
+        if !json_out {
+            println!("{s}");
+        }
+    };
+    say(&format!(
+        "model {id} published ({points} points, {:.1} s; {classes} obstacle classes); waiting for the daemon",
+        points as f64 * period_s
+    ));
+    let start = Instant::now();
+    let mut last = before.stamp_ns;
+    let mut pending_seen = false;
+    let verdict = loop {
+        // Delivers the model to a subscriber that connected late.
+        publisher.keep_alive();
+        let s = client.status_after(last, Duration::from_secs(2))?;
+        last = s.stamp_ns;
+        if s.models_adopted > before.models_adopted && s.model_id == id {
+            break Some(Verdict::Adopted);
+        }
+        if s.models_rejected > before.models_rejected && s.model_rejected_id == id {
+            break Some(Verdict::Rejected(WireRejection {
+                code: ModelRejection::from_u32(s.model_rejection)
+                    .unwrap_or(ModelRejection::SolverSetup),
+                index: s.model_rejection_index,
+                axis: s.model_rejection_axis,
+                value: s.model_rejection_value,
+                limit: s.model_rejection_limit,
+            }));
+        }
+        if s.model_pending_id == id && !pending_seen {
+            pending_seen = true;
+            say("valid; a task is running: the daemon adopts the model when it ends");
+        }
+        if start.elapsed().as_secs_f64() > timeout_s {
+            break None;
+        }
+    };
+    match verdict {
+        Some(Verdict::Adopted) => {
+            if json_out {
+                println!(
+                    "{}",
+                    json!({"model_id": id, "adopted": true, "outcome": "adopted",
+                        "points": points, "duration_s": points as f64 * period_s,
+                        "classes": classes, "waited_for_task": pending_seen})
+                );
+            } else {
+                println!("model {id} adopted by the daemon");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Verdict::Rejected(w)) => {
+            let message = ModelError::from_wire(&w).map_or_else(
+                || format!("{} (no details)", w.code.name()),
+                |e| e.to_string(),
+            );
+            if json_out {
+                println!(
+                    "{}",
+                    json!({"model_id": id, "adopted": false, "outcome": "rejected",
+                        "error": w.code.name(), "message": message,
+                        "index": w.index, "axis": w.axis, "value": finite_or_null(w.value),
+                        "limit": finite_or_null(w.limit)})
+                );
+            }
+            eprintln!("apprentice: model {id} rejected by the daemon: {message}");
+            Ok(ExitCode::from(3))
+        }
+        None => {
+            let why = if pending_seen {
+                "it is still pending: the running task has not ended"
+            } else {
+                "the daemon neither adopted nor rejected it"
+            };
+            let e = ClientError::Bus(format!(
+                "model {id}: no verdict within {timeout_s} s ({why})"
+            ));
+            if json_out {
+                println!(
+                    "{}",
+                    json!({"model_id": id, "adopted": false, "outcome": if pending_seen { "pending" } else { "timeout" },
+                        "message": e.to_string()})
+                );
+            }
+            Err(e.into())
+        }
+    }
+}
+
+/// JSON has no NaN or infinity: those become null.
+fn finite_or_null(v: f64) -> serde_json::Value {
+    if v.is_finite() { json!(v) } else { json!(null) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../models/pick_place.toml");
+
+    #[test]
+    fn the_example_file_parses_into_a_model_the_daemon_accepts() {
+        let m = parse(EXAMPLE, "pick_place.toml").unwrap();
+        let cfg = TaskConfig::embedded().unwrap();
+        let g = apprentice_daemon::tgp::pipeline::TaskGenerator::new(&cfg).unwrap();
+        g.validate_model(&m).unwrap();
+        // The path is sampled exactly as the task config's sampler does it.
+        let path = toml::from_str::<ModelFile>(EXAMPLE).unwrap().path.unwrap();
+        let mut path_cfg = cfg.clone();
+        path_cfg.task.cruise_speed_m_s = path.cruise_speed_m_s;
+        path_cfg.task.min_segment_s = path.min_segment_s;
+        path_cfg.task.waypoints = path.waypoints;
+        let (points, gates) = path_cfg.nominal();
+        assert_eq!(m.point_count as usize, points.len());
+        for (i, (p, gate)) in points.iter().zip(&gates).enumerate() {
+            assert_eq!(m.point(i), [p.x, p.y, p.z], "point {i}");
+            assert_eq!(m.point_flags[i] != 0, gate.is_some(), "point {i}");
+        }
+        assert!(
+            gates.iter().any(Option::is_some),
+            "the example has wait points"
+        );
+    }
+
+    #[test]
+    fn explicit_points_with_nan_parse_and_bad_files_say_what_and_where() {
+        let text = "model_id = 4\n[nominal]\npoints_m = [[0.3, 0.0, 0.5], [0.3, nan, 0.5]]\nwait = [1]\n\
+                    [[obstacle_term]]\nsigma_m = 0.05\nweight = 1.0\n";
+        let m = parse(text, "t.toml").unwrap();
+        assert_eq!(m.point_count, 2);
+        assert!(m.point(1)[1].is_nan());
+        assert_eq!(m.point_flags[1], shm_schemas::model_point_flags::WAIT);
+
+        let err = |text: &str| parse(text, "t.toml").unwrap_err().to_string();
+        let e = err("model_id = 4\n[nominal]\npoints_m = [[0.3, 0.0, 0.5]]\nwait = [3]\n");
+        assert!(
+            e.contains("`nominal.wait[0]`: point 3 does not exist"),
+            "{e}"
+        );
+        let e = err("model_id = 4\n");
+        assert!(e.contains("the nominal trajectory is missing"), "{e}");
+        let e = err(
+            "model_id = 4\n[nominal]\npoints_m = []\n[[obstacle_term]]\nclass = \"green\"\nsigma_m = 0.05\nweight = 1.0\n",
+        );
+        assert!(e.contains("`obstacle_term[0].class`: \"green\""), "{e}");
+        let e = err("model_id = 4\n[nominal]\npoints_m = []\n[[obstacle_term]]\nweight = 1.0\n");
+        assert!(e.contains("`obstacle_term[0].theta_m2`"), "{e}");
+        let e = err("model_id = 4\nbogus = 1\n");
+        assert!(e.contains("unknown field `bogus`"), "{e}");
+        let e = err(
+            "model_id = 4\n[path]\ncruise_speed_m_s = 0.001\nmin_segment_s = 0.3\n\
+             [[path.waypoints]]\nname = \"a\"\np_m = [0.3, 0.0, 0.5]\ndwell_s = 0.0\nwait = false\n\
+             [[path.waypoints]]\nname = \"b\"\np_m = [0.3, 0.3, 0.5]\ndwell_s = 0.0\nwait = false\n",
+        );
+        assert!(e.contains("at most 2048 fit"), "{e}");
+        let e = err("model_id = 0\n");
+        assert!(e.contains("`model_id`: 0 is reserved"), "{e}");
+    }
+}
