@@ -207,7 +207,7 @@ fn embedded_config_is_valid_and_matches_the_sim_world_scene() {
 #[test]
 fn config_errors_name_the_key() {
     let text = include_str!("../../config/task.toml");
-    let e = TaskConfig::parse(&text.replace("weight = 15.0", "weight = 0.5"), "t.toml")
+    let e = TaskConfig::parse(&text.replace("weight = 83.68", "weight = 0.5"), "t.toml")
         .unwrap_err()
         .to_string();
     assert!(
@@ -225,6 +225,20 @@ fn config_errors_name_the_key() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("task.cruise_speed_m_s"), "{e}");
+    let e = TaskConfig::parse(
+        &text.replace("sigma_z_m = 0.15", "sigma_z_m = -1"),
+        "t.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("obstacle_term[0].sigma_z_m"), "{e}");
+    let e = TaskConfig::parse(
+        &text.replace("max_retime_s = 3.0", "max_retime_s = nan"),
+        "t.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("task.max_retime_s"), "{e}");
     let e = TaskConfig::parse(&format!("{text}\nbogus = 1\n"), "t.toml")
         .unwrap_err()
         .to_string();
@@ -292,15 +306,18 @@ fn a_static_obstacle_on_the_path_causes_a_deviation_that_keeps_the_clearance() {
         .fold(0.0, f64::max);
     let clearance = cfg.class_clearance_m(0).unwrap();
     let contact = cfg.tracker.classes[0].radius_m + cfg.task.flange_radius_m;
+    let need = contact + cfg.task.min_clearance_margin_m;
     println!(
         "static obstacle: min planar distance {min_d:.4} m, equilibrium clearance {clearance:.4} m, \
          contact at {contact:.3} m, largest deviation {max_dev:.4} m, {} steps (nominal {n})",
         outs.len()
     );
     assert!(max_dev > 0.05, "no deviation");
-    // The transient pass keeps at least the static clearance (small slack
-    // for the tracker's pixel quantisation).
-    assert!(min_d >= clearance - 0.005, "{min_d} < {clearance}");
+    // The pass keeps the required clearance (radius + flange + margin; the
+    // term's own clearance at table height is larger, but the spatial term
+    // is weaker at the cruise height), with small slack for the tracker's
+    // pixel quantisation.
+    assert!(min_d >= need - 0.005, "{min_d} < {need}");
     assert!(outs.iter().any(|o| o.diag.tracks == 1));
     assert_valid_setpoints(&cfg, tg.nominal()[0], &outs);
 }
@@ -329,7 +346,7 @@ fn setpoints_stay_valid_with_an_obstacle_jumping_around() {
 }
 
 #[test]
-fn steady_state_frame_and_step_allocate_only_clarabels_timer() {
+fn steady_state_frame_and_step_allocate_only_clarabels_timer_without_the_task_pool() {
     let cfg = TaskConfig::embedded().unwrap();
     let mut tg = TaskGenerator::new(&cfg).unwrap();
     let start = tg.nominal()[0];
@@ -364,9 +381,11 @@ fn steady_state_frame_and_step_allocate_only_clarabels_timer() {
          over {solves} QP solves",
         steps - 10
     );
-    assert!(solves > 0);
     assert_eq!(frame_allocs, 0, "on_frame allocated");
-    // clarabel 0.11's solve allocates once (its solve timer; see tests/mpc.rs).
+    // Without the task thread's pool, clarabel 0.11's solve allocates once
+    // (its solve timer; see tests/mpc.rs); clarabel is only the fallback of
+    // the exact QP paths, so `solves` is usually 0. tests/task_step_alloc.rs
+    // proves the pooled step reaches the heap never.
     assert_eq!(
         step_allocs, solves,
         "step allocated beyond clarabel's timer"

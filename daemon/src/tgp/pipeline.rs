@@ -104,8 +104,14 @@ pub struct MpcSection {
 pub struct ObstacleTermConfig {
     /// Tracker class name (same order as `[[tracker.classes]]`).
     pub class: String,
-    /// Isotropic planar standard deviation, theta = sigma^2 I, m.
+    /// Horizontal standard deviation (x and y), m.
     pub sigma_m: f64,
+    /// Vertical standard deviation, m; 0 makes the term planar (it ignores
+    /// the flange height). Otherwise theta = diag(sigma^2, sigma^2,
+    /// sigma_z^2), centred on the obstacle's foot on the table, so the term
+    /// fades with height above it and the flange can pass over a short
+    /// obstacle.
+    pub sigma_z_m: f64,
     /// Peak value of the term (cost units).
     pub weight: f64,
 }
@@ -142,6 +148,13 @@ pub struct TaskSection {
     pub arrival_tolerance_m: f64,
     /// Longest hold at a `wait` waypoint, s.
     pub wait_timeout_s: f64,
+    /// Time scaling: when the last plan came closer than this to an
+    /// obstacle's prediction, m, the progress rate along the nominal is
+    /// re-chosen (negative: never).
+    pub retime_below_separation_m: f64,
+    /// Longest stretch of re-timed progress, s (then the normal rate
+    /// resumes, so a parked obstacle cannot stall the task).
+    pub max_retime_s: f64,
     /// Waypoints, 2..=[`MAX_WAYPOINTS`].
     pub waypoints: Vec<Waypoint>,
 }
@@ -247,7 +260,16 @@ impl TaskConfig {
     pub fn obstacle_classes(&self) -> Vec<ObstacleClass> {
         self.obstacle_term
             .iter()
-            .map(|t| ObstacleClass::isotropic(ObstacleDims::Planar, t.sigma_m, t.weight))
+            .map(|t| {
+                if t.sigma_z_m > 0.0 {
+                    let mut c =
+                        ObstacleClass::isotropic(ObstacleDims::Spatial, t.sigma_m, t.weight);
+                    c.theta_m2[(2, 2)] = t.sigma_z_m * t.sigma_z_m;
+                    c
+                } else {
+                    ObstacleClass::isotropic(ObstacleDims::Planar, t.sigma_m, t.weight)
+                }
+            })
             .collect()
     }
 
@@ -389,6 +411,13 @@ impl TaskConfig {
             if !pos(term.sigma_m) {
                 return Err(bad(&key("sigma_m"), &term.sigma_m, "must be > 0"));
             }
+            if !(term.sigma_z_m.is_finite() && term.sigma_z_m >= 0.0) {
+                return Err(bad(
+                    &key("sigma_z_m"),
+                    &term.sigma_z_m,
+                    "must be >= 0 (0: planar term)",
+                ));
+            }
             if !(term.weight.is_finite() && term.weight >= 0.0) {
                 return Err(bad(&key("weight"), &term.weight, "must be >= 0"));
             }
@@ -421,6 +450,20 @@ impl TaskConfig {
                 "task.min_clearance_margin_m",
                 &t.min_clearance_margin_m,
                 "must be >= 0",
+            ));
+        }
+        if !(t.retime_below_separation_m.is_finite() && t.retime_below_separation_m <= 0.5) {
+            return Err(bad(
+                "task.retime_below_separation_m",
+                &t.retime_below_separation_m,
+                "must be finite and <= 0.5 (negative: never re-time)",
+            ));
+        }
+        if !(t.max_retime_s.is_finite() && (0.0..=60.0).contains(&t.max_retime_s)) {
+            return Err(bad(
+                "task.max_retime_s",
+                &t.max_retime_s,
+                "must be in 0..=60",
             ));
         }
         if t.waypoints.len() < 2 || t.waypoints.len() > MAX_WAYPOINTS {
@@ -546,14 +589,30 @@ pub struct TaskDiagnostics {
     pub tracks: u32,
     /// Smallest planar distance (m) between a plan point and an obstacle's
     /// predicted mean at that step, minus the obstacle radius and the
-    /// flange radius (infinite without obstacles).
+    /// flange radius; plan points above an obstacle's top (plus the flange
+    /// radius) do not count (infinite without obstacles).
     pub min_predicted_clearance_m: f64,
+    /// Progress rate along the nominal chosen by the time scaling.
+    pub progress_rate: ProgressRate,
     /// Nominal index of the setpoint.
     pub nominal_index: usize,
     /// Setpoints rejected by validation since start.
     pub rejected_setpoints: u64,
     /// Tracks not fed to the MPC because it was full, since start.
     pub dropped_tracks: u64,
+}
+
+/// How fast the nominal index moves, per task period (time scaling).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProgressRate {
+    /// One sample per period: the nominal's own timing.
+    Normal,
+    /// Two samples per period (at most twice the nominal speed).
+    Double,
+    /// The index holds.
+    Pause,
+    /// One sample back per period.
+    Reverse,
 }
 
 /// One setpoint.
@@ -590,6 +649,15 @@ pub struct TaskGenerator {
     table_z_m: f64,
     flange_radius_m: f64,
     radii_m: Vec<f64>,
+    /// Height of the flange centre above which an obstacle of the class
+    /// cannot be touched (table + obstacle height + flange radius), m.
+    over_top_m: Vec<f64>,
+    retime_below_m: f64,
+    max_retime_cycles: u64,
+    /// Consecutive cycles of re-timed progress.
+    retimed_cycles: u64,
+    /// Predicted separation of the last plan, m.
+    last_plan_separation_m: f64,
     arrival_tol_m: f64,
     start_tol_m: f64,
     wait_timeout_cycles: u64,
@@ -639,6 +707,16 @@ impl TaskGenerator {
             table_z_m: cfg.tracker.table_z_m,
             flange_radius_m: cfg.task.flange_radius_m,
             radii_m: cfg.tracker.classes.iter().map(|c| c.radius_m).collect(),
+            over_top_m: cfg
+                .tracker
+                .classes
+                .iter()
+                .map(|c| cfg.tracker.table_z_m + c.height_m + cfg.task.flange_radius_m)
+                .collect(),
+            retime_below_m: cfg.task.retime_below_separation_m,
+            max_retime_cycles: (cfg.task.max_retime_s / cfg.period_s).round() as u64,
+            retimed_cycles: 0,
+            last_plan_separation_m: f64::INFINITY,
             arrival_tol_m: cfg.task.arrival_tolerance_m,
             start_tol_m: cfg.task.start_tolerance_m,
             wait_timeout_cycles: (cfg.task.wait_timeout_s / cfg.period_s).ceil() as u64,
@@ -717,6 +795,8 @@ impl TaskGenerator {
         self.last_step_ns = now_ns;
         self.index = 0;
         self.waited_cycles = 0;
+        self.retimed_cycles = 0;
+        self.last_plan_separation_m = f64::INFINITY;
         self.setpoint = current_base_p_m;
         self.rejected = 0;
         self.dropped = 0;
@@ -801,14 +881,17 @@ impl TaskGenerator {
         }
     }
 
-    /// One task period at `now_ns`: advances the nominal index with time,
-    /// runs the Kalman predict / update and the feed-forward sampling,
-    /// the MPC, and validates the setpoint (module docs).
+    /// One task period at `now_ns`: runs the Kalman predict / update and
+    /// the feed-forward sampling, chooses the progress rate (time scaling),
+    /// advances the nominal index, runs the MPC and validates the setpoint
+    /// (module docs).
     ///
     /// # Real-time
-    /// No allocation in this crate's code; clarabel makes one allocation
-    /// per QP solve (its solve timer, see tests/mpc.rs). No lock, no
-    /// syscall. Bounded: at most `2 sqp_iterations + 1` QP solves.
+    /// No allocation in this crate's code. The MPC's exact QP paths do not
+    /// allocate; its clarabel fallback makes one small allocation per solve
+    /// (its solve timer), which the task thread's pool serves
+    /// (`claim_task_pool`; tests/task_step_alloc.rs). No lock, no syscall.
+    /// Bounded: at most `2 sqp_iterations` SQP iterations per side.
     pub fn step(&mut self, now_ns: u64) -> TaskOutput {
         let mut diag = TaskDiagnostics {
             mpc_status: None,
@@ -817,6 +900,7 @@ impl TaskGenerator {
             qp_solves: 0,
             tracks: 0,
             min_predicted_clearance_m: f64::INFINITY,
+            progress_rate: ProgressRate::Normal,
             nominal_index: self.index,
             rejected_setpoints: self.rejected,
             dropped_tracks: self.dropped,
@@ -844,12 +928,22 @@ impl TaskGenerator {
         let elapsed = now_ns.saturating_sub(self.last_step_ns);
         let periods = ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE);
         self.last_step_ns = now_ns;
+        self.fill_obstacles(now_ns, periods);
+        let rate = self.choose_rate();
+        diag.progress_rate = rate;
         for _ in 0..periods {
-            self.advance_index();
+            match rate {
+                ProgressRate::Normal => self.advance_index(),
+                ProgressRate::Double => {
+                    self.advance_index();
+                    self.advance_index();
+                }
+                ProgressRate::Pause => {}
+                ProgressRate::Reverse => self.retreat_index(),
+            }
         }
         diag.nominal_index = self.index;
 
-        self.fill_obstacles(now_ns, periods);
         diag.tracks = self.obstacles.len() as u32;
 
         let prev = self.setpoint;
@@ -881,6 +975,8 @@ impl TaskGenerator {
         diag.rejected_setpoints = self.rejected;
         diag.dropped_tracks = self.dropped;
         diag.min_predicted_clearance_m = self.min_predicted_clearance();
+        self.last_plan_separation_m = diag.min_predicted_clearance_m;
+
         if self.index == last
             && (self.setpoint - self.mpc.nominal()[last]).norm() <= self.arrival_tol_m
         {
@@ -892,6 +988,87 @@ impl TaskGenerator {
             base_p_ee_m: self.setpoint,
             base_v_ee_m_s: (self.setpoint - prev) / self.period_s,
             diag,
+        }
+    }
+
+    /// Time scaling, beyond the paper: its deviations stay in the normal
+    /// plane of the nominal, so an obstacle moving along the path (or
+    /// crossing it where the normal-plane escape runs into a bound) cannot
+    /// be evaded at the nominal's timing. When the last plan (deviations
+    /// included, so a static obstacle the MPC passes sideways does not
+    /// count) came within `retime_below_separation_m` of an obstacle's
+    /// prediction, the rate whose nominal keeps the largest predicted
+    /// separation over the horizon is taken (normal, double, pause or
+    /// reverse; ties keep the earlier), for at most `max_retime_s` at a
+    /// stretch. The MPC then plans around the re-timed nominal as usual.
+    ///
+    /// # Real-time
+    /// No allocation: four passes over the horizon and the obstacles.
+    fn choose_rate(&mut self) -> ProgressRate {
+        if self.obstacles.is_empty() || self.retimed_cycles >= self.max_retime_cycles {
+            self.retimed_cycles = 0;
+            return ProgressRate::Normal;
+        }
+        if self.last_plan_separation_m >= self.retime_below_m {
+            self.retimed_cycles = 0;
+            return ProgressRate::Normal;
+        }
+        let normal = self.nominal_separation(1);
+        let mut best = (ProgressRate::Normal, normal);
+        for (rate, step) in [
+            (ProgressRate::Double, 2),
+            (ProgressRate::Pause, 0),
+            (ProgressRate::Reverse, -1),
+        ] {
+            let sep = self.nominal_separation(step);
+            if sep > best.1 + 1e-3 {
+                best = (rate, sep);
+            }
+        }
+        if best.0 != ProgressRate::Normal {
+            self.retimed_cycles += 1;
+        }
+        best.0
+    }
+
+    /// Smallest predicted separation (m, as in
+    /// [`TaskDiagnostics::min_predicted_clearance_m`]) between the nominal
+    /// walked at `step` samples per period from the current index and the
+    /// obstacles' predictions over the horizon.
+    fn nominal_separation(&self, step: i64) -> f64 {
+        let nominal = self.mpc.nominal();
+        let last = self.len as i64 - 1;
+        let horizon = self.obstacles.horizon_steps();
+        let mut best = f64::INFINITY;
+        for j in 0..self.obstacles.len() {
+            let class = self.obstacles.class(j);
+            let r = self.radii_m[class] + self.flange_radius_m;
+            for t in 0..=horizon {
+                let i = (self.index as i64 + step * t as i64).clamp(0, last) as usize;
+                let x = nominal[i];
+                if x.z > self.over_top_m[class] {
+                    continue;
+                }
+                let y = if t == 0 {
+                    *self.obstacles.filtered(j)
+                } else {
+                    let s = self.obstacles.samples(j, t);
+                    s.iter().sum::<Vector3<f64>>() / s.len() as f64
+                };
+                best = best.min((x.xy() - y.xy()).norm() - r);
+            }
+        }
+        best
+    }
+
+    /// One sample back along the nominal, never onto or past a `wait`
+    /// waypoint (a grasp or a release is not undone).
+    fn retreat_index(&mut self) {
+        if self.index > 0
+            && self.gates[self.index - 1].is_none()
+            && self.gates[self.index].is_none()
+        {
+            self.index -= 1;
         }
     }
 
@@ -976,8 +1153,13 @@ impl TaskGenerator {
         let plan = self.mpc.plan();
         let mut best = f64::INFINITY;
         for j in 0..self.obstacles.len() {
-            let r = self.radii_m[self.obstacles.class(j)] + self.flange_radius_m;
+            let class = self.obstacles.class(j);
+            let r = self.radii_m[class] + self.flange_radius_m;
             for (t, x) in plan.iter().enumerate() {
+                // Above the obstacle's top it cannot be touched.
+                if x.z > self.over_top_m[class] {
+                    continue;
+                }
                 let y = if t == 0 {
                     *self.obstacles.filtered(j)
                 } else {
