@@ -443,3 +443,32 @@ mod tests {
         assert!(d.starts_with("20"), "{d}");
     }
 }
+
+/// A benchmark set-up or run failure, with the message to print.
+#[derive(Debug)]
+pub struct BenchError(pub String);
+
+impl std::fmt::Display for BenchError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BenchError {}
+
+impl From<shm_schemas::services::OpenError> for BenchError {
+    fn from(e: shm_schemas::services::OpenError) -> Self {
+        Self(e.to_string())
+    }
+}
+
+impl From<std::io::Error> for BenchError {
+    fn from(e: std::io::Error) -> Self {
+        Self(format!("i/o: {e}"))
+    }
+}
+
+/// `what: <e:?>` as a [`BenchError`] (for foreign errors without `Display`).
+pub fn fail(what: &str, e: impl std::fmt::Debug) -> BenchError {
+    BenchError(format!("{what}: {e:?}"))
+}

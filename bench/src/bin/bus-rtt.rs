@@ -22,7 +22,9 @@ use std::os::unix::net::UnixStream;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use apprentice_bench::{Figures, LatencyRecorder, Out, nproc, ratio, setup_rt_thread};
+use apprentice_bench::{
+    BenchError, Figures, LatencyRecorder, Out, fail, nproc, ratio, setup_rt_thread,
+};
 use apprentice_daemon::rt::monotonic_ns;
 use clap::{Parser, ValueEnum};
 use iceoryx2::port::listener::Listener;
@@ -30,7 +32,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shm_schemas::services::{self, OpenError};
+use shm_schemas::services;
 use shm_schemas::{JointCommand, JointState};
 
 type Svc = ipc::Service;
@@ -98,31 +100,6 @@ struct Args {
     /// Internal: CPU of the echo process.
     #[arg(long, hide = true)]
     cpu: Option<usize>,
-}
-
-#[derive(Debug)]
-struct BenchError(String);
-
-impl std::fmt::Display for BenchError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl From<OpenError> for BenchError {
-    fn from(e: OpenError) -> Self {
-        Self(e.to_string())
-    }
-}
-
-impl From<std::io::Error> for BenchError {
-    fn from(e: std::io::Error) -> Self {
-        Self(format!("i/o: {e}"))
-    }
-}
-
-fn fail(what: &str, e: impl std::fmt::Debug) -> BenchError {
-    BenchError(format!("{what}: {e:?}"))
 }
 
 fn main() {

@@ -36,14 +36,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use apprentice_bench::{Figures, Out, SampleStats, ratio, setup_rt_thread};
+use apprentice_bench::{BenchError, Figures, Out, SampleStats, fail, ratio, setup_rt_thread};
 use apprentice_daemon::rt::{self, monotonic_ns};
 use clap::Parser;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde_json::json;
-use shm_schemas::services::{self, OpenError};
+use shm_schemas::services;
 use shm_schemas::{
     CameraFrameHeader, CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus,
     ErrorCode, JointCommand, MotionState,
@@ -96,25 +96,6 @@ struct Args {
     /// Directory of the release binaries (default: this executable's).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
-}
-
-#[derive(Debug)]
-struct BenchError(String);
-
-impl std::fmt::Display for BenchError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl From<OpenError> for BenchError {
-    fn from(e: OpenError) -> Self {
-        Self(e.to_string())
-    }
-}
-
-fn fail(what: &str, e: impl std::fmt::Debug) -> BenchError {
-    BenchError(format!("{what}: {e:?}"))
 }
 
 fn main() {
