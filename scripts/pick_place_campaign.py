@@ -28,6 +28,9 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=1000)
     ap.add_argument("--modes", default=",".join(MODES), help="comma-separated obstacle modes")
     ap.add_argument("--timeout-s", type=float, default=60.0, help="per-run task timeout")
+    ap.add_argument("--daemon-config", default=None,
+                    help="daemon config file passed to the demo (e.g. a relaxed stale_cycles "
+                         "on a busy machine)")
     ap.add_argument(
         "--cli",
         default=os.path.join(os.path.dirname(__file__), "..", "target", "release", "apprentice"),
@@ -51,6 +54,8 @@ def main() -> int:
         seed = args.first_seed + i
         cmd = [args.cli, "demo", "pick-place", "--obstacle", mode, "--speed", str(args.speed),
                "--seed", str(seed), "--timeout", str(args.timeout_s), "--json"]
+        if args.daemon_config:
+            cmd += ["--config", args.daemon_config]
         p = subprocess.run(cmd, capture_output=True, text=True)
         line = next((l for l in reversed(p.stdout.splitlines()) if l.startswith("{")), None)
         if line is None:
