@@ -366,6 +366,22 @@ impl WorldConfig {
                 ));
             };
             if let Some(m) = overrides.motion {
+                // A sine replacing a line sweeps the same segment: centred
+                // on its midpoint, along its dominant axis, half its length
+                // (a sine about the line's start could leave the table).
+                if m == MotionKind::Sine && first.motion == MotionKind::Line {
+                    let a = first.start_m;
+                    let b = first.end_or_default(&cfg.table);
+                    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                    first.start_m = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
+                    let (axis, half) = if dx.abs() >= dy.abs() {
+                        (Axis::X, 0.5 * dx.abs())
+                    } else {
+                        (Axis::Y, 0.5 * dy.abs())
+                    };
+                    first.axis = Some(axis);
+                    first.amplitude_m = Some(half.max(0.01));
+                }
                 first.motion = m;
             }
             if let Some(s) = overrides.speed_m_s {
@@ -665,6 +681,24 @@ mod tests {
             t.replace("class = \"blue\"", "class = \"red\"")
         });
         assert_eq!(invalid_key(r).1, "obstacle_class");
+    }
+
+    #[test]
+    fn every_motion_override_of_the_default_scene_is_valid() {
+        for m in [
+            MotionKind::Line,
+            MotionKind::Sine,
+            MotionKind::Walk,
+            MotionKind::Adversarial,
+        ] {
+            let o = Overrides {
+                motion: Some(m),
+                speed_m_s: Some(0.45),
+                ..Overrides::default()
+            };
+            let cfg = WorldConfig::default_with(&o).unwrap_or_else(|e| panic!("{m:?}: {e}"));
+            assert_eq!(cfg.obstacle[0].motion, m);
+        }
     }
 
     #[test]
