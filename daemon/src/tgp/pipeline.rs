@@ -936,7 +936,11 @@ impl TaskGenerator {
                 ProgressRate::Normal => self.advance_index(),
                 ProgressRate::Double => {
                     self.advance_index();
-                    self.advance_index();
+                    // Not twice at a `wait` waypoint: its timeout counts
+                    // periods, not calls.
+                    if self.gates[self.index].is_none() {
+                        self.advance_index();
+                    }
                 }
                 ProgressRate::Pause => {}
                 ProgressRate::Reverse => self.retreat_index(),
