@@ -8,12 +8,10 @@ use apprentice_daemon::rt::alloc_counter::{
     CountingAllocator, count_allocations_in, thread_heap_allocations,
 };
 
-use apprentice_daemon::tgp::camera::PinholeCamera;
 use apprentice_daemon::tgp::pipeline::{
     StartError, TaskConfig, TaskGenerator, TaskOutput, TaskStatus,
 };
 use nalgebra::Vector3;
-use shm_schemas::CameraFrameHeader;
 
 // The crate's counting allocator; each test thread reads its own count.
 #[global_allocator]
@@ -29,59 +27,8 @@ fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
 const PERIOD_NS: u64 = 20_000_000;
 const T0_NS: u64 = 1_000_000_000;
 
-/// A synthetic top-down camera like sim_world's (320x240, 36 deg, 1.5 m
-/// above (0.5, 0)); the image is the table colour with each obstacle's top
-/// face drawn as a disc (exact projection of the circle for a camera looking
-/// straight down).
-struct Scene {
-    cam: PinholeCamera,
-    image: Vec<u8>,
-    seq: u64,
-}
-
-impl Scene {
-    fn new() -> Self {
-        let cam = PinholeCamera::top_down(320, 240, 36f64.to_radians(), 0.5, 0.0, 1.5);
-        Self {
-            image: vec![0; 320 * 240 * 3],
-            cam,
-            seq: 0,
-        }
-    }
-
-    /// Renders obstacles `(x, y, radius, height, rgb)` into the image and
-    /// returns the header stamped `stamp_ns`.
-    fn render(
-        &mut self,
-        stamp_ns: u64,
-        obstacles: &[(f64, f64, f64, f64, [u8; 3])],
-    ) -> CameraFrameHeader {
-        for px in self.image.chunks_exact_mut(3) {
-            px.copy_from_slice(&[150, 120, 90]);
-        }
-        let cz = self.cam.base_t_camera.translation.z;
-        for &(x, y, r, h, rgb) in obstacles {
-            let (cu, cv) = self.cam.project(&Vector3::new(x, y, h)).unwrap();
-            let r_px = r * self.cam.fx_px / (cz - h);
-            for v in 0..240usize {
-                for u in 0..320usize {
-                    let (du, dv) = (u as f64 - cu, v as f64 - cv);
-                    if du * du + dv * dv <= r_px * r_px {
-                        self.image[(v * 320 + u) * 3..(v * 320 + u) * 3 + 3].copy_from_slice(&rgb);
-                    }
-                }
-            }
-        }
-        self.seq += 1;
-        let mut h = CameraFrameHeader {
-            stamp_ns,
-            seq: self.seq,
-            ..CameraFrameHeader::default()
-        };
-        self.cam.fill_header(&mut h);
-        h
-    }
-}
+mod common;
+use common::Scene;
 
 const RED: [u8; 3] = [210, 30, 30];
 

@@ -16,11 +16,12 @@ use apprentice_daemon::rt::alloc_counter::{
     pool_free_blocks, pool_min_free_blocks, step_heap_allocations, task_step_heap_allocations,
     task_step_pool_allocations, thread_heap_allocations,
 };
-use apprentice_daemon::tgp::camera::PinholeCamera;
 use apprentice_daemon::tgp::mpc::{Mpc, MpcConfig, MpcInput};
 use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
 use nalgebra::Vector3;
-use shm_schemas::CameraFrameHeader;
+
+mod common;
+use common::Scene;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -29,62 +30,6 @@ const PERIOD_NS: u64 = 20_000_000;
 const T0_NS: u64 = 1_000_000_000;
 const WARMUP_STEPS: u64 = 100;
 const COUNTED_STEPS: u64 = 1200;
-
-/// A synthetic top-down camera like sim_world's (320x240, 36 deg, 1.5 m
-/// above (0.5, 0)); each obstacle's top face is drawn as a disc (the exact
-/// projection of the circle for a camera looking straight down).
-struct Scene {
-    cam: PinholeCamera,
-    image: Vec<u8>,
-    seq: u64,
-}
-
-impl Scene {
-    fn new() -> Self {
-        Self {
-            cam: PinholeCamera::top_down(320, 240, 36f64.to_radians(), 0.5, 0.0, 1.5),
-            image: vec![0; 320 * 240 * 3],
-            seq: 0,
-        }
-    }
-
-    /// Renders obstacles `(x, y, radius, height, rgb)`; returns the header.
-    fn render(
-        &mut self,
-        stamp_ns: u64,
-        obstacles: &[(f64, f64, f64, f64, [u8; 3])],
-    ) -> CameraFrameHeader {
-        for px in self.image.chunks_exact_mut(3) {
-            px.copy_from_slice(&[150, 120, 90]);
-        }
-        let cz = self.cam.base_t_camera.translation.z;
-        for &(x, y, r, h, rgb) in obstacles {
-            let Some((cu, cv)) = self.cam.project(&Vector3::new(x, y, h)) else {
-                continue;
-            };
-            let r_px = r * self.cam.fx_px / (cz - h);
-            let (u0, u1) = ((cu - r_px).floor().max(0.0), (cu + r_px).ceil().min(319.0));
-            let (v0, v1) = ((cv - r_px).floor().max(0.0), (cv + r_px).ceil().min(239.0));
-            for v in v0 as usize..=v1 as usize {
-                for u in u0 as usize..=u1 as usize {
-                    let (du, dv) = (u as f64 - cu, v as f64 - cv);
-                    if du * du + dv * dv <= r_px * r_px {
-                        let i = (v * 320 + u) * 3;
-                        self.image[i..i + 3].copy_from_slice(&rgb);
-                    }
-                }
-            }
-        }
-        self.seq += 1;
-        let mut h = CameraFrameHeader {
-            stamp_ns,
-            seq: self.seq,
-            ..CameraFrameHeader::default()
-        };
-        self.cam.fill_header(&mut h);
-        h
-    }
-}
 
 /// Red sweeps along x across the transfer (x = 0.45, y 0.2 -> -0.25) at
 /// y = 0, blue along y beside it; periods 6 s and 4.4 s.
