@@ -144,6 +144,7 @@ class ModelRejection(enum.IntEnum):
     BAD_WEIGHT = 14
     SOLVER_SETUP = 15
     NO_PIPELINE = 16
+    BAD_TOP = 17
 
 
 class ModelPointFlags(enum.IntFlag):
@@ -485,12 +486,13 @@ class ObstacleClassModel(ctypes.Structure):
         ("weight", _f64),
         ("dims", _u32),
         ("reserved", _u32),
+        ("top_m", _f64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]` (never a service payload on its own)."""
-        return "apprentice::ObstacleClassModel/1"
+        return "apprentice::ObstacleClassModel/2"
 
 
 class TaskModel(ctypes.Structure):
@@ -511,7 +513,7 @@ class TaskModel(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::TaskModel/1"
+        return "apprentice::TaskModel/2"
 
 
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
@@ -527,8 +529,8 @@ LAYOUTS = [
     (CameraFrameHeader, 120, 8),
     (ObstacleTruth, 72, 8),
     (WorldTruth, 832, 8),
-    (ObstacleClassModel, 88, 8),
-    (TaskModel, 58088, 8),
+    (ObstacleClassModel, 96, 8),
+    (TaskModel, 58152, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
@@ -542,8 +544,8 @@ assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 832
 assert ctypes.sizeof(CommandRequest) == 176
 assert ctypes.sizeof(CommandResponse) == 40
-assert ctypes.sizeof(ObstacleClassModel) == 88
-assert ctypes.sizeof(TaskModel) == 58088
+assert ctypes.sizeof(ObstacleClassModel) == 96
+assert ctypes.sizeof(TaskModel) == 58152
 for _t, _size, _align in LAYOUTS:
     assert ctypes.sizeof(_t) == _size, _t.__name__
     assert ctypes.alignment(_t) == _align, _t.__name__

@@ -173,7 +173,7 @@ fn config_errors_name_the_key() {
     .to_string();
     assert!(e.contains("task.cruise_speed_m_s"), "{e}");
     let e = TaskConfig::parse(
-        &text.replace("sigma_z_m = 0.15", "sigma_z_m = -1"),
+        &text.replace("sigma_z_m = 0.02", "sigma_z_m = -1"),
         "t.toml",
     )
     .unwrap_err()
@@ -238,10 +238,22 @@ fn a_static_obstacle_on_the_path_causes_a_deviation_that_keeps_the_clearance() {
     let obstacle = (0.455, -0.02);
     let (tg, outs) = run(&cfg, Some(obstacle), 2 * n);
     assert_eq!(outs.last().unwrap().status, TaskStatus::Finished);
+    // The red class is a column (a spatial term with a height): the plan
+    // may pass beside it or over it. Over: the flange sphere clears the
+    // top. Beside: the planar distance keeps radius + flange + margin.
+    let class = &cfg.tracker.classes[0];
+    let over_z = cfg.tracker.table_z_m + class.height_m + cfg.task.flange_radius_m;
+    let planar = |o: &TaskOutput| {
+        (o.base_p_ee_m.xy() - Vector3::new(obstacle.0, obstacle.1, 0.0).xy()).norm()
+    };
     let min_d = outs
         .iter()
-        .map(|o| (o.base_p_ee_m.xy() - Vector3::new(obstacle.0, obstacle.1, 0.0).xy()).norm())
+        .filter(|o| o.base_p_ee_m.z < over_z)
+        .map(planar)
         .fold(f64::INFINITY, f64::min);
+    let passed_over = outs
+        .iter()
+        .any(|o| planar(o) < class.radius_m && o.base_p_ee_m.z >= over_z);
     let max_dev = outs
         .iter()
         .map(|o| {
@@ -252,18 +264,19 @@ fn a_static_obstacle_on_the_path_causes_a_deviation_that_keeps_the_clearance() {
         })
         .fold(0.0, f64::max);
     let clearance = cfg.class_clearance_m(0).unwrap();
-    let contact = cfg.tracker.classes[0].radius_m + cfg.task.flange_radius_m;
+    let contact = class.radius_m + cfg.task.flange_radius_m;
     let need = contact + cfg.task.min_clearance_margin_m;
     println!(
-        "static obstacle: min planar distance {min_d:.4} m, equilibrium clearance {clearance:.4} m, \
-         contact at {contact:.3} m, largest deviation {max_dev:.4} m, {} steps (nominal {n})",
+        "static obstacle: min planar distance below {over_z:.3} m {min_d:.4} m, passed over \
+         {passed_over}, equilibrium clearance {clearance:.4} m, contact at {contact:.3} m, \
+         largest deviation {max_dev:.4} m, {} steps (nominal {n})",
         outs.len()
     );
     assert!(max_dev > 0.05, "no deviation");
-    // The pass keeps the required clearance (radius + flange + margin; the
-    // term's own clearance at table height is larger, but the spatial term
-    // is weaker at the cruise height), with small slack for the tracker's
-    // pixel quantisation.
+    // Lifting 6 cm over the 0.15 m column costs less than a 0.16 m detour.
+    assert!(passed_over, "the plan did not pass over the column");
+    // Below the top the pass keeps the required clearance, with small slack
+    // for the tracker's pixel quantisation.
     assert!(min_d >= need - 0.005, "{min_d} < {need}");
     assert!(outs.iter().any(|o| o.diag.tracks == 1));
     assert_valid_setpoints(&cfg, tg.nominal()[0], &outs);

@@ -822,7 +822,7 @@ mod tests {
             offset_of!(TaskModel, point_flags),
             32 + 24 * MAX_MODEL_POINTS
         );
-        assert_eq!(offset_of!(TaskModel, point_count), 58080);
+        assert_eq!(offset_of!(TaskModel, point_count), 58144);
         assert_eq!(offset_of!(CommandRequest, target), 16);
         assert_eq!(offset_of!(CommandRequest, q_target_rad), 104);
         assert_eq!(offset_of!(CommandRequest, kind), 172);

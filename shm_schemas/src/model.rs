@@ -56,7 +56,7 @@ impl ClassDims {
 /// The utility term of one obstacle class: `w exp(-0.5 d^T theta^-1 d)`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::ObstacleClassModel/1")]
+#[type_name("apprentice::ObstacleClassModel/2")]
 pub struct ObstacleClassModel {
     /// Covariance theta, 3x3 row-major, base frame, m^2; symmetric positive
     /// definite (for a planar class: its top-left 2x2 block).
@@ -67,6 +67,11 @@ pub struct ObstacleClassModel {
     pub dims: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// Spatial classes: height of the vertical column the term is flat
+    /// along, m above the obstacle's position (its foot on the table); the
+    /// term fades with theta's z variance above it. 0: a point (the Gaussian
+    /// of the paper). Finite, >= 0. Planar classes ignore it.
+    pub top_m: f64,
 }
 
 impl Default for ObstacleClassModel {
@@ -76,18 +81,19 @@ impl Default for ObstacleClassModel {
             weight: 0.0,
             dims: ClassDims::Planar as u32,
             reserved: 0,
+            top_m: 0.0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<ObstacleClassModel>() == 88);
+const _: () = assert!(core::mem::size_of::<ObstacleClassModel>() == 96);
 const _: () = assert!(core::mem::align_of::<ObstacleClassModel>() == 8);
 
 /// A complete task model: nominal trajectory, per-point flags and one
 /// obstacle term per tracker class.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::TaskModel/1")]
+#[type_name("apprentice::TaskModel/2")]
 pub struct TaskModel {
     /// CLOCK_MONOTONIC time the model was published, ns.
     pub stamp_ns: u64,
@@ -146,7 +152,7 @@ impl TaskModel {
     }
 }
 
-const _: () = assert!(core::mem::size_of::<TaskModel>() == 58088);
+const _: () = assert!(core::mem::size_of::<TaskModel>() == 58152);
 const _: () = assert!(core::mem::align_of::<TaskModel>() == 8);
 
 /// Why the daemon refused a [`TaskModel`], `DaemonStatus::model_rejection`.
@@ -199,6 +205,8 @@ pub enum ModelRejection {
     SolverSetup = 15,
     /// The daemon has no task pipeline to load a model into.
     NoPipeline = 16,
+    /// `top_m` is negative or not finite (`index` = class, `value` = it, m).
+    BadTop = 17,
 }
 
 impl ModelRejection {
@@ -222,6 +230,7 @@ impl ModelRejection {
             14 => Self::BadWeight,
             15 => Self::SolverSetup,
             16 => Self::NoPipeline,
+            17 => Self::BadTop,
             _ => return None,
         })
     }
@@ -246,6 +255,7 @@ impl ModelRejection {
             Self::BadWeight => "bad_weight",
             Self::SolverSetup => "solver_setup",
             Self::NoPipeline => "no_pipeline",
+            Self::BadTop => "bad_top",
         }
     }
 }

@@ -217,6 +217,7 @@ fn layouts() -> Vec<Layout> {
             weight,
             dims,
             reserved,
+            top_m,
         }),
         layout!(TaskModel {
             stamp_ns,

@@ -93,6 +93,7 @@ struct TermSection {
     sigma_m: Option<f64>,
     weight: f64,
     dims: Option<String>,
+    top_m: Option<f64>,
 }
 
 /// A model file that cannot become a [`TaskModel`].
@@ -248,10 +249,18 @@ pub fn parse(text: &str, file: &str) -> Result<Box<TaskModel>, ModelFileError> {
                 ));
             }
         };
+        let top_m = t.top_m.unwrap_or(0.0);
+        if !(top_m.is_finite() && top_m >= 0.0) {
+            return Err(bad(
+                &key("top_m"),
+                format!("{top_m}: must be finite and >= 0"),
+            ));
+        }
         classes.push(ObstacleClass {
             dims,
             theta_m2,
             weight: t.weight,
+            top_m,
         });
     }
     task_model_from_parts(&cfg, f.model_id, &points, &gates, &classes).ok_or_else(|| {

@@ -75,10 +75,10 @@ pub struct PhysicsConfig {
     /// Person / grasp update rate and WorldTruth rate, Hz.
     pub rate_hz: f64,
     /// The person keeps every obstacle at least this far (surface to
-    /// footprint edge) from the goal box and from the object while it rests
-    /// on the table, m: obstacles get in the way of the transfer but do not
-    /// block the grasp or the goal, which would leave no contact-free
-    /// completion at all.
+    /// footprint edge) from the goal box and from the pick spot (the
+    /// object's starting footprint, also after the grasp), m: obstacles get
+    /// in the way of the transfer but do not block the grasp, the lift or
+    /// the goal, which would leave no contact-free completion at all.
     pub keep_clear_m: f64,
 }
 

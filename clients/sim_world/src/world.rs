@@ -5,8 +5,9 @@
 //! Geometry (base frame, m):
 //! - An obstacle is a solid upright cylinder standing on the table
 //!   (z = `table.z_m`), radius and height of its class. The person keeps it
-//!   `physics.keep_clear_m` away from the goal box, and from the object while
-//!   the object rests on the table, sliding it along those keep-outs.
+//!   `physics.keep_clear_m` away from the goal box and from the pick spot
+//!   (the object's footprint where it rested at start, for the whole run),
+//!   sliding it along those keep-outs.
 //! - The flange is a point `p` (FK of the measured joints) with a radius
 //!   `arm.flange_radius_m`. It is **in contact** with an obstacle when its
 //!   horizontal distance to the cylinder axis is below `radius +
@@ -255,10 +256,11 @@ impl World {
             ObjectState::Resting => {
                 let top = self.object_p + Vector3::new(0.0, 0.0, self.object_height_m);
                 if (p - top).norm() <= self.grasp_tol_m {
+                    // The pick spot's keep-out stays: just grasped, the
+                    // flange is at grasp height and needs about 0.25 s to
+                    // rise over an obstacle, which an adversary waiting at
+                    // the keep-out edge closes in 0.2 s.
                     self.object_state = ObjectState::Grasped;
-                    for o in self.obstacles.iter_mut().flatten() {
-                        o.motion.set_keep_out(1, None);
-                    }
                     self.object_p = p - Vector3::new(0.0, 0.0, self.object_height_m);
                 }
             }

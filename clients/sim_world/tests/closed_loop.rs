@@ -8,11 +8,15 @@
 //! Scene: world.toml's, with the red obstacle (first entry) replaced per
 //! run by a seeded line / sine / walk / adversarial motion across the
 //! object-to-goal transfer, and the blue one as in world.toml (sine, 0.15
-//! m/s). Always run: three runs (line, sine, walk) at 0.45 m/s (the paper's
-//! tested range) must place the object; collisions are printed. The
-//! zero-collision test over 20 runs is ignored because it fails today (see
-//! it); `closed_loop_200_runs` (ignored; `--release --ignored`, size from
-//! `APPRENTICE_CLOSED_LOOP_RUNS`) prints the statistics at 0.45 and 1.0 m/s.
+//! m/s). Always run: four runs (line, sine, walk, adversarial) at 0.45 m/s
+//! (the paper's tested range) must place the object; collisions are
+//! printed. The zero-collision test over 20 runs is ignored because it
+//! still fails now and then (see it); `closed_loop_200_runs` (ignored;
+//! `--release --ignored`, size from `APPRENTICE_CLOSED_LOOP_RUNS`) prints
+//! the statistics at 0.45 and 1.0 m/s. Tuning aids: `APPRENTICE_TASK_CONFIG`
+//! (a task file), `APPRENTICE_CLOSED_LOOP_MODES` (e.g. `line,adversarial`),
+//! `CLOSED_LOOP_DEBUG` (contacts and per-run results), `CLOSED_LOOP_TRACE`
+//! (every task step).
 
 use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
 use apprentice_sim_world::config::{Axis, MotionKind, ObstacleConfig, Overrides, WorldConfig};
@@ -120,6 +124,16 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64) -> RunRe
             }
             if k > 0 {
                 let out = tg.step(now);
+                if std::env::var_os("CLOSED_LOOP_TRACE").is_some() {
+                    eprintln!(
+                        "trace seed {seed} t {:.2} flange {flange:.3?} sp {:.3?} obstacles {:.3?} {:.3?} {:?}",
+                        (k * WORLD_DT_NS) as f64 * 1e-9,
+                        out.base_p_ee_m,
+                        world.obstacle_position(0),
+                        world.obstacle_position(1),
+                        out.diag
+                    );
+                }
                 if out.status == TaskStatus::HoldingLastPlan {
                     holds += 1;
                 }
@@ -183,7 +197,24 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64) -> RunRe
 
 /// Runs `n` seeded runs (all modes in turn) and prints a table per mode.
 fn campaign(n: u64, speed: f64) -> Vec<RunResult> {
-    campaign_of(n, speed, &MODES)
+    // APPRENTICE_CLOSED_LOOP_MODES (comma-separated: line,sine,walk,
+    // adversarial) narrows the campaign while tuning.
+    let modes: Vec<MotionKind> = match std::env::var("APPRENTICE_CLOSED_LOOP_MODES") {
+        Ok(list) => MODES
+            .iter()
+            .copied()
+            .filter(|m| {
+                let name = format!("{m:?}").to_lowercase();
+                list.split(',').any(|s| s.trim() == name)
+            })
+            .collect(),
+        Err(_) => MODES.to_vec(),
+    };
+    assert!(
+        !modes.is_empty(),
+        "APPRENTICE_CLOSED_LOOP_MODES selects no mode"
+    );
+    campaign_of(n, speed, &modes)
 }
 
 /// Runs `n` seeded runs (`modes` in turn) and prints a table per mode.
@@ -196,6 +227,11 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind]) -> Vec<RunResult> {
     let results: Vec<RunResult> = (0..n)
         .map(|s| run_once(&task, 1000 + s, modes[(s as usize) % modes.len()], speed))
         .collect();
+    if std::env::var_os("CLOSED_LOOP_DEBUG").is_some() {
+        for (i, r) in results.iter().enumerate() {
+            eprintln!("seed {}: {r:?}", 1000 + i);
+        }
+    }
     let red_sep = task.class_clearance_m(0).unwrap()
         - task.tracker.classes[0].radius_m
         - task.task.flange_radius_m;
@@ -231,13 +267,12 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind]) -> Vec<RunResult> {
 
 #[test]
 fn pick_and_place_places_the_object_in_every_run_at_0_45_m_s() {
-    // What holds today for the scripted motions: every run grasps and
-    // places the object. Collisions are printed; the zero-collision
-    // requirement is the ignored test below (see its docs). The adversary
-    // is excluded here: it keeps deflecting the grasp (see the 200-run
-    // report). Three runs keep the debug test suite short;
-    // APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks for more.
-    let results = campaign_of(runs(3), 0.45, &MODES[..3]);
+    // What holds today: every run grasps and places the object, the
+    // adversary's too. Collisions are printed; the zero-collision
+    // requirement is the ignored test below (see its docs). Four runs keep
+    // the debug test suite short; APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks
+    // for more.
+    let results = campaign_of(runs(4), 0.45, &MODES);
     let failed: Vec<_> = results
         .iter()
         .enumerate()
@@ -251,13 +286,14 @@ fn pick_and_place_places_the_object_in_every_run_at_0_45_m_s() {
 }
 
 /// The target: zero collisions and a finished, placed task in every run at
-/// 0.45 m/s. Currently FAILS. Over 40 runs (release, 2026-12-13): line 3
-/// collisions in 10 runs, sine 0, walk 1, adversarial 8 in 10 runs and the
-/// object never placed (it parks by the object's keep-out and deflects the
-/// grasp by about 2 cm). The spatial terms, the time scaling and the wider
-/// clearance took line / sine / walk from about 6 runs in 10 with a
-/// collision to these figures; an obstacle moving along the normal-plane
-/// escape direction still catches the flange now and then.
+/// 0.45 m/s. Still FAILS now and then. Over 200 runs (release, 2026-12-13,
+/// column terms, the over-the-top candidate, the grasp anchor, retime at
+/// 0.04 m): adversarial 0 of 50 runs with a collision, walk 1, line 3,
+/// sine 4, all placed (before: 40 runs, line 3 of 10, sine 0, walk 1,
+/// adversarial 8 of 10 and never placed). The remaining contacts are all
+/// with the flange pushed aside at the bottom of the vertical descent to
+/// the cruise point (about t = 4.3 s), where the blue obstacle sweeps and
+/// the way over is not in the normal plane.
 #[test]
 #[ignore = "fails today: see the docs"]
 fn pick_and_place_succeeds_without_collisions_at_0_45_m_s() {

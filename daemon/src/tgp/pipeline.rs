@@ -82,6 +82,10 @@ pub struct MpcSection {
     pub horizon_steps: usize,
     /// Attraction weight w_a, 1/m^2.
     pub attraction_per_m2: f64,
+    /// Attraction multiple at a `wait` waypoint (>= 1), ...
+    pub wait_attraction_scale: f64,
+    /// ... falling linearly to 1 over this distance from it, m.
+    pub wait_attraction_radius_m: f64,
     /// Action-smoothness weight w_s, 1/m^2.
     pub smoothness_per_m2: f64,
     /// Per-axis action bound per period, m.
@@ -108,10 +112,13 @@ pub struct ObstacleTermConfig {
     pub sigma_m: f64,
     /// Vertical standard deviation, m; 0 makes the term planar (it ignores
     /// the flange height). Otherwise theta = diag(sigma^2, sigma^2,
-    /// sigma_z^2), centred on the obstacle's foot on the table, so the term
-    /// fades with height above it and the flange can pass over a short
-    /// obstacle.
+    /// sigma_z^2) around a column of height `top_m` on the obstacle's foot
+    /// (see `mpc::utility`): the term is planar beside the column and fades
+    /// above its top, so the flange can pass over a short obstacle.
     pub sigma_z_m: f64,
+    /// Height of that column above the table, m (>= 0; 0: a point at the
+    /// foot; only with `sigma_z_m` > 0).
+    pub top_m: f64,
     /// Peak value of the term (cost units).
     pub weight: f64,
 }
@@ -245,6 +252,8 @@ impl TaskConfig {
             horizon_steps: m.horizon_steps,
             max_obstacles: self.tracker.max_tracks,
             attraction_per_m2: m.attraction_per_m2,
+            anchor_attraction_scale: m.wait_attraction_scale,
+            anchor_radius_m: m.wait_attraction_radius_m,
             smoothness_per_m2: m.smoothness_per_m2,
             max_action_m: Vector3::from(m.max_action_m),
             workspace_min_m: Vector3::from(m.workspace_min_m),
@@ -265,6 +274,7 @@ impl TaskConfig {
                     let mut c =
                         ObstacleClass::isotropic(ObstacleDims::Spatial, t.sigma_m, t.weight);
                     c.theta_m2[(2, 2)] = t.sigma_z_m * t.sigma_z_m;
+                    c.top_m = t.top_m;
                     c
                 } else {
                     ObstacleClass::isotropic(ObstacleDims::Planar, t.sigma_m, t.weight)
@@ -386,6 +396,20 @@ impl TaskConfig {
                 "must be finite and below mpc.workspace_max_m",
             ));
         }
+        if !(m.wait_attraction_scale.is_finite() && m.wait_attraction_scale >= 1.0) {
+            return Err(bad(
+                "mpc.wait_attraction_scale",
+                &m.wait_attraction_scale,
+                "must be >= 1 (1: off)",
+            ));
+        }
+        if !(m.wait_attraction_radius_m.is_finite() && m.wait_attraction_radius_m > 0.0) {
+            return Err(bad(
+                "mpc.wait_attraction_radius_m",
+                &m.wait_attraction_radius_m,
+                "must be > 0",
+            ));
+        }
         if self.obstacle_term.len() != self.tracker.classes.len() {
             return Err(bad(
                 "obstacle_term",
@@ -416,6 +440,16 @@ impl TaskConfig {
                     &key("sigma_z_m"),
                     &term.sigma_z_m,
                     "must be >= 0 (0: planar term)",
+                ));
+            }
+            if !(term.top_m.is_finite() && term.top_m >= 0.0) {
+                return Err(bad(&key("top_m"), &term.top_m, "must be >= 0"));
+            }
+            if term.top_m > 0.0 && term.sigma_z_m == 0.0 {
+                return Err(bad(
+                    &key("top_m"),
+                    &term.top_m,
+                    "needs sigma_z_m > 0 (a planar term has no height)",
                 ));
             }
             if !(term.weight.is_finite() && term.weight >= 0.0) {
@@ -700,6 +734,13 @@ impl TaskGenerator {
         let mut mpc = Mpc::new(cfg.mpc_config(), &cfg.obstacle_classes())?;
         let (nominal, gates) = cfg.nominal();
         mpc.set_nominal(&nominal)?;
+        mpc.set_anchors(
+            gates
+                .iter()
+                .enumerate()
+                .filter(|(_, g)| g.is_some())
+                .map(|(i, _)| i),
+        );
         let obstacles = mpc.obstacle_buffer(cfg.kalman.samples_per_step);
         Ok(Self {
             period_ns: (cfg.period_s * 1e9).round() as u64,

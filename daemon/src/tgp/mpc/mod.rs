@@ -100,6 +100,9 @@
 //! guesses, one deviating to each side, are iterated and the cheaper is
 //! kept, so an obstacle exactly on the path (where the gradient in the
 //! normal plane vanishes: a saddle) cannot stall the plan in front of it.
+//! For a column obstacle (a spatial class with a height, see
+//! [`utility`]) a third guess passes over its top: beside a column the term
+//! has no vertical gradient, so no local step would find that way.
 //!
 //! The Gaussian terms are evaluated once per iterate: the linearisation
 //! also yields the iterate's exact cost (same terms, same summation order
@@ -216,6 +219,12 @@ pub struct MpcConfig {
     pub max_nominal_len: usize,
     /// Attraction weight w_a, 1/m^2.
     pub attraction_per_m2: f64,
+    /// Near an anchor point of the nominal (a grasp, a release: see
+    /// [`Mpc::set_anchors`]) the attraction rises to this multiple of w_a
+    /// (>= 1; 1: off), ...
+    pub anchor_attraction_scale: f64,
+    /// ... linearly in the distance from the anchor, over this radius, m.
+    pub anchor_radius_m: f64,
     /// Action-smoothness weight w_s, 1/m^2.
     pub smoothness_per_m2: f64,
     /// Largest per-step displacement per base axis, m.
@@ -293,6 +302,8 @@ impl Default for MpcConfig {
             max_obstacles: 10,
             max_nominal_len: 4096,
             attraction_per_m2: 100.0,
+            anchor_attraction_scale: 1.0,
+            anchor_radius_m: 0.04,
             smoothness_per_m2: 20.0,
             max_action_m: Vector3::repeat(0.01),
             workspace_min_m: Vector3::new(-0.8, -0.8, 0.0),
@@ -544,6 +555,12 @@ pub struct Mpc {
     means: Vec<Vector3<f64>>,
     /// Term value at the nominal point per obstacle and step, `j h + t`.
     influence: Vec<f64>,
+    /// Per-step lift of the over-the-column guess, m (`seed_over`).
+    lift: Vec<f64>,
+    /// Attraction multiplier per nominal point (`set_anchors`).
+    anchor_scale: Vec<f64>,
+    /// Attraction weight per horizon step this cycle, 1/m^2.
+    wa_t: Vec<f64>,
     // Iterates.
     u: Vec<f64>,
     /// Exact cost f(u) of `u` (set by `sqp`).
@@ -1055,6 +1072,12 @@ impl Mpc {
         if !positive(cfg.attraction_per_m2) {
             return Err(bad("attraction_per_m2", cfg.attraction_per_m2));
         }
+        if !(cfg.anchor_attraction_scale.is_finite() && cfg.anchor_attraction_scale >= 1.0) {
+            return Err(bad("anchor_attraction_scale", cfg.anchor_attraction_scale));
+        }
+        if !positive(cfg.anchor_radius_m) {
+            return Err(bad("anchor_radius_m", cfg.anchor_radius_m));
+        }
         if !(cfg.smoothness_per_m2.is_finite() && cfg.smoothness_per_m2 >= 0.0) {
             return Err(bad("smoothness_per_m2", cfg.smoothness_per_m2));
         }
@@ -1168,6 +1191,9 @@ impl Mpc {
             current: Vector3::zeros(),
             means: vec![Vector3::zeros(); per_obstacle],
             influence: vec![0.0; per_obstacle],
+            lift: vec![0.0; h],
+            anchor_scale: Vec::with_capacity(cfg.max_nominal_len),
+            wa_t: vec![cfg.attraction_per_m2; h],
             u: vec![0.0; n],
             u_cost: f64::NAN,
             u_trial: vec![0.0; n],
@@ -1214,9 +1240,38 @@ impl Mpc {
         }
         self.nominal.clear();
         self.nominal.extend_from_slice(points);
+        self.anchor_scale.clear();
+        self.anchor_scale.resize(points.len(), 1.0);
         frame::compute_frames(points, &self.cfg.fallback_tangent, &mut self.frames);
         self.reset();
         Ok(())
+    }
+
+    /// Marks the nominal points at `anchors` (indices; out-of-range ones are
+    /// ignored) as places the task needs exactly, a grasp or a release:
+    /// within [`MpcConfig::anchor_radius_m`] of one the attraction rises
+    /// linearly to [`MpcConfig::anchor_attraction_scale`] times w_a at it,
+    /// so an obstacle held beside the object bends the approach less (beyond
+    /// the paper, whose attraction is uniform; in GP terms the demonstrations
+    /// agree there). Replaces earlier anchors; `set_nominal` clears them.
+    ///
+    /// # Real-time
+    /// No allocation, O(len x anchors).
+    pub fn set_anchors(&mut self, anchors: impl Iterator<Item = usize> + Clone) {
+        let (scale, radius) = (self.cfg.anchor_attraction_scale, self.cfg.anchor_radius_m);
+        for (i, p) in self.nominal.iter().enumerate() {
+            let d = anchors
+                .clone()
+                .filter_map(|a| self.nominal.get(a))
+                .map(|a| (p - a).norm())
+                .fold(f64::INFINITY, f64::min);
+            self.anchor_scale[i] = 1.0 + (scale - 1.0) * (1.0 - d / radius).max(0.0);
+        }
+    }
+
+    /// Attraction multiplier per nominal point (1 away from anchors).
+    pub fn anchor_scale(&self) -> &[f64] {
+        &self.anchor_scale
     }
 
     /// The nominal trajectory.
@@ -1315,8 +1370,15 @@ impl Mpc {
             Some((j, e3)) => {
                 out.sides_evaluated = true;
                 let mut best: Option<(f64, Result<MpcStatus, MpcFailure>)> = None;
-                for sign in [1.0, -1.0] {
-                    self.seed_side(obs, j, &e3, sign);
+                // +1, -1: either side of obstacle j; 0: over the columns.
+                for sign in [1.0, -1.0, 0.0] {
+                    if sign == 0.0 {
+                        if !self.seed_over(obs) {
+                            continue;
+                        }
+                    } else {
+                        self.seed_side(obs, j, &e3, sign);
+                    }
                     let r = self.sqp(obs, &mut out);
                     if r.is_ok() {
                         let c = self.u_cost;
@@ -1393,6 +1455,7 @@ impl Mpc {
             let i = (input.index + t).min(last);
             self.zeta[t] = self.nominal[i];
             self.basis[t] = self.frames[i];
+            self.wa_t[t] = self.cfg.attraction_per_m2 * self.anchor_scale[i];
         }
         let prev = if input.index == 0 {
             0
@@ -1438,10 +1501,11 @@ impl Mpc {
 
     /// The true cost f(u).
     fn cost(&self, obs: &PredictedObstacles, u: &[f64]) -> f64 {
-        let (wa, ws) = (self.cfg.attraction_per_m2, self.cfg.smoothness_per_m2);
+        let ws = self.cfg.smoothness_per_m2;
         let mut f = 0.0;
         let mut prev = self.prev_dev;
         for t in 0..self.h {
+            let wa = self.wa_t[t];
             let dev = self.basis[t].offset(u[2 * t], u[2 * t + 1]);
             f += wa * dev.norm_squared() + ws * (dev - prev).norm_squared();
             prev = dev;
@@ -1455,13 +1519,14 @@ impl Mpc {
     /// [`cost`](Self::cost) returns (same terms in the same order), so that
     /// every Gaussian term is evaluated once per iterate.
     fn linearise(&mut self, obs: &PredictedObstacles) -> f64 {
-        let (wa, ws) = (self.cfg.attraction_per_m2, self.cfg.smoothness_per_m2);
-        let floor = CURVATURE_FLOOR * 2.0 * wa;
+        let ws = self.cfg.smoothness_per_m2;
+        let floor = CURVATURE_FLOOR * 2.0 * self.cfg.attraction_per_m2;
         self.q.fill(0.0);
         let mut prev = self.prev_dev;
         let mut cost = 0.0;
         let mut k = 0;
         for t in 0..self.h {
+            let wa = self.wa_t[t];
             let f = self.basis[t];
             let (u0, u1) = (self.u[2 * t], self.u[2 * t + 1]);
             let dev = f.offset(u0, u1);
@@ -1473,38 +1538,49 @@ impl Mpc {
             let mut hess = Matrix2::zeros();
             for j in 0..obs.len() {
                 let term = &self.terms[obs.class(j)];
-                let (s, w) = (&term.inv_theta, term.weight);
-                let g_sum = if t == 0 {
-                    let d = x - obs.filtered(j);
-                    let sd = s * d;
-                    let v = w * (-0.5 * d.dot(&sd)).exp();
+                // Sums of g over the points where d's z varies (curvature
+                // S) and where it does not (beside a column: J S J).
+                let (mut g_z, mut g_flat) = (0.0, 0.0);
+                if t == 0 {
+                    let (d, z_varies) = term.offset(&x, obs.filtered(j));
+                    let (sd, v) = term.sd_and_value(&d, z_varies);
                     obstacles += v;
                     let p = Vector2::new(f.n1.dot(&sd), f.n2.dot(&sd));
                     grad -= p * v;
                     hess += p * p.transpose() * v;
-                    v
+                    if z_varies {
+                        g_z = v;
+                    } else {
+                        g_flat = v;
+                    }
                 } else {
                     let samples = obs.samples(j, t);
                     let scale = 1.0 / samples.len() as f64;
                     let mut acc = 0.0;
                     for y in samples {
-                        let d = x - y;
-                        let sd = s * d;
-                        let v = w * (-0.5 * d.dot(&sd)).exp();
+                        let (d, z_varies) = term.offset(&x, y);
+                        let (sd, v) = term.sd_and_value(&d, z_varies);
                         acc += v;
                         let g = v * scale;
                         let p = Vector2::new(f.n1.dot(&sd), f.n2.dot(&sd));
                         grad -= p * g;
                         hess += p * p.transpose() * g;
+                        if z_varies {
+                            g_z += g;
+                        } else {
+                            g_flat += g;
+                        }
                     }
                     // The same expression as `obstacle_cost`.
                     obstacles += acc / samples.len() as f64;
-                    acc * scale
-                };
-                if g_sum != 0.0 {
-                    let (sn1, sn2) = (s * f.n1, s * f.n2);
-                    let o = f.n1.dot(&sn2);
-                    hess -= Matrix2::new(f.n1.dot(&sn1), o, o, f.n2.dot(&sn2)) * g_sum;
+                }
+                for (g_sum, z_varies) in [(g_z, true), (g_flat, false)] {
+                    if g_sum != 0.0 {
+                        let s = term.curvature(z_varies);
+                        let (sn1, sn2) = (s * f.n1, s * f.n2);
+                        let o = f.n1.dot(&sn2);
+                        hess -= Matrix2::new(f.n1.dot(&sn1), o, o, f.n2.dot(&sn2)) * g_sum;
+                    }
                 }
             }
             // The same expression and order as `cost`.
@@ -1904,9 +1980,13 @@ impl Mpc {
                     // threatened: it is within `side_threat_sigmas` of it.
                     let (dir, sigma) = self.side_direction(&term, &y, t);
                     let dev = self.basis[t].offset(self.u_ws[2 * t], self.u_ws[2 * t + 1]);
-                    let d = self.zeta[t] + dev - y;
+                    let (d, _) = term.offset(&(self.zeta[t] + dev), &y);
                     let threatened = d.dot(&(term.inv_theta * d)) < threat_m2;
-                    if threatened && dev.dot(&dir).abs() < 0.5 * sigma {
+                    // Decided, too: the warm start passes over a column.
+                    let over = term.top_m > 0.0
+                        && self.zeta[t].z + dev.z - y.z - term.top_m
+                            > 0.5 * term.sigma_along(&Vector3::z());
+                    if threatened && !over && dev.dot(&dir).abs() < 0.5 * sigma {
                         best = Some((j, t, g));
                     }
                 }
@@ -1960,9 +2040,9 @@ impl Mpc {
     fn seed_side(&mut self, obs: &PredictedObstacles, j: usize, dir: &Vector3<f64>, sign: f64) {
         self.u.copy_from_slice(&self.u_ws);
         let term = self.terms[obs.class(j)];
-        let wa = self.cfg.attraction_per_m2;
         let dmax = self.cfg.max_deviation_m;
         for t in 0..self.h {
+            let wa = self.wa_t[t];
             let f = self.basis[t];
             let (a, b) = f.coords(dir);
             let e = Vector2::new(a, b);
@@ -1985,6 +2065,69 @@ impl Mpc {
             self.u[2 * t] = (u0 + (c - along) * e[0]).clamp(-dmax, dmax);
             self.u[2 * t + 1] = (u1 + (c - along) * e[1]).clamp(-dmax, dmax);
         }
+    }
+
+    /// Sets `self.u` to the warm start lifted over the columns near the
+    /// path: at the steps an obstacle with a column influences (as in
+    /// `side_candidate`: its term at the nominal point is at least
+    /// `side_influence_fraction` of its weight), the point rises (along the
+    /// normal plane's upward direction) to two vertical sigmas above the
+    /// highest such top, ramped before and after at 80 % of the vertical
+    /// action bound. False (nothing seeded) when no column needs it or the
+    /// path cannot be lifted there (vertical).
+    fn seed_over(&mut self, obs: &PredictedObstacles) -> bool {
+        self.u.copy_from_slice(&self.u_ws);
+        let h = self.h;
+        // Lift needed per step, m of height, then ramped.
+        self.lift.fill(0.0);
+        let mut any = false;
+        for j in 0..obs.len() {
+            let term = self.terms[obs.class(j)];
+            let sigma_z = term.sigma_along(&Vector3::z());
+            if term.top_m <= 0.0 || !sigma_z.is_finite() {
+                continue;
+            }
+            let min_influence = self.cfg.side_influence_fraction * term.weight;
+            for t in 0..h {
+                if self.influence[j * h + t] < min_influence {
+                    continue;
+                }
+                let target_z = self.means[j * h + t].z + term.top_m + 2.0 * sigma_z;
+                let z = self.point(&self.u, t).z;
+                if target_z > z {
+                    self.lift[t] = self.lift[t].max(target_z - z);
+                    any = true;
+                }
+            }
+        }
+        if !any {
+            return false;
+        }
+        let rate = 0.8 * self.cfg.max_action_m.z;
+        for t in (0..h.saturating_sub(1)).rev() {
+            self.lift[t] = self.lift[t].max(self.lift[t + 1] - rate);
+        }
+        for t in 1..h {
+            self.lift[t] = self.lift[t].max(self.lift[t - 1] - rate);
+        }
+        let dmax = self.cfg.max_deviation_m;
+        let mut lifted = false;
+        for t in 0..h {
+            let f = self.basis[t];
+            let (a, b) = f.coords(&Vector3::z());
+            let e = Vector2::new(a, b);
+            // The normal plane's steepest upward direction; its rise per
+            // metre is |e| (1 for a horizontal path).
+            if e.norm() < 0.3 || self.lift[t] <= 0.0 {
+                continue;
+            }
+            let c = self.lift[t] / e.norm();
+            let e = e.normalize();
+            self.u[2 * t] = (self.u[2 * t] + c * e[0]).clamp(-dmax, dmax);
+            self.u[2 * t + 1] = (self.u[2 * t + 1] + c * e[1]).clamp(-dmax, dmax);
+            lifted = true;
+        }
+        lifted
     }
 
     fn fill_plan(&mut self) {

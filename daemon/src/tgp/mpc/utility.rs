@@ -8,6 +8,17 @@
 //! [`ObstacleDims::Spatial`]. The paper writes `exp(-f^T theta^-1 f)`; its
 //! `theta` is twice the covariance used here.
 //!
+//! Beyond the paper (whose obstacles are points in a plane): a spatial class
+//! may be a vertical *column* of height `top_m` standing at `y`. Then `d` is
+//! the offset from the nearest point of the segment `y .. y + top_m z`: its
+//! z part is zero beside the column and the term is the planar Gaussian
+//! there, and it fades with `theta`'s z variance above the top. With
+//! `top_m = 0` the column is the point `y`. A Gaussian centred on a point
+//! cannot tell "beside a tall obstacle" from "above it", so passing over
+//! costs about as much as passing around; the column makes the escape over
+//! a short obstacle cheap where it is clear (the MPC seeds it as a
+//! candidate, see `Mpc::step`).
+//!
 //! Pure: no IPC, no OS.
 
 use nalgebra::{Matrix2, Matrix3, Vector3};
@@ -31,15 +42,20 @@ pub struct ObstacleClass {
     pub theta_m2: Matrix3<f64>,
     /// Peak value of the term (cost units; the attraction is in 1/m^2).
     pub weight: f64,
+    /// Height of the column the term is flat along, m above `y` (spatial
+    /// classes; 0: a point; planar classes ignore it).
+    pub top_m: f64,
 }
 
 impl ObstacleClass {
-    /// An isotropic class with standard deviation `sigma_m`.
+    /// An isotropic class with standard deviation `sigma_m` (a point:
+    /// `top_m = 0`).
     pub fn isotropic(dims: ObstacleDims, sigma_m: f64, weight: f64) -> Self {
         Self {
             dims,
             theta_m2: Matrix3::identity() * (sigma_m * sigma_m),
             weight,
+            top_m: 0.0,
         }
     }
 }
@@ -53,6 +69,9 @@ pub enum ClassError {
     /// The weight is not finite or negative.
     #[error("weight is not finite and >= 0")]
     BadWeight,
+    /// The column height is not finite or negative.
+    #[error("top_m is not finite and >= 0")]
+    BadTop,
 }
 
 /// A class prepared for evaluation: `theta^-1` embedded in 3x3 (zero z row
@@ -63,6 +82,8 @@ pub struct GaussianTerm {
     pub inv_theta: Matrix3<f64>,
     /// Peak value.
     pub weight: f64,
+    /// Column height above the obstacle position, m (0: a point).
+    pub top_m: f64,
 }
 
 impl GaussianTerm {
@@ -70,6 +91,9 @@ impl GaussianTerm {
     pub fn new(class: &ObstacleClass) -> Result<Self, ClassError> {
         if !(class.weight.is_finite() && class.weight >= 0.0) {
             return Err(ClassError::BadWeight);
+        }
+        if !(class.top_m.is_finite() && class.top_m >= 0.0) {
+            return Err(ClassError::BadTop);
         }
         let t = class.theta_m2;
         if !t.iter().all(|v| v.is_finite()) {
@@ -98,7 +122,22 @@ impl GaussianTerm {
         Ok(Self {
             inv_theta,
             weight: class.weight,
+            top_m: match class.dims {
+                ObstacleDims::Spatial => class.top_m,
+                ObstacleDims::Planar => 0.0,
+            },
         })
+    }
+
+    /// The offset `d` of `x` from the obstacle at `y` (from the nearest point
+    /// of its column), and whether its z part varies with `x` (false beside
+    /// the column, where it is zero).
+    #[inline]
+    pub fn offset(&self, x: &Vector3<f64>, y: &Vector3<f64>) -> (Vector3<f64>, bool) {
+        let mut d = x - y;
+        let dz = d.z;
+        d.z = dz - dz.clamp(0.0, self.top_m);
+        (d, !(0.0..=self.top_m).contains(&dz) || self.top_m == 0.0)
     }
 
     /// The term at `x` for an obstacle at `y`.
@@ -107,14 +146,43 @@ impl GaussianTerm {
     /// No allocation.
     #[inline]
     pub fn value(&self, x: &Vector3<f64>, y: &Vector3<f64>) -> f64 {
-        let d = x - y;
+        let (d, _) = self.offset(x, y);
         self.weight * (-0.5 * d.dot(&(self.inv_theta * d))).exp()
+    }
+
+    /// `S d` and the value for offset `(d, z_varies)` from
+    /// [`offset`](Self::offset), with the z part of `S d` dropped where d's z
+    /// does not vary (the gradient is then `-g J S d`, `J = diag(1, 1, 0)`).
+    #[inline]
+    pub fn sd_and_value(&self, d: &Vector3<f64>, z_varies: bool) -> (Vector3<f64>, f64) {
+        let mut sd = self.inv_theta * d;
+        let v = self.weight * (-0.5 * d.dot(&sd)).exp();
+        if !z_varies {
+            sd.z = 0.0;
+        }
+        (sd, v)
+    }
+
+    /// `theta^-1` with the z row and column dropped where d's z does not
+    /// vary (`J S J`).
+    #[inline]
+    pub fn curvature(&self, z_varies: bool) -> Matrix3<f64> {
+        let mut s = self.inv_theta;
+        if !z_varies {
+            for i in 0..3 {
+                s[(2, i)] = 0.0;
+                s[(i, 2)] = 0.0;
+            }
+        }
+        s
     }
 
     /// Adds `scale` times the term's gradient and Hessian (w.r.t. `x`) to
     /// `grad` and `hess`; returns `scale` times the value.
     ///
-    /// `grad = -g S d`, `hess = g (S d)(S d)^T - g S` with `S = theta^-1`.
+    /// `grad = -g J S d`, `hess = g (J S d)(J S d)^T - g J S J` with
+    /// `S = theta^-1` and `J` as in [`sd_and_value`](Self::sd_and_value)
+    /// (the Hessian jumps at the column's ends, where the term is C1).
     ///
     /// # Real-time
     /// No allocation.
@@ -127,11 +195,11 @@ impl GaussianTerm {
         grad: &mut Vector3<f64>,
         hess: &mut Matrix3<f64>,
     ) -> f64 {
-        let d = x - y;
-        let sd = self.inv_theta * d;
-        let g = scale * self.weight * (-0.5 * d.dot(&sd)).exp();
+        let (d, z_varies) = self.offset(x, y);
+        let (sd, v) = self.sd_and_value(&d, z_varies);
+        let g = scale * v;
         *grad -= sd * g;
-        *hess += (sd * sd.transpose() - self.inv_theta) * g;
+        *hess += (sd * sd.transpose() - self.curvature(z_varies)) * g;
         g
     }
 
@@ -311,10 +379,23 @@ mod tests {
             dims: ObstacleDims::Spatial,
             theta_m2: Matrix3::new(0.004, 0.001, 0.0, 0.001, 0.003, 0.0005, 0.0, 0.0005, 0.002),
             weight: 2.0,
+            top_m: 0.0,
         };
-        let term = GaussianTerm::new(&class).unwrap();
+        for (top_m, x) in [
+            (0.0, Vector3::new(0.43, 0.08, 0.23)),
+            (0.0, Vector3::new(0.43, 0.08, 0.17)),
+            // A column: beside it, above its top.
+            (0.1, Vector3::new(0.43, 0.08, 0.23)),
+            (0.1, Vector3::new(0.43, 0.08, 0.33)),
+        ] {
+            check_derivatives(&ObstacleClass { top_m, ..class }, &x);
+        }
+    }
+
+    fn check_derivatives(class: &ObstacleClass, x: &Vector3<f64>) {
+        let term = GaussianTerm::new(class).unwrap();
         let y = Vector3::new(0.4, 0.1, 0.2);
-        let x = Vector3::new(0.43, 0.08, 0.23);
+        let x = *x;
         let mut g = Vector3::zeros();
         let mut h = Matrix3::zeros();
         let v = term.accumulate(&x, &y, 1.0, &mut g, &mut h);
@@ -332,6 +413,28 @@ mod tests {
             let col = (gp - gm) / (2.0 * eps);
             assert!((col - h.column(i)).amax() < 1e-4);
         }
+    }
+
+    #[test]
+    fn a_column_is_planar_beside_it_and_fades_above_its_top() {
+        let mut class = ObstacleClass::isotropic(ObstacleDims::Spatial, 0.05, 1.0);
+        class.theta_m2[(2, 2)] = 0.02 * 0.02;
+        class.top_m = 0.15;
+        let column = GaussianTerm::new(&class).unwrap();
+        let planar =
+            GaussianTerm::new(&ObstacleClass::isotropic(ObstacleDims::Planar, 0.05, 1.0)).unwrap();
+        let y = Vector3::new(0.4, 0.1, 0.0);
+        for z in [0.0, 0.07, 0.15] {
+            let x = Vector3::new(0.43, 0.12, z);
+            assert_eq!(column.value(&x, &y), planar.value(&x, &y));
+        }
+        // 2 sigma_z above the top: exp(-2) of the planar value.
+        let x = Vector3::new(0.43, 0.12, 0.19);
+        let ratio = column.value(&x, &y) / planar.value(&x, &y);
+        assert!((ratio - (-2.0f64).exp()).abs() < 1e-12, "{ratio}");
+        // The top must be finite and >= 0.
+        class.top_m = -0.1;
+        assert_eq!(GaussianTerm::new(&class), Err(ClassError::BadTop));
     }
 
     #[test]

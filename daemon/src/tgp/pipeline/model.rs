@@ -174,6 +174,14 @@ pub enum ModelError {
         /// The weight.
         weight: f64,
     },
+    /// The column height is negative or not finite.
+    #[error("class {class}: top_m = {top_m} m must be finite and >= 0")]
+    BadTop {
+        /// Class index.
+        class: usize,
+        /// The column height, m.
+        top_m: f64,
+    },
     /// The MPC could not be set up with the new terms.
     #[error("the MPC could not be set up with the new obstacle terms (solver set-up failed)")]
     SolverSetup,
@@ -297,6 +305,7 @@ impl ModelError {
                 0.0,
             ),
             Self::BadWeight { class, weight } => w(R::BadWeight, Some(class), None, weight, 0.0),
+            Self::BadTop { class, top_m } => w(R::BadTop, Some(class), None, top_m, 0.0),
             Self::SolverSetup => w(R::SolverSetup, None, None, 0.0, 0.0),
             Self::NoPipeline => w(R::NoPipeline, None, None, 0.0, 0.0),
         }
@@ -370,6 +379,10 @@ impl ModelError {
                 class: index?,
                 weight: w.value,
             },
+            R::BadTop => Self::BadTop {
+                class: index?,
+                top_m: w.value,
+            },
             R::SolverSetup => Self::SolverSetup,
             R::NoPipeline => Self::NoPipeline,
         })
@@ -426,6 +439,7 @@ fn class_of(c: &ObstacleClassModel) -> ObstacleClass {
         },
         theta_m2: Matrix3::from_row_slice(&c.theta_m2),
         weight: c.weight,
+        top_m: c.top_m,
     }
 }
 
@@ -445,6 +459,7 @@ pub fn class_model(c: &ObstacleClass) -> ObstacleClassModel {
             ObstacleDims::Spatial => ClassDims::Spatial as u32,
         },
         reserved: 0,
+        top_m: c.top_m,
     }
 }
 
@@ -535,6 +550,10 @@ fn validate_class(k: usize, c: &ObstacleClassModel) -> Result<(), ModelError> {
             weight: c.weight,
         });
     }
+    let top_m = c.top_m;
+    if !(top_m.is_finite() && top_m >= 0.0) {
+        return Err(ModelError::BadTop { class: k, top_m });
+    }
     // The MPC's own check (Cholesky) is the final word.
     match GaussianTerm::new(&class_of(c)) {
         Ok(_) => Ok(()),
@@ -546,6 +565,7 @@ fn validate_class(k: usize, c: &ObstacleClassModel) -> Result<(), ModelError> {
             class: k,
             weight: c.weight,
         }),
+        Err(ClassError::BadTop) => Err(ModelError::BadTop { class: k, top_m }),
     }
 }
 
@@ -681,6 +701,14 @@ impl TaskGenerator {
                 .map_err(|_| ModelError::SolverSetup)?;
         }
         scratch.mpc_rebuilt = rebuild;
+        let flags = &model.point_flags[..n];
+        self.mpc.set_anchors(
+            flags
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| *f & model_point_flags::WAIT != 0)
+                .map(|(i, _)| i),
+        );
         if self.gates.capacity() < n {
             // Once: the gates built from the config fit only its nominal;
             // the scratch's hold the capacity.
