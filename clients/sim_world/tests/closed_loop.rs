@@ -8,12 +8,11 @@
 //! Scene: world.toml's, with the red obstacle (first entry) replaced per
 //! run by a seeded line / sine / walk / adversarial motion across the
 //! object-to-goal transfer, and the blue one as in world.toml (sine, 0.15
-//! m/s). Always run: four runs (line, sine, walk, adversarial) at 0.45 m/s
-//! (the paper's tested range) must place the object; collisions are
-//! printed. The zero-collision test over 20 runs is ignored because it
-//! still fails now and then (see it); `closed_loop_200_runs` (ignored;
-//! `--release --ignored`, size from `APPRENTICE_CLOSED_LOOP_RUNS`) prints
-//! the statistics at 0.45 and 1.0 m/s. Tuning aids: `APPRENTICE_TASK_CONFIG`
+//! m/s). Always run: twelve runs (line, sine, walk, adversarial in turn) at
+//! 0.45 m/s (the paper's tested range) must place the object without a
+//! collision. Ignored (long): `closed_loop_200_runs` (`--release
+//! --ignored`, size from `APPRENTICE_CLOSED_LOOP_RUNS`), which prints the
+//! statistics at 0.45 and 1.0 m/s, and the 1.0 m/s report. Tuning aids: `APPRENTICE_TASK_CONFIG`
 //! (a task file), `APPRENTICE_CLOSED_LOOP_MODES` (e.g. `line,adversarial`),
 //! `CLOSED_LOOP_DEBUG` (contacts and per-run results), `CLOSED_LOOP_TRACE`
 //! (every task step).
@@ -265,39 +264,15 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind]) -> Vec<RunResult> {
     results
 }
 
+/// Zero collisions and a finished, placed task in every run at 0.45 m/s,
+/// three runs per motion (about 20 s in a debug build). Over 400 runs
+/// (release, 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions,
+/// all placed; at 1.0 m/s line 17 of 100 runs with a collision, sine 7,
+/// walk 1, adversarial 0, all placed.
 #[test]
-fn pick_and_place_places_the_object_in_every_run_at_0_45_m_s() {
-    // What holds today: every run grasps and places the object, the
-    // adversary's too. Collisions are printed; the zero-collision
-    // requirement is the ignored test below (see its docs). Four runs keep
-    // the debug test suite short; APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks
-    // for more.
-    let results = campaign_of(runs(4), 0.45, &MODES);
-    let failed: Vec<_> = results
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| !r.placed)
-        .map(|(i, r)| (1000 + i as u64, *r))
-        .collect();
-    assert!(
-        failed.is_empty(),
-        "runs not placing the object (seed, result): {failed:#?}"
-    );
-}
-
-/// The target: zero collisions and a finished, placed task in every run at
-/// 0.45 m/s. Still FAILS now and then. Over 200 runs (release, 2026-12-13,
-/// column terms, the over-the-top candidate, the grasp anchor, retime at
-/// 0.04 m): adversarial 0 of 50 runs with a collision, walk 1, line 3,
-/// sine 4, all placed (before: 40 runs, line 3 of 10, sine 0, walk 1,
-/// adversarial 8 of 10 and never placed). The remaining contacts are all
-/// with the flange pushed aside at the bottom of the vertical descent to
-/// the cruise point (about t = 4.3 s), where the blue obstacle sweeps and
-/// the way over is not in the normal plane.
-#[test]
-#[ignore = "fails today: see the docs"]
-fn pick_and_place_succeeds_without_collisions_at_0_45_m_s() {
-    let results = campaign(runs(20), 0.45);
+fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
+    // APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks for more (or fewer).
+    let results = campaign(runs(12), 0.45);
     let failed: Vec<_> = results
         .iter()
         .enumerate()
