@@ -346,6 +346,52 @@ impl RandomScenario {
 }
 
 #[test]
+fn step_from_the_shifted_previous_solution_reproduces_step() {
+    // `step_from` (the bench's re-solve of a recorded problem) given the
+    // warm start `step` builds itself: the same plan and cost, bit for bit.
+    let nominal = straight_nominal();
+    let mut a = Mpc::new(config(), &[planar_class()]).unwrap();
+    let mut b = Mpc::new(config(), &[planar_class()]).unwrap();
+    a.set_nominal(&nominal).unwrap();
+    b.set_nominal(&nominal).unwrap();
+    let mut buf = a.obstacle_buffer(10);
+    let mut obstacle = static_obstacle(Vector3::new(0.0, 0.03, 0.0));
+    let mut current = nominal[0];
+    let mut deviated = false;
+    for k in 0..150 {
+        obstacle(k, &mut buf);
+        let prev = a.deviations().to_vec();
+        let n = prev.len();
+        let warm: Vec<f64> = (0..n)
+            .map(|i| match (k, i + 2 < n) {
+                (0, _) => 0.0,
+                (_, true) => prev[i + 2],
+                (_, false) => prev[n - 2 + i % 2],
+            })
+            .collect();
+        let input = MpcInput {
+            index: k,
+            current_m: current,
+            obstacles: &buf,
+        };
+        let oa = a.step(&input);
+        let ob = b.step_from(&input, &warm).unwrap();
+        assert!(oa.status.is_ok(), "step {k}: {:?}", oa.status);
+        assert_eq!(oa.cost.to_bits(), ob.cost.to_bits(), "step {k}");
+        assert_eq!(a.plan(), b.plan(), "step {k}");
+        deviated |= a.deviations().iter().any(|u| u.abs() > 0.01);
+        current = a.plan()[0];
+    }
+    assert!(deviated, "the obstacle never bent the plan");
+    let input = MpcInput {
+        index: 0,
+        current_m: current,
+        obstacles: &buf,
+    };
+    assert!(b.step_from(&input, &[0.0; 3]).is_none());
+}
+
+#[test]
 fn bounds_hold_in_randomised_scenarios() {
     let mut total = 0usize;
     let mut failed = 0usize;

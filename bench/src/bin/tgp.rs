@@ -8,20 +8,29 @@
 //! 1. set-up (not timed): a seeded scene of `apprentice-sim-world` with two
 //!    obstacles crossing a pick-and-place path, rendered ahead into a ring of
 //!    preallocated 320x240 RGB8 frames (the scene is periodic with the ring,
-//!    so the wrap does not move the obstacles);
+//!    so the wrap does not move the obstacles); the obstacle terms are the
+//!    daemon's columns (`--terms columns`, transfer at 13 cm: the MPC tries
+//!    both sides and over the top) or the paper's planar Gaussians
+//!    (`--terms planar`, transfer at 25 cm);
 //! 2. the TGP loop, `--iterations` times, each timed per stage:
 //!    `Tracker::process` on the frame (detection + association) ->
 //!    one `KalmanTrack` per confirmed track (predict, update) +
 //!    `UncertaintySampler::predict_and_sample` -> `PredictedObstacles` ->
 //!    `Mpc::step` (clarabel SQP, warm started, closed loop: the first planned
-//!    point becomes the next current position);
+//!    point becomes the next current position); after each iteration a
+//!    fixed workload about as long is timed too (`host_spin_*`, the
+//!    baseline in the same run: what the host's stalls add to a maximum);
 //! 3. COBYLA (`cobyla` crate) on `--cobyla-instances` of those MPC problems,
 //!    evenly spread over the run: same start (the SQP's warm start, i.e. the
 //!    previous plan shifted by one step, before the SQP's own two-sided
 //!    seeding), same constraints (action bound, workspace box, deviation
 //!    box, tightened by the same margin), same cost (this file's
 //!    re-implementation of the MPC objective, checked against the MPC's
-//!    reported cost on every solved iteration);
+//!    reported cost on every solved iteration); and the same SQP run to
+//!    convergence from the same start (`sqp_converged_*`: up to 25
+//!    iterations, no real-time-iteration cut-off), so that the cost of
+//!    real-time iteration (at most 2 iterations a cycle, the plan improving
+//!    over the following cycles) is told apart from the solver's;
 //! 4. scaling: the MPC alone with 1, 2, 5 and 10 synthetic obstacles
 //!    (predicted and sampled by the real Kalman code), `--scaling-iterations`
 //!    each, plus COBYLA on a few of those problems.
@@ -66,6 +75,7 @@ use apprentice_daemon::tgp::mpc::{
     GaussianTerm, Mpc, MpcConfig, MpcInput, MpcOutcome, MpcStatus, NormalFrame, ObstacleClass,
     ObstacleDims, PredictedObstacles, QpTolerances,
 };
+use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_daemon::tgp::tracker::{
     MAX_TRACKS, ObstacleClassConfig, Tracker, TrackerConfig, TrackerOutput,
 };
@@ -100,7 +110,29 @@ const SIGMA_B_M: f64 = 0.005;
 const PICK_XY_M: [f64; 2] = [0.45, 0.2];
 const PLACE_XY_M: [f64; 2] = [0.45, -0.25];
 const LOW_Z_M: f64 = 0.10;
+/// Transfer height with planar terms (the paper's: height does not matter).
 const HIGH_Z_M: f64 = 0.25;
+/// Transfer height with the daemon's column terms: the task's 13 cm, below
+/// both obstacles' tops (0.15, 0.12 m), so passing over is a real choice.
+const COLUMN_TRANSFER_Z_M: f64 = 0.13;
+/// Iterations of the fixed workload timed after every TGP iteration (about
+/// as long as one, so both are as exposed to the host's stalls): its spread
+/// is the host's (preemption, vCPU stalls), the same thread in the same
+/// moments, so a TGP maximum can be told from a stall.
+const SPIN_ITERATIONS: u64 = 15_000;
+
+/// A fixed workload with no memory traffic: `n` dependent LCG steps (each
+/// through `black_box`, so the compiler cannot fold the loop).
+fn spin_work(n: u64) -> u64 {
+    let mut x = 0x9E37_79B9_7F4A_7C15u64;
+    for _ in 0..n {
+        x = std::hint::black_box(x)
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+    }
+    x
+}
+
 /// Relative tolerance of "the SQP's cost is no worse than COBYLA's".
 const COST_REL_TOL: f64 = 1e-6;
 /// Obstacle counts of the scaling phase.
@@ -160,6 +192,20 @@ struct Args {
     /// variant's least disturbed replay is reported.
     #[arg(long, default_value_t = 3)]
     ablation_repeats: usize,
+    /// Obstacle terms of the TGP loop (and its COBYLA problems): `columns`,
+    /// the daemon's (config/task.toml: columns with a height, so the MPC
+    /// also tries passing over them; transfer at 13 cm), or `planar`, the
+    /// paper's planar Gaussians (transfer at 25 cm, height ignored). The
+    /// scaling phase always uses one planar class.
+    #[arg(long, value_enum, default_value_t = Terms::Columns)]
+    terms: Terms,
+}
+
+/// `--terms`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Terms {
+    Columns,
+    Planar,
 }
 
 fn main() {
@@ -287,15 +333,33 @@ fn mpc_classes(cfg: &WorldConfig, attraction: f64) -> Vec<ObstacleClass> {
         .collect()
 }
 
+/// The daemon's obstacle terms (config/task.toml, columns), checked to
+/// name the scene's classes in the same order.
+fn column_classes(cfg: &WorldConfig) -> Result<Vec<ObstacleClass>, String> {
+    let task = TaskConfig::embedded().map_err(|e| e.to_string())?;
+    let names: Vec<&str> = task
+        .obstacle_term
+        .iter()
+        .map(|t| t.class.as_str())
+        .collect();
+    let scene: Vec<&str> = cfg.obstacle_class.iter().map(|k| k.name.as_str()).collect();
+    if names != scene {
+        return Err(format!(
+            "task.toml's obstacle terms {names:?} do not match the scene's classes {scene:?}"
+        ));
+    }
+    Ok(task.obstacle_classes())
+}
+
 /// A closed pick-and-place cycle sampled at 20 ms: rest at the pick, lift,
 /// transfer, lower, rest at the place, lift, transfer back, lower (380
 /// samples, 7.6 s, minimum-jerk segments; peak 8.4 mm per step, below the
 /// 10 mm action bound), repeated to `len` samples.
-fn nominal(len: usize) -> Vec<Vector3<f64>> {
+fn nominal(len: usize, high_z_m: f64) -> Vec<Vector3<f64>> {
     let pick_lo = Vector3::new(PICK_XY_M[0], PICK_XY_M[1], LOW_Z_M);
-    let pick_hi = Vector3::new(PICK_XY_M[0], PICK_XY_M[1], HIGH_Z_M);
+    let pick_hi = Vector3::new(PICK_XY_M[0], PICK_XY_M[1], high_z_m);
     let place_lo = Vector3::new(PLACE_XY_M[0], PLACE_XY_M[1], LOW_Z_M);
-    let place_hi = Vector3::new(PLACE_XY_M[0], PLACE_XY_M[1], HIGH_Z_M);
+    let place_hi = Vector3::new(PLACE_XY_M[0], PLACE_XY_M[1], high_z_m);
     let segments = [
         (pick_lo, pick_lo, 10),
         (pick_lo, pick_hi, 40),
@@ -346,6 +410,8 @@ struct Problem {
     front_ns: u64,
     /// Timed step of the run.
     step: usize,
+    /// Nominal index of the problem.
+    index: usize,
 }
 
 /// Weights, terms and bounds of the MPC, read through its public API.
@@ -407,6 +473,7 @@ impl CostModel {
             sides: false,
             front_ns: 0,
             step: 0,
+            index,
         }
     }
 
@@ -617,10 +684,9 @@ struct Comparison {
     cobyla_ns: Vec<u64>,
     /// Tracker + Kalman + COBYLA, ns: the paper's TGP with COBYLA.
     total_cobyla_ns: Vec<u64>,
-    sqp_cost_sum: f64,
+    /// The SQP's costs (real-time iteration, as in the loop).
+    sqp: CostTally,
     cobyla_cost_sum: f64,
-    sqp_no_worse: usize,
-    sqp_worse_max_rel: f64,
     with_sides: usize,
     cobyla_evals_sum: usize,
     cobyla_objective_ns: u64,
@@ -630,32 +696,100 @@ struct Comparison {
     sqp_max_violation_m: f64,
     /// Timed step and COBYLA's cost per instance.
     cobyla_costs: Vec<(usize, f64)>,
+    /// The same SQP run to convergence (`converged_config`) from the same
+    /// start: times, costs, instances no worse than COBYLA.
+    conv_ns: Vec<u64>,
+    conv: CostTally,
+    conv_failed: usize,
 }
 
+/// Costs of one solver against COBYLA's on the same instances.
+#[derive(Default)]
+struct CostTally {
+    count: usize,
+    cost_sum: f64,
+    no_worse: usize,
+    worse_max_rel: f64,
+}
+
+impl CostTally {
+    fn add(&mut self, cost: f64, cobyla_cost: f64) {
+        self.count += 1;
+        self.cost_sum += cost;
+        if no_worse(cost, cobyla_cost) {
+            self.no_worse += 1;
+        } else {
+            self.worse_max_rel = self
+                .worse_max_rel
+                .max((cost - cobyla_cost) / cobyla_cost.abs().max(1e-12));
+        }
+    }
+
+    fn mean(&self) -> f64 {
+        self.cost_sum / self.count.max(1) as f64
+    }
+
+    /// `{prefix}_cost_mean`, `_cost_le_cobyla_fraction` (of `instances`),
+    /// `_cost_worse_max_rel`.
+    fn put(&self, f: &mut Figures, prefix: &str, instances: usize) {
+        f.set(&format!("{prefix}_cost_mean"), self.mean());
+        f.set(
+            &format!("{prefix}_cost_le_cobyla_fraction"),
+            self.no_worse as f64 / instances.max(1) as f64,
+        );
+        f.set(&format!("{prefix}_cost_worse_max_rel"), self.worse_max_rel);
+    }
+}
+
+/// The chosen MPC run to convergence: up to 25 SQP iterations per cycle,
+/// no real-time-iteration cut-off (it stops at `step_tolerance_m`).
+fn converged_config(cfg: &MpcConfig) -> MpcConfig {
+    MpcConfig {
+        sqp_iterations: 25,
+        sqp_continue_step_m: 0.0,
+        ..cfg.clone()
+    }
+}
+
+/// `a` no worse than `b` (relative tolerance `COST_REL_TOL`).
+fn no_worse(a: f64, b: f64) -> bool {
+    a <= b + COST_REL_TOL * b.abs().max(1e-12)
+}
+
+/// COBYLA, and the converged SQP `conv` (built with `converged_config`
+/// and the run's nominal), on each problem from its warm start.
 fn compare(
     model: &CostModel,
     problems: &[Problem],
     s: &CobylaSettings,
+    conv: &mut Mpc,
     out: &Out,
     label: &str,
 ) -> Comparison {
     let mut c = Comparison::default();
     for (i, p) in problems.iter().enumerate() {
         let r = solve_cobyla(model, p, s);
+        let t0 = Instant::now();
+        let o = conv.step_from(
+            &MpcInput {
+                index: p.index,
+                current_m: p.current,
+                obstacles: &p.obstacles,
+            },
+            &p.u_start,
+        );
+        c.conv_ns.push(t0.elapsed().as_nanos() as u64);
+        match o {
+            Some(o) if o.status.is_ok() => c.conv.add(o.cost, r.cost),
+            _ => c.conv_failed += 1,
+        }
         c.instances += 1;
         c.sqp_ns.push(p.sqp_ns);
         c.cobyla_ns.push(r.ns);
         c.total_cobyla_ns.push(p.front_ns + r.ns);
-        c.sqp_cost_sum += p.sqp_cost;
+        c.sqp.add(p.sqp_cost, r.cost);
         c.cobyla_cost_sum += r.cost;
         c.cobyla_costs.push((p.step, r.cost));
-        if p.sqp_cost <= r.cost + COST_REL_TOL * r.cost.abs().max(1e-12) {
-            c.sqp_no_worse += 1;
-        } else {
-            c.sqp_worse_max_rel = c
-                .sqp_worse_max_rel
-                .max((p.sqp_cost - r.cost) / r.cost.abs().max(1e-12));
-        }
         c.with_sides += usize::from(p.sides);
         c.cobyla_evals_sum += r.evals;
         c.cobyla_objective_ns += r.objective_ns;
@@ -689,17 +823,18 @@ fn put_comparison(f: &mut Figures, prefix: &str, c: &Comparison) {
         &format!("{prefix}ratio_cobyla_to_sqp_p99"),
         ratio(cob.p99_ns, sqp.p99_ns),
     );
-    f.set(&format!("{prefix}sqp_cost_mean"), c.sqp_cost_sum / n);
+    c.sqp.put(f, &format!("{prefix}sqp"), c.instances);
     f.set(&format!("{prefix}cobyla_cost_mean"), c.cobyla_cost_sum / n);
-    f.set(
-        &format!("{prefix}sqp_cost_le_cobyla_fraction"),
-        c.sqp_no_worse as f64 / n,
-    );
-    f.set(
-        &format!("{prefix}sqp_cost_worse_max_rel"),
-        c.sqp_worse_max_rel,
-    );
     f.set(&format!("{prefix}instances_with_sides"), c.with_sides);
+    let conv = SampleStats::of(&c.conv_ns);
+    f.stats(&format!("{prefix}sqp_converged"), &conv);
+    f.set(
+        &format!("{prefix}ratio_cobyla_to_sqp_converged_mean"),
+        ratio(cob.mean_ns.round() as u64, conv.mean_ns.round() as u64),
+    );
+    c.conv
+        .put(f, &format!("{prefix}sqp_converged"), c.instances);
+    f.set(&format!("{prefix}sqp_converged_failed"), c.conv_failed);
     f.set(
         &format!("{prefix}cobyla_evals_mean"),
         c.cobyla_evals_sum as f64 / n,
@@ -729,17 +864,26 @@ fn say_comparison(out: &Out, label: &str, c: &Comparison) {
     out.say(SampleStats::of(&c.cobyla_ns).line(&format!("{label} COBYLA")));
     out.say(format!(
         "  {label}: cost mean SQP {:.6} COBYLA {:.6}; SQP <= COBYLA (rel {COST_REL_TOL:e}) in {}/{} (worst SQP excess {:.3e} rel); {} with sides; COBYLA {:.0} evals mean ({:.1} % of its time in the objective), {} failed, {} infeasible (max violation {:.2e} m)",
-        c.sqp_cost_sum / n,
+        c.sqp.mean(),
         c.cobyla_cost_sum / n,
-        c.sqp_no_worse,
+        c.sqp.no_worse,
         c.instances,
-        c.sqp_worse_max_rel,
+        c.sqp.worse_max_rel,
         c.with_sides,
         c.cobyla_evals_sum as f64 / n,
         100.0 * c.cobyla_objective_ns as f64 / c.cobyla_ns.iter().sum::<u64>().max(1) as f64,
         c.cobyla_failed,
         c.cobyla_infeasible,
         c.cobyla_max_violation_m
+    ));
+    out.say(SampleStats::of(&c.conv_ns).line(&format!("{label} SQP converged")));
+    out.say(format!(
+        "  {label}: SQP run to convergence from the same start: cost mean {:.6}, <= COBYLA in {}/{} (worst excess {:.3e} rel), {} failed",
+        c.conv.mean(),
+        c.conv.no_worse,
+        c.instances,
+        c.conv.worse_max_rel,
+        c.conv_failed
     ));
 }
 
@@ -1043,11 +1187,7 @@ fn fraction_le_cobyla(costs: &[f64], cobyla: &[(usize, f64)]) -> f64 {
     let n = cobyla.len().max(1) as f64;
     let le = cobyla
         .iter()
-        .filter(|&&(i, c)| {
-            costs
-                .get(i)
-                .is_some_and(|&s| s <= c + COST_REL_TOL * c.abs().max(1e-12))
-        })
+        .filter(|&&(i, c)| costs.get(i).is_some_and(|&s| no_worse(s, c)))
         .count();
     le as f64 / n
 }
@@ -1329,9 +1469,19 @@ fn run(args: &Args) -> Result<(), String> {
     let mut kalman = KalmanStage::new(&kalman_cfg, world_cfg.table.z_m)?;
     let steps_total = args.warmup + args.iterations;
     let nominal_len = steps_total + horizon + 2;
-    let nom = nominal(nominal_len.max(args.scaling_iterations + horizon + 2));
+    let high_z_m = match args.terms {
+        Terms::Columns => COLUMN_TRANSFER_Z_M,
+        Terms::Planar => HIGH_Z_M,
+    };
+    let nom = nominal(
+        nominal_len.max(args.scaling_iterations + horizon + 2),
+        high_z_m,
+    );
     let mcfg = mpc_config(horizon, nom.len());
-    let classes = mpc_classes(&world_cfg, mcfg.attraction_per_m2);
+    let classes = match args.terms {
+        Terms::Columns => column_classes(&world_cfg)?,
+        Terms::Planar => mpc_classes(&world_cfg, mcfg.attraction_per_m2),
+    };
     let model = CostModel::new(&mcfg, &classes)?;
     let mut mpc = Mpc::new(mcfg.clone(), &classes).map_err(|e| e.to_string())?;
     mpc.set_nominal(&nom).map_err(|e| e.to_string())?;
@@ -1344,6 +1494,9 @@ fn run(args: &Args) -> Result<(), String> {
     let mut kalman_ns = vec![0u64; args.iterations];
     let mut mpc_ns = vec![0u64; args.iterations];
     let mut total_ns = vec![0u64; args.iterations];
+    let mut spin_ns = vec![0u64; args.iterations];
+    // The slowest MPC step's outcome (which path made it slow).
+    let mut slowest_mpc: Option<(u64, usize, MpcOutcome)> = None;
     let mut obstacle_counts = vec![0u32; args.iterations];
     let mut counters = MpcCounters::default();
     let mut frame_errors = 0u64;
@@ -1478,8 +1631,17 @@ fn run(args: &Args) -> Result<(), String> {
             tracker_ns[i] = (t1 - t0).as_nanos() as u64;
             kalman_ns[i] = (t2 - t1).as_nanos() as u64;
             mpc_ns[i] = (t3 - t2).as_nanos() as u64;
+            if slowest_mpc
+                .as_ref()
+                .is_none_or(|(ns, _, _)| mpc_ns[i] > *ns)
+            {
+                slowest_mpc = Some((mpc_ns[i], i, outcome));
+            }
             total_ns[i] = (t3 - t0).as_nanos() as u64;
             obstacle_counts[i] = obs.len() as u32;
+            let t4 = Instant::now();
+            std::hint::black_box(spin_work(SPIN_ITERATIONS));
+            spin_ns[i] = t4.elapsed().as_nanos() as u64;
         }
     }
     let heap_total = task_step_heap_allocations() - heap_before;
@@ -1491,6 +1653,14 @@ fn run(args: &Args) -> Result<(), String> {
     let st_kalman = SampleStats::of(&kalman_ns);
     let st_mpc = SampleStats::of(&mpc_ns);
     out.say(total.line("TGP total"));
+    let spin = SampleStats::of(&spin_ns);
+    out.say(spin.line("host baseline (fixed spin)"));
+    if let Some((ns, i, o)) = &slowest_mpc {
+        out.say(format!(
+            "  slowest MPC step: {:.1} us at iteration {i}: {o:?}",
+            *ns as f64 * 1e-3
+        ));
+    }
     out.say(st_tracker.line("  detect + track"));
     out.say(st_kalman.line("  Kalman + prediction"));
     out.say(st_mpc.line("  MPC (clarabel SQP)"));
@@ -1529,7 +1699,16 @@ fn run(args: &Args) -> Result<(), String> {
         cobyla_settings.xtol_m,
         cobyla_settings.maxeval
     ));
-    let cmp = compare(&model, &problems, &cobyla_settings, &out, "scene");
+    let mut conv = Mpc::new(converged_config(&mcfg), &classes).map_err(|e| e.to_string())?;
+    conv.set_nominal(&nom).map_err(|e| e.to_string())?;
+    let cmp = compare(
+        &model,
+        &problems,
+        &cobyla_settings,
+        &mut conv,
+        &out,
+        "scene",
+    );
     say_comparison(&out, "scene", &cmp);
     let tgp_cobyla = SampleStats::of(&cmp.total_cobyla_ns);
     out.say(tgp_cobyla.line("TGP total with COBYLA"));
@@ -1593,6 +1772,13 @@ fn run(args: &Args) -> Result<(), String> {
     let mut f = Figures::new("tgp");
     f.host();
     f.set("iterations", args.iterations);
+    f.set(
+        "terms",
+        match args.terms {
+            Terms::Columns => "columns",
+            Terms::Planar => "planar",
+        },
+    );
     f.set("warmup", args.warmup);
     f.set("frame_width_px", ring.header.width_px);
     f.set("frame_height_px", ring.header.height_px);
@@ -1613,6 +1799,8 @@ fn run(args: &Args) -> Result<(), String> {
     f.set("paper_cobyla_min_us", PAPER_MIN_US);
     f.set("paper_cobyla_max_us", PAPER_MAX_US);
     f.stats("total", &total);
+    f.stats("host_spin", &spin);
+    f.set("host_spin_iterations", SPIN_ITERATIONS);
     f.stats("tracker", &st_tracker);
     f.stats("kalman", &st_kalman);
     f.stats("mpc", &st_mpc);
@@ -1820,7 +2008,9 @@ fn scaling_run(
     }
     let label = format!("{n} obstacles");
     out.say(SampleStats::of(&mpc_ns).line(&format!("MPC, {label}")));
-    let cmp = compare(&model, &problems, cobyla_settings, out, &label);
+    let mut conv = Mpc::new(converged_config(mcfg), &classes).map_err(|e| e.to_string())?;
+    conv.set_nominal(nom).map_err(|e| e.to_string())?;
+    let cmp = compare(&model, &problems, cobyla_settings, &mut conv, out, &label);
     say_comparison(out, &label, &cmp);
     out.say(format!(
         "  {label}: cost re-implementation vs MPC max |diff| {:.3e}; {} failed",

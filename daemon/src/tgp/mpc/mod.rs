@@ -1314,11 +1314,23 @@ impl Mpc {
     /// # Real-time
     /// No allocation in this crate's code (a clarabel solve, the fallback,
     /// allocates one timer map, see tests/mpc.rs and `rt::alloc_counter`),
-    /// no lock, no syscall. Bounded: at most `2 (2 sqp_iterations)` QPs
-    /// (two sides, each iteration possibly retried without the trust
-    /// region), each at most `8 (t_p + 1)` active-set iterations and one
-    /// clarabel solve.
+    /// no lock, no syscall. Bounded: at most `3 (2 sqp_iterations)` QPs
+    /// (two sides and over the columns, each iteration possibly retried
+    /// without the trust region), each at most `8 (t_p + 1)` active-set
+    /// iterations and one clarabel solve.
     pub fn step(&mut self, input: &MpcInput<'_>) -> MpcOutcome {
+        self.step_with(input, None)
+    }
+
+    /// [`step`](Self::step) from the warm start `u_start` (normal-plane
+    /// deviations, `2 (t_p + 1)` values, clamped to the deviation bound)
+    /// instead of the previous solution shifted: to re-solve a recorded
+    /// problem (bench `tgp`). `None` if `u_start` has the wrong length.
+    pub fn step_from(&mut self, input: &MpcInput<'_>, u_start: &[f64]) -> Option<MpcOutcome> {
+        (u_start.len() == 2 * self.h).then(|| self.step_with(input, Some(u_start)))
+    }
+
+    fn step_with(&mut self, input: &MpcInput<'_>, u_start: Option<&[f64]>) -> MpcOutcome {
         let mut out = MpcOutcome {
             status: MpcStatus::Solved,
             cost: f64::NAN,
@@ -1344,7 +1356,9 @@ impl Mpc {
         let n = 2 * self.h;
         for i in 0..n {
             let src = i + 2 * warm;
-            self.u_ws[i] = if warm == self.h {
+            self.u_ws[i] = if let Some(u) = u_start {
+                u[i]
+            } else if warm == self.h {
                 0.0
             } else if src < n {
                 self.u[src]
