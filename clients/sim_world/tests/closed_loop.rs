@@ -15,7 +15,9 @@
 //! statistics at 0.45 and 1.0 m/s, and the 1.0 m/s report. Tuning aids: `APPRENTICE_TASK_CONFIG`
 //! (a task file), `APPRENTICE_CLOSED_LOOP_MODES` (e.g. `line,adversarial`),
 //! `CLOSED_LOOP_DEBUG` (contacts and per-run results), `CLOSED_LOOP_TRACE`
-//! (every task step).
+//! (every task step), `APPRENTICE_CLOSED_LOOP_SCENE=demo` (the scenes of
+//! `apprentice demo pick-place` and `scripts/pick_place_campaign.py`, same
+//! seeds: a real-process run replayed without the processes).
 
 use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
 use apprentice_sim_world::config::{Axis, MotionKind, ObstacleConfig, Overrides, WorldConfig};
@@ -86,14 +88,23 @@ fn red_obstacle(mode: MotionKind, speed: f64, rng: &mut ChaCha8Rng) -> ObstacleC
     o
 }
 
-fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64) -> RunResult {
+fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: u64) -> RunResult {
+    // APPRENTICE_CLOSED_LOOP_SCENE=demo: the scene `apprentice demo
+    // pick-place --obstacle MODE --speed S --seed N` runs (world.toml's with
+    // the first obstacle's motion and speed overridden), to replay a real-
+    // process run without the processes.
+    let demo = std::env::var("APPRENTICE_CLOSED_LOOP_SCENE").is_ok_and(|v| v == "demo");
     let mut cfg = WorldConfig::default_with(&Overrides {
         seed: Some(seed),
+        motion: demo.then_some(mode),
+        speed_m_s: demo.then_some(speed),
         ..Overrides::default()
     })
     .unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
-    cfg.obstacle[0] = red_obstacle(mode, speed, &mut rng);
+    if !demo {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
+        cfg.obstacle[0] = red_obstacle(mode, speed, &mut rng);
+    }
     cfg.validate("closed_loop").unwrap();
     let mut world = World::new(&cfg);
     let mut renderer = Renderer::new(&cfg, seed);
@@ -115,9 +126,19 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64) -> RunRe
     let alpha = 1.0 - (-(WORLD_DT_NS as f64 * 1e-9) / ARM_LAG_S).exp();
     let mut k = 0u64;
     let debug = std::env::var_os("CLOSED_LOOP_DEBUG").is_some();
+    // `stalls` task-loop stalls per run (seeded): the loop wakes 60..140 ms
+    // late, as on a busy host; the hold keeps the last setpoint meanwhile.
+    let mut stall_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x57A1);
+    let stall_at: Vec<(u64, u64)> = (0..stalls)
+        .map(|_| {
+            let at = stall_rng.random_range(400..2400u64); // 2..12 s, world steps
+            (at, stall_rng.random_range(12..28u64)) // 60..140 ms
+        })
+        .collect();
+    let stalled = |k: u64| stall_at.iter().any(|&(at, len)| k >= at && k < at + len);
     loop {
         let now = t0 + k * WORLD_DT_NS;
-        if k.is_multiple_of(TASK_EVERY) {
+        if k.is_multiple_of(TASK_EVERY) && !stalled(k) {
             if let Some(h) = pending.take() {
                 tg.on_frame(&h, &image).unwrap();
             }
@@ -143,9 +164,14 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64) -> RunRe
                 }
             }
         }
-        // First-order hold over the period, then the arm's lag.
+        // First-order hold over the period (holding during a stall), then
+        // the arm's lag.
         let frac = ((k % TASK_EVERY) + 1) as f64 / TASK_EVERY as f64;
-        let target = sp_prev + (sp - sp_prev) * frac;
+        let target = if stalled(k) {
+            sp
+        } else {
+            sp_prev + (sp - sp_prev) * frac
+        };
         flange += (target - flange) * alpha;
         world.set_flange(flange);
         let before = world.collisions();
@@ -213,18 +239,26 @@ fn campaign(n: u64, speed: f64) -> Vec<RunResult> {
         !modes.is_empty(),
         "APPRENTICE_CLOSED_LOOP_MODES selects no mode"
     );
-    campaign_of(n, speed, &modes)
+    // APPRENTICE_CLOSED_LOOP_STALLS: task-loop stalls per run.
+    let stalls = std::env::var("APPRENTICE_CLOSED_LOOP_STALLS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    campaign_of(n, speed, &modes, stalls)
 }
 
 /// Runs `n` seeded runs (`modes` in turn) and prints a table per mode.
-fn campaign_of(n: u64, speed: f64, modes: &[MotionKind]) -> Vec<RunResult> {
+fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<RunResult> {
     // APPRENTICE_TASK_CONFIG: a task file replacing the embedded one (tuning).
     let task = match std::env::var_os("APPRENTICE_TASK_CONFIG") {
         Some(path) => TaskConfig::from_file(std::path::Path::new(&path)).unwrap(),
         None => TaskConfig::embedded().unwrap(),
     };
     let results: Vec<RunResult> = (0..n)
-        .map(|s| run_once(&task, 1000 + s, modes[(s as usize) % modes.len()], speed))
+        .map(|s| {
+            let mode = modes[(s as usize) % modes.len()];
+            run_once(&task, 1000 + s, mode, speed, stalls)
+        })
         .collect();
     if std::env::var_os("CLOSED_LOOP_DEBUG").is_some() {
         for (i, r) in results.iter().enumerate() {
@@ -277,6 +311,24 @@ fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
         .iter()
         .enumerate()
         .filter(|(_, r)| r.collisions > 0 || !r.placed || !r.finished)
+        .map(|(i, r)| (1000 + i as u64, *r))
+        .collect();
+    assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
+}
+
+/// Three stalls of 60..140 ms per run (the task loop wakes late, as on a
+/// busy host): the nominal waits for the held setpoint, so every run still
+/// places the object. Before that fix the nominal ran ahead of the held
+/// setpoint, no later plan could close the gap along the path and 36 of 80
+/// such runs never placed it. Contacts are printed, not asserted: a stall
+/// freezes the arm while the obstacle moves on (3 of 80 runs).
+#[test]
+fn a_late_task_loop_slows_the_task_down_and_still_places_the_object() {
+    let results = campaign_of(runs(4), 0.45, &MODES, 3);
+    let failed: Vec<_> = results
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| !r.placed || !r.finished)
         .map(|(i, r)| (1000 + i as u64, *r))
         .collect();
     assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");

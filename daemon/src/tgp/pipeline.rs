@@ -67,8 +67,9 @@ pub const EMBEDDED_TASK_TOML: &str = include_str!("../../../config/task.toml");
 /// Most waypoints in `[task]`.
 pub const MAX_WAYPOINTS: usize = 64;
 
-/// Most periods a single [`TaskGenerator::step`] advances (a longer gap is
-/// treated as this many periods: no catching up in a burst).
+/// Most periods a single [`TaskGenerator::step`] predicts the obstacles
+/// ahead (a longer gap is treated as this many periods); the nominal
+/// advances one period per step however late it is.
 const MAX_ADVANCE: u64 = 5;
 
 // ---------------------------------------------------------------- config --
@@ -690,6 +691,8 @@ pub struct TaskGenerator {
     max_retime_cycles: u64,
     /// Consecutive cycles of re-timed progress.
     retimed_cycles: u64,
+    /// The last step held its setpoint (the next one does not advance).
+    held: bool,
     /// Predicted separation of the last plan, m.
     last_plan_separation_m: f64,
     arrival_tol_m: f64,
@@ -757,6 +760,7 @@ impl TaskGenerator {
             retime_below_m: cfg.task.retime_below_separation_m,
             max_retime_cycles: (cfg.task.max_retime_s / cfg.period_s).round() as u64,
             retimed_cycles: 0,
+            held: false,
             last_plan_separation_m: f64::INFINITY,
             arrival_tol_m: cfg.task.arrival_tolerance_m,
             start_tol_m: cfg.task.start_tolerance_m,
@@ -837,6 +841,7 @@ impl TaskGenerator {
         self.index = 0;
         self.waited_cycles = 0;
         self.retimed_cycles = 0;
+        self.held = false;
         self.last_plan_separation_m = f64::INFINITY;
         self.setpoint = current_base_p_m;
         self.rejected = 0;
@@ -970,22 +975,31 @@ impl TaskGenerator {
         let periods = ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE);
         self.last_step_ns = now_ns;
         self.fill_obstacles(now_ns, periods);
-        let rate = self.choose_rate();
+        // After a held cycle the setpoint did not move: the nominal waits
+        // for it (else the gap along the path grows past what the action
+        // bound can close, and every later plan fails).
+        let rate = if self.held {
+            ProgressRate::Pause
+        } else {
+            self.choose_rate()
+        };
         diag.progress_rate = rate;
-        for _ in 0..periods {
-            match rate {
-                ProgressRate::Normal => self.advance_index(),
-                ProgressRate::Double => {
+        // One period of progress per step, however late the step: a late
+        // loop slows the task down instead of jumping the nominal ahead of
+        // the setpoint (the obstacles' prediction does use the elapsed
+        // periods).
+        match rate {
+            ProgressRate::Normal => self.advance_index(),
+            ProgressRate::Double => {
+                self.advance_index();
+                // Not twice at a `wait` waypoint: its timeout counts
+                // periods, not calls.
+                if self.gates[self.index].is_none() {
                     self.advance_index();
-                    // Not twice at a `wait` waypoint: its timeout counts
-                    // periods, not calls.
-                    if self.gates[self.index].is_none() {
-                        self.advance_index();
-                    }
                 }
-                ProgressRate::Pause => {}
-                ProgressRate::Reverse => self.retreat_index(),
             }
+            ProgressRate::Pause => {}
+            ProgressRate::Reverse => self.retreat_index(),
         }
         diag.nominal_index = self.index;
 
@@ -1017,6 +1031,7 @@ impl TaskGenerator {
         if !have_plan {
             status = TaskStatus::HoldingLastPlan;
         }
+        self.held = status == TaskStatus::HoldingLastPlan;
         diag.rejected_setpoints = self.rejected;
         diag.dropped_tracks = self.dropped;
         diag.min_predicted_clearance_m = self.min_predicted_clearance();
