@@ -1334,6 +1334,16 @@ fn ablation_variants(chosen: &MpcConfig) -> Vec<(String, MpcConfig)> {
     let mut c = chosen.clone();
     c.both_sides = false;
     v.push(("one_side_only".to_string(), c));
+    let mut c = chosen.clone();
+    c.over_columns = false;
+    v.push(("no_over_candidate".to_string(), c));
+    // The SQP iteration budget per cycle (the real-time-iteration cut-off
+    // as chosen).
+    for n in [1, 3, 5, 10] {
+        let mut c = chosen.clone();
+        c.sqp_iterations = n;
+        v.push((format!("sqp_budget_{n}"), c));
+    }
     v
 }
 

@@ -260,6 +260,13 @@ pub struct MpcConfig {
     pub active_set_qp: bool,
     /// Evaluate both sides of an obstacle near the path.
     pub both_sides: bool,
+    /// With `both_sides`: also evaluate passing over the columns near the
+    /// path (classes with a height, see [`utility`]).
+    pub over_columns: bool,
+    /// With `both_sides`: the previous plan (shifted) is kept unless another
+    /// candidate's cost is lower by this fraction of its cost (0: the
+    /// previous plan is not a candidate, the cheapest seed wins).
+    pub switch_hysteresis: f64,
     /// An obstacle "is near the path" when its term at a nominal point
     /// exceeds this fraction of its weight.
     pub side_influence_fraction: f64,
@@ -318,6 +325,8 @@ impl Default for MpcConfig {
             newton_shortcut: true,
             active_set_qp: true,
             both_sides: true,
+            over_columns: true,
+            switch_hysteresis: 0.1,
             side_influence_fraction: 0.05,
             side_threat_sigmas: f64::INFINITY,
             fallback_tangent: Vector3::z(),
@@ -1113,6 +1122,9 @@ impl Mpc {
         if cfg.sqp_continue_step_m.is_nan() || cfg.sqp_continue_step_m < 0.0 {
             return Err(bad("sqp_continue_step_m", cfg.sqp_continue_step_m));
         }
+        if !(cfg.switch_hysteresis.is_finite() && (0.0..1.0).contains(&cfg.switch_hysteresis)) {
+            return Err(bad("switch_hysteresis", cfg.switch_hysteresis));
+        }
         if cfg.side_threat_sigmas.is_nan() || cfg.side_threat_sigmas <= 0.0 {
             return Err(bad("side_threat_sigmas", cfg.side_threat_sigmas));
         }
@@ -1314,8 +1326,8 @@ impl Mpc {
     /// # Real-time
     /// No allocation in this crate's code (a clarabel solve, the fallback,
     /// allocates one timer map, see tests/mpc.rs and `rt::alloc_counter`),
-    /// no lock, no syscall. Bounded: at most `3 (2 sqp_iterations)` QPs
-    /// (two sides and over the columns, each iteration possibly retried
+    /// no lock, no syscall. Bounded: at most `4 (2 sqp_iterations)` QPs
+    /// (the previous plan, two sides and over the columns, each iteration possibly retried
     /// without the trust region), each at most `8 (t_p + 1)` active-set
     /// iterations and one clarabel solve.
     pub fn step(&mut self, input: &MpcInput<'_>) -> MpcOutcome {
@@ -1383,34 +1395,52 @@ impl Mpc {
             }
             Some((j, e3)) => {
                 out.sides_evaluated = true;
-                let mut best: Option<(f64, Result<MpcStatus, MpcFailure>)> = None;
-                // +1, -1: either side of obstacle j; 0: over the columns.
-                for sign in [1.0, -1.0, 0.0] {
-                    if sign == 0.0 {
-                        if !self.seed_over(obs) {
+                // (cost compared, true cost, result) of the best so far.
+                let mut best: Option<(f64, f64, Result<MpcStatus, MpcFailure>)> = None;
+                // The incumbent (the previous plan, when there is one) is a
+                // candidate too, and another must beat it by the hysteresis:
+                // without it the plan flips between passing beside and over
+                // from cycle to cycle while the costs are close, faster
+                // than an arm follows (seen through the real processes).
+                let incumbent = self.cfg.switch_hysteresis > 0.0 && warm < self.h;
+                // 2: the incumbent; +1, -1: either side of obstacle j;
+                // 0: over the columns.
+                for kind in [2.0, 1.0, -1.0, 0.0] {
+                    if kind == 2.0 {
+                        if !incumbent {
+                            continue;
+                        }
+                        self.u.copy_from_slice(&self.u_ws);
+                    } else if kind == 0.0 {
+                        if !self.cfg.over_columns || !self.seed_over(obs) {
                             continue;
                         }
                     } else {
-                        self.seed_side(obs, j, &e3, sign);
+                        self.seed_side(obs, j, &e3, kind);
                     }
                     let r = self.sqp(obs, &mut out);
                     if r.is_ok() {
                         let c = self.u_cost;
-                        if best.as_ref().is_none_or(|(bc, _)| c < *bc) {
-                            best = Some((c, r));
+                        let compared = if kind == 2.0 {
+                            c - self.cfg.switch_hysteresis * c.abs()
+                        } else {
+                            c
+                        };
+                        if best.as_ref().is_none_or(|(bc, _, _)| compared < *bc) {
+                            best = Some((compared, c, r));
                             self.u_best.copy_from_slice(&self.u);
                         }
-                    } else if best.is_none() && sign < 0.0 {
-                        best = Some((f64::INFINITY, r));
+                    } else if best.is_none() && kind == -1.0 {
+                        best = Some((f64::INFINITY, f64::INFINITY, r));
                     }
                 }
                 match best {
-                    Some((c, r)) if c.is_finite() => {
+                    Some((_, c, r)) if c.is_finite() => {
                         self.u.copy_from_slice(&self.u_best);
                         self.u_cost = c;
                         r
                     }
-                    Some((_, r)) => r,
+                    Some((_, _, r)) => r,
                     None => Err(MpcFailure::Numerical),
                 }
             }
