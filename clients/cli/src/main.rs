@@ -176,6 +176,10 @@ enum DemoCmd {
         /// Give up after this long, s.
         #[arg(long, default_value_t = 60.0)]
         timeout: f64,
+        /// Write a CSV trace (the world's ground truth and the daemon's
+        /// measured flange, one row per daemon status) to FILE.
+        #[arg(long, value_name = "FILE")]
+        trace: Option<std::path::PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -274,6 +278,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             speed,
             seed,
             timeout,
+            trace,
             json,
         }) => pick_place::run(
             prefix,
@@ -283,6 +288,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
                 speed_m_s: speed,
                 seed,
                 timeout_s: timeout,
+                trace,
             },
             json,
         ),
