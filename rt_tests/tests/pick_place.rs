@@ -6,7 +6,7 @@
 
 use apprentice_rt_tests::*;
 
-fn demo(obstacle: &str, speed: &str, seed: &str) -> serde_json::Value {
+fn demo(obstacle: &str, speed: &str, seed: &str, trace: &std::path::Path) -> serde_json::Value {
     let prefix = unique_prefix(&format!("pick_{obstacle}"));
     // Relaxed staleness (50 cycles) as in the other rt tests: this shared
     // VM stalls for tens of ms now and then.
@@ -16,6 +16,8 @@ fn demo(obstacle: &str, speed: &str, seed: &str) -> serde_json::Value {
         &[
             "demo",
             "pick-place",
+            "--trace",
+            trace.to_str().unwrap(),
             "--config",
             cfg.to_str().unwrap(),
             "--obstacle",
@@ -33,12 +35,36 @@ fn demo(obstacle: &str, speed: &str, seed: &str) -> serde_json::Value {
 }
 
 #[test]
-fn pick_and_place_through_the_real_processes_places_the_object_around_a_moving_obstacle() {
-    let v = demo("line", "0.45", "1000");
+fn pick_and_place_through_the_real_processes_places_the_object_despite_an_adversary() {
+    // The README's run command (adversarial at 0.45 m/s), traced.
+    let trace =
+        std::env::temp_dir().join(format!("apprentice_pick_trace_{}.csv", std::process::id()));
+    let v = demo("adversarial", "0.45", "1", &trace);
     assert_eq!(v["placed"], true, "{v}");
     assert_eq!(v["task_finished"], true, "{v}");
     assert_eq!(v["clean_shutdown"], true, "{v}");
     assert_eq!(v["status"]["ik_step_allocations"], 0, "{v}");
+    // Collisions are printed (above), not asserted: a host stall of tens of
+    // ms freezes the arm while the obstacle moves on (the zero-collision
+    // figures are the closed-loop test's and the campaign's).
+    // The trace: a header and one row per task setpoint (50 Hz over ~13 s).
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let _ = std::fs::remove_file(&trace);
+    let mut lines = text.lines();
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("setpoint_stamp_ns,setpoint_x_m")
+    );
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.len() > 300, "{} trace rows", rows.len());
+    assert_eq!(v["trace_rows"], rows.len(), "{v}");
+    assert!(
+        rows.iter().all(|r| r.split(',').count() == 24),
+        "{}",
+        rows[0]
+    );
 }
 
 #[test]

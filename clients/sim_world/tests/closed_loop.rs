@@ -136,6 +136,13 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
         })
         .collect();
     let stalled = |k: u64| stall_at.iter().any(|&(at, len)| k >= at && k < at + len);
+    // APPRENTICE_CLOSED_LOOP_ARM_ACCEL (m/s^2): the flange's acceleration is
+    // limited too (the real IK limits joint accelerations), so the lag
+    // grows and overshoots when the setpoint turns fast.
+    let arm_accel: Option<f64> = std::env::var("APPRENTICE_CLOSED_LOOP_ARM_ACCEL")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    let mut flange_v = nalgebra::Vector3::zeros();
     loop {
         let now = t0 + k * WORLD_DT_NS;
         if k.is_multiple_of(TASK_EVERY) && !stalled(k) {
@@ -172,7 +179,21 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
         } else {
             sp_prev + (sp - sp_prev) * frac
         };
-        flange += (target - flange) * alpha;
+        match arm_accel {
+            None => flange += (target - flange) * alpha,
+            Some(a) => {
+                let dt = WORLD_DT_NS as f64 * 1e-9;
+                let want = (target - flange) * (alpha / dt);
+                let dv = want - flange_v;
+                let max = a * dt;
+                flange_v += if dv.norm() > max {
+                    dv * (max / dv.norm())
+                } else {
+                    dv
+                };
+                flange += flange_v * dt;
+            }
+        }
         world.set_flange(flange);
         let before = world.collisions();
         world.step(WORLD_DT_NS as f64 * 1e-9);
