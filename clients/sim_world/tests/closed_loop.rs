@@ -17,7 +17,11 @@
 //! `CLOSED_LOOP_DEBUG` (contacts and per-run results), `CLOSED_LOOP_TRACE`
 //! (every task step), `APPRENTICE_CLOSED_LOOP_SCENE=demo` (the scenes of
 //! `apprentice demo pick-place` and `scripts/pick_place_campaign.py`, same
-//! seeds: a real-process run replayed without the processes).
+//! seeds: a real-process run replayed without the processes),
+//! `APPRENTICE_CLOSED_LOOP_STALLS` (task-loop stalls per run),
+//! `APPRENTICE_CLOSED_LOOP_ARM_ACCEL` (m/s^2, an acceleration-limited
+//! flange), `APPRENTICE_CLOSED_LOOP_WORLD_LEAD_S` (the person moves this
+//! long before the task starts).
 
 use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
 use apprentice_sim_world::config::{Axis, MotionKind, ObstacleConfig, Overrides, WorldConfig};
@@ -116,6 +120,15 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
     let t0 = 1_000_000_000u64;
     let mut flange = tg.nominal()[0];
     world.set_flange(flange);
+    // APPRENTICE_CLOSED_LOOP_WORLD_LEAD_S: the world (the person) runs this
+    // long before the task starts, as when the demo starts the processes.
+    let lead_s: f64 = std::env::var("APPRENTICE_CLOSED_LOOP_WORLD_LEAD_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    for _ in 0..(lead_s / (WORLD_DT_NS as f64 * 1e-9)).round() as u64 {
+        world.step(WORLD_DT_NS as f64 * 1e-9);
+    }
     tg.start(t0, flange).unwrap();
     let (mut sp_prev, mut sp) = (flange, flange);
     let mut pending: Option<CameraFrameHeader> = None;
