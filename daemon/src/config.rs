@@ -75,6 +75,11 @@ pub struct IkLoopSection {
     /// Largest change of commanded joint velocity, rad/s^2 (keep it below
     /// the drive's acceleration limit so it can follow).
     pub joint_accel_limit_rad_s2: f64,
+    /// Deceleration the position feedback plans for, m/s^2 (the feedback
+    /// speed is capped at sqrt(2 a |error|)).
+    pub position_brake_accel_m_s2: f64,
+    /// Deceleration the orientation feedback plans for, rad/s^2.
+    pub orientation_brake_accel_rad_s2: f64,
 }
 
 /// Soft-RT task loop settings.
@@ -213,6 +218,20 @@ impl DaemonConfig {
                 "must be a positive number",
             ));
         }
+        for (key, v) in [
+            (
+                "ik_loop.position_brake_accel_m_s2",
+                k.position_brake_accel_m_s2,
+            ),
+            (
+                "ik_loop.orientation_brake_accel_rad_s2",
+                k.orientation_brake_accel_rad_s2,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, v.to_string(), "must be a positive number"));
+            }
+        }
         if !(k.posture_gain_1_s.is_finite() && k.posture_gain_1_s >= 0.0) {
             return Err(bad(
                 "ik_loop.posture_gain_1_s",
@@ -346,6 +365,17 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("task_loop.fifo_priority"), "{e}");
+        let text = DEFAULT_TOML.replace(
+            "position_brake_accel_m_s2 = 1.0",
+            "position_brake_accel_m_s2 = -1.0",
+        );
+        let e = DaemonConfig::from_toml(&text, "y.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("ik_loop.position_brake_accel_m_s2") && e.contains("-1"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -158,6 +158,8 @@ impl IkLoopConfig {
                 position_gain_1_s: k.position_gain_1_s,
                 orientation_gain_1_s: k.orientation_gain_1_s,
                 posture_gain_1_s: k.posture_gain_1_s,
+                position_brake_accel_m_s2: k.position_brake_accel_m_s2,
+                orientation_brake_accel_rad_s2: k.orientation_brake_accel_rad_s2,
                 ..IkConfig::default()
             },
             workspace: Workspace {
@@ -330,10 +332,22 @@ impl IkLoop {
     fn limit_acceleration(&self, q_rad: &mut JointVector, qd_rad_s: &mut JointVector) {
         let dv = self.config.joint_accel_limit_rad_s2 * self.dt_s;
         let l = &self.model.limits;
+        // One scale for every joint's velocity change: clamping each joint on
+        // its own would turn the flange's motion away from the IK's
+        // direction (and send it past a turning reference).
+        let mut scale = 1.0f64;
+        for i in 0..self.joint_count {
+            let change = (qd_rad_s[i] - self.qd_command_rad_s[i]).abs();
+            if change * scale > dv {
+                scale = dv / change;
+            }
+        }
         for i in 0..self.joint_count {
             let prev = self.qd_command_rad_s[i];
             let vmax = l.velocity_rad_s[i];
-            let v = qd_rad_s[i].clamp(prev - dv, prev + dv).clamp(-vmax, vmax);
+            let v = (prev + scale * (qd_rad_s[i] - prev))
+                .clamp(prev - dv, prev + dv)
+                .clamp(-vmax, vmax);
             let q = (self.q_command_rad[i] + v * self.dt_s).clamp(l.lower_rad[i], l.upper_rad[i]);
             qd_rad_s[i] = (q - self.q_command_rad[i]) / self.dt_s;
             q_rad[i] = q;

@@ -18,6 +18,14 @@ pub struct IkConfig {
     /// damping rises as λ² = λ_max² (1 − (σ_min/ε)²) (Chiaverini), above it
     /// the pseudo-inverse is undamped. Same units as `damping_max`.
     pub singular_value_threshold: f64,
+    /// Deceleration the position feedback plans for, m/s²: the feedback
+    /// speed is capped at sqrt(2 a |e|), the speed from which the flange can
+    /// still stop within the error |e| (`f64::INFINITY`: a plain P law).
+    /// Without it a high gain runs at the velocity limit until the error is
+    /// tiny and then cannot brake under the joint acceleration limit.
+    pub position_brake_accel_m_s2: f64,
+    /// The same for the orientation feedback, rad/s².
+    pub orientation_brake_accel_rad_s2: f64,
     /// Gain of the null-space posture task, 1/s (only used when the robot has
     /// more joints than task rows).
     pub posture_gain_1_s: f64,
@@ -43,6 +51,8 @@ impl Default for IkConfig {
             dt_s: 0.004,
             position_gain_1_s: 10.0,
             orientation_gain_1_s: 10.0,
+            position_brake_accel_m_s2: f64::INFINITY,
+            orientation_brake_accel_rad_s2: f64::INFINITY,
             damping_max: 0.05,
             singular_value_threshold: 0.05,
             posture_gain_1_s: 1.0,

@@ -221,16 +221,28 @@ impl DiffIk {
         let mut fb = Vector6::zeros();
         ff.fixed_rows_mut::<3>(0)
             .copy_from(&target.base_v_target_m_s);
-        fb.fixed_rows_mut::<3>(0)
-            .copy_from(&(e_p * cfg.position_gain_1_s));
+        fb.fixed_rows_mut::<3>(0).copy_from(
+            &(e_p
+                * braked_gain(
+                    cfg.position_gain_1_s,
+                    cfg.position_brake_accel_m_s2,
+                    position_error_m,
+                )),
+        );
         let mut jt = jac;
         if ignore_o {
             jt.fixed_rows_mut::<3>(3).fill(0.0);
         } else {
             ff.fixed_rows_mut::<3>(3)
                 .copy_from(&target.base_w_target_rad_s);
-            fb.fixed_rows_mut::<3>(3)
-                .copy_from(&(e_o * cfg.orientation_gain_1_s));
+            fb.fixed_rows_mut::<3>(3).copy_from(
+                &(e_o
+                    * braked_gain(
+                        cfg.orientation_gain_1_s,
+                        cfg.orientation_brake_accel_rad_s2,
+                        orientation_error_rad,
+                    )),
+            );
         }
         let xdot = ff + fb;
 
@@ -435,6 +447,19 @@ impl DiffIk {
     }
 }
 
+/// The feedback gain for an error of size `error`: `gain`, lowered where
+/// `gain * error` exceeds sqrt(2 accel error), the speed from which a stop
+/// at `accel` takes exactly `error` (a time-optimal approach).
+fn braked_gain(gain: f64, accel: f64, error: f64) -> f64 {
+    let speed = gain * error;
+    let brake = (2.0 * accel * error).sqrt();
+    if speed > brake && error > 0.0 {
+        brake / error
+    } else {
+        gain
+    }
+}
+
 fn all_finite(v: &JointVector) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -471,5 +496,20 @@ mod tests {
         let (e_p, e_o) = pose_error(&a, &b);
         assert!((e_p - Vector3::new(0.3, 0.0, -0.3)).norm() < 1e-12);
         assert!((e_o - Vector3::new(0.0, 0.0, 0.25)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn braked_gain_caps_the_speed_at_the_stopping_speed() {
+        // 50/s on 1 mm asks 0.05 m/s, above the stopping speed
+        // sqrt(2 * 1 * 0.001) = 0.045 m/s: capped.
+        let g = braked_gain(50.0, 1.0, 0.001);
+        assert!((g * 0.001 - (2.0f64 * 0.001).sqrt()).abs() < 1e-12);
+        // 0.1 mm: 5 mm/s is below the stopping speed 14 mm/s: the plain gain.
+        assert_eq!(braked_gain(50.0, 1.0, 1e-4), 50.0);
+        // 10 cm: sqrt(0.2) m/s.
+        assert!((braked_gain(50.0, 1.0, 0.1) * 0.1 - 0.2f64.sqrt()).abs() < 1e-12);
+        // No brake, zero error: the plain gain.
+        assert_eq!(braked_gain(50.0, f64::INFINITY, 0.1), 50.0);
+        assert_eq!(braked_gain(50.0, 1.0, 0.0), 50.0);
     }
 }
