@@ -1,0 +1,630 @@
+//! Demonstrations as data: the CSV format, validation while importing, the
+//! sampling report, and the on-disk store (one directory per task, a
+//! manifest with provenance).
+//!
+//! # CSV format
+//!
+//! One header line, then one row per sample; `#` starts a comment line.
+//!
+//! | column | unit | required |
+//! | --- | --- | --- |
+//! | `t_s` | s, strictly increasing | yes |
+//! | `x_m`, `y_m`, `z_m` | flange position, robot base frame, m | yes |
+//! | `qx`, `qy`, `qz`, `qw` | flange orientation, unit quaternion | all four or none |
+//! | `gripper` | opening, 0 (closed) .. 1 (open) | no |
+//!
+//! Columns may come in any order; an unknown column is refused (a typo must
+//! not silently drop data). Values are written back with Rust's shortest
+//! round-trip formatting, so stored timestamps are exact.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Largest demonstration file accepted, bytes (checked before parsing).
+pub const MAX_DEMO_FILE_BYTES: u64 = 64 * 1024 * 1024;
+/// An interval longer than this many times the median is reported as a gap.
+pub const GAP_FACTOR: f64 = 2.5;
+/// A quaternion whose norm is farther than this from 1 is refused.
+pub const QUAT_NORM_TOLERANCE: f64 = 1e-3;
+
+/// What is wrong with a demonstration file, and where.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// The file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is larger than the limit (checked before reading it).
+    #[error("{path}: {size} bytes, more than the {limit}-byte limit for a demonstration")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size, bytes.
+        size: u64,
+        /// The limit, bytes.
+        limit: u64,
+    },
+    /// The header is missing a column, repeats one, or names an unknown one.
+    #[error("{path}:{line}: {reason}")]
+    Header {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the header.
+        line: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A row is malformed or breaks a rule (finite, monotonic, unit quaternion).
+    #[error("{path}:{line}: {reason}")]
+    Row {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line in the file.
+        line: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Too few samples to be a trajectory.
+    #[error("{path}: {samples} sample(s); a demonstration needs at least {min}")]
+    TooShort {
+        /// The file.
+        path: PathBuf,
+        /// Samples found.
+        samples: usize,
+        /// Samples needed.
+        min: usize,
+    },
+    /// A task or demonstration name that cannot be a directory or file name.
+    #[error("bad {what} name {name:?}: use 1-64 characters of A-Z a-z 0-9 _ -")]
+    BadName {
+        /// "task" or "demonstration".
+        what: &'static str,
+        /// The name given.
+        name: String,
+    },
+    /// The store already has a demonstration of that name.
+    #[error("task {task:?} already has a demonstration named {name:?}")]
+    Exists {
+        /// The task.
+        task: String,
+        /// The name.
+        name: String,
+    },
+    /// The manifest cannot be read or written.
+    #[error("{path}: {reason}")]
+    Manifest {
+        /// The manifest file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Fewest samples a demonstration may have.
+pub const MIN_SAMPLES: usize = 2;
+
+/// One demonstration: the flange path in the robot base frame over time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Demonstration {
+    /// Sample times, s, strictly increasing.
+    pub t_s: Vec<f64>,
+    /// Flange positions, base frame, m.
+    pub base_p_m: Vec<[f64; 3]>,
+    /// Flange orientations, base frame, unit quaternions x y z w.
+    pub base_quat_xyzw: Option<Vec<[f64; 4]>>,
+    /// Gripper opening, 0 (closed) .. 1 (open).
+    pub gripper: Option<Vec<f64>>,
+}
+
+/// Sampling statistics of a demonstration: what a user should know before
+/// learning from it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SamplingReport {
+    /// Number of samples.
+    pub samples: usize,
+    /// Last minus first time, s.
+    pub duration_s: f64,
+    /// Median interval, s.
+    pub median_dt_s: f64,
+    /// Shortest interval, s.
+    pub min_dt_s: f64,
+    /// Longest interval, s.
+    pub max_dt_s: f64,
+    /// Standard deviation of the intervals, s (the jitter).
+    pub jitter_std_s: f64,
+    /// Intervals longer than [`GAP_FACTOR`] times the median.
+    pub gaps: Vec<Gap>,
+}
+
+/// An interval much longer than the median.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gap {
+    /// Index of the sample the gap ends at.
+    pub index: usize,
+    /// Time of that sample, s.
+    pub t_s: f64,
+    /// Length of the interval, s.
+    pub dt_s: f64,
+}
+
+impl Demonstration {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+
+    /// Last minus first time, s (0 when fewer than two samples).
+    pub fn duration_s(&self) -> f64 {
+        match (self.t_s.first(), self.t_s.last()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        }
+    }
+
+    /// Reads and validates a CSV file (see the module documentation).
+    pub fn from_csv_file(path: &Path) -> Result<Self, DemoError> {
+        let io = |source| DemoError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let size = fs::metadata(path).map_err(io)?.len();
+        if size > MAX_DEMO_FILE_BYTES {
+            return Err(DemoError::TooLarge {
+                path: path.to_owned(),
+                size,
+                limit: MAX_DEMO_FILE_BYTES,
+            });
+        }
+        let text = fs::read(path).map_err(io)?;
+        Self::from_csv_bytes(&text, path)
+    }
+
+    /// Parses and validates CSV text; `origin` names it in errors.
+    pub fn from_csv_bytes(bytes: &[u8], origin: &Path) -> Result<Self, DemoError> {
+        let mut reader = csv::ReaderBuilder::new()
+            .comment(Some(b'#'))
+            .trim(csv::Trim::All)
+            .has_headers(true)
+            .from_reader(bytes);
+        let header_err = |line: u64, reason: String| DemoError::Header {
+            path: origin.to_owned(),
+            line,
+            reason,
+        };
+        let headers = reader
+            .headers()
+            .map_err(|e| header_err(csv_line(&e), format!("cannot read the header: {e}")))?
+            .clone();
+        let header_line = headers.position().map_or(1, |p| p.line());
+        let cols = Columns::from_header(&headers).map_err(|r| header_err(header_line, r))?;
+
+        let mut demo = Demonstration {
+            t_s: Vec::new(),
+            base_p_m: Vec::new(),
+            base_quat_xyzw: cols.quat.map(|_| Vec::new()),
+            gripper: cols.gripper.map(|_| Vec::new()),
+        };
+        let mut record = csv::StringRecord::new();
+        loop {
+            let more = reader
+                .read_record(&mut record)
+                .map_err(|e| DemoError::Row {
+                    path: origin.to_owned(),
+                    line: csv_line(&e),
+                    reason: csv_reason(&e),
+                })?;
+            if !more {
+                break;
+            }
+            let line = record.position().map_or(0, |p| p.line());
+            let row_err = |reason: String| DemoError::Row {
+                path: origin.to_owned(),
+                line,
+                reason,
+            };
+            let value = |i: usize| -> Result<f64, DemoError> {
+                let name = &headers[i];
+                let text = record.get(i).unwrap_or("");
+                let v: f64 = text
+                    .parse()
+                    .map_err(|_| row_err(format!("column {name}: {text:?} is not a number")))?;
+                if !v.is_finite() {
+                    return Err(row_err(format!("column {name}: {text} is not finite")));
+                }
+                Ok(v)
+            };
+            let t = value(cols.t)?;
+            if let Some(&prev) = demo.t_s.last()
+                && t <= prev
+            {
+                return Err(row_err(format!(
+                    "t_s = {t} does not increase (previous sample at {prev})"
+                )));
+            }
+            let p = [value(cols.p[0])?, value(cols.p[1])?, value(cols.p[2])?];
+            if let (Some(q), Some(out)) = (cols.quat, demo.base_quat_xyzw.as_mut()) {
+                let q = [value(q[0])?, value(q[1])?, value(q[2])?, value(q[3])?];
+                let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if (norm - 1.0).abs() > QUAT_NORM_TOLERANCE {
+                    return Err(row_err(format!(
+                        "quaternion norm {norm:.6} is not 1 (tolerance {QUAT_NORM_TOLERANCE})"
+                    )));
+                }
+                out.push(q.map(|v| v / norm));
+            }
+            if let (Some(g), Some(out)) = (cols.gripper, demo.gripper.as_mut()) {
+                let g = value(g)?;
+                if !(0.0..=1.0).contains(&g) {
+                    return Err(row_err(format!("gripper = {g} is outside 0..1")));
+                }
+                out.push(g);
+            }
+            demo.t_s.push(t);
+            demo.base_p_m.push(p);
+        }
+        if demo.len() < MIN_SAMPLES {
+            return Err(DemoError::TooShort {
+                path: origin.to_owned(),
+                samples: demo.len(),
+                min: MIN_SAMPLES,
+            });
+        }
+        Ok(demo)
+    }
+
+    /// Writes the demonstration in the canonical CSV format (exact values).
+    pub fn to_csv(&self) -> String {
+        let mut out = String::from("t_s,x_m,y_m,z_m");
+        if self.base_quat_xyzw.is_some() {
+            out.push_str(",qx,qy,qz,qw");
+        }
+        if self.gripper.is_some() {
+            out.push_str(",gripper");
+        }
+        out.push('\n');
+        for i in 0..self.len() {
+            let p = self.base_p_m[i];
+            out.push_str(&format!("{},{},{},{}", self.t_s[i], p[0], p[1], p[2]));
+            if let Some(q) = self.base_quat_xyzw.as_ref().and_then(|q| q.get(i)) {
+                out.push_str(&format!(",{},{},{},{}", q[0], q[1], q[2], q[3]));
+            }
+            if let Some(g) = self.gripper.as_ref().and_then(|g| g.get(i)) {
+                out.push_str(&format!(",{g}"));
+            }
+            out.push('\n');
+        }
+        out
+    }
+
+    /// Interval statistics and gaps.
+    pub fn sampling(&self) -> SamplingReport {
+        let dts: Vec<f64> = self.t_s.windows(2).map(|w| w[1] - w[0]).collect();
+        let mut sorted = dts.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = match sorted.len() {
+            0 => 0.0,
+            n if n % 2 == 1 => sorted[n / 2],
+            n => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
+        };
+        let mean = if dts.is_empty() {
+            0.0
+        } else {
+            dts.iter().sum::<f64>() / dts.len() as f64
+        };
+        let var = if dts.is_empty() {
+            0.0
+        } else {
+            dts.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / dts.len() as f64
+        };
+        let gaps = dts
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| **d > GAP_FACTOR * median)
+            .map(|(i, d)| Gap {
+                index: i + 1,
+                t_s: self.t_s[i + 1],
+                dt_s: *d,
+            })
+            .collect();
+        SamplingReport {
+            samples: self.len(),
+            duration_s: self.duration_s(),
+            median_dt_s: median,
+            min_dt_s: sorted.first().copied().unwrap_or(0.0),
+            max_dt_s: sorted.last().copied().unwrap_or(0.0),
+            jitter_std_s: var.sqrt(),
+            gaps,
+        }
+    }
+}
+
+fn csv_line(e: &csv::Error) -> u64 {
+    e.position().map_or(0, |p| p.line())
+}
+
+fn csv_reason(e: &csv::Error) -> String {
+    match e.kind() {
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => format!("{len} field(s), the header has {expected_len}"),
+        csv::ErrorKind::Utf8 { .. } => "not UTF-8 text".to_owned(),
+        _ => e.to_string(),
+    }
+}
+
+/// Column indices from the header.
+struct Columns {
+    t: usize,
+    p: [usize; 3],
+    quat: Option<[usize; 4]>,
+    gripper: Option<usize>,
+}
+
+impl Columns {
+    fn from_header(h: &csv::StringRecord) -> Result<Self, String> {
+        const KNOWN: [&str; 9] = [
+            "t_s", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw", "gripper",
+        ];
+        let mut at = BTreeMap::new();
+        for (i, name) in h.iter().enumerate() {
+            if !KNOWN.contains(&name) {
+                return Err(format!(
+                    "unknown column {name:?} (known: {})",
+                    KNOWN.join(", ")
+                ));
+            }
+            if at.insert(name, i).is_some() {
+                return Err(format!("column {name:?} appears twice"));
+            }
+        }
+        let need = |name: &str| {
+            at.get(name)
+                .copied()
+                .ok_or(format!("missing column {name:?}"))
+        };
+        let q: Vec<Option<usize>> = ["qx", "qy", "qz", "qw"]
+            .iter()
+            .map(|n| at.get(n).copied())
+            .collect();
+        let quat = match (q[0], q[1], q[2], q[3]) {
+            (Some(a), Some(b), Some(c), Some(d)) => Some([a, b, c, d]),
+            (None, None, None, None) => None,
+            _ => return Err("give all of qx, qy, qz, qw or none of them".to_owned()),
+        };
+        Ok(Self {
+            t: need("t_s")?,
+            p: [need("x_m")?, need("y_m")?, need("z_m")?],
+            quat,
+            gripper: at.get("gripper").copied(),
+        })
+    }
+}
+
+/// A static obstacle present during a demonstration (for learning its
+/// class's term, eq. 4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoObstacle {
+    /// Obstacle class (as in the task model: "red", "blue", ...).
+    pub class: String,
+    /// Position, base frame, m.
+    pub base_p_m: [f64; 3],
+}
+
+/// One manifest entry: where a demonstration came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoEntry {
+    /// Name, unique in the task.
+    pub name: String,
+    /// CSV file in the task directory.
+    pub file: String,
+    /// How it was made: `import:<path>`, `record:<bus prefix>`, `teacher:<seed>`.
+    pub source: String,
+    /// When it was stored, seconds since the Unix epoch.
+    pub stored_unix_s: u64,
+    /// Samples.
+    pub samples: usize,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// Static obstacles present (none: a nominal demonstration).
+    #[serde(default)]
+    pub obstacles: Vec<DemoObstacle>,
+}
+
+/// The manifest of one task directory.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format version (1).
+    pub version: u32,
+    /// The demonstrations, in the order they were stored.
+    #[serde(default)]
+    pub demonstrations: Vec<DemoEntry>,
+}
+
+/// The file name of a task's manifest.
+pub const MANIFEST_FILE: &str = "manifest.toml";
+
+/// The demonstration store: `<root>/<task>/manifest.toml` and one CSV per
+/// demonstration. Writes go to a temporary file that is renamed into
+/// place, so an interrupted write never leaves a half-written file.
+#[derive(Debug, Clone)]
+pub struct Store {
+    root: PathBuf,
+}
+
+fn check_name(what: &'static str, name: &str) -> Result<(), DemoError> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(DemoError::BadName {
+            what,
+            name: name.to_owned(),
+        })
+    }
+}
+
+fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), DemoError> {
+    let io = |source| DemoError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = fs::File::create(&tmp).map_err(io)?;
+        f.write_all(contents).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    fs::rename(&tmp, path).map_err(io)
+}
+
+impl Store {
+    /// A store rooted at `root` (created on the first write).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// The store's root directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Tasks in the store (directories with a manifest), sorted.
+    pub fn tasks(&self) -> Result<Vec<String>, DemoError> {
+        let mut out = Vec::new();
+        let entries = match fs::read_dir(&self.root) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
+            Err(source) => {
+                return Err(DemoError::Io {
+                    path: self.root.clone(),
+                    source,
+                });
+            }
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if e.path().join(MANIFEST_FILE).is_file() && check_name("task", &name).is_ok() {
+                out.push(name);
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
+    /// The manifest of `task` (empty when the task has none yet).
+    pub fn manifest(&self, task: &str) -> Result<Manifest, DemoError> {
+        check_name("task", task)?;
+        let path = self.root.join(task).join(MANIFEST_FILE);
+        let text = match fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(Manifest {
+                    version: 1,
+                    demonstrations: Vec::new(),
+                });
+            }
+            Err(source) => return Err(DemoError::Io { path, source }),
+        };
+        let m: Manifest = toml::from_str(&text).map_err(|e| DemoError::Manifest {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        if m.version != 1 {
+            return Err(DemoError::Manifest {
+                path,
+                reason: format!("version {} (this build reads version 1)", m.version),
+            });
+        }
+        Ok(m)
+    }
+
+    /// Stores `demo` under `task` as `name` and records it in the manifest.
+    pub fn add(
+        &self,
+        task: &str,
+        name: &str,
+        demo: &Demonstration,
+        source: &str,
+        obstacles: Vec<DemoObstacle>,
+        stored_unix_s: u64,
+    ) -> Result<DemoEntry, DemoError> {
+        check_name("task", task)?;
+        check_name("demonstration", name)?;
+        let mut manifest = self.manifest(task)?;
+        if manifest.demonstrations.iter().any(|d| d.name == name) {
+            return Err(DemoError::Exists {
+                task: task.to_owned(),
+                name: name.to_owned(),
+            });
+        }
+        let dir = self.root.join(task);
+        fs::create_dir_all(&dir).map_err(|source| DemoError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        let file = format!("{name}.csv");
+        write_atomic(&dir.join(&file), demo.to_csv().as_bytes())?;
+        let entry = DemoEntry {
+            name: name.to_owned(),
+            file,
+            source: source.to_owned(),
+            stored_unix_s,
+            samples: demo.len(),
+            duration_s: demo.duration_s(),
+            obstacles,
+        };
+        manifest.version = 1;
+        manifest.demonstrations.push(entry.clone());
+        let path = dir.join(MANIFEST_FILE);
+        let text = toml::to_string(&manifest).map_err(|e| DemoError::Manifest {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        write_atomic(&path, text.as_bytes())?;
+        Ok(entry)
+    }
+
+    /// Loads every demonstration of `task` with its manifest entry.
+    pub fn load(&self, task: &str) -> Result<Vec<(DemoEntry, Demonstration)>, DemoError> {
+        let manifest = self.manifest(task)?;
+        let dir = self.root.join(task);
+        manifest
+            .demonstrations
+            .into_iter()
+            .map(|e| {
+                check_name("demonstration", &e.name)?;
+                // The manifest names only files in the task directory.
+                if e.file != format!("{}.csv", e.name) {
+                    return Err(DemoError::Manifest {
+                        path: dir.join(MANIFEST_FILE),
+                        reason: format!(
+                            "demonstration {:?}: file {:?} is not {:?}",
+                            e.name,
+                            e.file,
+                            format!("{}.csv", e.name)
+                        ),
+                    });
+                }
+                let demo = Demonstration::from_csv_file(&dir.join(&e.file))?;
+                Ok((e, demo))
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,13 @@
+//! Learning from demonstrations (paper 002, sections 3-4): demonstrations
+//! as data, the nominal trajectory by GP regression (mimicking), DMPs to new
+//! goals (imitation), and obstacle terms learned from demonstrations with
+//! DTW alignment (emulation).
+//!
+//! Pure: no IPC, no OS beyond reading and writing demonstration files.
+
+pub mod demo;
+pub mod dmp;
+pub mod dtw;
+pub mod emulation;
+pub mod gp;
+pub mod nominal;
