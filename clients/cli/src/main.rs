@@ -8,6 +8,7 @@ mod demo;
 mod model;
 mod pick_place;
 mod supervise;
+mod teach;
 
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -66,6 +67,83 @@ enum Cmd {
     /// Task models (nominal trajectory and obstacle terms) for the daemon.
     #[command(subcommand)]
     Model(ModelCmd),
+    /// Demonstrations: import, list, the simulated teacher.
+    #[command(subcommand)]
+    Teach(TeachCmd),
+    /// Learn a task from its demonstrations (runs apprentice-learner at low
+    /// priority), write its model and print the report.
+    Learn {
+        /// Task name.
+        task: String,
+        /// Demonstration store (default: $APPRENTICE_DEMO_STORE or
+        /// ~/.local/share/apprentice/demos).
+        #[arg(long)]
+        store: Option<std::path::PathBuf>,
+        /// Generalise the nominal trajectory to this goal, m: x,y,z.
+        #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+        goal: Option<[f64; 3]>,
+        /// Write the model here (default: <store>/<task>/model.toml).
+        #[arg(long)]
+        model_out: Option<std::path::PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum TeachCmd {
+    /// Import a demonstration CSV (t_s,x_m,y_m,z_m[,qx,qy,qz,qw][,gripper]).
+    Import {
+        /// The CSV file.
+        file: std::path::PathBuf,
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// Demonstration name (default: the file name).
+        #[arg(long)]
+        name: Option<String>,
+        /// A static obstacle present during it, CLASS:x,y,z (repeatable).
+        #[arg(long, value_parser = teach::parse_obstacle, allow_hyphen_values = true)]
+        obstacle: Vec<apprentice_learner::demo::DemoObstacle>,
+        /// Demonstration store.
+        #[arg(long)]
+        store: Option<std::path::PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the tasks and their demonstrations.
+    List {
+        /// Only this task.
+        #[arg(long)]
+        task: Option<String>,
+        /// Demonstration store.
+        #[arg(long)]
+        store: Option<std::path::PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Store demonstrations by the simulated teacher (a human-like transfer
+    /// across the table, some with a red obstacle beside the path).
+    Teacher {
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// Demonstrations without an obstacle.
+        #[arg(long, default_value_t = 4)]
+        demos: usize,
+        /// Demonstrations with an obstacle.
+        #[arg(long, default_value_t = 3)]
+        obstacle_demos: usize,
+        /// Seed of the first demonstration.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Demonstration store.
+        #[arg(long)]
+        store: Option<std::path::PathBuf>,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -300,6 +378,38 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             timeout,
             json,
         }) => model::push(prefix, &file, timeout, json),
+        Cmd::Teach(TeachCmd::Import {
+            file,
+            task,
+            name,
+            obstacle,
+            store,
+            json,
+        }) => teach::import(
+            store.as_deref(),
+            &file,
+            &task,
+            name.as_deref(),
+            obstacle,
+            json,
+        ),
+        Cmd::Teach(TeachCmd::List { task, store, json }) => {
+            teach::list(store.as_deref(), task.as_deref(), json)
+        }
+        Cmd::Teach(TeachCmd::Teacher {
+            task,
+            demos,
+            obstacle_demos,
+            seed,
+            store,
+        }) => teach::teacher(store.as_deref(), &task, demos, obstacle_demos, seed),
+        Cmd::Learn {
+            task,
+            store,
+            goal,
+            model_out,
+            json,
+        } => teach::learn(store.as_deref(), &task, goal, model_out.as_deref(), json),
     }
 }
 

@@ -125,6 +125,10 @@ pub struct FitOptions {
     /// Bounds of every hyperparameter (c, l, s_n^2), as scikit-learn's
     /// default `(1e-5, 1e5)`; an optimum outside is clamped onto them.
     pub bounds: (f64, f64),
+    /// Bounds of the length scale alone (within `bounds`), input units:
+    /// a smoothness prior. The search is penalised outside them (a steep
+    /// quadratic in log space) and the result clamped onto them.
+    pub length_scale_bounds: (f64, f64),
     /// L-BFGS iterations at most.
     pub max_iterations: u64,
 }
@@ -135,6 +139,7 @@ impl Default for FitOptions {
             jitter: 1e-10,
             optimise: true,
             bounds: (1e-5, 1e5),
+            length_scale_bounds: (1e-5, 1e5),
             max_iterations: 200,
         }
     }
@@ -158,6 +163,28 @@ struct Problem<'a> {
     x: &'a [f64],
     y: DVector<f64>,
     jitter: f64,
+    /// log of the length-scale bounds.
+    log_l: (f64, f64),
+}
+
+/// Steepness of the penalty outside the length-scale bounds (log units).
+const BOUND_PENALTY: f64 = 1e4;
+
+impl Problem<'_> {
+    /// Penalty and its derivative for log length scale `t`.
+    fn bound_penalty(&self, t: f64) -> (f64, f64) {
+        let excess = if t < self.log_l.0 {
+            t - self.log_l.0
+        } else if t > self.log_l.1 {
+            t - self.log_l.1
+        } else {
+            0.0
+        };
+        (
+            BOUND_PENALTY * excess * excess,
+            2.0 * BOUND_PENALTY * excess,
+        )
+    }
 }
 
 /// Log marginal likelihood and its gradient in theta.
@@ -207,7 +234,11 @@ impl CostFunction for Problem<'_> {
     fn cost(&self, theta: &Self::Param) -> Result<f64, argmin::core::Error> {
         let kernel = Kernel::from_theta(&[theta[0], theta[1], theta[2]]);
         // A kernel that is not positive definite is infinitely unlikely.
-        Ok(lml_and_gradient(self, &kernel, false).map_or(f64::INFINITY, |(l, _)| -l))
+        let (penalty, _) = self.bound_penalty(theta[1]);
+        // Per point: the same optimum, and gradients of order one, so the
+        // line search's first step stays where the kernel is defined.
+        let n = self.x.len() as f64;
+        Ok(lml_and_gradient(self, &kernel, false).map_or(f64::INFINITY, |(l, _)| penalty - l / n))
     }
 }
 
@@ -217,7 +248,11 @@ impl Gradient for Problem<'_> {
     fn gradient(&self, theta: &Self::Param) -> Result<Vec<f64>, argmin::core::Error> {
         let kernel = Kernel::from_theta(&[theta[0], theta[1], theta[2]]);
         match lml_and_gradient(self, &kernel, true) {
-            Some((_, g)) => Ok(g.iter().map(|v| -v).collect()),
+            Some((_, g)) => {
+                let (_, dp) = self.bound_penalty(theta[1]);
+                let n = self.x.len() as f64;
+                Ok(vec![-g[0] / n, dp - g[1] / n, -g[2] / n])
+            }
             None => Err(argmin::core::Error::msg(
                 "kernel matrix not positive definite",
             )),
@@ -264,16 +299,19 @@ impl Gp {
             var.sqrt()
         };
         let y_norm = DVector::from_iterator(y.len(), y.iter().map(|v| (v - y_mean) / y_std));
+        let l_lo = options.length_scale_bounds.0.max(options.bounds.0);
+        let l_hi = options.length_scale_bounds.1.min(options.bounds.1);
         let problem = Problem {
             x,
             y: y_norm.clone(),
             jitter: options.jitter,
+            log_l: (l_lo.ln(), l_hi.ln()),
         };
         let kernel = if options.optimise {
             let start = kernel.theta().to_vec();
             let linesearch = MoreThuenteLineSearch::new();
             let solver = LBFGS::new(linesearch, 10)
-                .with_tolerance_grad(1e-10)
+                .with_tolerance_grad(1e-12)
                 .and_then(|s| s.with_tolerance_cost(1e-15))
                 .map_err(|e| GpError::Optimiser(e.to_string()))?;
             let result = Executor::new(problem, solver)
@@ -289,7 +327,8 @@ impl Gp {
                 .ok_or_else(|| GpError::Optimiser("no parameter found".into()))?;
             let (lo, hi) = (options.bounds.0.ln(), options.bounds.1.ln());
             let clamp = |v: f64| v.clamp(lo, hi);
-            Kernel::from_theta(&[clamp(best[0]), clamp(best[1]), clamp(best[2])])
+            let l = best[1].clamp(l_lo.ln(), l_hi.ln());
+            Kernel::from_theta(&[clamp(best[0]), clamp(l), clamp(best[2])])
         } else {
             kernel
         };

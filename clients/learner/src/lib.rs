@@ -11,3 +11,5 @@ pub mod dtw;
 pub mod emulation;
 pub mod gp;
 pub mod nominal;
+pub mod pipeline;
+pub mod teacher;

@@ -53,6 +53,14 @@ pub struct NominalOptions {
     pub kernel: Kernel,
     /// GP fitting options.
     pub fit: FitOptions,
+    /// Align the demonstrations in time by DTW before regressing (each
+    /// sample takes the phase of the reference samples it is aligned
+    /// with; the reference is the demonstration of median duration).
+    /// Demonstrations differ in timing, not only in duration: mapped to
+    /// phase by duration alone, the same point of the motion falls at
+    /// different phases, and the GP blurs the path and reads the timing
+    /// difference as noise (measured in `tests/nominal.rs`).
+    pub align_demos: bool,
 }
 
 impl Default for NominalOptions {
@@ -65,7 +73,14 @@ impl Default for NominalOptions {
                 length_scale: 0.2,
                 noise_variance: 1e-2,
             },
-            fit: FitOptions::default(),
+            // Structure finer than 5 % of the motion is noise: without the
+            // bound, an axis that holds still (pure noise) is fitted as a
+            // wiggly signal and its noise read as ~0.
+            fit: FitOptions {
+                length_scale_bounds: (0.05, 10.0),
+                ..FitOptions::default()
+            },
+            align_demos: true,
         }
     }
 }
@@ -97,6 +112,24 @@ fn subsample(len: usize, at_most: usize) -> Vec<usize> {
     idx
 }
 
+/// The phase (of `reference`) of every sample of `demo`: the mean phase of
+/// the reference samples DTW pairs it with.
+fn align_to(reference: &Demonstration, demo: &Demonstration) -> Option<Vec<f64>> {
+    let (path, _) = crate::dtw::warping_path(&reference.base_p_m, &demo.base_p_m, None).ok()?;
+    let t0 = *reference.t_s.first()?;
+    let duration = reference.duration_s();
+    let mut sum = vec![0.0; demo.len()];
+    let mut count = vec![0usize; demo.len()];
+    for (i, j) in path {
+        sum[j] += (reference.t_s[i] - t0) / duration;
+        count[j] += 1;
+    }
+    sum.iter()
+        .zip(&count)
+        .map(|(s, &c)| (c > 0).then(|| s / c as f64))
+        .collect()
+}
+
 /// Regresses the demonstrations into the nominal trajectory.
 pub fn nominal_trajectory(
     demos: &[Demonstration],
@@ -111,6 +144,10 @@ pub fn nominal_trajectory(
     let mut phase = Vec::new();
     let mut targets: [Vec<f64>; 3] = Default::default();
     let mut duration_sum = 0.0;
+    // The reference for the alignment: the demonstration of median duration.
+    let mut by_duration: Vec<usize> = (0..demos.len()).collect();
+    by_duration.sort_by(|&a, &b| demos[a].duration_s().total_cmp(&demos[b].duration_s()));
+    let reference = &demos[by_duration[by_duration.len() / 2]];
     for (index, d) in demos.iter().enumerate() {
         let duration_s = d.duration_s();
         if d.len() < 2
@@ -126,8 +163,14 @@ pub fn nominal_trajectory(
         }
         duration_sum += duration_s;
         let t0 = d.t_s[0];
+        let own_phase: Vec<f64> = d.t_s.iter().map(|t| (t - t0) / duration_s).collect();
+        let aligned_phase = if options.align_demos && !std::ptr::eq(d, reference) {
+            align_to(reference, d).unwrap_or(own_phase)
+        } else {
+            own_phase
+        };
         for i in subsample(d.len(), options.max_points_per_demo) {
-            phase.push((d.t_s[i] - t0) / duration_s);
+            phase.push(aligned_phase[i]);
             for (a, t) in targets.iter_mut().enumerate() {
                 t.push(d.base_p_m[i][a]);
             }

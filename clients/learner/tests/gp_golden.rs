@@ -181,3 +181,31 @@ fn bad_input_is_refused() {
     let (m, _) = gp.predict(&[0.25]);
     assert!((m[0] - 2.0).abs() < 1e-12);
 }
+
+#[test]
+fn pure_noise_is_read_as_noise() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let normal = Normal::new(0.0, 0.0015).unwrap();
+    let x: Vec<f64> = (0..200).map(|i| (i % 50) as f64 / 49.0).collect();
+    let y: Vec<f64> = x.iter().map(|_| 0.45 + normal.sample(&mut rng)).collect();
+    let k = Kernel {
+        signal_variance: 1.0,
+        length_scale: 0.2,
+        noise_variance: 1e-2,
+    };
+    let options = FitOptions {
+        length_scale_bounds: (0.05, 10.0),
+        ..FitOptions::default()
+    };
+    let gp = Gp::fit(&x, &y, k, &options).unwrap();
+    let (_, y_std) = gp.normalisation();
+    let noise = gp.kernel().noise_variance.sqrt() * y_std;
+    println!(
+        "pure noise: kernel {:?}, noise {:.3} mm (drawn 1.5 mm)",
+        gp.kernel(),
+        noise * 1e3
+    );
+    assert!((noise / 0.0015 - 1.0).abs() < 0.15, "{noise}");
+}

@@ -18,6 +18,12 @@ fn path(s: f64) -> [f64; 3] {
 }
 
 fn demos(noise_m: f64, seed: u64) -> Vec<Demonstration> {
+    demos_warped(noise_m, seed, 0.0)
+}
+
+/// Demonstrations whose timing differs beyond the duration: the phase of
+/// demo d runs ahead or behind by a smooth warp of amplitude `warp`.
+fn demos_warped(noise_m: f64, seed: u64, warp: f64) -> Vec<Demonstration> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, noise_m).unwrap();
     (0..5)
@@ -30,7 +36,9 @@ fn demos(noise_m: f64, seed: u64) -> Vec<Demonstration> {
             let base_p_m = t_s
                 .iter()
                 .map(|t| {
-                    let p = path((t - 5.0) / duration_s);
+                    let s = (t - 5.0) / duration_s;
+                    let w = warp * (d as f64 - 2.0) / 2.0;
+                    let p = path(s + w * (std::f64::consts::PI * s).sin() / std::f64::consts::PI);
                     [
                         p[0] + normal.sample(&mut rng),
                         p[1] + normal.sample(&mut rng),
@@ -51,7 +59,11 @@ fn demos(noise_m: f64, seed: u64) -> Vec<Demonstration> {
 #[test]
 fn the_gp_mean_recovers_the_demonstrated_path() {
     let noise_m = 0.003;
-    let nominal = nominal_trajectory(&demos(noise_m, 1), &NominalOptions::default()).unwrap();
+    let options = NominalOptions {
+        max_points_per_demo: 30,
+        ..NominalOptions::default()
+    };
+    let nominal = nominal_trajectory(&demos(noise_m, 1), &options).unwrap();
     let n = nominal.t_s.len();
     assert_eq!(n, 101);
     // Timed over the mean duration (2.4 s).
@@ -81,13 +93,66 @@ fn the_gp_mean_recovers_the_demonstrated_path() {
         noise_m * 1e3,
         band * 1e3
     );
-    // 400 points of 3 mm noise: the mean is good to well under the noise.
-    assert!(rms < 0.3 * noise_m, "rms {rms}");
+    // 150 points of 3 mm noise: the mean is good to well under the noise.
+    assert!(rms < 0.5 * noise_m, "rms {rms}");
     assert!(max_err < noise_m, "max {max_err}");
     for a in 0..3 {
         let r = nominal.noise_std_m[a] / noise_m;
         assert!((0.85..1.15).contains(&r), "axis {a}: noise ratio {r}");
     }
+}
+
+/// RMS distance of the nominal from the true path, m.
+fn rms_to_truth(n: &apprentice_learner::nominal::Nominal) -> f64 {
+    let k = n.t_s.len();
+    let sq: f64 = (0..k)
+        .map(|i| {
+            let truth = path(i as f64 / (k - 1) as f64);
+            (0..3)
+                .map(|a| (n.base_p_m[i][a] - truth[a]).powi(2))
+                .sum::<f64>()
+        })
+        .sum();
+    (sq / k as f64).sqrt()
+}
+
+#[test]
+fn aligning_the_demonstrations_in_time_keeps_the_path_sharp() {
+    let noise_m = 0.002;
+    let demos = demos_warped(noise_m, 3, 0.3);
+    // 30 points per demonstration keep the debug-build test quick.
+    let options = NominalOptions {
+        max_points_per_demo: 30,
+        ..NominalOptions::default()
+    };
+    let aligned = nominal_trajectory(&demos, &options).unwrap();
+    let plain = nominal_trajectory(
+        &demos,
+        &NominalOptions {
+            align_demos: false,
+            ..options
+        },
+    )
+    .unwrap();
+    let (ra, rp) = (rms_to_truth(&aligned), rms_to_truth(&plain));
+    let na = aligned.noise_std_m.iter().fold(0.0f64, |a, b| a.max(*b));
+    let np = plain.noise_std_m.iter().fold(0.0f64, |a, b| a.max(*b));
+    println!(
+        "time-warped demonstrations: aligned rms {:.2} mm, noise {:.2} mm; by duration only rms {:.2} mm, noise {:.2} mm (drawn {:.1} mm)",
+        ra * 1e3,
+        na * 1e3,
+        rp * 1e3,
+        np * 1e3,
+        noise_m * 1e3
+    );
+    assert!(na < 1.2 * noise_m, "aligned noise {na}");
+    assert!(
+        np > 2.0 * noise_m,
+        "the warp was not strong enough to matter: {np}"
+    );
+    // The path is the true one up to the reference demonstration's own
+    // warp (the middle demonstration has none).
+    assert!(ra < 0.5 * rp, "aligned {ra} vs {rp}");
 }
 
 #[test]

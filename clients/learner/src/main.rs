@@ -1,0 +1,370 @@
+//! `apprentice-learner`: learns task models from stored demonstrations, at
+//! low priority (nice 10, SCHED_BATCH: never competing with the RT loops).
+//!
+//! ```text
+//! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z] [--json]
+//! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
+//! ```
+//!
+//! `learn` writes the model in the file format of `apprentice model push`
+//! (explicit nominal points at the daemon's task period, one obstacle term
+//! per class) and prints the report. `teach` stores demonstrations by the
+//! simulated teacher ([`apprentice_learner::teacher`]).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use apprentice_daemon::tgp::mpc::utility::ObstacleDims;
+use apprentice_daemon::tgp::pipeline::TaskConfig;
+use apprentice_learner::demo::{DemoObstacle, Store};
+use apprentice_learner::pipeline::{LearnedTask, PipelineConfig, TaskReport, learn_task};
+use apprentice_learner::teacher::{Lesson, demonstrate};
+use clap::{Parser, Subcommand};
+use nalgebra::Vector3;
+
+/// Apprentice learner.
+#[derive(Debug, Parser)]
+#[command(name = "apprentice-learner", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Learn a task from its demonstrations and write its model.
+    Learn {
+        /// Demonstration store (one directory per task).
+        #[arg(long)]
+        store: PathBuf,
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// The daemon's task configuration (attraction, obstacle classes,
+        /// period; default: the embedded config/task.toml).
+        #[arg(long)]
+        task_config: Option<PathBuf>,
+        /// Write the model here (default: <store>/<task>/model.toml).
+        #[arg(long)]
+        model_out: Option<PathBuf>,
+        /// Model id (> 0).
+        #[arg(long, default_value_t = 1)]
+        model_id: u64,
+        /// Generalise to this goal, base frame, m: x,y,z (default: the
+        /// demonstrated goal).
+        #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+        goal: Option<[f64; 3]>,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Store demonstrations by the simulated teacher.
+    Teach {
+        /// Demonstration store.
+        #[arg(long)]
+        store: PathBuf,
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// Demonstrations without an obstacle.
+        #[arg(long, default_value_t = 4)]
+        demos: usize,
+        /// Demonstrations with a static red obstacle near the path.
+        #[arg(long, default_value_t = 3)]
+        obstacle_demos: usize,
+        /// Seed of the first demonstration.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("expected three finite numbers x,y,z, got {s:?}")),
+    }
+}
+
+/// nice 10 and SCHED_BATCH: the learner yields to everything interactive
+/// and never to the RT loops' detriment.
+fn lower_priority() {
+    // SAFETY: plain syscalls on this process with valid arguments.
+    unsafe {
+        let _ = libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+        let param = libc::sched_param { sched_priority: 0 };
+        let _ = libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+    }
+}
+
+type AnyError = Box<dyn std::error::Error>;
+
+fn main() -> ExitCode {
+    lower_priority();
+    let cli = Cli::parse();
+    let r = match cli.command {
+        Cmd::Learn {
+            store,
+            task,
+            task_config,
+            model_out,
+            model_id,
+            goal,
+            json,
+        } => learn(&store, &task, task_config, model_out, model_id, goal, json),
+        Cmd::Teach {
+            store,
+            task,
+            demos,
+            obstacle_demos,
+            seed,
+        } => teach(&store, &task, demos, obstacle_demos, seed),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("apprentice-learner: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn task_config(path: Option<PathBuf>) -> Result<TaskConfig, AnyError> {
+    Ok(match path {
+        Some(p) => TaskConfig::from_file(&p)?,
+        None => TaskConfig::embedded()?,
+    })
+}
+
+fn teach(
+    store: &std::path::Path,
+    task: &str,
+    demos: usize,
+    obstacle_demos: usize,
+    seed: u64,
+) -> Result<(), AnyError> {
+    let config = task_config(None)?;
+    let pipeline = PipelineConfig::from_task_config(&config);
+    let store = Store::new(store);
+    let lesson = Lesson::default();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    // The teacher avoids red obstacles with its own, elongated covariance.
+    let (red_name, red) = pipeline
+        .classes
+        .first()
+        .cloned()
+        .ok_or("the task config has no obstacle class")?;
+    let mut teacher_red = red;
+    let t = nalgebra::Matrix2::new(
+        0.035f64.powi(2),
+        0.3 * 0.035 * 0.025,
+        0.3 * 0.035 * 0.025,
+        0.025f64.powi(2),
+    );
+    teacher_red
+        .theta_m2
+        .fixed_view_mut::<2, 2>(0, 0)
+        .copy_from(&t);
+    for i in 0..demos {
+        let s = seed + i as u64;
+        let d = demonstrate(&lesson, s, None, pipeline.attraction_per_m2)?;
+        let e = store.add(
+            task,
+            &format!("plain_{s}"),
+            &d,
+            &format!("teacher:{s}"),
+            vec![],
+            now,
+        )?;
+        println!(
+            "stored {} ({} samples, {:.2} s)",
+            e.name, e.samples, e.duration_s
+        );
+    }
+    // Obstacles beside the path at a few places along it.
+    let spots = [(0.3, 0.02), (0.55, -0.025), (0.7, 0.015), (0.45, -0.01)];
+    for i in 0..obstacle_demos {
+        let s = seed + 100 + i as u64;
+        let (phase, offset) = spots[i % spots.len()];
+        let p = lesson.path(phase);
+        let y = Vector3::new(p.x + offset, p.y, 0.0);
+        let d = demonstrate(
+            &lesson,
+            s,
+            Some((&teacher_red, y)),
+            pipeline.attraction_per_m2,
+        )?;
+        let obstacle = DemoObstacle {
+            class: red_name.clone(),
+            base_p_m: [y.x, y.y, y.z],
+        };
+        let e = store.add(
+            task,
+            &format!("{red_name}_{s}"),
+            &d,
+            &format!("teacher:{s}"),
+            vec![obstacle],
+            now,
+        )?;
+        println!(
+            "stored {} ({} samples, {:.2} s, {red_name} obstacle at ({:.3}, {:.3}))",
+            e.name, e.samples, e.duration_s, y.x, y.y
+        );
+    }
+    Ok(())
+}
+
+fn learn(
+    store_dir: &std::path::Path,
+    task: &str,
+    task_config_path: Option<PathBuf>,
+    model_out: Option<PathBuf>,
+    model_id: u64,
+    goal: Option<[f64; 3]>,
+    json: bool,
+) -> Result<(), AnyError> {
+    if model_id == 0 {
+        return Err("--model-id must be > 0".into());
+    }
+    let config = task_config(task_config_path)?;
+    let pipeline = PipelineConfig::from_task_config(&config);
+    let store = Store::new(store_dir);
+    let demos = store.load(task)?;
+    if demos.is_empty() {
+        return Err(format!(
+            "no demonstrations of task {task:?} in {} (apprentice teach list)",
+            store_dir.display()
+        )
+        .into());
+    }
+    let t0 = std::time::Instant::now();
+    let learned = learn_task(task, &demos, &pipeline)?;
+    let learn_s = t0.elapsed().as_secs_f64();
+    let points = learned.nominal_points(None, goal, pipeline.period_s, pipeline.dmp_dt_s)?;
+    let out = model_out.unwrap_or_else(|| store_dir.join(task).join("model.toml"));
+    std::fs::write(&out, model_toml(&learned, &points, model_id))
+        .map_err(|e| format!("{}: {e}", out.display()))?;
+    if json {
+        let mut v = serde_json::to_value(&learned.report)?;
+        v["model_file"] = serde_json::json!(out.display().to_string());
+        v["model_points"] = serde_json::json!(points.len());
+        v["learn_s"] = serde_json::json!(learn_s);
+        println!("{v}");
+    } else {
+        print_report(&learned.report);
+        println!(
+            "model: {} ({} points at {:.0} ms), learned in {learn_s:.1} s",
+            out.display(),
+            points.len(),
+            pipeline.period_s * 1e3
+        );
+    }
+    Ok(())
+}
+
+fn model_toml(learned: &LearnedTask, points: &[[f64; 3]], model_id: u64) -> String {
+    let mut s = format!(
+        "# Learned by apprentice-learner from task {:?}: the DMP rollout of the\n# GP nominal trajectory, and theta per class from eq. 4.\nmodel_id = {model_id}\n\n[nominal]\npoints_m = [\n",
+        learned.report.task
+    );
+    for p in points {
+        s.push_str(&format!("  [{}, {}, {}],\n", p[0], p[1], p[2]));
+    }
+    s.push_str("]\n");
+    for (name, c) in &learned.classes {
+        let t = c.theta_m2;
+        s.push_str(&format!(
+            "\n[[obstacle_term]]\nclass = {name:?}\ntheta_m2 = [[{}, {}, {}], [{}, {}, {}], [{}, {}, {}]]\nweight = {}\ndims = {:?}\n",
+            t[(0, 0)], t[(0, 1)], t[(0, 2)], t[(1, 0)], t[(1, 1)], t[(1, 2)], t[(2, 0)], t[(2, 1)], t[(2, 2)],
+            c.weight,
+            match c.dims {
+                ObstacleDims::Planar => "planar",
+                ObstacleDims::Spatial => "spatial",
+            }
+        ));
+        if c.dims == ObstacleDims::Spatial {
+            s.push_str(&format!("top_m = {}\n", c.top_m));
+        }
+    }
+    s
+}
+
+fn print_report(r: &TaskReport) {
+    println!("task {}: {} demonstrations", r.task, r.demonstrations.len());
+    for d in &r.demonstrations {
+        let s = &d.sampling;
+        println!(
+            "  {:<14} {:>5} samples {:>6.2} s  dt {:.1} ms (jitter {:.2} ms, {} gaps)  {}",
+            d.name,
+            s.samples,
+            s.duration_s,
+            s.median_dt_s * 1e3,
+            s.jitter_std_s * 1e3,
+            s.gaps.len(),
+            if d.obstacles.is_empty() {
+                "nominal".to_string()
+            } else {
+                format!("obstacles: {}", d.obstacles.join(", "))
+            }
+        );
+    }
+    let n = &r.nominal;
+    println!(
+        "mimicking: GP over {} demonstrations, {:.2} s; noise {:.2} / {:.2} / {:.2} mm; length scale {:.2} / {:.2} / {:.2} s; widest band {:.2} mm at {:.2} s",
+        n.demonstrations,
+        n.duration_s,
+        n.noise_std_m[0] * 1e3,
+        n.noise_std_m[1] * 1e3,
+        n.noise_std_m[2] * 1e3,
+        n.length_scale_s[0],
+        n.length_scale_s[1],
+        n.length_scale_s[2],
+        n.max_std_m * 1e3,
+        n.max_std_at_s
+    );
+    println!(
+        "imitation: DMP with {} weights per axis reproduces the nominal within {:.3} mm (rms {:.3} mm)",
+        r.dmp.weights_per_dim,
+        r.dmp.reproduction_max_error_m * 1e3,
+        r.dmp.reproduction_rms_error_m * 1e3
+    );
+    for c in &r.classes {
+        if !c.learned {
+            println!(
+                "emulation: class {}: no demonstration, theta kept (sigma {:.1} x {:.1} cm)",
+                c.class,
+                c.sigma_principal_m[0] * 100.0,
+                c.sigma_principal_m[1] * 100.0
+            );
+            continue;
+        }
+        println!(
+            "emulation: class {} from {} demonstrations: sigma {:.1} x {:.1} cm, major axis {:.0} deg; loss {:.2} -> {:.2} mm; MSE_R {:.2e} m^2, Pr {:.1} %",
+            c.class,
+            c.demonstrations,
+            c.sigma_principal_m[0] * 100.0,
+            c.sigma_principal_m[1] * 100.0,
+            c.major_axis_deg,
+            c.loss_start_m * 1e3,
+            c.loss_m * 1e3,
+            c.mse_r_m2,
+            c.pr_percent
+        );
+        for d in &c.deviations {
+            println!(
+                "  {:<14} deviates up to {:.1} mm from the nominal (at {:.3}, {:.3}, {:.3}); reproduced within {:.1} mm",
+                d.demo,
+                d.max_deviation_m * 1e3,
+                d.at_m[0],
+                d.at_m[1],
+                d.at_m[2],
+                d.max_reproduction_error_m * 1e3
+            );
+        }
+    }
+}

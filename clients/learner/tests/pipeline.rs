@@ -1,0 +1,137 @@
+//! The whole pipeline on the simulated teacher's demonstrations (as
+//! `apprentice teach teacher` stores them): the report's figures, the
+//! teacher's covariance recovered, a model that ends at a new goal.
+
+use apprentice_daemon::tgp::pipeline::TaskConfig;
+use apprentice_learner::demo::{DemoEntry, DemoObstacle, Demonstration};
+use apprentice_learner::pipeline::{PipelineConfig, PipelineError, learn_task};
+use apprentice_learner::teacher::{Lesson, demonstrate};
+use nalgebra::{Matrix2, Vector3};
+
+fn entry(name: &str, d: &Demonstration, obstacles: Vec<DemoObstacle>) -> DemoEntry {
+    DemoEntry {
+        name: name.into(),
+        file: format!("{name}.csv"),
+        source: "teacher".into(),
+        stored_unix_s: 0,
+        samples: d.len(),
+        duration_s: d.duration_s(),
+        obstacles,
+    }
+}
+
+#[test]
+fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
+    let config = PipelineConfig::from_task_config(&TaskConfig::embedded().unwrap());
+    let lesson = Lesson::default();
+    let (red_name, red) = config.classes[0].clone();
+    let mut teacher = red;
+    let theta = Matrix2::new(
+        0.035f64.powi(2),
+        0.3 * 0.035 * 0.025,
+        0.3 * 0.035 * 0.025,
+        0.025f64.powi(2),
+    );
+    teacher
+        .theta_m2
+        .fixed_view_mut::<2, 2>(0, 0)
+        .copy_from(&theta);
+    let mut demos = Vec::new();
+    for s in 1..=4 {
+        let d = demonstrate(&lesson, s, None, config.attraction_per_m2).unwrap();
+        demos.push((entry(&format!("plain_{s}"), &d, vec![]), d));
+    }
+    for (s, (phase, offset)) in [
+        (101, (0.3, 0.02)),
+        (102, (0.55, -0.025)),
+        (103, (0.7, 0.015)),
+    ] {
+        let p = lesson.path(phase);
+        let y = Vector3::new(p.x + offset, p.y, 0.0);
+        let d = demonstrate(&lesson, s, Some((&teacher, y)), config.attraction_per_m2).unwrap();
+        let o = DemoObstacle {
+            class: red_name.clone(),
+            base_p_m: [y.x, y.y, y.z],
+        };
+        demos.push((entry(&format!("red_{s}"), &d, vec![o]), d));
+    }
+    let learned = learn_task("transfer", &demos, &config).unwrap();
+    let r = &learned.report;
+    println!("{}", serde_json::to_string_pretty(r).unwrap());
+    // Mimicking: the teacher's noise (1.5 mm per axis) is what the GP finds.
+    for a in 0..3 {
+        assert!(
+            (r.nominal.noise_std_m[a] / lesson.noise_m - 1.0).abs() < 0.2,
+            "axis {a}: {:?}",
+            r.nominal.noise_std_m
+        );
+    }
+    // Imitation: the DMP reproduces the nominal within 1 mm.
+    assert!(
+        r.dmp.reproduction_max_error_m < 1e-3,
+        "{}",
+        r.dmp.reproduction_max_error_m
+    );
+    // Emulation: the teacher's covariance, and the paper's figures.
+    let red_report = &r.classes[0];
+    assert!(red_report.learned && red_report.demonstrations == 3);
+    let t = red_report.theta_xy_m2;
+    let learned_theta = Matrix2::new(t[0][0], t[0][1], t[1][0], t[1][1]);
+    let rel = (learned_theta - theta).norm() / theta.norm();
+    println!("teacher theta recovered within {:.1} %", rel * 100.0);
+    assert!(rel < 0.15, "{learned_theta} vs {theta}");
+    assert!(
+        red_report.pr_percent >= 77.0,
+        "Pr {}",
+        red_report.pr_percent
+    );
+    // Blue was never shown: kept as configured.
+    assert!(!r.classes[1].learned);
+    assert_eq!(learned.classes[1].1, config.classes[1].1);
+    // Generalisation: the model's nominal ends at a new goal, one point per
+    // task period, each step within the MPC's action bound.
+    let goal = [0.40, -0.20, 0.15];
+    let pts = learned
+        .nominal_points(None, Some(goal), config.period_s, config.dmp_dt_s)
+        .unwrap();
+    let end = pts.last().unwrap();
+    let miss =
+        ((end[0] - goal[0]).powi(2) + (end[1] - goal[1]).powi(2) + (end[2] - goal[2]).powi(2))
+            .sqrt();
+    println!(
+        "new goal missed by {:.2} mm over {} points",
+        miss * 1e3,
+        pts.len()
+    );
+    assert!(miss < 1e-3);
+    for w in pts.windows(2) {
+        for a in 0..3 {
+            assert!(
+                (w[1][a] - w[0][a]).abs() <= 0.011,
+                "step {:?} -> {:?}",
+                w[0],
+                w[1]
+            );
+        }
+    }
+}
+
+#[test]
+fn a_task_without_nominal_demonstrations_or_with_an_unknown_class_is_refused() {
+    let config = PipelineConfig::from_task_config(&TaskConfig::embedded().unwrap());
+    let lesson = Lesson::default();
+    let d = demonstrate(&lesson, 1, None, config.attraction_per_m2).unwrap();
+    let o = DemoObstacle {
+        class: "green".into(),
+        base_p_m: [0.4, 0.0, 0.0],
+    };
+    let e = learn_task("t", &[(entry("a", &d, vec![o]), d.clone())], &config).unwrap_err();
+    assert!(matches!(e, PipelineError::UnknownClass { .. }), "{e}");
+    assert!(e.to_string().contains("green"));
+    let o = DemoObstacle {
+        class: "red".into(),
+        base_p_m: [0.4, 0.0, 0.0],
+    };
+    let e = learn_task("t", &[(entry("a", &d, vec![o]), d)], &config).unwrap_err();
+    assert!(matches!(e, PipelineError::NoNominalDemonstrations), "{e}");
+}
