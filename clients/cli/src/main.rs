@@ -85,6 +85,10 @@ enum Cmd {
         /// Write the model here (default: <store>/<task>/model.toml).
         #[arg(long)]
         model_out: Option<std::path::PathBuf>,
+        /// Draw demonstrations, nominal with its band and the obstacle
+        /// response to this SVG file.
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -408,8 +412,16 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             store,
             goal,
             model_out,
+            plot,
             json,
-        } => teach::learn(store.as_deref(), &task, goal, model_out.as_deref(), json),
+        } => teach::learn(
+            store.as_deref(),
+            &task,
+            goal,
+            model_out.as_deref(),
+            plot.as_deref(),
+            json,
+        ),
     }
 }
 

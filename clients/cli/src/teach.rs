@@ -212,6 +212,7 @@ pub fn learn(
     task: &str,
     goal: Option<[f64; 3]>,
     model_out: Option<&Path>,
+    plot: Option<&Path>,
     json: bool,
 ) -> Result<ExitCode, AnyError> {
     let dir = store_dir(store)?;
@@ -229,6 +230,10 @@ pub fn learn(
     if let Some(m) = model_out {
         args.push("--model-out".into());
         args.push(m.display().to_string());
+    }
+    if let Some(p) = plot {
+        args.push("--plot".into());
+        args.push(p.display().to_string());
     }
     if json {
         args.push("--json".into());

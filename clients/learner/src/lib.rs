@@ -12,4 +12,5 @@ pub mod emulation;
 pub mod gp;
 pub mod nominal;
 pub mod pipeline;
+pub mod plot;
 pub mod teacher;

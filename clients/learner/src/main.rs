@@ -54,6 +54,10 @@ enum Cmd {
         /// demonstrated goal).
         #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
         goal: Option<[f64; 3]>,
+        /// Also draw the demonstrations, the nominal trajectory with its
+        /// band and the obstacle response to this SVG file.
+        #[arg(long)]
+        plot: Option<PathBuf>,
         /// Print the report as one JSON object.
         #[arg(long)]
         json: bool,
@@ -113,8 +117,18 @@ fn main() -> ExitCode {
             model_out,
             model_id,
             goal,
+            plot,
             json,
-        } => learn(&store, &task, task_config, model_out, model_id, goal, json),
+        } => learn(
+            &store,
+            &task,
+            task_config,
+            model_out,
+            model_id,
+            goal,
+            plot,
+            json,
+        ),
         Cmd::Teach {
             store,
             task,
@@ -219,6 +233,7 @@ fn teach(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn learn(
     store_dir: &std::path::Path,
     task: &str,
@@ -226,6 +241,7 @@ fn learn(
     model_out: Option<PathBuf>,
     model_id: u64,
     goal: Option<[f64; 3]>,
+    plot: Option<PathBuf>,
     json: bool,
 ) -> Result<(), AnyError> {
     if model_id == 0 {
@@ -249,11 +265,15 @@ fn learn(
     let out = model_out.unwrap_or_else(|| store_dir.join(task).join("model.toml"));
     std::fs::write(&out, model_toml(&learned, &points, model_id))
         .map_err(|e| format!("{}: {e}", out.display()))?;
+    if let Some(p) = &plot {
+        apprentice_learner::plot::plot_task(&learned, &demos, p)?;
+    }
     if json {
         let mut v = serde_json::to_value(&learned.report)?;
         v["model_file"] = serde_json::json!(out.display().to_string());
         v["model_points"] = serde_json::json!(points.len());
         v["learn_s"] = serde_json::json!(learn_s);
+        v["plot_file"] = serde_json::json!(plot.as_ref().map(|p| p.display().to_string()));
         println!("{v}");
     } else {
         print_report(&learned.report);

@@ -98,6 +98,9 @@ pub struct Nominal {
     pub noise_std_m: [f64; 3],
     /// Fitted kernel per axis (normalised targets, phase units).
     pub kernels: [Kernel; 3],
+    /// Per input demonstration, the phase in [0, 1] each of its samples was
+    /// regressed at (after the alignment, when on).
+    pub demo_phases: Vec<Vec<f64>>,
 }
 
 /// Evenly spread indices, first and last included.
@@ -144,6 +147,7 @@ pub fn nominal_trajectory(
     let mut phase = Vec::new();
     let mut targets: [Vec<f64>; 3] = Default::default();
     let mut duration_sum = 0.0;
+    let mut demo_phases = Vec::with_capacity(demos.len());
     // The reference for the alignment: the demonstration of median duration.
     let mut by_duration: Vec<usize> = (0..demos.len()).collect();
     by_duration.sort_by(|&a, &b| demos[a].duration_s().total_cmp(&demos[b].duration_s()));
@@ -175,6 +179,7 @@ pub fn nominal_trajectory(
                 t.push(d.base_p_m[i][a]);
             }
         }
+        demo_phases.push(aligned_phase);
     }
     let duration_s = duration_sum / demos.len() as f64;
     let n = options.samples;
@@ -201,5 +206,6 @@ pub fn nominal_trajectory(
         variance_m2,
         noise_std_m,
         kernels,
+        demo_phases,
     })
 }

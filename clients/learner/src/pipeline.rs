@@ -203,10 +203,16 @@ pub struct LearnedTask {
     pub nominal_t_s: Vec<f64>,
     /// Per-axis variance of the nominal, m^2.
     pub nominal_variance_m2: Vec<[f64; 3]>,
+    /// Per nominal demonstration (in store order): its name and the phase
+    /// of each sample after the time alignment.
+    pub nominal_demo_phases: Vec<(String, Vec<f64>)>,
     /// The DMP trained on the nominal trajectory.
     pub dmp: Dmp,
     /// The classes with their learned terms, in order.
     pub classes: Vec<(String, ObstacleClass)>,
+    /// Per obstacle demonstration: its name, obstacles and the solution
+    /// trajectory zeta_U of the learned utility for them.
+    pub reproductions: Vec<(String, Vec<StaticObstacle>, Vec<Vector3<f64>>)>,
     /// The figures.
     pub report: TaskReport,
 }
@@ -356,6 +362,7 @@ pub fn learn_task(
         })
         .collect();
     let mut class_reports = Vec::new();
+    let mut reproductions = Vec::new();
     for (c, name) in known.iter().enumerate() {
         let shown: Vec<&(String, ObstacleDemo)> = obstacle_demos
             .iter()
@@ -405,6 +412,7 @@ pub fn learn_task(
                             .fold(f64::INFINITY, f64::min)
                     })
                     .fold(0.0, f64::max);
+                reproductions.push((dname.clone(), d.obstacles.clone(), z.clone()));
                 report.deviations.push(DeviationReport {
                     demo: dname.clone(),
                     max_deviation_m: dev,
@@ -454,8 +462,15 @@ pub fn learn_task(
         nominal_m,
         nominal_t_s: nominal.t_s,
         nominal_variance_m2: nominal.variance_m2,
+        nominal_demo_phases: demos
+            .iter()
+            .filter(|(e, _)| e.obstacles.is_empty())
+            .map(|(e, _)| e.name.clone())
+            .zip(nominal.demo_phases)
+            .collect(),
         dmp,
         classes: known.into_iter().zip(classes).collect(),
+        reproductions,
         report,
     })
 }
