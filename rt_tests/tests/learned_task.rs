@@ -15,15 +15,7 @@ use shm_schemas::{CommandKind, CommandRequest, ErrorCode, MotionState};
 #[test]
 fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the_daemon() {
     let prefix = unique_prefix("learned");
-    let samples = concat!(env!("CARGO_MANIFEST_DIR"), "/../clients/learner/samples");
-    // Learn into a scratch copy: the repository's samples stay untouched.
-    let store = std::env::temp_dir().join(format!("{prefix}store"));
-    let _ = std::fs::remove_dir_all(&store);
-    std::fs::create_dir_all(store.join("transfer")).unwrap();
-    for e in std::fs::read_dir(format!("{samples}/transfer")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), store.join("transfer").join(e.file_name())).unwrap();
-    }
+    let store = copy_samples(&prefix);
     let model = store.join("model.toml");
     let goal = [0.40, -0.20, 0.15];
     let (code, report) = cli_json(
@@ -99,4 +91,147 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
             .is_some_and(|s| s.success())
     );
     let _ = std::fs::remove_dir_all(&store);
+}
+
+#[test]
+fn a_demonstration_recorded_from_the_bus_keeps_every_sample_and_its_stamp() {
+    let prefix = unique_prefix("record");
+    let store = std::env::temp_dir().join(format!("{prefix}store"));
+    let _ = std::fs::remove_dir_all(&store);
+    let cfg = config_file(&prefix, 50);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let _ = std::fs::remove_file(cfg);
+    let recorder = std::process::Command::new(binary("apprentice"))
+        .args([
+            "--bus-prefix",
+            &prefix,
+            "teach",
+            "record",
+            "--task",
+            "jog",
+            "--name",
+            "m1",
+        ])
+        .args([
+            "--duration",
+            "4",
+            "--json",
+            "--store",
+            store.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let target = [0.40, 0.10, 0.45];
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.40,0.10,0.45"]);
+    assert_eq!(code, Some(0), "{v}");
+    let out = recorder.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("record: {v}");
+    // 4 s at 250 Hz; a sample the recorder could not take (a host stall
+    // longer than the subscriber's buffer) is counted, never lost silently:
+    // stored + missed = the publisher's sequence span.
+    let samples = v["samples"].as_u64().unwrap();
+    assert!(samples >= 800, "{v}");
+    let span = v["last_seq"].as_u64().unwrap() - v["first_seq"].as_u64().unwrap() + 1;
+    assert_eq!(samples + v["missed_samples"].as_u64().unwrap(), span, "{v}");
+    assert_eq!(v["refused_samples"], 0, "{v}");
+    assert!(
+        (v["median_dt_s"].as_f64().unwrap() - 0.004).abs() < 2e-4,
+        "{v}"
+    );
+    // The stored file: exact stamps (ns resolution survives the round trip),
+    // and the path ends at the target.
+    let demo = apprentice_learner_demo(&store);
+    assert_eq!(demo.len() as u64, samples);
+    for w in demo.t_s.windows(2) {
+        assert!(w[1] > w[0]);
+        let ns = (w[1] * 1e9).round() - (w[0] * 1e9).round();
+        assert!(ns >= 1.0, "{w:?}");
+    }
+    let end = demo.base_p_m.last().unwrap();
+    let miss = ((end[0] - target[0]).powi(2)
+        + (end[1] - target[1]).powi(2)
+        + (end[2] - target[2]).powi(2))
+    .sqrt();
+    assert!(miss < 2e-3, "ended at {end:?}");
+    drop(servo);
+    assert!(
+        daemon
+            .terminate(Duration::from_secs(5))
+            .is_some_and(|s| s.success())
+    );
+    let _ = std::fs::remove_dir_all(&store);
+}
+
+fn apprentice_learner_demo(store: &std::path::Path) -> apprentice_learner::demo::Demonstration {
+    let loaded = apprentice_learner::demo::Store::new(store)
+        .load("jog")
+        .unwrap();
+    assert_eq!(loaded.len(), 1);
+    assert!(loaded[0].0.source.starts_with("record:"));
+    loaded.into_iter().next().unwrap().1
+}
+
+#[test]
+fn apprentice_run_executes_the_learned_task_to_a_new_goal_around_an_obstacle_placed_elsewhere() {
+    let prefix = unique_prefix("run");
+    let store = copy_samples(&prefix);
+    let cfg = config_file(&prefix, 50);
+    // The demonstrations had the red column at (0.47, 0.13), (0.43, -0.07)
+    // and (0.47, -0.18); here it stands beside the path at (0.47, 0.03),
+    // and the goal is one no demonstration reached.
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "run",
+            "transfer",
+            "--store",
+            store.to_str().unwrap(),
+            "--goal",
+            "0.40,-0.20,0.15",
+            "--obstacle",
+            "red:0.47,0.03",
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    eprintln!(
+        "run: {}",
+        serde_json::to_string(&{
+            let mut v = v.clone();
+            v["learn"] = serde_json::json!("...");
+            v
+        })
+        .unwrap()
+    );
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["arrived"], true, "{v}");
+    assert_eq!(v["collisions"], 0, "{v}");
+    assert!(v["goal_error_m"].as_f64().unwrap() < 0.005, "{v}");
+    assert!(v["min_separation_m"].as_f64().unwrap() > 0.0, "{v}");
+    assert_eq!(v["clean_shutdown"], true, "{v}");
+    let _ = std::fs::remove_file(cfg);
+    let _ = std::fs::remove_dir_all(&store);
+}
+
+/// A scratch copy of the bundled samples (the repository's stay untouched).
+fn copy_samples(prefix: &str) -> std::path::PathBuf {
+    let samples = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../clients/learner/samples/transfer"
+    );
+    let store = std::env::temp_dir().join(format!("{prefix}store"));
+    let _ = std::fs::remove_dir_all(&store);
+    std::fs::create_dir_all(store.join("transfer")).unwrap();
+    for e in std::fs::read_dir(samples).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), store.join("transfer").join(e.file_name())).unwrap();
+    }
+    store
 }

@@ -362,3 +362,31 @@ impl TruthReader {
         self.latest
     }
 }
+
+/// Reads every joint-state sample (recording a demonstration).
+pub struct JointStateReader {
+    _node: Node<Svc>,
+    sub: Subscriber<Svc, shm_schemas::JointState, ()>,
+}
+
+impl JointStateReader {
+    /// Attaches to `apprentice/joint_state` on `prefix`.
+    pub fn connect(prefix: &str) -> Result<Self, ClientError> {
+        let config = services::bus_config(Some(prefix)).map_err(bus_err)?;
+        let name = format!("apprentice-cli-record-{}", std::process::id());
+        let node = services::node::<Svc>(&name, &config).map_err(bus_err)?;
+        let sub = services::joint_state(&node)
+            .map_err(bus_err)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ClientError::Bus(format!("joint state subscriber: {e:?}")))?;
+        Ok(Self { _node: node, sub })
+    }
+
+    /// Hands every pending sample to `f`, oldest first.
+    pub fn drain(&mut self, mut f: impl FnMut(&shm_schemas::JointState)) {
+        while let Ok(Some(s)) = self.sub.receive() {
+            f(&s);
+        }
+    }
+}

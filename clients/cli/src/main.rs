@@ -7,6 +7,7 @@ mod client;
 mod demo;
 mod model;
 mod pick_place;
+mod run_task;
 mod supervise;
 mod teach;
 
@@ -70,6 +71,9 @@ enum Cmd {
     /// Demonstrations: import, list, the simulated teacher.
     #[command(subcommand)]
     Teach(TeachCmd),
+    /// Learn a task to a new goal and run it on the simulated robot around a
+    /// static obstacle (daemon, sim-servo and sim-world are started).
+    Run(RunArgs),
     /// Learn a task from its demonstrations (runs apprentice-learner at low
     /// priority), write its model and print the report.
     Learn {
@@ -95,6 +99,29 @@ enum Cmd {
     },
 }
 
+#[derive(Debug, Args)]
+struct RunArgs {
+    #[command(flatten)]
+    up: UpArgs,
+    /// Task name.
+    task: String,
+    /// The new goal, base frame, m: x,y,z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    goal: [f64; 3],
+    /// A static obstacle on the table, CLASS:x,y (the simulated scene's red column).
+    #[arg(long, value_parser = run_task::parse_table_obstacle, allow_hyphen_values = true)]
+    obstacle: Option<(String, [f64; 2])>,
+    /// Demonstration store.
+    #[arg(long)]
+    store: Option<std::path::PathBuf>,
+    /// Give up the task after this long, s.
+    #[arg(long, default_value_t = 60.0)]
+    timeout: f64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(Debug, Subcommand)]
 enum TeachCmd {
     /// Import a demonstration CSV (t_s,x_m,y_m,z_m[,qx,qy,qz,qw][,gripper]).
@@ -107,6 +134,31 @@ enum TeachCmd {
         /// Demonstration name (default: the file name).
         #[arg(long)]
         name: Option<String>,
+        /// A static obstacle present during it, CLASS:x,y,z (repeatable).
+        #[arg(long, value_parser = teach::parse_obstacle, allow_hyphen_values = true)]
+        obstacle: Vec<apprentice_learner::demo::DemoObstacle>,
+        /// Demonstration store.
+        #[arg(long)]
+        store: Option<std::path::PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Record the flange path from the bus while the arm is moved (by
+    /// `apprentice move`, a task, a teacher), with the samples' own stamps.
+    Record {
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// Demonstration name.
+        #[arg(long)]
+        name: String,
+        /// Stop after this long, s (default: at Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Robot (built-in name or URDF path): the FK of the recording.
+        #[arg(long, default_value = "panda")]
+        robot: String,
         /// A static obstacle present during it, CLASS:x,y,z (repeatable).
         #[arg(long, value_parser = teach::parse_obstacle, allow_hyphen_values = true)]
         obstacle: Vec<apprentice_learner::demo::DemoObstacle>,
@@ -397,6 +449,24 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             obstacle,
             json,
         ),
+        Cmd::Teach(TeachCmd::Record {
+            task,
+            name,
+            duration,
+            robot,
+            obstacle,
+            store,
+            json,
+        }) => teach::record(
+            prefix,
+            store.as_deref(),
+            &task,
+            &name,
+            &robot,
+            duration,
+            obstacle,
+            json,
+        ),
         Cmd::Teach(TeachCmd::List { task, store, json }) => {
             teach::list(store.as_deref(), task.as_deref(), json)
         }
@@ -407,6 +477,18 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             seed,
             store,
         }) => teach::teacher(store.as_deref(), &task, demos, obstacle_demos, seed),
+        Cmd::Run(a) => run_task::run(
+            prefix,
+            &up_options(prefix, &a.up, true),
+            &run_task::RunOptions {
+                task: a.task,
+                store: a.store,
+                goal: a.goal,
+                obstacle: a.obstacle,
+                timeout_s: a.timeout,
+            },
+            a.json,
+        ),
         Cmd::Learn {
             task,
             store,

@@ -352,6 +352,27 @@ pub fn push(
     timeout_s: f64,
     json_out: bool,
 ) -> Result<ExitCode, AnyError> {
+    push_with(prefix, file, timeout_s, json_out, false)
+}
+
+/// [`push`] without printing on stdout (a rejection still goes to stderr):
+/// for commands that push a model as one of their steps. Exit code 0
+/// adopted, 3 rejected.
+pub fn push_quietly(
+    prefix: Option<&str>,
+    file: &Path,
+    timeout_s: f64,
+) -> Result<ExitCode, AnyError> {
+    push_with(prefix, file, timeout_s, false, true)
+}
+
+fn push_with(
+    prefix: Option<&str>,
+    file: &Path,
+    timeout_s: f64,
+    json_out: bool,
+    quiet: bool,
+) -> Result<ExitCode, AnyError> {
     if !(timeout_s.is_finite() && timeout_s > 0.0) {
         return Err(format!("--timeout {timeout_s}: must be a positive number of seconds").into());
     }
@@ -367,7 +388,7 @@ pub fn push(
     publisher.publish(&model)?;
     drop(model);
     let say = |s: &str| {
-        if !json_out {
+        if !json_out && !quiet {
             println!("{s}");
         }
     };
@@ -414,7 +435,7 @@ pub fn push(
                         "classes": classes, "waited_for_task": pending_seen})
                 );
             } else {
-                println!("model {id} adopted by the daemon");
+                say(&format!("model {id} adopted by the daemon"));
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -240,3 +240,129 @@ pub fn learn(
     }
     learner(&args)
 }
+
+/// `apprentice teach record --task T --name N [--duration S]`: the flange
+/// path (FK of every joint-state sample, with the sample's own stamp) while
+/// the arm is moved, until the duration ends or Ctrl-C.
+#[allow(clippy::too_many_arguments)]
+pub fn record(
+    prefix: Option<&str>,
+    store: Option<&Path>,
+    task: &str,
+    name: &str,
+    robot: &str,
+    duration_s: Option<f64>,
+    obstacles: Vec<DemoObstacle>,
+    json: bool,
+) -> Result<ExitCode, AnyError> {
+    use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
+    if let Some(d) = duration_s
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(format!("--duration {d}: must be a positive number of seconds").into());
+    }
+    let dir = store_dir(store)?;
+    let store = Store::new(&dir);
+    // Refuse a taken name before recording, not after.
+    if store
+        .manifest(task)?
+        .demonstrations
+        .iter()
+        .any(|d| d.name == name)
+    {
+        return Err(format!("task {task:?} already has a demonstration named {name:?}").into());
+    }
+    let model = RobotModel::load(robot)?;
+    let n = model.joint_count();
+    let prefix = crate::client::effective_prefix(prefix);
+    let mut reader = crate::client::JointStateReader::connect(&prefix)?;
+    let stop = apprentice_daemon::rt::install_stop_signals()?;
+    if !json {
+        match duration_s {
+            Some(d) => println!("recording {task}/{name} for {d} s on bus prefix '{prefix}'"),
+            None => println!("recording {task}/{name} on bus prefix '{prefix}'; Ctrl-C ends it"),
+        }
+    }
+    let started = std::time::Instant::now();
+    let mut demo = Demonstration {
+        t_s: Vec::new(),
+        base_p_m: Vec::new(),
+        base_quat_xyzw: Some(Vec::new()),
+        gripper: None,
+    };
+    let (mut last_seq, mut missed, mut refused) = (None::<u64>, 0u64, 0u64);
+    let mut first_seq = None::<u64>;
+    loop {
+        reader.drain(|s| {
+            if s.joint_count as usize != n || s.q_rad[..n].iter().any(|v| !v.is_finite()) {
+                refused += 1;
+                return;
+            }
+            if let Some(l) = last_seq {
+                if s.seq <= l {
+                    return;
+                }
+                missed += s.seq - l - 1;
+            }
+            let t = s.stamp_ns as f64 * 1e-9;
+            if demo.t_s.last().is_some_and(|&p| t <= p) {
+                refused += 1;
+                return;
+            }
+            last_seq = Some(s.seq);
+            first_seq.get_or_insert(s.seq);
+            let mut q = JointVector::zeros();
+            q.as_mut_slice()[..n].copy_from_slice(&s.q_rad[..n]);
+            let (p, quat) = pose_to_arrays(&model.fk(&q));
+            demo.t_s.push(t);
+            demo.base_p_m.push(p);
+            if let Some(qs) = demo.base_quat_xyzw.as_mut() {
+                qs.push(quat);
+            }
+        });
+        if stop.load(std::sync::atomic::Ordering::Relaxed)
+            || duration_s.is_some_and(|d| started.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        // The joint state arrives at 250 Hz into a 4-sample buffer.
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    if demo.len() < 2 {
+        return Err(format!(
+            "recorded {} joint-state sample(s) on bus prefix '{prefix}': is the daemon's servo running?",
+            demo.len()
+        )
+        .into());
+    }
+    let entry = store.add(
+        task,
+        name,
+        &demo,
+        &format!("record:{prefix}"),
+        obstacles,
+        now_unix_s(),
+    )?;
+    let s = demo.sampling();
+    if json {
+        println!(
+            "{}",
+            json!({"task": task, "name": entry.name, "store": dir.display().to_string(),
+                   "samples": s.samples, "duration_s": s.duration_s, "median_dt_s": s.median_dt_s,
+                   "jitter_std_s": s.jitter_std_s, "gaps": s.gaps, "missed_samples": missed,
+                   "refused_samples": refused, "first_seq": first_seq, "last_seq": last_seq})
+        );
+    } else {
+        println!(
+            "stored {task}/{} in {}: {} samples over {:.2} s, median dt {:.2} ms, jitter {:.3} ms, {} gaps, {missed} missed, {refused} refused",
+            entry.name,
+            dir.display(),
+            s.samples,
+            s.duration_s,
+            s.median_dt_s * 1e3,
+            s.jitter_std_s * 1e3,
+            s.gaps.len()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

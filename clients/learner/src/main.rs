@@ -167,7 +167,9 @@ fn teach(
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    // The teacher avoids red obstacles with its own, elongated covariance.
+    // The teacher avoids red obstacles with its own, elongated covariance,
+    // wide enough that the flange (4 cm) passes the column (5 cm) with room
+    // to spare: about 15 cm between the centres across the short axis.
     let (red_name, red) = pipeline
         .classes
         .first()
@@ -175,10 +177,10 @@ fn teach(
         .ok_or("the task config has no obstacle class")?;
     let mut teacher_red = red;
     let t = nalgebra::Matrix2::new(
-        0.035f64.powi(2),
-        0.3 * 0.035 * 0.025,
-        0.3 * 0.035 * 0.025,
-        0.025f64.powi(2),
+        0.06f64.powi(2),
+        0.3 * 0.06 * 0.045,
+        0.3 * 0.06 * 0.045,
+        0.045f64.powi(2),
     );
     teacher_red
         .theta_m2

@@ -210,6 +210,9 @@ pub enum MotionKind {
     Walk,
     /// Steers toward the flange projected on the table.
     Adversarial,
+    /// Stands at `start_m` (a static obstacle: demonstrations, `apprentice
+    /// run`); `speed_m_s` is not used.
+    Static,
 }
 
 impl MotionKind {
@@ -220,6 +223,7 @@ impl MotionKind {
             "sine" => Some(Self::Sine),
             "walk" => Some(Self::Walk),
             "adversarial" => Some(Self::Adversarial),
+            "static" => Some(Self::Static),
             _ => None,
         }
     }
@@ -291,6 +295,10 @@ pub struct Overrides {
     pub camera_hz: Option<f64>,
     /// `--noise-std`.
     pub noise_std: Option<f64>,
+    /// `--obstacle-at` (first obstacle's start), m.
+    pub first_start_m: Option<[f64; 2]>,
+    /// `--single-obstacle`: drop every obstacle but the first.
+    pub single_obstacle: bool,
 }
 
 struct Checker<'a> {
@@ -356,6 +364,22 @@ impl WorldConfig {
         if let Some(s) = overrides.noise_std {
             cli.range("--noise-std", s, 0.0, 100.0)?;
             cfg.camera.noise_std = s;
+        }
+        if overrides.single_obstacle {
+            cfg.obstacle.truncate(1);
+        }
+        if let Some(p) = overrides.first_start_m {
+            let Some(first) = cfg.obstacle.first_mut() else {
+                return Err(cli.bad(
+                    "--obstacle-at",
+                    "(first obstacle)",
+                    "the scene has no obstacle",
+                ));
+            };
+            if !p.iter().all(|v| v.is_finite()) {
+                return Err(cli.bad("--obstacle-at", format!("{p:?}"), "must be finite"));
+            }
+            first.start_m = p;
         }
         if overrides.motion.is_some() || overrides.speed_m_s.is_some() {
             let Some(first) = cfg.obstacle.first_mut() else {
@@ -583,7 +607,7 @@ impl WorldConfig {
                     let tr = ob.turn_rate_rad_s.unwrap_or(DEFAULT_TURN_RATE);
                     c.range(key("turn_rate_rad_s"), tr, 0.0, 20.0)?;
                 }
-                MotionKind::Adversarial => {}
+                MotionKind::Adversarial | MotionKind::Static => {}
             }
         }
         Ok(())
@@ -709,6 +733,7 @@ mod tests {
             speed_m_s: Some(0.5),
             camera_hz: Some(10.0),
             noise_std: Some(0.0),
+            ..Overrides::default()
         };
         let cfg = WorldConfig::default_with(&o).unwrap();
         assert_eq!(cfg.seed, 7);
@@ -724,5 +749,30 @@ mod tests {
             (file.as_str(), key.as_str(), value.as_str()),
             ("<command line>", "--speed", "2")
         );
+    }
+
+    #[test]
+    fn a_single_static_obstacle_can_be_placed() {
+        let o = Overrides {
+            motion: Some(MotionKind::Static),
+            first_start_m: Some([0.5, -0.1]),
+            single_obstacle: true,
+            ..Overrides::default()
+        };
+        let cfg = WorldConfig::default_with(&o).unwrap();
+        assert_eq!(cfg.obstacle.len(), 1);
+        assert_eq!(cfg.obstacle[0].motion, MotionKind::Static);
+        assert_eq!(cfg.obstacle[0].start_m, [0.5, -0.1]);
+        // Off the table: refused with the key.
+        let off = Overrides {
+            first_start_m: Some([5.0, 0.0]),
+            ..o.clone()
+        };
+        assert!(WorldConfig::default_with(&off).is_err());
+        let mut m = crate::person::PersonMotion::new(&cfg.obstacle[0], &cfg.table, 0.05, 0);
+        for _ in 0..100 {
+            m.step(0.01, Some([0.3, 0.0]));
+        }
+        assert_eq!(m.position_m(), [0.5, -0.1]);
     }
 }

@@ -63,9 +63,15 @@ struct Args {
     /// scene's `seed`).
     #[arg(long)]
     seed: Option<u64>,
-    /// Motion of the first obstacle: line, sine, walk or adversarial.
-    #[arg(long, value_parser = ["line", "sine", "walk", "adversarial"])]
+    /// Motion of the first obstacle: line, sine, walk, adversarial or static.
+    #[arg(long, value_parser = ["line", "sine", "walk", "adversarial", "static"])]
     obstacle: Option<String>,
+    /// Start (for `static`: the place) of the first obstacle, m: x,y.
+    #[arg(long, value_parser = parse_xy, allow_hyphen_values = true)]
+    obstacle_at: Option<[f64; 2]>,
+    /// Keep only the first obstacle of the scene.
+    #[arg(long)]
+    single_obstacle: bool,
     /// Speed of the first obstacle, m/s (0.1..=1.0).
     #[arg(long, value_name = "M_S")]
     speed: Option<f64>,
@@ -185,6 +191,8 @@ fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
         speed_m_s: args.speed,
         camera_hz: args.camera_hz,
         noise_std: args.noise_std,
+        first_start_m: args.obstacle_at,
+        single_obstacle: args.single_obstacle,
     };
     Ok(match &args.config {
         None => WorldConfig::default_with(&overrides)?,
@@ -455,5 +463,16 @@ fn main() -> ExitCode {
             eprintln!("apprentice-sim-world: error: {e}");
             ExitCode::from(2)
         }
+    }
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y] if x.is_finite() && y.is_finite() => Ok([x, y]),
+        _ => Err(format!("expected two finite numbers x,y, got {s:?}")),
     }
 }

@@ -125,6 +125,7 @@ enum Mode {
         turn_rate: f64,
     },
     Adversarial,
+    Static,
 }
 
 /// One obstacle's motion state.
@@ -181,6 +182,7 @@ impl PersonMotion {
                 }
             }
             MotionKind::Adversarial => Mode::Adversarial,
+            MotionKind::Static => Mode::Static,
         };
         Self {
             mode,
@@ -307,6 +309,7 @@ impl PersonMotion {
                 }
                 _ => old,
             },
+            Mode::Static => old,
         };
         let mut new = self.bounds.clamp(new);
         for k in self.keep_out.iter().flatten() {

@@ -88,6 +88,8 @@ fn red_obstacle(mode: MotionKind, speed: f64, rng: &mut ChaCha8Rng) -> ObstacleC
         MotionKind::Adversarial => {
             o.start_m = [rng.random_range(0.6..0.75), rng.random_range(-0.3..0.3)];
         }
+        // Not among the campaign's modes (MODES).
+        MotionKind::Static => {}
     }
     o
 }
