@@ -4,7 +4,7 @@
 //! hand the model to the daemon and run it; print whether it arrived, the
 //! collisions and the smallest separation.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 use std::time::Duration;
 
@@ -44,20 +44,6 @@ pub fn parse_table_obstacle(s: &str) -> Result<(String, [f64; 2]), String> {
         }
         _ => Err(format!("{s:?}: expected CLASS:x,y with two finite numbers")),
     }
-}
-
-fn first_point(model: &Path) -> Result<[f64; 3], AnyError> {
-    let text = std::fs::read_to_string(model).map_err(|e| format!("{}: {e}", model.display()))?;
-    let v: toml::Value = toml::from_str(&text).map_err(|e| format!("{}: {e}", model.display()))?;
-    let p = v
-        .get("nominal")
-        .and_then(|n| n.get("points_m"))
-        .and_then(|p| p.as_array())
-        .and_then(|a| a.first())
-        .and_then(|p| p.as_array())
-        .ok_or_else(|| format!("{}: no [nominal] points_m", model.display()))?;
-    let f = |i: usize| p.get(i).and_then(|x| x.as_float()).ok_or("bad point");
-    Ok([f(0)?, f(1)?, f(2)?])
 }
 
 /// `apprentice run`.
@@ -118,7 +104,16 @@ pub fn run(
         .into());
     }
     let report: serde_json::Value = serde_json::from_slice(&out.stdout)?;
-    let start = first_point(&model)?;
+    // The model file as the daemon will get it (parsed and checked like
+    // `apprentice model push` does): its first nominal point is the start.
+    let start = {
+        let m = crate::model::load(&model)?;
+        [
+            m.base_p_nominal_m[0],
+            m.base_p_nominal_m[1],
+            m.base_p_nominal_m[2],
+        ]
+    };
 
     let mut up = up.clone();
     if prefix.is_none() && std::env::var(shm_schemas::services::PREFIX_ENV).is_err() {

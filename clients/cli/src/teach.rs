@@ -58,6 +58,18 @@ fn now_unix_s() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
+/// The sampling figures of a stored demonstration as JSON.
+fn stored_json(
+    task: &str,
+    name: &str,
+    dir: &Path,
+    s: &apprentice_learner::demo::SamplingReport,
+) -> serde_json::Value {
+    json!({"task": task, "name": name, "store": dir.display().to_string(),
+           "samples": s.samples, "duration_s": s.duration_s, "median_dt_s": s.median_dt_s,
+           "jitter_std_s": s.jitter_std_s, "gaps": s.gaps})
+}
+
 /// `apprentice teach import FILE --task T [--name N] [--obstacle C:x,y,z]...`
 pub fn import(
     store: Option<&Path>,
@@ -85,12 +97,9 @@ pub fn import(
     let entry = Store::new(&dir).add(task, &name, &demo, &source, obstacles, now_unix_s())?;
     let s = demo.sampling();
     if json {
-        println!(
-            "{}",
-            json!({"task": task, "name": entry.name, "store": dir.display().to_string(),
-                   "samples": s.samples, "duration_s": s.duration_s, "median_dt_s": s.median_dt_s,
-                   "jitter_std_s": s.jitter_std_s, "gaps": s.gaps, "obstacles": entry.obstacles})
-        );
+        let mut v = stored_json(task, &entry.name, &dir, &s);
+        v["obstacles"] = json!(entry.obstacles);
+        println!("{v}");
     } else {
         println!(
             "stored {task}/{} in {}: {} samples over {:.2} s, median dt {:.2} ms, jitter {:.2} ms",
@@ -345,13 +354,12 @@ pub fn record(
     )?;
     let s = demo.sampling();
     if json {
-        println!(
-            "{}",
-            json!({"task": task, "name": entry.name, "store": dir.display().to_string(),
-                   "samples": s.samples, "duration_s": s.duration_s, "median_dt_s": s.median_dt_s,
-                   "jitter_std_s": s.jitter_std_s, "gaps": s.gaps, "missed_samples": missed,
-                   "refused_samples": refused, "first_seq": first_seq, "last_seq": last_seq})
-        );
+        let mut v = stored_json(task, &entry.name, &dir, &s);
+        v["missed_samples"] = json!(missed);
+        v["refused_samples"] = json!(refused);
+        v["first_seq"] = json!(first_seq);
+        v["last_seq"] = json!(last_seq);
+        println!("{v}");
     } else {
         println!(
             "stored {task}/{} in {}: {} samples over {:.2} s, median dt {:.2} ms, jitter {:.3} ms, {} gaps, {missed} missed, {refused} refused",

@@ -187,26 +187,44 @@ impl Problem<'_> {
     }
 }
 
-/// Log marginal likelihood and its gradient in theta.
-fn lml_and_gradient(p: &Problem, kernel: &Kernel, want_gradient: bool) -> Option<(f64, [f64; 3])> {
-    let n = p.x.len();
-    let mut r = DMatrix::zeros(n, n); // the RBF part, c included
+/// `c RBF(l)` over `x` (no noise).
+fn rbf_matrix(x: &[f64], kernel: &Kernel) -> DMatrix<f64> {
+    let n = x.len();
+    let mut r = DMatrix::zeros(n, n);
     for i in 0..n {
         for j in 0..=i {
-            let v = kernel.rbf(p.x[i], p.x[j]);
+            let v = kernel.rbf(x[i], x[j]);
             r[(i, j)] = v;
             r[(j, i)] = v;
         }
     }
-    let mut k = r.clone();
-    for i in 0..n {
-        k[(i, i)] += kernel.noise_variance + p.jitter;
+    r
+}
+
+/// `K = R + (s_n^2 + jitter) I`.
+fn with_noise(mut r: DMatrix<f64>, kernel: &Kernel, jitter: f64) -> DMatrix<f64> {
+    for i in 0..r.nrows() {
+        r[(i, i)] += kernel.noise_variance + jitter;
     }
-    let chol = k.cholesky()?;
-    let alpha = chol.solve(&p.y);
+    r
+}
+
+/// Log marginal likelihood of `y` and `alpha = K^-1 y` from K's Cholesky
+/// factorisation.
+fn lml_of(chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>, y: &DVector<f64>) -> (f64, DVector<f64>) {
+    let alpha = chol.solve(y);
     let log_det_half: f64 = chol.l_dirty().diagonal().iter().map(|v| v.ln()).sum();
-    let lml =
-        -0.5 * p.y.dot(&alpha) - log_det_half - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    let n = y.len() as f64;
+    let lml = -0.5 * y.dot(&alpha) - log_det_half - 0.5 * n * (2.0 * std::f64::consts::PI).ln();
+    (lml, alpha)
+}
+
+/// Log marginal likelihood and its gradient in theta.
+fn lml_and_gradient(p: &Problem, kernel: &Kernel, want_gradient: bool) -> Option<(f64, [f64; 3])> {
+    let n = p.x.len();
+    let r = rbf_matrix(p.x, kernel); // the RBF part, c included
+    let chol = with_noise(r.clone(), kernel, p.jitter).cholesky()?;
+    let (lml, alpha) = lml_of(&chol, &p.y);
     if !want_gradient {
         return Some((lml, [0.0; 3]));
     }
@@ -343,23 +361,11 @@ impl Gp {
         kernel: Kernel,
         jitter: f64,
     ) -> Result<Self, GpError> {
-        let n = x.len();
-        let mut k = DMatrix::zeros(n, n);
-        for i in 0..n {
-            for j in 0..=i {
-                let v = kernel.rbf(x[i], x[j]);
-                k[(i, j)] = v;
-                k[(j, i)] = v;
-            }
-            k[(i, i)] += kernel.noise_variance + jitter;
-        }
-        let chol = k.cholesky().ok_or(GpError::NotPositiveDefinite)?;
-        let alpha = chol.solve(y_norm);
+        let chol = with_noise(rbf_matrix(x, &kernel), &kernel, jitter)
+            .cholesky()
+            .ok_or(GpError::NotPositiveDefinite)?;
+        let (lml, alpha) = lml_of(&chol, y_norm);
         let l = chol.l();
-        let log_det_half: f64 = l.diagonal().iter().map(|v| v.ln()).sum();
-        let lml = -0.5 * y_norm.dot(&alpha)
-            - log_det_half
-            - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
         Ok(Self {
             x: x.to_vec(),
             kernel,

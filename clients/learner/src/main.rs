@@ -33,35 +33,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Cmd {
     /// Learn a task from its demonstrations and write its model.
-    Learn {
-        /// Demonstration store (one directory per task).
-        #[arg(long)]
-        store: PathBuf,
-        /// Task name.
-        #[arg(long)]
-        task: String,
-        /// The daemon's task configuration (attraction, obstacle classes,
-        /// period; default: the embedded config/task.toml).
-        #[arg(long)]
-        task_config: Option<PathBuf>,
-        /// Write the model here (default: <store>/<task>/model.toml).
-        #[arg(long)]
-        model_out: Option<PathBuf>,
-        /// Model id (> 0).
-        #[arg(long, default_value_t = 1)]
-        model_id: u64,
-        /// Generalise to this goal, base frame, m: x,y,z (default: the
-        /// demonstrated goal).
-        #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
-        goal: Option<[f64; 3]>,
-        /// Also draw the demonstrations, the nominal trajectory with its
-        /// band and the obstacle response to this SVG file.
-        #[arg(long)]
-        plot: Option<PathBuf>,
-        /// Print the report as one JSON object.
-        #[arg(long)]
-        json: bool,
-    },
+    Learn(LearnArgs),
     /// Store demonstrations by the simulated teacher.
     Teach {
         /// Demonstration store.
@@ -80,6 +52,37 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+}
+
+#[derive(Debug, clap::Args)]
+struct LearnArgs {
+    /// Demonstration store (one directory per task).
+    #[arg(long)]
+    store: PathBuf,
+    /// Task name.
+    #[arg(long)]
+    task: String,
+    /// The daemon's task configuration (attraction, obstacle classes,
+    /// period; default: the embedded config/task.toml).
+    #[arg(long)]
+    task_config: Option<PathBuf>,
+    /// Write the model here (default: <store>/<task>/model.toml).
+    #[arg(long)]
+    model_out: Option<PathBuf>,
+    /// Model id (> 0).
+    #[arg(long, default_value_t = 1)]
+    model_id: u64,
+    /// Generalise to this goal, base frame, m: x,y,z (default: the
+    /// demonstrated goal).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    goal: Option<[f64; 3]>,
+    /// Also draw the demonstrations, the nominal trajectory with its
+    /// band and the obstacle response to this SVG file.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
@@ -110,25 +113,7 @@ fn main() -> ExitCode {
     lower_priority();
     let cli = Cli::parse();
     let r = match cli.command {
-        Cmd::Learn {
-            store,
-            task,
-            task_config,
-            model_out,
-            model_id,
-            goal,
-            plot,
-            json,
-        } => learn(
-            &store,
-            &task,
-            task_config,
-            model_out,
-            model_id,
-            goal,
-            plot,
-            json,
-        ),
+        Cmd::Learn(args) => learn(&args),
         Cmd::Teach {
             store,
             task,
@@ -235,21 +220,22 @@ fn teach(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn learn(
-    store_dir: &std::path::Path,
-    task: &str,
-    task_config_path: Option<PathBuf>,
-    model_out: Option<PathBuf>,
-    model_id: u64,
-    goal: Option<[f64; 3]>,
-    plot: Option<PathBuf>,
-    json: bool,
-) -> Result<(), AnyError> {
+fn learn(args: &LearnArgs) -> Result<(), AnyError> {
+    let LearnArgs {
+        store: store_dir,
+        task,
+        task_config: task_config_path,
+        model_out,
+        model_id,
+        goal,
+        plot,
+        json,
+    } = args;
+    let (model_id, goal, json) = (*model_id, *goal, *json);
     if model_id == 0 {
         return Err("--model-id must be > 0".into());
     }
-    let config = task_config(task_config_path)?;
+    let config = task_config(task_config_path.clone())?;
     let pipeline = PipelineConfig::from_task_config(&config);
     let store = Store::new(store_dir);
     let demos = store.load(task)?;
@@ -264,7 +250,9 @@ fn learn(
     let learned = learn_task(task, &demos, &pipeline)?;
     let learn_s = t0.elapsed().as_secs_f64();
     let points = learned.nominal_points(None, goal, pipeline.period_s, pipeline.dmp_dt_s)?;
-    let out = model_out.unwrap_or_else(|| store_dir.join(task).join("model.toml"));
+    let out = model_out
+        .clone()
+        .unwrap_or_else(|| store_dir.join(task).join("model.toml"));
     std::fs::write(&out, model_toml(&learned, &points, model_id))
         .map_err(|e| format!("{}: {e}", out.display()))?;
     if let Some(p) = &plot {
