@@ -74,7 +74,9 @@ fn kinematics(c: &mut Criterion) {
             sp.stamp_ns = now;
             let (cmd, _) = ik_loop.step(now, Some(&state), Some(&sp));
             // Perfect servo: the next state is the command.
-            state.q_rad = cmd.q_rad;
+            if let Some(cmd) = cmd {
+                state.q_rad = cmd.q_rad;
+            }
         })
     });
 

@@ -355,7 +355,9 @@ impl IkLoop {
     }
 
     /// One IK cycle. `state` and `setpoint` are the newest samples received
-    /// this cycle, if any. Returns the command to publish.
+    /// this cycle, if any. Returns the command to publish: `None` while
+    /// `Starting` (no joint state yet), since there is no position to hold
+    /// and any command would move the arm somewhere it never was.
     ///
     /// # Real-time
     /// No allocation, no lock, no I/O, no formatting (checked by the counting
@@ -365,7 +367,7 @@ impl IkLoop {
         now_ns: u64,
         state: Option<&JointState>,
         setpoint: Option<&TaskSetpoint>,
-    ) -> (&JointCommand, CycleReport) {
+    ) -> (Option<&JointCommand>, CycleReport) {
         let mut s_flags = 0u32;
         let mut i_flags = 0u32;
         let fresh = state.and_then(|s| self.accept_state(s, now_ns, &mut s_flags));
@@ -476,16 +478,6 @@ impl IkLoop {
         }
         // Holds command zero velocity: tracking restarts from rest.
         self.qd_command_rad_s = qd;
-        self.command_seq += 1;
-        self.command = JointCommand {
-            stamp_ns: now_ns,
-            seq: self.command_seq,
-            q_rad: self.q_command_rad.into(),
-            qd_ff_rad_s: qd.into(),
-            joint_count: self.joint_count as u32,
-            mode: mode as u32,
-            source_frame_stamp_ns,
-        };
         let report = CycleReport {
             mode: self.supervisor.mode(),
             safety_flags: s_flags,
@@ -497,7 +489,20 @@ impl IkLoop {
             stale_events: self.supervisor.stale_events(),
             rejected: self.rejected,
         };
-        (&self.command, report)
+        if report.mode == DaemonMode::Starting {
+            return (None, report);
+        }
+        self.command_seq += 1;
+        self.command = JointCommand {
+            stamp_ns: now_ns,
+            seq: self.command_seq,
+            q_rad: self.q_command_rad.into(),
+            qd_ff_rad_s: qd.into(),
+            joint_count: self.joint_count as u32,
+            mode: mode as u32,
+            source_frame_stamp_ns,
+        };
+        (Some(&self.command), report)
     }
 }
 
@@ -564,11 +569,31 @@ mod tests {
     }
 
     #[test]
+    fn nothing_is_commanded_before_the_first_joint_state() {
+        // A command sent while starting would hold a position the loop has
+        // never measured (zeros): a servo would drive the arm there.
+        let (_, mut ik, mut state) = panda_loop();
+        for k in 1..=5 {
+            let (cmd, report) = ik.step(k * PERIOD_NS, None, None);
+            assert!(cmd.is_none(), "cycle {k}: {cmd:?}");
+            assert_eq!(report.mode, DaemonMode::Starting);
+        }
+        state.seq = 1;
+        state.stamp_ns = 6 * PERIOD_NS;
+        let (cmd, report) = ik.step(6 * PERIOD_NS, Some(&state), None);
+        let cmd = cmd.expect("a command once the joint state arrived");
+        assert_eq!(report.mode, DaemonMode::Idle);
+        assert_eq!(cmd.seq, 1, "the servo's first command is seq 1");
+        assert_eq!(cmd.q_rad, state.q_rad);
+    }
+
+    #[test]
     fn the_first_command_equals_the_measurement_and_tracking_moves_within_limits() {
         let (model, mut ik, mut state) = panda_loop();
         state.seq = 1;
         state.stamp_ns = PERIOD_NS;
         let (cmd, report) = ik.step(PERIOD_NS, Some(&state), None);
+        let cmd = cmd.expect("a command once the joint state arrived");
         assert_eq!(cmd.q_rad, state.q_rad);
         assert_eq!(cmd.mode, JointCommandMode::Hold as u32);
         assert_eq!(report.mode, DaemonMode::Idle);
@@ -586,6 +611,7 @@ mod tests {
             state.seq = k;
             state.stamp_ns = now;
             let (cmd, report) = ik.step(now, Some(&state), Some(&sp));
+            let cmd = cmd.expect("a command once the joint state arrived");
             let q_cmd = JointVector::from_column_slice(&cmd.q_rad);
             for i in 0..7 {
                 assert!(
@@ -609,6 +635,7 @@ mod tests {
         state.seq = 1;
         state.stamp_ns = PERIOD_NS;
         let (cmd, _) = ik.step(PERIOD_NS, Some(&state), None);
+        let cmd = cmd.expect("a command once the joint state arrived");
         assert_eq!(cmd.source_frame_stamp_ns, 0);
         let home = model.fk(&JointVector::from_column_slice(&state.q_rad));
         let (p, q) = pose_to_arrays(&home);
@@ -629,6 +656,7 @@ mod tests {
                 last_sent = sp.source_frame_stamp_ns;
             }
             let (cmd, report) = ik.step(now, Some(&state), sp.as_ref());
+            let cmd = cmd.expect("a command once the joint state arrived");
             state.q_rad = cmd.q_rad;
             if k > 2 {
                 assert_eq!(report.mode, DaemonMode::Tracking);
@@ -639,6 +667,7 @@ mod tests {
         state.seq = 20;
         state.stamp_ns = 20 * PERIOD_NS;
         let (cmd, report) = ik.step(20 * PERIOD_NS, Some(&state), None);
+        let cmd = cmd.expect("a command once the joint state arrived");
         assert_eq!(report.mode, DaemonMode::Hold);
         assert_eq!(cmd.source_frame_stamp_ns, 0);
     }
@@ -651,6 +680,7 @@ mod tests {
         let mut bad = setpoint(2 * PERIOD_NS, 1, [0.4, f64::NAN, 0.5], [0.0; 3]);
         state.seq = 2;
         let (cmd, report) = ik.step(2 * PERIOD_NS, Some(&state), Some(&bad));
+        let cmd = cmd.expect("a command once the joint state arrived");
         assert_ne!(report.safety_flags & safety_flags::BAD_PEER_SAMPLE, 0);
         assert_eq!(report.mode, DaemonMode::Idle);
         assert!(cmd.q_rad.iter().all(|v| v.is_finite()));
@@ -662,6 +692,7 @@ mod tests {
         state.seq = 3;
         state.q_rad[0] = f64::INFINITY;
         let (cmd, report) = ik.step(4 * PERIOD_NS, Some(&state), None);
+        let cmd = cmd.expect("a command once the joint state arrived");
         assert_ne!(report.safety_flags & safety_flags::BAD_PEER_SAMPLE, 0);
         assert!(cmd.q_rad.iter().all(|v| v.is_finite()));
         assert_eq!(report.rejected, 3);
@@ -674,9 +705,11 @@ mod tests {
         ik.step(PERIOD_NS, Some(&state), None);
         for k in 2..=4 {
             let (cmd, _) = ik.step(k * PERIOD_NS, None, None);
+            let cmd = cmd.expect("a command once the joint state arrived");
             assert_eq!(cmd.mode, JointCommandMode::Hold as u32);
         }
         let (cmd, report) = ik.step(5 * PERIOD_NS, None, None);
+        let cmd = cmd.expect("a command once the joint state arrived");
         assert_eq!(report.mode, DaemonMode::FaultHold);
         assert_ne!(report.safety_flags & safety_flags::JOINT_STATE_STALE, 0);
         assert_eq!(cmd.q_rad, state.q_rad);

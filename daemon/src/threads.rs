@@ -427,6 +427,28 @@ fn apply_rt(thread: &'static str, config: &RtConfig) -> Result<bool, ThreadError
     Ok(report.fifo)
 }
 
+/// Sends the IK step's command and wakes the servo; returns the number of
+/// I/O faults (0..=2). `None` (the loop is starting: no joint state yet, no
+/// position to hold) sends nothing.
+///
+/// # Real-time
+/// No allocation, no lock.
+pub fn publish_command(ports: &IkPorts, command: Option<&shm_schemas::JointCommand>) -> u64 {
+    let Some(command) = command else {
+        return 0;
+    };
+    let mut io_faults = 0;
+    set_step_phase(IkPhase::SendCommand as u8);
+    if ports.send_command(command).is_err() {
+        io_faults += 1;
+    }
+    set_step_phase(IkPhase::NotifyCommand as u8);
+    if ports.notify_command().is_err() {
+        io_faults += 1;
+    }
+    io_faults
+}
+
 /// What an IK step is doing, for attributing a heap allocation (see
 /// [`crate::rt::alloc_counter::set_step_phase`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -518,14 +540,7 @@ pub fn run_ik_thread(
             });
             set_step_phase(IkPhase::Solve as u8);
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
-            set_step_phase(IkPhase::SendCommand as u8);
-            if ports.send_command(command).is_err() {
-                io_faults += 1;
-            }
-            set_step_phase(IkPhase::NotifyCommand as u8);
-            if ports.notify_command().is_err() {
-                io_faults += 1;
-            }
+            io_faults += publish_command(&ports, command);
             set_step_phase(IkPhase::Report as u8);
             if let Some(code) = report.fault {
                 faults += 1;

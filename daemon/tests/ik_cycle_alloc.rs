@@ -87,8 +87,9 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
             )
         });
         let after_rx = step_heap_allocations();
-        let cmd = count_allocations_in(|| *ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0);
+        let cmd = count_allocations_in(|| ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0.copied());
         let after_step = step_heap_allocations();
+        let cmd = cmd.expect("the servo's state arrived before the IK loop started");
         count_allocations_in(|| {
             ports.send_command(&cmd).unwrap();
             ports.notify_command().unwrap();

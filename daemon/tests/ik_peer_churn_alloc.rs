@@ -101,10 +101,11 @@ fn run_with_churn(ports: &IkPorts, prefix: &str, maintain: bool, cycles: u64) ->
         count_allocations_in(|| {
             let s = ports.newest_joint_state().unwrap();
             let sp_in = ports.newest_setpoint().unwrap();
-            let cmd = *ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0;
-            ports.send_command(&cmd).unwrap();
-            ports.notify_command().unwrap();
-            state.q_rad = cmd.q_rad;
+            if let Some(cmd) = ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0.copied() {
+                ports.send_command(&cmd).unwrap();
+                ports.notify_command().unwrap();
+                state.q_rad = cmd.q_rad;
+            }
         });
         // Skip the first cycles: the peer's own ports connect there.
         if k >= 10 {

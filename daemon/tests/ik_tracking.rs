@@ -90,6 +90,7 @@ fn overshoot(
         state.seq = k + 1;
         state.stamp_ns = now;
         let (cmd, _) = ik_loop.step(now, Some(&state), sp.as_ref());
+        let cmd = cmd.expect("a command once the joint state arrived");
         state.q_rad = cmd.q_rad;
         let flange = model
             .fk(&JointVector::from_column_slice(&cmd.q_rad))

@@ -209,6 +209,44 @@ fn servo_crash_puts_daemon_in_safe_hold_and_a_restarted_servo_resumes_without_a_
 }
 
 #[test]
+fn a_daemon_without_joint_state_commands_nothing_and_then_holds_where_the_servo_is() {
+    // A command sent before the first joint state would hold a position the
+    // daemon never measured; a servo that comes up later would drive there.
+    let prefix = unique_prefix("start");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_status("daemon starting", Duration::from_secs(20), |s| {
+        s.mode == DaemonMode::Starting as u32
+    });
+    probe.watch(Duration::from_millis(400));
+    assert!(probe.commands.is_empty(), "{:?}", probe.commands.first());
+
+    // Off the daemon's home pose, so a hold anywhere else shows.
+    let q0 = [0.1, -0.5, 0.05, -2.0, 0.0, 1.6, 0.7];
+    let q0_arg = q0.map(|v| v.to_string()).join(",");
+    let _servo = start_servo(&prefix, &["--q0", &q0_arg]);
+    let ready = probe.wait_ready();
+    assert_eq!(ready.mode, DaemonMode::Idle as u32);
+    probe.watch(Duration::from_millis(300));
+    let first = probe
+        .commands
+        .first()
+        .expect("commands once the servo is up");
+    assert_eq!(first.seq, 1, "{first:?}");
+    for c in &probe.commands {
+        assert_eq!(c.mode, JointCommandMode::Hold as u32, "{c:?}");
+        for (j, (q, h)) in c.q_rad.iter().zip(&q0).enumerate() {
+            assert!((q - h).abs() < 1e-12, "joint {j}: {c:?}");
+        }
+    }
+    let state = probe.last_state.expect("joint state");
+    for (j, (q, h)) in state.q_rad.iter().zip(&q0).enumerate() {
+        assert!((q - h).abs() < 1e-12, "the arm moved: joint {j}: {state:?}");
+    }
+}
+
+#[test]
 fn bad_commands_are_refused_with_typed_errors_and_never_reach_the_servo() {
     let prefix = unique_prefix("bad");
     let (_daemon, _servo) = relaxed_stack(&prefix);

@@ -297,7 +297,7 @@ const _: () = assert!(core::mem::align_of::<TaskSetpoint>() == 8);
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DaemonMode {
-    /// Waiting for the first joint state.
+    /// Waiting for the first joint state; no joint command is published.
     Starting = 0,
     /// Holding the measured pose, no motion requested.
     Idle = 1,

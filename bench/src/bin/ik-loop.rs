@@ -31,7 +31,7 @@ use apprentice_daemon::rt::alloc_counter::{
 };
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns, sleep_until_ns};
 use apprentice_daemon::safety::ModeRequest;
-use apprentice_daemon::threads::IkPhase;
+use apprentice_daemon::threads::{IkPhase, publish_command};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use nalgebra::Isometry3;
@@ -315,14 +315,7 @@ fn ik_thread(
             let ta = monotonic_ns();
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
             let tb = monotonic_ns();
-            set_step_phase(IkPhase::SendCommand as u8);
-            if ports.send_command(command).is_err() {
-                io_faults += 1;
-            }
-            set_step_phase(IkPhase::NotifyCommand as u8);
-            if ports.notify_command().is_err() {
-                io_faults += 1;
-            }
+            io_faults += publish_command(&ports, command);
             set_step_phase(IkPhase::Other as u8);
             (report.mode, resumed, ta, tb)
         });
@@ -371,9 +364,12 @@ fn ik_thread(
             .is_multiple_of(sp_every)
             .then(|| circle_setpoint(&home, now as f64 * 1e-9, k / sp_every + 1, now));
         let t0 = monotonic_ns();
-        let q = count_allocations_in(|| ik_loop.step(now, Some(&state), sp.as_ref()).0.q_rad);
+        let cmd = count_allocations_in(|| ik_loop.step(now, Some(&state), sp.as_ref()).0.copied());
         let t1 = monotonic_ns();
-        state.q_rad = q;
+        // Every step here has a joint state, so there is always a command.
+        if let Some(cmd) = cmd {
+            state.q_rad = cmd.q_rad;
+        }
         r.step_compute.push(t1 - t0);
     }
     r.step_heap_allocations = step_heap_allocations() - heap0;
