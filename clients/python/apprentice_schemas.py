@@ -43,6 +43,7 @@ MAX_OBSTACLES = 10
 MAX_MODEL_POINTS = 2048
 #: Class slots in `TaskModel.classes`.
 MAX_MODEL_CLASSES = 8
+MAX_DMP_WEIGHTS_PER_DIM = 64
 
 _f64 = ctypes.c_double
 _u64 = ctypes.c_uint64
@@ -145,6 +146,8 @@ class ModelRejection(enum.IntEnum):
     SOLVER_SETUP = 15
     NO_PIPELINE = 16
     BAD_TOP = 17
+    NOT_NEWER = 18
+    BAD_DMP = 19
 
 
 class ModelPointFlags(enum.IntFlag):
@@ -495,8 +498,28 @@ class ObstacleClassModel(ctypes.Structure):
         return "apprentice::ObstacleClassModel/2"
 
 
+class DmpModel(ctypes.Structure):
+    """The DMP behind a task model's nominal (inside `TaskModel`)."""
+
+    _fields_ = [
+        ("execution_time_s", _f64),
+        ("alpha_y", _f64),
+        ("beta_y", _f64),
+        ("base_p_start_m", _f64 * 3),
+        ("base_p_goal_m", _f64 * 3),
+        ("weights", _f64 * (3 * MAX_DMP_WEIGHTS_PER_DIM)),
+        ("weights_per_dim", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::DmpModel/1"
+
+
 class TaskModel(ctypes.Structure):
-    """A complete task model (nominal + obstacle terms), learner -> daemon."""
+    """A complete task model (nominal, obstacle terms, DMP), learner -> daemon."""
 
     _fields_ = [
         ("stamp_ns", _u64),
@@ -508,12 +531,13 @@ class TaskModel(ctypes.Structure):
         ("classes", ObstacleClassModel * MAX_MODEL_CLASSES),
         ("point_count", _u32),
         ("class_count", _u32),
+        ("dmp", DmpModel),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::TaskModel/2"
+        return "apprentice::TaskModel/3"
 
 
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
@@ -530,7 +554,8 @@ LAYOUTS = [
     (ObstacleTruth, 72, 8),
     (WorldTruth, 832, 8),
     (ObstacleClassModel, 96, 8),
-    (TaskModel, 58152, 8),
+    (DmpModel, 1616, 8),
+    (TaskModel, 59768, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
@@ -545,7 +570,8 @@ assert ctypes.sizeof(WorldTruth) == 832
 assert ctypes.sizeof(CommandRequest) == 176
 assert ctypes.sizeof(CommandResponse) == 40
 assert ctypes.sizeof(ObstacleClassModel) == 96
-assert ctypes.sizeof(TaskModel) == 58152
+assert ctypes.sizeof(DmpModel) == 1616
+assert ctypes.sizeof(TaskModel) == 59768
 for _t, _size, _align in LAYOUTS:
     assert ctypes.sizeof(_t) == _size, _t.__name__
     assert ctypes.alignment(_t) == _align, _t.__name__

@@ -943,7 +943,18 @@ fn handle_models(
             );
             return;
         };
-        if let Err(e) = g.validate_model(m) {
+        // Versions only move forward: a learner that restarts, or a stale
+        // sample, cannot take an older model back into use.
+        let newest = report.active_id.max(report.pending_id);
+        let checked = if m.model_id != 0 && m.model_id <= newest {
+            Err(ModelError::NotNewer {
+                id: m.model_id,
+                newest,
+            })
+        } else {
+            g.validate_model(m)
+        };
+        if let Err(e) = checked {
             report.reject(m.model_id, &e);
             tracing::warn!(
                 "task model {} rejected: {e}; model {} stays in use",

@@ -1,10 +1,10 @@
 //! A task learned from the bundled demonstrations (clients/learner/samples:
 //! the simulated teacher, with and without a red obstacle) is handed to the
 //! real daemon and executed on the sim-servo to a new goal:
-//! `apprentice learn` (the learner process) -> `apprentice model push` ->
-//! RunTask. Checks the report's figures, the adoption, and the arrival at
-//! the new goal. (The obstacle during execution comes with `apprentice run`,
-//! not yet here.)
+//! `apprentice learn --publish` (the learner process hands the model over
+//! the bus) -> RunTask. Checks the report's figures, the adoption, the
+//! version rule (the same id again is refused) and the arrival at the new
+//! goal. (`apprentice run` adds an obstacle during execution.)
 
 use std::time::Duration;
 
@@ -18,6 +18,12 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
     let store = copy_samples(&prefix);
     let model = store.join("model.toml");
     let goal = [0.40, -0.20, 0.15];
+    let cfg = config_file(&prefix, 50);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let _ = std::fs::remove_file(cfg);
     let (code, report) = cli_json(
         &prefix,
         &[
@@ -29,10 +35,18 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
             "0.40,-0.20,0.15",
             "--model-out",
             model.to_str().unwrap(),
+            "--publish",
         ],
     );
     assert_eq!(code, Some(0), "{report}");
     eprintln!("learn report: {report}");
+    assert_eq!(report["handoff"]["outcome"], "adopted", "{report}");
+    // The daemon held the built-in model (id 0): the learner took id 1.
+    assert_eq!(report["model_id"], 1, "{report}");
+    let s = probe.wait_status("model 1 in use", Duration::from_secs(5), |s| {
+        s.model_id == 1
+    });
+    assert_eq!(s.models_adopted, 1);
     let red = &report["classes"][0];
     assert_eq!(red["class"], "red");
     assert_eq!(red["learned"], true);
@@ -49,19 +63,24 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
         ]
     };
 
-    let cfg = config_file(&prefix, 50);
-    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let servo = start_servo(&prefix, &[]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
-    let _ = std::fs::remove_file(cfg);
-    // To the learned task's start, then hand the model over.
+    // The file the learner wrote (with its DMP) parses; the same id again
+    // is refused by the version rule and model 1 stays in use.
+    let (code, v) = cli_json(&prefix, &["model", "push", model.to_str().unwrap()]);
+    assert_eq!(code, Some(3), "{v}");
+    assert_eq!(v["error"], "not_newer", "{v}");
+    let message = v["message"].as_str().unwrap();
+    assert!(
+        message.contains("model id 1 is not newer than model 1"),
+        "{message}"
+    );
+    let s = probe.wait_status("the rejection", Duration::from_secs(5), |s| {
+        s.models_rejected == 1
+    });
+    assert_eq!(s.model_id, 1);
+    // To the learned task's start, then run it.
     let xyz = format!("{},{},{}", start[0], start[1], start[2]);
     let (code, v) = cli_json(&prefix, &["move", "--xyz", &xyz]);
     assert_eq!(code, Some(0), "{v}");
-    let (code, v) = cli_json(&prefix, &["model", "push", model.to_str().unwrap()]);
-    assert_eq!(code, Some(0), "{v}");
-    assert_eq!(v["outcome"], "adopted", "{v}");
     let r = probe.request(CommandRequest {
         kind: CommandKind::RunTask as u32,
         ..CommandRequest::default()

@@ -35,8 +35,8 @@ pub mod services;
 pub mod world;
 
 pub use model::{
-    ClassDims, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, ModelRejection, ObstacleClassModel, TaskModel,
-    model_point_flags,
+    ClassDims, DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS,
+    ModelRejection, ObstacleClassModel, TaskModel, model_point_flags,
 };
 pub use world::{
     CameraFrameHeader, ENCODING_RGB8, MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags,
@@ -786,6 +786,7 @@ mod tests {
                 CommandResponse::type_name(),
                 TaskModel::type_name(),
                 ObstacleClassModel::type_name(),
+                DmpModel::type_name(),
             ]
         };
         for n in names {
@@ -823,6 +824,9 @@ mod tests {
             32 + 24 * MAX_MODEL_POINTS
         );
         assert_eq!(offset_of!(TaskModel, point_count), 58144);
+        assert_eq!(offset_of!(TaskModel, dmp), 58152);
+        assert_eq!(offset_of!(DmpModel, weights), 72);
+        assert_eq!(offset_of!(DmpModel, weights_per_dim), 1608);
         assert_eq!(offset_of!(CommandRequest, target), 16);
         assert_eq!(offset_of!(CommandRequest, q_target_rad), 104);
         assert_eq!(offset_of!(CommandRequest, kind), 172);

@@ -15,6 +15,9 @@ pub const MAX_MODEL_POINTS: usize = 2048;
 /// Capacity of [`TaskModel::classes`] (the tracker's class limit).
 pub const MAX_MODEL_CLASSES: usize = 8;
 
+/// Capacity of [`DmpModel::weights`] per dimension.
+pub const MAX_DMP_WEIGHTS_PER_DIM: usize = 64;
+
 /// Bits of [`TaskModel::point_flags`].
 pub mod model_point_flags {
     /// Hold the nominal index at this point until the setpoint is within the
@@ -89,11 +92,61 @@ impl Default for ObstacleClassModel {
 const _: () = assert!(core::mem::size_of::<ObstacleClassModel>() == 96);
 const _: () = assert!(core::mem::align_of::<ObstacleClassModel>() == 8);
 
-/// A complete task model: nominal trajectory, per-point flags and one
-/// obstacle term per tracker class.
+/// The discrete DMP the learner trained on the nominal trajectory (paper
+/// 002, imitation), so a peer can roll it out to another start, goal or
+/// duration itself. The basis is the `movement_primitives` one: `N =
+/// weights_per_dim` Gaussians with centres `exp(-alpha_z i / (N - 1) ...)`
+/// on the canonical phase, `alpha_z = -ln 0.01`, overlap 0.8 (see the
+/// learner's `dmp` module); the rollout needs only the fields here.
+/// `weights_per_dim` = 0: the model carries no DMP (the nominal is given
+/// as points only).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::TaskModel/2")]
+#[type_name("apprentice::DmpModel/1")]
+pub struct DmpModel {
+    /// Duration of the demonstrated movement tau, s (> 0 when carried).
+    pub execution_time_s: f64,
+    /// Transformation-system gain alpha_y, 1/s^2 scale (> 0).
+    pub alpha_y: f64,
+    /// Transformation-system gain beta_y (> 0).
+    pub beta_y: f64,
+    /// Start the DMP was trained from, base frame, m.
+    pub base_p_start_m: [f64; 3],
+    /// Goal the DMP was trained to, base frame, m.
+    pub base_p_goal_m: [f64; 3],
+    /// Forcing-term weights, `[dim * MAX_DMP_WEIGHTS_PER_DIM + i]` for dim
+    /// x, y, z; the first `weights_per_dim` of each dimension are used.
+    pub weights: [f64; 3 * MAX_DMP_WEIGHTS_PER_DIM],
+    /// Weights in use per dimension, 0 (no DMP) or 2..=
+    /// [`MAX_DMP_WEIGHTS_PER_DIM`].
+    pub weights_per_dim: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+impl Default for DmpModel {
+    fn default() -> Self {
+        Self {
+            execution_time_s: 0.0,
+            alpha_y: 0.0,
+            beta_y: 0.0,
+            base_p_start_m: [0.0; 3],
+            base_p_goal_m: [0.0; 3],
+            weights: [0.0; 3 * MAX_DMP_WEIGHTS_PER_DIM],
+            weights_per_dim: 0,
+            reserved: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<DmpModel>() == 1616);
+const _: () = assert!(core::mem::align_of::<DmpModel>() == 8);
+
+/// A complete task model: nominal trajectory, per-point flags, one
+/// obstacle term per tracker class and the DMP the nominal came from.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::TaskModel/3")]
 pub struct TaskModel {
     /// CLOCK_MONOTONIC time the model was published, ns.
     pub stamp_ns: u64,
@@ -118,6 +171,9 @@ pub struct TaskModel {
     pub point_count: u32,
     /// Classes in use; must equal the daemon tracker's class count.
     pub class_count: u32,
+    /// The DMP behind the nominal, if the publisher learned one (the daemon
+    /// validates it but executes the nominal points).
+    pub dmp: DmpModel,
 }
 
 impl Default for TaskModel {
@@ -132,6 +188,7 @@ impl Default for TaskModel {
             classes: [ObstacleClassModel::default(); MAX_MODEL_CLASSES],
             point_count: 0,
             class_count: 0,
+            dmp: DmpModel::default(),
         }
     }
 }
@@ -152,7 +209,7 @@ impl TaskModel {
     }
 }
 
-const _: () = assert!(core::mem::size_of::<TaskModel>() == 58152);
+const _: () = assert!(core::mem::size_of::<TaskModel>() == 59768);
 const _: () = assert!(core::mem::align_of::<TaskModel>() == 8);
 
 /// Why the daemon refused a [`TaskModel`], `DaemonStatus::model_rejection`.
@@ -207,6 +264,14 @@ pub enum ModelRejection {
     NoPipeline = 16,
     /// `top_m` is negative or not finite (`index` = class, `value` = it, m).
     BadTop = 17,
+    /// `model_id` is not newer than the model in use or pending (`value` =
+    /// it, `limit` = the newest id the daemon holds).
+    NotNewer = 18,
+    /// The DMP is malformed (`index` = the field: 0 `weights_per_dim`, 1
+    /// `execution_time_s`, 2 `alpha_y`, 3 `beta_y`, 4 `base_p_start_m`, 5
+    /// `base_p_goal_m`, 6 `weights`; `axis` = the entry or -1, `value` =
+    /// it).
+    BadDmp = 19,
 }
 
 impl ModelRejection {
@@ -231,6 +296,8 @@ impl ModelRejection {
             15 => Self::SolverSetup,
             16 => Self::NoPipeline,
             17 => Self::BadTop,
+            18 => Self::NotNewer,
+            19 => Self::BadDmp,
             _ => return None,
         })
     }
@@ -256,6 +323,8 @@ impl ModelRejection {
             Self::SolverSetup => "solver_setup",
             Self::NoPipeline => "no_pipeline",
             Self::BadTop => "bad_top",
+            Self::NotNewer => "not_newer",
+            Self::BadDmp => "bad_dmp",
         }
     }
 }

@@ -15,11 +15,11 @@ use std::mem::{align_of, offset_of, size_of};
 use iceoryx2::prelude::ZeroCopySend;
 use shm_schemas::{
     CameraFrameHeader, CartesianTarget, ClassDims, CommandKind, CommandRequest, CommandResponse,
-    DaemonMode, DaemonStatus, ENCODING_RGB8, ErrorCode, JointCommand, JointCommandMode, JointState,
-    LatencySummary, MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES, ModelRejection,
-    MotionState, ObstacleClassModel, ObstacleTruth, TaskModel, TaskSetpoint, WorldTruth, ik_flags,
-    joint_state_flags, model_point_flags, safety_flags, services, setpoint_flags, target_flags,
-    world_flags,
+    DaemonMode, DaemonStatus, DmpModel, ENCODING_RGB8, ErrorCode, JointCommand, JointCommandMode,
+    JointState, LatencySummary, MAX_DMP_WEIGHTS_PER_DIM, MAX_JOINTS, MAX_MODEL_CLASSES,
+    MAX_MODEL_POINTS, MAX_OBSTACLES, ModelRejection, MotionState, ObstacleClassModel,
+    ObstacleTruth, TaskModel, TaskSetpoint, WorldTruth, ik_flags, joint_state_flags,
+    model_point_flags, safety_flags, services, setpoint_flags, target_flags, world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -229,6 +229,17 @@ fn layouts() -> Vec<Layout> {
             classes,
             point_count,
             class_count,
+            dmp,
+        }),
+        layout!(DmpModel {
+            execution_time_s,
+            alpha_y,
+            beta_y,
+            base_p_start_m,
+            base_p_goal_m,
+            weights,
+            weights_per_dim,
+            reserved,
         }),
     ]
 }
@@ -706,6 +717,7 @@ fn documented_services_and_constants_match_shm_schemas() {
     for (name, value) in [
         ("MAX_MODEL_POINTS", MAX_MODEL_POINTS),
         ("MAX_MODEL_CLASSES", MAX_MODEL_CLASSES),
+        ("MAX_DMP_WEIGHTS_PER_DIM", MAX_DMP_WEIGHTS_PER_DIM),
     ] {
         assert!(
             text.contains(&format!("{name} = {value}")),

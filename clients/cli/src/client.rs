@@ -3,13 +3,11 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::client::Client as RrClient;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schemas::services;
 use shm_schemas::{
-    CommandKind, CommandRequest, CommandResponse, DaemonStatus, ErrorCode, MotionState, TaskModel,
+    CommandKind, CommandRequest, CommandResponse, DaemonStatus, ErrorCode, MotionState,
 };
 
 use apprentice_daemon::rt::monotonic_ns;
@@ -97,13 +95,7 @@ fn bus_err(e: impl std::fmt::Display) -> ClientError {
     ClientError::Bus(e.to_string())
 }
 
-/// The bus prefix that will be used for `explicit`.
-pub fn effective_prefix(explicit: Option<&str>) -> String {
-    explicit
-        .map(str::to_owned)
-        .or_else(|| std::env::var(services::PREFIX_ENV).ok())
-        .unwrap_or_else(|| "apprentice_".to_owned())
-}
+pub use apprentice_learner::handoff::effective_prefix;
 
 impl DaemonClient {
     /// Attaches to the bus (does not yet check that a daemon is there).
@@ -276,55 +268,6 @@ impl DaemonClient {
                 });
             }
         }
-    }
-}
-
-/// The publisher of `apprentice/task_model` (one per bus at a time).
-pub struct ModelPublisher {
-    _node: Node<Svc>,
-    publisher: Publisher<Svc, TaskModel, ()>,
-}
-
-impl ModelPublisher {
-    /// Creates the publisher on `prefix`; refused while another model
-    /// publisher (a learner, another `model push`) is active.
-    pub fn connect(prefix: &str) -> Result<Self, ClientError> {
-        let config = services::bus_config(Some(prefix)).map_err(bus_err)?;
-        let name = format!("apprentice-cli-model-{}", std::process::id());
-        let node = services::node::<Svc>(&name, &config).map_err(bus_err)?;
-        let publisher = services::task_model(&node)
-            .map_err(bus_err)?
-            .publisher_builder()
-            .create()
-            .map_err(|e| {
-                ClientError::Bus(format!(
-                    "cannot publish on {}: {e:?} (one model publisher at a time: is a learner or another `apprentice model push` running on bus prefix '{prefix}'?)",
-                    services::TASK_MODEL
-                ))
-            })?;
-        Ok(Self {
-            _node: node,
-            publisher,
-        })
-    }
-
-    /// Publishes one model (kept as history for late subscribers).
-    pub fn publish(&self, model: &TaskModel) -> Result<(), ClientError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| ClientError::Bus(format!("loaning a model sample: {e:?}")))?;
-        sample
-            .write_payload(*model)
-            .send()
-            .map(|_| ())
-            .map_err(|e| ClientError::Bus(format!("sending the model: {e:?}")))
-    }
-
-    /// Connects subscribers that appeared since the publish and hands them
-    /// the model (iceoryx2 delivers history on connection).
-    pub fn keep_alive(&self) {
-        let _ = self.publisher.update_connections();
     }
 }
 

@@ -76,27 +76,34 @@ enum Cmd {
     Run(RunArgs),
     /// Learn a task from its demonstrations (runs apprentice-learner at low
     /// priority), write its model and print the report.
-    Learn {
-        /// Task name.
-        task: String,
-        /// Demonstration store (default: $APPRENTICE_DEMO_STORE or
-        /// ~/.local/share/apprentice/demos).
-        #[arg(long)]
-        store: Option<std::path::PathBuf>,
-        /// Generalise the nominal trajectory to this goal, m: x,y,z.
-        #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
-        goal: Option<[f64; 3]>,
-        /// Write the model here (default: <store>/<task>/model.toml).
-        #[arg(long)]
-        model_out: Option<std::path::PathBuf>,
-        /// Draw demonstrations, nominal with its band and the obstacle
-        /// response to this SVG file.
-        #[arg(long)]
-        plot: Option<std::path::PathBuf>,
-        /// Print one JSON object.
-        #[arg(long)]
-        json: bool,
-    },
+    Learn(LearnArgs),
+}
+
+#[derive(Debug, Args)]
+struct LearnArgs {
+    /// Task name.
+    task: String,
+    /// Demonstration store (default: $APPRENTICE_DEMO_STORE or
+    /// ~/.local/share/apprentice/demos).
+    #[arg(long)]
+    store: Option<std::path::PathBuf>,
+    /// Generalise the nominal trajectory to this goal, m: x,y,z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    goal: Option<[f64; 3]>,
+    /// Write the model here (default: <store>/<task>/model.toml).
+    #[arg(long)]
+    model_out: Option<std::path::PathBuf>,
+    /// Draw demonstrations, nominal with its band and the obstacle
+    /// response to this SVG file.
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+    /// Hand the model to the running daemon and wait for its verdict
+    /// (exit code 3 if refused).
+    #[arg(long)]
+    publish: bool,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -489,20 +496,16 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             },
             a.json,
         ),
-        Cmd::Learn {
-            task,
-            store,
-            goal,
-            model_out,
-            plot,
-            json,
-        } => teach::learn(
-            store.as_deref(),
-            &task,
-            goal,
-            model_out.as_deref(),
-            plot.as_deref(),
-            json,
+        Cmd::Learn(a) => teach::learn(
+            a.store.as_deref(),
+            &a.task,
+            teach::LearnOptions {
+                goal: a.goal,
+                model_out: a.model_out.as_deref(),
+                plot: a.plot.as_deref(),
+                publish_on: a.publish.then_some(prefix),
+                json: a.json,
+            },
         ),
     }
 }

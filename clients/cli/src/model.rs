@@ -31,6 +31,16 @@
 //! # sigma_m = 0.05                   # instead of theta_m2: theta = sigma^2 I
 //! weight = 15.0                      # peak value, >= 0
 //! dims = "planar"                    # or "spatial" (default planar: x, y only)
+//!
+//! # Optional: the DMP the nominal was rolled out from (the learner writes
+//! # it; the daemon validates it and passes it on, it runs the points):
+//! # [dmp]
+//! # execution_time_s = 2.0            # tau, s
+//! # alpha_y = 25.0
+//! # beta_y = 6.25
+//! # start_m = [0.3, 0.0, 0.5]         # trained start and goal, base frame, m
+//! # goal_m = [0.4, -0.2, 0.2]
+//! # weights = [[...], [...], [...]]   # x, y, z rows, 2..=64 weights each
 //! ```
 //!
 //! `clients/cli/models/pick_place.toml` is a complete example: the
@@ -42,21 +52,21 @@
 
 use std::path::Path;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use apprentice_daemon::rt::monotonic_ns;
 use apprentice_daemon::tgp::MIN_JERK_PEAK_RATE;
 use apprentice_daemon::tgp::mpc::{ObstacleClass, ObstacleDims};
-use apprentice_daemon::tgp::pipeline::{
-    ModelError, TaskConfig, Waypoint, WireRejection, task_model_from_parts,
-};
+use apprentice_daemon::tgp::pipeline::{TaskConfig, Waypoint, task_model_from_parts};
+use apprentice_learner::handoff::{Handoff, Verdict};
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 use serde_json::json;
-use shm_schemas::{MAX_MODEL_CLASSES, MAX_MODEL_POINTS, ModelRejection, TaskModel};
+use shm_schemas::{
+    DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, TaskModel,
+};
 
 use crate::AnyError;
-use crate::client::{ClientError, DaemonClient, ModelPublisher};
+use crate::client::ClientError;
 
 /// The model file.
 #[derive(Debug, Deserialize)]
@@ -67,6 +77,20 @@ struct ModelFile {
     nominal: Option<NominalSection>,
     #[serde(default)]
     obstacle_term: Vec<TermSection>,
+    dmp: Option<DmpSection>,
+}
+
+/// The DMP behind the nominal (`apprentice-learner` writes it).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DmpSection {
+    execution_time_s: f64,
+    alpha_y: f64,
+    beta_y: f64,
+    start_m: [f64; 3],
+    goal_m: [f64; 3],
+    /// One row per axis (x, y, z), the same length each.
+    weights: Vec<Vec<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -263,12 +287,57 @@ pub fn parse(text: &str, file: &str) -> Result<Box<TaskModel>, ModelFileError> {
             top_m,
         });
     }
-    task_model_from_parts(&cfg, f.model_id, &points, &gates, &classes).ok_or_else(|| {
-        bad(
-            "nominal",
-            format!("{} points do not fit in {MAX_MODEL_POINTS}", points.len()),
-        )
-    })
+    let mut model =
+        task_model_from_parts(&cfg, f.model_id, &points, &gates, &classes).ok_or_else(|| {
+            bad(
+                "nominal",
+                format!("{} points do not fit in {MAX_MODEL_POINTS}", points.len()),
+            )
+        })?;
+    if let Some(d) = f.dmp {
+        model.dmp = dmp_model(d, &bad)?;
+    }
+    Ok(model)
+}
+
+/// The `[dmp]` section on the wire (the daemon checks the values).
+fn dmp_model(
+    d: DmpSection,
+    bad: &dyn Fn(&str, String) -> ModelFileError,
+) -> Result<DmpModel, ModelFileError> {
+    if d.weights.len() != 3 {
+        return Err(bad(
+            "dmp.weights",
+            format!("{} rows; one per axis (x, y, z) expected", d.weights.len()),
+        ));
+    }
+    let n = d.weights[0].len();
+    if !(2..=MAX_DMP_WEIGHTS_PER_DIM).contains(&n) {
+        return Err(bad(
+            "dmp.weights[0]",
+            format!("{n} weights; 2..={MAX_DMP_WEIGHTS_PER_DIM} fit"),
+        ));
+    }
+    let mut m = DmpModel {
+        execution_time_s: d.execution_time_s,
+        alpha_y: d.alpha_y,
+        beta_y: d.beta_y,
+        base_p_start_m: d.start_m,
+        base_p_goal_m: d.goal_m,
+        weights_per_dim: n as u32,
+        ..DmpModel::default()
+    };
+    for (dim, row) in d.weights.iter().enumerate() {
+        if row.len() != n {
+            return Err(bad(
+                &format!("dmp.weights[{dim}]"),
+                format!("{} weights, but row 0 has {n}", row.len()),
+            ));
+        }
+        m.weights[dim * MAX_DMP_WEIGHTS_PER_DIM..dim * MAX_DMP_WEIGHTS_PER_DIM + n]
+            .copy_from_slice(row);
+    }
+    Ok(m)
 }
 
 type Nominal = (Vec<Vector3<f64>>, Vec<Option<usize>>);
@@ -339,12 +408,6 @@ fn path_nominal(
     Ok(cfg.nominal())
 }
 
-/// What the daemon did with the model.
-enum Verdict {
-    Adopted,
-    Rejected(WireRejection),
-}
-
 /// `apprentice model push FILE`.
 pub fn push(
     prefix: Option<&str>,
@@ -380,13 +443,7 @@ fn push_with(
     let id = model.model_id;
     let (points, classes) = (model.point_count, model.class_count);
     let period_s = model.period_ns as f64 * 1e-9;
-    let mut client = DaemonClient::connect(prefix)?;
-    let before = client.status(Duration::from_secs(2))?;
-    let publisher = ModelPublisher::connect(client.prefix())?;
-    model.stamp_ns = monotonic_ns();
-    model.seq = 1;
-    publisher.publish(&model)?;
-    drop(model);
+    let mut handoff = Handoff::connect(prefix, "cli")?;
     let say = |s: &str| {
         if !json_out && !quiet {
             println!("{s}");
@@ -396,54 +453,29 @@ fn push_with(
         "model {id} published ({points} points, {:.1} s; {classes} obstacle classes); waiting for the daemon",
         points as f64 * period_s
     ));
-    let start = Instant::now();
-    let mut last = before.stamp_ns;
-    let mut pending_seen = false;
-    let verdict = loop {
-        // Delivers the model to a subscriber that connected late.
-        publisher.keep_alive();
-        let s = client.status_after(last, Duration::from_secs(2))?;
-        last = s.stamp_ns;
-        if s.models_adopted > before.models_adopted && s.model_id == id {
-            break Some(Verdict::Adopted);
-        }
-        if s.models_rejected > before.models_rejected && s.model_rejected_id == id {
-            break Some(Verdict::Rejected(WireRejection {
-                code: ModelRejection::from_u32(s.model_rejection)
-                    .unwrap_or(ModelRejection::SolverSetup),
-                index: s.model_rejection_index,
-                axis: s.model_rejection_axis,
-                value: s.model_rejection_value,
-                limit: s.model_rejection_limit,
-            }));
-        }
-        if s.model_pending_id == id && !pending_seen {
-            pending_seen = true;
-            say("valid; a task is running: the daemon adopts the model when it ends");
-        }
-        if start.elapsed().as_secs_f64() > timeout_s {
-            break None;
-        }
-    };
+    let verdict =
+        handoff.publish_and_wait(&mut model, Duration::from_secs_f64(timeout_s), || {
+            say("valid; a task is running: the daemon adopts the model when it ends")
+        })?;
+    drop(model);
     match verdict {
-        Some(Verdict::Adopted) => {
+        Verdict::Adopted { waited_for_task } => {
             if json_out {
                 println!(
                     "{}",
                     json!({"model_id": id, "adopted": true, "outcome": "adopted",
                         "points": points, "duration_s": points as f64 * period_s,
-                        "classes": classes, "waited_for_task": pending_seen})
+                        "classes": classes, "waited_for_task": waited_for_task})
                 );
             } else {
                 say(&format!("model {id} adopted by the daemon"));
             }
             Ok(ExitCode::SUCCESS)
         }
-        Some(Verdict::Rejected(w)) => {
-            let message = ModelError::from_wire(&w).map_or_else(
-                || format!("{} (no details)", w.code.name()),
-                |e| e.to_string(),
-            );
+        Verdict::Rejected {
+            rejection: w,
+            message,
+        } => {
             if json_out {
                 println!(
                     "{}",
@@ -456,8 +488,8 @@ fn push_with(
             eprintln!("apprentice: model {id} rejected by the daemon: {message}");
             Ok(ExitCode::from(3))
         }
-        None => {
-            let why = if pending_seen {
+        Verdict::NoVerdict { pending } => {
+            let why = if pending {
                 "it is still pending: the running task has not ended"
             } else {
                 "the daemon neither adopted nor rejected it"
@@ -468,7 +500,7 @@ fn push_with(
             if json_out {
                 println!(
                     "{}",
-                    json!({"model_id": id, "adopted": false, "outcome": if pending_seen { "pending" } else { "timeout" },
+                    json!({"model_id": id, "adopted": false, "outcome": if pending { "pending" } else { "timeout" },
                         "message": e.to_string()})
                 );
             }
@@ -545,5 +577,35 @@ mod tests {
         assert!(e.contains("at most 2048 fit"), "{e}");
         let e = err("model_id = 0\n");
         assert!(e.contains("`model_id`: 0 is reserved"), "{e}");
+    }
+
+    #[test]
+    fn a_dmp_section_lands_in_the_model_and_ragged_weights_are_refused() {
+        let base = "model_id = 4\n[nominal]\npoints_m = [[0.3, 0.0, 0.5], [0.3, 0.001, 0.5]]\n\
+                    [dmp]\nexecution_time_s = 2.0\nalpha_y = 25.0\nbeta_y = 6.25\n\
+                    start_m = [0.3, 0.0, 0.5]\ngoal_m = [0.3, 0.001, 0.5]\n";
+        let m = parse(
+            &format!("{base}weights = [[1.0, 2.0], [3.0, 4.0], [5.0, -6.5]]\n"),
+            "t.toml",
+        )
+        .unwrap();
+        assert_eq!(m.dmp.weights_per_dim, 2);
+        assert_eq!(m.dmp.execution_time_s, 2.0);
+        assert_eq!(m.dmp.weights[2 * MAX_DMP_WEIGHTS_PER_DIM + 1], -6.5);
+        assert_eq!(m.dmp.weights[2], 0.0, "slots past the weights stay zero");
+        let e = parse(
+            &format!("{base}weights = [[1.0, 2.0], [3.0], [5.0, 6.0]]\n"),
+            "t.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("`dmp.weights[1]`: 1 weights, but row 0 has 2"),
+            "{e}"
+        );
+        let e = parse(&format!("{base}weights = [[1.0, 2.0]]\n"), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`dmp.weights`: 1 rows"), "{e}");
     }
 }

@@ -184,11 +184,14 @@ fn learner(args: &[String]) -> Result<ExitCode, AnyError> {
         .args(args)
         .status()
         .map_err(|e| format!("{}: {e}", bin.display()))?;
-    Ok(if status.success() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(1)
-    })
+    // Its code passes through (3: the daemon refused the model); killed
+    // by a signal: 1.
+    Ok(ExitCode::from(
+        status
+            .code()
+            .and_then(|c| u8::try_from(c).ok())
+            .unwrap_or(1),
+    ))
 }
 
 /// `apprentice teach teacher --task T`: demonstrations by the simulated teacher.
@@ -215,15 +218,30 @@ pub fn teacher(
     ])
 }
 
+/// Options of `apprentice learn TASK`.
+pub struct LearnOptions<'a> {
+    /// Generalise to this goal, m.
+    pub goal: Option<[f64; 3]>,
+    /// Model file.
+    pub model_out: Option<&'a Path>,
+    /// SVG plot.
+    pub plot: Option<&'a Path>,
+    /// Publish to the daemon on this bus prefix (`Some(None)`: the default
+    /// prefix).
+    pub publish_on: Option<Option<&'a str>>,
+    /// One JSON object.
+    pub json: bool,
+}
+
 /// `apprentice learn TASK`.
-pub fn learn(
-    store: Option<&Path>,
-    task: &str,
-    goal: Option<[f64; 3]>,
-    model_out: Option<&Path>,
-    plot: Option<&Path>,
-    json: bool,
-) -> Result<ExitCode, AnyError> {
+pub fn learn(store: Option<&Path>, task: &str, o: LearnOptions) -> Result<ExitCode, AnyError> {
+    let LearnOptions {
+        goal,
+        model_out,
+        plot,
+        publish_on,
+        json,
+    } = o;
     let dir = store_dir(store)?;
     let mut args: Vec<String> = vec![
         "learn".into(),
@@ -243,6 +261,13 @@ pub fn learn(
     if let Some(p) = plot {
         args.push("--plot".into());
         args.push(p.display().to_string());
+    }
+    if let Some(prefix) = publish_on {
+        args.push("--publish".into());
+        if let Some(p) = prefix {
+            args.push("--prefix".into());
+            args.push(p.into());
+        }
     }
     if json {
         args.push("--json".into());

@@ -82,6 +82,7 @@
 
 use nalgebra::{DMatrix, SVD};
 use serde::{Deserialize, Serialize};
+use shm_schemas::{DmpModel, MAX_DMP_WEIGHTS_PER_DIM};
 
 /// Phase reached at the end of the execution (the reference's
 /// `canonical_system_alpha(0.01, ...)`).
@@ -679,6 +680,64 @@ impl Dmp {
     /// The configuration it was learned with.
     pub fn config(&self) -> &DmpConfig {
         &self.config
+    }
+
+    /// The wire form inside a task model; `None` unless the DMP is 3-D with
+    /// 2..=[`MAX_DMP_WEIGHTS_PER_DIM`] weights per dimension.
+    pub fn to_wire(&self) -> Option<DmpModel> {
+        let n = self.config.n_weights_per_dim;
+        if self.n_dims != 3 || !(2..=MAX_DMP_WEIGHTS_PER_DIM).contains(&n) {
+            return None;
+        }
+        let mut m = DmpModel {
+            execution_time_s: self.execution_time_s,
+            alpha_y: self.config.alpha_y,
+            beta_y: self.config.beta_y,
+            base_p_start_m: [self.start[0], self.start[1], self.start[2]],
+            base_p_goal_m: [self.goal[0], self.goal[1], self.goal[2]],
+            weights_per_dim: n as u32,
+            ..DmpModel::default()
+        };
+        for dim in 0..3 {
+            m.weights[dim * MAX_DMP_WEIGHTS_PER_DIM..dim * MAX_DMP_WEIGHTS_PER_DIM + n]
+                .copy_from_slice(&self.weights[dim * n..(dim + 1) * n]);
+        }
+        Some(m)
+    }
+
+    /// Rebuilds a DMP from its wire form (a peer rolling a published model
+    /// out to another goal); `None` for a model that carries no DMP.
+    pub fn from_wire(m: &DmpModel) -> Option<Result<Self, DmpError>> {
+        let n = m.weights_per_dim as usize;
+        if n == 0 {
+            return None;
+        }
+        if n > MAX_DMP_WEIGHTS_PER_DIM {
+            return Some(Err(DmpError::WeightCount {
+                expected: MAX_DMP_WEIGHTS_PER_DIM,
+                found: n,
+            }));
+        }
+        let weights = (0..3)
+            .flat_map(|dim| {
+                m.weights[dim * MAX_DMP_WEIGHTS_PER_DIM..dim * MAX_DMP_WEIGHTS_PER_DIM + n]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+        let config = DmpConfig {
+            n_weights_per_dim: n,
+            alpha_y: m.alpha_y,
+            beta_y: m.beta_y,
+            ..DmpConfig::default()
+        };
+        Some(Self::from_weights(
+            config,
+            weights,
+            m.base_p_start_m.to_vec(),
+            m.base_p_goal_m.to_vec(),
+            m.execution_time_s,
+        ))
     }
 }
 

@@ -3,13 +3,15 @@
 //! goals (imitation), and obstacle terms learned from demonstrations with
 //! DTW alignment (emulation).
 //!
-//! Pure: no IPC, no OS beyond reading and writing demonstration files.
+//! Pure (no IPC, no OS beyond reading and writing demonstration files)
+//! except [`handoff`], which publishes models on the bus.
 
 pub mod demo;
 pub mod dmp;
 pub mod dtw;
 pub mod emulation;
 pub mod gp;
+pub mod handoff;
 pub mod nominal;
 pub mod pipeline;
 pub mod plot;

@@ -2,13 +2,16 @@
 //! low priority (nice 10, SCHED_BATCH: never competing with the RT loops).
 //!
 //! ```text
-//! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z] [--json]
+//! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z]
+//!                          [--publish [--prefix P] [--model-id N]] [--plot F.svg] [--json]
 //! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
 //! ```
 //!
 //! `learn` writes the model in the file format of `apprentice model push`
 //! (explicit nominal points at the daemon's task period, one obstacle term
-//! per class) and prints the report. `teach` stores demonstrations by the
+//! per class, and the DMP) and prints the report; with `--publish` it also
+//! hands the model to the daemon on the bus and waits for its verdict
+//! ([`apprentice_learner::handoff`]). `teach` stores demonstrations by the
 //! simulated teacher ([`apprentice_learner::teacher`]).
 
 use std::path::PathBuf;
@@ -17,6 +20,7 @@ use std::process::ExitCode;
 use apprentice_daemon::tgp::mpc::utility::ObstacleDims;
 use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_learner::demo::{DemoObstacle, Store};
+use apprentice_learner::handoff::{Handoff, Verdict};
 use apprentice_learner::pipeline::{LearnedTask, PipelineConfig, TaskReport, learn_task};
 use apprentice_learner::teacher::{Lesson, demonstrate};
 use clap::{Parser, Subcommand};
@@ -69,9 +73,20 @@ struct LearnArgs {
     /// Write the model here (default: <store>/<task>/model.toml).
     #[arg(long)]
     model_out: Option<PathBuf>,
-    /// Model id (> 0).
-    #[arg(long, default_value_t = 1)]
-    model_id: u64,
+    /// Model id (> 0; default: with --publish one above the ids the daemon
+    /// holds, else 1).
+    #[arg(long)]
+    model_id: Option<u64>,
+    /// Publish the model to the daemon on the bus and wait for its verdict
+    /// (exit code 3 if it refuses the model).
+    #[arg(long)]
+    publish: bool,
+    /// Bus prefix (default: $APPRENTICE_BUS_PREFIX, else apprentice_).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Seconds to wait for the daemon's verdict with --publish.
+    #[arg(long, default_value_t = 30.0)]
+    timeout: f64,
     /// Generalise to this goal, base frame, m: x,y,z (default: the
     /// demonstrated goal).
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
@@ -113,17 +128,23 @@ fn main() -> ExitCode {
     lower_priority();
     let cli = Cli::parse();
     let r = match cli.command {
-        Cmd::Learn(args) => learn(&args),
+        Cmd::Learn(args) => learn(&args).map(|adopted| {
+            if adopted {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(3)
+            }
+        }),
         Cmd::Teach {
             store,
             task,
             demos,
             obstacle_demos,
             seed,
-        } => teach(&store, &task, demos, obstacle_demos, seed),
+        } => teach(&store, &task, demos, obstacle_demos, seed).map(|()| ExitCode::SUCCESS),
     };
     match r {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("apprentice-learner: {e}");
             ExitCode::FAILURE
@@ -220,20 +241,27 @@ fn teach(
     Ok(())
 }
 
-fn learn(args: &LearnArgs) -> Result<(), AnyError> {
+/// `learn`; returns false when the daemon refused the published model.
+fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
     let LearnArgs {
         store: store_dir,
         task,
         task_config: task_config_path,
         model_out,
         model_id,
+        publish,
+        prefix,
+        timeout,
         goal,
         plot,
         json,
     } = args;
-    let (model_id, goal, json) = (*model_id, *goal, *json);
-    if model_id == 0 {
+    let (goal, json) = (*goal, *json);
+    if *model_id == Some(0) {
         return Err("--model-id must be > 0".into());
+    }
+    if !(timeout.is_finite() && *timeout > 0.0) {
+        return Err(format!("--timeout {timeout}: must be a positive number of seconds").into());
     }
     let config = task_config(task_config_path.clone())?;
     let pipeline = PipelineConfig::from_task_config(&config);
@@ -246,10 +274,32 @@ fn learn(args: &LearnArgs) -> Result<(), AnyError> {
         )
         .into());
     }
+    // Attach before the (long) learning, so a missing daemon or a busy
+    // model publisher is reported at once.
+    let mut handoff = match publish {
+        true => Some(Handoff::connect(prefix.as_deref(), "learner")?),
+        false => None,
+    };
     let t0 = std::time::Instant::now();
     let learned = learn_task(task, &demos, &pipeline)?;
     let learn_s = t0.elapsed().as_secs_f64();
     let points = learned.nominal_points(None, goal, pipeline.period_s, pipeline.dmp_dt_s)?;
+    let model_id = match (model_id, handoff.as_mut()) {
+        (Some(id), _) => *id,
+        (None, Some(h)) => h.next_model_id()?,
+        (None, None) => 1,
+    };
+    let mut model = learned
+        .task_model(&config, model_id, &points)
+        .ok_or_else(|| {
+            format!(
+                "the learned task does not fit a task model ({} points, at most {}; {} DMP weights per axis, at most {})",
+                points.len(),
+                shm_schemas::MAX_MODEL_POINTS,
+                pipeline.dmp.n_weights_per_dim,
+                shm_schemas::MAX_DMP_WEIGHTS_PER_DIM
+            )
+        })?;
     let out = model_out
         .clone()
         .unwrap_or_else(|| store_dir.join(task).join("model.toml"));
@@ -258,23 +308,82 @@ fn learn(args: &LearnArgs) -> Result<(), AnyError> {
     if let Some(p) = &plot {
         apprentice_learner::plot::plot_task(&learned, &demos, p)?;
     }
+    let verdict = match handoff.as_mut() {
+        Some(h) => Some(h.publish_and_wait(
+            &mut model,
+            std::time::Duration::from_secs_f64(*timeout),
+            || {
+                if !json {
+                    println!(
+                        "model {model_id} is valid; the daemon adopts it when the running task ends"
+                    );
+                }
+            },
+        )?),
+        None => None,
+    };
+    let adopted = !matches!(verdict, Some(Verdict::Rejected { .. }));
     if json {
         let mut v = serde_json::to_value(&learned.report)?;
         v["model_file"] = serde_json::json!(out.display().to_string());
+        v["model_id"] = serde_json::json!(model_id);
         v["model_points"] = serde_json::json!(points.len());
         v["learn_s"] = serde_json::json!(learn_s);
         v["plot_file"] = serde_json::json!(plot.as_ref().map(|p| p.display().to_string()));
+        v["handoff"] = verdict_json(verdict.as_ref());
         println!("{v}");
     } else {
         print_report(&learned.report);
         println!(
-            "model: {} ({} points at {:.0} ms), learned in {learn_s:.1} s",
+            "model {model_id}: {} ({} points at {:.0} ms), learned in {learn_s:.1} s",
             out.display(),
             points.len(),
             pipeline.period_s * 1e3
         );
     }
-    Ok(())
+    match &verdict {
+        Some(Verdict::Adopted { .. }) if !json => {
+            println!("model {model_id} adopted by the daemon")
+        }
+        Some(Verdict::Rejected { message, .. }) => {
+            eprintln!("apprentice-learner: model {model_id} rejected by the daemon: {message}")
+        }
+        Some(Verdict::NoVerdict { pending }) => {
+            return Err(format!(
+                "model {model_id}: no verdict within {timeout} s ({})",
+                if *pending {
+                    "it is still pending: the running task has not ended"
+                } else {
+                    "the daemon neither adopted nor rejected it"
+                }
+            )
+            .into());
+        }
+        _ => {}
+    }
+    Ok(adopted)
+}
+
+/// The hand-off outcome for `--json` (null without `--publish`).
+fn verdict_json(v: Option<&Verdict>) -> serde_json::Value {
+    use serde_json::json;
+    let finite = |x: f64| if x.is_finite() { json!(x) } else { json!(null) };
+    match v {
+        None => json!(null),
+        Some(Verdict::Adopted { waited_for_task }) => {
+            json!({"outcome": "adopted", "adopted": true, "waited_for_task": waited_for_task})
+        }
+        Some(Verdict::Rejected {
+            rejection: w,
+            message,
+        }) => json!({
+            "outcome": "rejected", "adopted": false, "error": w.code.name(), "message": message,
+            "index": w.index, "axis": w.axis, "value": finite(w.value), "limit": finite(w.limit)
+        }),
+        Some(Verdict::NoVerdict { pending }) => json!({
+            "outcome": if *pending { "pending" } else { "timeout" }, "adopted": false
+        }),
+    }
 }
 
 fn model_toml(learned: &LearnedTask, points: &[[f64; 3]], model_id: u64) -> String {
@@ -301,6 +410,27 @@ fn model_toml(learned: &LearnedTask, points: &[[f64; 3]], model_id: u64) -> Stri
             s.push_str(&format!("top_m = {}\n", c.top_m));
         }
     }
+    let d = &learned.dmp;
+    let cfg = d.config();
+    let v3 = |v: &[f64]| format!("[{}, {}, {}]", v[0], v[1], v[2]);
+    s.push_str(&format!(
+        "\n# The DMP the points are rolled out from (trained start and goal).\n[dmp]\nexecution_time_s = {}\nalpha_y = {}\nbeta_y = {}\nstart_m = {}\ngoal_m = {}\nweights = [\n",
+        d.execution_time_s(),
+        cfg.alpha_y,
+        cfg.beta_y,
+        v3(d.start()),
+        v3(d.goal())
+    ));
+    for dim in 0..d.n_dims() {
+        let row: Vec<String> = d
+            .weights_of_dim(dim)
+            .unwrap_or_default()
+            .iter()
+            .map(|w| w.to_string())
+            .collect();
+        s.push_str(&format!("  [{}],\n", row.join(", ")));
+    }
+    s.push_str("]\n");
     s
 }
 

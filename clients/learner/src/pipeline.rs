@@ -6,8 +6,10 @@
 //! `apprentice model push` plus a report of every figure.
 
 use apprentice_daemon::tgp::mpc::utility::ObstacleClass;
+use apprentice_daemon::tgp::pipeline::{TaskConfig, task_model_from_parts};
 use nalgebra::{Matrix2, Vector3};
 use serde::Serialize;
+use shm_schemas::TaskModel;
 
 use crate::demo::{DemoEntry, Demonstration, SamplingReport};
 use crate::dmp::{Dmp, DmpConfig, DmpError};
@@ -218,6 +220,24 @@ pub struct LearnedTask {
 }
 
 impl LearnedTask {
+    /// The task model the daemon runs: `points` (one per task period, from
+    /// [`nominal_points`](Self::nominal_points)), the learned obstacle term
+    /// per class and the DMP. `None` if the points do not fit
+    /// ([`shm_schemas::MAX_MODEL_POINTS`]) or the DMP has more weights per
+    /// dimension than the wire holds.
+    pub fn task_model(
+        &self,
+        config: &TaskConfig,
+        model_id: u64,
+        points: &[[f64; 3]],
+    ) -> Option<Box<TaskModel>> {
+        let pts: Vec<Vector3<f64>> = points.iter().map(v3).collect();
+        let classes: Vec<ObstacleClass> = self.classes.iter().map(|(_, c)| *c).collect();
+        let mut m = task_model_from_parts(config, model_id, &pts, &[], &classes)?;
+        m.dmp = self.dmp.to_wire()?;
+        Some(m)
+    }
+
     /// The nominal trajectory to `goal` (None: the demonstrated goal) from
     /// `start` (None: the demonstrated start), sampled every
     /// `period_s` by the DMP, base frame, m.

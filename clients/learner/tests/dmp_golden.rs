@@ -611,3 +611,23 @@ fn bad_inputs_return_errors() {
         Err(DmpError::NonPositiveDuration { .. })
     ));
 }
+
+#[test]
+fn the_wire_form_in_a_task_model_rolls_out_bit_for_bit_like_the_learned_dmp() {
+    let g = golden();
+    for c in &g.cases {
+        let m = learn(&g, c);
+        let wire = m.to_wire().expect("3-D, at most 64 weights per dimension");
+        assert_eq!(wire.weights_per_dim as usize, c.config.n_weights_per_dim);
+        let back = Dmp::from_wire(&wire)
+            .expect("a DMP is carried")
+            .expect("the wire form is valid");
+        let goal = [0.55, -0.1, 0.2];
+        let a = m.rollout(m.start(), &goal, 1.7, 0.01).unwrap();
+        let b = back.rollout(back.start(), &goal, 1.7, 0.01).unwrap();
+        assert_eq!(a.positions, b.positions, "{}", c.name);
+        assert_eq!(a.velocities, b.velocities, "{}", c.name);
+    }
+    // A model without a DMP carries none.
+    assert!(Dmp::from_wire(&shm_schemas::DmpModel::default()).is_none());
+}

@@ -31,8 +31,8 @@
 
 use nalgebra::{Matrix2, Matrix3, Vector3};
 use shm_schemas::{
-    ClassDims, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, ModelRejection, ObstacleClassModel, TaskModel,
-    model_point_flags,
+    ClassDims, DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS,
+    ModelRejection, ObstacleClassModel, TaskModel, model_point_flags,
 };
 
 use super::{TaskConfig, TaskGenerator};
@@ -188,6 +188,129 @@ pub enum ModelError {
     /// The daemon has no task pipeline.
     #[error("the daemon has no task pipeline to load a model into")]
     NoPipeline,
+    /// The id is not newer than the model in use or pending.
+    #[error(
+        "model id {id} is not newer than model {newest}, which the daemon already holds; publish a higher id"
+    )]
+    NotNewer {
+        /// The model's id.
+        id: u64,
+        /// The newest id in use or pending.
+        newest: u64,
+    },
+    /// The carried DMP is malformed.
+    #[error("dmp.{}{}: {value} {}", .field.name(), .entry.map_or(String::new(), |e| format!("[{e}]")), .field.rule())]
+    BadDmp {
+        /// The field.
+        field: DmpField,
+        /// The entry of an array field.
+        entry: Option<usize>,
+        /// The value.
+        value: f64,
+    },
+}
+
+/// A field of [`DmpModel`], for [`ModelError::BadDmp`] (the wire index).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DmpField {
+    /// `weights_per_dim`.
+    WeightsPerDim = 0,
+    /// `execution_time_s`.
+    ExecutionTime = 1,
+    /// `alpha_y`.
+    AlphaY = 2,
+    /// `beta_y`.
+    BetaY = 3,
+    /// `base_p_start_m`.
+    Start = 4,
+    /// `base_p_goal_m`.
+    Goal = 5,
+    /// `weights`.
+    Weights = 6,
+}
+
+impl DmpField {
+    fn from_index(i: usize) -> Option<Self> {
+        use DmpField as F;
+        [
+            F::WeightsPerDim,
+            F::ExecutionTime,
+            F::AlphaY,
+            F::BetaY,
+            F::Start,
+            F::Goal,
+            F::Weights,
+        ]
+        .get(i)
+        .copied()
+    }
+
+    /// The field's name in [`DmpModel`].
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::WeightsPerDim => "weights_per_dim",
+            Self::ExecutionTime => "execution_time_s",
+            Self::AlphaY => "alpha_y",
+            Self::BetaY => "beta_y",
+            Self::Start => "base_p_start_m",
+            Self::Goal => "base_p_goal_m",
+            Self::Weights => "weights",
+        }
+    }
+
+    fn rule(self) -> String {
+        match self {
+            Self::WeightsPerDim => format!("must be 0 (no DMP) or 2..={MAX_DMP_WEIGHTS_PER_DIM}"),
+            Self::ExecutionTime | Self::AlphaY | Self::BetaY => "must be finite and > 0".into(),
+            Self::Start | Self::Goal | Self::Weights => "must be finite".into(),
+        }
+    }
+}
+
+/// Checks a carried DMP (`weights_per_dim` > 0); no DMP is valid.
+fn validate_dmp(d: &DmpModel) -> Result<(), ModelError> {
+    let bad = |field, entry, value| {
+        Err(ModelError::BadDmp {
+            field,
+            entry,
+            value,
+        })
+    };
+    let n = d.weights_per_dim as usize;
+    if n == 0 {
+        return Ok(());
+    }
+    if !(2..=MAX_DMP_WEIGHTS_PER_DIM).contains(&n) {
+        return bad(DmpField::WeightsPerDim, None, n as f64);
+    }
+    for (field, v) in [
+        (DmpField::ExecutionTime, d.execution_time_s),
+        (DmpField::AlphaY, d.alpha_y),
+        (DmpField::BetaY, d.beta_y),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return bad(field, None, v);
+        }
+    }
+    for (field, p) in [
+        (DmpField::Start, &d.base_p_start_m),
+        (DmpField::Goal, &d.base_p_goal_m),
+    ] {
+        if let Some(a) = p.iter().position(|v| !v.is_finite()) {
+            return bad(field, Some(a), p[a]);
+        }
+    }
+    for dim in 0..3 {
+        let row = &d.weights[dim * MAX_DMP_WEIGHTS_PER_DIM..dim * MAX_DMP_WEIGHTS_PER_DIM + n];
+        if let Some(i) = row.iter().position(|v| !v.is_finite()) {
+            return bad(
+                DmpField::Weights,
+                Some(dim * MAX_DMP_WEIGHTS_PER_DIM + i),
+                row[i],
+            );
+        }
+    }
+    Ok(())
 }
 
 fn side(value: f64, bound: f64) -> &'static str {
@@ -308,6 +431,12 @@ impl ModelError {
             Self::BadTop { class, top_m } => w(R::BadTop, Some(class), None, top_m, 0.0),
             Self::SolverSetup => w(R::SolverSetup, None, None, 0.0, 0.0),
             Self::NoPipeline => w(R::NoPipeline, None, None, 0.0, 0.0),
+            Self::NotNewer { id, newest } => w(R::NotNewer, None, None, id as f64, newest as f64),
+            Self::BadDmp {
+                field,
+                entry,
+                value,
+            } => w(R::BadDmp, Some(field as usize), entry, value, 0.0),
         }
     }
 
@@ -385,6 +514,15 @@ impl ModelError {
             },
             R::SolverSetup => Self::SolverSetup,
             R::NoPipeline => Self::NoPipeline,
+            R::NotNewer => Self::NotNewer {
+                id: w.value as u64,
+                newest: w.limit as u64,
+            },
+            R::BadDmp => Self::BadDmp {
+                field: DmpField::from_index(index?)?,
+                entry: uidx(w.axis),
+                value: w.value,
+            },
         })
     }
 }
@@ -576,7 +714,9 @@ impl TaskGenerator {
     /// at most the MPC's per-step action bound apart along each axis, no
     /// unknown point flags, one term per tracker class, each with a valid
     /// `dims`, a finite symmetric positive-definite theta (its used block)
-    /// and a finite weight >= 0. The first problem found is returned.
+    /// and a finite weight >= 0, and a well-formed DMP if one is carried.
+    /// The first problem found is returned. (Whether the id is newer than
+    /// the model in use is the caller's check: it holds the ids.)
     ///
     /// # Real-time
     /// No allocation, no lock; O(points + classes).
@@ -654,7 +794,7 @@ impl TaskGenerator {
         for (k, c) in model.classes[..expected].iter().enumerate() {
             validate_class(k, c)?;
         }
-        Ok(())
+        validate_dmp(&model.dmp)
     }
 
     /// Validates `model` ([`validate_model`](Self::validate_model)) and, if
@@ -824,6 +964,62 @@ mod tests {
         let back = ModelError::from_wire(&e.to_wire()).map(|b| b.to_string());
         assert_eq!(back, Some(e.to_string()));
         e
+    }
+
+    #[test]
+    fn a_carried_dmp_is_validated_field_by_field() {
+        let (cfg, mut g, mut s) = setup();
+        let mut good = task_model_from_config(&cfg, 6).unwrap();
+        good.dmp = DmpModel {
+            execution_time_s: 2.0,
+            alpha_y: 25.0,
+            beta_y: 6.25,
+            base_p_start_m: [0.3, 0.0, 0.5],
+            base_p_goal_m: [0.4, -0.2, 0.2],
+            weights_per_dim: 30,
+            ..DmpModel::default()
+        };
+        good.dmp.weights[MAX_DMP_WEIGHTS_PER_DIM + 29] = -12.5;
+        g.try_replace_model(&good, &mut s).unwrap();
+
+        let mut m = good.clone();
+        m.dmp.weights[MAX_DMP_WEIGHTS_PER_DIM + 29] = f64::NAN;
+        let e = rejected(&mut g, &mut s, &m);
+        assert_eq!(e.to_string(), "dmp.weights[93]: NaN must be finite");
+        // Slots past weights_per_dim are not read.
+        let mut m = good.clone();
+        m.dmp.weights[MAX_DMP_WEIGHTS_PER_DIM + 30] = f64::NAN;
+        g.validate_model(&m).unwrap();
+
+        let mut m = good.clone();
+        m.dmp.weights_per_dim = 65;
+        let e = rejected(&mut g, &mut s, &m);
+        assert_eq!(
+            e.to_string(),
+            "dmp.weights_per_dim: 65 must be 0 (no DMP) or 2..=64"
+        );
+        let mut m = good.clone();
+        m.dmp.execution_time_s = 0.0;
+        let e = rejected(&mut g, &mut s, &m);
+        assert_eq!(
+            e.to_string(),
+            "dmp.execution_time_s: 0 must be finite and > 0"
+        );
+        let mut m = good.clone();
+        m.dmp.base_p_goal_m[2] = f64::INFINITY;
+        let e = rejected(&mut g, &mut s, &m);
+        assert_eq!(e.to_string(), "dmp.base_p_goal_m[2]: inf must be finite");
+        // No DMP at all is fine.
+        let mut m = good.clone();
+        m.dmp = DmpModel::default();
+        g.validate_model(&m).unwrap();
+
+        // The version rule's message survives the wire too.
+        let e = ModelError::NotNewer { id: 4, newest: 6 };
+        assert_eq!(
+            ModelError::from_wire(&e.to_wire()).map(|b| b.to_string()),
+            Some(e.to_string())
+        );
     }
 
     #[test]
