@@ -50,7 +50,9 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
     let red = &report["classes"][0];
     assert_eq!(red["class"], "red");
     assert_eq!(red["learned"], true);
+    // The paper's figures (section 6): Pr >= 77 %, MSE_R <= 5.7e-5.
     assert!(red["pr_percent"].as_f64().unwrap() >= 77.0, "{red}");
+    assert!(red["mse_r_m2"].as_f64().unwrap() <= 5.7e-5, "{red}");
     assert!(report["dmp"]["reproduction_max_error_m"].as_f64().unwrap() < 1e-3);
     let start = {
         let text = std::fs::read_to_string(&model).unwrap();

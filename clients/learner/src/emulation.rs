@@ -84,6 +84,20 @@ pub enum EmulationError {
     /// DTW failed.
     #[error("alignment: {0}")]
     Alignment(String),
+    /// The simulated teacher's avoidance jumps (eq. 3's pointwise minimiser
+    /// leaves a branch that folds): no person moves like that.
+    #[error(
+        "the teacher's path around the obstacle jumps {:.1} mm at phase {phase:.2} (at most {:.1} mm between samples): place the obstacle further from the path",
+        .step_m * 1e3, .limit_m * 1e3
+    )]
+    TeacherJump {
+        /// The largest step between consecutive path samples, m.
+        step_m: f64,
+        /// Where, as a phase in [0, 1].
+        phase: f64,
+        /// The limit, m.
+        limit_m: f64,
+    },
 }
 
 /// A static obstacle: its class and position in the base frame.

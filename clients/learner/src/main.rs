@@ -208,8 +208,10 @@ fn teach(
             e.name, e.samples, e.duration_s
         );
     }
-    // Obstacles beside the path at a few places along it.
-    let spots = [(0.3, 0.02), (0.55, -0.025), (0.7, 0.015), (0.45, -0.01)];
+    // Obstacles beside the path at a few places along it (phase, offset in
+    // x, m): far enough out that the teacher's detour is continuous
+    // (teacher::MAX_PATH_STEP_M; closer ones make it jump).
+    let spots = [(0.45, 0.08), (0.55, -0.07), (0.5, 0.09), (0.6, -0.08)];
     for i in 0..obstacle_demos {
         let s = seed + 100 + i as u64;
         let (phase, offset) = spots[i % spots.len()];

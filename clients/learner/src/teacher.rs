@@ -8,7 +8,11 @@
 //! about 100 Hz with jitter, with positional noise. With an obstacle the
 //! teacher avoids it the way the utility function of eq. 3 does with the
 //! teacher's own covariance (a person's avoidance is not that function,
-//! but this makes the recovered theta checkable).
+//! but this makes the recovered theta checkable). Eq. 3's pointwise
+//! minimiser can jump where the branch it follows folds (an obstacle close
+//! to the path: the detour snaps back in one sample, tens of cm at 15 m/s);
+//! the teacher refuses such a placement ([`EmulationError::TeacherJump`])
+//! instead of recording a motion no person makes.
 
 use apprentice_daemon::tgp::mpc::utility::ObstacleClass;
 use nalgebra::Vector3;
@@ -60,6 +64,15 @@ impl Lesson {
     }
 }
 
+/// Samples of the teacher's dense path (phase 0..=1).
+const PATH_SAMPLES: usize = 400;
+
+/// The largest step between two dense path samples the teacher accepts,
+/// m: 4 times the fastest nominal step of the default lesson (0.45 m in
+/// 400 samples, minimum-jerk peak 1.875 times the mean: 2.1 mm), room for
+/// the longer arc around an obstacle.
+pub const MAX_PATH_STEP_M: f64 = 0.0085;
+
 /// One demonstration (`seed` varies timing, warp and noise). With
 /// `obstacle`, the teacher avoids it with `class` against attraction
 /// `attraction_per_m2`.
@@ -73,17 +86,32 @@ pub fn demonstrate(
     let noise = Normal::new(0.0, lesson.noise_m.max(0.0))
         .map_err(|e| EmulationError::Optimiser(e.to_string()))?;
     // The path the teacher follows, densely sampled.
-    let dense: Vec<Vector3<f64>> = (0..=400).map(|i| lesson.path(i as f64 / 400.0)).collect();
+    let dense: Vec<Vector3<f64>> = (0..=PATH_SAMPLES)
+        .map(|i| lesson.path(i as f64 / PATH_SAMPLES as f64))
+        .collect();
     let path = match obstacle {
         Some((class, y)) => {
             let utility = Utility::new(&dense, attraction_per_m2)?;
-            utility.solve(
+            let path = utility.solve(
                 &[*class],
                 &[StaticObstacle {
                     class: 0,
                     base_p_m: y,
                 }],
-            )?
+            )?;
+            let (k, step_m) = path
+                .windows(2)
+                .map(|w| (w[1] - w[0]).norm())
+                .enumerate()
+                .fold((0, 0.0), |a, (k, s)| if s > a.1 { (k, s) } else { a });
+            if step_m > MAX_PATH_STEP_M {
+                return Err(EmulationError::TeacherJump {
+                    step_m,
+                    phase: k as f64 / PATH_SAMPLES as f64,
+                    limit_m: MAX_PATH_STEP_M,
+                });
+            }
+            path
         }
         None => dense,
     };

@@ -42,9 +42,9 @@ fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
         demos.push((entry(&format!("plain_{s}"), &d, vec![]), d));
     }
     for (s, (phase, offset)) in [
-        (101, (0.3, 0.02)),
-        (102, (0.55, -0.025)),
-        (103, (0.7, 0.015)),
+        (101, (0.45, 0.05)),
+        (102, (0.5, -0.05)),
+        (103, (0.55, 0.05)),
     ] {
         let p = lesson.path(phase);
         let y = Vector3::new(p.x + offset, p.y, 0.0);
@@ -85,6 +85,12 @@ fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
         "Pr {}",
         red_report.pr_percent
     );
+    // The paper's MSE_R, 5.7e-5 (their footnote 2; ours in m^2).
+    assert!(
+        red_report.mse_r_m2 <= 5.7e-5,
+        "MSE_R {}",
+        red_report.mse_r_m2
+    );
     // Blue was never shown: kept as configured.
     assert!(!r.classes[1].learned);
     assert_eq!(learned.classes[1].1, config.classes[1].1);
@@ -114,6 +120,48 @@ fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
             );
         }
     }
+}
+
+#[test]
+fn the_teacher_refuses_an_obstacle_its_avoidance_would_jump_around() {
+    let config = PipelineConfig::from_task_config(&TaskConfig::embedded().unwrap());
+    let lesson = Lesson::default();
+    // The bundled teacher's covariance (6 x 4.5 cm, rho 0.3).
+    let theta = Matrix2::new(
+        0.0036,
+        0.3 * 0.06 * 0.045,
+        0.3 * 0.06 * 0.045,
+        0.045f64.powi(2),
+    );
+    let red = apprentice_learner::emulation::with_planar_theta(&config.classes[0].1, &theta);
+    // 2 cm beside the path: eq. 3's branch folds and the detour snaps back.
+    let p = lesson.path(0.55);
+    let close = Vector3::new(p.x + 0.02, p.y, 0.0);
+    let Err(e) = demonstrate(&lesson, 7, Some((&red, close)), config.attraction_per_m2) else {
+        panic!("a demonstration with a jump was recorded");
+    };
+    assert!(
+        matches!(e, apprentice_learner::emulation::EmulationError::TeacherJump { step_m, .. } if step_m > 0.05),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .contains("place the obstacle further from the path"),
+        "{e}"
+    );
+    // 9 cm beside it the detour is continuous.
+    let far = Vector3::new(p.x + 0.09, p.y, 0.0);
+    let d = demonstrate(&lesson, 7, Some((&red, far)), config.attraction_per_m2).unwrap();
+    let fastest = d
+        .base_p_m
+        .windows(2)
+        .zip(d.t_s.windows(2))
+        .map(|(p, t)| {
+            let s = ((p[1][0] - p[0][0]).powi(2) + (p[1][1] - p[0][1]).powi(2)).sqrt();
+            s / (t[1] - t[0])
+        })
+        .fold(0.0, f64::max);
+    assert!(fastest < 2.5, "{fastest} m/s in the table plane");
 }
 
 #[test]
