@@ -90,6 +90,12 @@ struct LearnArgs {
     /// Generalise the nominal trajectory to this goal, m: x,y,z.
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
     goal: Option<[f64; 3]>,
+    /// ... from this start, m: x,y,z (default: the demonstrated one).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    start: Option<[f64; 3]>,
+    /// ... taking this long, s (default: the demonstrated duration).
+    #[arg(long)]
+    duration: Option<f64>,
     /// Write the model here (default: <store>/<task>/model.toml).
     #[arg(long)]
     model_out: Option<std::path::PathBuf>,
@@ -501,6 +507,8 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             &a.task,
             teach::LearnOptions {
                 goal: a.goal,
+                start: a.start,
+                duration_s: a.duration,
                 model_out: a.model_out.as_deref(),
                 plot: a.plot.as_deref(),
                 publish_on: a.publish.then_some(prefix),

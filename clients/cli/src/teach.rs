@@ -222,6 +222,10 @@ pub fn teacher(
 pub struct LearnOptions<'a> {
     /// Generalise to this goal, m.
     pub goal: Option<[f64; 3]>,
+    /// ... from this start, m.
+    pub start: Option<[f64; 3]>,
+    /// ... taking this long, s.
+    pub duration_s: Option<f64>,
     /// Model file.
     pub model_out: Option<&'a Path>,
     /// SVG plot.
@@ -237,6 +241,8 @@ pub struct LearnOptions<'a> {
 pub fn learn(store: Option<&Path>, task: &str, o: LearnOptions) -> Result<ExitCode, AnyError> {
     let LearnOptions {
         goal,
+        start,
+        duration_s,
         model_out,
         plot,
         publish_on,
@@ -250,9 +256,15 @@ pub fn learn(store: Option<&Path>, task: &str, o: LearnOptions) -> Result<ExitCo
         "--task".into(),
         task.into(),
     ];
-    if let Some(g) = goal {
-        args.push("--goal".into());
-        args.push(format!("{},{},{}", g[0], g[1], g[2]));
+    for (flag, v) in [("--goal", goal), ("--start", start)] {
+        if let Some(p) = v {
+            args.push(flag.into());
+            args.push(format!("{},{},{}", p[0], p[1], p[2]));
+        }
+    }
+    if let Some(d) = duration_s {
+        args.push("--duration".into());
+        args.push(d.to_string());
     }
     if let Some(m) = model_out {
         args.push("--model-out".into());

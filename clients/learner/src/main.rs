@@ -2,7 +2,7 @@
 //! low priority (nice 10, SCHED_BATCH: never competing with the RT loops).
 //!
 //! ```text
-//! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z]
+//! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z] [--start x,y,z] [--duration S]
 //!                          [--publish [--prefix P] [--model-id N]] [--plot F.svg] [--json]
 //! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
 //! ```
@@ -21,7 +21,9 @@ use apprentice_daemon::tgp::mpc::utility::ObstacleDims;
 use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_learner::demo::{DemoObstacle, Store};
 use apprentice_learner::handoff::{Handoff, Verdict};
-use apprentice_learner::pipeline::{LearnedTask, PipelineConfig, TaskReport, learn_task};
+use apprentice_learner::pipeline::{
+    Generalise, LearnedTask, PipelineConfig, TaskReport, learn_task,
+};
 use apprentice_learner::teacher::{Lesson, demonstrate};
 use clap::{Parser, Subcommand};
 use nalgebra::Vector3;
@@ -91,6 +93,13 @@ struct LearnArgs {
     /// demonstrated goal).
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
     goal: Option<[f64; 3]>,
+    /// Generalise from this start, base frame, m: x,y,z (default: the
+    /// demonstrated start).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    start: Option<[f64; 3]>,
+    /// Take this long, s (default: the demonstrated duration).
+    #[arg(long)]
+    duration: Option<f64>,
     /// Also draw the demonstrations, the nominal trajectory with its
     /// band and the obstacle response to this SVG file.
     #[arg(long)]
@@ -255,10 +264,22 @@ fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
         prefix,
         timeout,
         goal,
+        start,
+        duration,
         plot,
         json,
     } = args;
-    let (goal, json) = (*goal, *json);
+    let json = *json;
+    if let Some(d) = duration
+        && !(d.is_finite() && *d > 0.0 && *d <= 40.0)
+    {
+        return Err(format!("--duration {d}: must be a number of seconds in (0, 40]").into());
+    }
+    let to = Generalise {
+        start_m: *start,
+        goal_m: *goal,
+        duration_s: *duration,
+    };
     if *model_id == Some(0) {
         return Err("--model-id must be > 0".into());
     }
@@ -285,7 +306,7 @@ fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
     let t0 = std::time::Instant::now();
     let learned = learn_task(task, &demos, &pipeline)?;
     let learn_s = t0.elapsed().as_secs_f64();
-    let points = learned.nominal_points(None, goal, pipeline.period_s, pipeline.dmp_dt_s)?;
+    let points = learned.nominal_points(&to, pipeline.period_s, pipeline.dmp_dt_s)?;
     let model_id = match (model_id, handoff.as_mut()) {
         (Some(id), _) => *id,
         (None, Some(h)) => h.next_model_id()?,

@@ -196,6 +196,18 @@ pub struct TaskReport {
     pub classes: Vec<ClassReport>,
 }
 
+/// Where and how fast the learned task is to run (imitation: the DMP to a
+/// new start, goal and duration); `None` keeps the demonstrated one.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Generalise {
+    /// Start, base frame, m.
+    pub start_m: Option<[f64; 3]>,
+    /// Goal, base frame, m.
+    pub goal_m: Option<[f64; 3]>,
+    /// Duration, s (> 0; the DMP refuses others).
+    pub duration_s: Option<f64>,
+}
+
 /// What the pipeline learned.
 #[derive(Debug, Clone)]
 pub struct LearnedTask {
@@ -238,21 +250,23 @@ impl LearnedTask {
         Some(m)
     }
 
-    /// The nominal trajectory to `goal` (None: the demonstrated goal) from
-    /// `start` (None: the demonstrated start), sampled every
-    /// `period_s` by the DMP, base frame, m.
+    /// The nominal trajectory generalised by the DMP (imitation) to `to`'s
+    /// start, goal and duration (each `None`: as demonstrated), sampled
+    /// every `period_s`, base frame, m.
     pub fn nominal_points(
         &self,
-        start: Option<[f64; 3]>,
-        goal: Option<[f64; 3]>,
+        to: &Generalise,
         period_s: f64,
         dt_s: f64,
     ) -> Result<Vec<[f64; 3]>, DmpError> {
-        let s = start.map_or_else(|| self.dmp.start().to_vec(), |v| v.to_vec());
-        let g = goal.map_or_else(|| self.dmp.goal().to_vec(), |v| v.to_vec());
-        let r = self
-            .dmp
-            .rollout(&s, &g, self.dmp.execution_time_s(), dt_s)?;
+        let s = to
+            .start_m
+            .map_or_else(|| self.dmp.start().to_vec(), |v| v.to_vec());
+        let g = to
+            .goal_m
+            .map_or_else(|| self.dmp.goal().to_vec(), |v| v.to_vec());
+        let tau = to.duration_s.unwrap_or(self.dmp.execution_time_s());
+        let r = self.dmp.rollout(&s, &g, tau, dt_s)?;
         let every = ((period_s / dt_s).round() as usize).max(1);
         let mut out: Vec<[f64; 3]> = r
             .positions

@@ -4,7 +4,7 @@
 
 use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_learner::demo::{DemoEntry, DemoObstacle, Demonstration};
-use apprentice_learner::pipeline::{PipelineConfig, PipelineError, learn_task};
+use apprentice_learner::pipeline::{Generalise, PipelineConfig, PipelineError, learn_task};
 use apprentice_learner::teacher::{Lesson, demonstrate};
 use nalgebra::{Matrix2, Vector3};
 
@@ -98,7 +98,14 @@ fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
     // task period, each step within the MPC's action bound.
     let goal = [0.40, -0.20, 0.15];
     let pts = learned
-        .nominal_points(None, Some(goal), config.period_s, config.dmp_dt_s)
+        .nominal_points(
+            &Generalise {
+                goal_m: Some(goal),
+                ..Generalise::default()
+            },
+            config.period_s,
+            config.dmp_dt_s,
+        )
         .unwrap();
     let end = pts.last().unwrap();
     let miss =
@@ -110,6 +117,36 @@ fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
         pts.len()
     );
     assert!(miss < 1e-3);
+    // A new start and duration too: from it, one point per period, coming
+    // to rest at the goal (the DMP's phase ends at 0.01, not 0: the last
+    // period still moves ~0.14 mm, 7 mm/s).
+    let to = Generalise {
+        start_m: Some([0.5, 0.15, 0.2]),
+        goal_m: Some(goal),
+        duration_s: Some(3.0),
+    };
+    let slow = learned
+        .nominal_points(&to, config.period_s, config.dmp_dt_s)
+        .unwrap();
+    assert_eq!(slow[0], [0.5, 0.15, 0.2]);
+    assert_eq!(slow.len(), 151, "3 s at 20 ms");
+    let n = slow.len();
+    let last_step = (0..3)
+        .map(|a| (slow[n - 1][a] - slow[n - 2][a]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        last_step < 2e-4,
+        "still moving at the goal: {last_step} m per period"
+    );
+    let peak = slow
+        .windows(2)
+        .map(|w| {
+            (0..3)
+                .map(|a| (w[1][a] - w[0][a]).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    assert!(last_step < 0.05 * peak, "{last_step} vs peak {peak}");
     for w in pts.windows(2) {
         for a in 0..3 {
             assert!(
