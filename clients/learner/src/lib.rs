@@ -12,6 +12,7 @@ pub mod dtw;
 pub mod emulation;
 pub mod gp;
 pub mod handoff;
+pub mod iedl;
 pub mod nominal;
 pub mod pipeline;
 pub mod plot;

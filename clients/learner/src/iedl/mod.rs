@@ -1,0 +1,19 @@
+//! Interactive expected-deviation learning (papers 000 and 001): the robot
+//! itself decides, situation by situation, whether it knows enough to
+//! practise safely or must ask for a demonstration.
+//!
+//! - [`gp`]: GP regression with an ARD RBF kernel over the joint
+//!   state-action space (paper 000, eq. 1-3), updated incrementally as
+//!   trials arrive (the Cholesky factor is extended, never refactored), with
+//!   the gradients of the mean and standard deviation the Rprop searches
+//!   need.
+//! - [`mixture`]: one GP per outcome (success, failure) combined as a
+//!   Gaussian mixture, for the piecewise grasp reward.
+//! - [`deviation`]: expected improvement and degradation in closed form
+//!   (eq. 4-5) and the expected improved and degraded values (eq. 6).
+//!
+//! Pure: no IPC, no OS.
+
+pub mod deviation;
+pub mod gp;
+pub mod mixture;
