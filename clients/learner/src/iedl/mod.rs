@@ -11,9 +11,13 @@
 //!   Gaussian mixture, for the piecewise grasp reward.
 //! - [`deviation`]: expected improvement and degradation in closed form
 //!   (eq. 4-5) and the expected improved and degraded values (eq. 6).
+//! - [`decide`]: the best known action (eq. 7-8), ask or practise (delta),
+//!   the safe improvement step on g(x) (eq. 9) with goal-directed eta and
+//!   the escape from local maxima.
 //!
 //! Pure: no IPC, no OS.
 
+pub mod decide;
 pub mod deviation;
 pub mod gp;
 pub mod mixture;
