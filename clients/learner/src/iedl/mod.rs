@@ -20,4 +20,6 @@
 pub mod decide;
 pub mod deviation;
 pub mod gp;
+pub mod imitation;
 pub mod mixture;
+pub mod primitive;
