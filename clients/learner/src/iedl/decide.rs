@@ -15,7 +15,12 @@
 //!   slope); `k` = 50, `tau` = 0.005.
 //! - Goal-directed eta: `eta = clamp(Q_best - margin, eta_min, eta_max)`
 //!   (it rises with the known best value; the lower bound keeps the search
-//!   safe, the upper bound keeps it from freezing near the optimum).
+//!   safe, the upper bound keeps it from freezing near the optimum);
+//!   margin 0.03, eta in [0.8, 0.97]. On the fixed-object experiment (10
+//!   seeds, trials to a best reward of 0.995, median): margin 0.02 never
+//!   got there in 60 trials, 0.03: 19, 0.05: 18 (but a noisier tail,
+//!   0.983 against 0.9987 over trials 26-35), 0.1: 59 with 16 failed
+//!   trials.
 //! - Escaping a local maximum: when the search improves g by less than
 //!   `marginal` over its start, a second search starts from the found
 //!   action plus Gaussian noise with a standard deviation proportional to
@@ -152,7 +157,7 @@ impl DecideConfig {
             h_weight: 1.0,
             h_slope: 50.0,
             h_softness: 0.005,
-            eta_margin: 0.05,
+            eta_margin: 0.03,
             eta_min: 0.8,
             eta_max: 0.97,
             marginal: 1e-4,

@@ -164,7 +164,9 @@ pub struct IncrementalGp {
     y: Vec<f64>,
     /// The Cholesky factor, packed by rows: row i holds L[i][0..=i].
     l: Vec<f64>,
-    z: Vec<f64>,
+    /// `L^-1 y` and `L^-1 1`: `z = z_y - m_0 z_1` for any prior mean.
+    z_y: Vec<f64>,
+    z_1: Vec<f64>,
     alpha: Vec<f64>,
 }
 
@@ -181,7 +183,8 @@ impl IncrementalGp {
             x: Vec::new(),
             y: Vec::new(),
             l: Vec::new(),
-            z: Vec::new(),
+            z_y: Vec::new(),
+            z_1: Vec::new(),
             alpha: Vec::new(),
         })
     }
@@ -281,19 +284,54 @@ impl IncrementalGp {
             return Err(GpError::Singular { index: n, pivot });
         }
         let d = pivot.sqrt();
-        let z =
-            (y - self.kernel.prior_mean - l.iter().zip(&self.z).map(|(a, b)| a * b).sum::<f64>())
-                / d;
+        let dot = |z: &[f64]| l.iter().zip(z).map(|(a, b)| a * b).sum::<f64>();
+        let z_y = (y - dot(&self.z_y)) / d;
+        let z_1 = (1.0 - dot(&self.z_1)) / d;
         self.l.extend_from_slice(&l);
         self.l.push(d);
         self.x.extend_from_slice(x);
         self.y.push(y);
-        self.z.push(z);
-        self.alpha.clone_from(&self.z);
-        let mut alpha = std::mem::take(&mut self.alpha);
+        self.z_y.push(z_y);
+        self.z_1.push(z_1);
+        self.solve_alpha();
+        Ok(())
+    }
+
+    /// `alpha = L^-T (z_y - m_0 z_1)`, O(n^2).
+    fn solve_alpha(&mut self) {
+        let m0 = self.kernel.prior_mean;
+        let mut alpha: Vec<f64> = self
+            .z_y
+            .iter()
+            .zip(&self.z_1)
+            .map(|(a, b)| a - m0 * b)
+            .collect();
         self.backward(&mut alpha);
         self.alpha = alpha;
+    }
+
+    /// Changes the prior mean (for example to the mean of the targets, as
+    /// scikit-learn's `normalize_y` does), O(n^2): the factor is kept.
+    pub fn set_prior_mean(&mut self, prior_mean: f64) -> Result<(), GpError> {
+        if !prior_mean.is_finite() {
+            return Err(GpError::BadKernel {
+                name: "prior_mean",
+                value: prior_mean,
+                rule: "must be finite",
+            });
+        }
+        self.kernel.prior_mean = prior_mean;
+        self.solve_alpha();
         Ok(())
+    }
+
+    /// Mean of the targets (0 without any).
+    pub fn target_mean(&self) -> f64 {
+        if self.y.is_empty() {
+            0.0
+        } else {
+            self.y.iter().sum::<f64>() / self.y.len() as f64
+        }
     }
 
     /// Mean and latent variance at `x`.

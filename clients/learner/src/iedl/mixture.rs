@@ -43,6 +43,7 @@ pub enum Outcome {
 pub struct RewardModel {
     success: IncrementalGp,
     failure: IncrementalGp,
+    success_prior_from_data: bool,
 }
 
 /// The mixture's prediction with its gradients.
@@ -70,7 +71,17 @@ impl RewardModel {
         Ok(Self {
             success: IncrementalGp::new(success)?,
             failure: IncrementalGp::new(failure)?,
+            success_prior_from_data: false,
         })
+    }
+
+    /// Let the success GP's prior mean follow the mean of the successful
+    /// rewards (scikit-learn's `normalize_y` without the scaling) instead
+    /// of its kernel's fixed value: away from the trials it then predicts
+    /// the typical grasp, not a miss.
+    pub fn with_success_prior_from_data(mut self) -> Self {
+        self.success_prior_from_data = true;
+        self
     }
 
     /// Input dimensions.
@@ -91,7 +102,13 @@ impl RewardModel {
     /// Adds a trial to its component.
     pub fn add(&mut self, x: &[f64], reward: f64, outcome: Outcome) -> Result<(), GpError> {
         match outcome {
-            Outcome::Success => self.success.add(x, reward),
+            Outcome::Success => {
+                self.success.add(x, reward)?;
+                if self.success_prior_from_data {
+                    self.success.set_prior_mean(self.success.target_mean())?;
+                }
+                Ok(())
+            }
             Outcome::Failure => self.failure.add(x, reward),
         }
     }

@@ -19,7 +19,9 @@
 
 pub mod decide;
 pub mod deviation;
+pub mod experiment;
 pub mod gp;
+pub mod grasp;
 pub mod imitation;
 pub mod mixture;
 pub mod primitive;
