@@ -107,6 +107,16 @@ struct LearnArgs {
     /// (exit code 3 if refused).
     #[arg(long)]
     publish: bool,
+    /// `learn grasp`: run paper 000's grasp experiment in one process
+    /// (learner, simulated teacher and task model) instead of on the bus.
+    #[arg(long)]
+    headless: bool,
+    /// `learn grasp`: the first seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// `learn grasp`: how many seeds.
+    #[arg(long)]
+    seeds: Option<u64>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -502,6 +512,13 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             },
             a.json,
         ),
+        Cmd::Learn(a) if a.task == "grasp" => teach::learn_grasp(teach::GraspOptions {
+            headless: a.headless,
+            seed: a.seed,
+            seeds: a.seeds,
+            plot: a.plot.as_deref(),
+            json: a.json,
+        }),
         Cmd::Learn(a) => teach::learn(
             a.store.as_deref(),
             &a.task,

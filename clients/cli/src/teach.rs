@@ -218,6 +218,46 @@ pub fn teacher(
     ])
 }
 
+/// Options of `apprentice learn grasp`.
+pub struct GraspOptions<'a> {
+    /// In one process.
+    pub headless: bool,
+    /// First seed.
+    pub seed: Option<u64>,
+    /// Number of seeds.
+    pub seeds: Option<u64>,
+    /// SVG plot.
+    pub plot: Option<&'a Path>,
+    /// One JSON object.
+    pub json: bool,
+}
+
+/// `apprentice learn grasp [--headless]`: paper 000's grasp experiment.
+pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
+    if !o.headless {
+        return Err(
+            "apprentice learn grasp: only --headless runs so far (the learner, the \
+            simulated teacher and the task model in one process); the full-system mode, with \
+            primitives executed by the daemon on the sim-servo, is not built yet"
+                .into(),
+        );
+    }
+    let mut args: Vec<String> = vec!["grasp".into()];
+    if let Some(s) = o.seed {
+        args.extend(["--seed".into(), s.to_string()]);
+    }
+    if let Some(n) = o.seeds {
+        args.extend(["--seeds".into(), n.to_string()]);
+    }
+    if let Some(p) = o.plot {
+        args.extend(["--plot".into(), p.display().to_string()]);
+    }
+    if o.json {
+        args.push("--json".into());
+    }
+    learner(&args)
+}
+
 /// Options of `apprentice learn TASK`.
 pub struct LearnOptions<'a> {
     /// Generalise to this goal, m.

@@ -5,6 +5,7 @@
 //! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z] [--start x,y,z] [--duration S]
 //!                          [--publish [--prefix P] [--model-id N]] [--plot F.svg] [--json]
 //! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
+//! apprentice-learner grasp [--experiment fixed-object] [--seed S] [--seeds N] [--trials T] [--plot F.svg] [--json]
 //! ```
 //!
 //! `learn` writes the model in the file format of `apprentice model push`
@@ -40,6 +41,9 @@ struct Cli {
 enum Cmd {
     /// Learn a task from its demonstrations and write its model.
     Learn(LearnArgs),
+    /// Run a grasp experiment of paper 000 headless (the learner, the
+    /// simulated teacher and the task model in this process).
+    Grasp(GraspArgs),
     /// Store demonstrations by the simulated teacher.
     Teach {
         /// Demonstration store.
@@ -58,6 +62,35 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum GraspExperiment {
+    /// Fig. 5 and 6: a fixed object, one demonstration, 60 trials of
+    /// self-improvement of the two offsets, against random search.
+    FixedObject,
+}
+
+#[derive(Debug, clap::Args)]
+struct GraspArgs {
+    /// Which experiment.
+    #[arg(long, value_enum, default_value = "fixed-object")]
+    experiment: GraspExperiment,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of seeds (seed, seed + 1, ...).
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Trials after the demonstration.
+    #[arg(long, default_value_t = 60)]
+    trials: usize,
+    /// Draw the reward curves and the offsets tried (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -151,6 +184,7 @@ fn main() -> ExitCode {
             obstacle_demos,
             seed,
         } => teach(&store, &task, demos, obstacle_demos, seed).map(|()| ExitCode::SUCCESS),
+        Cmd::Grasp(args) => grasp(&args).map(|()| ExitCode::SUCCESS),
     };
     match r {
         Ok(code) => code,
@@ -159,6 +193,84 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
+    use apprentice_learner::iedl::experiment::{COMPARED, FixedObject, fixed_object_report};
+    if args.seeds == 0 || args.seeds > 1000 {
+        return Err(format!("--seeds {}: must be 1..=1000", args.seeds).into());
+    }
+    if args.trials < 36 || args.trials > 10_000 {
+        return Err(format!(
+            "--trials {}: must be 36..=10000 (the report averages trials 26-35)",
+            args.trials
+        )
+        .into());
+    }
+    let GraspExperiment::FixedObject = args.experiment;
+    let cfg = FixedObject {
+        trials: args.trials,
+        ..FixedObject::default()
+    };
+    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds).collect();
+    let bar = indicatif::ProgressBar::new((seeds.len() * COMPARED.len()) as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}",
+        )
+        .map_err(|e| e.to_string())?
+        .progress_chars("=> "),
+    );
+    bar.set_message("fixed object");
+    let t0 = std::time::Instant::now();
+    let report = fixed_object_report(&cfg, &seeds, || bar.inc(1))?;
+    bar.finish_and_clear();
+    let run_s = t0.elapsed().as_secs_f64();
+    if let Some(p) = &args.plot {
+        apprentice_learner::plot::plot_fixed_object(&report, p)?;
+    }
+    if args.json {
+        let mut v = serde_json::to_value(&report)?;
+        if let Some(o) = v.as_object_mut() {
+            // The per-trial records are for the plot; the JSON keeps the figures.
+            o.remove("first_seed_trials");
+            o.insert("experiment".into(), serde_json::json!("fixed_object"));
+            o.insert("run_s".into(), serde_json::json!(run_s));
+            o.insert(
+                "plot_file".into(),
+                serde_json::json!(args.plot.as_ref().map(|p| p.display().to_string())),
+            );
+        }
+        println!("{v}");
+        return Ok(());
+    }
+    println!(
+        "fixed object at ({:.2}, {:.2}) m, {} seeds from {}, {} trials after the demonstration ({run_s:.1} s)",
+        cfg.scene.object_m[0],
+        cfg.scene.object_m[1],
+        seeds.len(),
+        args.seed,
+        cfg.trials
+    );
+    println!(
+        "imitation (15 cm artificial offset): reward {:.4} mean (paper 0.92)",
+        report.imitation_reward_mean
+    );
+    for s in &report.strategies {
+        let never = s.trials_to_0995.iter().filter(|t| t.is_none()).count();
+        println!(
+            "  {:<38} trials to 0.995: median {:>5.1} ({never} of {} never)  mean reward 26-35: {:.4}  failed trials: {}",
+            format!("{:?}", s.strategy),
+            s.median_trials_to_0995,
+            seeds.len(),
+            s.mean_reward_26_35,
+            s.failed_trials
+        );
+    }
+    if let Some(p) = &args.plot {
+        println!("plot: {}", p.display());
+    }
+    Ok(())
 }
 
 fn task_config(path: Option<PathBuf>) -> Result<TaskConfig, AnyError> {

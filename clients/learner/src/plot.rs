@@ -207,3 +207,103 @@ pub fn plot_task(
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
+
+/// Paper 000's Fig. 5 and 6 for the fixed-object experiment: the mean
+/// reward per trial of each strategy over the seeds, and the offsets the
+/// first seed tried (ours: filled without, hollow with the perturbed
+/// second search; random search with sigma 0.005 as crosses).
+pub fn plot_fixed_object(
+    report: &crate::iedl::experiment::FixedObjectReport,
+    path: &Path,
+) -> Result<(), PlotError> {
+    use crate::iedl::experiment::Strategy;
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    let root = SVGBackend::new(path, (1300, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let (left, right) = root.split_horizontally(700);
+    let colours = [BLUE, RGBColor(230, 120, 0), RGBColor(0, 150, 60)];
+    let label = |s: &Strategy| match s {
+        Strategy::ExpectedDeviation => "expected deviation (ours)".to_string(),
+        Strategy::RandomSearch { sigma_m } => format!("random search, sigma {sigma_m}"),
+    };
+    let mut c = ChartBuilder::on(&left)
+        .caption(
+            format!("reward per trial, mean over {} seeds", report.seeds.len()),
+            ("sans-serif", 20),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0f64..report.trials as f64, 0.85f64..1.0)
+        .map_err(|e| err(&e))?;
+    c.configure_mesh()
+        .x_desc("trial (0: the imitated demonstration)")
+        .y_desc("reward (eq. 10)")
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (s, colour) in report.strategies.iter().zip(colours) {
+        c.draw_series(LineSeries::new(
+            s.mean_curve
+                .iter()
+                .enumerate()
+                .map(|(i, r)| (i as f64, r.max(0.85))),
+            colour.stroke_width(2),
+        ))
+        .map_err(|e| err(&e))?
+        .label(label(&s.strategy))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(&e))?;
+
+    let all = report.first_seed_trials.iter().take(2).flatten();
+    let (x0, x1) = range(all.clone().map(|t| t.offset_m[0]), 0.01);
+    let (y0, y1) = range(all.map(|t| t.offset_m[1]), 0.01);
+    let mut o = ChartBuilder::on(&right)
+        .caption("offsets tried (first seed)", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x1..x0, y0..y1)
+        .map_err(|e| err(&e))?;
+    o.configure_mesh()
+        .x_desc("offset x, m")
+        .y_desc("offset y, m")
+        .draw()
+        .map_err(|e| err(&e))?;
+    if let Some(rs) = report.first_seed_trials.get(1) {
+        o.draw_series(rs.iter().map(|t| {
+            Cross::new(
+                (t.offset_m[0], t.offset_m[1]),
+                4,
+                colours[1].stroke_width(1),
+            )
+        }))
+        .map_err(|e| err(&e))?;
+    }
+    if let Some(ours) = report.first_seed_trials.first() {
+        o.draw_series(LineSeries::new(
+            ours.iter().map(|t| (t.offset_m[0], t.offset_m[1])),
+            BLUE.mix(0.3),
+        ))
+        .map_err(|e| err(&e))?;
+        o.draw_series(ours.iter().map(|t| {
+            let style = if t.perturbed {
+                RED.stroke_width(2)
+            } else {
+                BLUE.filled()
+            };
+            Circle::new((t.offset_m[0], t.offset_m[1]), 4, style)
+        }))
+        .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

@@ -2,61 +2,47 @@
 //! demonstration with the artificial 15 cm offset, then self-improvement of
 //! the two offsets (Fig. 5), against random search (Fig. 6).
 
-use apprentice_learner::iedl::experiment::{
-    FixedObject, Strategy, run_fixed_object, trials_to_level,
-};
+use apprentice_learner::iedl::experiment::{FixedObject, fixed_object_report};
 
 #[test]
-fn fixed_object_experiment() {
-    let cfg = FixedObject::default();
-    let seeds = 0..10u64;
-    let mut ours_tail = Vec::new();
-    let mut first = Vec::new();
-    let mut levels: Vec<(String, Vec<Option<usize>>)> = Vec::new();
-    for strategy in [
-        Strategy::ExpectedDeviation,
-        Strategy::RandomSearch { sigma_m: 0.005 },
-        Strategy::RandomSearch { sigma_m: 0.04 },
-    ] {
-        let mut l = Vec::new();
-        for seed in seeds.clone() {
-            let r = run_fixed_object(&cfg, strategy, seed).unwrap();
-            if strategy == Strategy::ExpectedDeviation {
-                first.push(r[0].reward);
-                let tail: Vec<f64> = r[26..=35].iter().map(|t| t.reward).collect();
-                ours_tail.push(tail.iter().sum::<f64>() / tail.len() as f64);
-            }
-            l.push(trials_to_level(&r, 0.995));
-        }
-        levels.push((format!("{strategy:?}"), l));
-    }
-    let imitation = first.iter().sum::<f64>() / first.len() as f64;
-    let tail = ours_tail.iter().sum::<f64>() / ours_tail.len() as f64;
-    println!("imitation reward: mean {imitation:.4} {first:.4?}");
-    println!("ours, mean reward of trials 26-35: {tail:.4} per seed {ours_tail:.4?}");
-    // Trials to a best reward of 0.995, median over the seeds (never in 60
-    // trials counts as 61).
-    let median = |l: &[Option<usize>]| {
-        let mut v: Vec<usize> = l.iter().map(|t| t.unwrap_or(61)).collect();
-        v.sort();
-        (v[v.len() / 2 - 1] + v[v.len() / 2]) as f64 / 2.0
-    };
-    for (name, l) in &levels {
+fn fixed_object_experiment_meets_the_papers_figures() {
+    let seeds: Vec<u64> = (0..10).collect();
+    let r = fixed_object_report(&FixedObject::default(), &seeds, || {}).unwrap();
+    println!(
+        "imitation reward: mean {:.4} {:.4?}",
+        r.imitation_reward_mean, r.imitation_reward
+    );
+    for s in &r.strategies {
         println!(
-            "{name}: trials to best >= 0.995: median {} {l:?}",
-            median(l)
+            "{:?}: trials to best >= 0.995 median {} {:?}; mean reward 26-35 {:.4}; failed trials {}",
+            s.strategy,
+            s.median_trials_to_0995,
+            s.trials_to_0995,
+            s.mean_reward_26_35,
+            s.failed_trials
         );
     }
     // The paper: imitation about 0.92, then a mean of 0.998 within about 30
     // steps; random search needs about twice the trials.
-    assert!((0.88..=0.95).contains(&imitation), "{imitation}");
-    assert!(tail >= 0.998, "{tail}");
-    let ours = median(&levels[0].1);
-    for (name, l) in &levels[1..] {
+    assert!(
+        (0.88..=0.95).contains(&r.imitation_reward_mean),
+        "{}",
+        r.imitation_reward_mean
+    );
+    let ours = &r.strategies[0];
+    assert!(
+        ours.mean_reward_26_35 >= 0.998,
+        "{}",
+        ours.mean_reward_26_35
+    );
+    assert_eq!(ours.failed_trials, 0);
+    for s in &r.strategies[1..] {
         assert!(
-            2.0 * ours <= median(l),
-            "ours {ours} vs {name} {}",
-            median(l)
+            2.0 * ours.median_trials_to_0995 <= s.median_trials_to_0995,
+            "ours {} vs {:?} {}",
+            ours.median_trials_to_0995,
+            s.strategy,
+            s.median_trials_to_0995
         );
     }
 }

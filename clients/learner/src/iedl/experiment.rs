@@ -250,3 +250,107 @@ pub fn trials_to_level(records: &[TrialRecord], level: f64) -> Option<usize> {
     }
     None
 }
+
+/// Per strategy, over the seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StrategyReport {
+    /// The strategy.
+    pub strategy: Strategy,
+    /// Trials until the best reward so far reached 0.995, per seed (`None`:
+    /// never).
+    pub trials_to_0995: Vec<Option<usize>>,
+    /// Their median, a never counting as one more than the trial budget.
+    pub median_trials_to_0995: f64,
+    /// Mean reward of trials 26-35 (the paper: 0.998 after about 30).
+    pub mean_reward_26_35: f64,
+    /// Trials with a reward <= 0 (misses, collisions, workspace failures).
+    pub failed_trials: usize,
+    /// Mean reward per trial over the seeds (index 0: the demonstration).
+    pub mean_curve: Vec<f64>,
+}
+
+/// The fixed-object experiment over several seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FixedObjectReport {
+    /// Seeds run.
+    pub seeds: Vec<u64>,
+    /// Trials after the demonstration.
+    pub trials: usize,
+    /// Reward of the imitated demonstration, per seed.
+    pub imitation_reward: Vec<f64>,
+    /// Its mean (the paper: 0.92).
+    pub imitation_reward_mean: f64,
+    /// Ours, then random search with sigma 0.005 and 0.04.
+    pub strategies: Vec<StrategyReport>,
+    /// Every trial of the first seed, per strategy (for the plots).
+    pub first_seed_trials: Vec<Vec<TrialRecord>>,
+}
+
+/// The strategies compared (their Fig. 5 and 6).
+pub const COMPARED: [Strategy; 3] = [
+    Strategy::ExpectedDeviation,
+    Strategy::RandomSearch { sigma_m: 0.005 },
+    Strategy::RandomSearch { sigma_m: 0.04 },
+];
+
+/// Runs every strategy on every seed; `tick` after each run.
+pub fn fixed_object_report(
+    cfg: &FixedObject,
+    seeds: &[u64],
+    mut tick: impl FnMut(),
+) -> Result<FixedObjectReport, ExperimentError> {
+    let mut strategies = Vec::new();
+    let mut first_seed_trials = Vec::new();
+    let mut imitation_reward = Vec::new();
+    for (k, &strategy) in COMPARED.iter().enumerate() {
+        let mut levels = Vec::new();
+        let mut tails = Vec::new();
+        let mut failed = 0;
+        let mut curve = vec![0.0; cfg.trials + 1];
+        for (i, &seed) in seeds.iter().enumerate() {
+            let r = run_fixed_object(cfg, strategy, seed)?;
+            if k == 0 {
+                imitation_reward.push(r[0].reward);
+            }
+            if i == 0 {
+                first_seed_trials.push(r.clone());
+            }
+            levels.push(trials_to_level(&r, 0.995));
+            let tail: Vec<f64> = r.iter().skip(26).take(10).map(|t| t.reward).collect();
+            tails.push(tail.iter().sum::<f64>() / tail.len().max(1) as f64);
+            failed += r.iter().filter(|t| t.reward <= 0.0).count();
+            for (c, t) in curve.iter_mut().zip(&r) {
+                *c += t.reward / seeds.len() as f64;
+            }
+            tick();
+        }
+        let mut sorted: Vec<usize> = levels.iter().map(|l| l.unwrap_or(cfg.trials + 1)).collect();
+        sorted.sort_unstable();
+        let n = sorted.len();
+        let median = if n == 0 {
+            f64::NAN
+        } else if n % 2 == 1 {
+            sorted[n / 2] as f64
+        } else {
+            (sorted[n / 2 - 1] + sorted[n / 2]) as f64 / 2.0
+        };
+        strategies.push(StrategyReport {
+            strategy,
+            trials_to_0995: levels,
+            median_trials_to_0995: median,
+            mean_reward_26_35: tails.iter().sum::<f64>() / tails.len().max(1) as f64,
+            failed_trials: failed,
+            mean_curve: curve,
+        });
+    }
+    let imitation_reward_mean =
+        imitation_reward.iter().sum::<f64>() / imitation_reward.len().max(1) as f64;
+    Ok(FixedObjectReport {
+        seeds: seeds.to_vec(),
+        trials: cfg.trials,
+        imitation_reward,
+        imitation_reward_mean,
+        strategies,
+        first_seed_trials,
+    })
+}

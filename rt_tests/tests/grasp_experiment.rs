@@ -1,0 +1,41 @@
+//! `apprentice learn grasp --headless`: paper 000's fixed-object experiment
+//! through the CLI and the learner process (the figures themselves are
+//! checked over 10 seeds in clients/learner/tests/iedl_fixed_object.rs).
+
+use apprentice_rt_tests::*;
+
+#[test]
+fn the_headless_grasp_experiment_runs_through_the_cli_and_reports_json() {
+    let prefix = unique_prefix("grasp");
+    let plot = std::env::temp_dir().join(format!("{prefix}fixed.svg"));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "learn",
+            "grasp",
+            "--headless",
+            "--seed",
+            "3",
+            "--seeds",
+            "2",
+            "--plot",
+            plot.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["experiment"], "fixed_object");
+    assert_eq!(v["seeds"], serde_json::json!([3, 4]));
+    let ours = &v["strategies"][0];
+    assert_eq!(ours["strategy"], "ExpectedDeviation", "{ours}");
+    assert_eq!(ours["mean_curve"].as_array().unwrap().len(), 61);
+    assert!(ours["mean_reward_26_35"].as_f64().unwrap() > 0.99, "{ours}");
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("offsets tried"), "the plot has both panels");
+    let _ = std::fs::remove_file(plot);
+
+    // The full-system mode is refused with a reason, not run half-way.
+    let out = cli(&prefix, &["learn", "grasp"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("only --headless runs so far"), "{err}");
+}
