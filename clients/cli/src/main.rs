@@ -117,6 +117,10 @@ struct LearnArgs {
     /// `learn grasp`: how many seeds.
     #[arg(long)]
     seeds: Option<u64>,
+    /// `learn grasp`: fixed-object (paper 000, Fig. 5/6) or workspace
+    /// (paper 001, 6.5).
+    #[arg(long)]
+    experiment: Option<String>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -516,6 +520,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             headless: a.headless,
             seed: a.seed,
             seeds: a.seeds,
+            experiment: a.experiment.as_deref(),
             plot: a.plot.as_deref(),
             json: a.json,
         }),

@@ -226,6 +226,8 @@ pub struct GraspOptions<'a> {
     pub seed: Option<u64>,
     /// Number of seeds.
     pub seeds: Option<u64>,
+    /// Which experiment (the learner checks the name).
+    pub experiment: Option<&'a str>,
     /// SVG plot.
     pub plot: Option<&'a Path>,
     /// One JSON object.
@@ -243,6 +245,9 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
         );
     }
     let mut args: Vec<String> = vec!["grasp".into()];
+    if let Some(e) = o.experiment {
+        args.extend(["--experiment".into(), e.into()]);
+    }
     if let Some(s) = o.seed {
         args.extend(["--seed".into(), s.to_string()]);
     }

@@ -5,7 +5,7 @@
 //! apprentice-learner learn --store DIR --task T [--model-out FILE] [--goal x,y,z] [--start x,y,z] [--duration S]
 //!                          [--publish [--prefix P] [--model-id N]] [--plot F.svg] [--json]
 //! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
-//! apprentice-learner grasp [--experiment fixed-object] [--seed S] [--seeds N] [--trials T] [--plot F.svg] [--json]
+//! apprentice-learner grasp [--experiment fixed-object|workspace] [--seed S] [--seeds N] [--trials T] [--plot F.svg] [--json]
 //! ```
 //!
 //! `learn` writes the model in the file format of `apprentice model push`
@@ -69,6 +69,9 @@ enum GraspExperiment {
     /// Fig. 5 and 6: a fixed object, one demonstration, 60 trials of
     /// self-improvement of the two offsets, against random search.
     FixedObject,
+    /// Paper 001, 6.5 (Fig. 7 and 8): objects anywhere in a 10 x 60 cm
+    /// area, 600 trials, the robot asking for demonstrations itself.
+    Workspace,
 }
 
 #[derive(Debug, clap::Args)]
@@ -82,9 +85,10 @@ struct GraspArgs {
     /// Number of seeds (seed, seed + 1, ...).
     #[arg(long, default_value_t = 10)]
     seeds: u64,
-    /// Trials after the demonstration.
-    #[arg(long, default_value_t = 60)]
-    trials: usize,
+    /// Trials (fixed-object: after the demonstration; default 60, or 600
+    /// for the workspace).
+    #[arg(long)]
+    trials: Option<usize>,
     /// Draw the reward curves and the offsets tried (SVG).
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -195,33 +199,119 @@ fn main() -> ExitCode {
     }
 }
 
-fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
-    use apprentice_learner::iedl::experiment::{COMPARED, FixedObject, fixed_object_report};
-    if args.seeds == 0 || args.seeds > 1000 {
-        return Err(format!("--seeds {}: must be 1..=1000", args.seeds).into());
-    }
-    if args.trials < 36 || args.trials > 10_000 {
-        return Err(format!(
-            "--trials {}: must be 36..=10000 (the report averages trials 26-35)",
-            args.trials
-        )
-        .into());
-    }
-    let GraspExperiment::FixedObject = args.experiment;
-    let cfg = FixedObject {
-        trials: args.trials,
-        ..FixedObject::default()
-    };
-    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds).collect();
-    let bar = indicatif::ProgressBar::new((seeds.len() * COMPARED.len()) as u64);
+fn progress(len: u64, what: &str) -> Result<indicatif::ProgressBar, AnyError> {
+    let bar = indicatif::ProgressBar::new(len);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}",
+            "{msg} [{bar:30}] {pos}/{len}, {elapsed} elapsed, eta {eta}",
         )
         .map_err(|e| e.to_string())?
         .progress_chars("=> "),
     );
-    bar.set_message("fixed object");
+    bar.set_message(what.to_owned());
+    Ok(bar)
+}
+
+fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
+    if args.seeds == 0 || args.seeds > 1000 {
+        return Err(format!("--seeds {}: must be 1..=1000", args.seeds).into());
+    }
+    match args.experiment {
+        GraspExperiment::FixedObject => grasp_fixed_object(args),
+        GraspExperiment::Workspace => grasp_workspace(args),
+    }
+}
+
+/// An experiment report as one JSON object; the per-trial records of the
+/// first seed are for the plot and left out.
+fn print_experiment_json(
+    report: &impl serde::Serialize,
+    experiment: &str,
+    run_s: f64,
+    args: &GraspArgs,
+) -> Result<(), AnyError> {
+    let mut v = serde_json::to_value(report)?;
+    if let Some(o) = v.as_object_mut() {
+        o.remove("first_seed_trials");
+        o.insert("experiment".into(), serde_json::json!(experiment));
+        o.insert("run_s".into(), serde_json::json!(run_s));
+        o.insert(
+            "plot_file".into(),
+            serde_json::json!(args.plot.as_ref().map(|p| p.display().to_string())),
+        );
+    }
+    println!("{v}");
+    Ok(())
+}
+
+fn grasp_workspace(args: &GraspArgs) -> Result<(), AnyError> {
+    use apprentice_learner::iedl::experiment::{Workspace, workspace_report};
+    let trials = args.trials.unwrap_or(600);
+    if !(50..=100_000).contains(&trials) {
+        return Err(format!("--trials {trials}: must be 50..=100000").into());
+    }
+    let cfg = Workspace {
+        trials,
+        ..Workspace::default()
+    };
+    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds).collect();
+    let bar = progress((seeds.len() * trials) as u64, "workspace trials")?;
+    let t0 = std::time::Instant::now();
+    let report = workspace_report(&cfg, &seeds, || bar.inc(1))?;
+    bar.finish_and_clear();
+    let run_s = t0.elapsed().as_secs_f64();
+    if let Some(p) = &args.plot {
+        apprentice_learner::plot::plot_workspace(&report, cfg.area_min_m, cfg.area_max_m, p)?;
+    }
+    if args.json {
+        return print_experiment_json(&report, "workspace", run_s, args);
+    }
+    println!(
+        "workspace {:.0} x {:.0} cm, {} seeds from {}, {trials} trials each ({run_s:.1} s)",
+        (cfg.area_max_m[0] - cfg.area_min_m[0]) * 100.0,
+        (cfg.area_max_m[1] - cfg.area_min_m[1]) * 100.0,
+        seeds.len(),
+        args.seed
+    );
+    for (i, seed) in seeds.iter().enumerate() {
+        println!(
+            "  seed {seed:>3}: {:>2} demonstrations, the last at trial {:>3}; median reward of the last 100: {:.4}; failed trials {}",
+            report.demonstrations[i],
+            report.last_demonstration_trial[i].map_or("-".into(), |t| t.to_string()),
+            report.median_reward_last_100[i],
+            report.failed_trials[i]
+        );
+    }
+    println!(
+        "  median reward per 50 trials (median over seeds): {}",
+        report
+            .median_curve_50
+            .iter()
+            .map(|r| format!("{r:.3}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    if let Some(p) = &args.plot {
+        println!("plot: {}", p.display());
+    }
+    Ok(())
+}
+
+fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
+    use apprentice_learner::iedl::experiment::{COMPARED, FixedObject, fixed_object_report};
+    let trials = args.trials.unwrap_or(60);
+    if !(36..=10_000).contains(&trials) {
+        return Err(format!(
+            "--trials {trials}: must be 36..=10000 (the report averages trials 26-35)"
+        )
+        .into());
+    }
+    let cfg = FixedObject {
+        trials,
+        ..FixedObject::default()
+    };
+    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds).collect();
+    let bar = progress((seeds.len() * COMPARED.len()) as u64, "fixed-object runs")?;
     let t0 = std::time::Instant::now();
     let report = fixed_object_report(&cfg, &seeds, || bar.inc(1))?;
     bar.finish_and_clear();
@@ -230,19 +320,7 @@ fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
         apprentice_learner::plot::plot_fixed_object(&report, p)?;
     }
     if args.json {
-        let mut v = serde_json::to_value(&report)?;
-        if let Some(o) = v.as_object_mut() {
-            // The per-trial records are for the plot; the JSON keeps the figures.
-            o.remove("first_seed_trials");
-            o.insert("experiment".into(), serde_json::json!("fixed_object"));
-            o.insert("run_s".into(), serde_json::json!(run_s));
-            o.insert(
-                "plot_file".into(),
-                serde_json::json!(args.plot.as_ref().map(|p| p.display().to_string())),
-            );
-        }
-        println!("{v}");
-        return Ok(());
+        return print_experiment_json(&report, "fixed_object", run_s, args);
     }
     println!(
         "fixed object at ({:.2}, {:.2}) m, {} seeds from {}, {} trials after the demonstration ({run_s:.1} s)",

@@ -307,3 +307,92 @@ pub fn plot_fixed_object(
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
+
+/// Paper 001's Fig. 7 and 8 for the workspace experiment (first seed): the
+/// table area seen from above with every object position (grey) and those
+/// where the robot asked for a demonstration (blue), and the reward of
+/// every trial with the median over a window of 100.
+pub fn plot_workspace(
+    report: &crate::iedl::experiment::WorkspaceReport,
+    area_min_m: [f64; 2],
+    area_max_m: [f64; 2],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    let t = &report.first_seed_trials;
+    let root = SVGBackend::new(path, (1300, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let (left, right) = root.split_horizontally(420);
+    let mut top = ChartBuilder::on(&left)
+        .caption("demonstrations asked for (first seed)", ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(
+            (area_max_m[1] + 0.02)..(area_min_m[1] - 0.02),
+            (area_min_m[0] - 0.02)..(area_max_m[0] + 0.02),
+        )
+        .map_err(|e| err(&e))?;
+    top.configure_mesh()
+        .x_desc("object y, m")
+        .y_desc("object x, m")
+        .draw()
+        .map_err(|e| err(&e))?;
+    top.draw_series(
+        t.iter()
+            .map(|x| Circle::new((x.object_m[1], x.object_m[0]), 1, BLACK.mix(0.25).filled())),
+    )
+    .map_err(|e| err(&e))?;
+    top.draw_series(
+        t.iter()
+            .filter(|x| x.demonstrated)
+            .map(|x| Circle::new((x.object_m[1], x.object_m[0]), 5, BLUE.filled())),
+    )
+    .map_err(|e| err(&e))?;
+    let n = t.len() as f64;
+    let mut c = ChartBuilder::on(&right)
+        .caption(
+            format!(
+                "reward per trial (first seed; {} demonstrations)",
+                t.iter().filter(|x| x.demonstrated).count()
+            ),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0f64..n, 0.85f64..1.0)
+        .map_err(|e| err(&e))?;
+    c.configure_mesh()
+        .x_desc("trial")
+        .y_desc("reward (eq. 10; below 0.85: not plotted)")
+        .draw()
+        .map_err(|e| err(&e))?;
+    c.draw_series(t.iter().filter(|x| x.reward >= 0.85).map(|x| {
+        let colour = if x.demonstrated {
+            BLUE.mix(1.0)
+        } else {
+            BLACK.mix(0.4)
+        };
+        Circle::new((x.trial as f64, x.reward), 2, colour.filled())
+    }))
+    .map_err(|e| err(&e))?;
+    let running: Vec<(f64, f64)> = (0..t.len())
+        .map(|i| {
+            let lo = i.saturating_sub(99);
+            let mut w: Vec<f64> = t[lo..=i].iter().map(|x| x.reward).collect();
+            w.sort_by(f64::total_cmp);
+            (i as f64, w[w.len() / 2].max(0.85))
+        })
+        .collect();
+    c.draw_series(LineSeries::new(
+        running,
+        RGBColor(230, 120, 0).stroke_width(2),
+    ))
+    .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

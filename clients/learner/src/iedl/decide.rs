@@ -8,6 +8,8 @@
 //!
 //! # Choices the paper leaves open (documented, measured later)
 //!
+//! - Eq. 7 ranks the successful trials by the success GP's mean at their
+//!   inputs (all at once, O(n^2)), not the mixture's (O(n^3)).
 //! - Rprop is iRprop- (Igel and Huesken 2000) with the usual factors 1.2 /
 //!   0.5, initial steps of a tenth of each action bound's width.
 //! - `h` is a scaled softplus, `h(u) = k tau ln(1 + exp((eta - u) / tau))`:
@@ -214,9 +216,13 @@ pub fn best_known_action(
     let (successes, _) = model.components();
     let ds = cfg.state_dim;
     let mut chosen: Option<(usize, f64)> = None;
-    for i in 0..successes.len() {
+    // The success GP's mean at its own inputs, all at once (O(n^2)); the
+    // mixture's would need both variances at every input (O(n^3)). At a
+    // successful trial the success component dominates unless a failure
+    // sits within the narrow failure width of it.
+    let means = successes.means_at_inputs();
+    for (i, &mu) in means.iter().enumerate() {
         let xi = successes.input(i);
-        let mu = model.predict(xi)?.prediction.mean;
         let dist = xi[..ds]
             .iter()
             .zip(s)

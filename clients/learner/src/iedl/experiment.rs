@@ -354,3 +354,239 @@ pub fn fixed_object_report(
         first_seed_trials,
     })
 }
+
+/// Paper 001's section 6.5 (and 000's interactive experiment): objects at
+/// random places in a 10 x 60 cm area, the robot deciding at each trial
+/// whether to ask for a demonstration or to practise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Workspace {
+    /// The scene; its object position and hand offset are set per trial.
+    pub scene: GraspScene,
+    /// The teacher.
+    pub teacher: GraspTeacher,
+    /// Lower corner of the object area (x, y), m.
+    pub area_min_m: [f64; 2],
+    /// Upper corner, m.
+    pub area_max_m: [f64; 2],
+    /// How far from the robot's object the teacher puts his (std per axis),
+    /// m: "a similar place".
+    pub teacher_placement_m: f64,
+    /// Trials.
+    pub trials: usize,
+    /// Bounds of the offsets (relative to the object), m.
+    pub offset_bounds: [(f64, f64); 2],
+    /// Imitation settings.
+    pub imitation: ImitationOptions,
+    /// The decision and search settings.
+    pub decide: DecideConfig,
+}
+
+impl Default for Workspace {
+    fn default() -> Self {
+        let bounds = [(-0.1, 0.3), (-0.15, 0.15)];
+        Self {
+            scene: GraspScene::default(),
+            teacher: GraspTeacher::default(),
+            area_min_m: [0.45, -0.3],
+            area_max_m: [0.55, 0.3],
+            teacher_placement_m: 0.01,
+            trials: 600,
+            offset_bounds: bounds,
+            imitation: ImitationOptions::default(),
+            decide: DecideConfig::new(2, bounds.to_vec()),
+        }
+    }
+}
+
+/// The robot's kinematic difference at an object position: 7 cm short in
+/// x, growing by 5 cm per metre to the side, and 2 cm per metre sideways
+/// (so the best offsets depend on the place, and the location kernel
+/// matters).
+pub fn hand_offset_at(object_m: [f64; 2]) -> Vector3<f64> {
+    Vector3::new(-0.07 - 0.05 * object_m[1], 0.02 * object_m[1], 0.0)
+}
+
+/// One trial of the workspace experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WorkspaceTrial {
+    /// 0-based.
+    pub trial: usize,
+    /// Object position, m.
+    pub object_m: [f64; 2],
+    /// A demonstration was asked for.
+    pub demonstrated: bool,
+    /// The decision's indicator: the expected degraded value of the best
+    /// known action (NaN with no successful trial yet).
+    pub degraded_value: f64,
+    /// The offsets executed (relative to the object), m.
+    pub offset_m: [f64; 2],
+    /// Eq. 10.
+    pub reward: f64,
+    /// What happened: grasped, missed, collision, workspace or invalid.
+    pub result: &'static str,
+}
+
+/// The primitive shape of a successful trial: its base primitive (offsets
+/// and goal excluded), reused to grasp elsewhere.
+fn moved_to(base: &Primitive, object_m: [f64; 2], z: f64, offset_m: [f64; 2]) -> Primitive {
+    let mut p = *base;
+    let goal = Vector3::new(object_m[0], object_m[1], z);
+    let shift = goal - base.goal_m;
+    p.via_m += Vector3::new(shift.x, shift.y, 0.0);
+    p.goal_m = goal;
+    p.offset_m = offset_m;
+    p
+}
+
+/// Runs the workspace experiment; `tick` after each trial.
+pub fn run_workspace(
+    cfg: &Workspace,
+    seed: u64,
+    mut tick: impl FnMut(),
+) -> Result<Vec<WorkspaceTrial>, ExperimentError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut model = paper_reward_model()?.with_success_prior_from_data();
+    // The base primitive of every successful trial, in the success GP's order.
+    let mut shapes: Vec<Primitive> = Vec::new();
+    let g = Generation::default();
+    let z = cfg.teacher.grasp_z_m;
+    let mut out = Vec::with_capacity(cfg.trials);
+    for trial in 0..cfg.trials {
+        let s = [
+            cfg.area_min_m[0]
+                + (cfg.area_max_m[0] - cfg.area_min_m[0]) * rand::Rng::random::<f64>(&mut rng),
+            cfg.area_min_m[1]
+                + (cfg.area_max_m[1] - cfg.area_min_m[1]) * rand::Rng::random::<f64>(&mut rng),
+        ];
+        let mut scene = cfg.scene;
+        scene.object_m = s;
+        scene.hand_offset_m = hand_offset_at(s);
+        let decision = super::decide::decide(&model, &s, &cfg.decide)?;
+        let (prim, demonstrated, degraded_value, base) = match decision {
+            super::decide::Decision::Practise { best } => {
+                let step = improve(&model, &s, &best, &cfg.decide, &mut rng)?;
+                let base = shapes[best.example];
+                let a = [step.action[0], step.action[1]];
+                (moved_to(&base, s, z, a), false, best.degraded_value, base)
+            }
+            super::decide::Decision::AskForDemonstration { best } => {
+                // The teacher's object stands at a similar place.
+                let jitter =
+                    Normal::new(0.0, cfg.teacher_placement_m.max(1e-9)).expect("positive std");
+                let s_teacher = [
+                    s[0] + jitter.sample(&mut rng),
+                    s[1] + jitter.sample(&mut rng),
+                ];
+                let demo = cfg.teacher.demonstrate(
+                    s_teacher,
+                    seed.wrapping_mul(7919).wrapping_add(trial as u64),
+                );
+                let imitated = imitate(&demo, &cfg.imitation)?.primitive;
+                // Offsets relative to the robot's object: where the imitated
+                // grasp lands, plus the artificial offset.
+                let a = [
+                    imitated.goal_m.x + imitated.offset_m[0] + cfg.teacher.artificial_offset_m[0]
+                        - s[0],
+                    imitated.goal_m.y + imitated.offset_m[1] + cfg.teacher.artificial_offset_m[1]
+                        - s[1],
+                ];
+                let mut base = imitated;
+                base.offset_m = [0.0, 0.0];
+                let dv = best.map_or(f64::NAN, |b| b.degraded_value);
+                (moved_to(&base, s, z, a), true, dv, base)
+            }
+        };
+        let t = scene.evaluate(&prim, &g);
+        let x = [s[0], s[1], prim.offset_m[0], prim.offset_m[1]];
+        if model.add(&x, t.reward, t.outcome).is_ok()
+            && t.outcome == super::mixture::Outcome::Success
+        {
+            shapes.push(base);
+        }
+        out.push(WorkspaceTrial {
+            trial,
+            object_m: s,
+            demonstrated,
+            degraded_value,
+            offset_m: prim.offset_m,
+            reward: t.reward,
+            result: t.result.name(),
+        });
+        tick();
+    }
+    Ok(out)
+}
+
+/// The workspace experiment over several seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorkspaceReport {
+    /// Seeds run.
+    pub seeds: Vec<u64>,
+    /// Trials per seed.
+    pub trials: usize,
+    /// Demonstrations asked for, per seed (the paper: 15).
+    pub demonstrations: Vec<usize>,
+    /// The trial of the last demonstration, per seed (the paper: all 15
+    /// within the first 42).
+    pub last_demonstration_trial: Vec<Option<usize>>,
+    /// Median reward over trials 500-599 (or the last 100), per seed (the
+    /// paper: high performance within 600 trials; the target 0.99).
+    pub median_reward_last_100: Vec<f64>,
+    /// Failed trials (reward <= 0), per seed.
+    pub failed_trials: Vec<usize>,
+    /// Median over the seeds of the median reward in each window of 50
+    /// trials (the learning curve).
+    pub median_curve_50: Vec<f64>,
+    /// Every trial of the first seed (for the plots).
+    pub first_seed_trials: Vec<WorkspaceTrial>,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// Runs the workspace experiment on every seed; `tick` after each trial.
+pub fn workspace_report(
+    cfg: &Workspace,
+    seeds: &[u64],
+    mut tick: impl FnMut(),
+) -> Result<WorkspaceReport, ExperimentError> {
+    let mut r = WorkspaceReport {
+        seeds: seeds.to_vec(),
+        trials: cfg.trials,
+        demonstrations: Vec::new(),
+        last_demonstration_trial: Vec::new(),
+        median_reward_last_100: Vec::new(),
+        failed_trials: Vec::new(),
+        median_curve_50: Vec::new(),
+        first_seed_trials: Vec::new(),
+    };
+    let windows = cfg.trials.div_ceil(50);
+    let mut per_window: Vec<Vec<f64>> = vec![Vec::new(); windows];
+    for (i, &seed) in seeds.iter().enumerate() {
+        let t = run_workspace(cfg, seed, &mut tick)?;
+        r.demonstrations
+            .push(t.iter().filter(|x| x.demonstrated).count());
+        r.last_demonstration_trial
+            .push(t.iter().filter(|x| x.demonstrated).map(|x| x.trial).max());
+        let mut last: Vec<f64> = t.iter().rev().take(100).map(|x| x.reward).collect();
+        r.median_reward_last_100.push(median(&mut last));
+        r.failed_trials
+            .push(t.iter().filter(|x| x.reward <= 0.0).count());
+        for (w, chunk) in t.chunks(50).enumerate() {
+            let mut v: Vec<f64> = chunk.iter().map(|x| x.reward).collect();
+            per_window[w].push(median(&mut v));
+        }
+        if i == 0 {
+            r.first_seed_trials = t;
+        }
+    }
+    r.median_curve_50 = per_window.iter_mut().map(|v| median(v)).collect();
+    Ok(r)
+}

@@ -325,6 +325,21 @@ impl IncrementalGp {
         Ok(())
     }
 
+    /// The posterior mean at every training input, `m_0 + K alpha`
+    /// (without the noise term on the diagonal), O(n^2 d) for all.
+    pub fn means_at_inputs(&self) -> Vec<f64> {
+        let n = self.len();
+        (0..n)
+            .map(|i| {
+                let xi = self.input(i);
+                self.kernel.prior_mean
+                    + (0..n)
+                        .map(|j| self.kernel.eval(xi, self.input(j)) * self.alpha[j])
+                        .sum::<f64>()
+            })
+            .collect()
+    }
+
     /// Mean of the targets (0 without any).
     pub fn target_mean(&self) -> f64 {
         if self.y.is_empty() {

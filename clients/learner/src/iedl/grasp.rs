@@ -95,6 +95,19 @@ pub enum TrialResult {
     Invalid,
 }
 
+impl TrialResult {
+    /// Lower-case name for reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Grasped { .. } => "grasped",
+            Self::Missed { .. } => "missed",
+            Self::Collision { .. } => "collision",
+            Self::WorkspaceFailure { .. } => "workspace",
+            Self::Invalid => "invalid",
+        }
+    }
+}
+
 /// A trial's reward and outcome class.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trial {

@@ -25,6 +25,11 @@
 //! direction vanishes completely". We follow the text.) `d` is normalised
 //! so that `v` is the speed.
 //!
+//! Every step keeps at least `cos 80 deg` of its length towards the
+//! segment's end (our guard: for tangents that disagree with the points,
+//! the pursuit of `H_E` can otherwise orbit the end and never arrive;
+//! consistent parameters never reach the guard).
+//!
 //! Speed: from rest it grows at `accel[0]` until the via point (where it
 //! peaks, `v_max` of the paper follows from the acceleration); in the
 //! second segment it is `min(v_via, sqrt(2 accel[1] |P_E - P|))`, braking
@@ -243,6 +248,13 @@ impl Primitive {
         if let Some(k) = o[25..29].iter().position(|v| *v < 0.0) {
             return bad(25 + k, "must be >= 0");
         }
+        // H_E behind the segment's end by more than the distance left makes
+        // the pursuit overshoot and orbit the end instead of arriving.
+        for i in [26, 28] {
+            if o[i] >= 1.0 {
+                return bad(i, "must be < 1 (alpha_E >= 1 orbits the segment's end)");
+            }
+        }
         if (self.via_m - self.start_m).norm() < 1e-6 {
             return bad(3, "the via point must differ from the start");
         }
@@ -327,6 +339,11 @@ fn unit_or(v: Vector3<f64>, fallback: Vector3<f64>) -> Vector3<f64> {
     if n > 1e-9 { v / n } else { fallback }
 }
 
+/// Smallest component of a step towards its segment's end, as a cosine
+/// (80 degrees): a guard against orbiting, inactive for consistent
+/// parameters.
+const MIN_ALONG: f64 = 0.17;
+
 /// Segment geometry.
 struct Segment {
     a: Vector3<f64>,
@@ -346,7 +363,17 @@ impl Segment {
         let f = (1.0 - (p - self.a).norm() / (self.theta * chord)).clamp(0.0, 1.0);
         let to_e = unit_or(h_e - p, self.e - p);
         let d = unit_or(h_a - p, self.d_a) * f + unit_or(to_e, self.d_e) * (1.0 - f);
-        unit_or(d, unit_or(self.e - p, self.d_e))
+        let d = unit_or(d, unit_or(self.e - p, self.d_e));
+        // Every step must shorten the way to the end: tangents that
+        // disagree with the points (a shape moved to another place) would
+        // otherwise make the pursuit of H_E orbit the end.
+        let c = unit_or(self.e - p, self.d_e);
+        let along = d.dot(&c);
+        if along >= MIN_ALONG {
+            return d;
+        }
+        let side = unit_or(d - c * along, Vector3::zeros());
+        side * (1.0 - MIN_ALONG * MIN_ALONG).sqrt() + c * MIN_ALONG
     }
 }
 
