@@ -33,6 +33,41 @@ fn the_headless_grasp_experiment_runs_through_the_cli_and_reports_json() {
     assert!(svg.contains("offsets tried"), "the plot has both panels");
     let _ = std::fs::remove_file(plot);
 
+    // The workspace experiment, short, with every decision written out.
+    let trials = std::env::temp_dir().join(format!("{prefix}trials.jsonl"));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "learn",
+            "grasp",
+            "--headless",
+            "--experiment",
+            "workspace",
+            "--seeds",
+            "1",
+            "--trials-out",
+            trials.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["experiment"], "workspace");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&trials)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 600);
+    assert_eq!(lines[0]["demonstrated"], true, "{}", lines[0]);
+    let asked = lines.iter().filter(|l| l["demonstrated"] == true).count();
+    assert_eq!(serde_json::json!(asked), v["demonstrations"][0]);
+    for l in &lines {
+        assert!(
+            l["offset_m"].is_array() && l["reward"].is_number() && l["result"].is_string(),
+            "{l}"
+        );
+    }
+    let _ = std::fs::remove_file(trials);
+
     // The full-system mode is refused with a reason, not run half-way.
     let out = cli(&prefix, &["learn", "grasp"]);
     assert_eq!(out.status.code(), Some(1));

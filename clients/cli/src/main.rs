@@ -121,6 +121,10 @@ struct LearnArgs {
     /// (paper 001, 6.5).
     #[arg(long)]
     experiment: Option<String>,
+    /// `learn grasp`: every trial of the first seed (decision, indicator,
+    /// action, outcome) to this file as JSON lines.
+    #[arg(long)]
+    trials_out: Option<std::path::PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -521,6 +525,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             seed: a.seed,
             seeds: a.seeds,
             experiment: a.experiment.as_deref(),
+            trials_out: a.trials_out.as_deref(),
             plot: a.plot.as_deref(),
             json: a.json,
         }),

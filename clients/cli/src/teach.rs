@@ -228,6 +228,8 @@ pub struct GraspOptions<'a> {
     pub seeds: Option<u64>,
     /// Which experiment (the learner checks the name).
     pub experiment: Option<&'a str>,
+    /// Every trial as JSON lines.
+    pub trials_out: Option<&'a Path>,
     /// SVG plot.
     pub plot: Option<&'a Path>,
     /// One JSON object.
@@ -254,8 +256,10 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
     if let Some(n) = o.seeds {
         args.extend(["--seeds".into(), n.to_string()]);
     }
-    if let Some(p) = o.plot {
-        args.extend(["--plot".into(), p.display().to_string()]);
+    for (flag, path) in [("--plot", o.plot), ("--trials-out", o.trials_out)] {
+        if let Some(p) = path {
+            args.extend([flag.into(), p.display().to_string()]);
+        }
     }
     if o.json {
         args.push("--json".into());

@@ -92,6 +92,10 @@ struct GraspArgs {
     /// Draw the reward curves and the offsets tried (SVG).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write every trial of the first seed (the decision, its indicator,
+    /// the action and the outcome) to this file, one JSON object per line.
+    #[arg(long)]
+    trials_out: Option<PathBuf>,
     /// Print the report as one JSON object.
     #[arg(long)]
     json: bool,
@@ -222,6 +226,23 @@ fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
     }
 }
 
+/// Writes `records` as JSON lines to `path`.
+fn write_trials<T: serde::Serialize>(
+    records: &[T],
+    path: &std::path::Path,
+) -> Result<(), AnyError> {
+    use std::io::Write;
+    let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    for r in records {
+        serde_json::to_writer(&mut w, r)?;
+        w.write_all(b"\n")
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    w.flush().map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(())
+}
+
 /// An experiment report as one JSON object; the per-trial records of the
 /// first seed are for the plot and left out.
 fn print_experiment_json(
@@ -262,6 +283,9 @@ fn grasp_workspace(args: &GraspArgs) -> Result<(), AnyError> {
     let run_s = t0.elapsed().as_secs_f64();
     if let Some(p) = &args.plot {
         apprentice_learner::plot::plot_workspace(&report, cfg.area_min_m, cfg.area_max_m, p)?;
+    }
+    if let Some(p) = &args.trials_out {
+        write_trials(&report.first_seed_trials, p)?;
     }
     if args.json {
         return print_experiment_json(&report, "workspace", run_s, args);
@@ -318,6 +342,11 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
     let run_s = t0.elapsed().as_secs_f64();
     if let Some(p) = &args.plot {
         apprentice_learner::plot::plot_fixed_object(&report, p)?;
+    }
+    if let Some(p) = &args.trials_out {
+        // Ours, then each random search.
+        let all: Vec<_> = report.first_seed_trials.iter().flatten().collect();
+        write_trials(&all, p)?;
     }
     if args.json {
         return print_experiment_json(&report, "fixed_object", run_s, args);

@@ -121,6 +121,8 @@ pub enum Strategy {
 /// One executed trial.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TrialRecord {
+    /// Who chose the action.
+    pub strategy: Strategy,
     /// 0: the imitated demonstration.
     pub trial: usize,
     /// The offsets tried, m.
@@ -195,6 +197,7 @@ pub fn run_fixed_object(
     let x = |a: [f64; 2]| [s[0], s[1], a[0], a[1]];
     model.add(&x(prim.offset_m), first.reward, first.outcome)?;
     let mut records = vec![TrialRecord {
+        strategy,
         trial: 0,
         offset_m: prim.offset_m,
         reward: first.reward,
@@ -229,6 +232,7 @@ pub fn run_fixed_object(
             best_a = a;
         }
         records.push(TrialRecord {
+            strategy,
             trial,
             offset_m: a,
             reward: t.reward,
