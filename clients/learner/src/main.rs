@@ -519,7 +519,11 @@ fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
     // Attach before the (long) learning, so a missing daemon or a busy
     // model publisher is reported at once.
     let mut handoff = match publish {
-        true => Some(Handoff::connect(prefix.as_deref(), "learner")?),
+        true => {
+            let mut h = Handoff::connect(prefix.as_deref(), "learner")?;
+            h.status()?;
+            Some(h)
+        }
         false => None,
     };
     let t0 = std::time::Instant::now();
