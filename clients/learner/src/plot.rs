@@ -310,8 +310,9 @@ pub fn plot_fixed_object(
 
 /// Paper 001's Fig. 7 and 8 for the workspace experiment (first seed): the
 /// table area seen from above with every object position (grey) and those
-/// where the robot asked for a demonstration (blue), and the reward of
-/// every trial with the median over a window of 100.
+/// where the robot asked for a demonstration (blue), the reward of every
+/// trial with the median over a window of 100, and the reward against the
+/// object's place coloured by trial.
 pub fn plot_workspace(
     report: &crate::iedl::experiment::WorkspaceReport,
     area_min_m: [f64; 2],
@@ -323,9 +324,10 @@ pub fn plot_workspace(
         reason: e.to_string(),
     };
     let t = &report.first_seed_trials;
-    let root = SVGBackend::new(path, (1300, 560)).into_drawing_area();
+    let root = SVGBackend::new(path, (1300, 1000)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let (left, right) = root.split_horizontally(420);
+    let (upper, lower) = root.split_vertically(540);
+    let (left, right) = upper.split_horizontally(420);
     let mut top = ChartBuilder::on(&left)
         .caption("demonstrations asked for (first seed)", ("sans-serif", 18))
         .margin(12)
@@ -393,6 +395,33 @@ pub fn plot_workspace(
         RGBColor(230, 120, 0).stroke_width(2),
     ))
     .map_err(|e| err(&e))?;
+
+    // Fig. 8, bottom: reward against the object's place across the table,
+    // the trial encoded by colour (first 500 trials, failures left out).
+    let shown: Vec<_> = t.iter().take(500).filter(|x| x.reward > 0.0).collect();
+    let mut by_place = ChartBuilder::on(&lower)
+        .caption(
+            "reward by object place y (colour: trial, dark early -> light late; first 500, failures left out)",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d((area_max_m[1] + 0.02)..(area_min_m[1] - 0.02), 0.85f64..1.0)
+        .map_err(|e| err(&e))?;
+    by_place
+        .configure_mesh()
+        .x_desc("object y, m")
+        .y_desc("reward")
+        .draw()
+        .map_err(|e| err(&e))?;
+    by_place
+        .draw_series(shown.iter().map(|x| {
+            let u = x.trial as f64 / 500.0;
+            let colour = HSLColor(0.7 - 0.55 * u, 0.8, 0.25 + 0.45 * u);
+            Circle::new((x.object_m[1], x.reward.max(0.85)), 3, colour.filled())
+        }))
+        .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
