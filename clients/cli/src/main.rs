@@ -87,15 +87,9 @@ struct LearnArgs {
     /// ~/.local/share/apprentice/demos).
     #[arg(long)]
     store: Option<std::path::PathBuf>,
-    /// Generalise the nominal trajectory to this goal, m: x,y,z.
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
-    goal: Option<[f64; 3]>,
-    /// ... from this start, m: x,y,z (default: the demonstrated one).
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
-    start: Option<[f64; 3]>,
-    /// ... taking this long, s (default: the demonstrated duration).
-    #[arg(long)]
-    duration: Option<f64>,
+    /// The nominal trajectory's new start, goal and duration.
+    #[command(flatten)]
+    to: apprentice_learner::pipeline::Generalise,
     /// Write the model here (default: <store>/<task>/model.toml).
     #[arg(long)]
     model_out: Option<std::path::PathBuf>,
@@ -533,9 +527,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             a.store.as_deref(),
             &a.task,
             teach::LearnOptions {
-                goal: a.goal,
-                start: a.start,
-                duration_s: a.duration,
+                to: a.to,
                 model_out: a.model_out.as_deref(),
                 plot: a.plot.as_deref(),
                 publish_on: a.publish.then_some(prefix),

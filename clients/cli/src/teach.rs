@@ -269,12 +269,8 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
 
 /// Options of `apprentice learn TASK`.
 pub struct LearnOptions<'a> {
-    /// Generalise to this goal, m.
-    pub goal: Option<[f64; 3]>,
-    /// ... from this start, m.
-    pub start: Option<[f64; 3]>,
-    /// ... taking this long, s.
-    pub duration_s: Option<f64>,
+    /// The DMP's new start, goal and duration.
+    pub to: apprentice_learner::pipeline::Generalise,
     /// Model file.
     pub model_out: Option<&'a Path>,
     /// SVG plot.
@@ -289,9 +285,7 @@ pub struct LearnOptions<'a> {
 /// `apprentice learn TASK`.
 pub fn learn(store: Option<&Path>, task: &str, o: LearnOptions) -> Result<ExitCode, AnyError> {
     let LearnOptions {
-        goal,
-        start,
-        duration_s,
+        to,
         model_out,
         plot,
         publish_on,
@@ -305,16 +299,7 @@ pub fn learn(store: Option<&Path>, task: &str, o: LearnOptions) -> Result<ExitCo
         "--task".into(),
         task.into(),
     ];
-    for (flag, v) in [("--goal", goal), ("--start", start)] {
-        if let Some(p) = v {
-            args.push(flag.into());
-            args.push(format!("{},{},{}", p[0], p[1], p[2]));
-        }
-    }
-    if let Some(d) = duration_s {
-        args.push("--duration".into());
-        args.push(d.to_string());
-    }
+    args.extend(to.to_args());
     if let Some(m) = model_out {
         args.push("--model-out".into());
         args.push(m.display().to_string());

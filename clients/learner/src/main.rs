@@ -130,17 +130,9 @@ struct LearnArgs {
     /// Seconds to wait for the daemon's verdict with --publish.
     #[arg(long, default_value_t = 30.0)]
     timeout: f64,
-    /// Generalise to this goal, base frame, m: x,y,z (default: the
-    /// demonstrated goal).
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
-    goal: Option<[f64; 3]>,
-    /// Generalise from this start, base frame, m: x,y,z (default: the
-    /// demonstrated start).
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
-    start: Option<[f64; 3]>,
-    /// Take this long, s (default: the demonstrated duration).
-    #[arg(long)]
-    duration: Option<f64>,
+    /// The DMP's new start, goal and duration.
+    #[command(flatten)]
+    to: Generalise,
     /// Also draw the demonstrations, the nominal trajectory with its
     /// band and the obstacle response to this SVG file.
     #[arg(long)]
@@ -148,17 +140,6 @@ struct LearnArgs {
     /// Print the report as one JSON object.
     #[arg(long)]
     json: bool,
-}
-
-fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
-        _ => Err(format!("expected three finite numbers x,y,z, got {s:?}")),
-    }
 }
 
 /// nice 10 and SCHED_BATCH: the learner yields to everything interactive
@@ -482,23 +463,16 @@ fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
         publish,
         prefix,
         timeout,
-        goal,
-        start,
-        duration,
+        to,
         plot,
         json,
     } = args;
     let json = *json;
-    if let Some(d) = duration
-        && !(d.is_finite() && *d > 0.0 && *d <= 40.0)
+    if let Some(d) = to.duration_s
+        && !(d.is_finite() && d > 0.0 && d <= 40.0)
     {
         return Err(format!("--duration {d}: must be a number of seconds in (0, 40]").into());
     }
-    let to = Generalise {
-        start_m: *start,
-        goal_m: *goal,
-        duration_s: *duration,
-    };
     if *model_id == Some(0) {
         return Err("--model-id must be > 0".into());
     }
@@ -529,7 +503,7 @@ fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
     let t0 = std::time::Instant::now();
     let learned = learn_task(task, &demos, &pipeline)?;
     let learn_s = t0.elapsed().as_secs_f64();
-    let points = learned.nominal_points(&to, pipeline.period_s, pipeline.dmp_dt_s)?;
+    let points = learned.nominal_points(to, pipeline.period_s, pipeline.dmp_dt_s)?;
     let model_id = match (model_id, handoff.as_mut()) {
         (Some(id), _) => *id,
         (None, Some(h)) => h.next_model_id()?,

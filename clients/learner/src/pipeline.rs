@@ -197,15 +197,52 @@ pub struct TaskReport {
 }
 
 /// Where and how fast the learned task is to run (imitation: the DMP to a
-/// new start, goal and duration); `None` keeps the demonstrated one.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// new start, goal and duration); `None` keeps the demonstrated one. Also
+/// the `--goal / --start / --duration` options of `apprentice learn` and
+/// `apprentice-learner learn`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, clap::Args)]
 pub struct Generalise {
-    /// Start, base frame, m.
+    /// Generalise from this start, base frame, m: x,y,z (default: the
+    /// demonstrated start).
+    #[arg(long = "start", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub start_m: Option<[f64; 3]>,
-    /// Goal, base frame, m.
+    /// Generalise to this goal, base frame, m: x,y,z (default: the
+    /// demonstrated goal).
+    #[arg(long = "goal", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub goal_m: Option<[f64; 3]>,
-    /// Duration, s (> 0; the DMP refuses others).
+    /// Take this long, s, in (0, 40] (default: the demonstrated duration).
+    #[arg(long = "duration")]
     pub duration_s: Option<f64>,
+}
+
+impl Generalise {
+    /// The same options as command-line arguments (to pass them on).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        for (flag, v) in [("--goal", self.goal_m), ("--start", self.start_m)] {
+            if let Some(p) = v {
+                a.push(flag.to_owned());
+                a.push(format!("{},{},{}", p[0], p[1], p[2]));
+            }
+        }
+        if let Some(d) = self.duration_s {
+            a.push("--duration".to_owned());
+            a.push(d.to_string());
+        }
+        a
+    }
+}
+
+/// `x,y,z` as three finite numbers (a command-line value).
+pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("expected three finite numbers x,y,z, got {s:?}")),
+    }
 }
 
 /// What the pipeline learned.
