@@ -34,6 +34,11 @@ CAMERA_TOP = "apprentice/camera/top"
 CAMERA_TOP_EVENT = "apprentice/camera/top/event"
 WORLD_TRUTH = "apprentice/world/truth"
 TASK_MODEL = "apprentice/task_model"
+POSE_PATH = "apprentice/motion/path"
+GRASP_TRIAL = "apprentice/grasp/trial"
+GRASP_OUTCOME = "apprentice/grasp/outcome"
+DEMO_REQUEST = "apprentice/grasp/demo_request"
+GRASP_DEMONSTRATION = "apprentice/grasp/demonstration"
 
 #: `CameraFrameHeader.encoding`: 8-bit R, G, B per pixel, row-major.
 ENCODING_RGB8 = 1
@@ -44,6 +49,10 @@ MAX_MODEL_POINTS = 2048
 #: Class slots in `TaskModel.classes`.
 MAX_MODEL_CLASSES = 8
 MAX_DMP_WEIGHTS_PER_DIM = 64
+#: Pose slots in `PosePath.poses` (10.24 s at 20 ms).
+MAX_PATH_POSES = 512
+#: Sample slots in `GraspDemonstration.samples` (10.24 s at 100 Hz).
+MAX_DEMO_SAMPLES = 1024
 
 _f64 = ctypes.c_double
 _u64 = ctypes.c_uint64
@@ -94,6 +103,7 @@ class CommandKind(enum.IntEnum):
     ESTOP = 5
     RESET = 6
     RUN_TASK = 7
+    FOLLOW_PATH = 8
 
 
 class ErrorCode(enum.IntEnum):
@@ -116,6 +126,9 @@ class ErrorCode(enum.IntEnum):
     INVALID_SPEED = 14
     COMMAND_REJECTED = 15
     FOLLOWING_ERROR = 16
+    UNKNOWN_PATH = 17
+    BAD_PATH = 18
+    PATH_TOO_FAST = 19
 
 
 class ClassDims(enum.IntEnum):
@@ -148,6 +161,31 @@ class ModelRejection(enum.IntEnum):
     BAD_TOP = 17
     NOT_NEWER = 18
     BAD_DMP = 19
+
+
+class GraspResult(enum.IntEnum):
+    """`GraspOutcome.result` (0 is not a valid result)."""
+
+    GRASPED = 1
+    MISSED = 2
+    COLLISION = 3
+    WORKSPACE = 4
+    NO_SAMPLES = 5
+
+
+class GraspPhase(enum.IntEnum):
+    """`GraspTrial.phase` (Rust: the `grasp_phase` constants)."""
+
+    BEGIN = 1
+    CLOSE = 2
+    ABORT = 3
+
+
+class DemoStatus(enum.IntEnum):
+    """`GraspDemonstration.status` (Rust: the `demo_status` constants)."""
+
+    OK = 0
+    DECLINED = 1
 
 
 class ModelPointFlags(enum.IntFlag):
@@ -390,12 +428,13 @@ class CommandRequest(ctypes.Structure):
         ("q_target_rad", _joints),
         ("joint_count", _u32),
         ("kind", _u32),
+        ("path_id", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::CommandRequest/1"
+        return "apprentice::CommandRequest/2"
 
 
 class CommandResponse(ctypes.Structure):
@@ -540,6 +579,152 @@ class TaskModel(ctypes.Structure):
         return "apprentice::TaskModel/3"
 
 
+class PathPose(ctypes.Structure):
+    """One pose of a `PosePath`."""
+
+    _fields_ = [
+        ("base_p_ee_m", _f64 * 3),
+        ("base_quat_ee_xyzw", _f64 * 4),
+        ("hand_opening", _f64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::PathPose/1"
+
+
+class PosePath(ctypes.Structure):
+    """A timed path of flange poses, client -> daemon (then `FollowPath`)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("path_id", _u64),
+        ("dt_ns", _u64),
+        ("pose_count", _u32),
+        ("reserved", _u32),
+        ("poses", PathPose * MAX_PATH_POSES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::PosePath/1"
+
+
+class GraspSceneSpec(ctypes.Structure):
+    """The scene of one grasp trial (inside `GraspTrial`)."""
+
+    _fields_ = [
+        ("object_base_p_m", _f64 * 2),
+        ("object_radius_m", _f64),
+        ("object_height_m", _f64),
+        ("table_z_m", _f64),
+        ("hand_offset_m", _f64 * 3),
+        ("table_clearance_m", _f64),
+        ("capture_radius_m", _f64),
+        ("workspace_min_m", _f64 * 3),
+        ("workspace_max_m", _f64 * 3),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::GraspSceneSpec/1"
+
+
+class GraspTrial(ctypes.Structure):
+    """Grasp learner -> scene: set up, close or abort a trial."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("trial_id", _u64),
+        ("phase", _u32),
+        ("reserved", _u32),
+        ("scene", GraspSceneSpec),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::GraspTrial/1"
+
+
+class GraspOutcome(ctypes.Structure):
+    """Scene -> grasp learner: the reward of a closed trial."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("trial_id", _u64),
+        ("reward", _f64),
+        ("value_m", _f64),
+        ("grasp_base_p_m", _f64 * 3),
+        ("samples", _u64),
+        ("result", _u32),
+        ("sample_index", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::GraspOutcome/1"
+
+
+class DemoRequest(ctypes.Structure):
+    """Grasp learner -> teachers: please demonstrate a grasp here."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("request_id", _u64),
+        ("object_base_p_m", _f64 * 2),
+        ("trial", _u64),
+        ("degraded_value", _f64),
+        ("teacher_seed", _u64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::DemoRequest/1"
+
+
+class DemoSample(ctypes.Structure):
+    """One sample of a demonstrated hand trajectory (inside `GraspDemonstration`)."""
+
+    _fields_ = [
+        ("t_s", _f64),
+        ("base_p_m", _f64 * 3),
+        ("opening", _f64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::DemoSample/1"
+
+
+class GraspDemonstration(ctypes.Structure):
+    """A teacher -> grasp learner: the answer to one `DemoRequest`."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("request_id", _u64),
+        ("sample_count", _u32),
+        ("status", _u32),
+        ("samples", DemoSample * MAX_DEMO_SAMPLES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::GraspDemonstration/1"
+
+
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
 LAYOUTS = [
     (JointState, 224, 8),
@@ -548,7 +733,7 @@ LAYOUTS = [
     (TaskSetpoint, 216, 8),
     (LatencySummary, 32, 8),
     (DaemonStatus, 520, 8),
-    (CommandRequest, 176, 8),
+    (CommandRequest, 184, 8),
     (CommandResponse, 40, 8),
     (CameraFrameHeader, 120, 8),
     (ObstacleTruth, 72, 8),
@@ -556,6 +741,14 @@ LAYOUTS = [
     (ObstacleClassModel, 96, 8),
     (DmpModel, 1616, 8),
     (TaskModel, 59768, 8),
+    (PathPose, 64, 8),
+    (PosePath, 40 + 64 * MAX_PATH_POSES, 8),
+    (GraspSceneSpec, 128, 8),
+    (GraspTrial, 160, 8),
+    (GraspOutcome, 80, 8),
+    (DemoRequest, 64, 8),
+    (DemoSample, 40, 8),
+    (GraspDemonstration, 32 + 40 * MAX_DEMO_SAMPLES, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
@@ -567,11 +760,19 @@ assert ctypes.sizeof(DaemonStatus) == 520
 assert ctypes.sizeof(CameraFrameHeader) == 120
 assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 832
-assert ctypes.sizeof(CommandRequest) == 176
+assert ctypes.sizeof(CommandRequest) == 184
 assert ctypes.sizeof(CommandResponse) == 40
 assert ctypes.sizeof(ObstacleClassModel) == 96
 assert ctypes.sizeof(DmpModel) == 1616
 assert ctypes.sizeof(TaskModel) == 59768
+assert ctypes.sizeof(PathPose) == 64
+assert ctypes.sizeof(PosePath) == 32808
+assert ctypes.sizeof(GraspSceneSpec) == 128
+assert ctypes.sizeof(GraspTrial) == 160
+assert ctypes.sizeof(GraspOutcome) == 80
+assert ctypes.sizeof(DemoRequest) == 64
+assert ctypes.sizeof(DemoSample) == 40
+assert ctypes.sizeof(GraspDemonstration) == 40992
 for _t, _size, _align in LAYOUTS:
     assert ctypes.sizeof(_t) == _size, _t.__name__
     assert ctypes.alignment(_t) == _align, _t.__name__

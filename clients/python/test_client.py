@@ -5,11 +5,12 @@
     python test_client.py --live PREFIX   # also read one status and one joint state
                                           # from a daemon + servo running on PREFIX
 
-The offline part parses the layout, enum and flag tables of docs/SCHEMAS.md
-(the same tables shm_schemas/tests/layout_doc.rs checks against the Rust
-structs) and compares every size, offset, alignment, type name, enum value
-and flag bit with the ctypes mirrors in apprentice_schemas.py. Together the
-two tests pin Rust == doc == Python.
+The offline part parses the layout, enum, value, flag and service tables of
+docs/SCHEMAS.md (the same tables shm_schemas/tests/layout_doc.rs checks
+against the Rust structs) and compares every size, offset, alignment, type
+name, enum value, value constant, flag bit and service name with the ctypes
+mirrors in apprentice_schemas.py. Together the two tests pin
+Rust == doc == Python.
 """
 
 import argparse
@@ -36,6 +37,31 @@ ENUMS = {
     "ErrorCode": s.ErrorCode,
     "ClassDims": s.ClassDims,
     "ModelRejection": s.ModelRejection,
+    "GraspResult": s.GraspResult,
+}
+#: `### values module` tables (Rust constant modules) -> their Python IntEnum.
+VALUES = {
+    "grasp_phase": s.GraspPhase,
+    "demo_status": s.DemoStatus,
+}
+#: Service name -> the payload classes its row in the services table names.
+SERVICES = {
+    s.JOINT_STATE: (s.JointState,),
+    s.JOINT_STATE_EVENT: (),
+    s.JOINT_COMMAND: (s.JointCommand,),
+    s.JOINT_COMMAND_EVENT: (),
+    s.TASK_SETPOINT: (s.TaskSetpoint,),
+    s.STATUS: (s.DaemonStatus,),
+    s.COMMAND: (s.CommandRequest, s.CommandResponse),
+    s.CAMERA_TOP: (),
+    s.CAMERA_TOP_EVENT: (),
+    s.WORLD_TRUTH: (s.WorldTruth,),
+    s.TASK_MODEL: (s.TaskModel,),
+    s.POSE_PATH: (s.PosePath,),
+    s.GRASP_TRIAL: (s.GraspTrial,),
+    s.GRASP_OUTCOME: (s.GraspOutcome,),
+    s.DEMO_REQUEST: (s.DemoRequest,),
+    s.GRASP_DEMONSTRATION: (s.GraspDemonstration,),
 }
 FLAGS = {
     "joint_state_flags": s.JointStateFlags,
@@ -67,7 +93,7 @@ def cells(line):
 
 
 def parse_doc(path):
-    layouts, enums, flags = {}, {}, {}
+    layouts, enums, values, flags = {}, {}, {}, {}
     section = None
     heading = re.compile(r"^### (\w+) \((\d+) bytes, align (\d+)\)$")
     with open(path, encoding="utf-8") as f:
@@ -78,6 +104,9 @@ def parse_doc(path):
                 if line.startswith("### enum "):
                     section = ("enum", line[9:].strip())
                     enums[section[1]] = []
+                elif line.startswith("### values "):
+                    section = ("values", line[11:].strip())
+                    values[section[1]] = []
                 elif line.startswith("### flags "):
                     section = ("flags", line[10:].strip())
                     flags[section[1]] = []
@@ -103,11 +132,23 @@ def parse_doc(path):
                 layouts[name]["rows"].append((int(c[0]), int(c[1]), c[2], c[3], n))
             elif kind == "enum":
                 enums[name].append((int(c[0]), c[1], n))
+            elif kind == "values":
+                values[name].append((int(c[0]), c[1], n))
             else:
                 bit = re.fullmatch(r"1 << (\d+)", c[0])
                 assert bit, f"line {n}: flag bit {c[0]!r} is not `1 << N`"
                 flags[name].append((1 << int(bit.group(1)), c[1], n))
-    return layouts, enums, flags
+    return layouts, enums, values, flags
+
+
+def service_rows(text):
+    """Rows of the services table: service name -> the type names in its third cell."""
+    rows = {}
+    for line in text.splitlines():
+        c = cells(line)
+        if c and c[0].startswith("apprentice/") and len(c) > 2:
+            rows[c[0]] = [n.strip().strip("`") for n in c[2].split(" / ")]
+    return rows
 
 
 def expected_ctype(doc_type):
@@ -130,7 +171,7 @@ def same_ctype(a, b):
 
 def check_offline(doc_path):
     problems = []
-    layouts, enums, flags = parse_doc(doc_path)
+    layouts, enums, values, flags = parse_doc(doc_path)
     if not layouts:
         return [f"{doc_path}: no layout tables found (nothing to check is a failure)"]
     mirrored = {t.__name__ for t, _, _ in s.LAYOUTS}
@@ -173,6 +214,19 @@ def check_offline(doc_path):
         py_values = {m.value: m.name for m in enum_type}
         if doc_values != py_values:
             problems.append(f"enum {name}: doc {doc_values} != python {py_values}")
+    for name in set(enums) - set(ENUMS):
+        problems.append(f"enum {name} is documented but not checked here (add it to ENUMS)")
+    for name, value_type in VALUES.items():
+        rows = values.get(name)
+        if rows is None:
+            problems.append(f"no `### values {name}` table")
+            continue
+        doc_values = {v: n for v, n, _ in rows}
+        py_values = {m.value: m.name for m in value_type}
+        if doc_values != py_values:
+            problems.append(f"values {name}: doc {doc_values} != python {py_values}")
+    for name in set(values) - set(VALUES):
+        problems.append(f"values {name} is documented but not checked here (add it to VALUES)")
     for name, flag_type in FLAGS.items():
         rows = flags.get(name)
         if rows is None:
@@ -186,10 +240,23 @@ def check_offline(doc_path):
         problems.append(f"MAX_JOINTS is {s.MAX_JOINTS}, the doc says 8")
     with open(doc_path, encoding="utf-8") as f:
         text = f.read()
-    for name in ("MAX_MODEL_POINTS", "MAX_MODEL_CLASSES"):
+    for name in ("MAX_MODEL_POINTS", "MAX_MODEL_CLASSES", "MAX_DMP_WEIGHTS_PER_DIM", "MAX_PATH_POSES", "MAX_DEMO_SAMPLES"):
         if f"{name} = {getattr(s, name)}" not in text:
             problems.append(f"{name} is {getattr(s, name)} in Python; the doc does not say `{name} = {getattr(s, name)}`")
-    print(f"offline: {len(layouts)} layouts, {len(enums)} enums, {len(flags)} flag sets checked against {doc_path}")
+    rows = service_rows(text)
+    for service, payloads in SERVICES.items():
+        if service not in rows:
+            problems.append(f"service {service} is missing from the services table")
+            continue
+        for cls in payloads:
+            if cls.type_name() not in rows[service]:
+                problems.append(f"service {service}: the table names {rows[service]}, not {cls.type_name()!r}")
+    for service in set(rows) - set(SERVICES):
+        problems.append(f"service {service} is in the services table but has no Python constant here")
+    print(
+        f"offline: {len(layouts)} layouts, {len(enums)} enums, {len(values)} value sets, {len(flags)} flag sets,"
+        f" {len(rows)} services checked against {doc_path}"
+    )
     return problems
 
 

@@ -29,7 +29,7 @@ use crossbeam::queue::ArrayQueue;
 use nalgebra::{Isometry3, Vector3};
 use shm_schemas::{
     CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
-    ModelRejection, MotionState, TaskModel, TaskSetpoint, safety_flags, setpoint_flags,
+    ModelRejection, MotionState, PosePath, TaskModel, TaskSetpoint, safety_flags, setpoint_flags,
     target_flags,
 };
 
@@ -106,6 +106,14 @@ pub enum MotionGoal {
     /// The configured task (pick-and-place): approach the nominal
     /// trajectory's start, then follow the task-generation pipeline.
     Task,
+    /// A client's pose path (handed over in `Shared::paths`): approach its
+    /// first pose, then play it at its timing.
+    Path {
+        /// The client's path id.
+        path_id: u64,
+        /// Posture at the first pose (found when checking reachability).
+        posture_rad: JointVector,
+    },
 }
 
 /// Progress of the current motion, written only by the task thread.
@@ -334,6 +342,12 @@ pub struct Shared {
     task_cycles: ArrayQueue<TaskCycleSample>,
     dropped_cycle_samples: AtomicU64,
     motions: ArrayQueue<MotionRequest>,
+    /// Validated paths (non-RT -> task thread), pushed before their
+    /// `MotionRequest`.
+    paths: ArrayQueue<Box<PosePath>>,
+    /// Path buffers the task thread is done with (task -> non-RT thread,
+    /// which reuses or drops them: the task thread never frees memory).
+    free_paths: ArrayQueue<Box<PosePath>>,
     board: MotionBoard,
     /// Task-model outcomes (task thread -> status).
     pub models: ModelBoard,
@@ -355,6 +369,11 @@ impl Shared {
             task_cycles: ArrayQueue::new(1024),
             dropped_cycle_samples: AtomicU64::new(0),
             motions: ArrayQueue::new(16),
+            // At most 1 active + 2 queued + 1 in hand exist (the non-RT
+            // thread allocates one only when none is free), so `free_paths`
+            // never fills.
+            paths: ArrayQueue::new(2),
+            free_paths: ArrayQueue::new(8),
             board: MotionBoard::default(),
             models: ModelBoard::default(),
         })
@@ -584,6 +603,35 @@ struct ActiveMotion {
     faults_at_start: u64,
     /// For a task: the pipeline drives the setpoints (after the approach).
     task_running: bool,
+    /// For a path: when its playback started (after the approach).
+    path_start_ns: Option<u64>,
+}
+
+/// A path starts playing once the approach has brought the flange this
+/// close to its first pose (the IK's tracking lag after a min-jerk motion
+/// is well below this).
+const PATH_START_TOLERANCE_M: f64 = 0.002;
+/// The same for the orientation, rad.
+const PATH_START_TOLERANCE_RAD: f64 = 0.02;
+
+/// Takes the path `path_id` out of `shared.paths` into `active` (older
+/// queued ones are recycled). Returns false if it is not there.
+///
+/// # Real-time
+/// Soft-RT: moves boxes between lock-free queues; never frees memory.
+fn take_path(shared: &Shared, active: &mut Box<PosePath>, path_id: u64) -> bool {
+    while let Some(mut b) = shared.paths.pop() {
+        let found = b.path_id == path_id;
+        if found {
+            std::mem::swap(active, &mut b);
+        }
+        // Cannot fail: see `Shared::free_paths`.
+        let _ = shared.free_paths.push(b);
+        if found {
+            return true;
+        }
+    }
+    false
 }
 
 /// Runs the soft-RT task thread until `shared.stop`.
@@ -643,6 +691,8 @@ pub fn run_task_thread(
     // Task models: a validated model that arrives while a task runs waits
     // here (copied out of shared memory), allocated once.
     let mut pending_model: Box<TaskModel> = Box::default();
+    // The path being played (swapped with the queued one, never copied).
+    let mut active_path: Box<PosePath> = Box::default();
     let mut models = ModelReport::default();
     shared.models.publish(&models);
     while !shared.stopping() {
@@ -712,10 +762,28 @@ pub fn run_task_thread(
                     _ => None,
                 };
                 let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
+                let path_ok = match request.goal {
+                    MotionGoal::Path { path_id, .. } => {
+                        take_path(shared, &mut active_path, path_id)
+                    }
+                    _ => true,
+                };
                 match (start, measured) {
+                    _ if !path_ok => {
+                        shared
+                            .board
+                            .set(request.id, MotionState::Failed, ErrorCode::Internal);
+                        active = None;
+                    }
                     (Some(start), Some(q_now)) => {
-                        let (motion, goal) =
-                            plan(model, &request, &start, &q_now, now, &limits, task_start);
+                        let first = first_pose(&active_path);
+                        let (motion, mut goal) = plan(
+                            model, &request, &start, &q_now, now, &limits, task_start, &first,
+                        );
+                        if matches!(request.goal, MotionGoal::Path { .. }) {
+                            // Arrival is at the path's end.
+                            goal = last_pose(&active_path);
+                        }
                         shared.board.set_goal(&goal.translation.vector);
                         shared
                             .board
@@ -730,6 +798,7 @@ pub fn run_task_thread(
                             // SYNC: Relaxed, see `Shared::faults`.
                             faults_at_start: shared.faults.load(Ordering::Relaxed) >> 8,
                             task_running: false,
+                            path_start_ns: None,
                         });
                     }
                     _ => shared
@@ -767,7 +836,9 @@ pub fn run_task_thread(
                     break 'cycle;
                 }
                 DaemonMode::Hold | DaemonMode::Starting => {
-                    if a.task_running && a.state == MotionState::Moving {
+                    if (a.task_running || a.path_start_ns.is_some())
+                        && a.state == MotionState::Moving
+                    {
                         // The pipeline follows time along its nominal; it is
                         // not paused: a held task ends here.
                         shared
@@ -784,8 +855,10 @@ pub fn run_task_thread(
             if a.need_replan {
                 if let (Some(start), Some(q_now)) = (measured_pose, measured) {
                     let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
-                    let (motion, _) =
-                        plan(model, &a.request, &start, &q_now, now, &limits, task_start);
+                    let first = first_pose(&active_path);
+                    let (motion, _) = plan(
+                        model, &a.request, &start, &q_now, now, &limits, task_start, &first,
+                    );
                     a.motion = motion;
                     a.need_replan = false;
                 } else {
@@ -793,6 +866,46 @@ pub fn run_task_thread(
                 }
             }
             let mut sample = a.motion.sample(model, now);
+            if matches!(a.request.goal, MotionGoal::Path { .. }) {
+                match a.path_start_ns {
+                    None => {
+                        let first = first_pose(&active_path);
+                        let there = measured_pose.is_some_and(|p| {
+                            safety::position_error_m(
+                                &p.translation.vector,
+                                &first.translation.vector,
+                            ) <= PATH_START_TOLERANCE_M
+                                && safety::orientation_error_rad(&p.rotation, &first.rotation)
+                                    <= PATH_START_TOLERANCE_RAD
+                        });
+                        if sample.finished && there {
+                            a.path_start_ns = Some(now);
+                        } else if sample.finished
+                            && a.state == MotionState::Moving
+                            && now
+                                > a.motion_end_ns()
+                                    .saturating_add((t.arrival_timeout_s * 1e9) as u64)
+                        {
+                            a.state = MotionState::Failed;
+                            shared
+                                .board
+                                .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
+                        }
+                        // Approaching: the path's end is not reached yet.
+                        sample.finished = false;
+                    }
+                    Some(t0) => {
+                        let ps = crate::tgp::path::sample_path(
+                            &active_path,
+                            now.saturating_sub(t0) as f64 * 1e-9,
+                        );
+                        sample.base_t_ee = ps.base_t_ee;
+                        sample.base_v_ee_m_s = ps.base_v_ee_m_s;
+                        sample.base_w_ee_rad_s = ps.base_w_ee_rad_s;
+                        sample.finished = ps.finished;
+                    }
+                }
+            }
             // The camera frame the setpoint reflects (task pipeline only).
             let mut source_frame_stamp_ns = 0;
             if matches!(a.request.goal, MotionGoal::Task)
@@ -1035,6 +1148,20 @@ impl ActiveMotion {
     }
 }
 
+fn first_pose(path: &PosePath) -> Isometry3<f64> {
+    crate::tgp::path::pose_isometry(&path.poses[0])
+}
+
+fn last_pose(path: &PosePath) -> Isometry3<f64> {
+    let poses = path.poses_in_use();
+    poses
+        .last()
+        .map_or_else(|| first_pose(path), crate::tgp::path::pose_isometry)
+}
+
+/// The min-jerk motion to the goal (for a task or a path: to its start)
+/// and the goal.
+#[allow(clippy::too_many_arguments)]
 fn plan(
     model: &RobotModel,
     request: &MotionRequest,
@@ -1043,8 +1170,20 @@ fn plan(
     now_ns: u64,
     limits: &MotionLimits,
     task_start_m: Option<Vector3<f64>>,
+    path_start: &Isometry3<f64>,
 ) -> (MinJerkMotion, Isometry3<f64>) {
     match request.goal {
+        MotionGoal::Path { posture_rad, .. } => {
+            let m = MinJerkMotion::cartesian(
+                start,
+                path_start,
+                now_ns,
+                limits,
+                request.speed_m_s,
+                Some(posture_rad),
+            );
+            (m, *path_start)
+        }
         MotionGoal::Task => {
             // Approach the task's start keeping the current orientation.
             let p = task_start_m.unwrap_or(start.translation.vector);
@@ -1117,6 +1256,8 @@ struct RequestHandler<'a> {
     next_mode_request_id: u64,
     rejected_requests: u64,
     latest_q: Option<JointVector>,
+    /// The newest path received (copied out of shared memory; id 0: none).
+    latest_path: Box<PosePath>,
 }
 
 impl<'a> Service<'a> {
@@ -1168,6 +1309,7 @@ impl<'a> Service<'a> {
                 next_mode_request_id: 1,
                 rejected_requests: 0,
                 latest_q: None,
+                latest_path: Box::default(),
             },
         })
     }
@@ -1179,6 +1321,8 @@ impl<'a> Service<'a> {
         let mut next_status_ns = monotonic_ns();
         while !self.shared.stopping() {
             self.drain_cycles();
+            let latest_path = &mut self.requests.latest_path;
+            let _ = self.ports.for_each_path(|p| **latest_path = *p);
             let _ = self.ports.serve(|req| self.requests.handle(req));
             let now = monotonic_ns();
             if now >= next_status_ns {
@@ -1353,7 +1497,7 @@ impl RequestHandler<'_> {
             CommandKind::EStop => Some(ModeRequest::EStop),
             CommandKind::Reset => Some(ModeRequest::Reset),
             CommandKind::MoveCartesian | CommandKind::MoveJoints => None,
-            CommandKind::RunTask => None,
+            CommandKind::RunTask | CommandKind::FollowPath => None,
         };
         if let Some(m) = mode_request {
             return self.mode_request(m).map(|()| 0).map_err(reject);
@@ -1369,7 +1513,9 @@ impl RequestHandler<'_> {
             return Err(reject(ErrorCode::NotReady));
         };
         let n = self.model.joint_count();
-        let goal = if kind == CommandKind::RunTask {
+        let goal = if kind == CommandKind::FollowPath {
+            self.check_path(req, &q_now)?
+        } else if kind == CommandKind::RunTask {
             // SYNC: Relaxed, see `Shared::task_available`.
             if !self.shared.task_available.load(Ordering::Relaxed) {
                 return Err(reject(ErrorCode::NotReady));
@@ -1464,6 +1610,72 @@ impl RequestHandler<'_> {
             })
             .map_err(|_| reject(ErrorCode::Internal))?;
         Ok(id)
+    }
+
+    /// Validates the path `req` names and hands it to the task thread.
+    fn check_path(
+        &mut self,
+        req: &CommandRequest,
+        q_now: &JointVector,
+    ) -> Result<MotionGoal, safety::Rejection> {
+        let path = &self.latest_path;
+        if req.path_id == 0 || path.path_id != req.path_id {
+            return Err(safety::Rejection {
+                code: ErrorCode::UnknownPath,
+                index: -1,
+                value: path.path_id as f64,
+            });
+        }
+        let s = &self.config.safety;
+        safety::validate_path(
+            path,
+            &safety::PathLimits {
+                workspace: self.workspace(),
+                max_speed_m_s: s.setpoint_max_speed_m_s,
+                max_angular_speed_rad_s: s.setpoint_max_angular_speed_rad_s,
+            },
+        )?;
+        // The first pose gives the approach's posture; the last must be
+        // reachable too (the poses between are checked by the IK loop as it
+        // goes: limits, speed, following error).
+        let poses = path.poses_in_use();
+        let mut posture = *q_now;
+        for (i, pose) in [(0, &poses[0]), (poses.len() - 1, &poses[poses.len() - 1])] {
+            let opts = SolveOptions {
+                seed: req.seq,
+                restarts: 8,
+                ..SolveOptions::default()
+            };
+            let goal = crate::tgp::path::pose_isometry(pose);
+            let q = ik::solve(self.model, &goal, &posture, &opts).map_err(|e| match e {
+                ik::IkError::Unreachable {
+                    best_position_error_m,
+                    ..
+                } => safety::Rejection {
+                    code: ErrorCode::Unreachable,
+                    index: i as i32,
+                    value: best_position_error_m,
+                },
+            })?;
+            if i == 0 {
+                posture = q;
+            }
+        }
+        let mut buffer = self.shared.free_paths.pop().unwrap_or_default();
+        *buffer = **path;
+        if let Err(buffer) = self.shared.paths.push(buffer) {
+            // The task thread has not taken the last two yet.
+            let _ = self.shared.free_paths.push(buffer);
+            return Err(safety::Rejection {
+                code: ErrorCode::Internal,
+                index: -1,
+                value: 0.0,
+            });
+        }
+        Ok(MotionGoal::Path {
+            path_id: req.path_id,
+            posture_rad: posture,
+        })
     }
 
     fn workspace(&self) -> Workspace {

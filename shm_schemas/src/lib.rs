@@ -30,9 +30,17 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod grasp;
 pub mod model;
+pub mod motion;
 pub mod services;
 pub mod world;
+
+pub use grasp::{
+    DemoRequest, DemoSample, GraspDemonstration, GraspOutcome, GraspResult, GraspSceneSpec,
+    GraspTrial, MAX_DEMO_SAMPLES, demo_status, grasp_phase,
+};
+pub use motion::{MAX_PATH_POSES, PathPose, PosePath};
 
 pub use model::{
     ClassDims, DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS,
@@ -586,6 +594,9 @@ pub enum CommandKind {
     /// Run the configured task (pick-and-place around moving obstacles) from
     /// the current pose; progress as a motion in the status.
     RunTask = 7,
+    /// Approach and play the `PosePath` published with `path_id`
+    /// (`apprentice/motion/path`); progress as a motion in the status.
+    FollowPath = 8,
 }
 
 impl CommandKind {
@@ -599,6 +610,7 @@ impl CommandKind {
             5 => Self::EStop,
             6 => Self::Reset,
             7 => Self::RunTask,
+            8 => Self::FollowPath,
             _ => return None,
         })
     }
@@ -647,6 +659,16 @@ pub enum ErrorCode {
     CommandRejected = 15,
     /// The motion stopped because the servo did not follow the commands.
     FollowingError = 16,
+    /// `FollowPath` named a `path_id` the daemon has not received
+    /// (`detail_value` = the newest id it has, 0 for none).
+    UnknownPath = 17,
+    /// A path's `pose_count` or `dt_ns` is out of range (`detail_index` 0:
+    /// the count, 1: the interval in s; `detail_value` = the value).
+    BadPath = 18,
+    /// A path moves faster than the speed limit between pose
+    /// `detail_index` - 1 and `detail_index` (`detail_value` = the speed,
+    /// m/s or rad/s).
+    PathTooFast = 19,
 }
 
 impl ErrorCode {
@@ -670,6 +692,9 @@ impl ErrorCode {
             14 => Self::InvalidSpeed,
             15 => Self::CommandRejected,
             16 => Self::FollowingError,
+            17 => Self::UnknownPath,
+            18 => Self::BadPath,
+            19 => Self::PathTooFast,
             _ => return None,
         })
     }
@@ -694,6 +719,9 @@ impl ErrorCode {
             Self::InvalidSpeed => "invalid_speed",
             Self::CommandRejected => "command_rejected",
             Self::FollowingError => "following_error",
+            Self::UnknownPath => "unknown_path",
+            Self::BadPath => "bad_path",
+            Self::PathTooFast => "path_too_fast",
         }
     }
 }
@@ -701,7 +729,7 @@ impl ErrorCode {
 /// A command to the daemon.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::CommandRequest/1")]
+#[type_name("apprentice::CommandRequest/2")]
 pub struct CommandRequest {
     /// CLOCK_MONOTONIC time of the request, ns.
     pub stamp_ns: u64,
@@ -715,6 +743,8 @@ pub struct CommandRequest {
     pub joint_count: u32,
     /// [`CommandKind`] as u32.
     pub kind: u32,
+    /// Path for `FollowPath` ([`PosePath::path_id`]).
+    pub path_id: u64,
 }
 
 impl Default for CommandRequest {
@@ -726,11 +756,12 @@ impl Default for CommandRequest {
             q_target_rad: [0.0; MAX_JOINTS],
             joint_count: 0,
             kind: 0,
+            path_id: 0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<CommandRequest>() == 176);
+const _: () = assert!(core::mem::size_of::<CommandRequest>() == 184);
 const _: () = assert!(core::mem::align_of::<CommandRequest>() == 8);
 
 /// The daemon's answer to a [`CommandRequest`].
@@ -787,6 +818,14 @@ mod tests {
                 TaskModel::type_name(),
                 ObstacleClassModel::type_name(),
                 DmpModel::type_name(),
+                PathPose::type_name(),
+                PosePath::type_name(),
+                GraspSceneSpec::type_name(),
+                GraspTrial::type_name(),
+                GraspOutcome::type_name(),
+                DemoRequest::type_name(),
+                DemoSample::type_name(),
+                GraspDemonstration::type_name(),
             ]
         };
         for n in names {
@@ -830,6 +869,11 @@ mod tests {
         assert_eq!(offset_of!(CommandRequest, target), 16);
         assert_eq!(offset_of!(CommandRequest, q_target_rad), 104);
         assert_eq!(offset_of!(CommandRequest, kind), 172);
+        assert_eq!(offset_of!(CommandRequest, path_id), 176);
+        assert_eq!(offset_of!(PosePath, poses), 40);
+        assert_eq!(offset_of!(GraspTrial, scene), 32);
+        assert_eq!(offset_of!(GraspOutcome, result), 72);
+        assert_eq!(offset_of!(GraspDemonstration, samples), 32);
         assert_eq!(offset_of!(CommandResponse, error), 36);
     }
 
@@ -852,6 +896,9 @@ mod tests {
                 assert_eq!(k as u32, v);
             }
             if let Some(k) = ClassDims::from_u32(v) {
+                assert_eq!(k as u32, v);
+            }
+            if let Some(k) = GraspResult::from_u32(v) {
                 assert_eq!(k as u32, v);
             }
         }

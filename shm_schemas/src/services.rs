@@ -14,6 +14,11 @@
 //! | `apprentice/camera/top` | pub/sub (`[u8]` + header) + event | [`CameraFrameHeader`](crate::CameraFrameHeader) | sim-world -> daemon task loop |
 //! | `apprentice/world/truth` | pub/sub | [`WorldTruth`](crate::WorldTruth) | sim-world -> tests, demo (never the controller) |
 //! | `apprentice/task_model` | pub/sub | [`TaskModel`](crate::TaskModel) | learner or `apprentice model push` -> daemon task loop |
+//! | `apprentice/motion/path` | pub/sub | [`PosePath`](crate::PosePath) | clients (the grasp learner) -> daemon (then `FollowPath`) |
+//! | `apprentice/grasp/trial` | pub/sub | [`GraspTrial`](crate::GraspTrial) | grasp learner -> sim-world |
+//! | `apprentice/grasp/outcome` | pub/sub | [`GraspOutcome`](crate::GraspOutcome) | sim-world -> grasp learner |
+//! | `apprentice/grasp/demo_request` | pub/sub | [`DemoRequest`](crate::DemoRequest) | grasp learner -> teachers |
+//! | `apprentice/grasp/demonstration` | pub/sub | [`GraspDemonstration`](crate::GraspDemonstration) | a teacher -> grasp learner |
 //!
 //! The event services (`.../event` suffix) are notified after each sample is
 //! sent, so a reader can sleep in a WaitSet or `timed_wait` instead of
@@ -55,6 +60,17 @@ pub const CAMERA_TOP_EVENT: &str = "apprentice/camera/top/event";
 pub const WORLD_TRUTH: &str = "apprentice/world/truth";
 /// Service name of [`TaskModel`]: models for the daemon's task loop.
 pub const TASK_MODEL: &str = "apprentice/task_model";
+
+/// Service name of [`PosePath`](crate::PosePath).
+pub const POSE_PATH: &str = "apprentice/motion/path";
+/// Service name of [`GraspTrial`](crate::GraspTrial).
+pub const GRASP_TRIAL: &str = "apprentice/grasp/trial";
+/// Service name of [`GraspOutcome`](crate::GraspOutcome).
+pub const GRASP_OUTCOME: &str = "apprentice/grasp/outcome";
+/// Service name of [`DemoRequest`](crate::DemoRequest).
+pub const DEMO_REQUEST: &str = "apprentice/grasp/demo_request";
+/// Service name of [`GraspDemonstration`](crate::GraspDemonstration).
+pub const GRASP_DEMONSTRATION: &str = "apprentice/grasp/demonstration";
 
 /// Environment variable that selects the bus prefix (tests use one each).
 pub const PREFIX_ENV: &str = "APPRENTICE_BUS_PREFIX";
@@ -269,6 +285,65 @@ pub fn task_model<S: Service>(
         .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| err(TASK_MODEL, e))
+}
+
+/// Pub/sub factory of a message topic between non-RT peers: a few
+/// publishers, history `history`, a reader buffer of 4 (safe overflow drops
+/// the oldest; the peers repeat or time out), 8 subscribers.
+fn message_topic<S: Service, T: core::fmt::Debug + ZeroCopySend>(
+    node: &Node<S>,
+    service: &'static str,
+    history: usize,
+) -> Result<publish_subscribe::PortFactory<S, T, ()>, OpenError> {
+    node.service_builder(&name(service)?)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(history)
+        .subscriber_max_buffer_size(4)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(4)
+        .max_subscribers(8)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(service, e))
+}
+
+/// [`POSE_PATH`]: history 0 (a path is followed only by the `FollowPath`
+/// that names it, right after the publish), buffer 4, 4 publishers. A path
+/// is ~32 KiB; the daemon copies the newest one out.
+pub fn pose_path<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::PosePath, ()>, OpenError> {
+    message_topic(node, POSE_PATH, 0)
+}
+
+/// [`GRASP_TRIAL`]: history 0 (a late scene must not act on an old trial).
+pub fn grasp_trial<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::GraspTrial, ()>, OpenError> {
+    message_topic(node, GRASP_TRIAL, 0)
+}
+
+/// [`GRASP_OUTCOME`]: history 0.
+pub fn grasp_outcome<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::GraspOutcome, ()>, OpenError> {
+    message_topic(node, GRASP_OUTCOME, 0)
+}
+
+/// [`DEMO_REQUEST`]: history 1, so a teacher that attaches while the
+/// learner waits sees the open request (teachers answer each id once).
+pub fn demo_request<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::DemoRequest, ()>, OpenError> {
+    message_topic(node, DEMO_REQUEST, 1)
+}
+
+/// [`GRASP_DEMONSTRATION`]: history 0. ~40 KiB per sample.
+pub fn grasp_demonstration<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::GraspDemonstration, ()>, OpenError> {
+    message_topic(node, GRASP_DEMONSTRATION, 0)
 }
 
 /// A notifier on an event service, for the writer side of a topic pair.

@@ -2,7 +2,8 @@
 //!
 //! Parses the doc's layout tables (`### Name (S bytes, align A)`, a
 //! `Type name: ` line, rows `| offset | size | type | field | meaning |`), its
-//! enum tables (`### enum Name`, rows `| value | name | meaning |`), its flag
+//! enum tables (`### enum Name`, rows `| value | name | meaning |`), its value
+//! tables (`### values module`, rows `| value | NAME | meaning |`), its flag
 //! tables (`### flags module`, rows `| 1 << bit | NAME | meaning |`) and its
 //! service table, and checks every number against `offset_of!`, `size_of`,
 //! `align_of`, the `#[type_name]` strings and the constants. Non-Rust clients
@@ -15,11 +16,13 @@ use std::mem::{align_of, offset_of, size_of};
 use iceoryx2::prelude::ZeroCopySend;
 use shm_schemas::{
     CameraFrameHeader, CartesianTarget, ClassDims, CommandKind, CommandRequest, CommandResponse,
-    DaemonMode, DaemonStatus, DmpModel, ENCODING_RGB8, ErrorCode, JointCommand, JointCommandMode,
-    JointState, LatencySummary, MAX_DMP_WEIGHTS_PER_DIM, MAX_JOINTS, MAX_MODEL_CLASSES,
-    MAX_MODEL_POINTS, MAX_OBSTACLES, ModelRejection, MotionState, ObstacleClassModel,
-    ObstacleTruth, TaskModel, TaskSetpoint, WorldTruth, ik_flags, joint_state_flags,
-    model_point_flags, safety_flags, services, setpoint_flags, target_flags, world_flags,
+    DaemonMode, DaemonStatus, DemoRequest, DemoSample, DmpModel, ENCODING_RGB8, ErrorCode,
+    GraspDemonstration, GraspOutcome, GraspResult, GraspSceneSpec, GraspTrial, JointCommand,
+    JointCommandMode, JointState, LatencySummary, MAX_DEMO_SAMPLES, MAX_DMP_WEIGHTS_PER_DIM,
+    MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES, MAX_PATH_POSES, ModelRejection,
+    MotionState, ObstacleClassModel, ObstacleTruth, PathPose, PosePath, TaskModel, TaskSetpoint,
+    WorldTruth, demo_status, grasp_phase, ik_flags, joint_state_flags, model_point_flags,
+    safety_flags, services, setpoint_flags, target_flags, world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -168,6 +171,7 @@ fn layouts() -> Vec<Layout> {
             q_target_rad,
             joint_count,
             kind,
+            path_id,
         }),
         layout!(CommandResponse {
             stamp_ns,
@@ -241,6 +245,72 @@ fn layouts() -> Vec<Layout> {
             weights_per_dim,
             reserved,
         }),
+        layout!(PathPose {
+            base_p_ee_m,
+            base_quat_ee_xyzw,
+            hand_opening,
+        }),
+        layout!(PosePath {
+            stamp_ns,
+            seq,
+            path_id,
+            dt_ns,
+            pose_count,
+            reserved,
+            poses,
+        }),
+        layout!(GraspSceneSpec {
+            object_base_p_m,
+            object_radius_m,
+            object_height_m,
+            table_z_m,
+            hand_offset_m,
+            table_clearance_m,
+            capture_radius_m,
+            workspace_min_m,
+            workspace_max_m,
+        }),
+        layout!(GraspTrial {
+            stamp_ns,
+            seq,
+            trial_id,
+            phase,
+            reserved,
+            scene,
+        }),
+        layout!(GraspOutcome {
+            stamp_ns,
+            seq,
+            trial_id,
+            reward,
+            value_m,
+            grasp_base_p_m,
+            samples,
+            result,
+            sample_index,
+        }),
+        layout!(DemoRequest {
+            stamp_ns,
+            seq,
+            request_id,
+            object_base_p_m,
+            trial,
+            degraded_value,
+            teacher_seed,
+        }),
+        layout!(DemoSample {
+            t_s,
+            base_p_m,
+            opening,
+        }),
+        layout!(GraspDemonstration {
+            stamp_ns,
+            seq,
+            request_id,
+            sample_count,
+            status,
+            samples,
+        }),
     ]
 }
 
@@ -298,6 +368,7 @@ fn parse_layout_heading(h: &str) -> Option<(String, usize, usize)> {
 struct Doc {
     layouts: BTreeMap<String, DocLayout>,
     enums: BTreeMap<String, Vec<(u32, String, usize)>>,
+    values: BTreeMap<String, Vec<(u32, String, usize)>>,
     flags: BTreeMap<String, Vec<(u32, String, usize)>>,
 }
 
@@ -305,6 +376,7 @@ enum Section {
     None,
     Layout(String),
     Enum(String),
+    Values(String),
     Flags(String),
 }
 
@@ -317,6 +389,9 @@ fn parse(text: &str) -> Doc {
             section = if let Some(name) = h.strip_prefix("enum ") {
                 doc.enums.entry(name.trim().to_owned()).or_default();
                 Section::Enum(name.trim().to_owned())
+            } else if let Some(name) = h.strip_prefix("values ") {
+                doc.values.entry(name.trim().to_owned()).or_default();
+                Section::Values(name.trim().to_owned())
             } else if let Some(name) = h.strip_prefix("flags ") {
                 doc.flags.entry(name.trim().to_owned()).or_default();
                 Section::Flags(name.trim().to_owned())
@@ -371,7 +446,7 @@ fn parse(text: &str) -> Doc {
                     });
                 }
             }
-            Section::Enum(name) => {
+            Section::Enum(name) | Section::Values(name) => {
                 if let Some(c) = cells(line) {
                     if c[0] == "value" {
                         continue;
@@ -379,7 +454,12 @@ fn parse(text: &str) -> Doc {
                     let v = c[0]
                         .parse()
                         .unwrap_or_else(|_| panic!("line {n}: enum value '{}'", c[0]));
-                    doc.enums
+                    let table = if matches!(section, Section::Enum(_)) {
+                        &mut doc.enums
+                    } else {
+                        &mut doc.values
+                    };
+                    table
                         .get_mut(name)
                         .expect("inserted")
                         .push((v, c[1].clone(), n));
@@ -569,9 +649,80 @@ fn documented_enum_values_match_the_rust_enums() {
     check!(ErrorCode);
     check!(ModelRejection);
     check!(ClassDims);
+    check!(GraspResult);
+    for name in doc.enums.keys() {
+        if ![
+            "JointCommandMode",
+            "DaemonMode",
+            "MotionState",
+            "CommandKind",
+            "ErrorCode",
+            "ModelRejection",
+            "ClassDims",
+            "GraspResult",
+        ]
+        .contains(&name.as_str())
+        {
+            problems.push(format!("enum {name} documented but unknown to this test"));
+        }
+    }
     assert!(
         problems.is_empty(),
         "docs/SCHEMAS.md enums disagree with shm_schemas:\n  {}",
+        problems.join("\n  ")
+    );
+}
+
+#[test]
+fn documented_value_constants_match_the_rust_constants() {
+    let known: &[(&str, &[(&str, u32)])] = &[
+        (
+            "grasp_phase",
+            &[
+                ("BEGIN", grasp_phase::BEGIN),
+                ("CLOSE", grasp_phase::CLOSE),
+                ("ABORT", grasp_phase::ABORT),
+            ],
+        ),
+        (
+            "demo_status",
+            &[("OK", demo_status::OK), ("DECLINED", demo_status::DECLINED)],
+        ),
+    ];
+    let doc = parse(&doc());
+    let mut problems = Vec::new();
+    for (module, consts) in known {
+        let Some(rows) = doc.values.get(*module) else {
+            problems.push(format!("no `### values {module}` table"));
+            continue;
+        };
+        for (name, value) in *consts {
+            match rows.iter().find(|(_, n, _)| n == name) {
+                None => problems.push(format!("{module}::{name} is not documented")),
+                Some((v, _, line)) if v != value => problems.push(format!(
+                    "line {line}: {module}::{name} documented as {v}; Rust says {value}"
+                )),
+                Some(_) => {}
+            }
+        }
+        for (_, name, line) in rows {
+            if !consts.iter().any(|(n, _)| n == name) {
+                problems.push(format!(
+                    "line {line}: {module}::{name} is documented but not a constant"
+                ));
+            }
+        }
+    }
+    for module in doc.values.keys() {
+        if !known.iter().any(|(m, _)| m == module) {
+            problems.push(format!(
+                "values {module} documented but unknown to this test"
+            ));
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "docs/SCHEMAS.md value constants disagree with shm_schemas:\n  {}",
         problems.join("\n  ")
     );
 }
@@ -691,11 +842,57 @@ fn documented_services_and_constants_match_shm_schemas() {
         services::CAMERA_TOP_EVENT,
         services::WORLD_TRUTH,
         services::TASK_MODEL,
+        services::POSE_PATH,
+        services::GRASP_TRIAL,
+        services::GRASP_OUTCOME,
+        services::DEMO_REQUEST,
+        services::GRASP_DEMONSTRATION,
     ] {
         assert!(
             service_rows.iter().any(|c| c[0] == service),
             "service {service} is missing from the services table"
         );
+    }
+    // The payload type name column of the fixed-size services.
+    // SAFETY (all): `type_name` only returns the `#[type_name]` string.
+    let payloads: &[(&str, &[&str])] = unsafe {
+        &[
+            (services::JOINT_STATE, &[JointState::type_name()]),
+            (services::JOINT_COMMAND, &[JointCommand::type_name()]),
+            (services::TASK_SETPOINT, &[TaskSetpoint::type_name()]),
+            (services::STATUS, &[DaemonStatus::type_name()]),
+            (
+                services::COMMAND,
+                &[CommandRequest::type_name(), CommandResponse::type_name()],
+            ),
+            (services::WORLD_TRUTH, &[WorldTruth::type_name()]),
+            (services::TASK_MODEL, &[TaskModel::type_name()]),
+            (services::POSE_PATH, &[PosePath::type_name()]),
+            (services::GRASP_TRIAL, &[GraspTrial::type_name()]),
+            (services::GRASP_OUTCOME, &[GraspOutcome::type_name()]),
+            (services::DEMO_REQUEST, &[DemoRequest::type_name()]),
+            (
+                services::GRASP_DEMONSTRATION,
+                &[GraspDemonstration::type_name()],
+            ),
+        ]
+    };
+    for (service, type_names) in payloads {
+        let row = service_rows
+            .iter()
+            .find(|c| c[0] == *service)
+            .expect("checked above");
+        let documented: Vec<&str> = row
+            .get(2)
+            .map(|c| c.split(" / ").map(|n| n.trim().trim_matches('`')).collect())
+            .unwrap_or_default();
+        for tn in *type_names {
+            assert!(
+                documented.contains(tn),
+                "the services table must name {tn} for {service}, it says {:?}",
+                row.get(2)
+            );
+        }
     }
     assert!(
         text.contains(&format!("`{}`", services::PREFIX_ENV)),
@@ -718,6 +915,8 @@ fn documented_services_and_constants_match_shm_schemas() {
         ("MAX_MODEL_POINTS", MAX_MODEL_POINTS),
         ("MAX_MODEL_CLASSES", MAX_MODEL_CLASSES),
         ("MAX_DMP_WEIGHTS_PER_DIM", MAX_DMP_WEIGHTS_PER_DIM),
+        ("MAX_PATH_POSES", MAX_PATH_POSES),
+        ("MAX_DEMO_SAMPLES", MAX_DEMO_SAMPLES),
     ] {
         assert!(
             text.contains(&format!("{name} = {value}")),
@@ -728,6 +927,18 @@ fn documented_services_and_constants_match_shm_schemas() {
         text.contains(&format!("ObstacleClassModel[{MAX_MODEL_CLASSES}]")),
         "TaskModel.classes must be documented as ObstacleClassModel[{MAX_MODEL_CLASSES}]"
     );
+    for (doc_type, what) in [
+        (format!("PathPose[{MAX_PATH_POSES}]"), "PosePath.poses"),
+        (
+            format!("DemoSample[{MAX_DEMO_SAMPLES}]"),
+            "GraspDemonstration.samples",
+        ),
+    ] {
+        assert!(
+            text.contains(&doc_type),
+            "{what} must be documented as {doc_type}"
+        );
+    }
     assert!(
         text.contains(&format!("ENCODING_RGB8 = {ENCODING_RGB8}")),
         "the doc must state ENCODING_RGB8 = {ENCODING_RGB8}"

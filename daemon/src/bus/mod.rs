@@ -11,7 +11,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
-    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskModel,
+    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, PosePath, TaskModel,
     TaskSetpoint,
 };
 
@@ -278,11 +278,12 @@ impl TaskPorts {
     }
 }
 
-/// Ports of the non-RT thread: status out, commands in.
+/// Ports of the non-RT thread: status out, commands and paths in.
 pub struct ServicePorts {
     node: Node<Svc>,
     status: Publisher<Svc, DaemonStatus, ()>,
     server: Server<Svc, CommandRequest, (), CommandResponse, ()>,
+    paths: Subscriber<Svc, PosePath, ()>,
 }
 
 impl ServicePorts {
@@ -297,11 +298,32 @@ impl ServicePorts {
             .server_builder()
             .create()
             .map_err(|e| port_err(services::COMMAND, e))?;
+        let paths = services::pose_path(&node)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(services::POSE_PATH, e))?;
         Ok(Self {
             node,
             status,
             server,
+            paths,
         })
+    }
+
+    /// Hands every path received since the last call, oldest first, to `f`
+    /// (in place in shared memory). Returns how many arrived.
+    pub fn for_each_path(&self, mut f: impl FnMut(&PosePath)) -> Result<usize, IoFault> {
+        let mut n = 0;
+        loop {
+            match self.paths.receive() {
+                Ok(Some(sample)) => {
+                    f(sample.payload());
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(_) => return Err(IoFault::Receive),
+            }
+        }
     }
 
     /// Publishes a status sample.

@@ -75,6 +75,68 @@ pub fn validate_cartesian_target(
     ))))
 }
 
+/// Limits a timed pose path must keep ([`validate_path`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathLimits {
+    /// The flange's box.
+    pub workspace: Workspace,
+    /// Fastest flange speed between two poses, m/s.
+    pub max_speed_m_s: f64,
+    /// Fastest flange rotation between two poses, rad/s.
+    pub max_angular_speed_rad_s: f64,
+}
+
+/// Shortest and longest interval between path poses, ns: one IK period
+/// (4 ms at 250 Hz) to 1 s.
+pub const PATH_DT_RANGE_NS: (u64, u64) = (4_000_000, 1_000_000_000);
+
+/// Validates a pose path: 2 ..= `MAX_PATH_POSES` poses, an interval in
+/// [`PATH_DT_RANGE_NS`], every pose finite, inside the workspace, with a
+/// unit quaternion (norm within 1e-3), and no step faster than the limits.
+/// `Rejection::index` is the pose (or 0: the count, 1: the interval, for
+/// `BadPath`).
+pub fn validate_path(path: &shm_schemas::PosePath, limits: &PathLimits) -> Result<(), Rejection> {
+    let n = path.pose_count as usize;
+    if !(2..=shm_schemas::MAX_PATH_POSES).contains(&n) {
+        return Err(Rejection::new(ErrorCode::BadPath, 0, n as f64));
+    }
+    let dt_s = path.dt_ns as f64 * 1e-9;
+    if !(PATH_DT_RANGE_NS.0..=PATH_DT_RANGE_NS.1).contains(&path.dt_ns) {
+        return Err(Rejection::new(ErrorCode::BadPath, 1, dt_s));
+    }
+    let mut previous: Option<(Vector3<f64>, UnitQuaternion<f64>)> = None;
+    for (i, pose) in path.poses[..n].iter().enumerate() {
+        let at = |r: Rejection| Rejection::new(r.code, i as i32, r.value);
+        let rotation = validate_cartesian_target(
+            &pose.base_p_ee_m,
+            Some(&pose.base_quat_ee_xyzw),
+            &limits.workspace,
+        )
+        .map_err(at)?
+        .unwrap_or_else(UnitQuaternion::identity);
+        if !pose.hand_opening.is_finite() {
+            return Err(Rejection::new(
+                ErrorCode::NonFinite,
+                i as i32,
+                pose.hand_opening,
+            ));
+        }
+        let p = Vector3::from(pose.base_p_ee_m);
+        if let Some((p0, r0)) = previous {
+            let v = (p - p0).norm() / dt_s;
+            if v > limits.max_speed_m_s {
+                return Err(Rejection::new(ErrorCode::PathTooFast, i as i32, v));
+            }
+            let w = orientation_error_rad(&r0, &rotation) / dt_s;
+            if w > limits.max_angular_speed_rad_s {
+                return Err(Rejection::new(ErrorCode::PathTooFast, i as i32, w));
+            }
+        }
+        previous = Some((p, rotation));
+    }
+    Ok(())
+}
+
 /// Validates a joint vector: right count, finite, inside the limits shrunk by
 /// `margin_rad`.
 pub fn validate_joints(
@@ -548,5 +610,69 @@ mod tests {
         let q_cmd = JointVector::repeat(0.2);
         s.request(ModeRequest::Hold, &q_cmd).unwrap();
         assert_eq!(s.on_cycle(Some(&q)), Action::Hold { q_rad: q_cmd });
+    }
+
+    fn line_path(n: usize, step_m: f64, dt_ns: u64) -> Box<shm_schemas::PosePath> {
+        let mut p = Box::<shm_schemas::PosePath>::default();
+        p.pose_count = n as u32;
+        p.dt_ns = dt_ns;
+        for (i, pose) in p.poses[..n].iter_mut().enumerate() {
+            pose.base_p_ee_m = [0.3 + step_m * i as f64, 0.0, 0.4];
+        }
+        p
+    }
+
+    const PATH_LIMITS: PathLimits = PathLimits {
+        workspace: BOX,
+        max_speed_m_s: 1.0,
+        max_angular_speed_rad_s: 3.0,
+    };
+
+    #[test]
+    fn a_path_is_checked_pose_by_pose_and_the_rejection_names_the_pose() {
+        assert_eq!(
+            validate_path(&line_path(100, 0.005, 10_000_000), &PATH_LIMITS),
+            Ok(())
+        );
+        let e = validate_path(&line_path(1, 0.0, 10_000_000), &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index, e.value), (ErrorCode::BadPath, 0, 1.0));
+        let e = validate_path(&line_path(3, 0.0, 1_000), &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::BadPath, 1));
+        let mut p = line_path(100, 0.005, 10_000_000);
+        p.pose_count = 100_000;
+        assert_eq!(
+            validate_path(&p, &PATH_LIMITS).unwrap_err().code,
+            ErrorCode::BadPath
+        );
+        // 1.5 cm in 10 ms is 1.5 m/s.
+        let mut p = line_path(10, 0.005, 10_000_000);
+        p.poses[7].base_p_ee_m[0] += 0.01;
+        let e = validate_path(&p, &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::PathTooFast, 7));
+        assert!((e.value - 1.5).abs() < 1e-9, "{}", e.value);
+        let mut p = line_path(10, 0.005, 10_000_000);
+        p.poses[4].base_p_ee_m[2] = f64::NAN;
+        let e = validate_path(&p, &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::NonFinite, 4));
+        let mut p = line_path(10, 0.005, 10_000_000);
+        p.poses[9].base_p_ee_m[2] = -0.1;
+        let e = validate_path(&p, &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::OutsideWorkspace, 9));
+        let mut p = line_path(10, 0.005, 10_000_000);
+        p.poses[2].base_quat_ee_xyzw = [0.0, 0.0, 0.0, 2.0];
+        let e = validate_path(&p, &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::InvalidQuaternion, 2));
+        let mut p = line_path(10, 0.005, 10_000_000);
+        p.poses[3].hand_opening = f64::INFINITY;
+        assert_eq!(validate_path(&p, &PATH_LIMITS).unwrap_err().index, 3);
+        // A quarter turn in 0.1 s is 15.7 rad/s.
+        let mut p = line_path(10, 0.005, 100_000_000);
+        let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        for pose in &mut p.poses[5..10] {
+            pose.base_quat_ee_xyzw = [q.i, q.j, q.k, q.w];
+        }
+        let e = validate_path(&p, &PATH_LIMITS).unwrap_err();
+        assert_eq!((e.code, e.index), (ErrorCode::PathTooFast, 5));
+        assert!((e.value - 15.707963).abs() < 1e-5, "{}", e.value);
     }
 }

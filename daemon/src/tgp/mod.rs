@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod kalman;
 pub mod mpc;
+pub mod path;
 pub mod pipeline;
 pub mod tracker;
 
