@@ -3,8 +3,9 @@
 //! Every command that reports figures takes `--json` and then prints exactly
 //! one JSON object on stdout; errors go to stderr with a non-zero exit.
 
-mod client;
+use apprentice_learner::daemon_client as client;
 mod demo;
+mod grasp;
 mod model;
 mod pick_place;
 mod run_task;
@@ -102,9 +103,20 @@ struct LearnArgs {
     #[arg(long)]
     publish: bool,
     /// `learn grasp`: run paper 000's grasp experiment in one process
-    /// (learner, simulated teacher and task model) instead of on the bus.
+    /// (learner, simulated teacher and task model) instead of through the
+    /// daemon, sim-servo, sim-world and a teacher on the bus.
     #[arg(long)]
     headless: bool,
+    /// `learn grasp`: trials (fixed-object: after the demonstration).
+    #[arg(long)]
+    trials: Option<usize>,
+    /// `learn grasp` on the bus: who answers the demonstration requests
+    /// (person: you, with `apprentice teach grasp` in another terminal).
+    #[arg(long, value_parser = ["simulated", "person"], default_value = "simulated")]
+    teacher: String,
+    /// `learn grasp` on the bus: the processes started.
+    #[command(flatten)]
+    up: UpArgs,
     /// `learn grasp`: the first seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -203,6 +215,23 @@ enum TeachCmd {
         #[arg(long)]
         store: Option<std::path::PathBuf>,
         /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Answer the grasp learner's demonstration requests (`apprentice learn
+    /// grasp`): the simulated teacher, or you with recorded CSV files.
+    Grasp {
+        /// The simulated teacher answers every request.
+        #[arg(long)]
+        simulated: bool,
+        /// The simulated teacher's object stands this far (std) from the
+        /// robot's, m.
+        #[arg(long, default_value_t = 0.0)]
+        placement_m: f64,
+        /// Stop after this many answers (default: at Ctrl-C).
+        #[arg(long)]
+        count: Option<usize>,
+        /// One JSON object per answer.
         #[arg(long)]
         json: bool,
     },
@@ -495,6 +524,20 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         Cmd::Teach(TeachCmd::List { task, store, json }) => {
             teach::list(store.as_deref(), task.as_deref(), json)
         }
+        Cmd::Teach(TeachCmd::Grasp {
+            simulated,
+            placement_m,
+            count,
+            json,
+        }) => grasp::teach(
+            prefix,
+            &grasp::TeachGraspOptions {
+                simulated,
+                placement_m,
+                count,
+                json,
+            },
+        ),
         Cmd::Teach(TeachCmd::Teacher {
             task,
             demos,
@@ -516,6 +559,9 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         ),
         Cmd::Learn(a) if a.task == "grasp" => teach::learn_grasp(teach::GraspOptions {
             headless: a.headless,
+            up: up_options(prefix, &a.up, true),
+            trials: a.trials,
+            simulated_teacher: a.teacher == "simulated",
             seed: a.seed,
             seeds: a.seeds,
             experiment: a.experiment.as_deref(),

@@ -230,6 +230,31 @@ impl Stack {
         Err(SuperviseError::NotReady(timeout.as_secs()))
     }
 
+    /// Starts one more supervised child (stopped with the others).
+    pub fn spawn_child(
+        &mut self,
+        name: &'static str,
+        program: &Path,
+        args: &[String],
+        quiet: bool,
+    ) -> Result<(), SuperviseError> {
+        let out = || {
+            if quiet {
+                Stdio::null()
+            } else {
+                Stdio::inherit()
+            }
+        };
+        let mut cmd = Command::new(program);
+        cmd.args(args).stderr(out()).stdout(out());
+        die_with_parent(&mut cmd);
+        let child = cmd
+            .spawn()
+            .map_err(|source| SuperviseError::Spawn { name, source })?;
+        self.children.push((name, child));
+        Ok(())
+    }
+
     /// A child that has exited (reaped), if any.
     pub fn exited_child(&mut self) -> Option<(&'static str, ExitStatus)> {
         for (name, child) in &mut self.children {

@@ -222,6 +222,12 @@ pub fn teacher(
 pub struct GraspOptions<'a> {
     /// In one process.
     pub headless: bool,
+    /// The processes of the full system.
+    pub up: crate::supervise::UpOptions,
+    /// Trials.
+    pub trials: Option<usize>,
+    /// Full system: the simulated teacher answers.
+    pub simulated_teacher: bool,
     /// First seed.
     pub seed: Option<u64>,
     /// Number of seeds.
@@ -238,15 +244,7 @@ pub struct GraspOptions<'a> {
 
 /// `apprentice learn grasp [--headless]`: paper 000's grasp experiment.
 pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
-    if !o.headless {
-        return Err(
-            "apprentice learn grasp: only --headless runs so far (the learner, the \
-            simulated teacher and the task model in one process); the full-system mode, with \
-            primitives executed by the daemon on the sim-servo, is not built yet"
-                .into(),
-        );
-    }
-    let mut args: Vec<String> = vec!["grasp".into()];
+    let mut args: Vec<String> = Vec::new();
     if let Some(e) = o.experiment {
         args.extend(["--experiment".into(), e.into()]);
     }
@@ -256,6 +254,9 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
     if let Some(n) = o.seeds {
         args.extend(["--seeds".into(), n.to_string()]);
     }
+    if let Some(n) = o.trials {
+        args.extend(["--trials".into(), n.to_string()]);
+    }
     for (flag, path) in [("--plot", o.plot), ("--trials-out", o.trials_out)] {
         if let Some(p) = path {
             args.extend([flag.into(), p.display().to_string()]);
@@ -264,6 +265,17 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
     if o.json {
         args.push("--json".into());
     }
+    if !o.headless {
+        return crate::grasp::learn_full_system(
+            &o.up,
+            crate::grasp::FullSystemOptions {
+                learner_args: args,
+                simulated_teacher: o.simulated_teacher,
+                experiment: o.experiment,
+            },
+        );
+    }
+    args.insert(0, "grasp".into());
     learner(&args)
 }
 

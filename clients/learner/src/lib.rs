@@ -4,13 +4,17 @@
 //! DTW alignment (emulation).
 //!
 //! Pure (no IPC, no OS beyond reading and writing demonstration files)
-//! except [`handoff`], which publishes models on the bus.
+//! except the bus modules: [`handoff`] (models to the daemon),
+//! [`daemon_client`] (commands and status) and [`grasp_bus`] (the grasp
+//! task through the real processes).
 
+pub mod daemon_client;
 pub mod demo;
 pub mod dmp;
 pub mod dtw;
 pub mod emulation;
 pub mod gp;
+pub mod grasp_bus;
 pub mod handoff;
 pub mod iedl;
 pub mod nominal;

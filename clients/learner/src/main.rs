@@ -6,7 +6,12 @@
 //!                          [--publish [--prefix P] [--model-id N]] [--plot F.svg] [--json]
 //! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
 //! apprentice-learner grasp [--experiment fixed-object|workspace] [--seed S] [--seeds N] [--trials T] [--plot F.svg] [--json]
+//!                          [--bus [--prefix P] [--demo-timeout S]]
 //! ```
+//!
+//! `grasp --bus` runs the experiment through the real processes (a daemon,
+//! sim-servo and sim-world on the prefix, a teacher answering requests):
+//! [`apprentice_learner::grasp_bus`].
 //!
 //! `learn` writes the model in the file format of `apprentice model push`
 //! (explicit nominal points at the daemon's task period, one obstacle term
@@ -41,8 +46,9 @@ struct Cli {
 enum Cmd {
     /// Learn a task from its demonstrations and write its model.
     Learn(LearnArgs),
-    /// Run a grasp experiment of paper 000 headless (the learner, the
-    /// simulated teacher and the task model in this process).
+    /// Run a grasp experiment of paper 000: headless (the learner, the
+    /// simulated teacher and the task model in this process), or with
+    /// --bus through the daemon, sim-servo, sim-world and a teacher.
     Grasp(GraspArgs),
     /// Store demonstrations by the simulated teacher.
     Teach {
@@ -82,13 +88,27 @@ struct GraspArgs {
     /// First seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Number of seeds (seed, seed + 1, ...).
-    #[arg(long, default_value_t = 10)]
-    seeds: u64,
-    /// Trials (fixed-object: after the demonstration; default 60, or 600
-    /// for the workspace).
+    /// Number of seeds (seed, seed + 1, ...; default 10, with --bus 1).
+    #[arg(long)]
+    seeds: Option<u64>,
+    /// Trials (fixed-object: after the demonstration; default 60, with
+    /// --bus 35; the workspace: 600).
     #[arg(long)]
     trials: Option<usize>,
+    /// Run through the real processes on the bus (the daemon executes each
+    /// primitive on the servo, sim-world judges it, a teacher answers the
+    /// demonstration requests); the headless run of the same seeds is
+    /// reported beside it.
+    #[arg(long)]
+    bus: bool,
+    /// Bus prefix with --bus (default: $APPRENTICE_BUS_PREFIX, else
+    /// apprentice_).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// With --bus: seconds to wait for a demonstration (default: as long
+    /// as it takes).
+    #[arg(long)]
+    demo_timeout: Option<f64>,
     /// Draw the reward curves and the offsets tried (SVG).
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -198,8 +218,15 @@ fn progress(len: u64, what: &str) -> Result<indicatif::ProgressBar, AnyError> {
 }
 
 fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
-    if args.seeds == 0 || args.seeds > 1000 {
-        return Err(format!("--seeds {}: must be 1..=1000", args.seeds).into());
+    let seeds = args.seeds.unwrap_or(if args.bus { 1 } else { 10 });
+    if seeds == 0 || seeds > 1000 {
+        return Err(format!("--seeds {seeds}: must be 1..=1000").into());
+    }
+    if args.bus {
+        return grasp_bus(args, seeds);
+    }
+    if args.prefix.is_some() || args.demo_timeout.is_some() {
+        return Err("--prefix and --demo-timeout need --bus".into());
     }
     match args.experiment {
         GraspExperiment::FixedObject => grasp_fixed_object(args),
@@ -256,7 +283,7 @@ fn grasp_workspace(args: &GraspArgs) -> Result<(), AnyError> {
         trials,
         ..Workspace::default()
     };
-    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds).collect();
+    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds.unwrap_or(10)).collect();
     let bar = progress((seeds.len() * trials) as u64, "workspace trials")?;
     let t0 = std::time::Instant::now();
     let report = workspace_report(&cfg, &seeds, || bar.inc(1))?;
@@ -315,7 +342,7 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
         trials,
         ..FixedObject::default()
     };
-    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds).collect();
+    let seeds: Vec<u64> = (args.seed..args.seed + args.seeds.unwrap_or(10)).collect();
     let bar = progress((seeds.len() * COMPARED.len()) as u64, "fixed-object runs")?;
     let t0 = std::time::Instant::now();
     let report = fixed_object_report(&cfg, &seeds, || bar.inc(1))?;
@@ -357,6 +384,136 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
     }
     if let Some(p) = &args.plot {
         println!("plot: {}", p.display());
+    }
+    Ok(())
+}
+
+/// `grasp --bus`: the experiment through the real processes.
+fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
+    use apprentice_learner::grasp_bus::{
+        BusOptions, BusWorld, fixed_object_full_system, workspace_full_system,
+    };
+    use apprentice_learner::iedl::experiment::{FixedObject, Workspace};
+    if args.plot.is_some() {
+        return Err("--plot is for the headless reports; with --bus use --trials-out".into());
+    }
+    let demo_timeout = match args.demo_timeout {
+        Some(s) if !(s.is_finite() && s > 0.0) => {
+            return Err(format!("--demo-timeout {s}: must be a positive number of seconds").into());
+        }
+        s => s.map(std::time::Duration::from_secs_f64),
+    };
+    let mut world = BusWorld::connect(BusOptions {
+        prefix: args.prefix.clone(),
+        demo_timeout,
+        ..BusOptions::default()
+    })?;
+    let seeds: Vec<u64> = (args.seed..args.seed + seeds).collect();
+    let t0 = std::time::Instant::now();
+    let (experiment, report, log) = match args.experiment {
+        GraspExperiment::FixedObject => {
+            let trials = args.trials.unwrap_or(35);
+            if !(1..=10_000).contains(&trials) {
+                return Err(format!("--trials {trials}: must be 1..=10000").into());
+            }
+            let cfg = FixedObject {
+                trials,
+                ..FixedObject::default()
+            };
+            let bar = progress((seeds.len() * (trials + 1)) as u64, "trials on the bus")?;
+            let r = fixed_object_full_system(&cfg, &seeds, &mut world, |t| {
+                bar.set_message(format!("trials on the bus (last reward {:.4})", t.reward));
+                bar.inc(1);
+            })?;
+            bar.finish_and_clear();
+            for run in &r.runs {
+                eprintln!(
+                    "seed {}: imitation {:.4} (headless {:.4}); trials to 0.995: {} (headless {}); mean reward of the last 10: {:.4} (headless {:.4}); failed trials {} (headless {})",
+                    run.seed,
+                    run.imitation_reward[0],
+                    run.imitation_reward[1],
+                    run.trials_to_0995[0].map_or("never".into(), |t| t.to_string()),
+                    run.trials_to_0995[1].map_or("never".into(), |t| t.to_string()),
+                    run.mean_reward_last_10[0],
+                    run.mean_reward_last_10[1],
+                    run.failed_trials[0],
+                    run.failed_trials[1],
+                );
+            }
+            let log = r.log.clone();
+            ("fixed_object", serde_json::to_value(&r)?, log)
+        }
+        GraspExperiment::Workspace => {
+            let trials = args.trials.unwrap_or(600);
+            if !(1..=100_000).contains(&trials) {
+                return Err(format!("--trials {trials}: must be 1..=100000").into());
+            }
+            let cfg = Workspace {
+                trials,
+                ..Workspace::default()
+            };
+            let bar = progress((seeds.len() * trials) as u64, "trials on the bus")?;
+            let r = workspace_full_system(&cfg, &seeds, &mut world, |t| {
+                let what = if t.demonstrated {
+                    "demonstrated"
+                } else {
+                    "practised"
+                };
+                bar.set_message(format!(
+                    "trials on the bus (last: {what}, reward {:.4})",
+                    t.reward
+                ));
+                bar.inc(1);
+            })?;
+            bar.finish_and_clear();
+            for run in &r.runs {
+                eprintln!(
+                    "seed {}: {} demonstrations (headless {}), the last at trial {} (headless {}); median reward of the last 100: {:.4} (headless {:.4}); failed trials {} (headless {})",
+                    run.seed,
+                    run.demonstrations[0],
+                    run.demonstrations[1],
+                    run.last_demonstration_trial[0].map_or("-".into(), |t| t.to_string()),
+                    run.last_demonstration_trial[1].map_or("-".into(), |t| t.to_string()),
+                    run.median_reward_last_100[0],
+                    run.median_reward_last_100[1],
+                    run.failed_trials[0],
+                    run.failed_trials[1],
+                );
+            }
+            let log = r.log.clone();
+            ("workspace", serde_json::to_value(&r)?, log)
+        }
+    };
+    let run_s = t0.elapsed().as_secs_f64();
+    if let Some(p) = &args.trials_out {
+        write_trials(&log, p)?;
+    }
+    let a = &report["agreement"];
+    eprintln!(
+        "agreement over {} trials: mean |reward - headless reward| {:.5}, max {:.5}, {} outcome mismatch(es), {} refused by the daemon; {:.1} s per trial",
+        a["trials"],
+        a["mean_abs_reward_diff"].as_f64().unwrap_or(f64::NAN),
+        a["max_abs_reward_diff"].as_f64().unwrap_or(f64::NAN),
+        a["outcome_mismatches"],
+        a["daemon_refusals"],
+        a["mean_trial_wall_s"].as_f64().unwrap_or(f64::NAN)
+    );
+    if args.json {
+        let mut v = report;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("log");
+            o.insert("experiment".into(), serde_json::json!(experiment));
+            o.insert("mode".into(), serde_json::json!("full_system"));
+            o.insert("run_s".into(), serde_json::json!(run_s));
+            if let Some(runs) = o.get_mut("runs").and_then(|r| r.as_array_mut()) {
+                for r in runs {
+                    if let Some(r) = r.as_object_mut() {
+                        r.remove("trials");
+                    }
+                }
+            }
+        }
+        println!("{v}");
     }
     Ok(())
 }

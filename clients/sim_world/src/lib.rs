@@ -37,6 +37,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod grasp;
 pub mod person;
 pub mod render;
 pub mod world;

@@ -13,6 +13,11 @@
 //!   i.e. the instant the rendered scene held), sends it on
 //!   `apprentice/camera/top` and notifies `apprentice/camera/top/event`.
 //!
+//! The world loop also judges the grasp task's trials (`apprentice/grasp/
+//! trial` in, `apprentice/grasp/outcome` out): between a trial's BEGIN and
+//! CLOSE every fresh flange position goes to a [`GraspWatch`], and CLOSE
+//! answers with eq. 10's reward.
+//!
 //! The loops hand snapshots over through a one-slot lossy queue (newest
 //! wins). Warnings go through a bounded lossy queue to a reporter thread that
 //! throttles them. SIGINT / SIGTERM end the loops; the exit code is then 0.
@@ -27,13 +32,19 @@ use apprentice_daemon::robot::{JointVector, RobotError, RobotModel};
 use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns};
 use apprentice_sim_world::config::{ConfigError, MotionKind, Overrides, WorldConfig};
+use apprentice_sim_world::grasp::{GraspResult, GraspScene, GraspWatch};
 use apprentice_sim_world::render::Renderer;
 use apprentice_sim_world::world::World;
 use clap::Parser;
 use crossbeam::queue::ArrayQueue;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use nalgebra::Vector3;
 use shm_schemas::services::{self, OpenError};
-use shm_schemas::{CameraFrameHeader, MAX_JOINTS, WorldTruth};
+use shm_schemas::{
+    CameraFrameHeader, GraspOutcome, GraspTrial, MAX_JOINTS, WorldTruth, grasp_phase,
+};
 
 const NODE_NAME: &str = "apprentice-sim-world";
 const CAMERA_NODE_NAME: &str = "apprentice-sim-world-camera";
@@ -125,18 +136,35 @@ fn port_err<E: core::fmt::Debug>(port: &'static str) -> impl FnOnce(E) -> AppErr
 /// Something a loop wants logged; `Copy` so pushing it never allocates.
 #[derive(Debug, Clone, Copy)]
 enum LoopEvent {
-    WorldOverrun { skipped: u64 },
-    CameraOverrun { skipped: u64 },
-    BadJointState { joint_count: u32 },
+    WorldOverrun {
+        skipped: u64,
+    },
+    CameraOverrun {
+        skipped: u64,
+    },
+    BadJointState {
+        joint_count: u32,
+    },
     ReceiveFailed,
     TruthSendFailed,
     FrameLoanFailed,
     FrameSendFailed,
     NotifyFailed,
+    BadGraspScene {
+        trial_id: u64,
+        field: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+    BadGraspPhase {
+        trial_id: u64,
+        phase: u32,
+    },
+    GraspSendFailed,
 }
 
 impl apprentice_daemon::rt::events::LoopEvent for LoopEvent {
-    const KINDS: usize = 8;
+    const KINDS: usize = 11;
     fn kind(&self) -> usize {
         match self {
             Self::WorldOverrun { .. } => 0,
@@ -147,6 +175,9 @@ impl apprentice_daemon::rt::events::LoopEvent for LoopEvent {
             Self::FrameLoanFailed => 5,
             Self::FrameSendFailed => 6,
             Self::NotifyFailed => 7,
+            Self::BadGraspScene { .. } => 8,
+            Self::BadGraspPhase { .. } => 9,
+            Self::GraspSendFailed => 10,
         }
     }
 }
@@ -180,6 +211,20 @@ fn report(events: &Events, done: &AtomicBool) {
         }
         LoopEvent::NotifyFailed => {
             tracing::warn!("notifying the camera event failed ({more} more)")
+        }
+        LoopEvent::BadGraspScene {
+            trial_id,
+            field,
+            value,
+            why,
+        } => tracing::warn!(
+            "refused grasp trial {trial_id}: scene field {field} = {value} {why}; it will be judged as having no samples ({more} more)"
+        ),
+        LoopEvent::BadGraspPhase { trial_id, phase } => tracing::warn!(
+            "ignored grasp trial {trial_id} with unknown phase {phase} ({more} more)"
+        ),
+        LoopEvent::GraspSendFailed => {
+            tracing::warn!("publishing a grasp outcome failed ({more} more)")
         }
     });
 }
@@ -284,6 +329,123 @@ fn camera_loop(
     }
 }
 
+/// The grasp task's judge: the trial being watched and its ports.
+struct GraspJudge {
+    trials: Subscriber<ipc::Service, GraspTrial, ()>,
+    outcomes: Publisher<ipc::Service, GraspOutcome, ()>,
+    /// The trial being watched (`None` inside: its scene was refused).
+    active: Option<(u64, Option<GraspWatch>)>,
+    seq: u64,
+}
+
+impl GraspJudge {
+    fn open(node: &Node<ipc::Service>) -> Result<Self, AppError> {
+        Ok(Self {
+            trials: services::grasp_trial(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(port_err("grasp trial subscriber"))?,
+            outcomes: services::grasp_outcome(node)?
+                .publisher_builder()
+                .create()
+                .map_err(port_err("grasp outcome publisher"))?,
+            active: None,
+            seq: 0,
+        })
+    }
+
+    /// One world tick: the fresh flange position (if any) to the watch,
+    /// then the trial messages (a CLOSE judges with the newest position).
+    fn step(&mut self, flange_m: Option<Vector3<f64>>, events: &Events) {
+        if let (Some((_, Some(w))), Some(p)) = (&mut self.active, flange_m) {
+            w.observe(&p);
+        }
+        loop {
+            let t = match self.trials.receive() {
+                Ok(Some(t)) => *t,
+                Ok(None) => break,
+                Err(_) => {
+                    events.emit(LoopEvent::ReceiveFailed);
+                    break;
+                }
+            };
+            match t.phase {
+                grasp_phase::BEGIN => {
+                    let watch = match GraspScene::from_spec(&t.scene) {
+                        Ok(scene) => Some(GraspWatch::new(scene)),
+                        Err(e) => {
+                            events.emit(LoopEvent::BadGraspScene {
+                                trial_id: t.trial_id,
+                                field: e.field,
+                                value: e.value,
+                                why: e.why,
+                            });
+                            None
+                        }
+                    };
+                    self.active = Some((t.trial_id, watch));
+                }
+                grasp_phase::CLOSE => self.close(t.trial_id, events),
+                grasp_phase::ABORT => {
+                    if self
+                        .active
+                        .as_ref()
+                        .is_some_and(|(id, _)| *id == t.trial_id)
+                    {
+                        self.active = None;
+                    }
+                }
+                phase => events.emit(LoopEvent::BadGraspPhase {
+                    trial_id: t.trial_id,
+                    phase,
+                }),
+            }
+        }
+    }
+
+    fn close(&mut self, trial_id: u64, events: &Events) {
+        use shm_schemas::GraspResult as W;
+        let watch = match self.active.take() {
+            Some((id, w)) if id == trial_id => w,
+            other => {
+                // A CLOSE for another trial leaves the watched one alone.
+                self.active = other;
+                None
+            }
+        };
+        self.seq += 1;
+        let mut o = GraspOutcome {
+            stamp_ns: monotonic_ns(),
+            seq: self.seq,
+            trial_id,
+            result: W::NoSamples as u32,
+            ..GraspOutcome::default()
+        };
+        if let Some(w) = watch {
+            o.samples = w.samples() as u64;
+            if let Some(g) = w.grasp_centre_m() {
+                o.grasp_base_p_m = g.into();
+            }
+            if let Some(r) = w.close() {
+                o.reward = r.reward();
+                (o.result, o.value_m, o.sample_index) = match r {
+                    GraspResult::Grasped { displacement_m } => {
+                        (W::Grasped as u32, displacement_m, 0)
+                    }
+                    GraspResult::Missed { distance_m } => (W::Missed as u32, distance_m, 0),
+                    GraspResult::Collision { sample } => (W::Collision as u32, 0.0, sample as u32),
+                    GraspResult::WorkspaceFailure { sample } => {
+                        (W::Workspace as u32, 0.0, sample as u32)
+                    }
+                };
+            }
+        }
+        if self.outcomes.send_copy(o).is_err() {
+            events.emit(LoopEvent::GraspSendFailed);
+        }
+    }
+}
+
 fn run(args: Args) -> Result<(), AppError> {
     let cfg = load_config(&args)?;
     let model = RobotModel::load(&args.robot).map_err(|source| AppError::Robot {
@@ -308,6 +470,7 @@ fn run(args: Args) -> Result<(), AppError> {
         .subscriber_builder()
         .create()
         .map_err(port_err("joint state subscriber"))?;
+    let mut judge = GraspJudge::open(&node)?;
 
     apprentice_daemon::rt::install_stop_signals().map_err(|e| AppError::Signal {
         signal: e.step,
@@ -409,6 +572,7 @@ fn run(args: Args) -> Result<(), AppError> {
                 }
             }
         }
+        let mut fresh_flange_m = None;
         if let Some(state) = newest {
             let ok =
                 state.joint_count as usize == n_joints && state.q_rad.iter().all(|q| q.is_finite());
@@ -417,13 +581,16 @@ fn run(args: Args) -> Result<(), AppError> {
                 for j in 0..n_joints.min(MAX_JOINTS) {
                     q[j] = state.q_rad[j];
                 }
-                world.set_flange(model.fk(&q).translation.vector);
+                let p = model.fk(&q).translation.vector;
+                world.set_flange(p);
+                fresh_flange_m = Some(p);
             } else {
                 events.emit(LoopEvent::BadJointState {
                     joint_count: state.joint_count,
                 });
             }
         }
+        judge.step(fresh_flange_m, &events);
         for _ in 0..1 + tick.skipped.min(MAX_CATCH_UP_STEPS) {
             world.step(dt_s);
         }

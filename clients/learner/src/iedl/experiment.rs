@@ -27,6 +27,71 @@ pub enum ExperimentError {
     /// No successful trial to improve from.
     #[error("nothing to improve: the demonstration was not a grasp ({0:?})")]
     NoSuccess(Trial),
+    /// The world the trials run in failed (the bus, a peer that stopped).
+    #[error("{0}")]
+    World(String),
+}
+
+/// Where trials run: in-process ([`Headless`]) or through the real
+/// processes (`apprentice_learner::grasp_bus::BusWorld`). The experiments
+/// are the same code over either.
+pub trait GraspWorld {
+    /// A demonstration of grasping an object at `object_m` (the teacher's
+    /// own object stands at a similar place), or `None` if the teacher
+    /// declined. `seed` makes a simulated teacher's noise repeatable;
+    /// `ask` says why the robot asks (for the log and a person).
+    fn demonstrate(
+        &mut self,
+        object_m: [f64; 2],
+        seed: u64,
+        ask: &DemoAsk,
+    ) -> Result<Option<Demonstrated>, ExperimentError>;
+
+    /// Executes `prim` in `scene` and returns the scene's verdict.
+    fn execute(
+        &mut self,
+        scene: &GraspScene,
+        prim: &Primitive,
+        g: &Generation,
+    ) -> Result<Trial, ExperimentError>;
+}
+
+/// Why a demonstration is asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoAsk {
+    /// The trial that asks (0-based).
+    pub trial: usize,
+    /// The expected degraded value of the best known action (NaN: no
+    /// successful trial yet).
+    pub degraded_value: f64,
+}
+
+/// The headless world: the simulated teacher and the scene's reward on the
+/// generated poses, in this process.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Headless {
+    /// The teacher.
+    pub teacher: GraspTeacher,
+}
+
+impl GraspWorld for Headless {
+    fn demonstrate(
+        &mut self,
+        object_m: [f64; 2],
+        seed: u64,
+        _ask: &DemoAsk,
+    ) -> Result<Option<Demonstrated>, ExperimentError> {
+        Ok(Some(self.teacher.demonstrate_near(object_m, seed)))
+    }
+
+    fn execute(
+        &mut self,
+        scene: &GraspScene,
+        prim: &Primitive,
+        g: &Generation,
+    ) -> Result<Trial, ExperimentError> {
+        Ok(super::grasp::evaluate(scene, prim, g))
+    }
 }
 
 /// The simulated teacher: a human-like reach to the object (minimum-jerk
@@ -43,6 +108,9 @@ pub struct GraspTeacher {
     /// Added to the imitated offsets (paper 001, 6.4: the teacher's and the
     /// robot's hands differ; in simulation an artificial 15 cm in x).
     pub artificial_offset_m: [f64; 2],
+    /// How far from the robot's object the teacher puts his own (std per
+    /// axis), m: "a similar place" (0: the same place).
+    pub placement_m: f64,
 }
 
 impl Default for GraspTeacher {
@@ -52,11 +120,25 @@ impl Default for GraspTeacher {
             grasp_z_m: 0.05,
             noise_m: 0.0005,
             artificial_offset_m: [0.15, 0.0],
+            placement_m: 0.0,
         }
     }
 }
 
 impl GraspTeacher {
+    /// A demonstration for a robot whose object is at `object_m`: the
+    /// teacher's object stands `placement_m` (std) away.
+    pub fn demonstrate_near(&self, object_m: [f64; 2], seed: u64) -> Demonstrated {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x91ace);
+        let jitter = Normal::new(0.0, self.placement_m.max(0.0))
+            .unwrap_or(Normal::new(0.0, 0.0).expect("zero std"));
+        let teacher_m = [
+            object_m[0] + jitter.sample(&mut rng),
+            object_m[1] + jitter.sample(&mut rng),
+        ];
+        self.demonstrate(teacher_m, seed)
+    }
+
     /// A demonstration of grasping an object at `object_m` (x, y).
     pub fn demonstrate(&self, object_m: [f64; 2], seed: u64) -> Demonstrated {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -174,19 +256,30 @@ pub fn run_fixed_object(
     cfg: &FixedObject,
     strategy: Strategy,
     seed: u64,
+    world: &mut impl GraspWorld,
+    mut tick: impl FnMut(&TrialRecord),
 ) -> Result<Vec<TrialRecord>, ExperimentError> {
     let s = cfg.scene.object_m;
-    let demo = cfg.teacher.demonstrate(s, seed);
+    let ask = DemoAsk {
+        trial: 0,
+        degraded_value: f64::NAN,
+    };
+    let demo = loop {
+        // The experiment needs its one demonstration.
+        if let Some(d) = world.demonstrate(s, seed, &ask)? {
+            break d;
+        }
+    };
     let mut prim: Primitive = imitate(&demo, &cfg.imitation)?.primitive;
     prim.offset_m[0] += cfg.teacher.artificial_offset_m[0];
     prim.offset_m[1] += cfg.teacher.artificial_offset_m[1];
     let g = Generation::default();
-    let run = |offset: [f64; 2]| {
+    let mut run = |offset: [f64; 2]| {
         let mut p = prim;
         p.offset_m = offset;
-        cfg.scene.evaluate(&p, &g)
+        world.execute(&cfg.scene, &p, &g)
     };
-    let first = run(prim.offset_m);
+    let first = run(prim.offset_m)?;
     if first.reward <= 0.0 {
         return Err(ExperimentError::NoSuccess(first));
     }
@@ -203,6 +296,7 @@ pub fn run_fixed_object(
         reward: first.reward,
         perturbed: false,
     }];
+    tick(&records[0]);
     let decide_cfg = &cfg.decide;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
     let (mut best_a, mut best_r) = (prim.offset_m, first.reward);
@@ -223,7 +317,7 @@ pub fn run_fixed_object(
                 (a, false)
             }
         };
-        let t = run(a);
+        let t = run(a)?;
         // A model refusal (a repeated noise-free input) does not stop the
         // experiment: the trial still counts.
         let _ = model.add(&x(a), t.reward, t.outcome);
@@ -238,6 +332,7 @@ pub fn run_fixed_object(
             reward: t.reward,
             perturbed,
         });
+        tick(&records[trial]);
     }
     Ok(records)
 }
@@ -312,7 +407,10 @@ pub fn fixed_object_report(
         let mut failed = 0;
         let mut curve = vec![0.0; cfg.trials + 1];
         for (i, &seed) in seeds.iter().enumerate() {
-            let r = run_fixed_object(cfg, strategy, seed)?;
+            let mut world = Headless {
+                teacher: cfg.teacher,
+            };
+            let r = run_fixed_object(cfg, strategy, seed, &mut world, |_| {})?;
             if k == 0 {
                 imitation_reward.push(r[0].reward);
             }
@@ -366,15 +464,12 @@ pub fn fixed_object_report(
 pub struct Workspace {
     /// The scene; its object position and hand offset are set per trial.
     pub scene: GraspScene,
-    /// The teacher.
+    /// The teacher (his object stands `placement_m` from the robot's).
     pub teacher: GraspTeacher,
     /// Lower corner of the object area (x, y), m.
     pub area_min_m: [f64; 2],
     /// Upper corner, m.
     pub area_max_m: [f64; 2],
-    /// How far from the robot's object the teacher puts his (std per axis),
-    /// m: "a similar place".
-    pub teacher_placement_m: f64,
     /// Trials.
     pub trials: usize,
     /// Bounds of the offsets (relative to the object), m.
@@ -390,10 +485,12 @@ impl Default for Workspace {
         let bounds = [(-0.1, 0.3), (-0.15, 0.15)];
         Self {
             scene: GraspScene::default(),
-            teacher: GraspTeacher::default(),
+            teacher: GraspTeacher {
+                placement_m: 0.01,
+                ..GraspTeacher::default()
+            },
             area_min_m: [0.45, -0.3],
             area_max_m: [0.55, 0.3],
-            teacher_placement_m: 0.01,
             trials: 600,
             offset_bounds: bounds,
             imitation: ImitationOptions::default(),
@@ -442,11 +539,12 @@ fn moved_to(base: &Primitive, object_m: [f64; 2], z: f64, offset_m: [f64; 2]) ->
     p
 }
 
-/// Runs the workspace experiment; `tick` after each trial.
+/// Runs the workspace experiment in `world`; `tick` after each trial.
 pub fn run_workspace(
     cfg: &Workspace,
     seed: u64,
-    mut tick: impl FnMut(),
+    world: &mut impl GraspWorld,
+    mut tick: impl FnMut(&WorkspaceTrial),
 ) -> Result<Vec<WorkspaceTrial>, ExperimentError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut model = paper_reward_model()?.with_success_prior_from_data();
@@ -466,25 +564,39 @@ pub fn run_workspace(
         scene.object_m = s;
         scene.hand_offset_m = hand_offset_at(s);
         let decision = super::decide::decide(&model, &s, &cfg.decide)?;
-        let (prim, demonstrated, degraded_value, base) = match decision {
-            super::decide::Decision::Practise { best } => {
+        // A declined request practises from the best known action (if
+        // there is one; else the teacher is asked again).
+        let (asks, best) = match decision {
+            super::decide::Decision::Practise { best } => (false, Some(best)),
+            super::decide::Decision::AskForDemonstration { best } => (true, best),
+        };
+        let mut demo = None;
+        if asks {
+            let ask = DemoAsk {
+                trial,
+                degraded_value: best.as_ref().map_or(f64::NAN, |b| b.degraded_value),
+            };
+            let demo_seed = seed.wrapping_mul(7919).wrapping_add(trial as u64);
+            loop {
+                demo = world.demonstrate(s, demo_seed, &ask)?;
+                if demo.is_some() || best.is_some() {
+                    break;
+                }
+            }
+        }
+        let (prim, demonstrated, degraded_value, base) = match (demo, best) {
+            (None, Some(best)) => {
                 let step = improve(&model, &s, &best, &cfg.decide, &mut rng)?;
                 let base = shapes[best.example];
                 let a = [step.action[0], step.action[1]];
                 (moved_to(&base, s, z, a), false, best.degraded_value, base)
             }
-            super::decide::Decision::AskForDemonstration { best } => {
-                // The teacher's object stands at a similar place.
-                let jitter =
-                    Normal::new(0.0, cfg.teacher_placement_m.max(1e-9)).expect("positive std");
-                let s_teacher = [
-                    s[0] + jitter.sample(&mut rng),
-                    s[1] + jitter.sample(&mut rng),
-                ];
-                let demo = cfg.teacher.demonstrate(
-                    s_teacher,
-                    seed.wrapping_mul(7919).wrapping_add(trial as u64),
-                );
+            (None, None) => {
+                return Err(ExperimentError::World(
+                    "no demonstration and no successful trial to practise from".into(),
+                ));
+            }
+            (Some(demo), best) => {
                 let imitated = imitate(&demo, &cfg.imitation)?.primitive;
                 // Offsets relative to the robot's object: where the imitated
                 // grasp lands, plus the artificial offset.
@@ -500,7 +612,7 @@ pub fn run_workspace(
                 (moved_to(&base, s, z, a), true, dv, base)
             }
         };
-        let t = scene.evaluate(&prim, &g);
+        let t = world.execute(&scene, &prim, &g)?;
         let x = [s[0], s[1], prim.offset_m[0], prim.offset_m[1]];
         if model.add(&x, t.reward, t.outcome).is_ok()
             && t.outcome == super::mixture::Outcome::Success
@@ -516,7 +628,7 @@ pub fn run_workspace(
             reward: t.reward,
             result: t.result.name(),
         });
-        tick();
+        tick(&out[trial]);
     }
     Ok(out)
 }
@@ -545,7 +657,8 @@ pub struct WorkspaceReport {
     pub first_seed_trials: Vec<WorkspaceTrial>,
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The median (NaN for none); sorts `v`.
+pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     match n {
@@ -574,7 +687,10 @@ pub fn workspace_report(
     let windows = cfg.trials.div_ceil(50);
     let mut per_window: Vec<Vec<f64>> = vec![Vec::new(); windows];
     for (i, &seed) in seeds.iter().enumerate() {
-        let t = run_workspace(cfg, seed, &mut tick)?;
+        let mut world = Headless {
+            teacher: cfg.teacher,
+        };
+        let t = run_workspace(cfg, seed, &mut world, |_| tick())?;
         r.demonstrations
             .push(t.iter().filter(|x| x.demonstrated).count());
         r.last_demonstration_trial

@@ -68,7 +68,9 @@ pub struct Demonstrated {
 }
 
 impl Demonstrated {
-    fn check(&self) -> Result<(), ImitationError> {
+    /// Checks the samples: the same number of each, at least 5, finite,
+    /// times increasing.
+    pub fn check(&self) -> Result<(), ImitationError> {
         let n = self.p_m.len();
         if n < 5 || self.t_s.len() != n || self.opening.len() != n {
             return Err(ImitationError::BadDemonstration(format!(

@@ -1,4 +1,6 @@
-//! A bus client of the daemon: status reader and command requester.
+//! A bus client of the daemon: status reader and command requester (the
+//! CLI's and the grasp learner's), and readers of the ground truth and the
+//! joint state.
 
 use std::time::{Duration, Instant};
 
@@ -77,6 +79,10 @@ fn detail(index: &i32, value: &f64, code: ErrorCode) -> String {
         ErrorCode::InvalidQuaternion => format!(" (norm {value})"),
         ErrorCode::WrongJointCount => format!(" (the robot has {value} joints)"),
         ErrorCode::UnknownCommand => format!(" (kind {value})"),
+        ErrorCode::UnknownPath => format!(" (the newest path the daemon has is {value})"),
+        ErrorCode::BadPath if *index == 0 => format!(" ({value} poses)"),
+        ErrorCode::BadPath => format!(" (interval {value} s)"),
+        ErrorCode::PathTooFast => format!(" (pose {index}: {value} m/s or rad/s)"),
         _ => String::new(),
     }
 }
@@ -95,7 +101,7 @@ fn bus_err(e: impl std::fmt::Display) -> ClientError {
     ClientError::Bus(e.to_string())
 }
 
-pub use apprentice_learner::handoff::effective_prefix;
+pub use crate::handoff::effective_prefix;
 
 impl DaemonClient {
     /// Attaches to the bus (does not yet check that a daemon is there).

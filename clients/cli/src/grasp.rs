@@ -1,0 +1,257 @@
+//! `apprentice teach grasp` (a teacher answering the grasp learner's
+//! demonstration requests: the simulated one, or a person with recorded
+//! files) and `apprentice learn grasp` through the real processes.
+
+use std::io::{BufRead, Write};
+use std::path::Path;
+use std::process::{Command, ExitCode};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use apprentice_daemon::rt;
+use apprentice_learner::demo::Demonstration;
+use apprentice_learner::grasp_bus::{Answer, TeacherPorts, from_recorded};
+use apprentice_learner::iedl::experiment::GraspTeacher;
+use serde_json::json;
+
+use crate::AnyError;
+use crate::supervise::{Stack, UpOptions, sibling_binary};
+
+/// Options of `apprentice teach grasp`.
+pub struct TeachGraspOptions {
+    /// The simulated teacher answers (else a person, on stdin).
+    pub simulated: bool,
+    /// The simulated teacher's object stands this far (std) from the
+    /// robot's, m.
+    pub placement_m: f64,
+    /// Stop after this many answers.
+    pub count: Option<usize>,
+    /// One JSON object per answer on stdout.
+    pub json: bool,
+}
+
+/// `apprentice teach grasp`: answers demonstration requests until Ctrl-C
+/// (or `count` answers).
+pub fn teach(prefix: Option<&str>, o: &TeachGraspOptions) -> Result<ExitCode, AnyError> {
+    if !(o.placement_m.is_finite() && (0.0..=0.1).contains(&o.placement_m)) {
+        return Err(format!("--placement-m {}: must be 0..=0.1 m", o.placement_m).into());
+    }
+    let stop = rt::install_stop_signals()?;
+    let mut ports = TeacherPorts::connect(prefix)?;
+    let teacher = GraspTeacher {
+        placement_m: o.placement_m,
+        ..GraspTeacher::default()
+    };
+    let who = if o.simulated {
+        "the simulated teacher"
+    } else {
+        "you"
+    };
+    eprintln!(
+        "apprentice teach grasp: {who} will answer the grasp learner's demonstration requests; Ctrl-C stops"
+    );
+    let stdin = std::io::stdin();
+    let mut answered = 0usize;
+    while !stop.load(Ordering::Relaxed) && o.count.is_none_or(|c| answered < c) {
+        let Some(req) = ports.next_request(Duration::from_millis(200))? else {
+            continue;
+        };
+        let [x, y] = req.object_base_p_m;
+        let answer = if o.simulated {
+            Answer::Demonstrate(teacher.demonstrate_near([x, y], req.teacher_seed))
+        } else {
+            let indicator = if req.degraded_value.is_nan() {
+                "no successful grasp yet".to_string()
+            } else {
+                format!("expected degraded value {:.3} < 0.8", req.degraded_value)
+            };
+            eprintln!(
+                "\nThe robot asks for a demonstration (trial {}, {indicator}): grasp an object at x {x:.3} m, y {y:.3} m.",
+                req.trial
+            );
+            ask_person(&mut stdin.lock())?
+        };
+        let samples = match &answer {
+            Answer::Demonstrate(d) => d.t_s.len(),
+            Answer::Decline => 0,
+        };
+        ports.answer(&req, &answer)?;
+        answered += 1;
+        if o.json {
+            println!(
+                "{}",
+                json!({
+                    "request_id": req.request_id,
+                    "trial": req.trial,
+                    "object_m": [x, y],
+                    "declined": samples == 0,
+                    "samples": samples,
+                })
+            );
+        } else {
+            eprintln!(
+                "answered request {} (trial {}, object at {x:.3}, {y:.3}): {}",
+                req.request_id,
+                req.trial,
+                if samples == 0 {
+                    "declined".to_string()
+                } else {
+                    format!("{samples} samples")
+                }
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Asks on stderr for a demonstration file (or "skip") until one is valid.
+fn ask_person(input: &mut impl BufRead) -> Result<Answer, AnyError> {
+    loop {
+        eprint!(
+            "Demonstration CSV (t_s,x_m,y_m,z_m[,qx,qy,qz,qw],gripper; gripper = hand opening 0..1), or 'skip' to decline: "
+        );
+        std::io::stderr().flush().ok();
+        let mut line = String::new();
+        if input.read_line(&mut line)? == 0 {
+            // End of input: decline rather than leave the robot waiting.
+            eprintln!("(end of input: declined)");
+            return Ok(Answer::Decline);
+        }
+        let line = line.trim();
+        if line.eq_ignore_ascii_case("skip") {
+            return Ok(Answer::Decline);
+        }
+        match Demonstration::from_csv_file(Path::new(line))
+            .map_err(|e| e.to_string())
+            .and_then(|d| from_recorded(&d).map_err(|e| format!("{line}: {e}")))
+        {
+            Ok(d) => return Ok(Answer::Demonstrate(d)),
+            Err(e) => eprintln!("not used: {e}"),
+        }
+    }
+}
+
+/// Options of `apprentice learn grasp` through the real processes.
+pub struct FullSystemOptions<'a> {
+    /// The learner's arguments after `grasp` (experiment, seeds, trials,
+    /// outputs).
+    pub learner_args: Vec<String>,
+    /// The simulated teacher answers (else a person runs `apprentice teach
+    /// grasp` in another terminal).
+    pub simulated_teacher: bool,
+    /// The experiment (for the teacher's placement).
+    pub experiment: Option<&'a str>,
+}
+
+/// `apprentice learn grasp` (not headless): starts the daemon, sim-servo,
+/// sim-world and the teacher, and runs the learner process on the bus.
+pub fn learn_full_system(up: &UpOptions, o: FullSystemOptions) -> Result<ExitCode, AnyError> {
+    let mut up = up.clone();
+    // The grasp scene needs no obstacles moving over the table.
+    up.world_args = Some(vec![
+        "--obstacle".into(),
+        "static".into(),
+        "--obstacle-at".into(),
+        "0.75,-0.35".into(),
+        "--single-obstacle".into(),
+    ]);
+    eprintln!(
+        "apprentice: starting apprentice-daemon, apprentice-sim-servo and apprentice-sim-world ..."
+    );
+    let mut stack = Stack::start(&up)?;
+    let prefix = stack.prefix.clone();
+    // The workspace experiment's teacher demonstrates at a similar place.
+    let placement = if o.experiment == Some("workspace") {
+        "0.01"
+    } else {
+        "0"
+    };
+    if o.simulated_teacher {
+        let me = std::env::current_exe()?;
+        stack.spawn_child(
+            "apprentice teach grasp --simulated",
+            &me,
+            &[
+                "--bus-prefix".into(),
+                prefix.clone(),
+                "teach".into(),
+                "grasp".into(),
+                "--simulated".into(),
+                "--placement-m".into(),
+                placement.into(),
+            ],
+            true,
+        )?;
+    } else {
+        eprintln!(
+            "apprentice: answer the robot's demonstration requests with `apprentice --bus-prefix {prefix} teach grasp` in another terminal"
+        );
+    }
+    let bin = sibling_binary("apprentice-learner")?;
+    let mut args = vec![
+        "grasp".to_string(),
+        "--bus".into(),
+        "--prefix".into(),
+        prefix,
+    ];
+    args.extend(o.learner_args);
+    let status = Command::new(&bin)
+        .args(&args)
+        .status()
+        .map_err(|e| format!("{}: {e}", bin.display()))?;
+    if let Some((name, st)) = stack.exited_child() {
+        eprintln!("apprentice: {name} exited during the experiment ({st})");
+    }
+    stack.stop();
+    Ok(ExitCode::from(
+        status
+            .code()
+            .and_then(|c| u8::try_from(c).ok())
+            .unwrap_or(1),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_person_may_decline_or_retry_after_a_bad_file() {
+        let dir = std::env::temp_dir().join(format!("apprentice-grasp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let no_gripper = dir.join("no_gripper.csv");
+        std::fs::write(
+            &no_gripper,
+            "t_s,x_m,y_m,z_m\n0,0.2,0.3,0.1\n0.1,0.3,0.2,0.1\n",
+        )
+        .unwrap();
+        let good = dir.join("good.csv");
+        let mut text = String::from("t_s,x_m,y_m,z_m,gripper\n");
+        for i in 0..=20 {
+            let s = i as f64 / 20.0;
+            text += &format!(
+                "{},{},{},0.1,{}\n",
+                i as f64 * 0.05,
+                0.2 + 0.3 * s,
+                0.3 - 0.3 * s,
+                0.9 - 0.9 * s
+            );
+        }
+        std::fs::write(&good, text).unwrap();
+        let input = format!(
+            "{}\nmissing.csv\n{}\n",
+            no_gripper.display(),
+            good.display()
+        );
+        match ask_person(&mut input.as_bytes()).unwrap() {
+            Answer::Demonstrate(d) => assert_eq!(d.t_s.len(), 21),
+            Answer::Decline => panic!("the good file was not taken"),
+        }
+        assert_eq!(
+            ask_person(&mut "skip\n".as_bytes()).unwrap(),
+            Answer::Decline
+        );
+        assert_eq!(ask_person(&mut "".as_bytes()).unwrap(), Answer::Decline);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,889 @@
+//! The grasp task through the real processes: [`BusWorld`] runs the
+//! experiments of [`crate::iedl::experiment`] with each primitive executed
+//! by the daemon on the servo and judged by `apprentice-sim-world`, and
+//! with demonstrations asked for on the bus (answered by the simulated
+//! teacher or a person through `apprentice teach grasp`).
+//!
+//! A trial (docs/SCHEMAS.md, "Grasp task"): move to the primitive's first
+//! pose; `GraspTrial` BEGIN (the scene places the object and watches the
+//! hand); publish the primitive as a `PosePath` and `FollowPath` it; when
+//! the motion has arrived, CLOSE; the scene's `GraspOutcome` is the reward.
+//! A primitive the daemon refuses or cannot finish counts as a failure
+//! (reward -1), like an invalid primitive in the headless mode.
+//!
+//! Every trial is also evaluated headless (the same scene on the poses the
+//! primitive generates): [`BusWorld::log`] keeps both rewards, the measure
+//! of agreement between the two modes.
+
+use std::time::{Duration, Instant};
+
+use apprentice_daemon::rt::monotonic_ns;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use nalgebra::Vector3;
+use serde::Serialize;
+use shm_schemas::{
+    CartesianTarget, CommandKind, CommandRequest, DemoRequest, GraspDemonstration, GraspOutcome,
+    GraspTrial, MAX_PATH_POSES, PathPose, PosePath, demo_status, grasp_phase, services,
+    target_flags,
+};
+
+use crate::daemon_client::{ClientError, DaemonClient};
+use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspWorld};
+use crate::iedl::grasp::{GraspResult, GraspScene, Trial};
+use crate::iedl::imitation::Demonstrated;
+use crate::iedl::primitive::{Generation, Pose, Primitive};
+
+type Svc = ipc::Service;
+
+/// Peak speed of the move back to a primitive's start, m/s (the daemon's
+/// setpoint limit is 1 m/s).
+const APPROACH_SPEED_M_S: f64 = 0.5;
+
+/// How the bus world waits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusOptions {
+    /// Bus prefix (None: `$APPRENTICE_BUS_PREFIX`, else `apprentice_`).
+    pub prefix: Option<String>,
+    /// How long to wait for a demonstration (None: as long as it takes).
+    pub demo_timeout: Option<Duration>,
+    /// How long to wait for the scene (at start and for each outcome).
+    pub scene_timeout: Duration,
+}
+
+impl Default for BusOptions {
+    fn default() -> Self {
+        Self {
+            prefix: None,
+            demo_timeout: None,
+            scene_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// One trial as both modes saw it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BusTrial {
+    /// 0-based, in execution order.
+    pub index: usize,
+    /// The object, m.
+    pub object_m: [f64; 2],
+    /// The offsets executed, m.
+    pub offset_m: [f64; 2],
+    /// Eq. 10 as the scene judged the measured hand.
+    pub reward: f64,
+    /// What happened on the bus.
+    pub result: &'static str,
+    /// Eq. 10 on the generated poses (the headless mode's reward).
+    pub headless_reward: f64,
+    /// What the headless mode says happened.
+    pub headless_result: &'static str,
+    /// The daemon's reason when it refused or stopped the primitive.
+    pub daemon_error: Option<String>,
+    /// Runs stopped by a fault of the system, not of the primitive (a
+    /// stale joint state on a stalled host, a following error), and
+    /// repeated.
+    pub retries: usize,
+    /// Why the last repeated run stopped.
+    pub retry_reason: Option<String>,
+    /// Poses in the path sent, and their interval, s.
+    pub path_poses: usize,
+    /// Interval of the path's poses, s.
+    pub path_dt_s: f64,
+    /// Wall time of the trial, s.
+    pub wall_s: f64,
+}
+
+/// A demonstration request as the learner made it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BusRequest {
+    /// The request id on the bus.
+    pub request_id: u64,
+    /// The trial that asked.
+    pub trial: usize,
+    /// The robot's object, m.
+    pub object_m: [f64; 2],
+    /// Answered with a demonstration (false: declined or refused).
+    pub answered: bool,
+    /// Why an answer was not used.
+    pub refused: Option<String>,
+    /// How long the answer took, s.
+    pub wait_s: f64,
+}
+
+/// Why the daemon did not run a primitive to its end: the message and the
+/// daemon's code.
+type RunError = (String, Option<shm_schemas::ErrorCode>);
+
+/// The grasp world of the real processes.
+pub struct BusWorld {
+    daemon: DaemonClient,
+    _node: Node<Svc>,
+    path_pub: Publisher<Svc, PosePath, ()>,
+    trial_pub: Publisher<Svc, GraspTrial, ()>,
+    outcome_sub: Subscriber<Svc, GraspOutcome, ()>,
+    request_pub: Publisher<Svc, DemoRequest, ()>,
+    demo_sub: Subscriber<Svc, GraspDemonstration, ()>,
+    options: BusOptions,
+    /// Ids of paths, trials and requests (unique per process and start).
+    next_id: u64,
+    seq: u64,
+    path: Box<PosePath>,
+    log: Vec<BusTrial>,
+    requests: Vec<BusRequest>,
+}
+
+fn bus(e: impl std::fmt::Display) -> ExperimentError {
+    ExperimentError::World(e.to_string())
+}
+
+fn port<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> ExperimentError {
+    move |e| ExperimentError::World(format!("{what}: {e:?}"))
+}
+
+impl BusWorld {
+    /// Attaches to the daemon and the scene; fails within
+    /// `options.scene_timeout` if either is missing.
+    pub fn connect(options: BusOptions) -> Result<Self, ExperimentError> {
+        let mut daemon = DaemonClient::connect(options.prefix.as_deref()).map_err(bus)?;
+        daemon.status(Duration::from_secs(2)).map_err(bus)?;
+        let prefix = daemon.prefix().to_owned();
+        let config = services::bus_config(Some(&prefix)).map_err(bus)?;
+        let name = format!("apprentice-grasp-learner-{}", std::process::id());
+        let node = services::node::<Svc>(&name, &config).map_err(bus)?;
+        let trial_service = services::grasp_trial(&node).map_err(bus)?;
+        let world = Self {
+            path_pub: services::pose_path(&node)
+                .map_err(bus)?
+                .publisher_builder()
+                .create()
+                .map_err(port("path publisher"))?,
+            trial_pub: trial_service
+                .publisher_builder()
+                .create()
+                .map_err(port("grasp trial publisher"))?,
+            outcome_sub: services::grasp_outcome(&node)
+                .map_err(bus)?
+                .subscriber_builder()
+                .create()
+                .map_err(port("grasp outcome subscriber"))?,
+            request_pub: services::demo_request(&node)
+                .map_err(bus)?
+                .publisher_builder()
+                .create()
+                .map_err(port("demonstration request publisher"))?,
+            demo_sub: services::grasp_demonstration(&node)
+                .map_err(bus)?
+                .subscriber_builder()
+                .create()
+                .map_err(port("demonstration subscriber"))?,
+            daemon,
+            _node: node,
+            next_id: (u64::from(std::process::id()) << 32) | (monotonic_ns() & 0xffff) << 16,
+            seq: 0,
+            path: Box::default(),
+            options,
+            log: Vec::new(),
+            requests: Vec::new(),
+        };
+        // The scene subscribes to trials; without it no trial is judged.
+        let start = Instant::now();
+        while trial_service.dynamic_config().number_of_subscribers() == 0 {
+            if start.elapsed() > world.options.scene_timeout {
+                return Err(ExperimentError::World(format!(
+                    "no grasp scene on bus prefix '{prefix}' (nothing subscribes to {} within {} s): start apprentice-sim-world",
+                    services::GRASP_TRIAL,
+                    world.options.scene_timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Ok(world)
+    }
+
+    /// Every trial executed so far.
+    pub fn log(&self) -> &[BusTrial] {
+        &self.log
+    }
+
+    /// Every demonstration request so far.
+    pub fn requests(&self) -> &[BusRequest] {
+        &self.requests
+    }
+
+    fn id(&mut self) -> u64 {
+        self.next_id += 1;
+        self.next_id
+    }
+
+    fn stamp(&mut self) -> (u64, u64) {
+        self.seq += 1;
+        (monotonic_ns(), self.seq)
+    }
+
+    fn send_trial(
+        &mut self,
+        trial_id: u64,
+        phase: u32,
+        scene: &GraspScene,
+    ) -> Result<(), ExperimentError> {
+        let (stamp_ns, seq) = self.stamp();
+        let t = GraspTrial {
+            stamp_ns,
+            seq,
+            trial_id,
+            phase,
+            reserved: 0,
+            scene: scene.to_spec(),
+        };
+        self.trial_pub
+            .send_copy(t)
+            .map(|_| ())
+            .map_err(port("sending a grasp trial"))
+    }
+
+    fn outcome(&mut self, trial_id: u64) -> Result<GraspOutcome, ExperimentError> {
+        let start = Instant::now();
+        loop {
+            while let Some(o) = self
+                .outcome_sub
+                .receive()
+                .map_err(port("receiving a grasp outcome"))?
+            {
+                if o.trial_id == trial_id {
+                    return Ok(*o);
+                }
+            }
+            if start.elapsed() > self.options.scene_timeout {
+                return Err(ExperimentError::World(format!(
+                    "no grasp outcome for trial {trial_id} within {} s: is apprentice-sim-world still running?",
+                    self.options.scene_timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// The path of `poses` at a multiple of their interval that fits.
+    fn fill_path(&mut self, poses: &[Pose], dt_s: f64) -> Result<u64, ExperimentError> {
+        let stride = poses.len().div_ceil(MAX_PATH_POSES - 1).max(1);
+        let path_id = self.id();
+        let (stamp_ns, seq) = self.stamp();
+        let p = &mut *self.path;
+        p.stamp_ns = stamp_ns;
+        p.seq = seq;
+        p.path_id = path_id;
+        p.dt_ns = (dt_s * stride as f64 * 1e9).round() as u64;
+        let mut n = 0;
+        let last = poses.len() - 1;
+        for (k, pose) in poses.iter().enumerate() {
+            if k % stride != 0 && k != last {
+                continue;
+            }
+            // The last pose keeps the grid: it holds one interval after
+            // the one before it (a shorter final step, slower than the
+            // primitive's own braking, never faster).
+            let q = pose.orientation.quaternion().coords;
+            p.poses[n] = PathPose {
+                base_p_ee_m: pose.p_m.into(),
+                base_quat_ee_xyzw: [q[0], q[1], q[2], q[3]],
+                hand_opening: pose.opening,
+            };
+            n += 1;
+        }
+        p.pose_count = n as u32;
+        Ok(path_id)
+    }
+
+    fn run_on_daemon(
+        &mut self,
+        scene: &GraspScene,
+        poses: &[Pose],
+        dt_s: f64,
+    ) -> Result<Result<GraspOutcome, RunError>, ExperimentError> {
+        let first = &poses[0];
+        let q = first.orientation.quaternion().coords;
+        let approach = CommandRequest {
+            kind: CommandKind::MoveCartesian as u32,
+            target: CartesianTarget {
+                base_p_target_m: first.p_m.into(),
+                base_quat_target_xyzw: [q[0], q[1], q[2], q[3]],
+                flags: target_flags::HAS_ORIENTATION,
+                // The way back to the start is not part of the trial.
+                max_speed_m_s: APPROACH_SPEED_M_S,
+                ..CartesianTarget::default()
+            },
+            ..CommandRequest::default()
+        };
+        let refused = |e: ClientError| -> Result<Result<GraspOutcome, RunError>, ExperimentError> {
+            match e {
+                ClientError::MotionFailed { code, .. } => Ok(Err((e.to_string(), Some(code)))),
+                ClientError::Refused { code, .. } => Ok(Err((e.to_string(), Some(code)))),
+                ClientError::Timeout { .. } => Ok(Err((e.to_string(), None))),
+                other => Err(bus(other)),
+            }
+        };
+        match self
+            .daemon
+            .request(approach, Duration::from_secs(3))
+            .and_then(|r| {
+                self.daemon
+                    .wait_motion(r.motion_id, Duration::from_secs(20))
+            }) {
+            Ok(_) => {}
+            Err(e) => return refused(e),
+        }
+        let trial_id = self.id();
+        self.send_trial(trial_id, grasp_phase::BEGIN, scene)?;
+        let path_id = self.fill_path(poses, dt_s)?;
+        self.path_pub
+            .send_copy(*self.path)
+            .map_err(port("sending the path"))?;
+        let duration_s = (self.path.pose_count as f64 - 1.0) * self.path.dt_ns as f64 * 1e-9;
+        let follow = CommandRequest {
+            kind: CommandKind::FollowPath as u32,
+            path_id,
+            ..CommandRequest::default()
+        };
+        let timeout = Duration::from_secs_f64(duration_s + 15.0);
+        if let Err(e) = self
+            .daemon
+            .request(follow, Duration::from_secs(3))
+            .and_then(|r| self.daemon.wait_motion(r.motion_id, timeout))
+        {
+            self.send_trial(trial_id, grasp_phase::ABORT, scene)?;
+            return refused(e);
+        }
+        self.send_trial(trial_id, grasp_phase::CLOSE, scene)?;
+        Ok(Ok(self.outcome(trial_id)?))
+    }
+}
+
+/// Runs of a trial before a system fault counts as the trial's failure.
+const MAX_RUNS: usize = 3;
+
+impl BusWorld {
+    /// [`Self::run_on_daemon`], repeated (up to [`MAX_RUNS`]) when the
+    /// daemon stopped the motion for a reason that says nothing about the
+    /// primitive: the reward model must not learn a host stall as a bad
+    /// action.
+    fn run_retrying(
+        &mut self,
+        scene: &GraspScene,
+        poses: &[Pose],
+        dt_s: f64,
+        entry: &mut BusTrial,
+    ) -> Result<Result<GraspOutcome, String>, ExperimentError> {
+        use shm_schemas::ErrorCode as E;
+        loop {
+            match self.run_on_daemon(scene, poses, dt_s)? {
+                Err((
+                    why,
+                    Some(E::JointStateStale | E::FollowingError | E::Cancelled | E::NotReady),
+                )) if entry.retries + 1 < MAX_RUNS => {
+                    entry.retries += 1;
+                    entry.retry_reason = Some(why);
+                    // The daemon recovers into a hold by itself; the next
+                    // move leaves it.
+                    std::thread::sleep(Duration::from_millis(500));
+                }
+                Err((why, _)) => return Ok(Err(why)),
+                Ok(o) => return Ok(Ok(o)),
+            }
+        }
+    }
+}
+
+impl GraspWorld for BusWorld {
+    fn demonstrate(
+        &mut self,
+        object_m: [f64; 2],
+        seed: u64,
+        ask: &DemoAsk,
+    ) -> Result<Option<Demonstrated>, ExperimentError> {
+        let request_id = self.id();
+        let start = Instant::now();
+        let mut last_sent: Option<Instant> = None;
+        let mut record = BusRequest {
+            request_id,
+            trial: ask.trial,
+            object_m,
+            answered: false,
+            refused: None,
+            wait_s: 0.0,
+        };
+        let answer = loop {
+            // Repeated every 2 s (same id): a teacher that attaches late, or
+            // missed it, still sees it.
+            if last_sent.is_none_or(|t| t.elapsed() > Duration::from_secs(2)) {
+                let (stamp_ns, seq) = self.stamp();
+                self.request_pub
+                    .send_copy(DemoRequest {
+                        stamp_ns,
+                        seq,
+                        request_id,
+                        object_base_p_m: object_m,
+                        trial: ask.trial as u64,
+                        degraded_value: ask.degraded_value,
+                        teacher_seed: seed,
+                    })
+                    .map_err(port("sending a demonstration request"))?;
+                last_sent = Some(Instant::now());
+            }
+            let mut found = None;
+            while let Some(d) = self
+                .demo_sub
+                .receive()
+                .map_err(port("receiving a demonstration"))?
+            {
+                if d.request_id == request_id {
+                    found = Some(Box::new(*d));
+                }
+            }
+            if let Some(d) = found {
+                break d;
+            }
+            if let Some(limit) = self.options.demo_timeout
+                && start.elapsed() > limit
+            {
+                return Err(ExperimentError::World(format!(
+                    "no demonstration for request {request_id} within {} s: is a teacher (`apprentice teach grasp`) attached?",
+                    limit.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        record.wait_s = start.elapsed().as_secs_f64();
+        let result = if answer.status == demo_status::DECLINED {
+            record.refused = Some("declined by the teacher".into());
+            None
+        } else {
+            let d = demonstrated(&answer);
+            match d.check() {
+                Ok(()) => {
+                    record.answered = true;
+                    Some(d)
+                }
+                Err(e) => {
+                    // A bad sample from a peer is refused, never imitated.
+                    let why = format!("refused the answer to request {request_id}: {e}");
+                    eprintln!("apprentice-learner: {why}");
+                    record.refused = Some(why);
+                    None
+                }
+            }
+        };
+        self.requests.push(record);
+        Ok(result)
+    }
+
+    fn execute(
+        &mut self,
+        scene: &GraspScene,
+        prim: &Primitive,
+        g: &Generation,
+    ) -> Result<Trial, ExperimentError> {
+        let t0 = Instant::now();
+        let headless = crate::iedl::grasp::evaluate(scene, prim, g);
+        let mut entry = BusTrial {
+            index: self.log.len(),
+            object_m: scene.object_m,
+            offset_m: prim.offset_m,
+            reward: -1.0,
+            result: "invalid",
+            headless_reward: headless.reward,
+            headless_result: headless.result.name(),
+            daemon_error: None,
+            retries: 0,
+            retry_reason: None,
+            path_poses: 0,
+            path_dt_s: 0.0,
+            wall_s: 0.0,
+        };
+        let trial = match prim.generate(g) {
+            Err(_) => Trial::invalid(),
+            Ok(poses) if poses.len() < 2 => Trial::invalid(),
+            Ok(poses) => match self.run_retrying(scene, &poses, g.dt_s, &mut entry)? {
+                Ok(o) => {
+                    entry.path_poses = self.path.pose_count as usize;
+                    entry.path_dt_s = self.path.dt_ns as f64 * 1e-9;
+                    let result = wire_result(&o).ok_or_else(|| {
+                        ExperimentError::World(format!(
+                            "the scene judged trial {} without a hand sample (result {}): does apprentice-sim-world receive the joint state?",
+                            o.trial_id, o.result
+                        ))
+                    })?;
+                    Trial::from_result(Some(result))
+                }
+                Err(why) => {
+                    entry.daemon_error = Some(why);
+                    Trial::invalid()
+                }
+            },
+        };
+        entry.reward = trial.reward;
+        entry.result = trial.result.name();
+        entry.wall_s = t0.elapsed().as_secs_f64();
+        self.log.push(entry);
+        Ok(trial)
+    }
+}
+
+/// The scene's verdict from the wire (`None`: no sample, or an unknown
+/// code).
+fn wire_result(o: &GraspOutcome) -> Option<GraspResult> {
+    use shm_schemas::GraspResult as W;
+    Some(match W::from_u32(o.result)? {
+        W::Grasped => GraspResult::Grasped {
+            displacement_m: o.value_m,
+        },
+        W::Missed => GraspResult::Missed {
+            distance_m: o.value_m,
+        },
+        W::Collision => GraspResult::Collision {
+            sample: o.sample_index as usize,
+        },
+        W::Workspace => GraspResult::WorkspaceFailure {
+            sample: o.sample_index as usize,
+        },
+        W::NoSamples => return None,
+    })
+}
+
+/// The samples of a demonstration message (not yet checked).
+pub fn demonstrated(d: &GraspDemonstration) -> Demonstrated {
+    let s = d.samples_in_use();
+    Demonstrated {
+        t_s: s.iter().map(|x| x.t_s).collect(),
+        p_m: s.iter().map(|x| Vector3::from(x.base_p_m)).collect(),
+        opening: s.iter().map(|x| x.opening).collect(),
+    }
+}
+
+/// A demonstration message of `d` answering `request_id` (at most
+/// `MAX_DEMO_SAMPLES` samples: longer ones are refused).
+pub fn demonstration_message(
+    d: &Demonstrated,
+    request_id: u64,
+) -> Result<Box<GraspDemonstration>, String> {
+    let n = d.t_s.len();
+    if n > shm_schemas::MAX_DEMO_SAMPLES {
+        return Err(format!(
+            "{n} samples: a demonstration on the bus holds at most {}",
+            shm_schemas::MAX_DEMO_SAMPLES
+        ));
+    }
+    let mut m = Box::<GraspDemonstration>::default();
+    m.stamp_ns = monotonic_ns();
+    m.request_id = request_id;
+    m.sample_count = n as u32;
+    for (i, slot) in m.samples[..n].iter_mut().enumerate() {
+        slot.t_s = d.t_s[i];
+        slot.base_p_m = d.p_m.get(i).copied().unwrap_or_default().into();
+        slot.opening = d.opening.get(i).copied().unwrap_or(0.0);
+    }
+    Ok(m)
+}
+
+/// What a teacher does with a request.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Answer {
+    /// This demonstration.
+    Demonstrate(Demonstrated),
+    /// Decline: the learner practises instead (or asks again).
+    Decline,
+}
+
+/// A teacher's ports: demonstration requests in, demonstrations out. Each
+/// request id is handed out once (the learner repeats open requests).
+pub struct TeacherPorts {
+    _node: Node<Svc>,
+    requests: Subscriber<Svc, DemoRequest, ()>,
+    answers: Publisher<Svc, GraspDemonstration, ()>,
+    answered: std::collections::HashSet<u64>,
+    seq: u64,
+}
+
+impl TeacherPorts {
+    /// Attaches to `prefix` (None: the default).
+    pub fn connect(prefix: Option<&str>) -> Result<Self, ExperimentError> {
+        let prefix = crate::handoff::effective_prefix(prefix);
+        let config = services::bus_config(Some(&prefix)).map_err(bus)?;
+        let name = format!("apprentice-teacher-{}", std::process::id());
+        let node = services::node::<Svc>(&name, &config).map_err(bus)?;
+        Ok(Self {
+            requests: services::demo_request(&node)
+                .map_err(bus)?
+                .subscriber_builder()
+                .create()
+                .map_err(port("demonstration request subscriber"))?,
+            answers: services::grasp_demonstration(&node)
+                .map_err(bus)?
+                .publisher_builder()
+                .create()
+                .map_err(port("demonstration publisher"))?,
+            _node: node,
+            answered: std::collections::HashSet::new(),
+            seq: 0,
+        })
+    }
+
+    /// The next request not yet answered, waiting at most `timeout`.
+    pub fn next_request(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<DemoRequest>, ExperimentError> {
+        let start = Instant::now();
+        loop {
+            while let Some(r) = self
+                .requests
+                .receive()
+                .map_err(port("receiving a demonstration request"))?
+            {
+                let r = *r;
+                if r.request_id != 0 && !self.answered.contains(&r.request_id) {
+                    return Ok(Some(r));
+                }
+            }
+            if start.elapsed() >= timeout {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Answers `request` (once; a second answer to the same id is refused).
+    pub fn answer(
+        &mut self,
+        request: &DemoRequest,
+        answer: &Answer,
+    ) -> Result<(), ExperimentError> {
+        if !self.answered.insert(request.request_id) {
+            return Err(ExperimentError::World(format!(
+                "request {} is already answered",
+                request.request_id
+            )));
+        }
+        let mut m = match answer {
+            Answer::Demonstrate(d) => {
+                d.check()
+                    .map_err(|e| ExperimentError::World(e.to_string()))?;
+                demonstration_message(d, request.request_id).map_err(ExperimentError::World)?
+            }
+            Answer::Decline => {
+                let mut m = Box::<GraspDemonstration>::default();
+                m.request_id = request.request_id;
+                m.status = demo_status::DECLINED;
+                m
+            }
+        };
+        self.seq += 1;
+        m.seq = self.seq;
+        m.stamp_ns = monotonic_ns();
+        self.answers
+            .send_copy(*m)
+            .map(|_| ())
+            .map_err(port("sending a demonstration"))
+    }
+}
+
+/// A recorded demonstration file (`apprentice teach import` format) as a
+/// grasp demonstration: it needs the gripper column (the hand opening).
+pub fn from_recorded(d: &crate::demo::Demonstration) -> Result<Demonstrated, String> {
+    let opening = d.gripper.clone().ok_or_else(|| {
+        "the file has no gripper column: a grasp demonstration needs the hand opening (0 closed .. 1 open) per sample".to_string()
+    })?;
+    let out = Demonstrated {
+        t_s: d.t_s.clone(),
+        p_m: d.base_p_m.iter().map(|p| Vector3::from(*p)).collect(),
+        opening,
+    };
+    out.check().map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// How the two modes agreed on the same primitives.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Agreement {
+    /// Trials compared.
+    pub trials: usize,
+    /// Mean |reward on the bus - headless reward of the same primitive|.
+    pub mean_abs_reward_diff: f64,
+    /// The largest such difference.
+    pub max_abs_reward_diff: f64,
+    /// Trials whose outcome (grasped, missed, collision, ...) differed.
+    pub outcome_mismatches: usize,
+    /// Primitives the daemon refused or could not finish.
+    pub daemon_refusals: usize,
+    /// Mean wall time per trial, s.
+    pub mean_trial_wall_s: f64,
+}
+
+impl Agreement {
+    /// Of a bus world's log.
+    pub fn of(log: &[BusTrial]) -> Self {
+        let n = log.len().max(1) as f64;
+        let diffs: Vec<f64> = log
+            .iter()
+            .map(|t| (t.reward - t.headless_reward).abs())
+            .collect();
+        Self {
+            trials: log.len(),
+            mean_abs_reward_diff: diffs.iter().sum::<f64>() / n,
+            max_abs_reward_diff: diffs.iter().copied().fold(0.0, f64::max),
+            outcome_mismatches: log.iter().filter(|t| t.result != t.headless_result).count(),
+            daemon_refusals: log.iter().filter(|t| t.daemon_error.is_some()).count(),
+            mean_trial_wall_s: log.iter().map(|t| t.wall_s).sum::<f64>() / n,
+        }
+    }
+}
+
+/// One seed of the fixed-object experiment in both modes (ours only: the
+/// random searches are compared headless).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FixedObjectRun {
+    /// The seed.
+    pub seed: u64,
+    /// Reward of the imitated demonstration: full system, headless.
+    pub imitation_reward: [f64; 2],
+    /// First trial whose best reward so far reached 0.995: full system,
+    /// headless.
+    pub trials_to_0995: [Option<usize>; 2],
+    /// Mean reward of the last 10 trials: full system, headless.
+    pub mean_reward_last_10: [f64; 2],
+    /// Trials with a reward <= 0: full system, headless.
+    pub failed_trials: [usize; 2],
+    /// Every trial on the bus.
+    pub trials: Vec<crate::iedl::experiment::TrialRecord>,
+}
+
+/// One seed of the workspace experiment in both modes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorkspaceRun {
+    /// The seed.
+    pub seed: u64,
+    /// Demonstrations asked for: full system, headless.
+    pub demonstrations: [usize; 2],
+    /// The trial of the last demonstration: full system, headless.
+    pub last_demonstration_trial: [Option<usize>; 2],
+    /// Median reward of the last 100 trials (or all, if fewer): full
+    /// system, headless.
+    pub median_reward_last_100: [f64; 2],
+    /// Trials with a reward <= 0: full system, headless.
+    pub failed_trials: [usize; 2],
+    /// Every trial on the bus.
+    pub trials: Vec<crate::iedl::experiment::WorkspaceTrial>,
+}
+
+/// An experiment through the real processes, with the headless run of the
+/// same seeds beside it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FullSystemReport<R> {
+    /// Per seed.
+    pub runs: Vec<R>,
+    /// The same primitives judged in both modes.
+    pub agreement: Agreement,
+    /// The demonstration requests.
+    pub requests: Vec<BusRequest>,
+    /// Every trial's two rewards.
+    pub log: Vec<BusTrial>,
+}
+
+fn mean_last(r: &[f64], k: usize) -> f64 {
+    let tail = &r[r.len().saturating_sub(k)..];
+    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+}
+
+fn median_last(r: &[f64], k: usize) -> f64 {
+    crate::iedl::experiment::median(&mut r[r.len().saturating_sub(k)..].to_vec())
+}
+
+/// The fixed-object experiment (ours) on the bus and headless, per seed;
+/// `tick` after each bus trial.
+pub fn fixed_object_full_system(
+    cfg: &crate::iedl::experiment::FixedObject,
+    seeds: &[u64],
+    world: &mut BusWorld,
+    mut tick: impl FnMut(&crate::iedl::experiment::TrialRecord),
+) -> Result<FullSystemReport<FixedObjectRun>, ExperimentError> {
+    use crate::iedl::experiment::{Headless, Strategy, run_fixed_object, trials_to_level};
+    let mut runs = Vec::new();
+    for &seed in seeds {
+        let bus = run_fixed_object(cfg, Strategy::ExpectedDeviation, seed, world, &mut tick)?;
+        let mut headless = Headless {
+            teacher: cfg.teacher,
+        };
+        let local = run_fixed_object(
+            cfg,
+            Strategy::ExpectedDeviation,
+            seed,
+            &mut headless,
+            |_| {},
+        )?;
+        let rewards = |r: &[crate::iedl::experiment::TrialRecord]| -> Vec<f64> {
+            r.iter().map(|t| t.reward).collect()
+        };
+        let (rb, rl) = (rewards(&bus), rewards(&local));
+        runs.push(FixedObjectRun {
+            seed,
+            imitation_reward: [rb[0], rl[0]],
+            trials_to_0995: [trials_to_level(&bus, 0.995), trials_to_level(&local, 0.995)],
+            mean_reward_last_10: [mean_last(&rb, 10), mean_last(&rl, 10)],
+            failed_trials: [
+                rb.iter().filter(|r| **r <= 0.0).count(),
+                rl.iter().filter(|r| **r <= 0.0).count(),
+            ],
+            trials: bus,
+        });
+    }
+    Ok(FullSystemReport {
+        runs,
+        agreement: Agreement::of(world.log()),
+        requests: world.requests().to_vec(),
+        log: world.log().to_vec(),
+    })
+}
+
+/// The workspace experiment on the bus and headless, per seed; `tick`
+/// after each bus trial.
+pub fn workspace_full_system(
+    cfg: &crate::iedl::experiment::Workspace,
+    seeds: &[u64],
+    world: &mut BusWorld,
+    mut tick: impl FnMut(&crate::iedl::experiment::WorkspaceTrial),
+) -> Result<FullSystemReport<WorkspaceRun>, ExperimentError> {
+    use crate::iedl::experiment::{Headless, WorkspaceTrial, run_workspace};
+    let mut runs = Vec::new();
+    for &seed in seeds {
+        let bus = run_workspace(cfg, seed, world, &mut tick)?;
+        let mut headless = Headless {
+            teacher: cfg.teacher,
+        };
+        let local = run_workspace(cfg, seed, &mut headless, |_| {})?;
+        let summary = |t: &[WorkspaceTrial]| {
+            let r: Vec<f64> = t.iter().map(|x| x.reward).collect();
+            (
+                t.iter().filter(|x| x.demonstrated).count(),
+                t.iter().filter(|x| x.demonstrated).map(|x| x.trial).max(),
+                median_last(&r, 100),
+                r.iter().filter(|v| **v <= 0.0).count(),
+            )
+        };
+        let (b, l) = (summary(&bus), summary(&local));
+        runs.push(WorkspaceRun {
+            seed,
+            demonstrations: [b.0, l.0],
+            last_demonstration_trial: [b.1, l.1],
+            median_reward_last_100: [b.2, l.2],
+            failed_trials: [b.3, l.3],
+            trials: bus,
+        });
+    }
+    Ok(FullSystemReport {
+        runs,
+        agreement: Agreement::of(world.log()),
+        requests: world.requests().to_vec(),
+        log: world.log().to_vec(),
+    })
+}
