@@ -1,0 +1,277 @@
+//! The receive side: iceoryx2 subscribers on every selected service (the
+//! only module of the recorder that imports iceoryx2).
+//!
+//! [`receive_loop`] runs on its own thread (iceoryx2 ports are not `Send`):
+//! it opens each service once it exists on the bus (checking again every
+//! [`BusOptions::retry_period`], so publishers may start after the
+//! recorder), always through `shm_schemas::services` (the single place of
+//! the QoS) and only as a subscriber. Every poll period it drains each
+//! subscriber, copies each sample out (releasing the bus sample at once),
+//! checks its `seq` for gaps and hands it to the writer through a bounded
+//! queue; when the queue is full the sample is dropped and counted. It
+//! never blocks a publisher: the services use safe overflow, so a slow
+//! reader loses its oldest samples (seen here as sequence gaps) instead.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam::channel::{Sender, TrySendError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::Service as _;
+use shm_schemas::services::{self, OpenError};
+use shm_schemas::{
+    CameraFrameHeader, DaemonStatus, JointCommand, JointState, TaskModel, TaskSetpoint, WorldTruth,
+};
+
+use crate::catalog::Service;
+use crate::record::{Received, Sample};
+use crate::stats::{Counters, SeqEvent, SeqTracker};
+
+/// Node name of the recorder on the bus.
+pub const NODE_NAME: &str = "apprentice-recorder";
+
+/// How the receive loop runs.
+#[derive(Debug, Clone)]
+pub struct BusOptions {
+    /// The bus (prefix) to record.
+    pub config: iceoryx2::config::Config,
+    /// Services to record.
+    pub services: Vec<Service>,
+    /// How often to look for services not open yet.
+    pub retry_period: Duration,
+    /// How long to sleep between two drains of all subscribers. The
+    /// joint-rate services buffer 4 samples per reader (16 ms at 250 Hz),
+    /// the camera 2 frames (66 ms at 30 Hz): 1 ms keeps well inside both.
+    pub poll_period: Duration,
+}
+
+/// The receive loop could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The node could not be created.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+}
+
+type Sub<P, H = ()> = Subscriber<ipc::Service, P, H>;
+
+enum Port {
+    JointState(Sub<JointState>),
+    JointCommand(Sub<JointCommand>),
+    TaskSetpoint(Sub<TaskSetpoint>),
+    Status(Sub<DaemonStatus>),
+    Camera(Sub<[u8], CameraFrameHeader>),
+    WorldTruth(Sub<WorldTruth>),
+    TaskModel(Sub<TaskModel>),
+}
+
+fn port_err(
+    service: Service,
+) -> impl FnOnce(iceoryx2::port::subscriber::SubscriberCreateError) -> OpenError {
+    move |e| OpenError {
+        service: service.service_name(),
+        reason: format!("subscriber: {e:?}"),
+    }
+}
+
+/// Whether a pub/sub service of this name exists on the bus.
+fn exists(service: Service, config: &iceoryx2::config::Config) -> bool {
+    let Ok(name) = ServiceName::new(service.service_name()) else {
+        return false;
+    };
+    ipc::Service::does_exist(&name, config, MessagingPattern::PublishSubscribe).unwrap_or(false)
+}
+
+/// Opens `service` through `shm_schemas::services` and subscribes.
+fn open(service: Service, node: &Node<ipc::Service>) -> Result<Port, OpenError> {
+    let e = port_err(service);
+    Ok(match service {
+        Service::JointState => Port::JointState(
+            services::joint_state(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::JointCommand => Port::JointCommand(
+            services::joint_command(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::TaskSetpoint => Port::TaskSetpoint(
+            services::task_setpoint(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::Status => Port::Status(
+            services::status(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::CameraTop => Port::Camera(
+            services::camera_top(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::WorldTruth => Port::WorldTruth(
+            services::world_truth(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::TaskModel => Port::TaskModel(
+            services::task_model(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+    })
+}
+
+/// Drains one typed subscriber.
+fn drain_typed<P: core::fmt::Debug + ZeroCopySend + Copy>(
+    sub: &Sub<P>,
+    wrap: impl Fn(&P) -> Sample,
+    mut take: impl FnMut(Sample),
+) -> Result<(), iceoryx2::port::ReceiveError> {
+    while let Some(s) = sub.receive()? {
+        let sample = wrap(s.payload());
+        drop(s);
+        take(sample);
+    }
+    Ok(())
+}
+
+impl Port {
+    fn drain(&self, take: impl FnMut(Sample)) -> Result<(), iceoryx2::port::ReceiveError> {
+        match self {
+            Self::JointState(s) => drain_typed(s, |p| Sample::JointState(*p), take),
+            Self::JointCommand(s) => drain_typed(s, |p| Sample::JointCommand(*p), take),
+            Self::TaskSetpoint(s) => drain_typed(s, |p| Sample::TaskSetpoint(*p), take),
+            Self::Status(s) => drain_typed(s, |p| Sample::Status(Box::new(*p)), take),
+            Self::WorldTruth(s) => drain_typed(s, |p| Sample::WorldTruth(Box::new(*p)), take),
+            Self::TaskModel(s) => drain_typed(s, |p| Sample::TaskModel(Box::new(*p)), take),
+            Self::Camera(sub) => {
+                let mut take = take;
+                while let Some(s) = sub.receive()? {
+                    let sample = Sample::Camera {
+                        header: *s.user_header(),
+                        pixels: s.payload().to_vec(),
+                    };
+                    drop(s);
+                    take(sample);
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+struct Slot {
+    service: Service,
+    port: Option<Port>,
+    seq: SeqTracker,
+    last_error: Option<String>,
+    receive_warned: Option<Instant>,
+}
+
+/// Runs until `stop()` returns true: opens the selected services as they
+/// appear, drains them and sends every sample to `tx` (dropping and
+/// counting when `tx` is full). Reports its set-up on `ready` first.
+pub fn receive_loop(
+    options: BusOptions,
+    tx: Sender<Received>,
+    counters: Arc<Counters>,
+    stop: impl Fn() -> bool,
+    ready: std::sync::mpsc::SyncSender<Result<(), BusError>>,
+) {
+    let node = match services::node::<ipc::Service>(NODE_NAME, &options.config) {
+        Ok(n) => {
+            let _ = ready.send(Ok(()));
+            n
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e.into()));
+            return;
+        }
+    };
+    let mut slots: Vec<Slot> = options
+        .services
+        .iter()
+        .map(|&service| Slot {
+            service,
+            port: None,
+            seq: SeqTracker::default(),
+            last_error: None,
+            receive_warned: None,
+        })
+        .collect();
+    let mut next_retry = Instant::now();
+    while !stop() {
+        if Instant::now() >= next_retry {
+            for slot in slots.iter_mut().filter(|s| s.port.is_none()) {
+                if !exists(slot.service, &options.config) {
+                    continue;
+                }
+                match open(slot.service, &node) {
+                    Ok(p) => {
+                        tracing::info!("recording {}", slot.service);
+                        // SYNC: Relaxed: a status flag for the statistics, see
+                        // `Counters::bump`.
+                        counters
+                            .of(slot.service)
+                            .open
+                            .store(true, std::sync::atomic::Ordering::Relaxed);
+                        slot.port = Some(p);
+                    }
+                    Err(e) => {
+                        let msg = e.to_string();
+                        if slot.last_error.as_deref() != Some(msg.as_str()) {
+                            tracing::warn!("{msg}; retrying every {:?}", options.retry_period);
+                            slot.last_error = Some(msg);
+                        }
+                    }
+                }
+            }
+            next_retry = Instant::now() + options.retry_period;
+        }
+        for slot in slots.iter_mut() {
+            let Some(port) = &slot.port else { continue };
+            let c = counters.of(slot.service);
+            let seq = &mut slot.seq;
+            let result = port.drain(|sample| {
+                let log_time_ns = apprentice_daemon::rt::monotonic_ns();
+                Counters::bump(&c.received, 1);
+                match seq.observe(sample.seq()) {
+                    SeqEvent::Gap { missed } => Counters::bump(&c.bus_gaps, missed),
+                    SeqEvent::Restart => Counters::bump(&c.seq_restarts, 1),
+                    SeqEvent::First | SeqEvent::Next => {}
+                }
+                match tx.try_send(Received {
+                    log_time_ns,
+                    sample,
+                }) {
+                    Ok(()) => {}
+                    Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                        Counters::bump(&c.queue_drops, 1)
+                    }
+                }
+            });
+            if let Err(e) = result {
+                let now = Instant::now();
+                if slot
+                    .receive_warned
+                    .is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1))
+                {
+                    tracing::warn!("receiving from {} failed: {e:?}", slot.service);
+                    slot.receive_warned = Some(now);
+                }
+            }
+        }
+        std::thread::sleep(options.poll_period);
+    }
+}

@@ -1,0 +1,1312 @@
+//! The Foxglove views: JSON schemas (schema encoding `jsonschema`) of the
+//! Foxglove well-known messages the recorder writes, and the pure
+//! conversions from bus payloads to them.
+//!
+//! The schemas follow Foxglove's published definitions field for field
+//! (`foxglove.JointStates`, `foxglove.PoseInFrame`,
+//! `foxglove.FrameTransforms`, `foxglove.SceneUpdate`, `foxglove.RawImage`,
+//! `foxglove.CameraCalibration`): times are `{sec, nsec}`, bytes are base64
+//! strings, enums are integers. Beyond Foxglove's own files they list the
+//! fields the recorder always writes under `required`, so a reader can check
+//! every message against its schema ([`crate::check`]).
+//!
+//! Times: every `timestamp` is the sample's own `stamp_ns`
+//! (CLOCK_MONOTONIC), the same value as the MCAP publish time.
+//!
+//! Frames: `frame_id` is the robot's base link (the URDF root,
+//! `panda_link0`); link frames are named after the URDF links; the camera's
+//! optical frame is [`CAMERA_FRAME`] (OpenCV convention, as Foxglove
+//! expects).
+
+use apprentice_daemon::robot::{JointKind, JointVector, RobotModel, pose_to_arrays};
+use apprentice_sim_world::config::{ObjectShape, WorldConfig};
+use base64::Engine;
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
+use serde_json::{Value, json};
+use shm_schemas::{
+    CameraFrameHeader, ENCODING_RGB8, JointCommand, JointState, MAX_JOINTS, MAX_MODEL_POINTS,
+    MAX_OBSTACLES, TaskModel, TaskSetpoint, WorldTruth,
+};
+
+use crate::catalog::View;
+
+/// MCAP message encoding of the Foxglove views.
+pub const MESSAGE_ENCODING: &str = "json";
+/// MCAP schema encoding of the Foxglove views.
+pub const SCHEMA_ENCODING: &str = "jsonschema";
+/// Frame id of the top camera's optical frame.
+pub const CAMERA_FRAME: &str = "camera_top";
+/// Schema name of the recorder's own statistics channel.
+pub const STATS_SCHEMA_NAME: &str = "apprentice.RecorderStats";
+/// Topic of the recorder's own statistics channel.
+pub const STATS_TOPIC: &str = "/recorder/stats";
+
+/// A sample that cannot be shown in a Foxglove view (its exact channel
+/// still records it).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ViewError {
+    /// `joint_count` is 0 or above [`MAX_JOINTS`].
+    #[error("joint_count {joint_count} is not 1..={MAX_JOINTS}")]
+    JointCount {
+        /// The value in the sample.
+        joint_count: u32,
+    },
+    /// A value that must be finite is NaN or infinite.
+    #[error("{field} is not finite")]
+    NonFinite {
+        /// The field.
+        field: &'static str,
+    },
+    /// A quaternion of (near) zero length.
+    #[error("{field} is not a rotation (norm {norm})")]
+    BadQuaternion {
+        /// The field.
+        field: &'static str,
+        /// Its norm.
+        norm: f64,
+    },
+    /// A camera encoding other than RGB8.
+    #[error("camera encoding {encoding} is not RGB8 ({ENCODING_RGB8})")]
+    CameraEncoding {
+        /// The header's encoding.
+        encoding: u32,
+    },
+    /// The camera header and the pixel payload disagree.
+    #[error(
+        "camera header says {width_px}x{height_px} px with {stride_bytes} bytes per row, but the payload has {payload_bytes} bytes"
+    )]
+    CameraSize {
+        /// Header width, px.
+        width_px: u32,
+        /// Header height, px.
+        height_px: u32,
+        /// Header stride, bytes.
+        stride_bytes: u32,
+        /// Pixel payload size, bytes.
+        payload_bytes: usize,
+    },
+    /// `point_count` of a task model outside 0..=[`MAX_MODEL_POINTS`].
+    #[error("point_count {point_count} exceeds {MAX_MODEL_POINTS}")]
+    PointCount {
+        /// The value in the sample.
+        point_count: u32,
+    },
+    /// `obstacle_count` of a world truth above [`MAX_OBSTACLES`].
+    #[error("obstacle_count {obstacle_count} exceeds {MAX_OBSTACLES}")]
+    ObstacleCount {
+        /// The value in the sample.
+        obstacle_count: u32,
+    },
+}
+
+// ---------------------------------------------------------------------------
+// Schemas
+// ---------------------------------------------------------------------------
+
+fn number(desc: &str) -> Value {
+    json!({"type": "number", "description": desc})
+}
+
+fn string(desc: &str) -> Value {
+    json!({"type": "string", "description": desc})
+}
+
+fn uint(desc: &str) -> Value {
+    json!({"type": "integer", "minimum": 0, "description": desc})
+}
+
+fn boolean(desc: &str) -> Value {
+    json!({"type": "boolean", "description": desc})
+}
+
+fn array(items: Value, desc: &str) -> Value {
+    json!({"type": "array", "items": items, "description": desc})
+}
+
+fn time_schema(desc: &str) -> Value {
+    json!({
+        "type": "object",
+        "title": "time",
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+        },
+        "required": ["sec", "nsec"],
+        "description": desc
+    })
+}
+
+fn duration_schema(desc: &str) -> Value {
+    json!({
+        "type": "object",
+        "title": "duration",
+        "properties": {
+            "sec": {"type": "integer"},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+        },
+        "required": ["sec", "nsec"],
+        "description": desc
+    })
+}
+
+fn object(title: &str, desc: &str, props: &[(&str, Value)]) -> Value {
+    let mut properties = serde_json::Map::new();
+    for (k, v) in props {
+        properties.insert((*k).to_owned(), v.clone());
+    }
+    json!({
+        "title": title,
+        "description": desc,
+        "type": "object",
+        "properties": properties,
+        "required": props.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
+    })
+}
+
+fn vector3_schema(desc: &str) -> Value {
+    object(
+        "foxglove.Vector3",
+        desc,
+        &[
+            ("x", number("x coordinate length")),
+            ("y", number("y coordinate length")),
+            ("z", number("z coordinate length")),
+        ],
+    )
+}
+
+fn point3_schema(desc: &str) -> Value {
+    object(
+        "foxglove.Point3",
+        desc,
+        &[
+            ("x", number("x coordinate position")),
+            ("y", number("y coordinate position")),
+            ("z", number("z coordinate position")),
+        ],
+    )
+}
+
+fn quaternion_schema(desc: &str) -> Value {
+    object(
+        "foxglove.Quaternion",
+        desc,
+        &[
+            ("x", number("x value")),
+            ("y", number("y value")),
+            ("z", number("z value")),
+            ("w", number("w value")),
+        ],
+    )
+}
+
+fn pose_schema(desc: &str) -> Value {
+    object(
+        "foxglove.Pose",
+        desc,
+        &[
+            (
+                "position",
+                vector3_schema("Point denoting position in 3D space"),
+            ),
+            (
+                "orientation",
+                quaternion_schema("Quaternion denoting orientation in 3D space"),
+            ),
+        ],
+    )
+}
+
+fn color_schema(desc: &str) -> Value {
+    object(
+        "foxglove.Color",
+        desc,
+        &[
+            ("r", number("Red value between 0 and 1")),
+            ("g", number("Green value between 0 and 1")),
+            ("b", number("Blue value between 0 and 1")),
+            ("a", number("Alpha value between 0 and 1")),
+        ],
+    )
+}
+
+fn with_comment(mut schema: Value) -> Value {
+    if let Value::Object(m) = &mut schema {
+        m.insert(
+            "$comment".into(),
+            json!("Foxglove well-known schema, written by apprentice-recorder after the published definition; `required` lists the fields it always writes"),
+        );
+    }
+    schema
+}
+
+fn joint_states_schema() -> Value {
+    let joint = json!({
+        "title": "foxglove.JointState",
+        "description": "The state of a single joint (revolute or prismatic).",
+        "type": "object",
+        "properties": {
+            "name": string("Name of the joint"),
+            "position": number("Position (radians for revolute joints, meters for prismatic joints)"),
+            "velocity": number("Velocity (radians per second for revolute joints, meters per second for prismatic joints)"),
+            "acceleration": number("Acceleration (radians per second squared for revolute joints, meters per second squared for prismatic joints)"),
+            "effort": number("Effort (Newton-meters for revolute joints, Newtons for prismatic joints)")
+        },
+        "required": ["name", "position"]
+    });
+    with_comment(object(
+        "foxglove.JointStates",
+        "The state of a set of joints at a given time.",
+        &[
+            ("timestamp", time_schema("Timestamp of the joint states")),
+            ("joints", array(joint, "Joint states")),
+        ],
+    ))
+}
+
+fn pose_in_frame_schema() -> Value {
+    with_comment(object(
+        "foxglove.PoseInFrame",
+        "A timestamped pose for an object or reference frame in 3D space",
+        &[
+            ("timestamp", time_schema("Timestamp of pose")),
+            (
+                "frame_id",
+                string("Frame of reference for pose position and orientation"),
+            ),
+            ("pose", pose_schema("Pose in 3D space")),
+        ],
+    ))
+}
+
+fn frame_transform_schema() -> Value {
+    object(
+        "foxglove.FrameTransform",
+        "A transform between two reference frames in 3D space",
+        &[
+            ("timestamp", time_schema("Timestamp of transform")),
+            ("parent_frame_id", string("Name of the parent frame")),
+            ("child_frame_id", string("Name of the child frame")),
+            (
+                "translation",
+                vector3_schema("Translation component of the transform"),
+            ),
+            (
+                "rotation",
+                quaternion_schema("Rotation component of the transform"),
+            ),
+        ],
+    )
+}
+
+fn frame_transforms_schema() -> Value {
+    with_comment(object(
+        "foxglove.FrameTransforms",
+        "An array of FrameTransform messages",
+        &[(
+            "transforms",
+            array(frame_transform_schema(), "Array of transforms"),
+        )],
+    ))
+}
+
+fn primitive(title: &str, desc: &str, extra: &[(&str, Value)]) -> Value {
+    let mut props = vec![("pose", pose_schema("Position of the primitive"))];
+    props.extend(extra.iter().map(|(k, v)| (*k, v.clone())));
+    object(title, desc, &props)
+}
+
+fn scene_update_schema() -> Value {
+    let key_value = object(
+        "foxglove.KeyValuePair",
+        "A key with its associated value",
+        &[("key", string("Key")), ("value", string("Value"))],
+    );
+    let cube = primitive(
+        "foxglove.CubePrimitive",
+        "A primitive representing a cube or rectangular prism",
+        &[
+            ("size", vector3_schema("Size of the cube along each axis")),
+            ("color", color_schema("Color of the cube")),
+        ],
+    );
+    let sphere = primitive(
+        "foxglove.SpherePrimitive",
+        "A primitive representing a sphere or ellipsoid",
+        &[
+            (
+                "size",
+                vector3_schema("Size (diameter) of the sphere along each axis"),
+            ),
+            ("color", color_schema("Color of the sphere")),
+        ],
+    );
+    let cylinder = primitive(
+        "foxglove.CylinderPrimitive",
+        "A primitive representing a cylinder, elliptic cylinder, or truncated cone",
+        &[
+            (
+                "size",
+                vector3_schema("Size of the cylinder's bounding box"),
+            ),
+            (
+                "bottom_scale",
+                number(
+                    "0-1, ratio of the diameter of the cylinder's bottom face (min z) to the bottom of the bounding box",
+                ),
+            ),
+            (
+                "top_scale",
+                number(
+                    "0-1, ratio of the diameter of the cylinder's top face (max z) to the top of the bounding box",
+                ),
+            ),
+            ("color", color_schema("Color of the cylinder")),
+        ],
+    );
+    let mut line_type = uint("Drawing primitive to use for lines");
+    if let Value::Object(m) = &mut line_type {
+        m.insert("title".into(), json!("foxglove.LineType"));
+        m.insert(
+            "oneOf".into(),
+            json!([
+                {"title": "LINE_STRIP", "const": 0, "description": "Connected line segments: 0-1, 1-2, ..., (n-1)-n"},
+                {"title": "LINE_LOOP", "const": 1, "description": "Closed polygon: 0-1, 1-2, ..., (n-1)-n, n-0"},
+                {"title": "LINE_LIST", "const": 2, "description": "Individual line segments: 0-1, 2-3, 4-5, ..."}
+            ]),
+        );
+    }
+    let line = primitive(
+        "foxglove.LinePrimitive",
+        "A primitive representing a series of points connected by lines",
+        &[
+            ("type", line_type),
+            ("thickness", number("Line thickness")),
+            (
+                "scale_invariant",
+                boolean(
+                    "Indicates whether `thickness` is a fixed size in screen pixels (true), or specified in world coordinates and scales with distance from the camera (false)",
+                ),
+            ),
+            (
+                "points",
+                array(
+                    point3_schema("Points along the line"),
+                    "Points along the line",
+                ),
+            ),
+            (
+                "color",
+                color_schema(
+                    "Solid color to use for the whole line. One of `color` or `colors` must be provided.",
+                ),
+            ),
+            (
+                "colors",
+                array(
+                    color_schema("Per-point colors"),
+                    "Per-point colors (if specified, must have the same length as `points`). One of `color` or `colors` must be provided.",
+                ),
+            ),
+            (
+                "indices",
+                array(
+                    json!({"type": "integer", "minimum": 0}),
+                    "Indices into the `points` and `colors` attribute arrays, which can be used to avoid duplicating attribute data.",
+                ),
+            ),
+        ],
+    );
+    let empty = |title: &str| {
+        array(
+            json!({"title": title, "type": "object"}),
+            "Not written by the recorder (always empty)",
+        )
+    };
+    let entity = object(
+        "foxglove.SceneEntity",
+        "A visual element in a 3D scene. An entity may be composed of multiple primitives which all share the same frame of reference.",
+        &[
+            ("timestamp", time_schema("Timestamp of the entity")),
+            ("frame_id", string("Frame of reference")),
+            (
+                "id",
+                string(
+                    "Identifier for the entity. A entity will replace any prior entity on the same topic with the same `id`.",
+                ),
+            ),
+            (
+                "lifetime",
+                duration_schema(
+                    "Length of time (relative to `timestamp`) after which the entity should be automatically removed. Zero value indicates the entity should remain visible until it is replaced or deleted.",
+                ),
+            ),
+            (
+                "frame_locked",
+                boolean(
+                    "Whether the entity should keep its location in the fixed frame (false) or follow the frame specified in `frame_id` as it moves relative to the fixed frame (true)",
+                ),
+            ),
+            (
+                "metadata",
+                array(
+                    key_value,
+                    "Additional user-provided metadata associated with the entity. Keys must be unique.",
+                ),
+            ),
+            ("arrows", empty("foxglove.ArrowPrimitive")),
+            ("cubes", array(cube, "Cube primitives")),
+            ("spheres", array(sphere, "Sphere primitives")),
+            ("cylinders", array(cylinder, "Cylinder primitives")),
+            ("lines", array(line, "Line primitives")),
+            ("triangles", empty("foxglove.TriangleListPrimitive")),
+            ("texts", empty("foxglove.TextPrimitive")),
+            ("models", empty("foxglove.ModelPrimitive")),
+        ],
+    );
+    let mut deletion_type = uint("Type of deletion action to perform");
+    if let Value::Object(m) = &mut deletion_type {
+        m.insert("title".into(), json!("foxglove.SceneEntityDeletionType"));
+        m.insert(
+            "oneOf".into(),
+            json!([
+                {"title": "MATCHING_ID", "const": 0, "description": "Delete the existing entity on the same topic that has the provided `id`"},
+                {"title": "ALL", "const": 1, "description": "Delete all existing entities on the same topic"}
+            ]),
+        );
+    }
+    let deletion = object(
+        "foxglove.SceneEntityDeletion",
+        "Command to remove previously published entities",
+        &[
+            (
+                "timestamp",
+                time_schema(
+                    "Timestamp of the deletion. Only matching entities earlier than this timestamp will be deleted.",
+                ),
+            ),
+            ("type", deletion_type),
+            (
+                "id",
+                string("Identifier which must match if `type` is `MATCHING_ID`."),
+            ),
+        ],
+    );
+    with_comment(object(
+        "foxglove.SceneUpdate",
+        "An update to the entities displayed in a 3D scene",
+        &[
+            ("deletions", array(deletion, "Scene entities to delete")),
+            (
+                "entities",
+                array(entity, "Scene entities to add or replace"),
+            ),
+        ],
+    ))
+}
+
+fn raw_image_schema() -> Value {
+    with_comment(object(
+        "foxglove.RawImage",
+        "A raw image",
+        &[
+            ("timestamp", time_schema("Timestamp of image")),
+            (
+                "frame_id",
+                string(
+                    "Frame of reference for the image. The origin of the frame is the optical center of the camera. +x points to the right in the image, +y points down, and +z points into the plane of the image.",
+                ),
+            ),
+            ("width", uint("Image width")),
+            ("height", uint("Image height")),
+            ("encoding", string("Encoding of the raw image data")),
+            ("step", uint("Byte length of a single row")),
+            (
+                "data",
+                json!({"type": "string", "contentEncoding": "base64", "description": "Raw image data"}),
+            ),
+        ],
+    ))
+}
+
+fn camera_calibration_schema() -> Value {
+    let fixed = |n: usize, desc: &str| json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n, "description": desc});
+    with_comment(object(
+        "foxglove.CameraCalibration",
+        "Camera calibration parameters",
+        &[
+            ("timestamp", time_schema("Timestamp of calibration data")),
+            (
+                "frame_id",
+                string(
+                    "Frame of reference for the camera. The origin of the frame is the optical center of the camera. +x points to the right in the image, +y points down, and +z points into the plane of the image.",
+                ),
+            ),
+            ("width", uint("Image width")),
+            ("height", uint("Image height")),
+            (
+                "distortion_model",
+                string("Name of distortion model: `plumb_bob` or `rational_polynomial`"),
+            ),
+            (
+                "D",
+                array(json!({"type": "number"}), "Distortion parameters"),
+            ),
+            (
+                "K",
+                fixed(
+                    9,
+                    "Intrinsic camera matrix (3x3 row-major matrix): fx 0 cx / 0 fy cy / 0 0 1",
+                ),
+            ),
+            (
+                "R",
+                fixed(
+                    9,
+                    "Rectification matrix (stereo cameras only, 3x3 row-major matrix)",
+                ),
+            ),
+            (
+                "P",
+                fixed(
+                    12,
+                    "Projection/camera matrix (3x4 row-major matrix): fx' 0 cx' Tx / 0 fy' cy' Ty / 0 0 1 0",
+                ),
+            ),
+        ],
+    ))
+}
+
+/// The JSON schema of the recorder's statistics messages.
+pub fn stats_schema() -> Value {
+    let count = |d: &str| uint(d);
+    let service = object(
+        "apprentice.RecorderServiceStats",
+        "Counts of one bus service since the recorder started",
+        &[
+            ("service", string("iceoryx2 service name")),
+            ("open", boolean("Whether the recorder has subscribed to it")),
+            ("received", count("Samples taken from the bus")),
+            ("written", count("Samples written to the exact channel")),
+            (
+                "bus_gaps",
+                count(
+                    "Samples missed on the bus (sequence-number gaps: subscriber buffer overflow or publisher drops)",
+                ),
+            ),
+            (
+                "queue_drops",
+                count("Samples dropped because the writer fell behind (full queue)"),
+            ),
+            (
+                "invalid",
+                count("Samples written exactly but left out of their Foxglove views (malformed)"),
+            ),
+            (
+                "seq_restarts",
+                count("Times the sequence number went backwards or repeated (publisher restart)"),
+            ),
+        ],
+    );
+    json!({
+        "title": STATS_SCHEMA_NAME,
+        "description": "Per-service counts of the recorder, written periodically and once at the end (the last message is the final count)",
+        "type": "object",
+        "properties": {
+            "timestamp": time_schema("CLOCK_MONOTONIC time of the counts"),
+            "final": boolean("Whether this is the last message of the recording"),
+            "services": array(service, "One entry per recorded service"),
+        },
+        "required": ["timestamp", "final", "services"],
+    })
+}
+
+/// The JSON schema text of a view's Foxglove message.
+pub fn schema(view: View) -> Value {
+    match view {
+        View::MeasuredJoints | View::CommandedJoints => joint_states_schema(),
+        View::FlangePose | View::SetpointPose => pose_in_frame_schema(),
+        View::Transforms => frame_transforms_schema(),
+        View::Image => raw_image_schema(),
+        View::Calibration => camera_calibration_schema(),
+        View::Scene | View::NominalPath => scene_update_schema(),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Conversions
+// ---------------------------------------------------------------------------
+
+/// `{sec, nsec}` of a CLOCK_MONOTONIC time, ns.
+pub fn time(stamp_ns: u64) -> Value {
+    json!({"sec": stamp_ns / 1_000_000_000, "nsec": stamp_ns % 1_000_000_000})
+}
+
+fn finite(field: &'static str, values: &[f64]) -> Result<(), ViewError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(ViewError::NonFinite { field })
+    }
+}
+
+fn vec3(v: [f64; 3]) -> Value {
+    json!({"x": v[0], "y": v[1], "z": v[2]})
+}
+
+fn quat(q: [f64; 4]) -> Value {
+    json!({"x": q[0], "y": q[1], "z": q[2], "w": q[3]})
+}
+
+fn pose(p: [f64; 3], q: [f64; 4]) -> Value {
+    json!({"position": vec3(p), "orientation": quat(q)})
+}
+
+fn identity_pose() -> Value {
+    pose([0.0; 3], [0.0, 0.0, 0.0, 1.0])
+}
+
+fn color(rgb: [u8; 3], a: f64) -> Value {
+    json!({"r": rgb[0] as f64 / 255.0, "g": rgb[1] as f64 / 255.0, "b": rgb[2] as f64 / 255.0, "a": a})
+}
+
+/// A normalised quaternion, or an error naming the field.
+fn unit_quat(field: &'static str, q: [f64; 4]) -> Result<[f64; 4], ViewError> {
+    finite(field, &q)?;
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm < 1e-9 {
+        return Err(ViewError::BadQuaternion { field, norm });
+    }
+    Ok(q.map(|v| v / norm))
+}
+
+fn joint_count(n: u32) -> Result<usize, ViewError> {
+    let k = n as usize;
+    if (1..=MAX_JOINTS).contains(&k) {
+        Ok(k)
+    } else {
+        Err(ViewError::JointCount { joint_count: n })
+    }
+}
+
+/// The robot the joint samples belong to: its model and the URDF link
+/// names of the chain.
+#[derive(Debug, Clone)]
+pub struct RobotInfo {
+    /// The kinematic model (FK).
+    pub model: RobotModel,
+    /// Child link of each movable joint, base to tip.
+    pub link_names: Vec<String>,
+}
+
+/// A URDF whose joints could not be matched to link names.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotInfoError {
+    /// The URDF does not parse.
+    #[error("the robot URDF does not parse: {0}")]
+    Urdf(String),
+    /// A movable joint of the model is missing in the URDF.
+    #[error("joint {joint} of the robot model is not in the URDF")]
+    MissingJoint {
+        /// The joint name.
+        joint: String,
+    },
+}
+
+impl RobotInfo {
+    /// The model and, from the URDF text it was built from, the link names.
+    ///
+    /// # Errors
+    /// [`RobotInfoError`] when the URDF does not parse or lacks a joint.
+    pub fn new(model: RobotModel, urdf: &str) -> Result<Self, RobotInfoError> {
+        let robot =
+            urdf_rs::read_from_string(urdf).map_err(|e| RobotInfoError::Urdf(e.to_string()))?;
+        let link_names = model
+            .joint_names
+            .iter()
+            .map(|j| {
+                robot
+                    .joints
+                    .iter()
+                    .find(|u| &u.name == j)
+                    .map(|u| u.child.link.clone())
+                    .ok_or_else(|| RobotInfoError::MissingJoint { joint: j.clone() })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self { model, link_names })
+    }
+
+    /// The base frame id.
+    pub fn base_frame(&self) -> &str {
+        &self.model.base_link
+    }
+
+    fn joint_name(&self, i: usize, n: usize) -> String {
+        if n == self.model.joint_count() {
+            self.model.joint_names[i].clone()
+        } else {
+            format!("joint{}", i + 1)
+        }
+    }
+
+    /// Parent -> child transforms of the chain at `q`: one per movable joint
+    /// (parent = the previous joint's child link, or the base) and, when
+    /// the flange is a link of its own, the flange.
+    pub fn link_transforms(&self, q: &JointVector) -> Vec<(String, String, Isometry3<f64>)> {
+        let m = &self.model;
+        let mut out = Vec::with_capacity(m.joint_count() + 1);
+        let mut parent = m.base_link.clone();
+        for i in 0..m.joint_count() {
+            let (Some(origin), Some(axis)) = (m.joint_origin(i), m.joint_axis(i)) else {
+                break;
+            };
+            let motion = match m.joint_kinds()[i] {
+                JointKind::Revolute => Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis), q[i]),
+                ),
+                JointKind::Prismatic => Isometry3::from_parts(
+                    Translation3::from(axis * q[i]),
+                    UnitQuaternion::identity(),
+                ),
+            };
+            let child = self.link_names[i].clone();
+            out.push((parent, child.clone(), origin * motion));
+            parent = child;
+        }
+        if parent != m.flange_link {
+            out.push((parent, m.flange_link.clone(), *m.tip_offset()));
+        }
+        out
+    }
+}
+
+fn transform_json(stamp_ns: u64, parent: &str, child: &str, t: &Isometry3<f64>) -> Value {
+    let (p, q) = pose_to_arrays(t);
+    json!({
+        "timestamp": time(stamp_ns),
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": vec3(p),
+        "rotation": quat(q),
+    })
+}
+
+/// `foxglove.JointStates` of a measured joint state (names from the robot
+/// model when the joint count matches, else `joint1`..).
+///
+/// # Errors
+/// A bad joint count or non-finite values.
+pub fn measured_joints(s: &JointState, robot: &RobotInfo) -> Result<Value, ViewError> {
+    let n = joint_count(s.joint_count)?;
+    finite("q_rad", &s.q_rad[..n])?;
+    finite("qd_rad_s", &s.qd_rad_s[..n])?;
+    finite("tau_nm", &s.tau_nm[..n])?;
+    let joints: Vec<Value> = (0..n)
+        .map(|i| {
+            json!({
+                "name": robot.joint_name(i, n),
+                "position": s.q_rad[i],
+                "velocity": s.qd_rad_s[i],
+                "effort": s.tau_nm[i],
+            })
+        })
+        .collect();
+    Ok(json!({"timestamp": time(s.stamp_ns), "joints": joints}))
+}
+
+/// `foxglove.JointStates` of a joint command (positions and feed-forward
+/// velocities).
+///
+/// # Errors
+/// A bad joint count or non-finite values.
+pub fn commanded_joints(c: &JointCommand, robot: &RobotInfo) -> Result<Value, ViewError> {
+    let n = joint_count(c.joint_count)?;
+    finite("q_rad", &c.q_rad[..n])?;
+    finite("qd_ff_rad_s", &c.qd_ff_rad_s[..n])?;
+    let joints: Vec<Value> = (0..n)
+        .map(|i| {
+            json!({
+                "name": robot.joint_name(i, n),
+                "position": c.q_rad[i],
+                "velocity": c.qd_ff_rad_s[i],
+            })
+        })
+        .collect();
+    Ok(json!({"timestamp": time(c.stamp_ns), "joints": joints}))
+}
+
+/// The FK views of a measured joint state: the flange
+/// `foxglove.PoseInFrame` and the links' `foxglove.FrameTransforms`.
+///
+/// # Errors
+/// A joint count other than the robot's, or non-finite positions.
+pub fn fk_views(s: &JointState, robot: &RobotInfo) -> Result<(Value, Value), ViewError> {
+    let n = joint_count(s.joint_count)?;
+    if n != robot.model.joint_count() {
+        return Err(ViewError::JointCount {
+            joint_count: s.joint_count,
+        });
+    }
+    finite("q_rad", &s.q_rad[..n])?;
+    let mut q = JointVector::zeros();
+    for i in 0..n {
+        q[i] = s.q_rad[i];
+    }
+    let (p, o) = pose_to_arrays(&robot.model.fk(&q));
+    let flange = json!({
+        "timestamp": time(s.stamp_ns),
+        "frame_id": robot.base_frame(),
+        "pose": pose(p, o),
+    });
+    let transforms: Vec<Value> = robot
+        .link_transforms(&q)
+        .iter()
+        .map(|(parent, child, t)| transform_json(s.stamp_ns, parent, child, t))
+        .collect();
+    Ok((flange, json!({"transforms": transforms})))
+}
+
+/// `foxglove.PoseInFrame` of a task-space setpoint.
+///
+/// # Errors
+/// Non-finite values or a zero quaternion.
+pub fn setpoint_pose(s: &TaskSetpoint, robot: &RobotInfo) -> Result<Value, ViewError> {
+    finite("base_p_ee_m", &s.base_p_ee_m)?;
+    let q = unit_quat("base_quat_ee_xyzw", s.base_quat_ee_xyzw)?;
+    Ok(json!({
+        "timestamp": time(s.stamp_ns),
+        "frame_id": robot.base_frame(),
+        "pose": pose(s.base_p_ee_m, q),
+    }))
+}
+
+/// The camera views of one frame: `foxglove.RawImage`,
+/// `foxglove.CameraCalibration` and the base -> camera
+/// `foxglove.FrameTransforms`.
+///
+/// # Errors
+/// A non-RGB8 encoding, a header whose size disagrees with the payload, or
+/// a non-finite calibration or pose.
+pub fn camera_views(
+    h: &CameraFrameHeader,
+    pixels: &[u8],
+    robot: &RobotInfo,
+) -> Result<(Value, Value, Value), ViewError> {
+    if h.encoding != ENCODING_RGB8 {
+        return Err(ViewError::CameraEncoding {
+            encoding: h.encoding,
+        });
+    }
+    let size_err = ViewError::CameraSize {
+        width_px: h.width_px,
+        height_px: h.height_px,
+        stride_bytes: h.stride_bytes,
+        payload_bytes: pixels.len(),
+    };
+    if h.width_px == 0
+        || h.height_px == 0
+        || (h.stride_bytes as u64) < 3 * h.width_px as u64
+        || h.height_px as u64 * h.stride_bytes as u64 != pixels.len() as u64
+    {
+        return Err(size_err);
+    }
+    finite(
+        "fx_px, fy_px, cx_px, cy_px",
+        &[h.fx_px, h.fy_px, h.cx_px, h.cy_px],
+    )?;
+    finite("base_p_camera_m", &h.base_p_camera_m)?;
+    let q = unit_quat("base_quat_camera_xyzw", h.base_quat_camera_xyzw)?;
+    let t = time(h.stamp_ns);
+    let image = json!({
+        "timestamp": t,
+        "frame_id": CAMERA_FRAME,
+        "width": h.width_px,
+        "height": h.height_px,
+        "encoding": "rgb8",
+        "step": h.stride_bytes,
+        "data": base64::engine::general_purpose::STANDARD.encode(pixels),
+    });
+    let (fx, fy, cx, cy) = (h.fx_px, h.fy_px, h.cx_px, h.cy_px);
+    let calibration = json!({
+        "timestamp": t,
+        "frame_id": CAMERA_FRAME,
+        "width": h.width_px,
+        "height": h.height_px,
+        "distortion_model": "plumb_bob",
+        "D": [0.0, 0.0, 0.0, 0.0, 0.0],
+        "K": [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "P": [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    });
+    let tf = json!({"transforms": [{
+        "timestamp": t,
+        "parent_frame_id": robot.base_frame(),
+        "child_frame_id": CAMERA_FRAME,
+        "translation": vec3(h.base_p_camera_m),
+        "rotation": quat(q),
+    }]});
+    Ok((image, calibration, tf))
+}
+
+/// Dimensions and colours of the static scene, from the sim-world
+/// configuration (the ground truth carries only positions).
+#[derive(Debug, Clone)]
+pub struct SceneInfo {
+    /// Table extent: x min, x max, y min, y max, m; top at `table_z_m`.
+    pub table_xy_m: [f64; 4],
+    /// Table top height, m.
+    pub table_z_m: f64,
+    /// Table colour.
+    pub table_rgb: [u8; 3],
+    /// Object footprint (edge or diameter), m.
+    pub object_size_m: f64,
+    /// Object height, m.
+    pub object_height_m: f64,
+    /// Whether the object is a cylinder (else a box).
+    pub object_cylinder: bool,
+    /// Object colour.
+    pub object_rgb: [u8; 3],
+    /// Goal box outer size in x and y, m.
+    pub goal_size_m: [f64; 2],
+    /// Goal box wall height, m.
+    pub goal_height_m: f64,
+    /// Goal box colour.
+    pub goal_rgb: [u8; 3],
+    /// Flange contact sphere radius, m.
+    pub flange_radius_m: f64,
+    /// Name and colour per obstacle class id.
+    pub classes: Vec<(String, [u8; 3])>,
+}
+
+impl SceneInfo {
+    /// From a sim-world configuration.
+    pub fn from_world(cfg: &WorldConfig) -> Self {
+        Self {
+            table_xy_m: [
+                cfg.table.x_min_m,
+                cfg.table.x_max_m,
+                cfg.table.y_min_m,
+                cfg.table.y_max_m,
+            ],
+            table_z_m: cfg.table.z_m,
+            table_rgb: cfg.table.colour_rgb,
+            object_size_m: cfg.object.size_m,
+            object_height_m: cfg.object.height_m,
+            object_cylinder: matches!(cfg.object.shape, ObjectShape::Cylinder),
+            object_rgb: cfg.object.colour_rgb,
+            goal_size_m: cfg.goal.size_m,
+            goal_height_m: cfg.goal.height_m,
+            goal_rgb: cfg.goal.colour_rgb,
+            flange_radius_m: cfg.arm.flange_radius_m,
+            classes: cfg
+                .obstacle_class
+                .iter()
+                .map(|c| (c.name.clone(), c.colour_rgb))
+                .collect(),
+        }
+    }
+}
+
+/// Table thickness drawn below the table top, m.
+const TABLE_THICKNESS_M: f64 = 0.02;
+
+fn entity(
+    stamp_ns: u64,
+    frame: &str,
+    id: &str,
+    metadata: Vec<Value>,
+) -> serde_json::Map<String, Value> {
+    let v = json!({
+        "timestamp": time(stamp_ns),
+        "frame_id": frame,
+        "id": id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": false,
+        "metadata": metadata,
+        "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
+        "lines": [], "triangles": [], "texts": [], "models": [],
+    });
+    match v {
+        Value::Object(m) => m,
+        _ => serde_json::Map::new(),
+    }
+}
+
+fn shape(center: [f64; 3], size: [f64; 3], rgb: [u8; 3], alpha: f64) -> Value {
+    json!({
+        "pose": pose(center, [0.0, 0.0, 0.0, 1.0]),
+        "size": vec3(size),
+        "color": color(rgb, alpha),
+    })
+}
+
+fn cylinder(center: [f64; 3], size: [f64; 3], rgb: [u8; 3], alpha: f64) -> Value {
+    let mut v = shape(center, size, rgb, alpha);
+    if let Value::Object(m) = &mut v {
+        m.insert("bottom_scale".into(), json!(1.0));
+        m.insert("top_scale".into(), json!(1.0));
+    }
+    v
+}
+
+/// `foxglove.SceneUpdate` of the ground truth: the table, the object, the
+/// goal box, the flange contact sphere and one cylinder per active
+/// obstacle (inactive slots are deleted).
+///
+/// # Errors
+/// Too many obstacles or non-finite positions.
+pub fn scene(t: &WorldTruth, info: &SceneInfo, robot: &RobotInfo) -> Result<Value, ViewError> {
+    if t.obstacle_count as usize > MAX_OBSTACLES {
+        return Err(ViewError::ObstacleCount {
+            obstacle_count: t.obstacle_count,
+        });
+    }
+    finite("object_base_p_m", &t.object_base_p_m)?;
+    finite("goal_base_p_m", &t.goal_base_p_m)?;
+    finite("ee_base_p_m", &t.ee_base_p_m)?;
+    let frame = robot.base_frame();
+    let s = t.stamp_ns;
+    let mut entities = Vec::new();
+    let [x0, x1, y0, y1] = info.table_xy_m;
+    let mut table = entity(s, frame, "table", vec![]);
+    table.insert(
+        "cubes".into(),
+        json!([shape(
+            [
+                0.5 * (x0 + x1),
+                0.5 * (y0 + y1),
+                info.table_z_m - 0.5 * TABLE_THICKNESS_M
+            ],
+            [x1 - x0, y1 - y0, TABLE_THICKNESS_M],
+            info.table_rgb,
+            1.0
+        )]),
+    );
+    entities.push(Value::Object(table));
+    let o = t.object_base_p_m;
+    let (d, h) = (info.object_size_m, info.object_height_m);
+    let mut object = entity(s, frame, "object", vec![]);
+    let centre = [o[0], o[1], o[2] + 0.5 * h];
+    if info.object_cylinder {
+        object.insert(
+            "cylinders".into(),
+            json!([cylinder(centre, [d, d, h], info.object_rgb, 1.0)]),
+        );
+    } else {
+        object.insert(
+            "cubes".into(),
+            json!([shape(centre, [d, d, h], info.object_rgb, 1.0)]),
+        );
+    }
+    entities.push(Value::Object(object));
+    let g = t.goal_base_p_m;
+    let mut goal = entity(s, frame, "goal", vec![]);
+    goal.insert(
+        "cubes".into(),
+        json!([shape(
+            [g[0], g[1], g[2] + 0.5 * info.goal_height_m],
+            [info.goal_size_m[0], info.goal_size_m[1], info.goal_height_m],
+            info.goal_rgb,
+            0.4
+        )]),
+    );
+    entities.push(Value::Object(goal));
+    let mut flange = entity(s, frame, "flange_contact", vec![]);
+    let r2 = 2.0 * info.flange_radius_m;
+    flange.insert(
+        "spheres".into(),
+        json!([shape(t.ee_base_p_m, [r2, r2, r2], [128, 128, 128], 0.5)]),
+    );
+    entities.push(Value::Object(flange));
+    let mut deletions = Vec::new();
+    for (i, ob) in t.obstacles.iter().enumerate() {
+        let id = format!("obstacle/{i}");
+        let active = i < t.obstacle_count as usize && ob.active != 0;
+        if !active {
+            deletions.push(json!({"timestamp": time(s), "type": 0, "id": id}));
+            continue;
+        }
+        finite("obstacles.base_p_m", &ob.base_p_m)?;
+        finite("obstacles.radius_m, height_m", &[ob.radius_m, ob.height_m])?;
+        let (name, rgb) = info
+            .classes
+            .get(ob.class_id as usize)
+            .cloned()
+            .unwrap_or_else(|| (format!("class {}", ob.class_id), [200, 200, 200]));
+        let mut e = entity(s, frame, &id, vec![json!({"key": "class", "value": name})]);
+        let dm = 2.0 * ob.radius_m;
+        e.insert(
+            "cylinders".into(),
+            json!([cylinder(
+                [
+                    ob.base_p_m[0],
+                    ob.base_p_m[1],
+                    ob.base_p_m[2] + 0.5 * ob.height_m
+                ],
+                [dm, dm, ob.height_m],
+                rgb,
+                1.0
+            )]),
+        );
+        entities.push(Value::Object(e));
+    }
+    Ok(json!({"deletions": deletions, "entities": entities}))
+}
+
+/// `foxglove.SceneUpdate` of a task model's nominal path (a line strip).
+///
+/// # Errors
+/// Too many points or non-finite coordinates.
+pub fn nominal_path(m: &TaskModel, robot: &RobotInfo) -> Result<Value, ViewError> {
+    let n = m.point_count as usize;
+    if n > MAX_MODEL_POINTS {
+        return Err(ViewError::PointCount {
+            point_count: m.point_count,
+        });
+    }
+    finite("base_p_nominal_m", &m.base_p_nominal_m[..3 * n])?;
+    let points: Vec<Value> = (0..n).map(|i| vec3(m.point(i))).collect();
+    let mut e = entity(
+        m.stamp_ns,
+        robot.base_frame(),
+        "nominal_path",
+        vec![json!({"key": "model_id", "value": m.model_id.to_string()})],
+    );
+    e.insert(
+        "lines".into(),
+        json!([{
+            "type": 0,
+            "pose": identity_pose(),
+            "thickness": 0.005,
+            "scale_invariant": false,
+            "points": points,
+            "color": color([255, 200, 0], 1.0),
+            "colors": [],
+            "indices": [],
+        }]),
+    );
+    Ok(json!({"deletions": [], "entities": [Value::Object(e)]}))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::check::check;
+
+    fn panda() -> RobotInfo {
+        RobotInfo::new(
+            RobotModel::builtin("panda").unwrap(),
+            apprentice_daemon::robot::PANDA_URDF,
+        )
+        .unwrap()
+    }
+
+    fn ready_state() -> JointState {
+        let mut s = JointState {
+            stamp_ns: 3_000_000_123,
+            seq: 1,
+            joint_count: 7,
+            ..Default::default()
+        };
+        s.q_rad[..7].copy_from_slice(&apprentice_daemon::robot::PANDA_READY_RAD);
+        s
+    }
+
+    #[test]
+    fn link_transforms_compose_to_the_flange_pose() {
+        let r = panda();
+        let q = JointVector::from_column_slice(&[0.3, -0.5, 0.2, -2.0, 0.1, 1.6, 0.5, 0.0]);
+        let chain = r.link_transforms(&q);
+        assert_eq!(chain.first().unwrap().0, "panda_link0");
+        assert_eq!(chain.last().unwrap().1, "panda_link8");
+        let composed = chain
+            .iter()
+            .fold(Isometry3::identity(), |acc, (_, _, t)| acc * t);
+        let fk = r.model.fk(&q);
+        assert!((composed.translation.vector - fk.translation.vector).norm() < 1e-12);
+        assert!(composed.rotation.angle_to(&fk.rotation) < 1e-12);
+        for w in chain.windows(2) {
+            assert_eq!(w[0].1, w[1].0, "the chain is connected");
+        }
+    }
+
+    #[test]
+    fn joint_state_views_match_their_schemas() {
+        let r = panda();
+        let s = ready_state();
+        let j = measured_joints(&s, &r).unwrap();
+        check(&schema(View::MeasuredJoints), &j).unwrap();
+        assert_eq!(j["joints"][0]["name"], "panda_joint1");
+        assert_eq!(j["timestamp"]["sec"], 3);
+        assert_eq!(j["timestamp"]["nsec"], 123);
+        let (pose, tf) = fk_views(&s, &r).unwrap();
+        check(&schema(View::FlangePose), &pose).unwrap();
+        check(&schema(View::Transforms), &tf).unwrap();
+        assert_eq!(tf["transforms"].as_array().unwrap().len(), 8);
+    }
+
+    #[test]
+    fn bad_joint_samples_are_refused_not_panicked_on() {
+        let r = panda();
+        let mut s = ready_state();
+        s.joint_count = 99;
+        assert_eq!(
+            measured_joints(&s, &r),
+            Err(ViewError::JointCount { joint_count: 99 })
+        );
+        let mut s = ready_state();
+        s.q_rad[2] = f64::NAN;
+        assert!(matches!(fk_views(&s, &r), Err(ViewError::NonFinite { .. })));
+    }
+
+    #[test]
+    fn camera_frame_with_a_wrong_size_is_refused() {
+        let r = panda();
+        let h = CameraFrameHeader {
+            stamp_ns: 5,
+            width_px: 4,
+            height_px: 2,
+            stride_bytes: 12,
+            fx_px: 10.0,
+            fy_px: 10.0,
+            cx_px: 2.0,
+            cy_px: 1.0,
+            ..Default::default()
+        };
+        let ok = camera_views(&h, &[7u8; 24], &r).unwrap();
+        check(&schema(View::Image), &ok.0).unwrap();
+        check(&schema(View::Calibration), &ok.1).unwrap();
+        check(&schema(View::Transforms), &ok.2).unwrap();
+        assert_eq!(ok.0["data"], "BwcHBwcHBwcHBwcHBwcHBwcHBwcHBwcH");
+        let e = camera_views(&h, &[7u8; 23], &r).unwrap_err();
+        assert!(e.to_string().contains("23 bytes"), "{e}");
+    }
+
+    #[test]
+    fn scene_and_path_match_their_schemas() {
+        let r = panda();
+        let cfg = WorldConfig::default_with(&Default::default()).unwrap();
+        let info = SceneInfo::from_world(&cfg);
+        let mut t = WorldTruth {
+            obstacle_count: 1,
+            ..Default::default()
+        };
+        t.obstacles[0].active = 1;
+        t.obstacles[0].radius_m = 0.05;
+        t.obstacles[0].height_m = 0.15;
+        let v = scene(&t, &info, &r).unwrap();
+        check(&schema(View::Scene), &v).unwrap();
+        assert_eq!(v["entities"].as_array().unwrap().len(), 5);
+        assert_eq!(v["deletions"].as_array().unwrap().len(), MAX_OBSTACLES - 1);
+        let mut m = TaskModel {
+            point_count: 3,
+            ..Default::default()
+        };
+        m.set_point(1, [0.4, 0.0, 0.3]);
+        let p = nominal_path(&m, &r).unwrap();
+        check(&schema(View::NominalPath), &p).unwrap();
+        m.point_count = 5000;
+        assert!(nominal_path(&m, &r).is_err());
+    }
+}

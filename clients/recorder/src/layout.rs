@@ -1,0 +1,349 @@
+//! Byte layouts of the bus payloads, as the schema of the exact channels.
+//!
+//! An exact channel carries a sample's `#[repr(C)]` bytes unchanged
+//! (little-endian, as on the bus), so a replay tool can republish them bit
+//! for bit. Its MCAP schema (encoding [`SCHEMA_ENCODING`]) is a JSON
+//! document naming the iceoryx2 type name, the size, the alignment and every
+//! field with its offset, element type and count; nested structs are
+//! described once under `structs`. The offsets come from `offset_of!` on
+//! the real types, so the schema cannot drift from the code; a unit test
+//! checks that each field list covers its type without gaps (no padding
+//! bytes), which also makes [`bytes_of`] sound.
+//!
+//! ```
+//! use apprentice_recorder::layout::{ReprC, bytes_of};
+//! let s = shm_schemas::JointState { seq: 7, ..Default::default() };
+//! let layout = shm_schemas::JointState::layout();
+//! assert_eq!(layout.type_name, "apprentice::JointState/1");
+//! assert_eq!(bytes_of(&s).len(), layout.size_bytes);
+//! assert_eq!(bytes_of(&s)[8], 7); // `seq` at offset 8, little-endian
+//! ```
+
+use serde_json::{Value, json};
+use shm_schemas::{
+    CameraFrameHeader, DaemonStatus, DmpModel, JointCommand, JointState, LatencySummary,
+    ObstacleClassModel, ObstacleTruth, TaskModel, TaskSetpoint, WorldTruth,
+};
+
+/// MCAP message encoding of the exact channels: the `#[repr(C)]` bytes.
+pub const MESSAGE_ENCODING: &str = "apprentice-repr-c";
+/// MCAP schema encoding of the exact channels: a JSON layout document.
+pub const SCHEMA_ENCODING: &str = "apprentice-layout";
+
+/// Element type of a field.
+#[derive(Debug, Clone, Copy)]
+pub enum ElemType {
+    /// A primitive: its name (`u64`, `f64`, ...) and size, bytes.
+    Prim(&'static str, usize),
+    /// A nested `#[repr(C)]` struct.
+    Struct(fn() -> Layout),
+}
+
+impl ElemType {
+    /// Size of one element, bytes.
+    pub fn size_bytes(&self) -> usize {
+        match self {
+            Self::Prim(_, s) => *s,
+            Self::Struct(l) => l().size_bytes,
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            Self::Prim(n, _) => n,
+            Self::Struct(l) => l().type_name,
+        }
+    }
+}
+
+/// One field of a [`Layout`].
+#[derive(Debug, Clone, Copy)]
+pub struct Field {
+    /// Field name as in `shm_schemas` (units and frames in the name).
+    pub name: &'static str,
+    /// Offset from the start of the struct, bytes.
+    pub offset_bytes: usize,
+    /// Element type.
+    pub elem: ElemType,
+    /// Number of elements (1 for a scalar, N for `[T; N]`).
+    pub count: usize,
+    /// Size of the field as the compiler laid it out, bytes (checked
+    /// against `elem` x `count` in the tests).
+    pub actual_size_bytes: usize,
+}
+
+/// Byte layout of one `#[repr(C)]` payload type.
+#[derive(Debug, Clone)]
+pub struct Layout {
+    /// The iceoryx2 type name (`apprentice::JointState/1`).
+    pub type_name: &'static str,
+    /// `size_of`, bytes.
+    pub size_bytes: usize,
+    /// `align_of`, bytes.
+    pub align_bytes: usize,
+    /// Fields in declaration (= offset) order.
+    pub fields: Vec<Field>,
+}
+
+impl Layout {
+    /// The JSON description of this layout (without nested structs).
+    fn fields_json(&self) -> Value {
+        json!({
+            "type_name": self.type_name,
+            "size_bytes": self.size_bytes,
+            "align_bytes": self.align_bytes,
+            "fields": self.fields.iter().map(|f| json!({
+                "name": f.name,
+                "offset_bytes": f.offset_bytes,
+                "type": f.elem.name(),
+                "count": f.count,
+            })).collect::<Vec<_>>(),
+        })
+    }
+
+    fn collect_structs(&self, out: &mut serde_json::Map<String, Value>) {
+        for f in &self.fields {
+            if let ElemType::Struct(l) = f.elem {
+                let l = l();
+                if !out.contains_key(l.type_name) {
+                    out.insert(l.type_name.to_owned(), l.fields_json());
+                    l.collect_structs(out);
+                }
+            }
+        }
+    }
+
+    /// The schema document of an exact channel carrying this type:
+    /// `{type_name, size_bytes, align_bytes, byte_order, fields, structs}`,
+    /// plus `trailing` (a description of bytes that follow the struct,
+    /// e.g. camera pixels) when given.
+    pub fn schema_json(&self, trailing: Option<&str>) -> Value {
+        let mut doc = self.fields_json();
+        let mut structs = serde_json::Map::new();
+        self.collect_structs(&mut structs);
+        if let Value::Object(m) = &mut doc {
+            m.insert("byte_order".into(), json!("little_endian"));
+            m.insert("structs".into(), Value::Object(structs));
+            if let Some(t) = trailing {
+                m.insert("trailing".into(), json!(t));
+            }
+        }
+        doc
+    }
+}
+
+/// A padding-free `#[repr(C)]` bus payload whose layout is described.
+///
+/// # Safety
+/// Implement only for `#[repr(C)]` types made of integers and floats whose
+/// [`layout`](Self::layout) fields cover every byte (no padding): then every
+/// byte of a value is initialised and [`bytes_of`] is sound. The unit tests
+/// check the coverage for every implementation in this crate.
+pub unsafe trait ReprC: Copy + 'static {
+    /// The type's layout.
+    fn layout() -> Layout;
+}
+
+/// Something that can be a field element.
+pub trait Elem {
+    /// Its element type.
+    fn elem() -> ElemType;
+}
+
+macro_rules! prim {
+    ($($t:ty),*) => {$(
+        impl Elem for $t {
+            fn elem() -> ElemType {
+                ElemType::Prim(stringify!($t), core::mem::size_of::<$t>())
+            }
+        }
+    )*};
+}
+prim!(u8, u32, i32, u64, f64);
+
+impl<T: ReprC> Elem for T {
+    fn elem() -> ElemType {
+        ElemType::Struct(T::layout)
+    }
+}
+
+/// Size of the field `f` projects to, bytes.
+fn field_size<T, F>(_f: fn(&T) -> &F) -> usize {
+    core::mem::size_of::<F>()
+}
+
+macro_rules! elem_count {
+    ([$e:ty; $n:expr]) => {
+        (<$e as Elem>::elem(), $n)
+    };
+    ($e:ty) => {
+        (<$e as Elem>::elem(), 1)
+    };
+}
+
+macro_rules! repr_c {
+    ($t:ty, { $($f:ident : $ft:tt),* $(,)? }) => {
+        // SAFETY: a `#[repr(C)]` type of integers and floats from
+        // shm_schemas; `fields_cover_every_byte` checks this field list
+        // covers all of it.
+        unsafe impl ReprC for $t {
+            fn layout() -> Layout {
+                Layout {
+                    // SAFETY: `type_name` only reads the name the derive
+                    // stored; the layout guarantee is shm_schemas' own.
+                    type_name: unsafe { <$t as iceoryx2::prelude::ZeroCopySend>::type_name() },
+                    size_bytes: core::mem::size_of::<$t>(),
+                    align_bytes: core::mem::align_of::<$t>(),
+                    fields: vec![$({
+                        let (elem, count) = elem_count!($ft);
+                        Field {
+                            name: stringify!($f),
+                            offset_bytes: core::mem::offset_of!($t, $f),
+                            elem,
+                            count,
+                            actual_size_bytes: field_size(|s: &$t| &s.$f),
+                        }
+                    }),*],
+                }
+            }
+        }
+    };
+}
+
+const J: usize = shm_schemas::MAX_JOINTS;
+const OBS: usize = shm_schemas::MAX_OBSTACLES;
+const PTS: usize = shm_schemas::MAX_MODEL_POINTS;
+const CLS: usize = shm_schemas::MAX_MODEL_CLASSES;
+const DMPW: usize = 3 * shm_schemas::MAX_DMP_WEIGHTS_PER_DIM;
+
+repr_c!(JointState, {
+    stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_rad_s: [f64; J], tau_nm: [f64; J],
+    joint_count: u32, status_flags: u32, last_command_seq: u64,
+});
+repr_c!(JointCommand, {
+    stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_ff_rad_s: [f64; J], joint_count: u32,
+    mode: u32, source_frame_stamp_ns: u64,
+});
+repr_c!(TaskSetpoint, {
+    stamp_ns: u64, seq: u64, motion_id: u64, valid_for_ns: u64, base_p_ee_m: [f64; 3],
+    base_quat_ee_xyzw: [f64; 4], base_v_ee_m_s: [f64; 3], base_w_ee_rad_s: [f64; 3],
+    q_posture_rad: [f64; J], joint_count: u32, flags: u32, source_frame_stamp_ns: u64,
+});
+repr_c!(LatencySummary, { p50_ns: u64, p99_ns: u64, p999_ns: u64, max_ns: u64 });
+repr_c!(DaemonStatus, {
+    stamp_ns: u64, seq: u64, ik_cycles: u64, ik_overruns: u64, ik_skipped_cycles: u64,
+    stale_events: u64, rejected_commands: u64, motion_id: u64, ik_step_allocations: u64,
+    ik_period_ns: u64, ik_rate_hz: f64, ik_lateness: LatencySummary,
+    ik_compute: LatencySummary, q_measured_rad: [f64; J], q_command_rad: [f64; J],
+    base_p_ee_m: [f64; 3], base_quat_ee_xyzw: [f64; 4], base_p_goal_m: [f64; 3],
+    goal_position_error_m: f64, goal_orientation_error_rad: f64, mode: u32,
+    safety_flags: u32, ik_flags: u32, motion_state: u32, motion_error: u32,
+    joint_count: u32, task_cycles: u64, task_overruns: u64, task_compute: LatencySummary,
+    model_id: u64, model_pending_id: u64, models_adopted: u64, models_rejected: u64,
+    model_rejected_id: u64, model_rejection_value: f64, model_rejection_limit: f64,
+    model_rejection: u32, model_rejection_index: i32, model_rejection_axis: i32,
+    reserved: u32,
+});
+repr_c!(CameraFrameHeader, {
+    stamp_ns: u64, seq: u64, width_px: u32, height_px: u32, stride_bytes: u32,
+    encoding: u32, fx_px: f64, fy_px: f64, cx_px: f64, cy_px: f64,
+    base_p_camera_m: [f64; 3], base_quat_camera_xyzw: [f64; 4],
+});
+repr_c!(ObstacleTruth, {
+    base_p_m: [f64; 3], base_v_m_s: [f64; 3], radius_m: f64, height_m: f64,
+    class_id: u32, active: u32,
+});
+repr_c!(WorldTruth, {
+    stamp_ns: u64, seq: u64, obstacles: [ObstacleTruth; OBS], object_base_p_m: [f64; 3],
+    goal_base_p_m: [f64; 3], ee_base_p_m: [f64; 3], min_separation_m: f64,
+    obstacle_count: u32, collisions: u32, flags: u32, reserved: u32,
+});
+repr_c!(ObstacleClassModel, {
+    theta_m2: [f64; 9], weight: f64, dims: u32, reserved: u32, top_m: f64,
+});
+repr_c!(DmpModel, {
+    execution_time_s: f64, alpha_y: f64, beta_y: f64, base_p_start_m: [f64; 3],
+    base_p_goal_m: [f64; 3], weights: [f64; DMPW], weights_per_dim: u32, reserved: u32,
+});
+repr_c!(TaskModel, {
+    stamp_ns: u64, seq: u64, model_id: u64, period_ns: u64,
+    base_p_nominal_m: [f64; 3 * PTS], point_flags: [u32; PTS],
+    classes: [ObstacleClassModel; CLS], point_count: u32, class_count: u32, dmp: DmpModel,
+});
+
+/// The bytes of a value, exactly as on the bus.
+pub fn bytes_of<T: ReprC>(value: &T) -> &[u8] {
+    // SAFETY: `ReprC` guarantees a padding-free `#[repr(C)]` type, so all
+    // `size_of::<T>()` bytes behind the reference are initialised; the
+    // slice borrows `value` and lives no longer.
+    unsafe {
+        core::slice::from_raw_parts((value as *const T).cast::<u8>(), core::mem::size_of::<T>())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check_covers(l: &Layout) {
+        let mut end = 0;
+        for f in &l.fields {
+            assert_eq!(
+                f.offset_bytes, end,
+                "{}: field {} at {} but the previous one ends at {end} (padding or a missing field)",
+                l.type_name, f.name, f.offset_bytes
+            );
+            assert_eq!(
+                f.elem.size_bytes() * f.count,
+                f.actual_size_bytes,
+                "{}: field {} declared as {} x {} bytes but is {} bytes",
+                l.type_name,
+                f.name,
+                f.count,
+                f.elem.size_bytes(),
+                f.actual_size_bytes
+            );
+            end += f.actual_size_bytes;
+            if let ElemType::Struct(inner) = f.elem {
+                check_covers(&inner());
+            }
+        }
+        assert_eq!(
+            end, l.size_bytes,
+            "{}: fields end before the size",
+            l.type_name
+        );
+    }
+
+    #[test]
+    fn fields_cover_every_byte() {
+        for l in [
+            JointState::layout(),
+            JointCommand::layout(),
+            TaskSetpoint::layout(),
+            DaemonStatus::layout(),
+            CameraFrameHeader::layout(),
+            WorldTruth::layout(),
+            TaskModel::layout(),
+        ] {
+            check_covers(&l);
+        }
+    }
+
+    #[test]
+    fn schema_names_nested_structs_once() {
+        let doc = TaskModel::layout().schema_json(None);
+        assert_eq!(doc["type_name"], "apprentice::TaskModel/3");
+        assert_eq!(doc["size_bytes"], 59768);
+        let structs = doc["structs"].as_object().unwrap();
+        assert!(structs.contains_key("apprentice::ObstacleClassModel/2"));
+        assert!(structs.contains_key("apprentice::DmpModel/1"));
+        let dmp = doc["fields"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["name"] == "dmp")
+            .unwrap();
+        assert_eq!(dmp["offset_bytes"], 58152);
+    }
+}

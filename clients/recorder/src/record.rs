@@ -1,0 +1,601 @@
+//! The MCAP writer: exact channels, Foxglove views, metadata, statistics.
+//!
+//! [`Recording`] takes [`Received`] samples (from the receive thread, via a
+//! bounded queue) and writes, per sample, one message on its service's
+//! exact channel and one on each Foxglove view the sample converts to.
+//! Every message has `publish_time` = the sample's own `stamp_ns` and
+//! `log_time` = the instant the recorder took it from the bus; both are
+//! CLOCK_MONOTONIC ns (the metadata record `apprentice.recorder` holds the
+//! wall-clock offset at start to convert them).
+//!
+//! Chunks are zstd-compressed and closed at least every
+//! [`RecordingOptions::chunk_period_ns`] (and at 1 MiB), then flushed to
+//! the file, so a recorder killed mid-write loses at most the open chunk:
+//! every closed chunk stays readable by a linear reader. A
+//! `/recorder/stats` message with the counts is written before each chunk
+//! is closed; the last one (`"final": true`) and the metadata record
+//! `apprentice.recorder.stats` are written on [`Recording::finish`].
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+use std::sync::Arc;
+
+use mcap::records::{MessageHeader, Metadata};
+use serde::Serialize;
+use serde_json::{Value, json};
+use shm_schemas::{
+    CameraFrameHeader, DaemonStatus, JointCommand, JointState, TaskModel, TaskSetpoint, WorldTruth,
+};
+
+use crate::catalog::{Service, View};
+use crate::foxglove::{self, RobotInfo, SceneInfo, ViewError};
+use crate::layout::{self, ReprC, bytes_of};
+use crate::stats::Counters;
+
+/// One sample taken from the bus (a copy; the bus sample was released).
+#[derive(Debug, Clone)]
+pub enum Sample {
+    /// From `apprentice/joint_state`.
+    JointState(JointState),
+    /// From `apprentice/joint_command`.
+    JointCommand(JointCommand),
+    /// From `apprentice/task_setpoint`.
+    TaskSetpoint(TaskSetpoint),
+    /// From `apprentice/status`.
+    Status(Box<DaemonStatus>),
+    /// From `apprentice/camera/top`.
+    Camera {
+        /// The user header.
+        header: CameraFrameHeader,
+        /// The `[u8]` payload.
+        pixels: Vec<u8>,
+    },
+    /// From `apprentice/world/truth`.
+    WorldTruth(Box<WorldTruth>),
+    /// From `apprentice/task_model`.
+    TaskModel(Box<TaskModel>),
+}
+
+impl Sample {
+    /// The service it came from.
+    pub fn service(&self) -> Service {
+        match self {
+            Self::JointState(_) => Service::JointState,
+            Self::JointCommand(_) => Service::JointCommand,
+            Self::TaskSetpoint(_) => Service::TaskSetpoint,
+            Self::Status(_) => Service::Status,
+            Self::Camera { .. } => Service::CameraTop,
+            Self::WorldTruth(_) => Service::WorldTruth,
+            Self::TaskModel(_) => Service::TaskModel,
+        }
+    }
+
+    /// Its `stamp_ns` (CLOCK_MONOTONIC, ns).
+    pub fn stamp_ns(&self) -> u64 {
+        match self {
+            Self::JointState(s) => s.stamp_ns,
+            Self::JointCommand(s) => s.stamp_ns,
+            Self::TaskSetpoint(s) => s.stamp_ns,
+            Self::Status(s) => s.stamp_ns,
+            Self::Camera { header, .. } => header.stamp_ns,
+            Self::WorldTruth(s) => s.stamp_ns,
+            Self::TaskModel(s) => s.stamp_ns,
+        }
+    }
+
+    /// Its `seq`.
+    pub fn seq(&self) -> u64 {
+        match self {
+            Self::JointState(s) => s.seq,
+            Self::JointCommand(s) => s.seq,
+            Self::TaskSetpoint(s) => s.seq,
+            Self::Status(s) => s.seq,
+            Self::Camera { header, .. } => header.seq,
+            Self::WorldTruth(s) => s.seq,
+            Self::TaskModel(s) => s.seq,
+        }
+    }
+}
+
+/// A sample and when the recorder received it.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// CLOCK_MONOTONIC time the recorder took the sample from the bus, ns.
+    pub log_time_ns: u64,
+    /// The sample.
+    pub sample: Sample,
+}
+
+/// The exact-channel schema name and document of a service.
+pub fn exact_schema(s: Service) -> (String, Value) {
+    let (layout, trailing, payload, header) = match s {
+        Service::JointState => (JointState::layout(), None, None, None),
+        Service::JointCommand => (JointCommand::layout(), None, None, None),
+        Service::TaskSetpoint => (TaskSetpoint::layout(), None, None, None),
+        Service::Status => (DaemonStatus::layout(), None, None, None),
+        Service::WorldTruth => (WorldTruth::layout(), None, None, None),
+        Service::TaskModel => (TaskModel::layout(), None, None, None),
+        Service::CameraTop => (
+            CameraFrameHeader::layout(),
+            Some(
+                "pixels: the sample's [u8] payload, height_px * stride_bytes bytes (RGB8, row-major), right after the header",
+            ),
+            Some("[u8]"),
+            Some(CameraFrameHeader::layout().type_name),
+        ),
+    };
+    let name = match s {
+        Service::CameraTop => format!("{}+[u8]", layout.type_name),
+        _ => layout.type_name.to_owned(),
+    };
+    let mut doc = layout.schema_json(trailing);
+    if let Value::Object(m) = &mut doc {
+        m.insert("service".into(), json!(s.service_name()));
+        m.insert(
+            "iceoryx2_payload".into(),
+            json!(payload.unwrap_or(layout.type_name)),
+        );
+        m.insert("iceoryx2_user_header".into(), json!(header.unwrap_or("()")));
+    }
+    (name, doc)
+}
+
+/// An MCAP write failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The MCAP writer reported an error (I/O: disk full, file removed).
+    #[error("writing the MCAP file failed while {what}: {source}")]
+    Mcap {
+        /// What the writer was doing.
+        what: &'static str,
+        /// The error.
+        #[source]
+        source: mcap::McapError,
+    },
+    /// A JSON view could not be serialised (a bug).
+    #[error("serialising the {topic} message failed: {source}")]
+    Json {
+        /// The topic.
+        topic: &'static str,
+        /// The error.
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+fn mcap_err(what: &'static str) -> impl FnOnce(mcap::McapError) -> RecordError {
+    move |source| RecordError::Mcap { what, source }
+}
+
+/// An attachment for the file (the robot URDF).
+#[derive(Debug, Clone)]
+pub struct AttachmentSpec {
+    /// File name (`panda.urdf`).
+    pub name: String,
+    /// Media type (`application/xml`).
+    pub media_type: String,
+    /// Contents.
+    pub data: Vec<u8>,
+}
+
+/// How to write the recording.
+#[derive(Debug, Clone)]
+pub struct RecordingOptions {
+    /// Services to create channels for.
+    pub services: Vec<Service>,
+    /// Close (and flush) a chunk at least this often, ns.
+    pub chunk_period_ns: u64,
+    /// zstd level (0: the library default).
+    pub zstd_level: u32,
+    /// CLOCK_MONOTONIC time the recording starts, ns (metadata and
+    /// attachment times).
+    pub start_ns: u64,
+    /// Metadata records: name -> key/value map.
+    pub metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// Attachments.
+    pub attachments: Vec<AttachmentSpec>,
+}
+
+/// Messages written to one channel.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ChannelCount {
+    /// Topic.
+    pub topic: String,
+    /// Schema name.
+    pub schema: String,
+    /// Messages.
+    pub messages: u64,
+}
+
+#[derive(Debug)]
+struct Channel {
+    id: u16,
+    topic: &'static str,
+    schema: String,
+    messages: u64,
+}
+
+/// Minimum time between two "bad sample" warnings of one service, ns.
+const WARN_INTERVAL_NS: u64 = 1_000_000_000;
+
+/// An MCAP recording being written.
+pub struct Recording<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    exact: [Option<usize>; crate::catalog::SERVICE_COUNT],
+    views: BTreeMap<View, usize>,
+    stats: usize,
+    channels: Vec<Channel>,
+    services: Vec<Service>,
+    robot: RobotInfo,
+    scene: SceneInfo,
+    counters: Arc<Counters>,
+    chunk_period_ns: u64,
+    last_flush_ns: u64,
+    scratch: Vec<u8>,
+    /// Per service: last warning time, warnings held back since.
+    warned: [(u64, u64); crate::catalog::SERVICE_COUNT],
+}
+
+impl<W: Write + Seek> Recording<W> {
+    /// Starts the file: header, metadata, attachments, and the schema and
+    /// channel records of every selected service and view.
+    ///
+    /// # Errors
+    /// [`RecordError`] if writing fails.
+    pub fn new(
+        out: W,
+        options: &RecordingOptions,
+        robot: RobotInfo,
+        scene: SceneInfo,
+        counters: Arc<Counters>,
+    ) -> Result<Self, RecordError> {
+        let write_options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(options.zstd_level)
+            // Compress on the writer thread only: the host's cores belong to
+            // the RT loops.
+            .compression_threads(0)
+            .chunk_size(Some(mcap::WriteOptions::DEFAULT_CHUNK_SIZE))
+            .library(concat!("apprentice-recorder/", env!("CARGO_PKG_VERSION")));
+        let mut writer = write_options
+            .create(out)
+            .map_err(mcap_err("starting the file"))?;
+        for (name, map) in &options.metadata {
+            writer
+                .write_metadata(&Metadata {
+                    name: name.clone(),
+                    metadata: map.clone(),
+                })
+                .map_err(mcap_err("writing the metadata"))?;
+        }
+        for a in &options.attachments {
+            writer
+                .attach(&mcap::Attachment {
+                    log_time: options.start_ns,
+                    create_time: options.start_ns,
+                    name: a.name.clone(),
+                    media_type: a.media_type.clone(),
+                    data: std::borrow::Cow::Borrowed(&a.data),
+                })
+                .map_err(mcap_err("writing an attachment"))?;
+        }
+        let mut channels = Vec::new();
+        let mut add = |writer: &mut mcap::Writer<W>,
+                       topic: &'static str,
+                       schema_name: String,
+                       schema_encoding: &str,
+                       schema: &Value,
+                       message_encoding: &str,
+                       meta: BTreeMap<String, String>|
+         -> Result<usize, RecordError> {
+            let data = serde_json::to_vec_pretty(schema)
+                .map_err(|source| RecordError::Json { topic, source })?;
+            let schema_id = writer
+                .add_schema(&schema_name, schema_encoding, &data)
+                .map_err(mcap_err("adding a schema"))?;
+            let id = writer
+                .add_channel(schema_id, topic, message_encoding, &meta)
+                .map_err(mcap_err("adding a channel"))?;
+            channels.push(Channel {
+                id,
+                topic,
+                schema: schema_name,
+                messages: 0,
+            });
+            Ok(channels.len() - 1)
+        };
+        let time_meta = |service: &str| {
+            BTreeMap::from([
+                ("service".to_owned(), service.to_owned()),
+                (
+                    "publish_time".to_owned(),
+                    "the sample's stamp_ns, CLOCK_MONOTONIC ns".to_owned(),
+                ),
+                (
+                    "log_time".to_owned(),
+                    "receive time in the recorder, CLOCK_MONOTONIC ns".to_owned(),
+                ),
+            ])
+        };
+        let mut exact = [None; crate::catalog::SERVICE_COUNT];
+        let mut views = BTreeMap::new();
+        for &s in &options.services {
+            let (name, doc) = exact_schema(s);
+            exact[s.index()] = Some(add(
+                &mut writer,
+                s.exact_topic(),
+                name,
+                layout::SCHEMA_ENCODING,
+                &doc,
+                layout::MESSAGE_ENCODING,
+                time_meta(s.service_name()),
+            )?);
+            let mut vs: Vec<View> = s.views().to_vec();
+            if s == Service::CameraTop {
+                vs.push(View::Transforms);
+            }
+            for v in vs {
+                if views.contains_key(&v) {
+                    continue;
+                }
+                let idx = add(
+                    &mut writer,
+                    v.topic(),
+                    v.schema_name().to_owned(),
+                    foxglove::SCHEMA_ENCODING,
+                    &foxglove::schema(v),
+                    foxglove::MESSAGE_ENCODING,
+                    time_meta(s.service_name()),
+                )?;
+                views.insert(v, idx);
+            }
+        }
+        let stats = add(
+            &mut writer,
+            foxglove::STATS_TOPIC,
+            foxglove::STATS_SCHEMA_NAME.to_owned(),
+            foxglove::SCHEMA_ENCODING,
+            &foxglove::stats_schema(),
+            foxglove::MESSAGE_ENCODING,
+            BTreeMap::from([(
+                "publish_time".to_owned(),
+                "CLOCK_MONOTONIC ns of the counts".to_owned(),
+            )]),
+        )?;
+        // Everything so far is on disk before the first sample.
+        writer
+            .flush()
+            .map_err(mcap_err("flushing the file start"))?;
+        Ok(Self {
+            writer,
+            exact,
+            views,
+            stats,
+            channels,
+            services: options.services.clone(),
+            robot,
+            scene,
+            counters,
+            chunk_period_ns: options.chunk_period_ns.max(1),
+            last_flush_ns: options.start_ns,
+            scratch: Vec::new(),
+            warned: [(0, 0); crate::catalog::SERVICE_COUNT],
+        })
+    }
+
+    fn put(
+        &mut self,
+        channel: usize,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        let c = &mut self.channels[channel];
+        let header = MessageHeader {
+            channel_id: c.id,
+            sequence: c.messages as u32,
+            log_time: log_time_ns,
+            publish_time: publish_time_ns,
+        };
+        c.messages += 1;
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(mcap_err("writing a message"))
+    }
+
+    fn put_json(
+        &mut self,
+        view: View,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        value: &Value,
+    ) -> Result<(), RecordError> {
+        let Some(&channel) = self.views.get(&view) else {
+            return Ok(());
+        };
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        let r = serde_json::to_writer(&mut buf, value).map_err(|source| RecordError::Json {
+            topic: view.topic(),
+            source,
+        });
+        let r = r.and_then(|()| self.put(channel, log_time_ns, publish_time_ns, &buf));
+        self.scratch = buf;
+        r
+    }
+
+    fn invalid(&mut self, service: Service, stamp_ns: u64, seq: u64, e: &ViewError) {
+        Counters::bump(&self.counters.of(service).invalid, 1);
+        let (last, held) = &mut self.warned[service.index()];
+        let now = apprentice_daemon::rt::monotonic_ns();
+        if *last == 0 || now.saturating_sub(*last) >= WARN_INTERVAL_NS {
+            tracing::warn!(
+                "{service} sample seq {seq} (stamp {stamp_ns} ns): {e}; recorded on its exact channel only ({held} more such samples since the last warning)"
+            );
+            *last = now;
+            *held = 0;
+        } else {
+            *held += 1;
+        }
+    }
+
+    /// Writes one sample: its exact message and its Foxglove views (a
+    /// malformed sample is counted as invalid and left out of the views).
+    ///
+    /// # Errors
+    /// [`RecordError`] if writing fails.
+    pub fn write(&mut self, r: &Received) -> Result<(), RecordError> {
+        let s = &r.sample;
+        let service = s.service();
+        let Some(exact) = self.exact[service.index()] else {
+            return Ok(());
+        };
+        let (log, stamp) = (r.log_time_ns, s.stamp_ns());
+        match s {
+            Sample::JointState(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::JointCommand(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::TaskSetpoint(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::Status(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
+            Sample::WorldTruth(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
+            Sample::TaskModel(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
+            Sample::Camera { header, pixels } => {
+                let mut buf = std::mem::take(&mut self.scratch);
+                buf.clear();
+                buf.extend_from_slice(bytes_of(header));
+                buf.extend_from_slice(pixels);
+                let res = self.put(exact, log, stamp, &buf);
+                self.scratch = buf;
+                res?
+            }
+        }
+        Counters::bump(&self.counters.of(service).written, 1);
+        let views: Result<Vec<(View, Value)>, ViewError> = match s {
+            Sample::JointState(v) => (|| {
+                let joints = foxglove::measured_joints(v, &self.robot)?;
+                let (pose, tf) = foxglove::fk_views(v, &self.robot)?;
+                Ok(vec![
+                    (View::MeasuredJoints, joints),
+                    (View::FlangePose, pose),
+                    (View::Transforms, tf),
+                ])
+            })(),
+            Sample::JointCommand(v) => {
+                foxglove::commanded_joints(v, &self.robot).map(|j| vec![(View::CommandedJoints, j)])
+            }
+            Sample::TaskSetpoint(v) => {
+                foxglove::setpoint_pose(v, &self.robot).map(|p| vec![(View::SetpointPose, p)])
+            }
+            Sample::Status(_) => Ok(vec![]),
+            Sample::Camera { header, pixels } => {
+                foxglove::camera_views(header, pixels, &self.robot).map(
+                    |(image, calibration, tf)| {
+                        vec![
+                            (View::Image, image),
+                            (View::Calibration, calibration),
+                            (View::Transforms, tf),
+                        ]
+                    },
+                )
+            }
+            Sample::WorldTruth(v) => {
+                foxglove::scene(v, &self.scene, &self.robot).map(|sc| vec![(View::Scene, sc)])
+            }
+            Sample::TaskModel(v) => {
+                foxglove::nominal_path(v, &self.robot).map(|p| vec![(View::NominalPath, p)])
+            }
+        };
+        match views {
+            Ok(vs) => {
+                for (view, value) in &vs {
+                    self.put_json(*view, log, stamp, value)?;
+                }
+            }
+            Err(e) => self.invalid(service, stamp, s.seq(), &e),
+        }
+        Ok(())
+    }
+
+    fn write_stats(&mut self, now_ns: u64, last: bool) -> Result<(), RecordError> {
+        let services = self.counters.snapshot(&self.services);
+        let v = json!({
+            "timestamp": foxglove::time(now_ns),
+            "final": last,
+            "services": services,
+        });
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        let r = serde_json::to_writer(&mut buf, &v).map_err(|source| RecordError::Json {
+            topic: foxglove::STATS_TOPIC,
+            source,
+        });
+        let r = r.and_then(|()| self.put(self.stats, now_ns, now_ns, &buf));
+        self.scratch = buf;
+        r
+    }
+
+    /// Closes the open chunk (after a `/recorder/stats` message) and
+    /// flushes the file when [`RecordingOptions::chunk_period_ns`] passed
+    /// since the last flush. Call it after each sample and when idle.
+    ///
+    /// # Errors
+    /// [`RecordError`] if writing fails.
+    pub fn maybe_flush(&mut self, now_ns: u64) -> Result<(), RecordError> {
+        if now_ns.saturating_sub(self.last_flush_ns) < self.chunk_period_ns {
+            return Ok(());
+        }
+        self.write_stats(now_ns, false)?;
+        self.writer.flush().map_err(mcap_err("flushing a chunk"))?;
+        self.last_flush_ns = now_ns;
+        Ok(())
+    }
+
+    /// Messages written so far, per channel.
+    pub fn channel_counts(&self) -> Vec<ChannelCount> {
+        self.channels
+            .iter()
+            .map(|c| ChannelCount {
+                topic: c.topic.to_owned(),
+                schema: c.schema.clone(),
+                messages: c.messages,
+            })
+            .collect()
+    }
+
+    /// Writes the final statistics (message and metadata record) and the
+    /// summary section, and returns the per-channel counts and the writer.
+    ///
+    /// # Errors
+    /// [`RecordError`] if writing fails.
+    pub fn finish(mut self, now_ns: u64) -> Result<(Vec<ChannelCount>, W), RecordError> {
+        self.write_stats(now_ns, true)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("end_monotonic_ns".to_owned(), now_ns.to_string());
+        for s in self.counters.snapshot(&self.services) {
+            let name = s.service;
+            for (k, v) in [
+                ("received", s.received),
+                ("written", s.written),
+                ("bus_gaps", s.bus_gaps),
+                ("queue_drops", s.queue_drops),
+                ("invalid", s.invalid),
+                ("seq_restarts", s.seq_restarts),
+            ] {
+                meta.insert(format!("{name}.{k}"), v.to_string());
+            }
+        }
+        for c in &self.channels {
+            meta.insert(format!("messages {}", c.topic), c.messages.to_string());
+        }
+        self.writer
+            .write_metadata(&Metadata {
+                name: "apprentice.recorder.stats".to_owned(),
+                metadata: meta,
+            })
+            .map_err(mcap_err("writing the final statistics"))?;
+        self.writer
+            .finish()
+            .map_err(mcap_err("writing the summary"))?;
+        let counts = self.channel_counts();
+        Ok((counts, self.writer.into_inner()))
+    }
+}

@@ -1,0 +1,447 @@
+//! Runs the real `apprentice-recorder` against publishers of every service
+//! on a private bus prefix and reads the file back with the Rust `mcap`
+//! reader: every channel has a schema, every JSON message satisfies its
+//! schema, the counts equal what was published, publish_time is each
+//! sample's stamp_ns, the exact bytes decode to the published samples, and
+//! the metadata, attachment and statistics are there.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use common::*;
+use iceoryx2::prelude::*;
+use shm_schemas::services;
+use shm_schemas::{
+    CameraFrameHeader, DaemonStatus, JointCommand, JointState, TaskModel, TaskSetpoint, WorldTruth,
+};
+
+/// Samples published per service.
+const N: u64 = 40;
+/// Time between two rounds of samples: well inside the subscribers'
+/// buffers (4 samples, 2 camera frames) for a recorder polling every 1 ms.
+const ROUND: Duration = Duration::from_millis(10);
+/// Camera image of the test, px.
+const W: u32 = 8;
+const H: u32 = 4;
+
+fn stamp(service: u64, i: u64) -> u64 {
+    1_000_000_000 * (service + 1) + 4_000_000 * i + 17
+}
+
+fn joint_state(i: u64) -> JointState {
+    let mut s = JointState {
+        stamp_ns: stamp(0, i),
+        seq: i + 1,
+        joint_count: 7,
+        status_flags: 0,
+        last_command_seq: i,
+        ..Default::default()
+    };
+    for j in 0..7 {
+        s.q_rad[j] = apprentice_daemon::robot::PANDA_READY_RAD[j] + 0.001 * i as f64;
+        s.qd_rad_s[j] = 0.01 * j as f64;
+        s.tau_nm[j] = -0.5 * j as f64;
+    }
+    s
+}
+
+#[test]
+fn recording_of_every_service_reads_back_complete_and_valid() {
+    let prefix = unique_prefix("all");
+    let out = temp_mcap("all");
+    // The recorder starts first: the services appear later.
+    let mut rec = start_recorder(
+        &prefix,
+        &out,
+        &["--json", "--seed-info", "world=3", "--retry-ms", "50"],
+    );
+
+    let config = services::bus_config(Some(&prefix)).unwrap();
+    let node = services::node::<ipc::Service>("recorder-test", &config).unwrap();
+    let js_f = services::joint_state(&node).unwrap();
+    let jc_f = services::joint_command(&node).unwrap();
+    let sp_f = services::task_setpoint(&node).unwrap();
+    let st_f = services::status(&node).unwrap();
+    let cam_f = services::camera_top(&node).unwrap();
+    let wt_f = services::world_truth(&node).unwrap();
+    let tm_f = services::task_model(&node).unwrap();
+    let js = js_f.publisher_builder().create().unwrap();
+    let jc = jc_f.publisher_builder().create().unwrap();
+    let sp = sp_f.publisher_builder().create().unwrap();
+    let st = st_f.publisher_builder().create().unwrap();
+    let frame_len = (H * W * 3) as usize;
+    let cam = cam_f
+        .publisher_builder()
+        .initial_max_slice_len(frame_len)
+        .create()
+        .unwrap();
+    let wt = wt_f.publisher_builder().create().unwrap();
+    let tm = tm_f.publisher_builder().create().unwrap();
+
+    let subscribed = wait_for(Duration::from_secs(20), || {
+        [
+            js_f.dynamic_config().number_of_subscribers(),
+            jc_f.dynamic_config().number_of_subscribers(),
+            sp_f.dynamic_config().number_of_subscribers(),
+            st_f.dynamic_config().number_of_subscribers(),
+            cam_f.dynamic_config().number_of_subscribers(),
+            wt_f.dynamic_config().number_of_subscribers(),
+            tm_f.dynamic_config().number_of_subscribers(),
+        ]
+        .iter()
+        .all(|&n| n >= 1)
+    });
+    assert!(
+        subscribed,
+        "the recorder did not subscribe to every service"
+    );
+    // The recorder's subscribers connect to our publishers on their first
+    // send; nothing was sent before, so no history sample interferes.
+
+    let mut published_states = Vec::new();
+    let mut published_models = Vec::new();
+    for i in 0..N {
+        let s = joint_state(i);
+        js.send_copy(s).unwrap();
+        published_states.push(s);
+        let mut c = JointCommand {
+            stamp_ns: stamp(1, i),
+            seq: i + 1,
+            joint_count: 7,
+            ..Default::default()
+        };
+        c.q_rad[..7].copy_from_slice(&s.q_rad[..7]);
+        jc.send_copy(c).unwrap();
+        sp.send_copy(TaskSetpoint {
+            stamp_ns: stamp(2, i),
+            seq: i + 1,
+            base_p_ee_m: [0.4, 0.01 * i as f64, 0.3],
+            ..Default::default()
+        })
+        .unwrap();
+        st.send_copy(DaemonStatus {
+            stamp_ns: stamp(3, i),
+            seq: i + 1,
+            ik_cycles: 10 * i,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut frame = cam.loan_slice_uninit(frame_len).unwrap();
+        *frame.user_header_mut() = CameraFrameHeader {
+            stamp_ns: stamp(4, i),
+            seq: i + 1,
+            width_px: W,
+            height_px: H,
+            stride_bytes: 3 * W,
+            fx_px: 10.0,
+            fy_px: 10.0,
+            cx_px: 3.5,
+            cy_px: 1.5,
+            base_p_camera_m: [0.5, 0.0, 1.5],
+            base_quat_camera_xyzw: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let pixels: Vec<u8> = (0..frame_len).map(|k| (k as u64 + i) as u8).collect();
+        frame.write_from_slice(&pixels).send().unwrap();
+        let mut truth = WorldTruth {
+            stamp_ns: stamp(5, i),
+            seq: i + 1,
+            obstacle_count: 1,
+            object_base_p_m: [0.45, 0.2, 0.0],
+            goal_base_p_m: [0.45, -0.25, 0.0],
+            ee_base_p_m: [0.4, 0.0, 0.5],
+            min_separation_m: 0.2,
+            ..Default::default()
+        };
+        truth.obstacles[0].active = 1;
+        truth.obstacles[0].base_p_m = [0.6, 0.01 * i as f64, 0.0];
+        truth.obstacles[0].radius_m = 0.05;
+        truth.obstacles[0].height_m = 0.15;
+        wt.send_copy(truth).unwrap();
+        let mut model = TaskModel {
+            stamp_ns: stamp(6, i),
+            seq: i + 1,
+            model_id: i + 1,
+            period_ns: 20_000_000,
+            point_count: 3,
+            class_count: 1,
+            ..Default::default()
+        };
+        model.set_point(0, [0.4, 0.0, 0.3]);
+        model.set_point(1, [0.45, 0.05, 0.3]);
+        model.set_point(2, [0.5, 0.1, 0.3]);
+        tm.send_copy(model).unwrap();
+        published_models.push(model.model_id);
+        std::thread::sleep(ROUND);
+    }
+    // One malformed frame: the header says 8x4 RGB8, the payload is short.
+    let mut bad = cam.loan_slice_uninit(frame_len - 5).unwrap();
+    *bad.user_header_mut() = CameraFrameHeader {
+        stamp_ns: stamp(4, N),
+        seq: N + 1,
+        width_px: W,
+        height_px: H,
+        stride_bytes: 3 * W,
+        ..Default::default()
+    };
+    bad.write_from_slice(&vec![0u8; frame_len - 5])
+        .send()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+
+    signal(&rec, libc::SIGTERM);
+    let (status, stdout) = wait(&mut rec, Duration::from_secs(30));
+    assert!(status.success(), "recorder exit status {status}");
+
+    // The exit summary: one JSON object.
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
+    assert_eq!(summary["complete"], true);
+    for s in summary["services"].as_array().unwrap() {
+        let want = if s["service"] == services::CAMERA_TOP {
+            N + 1
+        } else {
+            N
+        };
+        assert_eq!(s["written"], want, "{s}");
+        assert_eq!(s["received"], want, "{s}");
+        assert_eq!(s["bus_gaps"], 0, "{s}");
+        assert_eq!(s["queue_drops"], 0, "{s}");
+    }
+
+    let buf = std::fs::read(&out).unwrap();
+    let _ = std::fs::remove_file(&out);
+    // A complete file: summary with every channel and a schema for each.
+    let file_summary = mcap::Summary::read(&buf)
+        .unwrap()
+        .expect("a summary section");
+    assert!(
+        file_summary.channels.len() >= 17,
+        "{}",
+        file_summary.channels.len()
+    );
+    for c in file_summary.channels.values() {
+        let schema = c
+            .schema
+            .as_ref()
+            .unwrap_or_else(|| panic!("{} has no schema", c.topic));
+        assert!(!schema.data.is_empty(), "{}: empty schema", c.topic);
+    }
+
+    let (msgs, err) = read_messages(&buf);
+    assert!(err.is_none(), "{err:?}");
+    let json_checked = check_json_messages(&msgs);
+    assert!(json_checked > 0);
+    let c = counts(&msgs);
+    let n = N as usize;
+    let want: BTreeMap<&str, usize> = BTreeMap::from([
+        ("/apprentice/joint_state", n),
+        ("/apprentice/joint_command", n),
+        ("/apprentice/task_setpoint", n),
+        ("/apprentice/status", n),
+        ("/apprentice/camera/top", n + 1),
+        ("/apprentice/world/truth", n),
+        ("/apprentice/task_model", n),
+        ("/apprentice/joint_state/joints", n),
+        ("/apprentice/joint_state/flange_pose", n),
+        ("/apprentice/joint_command/joints", n),
+        ("/apprentice/task_setpoint/pose", n),
+        ("/apprentice/camera/top/image", n),
+        ("/apprentice/camera/top/calibration", n),
+        ("/apprentice/world/truth/scene", n),
+        ("/apprentice/task_model/nominal_path", n),
+        ("/tf", 2 * n),
+    ]);
+    for (topic, count) in &want {
+        assert_eq!(c.get(*topic).copied().unwrap_or(0), *count, "{topic}");
+    }
+    assert!(c.get("/recorder/stats").copied().unwrap_or(0) >= 1);
+
+    // Exact channels: schema names, publish_time = stamp_ns, bytes = sample.
+    let exact: Vec<&Msg> = msgs
+        .iter()
+        .filter(|m| m.message_encoding == "apprentice-repr-c")
+        .collect();
+    for m in &exact {
+        assert_eq!(m.schema_encoding, "apprentice-layout");
+        let stamp_ns: u64 = decode(&m.data);
+        assert_eq!(m.publish_time, stamp_ns, "{}", m.topic);
+        assert!(m.log_time > 0);
+    }
+    let states: Vec<JointState> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/joint_state")
+        .map(|m| {
+            assert_eq!(m.schema_name, "apprentice::JointState/1");
+            assert_eq!(m.data.len(), 224);
+            decode(&m.data)
+        })
+        .collect();
+    assert_eq!(states, published_states);
+    let models: Vec<u64> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/task_model")
+        .map(|m| decode::<TaskModel>(&m.data).model_id)
+        .collect();
+    assert_eq!(models, published_models);
+    let layout: serde_json::Value = serde_json::from_slice(
+        &exact
+            .iter()
+            .find(|m| m.topic == "/apprentice/camera/top")
+            .unwrap()
+            .schema_data,
+    )
+    .unwrap();
+    assert_eq!(layout["type_name"], "apprentice::CameraFrameHeader/1");
+    assert_eq!(layout["size_bytes"], 120);
+    let frames: Vec<&&Msg> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/camera/top")
+        .collect();
+    assert_eq!(frames[0].data.len(), 120 + (W * H * 3) as usize);
+    assert_eq!(frames[n].data.len(), 120 + (W * H * 3) as usize - 5);
+
+    // JSON views carry the same times as their exact messages.
+    for m in msgs
+        .iter()
+        .filter(|m| m.topic == "/apprentice/joint_state/joints")
+    {
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let t = v["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+            + v["timestamp"]["nsec"].as_u64().unwrap();
+        assert_eq!(t, m.publish_time);
+        assert_eq!(v["joints"][6]["name"], "panda_joint7");
+    }
+    let image: serde_json::Value = serde_json::from_slice(
+        &msgs
+            .iter()
+            .find(|m| m.topic == "/apprentice/camera/top/image")
+            .unwrap()
+            .data,
+    )
+    .unwrap();
+    assert_eq!(image["encoding"], "rgb8");
+    assert_eq!(image["step"], 3 * W);
+
+    // The last statistics message is final and counts the bad frame.
+    let last_stats: serde_json::Value = serde_json::from_slice(
+        &msgs
+            .iter()
+            .rev()
+            .find(|m| m.topic == "/recorder/stats")
+            .unwrap()
+            .data,
+    )
+    .unwrap();
+    assert_eq!(last_stats["final"], true);
+    let cam_stats = last_stats["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["service"] == services::CAMERA_TOP)
+        .unwrap();
+    assert_eq!(cam_stats["invalid"], 1);
+    assert_eq!(cam_stats["written"], N + 1);
+
+    // Metadata and the URDF attachment.
+    let mut metadata = BTreeMap::new();
+    let mut attachments = Vec::new();
+    for r in mcap::read::LinearReader::new(&buf).unwrap() {
+        match r.unwrap() {
+            mcap::records::Record::Metadata(m) => {
+                metadata.insert(m.name.clone(), m.metadata);
+            }
+            mcap::records::Record::Attachment { header, data, .. } => {
+                attachments.push((header.name, header.media_type, data.to_vec()))
+            }
+            _ => {}
+        }
+    }
+    let recorder = &metadata["apprentice.recorder"];
+    assert_eq!(recorder["software_version"], env!("CARGO_PKG_VERSION"));
+    assert!(!recorder["git_revision"].is_empty());
+    assert_eq!(recorder["bus_prefix"], prefix);
+    assert!(recorder["wall_minus_monotonic_ns"].parse::<i128>().is_ok());
+    assert!(metadata["apprentice.config"]["daemon_config_toml"].contains("[ik_loop]"));
+    assert_eq!(metadata["apprentice.seeds"]["world"], "3");
+    assert_eq!(
+        metadata["apprentice.recorder.stats"]["apprentice/joint_state.written"],
+        N.to_string()
+    );
+    assert_eq!(attachments.len(), 1);
+    assert_eq!(attachments[0].0, "panda.urdf");
+    assert!(String::from_utf8_lossy(&attachments[0].2).contains("panda_link8"));
+}
+
+#[test]
+fn only_the_chosen_services_are_recorded_and_duration_ends_the_run() {
+    let prefix = unique_prefix("pick");
+    let out = temp_mcap("pick");
+    let mut rec = start_recorder(
+        &prefix,
+        &out,
+        &["--services", "joint_*", "--duration", "1.5", "--json"],
+    );
+    let (status, stdout) = wait(&mut rec, Duration::from_secs(30));
+    assert!(status.success(), "{status}");
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let services: Vec<&str> = summary["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["service"].as_str().unwrap())
+        .collect();
+    assert_eq!(services, [services::JOINT_STATE, services::JOINT_COMMAND]);
+    assert!(
+        summary["services"][0]["open"] == false,
+        "no publisher: never opened"
+    );
+    let buf = std::fs::read(&out).unwrap();
+    let _ = std::fs::remove_file(&out);
+    let file_summary = mcap::Summary::read(&buf).unwrap().unwrap();
+    let mut topics: Vec<String> = file_summary
+        .channels
+        .values()
+        .map(|c| c.topic.clone())
+        .collect();
+    topics.sort();
+    assert_eq!(
+        topics,
+        [
+            "/apprentice/joint_command",
+            "/apprentice/joint_command/joints",
+            "/apprentice/joint_state",
+            "/apprentice/joint_state/flange_pose",
+            "/apprentice/joint_state/joints",
+            "/recorder/stats",
+            "/tf",
+        ]
+    );
+}
+
+#[test]
+fn bad_arguments_exit_with_code_2_and_say_why() {
+    let out = temp_mcap("bad");
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_apprentice-recorder"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["-o", out.to_str().unwrap(), "--services", "cameras"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cameras"));
+    let o = run(&["-o", out.to_str().unwrap(), "--seed-info", "nokey"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = run(&["-o", out.to_str().unwrap(), "--robot", "kuka"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("kuka"));
+    assert!(!out.exists(), "no file is left behind by a refused start");
+    // An existing file is not overwritten without --force.
+    std::fs::write(&out, b"keep").unwrap();
+    let o = run(&["-o", out.to_str().unwrap(), "--duration", "0.1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read(&out).unwrap(), b"keep");
+    let _ = std::fs::remove_file(&out);
+}
