@@ -17,6 +17,7 @@ pub mod gp;
 pub mod grasp_bus;
 pub mod handoff;
 pub mod iedl;
+pub mod lift;
 pub mod nominal;
 pub mod pipeline;
 pub mod plot;

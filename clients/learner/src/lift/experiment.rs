@@ -1,0 +1,337 @@
+//! Paper 003's Fig. 8 over seeds: how many iterations guided (Algorithm 1)
+//! and random exploration need before the greedy policy of the table being
+//! learned is the optimal one, and the learned policy run in closed loop on
+//! the simulated lift.
+//!
+//! Each seed runs once for `max(iterations, extended_iterations)`
+//! iterations; the first `iterations` of that run are exactly the run the
+//! paper's budget would give (the learner and the lift draw from their own
+//! seeded streams), so the budgeted figures and the uncensored ones come
+//! from the same runs.
+
+use serde::Serialize;
+
+use super::qlearn::{
+    Exploration, LearningRun, LiftConfig, LiftError, LiftSim, QTable, learn, optimal_policy,
+    policy_hand_step_m, state_of,
+};
+
+/// One exploration's figures over the seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ExplorationReport {
+    /// The exploration.
+    pub exploration: Exploration,
+    /// Per seed: the first iteration after which the greedy policy was
+    /// optimal, within the budget (`None`: not within it).
+    pub iterations_to_optimal: Vec<Option<usize>>,
+    /// Seeds that reached it within the budget.
+    pub reached: usize,
+    /// Mean iterations to the optimal policy, a seed that did not reach it
+    /// counting as budget + 1 (so a lower bound when some did not).
+    pub mean_iterations_censored: f64,
+    /// Median, the same way.
+    pub median_iterations_censored: f64,
+    /// Mean over the seeds that reached it only (NaN if none).
+    pub mean_iterations_reached: f64,
+    /// Seeds whose greedy policy was optimal at the end of the budget.
+    pub optimal_at_budget: usize,
+    /// Per seed: the first iteration from which it stayed optimal to the
+    /// end of the budget.
+    pub settled_at: Vec<Option<usize>>,
+    /// Per seed, with the extended budget (empty if not run).
+    pub extended_iterations_to_optimal: Vec<Option<usize>>,
+    /// Seeds that reached it within the extended budget.
+    pub extended_reached: usize,
+    /// Mean with the extended budget (not reached: extended budget + 1).
+    pub extended_mean_iterations: f64,
+    /// Median with the extended budget.
+    pub extended_median_iterations: f64,
+    /// Mean over the seeds of the number of states whose greedy action is
+    /// optimal, after each iteration of the budget.
+    pub mean_optimal_states: Vec<f64>,
+    /// The first seed's states with the optimal greedy action, per
+    /// iteration of the budget (the paper's single-experiment plot).
+    pub first_seed_optimal_states: Vec<usize>,
+    /// Fraction of the seeds that had reached the optimal policy by each
+    /// iteration of the longer budget.
+    pub reached_fraction: Vec<f64>,
+    /// Mean levelling resets within the budget.
+    pub mean_resets: f64,
+}
+
+/// Inclination statistics of a closed-loop run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClosedLoopStats {
+    /// Who controlled the robot's hand.
+    pub controller: &'static str,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Lift-and-lower cycles the person made (about).
+    pub person_cycles: f64,
+    /// Highest the person lifted their end, m.
+    pub person_max_height_m: f64,
+    /// Mean |inclination|, rad.
+    pub mean_abs_inclination_rad: f64,
+    /// RMS inclination, rad.
+    pub rms_inclination_rad: f64,
+    /// 95th percentile of |inclination|, rad.
+    pub p95_abs_inclination_rad: f64,
+    /// Largest |inclination|, rad.
+    pub max_abs_inclination_rad: f64,
+    /// Share of the iterations in the level state.
+    pub level_fraction: f64,
+    /// Levelling resets (the inclination exceeded the reset limit).
+    pub resets: usize,
+    /// Mean |height difference| of the two ends, m.
+    pub mean_abs_height_difference_m: f64,
+}
+
+/// The lift experiment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiftReport {
+    /// Seeds run.
+    pub seeds: Vec<u64>,
+    /// Iterations per experiment (the paper: 100).
+    pub iterations: usize,
+    /// The longer budget (0: not run).
+    pub extended_iterations: usize,
+    /// Inclination states.
+    pub states: usize,
+    /// Bin width, rad.
+    pub inclination_bin_rad: f64,
+    /// The actions' hand steps, m.
+    pub hand_steps_m: Vec<f64>,
+    /// The optimal action of each state (by construction).
+    pub optimal_policy: Vec<usize>,
+    /// The optimal hand step of each state, m.
+    pub optimal_hand_steps_m: Vec<f64>,
+    /// Algorithm 1.
+    pub guided: ExplorationReport,
+    /// Random exploration.
+    pub random: ExplorationReport,
+    /// Where the closed-loop table came from.
+    pub closed_loop_table: String,
+    /// That table's greedy policy is the optimal one.
+    pub closed_loop_table_optimal: bool,
+    /// The learned policy while the person lifts and lowers; the optimal
+    /// policy; and a robot that holds still, for scale.
+    pub closed_loop: Vec<ClosedLoopStats>,
+}
+
+fn censored(levels: &[Option<usize>], budget: usize) -> (f64, f64) {
+    let mut v: Vec<f64> = levels
+        .iter()
+        .map(|l| l.unwrap_or(budget + 1) as f64)
+        .collect();
+    let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+    (mean, crate::iedl::experiment::median(&mut v))
+}
+
+fn summarise(
+    exploration: Exploration,
+    runs: &[LearningRun],
+    cfg: &LiftConfig,
+    total: usize,
+) -> ExplorationReport {
+    let budget = cfg.experiment.iterations;
+    let states = cfg.learning.states;
+    let within: Vec<Option<usize>> = runs
+        .iter()
+        .map(|r| r.iterations_to_optimal.filter(|&i| i <= budget))
+        .collect();
+    let (mean_c, median_c) = censored(&within, budget);
+    let reached: Vec<f64> = within.iter().flatten().map(|&i| i as f64).collect();
+    let settled_at: Vec<Option<usize>> = runs
+        .iter()
+        .map(|r| {
+            let o = &r.optimal_states[..budget];
+            match o.iter().rposition(|&m| m != states) {
+                None => Some(1),
+                Some(last) if last + 1 < budget => Some(last + 2),
+                Some(_) => None,
+            }
+        })
+        .collect();
+    let extended = cfg.experiment.extended_iterations > 0;
+    let ext: Vec<Option<usize>> = if extended {
+        runs.iter().map(|r| r.iterations_to_optimal).collect()
+    } else {
+        Vec::new()
+    };
+    let (ext_mean, ext_median) = if extended {
+        censored(&ext, total)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    let n = runs.len().max(1) as f64;
+    let mut mean_optimal_states = vec![0.0; budget];
+    for r in runs {
+        for (m, &o) in mean_optimal_states.iter_mut().zip(&r.optimal_states) {
+            *m += o as f64 / n;
+        }
+    }
+    let reached_fraction = (1..=total)
+        .map(|i| {
+            runs.iter()
+                .filter(|r| r.iterations_to_optimal.is_some_and(|f| f <= i))
+                .count() as f64
+                / n
+        })
+        .collect();
+    let mean_resets = runs
+        .iter()
+        .map(|r| r.resets_within(budget) as f64)
+        .sum::<f64>()
+        / n;
+    ExplorationReport {
+        exploration,
+        reached: reached.len(),
+        mean_iterations_censored: mean_c,
+        median_iterations_censored: median_c,
+        mean_iterations_reached: if reached.is_empty() {
+            f64::NAN
+        } else {
+            reached.iter().sum::<f64>() / reached.len() as f64
+        },
+        optimal_at_budget: runs
+            .iter()
+            .filter(|r| r.optimal_states.get(budget - 1) == Some(&states))
+            .count(),
+        settled_at,
+        extended_reached: ext.iter().flatten().count(),
+        extended_iterations_to_optimal: ext,
+        extended_mean_iterations: ext_mean,
+        extended_median_iterations: ext_median,
+        mean_optimal_states,
+        first_seed_optimal_states: runs
+            .first()
+            .map(|r| r.optimal_states[..budget].to_vec())
+            .unwrap_or_default(),
+        reached_fraction,
+        mean_resets,
+        iterations_to_optimal: within,
+    }
+}
+
+/// Runs Fig. 8's experiment for both explorations on every seed (`tick`
+/// after each run), then the learned policy in closed loop.
+pub fn lift_report(
+    cfg: &LiftConfig,
+    seeds: &[u64],
+    mut tick: impl FnMut(),
+) -> Result<LiftReport, LiftError> {
+    cfg.validate()?;
+    if seeds.is_empty() {
+        return Err(LiftError::Config {
+            key: "seeds",
+            value: "[]".into(),
+            rule: "at least one seed",
+        });
+    }
+    let total = cfg
+        .experiment
+        .iterations
+        .max(cfg.experiment.extended_iterations);
+    let mut per = Vec::new();
+    for exploration in [Exploration::Guided, Exploration::Random] {
+        let mut runs = Vec::with_capacity(seeds.len());
+        for &seed in seeds {
+            runs.push(learn(cfg, exploration, total, seed)?);
+            tick();
+        }
+        per.push((summarise(exploration, &runs, cfg, total), runs));
+    }
+    let (random, _) = per.pop().ok_or(LiftError::Config {
+        key: "seeds",
+        value: "[]".into(),
+        rule: "at least one seed",
+    })?;
+    let (guided, guided_runs) = per.pop().ok_or(LiftError::Config {
+        key: "seeds",
+        value: "[]".into(),
+        rule: "at least one seed",
+    })?;
+    let optimal = optimal_policy(cfg);
+    let table: &QTable = &guided_runs[0].q;
+    let closed_loop_table_optimal = table.states_matching(&optimal) == cfg.learning.states;
+    let loop_seed = seeds[0].wrapping_add(0x00C1_05ED);
+    let l = &cfg.learning;
+    let duration = cfg.experiment.closed_loop_s;
+    let learned = closed_loop(
+        cfg,
+        "learned (guided, first seed)",
+        loop_seed,
+        duration,
+        |inc| policy_hand_step_m(table, inc, l),
+    )?;
+    let best = closed_loop(cfg, "optimal policy", loop_seed, duration, |inc| {
+        Ok(l.hand_steps_m[optimal[state_of(inc, l)]])
+    })?;
+    let still = closed_loop(cfg, "robot holds still", loop_seed, duration, |_| Ok(0.0))?;
+    Ok(LiftReport {
+        seeds: seeds.to_vec(),
+        iterations: cfg.experiment.iterations,
+        extended_iterations: cfg.experiment.extended_iterations,
+        states: l.states,
+        inclination_bin_rad: l.inclination_bin_rad,
+        hand_steps_m: l.hand_steps_m.clone(),
+        optimal_hand_steps_m: optimal.iter().map(|&a| l.hand_steps_m[a]).collect(),
+        optimal_policy: optimal,
+        guided,
+        random,
+        closed_loop_table: format!(
+            "guided exploration, seed {}, after {total} iterations",
+            seeds[0]
+        ),
+        closed_loop_table_optimal,
+        closed_loop: vec![learned, best, still],
+    })
+}
+
+/// Runs a controller (inclination, rad -> hand step, m) on the simulated
+/// lift for `duration_s` and collects the inclination statistics.
+pub fn closed_loop(
+    cfg: &LiftConfig,
+    controller: &'static str,
+    seed: u64,
+    duration_s: f64,
+    mut hand_step_m: impl FnMut(f64) -> Result<f64, LiftError>,
+) -> Result<ClosedLoopStats, LiftError> {
+    cfg.validate()?;
+    let mut sim = LiftSim::new(&cfg.sim, seed);
+    let n = (duration_s / cfg.sim.step_s).ceil().max(1.0) as usize;
+    let level = cfg.learning.states / 2;
+    let mut abs_inc = Vec::with_capacity(n);
+    let (mut sum_sq, mut resets, mut level_n, mut dz_sum, mut person_max) =
+        (0.0, 0, 0, 0.0, 0.0f64);
+    let t0 = sim.t_s();
+    for _ in 0..n {
+        let inc = sim.inclination_rad();
+        let step = sim.step(hand_step_m(inc)?);
+        abs_inc.push(step.inclination_rad.abs());
+        sum_sq += step.inclination_rad * step.inclination_rad;
+        resets += usize::from(step.reset);
+        level_n += usize::from(state_of(step.inclination_rad, &cfg.learning) == level);
+        dz_sum += cfg.sim.table_length_m * step.inclination_rad.abs().tan();
+        person_max = person_max.max(sim.person_z_m());
+    }
+    let nf = n as f64;
+    let mean = abs_inc.iter().sum::<f64>() / nf;
+    let max = abs_inc.iter().copied().fold(0.0, f64::max);
+    abs_inc.sort_by(f64::total_cmp);
+    let p95 = abs_inc[((0.95 * nf).ceil() as usize).clamp(1, n) - 1];
+    let cycle_s = 2.0 * (cfg.sim.hold_s + cfg.sim.lift_duration_s);
+    Ok(ClosedLoopStats {
+        controller,
+        duration_s: sim.t_s() - t0,
+        person_cycles: (sim.t_s() - t0) / cycle_s,
+        person_max_height_m: person_max,
+        mean_abs_inclination_rad: mean,
+        rms_inclination_rad: (sum_sq / nf).sqrt(),
+        p95_abs_inclination_rad: p95,
+        max_abs_inclination_rad: max,
+        level_fraction: level_n as f64 / nf,
+        resets,
+        mean_abs_height_difference_m: dz_sum / nf,
+    })
+}
