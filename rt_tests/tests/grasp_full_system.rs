@@ -179,9 +179,13 @@ fn the_grasp_experiment_runs_through_the_real_processes_and_agrees_with_headless
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 7);
-    for l in &lines {
-        assert_eq!(l["result"], "grasped", "{l}");
-        assert!(l["path_poses"].as_u64().unwrap() > 100, "{l}");
+    for (i, l) in lines.iter().enumerate() {
+        // The experiment's record of the trial, with both modes' view.
+        assert_eq!(l["trial"], i, "{l}");
+        assert_eq!(l["strategy"], "ExpectedDeviation", "{l}");
+        assert_eq!(l["bus"]["result"], "grasped", "{l}");
+        assert_eq!(l["bus"]["reward"], l["reward"], "{l}");
+        assert!(l["bus"]["path_poses"].as_u64().unwrap() > 100, "{l}");
     }
     // Self-improvement: the reward rises from the imitation's.
     let best = lines

@@ -128,8 +128,12 @@ pub struct BusWorld {
     options: BusOptions,
     /// Ids of paths, trials and requests (unique per process and start).
     next_id: u64,
-    seq: u64,
+    /// Sample counters per topic: paths, trials, requests (each topic's
+    /// `seq` rises by one, as docs/SCHEMAS.md promises).
+    seq: [u64; 3],
     path: Box<PosePath>,
+    /// The joints when the world attached: where a failed trial resets to.
+    home_q_rad: Vec<f64>,
     log: Vec<BusTrial>,
     requests: Vec<BusRequest>,
 }
@@ -147,7 +151,21 @@ impl BusWorld {
     /// `options.scene_timeout` if either is missing.
     pub fn connect(options: BusOptions) -> Result<Self, ExperimentError> {
         let mut daemon = DaemonClient::connect(options.prefix.as_deref()).map_err(bus)?;
-        daemon.status(Duration::from_secs(2)).map_err(bus)?;
+        let mut status = daemon.status(Duration::from_secs(2)).map_err(bus)?;
+        // Home is a measured posture: wait out the daemon's start.
+        let start = Instant::now();
+        while status.mode == shm_schemas::DaemonMode::Starting as u32 {
+            if start.elapsed() > options.scene_timeout {
+                return Err(ExperimentError::World(
+                    "the daemon has no joint state (is the servo running?)".into(),
+                ));
+            }
+            status = daemon
+                .status_after(status.stamp_ns, Duration::from_secs(2))
+                .map_err(bus)?;
+        }
+        let n = (status.joint_count as usize).min(shm_schemas::MAX_JOINTS);
+        let home_q_rad = status.q_measured_rad[..n].to_vec();
         let prefix = daemon.prefix().to_owned();
         let config = services::bus_config(Some(&prefix)).map_err(bus)?;
         let name = format!("apprentice-grasp-learner-{}", std::process::id());
@@ -181,8 +199,9 @@ impl BusWorld {
             daemon,
             _node: node,
             next_id: (u64::from(std::process::id()) << 32) | (monotonic_ns() & 0xffff) << 16,
-            seq: 0,
+            seq: [0; 3],
             path: Box::default(),
+            home_q_rad,
             options,
             log: Vec::new(),
             requests: Vec::new(),
@@ -217,9 +236,9 @@ impl BusWorld {
         self.next_id
     }
 
-    fn stamp(&mut self) -> (u64, u64) {
-        self.seq += 1;
-        (monotonic_ns(), self.seq)
+    fn stamp(&mut self, topic: usize) -> (u64, u64) {
+        self.seq[topic] += 1;
+        (monotonic_ns(), self.seq[topic])
     }
 
     fn send_trial(
@@ -228,7 +247,7 @@ impl BusWorld {
         phase: u32,
         scene: &GraspScene,
     ) -> Result<(), ExperimentError> {
-        let (stamp_ns, seq) = self.stamp();
+        let (stamp_ns, seq) = self.stamp(TRIALS);
         let t = GraspTrial {
             stamp_ns,
             seq,
@@ -269,7 +288,7 @@ impl BusWorld {
     fn fill_path(&mut self, poses: &[Pose], dt_s: f64) -> Result<u64, ExperimentError> {
         let stride = poses.len().div_ceil(MAX_PATH_POSES - 1).max(1);
         let path_id = self.id();
-        let (stamp_ns, seq) = self.stamp();
+        let (stamp_ns, seq) = self.stamp(PATHS);
         let p = &mut *self.path;
         p.stamp_ns = stamp_ns;
         p.seq = seq;
@@ -360,6 +379,35 @@ impl BusWorld {
     }
 }
 
+const PATHS: usize = 0;
+const TRIALS: usize = 1;
+const REQUESTS: usize = 2;
+
+impl BusWorld {
+    /// Moves the joints to the posture the arm had when the world attached.
+    fn go_home(&mut self) -> Result<(), ExperimentError> {
+        let n = self.home_q_rad.len();
+        let mut req = CommandRequest {
+            kind: CommandKind::MoveJoints as u32,
+            joint_count: n as u32,
+            ..CommandRequest::default()
+        };
+        req.q_target_rad[..n].copy_from_slice(&self.home_q_rad);
+        match self
+            .daemon
+            .request(req, Duration::from_secs(3))
+            .and_then(|r| {
+                self.daemon
+                    .wait_motion(r.motion_id, Duration::from_secs(20))
+            }) {
+            Ok(_) => Ok(()),
+            Err(e) => Err(ExperimentError::World(format!(
+                "cannot bring the arm home after a failed trial: {e}"
+            ))),
+        }
+    }
+}
+
 /// Runs of a trial before a system fault counts as the trial's failure.
 const MAX_RUNS: usize = 3;
 
@@ -377,7 +425,14 @@ impl BusWorld {
     ) -> Result<Result<GraspOutcome, String>, ExperimentError> {
         use shm_schemas::ErrorCode as E;
         loop {
-            match self.run_on_daemon(scene, poses, dt_s)? {
+            let run = self.run_on_daemon(scene, poses, dt_s)?;
+            if run.is_err() {
+                // Wherever the failed motion left the arm (at a joint
+                // limit, far from any start), the next run begins at home,
+                // as an experimenter would reset the robot.
+                self.go_home()?;
+            }
+            match run {
                 Err((
                     why,
                     Some(E::JointStateStale | E::FollowingError | E::Cancelled | E::NotReady),
@@ -417,7 +472,7 @@ impl GraspWorld for BusWorld {
             // Repeated every 2 s (same id): a teacher that attaches late, or
             // missed it, still sees it.
             if last_sent.is_none_or(|t| t.elapsed() > Duration::from_secs(2)) {
-                let (stamp_ns, seq) = self.stamp();
+                let (stamp_ns, seq) = self.stamp(REQUESTS);
                 self.request_pub
                     .send_copy(DemoRequest {
                         stamp_ns,
@@ -504,23 +559,32 @@ impl GraspWorld for BusWorld {
         let trial = match prim.generate(g) {
             Err(_) => Trial::invalid(),
             Ok(poses) if poses.len() < 2 => Trial::invalid(),
-            Ok(poses) => match self.run_retrying(scene, &poses, g.dt_s, &mut entry)? {
-                Ok(o) => {
-                    entry.path_poses = self.path.pose_count as usize;
-                    entry.path_dt_s = self.path.dt_ns as f64 * 1e-9;
-                    let result = wire_result(&o).ok_or_else(|| {
+            Ok(poses) => {
+                // Faster than the daemon accepts: the same path, slower.
+                let dt_s = g.dt_s
+                    * crate::iedl::grasp::time_stretch(
+                        &poses,
+                        g.dt_s,
+                        crate::iedl::grasp::daemon_path_limits(),
+                    );
+                match self.run_retrying(scene, &poses, dt_s, &mut entry)? {
+                    Ok(o) => {
+                        entry.path_poses = self.path.pose_count as usize;
+                        entry.path_dt_s = self.path.dt_ns as f64 * 1e-9;
+                        let result = wire_result(&o).ok_or_else(|| {
                         ExperimentError::World(format!(
                             "the scene judged trial {} without a hand sample (result {}): does apprentice-sim-world receive the joint state?",
                             o.trial_id, o.result
                         ))
                     })?;
-                    Trial::from_result(Some(result))
+                        Trial::from_result(Some(result))
+                    }
+                    Err(why) => {
+                        entry.daemon_error = Some(why);
+                        Trial::invalid()
+                    }
                 }
-                Err(why) => {
-                    entry.daemon_error = Some(why);
-                    Trial::invalid()
-                }
-            },
+            }
         };
         entry.reward = trial.reward;
         entry.result = trial.result.name();

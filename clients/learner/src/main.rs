@@ -7,7 +7,12 @@
 //! apprentice-learner teach --store DIR --task T [--demos N] [--obstacle-demos N] [--seed S]
 //! apprentice-learner grasp [--experiment fixed-object|workspace] [--seed S] [--seeds N] [--trials T] [--plot F.svg] [--json]
 //!                          [--bus [--prefix P] [--demo-timeout S]]
+//! apprentice-learner lift [--exploration guided|random|both] [--seed S] [--seeds N] [--iterations N]
+//!                         [--config F.toml] [--report F.json] [--plot F.svg] [--json]
 //! ```
+//!
+//! `lift` runs paper 003's Fig. 8 (guided against random exploration over
+//! seeded experiments, [`apprentice_learner::lift::experiment`]).
 //!
 //! `grasp --bus` runs the experiment through the real processes (a daemon,
 //! sim-servo and sim-world on the prefix, a teacher answering requests):
@@ -50,6 +55,10 @@ enum Cmd {
     /// simulated teacher and the task model in this process), or with
     /// --bus through the daemon, sim-servo, sim-world and a teacher.
     Grasp(GraspArgs),
+    /// Paper 003's Fig. 8: guided (Algorithm 1) against random exploration
+    /// over seeded experiments of the simulated lift, and the learned
+    /// policy in closed loop.
+    Lift(LiftArgs),
     /// Store demonstrations by the simulated teacher.
     Teach {
         /// Demonstration store.
@@ -117,6 +126,45 @@ struct GraspArgs {
     #[arg(long)]
     trials_out: Option<PathBuf>,
     /// Print the report as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LiftExploration {
+    /// Algorithm 1 only.
+    Guided,
+    /// Random exploration only.
+    Random,
+    /// Both (Fig. 8's comparison).
+    Both,
+}
+
+#[derive(Debug, clap::Args)]
+struct LiftArgs {
+    /// Which exploration(s) to report (both are computed: milliseconds).
+    #[arg(long, value_enum, default_value = "both")]
+    exploration: LiftExploration,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of seeds (the paper: 100 experiments).
+    #[arg(long, default_value_t = 100)]
+    seeds: u64,
+    /// Iterations per experiment (the paper: 100; default from the config).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Lift configuration (TOML: [sim], [learning], [experiment]; default
+    /// the built-in one).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the whole report (every seed, every iteration) as JSON here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Draw Fig. 8 (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print the figures as one JSON object.
     #[arg(long)]
     json: bool,
 }
@@ -194,6 +242,7 @@ fn main() -> ExitCode {
             seed,
         } => teach(&store, &task, demos, obstacle_demos, seed).map(|()| ExitCode::SUCCESS),
         Cmd::Grasp(args) => grasp(&args).map(|()| ExitCode::SUCCESS),
+        Cmd::Lift(args) => lift(&args).map(|()| ExitCode::SUCCESS),
     };
     match r {
         Ok(code) => code,
@@ -215,6 +264,152 @@ fn progress(len: u64, what: &str) -> Result<indicatif::ProgressBar, AnyError> {
     );
     bar.set_message(what.to_owned());
     Ok(bar)
+}
+
+/// Reads a lift configuration file (TOML), naming the file in errors.
+fn lift_config(
+    path: Option<&std::path::Path>,
+) -> Result<apprentice_learner::lift::qlearn::LiftConfig, AnyError> {
+    let cfg: apprentice_learner::lift::qlearn::LiftConfig = match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+        }
+        None => Default::default(),
+    };
+    cfg.validate().map_err(|e| match path {
+        Some(p) => format!("{}: {e}", p.display()),
+        None => e.to_string(),
+    })?;
+    Ok(cfg)
+}
+
+/// `lift`: Fig. 8 over seeds.
+fn lift(args: &LiftArgs) -> Result<(), AnyError> {
+    use apprentice_learner::lift::experiment::{ExplorationReport, lift_report};
+    if args.seeds == 0 || args.seeds > 10_000 {
+        return Err(format!("--seeds {}: must be 1..=10000", args.seeds).into());
+    }
+    let mut cfg = lift_config(args.config.as_deref())?;
+    if let Some(n) = args.iterations {
+        if !(1..=100_000).contains(&n) {
+            return Err(format!("--iterations {n}: must be 1..=100000").into());
+        }
+        cfg.experiment.iterations = n;
+        if cfg.experiment.extended_iterations != 0 {
+            cfg.experiment.extended_iterations = cfg.experiment.extended_iterations.max(n);
+        }
+    }
+    let seeds: Vec<u64> = (args.seed..args.seed.saturating_add(args.seeds)).collect();
+    let bar = progress(2 * seeds.len() as u64, "lift experiments")?;
+    let t0 = std::time::Instant::now();
+    let report = lift_report(&cfg, &seeds, || bar.inc(1))?;
+    bar.finish_and_clear();
+    let run_s = t0.elapsed().as_secs_f64();
+    if let Some(p) = &args.plot {
+        apprentice_learner::lift::plot::plot_lift(&report, p)?;
+    }
+    if let Some(p) = &args.report {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    let shown: Vec<&ExplorationReport> = match args.exploration {
+        LiftExploration::Guided => vec![&report.guided],
+        LiftExploration::Random => vec![&report.random],
+        LiftExploration::Both => vec![&report.guided, &report.random],
+    };
+    if args.json {
+        // The figures; the per-iteration curves are in --report.
+        let mut v = serde_json::to_value(&report)?;
+        if let Some(o) = v.as_object_mut() {
+            for key in ["guided", "random"] {
+                let keep = shown.iter().any(|r| {
+                    serde_json::to_value(r.exploration).ok() == Some(serde_json::json!(key))
+                });
+                if !keep {
+                    o.remove(key);
+                    continue;
+                }
+                if let Some(e) = o.get_mut(key).and_then(|e| e.as_object_mut()) {
+                    for long in [
+                        "mean_optimal_states",
+                        "first_seed_optimal_states",
+                        "reached_fraction",
+                    ] {
+                        e.remove(long);
+                    }
+                }
+            }
+            o.insert("run_s".into(), serde_json::json!(run_s));
+            o.insert(
+                "plot_file".into(),
+                serde_json::json!(args.plot.as_ref().map(|p| p.display().to_string())),
+            );
+            o.insert(
+                "report_file".into(),
+                serde_json::json!(args.report.as_ref().map(|p| p.display().to_string())),
+            );
+        }
+        println!("{v}");
+        return Ok(());
+    }
+    println!(
+        "lift (paper 003, Fig. 8): {} seeds from {}, {} iterations each (and {} uncut), {} states x {} actions ({run_s:.2} s)",
+        seeds.len(),
+        args.seed,
+        report.iterations,
+        report.extended_iterations,
+        report.states,
+        report.hand_steps_m.len()
+    );
+    println!(
+        "  optimal hand steps per state: {} mm",
+        report
+            .optimal_hand_steps_m
+            .iter()
+            .map(|v| format!("{:+.0}", v * 1e3))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    for e in shown {
+        println!(
+            "  {:<7} reached the optimal policy within {} in {}/{} experiments; mean {:.1} (not reached = {}), median {:.1}; uncut mean {:.1}, median {:.1} ({} reached within {}); paper: {}",
+            format!("{:?}", e.exploration).to_lowercase(),
+            report.iterations,
+            e.reached,
+            seeds.len(),
+            e.mean_iterations_censored,
+            report.iterations + 1,
+            e.median_iterations_censored,
+            e.extended_mean_iterations,
+            e.extended_median_iterations,
+            e.extended_reached,
+            report.extended_iterations,
+            match e.exploration {
+                apprentice_learner::lift::qlearn::Exploration::Guided => "within 40",
+                apprentice_learner::lift::qlearn::Exploration::Random => "more than 100",
+            }
+        );
+    }
+    for c in &report.closed_loop {
+        println!(
+            "  closed loop, {:<30} mean |incl| {:.2} deg, p95 {:.2} deg, max {:.2} deg, within {:.2} deg {:.1} %, resets {}",
+            c.controller,
+            c.mean_abs_inclination_rad.to_degrees(),
+            c.p95_abs_inclination_rad.to_degrees(),
+            c.max_abs_inclination_rad.to_degrees(),
+            c.bound_rad.to_degrees(),
+            c.within_bound_fraction * 100.0,
+            c.resets
+        );
+    }
+    if let Some(p) = &args.plot {
+        println!("plot: {}", p.display());
+    }
+    if let Some(p) = &args.report {
+        println!("report: {}", p.display());
+    }
+    Ok(())
 }
 
 fn grasp(args: &GraspArgs) -> Result<(), AnyError> {
@@ -388,6 +583,24 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
     Ok(())
 }
 
+/// Every executed trial as one object: the experiment's record (the
+/// decision, its indicator, the action) with the bus fields (both modes'
+/// rewards, the daemon's refusal, retries) under "bus".
+fn with_decisions<'a, T: serde::Serialize + 'a>(
+    records: impl Iterator<Item = &'a T>,
+    log: &[apprentice_learner::grasp_bus::BusTrial],
+) -> Result<Vec<serde_json::Value>, AnyError> {
+    let mut out = Vec::new();
+    for (r, b) in records.zip(log) {
+        let mut v = serde_json::to_value(r)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("bus".into(), serde_json::to_value(b)?);
+        }
+        out.push(v);
+    }
+    Ok(out)
+}
+
 /// `grasp --bus`: the experiment through the real processes.
 fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
     use apprentice_learner::grasp_bus::{
@@ -440,7 +653,7 @@ fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
                     run.failed_trials[1],
                 );
             }
-            let log = r.log.clone();
+            let log = with_decisions(r.runs.iter().flat_map(|x| &x.trials), &r.log)?;
             ("fixed_object", serde_json::to_value(&r)?, log)
         }
         GraspExperiment::Workspace => {
@@ -480,7 +693,7 @@ fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
                     run.failed_trials[1],
                 );
             }
-            let log = r.log.clone();
+            let log = with_decisions(r.runs.iter().flat_map(|x| &x.trials), &r.log)?;
             ("workspace", serde_json::to_value(&r)?, log)
         }
     };

@@ -64,8 +64,10 @@ pub struct ExplorationReport {
 pub struct ClosedLoopStats {
     /// Who controlled the robot's hand.
     pub controller: &'static str,
-    /// Simulated time, s.
+    /// The person's time covered, s.
     pub duration_s: f64,
+    /// Decision steps.
+    pub steps: usize,
     /// Lift-and-lower cycles the person made (about).
     pub person_cycles: f64,
     /// Highest the person lifted their end, m.
@@ -80,6 +82,10 @@ pub struct ClosedLoopStats {
     pub max_abs_inclination_rad: f64,
     /// Share of the iterations in the level state.
     pub level_fraction: f64,
+    /// The stated inclination bound, rad.
+    pub bound_rad: f64,
+    /// Share of the steps with |inclination| within `bound_rad`.
+    pub within_bound_fraction: f64,
     /// Levelling resets (the inclination exceeded the reset limit).
     pub resets: usize,
     /// Mean |height difference| of the two ends, m.
@@ -288,6 +294,99 @@ pub fn lift_report(
     })
 }
 
+/// Collects the inclination statistics of a closed-loop run, one decision
+/// step at a time (the simulated lift here, the daemon's measured flange in
+/// `apprentice demo lift`).
+#[derive(Debug, Clone)]
+pub struct InclinationLog {
+    table_length_m: f64,
+    cycle_s: f64,
+    bound_rad: f64,
+    level: usize,
+    learning: super::qlearn::QLearningConfig,
+    abs_inc: Vec<f64>,
+    sum_sq: f64,
+    resets: usize,
+    level_n: usize,
+    within_n: usize,
+    dz_sum: f64,
+    person_max: f64,
+}
+
+impl InclinationLog {
+    /// An empty log for `cfg` (validated); `bound_rad` is the stated
+    /// inclination bound the within-bound share is counted against.
+    pub fn new(cfg: &LiftConfig, bound_rad: f64) -> Self {
+        Self {
+            table_length_m: cfg.sim.table_length_m,
+            cycle_s: 2.0 * (cfg.sim.hold_s + cfg.sim.lift_duration_s),
+            bound_rad,
+            level: cfg.learning.states / 2,
+            learning: cfg.learning.clone(),
+            abs_inc: Vec::new(),
+            sum_sq: 0.0,
+            resets: 0,
+            level_n: 0,
+            within_n: 0,
+            dz_sum: 0.0,
+            person_max: 0.0,
+        }
+    }
+
+    /// One decision step's outcome: the inclination at its end (rad),
+    /// whether it exceeded the reset inclination, the person's height (m).
+    pub fn push(&mut self, inclination_rad: f64, reset: bool, person_z_m: f64) {
+        let a = inclination_rad.abs();
+        self.abs_inc.push(a);
+        self.sum_sq += inclination_rad * inclination_rad;
+        self.resets += usize::from(reset);
+        self.level_n += usize::from(state_of(inclination_rad, &self.learning) == self.level);
+        self.within_n += usize::from(a <= self.bound_rad);
+        self.dz_sum += self.table_length_m * a.tan();
+        self.person_max = self.person_max.max(person_z_m);
+    }
+
+    /// Steps pushed.
+    pub fn len(&self) -> usize {
+        self.abs_inc.len()
+    }
+
+    /// No step pushed yet.
+    pub fn is_empty(&self) -> bool {
+        self.abs_inc.is_empty()
+    }
+
+    /// The statistics over the steps pushed (`duration_s` of the person's
+    /// time they covered).
+    pub fn stats(&self, controller: &'static str, duration_s: f64) -> ClosedLoopStats {
+        let n = self.abs_inc.len();
+        let nf = n.max(1) as f64;
+        let mut sorted = self.abs_inc.clone();
+        sorted.sort_by(f64::total_cmp);
+        let p95 = if n == 0 {
+            0.0
+        } else {
+            sorted[((0.95 * n as f64).ceil() as usize).clamp(1, n) - 1]
+        };
+        ClosedLoopStats {
+            controller,
+            duration_s,
+            steps: n,
+            person_cycles: duration_s / self.cycle_s,
+            person_max_height_m: self.person_max,
+            mean_abs_inclination_rad: sorted.iter().sum::<f64>() / nf,
+            rms_inclination_rad: (self.sum_sq / nf).sqrt(),
+            p95_abs_inclination_rad: p95,
+            max_abs_inclination_rad: sorted.last().copied().unwrap_or(0.0),
+            level_fraction: self.level_n as f64 / nf,
+            bound_rad: self.bound_rad,
+            within_bound_fraction: self.within_n as f64 / nf,
+            resets: self.resets,
+            mean_abs_height_difference_m: self.dz_sum / nf,
+        }
+    }
+}
+
 /// Runs a controller (inclination, rad -> hand step, m) on the simulated
 /// lift for `duration_s` and collects the inclination statistics.
 pub fn closed_loop(
@@ -300,38 +399,12 @@ pub fn closed_loop(
     cfg.validate()?;
     let mut sim = LiftSim::new(&cfg.sim, seed);
     let n = (duration_s / cfg.sim.step_s).ceil().max(1.0) as usize;
-    let level = cfg.learning.states / 2;
-    let mut abs_inc = Vec::with_capacity(n);
-    let (mut sum_sq, mut resets, mut level_n, mut dz_sum, mut person_max) =
-        (0.0, 0, 0, 0.0, 0.0f64);
+    let mut log = InclinationLog::new(cfg, cfg.experiment.inclination_bound_rad);
     let t0 = sim.t_s();
     for _ in 0..n {
         let inc = sim.inclination_rad();
         let step = sim.step(hand_step_m(inc)?);
-        abs_inc.push(step.inclination_rad.abs());
-        sum_sq += step.inclination_rad * step.inclination_rad;
-        resets += usize::from(step.reset);
-        level_n += usize::from(state_of(step.inclination_rad, &cfg.learning) == level);
-        dz_sum += cfg.sim.table_length_m * step.inclination_rad.abs().tan();
-        person_max = person_max.max(sim.person_z_m());
+        log.push(step.inclination_rad, step.reset, sim.person_z_m());
     }
-    let nf = n as f64;
-    let mean = abs_inc.iter().sum::<f64>() / nf;
-    let max = abs_inc.iter().copied().fold(0.0, f64::max);
-    abs_inc.sort_by(f64::total_cmp);
-    let p95 = abs_inc[((0.95 * nf).ceil() as usize).clamp(1, n) - 1];
-    let cycle_s = 2.0 * (cfg.sim.hold_s + cfg.sim.lift_duration_s);
-    Ok(ClosedLoopStats {
-        controller,
-        duration_s: sim.t_s() - t0,
-        person_cycles: (sim.t_s() - t0) / cycle_s,
-        person_max_height_m: person_max,
-        mean_abs_inclination_rad: mean,
-        rms_inclination_rad: (sum_sq / nf).sqrt(),
-        p95_abs_inclination_rad: p95,
-        max_abs_inclination_rad: max,
-        level_fraction: level_n as f64 / nf,
-        resets,
-        mean_abs_height_difference_m: dz_sum / nf,
-    })
+    Ok(log.stats(controller, sim.t_s() - t0))
 }

@@ -17,6 +17,8 @@
 //!   policy; the learned policy as a controller.
 //! - [`experiment`]: Fig. 8 over seeds (trials to the optimal policy,
 //!   guided against random) and the learned policy in closed loop.
+//! - [`reach`]: synthetic reach demonstrations, GMR reproduced for a new
+//!   table pose through the frame chain (and mirrored).
 //! - [`plot`]: the figures as SVG.
 //!
 //! Pure: no IPC, no OS (except reading a pairs file and writing plots).
@@ -27,3 +29,4 @@ pub mod frames;
 pub mod gmm;
 pub mod plot;
 pub mod qlearn;
+pub mod reach;

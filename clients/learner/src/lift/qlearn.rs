@@ -164,6 +164,9 @@ pub struct ExperimentConfig {
     pub extended_iterations: usize,
     /// Length of the closed-loop run of the learned policy, s.
     pub closed_loop_s: f64,
+    /// The stated bound the closed-loop runs are judged against: the share
+    /// of steps with |inclination| within it is reported, rad.
+    pub inclination_bound_rad: f64,
 }
 
 impl Default for ExperimentConfig {
@@ -172,6 +175,9 @@ impl Default for ExperimentConfig {
             iterations: 100,
             extended_iterations: 2000,
             closed_loop_s: 120.0,
+            // 1.5 bins: 1.5 cm of height difference over the 0.8 m table,
+            // the inner edge of the outer states.
+            inclination_bound_rad: (0.015f64 / 0.8).atan(),
         }
     }
 }
@@ -348,6 +354,12 @@ impl LiftConfig {
             e.closed_loop_s,
             "finite and > 0",
         )?;
+        check(
+            pos(e.inclination_bound_rad),
+            "experiment.inclination_bound_rad",
+            e.inclination_bound_rad,
+            "finite and > 0",
+        )?;
         Ok(())
     }
 }
@@ -449,34 +461,26 @@ impl Cycle {
     }
 }
 
-/// What one iteration of the simulated lift did.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct LiftStep {
-    /// Eq. 13, m.
-    pub reward_m: f64,
-    /// The inclination at the end of the iteration (before any levelling), rad.
-    pub inclination_rad: f64,
-    /// It exceeded the reset inclination: the table was levelled again.
-    pub reset: bool,
-}
-
-/// The simulated lift.
+/// The simulated person: their end of the table along the scripted, noisy
+/// profile of the module docs (rest, minimum-jerk lift, hold, lowering,
+/// each cycle drawn within the jitter), measured with tremor.
+///
+/// [`LiftSim`] uses it for learning; `apprentice demo lift` runs it against
+/// the real daemon, so both see the same person for the same seed.
 #[derive(Debug, Clone)]
-pub struct LiftSim {
+pub struct ScriptedPerson {
     cfg: LiftSimConfig,
     rng: ChaCha8Rng,
     noise: Option<Normal<f64>>,
     cycle: Cycle,
     t_s: f64,
-    /// The person's end, measured (with tremor), m.
-    person_z_m: f64,
-    /// The robot's end, m.
-    robot_z_m: f64,
+    /// The person's end above its rest height, measured (with tremor), m.
+    z_m: f64,
 }
 
-impl LiftSim {
-    /// A lift at a random phase of the person's first cycle, the table
-    /// level; `cfg` must have been validated.
+impl ScriptedPerson {
+    /// A person at a random phase of their first cycle; `cfg` must have
+    /// been validated.
     pub fn new(cfg: &LiftSimConfig, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let first = Cycle::draw(cfg, 0.0, &mut rng);
@@ -484,21 +488,19 @@ impl LiftSim {
         let noise = (cfg.person_noise_m > 0.0)
             .then(|| Normal::new(0.0, cfg.person_noise_m).ok())
             .flatten();
-        let mut sim = Self {
+        let mut p = Self {
             cfg: cfg.clone(),
             rng,
             noise,
             cycle: first,
             t_s,
-            person_z_m: 0.0,
-            robot_z_m: 0.0,
+            z_m: 0.0,
         };
-        sim.person_z_m = sim.person_measured();
-        sim.robot_z_m = sim.person_z_m;
-        sim
+        p.z_m = p.measure();
+        p
     }
 
-    fn person_measured(&mut self) -> f64 {
+    fn measure(&mut self) -> f64 {
         while self.t_s >= self.cycle.start_s + self.cycle.duration_s() {
             let start = self.cycle.start_s + self.cycle.duration_s();
             self.cycle = Cycle::draw(&self.cfg, start, &mut self.rng);
@@ -510,9 +512,61 @@ impl LiftSim {
         self.cycle.height_at(self.t_s) + tremor
     }
 
+    /// Moves on by `dt_s` along the profile and measures again; returns
+    /// the new height, m.
+    pub fn advance(&mut self, dt_s: f64) -> f64 {
+        self.t_s += dt_s;
+        self.z_m = self.measure();
+        self.z_m
+    }
+
+    /// `Z1`: the person's end above its rest height, as last measured, m.
+    pub fn z_m(&self) -> f64 {
+        self.z_m
+    }
+
+    /// The person's time along the profile, s.
+    pub fn t_s(&self) -> f64 {
+        self.t_s
+    }
+}
+
+/// What one iteration of the simulated lift did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LiftStep {
+    /// Eq. 13, m.
+    pub reward_m: f64,
+    /// The inclination at the end of the iteration (before any levelling), rad.
+    pub inclination_rad: f64,
+    /// It exceeded the reset inclination: the table was levelled again.
+    pub reset: bool,
+}
+
+/// The simulated lift: the [`ScriptedPerson`] at one end, the robot's hand
+/// (moved exactly by the action's step) at the other.
+#[derive(Debug, Clone)]
+pub struct LiftSim {
+    cfg: LiftSimConfig,
+    person: ScriptedPerson,
+    /// The robot's end, m.
+    robot_z_m: f64,
+}
+
+impl LiftSim {
+    /// A lift at a random phase of the person's first cycle, the table
+    /// level; `cfg` must have been validated.
+    pub fn new(cfg: &LiftSimConfig, seed: u64) -> Self {
+        let person = ScriptedPerson::new(cfg, seed);
+        Self {
+            cfg: cfg.clone(),
+            robot_z_m: person.z_m(),
+            person,
+        }
+    }
+
     /// `Z1`, the person's end, m.
     pub fn person_z_m(&self) -> f64 {
-        self.person_z_m
+        self.person.z_m()
     }
 
     /// `Z2`, the robot's end, m.
@@ -522,26 +576,25 @@ impl LiftSim {
 
     /// Simulated time, s.
     pub fn t_s(&self) -> f64 {
-        self.t_s
+        self.person.t_s()
     }
 
     /// The table's inclination now, rad (positive: the person's end higher).
     pub fn inclination_rad(&self) -> f64 {
-        ((self.person_z_m - self.robot_z_m) / self.cfg.table_length_m).atan()
+        inclination_rad(self.person.z_m(), self.robot_z_m, self.cfg.table_length_m)
     }
 
     /// One iteration: the robot's hand moves by `hand_step_m` while the
     /// person moves on for `step_s`.
     pub fn step(&mut self, hand_step_m: f64) -> LiftStep {
-        let before = (self.robot_z_m - self.person_z_m).abs();
-        self.t_s += self.cfg.step_s;
-        self.person_z_m = self.person_measured();
+        let before = (self.robot_z_m - self.person.z_m()).abs();
+        let person_z_m = self.person.advance(self.cfg.step_s);
         self.robot_z_m += hand_step_m;
-        let after = (self.robot_z_m - self.person_z_m).abs();
+        let after = (self.robot_z_m - person_z_m).abs();
         let inclination_rad = self.inclination_rad();
         let reset = inclination_rad.abs() > self.cfg.reset_inclination_rad;
         if reset {
-            self.robot_z_m = self.person_z_m;
+            self.robot_z_m = person_z_m;
         }
         LiftStep {
             reward_m: before - after, // eq. 13
@@ -549,6 +602,12 @@ impl LiftSim {
             reset,
         }
     }
+}
+
+/// The table's inclination from its two ends' heights, rad:
+/// `atan((Z1 - Z2) / L)`, positive when the person's end (`Z1`) is higher.
+pub fn inclination_rad(person_z_m: f64, robot_z_m: f64, table_length_m: f64) -> f64 {
+    ((person_z_m - robot_z_m) / table_length_m).atan()
 }
 
 /// How exploring actions are chosen.
