@@ -141,6 +141,8 @@ pub struct FullSystemOptions<'a> {
     pub simulated_teacher: bool,
     /// The experiment (for the teacher's placement).
     pub experiment: Option<&'a str>,
+    /// Record the run to this MCAP file.
+    pub record: Option<&'a Path>,
 }
 
 /// `apprentice learn grasp` (not headless): starts the daemon, sim-servo,
@@ -195,9 +197,18 @@ pub fn learn_full_system(up: &UpOptions, o: FullSystemOptions) -> Result<ExitCod
         prefix,
     ];
     args.extend(o.learner_args);
-    let status = Command::new(&bin)
-        .args(&args)
-        .status()
+    // `--record FILE`: the recorder starts once the stack is up and is
+    // stopped after the learner; its summary joins the output.
+    let recording = match o.record {
+        Some(path) => Some(crate::record::RunRecording::start(
+            &stack.prefix,
+            path,
+            &up,
+            &crate::record::seeds_from_args(&args),
+        )?),
+        None => None,
+    };
+    let status = crate::record::run_child_recorded(Command::new(&bin).args(&args), recording)
         .map_err(|e| format!("{}: {e}", bin.display()))?;
     if let Some((name, st)) = stack.exited_child() {
         eprintln!("apprentice: {name} exited during the experiment ({st})");

@@ -4,10 +4,16 @@
 //! one JSON object on stdout; errors go to stderr with a non-zero exit.
 
 use apprentice_learner::daemon_client as client;
+mod calibrate;
 mod demo;
 mod grasp;
+mod lift;
 mod model;
+mod monitor;
 mod pick_place;
+mod plot_mcap;
+mod reach_table;
+mod record;
 mod run_task;
 mod supervise;
 mod teach;
@@ -72,12 +78,28 @@ enum Cmd {
     /// Demonstrations: import, list, the simulated teacher.
     #[command(subcommand)]
     Teach(TeachCmd),
+    /// The motion-capture to robot-base transform from paired points
+    /// (paper 003, eq. 1): prints it with its residuals and which estimate
+    /// to prefer, and writes it to config/calibration.toml (or --out).
+    Calibrate(calibrate::CalibrateArgs),
     /// Learn a task to a new goal and run it on the simulated robot around a
     /// static obstacle (daemon, sim-servo and sim-world are started).
     Run(RunArgs),
     /// Learn a task from its demonstrations (runs apprentice-learner at low
     /// priority), write its model and print the report.
-    Learn(LearnArgs),
+    Learn(Box<LearnArgs>),
+    /// Live terminal view of the loops, safety state, motion, task models
+    /// and the grasp learner (`--once [--json]`: one snapshot, no TUI).
+    Monitor(monitor::MonitorArgs),
+    /// Plot a recording of `apprentice-recorder` (MCAP) to SVG: latency,
+    /// trajectory or reward.
+    Plot(plot_mcap::PlotArgs),
+    /// Record the bus to MCAP (exact channels for replay, Foxglove views)
+    /// until Ctrl-C or --duration; prints what was written.
+    Record(record::RecordArgs),
+    /// Republish a recording's samples on the bus with their original
+    /// timing (onto a bus where their producers do not run).
+    Replay(record::ReplayArgs),
 }
 
 #[derive(Debug, Args)]
@@ -131,6 +153,13 @@ struct LearnArgs {
     /// action, outcome) to this file as JSON lines.
     #[arg(long)]
     trials_out: Option<std::path::PathBuf>,
+    /// `learn grasp` on the bus: record the run (every bus service) to this
+    /// MCAP file with apprentice-recorder.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<std::path::PathBuf>,
+    /// `learn lift`'s options.
+    #[command(flatten)]
+    lift: lift::LearnLiftArgs,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -368,6 +397,10 @@ enum DemoCmd {
         /// measured flange, one row per daemon status) to FILE.
         #[arg(long, value_name = "FILE")]
         trace: Option<std::path::PathBuf>,
+        /// Record the run (every bus service) to this MCAP file with
+        /// apprentice-recorder.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<std::path::PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -380,6 +413,13 @@ enum DemoCmd {
         #[arg(long)]
         json: bool,
     },
+    /// Keep a shared table level with the learned Q policy (paper 003)
+    /// while a scripted person lifts and lowers their end: daemon and
+    /// sim-servo, the measured flange height.
+    Lift(lift::DemoLiftArgs),
+    /// Reach for a table at a new pose by GMM/GMR of demonstrations and
+    /// the frame chain (paper 003, eq. 10-12), played through the daemon.
+    ReachTable(reach_table::ReachTableArgs),
 }
 
 /// A comma-separated list of numbers (one clap value).
@@ -436,8 +476,21 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, AnyError> {
     let prefix = cli.bus_prefix.as_deref();
+    if let Cmd::Learn(a) = &cli.command
+        && let Some(r) = &a.record
+    {
+        if a.task != "grasp" || a.headless {
+            return Err(
+                "--record: only `learn grasp` on the bus (not --headless) runs the system to record"
+                    .into(),
+            );
+        }
+        record::check_writable(r)?;
+    }
     match cli.command {
         Cmd::Up(args) => up(prefix, &args),
+        Cmd::Monitor(args) => monitor::run(prefix, &args),
+        Cmd::Plot(args) => plot_mcap::run(&args),
         Cmd::Status { json } => status(prefix, json),
         Cmd::Move(args) => move_cmd(prefix, &args),
         Cmd::Hold => simple(prefix, CommandKind::Hold, "holding"),
@@ -467,6 +520,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             seed,
             timeout,
             trace,
+            record,
             json,
         }) => pick_place::run(
             prefix,
@@ -477,6 +531,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
                 seed,
                 timeout_s: timeout,
                 trace,
+                record,
             },
             json,
         ),
@@ -557,6 +612,22 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             },
             a.json,
         ),
+        Cmd::Calibrate(a) => calibrate::run(&a.options()),
+        Cmd::Demo(DemoCmd::Lift(a)) => lift::demo(&up_options(prefix, &a.up, true), &a.options()),
+        Cmd::Demo(DemoCmd::ReachTable(a)) => {
+            reach_table::run(&up_options(prefix, &a.up, true), &a.options())
+        }
+        Cmd::Record(a) => record::record(prefix, &a),
+        Cmd::Replay(a) => record::replay(prefix, &a),
+        Cmd::Learn(a) if a.task == "lift" => lift::learn(&lift::LearnLiftOptions {
+            exploration: a.lift.exploration.as_deref(),
+            seed: a.seed,
+            seeds: a.seeds,
+            iterations: a.trials,
+            report: a.lift.report.as_deref(),
+            plot: a.plot.as_deref(),
+            json: a.json,
+        }),
         Cmd::Learn(a) if a.task == "grasp" => teach::learn_grasp(teach::GraspOptions {
             headless: a.headless,
             up: up_options(prefix, &a.up, true),
@@ -567,6 +638,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             experiment: a.experiment.as_deref(),
             trials_out: a.trials_out.as_deref(),
             plot: a.plot.as_deref(),
+            record: a.record.as_deref(),
             json: a.json,
         }),
         Cmd::Learn(a) => teach::learn(

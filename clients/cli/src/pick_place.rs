@@ -26,6 +26,8 @@ pub struct PickPlaceOptions {
     pub timeout_s: f64,
     /// CSV trace file (`--trace`).
     pub trace: Option<std::path::PathBuf>,
+    /// MCAP recording of the run (`--record`).
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// Runs the demo; `prefix` None uses a private prefix for this run.
@@ -50,6 +52,9 @@ pub fn run(
         Some(path) => Some(Trace::create(path)?),
         None => None,
     };
+    if let Some(path) = &opts.record {
+        crate::record::check_writable(path)?;
+    }
     let mut up = up.clone();
     if prefix.is_none() && std::env::var(shm_schemas::services::PREFIX_ENV).is_err() {
         up.prefix = Some(format!("apprentice_pick_{}_", std::process::id()));
@@ -71,6 +76,21 @@ pub fn run(
     let mut stack = Stack::start(&up)?;
     let mut client = DaemonClient::connect(Some(&stack.prefix))?;
     let mut truth = TruthReader::connect(&stack.prefix)?;
+    // Started once the stack is up and waited for until it has subscribed
+    // to every service on the bus, so it records the whole task.
+    let recording = match &opts.record {
+        Some(path) => Some(crate::record::RunRecording::start(
+            &stack.prefix,
+            path,
+            &up,
+            &[
+                ("scene", opts.seed.to_string()),
+                ("obstacle", opts.obstacle.clone()),
+                ("obstacle_speed_m_s", opts.speed_m_s.to_string()),
+            ],
+        )?),
+        None => None,
+    };
     if let Some(t) = trace.as_mut() {
         t.start(&stack.prefix);
     }
@@ -94,6 +114,7 @@ pub fn run(
     let w = truth.poll();
     drop(truth);
     drop(client);
+    let recorded = recording.map(crate::record::RunRecording::stop);
     let ended = stack.stop();
     let clean = ended.iter().all(|(_, s)| s.is_some_and(|s| s.success()));
     let placed = w.is_some_and(|w| w.flags & world_flags::PLACED != 0);
@@ -121,6 +142,7 @@ pub fn run(
                 "clean_shutdown": clean,
                 "trace_rows": traced,
                 "status": end.as_ref().map(status_json),
+                "recording": recorded,
             })
         );
     } else {
@@ -154,6 +176,9 @@ pub fn run(
         }
         if let (Some(n), Some(t)) = (traced, &opts.trace) {
             println!("  trace: {n} rows in {}", t.display());
+        }
+        if let Some(r) = &recorded {
+            println!("  {}", crate::record::summary_line(r));
         }
         println!("  shutdown {}", if clean { "clean" } else { "NOT clean" });
     }

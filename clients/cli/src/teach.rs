@@ -228,6 +228,8 @@ pub struct GraspOptions<'a> {
     pub trials: Option<usize>,
     /// Full system: the simulated teacher answers.
     pub simulated_teacher: bool,
+    /// Full system: record the run to this MCAP file.
+    pub record: Option<&'a Path>,
     /// First seed.
     pub seed: Option<u64>,
     /// Number of seeds.
@@ -272,6 +274,7 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
                 learner_args: args,
                 simulated_teacher: o.simulated_teacher,
                 experiment: o.experiment,
+                record: o.record,
             },
         );
     }

@@ -1,5 +1,5 @@
-//! The receive side: iceoryx2 subscribers on every selected service (the
-//! only module of the recorder that imports iceoryx2).
+//! The receive side: iceoryx2 subscribers on every selected service (with
+//! [`crate::replay`]'s publishers, the only iceoryx2 code of the recorder).
 //!
 //! [`receive_loop`] runs on its own thread (iceoryx2 ports are not `Send`):
 //! it opens each service once it exists on the bus (checking again every
@@ -21,7 +21,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::Service as _;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
-    CameraFrameHeader, DaemonStatus, JointCommand, JointState, TaskModel, TaskSetpoint, WorldTruth,
+    CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
+    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::Service;
@@ -64,6 +65,11 @@ enum Port {
     Camera(Sub<[u8], CameraFrameHeader>),
     WorldTruth(Sub<WorldTruth>),
     TaskModel(Sub<TaskModel>),
+    PosePath(Sub<PosePath>),
+    GraspTrial(Sub<GraspTrial>),
+    GraspOutcome(Sub<GraspOutcome>),
+    DemoRequest(Sub<DemoRequest>),
+    GraspDemonstration(Sub<GraspDemonstration>),
 }
 
 fn port_err(
@@ -129,6 +135,36 @@ fn open(service: Service, node: &Node<ipc::Service>) -> Result<Port, OpenError> 
                 .create()
                 .map_err(e)?,
         ),
+        Service::PosePath => Port::PosePath(
+            services::pose_path(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::GraspTrial => Port::GraspTrial(
+            services::grasp_trial(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::GraspOutcome => Port::GraspOutcome(
+            services::grasp_outcome(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::DemoRequest => Port::DemoRequest(
+            services::demo_request(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::GraspDemonstration => Port::GraspDemonstration(
+            services::grasp_demonstration(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
     })
 }
 
@@ -155,6 +191,13 @@ impl Port {
             Self::Status(s) => drain_typed(s, |p| Sample::Status(Box::new(*p)), take),
             Self::WorldTruth(s) => drain_typed(s, |p| Sample::WorldTruth(Box::new(*p)), take),
             Self::TaskModel(s) => drain_typed(s, |p| Sample::TaskModel(Box::new(*p)), take),
+            Self::PosePath(s) => drain_typed(s, |p| Sample::PosePath(Box::new(*p)), take),
+            Self::GraspTrial(s) => drain_typed(s, |p| Sample::GraspTrial(*p), take),
+            Self::GraspOutcome(s) => drain_typed(s, |p| Sample::GraspOutcome(*p), take),
+            Self::DemoRequest(s) => drain_typed(s, |p| Sample::DemoRequest(*p), take),
+            Self::GraspDemonstration(s) => {
+                drain_typed(s, |p| Sample::GraspDemonstration(Box::new(*p)), take)
+            }
             Self::Camera(sub) => {
                 let mut take = take;
                 while let Some(s) = sub.receive()? {
@@ -181,21 +224,24 @@ struct Slot {
 
 /// Runs until `stop()` returns true: opens the selected services as they
 /// appear, drains them and sends every sample to `tx` (dropping and
-/// counting when `tx` is full). Reports its set-up on `ready` first.
+/// counting when `tx` is full). Reports its set-up on `ready` first: an
+/// error if the node could not be created, else `Ok` with the services
+/// opened by the first pass (every selected service on the bus at start),
+/// so a caller that waits for it knows the recorder catches what follows.
 pub fn receive_loop(
     options: BusOptions,
     tx: Sender<Received>,
     counters: Arc<Counters>,
     stop: impl Fn() -> bool,
-    ready: std::sync::mpsc::SyncSender<Result<(), BusError>>,
+    ready: std::sync::mpsc::SyncSender<Result<Vec<Service>, BusError>>,
 ) {
+    let mut ready = Some(ready);
     let node = match services::node::<ipc::Service>(NODE_NAME, &options.config) {
-        Ok(n) => {
-            let _ = ready.send(Ok(()));
-            n
-        }
+        Ok(n) => n,
         Err(e) => {
-            let _ = ready.send(Err(e.into()));
+            if let Some(r) = ready.take() {
+                let _ = r.send(Err(e.into()));
+            }
             return;
         }
     };
@@ -238,6 +284,14 @@ pub fn receive_loop(
                 }
             }
             next_retry = Instant::now() + options.retry_period;
+            if let Some(r) = ready.take() {
+                let open = slots
+                    .iter()
+                    .filter(|s| s.port.is_some())
+                    .map(|s| s.service)
+                    .collect();
+                let _ = r.send(Ok(open));
+            }
         }
         for slot in slots.iter_mut() {
             let Some(port) = &slot.port else { continue };

@@ -27,10 +27,20 @@ pub enum Service {
     WorldTruth,
     /// `apprentice/task_model`.
     TaskModel,
+    /// `apprentice/motion/path`.
+    PosePath,
+    /// `apprentice/grasp/trial`.
+    GraspTrial,
+    /// `apprentice/grasp/outcome`.
+    GraspOutcome,
+    /// `apprentice/grasp/demo_request`.
+    DemoRequest,
+    /// `apprentice/grasp/demonstration`.
+    GraspDemonstration,
 }
 
 /// Number of [`Service`]s.
-pub const SERVICE_COUNT: usize = 7;
+pub const SERVICE_COUNT: usize = 12;
 
 /// A Foxglove view: a JSON channel derived from a service's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -54,11 +64,19 @@ pub enum View {
     Scene,
     /// `foxglove.SceneUpdate` of the task model's nominal path.
     NominalPath,
+    /// `foxglove.PosesInFrame` of a client's pose path.
+    PathPoses,
+    /// `foxglove.SceneUpdate` of a client's pose path (a line strip).
+    PathScene,
+    /// `apprentice.GraspOutcome`: a trial's reward and result, for plots.
+    GraspOutcome,
+    /// `foxglove.SceneUpdate` of a demonstrated grasp (the hand's line strip).
+    DemonstrationScene,
 }
 
 impl View {
     /// Every view, in channel order.
-    pub const ALL: [View; 9] = [
+    pub const ALL: [View; 13] = [
         View::MeasuredJoints,
         View::FlangePose,
         View::Transforms,
@@ -68,6 +86,10 @@ impl View {
         View::Calibration,
         View::Scene,
         View::NominalPath,
+        View::PathPoses,
+        View::PathScene,
+        View::GraspOutcome,
+        View::DemonstrationScene,
     ];
 
     /// The MCAP topic.
@@ -82,6 +104,10 @@ impl View {
             Self::Calibration => "/apprentice/camera/top/calibration",
             Self::Scene => "/apprentice/world/truth/scene",
             Self::NominalPath => "/apprentice/task_model/nominal_path",
+            Self::PathPoses => "/apprentice/motion/path/poses",
+            Self::PathScene => "/apprentice/motion/path/scene",
+            Self::GraspOutcome => "/apprentice/grasp/outcome/view",
+            Self::DemonstrationScene => "/apprentice/grasp/demonstration/scene",
         }
     }
 
@@ -93,7 +119,11 @@ impl View {
             Self::Transforms => "foxglove.FrameTransforms",
             Self::Image => "foxglove.RawImage",
             Self::Calibration => "foxglove.CameraCalibration",
-            Self::Scene | Self::NominalPath => "foxglove.SceneUpdate",
+            Self::Scene | Self::NominalPath | Self::PathScene | Self::DemonstrationScene => {
+                "foxglove.SceneUpdate"
+            }
+            Self::PathPoses => "foxglove.PosesInFrame",
+            Self::GraspOutcome => "apprentice.GraspOutcome",
         }
     }
 }
@@ -108,6 +138,11 @@ impl Service {
         Service::CameraTop,
         Service::WorldTruth,
         Service::TaskModel,
+        Service::PosePath,
+        Service::GraspTrial,
+        Service::GraspOutcome,
+        Service::DemoRequest,
+        Service::GraspDemonstration,
     ];
 
     /// Index into per-service arrays (0..[`SERVICE_COUNT`]).
@@ -125,6 +160,11 @@ impl Service {
             Self::CameraTop => services::CAMERA_TOP,
             Self::WorldTruth => services::WORLD_TRUTH,
             Self::TaskModel => services::TASK_MODEL,
+            Self::PosePath => services::POSE_PATH,
+            Self::GraspTrial => services::GRASP_TRIAL,
+            Self::GraspOutcome => services::GRASP_OUTCOME,
+            Self::DemoRequest => services::DEMO_REQUEST,
+            Self::GraspDemonstration => services::GRASP_DEMONSTRATION,
         }
     }
 
@@ -144,6 +184,11 @@ impl Service {
             Self::CameraTop => "/apprentice/camera/top",
             Self::WorldTruth => "/apprentice/world/truth",
             Self::TaskModel => "/apprentice/task_model",
+            Self::PosePath => "/apprentice/motion/path",
+            Self::GraspTrial => "/apprentice/grasp/trial",
+            Self::GraspOutcome => "/apprentice/grasp/outcome",
+            Self::DemoRequest => "/apprentice/grasp/demo_request",
+            Self::GraspDemonstration => "/apprentice/grasp/demonstration",
         }
     }
 
@@ -158,7 +203,16 @@ impl Service {
             Self::CameraTop => &[View::Image, View::Calibration],
             Self::WorldTruth => &[View::Scene],
             Self::TaskModel => &[View::NominalPath],
+            Self::PosePath => &[View::PathPoses, View::PathScene],
+            Self::GraspTrial | Self::DemoRequest => &[],
+            Self::GraspOutcome => &[View::GraspOutcome],
+            Self::GraspDemonstration => &[View::DemonstrationScene],
         }
+    }
+
+    /// The service whose exact topic is `topic` (`/apprentice/joint_state`).
+    pub fn from_exact_topic(topic: &str) -> Option<Service> {
+        Service::ALL.into_iter().find(|s| s.exact_topic() == topic)
     }
 }
 
@@ -249,6 +303,16 @@ mod tests {
         );
         assert_eq!(s(&["camera/*"]).unwrap(), [Service::CameraTop]);
         assert_eq!(
+            s(&["grasp/*"]).unwrap(),
+            [
+                Service::GraspTrial,
+                Service::GraspOutcome,
+                Service::DemoRequest,
+                Service::GraspDemonstration
+            ]
+        );
+        assert_eq!(s(&["motion/path"]).unwrap(), [Service::PosePath]);
+        assert_eq!(
             s(&["/apprentice/status", "status"]).unwrap(),
             [Service::Status]
         );
@@ -271,6 +335,10 @@ mod tests {
         for s in Service::ALL {
             assert_eq!(&s.exact_topic()[1..], s.service_name());
             assert_eq!(Service::ALL[s.index()], s);
+            assert_eq!(Service::from_exact_topic(s.exact_topic()), Some(s));
         }
+        assert_eq!(Service::from_exact_topic("/tf"), None);
+        let views: std::collections::BTreeSet<&str> = View::ALL.iter().map(|v| v.topic()).collect();
+        assert_eq!(views.len(), View::ALL.len(), "view topics are distinct");
     }
 }

@@ -24,8 +24,9 @@ use base64::Engine;
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
 use serde_json::{Value, json};
 use shm_schemas::{
-    CameraFrameHeader, ENCODING_RGB8, JointCommand, JointState, MAX_JOINTS, MAX_MODEL_POINTS,
-    MAX_OBSTACLES, TaskModel, TaskSetpoint, WorldTruth,
+    CameraFrameHeader, ENCODING_RGB8, GraspDemonstration, GraspOutcome, GraspResult, JointCommand,
+    JointState, MAX_DEMO_SAMPLES, MAX_JOINTS, MAX_MODEL_POINTS, MAX_OBSTACLES, MAX_PATH_POSES,
+    PosePath, TaskModel, TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::View;
@@ -96,6 +97,18 @@ pub enum ViewError {
     ObstacleCount {
         /// The value in the sample.
         obstacle_count: u32,
+    },
+    /// `pose_count` of a pose path above [`MAX_PATH_POSES`].
+    #[error("pose_count {pose_count} exceeds {MAX_PATH_POSES}")]
+    PoseCount {
+        /// The value in the sample.
+        pose_count: u32,
+    },
+    /// `sample_count` of a demonstration above [`MAX_DEMO_SAMPLES`].
+    #[error("sample_count {sample_count} exceeds {MAX_DEMO_SAMPLES}")]
+    SampleCount {
+        /// The value in the sample.
+        sample_count: u32,
     },
 }
 
@@ -577,6 +590,68 @@ fn camera_calibration_schema() -> Value {
     ))
 }
 
+fn poses_in_frame_schema() -> Value {
+    with_comment(object(
+        "foxglove.PosesInFrame",
+        "An array of timestamped poses for an object or reference frame in 3D space",
+        &[
+            ("timestamp", time_schema("Timestamp of pose")),
+            (
+                "frame_id",
+                string("Frame of reference for pose position and orientation"),
+            ),
+            (
+                "poses",
+                array(pose_schema("Pose in 3D space"), "Poses in 3D space"),
+            ),
+        ],
+    ))
+}
+
+/// Schema name of the grasp-outcome view.
+pub const GRASP_OUTCOME_SCHEMA_NAME: &str = "apprentice.GraspOutcome";
+
+fn grasp_outcome_schema() -> Value {
+    let results = [
+        GraspResult::Grasped,
+        GraspResult::Missed,
+        GraspResult::Collision,
+        GraspResult::Workspace,
+        GraspResult::NoSamples,
+    ]
+    .map(|r| json!({"const": r.name()}));
+    let mut result =
+        string("What the trial came to (`unknown` for a value this build does not know)");
+    if let Value::Object(m) = &mut result {
+        let mut options = results.to_vec();
+        options.push(json!({"const": "unknown"}));
+        m.insert("oneOf".into(), Value::Array(options));
+    }
+    object(
+        GRASP_OUTCOME_SCHEMA_NAME,
+        "The reward of one grasp trial (apprentice/grasp/outcome), for plots",
+        &[
+            ("timestamp", time_schema("The sample's stamp_ns")),
+            ("trial_id", uint("The learner's trial id")),
+            (
+                "reward",
+                number("Eq. 10: 1 - displacement, 0 missed, -1 collision or workspace"),
+            ),
+            (
+                "value_m",
+                number("Displacement (grasped) or distance (missed), m"),
+            ),
+            ("result", result),
+            ("result_code", uint("GraspResult as on the wire")),
+            ("samples", uint("Hand samples watched during the trial")),
+            (
+                "grasp_position",
+                vector3_schema("Grasp centre when the hand closed, base frame, m"),
+            ),
+        ],
+    )
+}
+
 /// The JSON schema of the recorder's statistics messages.
 pub fn stats_schema() -> Value {
     let count = |d: &str| uint(d);
@@ -629,7 +704,11 @@ pub fn schema(view: View) -> Value {
         View::Transforms => frame_transforms_schema(),
         View::Image => raw_image_schema(),
         View::Calibration => camera_calibration_schema(),
-        View::Scene | View::NominalPath => scene_update_schema(),
+        View::Scene | View::NominalPath | View::PathScene | View::DemonstrationScene => {
+            scene_update_schema()
+        }
+        View::PathPoses => poses_in_frame_schema(),
+        View::GraspOutcome => grasp_outcome_schema(),
     }
 }
 
@@ -1189,6 +1268,108 @@ pub fn nominal_path(m: &TaskModel, robot: &RobotInfo) -> Result<Value, ViewError
     Ok(json!({"deletions": [], "entities": [Value::Object(e)]}))
 }
 
+fn line_strip(points: Vec<Value>, rgb: [u8; 3]) -> Value {
+    json!([{
+        "type": 0,
+        "pose": identity_pose(),
+        "thickness": 0.005,
+        "scale_invariant": false,
+        "points": points,
+        "color": color(rgb, 1.0),
+        "colors": [],
+        "indices": [],
+    }])
+}
+
+/// `foxglove.PosesInFrame` (every pose, with its orientation) and
+/// `foxglove.SceneUpdate` (a line strip of the positions) of a client's
+/// pose path.
+///
+/// # Errors
+/// Too many poses, non-finite values or zero quaternions.
+pub fn pose_path(p: &PosePath, robot: &RobotInfo) -> Result<(Value, Value), ViewError> {
+    let n = p.pose_count as usize;
+    if n > MAX_PATH_POSES {
+        return Err(ViewError::PoseCount {
+            pose_count: p.pose_count,
+        });
+    }
+    let mut poses = Vec::with_capacity(n);
+    let mut points = Vec::with_capacity(n);
+    for q in &p.poses[..n] {
+        finite("poses.base_p_ee_m", &q.base_p_ee_m)?;
+        let quat = unit_quat("poses.base_quat_ee_xyzw", q.base_quat_ee_xyzw)?;
+        poses.push(pose(q.base_p_ee_m, quat));
+        points.push(vec3(q.base_p_ee_m));
+    }
+    let frame = robot.base_frame();
+    let in_frame = json!({"timestamp": time(p.stamp_ns), "frame_id": frame, "poses": poses});
+    let mut e = entity(
+        p.stamp_ns,
+        frame,
+        "pose_path",
+        vec![
+            json!({"key": "path_id", "value": p.path_id.to_string()}),
+            json!({"key": "dt_ns", "value": p.dt_ns.to_string()}),
+        ],
+    );
+    e.insert("lines".into(), line_strip(points, [0, 160, 255]));
+    Ok((
+        in_frame,
+        json!({"deletions": [], "entities": [Value::Object(e)]}),
+    ))
+}
+
+/// The `apprentice.GraspOutcome` view of a trial's outcome.
+///
+/// # Errors
+/// NaN or infinite numbers (JSON cannot carry them; the exact channel
+/// keeps them).
+pub fn grasp_outcome(o: &GraspOutcome) -> Result<Value, ViewError> {
+    finite("reward, value_m", &[o.reward, o.value_m])?;
+    finite("grasp_base_p_m", &o.grasp_base_p_m)?;
+    Ok(json!({
+        "timestamp": time(o.stamp_ns),
+        "trial_id": o.trial_id,
+        "reward": o.reward,
+        "value_m": o.value_m,
+        "result": GraspResult::from_u32(o.result).map_or("unknown", GraspResult::name),
+        "result_code": o.result,
+        "samples": o.samples,
+        "grasp_position": vec3(o.grasp_base_p_m),
+    }))
+}
+
+/// `foxglove.SceneUpdate` of a demonstrated grasp: the hand's trajectory
+/// as a line strip (a declined request has no points).
+///
+/// # Errors
+/// Too many samples or non-finite positions.
+pub fn demonstration_scene(d: &GraspDemonstration, robot: &RobotInfo) -> Result<Value, ViewError> {
+    let n = d.sample_count as usize;
+    if n > MAX_DEMO_SAMPLES {
+        return Err(ViewError::SampleCount {
+            sample_count: d.sample_count,
+        });
+    }
+    let mut points = Vec::with_capacity(n);
+    for s in &d.samples[..n] {
+        finite("samples.base_p_m", &s.base_p_m)?;
+        points.push(vec3(s.base_p_m));
+    }
+    let mut e = entity(
+        d.stamp_ns,
+        robot.base_frame(),
+        "demonstration",
+        vec![
+            json!({"key": "request_id", "value": d.request_id.to_string()}),
+            json!({"key": "status", "value": d.status.to_string()}),
+        ],
+    );
+    e.insert("lines".into(), line_strip(points, [0, 200, 80]));
+    Ok(json!({"deletions": [], "entities": [Value::Object(e)]}))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1308,5 +1489,71 @@ mod tests {
         check(&schema(View::NominalPath), &p).unwrap();
         m.point_count = 5000;
         assert!(nominal_path(&m, &r).is_err());
+    }
+
+    #[test]
+    fn path_outcome_and_demonstration_views_match_their_schemas() {
+        let r = panda();
+        let mut p = PosePath {
+            stamp_ns: 7,
+            path_id: 3,
+            dt_ns: 20_000_000,
+            pose_count: 3,
+            ..Default::default()
+        };
+        for (i, q) in p.poses[..3].iter_mut().enumerate() {
+            q.base_p_ee_m = [0.4, 0.01 * i as f64, 0.3];
+        }
+        let (poses, scene) = pose_path(&p, &r).unwrap();
+        check(&schema(View::PathPoses), &poses).unwrap();
+        check(&schema(View::PathScene), &scene).unwrap();
+        assert_eq!(poses["poses"].as_array().unwrap().len(), 3);
+        assert_eq!(
+            scene["entities"][0]["lines"][0]["points"]
+                .as_array()
+                .unwrap()
+                .len(),
+            3
+        );
+        p.poses[1].base_quat_ee_xyzw = [0.0; 4];
+        assert!(matches!(
+            pose_path(&p, &r),
+            Err(ViewError::BadQuaternion { .. })
+        ));
+        p.pose_count = 9999;
+        assert!(matches!(
+            pose_path(&p, &r),
+            Err(ViewError::PoseCount { .. })
+        ));
+
+        let o = GraspOutcome {
+            trial_id: 4,
+            reward: 0.9,
+            result: GraspResult::Grasped as u32,
+            ..Default::default()
+        };
+        let v = grasp_outcome(&o).unwrap();
+        check(&schema(View::GraspOutcome), &v).unwrap();
+        assert_eq!(v["result"], "grasped");
+        let odd = grasp_outcome(&GraspOutcome { result: 77, ..o }).unwrap();
+        assert!(
+            grasp_outcome(&GraspOutcome {
+                reward: f64::NAN,
+                ..o
+            })
+            .is_err()
+        );
+        assert_eq!(odd["result"], "unknown");
+        check(&schema(View::GraspOutcome), &odd).unwrap();
+
+        let mut d = GraspDemonstration {
+            sample_count: 2,
+            ..Default::default()
+        };
+        d.samples[1].base_p_m = [0.5, 0.1, 0.2];
+        let sc = demonstration_scene(&d, &r).unwrap();
+        check(&schema(View::DemonstrationScene), &sc).unwrap();
+        d.sample_count = 5000;
+        assert!(demonstration_scene(&d, &r).is_err());
     }
 }

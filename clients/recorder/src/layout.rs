@@ -21,8 +21,9 @@
 
 use serde_json::{Value, json};
 use shm_schemas::{
-    CameraFrameHeader, DaemonStatus, DmpModel, JointCommand, JointState, LatencySummary,
-    ObstacleClassModel, ObstacleTruth, TaskModel, TaskSetpoint, WorldTruth,
+    CameraFrameHeader, DaemonStatus, DemoRequest, DemoSample, DmpModel, GraspDemonstration,
+    GraspOutcome, GraspSceneSpec, GraspTrial, JointCommand, JointState, LatencySummary,
+    ObstacleClassModel, ObstacleTruth, PathPose, PosePath, TaskModel, TaskSetpoint, WorldTruth,
 };
 
 /// MCAP message encoding of the exact channels: the `#[repr(C)]` bytes.
@@ -215,6 +216,8 @@ const OBS: usize = shm_schemas::MAX_OBSTACLES;
 const PTS: usize = shm_schemas::MAX_MODEL_POINTS;
 const CLS: usize = shm_schemas::MAX_MODEL_CLASSES;
 const DMPW: usize = 3 * shm_schemas::MAX_DMP_WEIGHTS_PER_DIM;
+const POSES: usize = shm_schemas::MAX_PATH_POSES;
+const DEMO: usize = shm_schemas::MAX_DEMO_SAMPLES;
 
 repr_c!(JointState, {
     stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_rad_s: [f64; J], tau_nm: [f64; J],
@@ -271,6 +274,33 @@ repr_c!(TaskModel, {
     classes: [ObstacleClassModel; CLS], point_count: u32, class_count: u32, dmp: DmpModel,
 });
 
+repr_c!(PathPose, { base_p_ee_m: [f64; 3], base_quat_ee_xyzw: [f64; 4], hand_opening: f64 });
+repr_c!(PosePath, {
+    stamp_ns: u64, seq: u64, path_id: u64, dt_ns: u64, pose_count: u32, reserved: u32,
+    poses: [PathPose; POSES],
+});
+repr_c!(GraspSceneSpec, {
+    object_base_p_m: [f64; 2], object_radius_m: f64, object_height_m: f64, table_z_m: f64,
+    hand_offset_m: [f64; 3], table_clearance_m: f64, capture_radius_m: f64,
+    workspace_min_m: [f64; 3], workspace_max_m: [f64; 3],
+});
+repr_c!(GraspTrial, {
+    stamp_ns: u64, seq: u64, trial_id: u64, phase: u32, reserved: u32, scene: GraspSceneSpec,
+});
+repr_c!(GraspOutcome, {
+    stamp_ns: u64, seq: u64, trial_id: u64, reward: f64, value_m: f64, grasp_base_p_m: [f64; 3],
+    samples: u64, result: u32, sample_index: u32,
+});
+repr_c!(DemoRequest, {
+    stamp_ns: u64, seq: u64, request_id: u64, object_base_p_m: [f64; 2], trial: u64,
+    degraded_value: f64, teacher_seed: u64,
+});
+repr_c!(DemoSample, { t_s: f64, base_p_m: [f64; 3], opening: f64 });
+repr_c!(GraspDemonstration, {
+    stamp_ns: u64, seq: u64, request_id: u64, sample_count: u32, status: u32,
+    samples: [DemoSample; DEMO],
+});
+
 /// The bytes of a value, exactly as on the bus.
 pub fn bytes_of<T: ReprC>(value: &T) -> &[u8] {
     // SAFETY: `ReprC` guarantees a padding-free `#[repr(C)]` type, so all
@@ -279,6 +309,18 @@ pub fn bytes_of<T: ReprC>(value: &T) -> &[u8] {
     unsafe {
         core::slice::from_raw_parts((value as *const T).cast::<u8>(), core::mem::size_of::<T>())
     }
+}
+
+/// A value from its bus bytes (`bytes.len()` must be its size; any
+/// alignment), or `None` if the length differs.
+pub fn from_bytes<T: ReprC>(bytes: &[u8]) -> Option<T> {
+    if bytes.len() != core::mem::size_of::<T>() {
+        return None;
+    }
+    // SAFETY: the length is checked; `ReprC` types are padding-free
+    // `#[repr(C)]` structs of integers and floats, for which every bit
+    // pattern is a valid value; `read_unaligned` copes with any alignment.
+    Some(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) })
 }
 
 #[cfg(test)]
@@ -325,9 +367,58 @@ mod tests {
             CameraFrameHeader::layout(),
             WorldTruth::layout(),
             TaskModel::layout(),
+            PosePath::layout(),
+            GraspTrial::layout(),
+            GraspOutcome::layout(),
+            DemoRequest::layout(),
+            GraspDemonstration::layout(),
         ] {
             check_covers(&l);
         }
+    }
+
+    #[test]
+    fn new_service_layouts_name_their_types_and_sizes() {
+        let l = PosePath::layout();
+        assert_eq!(l.type_name, "apprentice::PosePath/1");
+        assert_eq!(l.size_bytes, 40 + 64 * shm_schemas::MAX_PATH_POSES);
+        let doc = l.schema_json(None);
+        assert!(
+            doc["structs"]
+                .as_object()
+                .unwrap()
+                .contains_key("apprentice::PathPose/1")
+        );
+        assert_eq!(GraspTrial::layout().size_bytes, 160);
+        assert!(
+            GraspTrial::layout().schema_json(None)["structs"]
+                .as_object()
+                .unwrap()
+                .contains_key("apprentice::GraspSceneSpec/1")
+        );
+        assert_eq!(GraspOutcome::layout().size_bytes, 80);
+        assert_eq!(DemoRequest::layout().size_bytes, 64);
+        assert_eq!(
+            GraspDemonstration::layout().type_name,
+            "apprentice::GraspDemonstration/1"
+        );
+    }
+
+    #[test]
+    fn bytes_round_trip_and_wrong_lengths_are_refused() {
+        let o = GraspOutcome {
+            trial_id: 9,
+            reward: 0.75,
+            result: 1,
+            ..Default::default()
+        };
+        let b = bytes_of(&o).to_vec();
+        assert_eq!(from_bytes::<GraspOutcome>(&b), Some(o));
+        assert_eq!(from_bytes::<GraspOutcome>(&b[1..]), None);
+        // An odd start (unaligned) is fine.
+        let mut shifted = vec![0u8];
+        shifted.extend_from_slice(&b);
+        assert_eq!(from_bytes::<GraspOutcome>(&shifted[1..]), Some(o));
     }
 
     #[test]

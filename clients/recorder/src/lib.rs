@@ -13,8 +13,10 @@
 //!   well-known schema fits: `foxglove.JointStates`, `foxglove.PoseInFrame`
 //!   (flange by FK, setpoint), `foxglove.FrameTransforms` (`/tf`: the arm's
 //!   links and the camera), `foxglove.SceneUpdate` (table, object, goal,
-//!   obstacles; the task model's nominal path), `foxglove.RawImage` and
-//!   `foxglove.CameraCalibration`.
+//!   obstacles; the task model's nominal path; a client's pose path; a
+//!   demonstrated grasp), `foxglove.PosesInFrame` (the pose path),
+//!   `foxglove.RawImage`, `foxglove.CameraCalibration`, and
+//!   `apprentice.GraspOutcome` (a trial's reward, for plots).
 //!
 //! Times: `publish_time` = the sample's `stamp_ns`, `log_time` = receive
 //! time, both CLOCK_MONOTONIC ns; the metadata ([`meta`]) holds the
@@ -25,6 +27,10 @@
 //! queue to the writer thread ([`record`]); what it misses or drops is
 //! counted ([`stats`]) and written to `/recorder/stats`. Chunks are closed
 //! every 0.5 s, so a killed recorder leaves its closed chunks readable.
+//!
+//! [`replay`] (the `apprentice-replay` binary) reads a recording back
+//! record by record and republishes its exact channels with their timing;
+//! it and [`bus`] are the modules that import iceoryx2.
 //!
 //! ```
 //! use apprentice_recorder::catalog::{Service, select};
@@ -41,4 +47,5 @@ pub mod foxglove;
 pub mod layout;
 pub mod meta;
 pub mod record;
+pub mod replay;
 pub mod stats;

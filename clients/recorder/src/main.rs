@@ -94,6 +94,11 @@ struct Args {
     /// How often to look for services that are not on the bus yet, ms.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     retry_ms: u64,
+    /// Once subscribed to every selected service already on the bus, write
+    /// their names (one a line) to FILE: a supervisor waits for it before it
+    /// starts the run to record.
+    #[arg(long, value_name = "FILE")]
+    ready_file: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -387,12 +392,33 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
             reason: "it ended before reporting its set-up".into(),
         }),
     };
-    if let Err(e) = setup {
-        apprentice_daemon::rt::request_stop();
-        let _ = receiver.join();
-        let _ = writer.join();
-        let _ = std::fs::remove_file(&path);
-        return Err(e);
+    let opened = match setup {
+        Ok(o) => o,
+        Err(e) => {
+            apprentice_daemon::rt::request_stop();
+            let _ = receiver.join();
+            let _ = writer.join();
+            let _ = std::fs::remove_file(&path);
+            return Err(e);
+        }
+    };
+    if let Some(ready) = &args.ready_file {
+        // Written after the first pass over the bus: whoever waits for this
+        // file knows every service that existed is recorded from now on.
+        let text: String = opened
+            .iter()
+            .map(|s| format!("{}\n", s.service_name()))
+            .collect();
+        if let Err(source) = std::fs::write(ready, text) {
+            apprentice_daemon::rt::request_stop();
+            let _ = receiver.join();
+            let _ = writer.join();
+            let _ = std::fs::remove_file(&path);
+            return Err(AppError::Output {
+                path: ready.display().to_string(),
+                source,
+            });
+        }
     }
     let started = Instant::now();
     eprintln!(

@@ -24,7 +24,8 @@ use mcap::records::{MessageHeader, Metadata};
 use serde::Serialize;
 use serde_json::{Value, json};
 use shm_schemas::{
-    CameraFrameHeader, DaemonStatus, JointCommand, JointState, TaskModel, TaskSetpoint, WorldTruth,
+    CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
+    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::{Service, View};
@@ -54,6 +55,16 @@ pub enum Sample {
     WorldTruth(Box<WorldTruth>),
     /// From `apprentice/task_model`.
     TaskModel(Box<TaskModel>),
+    /// From `apprentice/motion/path`.
+    PosePath(Box<PosePath>),
+    /// From `apprentice/grasp/trial`.
+    GraspTrial(GraspTrial),
+    /// From `apprentice/grasp/outcome`.
+    GraspOutcome(GraspOutcome),
+    /// From `apprentice/grasp/demo_request`.
+    DemoRequest(DemoRequest),
+    /// From `apprentice/grasp/demonstration`.
+    GraspDemonstration(Box<GraspDemonstration>),
 }
 
 impl Sample {
@@ -67,6 +78,11 @@ impl Sample {
             Self::Camera { .. } => Service::CameraTop,
             Self::WorldTruth(_) => Service::WorldTruth,
             Self::TaskModel(_) => Service::TaskModel,
+            Self::PosePath(_) => Service::PosePath,
+            Self::GraspTrial(_) => Service::GraspTrial,
+            Self::GraspOutcome(_) => Service::GraspOutcome,
+            Self::DemoRequest(_) => Service::DemoRequest,
+            Self::GraspDemonstration(_) => Service::GraspDemonstration,
         }
     }
 
@@ -80,6 +96,11 @@ impl Sample {
             Self::Camera { header, .. } => header.stamp_ns,
             Self::WorldTruth(s) => s.stamp_ns,
             Self::TaskModel(s) => s.stamp_ns,
+            Self::PosePath(s) => s.stamp_ns,
+            Self::GraspTrial(s) => s.stamp_ns,
+            Self::GraspOutcome(s) => s.stamp_ns,
+            Self::DemoRequest(s) => s.stamp_ns,
+            Self::GraspDemonstration(s) => s.stamp_ns,
         }
     }
 
@@ -93,6 +114,11 @@ impl Sample {
             Self::Camera { header, .. } => header.seq,
             Self::WorldTruth(s) => s.seq,
             Self::TaskModel(s) => s.seq,
+            Self::PosePath(s) => s.seq,
+            Self::GraspTrial(s) => s.seq,
+            Self::GraspOutcome(s) => s.seq,
+            Self::DemoRequest(s) => s.seq,
+            Self::GraspDemonstration(s) => s.seq,
         }
     }
 }
@@ -115,6 +141,11 @@ pub fn exact_schema(s: Service) -> (String, Value) {
         Service::Status => (DaemonStatus::layout(), None, None, None),
         Service::WorldTruth => (WorldTruth::layout(), None, None, None),
         Service::TaskModel => (TaskModel::layout(), None, None, None),
+        Service::PosePath => (PosePath::layout(), None, None, None),
+        Service::GraspTrial => (GraspTrial::layout(), None, None, None),
+        Service::GraspOutcome => (GraspOutcome::layout(), None, None, None),
+        Service::DemoRequest => (DemoRequest::layout(), None, None, None),
+        Service::GraspDemonstration => (GraspDemonstration::layout(), None, None, None),
         Service::CameraTop => (
             CameraFrameHeader::layout(),
             Some(
@@ -458,6 +489,11 @@ impl<W: Write + Seek> Recording<W> {
             Sample::Status(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::WorldTruth(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::TaskModel(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
+            Sample::PosePath(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
+            Sample::GraspTrial(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::GraspOutcome(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::DemoRequest(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::GraspDemonstration(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::Camera { header, pixels } => {
                 let mut buf = std::mem::take(&mut self.scratch);
                 buf.clear();
@@ -503,6 +539,14 @@ impl<W: Write + Seek> Recording<W> {
             Sample::TaskModel(v) => {
                 foxglove::nominal_path(v, &self.robot).map(|p| vec![(View::NominalPath, p)])
             }
+            Sample::PosePath(v) => foxglove::pose_path(v, &self.robot)
+                .map(|(poses, scene)| vec![(View::PathPoses, poses), (View::PathScene, scene)]),
+            Sample::GraspTrial(_) | Sample::DemoRequest(_) => Ok(vec![]),
+            Sample::GraspOutcome(v) => {
+                foxglove::grasp_outcome(v).map(|o| vec![(View::GraspOutcome, o)])
+            }
+            Sample::GraspDemonstration(v) => foxglove::demonstration_scene(v, &self.robot)
+                .map(|sc| vec![(View::DemonstrationScene, sc)]),
         };
         match views {
             Ok(vs) => {

@@ -14,7 +14,8 @@ use common::*;
 use iceoryx2::prelude::*;
 use shm_schemas::services;
 use shm_schemas::{
-    CameraFrameHeader, DaemonStatus, JointCommand, JointState, TaskModel, TaskSetpoint, WorldTruth,
+    CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
+    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
 };
 
 /// Samples published per service.
@@ -47,6 +48,69 @@ fn joint_state(i: u64) -> JointState {
     s
 }
 
+/// The grasp-task and path samples of round `i`.
+pub fn grasp_samples(
+    i: u64,
+) -> (
+    PosePath,
+    GraspTrial,
+    GraspOutcome,
+    DemoRequest,
+    GraspDemonstration,
+) {
+    let mut p = PosePath {
+        stamp_ns: stamp(7, i),
+        seq: i + 1,
+        path_id: i + 1,
+        dt_ns: 20_000_000,
+        pose_count: 4,
+        ..Default::default()
+    };
+    for (k, q) in p.poses[..4].iter_mut().enumerate() {
+        q.base_p_ee_m = [0.4 + 0.01 * k as f64, 0.001 * i as f64, 0.3];
+        q.hand_opening = 1.0 - 0.25 * k as f64;
+    }
+    let mut t = GraspTrial {
+        stamp_ns: stamp(8, i),
+        seq: i + 1,
+        trial_id: i + 1,
+        phase: shm_schemas::grasp_phase::BEGIN,
+        ..Default::default()
+    };
+    t.scene.object_base_p_m = [0.5, 0.1 * i as f64];
+    let o = GraspOutcome {
+        stamp_ns: stamp(9, i),
+        seq: i + 1,
+        trial_id: i + 1,
+        reward: 1.0 - 0.01 * i as f64,
+        result: shm_schemas::GraspResult::Grasped as u32,
+        samples: 100 + i,
+        ..Default::default()
+    };
+    let r = DemoRequest {
+        stamp_ns: stamp(10, i),
+        seq: i + 1,
+        request_id: i + 1,
+        object_base_p_m: [0.5, 0.0],
+        trial: i,
+        degraded_value: if i == 0 { f64::NAN } else { 0.5 },
+        teacher_seed: 42 + i,
+    };
+    let mut d = GraspDemonstration {
+        stamp_ns: stamp(11, i),
+        seq: i + 1,
+        request_id: i + 1,
+        sample_count: 3,
+        ..Default::default()
+    };
+    for (k, s) in d.samples[..3].iter_mut().enumerate() {
+        s.t_s = 0.01 * k as f64;
+        s.base_p_m = [0.3, 0.1 * k as f64, 0.2];
+        s.opening = 0.5;
+    }
+    (p, t, o, r, d)
+}
+
 #[test]
 fn recording_of_every_service_reads_back_complete_and_valid() {
     let prefix = unique_prefix("all");
@@ -67,6 +131,11 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let cam_f = services::camera_top(&node).unwrap();
     let wt_f = services::world_truth(&node).unwrap();
     let tm_f = services::task_model(&node).unwrap();
+    let pp_f = services::pose_path(&node).unwrap();
+    let gt_f = services::grasp_trial(&node).unwrap();
+    let go_f = services::grasp_outcome(&node).unwrap();
+    let dr_f = services::demo_request(&node).unwrap();
+    let gd_f = services::grasp_demonstration(&node).unwrap();
     let js = js_f.publisher_builder().create().unwrap();
     let jc = jc_f.publisher_builder().create().unwrap();
     let sp = sp_f.publisher_builder().create().unwrap();
@@ -79,6 +148,11 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .unwrap();
     let wt = wt_f.publisher_builder().create().unwrap();
     let tm = tm_f.publisher_builder().create().unwrap();
+    let pp = pp_f.publisher_builder().create().unwrap();
+    let gt = gt_f.publisher_builder().create().unwrap();
+    let go = go_f.publisher_builder().create().unwrap();
+    let dr = dr_f.publisher_builder().create().unwrap();
+    let gd = gd_f.publisher_builder().create().unwrap();
 
     let subscribed = wait_for(Duration::from_secs(20), || {
         [
@@ -89,6 +163,11 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             cam_f.dynamic_config().number_of_subscribers(),
             wt_f.dynamic_config().number_of_subscribers(),
             tm_f.dynamic_config().number_of_subscribers(),
+            pp_f.dynamic_config().number_of_subscribers(),
+            gt_f.dynamic_config().number_of_subscribers(),
+            go_f.dynamic_config().number_of_subscribers(),
+            dr_f.dynamic_config().number_of_subscribers(),
+            gd_f.dynamic_config().number_of_subscribers(),
         ]
         .iter()
         .all(|&n| n >= 1)
@@ -102,6 +181,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
 
     let mut published_states = Vec::new();
     let mut published_models = Vec::new();
+    let mut published_grasp = Vec::new();
     for i in 0..N {
         let s = joint_state(i);
         js.send_copy(s).unwrap();
@@ -174,6 +254,13 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         model.set_point(2, [0.5, 0.1, 0.3]);
         tm.send_copy(model).unwrap();
         published_models.push(model.model_id);
+        let (p, t, o, r, d) = grasp_samples(i);
+        pp.send_copy(p).unwrap();
+        gt.send_copy(t).unwrap();
+        go.send_copy(o).unwrap();
+        dr.send_copy(r).unwrap();
+        gd.send_copy(d).unwrap();
+        published_grasp.push((p, t, o, r, d));
         std::thread::sleep(ROUND);
     }
     // One malformed frame: the header says 8x4 RGB8, the payload is short.
@@ -252,6 +339,15 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         ("/apprentice/world/truth/scene", n),
         ("/apprentice/task_model/nominal_path", n),
         ("/tf", 2 * n),
+        ("/apprentice/motion/path", n),
+        ("/apprentice/motion/path/poses", n),
+        ("/apprentice/motion/path/scene", n),
+        ("/apprentice/grasp/trial", n),
+        ("/apprentice/grasp/outcome", n),
+        ("/apprentice/grasp/outcome/view", n),
+        ("/apprentice/grasp/demo_request", n),
+        ("/apprentice/grasp/demonstration", n),
+        ("/apprentice/grasp/demonstration/scene", n),
     ]);
     for (topic, count) in &want {
         assert_eq!(c.get(*topic).copied().unwrap_or(0), *count, "{topic}");
@@ -285,6 +381,42 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .map(|m| decode::<TaskModel>(&m.data).model_id)
         .collect();
     assert_eq!(models, published_models);
+    let grasp: Vec<(
+        PosePath,
+        GraspTrial,
+        GraspOutcome,
+        DemoRequest,
+        GraspDemonstration,
+    )> = (0..n)
+        .map(|i| {
+            let one = |topic: &str| -> &Msg {
+                exact
+                    .iter()
+                    .filter(|m| m.topic == topic)
+                    .nth(i)
+                    .copied()
+                    .unwrap()
+            };
+            (
+                decode(&one("/apprentice/motion/path").data),
+                decode(&one("/apprentice/grasp/trial").data),
+                decode(&one("/apprentice/grasp/outcome").data),
+                decode(&one("/apprentice/grasp/demo_request").data),
+                decode(&one("/apprentice/grasp/demonstration").data),
+            )
+        })
+        .collect();
+    // DemoRequest carries a NaN (no successful trial yet): compare bytes.
+    for (got, want) in grasp.iter().zip(&published_grasp) {
+        assert_eq!(got.0, want.0);
+        assert_eq!(got.1, want.1);
+        assert_eq!(got.2, want.2);
+        assert_eq!(
+            apprentice_recorder::layout::bytes_of(&got.3),
+            apprentice_recorder::layout::bytes_of(&want.3)
+        );
+        assert_eq!(got.4, want.4);
+    }
     let layout: serde_json::Value = serde_json::from_slice(
         &exact
             .iter()

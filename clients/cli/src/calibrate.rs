@@ -1,0 +1,309 @@
+//! `apprentice calibrate pairs.csv`: the motion-capture (robot external)
+//! to robot base (internal) transform from paired points (paper 003, eq. 1
+//! and the rigid estimates of `apprentice_learner::lift::calibration`),
+//! its residuals, which estimate to prefer, and the transform written to
+//! the robot's configuration (`config/calibration.toml` by default).
+//!
+//! Which to prefer is decided on leave-one-out residuals (each pair
+//! predicted by the fit to the others): the error at new points, which is
+//! what the calibration is for. The more general fit is only recommended
+//! when it beats the simpler one there by more than 10 %.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use apprentice_learner::lift::calibration::{
+    Calibration, CalibrationConfig, CalibrationError, CalibrationMethod, PointPair, Residuals,
+    calibrate, read_pairs_csv_file,
+};
+use serde_json::json;
+
+use crate::AnyError;
+
+/// Where the calibration is written unless `--out` says otherwise.
+pub const DEFAULT_OUT: &str = "config/calibration.toml";
+
+/// Exit code for bad input data (the pairs file, too few or degenerate pairs).
+const EXIT_BAD_INPUT: u8 = 2;
+
+/// Options of `apprentice calibrate`.
+pub struct CalibrateOptions<'a> {
+    /// The pairs CSV.
+    pub pairs: &'a Path,
+    /// The estimate written.
+    pub method: CalibrationMethod,
+    /// Where to write it.
+    pub out: Option<PathBuf>,
+    /// One JSON object on stdout.
+    pub json: bool,
+}
+
+/// `--method rigid|rigid-scaled|affine`.
+pub fn parse_method(s: &str) -> Result<CalibrationMethod, String> {
+    match s {
+        "rigid" => Ok(CalibrationMethod::Rigid),
+        "rigid-scaled" => Ok(CalibrationMethod::RigidScaled),
+        "affine" => Ok(CalibrationMethod::Affine),
+        _ => Err(format!("{s:?}: expected rigid, rigid-scaled or affine")),
+    }
+}
+
+fn method_name(m: CalibrationMethod) -> &'static str {
+    match m {
+        CalibrationMethod::Rigid => "rigid",
+        CalibrationMethod::RigidScaled => "rigid-scaled",
+        CalibrationMethod::Affine => "affine",
+    }
+}
+
+const METHODS: [CalibrationMethod; 3] = [
+    CalibrationMethod::Rigid,
+    CalibrationMethod::RigidScaled,
+    CalibrationMethod::Affine,
+];
+
+/// Leave-one-out residuals of `method` on `pairs`, m (None when a subset
+/// cannot be fitted, e.g. too few pairs left).
+fn leave_one_out_m(pairs: &[PointPair], method: CalibrationMethod) -> Option<Residuals> {
+    let cfg = CalibrationConfig {
+        method,
+        ..CalibrationConfig::default()
+    };
+    let mut per = Vec::with_capacity(pairs.len());
+    for i in 0..pairs.len() {
+        let rest: Vec<PointPair> = pairs
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .map(|(_, p)| *p)
+            .collect();
+        let c = calibrate(&rest, &cfg).ok()?;
+        per.push(Residuals::of(&c.transform, &pairs[i..=i]).rms_m);
+    }
+    let n = per.len().max(1) as f64;
+    let (max_index, max_m) = per
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 0.0), |b, (i, v)| if v > b.1 { (i, v) } else { b });
+    Some(Residuals {
+        rms_m: (per.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
+        mean_m: per.iter().sum::<f64>() / n,
+        max_m,
+        max_index,
+        per_pair_m: per,
+    })
+}
+
+fn calibration_toml(
+    c: &Calibration,
+    source: &Path,
+    pairs: usize,
+    loo_rms_m: Option<f64>,
+) -> String {
+    let m = &c.matrix_row_major;
+    let row = |r: usize| {
+        format!(
+            "[{:.12}, {:.12}, {:.12}, {:.12}]",
+            m[r][0], m[r][1], m[r][2], m[r][3]
+        )
+    };
+    format!(
+        "# Written by `apprentice calibrate {}` ({pairs} pairs).\n\
+         # Motion capture (the robot's external frame, its tracked torso body)\n\
+         # to the robot's base (internal) frame: base_p = M ext_p, column\n\
+         # vectors, m. Paper 003, eq. 1.\n\
+         method = \"{}\"\n\
+         pairs = {pairs}\n\
+         internal_from_external = [\n  {},\n  {},\n  {},\n  {},\n]\n\
+         scale = {:.12}\n\
+         \n[residuals]\n\
+         # On the fitted pairs, m.\n\
+         rms_m = {:.9}\nmean_m = {:.9}\nmax_m = {:.9}\n\
+         # Each pair predicted by the fit to the others (the error at new points), m.\n\
+         leave_one_out_rms_m = {}\n",
+        source.display(),
+        method_name(c.method),
+        row(0),
+        row(1),
+        row(2),
+        row(3),
+        c.scale,
+        c.residuals.rms_m,
+        c.residuals.mean_m,
+        c.residuals.max_m,
+        loo_rms_m.map_or("nan".to_string(), |v| format!("{v:.9}")),
+    )
+}
+
+fn input_error(e: &CalibrationError, json: bool) -> ExitCode {
+    if json {
+        println!(
+            "{}",
+            json!({"error": "bad_input", "message": e.to_string()})
+        );
+    }
+    eprintln!("apprentice: calibrate: {e}");
+    ExitCode::from(EXIT_BAD_INPUT)
+}
+
+/// `apprentice calibrate`.
+pub fn run(o: &CalibrateOptions) -> Result<ExitCode, AnyError> {
+    let pairs = match read_pairs_csv_file(o.pairs) {
+        Ok(p) => p,
+        Err(e) => return Ok(input_error(&e, o.json)),
+    };
+    let mut fits = Vec::new();
+    for method in METHODS {
+        let cfg = CalibrationConfig {
+            method,
+            ..CalibrationConfig::default()
+        };
+        match calibrate(&pairs, &cfg) {
+            Ok(c) => fits.push((c, leave_one_out_m(&pairs, method))),
+            Err(e) if method == o.method => return Ok(input_error(&e, o.json)),
+            // Another estimate's failure (e.g. affine on coplanar points)
+            // is reported below as missing, not fatal.
+            Err(_) => {}
+        }
+    }
+    // Prefer the simplest estimate unless a more general one predicts new
+    // points more than 10 % better.
+    let mut recommended: Option<(CalibrationMethod, f64)> = None;
+    for (c, loo) in &fits {
+        let Some(l) = loo.as_ref().map(|r| r.rms_m) else {
+            continue;
+        };
+        match recommended {
+            None => recommended = Some((c.method, l)),
+            Some((_, best)) if l < 0.9 * best => recommended = Some((c.method, l)),
+            _ => {}
+        }
+    }
+    let chosen = fits
+        .iter()
+        .find(|(c, _)| c.method == o.method)
+        .ok_or("the chosen estimate failed")?;
+    let out = o.out.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_OUT));
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let text = calibration_toml(
+        &chosen.0,
+        o.pairs,
+        pairs.len(),
+        chosen.1.as_ref().map(|r| r.rms_m),
+    );
+    std::fs::write(&out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    let why = match recommended {
+        Some((CalibrationMethod::Rigid, _)) => {
+            "rigid: both frames are metric, so a rotation and a translation (6 parameters) is the true map; the more general fits do not predict new points better".to_string()
+        }
+        Some((m, _)) => format!(
+            "{}: it predicts held-out pairs more than 10 % better than the simpler fits, so the data carry a scale{} error the rigid map cannot absorb",
+            method_name(m),
+            if m == CalibrationMethod::Affine { " or shear" } else { "" }
+        ),
+        None => "none could be judged (too few pairs to leave one out)".to_string(),
+    };
+    if o.json {
+        let fits_json: Vec<serde_json::Value> = fits
+            .iter()
+            .map(|(c, loo)| {
+                json!({
+                    "method": method_name(c.method),
+                    "matrix_row_major": c.matrix_row_major,
+                    "scale": c.scale,
+                    "orthonormality_error": c.orthonormality_error,
+                    "rms_m": c.residuals.rms_m,
+                    "mean_m": c.residuals.mean_m,
+                    "max_m": c.residuals.max_m,
+                    "max_pair": c.residuals.max_index,
+                    "leave_one_out_rms_m": loo.as_ref().map(|r| r.rms_m),
+                    "leave_one_out_max_m": loo.as_ref().map(|r| r.max_m),
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            json!({
+                "pairs": pairs.len(),
+                "method": method_name(o.method),
+                "matrix_row_major": chosen.0.matrix_row_major,
+                "scale": chosen.0.scale,
+                "rms_m": chosen.0.residuals.rms_m,
+                "max_m": chosen.0.residuals.max_m,
+                "leave_one_out_rms_m": chosen.1.as_ref().map(|r| r.rms_m),
+                "recommended": recommended.map(|(m, _)| method_name(m)),
+                "recommendation": why,
+                "fits": fits_json,
+                "out_file": out.display().to_string(),
+            })
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let c = &chosen.0;
+    println!(
+        "calibration from {} ({} pairs), method {}: internal (base) = M external (motion capture)",
+        o.pairs.display(),
+        pairs.len(),
+        method_name(c.method)
+    );
+    for r in &c.matrix_row_major {
+        println!(
+            "  [{:>10.6} {:>10.6} {:>10.6} {:>10.6}]",
+            r[0], r[1], r[2], r[3]
+        );
+    }
+    println!(
+        "  scale {:.6}, orthonormality error {:.1e}",
+        c.scale, c.orthonormality_error
+    );
+    println!("residuals (mm)        on the pairs: rms   mean    max (pair) | left out: rms    max");
+    for (f, loo) in &fits {
+        println!(
+            "  {:<13}                {:>6.3} {:>6.3} {:>6.3} ({:>3}) |          {} {}",
+            method_name(f.method),
+            f.residuals.rms_m * 1e3,
+            f.residuals.mean_m * 1e3,
+            f.residuals.max_m * 1e3,
+            f.residuals.max_index + 1,
+            loo.as_ref()
+                .map_or("   -  ".into(), |r| format!("{:>6.3}", r.rms_m * 1e3)),
+            loo.as_ref()
+                .map_or("   -  ".into(), |r| format!("{:>6.3}", r.max_m * 1e3)),
+        );
+    }
+    println!("prefer {why}");
+    println!("written to {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `apprentice calibrate` arguments.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Pairs CSV: ext_x_m,ext_y_m,ext_z_m (motion capture) and
+    /// base_x_m,base_y_m,base_z_m (forward kinematics), one pair a line.
+    pub pairs: PathBuf,
+    /// The estimate written: rigid (preferred), rigid-scaled or affine (eq. 1).
+    #[arg(long, value_parser = parse_method, default_value = "rigid")]
+    pub method: CalibrationMethod,
+    /// Where to write it (default config/calibration.toml).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl CalibrateArgs {
+    /// The options of [`run`].
+    pub fn options(&self) -> CalibrateOptions<'_> {
+        CalibrateOptions {
+            pairs: &self.pairs,
+            method: self.method,
+            out: self.out.clone(),
+            json: self.json,
+        }
+    }
+}

@@ -1,0 +1,371 @@
+//! `apprentice learn lift` (paper 003's Fig. 8, run by `apprentice-learner
+//! lift`) and `apprentice demo lift`: the learned lift policy live on the
+//! simulated robot through the daemon.
+//!
+//! # `demo lift`
+//!
+//! The daemon and the sim-servo are started; the Q policy is learned here
+//! (guided exploration, the paper's 100 iterations, pure and instant) and a
+//! scripted person ([`ScriptedPerson`], the one the learning ran against)
+//! lifts and lowers their end of the table in this process. Each decision
+//! step, as in the learning iterations:
+//!
+//! 1. the inclination is computed from the person's end height `Z1` and
+//!    the robot's end `Z2` = the **measured** flange height (the daemon
+//!    status' `base_p_ee_m`) above the flange's start height;
+//! 2. the policy picks the hand step for that inclination's state and the
+//!    daemon moves the flange by it (a `MoveCartesian` of the hand target;
+//!    x, y and the orientation kept), and the step waits for the arrival;
+//! 3. the person moves on by `step_s` of their profile (the person keeps
+//!    step with the robot's decisions, as in Algorithm 1's iterations: the
+//!    wall clock runs slower than the person's time, ~0.4 s per 0.1 s step,
+//!    the daemon's shortest Cartesian motion being 0.3 s);
+//! 4. the inclination after the step is logged; beyond the reset
+//!    inclination the table is levelled (the hand moved to the person's
+//!    height) and counted, as in the simulated lift.
+//!
+//! The report gives the live statistics beside the same policy on the
+//! simulated lift (same person) and a robot that holds still (same person),
+//! and the share of steps within the stated bound
+//! (`experiment.inclination_bound_rad`, 1.5 cm over the 0.8 m table).
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use apprentice_learner::lift::experiment::{ClosedLoopStats, InclinationLog, closed_loop};
+use apprentice_learner::lift::qlearn::{
+    Exploration, LiftConfig, ScriptedPerson, inclination_rad, optimal_policy, policy_hand_step_m,
+};
+use serde_json::json;
+use shm_schemas::{CartesianTarget, CommandKind, CommandRequest, DaemonStatus, target_flags};
+
+use crate::AnyError;
+use crate::client::{ClientError, DaemonClient};
+use crate::supervise::{Stack, UpOptions};
+
+/// The flange's start position for the lift, base frame, m: in front of the
+/// robot, low enough that the person's highest lift (about 0.25 m above
+/// rest) stays well inside the Panda's reach.
+pub const LIFT_START_M: [f64; 3] = [0.40, 0.0, 0.30];
+
+/// The person's seed for a demo seed (the closed-loop seed of the learner's
+/// report, so `apprentice learn lift --seed N` and `demo lift --seed N`
+/// show the same person).
+pub fn person_seed(seed: u64) -> u64 {
+    seed.wrapping_add(0x00C1_05ED)
+}
+
+/// Options of `apprentice learn lift`.
+pub struct LearnLiftOptions<'a> {
+    /// guided, random or both.
+    pub exploration: Option<&'a str>,
+    /// First seed.
+    pub seed: Option<u64>,
+    /// Seeds.
+    pub seeds: Option<u64>,
+    /// Iterations per experiment.
+    pub iterations: Option<usize>,
+    /// The full report (JSON).
+    pub report: Option<&'a std::path::Path>,
+    /// Fig. 8 (SVG).
+    pub plot: Option<&'a std::path::Path>,
+    /// One JSON object.
+    pub json: bool,
+}
+
+/// `apprentice learn lift`: runs `apprentice-learner lift` (low priority)
+/// and relays its output.
+pub fn learn(o: &LearnLiftOptions) -> Result<ExitCode, AnyError> {
+    let mut args = vec!["lift".to_string()];
+    if let Some(e) = o.exploration {
+        args.extend(["--exploration".into(), e.into()]);
+    }
+    if let Some(s) = o.seed {
+        args.extend(["--seed".into(), s.to_string()]);
+    }
+    if let Some(n) = o.seeds {
+        args.extend(["--seeds".into(), n.to_string()]);
+    }
+    if let Some(n) = o.iterations {
+        args.extend(["--iterations".into(), n.to_string()]);
+    }
+    for (flag, path) in [("--report", o.report), ("--plot", o.plot)] {
+        if let Some(p) = path {
+            args.extend([flag.into(), p.display().to_string()]);
+        }
+    }
+    if o.json {
+        args.push("--json".into());
+    }
+    let bin = crate::supervise::sibling_binary("apprentice-learner")?;
+    let status = std::process::Command::new(&bin)
+        .args(&args)
+        .status()
+        .map_err(|e| format!("{}: {e}", bin.display()))?;
+    Ok(ExitCode::from(
+        status
+            .code()
+            .and_then(|c| u8::try_from(c).ok())
+            .unwrap_or(1),
+    ))
+}
+
+/// Options of `apprentice demo lift`.
+pub struct DemoLiftOptions {
+    /// The policy's learning seed (the person's is derived from it).
+    pub seed: u64,
+    /// The person's time to run, s.
+    pub duration_s: f64,
+    /// One JSON object.
+    pub json: bool,
+}
+
+/// Sends a Cartesian move and waits for it; a motion the daemon stopped
+/// for a reason that says nothing about the target (a stale joint state on
+/// a busy host) is retried twice.
+fn move_to(
+    c: &mut DaemonClient,
+    p_m: [f64; 3],
+    quat_xyzw: [f64; 4],
+) -> Result<DaemonStatus, ClientError> {
+    use shm_schemas::ErrorCode as E;
+    let req = CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: p_m,
+            base_quat_target_xyzw: quat_xyzw,
+            flags: target_flags::HAS_ORIENTATION,
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    };
+    let mut tries = 0;
+    loop {
+        let r = c
+            .request(req, Duration::from_secs(3))
+            .and_then(|r| c.wait_motion(r.motion_id, Duration::from_secs(10)));
+        match r {
+            Err(ClientError::MotionFailed {
+                code: E::JointStateStale | E::FollowingError | E::Cancelled | E::NotReady,
+                ..
+            }) if tries < 2 => {
+                tries += 1;
+                std::thread::sleep(Duration::from_millis(500));
+            }
+            other => return other,
+        }
+    }
+}
+
+fn stats_json(s: &ClosedLoopStats) -> serde_json::Value {
+    serde_json::to_value(s).unwrap_or(serde_json::Value::Null)
+}
+
+/// `apprentice demo lift`.
+pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
+    if !(o.duration_s.is_finite() && o.duration_s > 0.0 && o.duration_s <= 600.0) {
+        return Err(format!(
+            "--duration {}: must be a number of seconds in (0, 600]",
+            o.duration_s
+        )
+        .into());
+    }
+    let cfg = LiftConfig::default();
+    cfg.validate()?;
+    let l = &cfg.learning;
+    // Learn the policy: the paper's budget, guided exploration.
+    let run = apprentice_learner::lift::qlearn::learn(
+        &cfg,
+        Exploration::Guided,
+        cfg.experiment.iterations,
+        o.seed,
+    )?;
+    let optimal = optimal_policy(&cfg);
+    let policy_optimal = run.q.states_matching(&optimal) == l.states;
+    let policy_steps_m: Vec<f64> = (0..l.states)
+        .map(|s| {
+            let k = s as f64 - (l.states / 2) as f64;
+            policy_hand_step_m(&run.q, k * l.inclination_bin_rad, l)
+        })
+        .collect::<Result<_, _>>()?;
+    let n = (o.duration_s / cfg.sim.step_s).ceil().max(1.0) as usize;
+    let pseed = person_seed(o.seed);
+    let bound = cfg.experiment.inclination_bound_rad;
+    // The same policy and person on the simulated lift, and holding still.
+    let simulated = closed_loop(
+        &cfg,
+        "learned policy, simulated hand",
+        pseed,
+        o.duration_s,
+        |inc| policy_hand_step_m(&run.q, inc, l),
+    )?;
+    let still = closed_loop(&cfg, "robot holds still", pseed, o.duration_s, |_| Ok(0.0))?;
+
+    if !o.json {
+        eprintln!("apprentice: starting apprentice-daemon and apprentice-sim-servo ...");
+    }
+    let mut stack = Stack::start(up)?;
+    let mut c = DaemonClient::connect(Some(&stack.prefix))?;
+    let s0 = c.status(Duration::from_secs(2))?;
+    let quat = s0.base_quat_ee_xyzw;
+    let start = move_to(&mut c, LIFT_START_M, quat)?;
+    let z0_m = start.base_p_ee_m[2];
+    let [x0, y0, _] = LIFT_START_M;
+    let mut person = ScriptedPerson::new(&cfg.sim, pseed);
+    let mut log = InclinationLog::new(&cfg, bound);
+    // The hand target above the start height, m (the simulated lift's Z2).
+    let mut target_dz_m = person.z_m();
+    // The table starts level: the hand at the person's height.
+    let mut status = move_to(&mut c, [x0, y0, z0_m + target_dz_m], quat)?;
+    let t_person0 = person.t_s();
+    let wall0 = Instant::now();
+    let mut max_tracking_m = 0.0f64;
+    for i in 0..n {
+        let measured_dz = status.base_p_ee_m[2] - z0_m;
+        let inc = inclination_rad(person.z_m(), measured_dz, cfg.sim.table_length_m);
+        let step = policy_hand_step_m(&run.q, inc, l)?;
+        target_dz_m += step;
+        status = move_to(&mut c, [x0, y0, z0_m + target_dz_m], quat)
+            .map_err(|e| format!("decision step {i}: {e}"))?;
+        let z1 = person.advance(cfg.sim.step_s);
+        let measured_dz = status.base_p_ee_m[2] - z0_m;
+        max_tracking_m = max_tracking_m.max((measured_dz - target_dz_m).abs());
+        let after = inclination_rad(z1, measured_dz, cfg.sim.table_length_m);
+        let reset = after.abs() > cfg.sim.reset_inclination_rad;
+        log.push(after, reset, z1);
+        if reset {
+            // The person stops and the table is levelled again.
+            target_dz_m = z1;
+            status = move_to(&mut c, [x0, y0, z0_m + target_dz_m], quat)
+                .map_err(|e| format!("levelling after step {i}: {e}"))?;
+        }
+        if let Some((name, st)) = stack.exited_child() {
+            return Err(format!("{name} exited during the lift ({st})").into());
+        }
+    }
+    let wall_s = wall0.elapsed().as_secs_f64();
+    let final_status = c.status(Duration::from_secs(2))?;
+    stack.stop();
+    let live = log.stats(
+        "learned policy, daemon (measured flange)",
+        person.t_s() - t_person0,
+    );
+    let within_ok =
+        live.resets == 0 && live.max_abs_inclination_rad <= cfg.sim.reset_inclination_rad;
+    let beats = live.mean_abs_inclination_rad < still.mean_abs_inclination_rad
+        && live.within_bound_fraction > still.within_bound_fraction;
+    if o.json {
+        println!(
+            "{}",
+            json!({
+                "seed": o.seed,
+                "person_seed": pseed,
+                "duration_s": o.duration_s,
+                "steps": n,
+                "step_s": cfg.sim.step_s,
+                "wall_s": wall_s,
+                "policy_optimal": policy_optimal,
+                "policy_iterations": cfg.experiment.iterations,
+                "policy_hand_steps_m": policy_steps_m,
+                "optimal_hand_steps_m": optimal.iter().map(|&a| l.hand_steps_m[a]).collect::<Vec<_>>(),
+                "bound_rad": bound,
+                "reset_inclination_rad": cfg.sim.reset_inclination_rad,
+                "flange_start_m": start.base_p_ee_m,
+                "max_tracking_error_m": max_tracking_m,
+                "live": stats_json(&live),
+                "simulated": stats_json(&simulated),
+                "hold_still": stats_json(&still),
+                "no_reset": within_ok,
+                "beats_hold_still": beats,
+                "daemon_ik_overruns": final_status.ik_overruns,
+                "daemon_stale_events": final_status.stale_events,
+            })
+        );
+    } else {
+        println!(
+            "lift through the daemon: policy learned with guided exploration, seed {} ({} iterations; {}), person seed {pseed}",
+            o.seed,
+            cfg.experiment.iterations,
+            if policy_optimal {
+                "the optimal policy"
+            } else {
+                "not the optimal policy"
+            }
+        );
+        println!(
+            "  hand step per state: {} mm",
+            policy_steps_m
+                .iter()
+                .map(|v| format!("{:+.0}", v * 1e3))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        println!(
+            "  {n} decision steps of {:.1} s over {:.1} s of the person's time ({wall_s:.1} s wall); max |flange - hand target| {:.2} mm",
+            cfg.sim.step_s,
+            live.duration_s,
+            max_tracking_m * 1e3
+        );
+        for s in [&live, &simulated, &still] {
+            println!(
+                "  {:<42} mean |incl| {:.2} deg, p95 {:.2} deg, max {:.2} deg, within {:.2} deg {:>5.1} %, resets {}",
+                s.controller,
+                s.mean_abs_inclination_rad.to_degrees(),
+                s.p95_abs_inclination_rad.to_degrees(),
+                s.max_abs_inclination_rad.to_degrees(),
+                s.bound_rad.to_degrees(),
+                s.within_bound_fraction * 100.0,
+                s.resets
+            );
+        }
+        println!(
+            "  person lifted up to {:.0} mm; {}",
+            live.person_max_height_m * 1e3,
+            if beats {
+                "the policy beats holding still"
+            } else {
+                "the policy does NOT beat holding still"
+            }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `apprentice demo lift` arguments.
+#[derive(Debug, clap::Args)]
+pub struct DemoLiftArgs {
+    /// The processes started.
+    #[command(flatten)]
+    pub up: crate::UpArgs,
+    /// Seed of the policy's learning (the person's is derived from it).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The person's time to run, s (a lift and a lowering take about 18 s).
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl DemoLiftArgs {
+    /// The options of [`demo`].
+    pub fn options(&self) -> DemoLiftOptions {
+        DemoLiftOptions {
+            seed: self.seed,
+            duration_s: self.duration,
+            json: self.json,
+        }
+    }
+}
+
+/// `apprentice learn lift`'s own options (flattened into `apprentice learn`).
+#[derive(Debug, clap::Args)]
+pub struct LearnLiftArgs {
+    /// `learn lift`: which exploration to report: guided, random or both.
+    #[arg(long, value_parser = ["guided", "random", "both"])]
+    pub exploration: Option<String>,
+    /// `learn lift`: write the whole report (every seed and iteration) as JSON.
+    #[arg(long)]
+    pub report: Option<std::path::PathBuf>,
+}

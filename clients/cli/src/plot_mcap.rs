@@ -1,0 +1,1210 @@
+//! `apprentice plot FILE.mcap --what latency|trajectory|reward`: SVG plots
+//! of a recording made by `apprentice-recorder`.
+//!
+//! Only the recorder's **exact** channels are read: topic `/` + the
+//! service name (`/apprentice/status`, ...), message encoding
+//! [`MESSAGE_ENCODING`], schema name the payload's iceoryx2 type name
+//! (`apprentice::DaemonStatus/3`), each message the sample's `#[repr(C)]`
+//! bytes. A channel whose schema names another version of a type is refused
+//! rather than misread. Times on the plots are the samples' own `stamp_ns`
+//! (the MCAP publish time), in seconds from the first one plotted.
+//!
+//! Three layers: [`read_recording`] decodes the file (pure, bytes in);
+//! [`latency_series`], [`trajectory_series`] and [`reward_series`] extract
+//! what a plot shows (pure); the `draw_*` functions turn that into SVG.
+//!
+//! A file that is not MCAP, lacks the channel a plot needs, or holds an
+//! unknown layout is an error naming what was found. A file cut short (a
+//! recorder killed mid-write) is plotted up to where it can be read, with a
+//! warning; with nothing readable it is an error.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use apprentice_daemon::robot::{JointVector, RobotModel};
+use iceoryx2::prelude::ZeroCopySend;
+use plotters::prelude::*;
+use shm_schemas::{
+    DaemonStatus, GraspOutcome, GraspResult, JointState, MAX_JOINTS, TaskSetpoint, services,
+};
+
+type AnyError = Box<dyn std::error::Error>;
+
+/// Message encoding of the recorder's exact channels (its
+/// `layout::MESSAGE_ENCODING`).
+pub const MESSAGE_ENCODING: &str = "apprentice-repr-c";
+/// The first bytes of every MCAP file.
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// What to plot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum What {
+    /// The daemon's IK wake-up lateness and compute percentiles, the task
+    /// loop's compute percentiles and the IK rate over time.
+    Latency,
+    /// The measured flange path (FK of the joint state) against the task
+    /// setpoints: seen from above and per axis over time.
+    Trajectory,
+    /// The grasp outcomes' reward per trial.
+    Reward,
+}
+
+impl What {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Latency => "latency",
+            Self::Trajectory => "trajectory",
+            Self::Reward => "reward",
+        }
+    }
+}
+
+/// `apprentice plot` options.
+#[derive(Debug, clap::Args)]
+pub struct PlotArgs {
+    /// The recording (MCAP written by `apprentice-recorder` or `apprentice record`).
+    pub file: PathBuf,
+    /// What to plot.
+    #[arg(long, value_enum)]
+    pub what: What,
+    /// The SVG to write (default: FILE with `_<what>.svg` instead of `.mcap`).
+    #[arg(short = 'o', long = "out", value_name = "OUT.svg")]
+    pub out: Option<PathBuf>,
+    /// Robot for the trajectory's forward kinematics, built-in name or URDF
+    /// path (default: the recording's: its `robot` metadata when built in,
+    /// else its URDF attachment).
+    #[arg(long)]
+    pub robot: Option<String>,
+}
+
+/// What is wrong with a recording (or with drawing it).
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// Not an MCAP file at all.
+    #[error("not an MCAP file ({reason})")]
+    NotMcap {
+        /// Why.
+        reason: String,
+    },
+    /// The file is damaged before any message could be read.
+    #[error("truncated or damaged: no message could be read ({reason})")]
+    Unreadable {
+        /// The reader's error.
+        reason: String,
+    },
+    /// A channel holds another layout than this build reads.
+    #[error(
+        "{topic} holds {found:?} ({encoding}); this build reads {expected:?} ({MESSAGE_ENCODING}): recorded by another version?"
+    )]
+    WrongSchema {
+        /// The topic.
+        topic: String,
+        /// The schema name in the file.
+        found: String,
+        /// Its message encoding.
+        encoding: String,
+        /// The type name expected.
+        expected: &'static str,
+    },
+    /// A message has the wrong size for its type.
+    #[error("{topic}: message {index} is {len} bytes; {type_name} is {expected}")]
+    WrongSize {
+        /// The topic.
+        topic: String,
+        /// 0-based index of the message on the topic.
+        index: usize,
+        /// Its size, bytes.
+        len: usize,
+        /// The type.
+        type_name: &'static str,
+        /// The type's size, bytes.
+        expected: usize,
+    },
+    /// The plot needs a topic the recording has no messages on.
+    #[error(
+        "no messages on {topic} ({MESSAGE_ENCODING}), which the {what} plot needs{hint}; topics with messages: {present}"
+    )]
+    Missing {
+        /// The topic.
+        topic: String,
+        /// The plot.
+        what: &'static str,
+        /// How to get it.
+        hint: &'static str,
+        /// Topics that do have messages.
+        present: String,
+    },
+    /// No robot model for the trajectory.
+    #[error("{0}")]
+    Robot(String),
+    /// The joint state does not fit the robot model.
+    #[error(
+        "joint_state has {found} joints, robot '{robot}' has {expected}: give the recorded robot with --robot"
+    )]
+    JointCount {
+        /// Joints in the samples.
+        found: usize,
+        /// The model's name.
+        robot: String,
+        /// The model's joint count.
+        expected: usize,
+    },
+    /// Drawing failed.
+    #[error("drawing the plot failed: {0}")]
+    Draw(String),
+}
+
+// ---------------------------------------------------------------------------
+// Reading
+// ---------------------------------------------------------------------------
+
+/// A bus payload that may be copied out of a recorded message.
+///
+/// # Safety
+/// Implement only for `#[repr(C)]` types made of integers and floats (every
+/// bit pattern is a valid value), so reading one from any byte buffer of
+/// its size is sound.
+unsafe trait Wire: Copy + ZeroCopySend {}
+// SAFETY: `#[repr(C)]` structs of u64 / f64 / u32 / i32 fields only
+// (shm_schemas asserts their layouts).
+unsafe impl Wire for DaemonStatus {}
+// SAFETY: as above.
+unsafe impl Wire for JointState {}
+// SAFETY: as above.
+unsafe impl Wire for TaskSetpoint {}
+// SAFETY: as above.
+unsafe impl Wire for GraspOutcome {}
+
+fn type_name<T: Wire>() -> &'static str {
+    // SAFETY: `type_name` only returns the name the derive stored.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+fn decode<T: Wire>(topic: &str, index: usize, data: &[u8]) -> Result<T, PlotError> {
+    if data.len() != core::mem::size_of::<T>() {
+        return Err(PlotError::WrongSize {
+            topic: topic.to_owned(),
+            index,
+            len: data.len(),
+            type_name: type_name::<T>(),
+            expected: core::mem::size_of::<T>(),
+        });
+    }
+    // SAFETY: `T: Wire` (every bit pattern valid) and `data` holds exactly
+    // `size_of::<T>()` bytes; `read_unaligned` needs no alignment.
+    Ok(unsafe { core::ptr::read_unaligned(data.as_ptr().cast::<T>()) })
+}
+
+/// The decoded contents of a recording, each series in file order.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// `apprentice/status`.
+    pub status: Vec<DaemonStatus>,
+    /// `apprentice/joint_state`.
+    pub joint_state: Vec<JointState>,
+    /// `apprentice/task_setpoint`.
+    pub setpoints: Vec<TaskSetpoint>,
+    /// `apprentice/grasp/outcome`.
+    pub outcomes: Vec<GraspOutcome>,
+    /// Every topic with at least one message.
+    pub topics: BTreeSet<String>,
+    /// Messages read (all topics).
+    pub messages: usize,
+    /// The `robot` entry of the `apprentice.recorder` metadata.
+    pub robot: Option<String>,
+    /// The first `application/xml` attachment ending in `.urdf`.
+    pub urdf: Option<String>,
+    /// Why reading stopped before the file's end (None: read to the end).
+    pub truncated: Option<String>,
+}
+
+fn topic_of(service: &str) -> String {
+    format!("/{service}")
+}
+
+fn take<T: Wire>(
+    out: &mut Vec<T>,
+    m: &mcap::Message<'_>,
+    checked: &mut BTreeSet<String>,
+) -> Result<(), PlotError> {
+    let topic = &m.channel.topic;
+    if !checked.contains(topic) {
+        let found = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+        if found != type_name::<T>() || m.channel.message_encoding != MESSAGE_ENCODING {
+            return Err(PlotError::WrongSchema {
+                topic: topic.clone(),
+                found: found.to_owned(),
+                encoding: m.channel.message_encoding.clone(),
+                expected: type_name::<T>(),
+            });
+        }
+        checked.insert(topic.clone());
+    }
+    out.push(decode::<T>(topic, out.len(), &m.data)?);
+    Ok(())
+}
+
+/// Decodes the exact channels the plots use, the robot metadata and the
+/// URDF attachment.
+///
+/// # Errors
+/// [`PlotError::NotMcap`], [`PlotError::Unreadable`] (nothing readable),
+/// [`PlotError::WrongSchema`], [`PlotError::WrongSize`].
+pub fn read_recording(bytes: &[u8]) -> Result<Recording, PlotError> {
+    if !bytes.starts_with(MCAP_MAGIC) {
+        return Err(PlotError::NotMcap {
+            reason: if bytes.is_empty() {
+                "the file is empty".to_owned()
+            } else {
+                "its first bytes are not the MCAP magic".to_owned()
+            },
+        });
+    }
+    let mut rec = Recording::default();
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| PlotError::NotMcap {
+        reason: e.to_string(),
+    })?;
+    let (status, joints, setpoints, outcomes) = (
+        topic_of(services::STATUS),
+        topic_of(services::JOINT_STATE),
+        topic_of(services::TASK_SETPOINT),
+        topic_of(services::GRASP_OUTCOME),
+    );
+    let mut checked = BTreeSet::new();
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                rec.truncated = Some(e.to_string());
+                break;
+            }
+        };
+        rec.messages += 1;
+        let topic = m.channel.topic.as_str();
+        if !rec.topics.contains(topic) {
+            rec.topics.insert(topic.to_owned());
+        }
+        if topic == status {
+            take(&mut rec.status, &m, &mut checked)?;
+        } else if topic == joints {
+            take(&mut rec.joint_state, &m, &mut checked)?;
+        } else if topic == setpoints {
+            take(&mut rec.setpoints, &m, &mut checked)?;
+        } else if topic == outcomes {
+            take(&mut rec.outcomes, &m, &mut checked)?;
+        }
+    }
+    // Metadata and attachments are top-level records (outside chunks).
+    let records = mcap::read::LinearReader::new_with_options(
+        bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    );
+    if let Ok(records) = records {
+        for r in records {
+            match r {
+                Ok(mcap::records::Record::Metadata(md)) if md.name == "apprentice.recorder" => {
+                    rec.robot = md.metadata.get("robot").cloned();
+                }
+                Ok(mcap::records::Record::Attachment { header, data, .. })
+                    if rec.urdf.is_none()
+                        && header.media_type == "application/xml"
+                        && header.name.ends_with(".urdf") =>
+                {
+                    rec.urdf = String::from_utf8(data.into_owned()).ok();
+                }
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
+    }
+    if rec.messages == 0
+        && let Some(reason) = &rec.truncated
+    {
+        return Err(PlotError::Unreadable {
+            reason: reason.clone(),
+        });
+    }
+    Ok(rec)
+}
+
+fn missing(rec: &Recording, service: &str, what: What, hint: &'static str) -> PlotError {
+    PlotError::Missing {
+        topic: topic_of(service),
+        what: what.name(),
+        hint,
+        present: if rec.topics.is_empty() {
+            "none".to_owned()
+        } else {
+            rec.topics.iter().cloned().collect::<Vec<_>>().join(", ")
+        },
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Series
+// ---------------------------------------------------------------------------
+
+/// p50, p99 and p99.9 of one figure over time, us.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Percentiles {
+    /// Median, us.
+    pub p50_us: Vec<f64>,
+    /// 99th percentile, us.
+    pub p99_us: Vec<f64>,
+    /// 99.9th percentile, us.
+    pub p999_us: Vec<f64>,
+}
+
+impl Percentiles {
+    fn push(&mut self, l: &shm_schemas::LatencySummary) {
+        self.p50_us.push(l.p50_ns as f64 / 1e3);
+        self.p99_us.push(l.p99_ns as f64 / 1e3);
+        self.p999_us.push(l.p999_ns as f64 / 1e3);
+    }
+
+    fn all(&self) -> impl Iterator<Item = f64> + '_ {
+        self.p50_us
+            .iter()
+            .chain(&self.p99_us)
+            .chain(&self.p999_us)
+            .copied()
+    }
+}
+
+/// The daemon status' loop figures over time (the percentiles are since
+/// the daemon's start, as the status carries them).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LatencySeries {
+    /// Time of each status from the first, s.
+    pub t_s: Vec<f64>,
+    /// IK wake-up lateness.
+    pub ik_lateness: Percentiles,
+    /// IK cycle compute time.
+    pub ik_compute: Percentiles,
+    /// Task-loop cycle compute time.
+    pub task_compute: Percentiles,
+    /// Measured IK rate, Hz.
+    pub ik_rate_hz: Vec<f64>,
+}
+
+fn sorted_by_stamp<T: Copy>(v: &[T], stamp: impl Fn(&T) -> u64) -> Vec<T> {
+    let mut out: Vec<T> = v.iter().copied().filter(|s| stamp(s) != 0).collect();
+    out.sort_by_key(|s| stamp(s));
+    out
+}
+
+/// The latency plot's data.
+///
+/// # Errors
+/// [`PlotError::Missing`] without status messages.
+pub fn latency_series(rec: &Recording) -> Result<LatencySeries, PlotError> {
+    let status = sorted_by_stamp(&rec.status, |s| s.stamp_ns);
+    let Some(t0) = status.first().map(|s| s.stamp_ns) else {
+        return Err(missing(
+            rec,
+            services::STATUS,
+            What::Latency,
+            " (record with the daemon running)",
+        ));
+    };
+    let mut out = LatencySeries::default();
+    for s in &status {
+        out.t_s.push((s.stamp_ns - t0) as f64 / 1e9);
+        out.ik_lateness.push(&s.ik_lateness);
+        out.ik_compute.push(&s.ik_compute);
+        out.task_compute.push(&s.task_compute);
+        out.ik_rate_hz.push(s.ik_rate_hz);
+    }
+    Ok(out)
+}
+
+/// A flange position at a time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimedPoint {
+    /// From the first sample plotted, s.
+    pub t_s: f64,
+    /// Base frame, m.
+    pub base_p_m: [f64; 3],
+}
+
+/// The trajectory plot's data.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrajectorySeries {
+    /// FK of each joint state.
+    pub measured: Vec<TimedPoint>,
+    /// Each task setpoint's position.
+    pub setpoints: Vec<TimedPoint>,
+    /// Samples left out (non-finite values).
+    pub skipped: usize,
+}
+
+/// The robot model for the trajectory: `--robot`, else the recording's
+/// built-in `robot` metadata, else its URDF attachment.
+///
+/// # Errors
+/// [`PlotError::Robot`] when none loads.
+pub fn robot_for(rec: &Recording, spec: Option<&str>) -> Result<RobotModel, PlotError> {
+    if let Some(spec) = spec {
+        return RobotModel::load(spec)
+            .map_err(|e| PlotError::Robot(format!("--robot {spec}: {e}")));
+    }
+    if let Some(name) = rec.robot.as_deref()
+        && matches!(name, "panda" | "ur5")
+    {
+        return RobotModel::builtin(name)
+            .map_err(|e| PlotError::Robot(format!("the recorded robot '{name}': {e}")));
+    }
+    if let Some(xml) = &rec.urdf {
+        return RobotModel::from_urdf_str(xml, None)
+            .map_err(|e| PlotError::Robot(format!("the recording's URDF attachment: {e}")));
+    }
+    Err(PlotError::Robot(
+        "the recording names no robot (no built-in `robot` metadata, no URDF attachment): give --robot NAME|FILE.urdf".to_owned(),
+    ))
+}
+
+/// The trajectory plot's data: FK of the measured joints with `robot`,
+/// and the setpoints, on one time axis.
+///
+/// # Errors
+/// [`PlotError::Missing`] without joint states; [`PlotError::JointCount`]
+/// when the samples do not fit `robot`.
+pub fn trajectory_series(
+    rec: &Recording,
+    robot: &RobotModel,
+) -> Result<TrajectorySeries, PlotError> {
+    let joints = sorted_by_stamp(&rec.joint_state, |s| s.stamp_ns);
+    let setpoints = sorted_by_stamp(&rec.setpoints, |s| s.stamp_ns);
+    if joints.is_empty() {
+        return Err(missing(
+            rec,
+            services::JOINT_STATE,
+            What::Trajectory,
+            " (record with the servo running)",
+        ));
+    }
+    let n = robot.joint_count();
+    let t0 = joints
+        .first()
+        .map(|s| s.stamp_ns)
+        .into_iter()
+        .chain(setpoints.first().map(|s| s.stamp_ns))
+        .min()
+        .unwrap_or(0);
+    let t = |stamp_ns: u64| stamp_ns.saturating_sub(t0) as f64 / 1e9;
+    let mut out = TrajectorySeries::default();
+    for s in &joints {
+        let count = s.joint_count as usize;
+        if count != n {
+            return Err(PlotError::JointCount {
+                found: count.min(MAX_JOINTS),
+                robot: robot.name.clone(),
+                expected: n,
+            });
+        }
+        let q = &s.q_rad[..n];
+        if !q.iter().all(|v| v.is_finite()) {
+            out.skipped += 1;
+            continue;
+        }
+        let mut v = JointVector::zeros();
+        v.as_mut_slice()[..n].copy_from_slice(q);
+        let p = robot.fk(&v).translation.vector;
+        out.measured.push(TimedPoint {
+            t_s: t(s.stamp_ns),
+            base_p_m: [p.x, p.y, p.z],
+        });
+    }
+    for s in &setpoints {
+        if s.base_p_ee_m.iter().all(|v| v.is_finite()) {
+            out.setpoints.push(TimedPoint {
+                t_s: t(s.stamp_ns),
+                base_p_m: s.base_p_ee_m,
+            });
+        } else {
+            out.skipped += 1;
+        }
+    }
+    Ok(out)
+}
+
+/// One grasp outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RewardPoint {
+    /// 1-based, in the order the outcomes were published.
+    pub trial: usize,
+    /// The learner's trial id.
+    pub trial_id: u64,
+    /// Eq. 10's reward.
+    pub reward: f64,
+    /// What happened (`grasped`, `missed`, ...).
+    pub result: &'static str,
+}
+
+/// The reward plot's data (outcomes with a non-finite reward are left out).
+///
+/// # Errors
+/// [`PlotError::Missing`] without grasp outcomes.
+pub fn reward_series(rec: &Recording) -> Result<Vec<RewardPoint>, PlotError> {
+    let outcomes = sorted_by_stamp(&rec.outcomes, |o| o.stamp_ns);
+    if outcomes.is_empty() {
+        return Err(missing(
+            rec,
+            services::GRASP_OUTCOME,
+            What::Reward,
+            " (record the grasp services while `apprentice learn grasp` runs)",
+        ));
+    }
+    Ok(outcomes
+        .iter()
+        .filter(|o| o.reward.is_finite())
+        .enumerate()
+        .map(|(i, o)| RewardPoint {
+            trial: i + 1,
+            trial_id: o.trial_id,
+            reward: o.reward,
+            result: GraspResult::from_u32(o.result).map_or("unknown", GraspResult::name),
+        })
+        .collect())
+}
+
+// ---------------------------------------------------------------------------
+// Drawing (SVG, the learner's house style)
+// ---------------------------------------------------------------------------
+
+fn range(values: impl Iterator<Item = f64>, pad_fraction: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * pad_fraction).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+fn draw_err(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(e.to_string())
+}
+
+const COLOURS: [RGBColor; 3] = [
+    RGBColor(0, 90, 200),
+    RGBColor(230, 120, 0),
+    RGBColor(200, 0, 0),
+];
+
+/// The latency plot as SVG text.
+///
+/// # Errors
+/// [`PlotError::Draw`].
+pub fn draw_latency(s: &LatencySeries, title: &str) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1100, 1000)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+        let panels = root.split_evenly((4, 1));
+        let t1 = s.t_s.last().copied().unwrap_or(1.0).max(1e-3);
+        let figures = [
+            ("IK wake-up lateness (since start)", &s.ik_lateness),
+            ("IK cycle compute (since start)", &s.ik_compute),
+            ("task-loop cycle compute (since start)", &s.task_compute),
+        ];
+        for ((caption, p), area) in figures.iter().zip(panels.iter()) {
+            let (_, y1) = range(p.all(), 0.05);
+            let mut c = ChartBuilder::on(area)
+                .caption(*caption, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0f64..t1, 0f64..y1.max(1.0))
+                .map_err(draw_err)?;
+            c.configure_mesh()
+                .x_desc("t, s")
+                .y_desc("us")
+                .draw()
+                .map_err(draw_err)?;
+            for ((name, v), colour) in [
+                ("p50", &p.p50_us),
+                ("p99", &p.p99_us),
+                ("p99.9", &p.p999_us),
+            ]
+            .into_iter()
+            .zip(COLOURS)
+            {
+                c.draw_series(LineSeries::new(
+                    s.t_s.iter().copied().zip(v.iter().copied()),
+                    colour.stroke_width(2),
+                ))
+                .map_err(draw_err)?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+            }
+            c.configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(draw_err)?;
+        }
+        let (r0, r1) = range(s.ik_rate_hz.iter().copied(), 0.1);
+        let mut c = ChartBuilder::on(&panels[3])
+            .caption("IK loop rate", ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..t1, r0..r1)
+            .map_err(draw_err)?;
+        c.configure_mesh()
+            .x_desc("t, s")
+            .y_desc("Hz")
+            .draw()
+            .map_err(draw_err)?;
+        c.draw_series(LineSeries::new(
+            s.t_s.iter().copied().zip(s.ik_rate_hz.iter().copied()),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(draw_err)?;
+        root.present().map_err(draw_err)?;
+    }
+    Ok(svg)
+}
+
+/// The trajectory plot as SVG text: the top view (x up, y to the left, as
+/// seen from above the base) and x, y, z over time.
+///
+/// # Errors
+/// [`PlotError::Draw`].
+pub fn draw_trajectory(s: &TrajectorySeries, title: &str) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1400, 640)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let root = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+        let (left, right) = root.split_horizontally(620);
+        let all = s.measured.iter().chain(&s.setpoints);
+        let (x0, x1) = range(all.clone().map(|p| p.base_p_m[0]), 0.05);
+        let (y0, y1) = range(all.clone().map(|p| p.base_p_m[1]), 0.05);
+        let span = (x1 - x0).max(y1 - y0);
+        let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        let mut top = ChartBuilder::on(&left)
+            .caption("flange seen from above (base frame)", ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(55)
+            .build_cartesian_2d(
+                cy + 0.5 * span..cy - 0.5 * span,
+                cx - 0.5 * span..cx + 0.5 * span,
+            )
+            .map_err(draw_err)?;
+        top.configure_mesh()
+            .x_desc("y, m")
+            .y_desc("x, m")
+            .draw()
+            .map_err(draw_err)?;
+        // Setpoints wide and pale under the measured path, so both show
+        // where they coincide.
+        let measured_style = BLUE.stroke_width(1);
+        let setpoint_style = RED.mix(0.35).stroke_width(6);
+        top.draw_series(LineSeries::new(
+            s.setpoints.iter().map(|p| (p.base_p_m[1], p.base_p_m[0])),
+            setpoint_style,
+        ))
+        .map_err(draw_err)?
+        .label("setpoints")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], setpoint_style));
+        top.draw_series(LineSeries::new(
+            s.measured.iter().map(|p| (p.base_p_m[1], p.base_p_m[0])),
+            measured_style,
+        ))
+        .map_err(draw_err)?
+        .label("measured (FK of the joint state)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], measured_style));
+        top.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
+        let t1 = all.map(|p| p.t_s).fold(0.0f64, f64::max).max(1e-3);
+        for (axis, area) in right.split_evenly((3, 1)).iter().enumerate() {
+            let (v0, v1) = range(
+                s.measured
+                    .iter()
+                    .chain(&s.setpoints)
+                    .map(|p| p.base_p_m[axis]),
+                0.05,
+            );
+            let mut c = ChartBuilder::on(area)
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0f64..t1, v0..v1)
+                .map_err(draw_err)?;
+            c.configure_mesh()
+                .x_desc("t, s")
+                .y_desc(format!("{}, m", ["x", "y", "z"][axis]))
+                .draw()
+                .map_err(draw_err)?;
+            c.draw_series(LineSeries::new(
+                s.setpoints.iter().map(|p| (p.t_s, p.base_p_m[axis])),
+                setpoint_style,
+            ))
+            .map_err(draw_err)?;
+            c.draw_series(LineSeries::new(
+                s.measured.iter().map(|p| (p.t_s, p.base_p_m[axis])),
+                measured_style,
+            ))
+            .map_err(draw_err)?;
+        }
+        root.present().map_err(draw_err)?;
+    }
+    Ok(svg)
+}
+
+fn result_colour(result: &str) -> RGBColor {
+    match result {
+        "grasped" => RGBColor(0, 150, 60),
+        "missed" => RGBColor(230, 120, 0),
+        _ => RGBColor(200, 0, 0),
+    }
+}
+
+/// Trials in the running mean of the reward plot.
+const MEAN_WINDOW: usize = 10;
+
+/// The reward plot as SVG text: every outcome's reward (coloured by
+/// result) and the mean over the last [`MEAN_WINDOW`] trials.
+///
+/// # Errors
+/// [`PlotError::Draw`].
+pub fn draw_reward(points: &[RewardPoint], title: &str) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1100, 560)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let n = points.len().max(1) as f64;
+        let (r0, r1) = range(points.iter().map(|p| p.reward).chain([-1.0, 1.0]), 0.05);
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.5f64..n + 0.5, r0..r1)
+            .map_err(draw_err)?;
+        c.configure_mesh()
+            .x_desc("trial (in the order of the outcomes)")
+            .y_desc("reward (eq. 10)")
+            .draw()
+            .map_err(draw_err)?;
+        let mean: Vec<(f64, f64)> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let w = &points[i.saturating_sub(MEAN_WINDOW - 1)..=i];
+                (
+                    p.trial as f64,
+                    w.iter().map(|q| q.reward).sum::<f64>() / w.len() as f64,
+                )
+            })
+            .collect();
+        c.draw_series(LineSeries::new(mean, BLUE.stroke_width(2)))
+            .map_err(draw_err)?
+            .label(format!("mean of the last {MEAN_WINDOW}"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
+        for result in [
+            "grasped",
+            "missed",
+            "collision",
+            "workspace",
+            "no_samples",
+            "unknown",
+        ] {
+            let colour = result_colour(result);
+            let these: Vec<&RewardPoint> = points.iter().filter(|p| p.result == result).collect();
+            if these.is_empty() {
+                continue;
+            }
+            c.draw_series(
+                these
+                    .iter()
+                    .map(|p| Circle::new((p.trial as f64, p.reward), 4, colour.filled())),
+            )
+            .map_err(draw_err)?
+            .label(result)
+            .legend(move |(x, y)| Circle::new((x + 9, y), 4, colour.filled()));
+        }
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
+        root.present().map_err(draw_err)?;
+    }
+    Ok(svg)
+}
+
+// ---------------------------------------------------------------------------
+// The command
+// ---------------------------------------------------------------------------
+
+/// The default output: FILE with `_<what>.svg` instead of its extension.
+pub fn default_out(file: &Path, what: What) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
+    file.with_file_name(format!("{stem}_{}.svg", what.name()))
+}
+
+/// `apprentice plot FILE.mcap --what ... [-o OUT.svg]`.
+///
+/// # Errors
+/// The file cannot be read or is not a usable recording (the message
+/// names the file); the SVG cannot be written.
+pub fn run(args: &PlotArgs) -> Result<ExitCode, AnyError> {
+    let file = args.file.display().to_string();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out(&args.file, args.what));
+    if out
+        .extension()
+        .is_none_or(|e| !e.eq_ignore_ascii_case("svg"))
+    {
+        return Err(format!(
+            "-o {}: only SVG is written; give a file ending in .svg",
+            out.display()
+        )
+        .into());
+    }
+    let bytes = std::fs::read(&args.file).map_err(|e| format!("cannot read {file}: {e}"))?;
+    let at = |e: PlotError| format!("{file}: {e}");
+    let rec = read_recording(&bytes).map_err(at)?;
+    if let Some(why) = &rec.truncated {
+        eprintln!(
+            "apprentice: warning: {file} ends early ({why}); plotting the {} messages before that",
+            rec.messages
+        );
+    }
+    let name = args
+        .file
+        .file_name()
+        .map_or_else(|| file.clone(), |n| n.to_string_lossy().into_owned());
+    let (svg, summary) = match args.what {
+        What::Latency => {
+            let s = latency_series(&rec).map_err(at)?;
+            let span = s.t_s.last().copied().unwrap_or(0.0);
+            (
+                draw_latency(&s, &format!("{name}: daemon loop timing")).map_err(at)?,
+                format!("{} status samples over {span:.1} s", s.t_s.len()),
+            )
+        }
+        What::Trajectory => {
+            let robot = robot_for(&rec, args.robot.as_deref()).map_err(at)?;
+            let s = trajectory_series(&rec, &robot).map_err(at)?;
+            if s.skipped > 0 {
+                eprintln!(
+                    "apprentice: warning: {} samples with non-finite values left out",
+                    s.skipped
+                );
+            }
+            (
+                draw_trajectory(&s, &format!("{name}: flange path ({})", robot.name))
+                    .map_err(at)?,
+                format!(
+                    "{} joint states, {} setpoints",
+                    s.measured.len(),
+                    s.setpoints.len()
+                ),
+            )
+        }
+        What::Reward => {
+            let p = reward_series(&rec).map_err(at)?;
+            (
+                draw_reward(&p, &format!("{name}: grasp reward per trial")).map_err(at)?,
+                format!("{} grasp outcomes", p.len()),
+            )
+        }
+    };
+    std::fs::write(&out, svg).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    println!("wrote {} ({}: {summary})", out.display(), args.what.name());
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+    use std::io::Cursor;
+
+    use apprentice_daemon::robot::PANDA_READY_RAD;
+
+    fn bytes_of<T: Wire>(v: &T) -> &[u8] {
+        // SAFETY: test helper for the padding-free wire types (their
+        // layouts are asserted in shm_schemas and the recorder), so every
+        // byte is initialised.
+        unsafe { core::slice::from_raw_parts((v as *const T).cast::<u8>(), size_of::<T>()) }
+    }
+
+    /// A small recording with the recorder's exact-channel conventions.
+    struct Writer {
+        w: mcap::Writer<Cursor<Vec<u8>>>,
+        seq: BTreeMap<u16, u32>,
+    }
+
+    impl Writer {
+        fn new() -> Self {
+            let mut w = mcap::WriteOptions::new()
+                .compression(Some(mcap::Compression::Zstd))
+                .chunk_size(Some(4096))
+                .create(Cursor::new(Vec::new()))
+                .unwrap();
+            w.write_metadata(&mcap::records::Metadata {
+                name: "apprentice.recorder".into(),
+                metadata: BTreeMap::from([("robot".to_owned(), "panda".to_owned())]),
+            })
+            .unwrap();
+            Self {
+                w,
+                seq: BTreeMap::new(),
+            }
+        }
+
+        fn channel(&mut self, service: &str, schema: &str) -> u16 {
+            let sid = self
+                .w
+                .add_schema(schema, "apprentice-layout", b"{}")
+                .unwrap();
+            self.w
+                .add_channel(
+                    sid,
+                    &format!("/{service}"),
+                    MESSAGE_ENCODING,
+                    &BTreeMap::new(),
+                )
+                .unwrap()
+        }
+
+        fn put(&mut self, channel: u16, stamp_ns: u64, data: &[u8]) {
+            let seq = self.seq.entry(channel).or_default();
+            *seq += 1;
+            self.w
+                .write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: channel,
+                        sequence: *seq,
+                        log_time: stamp_ns + 1000,
+                        publish_time: stamp_ns,
+                    },
+                    data,
+                )
+                .unwrap();
+        }
+
+        fn finish(mut self) -> Vec<u8> {
+            self.w.finish().unwrap();
+            self.w.into_inner().into_inner()
+        }
+    }
+
+    const T0_NS: u64 = 5_000_000_000;
+
+    fn recording() -> Vec<u8> {
+        let mut w = Writer::new();
+        let status = w.channel(services::STATUS, type_name::<DaemonStatus>());
+        let joints = w.channel(services::JOINT_STATE, type_name::<JointState>());
+        let setpoints = w.channel(services::TASK_SETPOINT, type_name::<TaskSetpoint>());
+        let outcomes = w.channel(services::GRASP_OUTCOME, type_name::<GraspOutcome>());
+        for i in 0..20u64 {
+            let stamp_ns = T0_NS + i * 100_000_000;
+            let mut s = DaemonStatus {
+                stamp_ns,
+                seq: i + 1,
+                ik_rate_hz: 250.0,
+                ..DaemonStatus::default()
+            };
+            s.ik_lateness.p99_ns = 10_000 + i * 1000;
+            s.ik_compute.p50_ns = 3_000;
+            s.task_compute.p999_ns = 2_000_000;
+            w.put(status, stamp_ns, bytes_of(&s));
+        }
+        for i in 0..50u64 {
+            let stamp_ns = T0_NS + 50_000_000 + i * 4_000_000;
+            let mut q = JointState {
+                stamp_ns,
+                seq: i + 1,
+                joint_count: 7,
+                ..JointState::default()
+            };
+            q.q_rad[..7].copy_from_slice(&PANDA_READY_RAD);
+            q.q_rad[0] = i as f64 * 0.01;
+            w.put(joints, stamp_ns, bytes_of(&q));
+            let sp = TaskSetpoint {
+                stamp_ns: stamp_ns + 1_000_000,
+                seq: i + 1,
+                base_p_ee_m: [0.4, 0.01 * i as f64, 0.5],
+                ..TaskSetpoint::default()
+            };
+            w.put(setpoints, sp.stamp_ns, bytes_of(&sp));
+        }
+        for (i, (reward, result)) in [
+            (0.9, GraspResult::Grasped),
+            (0.0, GraspResult::Missed),
+            (-1.0, GraspResult::Collision),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let o = GraspOutcome {
+                stamp_ns: T0_NS + i as u64,
+                trial_id: 40 + i as u64,
+                reward,
+                result: result as u32,
+                ..GraspOutcome::default()
+            };
+            w.put(outcomes, o.stamp_ns, bytes_of(&o));
+        }
+        w.finish()
+    }
+
+    #[test]
+    fn latency_series_follows_the_recorded_status() {
+        let rec = read_recording(&recording()).unwrap();
+        assert!(rec.truncated.is_none());
+        assert_eq!(rec.robot.as_deref(), Some("panda"));
+        let s = latency_series(&rec).unwrap();
+        assert_eq!(s.t_s.len(), 20);
+        assert_eq!(s.t_s[0], 0.0);
+        assert!((s.t_s[19] - 1.9).abs() < 1e-9);
+        assert_eq!(s.ik_lateness.p99_us[0], 10.0);
+        assert_eq!(s.ik_lateness.p99_us[19], 29.0);
+        assert_eq!(s.ik_compute.p50_us[5], 3.0);
+        assert_eq!(s.task_compute.p999_us[3], 2000.0);
+        assert!(s.ik_rate_hz.iter().all(|&r| r == 250.0));
+        let svg = draw_latency(&s, "test").unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.contains("IK loop rate"),
+            "{svg:.200}"
+        );
+    }
+
+    #[test]
+    fn trajectory_is_the_fk_of_the_joints_against_the_setpoints() {
+        let rec = read_recording(&recording()).unwrap();
+        let robot = robot_for(&rec, None).unwrap();
+        let s = trajectory_series(&rec, &robot).unwrap();
+        assert_eq!(s.measured.len(), 50);
+        assert_eq!(s.setpoints.len(), 50);
+        // One time axis from the first joint state.
+        assert_eq!(s.measured[0].t_s, 0.0);
+        assert!((s.setpoints[0].t_s - 0.001).abs() < 1e-9);
+        assert_eq!(s.setpoints[10].base_p_m, [0.4, 0.1, 0.5]);
+        // The FK of the recorded joints, independently of the series code.
+        let mut q = JointVector::zeros();
+        q.as_mut_slice()[..7].copy_from_slice(&PANDA_READY_RAD);
+        q[0] = 0.2;
+        let p = robot.fk(&q).translation.vector;
+        let m = s.measured[20].base_p_m;
+        assert!(
+            (m[0] - p.x).abs() < 1e-12 && (m[1] - p.y).abs() < 1e-12 && (m[2] - p.z).abs() < 1e-12
+        );
+        let svg = draw_trajectory(&s, "test").unwrap();
+        assert!(svg.contains("measured (FK of the joint state)"));
+    }
+
+    #[test]
+    fn reward_series_numbers_the_outcomes_in_order() {
+        let rec = read_recording(&recording()).unwrap();
+        let p = reward_series(&rec).unwrap();
+        assert_eq!(p.len(), 3);
+        assert_eq!((p[0].trial, p[0].trial_id, p[0].reward), (1, 40, 0.9));
+        assert_eq!(p[1].result, "missed");
+        assert_eq!((p[2].trial, p[2].result), (3, "collision"));
+        assert!(draw_reward(&p, "test").unwrap().contains("collision"));
+    }
+
+    #[test]
+    fn foreign_and_empty_files_are_refused_clearly() {
+        let e = read_recording(b"PK\x03\x04 a zip file").unwrap_err();
+        assert!(e.to_string().contains("not an MCAP file"), "{e}");
+        let e = read_recording(b"").unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
+        // An MCAP file of another tool: the plot names what it lacks.
+        let mut w = Writer::new();
+        let sid = w.w.add_schema("foo.Bar", "jsonschema", b"{}").unwrap();
+        let ch =
+            w.w.add_channel(sid, "/camera", "json", &BTreeMap::new())
+                .unwrap();
+        w.put(ch, 1, b"{}");
+        let rec = read_recording(&w.finish()).unwrap();
+        let e = latency_series(&rec).unwrap_err().to_string();
+        assert!(
+            e.contains("/apprentice/status") && e.contains("/camera"),
+            "{e}"
+        );
+        let e = reward_series(&rec).unwrap_err().to_string();
+        assert!(e.contains("apprentice learn grasp"), "{e}");
+    }
+
+    #[test]
+    fn another_layout_version_is_refused_not_misread() {
+        let mut w = Writer::new();
+        let ch = w.channel(services::STATUS, "apprentice::DaemonStatus/2");
+        w.put(ch, 1, &[0u8; 16]);
+        let e = read_recording(&w.finish()).unwrap_err().to_string();
+        assert!(
+            e.contains("apprentice::DaemonStatus/2") && e.contains("/3"),
+            "{e}"
+        );
+        let mut w = Writer::new();
+        let ch = w.channel(services::STATUS, type_name::<DaemonStatus>());
+        w.put(ch, 1, &[0u8; 16]);
+        let e = read_recording(&w.finish()).unwrap_err().to_string();
+        assert!(e.contains("16 bytes") && e.contains("520"), "{e}");
+    }
+
+    #[test]
+    fn a_truncated_file_plots_what_is_readable_or_fails_clearly() {
+        let full = recording();
+        // Cut in the middle: the chunks before the cut still read.
+        let half = &full[..full.len() / 2];
+        let rec = read_recording(half).unwrap();
+        assert!(rec.truncated.is_some());
+        assert!(rec.messages > 0);
+        // Cut right after the magic: nothing to read.
+        let e = read_recording(&full[..12]).unwrap_err().to_string();
+        assert!(e.contains("truncated"), "{e}");
+        // Every cut is an error or a partial read, never a panic.
+        for cut in (0..full.len()).step_by(97) {
+            let _ = read_recording(&full[..cut]);
+        }
+    }
+
+    #[test]
+    fn joint_state_of_another_robot_is_refused() {
+        let rec = read_recording(&recording()).unwrap();
+        let ur5 = RobotModel::builtin("ur5").unwrap();
+        let e = trajectory_series(&rec, &ur5).unwrap_err().to_string();
+        assert!(e.contains("7 joints") && e.contains("--robot"), "{e}");
+        let none = Recording::default();
+        assert!(
+            robot_for(&none, None)
+                .unwrap_err()
+                .to_string()
+                .contains("--robot")
+        );
+    }
+
+    #[test]
+    fn default_output_sits_beside_the_recording() {
+        assert_eq!(
+            default_out(Path::new("/tmp/run.mcap"), What::Latency),
+            PathBuf::from("/tmp/run_latency.svg")
+        );
+    }
+}

@@ -1,0 +1,413 @@
+//! `apprentice record` and `apprentice replay` (wrappers of the
+//! `apprentice-recorder` and `apprentice-replay` processes), and
+//! `--record FILE` of the commands that run the system (`demo pick-place`,
+//! `learn grasp`): a recorder started once the stack is up, waited for
+//! until it has subscribed to every service on the bus, stopped with
+//! SIGTERM after the run, its summary part of the command's output.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use apprentice_daemon::rt;
+use clap::Args;
+use serde_json::{Value, json};
+
+use crate::AnyError;
+use crate::supervise::{UpOptions, sibling_binary};
+
+/// `apprentice record`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Output file (default: apprentice-YYYYMMDD-HHMMSS.mcap, UTC).
+    #[arg(short = 'o', long = "output", value_name = "FILE.mcap")]
+    output: Option<PathBuf>,
+    /// Overwrite the output file if it exists.
+    #[arg(long)]
+    force: bool,
+    /// Services to record: full names (apprentice/camera/top), short names
+    /// (camera/top) or topics, `*` as a wildcard (joint_*). Default: all.
+    #[arg(long, num_args = 1.., value_name = "PATTERN")]
+    services: Vec<String>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `apprentice replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording.
+    file: PathBuf,
+    /// Replay speed (the recorded time between samples is divided by it).
+    #[arg(long, conflicts_with = "as_fast_as_possible")]
+    speed: Option<f64>,
+    /// Publish back to back, ignoring the recorded timing.
+    #[arg(long)]
+    as_fast_as_possible: bool,
+    /// Services to replay (default: every recorded one).
+    #[arg(long, num_args = 1.., value_name = "PATTERN")]
+    services: Vec<String>,
+    /// Before the first sample, wait up to S seconds for a reader on every
+    /// replayed service.
+    #[arg(long, value_name = "S")]
+    wait_for_readers: Option<f64>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Makes a child get SIGTERM when this process dies.
+fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: prctl is async-signal-safe; nothing else runs in the hook.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+}
+
+fn terminate(child: &Child) {
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+}
+
+/// Runs `cmd` in the foreground: Ctrl-C reaches it through the terminal,
+/// SIGTERM to us is passed on; returns its exit code.
+fn foreground(name: &str, mut cmd: Command) -> Result<ExitCode, AnyError> {
+    let stop = rt::install_stop_signals()?;
+    die_with_parent(&mut cmd);
+    let mut child = cmd
+        .spawn()
+        .map_err(|e| format!("cannot start {name}: {e}"))?;
+    let mut passed_on = false;
+    let status = loop {
+        if let Some(s) = child.try_wait()? {
+            break s;
+        }
+        if stop.load(Ordering::Relaxed) && !passed_on {
+            terminate(&child);
+            passed_on = true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Ok(ExitCode::from(
+        status
+            .code()
+            .and_then(|c| u8::try_from(c).ok())
+            .unwrap_or(1),
+    ))
+}
+
+fn prefix_args(cmd: &mut Command, prefix: Option<&str>) {
+    let prefix = crate::client::effective_prefix(prefix);
+    cmd.arg("--bus-prefix").arg(prefix);
+}
+
+/// `apprentice record`: runs `apprentice-recorder` on the bus prefix with
+/// the flags; it prints its summary when it stops (Ctrl-C or `--duration`).
+pub fn record(prefix: Option<&str>, a: &RecordArgs) -> Result<ExitCode, AnyError> {
+    let bin = sibling_binary("apprentice-recorder")?;
+    let mut cmd = Command::new(bin);
+    prefix_args(&mut cmd, prefix);
+    if let Some(o) = &a.output {
+        cmd.arg("-o").arg(o);
+    }
+    if a.force {
+        cmd.arg("--force");
+    }
+    if !a.services.is_empty() {
+        cmd.arg("--services").args(&a.services);
+    }
+    if let Some(d) = a.duration {
+        cmd.arg("--duration").arg(d.to_string());
+    }
+    if a.json {
+        cmd.arg("--json");
+    }
+    foreground("apprentice-recorder", cmd)
+}
+
+/// `apprentice replay`: runs `apprentice-replay` on the bus prefix.
+pub fn replay(prefix: Option<&str>, a: &ReplayArgs) -> Result<ExitCode, AnyError> {
+    let bin = sibling_binary("apprentice-replay")?;
+    let mut cmd = Command::new(bin);
+    cmd.arg(&a.file);
+    prefix_args(&mut cmd, prefix);
+    if let Some(s) = a.speed {
+        cmd.arg("--speed").arg(s.to_string());
+    }
+    if a.as_fast_as_possible {
+        cmd.arg("--as-fast-as-possible");
+    }
+    if !a.services.is_empty() {
+        cmd.arg("--services").args(&a.services);
+    }
+    if let Some(w) = a.wait_for_readers {
+        cmd.arg("--wait-for-readers").arg(w.to_string());
+    }
+    if a.json {
+        cmd.arg("--json");
+    }
+    foreground("apprentice-replay", cmd)
+}
+
+/// Checks before anything starts that `path` can be written (the recorder
+/// re-creates it).
+pub fn check_writable(path: &Path) -> Result<(), AnyError> {
+    std::fs::File::create(path).map_err(|e| format!("--record {}: {e}", path.display()))?;
+    Ok(())
+}
+
+/// A recorder running beside a supervised run.
+pub struct RunRecording {
+    child: Option<Child>,
+    path: PathBuf,
+    ready_file: PathBuf,
+}
+
+impl RunRecording {
+    /// Starts `apprentice-recorder` on `prefix` writing `path` (overwritten),
+    /// with the robot and configuration of `up` and the seeds for the
+    /// metadata, and waits (at most 15 s) until it has subscribed to every
+    /// service on the bus.
+    pub fn start(
+        prefix: &str,
+        path: &Path,
+        up: &UpOptions,
+        seeds: &[(&str, String)],
+    ) -> Result<Self, AnyError> {
+        let bin = sibling_binary("apprentice-recorder")?;
+        let ready_file = std::env::temp_dir().join(format!(
+            "apprentice-recorder-ready-{}-{prefix}",
+            std::process::id()
+        ));
+        let _ = std::fs::remove_file(&ready_file);
+        let mut cmd = Command::new(bin);
+        cmd.arg("--bus-prefix")
+            .arg(prefix)
+            .arg("-o")
+            .arg(path)
+            .args(["--force", "--json", "--retry-ms", "20"])
+            .arg("--ready-file")
+            .arg(&ready_file)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        if let Some(r) = &up.robot {
+            cmd.arg("--robot").arg(r);
+        }
+        if let Some(c) = &up.config {
+            cmd.arg("--config").arg(c);
+        }
+        for (k, v) in seeds {
+            cmd.arg("--seed-info").arg(format!("{k}={v}"));
+        }
+        die_with_parent(&mut cmd);
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("cannot start apprentice-recorder: {e}"))?;
+        let mut r = Self {
+            child: Some(child),
+            path: path.to_owned(),
+            ready_file,
+        };
+        r.wait_ready(Duration::from_secs(15))?;
+        Ok(r)
+    }
+
+    fn wait_ready(&mut self, limit: Duration) -> Result<(), AnyError> {
+        let start = Instant::now();
+        loop {
+            if self.ready_file.exists() {
+                let _ = std::fs::remove_file(&self.ready_file);
+                return Ok(());
+            }
+            if let Some(c) = self.child.as_mut()
+                && let Some(status) = c.try_wait()?
+            {
+                self.child = None;
+                return Err(format!(
+                    "apprentice-recorder exited before it was ready ({status}); --record {}",
+                    self.path.display()
+                )
+                .into());
+            }
+            if start.elapsed() > limit {
+                return Err(format!(
+                    "apprentice-recorder was not ready within {} s",
+                    limit.as_secs()
+                )
+                .into());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Stops the recorder (SIGTERM; SIGKILL after 30 s) and returns its
+    /// summary (the recorder's JSON object), or `{"file", "error"}`.
+    pub fn stop(mut self) -> Value {
+        let Some(mut child) = self.child.take() else {
+            return json!({"file": self.path.display().to_string(), "error": "not running"});
+        };
+        terminate(&child);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let status = loop {
+            match child.try_wait() {
+                Ok(Some(s)) => break Some(s),
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                _ => {
+                    let _ = child.kill();
+                    break child.wait().ok();
+                }
+            }
+        };
+        let mut out = String::new();
+        if let Some(mut s) = child.stdout.take() {
+            let _ = s.read_to_string(&mut out);
+        }
+        match serde_json::from_str::<Value>(out.trim()) {
+            Ok(v) if v.is_object() => v,
+            _ => json!({
+                "file": self.path.display().to_string(),
+                "error": format!(
+                    "the recorder ended ({}) without a summary",
+                    status.map_or("unknown status".to_string(), |s| s.to_string())
+                ),
+            }),
+        }
+    }
+}
+
+impl Drop for RunRecording {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            terminate(&c);
+            let _ = c.wait();
+        }
+        let _ = std::fs::remove_file(&self.ready_file);
+    }
+}
+
+/// The seeds among a command's arguments (`--seed N`), for the metadata.
+pub fn seeds_from_args(args: &[String]) -> Vec<(&'static str, String)> {
+    let mut out = Vec::new();
+    for w in args.windows(2) {
+        match w[0].as_str() {
+            "--seed" => out.push(("seed", w[1].clone())),
+            "--seeds" => out.push(("seeds", w[1].clone())),
+            _ => {}
+        }
+    }
+    out
+}
+
+/// Runs `cmd` to its end; with a recording, stops the recorder afterwards
+/// and adds its summary to the output: inside the child's JSON object as
+/// `"recording"` when the child was given `--json` (its stdout is taken
+/// and printed again), else one line after the child's output.
+pub fn run_child_recorded(
+    cmd: &mut Command,
+    recording: Option<RunRecording>,
+) -> std::io::Result<std::process::ExitStatus> {
+    let Some(recording) = recording else {
+        return cmd.status();
+    };
+    let json_out = cmd.get_args().any(|a| a == "--json");
+    if !json_out {
+        let status = cmd.status();
+        let summary = recording.stop();
+        println!("{}", summary_line(&summary));
+        return status;
+    }
+    let out = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .and_then(|c| c.wait_with_output());
+    let summary = recording.stop();
+    let out = out?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    match serde_json::from_str::<Value>(text.trim()) {
+        Ok(Value::Object(mut m)) => {
+            m.insert("recording".into(), summary);
+            println!("{}", Value::Object(m));
+        }
+        _ => {
+            // Not one JSON object: pass it through, the summary on stderr.
+            print!("{text}");
+            eprintln!("{}", summary_line(&summary));
+        }
+    }
+    Ok(out.status)
+}
+
+/// One line about a recording summary for the text output.
+pub fn summary_line(v: &Value) -> String {
+    if let Some(e) = v.get("error").and_then(Value::as_str)
+        && v.get("messages").is_none()
+    {
+        return format!("recording {}: {e}", v["file"].as_str().unwrap_or("?"));
+    }
+    let drops: u64 = v["services"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|s| {
+                    s["queue_drops"].as_u64().unwrap_or(0) + s["bus_gaps"].as_u64().unwrap_or(0)
+                })
+                .sum()
+        })
+        .unwrap_or(0);
+    format!(
+        "recording: {} messages, {:.1} MiB in {} ({} channels, {drops} samples missed or dropped){}",
+        v["messages"].as_u64().unwrap_or(0),
+        v["bytes"].as_u64().unwrap_or(0) as f64 / (1024.0 * 1024.0),
+        v["file"].as_str().unwrap_or("?"),
+        v["channels"].as_array().map_or(0, Vec::len),
+        if v["complete"] == true {
+            ""
+        } else {
+            " (incomplete)"
+        }
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_are_taken_from_the_arguments() {
+        let a: Vec<String> = ["grasp", "--seed", "4", "--seeds", "2", "--json"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        assert_eq!(
+            seeds_from_args(&a),
+            [("seed", "4".to_string()), ("seeds", "2".to_string())]
+        );
+    }
+
+    #[test]
+    fn summary_line_counts_messages_and_losses() {
+        let v = json!({"file": "a.mcap", "bytes": 2097152, "messages": 10, "complete": true,
+            "channels": [{}, {}], "services": [{"queue_drops": 1, "bus_gaps": 2}]});
+        let l = summary_line(&v);
+        assert!(
+            l.contains("10 messages") && l.contains("2.0 MiB") && l.contains("3 samples"),
+            "{l}"
+        );
+        let e = summary_line(&json!({"file": "b.mcap", "error": "boom"}));
+        assert_eq!(e, "recording b.mcap: boom");
+    }
+}

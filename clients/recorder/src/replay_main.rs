@@ -1,0 +1,184 @@
+//! `apprentice-replay`: republishes a recording's exact channels on the bus
+//! with their original timing.
+//!
+//! Thin adapter over [`apprentice_recorder::replay`]: reads the file,
+//! checks all of it before publishing anything, opens one publisher per
+//! recorded service (refusing a service whose publisher slot is taken:
+//! `joint_state` while a sim-servo runs), then publishes each sample at its
+//! recorded log-time offset divided by `--speed` (or back to back with
+//! `--as-fast-as-possible`). SIGINT / SIGTERM stop it between samples.
+//! Prints what it published (`--json`: one JSON object on stdout). Exit
+//! code 0; bad arguments, a bad file or a refused publisher 2.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use apprentice_recorder::catalog;
+use apprentice_recorder::replay::{self, FileEnd, Pace, ReplayOptions, ReplaySummary};
+use clap::Parser;
+
+/// Republishes a recording's exact `#[repr(C)]` channels on the Apprentice
+/// bus with their original timing.
+#[derive(Debug, Parser)]
+#[command(name = "apprentice-replay", version, about)]
+struct Args {
+    /// The recording (an apprentice-recorder MCAP file).
+    file: PathBuf,
+    /// Replay speed: the recorded time between samples is divided by this.
+    #[arg(long, default_value_t = 1.0, value_parser = parse_speed, conflicts_with = "as_fast_as_possible")]
+    speed: f64,
+    /// Publish back to back, ignoring the recorded timing (readers that do
+    /// not keep up lose samples, as on the live bus).
+    #[arg(long)]
+    as_fast_as_possible: bool,
+    /// Services to replay: full names, short names or topics, `*` as a
+    /// wildcard (default: every recorded service).
+    #[arg(long, num_args = 1.., value_name = "PATTERN")]
+    services: Vec<String>,
+    /// Before the first sample, wait up to S seconds until every replayed
+    /// service has a reader.
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    wait_for_readers: Option<Duration>,
+    /// After the last sample, keep publishing ports open this long so
+    /// readers can take the newest samples (a gone publisher's samples
+    /// cannot be received), s.
+    #[arg(long, value_name = "S", default_value = "0.5", value_parser = parse_seconds)]
+    linger: Duration,
+    /// iceoryx2 prefix of the bus (default: $APPRENTICE_BUS_PREFIX, else
+    /// `apprentice_`).
+    #[arg(long)]
+    bus_prefix: Option<String>,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_speed(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?} is not a number: {e}"))?;
+    if !(v.is_finite() && (1e-3..=1e6).contains(&v)) {
+        return Err(format!("{s:?}: expected a factor within 0.001..=1e6"));
+    }
+    Ok(v)
+}
+
+fn parse_seconds(s: &str) -> Result<Duration, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?} is not a number of seconds: {e}"))?;
+    if !(v.is_finite() && (0.0..1e6).contains(&v)) {
+        return Err(format!("{s:?}: expected seconds >= 0"));
+    }
+    Ok(Duration::from_secs_f64(v))
+}
+
+#[derive(Debug, thiserror::Error)]
+enum AppError {
+    #[error(transparent)]
+    Services(#[from] catalog::NoMatch),
+    #[error("{file}: {source}")]
+    Replay {
+        file: String,
+        #[source]
+        source: replay::ReplayError,
+    },
+    #[error("{0}")]
+    Other(String),
+}
+
+fn run(args: &Args) -> Result<ReplaySummary, AppError> {
+    let services = catalog::select(&args.services)?;
+    let name = args.file.display().to_string();
+    let wrap = |source| AppError::Replay {
+        file: name.clone(),
+        source,
+    };
+    let buf = std::fs::read(&args.file).map_err(|source| {
+        wrap(replay::ReplayError::Read {
+            path: name.clone(),
+            source,
+        })
+    })?;
+    let config = shm_schemas::services::bus_config(args.bus_prefix.as_deref())
+        .map_err(|e| wrap(e.into()))?;
+    apprentice_daemon::rt::install_stop_signals()
+        .map_err(|e| AppError::Other(format!("signal handler: {}: {}", e.step, e.reason)))?;
+    let options = ReplayOptions {
+        config,
+        services,
+        pace: if args.as_fast_as_possible {
+            Pace::AsFastAsPossible
+        } else {
+            Pace::Speed(args.speed)
+        },
+        wait_for_readers: args.wait_for_readers,
+        linger: args.linger,
+    };
+    replay::replay(
+        &name,
+        &buf,
+        &options,
+        apprentice_daemon::rt::stop_requested,
+        |line| eprintln!("apprentice-replay: {line}"),
+    )
+    .map_err(wrap)
+}
+
+fn print_summary(s: &ReplaySummary) {
+    eprintln!(
+        "apprentice-replay: published {} samples of {} in {:.2} s (recorded span {:.2} s, pace {}) on prefix '{}'{}",
+        s.published,
+        s.file,
+        s.duration_s,
+        s.recorded_span_s,
+        s.pace,
+        s.bus_prefix,
+        if s.interrupted { " (interrupted)" } else { "" }
+    );
+    if let FileEnd::Damaged { at, reason } = &s.file_end {
+        eprintln!("  the file stops {at}: {reason}");
+    }
+    if let Some(l) = &s.lateness_ns {
+        eprintln!(
+            "  send lateness after the due time: p50 {:.1} us  p99 {:.1} us  max {:.1} us",
+            l.p50 as f64 / 1e3,
+            l.p99 as f64 / 1e3,
+            l.max as f64 / 1e3
+        );
+    }
+    eprintln!(
+        "  {:<34} {:>9} {:>10} {:>12}",
+        "service", "in file", "published", "subscribers"
+    );
+    for v in &s.services {
+        eprintln!(
+            "  {:<34} {:>9} {:>10} {:>12}",
+            v.service, v.in_file, v.published, v.subscribers
+        );
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(summary) => {
+            if args.json {
+                match serde_json::to_string(&summary) {
+                    Ok(s) => println!("{s}"),
+                    Err(e) => eprintln!("apprentice-replay: error: summary: {e}"),
+                }
+            } else {
+                print_summary(&summary);
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("apprentice-replay: error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
