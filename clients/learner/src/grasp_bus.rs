@@ -393,19 +393,40 @@ impl BusWorld {
             ..CommandRequest::default()
         };
         req.q_target_rad[..n].copy_from_slice(&self.home_q_rad);
-        match self
-            .daemon
-            .request(req, Duration::from_secs(3))
-            .and_then(|r| {
-                self.daemon
-                    .wait_motion(r.motion_id, Duration::from_secs(20))
-            }) {
-            Ok(_) => Ok(()),
-            Err(e) => Err(ExperimentError::World(format!(
-                "cannot bring the arm home after a failed trial: {e}"
-            ))),
+        let mut runs = 0;
+        loop {
+            runs += 1;
+            match self
+                .daemon
+                .request(req, Duration::from_secs(3))
+                .and_then(|r| {
+                    self.daemon
+                        .wait_motion(r.motion_id, Duration::from_secs(20))
+                }) {
+                Ok(_) => return Ok(()),
+                // A host stall stops this motion like any other: again.
+                Err(ClientError::MotionFailed { code, .. })
+                    if is_system_fault(code) && runs < MAX_RUNS =>
+                {
+                    std::thread::sleep(Duration::from_millis(500));
+                }
+                Err(e) => {
+                    return Err(ExperimentError::World(format!(
+                        "cannot bring the arm home after a failed trial: {e}"
+                    )));
+                }
+            }
         }
     }
+}
+
+/// A motion stopped for a reason that says nothing about the primitive.
+fn is_system_fault(code: shm_schemas::ErrorCode) -> bool {
+    use shm_schemas::ErrorCode as E;
+    matches!(
+        code,
+        E::JointStateStale | E::FollowingError | E::Cancelled | E::NotReady
+    )
 }
 
 /// Runs of a trial before a system fault counts as the trial's failure.
@@ -423,7 +444,6 @@ impl BusWorld {
         dt_s: f64,
         entry: &mut BusTrial,
     ) -> Result<Result<GraspOutcome, String>, ExperimentError> {
-        use shm_schemas::ErrorCode as E;
         loop {
             let run = self.run_on_daemon(scene, poses, dt_s)?;
             if run.is_err() {
@@ -433,10 +453,7 @@ impl BusWorld {
                 self.go_home()?;
             }
             match run {
-                Err((
-                    why,
-                    Some(E::JointStateStale | E::FollowingError | E::Cancelled | E::NotReady),
-                )) if entry.retries + 1 < MAX_RUNS => {
+                Err((why, Some(code))) if is_system_fault(code) && entry.retries + 1 < MAX_RUNS => {
                     entry.retries += 1;
                     entry.retry_reason = Some(why);
                     // The daemon recovers into a hold by itself; the next
