@@ -142,9 +142,16 @@ def parse_doc(path):
 
 
 def service_rows(text):
-    """Rows of the services table: service name -> the type names in its third cell."""
+    """Rows of the services table (section "## Services" only: other tables,
+    such as the recordings', name services too): service name -> the type
+    names in its third cell."""
     rows = {}
+    section = None
     for line in text.splitlines():
+        if line.startswith("## "):
+            section = line[3:].strip()
+        if section != "Services":
+            continue
         c = cells(line)
         if c and c[0].startswith("apprentice/") and len(c) > 2:
             rows[c[0]] = [n.strip().strip("`") for n in c[2].split(" / ")]
