@@ -68,9 +68,10 @@ fn the_headless_grasp_experiment_runs_through_the_cli_and_reports_json() {
     }
     let _ = std::fs::remove_file(trials);
 
-    // The full-system mode is refused with a reason, not run half-way.
-    let out = cli(&prefix, &["learn", "grasp"]);
+    // The full-system mode (tests/grasp_full_system.rs) refuses what only
+    // the headless reports have, with the reason, before any trial.
+    let out = cli(&prefix, &["learn", "grasp", "--plot", "x.svg"]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("only --headless runs so far"), "{err}");
+    assert!(err.contains("--plot is for the headless reports"), "{err}");
 }
