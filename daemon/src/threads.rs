@@ -895,10 +895,14 @@ pub fn run_task_thread(
                         sample.finished = false;
                     }
                     Some(t0) => {
-                        let ps = crate::tgp::path::sample_path(
-                            &active_path,
-                            now.saturating_sub(t0) as f64 * 1e-9,
-                        );
+                        // Counted like the pipeline's step
+                        // (tests/path_playback_alloc.rs: never the heap).
+                        let ps = count_allocations_in(|| {
+                            crate::tgp::path::sample_path(
+                                &active_path,
+                                now.saturating_sub(t0) as f64 * 1e-9,
+                            )
+                        });
                         sample.base_t_ee = ps.base_t_ee;
                         sample.base_v_ee_m_s = ps.base_v_ee_m_s;
                         sample.base_w_ee_rad_s = ps.base_w_ee_rad_s;
