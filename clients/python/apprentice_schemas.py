@@ -39,6 +39,8 @@ GRASP_TRIAL = "apprentice/grasp/trial"
 GRASP_OUTCOME = "apprentice/grasp/outcome"
 DEMO_REQUEST = "apprentice/grasp/demo_request"
 GRASP_DEMONSTRATION = "apprentice/grasp/demonstration"
+TRACE_IK = "apprentice/trace/ik"
+TRACE_TASK = "apprentice/trace/task"
 
 #: `CameraFrameHeader.encoding`: 8-bit R, G, B per pixel, row-major.
 ENCODING_RGB8 = 1
@@ -53,6 +55,8 @@ MAX_DMP_WEIGHTS_PER_DIM = 64
 MAX_PATH_POSES = 512
 #: Sample slots in `GraspDemonstration.samples` (10.24 s at 100 Hz).
 MAX_DEMO_SAMPLES = 1024
+#: Mode request slots in `IkCycleTrace.mode_requests`.
+MAX_TRACED_MODE_REQUESTS = 4
 
 _f64 = ctypes.c_double
 _u64 = ctypes.c_uint64
@@ -188,6 +192,24 @@ class DemoStatus(enum.IntEnum):
     DECLINED = 1
 
 
+class TracedModeRequest(enum.IntEnum):
+    """`IkCycleTrace.mode_requests` (Rust: the `traced_mode_request` constants)."""
+
+    HOLD = 1
+    RESUME = 2
+    ESTOP = 3
+    RESET = 4
+
+
+class TracedMotion(enum.IntEnum):
+    """`TaskCycleTrace.motion_kind` (Rust: the `traced_motion` constants)."""
+
+    CARTESIAN = 1
+    JOINT = 2
+    TASK = 3
+    PATH = 4
+
+
 class ModelPointFlags(enum.IntFlag):
     """`TaskModel.point_flags` bits."""
 
@@ -244,6 +266,20 @@ class IkFlags(enum.IntFlag):
     JOINT_LIMIT_ACTIVE = 1 << 1
     VELOCITY_LIMITED = 1 << 2
     TARGET_NOT_REACHED = 1 << 3
+
+
+class TraceFlags(enum.IntFlag):
+    """`IkCycleTrace.flags` and `TaskCycleTrace.flags` bits (Rust: `trace_flags`)."""
+
+    HAS_JOINT_STATE = 1 << 0
+    HAS_SETPOINT = 1 << 1
+    HAS_OUTPUT = 1 << 2
+    INCOMPLETE = 1 << 3
+    HAS_MODEL = 1 << 4
+    HAS_MOTION = 1 << 5
+    MOTION_HAS_ORIENTATION = 1 << 6
+    MOTION_HAS_SPEED = 1 << 7
+    PATH_FOUND = 1 << 8
 
 
 def enum_name(enum_type, value):
@@ -725,6 +761,59 @@ class GraspDemonstration(ctypes.Structure):
         return "apprentice::GraspDemonstration/1"
 
 
+class IkCycleTrace(ctypes.Structure):
+    """What one IK cycle consumed, daemon IK thread -> recorders, every cycle."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("joint_state_seq", _u64),
+        ("setpoint_seq", _u64),
+        ("output_seq", _u64),
+        ("mode_requests", _u32 * MAX_TRACED_MODE_REQUESTS),
+        ("mode_request_count", _u32),
+        ("flags", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::IkCycleTrace/1"
+
+
+class TaskCycleTrace(ctypes.Structure):
+    """What one task cycle consumed, daemon task thread -> recorders, every cycle."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("joint_state_seq", _u64),
+        ("first_frame_seq", _u64),
+        ("last_frame_seq", _u64),
+        ("frame_count", _u32),
+        ("mode", _u32),
+        ("fault_word", _u64),
+        ("model_seq", _u64),
+        ("model_stamp_ns", _u64),
+        ("output_seq", _u64),
+        ("motion_requests", _u32),
+        ("motion_kind", _u32),
+        ("motion_id", _u64),
+        ("motion_path_id", _u64),
+        ("motion_speed_m_s", _f64),
+        ("motion_position_m", _f64 * 3),
+        ("motion_quat_xyzw", _f64 * 4),
+        ("motion_q_rad", _joints),
+        ("flags", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::TaskCycleTrace/1"
+
+
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
 LAYOUTS = [
     (JointState, 224, 8),
@@ -749,6 +838,8 @@ LAYOUTS = [
     (DemoRequest, 64, 8),
     (DemoSample, 40, 8),
     (GraspDemonstration, 32 + 40 * MAX_DEMO_SAMPLES, 8),
+    (IkCycleTrace, 64, 8),
+    (TaskCycleTrace, 240, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
@@ -773,6 +864,8 @@ assert ctypes.sizeof(GraspOutcome) == 80
 assert ctypes.sizeof(DemoRequest) == 64
 assert ctypes.sizeof(DemoSample) == 40
 assert ctypes.sizeof(GraspDemonstration) == 40992
+assert ctypes.sizeof(IkCycleTrace) == 64
+assert ctypes.sizeof(TaskCycleTrace) == 240
 for _t, _size, _align in LAYOUTS:
     assert ctypes.sizeof(_t) == _size, _t.__name__
     assert ctypes.alignment(_t) == _align, _t.__name__

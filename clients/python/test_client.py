@@ -43,6 +43,8 @@ ENUMS = {
 VALUES = {
     "grasp_phase": s.GraspPhase,
     "demo_status": s.DemoStatus,
+    "traced_mode_request": s.TracedModeRequest,
+    "traced_motion": s.TracedMotion,
 }
 #: Service name -> the payload classes its row in the services table names.
 SERVICES = {
@@ -62,6 +64,8 @@ SERVICES = {
     s.GRASP_OUTCOME: (s.GraspOutcome,),
     s.DEMO_REQUEST: (s.DemoRequest,),
     s.GRASP_DEMONSTRATION: (s.GraspDemonstration,),
+    s.TRACE_IK: (s.IkCycleTrace,),
+    s.TRACE_TASK: (s.TaskCycleTrace,),
 }
 FLAGS = {
     "joint_state_flags": s.JointStateFlags,
@@ -71,6 +75,7 @@ FLAGS = {
     "ik_flags": s.IkFlags,
     "world_flags": s.WorldFlags,
     "model_point_flags": s.ModelPointFlags,
+    "trace_flags": s.TraceFlags,
 }
 
 
@@ -247,7 +252,14 @@ def check_offline(doc_path):
         problems.append(f"MAX_JOINTS is {s.MAX_JOINTS}, the doc says 8")
     with open(doc_path, encoding="utf-8") as f:
         text = f.read()
-    for name in ("MAX_MODEL_POINTS", "MAX_MODEL_CLASSES", "MAX_DMP_WEIGHTS_PER_DIM", "MAX_PATH_POSES", "MAX_DEMO_SAMPLES"):
+    for name in (
+        "MAX_MODEL_POINTS",
+        "MAX_MODEL_CLASSES",
+        "MAX_DMP_WEIGHTS_PER_DIM",
+        "MAX_PATH_POSES",
+        "MAX_DEMO_SAMPLES",
+        "MAX_TRACED_MODE_REQUESTS",
+    ):
         if f"{name} = {getattr(s, name)}" not in text:
             problems.append(f"{name} is {getattr(s, name)} in Python; the doc does not say `{name} = {getattr(s, name)}`")
     rows = service_rows(text)

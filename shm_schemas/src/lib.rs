@@ -34,6 +34,7 @@ pub mod grasp;
 pub mod model;
 pub mod motion;
 pub mod services;
+pub mod trace;
 pub mod world;
 
 pub use grasp::{
@@ -41,6 +42,10 @@ pub use grasp::{
     GraspTrial, MAX_DEMO_SAMPLES, demo_status, grasp_phase,
 };
 pub use motion::{MAX_PATH_POSES, PathPose, PosePath};
+pub use trace::{
+    IkCycleTrace, MAX_TRACED_MODE_REQUESTS, TaskCycleTrace, trace_flags, traced_mode_request,
+    traced_motion,
+};
 
 pub use model::{
     ClassDims, DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS,

@@ -72,6 +72,11 @@ pub const DEMO_REQUEST: &str = "apprentice/grasp/demo_request";
 /// Service name of [`GraspDemonstration`](crate::GraspDemonstration).
 pub const GRASP_DEMONSTRATION: &str = "apprentice/grasp/demonstration";
 
+/// Daemon IK thread cycle traces ([`crate::IkCycleTrace`], 250 Hz).
+pub const TRACE_IK: &str = "apprentice/trace/ik";
+/// Daemon task thread cycle traces ([`crate::TaskCycleTrace`], 50 Hz).
+pub const TRACE_TASK: &str = "apprentice/trace/task";
+
 /// Environment variable that selects the bus prefix (tests use one each).
 pub const PREFIX_ENV: &str = "APPRENTICE_BUS_PREFIX";
 
@@ -344,6 +349,41 @@ pub fn grasp_demonstration<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, crate::GraspDemonstration, ()>, OpenError> {
     message_topic(node, GRASP_DEMONSTRATION, 0)
+}
+
+/// Pub/sub factory of a cycle trace: one publisher (the daemon thread),
+/// history 0, a reader buffer of 256 (a second of IK cycles: a recorder
+/// that stalls while compressing still gets every trace; safe overflow
+/// drops the oldest, which a re-execution then reports).
+fn trace_topic<S: Service, T: core::fmt::Debug + ZeroCopySend>(
+    node: &Node<S>,
+    service: &'static str,
+) -> Result<publish_subscribe::PortFactory<S, T, ()>, OpenError> {
+    node.service_builder(&name(service)?)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(0)
+        .subscriber_max_buffer_size(256)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(1)
+        .max_subscribers(8)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(service, e))
+}
+
+/// [`TRACE_IK`]: history 0, buffer 256, 1 publisher, 8 subscribers.
+pub fn trace_ik<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::IkCycleTrace, ()>, OpenError> {
+    trace_topic(node, TRACE_IK)
+}
+
+/// [`TRACE_TASK`]: history 0, buffer 256, 1 publisher, 8 subscribers.
+pub fn trace_task<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::TaskCycleTrace, ()>, OpenError> {
+    trace_topic(node, TRACE_TASK)
 }
 
 /// A notifier on an event service, for the writer side of a topic pair.

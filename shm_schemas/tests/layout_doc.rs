@@ -17,12 +17,14 @@ use iceoryx2::prelude::ZeroCopySend;
 use shm_schemas::{
     CameraFrameHeader, CartesianTarget, ClassDims, CommandKind, CommandRequest, CommandResponse,
     DaemonMode, DaemonStatus, DemoRequest, DemoSample, DmpModel, ENCODING_RGB8, ErrorCode,
-    GraspDemonstration, GraspOutcome, GraspResult, GraspSceneSpec, GraspTrial, JointCommand,
-    JointCommandMode, JointState, LatencySummary, MAX_DEMO_SAMPLES, MAX_DMP_WEIGHTS_PER_DIM,
-    MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES, MAX_PATH_POSES, ModelRejection,
-    MotionState, ObstacleClassModel, ObstacleTruth, PathPose, PosePath, TaskModel, TaskSetpoint,
-    WorldTruth, demo_status, grasp_phase, ik_flags, joint_state_flags, model_point_flags,
-    safety_flags, services, setpoint_flags, target_flags, world_flags,
+    GraspDemonstration, GraspOutcome, GraspResult, GraspSceneSpec, GraspTrial, IkCycleTrace,
+    JointCommand, JointCommandMode, JointState, LatencySummary, MAX_DEMO_SAMPLES,
+    MAX_DMP_WEIGHTS_PER_DIM, MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES,
+    MAX_PATH_POSES, MAX_TRACED_MODE_REQUESTS, ModelRejection, MotionState, ObstacleClassModel,
+    ObstacleTruth, PathPose, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint, WorldTruth,
+    demo_status, grasp_phase, ik_flags, joint_state_flags, model_point_flags, safety_flags,
+    services, setpoint_flags, target_flags, trace_flags, traced_mode_request, traced_motion,
+    world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -310,6 +312,39 @@ fn layouts() -> Vec<Layout> {
             sample_count,
             status,
             samples,
+        }),
+        layout!(IkCycleTrace {
+            stamp_ns,
+            seq,
+            joint_state_seq,
+            setpoint_seq,
+            output_seq,
+            mode_requests,
+            mode_request_count,
+            flags,
+        }),
+        layout!(TaskCycleTrace {
+            stamp_ns,
+            seq,
+            joint_state_seq,
+            first_frame_seq,
+            last_frame_seq,
+            frame_count,
+            mode,
+            fault_word,
+            model_seq,
+            model_stamp_ns,
+            output_seq,
+            motion_requests,
+            motion_kind,
+            motion_id,
+            motion_path_id,
+            motion_speed_m_s,
+            motion_position_m,
+            motion_quat_xyzw,
+            motion_q_rad,
+            flags,
+            reserved,
         }),
     ]
 }
@@ -688,6 +723,24 @@ fn documented_value_constants_match_the_rust_constants() {
             "demo_status",
             &[("OK", demo_status::OK), ("DECLINED", demo_status::DECLINED)],
         ),
+        (
+            "traced_mode_request",
+            &[
+                ("HOLD", traced_mode_request::HOLD),
+                ("RESUME", traced_mode_request::RESUME),
+                ("ESTOP", traced_mode_request::ESTOP),
+                ("RESET", traced_mode_request::RESET),
+            ],
+        ),
+        (
+            "traced_motion",
+            &[
+                ("CARTESIAN", traced_motion::CARTESIAN),
+                ("JOINT", traced_motion::JOINT),
+                ("TASK", traced_motion::TASK),
+                ("PATH", traced_motion::PATH),
+            ],
+        ),
     ];
     let doc = parse(&doc());
     let mut problems = Vec::new();
@@ -783,6 +836,23 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("IN_COLLISION", world_flags::IN_COLLISION),
             ],
         ),
+        (
+            "trace_flags",
+            &[
+                ("HAS_JOINT_STATE", trace_flags::HAS_JOINT_STATE),
+                ("HAS_SETPOINT", trace_flags::HAS_SETPOINT),
+                ("HAS_OUTPUT", trace_flags::HAS_OUTPUT),
+                ("INCOMPLETE", trace_flags::INCOMPLETE),
+                ("HAS_MODEL", trace_flags::HAS_MODEL),
+                ("HAS_MOTION", trace_flags::HAS_MOTION),
+                (
+                    "MOTION_HAS_ORIENTATION",
+                    trace_flags::MOTION_HAS_ORIENTATION,
+                ),
+                ("MOTION_HAS_SPEED", trace_flags::MOTION_HAS_SPEED),
+                ("PATH_FOUND", trace_flags::PATH_FOUND),
+            ],
+        ),
     ];
     let doc = parse(&doc());
     let mut problems = Vec::new();
@@ -847,6 +917,8 @@ fn documented_services_and_constants_match_shm_schemas() {
         services::GRASP_OUTCOME,
         services::DEMO_REQUEST,
         services::GRASP_DEMONSTRATION,
+        services::TRACE_IK,
+        services::TRACE_TASK,
     ] {
         assert!(
             service_rows.iter().any(|c| c[0] == service),
@@ -875,6 +947,8 @@ fn documented_services_and_constants_match_shm_schemas() {
                 services::GRASP_DEMONSTRATION,
                 &[GraspDemonstration::type_name()],
             ),
+            (services::TRACE_IK, &[IkCycleTrace::type_name()]),
+            (services::TRACE_TASK, &[TaskCycleTrace::type_name()]),
         ]
     };
     for (service, type_names) in payloads {
@@ -917,6 +991,7 @@ fn documented_services_and_constants_match_shm_schemas() {
         ("MAX_DMP_WEIGHTS_PER_DIM", MAX_DMP_WEIGHTS_PER_DIM),
         ("MAX_PATH_POSES", MAX_PATH_POSES),
         ("MAX_DEMO_SAMPLES", MAX_DEMO_SAMPLES),
+        ("MAX_TRACED_MODE_REQUESTS", MAX_TRACED_MODE_REQUESTS),
     ] {
         assert!(
             text.contains(&format!("{name} = {value}")),
