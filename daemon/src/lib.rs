@@ -14,5 +14,6 @@ pub mod ik_loop;
 pub mod robot;
 pub mod rt;
 pub mod safety;
+pub mod task_loop;
 pub mod tgp;
 pub mod threads;

@@ -28,9 +28,9 @@ use std::time::Duration;
 use crossbeam::queue::ArrayQueue;
 use nalgebra::{Isometry3, Vector3};
 use shm_schemas::{
-    CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
-    ModelRejection, MotionState, PosePath, TaskModel, TaskSetpoint, safety_flags, setpoint_flags,
-    target_flags,
+    CameraFrameHeader, CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus,
+    ErrorCode, IkCycleTrace, JointState, ModelRejection, MotionState, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, safety_flags, target_flags, trace_flags,
 };
 
 use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
@@ -40,14 +40,13 @@ use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
 use crate::rt::alloc_counter::{
     claim_rt_pool, claim_task_pool, count_allocations_in, last_step_heap_allocation,
-    last_task_step_heap_allocation, set_step_phase, step_heap_allocations,
-    task_step_heap_allocations,
+    set_step_phase, step_heap_allocations,
 };
 use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest, Workspace};
-use crate::tgp::pipeline::{ModelError, ModelScratch, TaskConfig, TaskGenerator, TaskStatus};
-use crate::tgp::{MinJerkMotion, MotionLimits};
+use crate::task_loop::{TaskIo, TaskLoop, trace_motion};
+use crate::tgp::pipeline::ModelError;
 
 /// Per-cycle figures the IK thread hands to the non-RT thread.
 #[derive(Debug, Clone, Copy)]
@@ -128,20 +127,20 @@ pub struct MotionBoard {
 }
 
 impl MotionBoard {
-    fn set(&self, id: u64, state: MotionState, error: ErrorCode) {
+    pub(crate) fn set(&self, id: u64, state: MotionState, error: ErrorCode) {
         let packed = (id << 16) | ((state as u64) << 8) | (error as u64 & 0xff);
         // SYNC: Release pairs with the Acquire in `read`: a reader that sees
         // this word sees the goal written before it.
         self.packed.store(packed, Ordering::Release);
     }
 
-    fn set_goal(&self, goal_m: &Vector3<f64>) {
+    pub(crate) fn set_goal(&self, goal_m: &Vector3<f64>) {
         for (slot, v) in self.goal_m.iter().zip(goal_m.iter()) {
             slot.store(v.to_bits(), Ordering::Relaxed);
         }
     }
 
-    fn set_errors(&self, position_m: f64, orientation_rad: f64) {
+    pub(crate) fn set_errors(&self, position_m: f64, orientation_rad: f64) {
         self.position_error_m
             .store(position_m.to_bits(), Ordering::Relaxed);
         self.orientation_error_rad
@@ -222,7 +221,7 @@ impl ModelReport {
         }
     }
 
-    fn reject(&mut self, model_id: u64, e: &ModelError) {
+    pub(crate) fn reject(&mut self, model_id: u64, e: &ModelError) {
         let w = e.to_wire();
         self.rejected += 1;
         self.rejected_id = model_id;
@@ -489,6 +488,8 @@ pub enum IkPhase {
     NotifyCommand = 6,
     /// Publishing the cycle sample to the service thread.
     Report = 7,
+    /// Publishing the cycle trace.
+    Trace = 8,
 }
 
 impl IkPhase {
@@ -502,8 +503,24 @@ impl IkPhase {
             5 => "send command",
             6 => "notify command",
             7 => "report",
+            8 => "trace",
             _ => "other",
         }
+    }
+}
+
+/// Adds a mode request to the cycle's trace (more than the trace holds
+/// marks it incomplete: such a cycle cannot be re-executed).
+///
+/// # Real-time
+/// No allocation.
+pub fn trace_mode_request(trace: &mut IkCycleTrace, request: ModeRequest) {
+    let i = trace.mode_request_count as usize;
+    if i < trace.mode_requests.len() {
+        trace.mode_requests[i] = request.trace_code();
+        trace.mode_request_count += 1;
+    } else {
+        trace.flags |= trace_flags::INCOMPLETE;
     }
 }
 
@@ -533,17 +550,26 @@ pub fn run_ik_thread(
     let mut faults = 0u64;
     let mut clock = PeriodicClock::new(period_ns);
     let mut io_faults = 0u64;
+    let mut cycle = 0u64;
     while !shared.stopping() {
         let tick = clock.wait();
         let t0 = monotonic_ns();
+        cycle += 1;
         // Peers joining or leaving are handled here, before the step: it
         // maps shared memory and allocates (only when a peer changed).
         if ports.maintain_connections().is_err() {
             io_faults += 1;
         }
         count_allocations_in(|| {
+            // What the step consumes, for re-execution (shm_schemas::trace).
+            let mut trace = IkCycleTrace {
+                stamp_ns: tick.woke_ns,
+                seq: cycle,
+                ..IkCycleTrace::default()
+            };
             set_step_phase(IkPhase::Requests as u8);
             while let Some((id, request)) = shared.mode_requests.pop() {
+                trace_mode_request(&mut trace, request);
                 let result = ik_loop.request(request);
                 let _ = shared.mode_replies.push((id, result));
             }
@@ -557,9 +583,25 @@ pub fn run_ik_thread(
                 io_faults += 1;
                 None
             });
+            if let Some(s) = &state {
+                trace.joint_state_seq = s.seq;
+                trace.flags |= trace_flags::HAS_JOINT_STATE;
+            }
+            if let Some(s) = &setpoint {
+                trace.setpoint_seq = s.seq;
+                trace.flags |= trace_flags::HAS_SETPOINT;
+            }
             set_step_phase(IkPhase::Solve as u8);
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
+            if let Some(c) = command {
+                trace.output_seq = c.seq;
+                trace.flags |= trace_flags::HAS_OUTPUT;
+            }
             io_faults += publish_command(&ports, command);
+            set_step_phase(IkPhase::Trace as u8);
+            if ports.send_trace(&trace).is_err() {
+                io_faults += 1;
+            }
             set_step_phase(IkPhase::Report as u8);
             if let Some(code) = report.fault {
                 faults += 1;
@@ -593,26 +635,93 @@ pub fn run_ik_thread(
     Ok(())
 }
 
-struct ActiveMotion {
-    id: u64,
-    request: MotionRequest,
-    motion: MinJerkMotion,
-    goal: Isometry3<f64>,
-    state: MotionState,
-    need_replan: bool,
-    faults_at_start: u64,
-    /// For a task: the pipeline drives the setpoints (after the approach).
-    task_running: bool,
-    /// For a path: when its playback started (after the approach).
-    path_start_ns: Option<u64>,
+/// The task thread's [`TaskIo`]: the bus and the daemon's queues, each
+/// input written into the cycle's trace as it is served.
+struct LiveTaskIo<'a> {
+    ports: &'a TaskPorts,
+    shared: &'a Shared,
+    trace: TaskCycleTrace,
 }
 
-/// A path starts playing once the approach has brought the flange this
-/// close to its first pose (the IK's tracking lag after a min-jerk motion
-/// is well below this).
-const PATH_START_TOLERANCE_M: f64 = 0.002;
-/// The same for the orientation, rad.
-const PATH_START_TOLERANCE_RAD: f64 = 0.02;
+impl TaskIo for LiveTaskIo<'_> {
+    fn for_each_camera_frame(&mut self, mut f: impl FnMut(&CameraFrameHeader, &[u8])) {
+        let trace = &mut self.trace;
+        let _ = self.ports.for_each_camera_frame(|header, pixels| {
+            if trace.frame_count == 0 {
+                trace.first_frame_seq = header.seq;
+            } else if header.seq != trace.last_frame_seq.wrapping_add(1) {
+                // A frame lost between two the daemon saw.
+                trace.flags |= trace_flags::INCOMPLETE;
+            }
+            trace.last_frame_seq = header.seq;
+            trace.frame_count += 1;
+            f(header, pixels);
+        });
+    }
+
+    fn newest_joint_state(&mut self) -> Option<JointState> {
+        let s = self.ports.newest_joint_state().ok().flatten();
+        if let Some(s) = &s {
+            self.trace.joint_state_seq = s.seq;
+            self.trace.flags |= trace_flags::HAS_JOINT_STATE;
+        }
+        s
+    }
+
+    fn with_newest_model(&mut self, f: impl FnOnce(&TaskModel)) {
+        let trace = &mut self.trace;
+        let _ = self.ports.with_newest_model(|m| {
+            trace.model_seq = m.seq;
+            trace.model_stamp_ns = m.stamp_ns;
+            trace.flags |= trace_flags::HAS_MODEL;
+            f(m);
+        });
+    }
+
+    fn mode(&mut self) -> DaemonMode {
+        let mode = self.shared.mode();
+        self.trace.mode = mode as u32;
+        mode
+    }
+
+    fn fault_word(&mut self) -> u64 {
+        // SYNC: Relaxed, see `Shared::faults`.
+        let w = self.shared.faults.load(Ordering::Relaxed);
+        self.trace.fault_word = w;
+        w
+    }
+
+    fn pop_motion(&mut self) -> Option<MotionRequest> {
+        let r = self.shared.motions.pop()?;
+        trace_motion(&mut self.trace, &r);
+        Some(r)
+    }
+
+    fn take_path(&mut self, active: &mut Box<PosePath>, path_id: u64) -> bool {
+        let found = take_path(self.shared, active, path_id);
+        if found {
+            self.trace.flags |= trace_flags::PATH_FOUND;
+        }
+        found
+    }
+
+    fn send_setpoint(&mut self, sp: &TaskSetpoint) -> bool {
+        let ok = self.ports.send_setpoint(sp).is_ok();
+        if ok {
+            self.trace.output_seq = sp.seq;
+            self.trace.flags |= trace_flags::HAS_OUTPUT;
+        }
+        ok
+    }
+
+    fn board(&self) -> &MotionBoard {
+        &self.shared.board
+    }
+
+    fn publish_models(&mut self, report: &ModelReport) {
+        self.shared.models.publish(report);
+    }
+}
 
 /// Takes the path `path_id` out of `shared.paths` into `active` (older
 /// queued ones are recycled). Returns false if it is not there.
@@ -651,367 +760,35 @@ pub fn run_task_thread(
             "the task allocation pool is already claimed; task-step allocations will reach the heap"
         );
     }
-    let mut warned_task_heap = 0u64;
     let ports = TaskPorts::open(bus_config).map_err(|source| ThreadError::Bus {
         thread: "task",
         source,
     })?;
-    let t = &config.task_loop;
-    let limits = MotionLimits {
-        max_speed_m_s: t.max_speed_m_s,
-        max_angular_speed_rad_s: t.max_angular_speed_rad_s,
-        ..MotionLimits::default()
-    };
-    let period_ns = (1e9 / t.rate_hz).round() as u64;
-    let n = model.joint_count();
+    let mut task = TaskLoop::new(model, config);
+    if task.pipeline_available() {
+        // SYNC: Relaxed: read by the request handler, no data with it.
+        shared.task_available.store(true, Ordering::Relaxed);
+    }
+    shared.models.publish(task.models());
+    let period_ns = task.period_ns();
     let mut clock = PeriodicClock::new(period_ns);
-    let mut measured: Option<JointVector> = None;
-    let mut active: Option<ActiveMotion> = None;
-    let mut last_setpoint: Option<(u64, Isometry3<f64>)> = None;
-    let mut seq = 0u64;
-    // The task-generation pipeline (tracker -> Kalman -> MPC), built once.
-    let mut generator = match TaskConfig::embedded()
-        .map_err(|e| e.to_string())
-        .and_then(|c| {
-            TaskGenerator::new(&c)
-                .map(|g| (g, c.task.start_tolerance_m, ModelScratch::new(&c)))
-                .map_err(|e| e.to_string())
-        }) {
-        Ok(g) => {
-            // SYNC: Relaxed: read by the request handler, no data with it.
-            shared.task_available.store(true, Ordering::Relaxed);
-            Some(g)
-        }
-        Err(e) => {
-            tracing::warn!("task pipeline unavailable (RunTask will be refused): {e}");
-            None
-        }
-    };
-    let mut frame_errors = 0u64;
-    // Task models: a validated model that arrives while a task runs waits
-    // here (copied out of shared memory), allocated once.
-    let mut pending_model: Box<TaskModel> = Box::default();
-    // The path being played (swapped with the queued one, never copied).
-    let mut active_path: Box<PosePath> = Box::default();
-    let mut models = ModelReport::default();
-    shared.models.publish(&models);
+    let mut cycle = 0u64;
     while !shared.stopping() {
         let tick = clock.wait();
         let now = tick.woke_ns;
         let t0 = monotonic_ns();
-        'cycle: {
-            if let Some((g, _, _)) = generator.as_mut() {
-                // Frames keep the tracks current even between tasks.
-                let _ = ports.for_each_camera_frame(|header, pixels| {
-                    if count_allocations_in(|| g.on_frame(header, pixels)).is_err() {
-                        frame_errors += 1;
-                    }
-                });
-            }
-            if let Ok(Some(js)) = ports.newest_joint_state()
-                && js.joint_count as usize == n
-                && js.q_rad[..n].iter().all(|v| v.is_finite())
-            {
-                let mut q = JointVector::zeros();
-                q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
-                measured = Some(q);
-            }
-            // Task models, at the cycle boundary (before this cycle's motion
-            // requests: a task started now runs on the newest model).
-            let task_busy = active.as_ref().is_some_and(|a| {
-                matches!(a.request.goal, MotionGoal::Task) && a.state == MotionState::Moving
-            });
-            if handle_models(
-                &ports,
-                &mut generator,
-                &mut pending_model,
-                &mut models,
-                task_busy,
-            ) {
-                shared.models.publish(&models);
-            }
-            let mode = shared.mode();
-            let measured_pose = measured.map(|q| model.fk(&q));
-
-            // Newest motion request wins; an unfinished older one is cancelled.
-            let mut newest = None;
-            while let Some(r) = shared.motions.pop() {
-                if let Some(old) = newest.replace(r) {
-                    shared
-                        .board
-                        .set(old.id, MotionState::Failed, ErrorCode::Cancelled);
-                }
-            }
-            if let Some(request) = newest {
-                if let Some(a) = &active
-                    && a.state == MotionState::Moving
-                {
-                    shared
-                        .board
-                        .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
-                }
-                // Start where the reference is, so the stream stays continuous.
-                let start = match (last_setpoint, measured_pose) {
-                    (Some((stamp, pose)), _)
-                        if mode == DaemonMode::Tracking
-                            && now.saturating_sub(stamp) < 3 * period_ns =>
-                    {
-                        Some(pose)
-                    }
-                    (_, Some(pose)) => Some(pose),
-                    _ => None,
-                };
-                let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
-                let path_ok = match request.goal {
-                    MotionGoal::Path { path_id, .. } => {
-                        take_path(shared, &mut active_path, path_id)
-                    }
-                    _ => true,
-                };
-                match (start, measured) {
-                    _ if !path_ok => {
-                        shared
-                            .board
-                            .set(request.id, MotionState::Failed, ErrorCode::Internal);
-                        active = None;
-                    }
-                    (Some(start), Some(q_now)) => {
-                        let first = first_pose(&active_path);
-                        let (motion, mut goal) = plan(
-                            model, &request, &start, &q_now, now, &limits, task_start, &first,
-                        );
-                        if matches!(request.goal, MotionGoal::Path { .. }) {
-                            // Arrival is at the path's end.
-                            goal = last_pose(&active_path);
-                        }
-                        shared.board.set_goal(&goal.translation.vector);
-                        shared
-                            .board
-                            .set(request.id, MotionState::Moving, ErrorCode::Ok);
-                        active = Some(ActiveMotion {
-                            id: request.id,
-                            request,
-                            motion,
-                            goal,
-                            state: MotionState::Moving,
-                            need_replan: false,
-                            // SYNC: Relaxed, see `Shared::faults`.
-                            faults_at_start: shared.faults.load(Ordering::Relaxed) >> 8,
-                            task_running: false,
-                            path_start_ns: None,
-                        });
-                    }
-                    _ => shared
-                        .board
-                        .set(request.id, MotionState::Failed, ErrorCode::NotReady),
-                }
-            }
-
-            let Some(a) = active.as_mut() else {
-                break 'cycle;
-            };
-            // SYNC: Relaxed, see `Shared::faults`.
-            let fault_word = shared.faults.load(Ordering::Relaxed);
-            let fault = (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start)
-                .then(|| {
-                    ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal)
-                });
-            let mode = if fault.is_some() {
-                DaemonMode::FaultHold
-            } else {
-                mode
-            };
-            match mode {
-                DaemonMode::EStop | DaemonMode::FaultHold => {
-                    if a.state == MotionState::Moving {
-                        let why = match (mode, fault) {
-                            (DaemonMode::EStop, _) => ErrorCode::Cancelled,
-                            (_, Some(code)) => code,
-                            _ => ErrorCode::JointStateStale,
-                        };
-                        shared.board.set(a.id, MotionState::Failed, why);
-                    }
-                    active = None;
-                    last_setpoint = None;
-                    break 'cycle;
-                }
-                DaemonMode::Hold | DaemonMode::Starting => {
-                    if (a.task_running || a.path_start_ns.is_some())
-                        && a.state == MotionState::Moving
-                    {
-                        // The pipeline follows time along its nominal; it is
-                        // not paused: a held task ends here.
-                        shared
-                            .board
-                            .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
-                        active = None;
-                        break 'cycle;
-                    }
-                    a.need_replan = true;
-                    break 'cycle;
-                }
-                DaemonMode::Idle | DaemonMode::Tracking => {}
-            }
-            if a.need_replan {
-                if let (Some(start), Some(q_now)) = (measured_pose, measured) {
-                    let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
-                    let first = first_pose(&active_path);
-                    let (motion, _) = plan(
-                        model, &a.request, &start, &q_now, now, &limits, task_start, &first,
-                    );
-                    a.motion = motion;
-                    a.need_replan = false;
-                } else {
-                    break 'cycle;
-                }
-            }
-            let mut sample = a.motion.sample(model, now);
-            if matches!(a.request.goal, MotionGoal::Path { .. }) {
-                match a.path_start_ns {
-                    None => {
-                        let first = first_pose(&active_path);
-                        let there = measured_pose.is_some_and(|p| {
-                            safety::position_error_m(
-                                &p.translation.vector,
-                                &first.translation.vector,
-                            ) <= PATH_START_TOLERANCE_M
-                                && safety::orientation_error_rad(&p.rotation, &first.rotation)
-                                    <= PATH_START_TOLERANCE_RAD
-                        });
-                        if sample.finished && there {
-                            a.path_start_ns = Some(now);
-                        } else if sample.finished
-                            && a.state == MotionState::Moving
-                            && now
-                                > a.motion_end_ns()
-                                    .saturating_add((t.arrival_timeout_s * 1e9) as u64)
-                        {
-                            a.state = MotionState::Failed;
-                            shared
-                                .board
-                                .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
-                        }
-                        // Approaching: the path's end is not reached yet.
-                        sample.finished = false;
-                    }
-                    Some(t0) => {
-                        // Counted like the pipeline's step
-                        // (tests/path_playback_alloc.rs: never the heap).
-                        let ps = count_allocations_in(|| {
-                            crate::tgp::path::sample_path(
-                                &active_path,
-                                now.saturating_sub(t0) as f64 * 1e-9,
-                            )
-                        });
-                        sample.base_t_ee = ps.base_t_ee;
-                        sample.base_v_ee_m_s = ps.base_v_ee_m_s;
-                        sample.base_w_ee_rad_s = ps.base_w_ee_rad_s;
-                        sample.finished = ps.finished;
-                    }
-                }
-            }
-            // The camera frame the setpoint reflects (task pipeline only).
-            let mut source_frame_stamp_ns = 0;
-            if matches!(a.request.goal, MotionGoal::Task)
-                && let Some((g, start_tol, _)) = generator.as_mut()
-            {
-                if !a.task_running
-                    && sample.finished
-                    && let Some(pose) = measured_pose
-                    && (pose.translation.vector - g.nominal()[0]).norm() <= *start_tol
-                    && g.start(now, pose.translation.vector).is_ok()
-                {
-                    a.task_running = true;
-                }
-                if a.task_running {
-                    let out = count_allocations_in(|| g.step(now));
-                    let heap = task_step_heap_allocations();
-                    if heap != warned_task_heap {
-                        // Rare by construction (tests/task_step_alloc.rs);
-                        // logged once per new count, outside the step.
-                        let bytes = last_task_step_heap_allocation().map_or(0, |(_, b)| b);
-                        tracing::error!(
-                            "task steps reached the heap: {heap} allocation(s) so far, the newest {bytes} bytes"
-                        );
-                        warned_task_heap = heap;
-                    }
-                    source_frame_stamp_ns = g.fused_frame_stamp_ns();
-                    sample.base_t_ee =
-                        Isometry3::from_parts(out.base_p_ee_m.into(), a.goal.rotation);
-                    sample.base_v_ee_m_s = out.base_v_ee_m_s;
-                    sample.base_w_ee_rad_s = Vector3::zeros();
-                    // Keep the posture the approach ended with.
-                    sample.posture_rad = a.motion.sample(model, now).posture_rad;
-                    let end = *g.nominal().last().unwrap_or(&out.base_p_ee_m);
-                    sample.finished = out.status == TaskStatus::Finished;
-                    // Arrival at the end of the task: the goal is the last
-                    // nominal point.
-                    a.goal = Isometry3::from_parts(end.into(), a.goal.rotation);
-                    if sample.finished {
-                        shared.board.set_goal(&end);
-                    }
-                }
-            }
-            let (p, quat) = pose_to_arrays(&sample.base_t_ee);
-            seq += 1;
-            let mut sp = TaskSetpoint {
+        cycle += 1;
+        let mut io = LiveTaskIo {
+            ports: &ports,
+            shared,
+            trace: TaskCycleTrace {
                 stamp_ns: now,
-                seq,
-                motion_id: a.id,
-                // One missed task cycle is bridged by extrapolation, then the
-                // IK holds the last pose.
-                valid_for_ns: period_ns * 5 / 2,
-                base_p_ee_m: p,
-                base_quat_ee_xyzw: quat,
-                base_v_ee_m_s: sample.base_v_ee_m_s.into(),
-                base_w_ee_rad_s: sample.base_w_ee_rad_s.into(),
-                q_posture_rad: [0.0; MAX_JOINTS],
-                joint_count: n as u32,
-                flags: if sample.finished {
-                    setpoint_flags::FINAL
-                } else {
-                    0
-                },
-                source_frame_stamp_ns,
-            };
-            if let Some(q) = sample.posture_rad {
-                sp.q_posture_rad.copy_from_slice(q.as_slice());
-                sp.flags |= setpoint_flags::POSTURE_VALID;
-            }
-            if ports.send_setpoint(&sp).is_ok() {
-                last_setpoint = Some((now, sample.base_t_ee));
-            }
-            if let Some(pose) = measured_pose {
-                let pe =
-                    safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
-                let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
-                shared.board.set_errors(pe, oe);
-                // A joint goal also needs the posture (the null space) to arrive.
-                let joints_there = match (a.request.goal, measured) {
-                    (MotionGoal::Joint { q_rad }, Some(q)) => {
-                        (q - q_rad).amax() <= t.arrival_joint_tolerance_rad
-                    }
-                    _ => true,
-                };
-                if a.state == MotionState::Moving && sample.finished {
-                    if pe <= t.arrival_position_tolerance_m
-                        && oe <= t.arrival_orientation_tolerance_rad
-                        && joints_there
-                    {
-                        a.state = MotionState::Arrived;
-                        shared.board.set(a.id, MotionState::Arrived, ErrorCode::Ok);
-                    } else if now
-                        > a.motion_end_ns()
-                            .saturating_add((t.arrival_timeout_s * 1e9) as u64)
-                    {
-                        a.state = MotionState::Failed;
-                        shared
-                            .board
-                            .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
-                    }
-                }
-            }
-        }
+                seq: cycle,
+                ..TaskCycleTrace::default()
+            },
+        };
+        task.step(now, &mut io);
+        let _ = ports.send_trace(&io.trace);
         let t1 = monotonic_ns();
         let sample = TaskCycleSample {
             compute_ns: t1 - t0,
@@ -1023,209 +800,6 @@ pub fn run_task_thread(
         }
     }
     Ok(())
-}
-
-/// The task pipeline of the task thread: generator, start tolerance (m) and
-/// the model-swap scratch.
-type Pipeline = (TaskGenerator, f64, ModelScratch);
-
-/// The model hand-off at a task-cycle boundary. Takes the newest model that
-/// arrived since the last cycle (an older unread one is dropped): refused at
-/// once if invalid; if valid, adopted now when no task runs, else kept
-/// pending (a newer valid one replaces it). A pending model is adopted at
-/// the first boundary with no task running. Returns whether `report`
-/// changed.
-///
-/// # Real-time
-/// Soft-RT (task thread): no allocation on the common paths (a model
-/// copied into `pending`, a nominal swapped). Allocates when new obstacle
-/// terms rebuild the MPC (between tasks only) and formats one log line per
-/// outcome (rare).
-fn handle_models(
-    ports: &TaskPorts,
-    pipeline: &mut Option<Pipeline>,
-    pending: &mut TaskModel,
-    report: &mut ModelReport,
-    task_busy: bool,
-) -> bool {
-    let mut changed = false;
-    let _ = ports.with_newest_model(|m| {
-        changed = true;
-        let Some((g, _, scratch)) = pipeline.as_mut() else {
-            report.reject(m.model_id, &ModelError::NoPipeline);
-            tracing::warn!(
-                "task model {} rejected: {}",
-                m.model_id,
-                ModelError::NoPipeline
-            );
-            return;
-        };
-        // Versions only move forward: a learner that restarts, or a stale
-        // sample, cannot take an older model back into use.
-        let newest = report.active_id.max(report.pending_id);
-        let checked = if m.model_id != 0 && m.model_id <= newest {
-            Err(ModelError::NotNewer {
-                id: m.model_id,
-                newest,
-            })
-        } else {
-            g.validate_model(m)
-        };
-        if let Err(e) = checked {
-            report.reject(m.model_id, &e);
-            tracing::warn!(
-                "task model {} rejected: {e}; model {} stays in use",
-                m.model_id,
-                report.active_id
-            );
-            return;
-        }
-        if report.pending_id != 0 {
-            tracing::info!(
-                "task model {} supersedes pending model {}",
-                m.model_id,
-                report.pending_id
-            );
-            report.pending_id = 0;
-        }
-        if task_busy {
-            *pending = *m;
-            report.pending_id = m.model_id;
-            tracing::info!(
-                "task model {} is valid; adopted when the running task ends",
-                m.model_id
-            );
-        } else {
-            adopt_model(g, scratch, m, report);
-        }
-    });
-    if report.pending_id != 0
-        && !task_busy
-        && let Some((g, _, scratch)) = pipeline.as_mut()
-    {
-        report.pending_id = 0;
-        adopt_model(g, scratch, pending, report);
-        changed = true;
-    }
-    changed
-}
-
-fn adopt_model(
-    g: &mut TaskGenerator,
-    scratch: &mut ModelScratch,
-    m: &TaskModel,
-    report: &mut ModelReport,
-) {
-    let t0 = monotonic_ns();
-    match g.try_replace_model(m, scratch) {
-        Ok(()) => {
-            report.active_id = m.model_id;
-            report.adopted += 1;
-            tracing::info!(
-                "task model {} adopted: {} points ({:.1} s), {} obstacle classes{}, in {} us",
-                m.model_id,
-                m.point_count,
-                m.point_count as f64 * m.period_ns as f64 * 1e-9,
-                m.class_count,
-                if scratch.mpc_rebuilt() {
-                    " (new terms: MPC rebuilt)"
-                } else {
-                    ""
-                },
-                (monotonic_ns() - t0) / 1000
-            );
-        }
-        Err(e) => {
-            report.reject(m.model_id, &e);
-            tracing::warn!(
-                "task model {} rejected: {e}; model {} stays in use",
-                m.model_id,
-                report.active_id
-            );
-        }
-    }
-}
-
-impl ActiveMotion {
-    fn motion_end_ns(&self) -> u64 {
-        self.motion.start_ns() + (self.motion.duration_s() * 1e9) as u64
-    }
-}
-
-fn first_pose(path: &PosePath) -> Isometry3<f64> {
-    crate::tgp::path::pose_isometry(&path.poses[0])
-}
-
-fn last_pose(path: &PosePath) -> Isometry3<f64> {
-    let poses = path.poses_in_use();
-    poses
-        .last()
-        .map_or_else(|| first_pose(path), crate::tgp::path::pose_isometry)
-}
-
-/// The min-jerk motion to the goal (for a task or a path: to its start)
-/// and the goal.
-#[allow(clippy::too_many_arguments)]
-fn plan(
-    model: &RobotModel,
-    request: &MotionRequest,
-    start: &Isometry3<f64>,
-    q_now: &JointVector,
-    now_ns: u64,
-    limits: &MotionLimits,
-    task_start_m: Option<Vector3<f64>>,
-    path_start: &Isometry3<f64>,
-) -> (MinJerkMotion, Isometry3<f64>) {
-    match request.goal {
-        MotionGoal::Path { posture_rad, .. } => {
-            let m = MinJerkMotion::cartesian(
-                start,
-                path_start,
-                now_ns,
-                limits,
-                request.speed_m_s,
-                Some(posture_rad),
-            );
-            (m, *path_start)
-        }
-        MotionGoal::Task => {
-            // Approach the task's start keeping the current orientation.
-            let p = task_start_m.unwrap_or(start.translation.vector);
-            let goal = Isometry3::from_parts(p.into(), start.rotation);
-            // The null space keeps the arm's current posture: a jump of the
-            // posture reference would be a jump of joint velocity.
-            let m = MinJerkMotion::cartesian(
-                start,
-                &goal,
-                now_ns,
-                limits,
-                request.speed_m_s,
-                Some(*q_now),
-            );
-            (m, goal)
-        }
-        MotionGoal::Cartesian {
-            position_m,
-            orientation,
-            posture_rad,
-        } => {
-            let goal =
-                Isometry3::from_parts(position_m.into(), orientation.unwrap_or(start.rotation));
-            let m = MinJerkMotion::cartesian(
-                start,
-                &goal,
-                now_ns,
-                limits,
-                request.speed_m_s,
-                Some(posture_rad),
-            );
-            (m, goal)
-        }
-        MotionGoal::Joint { q_rad } => {
-            let m = MinJerkMotion::joint(model, q_now, &q_rad, now_ns, limits);
-            (m, model.fk(&q_rad))
-        }
-    }
 }
 
 /// Non-RT side: request handling and status.

@@ -11,8 +11,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
-    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, PosePath, TaskModel,
-    TaskSetpoint,
+    CommandRequest, CommandResponse, DaemonStatus, IkCycleTrace, JointCommand, JointState,
+    PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
 };
 
 pub use iceoryx2::config::Config as BusConfig;
@@ -99,6 +99,7 @@ pub struct IkPorts {
     setpoint: Subscriber<Svc, TaskSetpoint, ()>,
     command: Publisher<Svc, JointCommand, ()>,
     command_event: Notifier<Svc>,
+    trace: Publisher<Svc, IkCycleTrace, ()>,
 }
 
 impl IkPorts {
@@ -119,12 +120,17 @@ impl IkPorts {
             .map_err(|e| port_err(services::JOINT_COMMAND, e))?;
         let event = services::joint_command_event(&node)?;
         let command_event = services::notifier(&event, services::JOINT_COMMAND_EVENT)?;
+        let trace = services::trace_ik(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::TRACE_IK, e))?;
         Ok(Self {
             _node: node,
             joint_state,
             setpoint,
             command,
             command_event,
+            trace,
         })
     }
 
@@ -142,7 +148,8 @@ impl IkPorts {
         let b = self.setpoint.update_connections();
         let c = self.command.update_connections();
         let d = self.command_event.update_connections();
-        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() {
+        let e = self.trace.update_connections();
+        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() && e.is_ok() {
             Ok(())
         } else {
             Err(IoFault::Connect)
@@ -183,6 +190,14 @@ impl IkPorts {
             .map(|_| ())
             .map_err(|_| IoFault::Send)
     }
+
+    /// Sends the cycle's trace.
+    ///
+    /// # Real-time
+    /// No allocation, no lock.
+    pub fn send_trace(&self, trace: &IkCycleTrace) -> Result<(), IoFault> {
+        publish(&self.trace, trace)
+    }
 }
 
 /// Ports of the soft-RT task thread.
@@ -192,6 +207,7 @@ pub struct TaskPorts {
     setpoint: Publisher<Svc, TaskSetpoint, ()>,
     camera: Subscriber<Svc, [u8], shm_schemas::CameraFrameHeader>,
     model: Subscriber<Svc, TaskModel, ()>,
+    trace: Publisher<Svc, TaskCycleTrace, ()>,
 }
 
 impl TaskPorts {
@@ -214,12 +230,17 @@ impl TaskPorts {
             .subscriber_builder()
             .create()
             .map_err(|e| port_err(services::TASK_MODEL, e))?;
+        let trace = services::trace_task(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::TRACE_TASK, e))?;
         Ok(Self {
             _node: node,
             joint_state,
             setpoint,
             camera,
             model,
+            trace,
         })
     }
 
@@ -231,6 +252,11 @@ impl TaskPorts {
     /// Sends a setpoint.
     pub fn send_setpoint(&self, sp: &TaskSetpoint) -> Result<(), IoFault> {
         publish(&self.setpoint, sp)
+    }
+
+    /// Sends the cycle's trace.
+    pub fn send_trace(&self, trace: &TaskCycleTrace) -> Result<(), IoFault> {
+        publish(&self.trace, trace)
     }
 
     /// Hands the newest task model received since the last call (older ones

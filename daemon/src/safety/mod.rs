@@ -209,6 +209,31 @@ pub enum ModeRequest {
     Reset,
 }
 
+impl ModeRequest {
+    /// Its code in a cycle trace (`shm_schemas::traced_mode_request`).
+    pub fn trace_code(self) -> u32 {
+        use shm_schemas::traced_mode_request as c;
+        match self {
+            Self::Hold => c::HOLD,
+            Self::Resume => c::RESUME,
+            Self::EStop => c::ESTOP,
+            Self::Reset => c::RESET,
+        }
+    }
+
+    /// Decodes a cycle trace's code; `None` for an unknown one.
+    pub fn from_trace_code(code: u32) -> Option<Self> {
+        use shm_schemas::traced_mode_request as c;
+        match code {
+            c::HOLD => Some(Self::Hold),
+            c::RESUME => Some(Self::Resume),
+            c::ESTOP => Some(Self::EStop),
+            c::RESET => Some(Self::Reset),
+            _ => None,
+        }
+    }
+}
+
 /// What the IK step must do this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Action {
