@@ -72,25 +72,29 @@ pub fn run(
             println!("{s}");
         }
     };
+    // Started before the stack, creating every service, so it records
+    // every sample from the daemon's first cycle (what `apprentice replay
+    // --reexecute` needs).
+    let recording = match &opts.record {
+        Some(path) => {
+            let prefix = crate::client::effective_prefix(up.prefix.as_deref());
+            Some(crate::record::RunRecording::start_first(
+                &prefix,
+                path,
+                &up,
+                &[
+                    ("scene", opts.seed.to_string()),
+                    ("obstacle", opts.obstacle.clone()),
+                    ("obstacle_speed_m_s", opts.speed_m_s.to_string()),
+                ],
+            )?)
+        }
+        None => None,
+    };
     say("starting apprentice-daemon, apprentice-sim-servo and apprentice-sim-world ...");
     let mut stack = Stack::start(&up)?;
     let mut client = DaemonClient::connect(Some(&stack.prefix))?;
     let mut truth = TruthReader::connect(&stack.prefix)?;
-    // Started once the stack is up and waited for until it has subscribed
-    // to every service on the bus, so it records the whole task.
-    let recording = match &opts.record {
-        Some(path) => Some(crate::record::RunRecording::start(
-            &stack.prefix,
-            path,
-            &up,
-            &[
-                ("scene", opts.seed.to_string()),
-                ("obstacle", opts.obstacle.clone()),
-                ("obstacle_speed_m_s", opts.speed_m_s.to_string()),
-            ],
-        )?),
-        None => None,
-    };
     if let Some(t) = trace.as_mut() {
         t.start(&stack.prefix);
     }

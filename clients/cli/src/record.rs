@@ -57,6 +57,17 @@ pub struct ReplayArgs {
     /// replayed service.
     #[arg(long, value_name = "S")]
     wait_for_readers: Option<f64>,
+    /// Publish nothing: re-run the daemon's task and IK steps on the
+    /// recorded inputs and compare their outputs with the recorded ones,
+    /// byte for byte (exit code 1 on a difference). Needs a recording
+    /// started before the daemon, as `apprentice demo pick-place --record`
+    /// makes.
+    #[arg(long, conflicts_with_all = ["speed", "as_fast_as_possible", "services", "wait_for_readers"])]
+    reexecute: bool,
+    /// With --reexecute: use this daemon configuration instead of the
+    /// recorded one (what-if: where do the outputs first differ?).
+    #[arg(long, value_name = "FILE", requires = "reexecute")]
+    daemon_config: Option<PathBuf>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -153,6 +164,12 @@ pub fn replay(prefix: Option<&str>, a: &ReplayArgs) -> Result<ExitCode, AnyError
     if let Some(w) = a.wait_for_readers {
         cmd.arg("--wait-for-readers").arg(w.to_string());
     }
+    if a.reexecute {
+        cmd.arg("--reexecute");
+    }
+    if let Some(c) = &a.daemon_config {
+        cmd.arg("--daemon-config").arg(c);
+    }
     if a.json {
         cmd.arg("--json");
     }
@@ -184,6 +201,29 @@ impl RunRecording {
         up: &UpOptions,
         seeds: &[(&str, String)],
     ) -> Result<Self, AnyError> {
+        Self::spawn(prefix, path, up, seeds, false)
+    }
+
+    /// Like [`Self::start`], for a recorder started before the stack: it
+    /// creates every service at once (`--create-services`), so it records
+    /// every sample from the daemon's first cycle, which
+    /// `apprentice replay --reexecute` needs.
+    pub fn start_first(
+        prefix: &str,
+        path: &Path,
+        up: &UpOptions,
+        seeds: &[(&str, String)],
+    ) -> Result<Self, AnyError> {
+        Self::spawn(prefix, path, up, seeds, true)
+    }
+
+    fn spawn(
+        prefix: &str,
+        path: &Path,
+        up: &UpOptions,
+        seeds: &[(&str, String)],
+        create_services: bool,
+    ) -> Result<Self, AnyError> {
         let bin = sibling_binary("apprentice-recorder")?;
         let ready_file = std::env::temp_dir().join(format!(
             "apprentice-recorder-ready-{}-{prefix}",
@@ -206,6 +246,9 @@ impl RunRecording {
         }
         if let Some(c) = &up.config {
             cmd.arg("--config").arg(c);
+        }
+        if create_services {
+            cmd.arg("--create-services");
         }
         for (k, v) in seeds {
             cmd.arg("--seed-info").arg(format!("{k}={v}"));

@@ -22,7 +22,8 @@ use iceoryx2::service::Service as _;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    WorldTruth,
 };
 
 use crate::catalog::Service;
@@ -41,6 +42,11 @@ pub struct BusOptions {
     pub services: Vec<Service>,
     /// How often to look for services not open yet.
     pub retry_period: Duration,
+    /// Create the selected services at once (with the QoS of
+    /// `shm_schemas::services`) instead of waiting for them to appear: a
+    /// recorder started before the daemon then gets every sample from the
+    /// first, which re-execution needs.
+    pub create: bool,
     /// How long to sleep between two drains of all subscribers. The
     /// joint-rate services buffer 4 samples per reader (16 ms at 250 Hz),
     /// the camera 2 frames (66 ms at 30 Hz): 1 ms keeps well inside both.
@@ -70,6 +76,8 @@ enum Port {
     GraspOutcome(Sub<GraspOutcome>),
     DemoRequest(Sub<DemoRequest>),
     GraspDemonstration(Sub<GraspDemonstration>),
+    TraceIk(Sub<IkCycleTrace>),
+    TraceTask(Sub<TaskCycleTrace>),
 }
 
 fn port_err(
@@ -165,6 +173,18 @@ fn open(service: Service, node: &Node<ipc::Service>) -> Result<Port, OpenError> 
                 .create()
                 .map_err(e)?,
         ),
+        Service::TraceIk => Port::TraceIk(
+            services::trace_ik(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::TraceTask => Port::TraceTask(
+            services::trace_task(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
     })
 }
 
@@ -198,6 +218,8 @@ impl Port {
             Self::GraspDemonstration(s) => {
                 drain_typed(s, |p| Sample::GraspDemonstration(Box::new(*p)), take)
             }
+            Self::TraceIk(s) => drain_typed(s, |p| Sample::TraceIk(*p), take),
+            Self::TraceTask(s) => drain_typed(s, |p| Sample::TraceTask(*p), take),
             Self::Camera(sub) => {
                 let mut take = take;
                 while let Some(s) = sub.receive()? {
@@ -260,7 +282,7 @@ pub fn receive_loop(
     while !stop() {
         if Instant::now() >= next_retry {
             for slot in slots.iter_mut().filter(|s| s.port.is_none()) {
-                if !exists(slot.service, &options.config) {
+                if !options.create && !exists(slot.service, &options.config) {
                     continue;
                 }
                 match open(slot.service, &node) {

@@ -37,10 +37,14 @@ pub enum Service {
     DemoRequest,
     /// `apprentice/grasp/demonstration`.
     GraspDemonstration,
+    /// `apprentice/trace/ik` (the daemon's IK cycle traces).
+    TraceIk,
+    /// `apprentice/trace/task` (the daemon's task cycle traces).
+    TraceTask,
 }
 
 /// Number of [`Service`]s.
-pub const SERVICE_COUNT: usize = 12;
+pub const SERVICE_COUNT: usize = 14;
 
 /// A Foxglove view: a JSON channel derived from a service's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -143,6 +147,8 @@ impl Service {
         Service::GraspOutcome,
         Service::DemoRequest,
         Service::GraspDemonstration,
+        Service::TraceIk,
+        Service::TraceTask,
     ];
 
     /// Index into per-service arrays (0..[`SERVICE_COUNT`]).
@@ -165,6 +171,8 @@ impl Service {
             Self::GraspOutcome => services::GRASP_OUTCOME,
             Self::DemoRequest => services::DEMO_REQUEST,
             Self::GraspDemonstration => services::GRASP_DEMONSTRATION,
+            Self::TraceIk => services::TRACE_IK,
+            Self::TraceTask => services::TRACE_TASK,
         }
     }
 
@@ -189,6 +197,8 @@ impl Service {
             Self::GraspOutcome => "/apprentice/grasp/outcome",
             Self::DemoRequest => "/apprentice/grasp/demo_request",
             Self::GraspDemonstration => "/apprentice/grasp/demonstration",
+            Self::TraceIk => "/apprentice/trace/ik",
+            Self::TraceTask => "/apprentice/trace/task",
         }
     }
 
@@ -204,7 +214,7 @@ impl Service {
             Self::WorldTruth => &[View::Scene],
             Self::TaskModel => &[View::NominalPath],
             Self::PosePath => &[View::PathPoses, View::PathScene],
-            Self::GraspTrial | Self::DemoRequest => &[],
+            Self::GraspTrial | Self::DemoRequest | Self::TraceIk | Self::TraceTask => &[],
             Self::GraspOutcome => &[View::GraspOutcome],
             Self::GraspDemonstration => &[View::DemonstrationScene],
         }

@@ -22,8 +22,9 @@
 use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, DemoSample, DmpModel, GraspDemonstration,
-    GraspOutcome, GraspSceneSpec, GraspTrial, JointCommand, JointState, LatencySummary,
-    ObstacleClassModel, ObstacleTruth, PathPose, PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    GraspOutcome, GraspSceneSpec, GraspTrial, IkCycleTrace, JointCommand, JointState,
+    LatencySummary, ObstacleClassModel, ObstacleTruth, PathPose, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, WorldTruth,
 };
 
 /// MCAP message encoding of the exact channels: the `#[repr(C)]` bytes.
@@ -218,6 +219,7 @@ const CLS: usize = shm_schemas::MAX_MODEL_CLASSES;
 const DMPW: usize = 3 * shm_schemas::MAX_DMP_WEIGHTS_PER_DIM;
 const POSES: usize = shm_schemas::MAX_PATH_POSES;
 const DEMO: usize = shm_schemas::MAX_DEMO_SAMPLES;
+const MODE_REQUESTS: usize = shm_schemas::MAX_TRACED_MODE_REQUESTS;
 
 repr_c!(JointState, {
     stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_rad_s: [f64; J], tau_nm: [f64; J],
@@ -296,6 +298,17 @@ repr_c!(DemoRequest, {
     degraded_value: f64, teacher_seed: u64,
 });
 repr_c!(DemoSample, { t_s: f64, base_p_m: [f64; 3], opening: f64 });
+repr_c!(IkCycleTrace, {
+    stamp_ns: u64, seq: u64, joint_state_seq: u64, setpoint_seq: u64, output_seq: u64,
+    mode_requests: [u32; MODE_REQUESTS], mode_request_count: u32, flags: u32,
+});
+repr_c!(TaskCycleTrace, {
+    stamp_ns: u64, seq: u64, joint_state_seq: u64, first_frame_seq: u64, last_frame_seq: u64,
+    frame_count: u32, mode: u32, fault_word: u64, model_seq: u64, model_stamp_ns: u64,
+    output_seq: u64, motion_requests: u32, motion_kind: u32, motion_id: u64,
+    motion_path_id: u64, motion_speed_m_s: f64, motion_position_m: [f64; 3],
+    motion_quat_xyzw: [f64; 4], motion_q_rad: [f64; J], flags: u32, reserved: u32,
+});
 repr_c!(GraspDemonstration, {
     stamp_ns: u64, seq: u64, request_id: u64, sample_count: u32, status: u32,
     samples: [DemoSample; DEMO],
@@ -372,6 +385,8 @@ mod tests {
             GraspOutcome::layout(),
             DemoRequest::layout(),
             GraspDemonstration::layout(),
+            IkCycleTrace::layout(),
+            TaskCycleTrace::layout(),
         ] {
             check_covers(&l);
         }

@@ -47,5 +47,6 @@ pub mod foxglove;
 pub mod layout;
 pub mod meta;
 pub mod record;
+pub mod reexec;
 pub mod replay;
 pub mod stats;

@@ -94,6 +94,11 @@ struct Args {
     /// How often to look for services that are not on the bus yet, ms.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     retry_ms: u64,
+    /// Create every selected service at once instead of waiting for its
+    /// publisher: started before the daemon, the recorder records every
+    /// sample from the first (what `apprentice replay --reexecute` needs).
+    #[arg(long)]
+    create_services: bool,
     /// Once subscribed to every selected service already on the bus, write
     /// their names (one a line) to FILE: a supervisor waits for it before it
     /// starts the run to record.
@@ -365,6 +370,7 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         config,
         services: services.clone(),
         retry_period: Duration::from_millis(args.retry_ms),
+        create: args.create_services,
         poll_period: Duration::from_millis(1),
     };
     let receiver = {

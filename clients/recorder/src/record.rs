@@ -25,7 +25,8 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    WorldTruth,
 };
 
 use crate::catalog::{Service, View};
@@ -65,6 +66,10 @@ pub enum Sample {
     DemoRequest(DemoRequest),
     /// From `apprentice/grasp/demonstration`.
     GraspDemonstration(Box<GraspDemonstration>),
+    /// From `apprentice/trace/ik`.
+    TraceIk(IkCycleTrace),
+    /// From `apprentice/trace/task`.
+    TraceTask(TaskCycleTrace),
 }
 
 impl Sample {
@@ -83,6 +88,8 @@ impl Sample {
             Self::GraspOutcome(_) => Service::GraspOutcome,
             Self::DemoRequest(_) => Service::DemoRequest,
             Self::GraspDemonstration(_) => Service::GraspDemonstration,
+            Self::TraceIk(_) => Service::TraceIk,
+            Self::TraceTask(_) => Service::TraceTask,
         }
     }
 
@@ -101,6 +108,8 @@ impl Sample {
             Self::GraspOutcome(s) => s.stamp_ns,
             Self::DemoRequest(s) => s.stamp_ns,
             Self::GraspDemonstration(s) => s.stamp_ns,
+            Self::TraceIk(s) => s.stamp_ns,
+            Self::TraceTask(s) => s.stamp_ns,
         }
     }
 
@@ -119,6 +128,8 @@ impl Sample {
             Self::GraspOutcome(s) => s.seq,
             Self::DemoRequest(s) => s.seq,
             Self::GraspDemonstration(s) => s.seq,
+            Self::TraceIk(s) => s.seq,
+            Self::TraceTask(s) => s.seq,
         }
     }
 }
@@ -146,6 +157,8 @@ pub fn exact_schema(s: Service) -> (String, Value) {
         Service::GraspOutcome => (GraspOutcome::layout(), None, None, None),
         Service::DemoRequest => (DemoRequest::layout(), None, None, None),
         Service::GraspDemonstration => (GraspDemonstration::layout(), None, None, None),
+        Service::TraceIk => (IkCycleTrace::layout(), None, None, None),
+        Service::TraceTask => (TaskCycleTrace::layout(), None, None, None),
         Service::CameraTop => (
             CameraFrameHeader::layout(),
             Some(
@@ -494,6 +507,8 @@ impl<W: Write + Seek> Recording<W> {
             Sample::GraspOutcome(v) => self.put(exact, log, stamp, bytes_of(v))?,
             Sample::DemoRequest(v) => self.put(exact, log, stamp, bytes_of(v))?,
             Sample::GraspDemonstration(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
+            Sample::TraceIk(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::TraceTask(v) => self.put(exact, log, stamp, bytes_of(v))?,
             Sample::Camera { header, pixels } => {
                 let mut buf = std::mem::take(&mut self.scratch);
                 buf.clear();
@@ -541,7 +556,10 @@ impl<W: Write + Seek> Recording<W> {
             }
             Sample::PosePath(v) => foxglove::pose_path(v, &self.robot)
                 .map(|(poses, scene)| vec![(View::PathPoses, poses), (View::PathScene, scene)]),
-            Sample::GraspTrial(_) | Sample::DemoRequest(_) => Ok(vec![]),
+            Sample::GraspTrial(_)
+            | Sample::DemoRequest(_)
+            | Sample::TraceIk(_)
+            | Sample::TraceTask(_) => Ok(vec![]),
             Sample::GraspOutcome(v) => {
                 foxglove::grasp_outcome(v).map(|o| vec![(View::GraspOutcome, o)])
             }

@@ -42,7 +42,8 @@ use serde::Serialize;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    WorldTruth,
 };
 
 use crate::catalog::{SERVICE_COUNT, Service};
@@ -238,6 +239,8 @@ pub fn payload_layout(s: Service) -> layout::Layout {
         Service::GraspOutcome => GraspOutcome::layout(),
         Service::DemoRequest => DemoRequest::layout(),
         Service::GraspDemonstration => GraspDemonstration::layout(),
+        Service::TraceIk => IkCycleTrace::layout(),
+        Service::TraceTask => TaskCycleTrace::layout(),
     }
 }
 
@@ -576,6 +579,8 @@ enum Port {
     GraspOutcome(Pub<GraspOutcome>),
     DemoRequest(Pub<DemoRequest>),
     GraspDemonstration(Pub<GraspDemonstration>),
+    TraceIk(Pub<IkCycleTrace>),
+    TraceTask(Pub<TaskCycleTrace>),
 }
 
 /// Sends `data` (exactly `size_of::<T>()` bytes, checked by the reader) as
@@ -621,6 +626,8 @@ impl Port {
             Self::GraspOutcome(p) => send_bytes(p, data),
             Self::DemoRequest(p) => send_bytes(p, data),
             Self::GraspDemonstration(p) => send_bytes(p, data),
+            Self::TraceIk(p) => send_bytes(p, data),
+            Self::TraceTask(p) => send_bytes(p, data),
             Self::Camera(p) => {
                 let h = core::mem::size_of::<CameraFrameHeader>();
                 let header: CameraFrameHeader = data
@@ -769,6 +776,10 @@ impl Publishers {
                     s,
                     &prefix
                 ),
+                Service::TraceIk => typed_port!(services::trace_ik(&node)?, TraceIk, s, &prefix),
+                Service::TraceTask => {
+                    typed_port!(services::trace_task(&node)?, TraceTask, s, &prefix)
+                }
                 Service::CameraTop => {
                     let f = services::camera_top(&node)?;
                     let counts = (
@@ -844,6 +855,12 @@ impl Publishers {
                     .dynamic_config()
                     .number_of_subscribers(),
                 Service::GraspDemonstration => services::grasp_demonstration(&self.node)?
+                    .dynamic_config()
+                    .number_of_subscribers(),
+                Service::TraceIk => services::trace_ik(&self.node)?
+                    .dynamic_config()
+                    .number_of_subscribers(),
+                Service::TraceTask => services::trace_task(&self.node)?
                     .dynamic_config()
                     .number_of_subscribers(),
             };

@@ -9,12 +9,18 @@
 //! `--as-fast-as-possible`). SIGINT / SIGTERM stop it between samples.
 //! Prints what it published (`--json`: one JSON object on stdout). Exit
 //! code 0; bad arguments, a bad file or a refused publisher 2.
+//!
+//! `--reexecute` publishes nothing: it runs the daemon's task and IK steps
+//! on the recorded inputs ([`apprentice_recorder::reexec`]) and compares
+//! their outputs with the recorded ones byte for byte. Exit code 0 when
+//! every output is identical, 1 on a difference, 2 when it cannot be done.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use apprentice_recorder::catalog;
+use apprentice_recorder::reexec;
 use apprentice_recorder::replay::{self, FileEnd, Pace, ReplayOptions, ReplaySummary};
 use clap::Parser;
 
@@ -49,6 +55,16 @@ struct Args {
     /// `apprentice_`).
     #[arg(long)]
     bus_prefix: Option<String>,
+    /// Instead of publishing: re-run the daemon's task and IK steps on the
+    /// recorded inputs and compare their outputs with the recorded ones,
+    /// byte for byte (needs a recording started before the daemon).
+    #[arg(long, conflicts_with_all = ["speed", "as_fast_as_possible", "services", "wait_for_readers"])]
+    reexecute: bool,
+    /// With --reexecute: use this daemon configuration instead of the
+    /// recorded one (what-if: the report shows where the outputs first
+    /// differ).
+    #[arg(long, value_name = "FILE", requires = "reexecute")]
+    daemon_config: Option<PathBuf>,
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -162,8 +178,84 @@ fn print_summary(s: &ReplaySummary) {
     }
 }
 
+fn print_reexec(r: &reexec::ReexecReport) {
+    eprintln!(
+        "apprentice-replay: re-executed {} ({}, robot {}): {}",
+        r.file,
+        r.daemon_config_origin,
+        r.robot,
+        if r.identical {
+            "every output identical"
+        } else {
+            "OUTPUTS DIFFER"
+        }
+    );
+    for l in [&r.task, &r.ik] {
+        eprintln!(
+            "  {:<24} {:>7} cycles ({} at the file's end not re-executed), {:>7} outputs, {:>7} identical",
+            l.trace, l.cycles, l.tail_cycles, l.outputs, l.identical
+        );
+        if let Some(d) = &l.first_difference {
+            eprintln!(
+                "    first difference: cycle {}, output seq {}, field {}: recorded {} / re-executed {}",
+                d.cycle, d.output_seq, d.field, d.recorded, d.reexecuted
+            );
+        }
+    }
+}
+
+fn run_reexec(args: &Args) -> ExitCode {
+    let name = args.file.display().to_string();
+    let result = std::fs::read(&args.file)
+        .map_err(|source| {
+            reexec::ReexecError::Read(replay::ReplayError::Read {
+                path: name.clone(),
+                source,
+            })
+        })
+        .and_then(|buf| {
+            let config = match &args.daemon_config {
+                None => None,
+                Some(p) => Some((
+                    p.display().to_string(),
+                    std::fs::read_to_string(p).map_err(|source| {
+                        reexec::ReexecError::Read(replay::ReplayError::Read {
+                            path: p.display().to_string(),
+                            source,
+                        })
+                    })?,
+                )),
+            };
+            reexec::reexecute(&name, &buf, config)
+        });
+    match result {
+        Ok(r) => {
+            if args.json {
+                match serde_json::to_string(&r) {
+                    Ok(s) => println!("{s}"),
+                    Err(e) => eprintln!("apprentice-replay: error: summary: {e}"),
+                }
+            } else {
+                print_reexec(&r);
+            }
+            if r.identical {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            }
+        }
+        Err(e) => {
+            eprintln!("apprentice-replay: error: {name}: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
+    if args.reexecute {
+        return run_reexec(&args);
+    }
     match run(&args) {
         Ok(summary) => {
             if args.json {

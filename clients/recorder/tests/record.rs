@@ -15,7 +15,8 @@ use iceoryx2::prelude::*;
 use shm_schemas::services;
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    JointCommand, JointState, PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    WorldTruth, trace_flags,
 };
 
 /// Samples published per service.
@@ -136,6 +137,8 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let go_f = services::grasp_outcome(&node).unwrap();
     let dr_f = services::demo_request(&node).unwrap();
     let gd_f = services::grasp_demonstration(&node).unwrap();
+    let ti_f = services::trace_ik(&node).unwrap();
+    let tt_f = services::trace_task(&node).unwrap();
     let js = js_f.publisher_builder().create().unwrap();
     let jc = jc_f.publisher_builder().create().unwrap();
     let sp = sp_f.publisher_builder().create().unwrap();
@@ -153,6 +156,8 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let go = go_f.publisher_builder().create().unwrap();
     let dr = dr_f.publisher_builder().create().unwrap();
     let gd = gd_f.publisher_builder().create().unwrap();
+    let ti = ti_f.publisher_builder().create().unwrap();
+    let tt = tt_f.publisher_builder().create().unwrap();
 
     let subscribed = wait_for(Duration::from_secs(20), || {
         [
@@ -168,6 +173,8 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             go_f.dynamic_config().number_of_subscribers(),
             dr_f.dynamic_config().number_of_subscribers(),
             gd_f.dynamic_config().number_of_subscribers(),
+            ti_f.dynamic_config().number_of_subscribers(),
+            tt_f.dynamic_config().number_of_subscribers(),
         ]
         .iter()
         .all(|&n| n >= 1)
@@ -182,6 +189,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let mut published_states = Vec::new();
     let mut published_models = Vec::new();
     let mut published_grasp = Vec::new();
+    let mut published_traces = Vec::new();
     for i in 0..N {
         let s = joint_state(i);
         js.send_copy(s).unwrap();
@@ -260,6 +268,25 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         go.send_copy(o).unwrap();
         dr.send_copy(r).unwrap();
         gd.send_copy(d).unwrap();
+        let ik_trace = IkCycleTrace {
+            stamp_ns: stamp(7, i),
+            seq: i + 1,
+            joint_state_seq: i + 1,
+            output_seq: i + 1,
+            flags: trace_flags::HAS_JOINT_STATE | trace_flags::HAS_OUTPUT,
+            ..Default::default()
+        };
+        ti.send_copy(ik_trace).unwrap();
+        published_traces.push(ik_trace);
+        tt.send_copy(TaskCycleTrace {
+            stamp_ns: stamp(8, i),
+            seq: i + 1,
+            output_seq: i + 1,
+            motion_q_rad: [0.1 * i as f64; shm_schemas::MAX_JOINTS],
+            flags: trace_flags::HAS_OUTPUT,
+            ..Default::default()
+        })
+        .unwrap();
         published_grasp.push((p, t, o, r, d));
         std::thread::sleep(ROUND);
     }
@@ -348,6 +375,8 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         ("/apprentice/grasp/demo_request", n),
         ("/apprentice/grasp/demonstration", n),
         ("/apprentice/grasp/demonstration/scene", n),
+        ("/apprentice/trace/ik", n),
+        ("/apprentice/trace/task", n),
     ]);
     for (topic, count) in &want {
         assert_eq!(c.get(*topic).copied().unwrap_or(0), *count, "{topic}");
@@ -381,6 +410,15 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .map(|m| decode::<TaskModel>(&m.data).model_id)
         .collect();
     assert_eq!(models, published_models);
+    let traces: Vec<IkCycleTrace> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/trace/ik")
+        .map(|m| {
+            assert_eq!(m.schema_name, "apprentice::IkCycleTrace/1");
+            decode(&m.data)
+        })
+        .collect();
+    assert_eq!(traces, published_traces);
     let grasp: Vec<(
         PosePath,
         GraspTrial,

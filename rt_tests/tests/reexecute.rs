@@ -1,0 +1,150 @@
+//! Deterministic re-execution through the real processes: `apprentice demo
+//! pick-place --record` records a whole pick-and-place run (the recorder
+//! starts before the daemon and creates every service, so it has each
+//! loop's cycle traces from the first), then `apprentice replay
+//! --reexecute` runs the daemon's task and IK steps again on the recorded
+//! inputs and must reproduce every recorded `TaskSetpoint` and
+//! `JointCommand` byte for byte. A changed IK gain must make the commands
+//! differ (and name where), and a recording that starts after the daemon
+//! is refused with the reason.
+
+use std::time::Duration;
+
+use apprentice_rt_tests::*;
+
+fn channel_messages(recording: &serde_json::Value, topic: &str) -> u64 {
+    recording["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == topic)
+        .unwrap_or_else(|| panic!("no channel {topic} in {recording}"))["messages"]
+        .as_u64()
+        .unwrap()
+}
+
+#[test]
+fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not() {
+    let prefix = unique_prefix("reexec");
+    let cfg = config_file(&prefix, 50);
+    let mcap = std::env::temp_dir().join(format!("{prefix}run.mcap"));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "demo",
+            "pick-place",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--record",
+            mcap.to_str().unwrap(),
+            "--obstacle",
+            "adversarial",
+            "--speed",
+            "0.45",
+            "--seed",
+            "1",
+            "--timeout",
+            "90",
+        ],
+    );
+    println!("pick-place: exit {code:?} {v}");
+    // The traces are published inside the counted IK step: still no heap.
+    assert_eq!(v["status"]["ik_step_allocations"], 0, "{v}");
+    let recording = &v["recording"];
+    assert!(recording["error"].is_null(), "{recording}");
+    let commands = channel_messages(recording, "/apprentice/joint_command");
+    let setpoints = channel_messages(recording, "/apprentice/task_setpoint");
+    assert!(commands > 2000 && setpoints > 400, "{recording}");
+
+    let (code, r) = cli_json(&prefix, &["replay", mcap.to_str().unwrap(), "--reexecute"]);
+    println!("re-execution: exit {code:?} {r}");
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["identical"], true, "{r}");
+    assert_eq!(
+        r["daemon_config_origin"],
+        cfg.to_str().unwrap(),
+        "the recorded configuration is the one the daemon ran with"
+    );
+    for (l, recorded) in [(&r["task"], setpoints), (&r["ik"], commands)] {
+        let outputs = l["outputs"].as_u64().unwrap();
+        let tail = l["tail_cycles"].as_u64().unwrap();
+        assert_eq!(l["identical"], outputs, "{l}");
+        assert!(l["first_difference"].is_null(), "{l}");
+        // Every recorded output is compared, but for the few cycles at the
+        // file's end whose samples the recorder had not taken yet.
+        assert!(tail <= 5, "{l}");
+        assert!(
+            outputs <= recorded && outputs + tail >= recorded,
+            "{outputs} outputs compared of {recorded} recorded: {l}"
+        );
+    }
+
+    // What if the IK's position gain had been lower? Same inputs, other
+    // commands: the first difference is named. The task loop's setpoints
+    // do not depend on the gain (its joint state is the recorded one).
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("position_gain_1_s = 50.0"));
+    let whatif = temp_file(
+        &prefix,
+        "whatif.toml",
+        &text.replace("position_gain_1_s = 50.0", "position_gain_1_s = 20.0"),
+    );
+    let (code, w) = cli_json(
+        &prefix,
+        &[
+            "replay",
+            mcap.to_str().unwrap(),
+            "--reexecute",
+            "--daemon-config",
+            whatif.to_str().unwrap(),
+        ],
+    );
+    println!("what-if: exit {code:?} {w}");
+    assert_eq!(code, Some(1), "{w}");
+    assert_eq!(w["identical"], false, "{w}");
+    assert!(w["task"]["first_difference"].is_null(), "{w}");
+    assert_eq!(w["ik"]["first_difference"]["field"], "q_rad", "{w}");
+    assert!(w["ik"]["identical"].as_u64().unwrap() < w["ik"]["outputs"].as_u64().unwrap() / 2);
+
+    let _ = std::fs::remove_file(&mcap);
+    let _ = std::fs::remove_file(&cfg);
+    let _ = std::fs::remove_file(&whatif);
+}
+
+#[test]
+fn a_recording_that_starts_after_the_daemon_is_refused_with_the_reason() {
+    let prefix = unique_prefix("reexec_late");
+    let cfg = config_file(&prefix, 50);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    std::thread::sleep(Duration::from_millis(300));
+    let mcap = std::env::temp_dir().join(format!("{prefix}late.mcap"));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "record",
+            "-o",
+            mcap.to_str().unwrap(),
+            "--force",
+            "--duration",
+            "1",
+        ],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    let out = cli(&prefix, &["replay", mcap.to_str().unwrap(), "--reexecute"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    println!("{stderr}");
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("starts at cycle")
+            && stderr.contains("start the recorder before the daemon"),
+        "{stderr}"
+    );
+    drop(probe);
+    servo.terminate(Duration::from_secs(5));
+    daemon.terminate(Duration::from_secs(5));
+    let _ = std::fs::remove_file(&mcap);
+    let _ = std::fs::remove_file(&cfg);
+}
