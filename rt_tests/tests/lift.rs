@@ -3,8 +3,10 @@
 //! `apprentice calibrate` on a generated pairs file and a bad one,
 //! `apprentice demo lift` (the learned policy keeping the table level on
 //! the daemon and sim-servo, the measured flange) and `apprentice demo
-//! reach-table` (GMR reproduced for a new table pose, played as a path).
-//! Fig. 8's figures over 100 seeds are checked in
+//! reach-table` (GMR reproduced for a new table pose, played as a path),
+//! from synthetic demonstrations and from the bundled demonstration and
+//! calibration files (`clients/learner/samples/reach`), and refusing bad
+//! files. Fig. 8's figures over 100 seeds are checked in
 //! clients/learner/tests/lift_qlearn.rs.
 
 use apprentice_rt_tests::*;
@@ -171,6 +173,10 @@ fn calibrate_recovers_a_known_transform_writes_it_and_refuses_a_bad_file_with_it
         ],
     );
     let stderr = String::from_utf8_lossy(&o.stderr);
+    for f in [&pairs, &bad] {
+        let _ = std::fs::remove_file(f);
+    }
+    let _ = std::fs::remove_file(std::env::temp_dir().join(format!("{prefix}bad.csv")));
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("bad2.csv:1") && stderr.contains("missing column ext_z_m"),
@@ -262,4 +268,164 @@ fn the_generalised_reach_to_a_new_table_pose_ends_at_the_grasp_point_through_the
         assert_eq!(y < 0.0, mirror, "{v}");
     }
     let _ = std::fs::remove_file(&config);
+}
+
+/// The bundled reach demonstrations and calibration.
+const REACH_SAMPLES: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../clients/learner/samples/reach"
+);
+
+#[test]
+fn the_reach_from_demonstration_files_and_a_calibration_file_ends_at_the_grasp_point() {
+    let prefix = unique_prefix("reachfiles");
+    let config = config_file(&prefix, 50);
+    let calibration = format!("{REACH_SAMPLES}/calibration/calibration.toml");
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "demo",
+            "reach-table",
+            "--table-pose",
+            "0.55,0.05,-20",
+            "--demos-dir",
+            REACH_SAMPLES,
+            "--calibration",
+            &calibration,
+            "--config",
+            config.to_str().unwrap(),
+            "--no-rt",
+        ],
+    );
+    let _ = std::fs::remove_file(&config);
+    assert_eq!(code, Some(0), "{v}");
+    println!("{v}");
+    assert_eq!(v["calibration"], calibration.as_str(), "{v}");
+    assert_eq!(v["calibration_method"], "rigid", "{v}");
+    let files = v["demonstrations"].as_array().expect("a file list");
+    assert_eq!(files.len(), 8, "{v}");
+    assert!(files[0].as_str().unwrap().ends_with("reach_01.csv"), "{v}");
+    assert_eq!(v["demonstration_count"], 8);
+    assert!(v.get("seed").is_none(), "{v}");
+    // The fitted calibration (0.5 mm of capture noise) is off the true
+    // torso placement by a fraction of a millimetre at the grasp.
+    let chain = v["frame_chain_error_m"].as_f64().unwrap();
+    assert!(chain > 0.0 && chain < 1e-3, "{v}");
+    let (s, g) = (
+        v["start_spread_m"].as_f64().unwrap(),
+        v["grasp_spread_m"].as_f64().unwrap(),
+    );
+    assert!(s > 5.0 * g, "{s} {g}");
+    // The daemon plays the path to its end (the GMR end, 4.5 mm from the
+    // grasp point with K = 5) and the flange stops there.
+    let end = &v["path_end_m"];
+    let flange = &v["final_flange_m"];
+    let to_end = (0..3)
+        .map(|i| (flange[i].as_f64().unwrap() - end[i].as_f64().unwrap()).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(to_end < 1e-3, "{to_end} {v}");
+    let path_end = v["path_end_error_m"].as_f64().unwrap();
+    assert!(path_end < 5e-3, "{v}");
+    let flange_error = v["final_flange_error_m"].as_f64().unwrap();
+    assert!(flange_error < 6e-3, "{v}");
+}
+
+#[test]
+fn reach_table_refuses_a_base_frame_file_and_a_bad_row_before_starting_anything() {
+    let prefix = unique_prefix("reachbad");
+    // A flange path in the robot base frame (no `# frame:` line) among
+    // good reach files: refused, the file named, exit 2, nothing started.
+    let transfer = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../clients/learner/samples/transfer/plain_1.csv"
+    );
+    let good = |i: usize| format!("{REACH_SAMPLES}/reach_0{i}.csv");
+    let (g1, g2) = (good(1), good(2));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "demo",
+            "reach-table",
+            "--demo",
+            &g1,
+            "--demo",
+            &g2,
+            "--demo",
+            transfer,
+            "--no-rt",
+        ],
+    );
+    assert_eq!(code, Some(2), "{v}");
+    assert_eq!(v["error"], "bad_input", "{v}");
+    let m = v["message"].as_str().unwrap();
+    assert!(
+        m.contains("plain_1.csv: no `# frame:` line") && m.contains("# frame: world"),
+        "{m}"
+    );
+
+    // A reach file with a bad value: the file and its line on stderr.
+    let text = std::fs::read_to_string(good(3)).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let header = lines.iter().position(|l| l.starts_with("t_s")).unwrap();
+    let mut row: Vec<&str> = lines[header + 3].split(',').collect();
+    row[1] = "1e999";
+    lines[header + 3] = row.join(",");
+    let bad = temp_file(&prefix, "reach_bad.csv", &(lines.join("\n") + "\n"));
+    let o = cli(
+        &prefix,
+        &[
+            "demo",
+            "reach-table",
+            "--demo",
+            &g1,
+            "--demo",
+            &g2,
+            "--demo",
+            bad.to_str().unwrap(),
+            "--no-rt",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let _ = std::fs::remove_file(&bad);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    let want = format!("{}:{}: column x_m", bad.display(), header + 4);
+    assert!(
+        stderr.contains(&want) && stderr.contains("not finite"),
+        "{want}: {stderr}"
+    );
+    assert!(!stderr.contains("starting apprentice-daemon"), "{stderr}");
+
+    // Two files are too few; a calibration that is not rigid is refused.
+    let o = cli(
+        &prefix,
+        &["demo", "reach-table", "--demo", &g1, "--demo", &g2],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("2 reach demonstration file(s)") && stderr.contains("at least 3"),
+        "{stderr}"
+    );
+    let affine = temp_file(
+        &prefix,
+        "affine.toml",
+        "method = \"affine\"\ninternal_from_external = [[1.01, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n",
+    );
+    let o = cli(
+        &prefix,
+        &[
+            "demo",
+            "reach-table",
+            "--calibration",
+            affine.to_str().unwrap(),
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let _ = std::fs::remove_file(&affine);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("affine.toml: method \"affine\": a rigid calibration"),
+        "{stderr}"
+    );
 }

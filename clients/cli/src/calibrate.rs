@@ -8,6 +8,9 @@
 //! predicted by the fit to the others): the error at new points, which is
 //! what the calibration is for. The more general fit is only recommended
 //! when it beats the simpler one there by more than 10 %.
+//!
+//! The file written is read back by [`CalibrationFile`] (`apprentice demo
+//! reach-table --calibration`): this module owns both sides of the format.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -16,6 +19,9 @@ use apprentice_learner::lift::calibration::{
     Calibration, CalibrationConfig, CalibrationError, CalibrationMethod, PointPair, Residuals,
     calibrate, read_pairs_csv_file,
 };
+use apprentice_learner::lift::frames::{Rigid, RobotExternal, RobotInternal};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use serde::Deserialize;
 use serde_json::json;
 
 use crate::AnyError;
@@ -134,6 +140,174 @@ fn calibration_toml(
         c.residuals.max_m,
         loo_rms_m.map_or("nan".to_string(), |v| format!("{v:.9}")),
     )
+}
+
+/// Largest calibration file read, bytes.
+pub const MAX_CALIBRATION_FILE_BYTES: u64 = 1024 * 1024;
+/// A rigid calibration's rotation may deviate from orthonormal by this
+/// much (`max |R^T R - I|`; the file holds 12 decimals).
+pub const RIGID_TOLERANCE: f64 = 1e-6;
+
+/// The residual statistics of a calibration file (`[residuals]`), m.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationFileResiduals {
+    /// RMS on the fitted pairs.
+    pub rms_m: f64,
+    /// Mean on the fitted pairs.
+    pub mean_m: f64,
+    /// Largest on the fitted pairs.
+    pub max_m: f64,
+    /// RMS with each pair predicted by the fit to the others (`nan` when
+    /// there were too few pairs).
+    pub leave_one_out_rms_m: f64,
+}
+
+/// A calibration file as [`run`] writes it (`config/calibration.toml`):
+/// `method`, `pairs`, `internal_from_external` (4x4, row-major, column
+/// vectors: `base_p = M ext_p`, m), `scale` and `[residuals]`. Only
+/// `method` and the matrix are required (a hand-written file may leave the
+/// statistics out); unknown keys are refused.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationFile {
+    /// `rigid`, `rigid-scaled` or `affine`.
+    pub method: String,
+    /// Pairs it was fitted to.
+    pub pairs: Option<usize>,
+    /// External (motion capture, torso body) to internal (base), row-major.
+    pub internal_from_external: [[f64; 4]; 4],
+    /// The uniform scale.
+    pub scale: Option<f64>,
+    /// The residual statistics.
+    pub residuals: Option<CalibrationFileResiduals>,
+}
+
+/// Why a calibration file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationFileError {
+    /// It cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// It is larger than [`MAX_CALIBRATION_FILE_BYTES`].
+    #[error(
+        "{path}: {size} bytes, more than the {MAX_CALIBRATION_FILE_BYTES}-byte limit for a calibration"
+    )]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size, bytes.
+        size: u64,
+    },
+    /// It is not the TOML `apprentice calibrate` writes.
+    #[error("{path}: not a calibration file: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The TOML error (line and column).
+        message: String,
+    },
+    /// Its values cannot be the transform asked for.
+    #[error("{path}: {reason}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl CalibrationFile {
+    /// Reads and parses a calibration file.
+    pub fn read(path: &Path) -> Result<Self, CalibrationFileError> {
+        let io = |source| CalibrationFileError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let size = std::fs::metadata(path).map_err(io)?.len();
+        if size > MAX_CALIBRATION_FILE_BYTES {
+            return Err(CalibrationFileError::TooLarge {
+                path: path.to_owned(),
+                size,
+            });
+        }
+        let bytes = std::fs::read(path).map_err(io)?;
+        let text = String::from_utf8(bytes).map_err(|_| CalibrationFileError::Parse {
+            path: path.to_owned(),
+            message: "not UTF-8 text".into(),
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses calibration TOML; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, CalibrationFileError> {
+        toml::from_str(text).map_err(|e: toml::de::Error| CalibrationFileError::Parse {
+            path: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })
+    }
+
+    /// The transform as a rigid map (rotation and translation), checked:
+    /// method `rigid`, every entry finite, the last row `0 0 0 1`, the
+    /// rotation orthonormal within [`RIGID_TOLERANCE`] and right-handed.
+    /// `origin` names the file in errors.
+    pub fn rigid(
+        &self,
+        origin: &Path,
+    ) -> Result<Rigid<RobotInternal, RobotExternal>, CalibrationFileError> {
+        let invalid = |reason: String| CalibrationFileError::Invalid {
+            path: origin.to_owned(),
+            reason,
+        };
+        let method = parse_method(&self.method).map_err(|e| invalid(format!("method {e}")))?;
+        if method != CalibrationMethod::Rigid {
+            return Err(invalid(format!(
+                "method {:?}: a rigid calibration (rotation and translation) is needed; the \
+                 frames are both metric, so recompute it with `apprentice calibrate PAIRS \
+                 --method rigid` (the recommended estimate)",
+                self.method
+            )));
+        }
+        let m = &self.internal_from_external;
+        for (r, row) in m.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(invalid(format!(
+                        "internal_from_external[{r}][{c}] = {v} is not finite"
+                    )));
+                }
+            }
+        }
+        if m[3] != [0.0, 0.0, 0.0, 1.0] {
+            return Err(invalid(format!(
+                "internal_from_external's last row is {:?}, not [0, 0, 0, 1]",
+                m[3]
+            )));
+        }
+        let r = Matrix3::from_fn(|i, j| m[i][j]);
+        let err = (r.transpose() * r - Matrix3::identity()).abs().max();
+        if err > RIGID_TOLERANCE {
+            return Err(invalid(format!(
+                "method \"rigid\" but the rotation part is not orthonormal: max |R^T R - I| = \
+                 {err:.2e} (tolerance {RIGID_TOLERANCE:.0e})"
+            )));
+        }
+        let det = r.determinant();
+        if det < 0.0 {
+            return Err(invalid(format!(
+                "the rotation part has determinant {det:.6}: a reflection, not a rotation"
+            )));
+        }
+        Ok(Rigid::new(
+            Rotation3::from_matrix_unchecked(r),
+            Vector3::new(m[0][3], m[1][3], m[2][3]),
+        ))
+    }
 }
 
 fn input_error(e: &CalibrationError, json: bool) -> ExitCode {
@@ -305,5 +479,123 @@ impl CalibrateArgs {
             out: self.out.clone(),
             json: self.json,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use apprentice_learner::lift::calibration::PointPair;
+
+    fn fitted(method: CalibrationMethod) -> Calibration {
+        let (a, t) = (0.4f64, [0.1, -0.2, 0.3]);
+        let pairs: Vec<PointPair> = (0..12)
+            .map(|i| {
+                let e = [
+                    0.1 * (i % 3) as f64,
+                    0.2 * ((i / 3) % 2) as f64,
+                    0.05 * i as f64,
+                ];
+                let b = [
+                    a.cos() * e[0] - a.sin() * e[1] + t[0],
+                    a.sin() * e[0] + a.cos() * e[1] + t[1],
+                    e[2] + t[2],
+                ];
+                PointPair::new(e, b)
+            })
+            .collect();
+        calibrate(
+            &pairs,
+            &CalibrationConfig {
+                method,
+                ..CalibrationConfig::default()
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_written_file_reads_back_as_the_same_rigid_transform() {
+        let c = fitted(CalibrationMethod::Rigid);
+        let text = calibration_toml(&c, Path::new("pairs.csv"), 12, Some(1e-3));
+        let f = CalibrationFile::parse(&text, Path::new("c.toml")).unwrap();
+        assert_eq!(f.method, "rigid");
+        assert_eq!(f.pairs, Some(12));
+        assert_eq!(f.residuals.unwrap().leave_one_out_rms_m, 1e-3);
+        let r = f.rigid(Path::new("c.toml")).unwrap();
+        let m = r.matrix();
+        for (i, row) in c.matrix_row_major.iter().enumerate() {
+            for (j, want) in row.iter().enumerate() {
+                assert!((m[(i, j)] - want).abs() < 1e-11, "{i} {j}");
+            }
+        }
+        // Without leave-one-out figures: nan, still a file.
+        let text = calibration_toml(&c, Path::new("pairs.csv"), 12, None);
+        let f = CalibrationFile::parse(&text, Path::new("c.toml")).unwrap();
+        assert!(f.residuals.unwrap().leave_one_out_rms_m.is_nan());
+    }
+
+    #[test]
+    fn bad_non_rigid_and_non_finite_files_are_refused_with_the_reason() {
+        let origin = Path::new("c.toml");
+        let e = CalibrationFile::parse(
+            "method = \"rigid\"\ninternal_from_external = [1, 2]\n",
+            origin,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().starts_with("c.toml: not a calibration file"),
+            "{e}"
+        );
+        let e = CalibrationFile::parse("method = \"rigid\"\nmatrix = 1\n", origin).unwrap_err();
+        assert!(e.to_string().contains("matrix"), "{e}");
+        let affine = fitted(CalibrationMethod::Affine);
+        let text = calibration_toml(&affine, Path::new("p.csv"), 12, None);
+        let e = CalibrationFile::parse(&text, origin)
+            .unwrap()
+            .rigid(origin)
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("\"affine\"") && e.to_string().contains("--method rigid"),
+            "{e}"
+        );
+        let rigid = calibration_toml(
+            &fitted(CalibrationMethod::Rigid),
+            Path::new("p.csv"),
+            12,
+            None,
+        );
+        let mut f = CalibrationFile::parse(&rigid, origin).unwrap();
+        f.internal_from_external[1][3] = f64::NAN;
+        let e = f.rigid(origin).unwrap_err();
+        assert!(e.to_string().contains("[1][3] = NaN is not finite"), "{e}");
+        let mut f = CalibrationFile::parse(&rigid, origin).unwrap();
+        f.internal_from_external[0][0] *= 1.01;
+        assert!(
+            f.rigid(origin)
+                .unwrap_err()
+                .to_string()
+                .contains("not orthonormal")
+        );
+        let mut f2 = CalibrationFile::parse(&rigid, origin).unwrap();
+        f2.internal_from_external = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        assert!(
+            f2.rigid(origin)
+                .unwrap_err()
+                .to_string()
+                .contains("reflection")
+        );
+        f2.internal_from_external[3] = [0.0, 0.0, 0.1, 1.0];
+        assert!(
+            f2.rigid(origin)
+                .unwrap_err()
+                .to_string()
+                .contains("last row")
+        );
     }
 }

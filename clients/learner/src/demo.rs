@@ -16,6 +16,23 @@
 //! Columns may come in any order; an unknown column is refused (a typo must
 //! not silently drop data). Values are written back with Rust's shortest
 //! round-trip formatting, so stored timestamps are exact.
+//!
+//! # Directives
+//!
+//! A comment line of the form `# key: value` (a lower-case key of letters,
+//! digits and `_`, then a colon) is a directive ([`directives`]); any other
+//! comment is only a comment, and so is a directive no reader knows. One
+//! directive is part of the format:
+//!
+//! - `# frame: NAME`: the frame the positions (and orientations) are in.
+//!   Absent, or `base`, means the robot base frame of the table above:
+//!   every existing file, and the only frame [`Demonstration::from_csv_file`]
+//!   (teach import, the store) accepts; a file naming another frame is
+//!   refused there, so that, say, a person's wrist recorded by motion
+//!   capture is never learned as a flange path. Readers that take other
+//!   frames use [`Demonstration::from_csv_file_with_directives`] and
+//!   document which (`apprentice demo reach-table`: `world` and `table`,
+//!   see `lift::reach`).
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -98,6 +115,31 @@ pub enum DemoError {
         /// The name.
         name: String,
     },
+    /// The file's `# frame:` directive names a frame the reader does not take.
+    #[error(
+        "{path}:{line}: `# frame: {frame}`: this reader takes positions in the robot base \
+         frame (`# frame: base`, or no frame line)"
+    )]
+    Frame {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the directive.
+        line: u64,
+        /// The frame it names.
+        frame: String,
+    },
+    /// A directive is given twice.
+    #[error("{path}:{line}: `# {key}:` is given twice (first on line {first})")]
+    DuplicateDirective {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the repetition.
+        line: u64,
+        /// 1-based line of the first.
+        first: u64,
+        /// The key.
+        key: String,
+    },
     /// The manifest cannot be read or written.
     #[error("{path}: {reason}")]
     Manifest {
@@ -111,7 +153,71 @@ pub enum DemoError {
 /// Fewest samples a demonstration may have.
 pub const MIN_SAMPLES: usize = 2;
 
-/// One demonstration: the flange path in the robot base frame over time.
+/// The `# frame:` directive's key.
+pub const FRAME_DIRECTIVE: &str = "frame";
+/// The robot base frame's name in `# frame:` (the default).
+pub const BASE_FRAME: &str = "base";
+
+/// A `# key: value` comment line (see "Directives" in the module docs).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Directive {
+    /// 1-based line in the file.
+    pub line: u64,
+    /// The key.
+    pub key: String,
+    /// The rest of the line after the colon, trimmed.
+    pub value: String,
+}
+
+/// Every directive of a CSV text, in file order: comment lines (`#` as
+/// the line's first byte) of the form `# key: value`. Lines that are not
+/// UTF-8 are skipped here (the parser refuses them).
+pub fn directives(bytes: &[u8]) -> Vec<Directive> {
+    bytes
+        .split(|&b| b == b'\n')
+        .enumerate()
+        .filter_map(|(i, raw)| {
+            // A comment starts at the line's first byte (as the CSV reader
+            // has it).
+            let text = std::str::from_utf8(raw).ok()?;
+            let (key, value) = text.strip_prefix('#')?.split_once(':')?;
+            let key = key.trim();
+            let ok = key.starts_with(|c: char| c.is_ascii_lowercase())
+                && key
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+            ok.then(|| Directive {
+                line: i as u64 + 1,
+                key: key.to_owned(),
+                value: value.trim().to_owned(),
+            })
+        })
+        .collect()
+}
+
+/// The one directive `key` among `found`, if any (given twice: an error
+/// naming `origin` and both lines).
+pub fn directive<'a>(
+    found: &'a [Directive],
+    key: &str,
+    origin: &Path,
+) -> Result<Option<&'a Directive>, DemoError> {
+    let mut it = found.iter().filter(|d| d.key == key);
+    let first = it.next();
+    if let (Some(a), Some(b)) = (first, it.next()) {
+        return Err(DemoError::DuplicateDirective {
+            path: origin.to_owned(),
+            line: b.line,
+            first: a.line,
+            key: key.to_owned(),
+        });
+    }
+    Ok(first)
+}
+
+/// One demonstration: the flange path in the robot base frame over time
+/// (or, read by [`Demonstration::from_csv_file_with_directives`], in the
+/// frame its `# frame:` directive names).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Demonstration {
     /// Sample times, s, strictly increasing.
@@ -174,26 +280,39 @@ impl Demonstration {
         }
     }
 
-    /// Reads and validates a CSV file (see the module documentation).
+    /// Reads and validates a CSV file (see the module documentation); its
+    /// positions must be in the robot base frame.
     pub fn from_csv_file(path: &Path) -> Result<Self, DemoError> {
-        let io = |source| DemoError::Io {
-            path: path.to_owned(),
-            source,
-        };
-        let size = fs::metadata(path).map_err(io)?.len();
-        if size > MAX_DEMO_FILE_BYTES {
-            return Err(DemoError::TooLarge {
-                path: path.to_owned(),
-                size,
-                limit: MAX_DEMO_FILE_BYTES,
-            });
-        }
-        let text = fs::read(path).map_err(io)?;
-        Self::from_csv_bytes(&text, path)
+        Self::from_csv_bytes(&read_limited(path)?, path)
     }
 
-    /// Parses and validates CSV text; `origin` names it in errors.
+    /// Reads and validates a CSV file like [`Self::from_csv_file`], in
+    /// whatever frame its `# frame:` directive names, and returns its
+    /// directives: the caller checks the frame.
+    pub fn from_csv_file_with_directives(path: &Path) -> Result<(Self, Vec<Directive>), DemoError> {
+        let bytes = read_limited(path)?;
+        let found = directives(&bytes);
+        directive(&found, FRAME_DIRECTIVE, path)?;
+        Ok((Self::parse_csv(&bytes, path)?, found))
+    }
+
+    /// Parses and validates CSV text; `origin` names it in errors. Its
+    /// positions must be in the robot base frame.
     pub fn from_csv_bytes(bytes: &[u8], origin: &Path) -> Result<Self, DemoError> {
+        let found = directives(bytes);
+        if let Some(d) = directive(&found, FRAME_DIRECTIVE, origin)?
+            && d.value != BASE_FRAME
+        {
+            return Err(DemoError::Frame {
+                path: origin.to_owned(),
+                line: d.line,
+                frame: d.value.clone(),
+            });
+        }
+        Self::parse_csv(bytes, origin)
+    }
+
+    fn parse_csv(bytes: &[u8], origin: &Path) -> Result<Self, DemoError> {
         let mut reader = csv::ReaderBuilder::new()
             .comment(Some(b'#'))
             .trim(csv::Trim::All)
@@ -206,9 +325,9 @@ impl Demonstration {
         };
         let headers = reader
             .headers()
-            .map_err(|e| header_err(csv_line(&e), format!("cannot read the header: {e}")))?
+            .map_err(|e| header_err(csv_line(bytes, &e), format!("cannot read the header: {e}")))?
             .clone();
-        let header_line = headers.position().map_or(1, |p| p.line());
+        let header_line = headers.position().map_or(1, |p| record_line(bytes, p));
         let cols = Columns::from_header(&headers).map_err(|r| header_err(header_line, r))?;
 
         let mut demo = Demonstration {
@@ -223,13 +342,13 @@ impl Demonstration {
                 .read_record(&mut record)
                 .map_err(|e| DemoError::Row {
                     path: origin.to_owned(),
-                    line: csv_line(&e),
+                    line: csv_line(bytes, &e),
                     reason: csv_reason(&e),
                 })?;
             if !more {
                 break;
             }
-            let line = record.position().map_or(0, |p| p.line());
+            let line = record.position().map_or(0, |p| record_line(bytes, p));
             let row_err = |reason: String| DemoError::Row {
                 path: origin.to_owned(),
                 line,
@@ -351,8 +470,46 @@ impl Demonstration {
     }
 }
 
-fn csv_line(e: &csv::Error) -> u64 {
-    e.position().map_or(0, |p| p.line())
+/// The file's bytes, refusing one larger than [`MAX_DEMO_FILE_BYTES`]
+/// before reading it.
+fn read_limited(path: &Path) -> Result<Vec<u8>, DemoError> {
+    let io = |source| DemoError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let size = fs::metadata(path).map_err(io)?.len();
+    if size > MAX_DEMO_FILE_BYTES {
+        return Err(DemoError::TooLarge {
+            path: path.to_owned(),
+            size,
+            limit: MAX_DEMO_FILE_BYTES,
+        });
+    }
+    fs::read(path).map_err(io)
+}
+
+/// The line a record starts on. The CSV reader stamps a record with its
+/// position before the comment and blank lines it skipped to reach it (a
+/// header after `# frame:` lines would be "line 1"): skip those here.
+fn record_line(bytes: &[u8], pos: &csv::Position) -> u64 {
+    let mut line = pos.line();
+    let mut rest = usize::try_from(pos.byte())
+        .ok()
+        .and_then(|b| bytes.get(b..))
+        .unwrap_or(&[]);
+    while let Some(end) = rest.iter().position(|&b| b == b'\n') {
+        let this = &rest[..end];
+        if !(this.first() == Some(&b'#') || this.is_empty() || this == b"\r") {
+            break;
+        }
+        line += 1;
+        rest = &rest[end + 1..];
+    }
+    line
+}
+
+fn csv_line(bytes: &[u8], e: &csv::Error) -> u64 {
+    e.position().map_or(0, |p| record_line(bytes, p))
 }
 
 fn csv_reason(e: &csv::Error) -> String {

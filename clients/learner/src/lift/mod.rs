@@ -17,11 +17,14 @@
 //!   policy; the learned policy as a controller.
 //! - [`experiment`]: Fig. 8 over seeds (trials to the optimal policy,
 //!   guided against random) and the learned policy in closed loop.
-//! - [`reach`]: synthetic reach demonstrations, GMR reproduced for a new
-//!   table pose through the frame chain (and mirrored).
+//! - [`reach`]: reach demonstrations, synthetic or read from files (the
+//!   demonstration CSV format, in the motion-capture or the table frame),
+//!   GMR reproduced for a new table pose through the frame chain (and
+//!   mirrored).
 //! - [`plot`]: the figures as SVG.
 //!
-//! Pure: no IPC, no OS (except reading a pairs file and writing plots).
+//! Pure: no IPC, no OS (except reading a pairs file and reach
+//! demonstration files, and writing plots).
 
 pub mod calibration;
 pub mod experiment;

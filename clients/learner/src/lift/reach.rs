@@ -26,11 +26,43 @@
 //! grasp, irregular sampling and different durations (the generator of
 //! `scripts/goldens/lift_gmm_goldens.py`, with a start the Panda can
 //! reach). The repository has no recorded hand demonstrations for this
-//! task; stored ones (the demonstration CSV format) can be used instead.
+//! task; files in the demonstration CSV format can be used instead.
 //!
-//! Pure: no IPC, no OS.
+//! # Demonstration files
+//!
+//! [`read_reach_demos`] reads reach demonstrations with the parser and
+//! validation of every other demonstration ([`crate::demo`]: `t_s,x_m,y_m,
+//! z_m`, optional quaternion and gripper, unknown columns refused, errors
+//! naming file and line). A person's wrist is not a flange path in the
+//! robot base frame, the format's default, so a reach file must say which
+//! frame it is in with the format's `# frame:` directive:
+//!
+//! - `# frame: world`: the wrist as the motion capture recorded it, in its
+//!   world frame `W` (what a recording is in). The table stands still
+//!   during a reach, and the file also gives its rigid body's pose as the
+//!   motion capture reported it then: `# table_in_world: x_m, y_m, z_m, qx,
+//!   qy, qz, qw` (origin in `W`, m; orientation in `W`, unit quaternion:
+//!   its axes in `W`). Each sample is mapped into the table frame by eq. 10
+//!   (`{}^{HLW}P_{TAB} = {}^{TAB}R_W ({}^{HLW}P_W - {}^{TAB}P_W)`) before
+//!   the GMM, as in the paper.
+//! - `# frame: table`: already in the table frame (eq. 10 applied).
+//!
+//! A file with no frame line (or `base`) is refused: learning a reach from
+//! a flange path, or from wrist positions whose frame nobody stated, would
+//! put the grasp wherever that frame happens to be. A frame line is a
+//! comment, so existing files stay valid, and the base-frame readers
+//! (teach import, the store) refuse a `world` or `table` file in turn.
+//! Orientations and gripper values, when present, are validated and not
+//! used (the reach is learned in position, eq. 3-9). The bundled samples,
+//! `clients/learner/samples/reach` (and its README), are written by
+//! `clients/learner/tests/lift_reach_files.rs` (`scripts/reach_samples.sh`).
+//!
+//! Pure but for [`read_reach_demo_file`] and [`reach_demo_files_in`],
+//! which read files: no IPC.
 
-use nalgebra::{Rotation3, Vector3};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -41,6 +73,9 @@ use super::frames::{
     World,
 };
 use super::gmm::{GmmConfig, GmmError, generalise};
+use crate::demo::{
+    DemoError, Demonstration, Directive, FRAME_DIRECTIVE, QUAT_NORM_TOLERANCE, directive,
+};
 
 /// The simulated scene of the reach.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,7 +118,7 @@ fn yaw_rotation(yaw_rad: f64) -> Rotation3<f64> {
 
 impl ReachScene {
     /// Base to world (the robot base's pose in the motion-capture world).
-    fn world_from_internal(&self) -> Rigid<World, RobotInternal> {
+    pub fn world_from_internal(&self) -> Rigid<World, RobotInternal> {
         let b = self.base_in_world;
         Rigid::new(yaw_rotation(b[3]), Vector3::new(b[0], b[1], b[2]))
     }
@@ -171,6 +206,261 @@ pub fn synthetic_demonstrations(scene: &ReachScene, count: usize, seed: u64) -> 
             (t, p)
         })
         .collect()
+}
+
+/// `# frame:` of a reach demonstration recorded by the motion capture.
+pub const WORLD_FRAME: &str = "world";
+/// `# frame:` of a reach demonstration already in the table frame.
+pub const TABLE_FRAME: &str = "table";
+/// The directive giving the table's pose during a `world` demonstration.
+pub const TABLE_POSE_DIRECTIVE: &str = "table_in_world";
+/// Fewest reach demonstrations GMM/GMR is given.
+pub const MIN_REACH_DEMOS: usize = 3;
+/// Most reach demonstrations read (each is resampled to 100 steps, so
+/// this bounds the EM's work).
+pub const MAX_REACH_DEMOS: usize = 200;
+
+/// Why reach demonstration files cannot be used, and which file.
+#[derive(Debug, thiserror::Error)]
+pub enum ReachFileError {
+    /// The file breaks the demonstration format (file and line named).
+    #[error(transparent)]
+    Demo(#[from] DemoError),
+    /// No `# frame:` line.
+    #[error(
+        "{path}: no `# frame:` line, so by the demonstration format its positions are a flange \
+         path in the robot base frame; a reach demonstration is a person's wrist: add \
+         `# frame: world` (as recorded by the motion capture, with `# {TABLE_POSE_DIRECTIVE}:`) \
+         or `# frame: table`"
+    )]
+    NoFrame {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A frame a reach demonstration cannot be in.
+    #[error(
+        "{path}:{line}: `# frame: {frame}`: a reach demonstration is a person's wrist in the \
+         motion-capture frame (`# frame: world`, with `# {TABLE_POSE_DIRECTIVE}:`) or in the table \
+         frame (`# frame: table`)"
+    )]
+    WrongFrame {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the directive.
+        line: u64,
+        /// The frame named.
+        frame: String,
+    },
+    /// A `world` demonstration without the table's pose.
+    #[error(
+        "{path}: `# frame: world` needs the table's pose while it was recorded: \
+         `# {TABLE_POSE_DIRECTIVE}: x_m, y_m, z_m, qx, qy, qz, qw` (the table body's origin and \
+         orientation in the motion-capture frame)"
+    )]
+    NoTablePose {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The table's pose is malformed or out of place.
+    #[error("{path}:{line}: `# {TABLE_POSE_DIRECTIVE}:` {reason}")]
+    BadTablePose {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the directive.
+        line: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A directory cannot be listed.
+    #[error("{path}: {source}")]
+    Dir {
+        /// The directory.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A directory holds no CSV file.
+    #[error("{path}: no *.csv demonstration files")]
+    NoFiles {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// The same file twice.
+    #[error("{path}: given twice")]
+    Duplicate {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Too few demonstrations.
+    #[error(
+        "{count} reach demonstration file(s) ({files}); GMM/GMR needs at least {min}, each from \
+         its own start"
+    )]
+    TooFew {
+        /// Files given.
+        count: usize,
+        /// Their names.
+        files: String,
+        /// Demonstrations needed.
+        min: usize,
+    },
+    /// Too many demonstrations.
+    #[error("{count} reach demonstration files; at most {max} are read")]
+    TooMany {
+        /// Files given.
+        count: usize,
+        /// The limit.
+        max: usize,
+    },
+}
+
+/// The table body's pose in a `# table_in_world:` directive, as eq. 10's
+/// map from the world into the table frame.
+fn table_from_world(d: &Directive, origin: &Path) -> Result<Rigid<Table, World>, ReachFileError> {
+    let bad = |reason: String| ReachFileError::BadTablePose {
+        path: origin.to_owned(),
+        line: d.line,
+        reason,
+    };
+    let v: Vec<f64> = d
+        .value
+        .split(',')
+        .map(|t| {
+            let t = t.trim();
+            t.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| bad(format!("{t:?} is not a finite number")))
+        })
+        .collect::<Result<_, _>>()?;
+    let [x, y, z, qx, qy, qz, qw] = <[f64; 7]>::try_from(v.as_slice()).map_err(|_| {
+        bad(format!(
+            "{} value(s); expected x_m, y_m, z_m, qx, qy, qz, qw (7)",
+            v.len()
+        ))
+    })?;
+    let q = Quaternion::new(qw, qx, qy, qz);
+    let norm = q.norm();
+    if (norm - 1.0).abs() > QUAT_NORM_TOLERANCE {
+        return Err(bad(format!(
+            "quaternion norm {norm:.6} is not 1 (tolerance {QUAT_NORM_TOLERANCE})"
+        )));
+    }
+    let axes = UnitQuaternion::from_quaternion(q).to_rotation_matrix();
+    Ok(Rigid::from_body_pose(axes, Vector3::new(x, y, z)))
+}
+
+/// A parsed demonstration file (`demo`, its `found` directives; `origin`
+/// names it) as a reach demonstration in the table frame (see "Demonstration
+/// files" in the module docs).
+pub fn reach_demo_from(
+    demo: &Demonstration,
+    found: &[Directive],
+    origin: &Path,
+) -> Result<Demo, ReachFileError> {
+    let frame = directive(found, FRAME_DIRECTIVE, origin)?.ok_or(ReachFileError::NoFrame {
+        path: origin.to_owned(),
+    })?;
+    let pose = directive(found, TABLE_POSE_DIRECTIVE, origin)?;
+    // The parser names the positions for its default frame; here they are
+    // in the frame the file states.
+    let points = &demo.base_p_m;
+    let table_p_m: Vec<[f64; 3]> = match frame.value.as_str() {
+        WORLD_FRAME => {
+            let pose = pose.ok_or(ReachFileError::NoTablePose {
+                path: origin.to_owned(),
+            })?;
+            let table_from_world = table_from_world(pose, origin)?;
+            points
+                .iter()
+                .map(|p| {
+                    let q = table_from_world.apply(Point::<World>::new(Vector3::from(*p))); // eq. 10
+                    [q.p_m.x, q.p_m.y, q.p_m.z]
+                })
+                .collect()
+        }
+        TABLE_FRAME => {
+            if let Some(d) = pose {
+                return Err(ReachFileError::BadTablePose {
+                    path: origin.to_owned(),
+                    line: d.line,
+                    reason: "only goes with `# frame: world`; this file is in the table frame \
+                             already"
+                        .into(),
+                });
+            }
+            points.clone()
+        }
+        other => {
+            return Err(ReachFileError::WrongFrame {
+                path: origin.to_owned(),
+                line: frame.line,
+                frame: other.to_owned(),
+            });
+        }
+    };
+    Ok((demo.t_s.clone(), table_p_m))
+}
+
+/// Reads one reach demonstration file into the table frame.
+pub fn read_reach_demo_file(path: &Path) -> Result<Demo, ReachFileError> {
+    let (demo, found) = Demonstration::from_csv_file_with_directives(path)?;
+    reach_demo_from(&demo, &found, path)
+}
+
+/// The `*.csv` files of `dir` (not its subdirectories), sorted by name.
+pub fn reach_demo_files_in(dir: &Path) -> Result<Vec<PathBuf>, ReachFileError> {
+    let io = |source| ReachFileError::Dir {
+        path: dir.to_owned(),
+        source,
+    };
+    let mut files = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(io)? {
+        let e = e.map_err(io)?;
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "csv") && e.file_type().map_err(io)?.is_file() {
+            files.push(p);
+        }
+    }
+    if files.is_empty() {
+        return Err(ReachFileError::NoFiles {
+            path: dir.to_owned(),
+        });
+    }
+    files.sort();
+    Ok(files)
+}
+
+/// Reads reach demonstration files into the table frame: at least
+/// [`MIN_REACH_DEMOS`], at most [`MAX_REACH_DEMOS`], none twice; the first
+/// bad file stops it with its error.
+pub fn read_reach_demos(files: &[PathBuf]) -> Result<Vec<Demo>, ReachFileError> {
+    if files.len() < MIN_REACH_DEMOS {
+        return Err(ReachFileError::TooFew {
+            count: files.len(),
+            files: files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            min: MIN_REACH_DEMOS,
+        });
+    }
+    if files.len() > MAX_REACH_DEMOS {
+        return Err(ReachFileError::TooMany {
+            count: files.len(),
+            max: MAX_REACH_DEMOS,
+        });
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for f in files {
+        // The same file by another spelling is still the same file.
+        let key = std::fs::canonicalize(f).unwrap_or_else(|_| f.clone());
+        if !seen.insert(key) {
+            return Err(ReachFileError::Duplicate { path: f.clone() });
+        }
+    }
+    files.iter().map(|f| read_reach_demo_file(f)).collect()
 }
 
 /// The reach generalised and reproduced for one table pose.
