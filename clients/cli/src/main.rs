@@ -29,7 +29,7 @@ use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use shm_schemas::{
     CartesianTarget, CommandKind, CommandRequest, DaemonMode, DaemonStatus, ErrorCode, MAX_JOINTS,
-    ModelRejection, MotionState, safety_flags, target_flags,
+    ModelRejection, MotionState, target_flags,
 };
 
 use client::{ClientError, DaemonClient};
@@ -698,21 +698,6 @@ fn mode_name(s: &DaemonStatus) -> &'static str {
     DaemonMode::from_u32(s.mode).map_or("unknown", DaemonMode::name)
 }
 
-fn safety_names(flags: u32) -> Vec<&'static str> {
-    [
-        (safety_flags::JOINT_STATE_STALE, "joint_state_stale"),
-        (safety_flags::SETPOINT_STALE, "setpoint_stale"),
-        (safety_flags::COMMAND_REJECTED, "command_rejected"),
-        (safety_flags::ESTOP_LATCHED, "estop_latched"),
-        (safety_flags::NO_RT_PRIORITY, "no_rt_priority"),
-        (safety_flags::BAD_PEER_SAMPLE, "bad_peer_sample"),
-    ]
-    .into_iter()
-    .filter(|(bit, _)| flags & bit != 0)
-    .map(|(_, n)| n)
-    .collect()
-}
-
 fn us(ns: u64) -> f64 {
     ns as f64 / 1000.0
 }
@@ -722,7 +707,7 @@ pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
     let n = (s.joint_count as usize).min(MAX_JOINTS);
     json!({
         "mode": mode_name(s),
-        "safety_flags": safety_names(s.safety_flags),
+        "safety_flags": monitor::safety_names(s.safety_flags),
         "ik_rate_hz": s.ik_rate_hz,
         "ik_period_ns": s.ik_period_ns,
         "ik_cycles": s.ik_cycles,
@@ -771,7 +756,7 @@ fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
         println!("{}", status_json(&s));
         return Ok(ExitCode::SUCCESS);
     }
-    let flags = safety_names(s.safety_flags);
+    let flags = monitor::safety_names(s.safety_flags);
     println!("daemon on bus prefix '{}'", c.prefix());
     println!("  mode            {}", mode_name(&s));
     println!(
