@@ -766,3 +766,72 @@ pub fn motion_from_trace(trace: &TaskCycleTrace) -> Option<MotionRequest> {
             .then_some(trace.motion_speed_m_s),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn q(v: f64) -> JointVector {
+        JointVector::from_fn(|i, _| v + i as f64 * 0.1)
+    }
+
+    fn same(a: &MotionRequest, b: &MotionRequest) -> bool {
+        // MotionGoal has no PartialEq (nalgebra types inside): compare the
+        // debug forms, which print every field exactly.
+        format!("{a:?}") == format!("{b:?}")
+    }
+
+    #[test]
+    fn every_motion_request_survives_its_trace_exactly() {
+        let turn = UnitQuaternion::from_euler_angles(0.3, -1.2, 2.9);
+        let requests = [
+            MotionRequest {
+                id: 7,
+                goal: MotionGoal::Cartesian {
+                    position_m: Vector3::new(0.4, -0.1, 0.45),
+                    orientation: Some(turn),
+                    posture_rad: q(0.25),
+                },
+                speed_m_s: Some(0.3),
+            },
+            MotionRequest {
+                id: 8,
+                goal: MotionGoal::Cartesian {
+                    position_m: Vector3::new(0.5, 0.2, 0.3),
+                    orientation: None,
+                    posture_rad: q(-0.5),
+                },
+                speed_m_s: None,
+            },
+            MotionRequest {
+                id: 9,
+                goal: MotionGoal::Joint { q_rad: q(0.1) },
+                speed_m_s: None,
+            },
+            MotionRequest {
+                id: 10,
+                goal: MotionGoal::Task,
+                speed_m_s: Some(0.2),
+            },
+            MotionRequest {
+                id: 11,
+                goal: MotionGoal::Path {
+                    path_id: 0xdead_beef,
+                    posture_rad: q(1.0),
+                },
+                speed_m_s: None,
+            },
+        ];
+        let mut trace = TaskCycleTrace::default();
+        assert!(motion_from_trace(&trace).is_none());
+        for (k, r) in requests.iter().enumerate() {
+            trace_motion(&mut trace, r);
+            assert_eq!(trace.motion_requests, k as u32 + 1);
+            let back = motion_from_trace(&trace).unwrap();
+            assert!(same(r, &back), "{r:?} came back as {back:?}");
+        }
+        trace.motion_kind = 99;
+        assert!(motion_from_trace(&trace).is_none(), "an unknown kind");
+    }
+}

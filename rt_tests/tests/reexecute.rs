@@ -70,11 +70,14 @@ fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not
         let tail = l["tail_cycles"].as_u64().unwrap();
         assert_eq!(l["identical"], outputs, "{l}");
         assert!(l["first_difference"].is_null(), "{l}");
-        // Every recorded output is compared, but for the few cycles at the
-        // file's end whose samples the recorder had not taken yet.
+        // Every recorded output is compared, but at the file's end: the
+        // few cycles whose samples the recorder had not taken yet, and an
+        // output or two whose trace it had not (a loaded host can hold the
+        // daemon between the two).
+        assert_eq!(l["recorded_outputs"], recorded, "{l}");
         assert!(tail <= 5, "{l}");
         assert!(
-            outputs <= recorded && outputs + tail >= recorded,
+            outputs <= recorded && outputs + tail + 2 >= recorded,
             "{outputs} outputs compared of {recorded} recorded: {l}"
         );
     }
@@ -145,6 +148,100 @@ fn a_recording_that_starts_after_the_daemon_is_refused_with_the_reason() {
     drop(probe);
     servo.terminate(Duration::from_secs(5));
     daemon.terminate(Duration::from_secs(5));
+    let _ = std::fs::remove_file(&mcap);
+    let _ = std::fs::remove_file(&cfg);
+}
+
+/// A recorder started before the daemon on `prefix`, creating every
+/// service, told the daemon's configuration file (its metadata is what a
+/// re-execution runs with); returns once it has subscribed.
+fn recorder_first(prefix: &str, mcap: &std::path::Path, config: &std::path::Path) -> Proc {
+    let ready = std::env::temp_dir().join(format!("{prefix}ready"));
+    let _ = std::fs::remove_file(&ready);
+    let rec = Proc::start(
+        "apprentice-recorder",
+        &[
+            "--bus-prefix".into(),
+            prefix.into(),
+            "-o".into(),
+            mcap.display().to_string(),
+            "--force".into(),
+            "--create-services".into(),
+            "--config".into(),
+            config.display().to_string(),
+            "--ready-file".into(),
+            ready.display().to_string(),
+        ],
+    );
+    let start = std::time::Instant::now();
+    while !ready.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "recorder not ready"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = std::fs::remove_file(&ready);
+    rec
+}
+
+fn reexecute(prefix: &str, mcap: &std::path::Path) -> serde_json::Value {
+    let (code, r) = cli_json(prefix, &["replay", mcap.to_str().unwrap(), "--reexecute"]);
+    println!("re-execution: exit {code:?} {r}");
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["identical"], true, "{r}");
+    r
+}
+
+#[test]
+fn moves_holds_joint_goals_and_a_client_path_re_execute_bit_for_bit() {
+    // Cartesian moves with and without an orientation, a joint goal, and
+    // an operator's hold and resume: the motion requests and mode requests
+    // the traces carry.
+    let prefix = unique_prefix("reexec_moves");
+    let cfg = config_file(&prefix, 50);
+    let mcap = std::env::temp_dir().join(format!("{prefix}moves.mcap"));
+    let rec = recorder_first(&prefix, &mcap, &cfg);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    for args in [
+        &["move", "--xyz", "0.40,0.10,0.45"][..],
+        &["move", "--xyz", "0.45,-0.10,0.40", "--quat", "1,0,0,0"],
+        &["hold"],
+        &["resume"],
+        &["move", "--joints", "0,-0.6,0,-2.2,0,1.6,0.8"],
+    ] {
+        let out = cli(&prefix, args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    rec.terminate(Duration::from_secs(30));
+    drop(probe);
+    servo.terminate(Duration::from_secs(5));
+    daemon.terminate(Duration::from_secs(5));
+    let r = reexecute(&prefix, &mcap);
+    assert_eq!(r["daemon_config_origin"], cfg.to_str().unwrap());
+    assert!(r["ik"]["outputs"].as_u64().unwrap() > 500, "{r}");
+    assert!(r["task"]["outputs"].as_u64().unwrap() > 100, "{r}");
+    let _ = std::fs::remove_file(&mcap);
+
+    // A client's pose path (FollowPath): `demo reach-table` publishes one.
+    let prefix = unique_prefix("reexec_path");
+    let mcap = std::env::temp_dir().join(format!("{prefix}path.mcap"));
+    let rec = recorder_first(&prefix, &mcap, &cfg);
+    let (code, v) = cli_json(
+        &prefix,
+        &["demo", "reach-table", "--config", cfg.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    rec.terminate(Duration::from_secs(30));
+    let r = reexecute(&prefix, &mcap);
+    assert!(r["task"]["outputs"].as_u64().unwrap() > 100, "{r}");
     let _ = std::fs::remove_file(&mcap);
     let _ = std::fs::remove_file(&cfg);
 }

@@ -170,6 +170,9 @@ pub struct LoopReport {
     /// Cycles in the file after the last re-executed one (the recording's
     /// end: their samples were not recorded).
     pub tail_cycles: u64,
+    /// Outputs in the file (a few at its end may have no trace yet: the
+    /// recorder stopped between an output and its cycle's trace).
+    pub recorded_outputs: u64,
     /// Outputs compared.
     pub outputs: u64,
     /// Of them, byte-identical.
@@ -391,10 +394,11 @@ struct Tally {
 }
 
 impl Tally {
-    fn new(trace: Service) -> Self {
+    fn new(trace: Service, recorded_outputs: usize) -> Self {
         Self {
             report: LoopReport {
                 trace: trace.service_name().to_owned(),
+                recorded_outputs: recorded_outputs as u64,
                 cycles: 0,
                 tail_cycles: 0,
                 outputs: 0,
@@ -527,7 +531,7 @@ fn reexec_task(
     let s = Service::TraceTask;
     let mut task = TaskLoop::new(model, config);
     let board = MotionBoard::default();
-    let mut tally = Tally::new(s);
+    let mut tally = Tally::new(s, x.setpoints.len());
     for (i, t) in x.task.iter().enumerate() {
         let cycle = t.seq;
         if t.flags & trace_flags::INCOMPLETE != 0 {
@@ -625,7 +629,7 @@ fn reexec_ik(
 ) -> Result<LoopReport, ReexecError> {
     let s = Service::TraceIk;
     let mut ik = IkLoop::new(model, &IkLoopConfig::from_daemon_config(config));
-    let mut tally = Tally::new(s);
+    let mut tally = Tally::new(s, x.commands.len());
     for (i, t) in x.ik.iter().enumerate() {
         let cycle = t.seq;
         if t.flags & trace_flags::INCOMPLETE != 0 {

@@ -192,8 +192,8 @@ fn print_reexec(r: &reexec::ReexecReport) {
     );
     for l in [&r.task, &r.ik] {
         eprintln!(
-            "  {:<24} {:>7} cycles ({} at the file's end not re-executed), {:>7} outputs, {:>7} identical",
-            l.trace, l.cycles, l.tail_cycles, l.outputs, l.identical
+            "  {:<24} {:>7} cycles ({} at the file's end not re-executed), {:>7} of {} recorded outputs compared, {:>7} identical",
+            l.trace, l.cycles, l.tail_cycles, l.outputs, l.recorded_outputs, l.identical
         );
         if let Some(d) = &l.first_difference {
             eprintln!(
