@@ -34,6 +34,7 @@ use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspWorld};
 use crate::iedl::grasp::{GraspResult, GraspScene, Trial};
 use crate::iedl::imitation::Demonstrated;
 use crate::iedl::primitive::{Generation, Pose, Primitive};
+use crate::iedl::tracking::TrackingModel;
 
 type Svc = ipc::Service;
 
@@ -91,6 +92,12 @@ pub struct BusTrial {
     pub path_poses: usize,
     /// Interval of the path's poses, s.
     pub path_dt_s: f64,
+    /// The path's slow-down for the IK to follow it
+    /// ([`crate::iedl::tracking`]; 1: none).
+    pub tracking_stretch: f64,
+    /// The largest flange deviation from the reference predicted at that
+    /// stretch (exact servo), m.
+    pub tracking_error_m: f64,
     /// Wall time of the trial, s.
     pub wall_s: f64,
 }
@@ -132,6 +139,10 @@ pub struct BusWorld {
     /// `seq` rises by one, as docs/SCHEMAS.md promises).
     seq: [u64; 3],
     path: Box<PosePath>,
+    /// The daemon's IK cycle, to slow a path down until the arm follows it.
+    tracking: TrackingModel,
+    /// The stretch and predicted deviation of the last path sent.
+    last_tracking: Option<(f64, f64)>,
     /// The joints when the world attached: where a failed trial resets to.
     home_q_rad: Vec<f64>,
     log: Vec<BusTrial>,
@@ -201,6 +212,8 @@ impl BusWorld {
             next_id: (u64::from(std::process::id()) << 32) | (monotonic_ns() & 0xffff) << 16,
             seq: [0; 3],
             path: Box::default(),
+            tracking: TrackingModel::embedded().map_err(ExperimentError::World)?,
+            last_tracking: None,
             home_q_rad,
             options,
             log: Vec::new(),
@@ -353,9 +366,21 @@ impl BusWorld {
             Ok(_) => {}
             Err(e) => return refused(e),
         }
+        // Where the approach left the joints: the path is tried through the
+        // daemon's IK from there and slowed down until the arm follows it
+        // within TRACKING_TOLERANCE_M (the same poses: the same reward).
+        let status = self.daemon.status(Duration::from_secs(2)).map_err(bus)?;
+        let n = (status.joint_count as usize).min(shm_schemas::MAX_JOINTS);
+        let path_id = self.fill_path(poses, dt_s)?;
+        let (stretch, tracked) = self.tracking.stretch(
+            &self.path,
+            &status.q_measured_rad[..n],
+            TRACKING_TOLERANCE_M,
+        );
+        self.path.dt_ns = (self.path.dt_ns as f64 * stretch).round() as u64;
+        self.last_tracking = Some((stretch, tracked.max_error_m));
         let trial_id = self.id();
         self.send_trial(trial_id, grasp_phase::BEGIN, scene)?;
-        let path_id = self.fill_path(poses, dt_s)?;
         self.path_pub
             .send_copy(*self.path)
             .map_err(port("sending the path"))?;
@@ -378,6 +403,11 @@ impl BusWorld {
         Ok(Ok(self.outcome(trial_id)?))
     }
 }
+
+/// Largest predicted deviation of the flange from a path's reference (an
+/// exact servo through the daemon's IK), m: well inside the scene's
+/// capture radius, so both modes judge the same hand path.
+const TRACKING_TOLERANCE_M: f64 = 0.003;
 
 const PATHS: usize = 0;
 const TRIALS: usize = 1;
@@ -404,8 +434,9 @@ impl BusWorld {
                         .wait_motion(r.motion_id, Duration::from_secs(20))
                 }) {
                 Ok(_) => return Ok(()),
-                // A host stall stops this motion like any other: again.
-                Err(ClientError::MotionFailed { code, .. })
+                // A host stall stops this motion like any other, or has the
+                // daemon refuse it while it recovers (not ready): again.
+                Err(ClientError::MotionFailed { code, .. } | ClientError::Refused { code, .. })
                     if is_system_fault(code) && runs < MAX_RUNS =>
                 {
                     std::thread::sleep(Duration::from_millis(500));
@@ -571,6 +602,8 @@ impl GraspWorld for BusWorld {
             retry_reason: None,
             path_poses: 0,
             path_dt_s: 0.0,
+            tracking_stretch: 1.0,
+            tracking_error_m: 0.0,
             wall_s: 0.0,
         };
         let trial = match prim.generate(g) {
@@ -588,6 +621,10 @@ impl GraspWorld for BusWorld {
                     Ok(o) => {
                         entry.path_poses = self.path.pose_count as usize;
                         entry.path_dt_s = self.path.dt_ns as f64 * 1e-9;
+                        if let Some((s, e)) = self.last_tracking {
+                            entry.tracking_stretch = s;
+                            entry.tracking_error_m = e;
+                        }
                         let result = wire_result(&o).ok_or_else(|| {
                         ExperimentError::World(format!(
                             "the scene judged trial {} without a hand sample (result {}): does apprentice-sim-world receive the joint state?",

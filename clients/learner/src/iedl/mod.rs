@@ -25,3 +25,4 @@ pub mod grasp;
 pub mod imitation;
 pub mod mixture;
 pub mod primitive;
+pub mod tracking;
