@@ -6,9 +6,11 @@
 //! 1. baseline, first half: a bare `clock_nanosleep(TIMER_ABSTIME)` thread;
 //! 2. the IK loop: exactly the cycle of `threads::run_ik_thread`
 //!    (`PeriodicClock::wait` -> `IkPorts` receive -> `IkLoop::step` ->
-//!    `IkPorts::send_command`), fed by an in-process peer thread (its own
-//!    iceoryx2 node) that answers each command like a perfect servo and
-//!    publishes a circular setpoint stream at 50 Hz;
+//!    `IkPorts::send_command` -> `IkPorts::send_trace`, the cycle trace
+//!    timed on its own), fed by an in-process peer thread (its own
+//!    iceoryx2 node) that answers each command like a perfect servo,
+//!    publishes a circular setpoint stream at 50 Hz and reads the cycle
+//!    traces as a recorder would;
 //! 3. baseline, second half (the halves bracket the IK run, so a VM that
 //!    gets noisier or quieter during the run affects both alike);
 //! 4. `IkLoop::step` alone, back to back, for the compute percentiles.
@@ -31,12 +33,14 @@ use apprentice_daemon::rt::alloc_counter::{
 };
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns, sleep_until_ns};
 use apprentice_daemon::safety::ModeRequest;
-use apprentice_daemon::threads::{IkPhase, publish_command};
+use apprentice_daemon::threads::{IkPhase, publish_command, trace_mode_request};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use nalgebra::Isometry3;
 use shm_schemas::services;
-use shm_schemas::{DaemonMode, JointState, TaskSetpoint, setpoint_flags};
+use shm_schemas::{
+    DaemonMode, IkCycleTrace, JointState, TaskSetpoint, setpoint_flags, trace_flags,
+};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -90,10 +94,11 @@ struct Args {
 struct CycleRecord {
     lateness_ns: u64,
     compute_ns: u64,
-    /// Receive, step, send parts of `compute_ns`, ns.
+    /// Receive, step, send, trace parts of `compute_ns`, ns.
     rx_ns: u64,
     step_ns: u64,
     tx_ns: u64,
+    trace_ns: u64,
     skipped: u64,
     overrun: bool,
 }
@@ -184,6 +189,9 @@ fn ready_state() -> JointState {
 /// The servo and task loop stand-in: answers every joint command with a
 /// joint state at the commanded position (woken by the command event) and
 /// publishes the circular setpoint stream at 50 Hz.
+/// The peer's joint-state period without commands, ns (the sim-servo's 250 Hz).
+const STATE_PERIOD_NS: u64 = 4_000_000;
+
 fn peer(
     config: &BusConfig,
     home: Isometry3<f64>,
@@ -212,6 +220,13 @@ fn peer(
         services::JOINT_COMMAND_EVENT,
     )
     .map_err(e("listener"))?;
+    // A reader of the cycle traces, as a recorder is (the trace's cost is
+    // measured with one subscriber to deliver to).
+    let trace_sub = services::trace_ik(&node)
+        .map_err(e("trace_ik"))?
+        .subscriber_builder()
+        .create()
+        .map_err(|err| format!("trace subscriber: {err:?}"))?;
     let mut state = ready_state();
     let sp_period_ns = period_ns(SETPOINT_RATE_HZ);
     let t0 = monotonic_ns();
@@ -231,18 +246,26 @@ fn peer(
                 next_sp_ns = now + sp_period_ns;
             }
         }
+        while let Ok(Some(_)) = trace_sub.receive() {}
         let mut got = false;
         while let Ok(Some(c)) = cmd_sub.receive() {
             state.q_rad = c.q_rad;
             state.last_command_seq = c.seq;
             got = true;
         }
-        if got || state.seq == 0 {
+        // Answer each command at once; without commands (the IK loop sends
+        // none until it has a joint state) keep publishing at the servo's
+        // rate, as the sim-servo does.
+        let now = monotonic_ns();
+        if got || now.saturating_sub(state.stamp_ns) >= STATE_PERIOD_NS {
             state.seq += 1;
-            state.stamp_ns = monotonic_ns();
+            state.stamp_ns = now;
             let _ = state_pub.send_copy(state);
         }
-        let wait_ns = next_sp_ns.saturating_sub(monotonic_ns()).max(100_000);
+        let wait_ns = next_sp_ns
+            .min(state.stamp_ns + STATE_PERIOD_NS)
+            .saturating_sub(monotonic_ns())
+            .max(100_000);
         let _ = cmd_listener.timed_wait(|_| {}, Duration::from_nanos(wait_ns));
     }
     Ok(())
@@ -295,7 +318,7 @@ fn ik_thread(
         if ports.maintain_connections().is_err() {
             io_faults += 1;
         }
-        let (mode, resumed, ta, tb) = count_allocations_in(|| {
+        let (mode, resumed, ta, tb, tc) = count_allocations_in(|| {
             // The daemon's non-RT thread would forward a client's resume;
             // here the bench resumes after a stale-state hold itself so the
             // workload stays "tracking".
@@ -315,9 +338,35 @@ fn ik_thread(
             let ta = monotonic_ns();
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
             let tb = monotonic_ns();
+            // The cycle's trace, as the daemon publishes it (shm_schemas::trace).
+            let mut trace = IkCycleTrace {
+                stamp_ns: tick.woke_ns,
+                seq: k + 1,
+                ..IkCycleTrace::default()
+            };
+            if resumed {
+                trace_mode_request(&mut trace, ModeRequest::Resume);
+            }
+            if let Some(s) = &state {
+                trace.joint_state_seq = s.seq;
+                trace.flags |= trace_flags::HAS_JOINT_STATE;
+            }
+            if let Some(s) = &setpoint {
+                trace.setpoint_seq = s.seq;
+                trace.flags |= trace_flags::HAS_SETPOINT;
+            }
+            if let Some(c) = command {
+                trace.output_seq = c.seq;
+                trace.flags |= trace_flags::HAS_OUTPUT;
+            }
             io_faults += publish_command(&ports, command);
+            let tc = monotonic_ns();
+            set_step_phase(IkPhase::Trace as u8);
+            if ports.send_trace(&trace).is_err() {
+                io_faults += 1;
+            }
             set_step_phase(IkPhase::Other as u8);
-            (report.mode, resumed, ta, tb)
+            (report.mode, resumed, ta, tb, tc)
         });
         let t1 = monotonic_ns();
         let heap_now = step_heap_allocations();
@@ -335,7 +384,8 @@ fn ik_thread(
             compute_ns: t1 - t0,
             rx_ns: ta - t0,
             step_ns: tb - ta,
-            tx_ns: t1 - tb,
+            tx_ns: tc - tb,
+            trace_ns: t1 - tc,
             skipped: tick.skipped,
             overrun: t1 > tick.deadline_ns + period,
         });
@@ -484,6 +534,7 @@ fn run(args: &Args) -> Result<(), String> {
     let rx = summarize(ik.cycles.iter().map(|c| c.rx_ns));
     let step_in_loop = summarize(ik.cycles.iter().map(|c| c.step_ns));
     let tx = summarize(ik.cycles.iter().map(|c| c.tx_ns));
+    let trace = summarize(ik.cycles.iter().map(|c| c.trace_ns));
     let base_lateness = summarize(base.iter().copied());
     let step = summarize(ik.step_compute.iter().copied());
     let overruns = ik.cycles.iter().filter(|c| c.overrun).count() as u64;
@@ -502,6 +553,7 @@ fn run(args: &Args) -> Result<(), String> {
     out.say(rx.line("  of which receive"));
     out.say(step_in_loop.line("  of which IkLoop::step"));
     out.say(tx.line("  of which send + notify"));
+    out.say(trace.line("  of which the cycle trace"));
     out.say(step.line("IkLoop::step back-to-back"));
     out.say(format!(
         "overruns {overruns}, skipped {skipped}, tracking {}/{} cycles, resumes after stale holds {}, final mode {:?}",
@@ -538,6 +590,7 @@ fn run(args: &Args) -> Result<(), String> {
     f.latency("ik_cycle_receive", &rx);
     f.latency("ik_cycle_step", &step_in_loop);
     f.latency("ik_cycle_send", &tx);
+    f.latency("ik_cycle_trace", &trace);
     f.latency("ik_step_compute", &step);
     f.set("overruns", overruns);
     f.set("skipped_cycles", skipped);
