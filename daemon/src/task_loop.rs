@@ -734,10 +734,17 @@ pub fn trace_motion(trace: &mut TaskCycleTrace, r: &MotionRequest) {
     }
 }
 
-/// The motion request a cycle trace carries (`None`: none, or an unknown
-/// kind).
+/// The motion request a cycle trace carries (`None`: none, an unknown kind,
+/// or a non-finite value: the daemon only ever traces validated requests).
 pub fn motion_from_trace(trace: &TaskCycleTrace) -> Option<MotionRequest> {
     if trace.flags & trace_flags::HAS_MOTION == 0 {
+        return None;
+    }
+    let finite = trace.motion_speed_m_s.is_finite()
+        && trace.motion_position_m.iter().all(|v| v.is_finite())
+        && trace.motion_quat_xyzw.iter().all(|v| v.is_finite())
+        && trace.motion_q_rad.iter().all(|v| v.is_finite());
+    if !finite {
         return None;
     }
     let q = JointVector::from(trace.motion_q_rad);
@@ -831,6 +838,10 @@ mod tests {
             let back = motion_from_trace(&trace).unwrap();
             assert!(same(r, &back), "{r:?} came back as {back:?}");
         }
+        trace.motion_q_rad[3] = f64::NAN;
+        assert!(motion_from_trace(&trace).is_none(), "a non-finite value");
+        trace.motion_q_rad[3] = 0.0;
+        assert!(motion_from_trace(&trace).is_some());
         trace.motion_kind = 99;
         assert!(motion_from_trace(&trace).is_none(), "an unknown kind");
     }

@@ -537,12 +537,19 @@ fn reexec_task(
         if t.flags & trace_flags::INCOMPLETE != 0 {
             return Err(ReexecError::Incomplete { service: s, cycle });
         }
-        let mut frames = Vec::with_capacity(t.frame_count as usize);
+        // A cycle takes the few frames that arrived since the last one (a
+        // damaged trace's count must not make this allocate or loop long:
+        // it stops at the first frame the file does not have).
+        let mut frames = Vec::with_capacity((t.frame_count as usize).min(64));
         let mut at_end = false;
-        for seq in t.first_frame_seq..t.first_frame_seq + u64::from(t.frame_count) {
+        let last = t.first_frame_seq.saturating_add(u64::from(t.frame_count));
+        for seq in t.first_frame_seq..last {
             match lookup(&x.frames, seq, s, cycle, "camera frame")? {
                 Some((h, p)) => frames.push((h, p.as_slice())),
-                None => at_end = true,
+                None => {
+                    at_end = true;
+                    break;
+                }
             }
         }
         let joint_state = if t.flags & trace_flags::HAS_JOINT_STATE != 0 {
@@ -587,7 +594,10 @@ fn reexec_task(
             return Err(ReexecError::BadTrace {
                 service: s,
                 cycle,
-                reason: format!("unknown motion kind {}", t.motion_kind),
+                reason: format!(
+                    "motion request {} of unknown kind {} or with a non-finite value",
+                    t.motion_id, t.motion_kind
+                ),
             });
         }
         let path = if t.flags & trace_flags::PATH_FOUND != 0 {
