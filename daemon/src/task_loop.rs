@@ -64,6 +64,8 @@ struct ActiveMotion {
     task_running: bool,
     /// For a path: when its playback started (after the approach).
     path_start_ns: Option<u64>,
+    /// For a path: when its playback ends (its last pose is due).
+    path_end_ns: Option<u64>,
 }
 
 /// A path starts playing once the approach has brought the flange this
@@ -272,6 +274,7 @@ impl TaskLoop {
                             faults_at_start: fault_word >> 8,
                             task_running: false,
                             path_start_ns: None,
+                            path_end_ns: None,
                         });
                     }
                     _ => io
@@ -350,6 +353,8 @@ impl TaskLoop {
                         });
                         if sample.finished && there {
                             a.path_start_ns = Some(now);
+                            let duration_s = crate::tgp::path::path_duration_s(active_path);
+                            a.path_end_ns = Some(now.saturating_add((duration_s * 1e9) as u64));
                         } else if sample.finished
                             && a.state == MotionState::Moving
                             && now
@@ -605,8 +610,12 @@ fn adopt_model(
 }
 
 impl ActiveMotion {
+    /// When the motion's reference ends: a path's last pose once it
+    /// plays, else the min-jerk motion's end (the arrival timeout counts
+    /// from here).
     fn motion_end_ns(&self) -> u64 {
-        self.motion.start_ns() + (self.motion.duration_s() * 1e9) as u64
+        self.path_end_ns
+            .unwrap_or_else(|| self.motion.start_ns() + (self.motion.duration_s() * 1e9) as u64)
     }
 }
 

@@ -128,6 +128,41 @@ fn a_pose_path_is_followed_and_bad_paths_are_refused_with_the_pose() {
     )) * r0.inverse())
     .angle();
     assert!((turned - 0.3).abs() < 0.01, "turned {turned} rad");
+
+    // The same arc played four times slower (6 s, longer than the
+    // daemon's 3 s arrival timeout), its last pose 2.5 cm higher (0.6 m/s in
+    // the last 40 ms: the arm settles there after the path's end). Arrival
+    // is counted from the path's end, not from the approach's, which once
+    // failed every path longer than the timeout that was not within 0.5 mm
+    // at its last instant.
+    let mut slow = path.clone();
+    slow.path_id = 10;
+    slow.dt_ns = 40_000_000;
+    slow.poses[n - 1].base_p_ee_m[2] += 0.025;
+    publisher.send_copy(*slow).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let r = follow(&mut probe, 10);
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    let t0 = Instant::now();
+    let done = loop {
+        probe.poll();
+        if let Some(s) = probe.last_status
+            && s.motion_id == r.motion_id
+            && s.motion_state != MotionState::Moving as u32
+        {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the slow path did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(4));
+    };
+    assert_eq!(done.motion_state, MotionState::Arrived as u32, "{done:?}");
+    assert!(
+        t0.elapsed() > Duration::from_secs(6),
+        "played at its own timing"
+    );
     let _ = monotonic_ns();
 }
 
