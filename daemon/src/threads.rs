@@ -524,6 +524,31 @@ pub fn trace_mode_request(trace: &mut IkCycleTrace, request: ModeRequest) {
     }
 }
 
+/// Names in the cycle's trace the samples handed to `IkLoop::step` and the
+/// command it returned.
+///
+/// # Real-time
+/// No allocation.
+pub fn trace_step(
+    trace: &mut IkCycleTrace,
+    state: Option<&JointState>,
+    setpoint: Option<&TaskSetpoint>,
+    command: Option<&shm_schemas::JointCommand>,
+) {
+    if let Some(s) = state {
+        trace.joint_state_seq = s.seq;
+        trace.flags |= trace_flags::HAS_JOINT_STATE;
+    }
+    if let Some(s) = setpoint {
+        trace.setpoint_seq = s.seq;
+        trace.flags |= trace_flags::HAS_SETPOINT;
+    }
+    if let Some(c) = command {
+        trace.output_seq = c.seq;
+        trace.flags |= trace_flags::HAS_OUTPUT;
+    }
+}
+
 /// Runs the IK thread until `shared.stop`.
 pub fn run_ik_thread(
     model: &RobotModel,
@@ -583,20 +608,9 @@ pub fn run_ik_thread(
                 io_faults += 1;
                 None
             });
-            if let Some(s) = &state {
-                trace.joint_state_seq = s.seq;
-                trace.flags |= trace_flags::HAS_JOINT_STATE;
-            }
-            if let Some(s) = &setpoint {
-                trace.setpoint_seq = s.seq;
-                trace.flags |= trace_flags::HAS_SETPOINT;
-            }
             set_step_phase(IkPhase::Solve as u8);
             let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
-            if let Some(c) = command {
-                trace.output_seq = c.seq;
-                trace.flags |= trace_flags::HAS_OUTPUT;
-            }
+            trace_step(&mut trace, state.as_ref(), setpoint.as_ref(), command);
             io_faults += publish_command(&ports, command);
             set_step_phase(IkPhase::Trace as u8);
             if ports.send_trace(&trace).is_err() {

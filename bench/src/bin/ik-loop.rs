@@ -33,14 +33,12 @@ use apprentice_daemon::rt::alloc_counter::{
 };
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns, sleep_until_ns};
 use apprentice_daemon::safety::ModeRequest;
-use apprentice_daemon::threads::{IkPhase, publish_command, trace_mode_request};
+use apprentice_daemon::threads::{IkPhase, publish_command, trace_mode_request, trace_step};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use nalgebra::Isometry3;
 use shm_schemas::services;
-use shm_schemas::{
-    DaemonMode, IkCycleTrace, JointState, TaskSetpoint, setpoint_flags, trace_flags,
-};
+use shm_schemas::{DaemonMode, IkCycleTrace, JointState, TaskSetpoint, setpoint_flags};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -347,18 +345,7 @@ fn ik_thread(
             if resumed {
                 trace_mode_request(&mut trace, ModeRequest::Resume);
             }
-            if let Some(s) = &state {
-                trace.joint_state_seq = s.seq;
-                trace.flags |= trace_flags::HAS_JOINT_STATE;
-            }
-            if let Some(s) = &setpoint {
-                trace.setpoint_seq = s.seq;
-                trace.flags |= trace_flags::HAS_SETPOINT;
-            }
-            if let Some(c) = command {
-                trace.output_seq = c.seq;
-                trace.flags |= trace_flags::HAS_OUTPUT;
-            }
+            trace_step(&mut trace, state.as_ref(), setpoint.as_ref(), command);
             io_faults += publish_command(&ports, command);
             let tc = monotonic_ns();
             set_step_phase(IkPhase::Trace as u8);
