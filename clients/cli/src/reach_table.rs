@@ -92,16 +92,7 @@ fn bad_input(message: &str, json: bool) -> ExitCode {
 
 /// `--table-pose x,y,yaw_deg`.
 pub fn parse_table_pose(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| {
-            let t = t.trim();
-            t.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| format!("{t:?} is not a finite number"))
-        })
-        .collect::<Result<_, _>>()?;
+    let v = apprentice_learner::lift::reach::finite_list(s)?;
     <[f64; 3]>::try_from(v.as_slice()).map_err(|_| {
         format!(
             "{s:?}: expected x_m,y_m,yaw_deg (3 numbers), got {}",

@@ -314,6 +314,22 @@ pub enum ReachFileError {
     },
 }
 
+/// Comma-separated finite numbers (`0.5, -0.2, 15`).
+///
+/// # Errors
+/// The first item that is not a finite number, quoted.
+pub fn finite_list(s: &str) -> Result<Vec<f64>, String> {
+    s.split(',')
+        .map(|t| {
+            let t = t.trim();
+            t.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("{t:?} is not a finite number"))
+        })
+        .collect()
+}
+
 /// The table body's pose in a `# table_in_world:` directive, as eq. 10's
 /// map from the world into the table frame.
 fn table_from_world(d: &Directive, origin: &Path) -> Result<Rigid<Table, World>, ReachFileError> {
@@ -322,17 +338,7 @@ fn table_from_world(d: &Directive, origin: &Path) -> Result<Rigid<Table, World>,
         line: d.line,
         reason,
     };
-    let v: Vec<f64> = d
-        .value
-        .split(',')
-        .map(|t| {
-            let t = t.trim();
-            t.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| bad(format!("{t:?} is not a finite number")))
-        })
-        .collect::<Result<_, _>>()?;
+    let v = finite_list(&d.value).map_err(bad)?;
     let [x, y, z, qx, qy, qz, qw] = <[f64; 7]>::try_from(v.as_slice()).map_err(|_| {
         bad(format!(
             "{} value(s); expected x_m, y_m, z_m, qx, qy, qz, qw (7)",
