@@ -12,6 +12,16 @@ use std::time::Duration;
 
 use apprentice_rt_tests::*;
 
+/// The tests here each run a whole stack and a recorder: one at a time, so
+/// on a 2-core host the recorder keeps up with the 250 Hz topics (their
+/// readers buffer 16 ms; a dropped sample makes re-execution refuse, as it
+/// should).
+static ONE_STACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_stack() -> std::sync::MutexGuard<'static, ()> {
+    ONE_STACK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn channel_messages(recording: &serde_json::Value, topic: &str) -> u64 {
     recording["channels"]
         .as_array()
@@ -25,6 +35,7 @@ fn channel_messages(recording: &serde_json::Value, topic: &str) -> u64 {
 
 #[test]
 fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not() {
+    let _one = one_stack();
     let prefix = unique_prefix("reexec");
     let cfg = config_file(&prefix, 50);
     let mcap = std::env::temp_dir().join(format!("{prefix}run.mcap"));
@@ -116,6 +127,7 @@ fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not
 
 #[test]
 fn a_recording_that_starts_after_the_daemon_is_refused_with_the_reason() {
+    let _one = one_stack();
     let prefix = unique_prefix("reexec_late");
     let cfg = config_file(&prefix, 50);
     let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
@@ -195,6 +207,7 @@ fn reexecute(prefix: &str, mcap: &std::path::Path) -> serde_json::Value {
 
 #[test]
 fn moves_holds_joint_goals_and_a_client_path_re_execute_bit_for_bit() {
+    let _one = one_stack();
     // Cartesian moves with and without an orientation, a joint goal, and
     // an operator's hold and resume: the motion requests and mode requests
     // the traces carry.
