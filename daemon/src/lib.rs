@@ -8,9 +8,11 @@
 #![warn(missing_docs)]
 
 pub mod bus;
+pub mod command_check;
 pub mod config;
 pub mod ik;
 pub mod ik_loop;
+pub mod lockstep;
 pub mod robot;
 pub mod rt;
 pub mod safety;

@@ -26,16 +26,16 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering, fence};
 use std::time::Duration;
 
 use crossbeam::queue::ArrayQueue;
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Vector3;
 use shm_schemas::{
     CameraFrameHeader, CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus,
     ErrorCode, IkCycleTrace, JointState, ModelRejection, MotionState, PosePath, TaskCycleTrace,
-    TaskModel, TaskSetpoint, safety_flags, target_flags, trace_flags,
+    TaskModel, TaskSetpoint, safety_flags, trace_flags,
 };
 
 use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
+use crate::command_check;
 use crate::config::DaemonConfig;
-use crate::ik::{self, SolveOptions};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
 use crate::rt::alloc_counter::{
@@ -44,7 +44,7 @@ use crate::rt::alloc_counter::{
 };
 use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
-use crate::safety::{self, ModeRequest, Workspace};
+use crate::safety::{self, ModeRequest};
 use crate::task_loop::{TaskIo, TaskLoop, trace_motion};
 use crate::tgp::pipeline::ModelError;
 
@@ -147,7 +147,9 @@ impl MotionBoard {
             .store(orientation_rad.to_bits(), Ordering::Relaxed);
     }
 
-    fn read(&self, status: &mut DaemonStatus) {
+    /// The motion's id, state, error, goal and distance to it, into the
+    /// status fields that report them.
+    pub fn read(&self, status: &mut DaemonStatus) {
         // SYNC: Acquire pairs with the Release in `set`.
         let packed = self.packed.load(Ordering::Acquire);
         status.motion_id = packed >> 16;
@@ -1094,90 +1096,28 @@ impl RequestHandler<'_> {
         if let Some(m) = mode_request {
             return self.mode_request(m).map(|()| 0).map_err(reject);
         }
-        match self.shared.mode() {
-            DaemonMode::EStop => return Err(reject(ErrorCode::EStopLatched)),
-            DaemonMode::Starting | DaemonMode::FaultHold => {
-                return Err(reject(ErrorCode::NotReady));
-            }
-            _ => {}
-        }
+        command_check::mode_allows_motion(self.shared.mode()).map_err(reject)?;
         let Some(q_now) = self.latest_q else {
             return Err(reject(ErrorCode::NotReady));
         };
-        let n = self.model.joint_count();
-        let goal = if kind == CommandKind::FollowPath {
-            self.check_path(req, &q_now)?
-        } else if kind == CommandKind::RunTask {
+        let goal = if kind == CommandKind::RunTask {
             // SYNC: Relaxed, see `Shared::task_available`.
             if !self.shared.task_available.load(Ordering::Relaxed) {
                 return Err(reject(ErrorCode::NotReady));
             }
             MotionGoal::Task
-        } else if kind == CommandKind::MoveJoints {
-            if req.joint_count as usize != n {
-                return Err(safety::Rejection {
-                    code: ErrorCode::WrongJointCount,
-                    index: -1,
-                    value: n as f64,
-                });
-            }
-            let q = &req.q_target_rad[..n];
-            safety::validate_joints(
-                q,
-                n,
-                &self.model.limits,
-                self.config.safety.joint_limit_margin_rad,
-            )?;
-            let mut q = JointVector::zeros();
-            q.as_mut_slice()[..n].copy_from_slice(&req.q_target_rad[..n]);
-            let (p, _) = pose_to_arrays(&self.model.fk(&q));
-            self.workspace().check(&p)?;
-            MotionGoal::Joint { q_rad: q }
         } else {
-            let t = &req.target;
-            let has_orientation = t.flags & target_flags::HAS_ORIENTATION != 0;
-            let orientation = safety::validate_cartesian_target(
-                &t.base_p_target_m,
-                has_orientation.then_some(&t.base_quat_target_xyzw),
-                &self.workspace(),
+            let goal = command_check::motion_goal(
+                self.model,
+                self.config,
+                req,
+                &q_now,
+                &self.latest_path,
             )?;
-            // 0 selects the default; anything else must be a real speed (a
-            // tiny one would make a motion that never ends).
-            let speed = t.max_speed_m_s;
-            if !speed.is_finite() || speed < 0.0 || (speed > 0.0 && speed < 1e-3) {
-                return Err(safety::Rejection {
-                    code: ErrorCode::InvalidSpeed,
-                    index: -1,
-                    value: speed,
-                });
+            if kind == CommandKind::FollowPath {
+                self.queue_path()?;
             }
-            let position = Vector3::from(t.base_p_target_m);
-            let current = self.model.fk(&q_now);
-            let goal =
-                Isometry3::from_parts(position.into(), orientation.unwrap_or(current.rotation));
-            // Fewer restarts than the CLI's offline solve: this runs in the
-            // request path, ahead of any e-stop queued behind it (~50 ms
-            // worst case for an unreachable target).
-            let opts = SolveOptions {
-                seed: req.seq,
-                restarts: 8,
-                ..SolveOptions::default()
-            };
-            let posture = ik::solve(self.model, &goal, &q_now, &opts).map_err(|e| match e {
-                ik::IkError::Unreachable {
-                    best_position_error_m,
-                    ..
-                } => safety::Rejection {
-                    code: ErrorCode::Unreachable,
-                    index: -1,
-                    value: best_position_error_m,
-                },
-            })?;
-            MotionGoal::Cartesian {
-                position_m: position,
-                orientation,
-                posture_rad: posture,
-            }
+            goal
         };
         // An operator's hold stays until `resume`; a hold the daemon went
         // into by itself (fault recovery, e-stop reset, refused command) is
@@ -1204,57 +1144,11 @@ impl RequestHandler<'_> {
         Ok(id)
     }
 
-    /// Validates the path `req` names and hands it to the task thread.
-    fn check_path(
-        &mut self,
-        req: &CommandRequest,
-        q_now: &JointVector,
-    ) -> Result<MotionGoal, safety::Rejection> {
-        let path = &self.latest_path;
-        if req.path_id == 0 || path.path_id != req.path_id {
-            return Err(safety::Rejection {
-                code: ErrorCode::UnknownPath,
-                index: -1,
-                value: path.path_id as f64,
-            });
-        }
-        let s = &self.config.safety;
-        safety::validate_path(
-            path,
-            &safety::PathLimits {
-                workspace: self.workspace(),
-                max_speed_m_s: s.setpoint_max_speed_m_s,
-                max_angular_speed_rad_s: s.setpoint_max_angular_speed_rad_s,
-            },
-        )?;
-        // The first pose gives the approach's posture; the last must be
-        // reachable too (the poses between are checked by the IK loop as it
-        // goes: limits, speed, following error).
-        let poses = path.poses_in_use();
-        let mut posture = *q_now;
-        for (i, pose) in [(0, &poses[0]), (poses.len() - 1, &poses[poses.len() - 1])] {
-            let opts = SolveOptions {
-                seed: req.seq,
-                restarts: 8,
-                ..SolveOptions::default()
-            };
-            let goal = crate::tgp::path::pose_isometry(pose);
-            let q = ik::solve(self.model, &goal, &posture, &opts).map_err(|e| match e {
-                ik::IkError::Unreachable {
-                    best_position_error_m,
-                    ..
-                } => safety::Rejection {
-                    code: ErrorCode::Unreachable,
-                    index: i as i32,
-                    value: best_position_error_m,
-                },
-            })?;
-            if i == 0 {
-                posture = q;
-            }
-        }
+    /// Hands the newest path (checked by [`command_check::motion_goal`])
+    /// to the task thread.
+    fn queue_path(&mut self) -> Result<(), safety::Rejection> {
         let mut buffer = self.shared.free_paths.pop().unwrap_or_default();
-        *buffer = **path;
+        *buffer = *self.latest_path;
         if let Err(buffer) = self.shared.paths.push(buffer) {
             // The task thread has not taken the last two yet.
             let _ = self.shared.free_paths.push(buffer);
@@ -1264,17 +1158,7 @@ impl RequestHandler<'_> {
                 value: 0.0,
             });
         }
-        Ok(MotionGoal::Path {
-            path_id: req.path_id,
-            posture_rad: posture,
-        })
-    }
-
-    fn workspace(&self) -> Workspace {
-        Workspace {
-            min_m: self.config.safety.workspace_min_m,
-            max_m: self.config.safety.workspace_max_m,
-        }
+        Ok(())
     }
 
     fn mode_request(&mut self, m: ModeRequest) -> Result<(), ErrorCode> {

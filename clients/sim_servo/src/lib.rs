@@ -13,6 +13,8 @@
 //! - [`fault`]: fault injection on the published state (latency delay line,
 //!   seeded Gaussian noise, dropped samples, freeze), for tests of the daemon's
 //!   safety layer.
+//! - [`lockstep`]: the same servo in the daemon's in-process stack
+//!   ([`apprentice_daemon::lockstep`]), stepped on simulated time.
 //! - [`setup`]: parsing and validation of the process arguments that are not
 //!   plain numbers (joint lists, the initial position).
 //!
@@ -42,4 +44,5 @@
 
 pub mod dynamics;
 pub mod fault;
+pub mod lockstep;
 pub mod setup;

@@ -16,15 +16,13 @@ use std::time::Duration;
 use apprentice_daemon::robot::{RobotError, RobotModel};
 use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, RtConfig, monotonic_ns};
-use apprentice_sim_servo::dynamics::{
-    CommandRejection, ConfigError, Servo, ServoLimits, ServoParams,
-};
+use apprentice_sim_servo::dynamics::{CommandRejection, ConfigError, Servo, ServoParams};
 use apprentice_sim_servo::fault::{Emission, FaultConfig, FaultConfigError, FaultInjector};
 use apprentice_sim_servo::setup::{self, SetupError};
 use clap::Parser;
 use iceoryx2::prelude::*;
+use shm_schemas::joint_state_flags;
 use shm_schemas::services::{self, OpenError};
-use shm_schemas::{MAX_JOINTS, joint_state_flags};
 
 const NODE_NAME: &str = "apprentice-sim-servo";
 
@@ -207,13 +205,7 @@ fn build(args: &Args) -> Result<Setup, AppError> {
         source,
     })?;
     let n = model.joint_count();
-    let mut limits = ServoLimits::uniform(0, 0.0, 0.0, 0.0, 0.0);
-    for j in 0..n.min(MAX_JOINTS) {
-        limits.lower_rad[j] = model.limits.lower_rad[j];
-        limits.upper_rad[j] = model.limits.upper_rad[j];
-        limits.velocity_rad_s[j] = model.limits.velocity_rad_s[j];
-        limits.effort_nm[j] = model.limits.effort_nm[j];
-    }
+    let limits = apprentice_sim_servo::lockstep::model_limits(&model);
     let q0 = match &args.q0 {
         Some(text) => {
             let q0 = setup::parse_list("--q0", text)?;
@@ -468,5 +460,39 @@ fn main() -> ExitCode {
             eprintln!("apprentice-sim-servo: error: {e}");
             ExitCode::from(2)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-process servo (`lockstep::default_servo`) is this process's
+    /// servo with its default arguments.
+    #[test]
+    fn default_arguments_build_the_default_servo() {
+        let setup = build(&Args::parse_from(["apprentice-sim-servo"])).unwrap();
+        // The slots past the robot's joints are never read.
+        let (p, d) = (setup.servo.params(), ServoParams::default());
+        assert_eq!(
+            (
+                p.period_ns,
+                p.natural_frequency_rad_s,
+                p.damping_ratio,
+                p.watchdog_ns
+            ),
+            (
+                d.period_ns,
+                d.natural_frequency_rad_s,
+                d.damping_ratio,
+                d.watchdog_ns
+            )
+        );
+        assert_eq!(p.accel_limit_rad_s2[..7], d.accel_limit_rad_s2[..7]);
+        assert_eq!(p.inertia_kgm2[..7], d.inertia_kgm2[..7]);
+        let model = RobotModel::load("panda").unwrap();
+        let q0 = setup.servo.q()[..7].to_vec();
+        let lib = apprentice_sim_servo::lockstep::default_servo(&model, &q0).unwrap();
+        assert_eq!(lib.limits(), setup.servo.limits());
     }
 }
