@@ -203,6 +203,15 @@ fn the_grasp_experiment_runs_through_the_real_processes_and_agrees_with_headless
     // only by how the arm tracked the path (the papers: about 0.92).
     assert!((0.88..0.95).contains(&bus), "{run}");
     assert!((bus - headless).abs() < 0.002, "{run}");
+    // Headless with the arm in the loop (the daemon's loops and the
+    // servo's dynamics in the learner's process) judges the same.
+    let with_arm = imitation[2].as_f64().unwrap();
+    assert!((bus - with_arm).abs() < 0.002, "{run}");
+    let r = &v["arm_agreement"];
+    assert_eq!(r["trials"], 7, "{r}");
+    assert_eq!(r["object_mismatches"], 0, "{r}");
+    assert_eq!(r["outcome_mismatches"], 0, "{r}");
+    assert!(r["mean_abs_reward_diff"].as_f64().unwrap() < 0.002, "{r}");
     let a = &v["agreement"];
     assert_eq!(a["trials"], 7, "{a}");
     assert_eq!(a["daemon_refusals"], 0, "{a}");

@@ -129,6 +129,11 @@ struct LearnArgs {
     /// daemon, sim-servo, sim-world and a teacher on the bus.
     #[arg(long)]
     headless: bool,
+    /// `learn grasp --headless`: with the arm in the loop (the daemon's
+    /// loops and the sim-servo's dynamics stepped in the learner's
+    /// process; the scene judges the measured flange, as on the bus).
+    #[arg(long, requires = "headless")]
+    arm: bool,
     /// `learn grasp`: trials (fixed-object: after the demonstration).
     #[arg(long)]
     trials: Option<usize>,
@@ -630,6 +635,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         }),
         Cmd::Learn(a) if a.task == "grasp" => teach::learn_grasp(teach::GraspOptions {
             headless: a.headless,
+            arm: a.arm,
             up: up_options(prefix, &a.up, true),
             trials: a.trials,
             simulated_teacher: a.teacher == "simulated",

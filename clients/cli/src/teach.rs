@@ -222,6 +222,8 @@ pub fn teacher(
 pub struct GraspOptions<'a> {
     /// In one process.
     pub headless: bool,
+    /// In one process, with the arm in the loop.
+    pub arm: bool,
     /// The processes of the full system.
     pub up: crate::supervise::UpOptions,
     /// Trials.
@@ -266,6 +268,9 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
     }
     if o.json {
         args.push("--json".into());
+    }
+    if o.arm {
+        args.push("--arm".into());
     }
     if !o.headless {
         return crate::grasp::learn_full_system(

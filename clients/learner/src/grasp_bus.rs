@@ -15,6 +15,8 @@
 //! primitive generates): [`BusWorld::log`] keeps both rewards, the measure
 //! of agreement between the two modes.
 
+use std::cell::RefCell;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use apprentice_daemon::rt::monotonic_ns;
@@ -30,6 +32,7 @@ use shm_schemas::{
 };
 
 use crate::daemon_client::{ClientError, DaemonClient};
+use crate::grasp_arm::ArmWorld;
 use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspWorld};
 use crate::iedl::grasp::{GraspResult, GraspScene, Trial};
 use crate::iedl::imitation::Demonstrated;
@@ -95,11 +98,44 @@ pub struct BusTrial {
     /// The path's slow-down for the IK to follow it
     /// ([`crate::iedl::tracking`]; 1: none).
     pub tracking_stretch: f64,
-    /// The largest flange deviation from the reference predicted at that
-    /// stretch (exact servo), m.
+    /// The largest flange deviation from the path, in space, predicted at
+    /// that stretch (exact servo), m.
     pub tracking_error_m: f64,
     /// Wall time of the trial, s.
     pub wall_s: f64,
+}
+
+impl BusTrial {
+    /// Trial `index` before it runs: judged headless on its poses, failed
+    /// until it has run.
+    pub(crate) fn new(index: usize, scene: &GraspScene, prim: &Primitive, g: &Generation) -> Self {
+        let headless = crate::iedl::grasp::evaluate(scene, prim, g);
+        Self {
+            index,
+            object_m: scene.object_m,
+            offset_m: prim.offset_m,
+            reward: -1.0,
+            result: "invalid",
+            headless_reward: headless.reward,
+            headless_result: headless.result.name(),
+            daemon_error: None,
+            retries: 0,
+            retry_reason: None,
+            path_poses: 0,
+            path_dt_s: 0.0,
+            tracking_stretch: 1.0,
+            tracking_error_m: 0.0,
+            wall_s: 0.0,
+        }
+    }
+}
+
+/// The interval of a primitive's poses the daemon accepts: the
+/// primitive's own, or slower where it moves faster than the daemon's
+/// setpoint limits (the same path, so the same reward).
+pub(crate) fn accepted_dt_s(poses: &[Pose], g: &Generation) -> f64 {
+    g.dt_s
+        * crate::iedl::grasp::time_stretch(poses, g.dt_s, crate::iedl::grasp::daemon_path_limits())
 }
 
 /// A demonstration request as the learner made it.
@@ -299,32 +335,13 @@ impl BusWorld {
 
     /// The path of `poses` at a multiple of their interval that fits.
     fn fill_path(&mut self, poses: &[Pose], dt_s: f64) -> Result<u64, ExperimentError> {
-        let stride = poses.len().div_ceil(MAX_PATH_POSES - 1).max(1);
         let path_id = self.id();
         let (stamp_ns, seq) = self.stamp(PATHS);
         let p = &mut *self.path;
         p.stamp_ns = stamp_ns;
         p.seq = seq;
         p.path_id = path_id;
-        p.dt_ns = (dt_s * stride as f64 * 1e9).round() as u64;
-        let mut n = 0;
-        let last = poses.len() - 1;
-        for (k, pose) in poses.iter().enumerate() {
-            if k % stride != 0 && k != last {
-                continue;
-            }
-            // The last pose keeps the grid: it holds one interval after
-            // the one before it (a shorter final step, slower than the
-            // primitive's own braking, never faster).
-            let q = pose.orientation.quaternion().coords;
-            p.poses[n] = PathPose {
-                base_p_ee_m: pose.p_m.into(),
-                base_quat_ee_xyzw: [q[0], q[1], q[2], q[3]],
-                hand_opening: pose.opening,
-            };
-            n += 1;
-        }
-        p.pose_count = n as u32;
+        fill_path(p, poses, dt_s);
         Ok(path_id)
     }
 
@@ -334,20 +351,7 @@ impl BusWorld {
         poses: &[Pose],
         dt_s: f64,
     ) -> Result<Result<GraspOutcome, RunError>, ExperimentError> {
-        let first = &poses[0];
-        let q = first.orientation.quaternion().coords;
-        let approach = CommandRequest {
-            kind: CommandKind::MoveCartesian as u32,
-            target: CartesianTarget {
-                base_p_target_m: first.p_m.into(),
-                base_quat_target_xyzw: [q[0], q[1], q[2], q[3]],
-                flags: target_flags::HAS_ORIENTATION,
-                // The way back to the start is not part of the trial.
-                max_speed_m_s: APPROACH_SPEED_M_S,
-                ..CartesianTarget::default()
-            },
-            ..CommandRequest::default()
-        };
+        let approach = approach_request(&poses[0]);
         let refused = |e: ClientError| -> Result<Result<GraspOutcome, RunError>, ExperimentError> {
             match e {
                 ClientError::MotionFailed { code, .. } => Ok(Err((e.to_string(), Some(code)))),
@@ -378,7 +382,7 @@ impl BusWorld {
             TRACKING_TOLERANCE_M,
         );
         self.path.dt_ns = (self.path.dt_ns as f64 * stretch).round() as u64;
-        self.last_tracking = Some((stretch, tracked.max_error_m));
+        self.last_tracking = Some((stretch, tracked.deviation_m()));
         let trial_id = self.id();
         self.send_trial(trial_id, grasp_phase::BEGIN, scene)?;
         self.path_pub
@@ -407,7 +411,7 @@ impl BusWorld {
 /// Largest predicted deviation of the flange from a path's reference (an
 /// exact servo through the daemon's IK), m: well inside the scene's
 /// capture radius, so both modes judge the same hand path.
-const TRACKING_TOLERANCE_M: f64 = 0.003;
+pub(crate) const TRACKING_TOLERANCE_M: f64 = 0.003;
 
 const PATHS: usize = 0;
 const TRIALS: usize = 1;
@@ -416,13 +420,7 @@ const REQUESTS: usize = 2;
 impl BusWorld {
     /// Moves the joints to the posture the arm had when the world attached.
     fn go_home(&mut self) -> Result<(), ExperimentError> {
-        let n = self.home_q_rad.len();
-        let mut req = CommandRequest {
-            kind: CommandKind::MoveJoints as u32,
-            joint_count: n as u32,
-            ..CommandRequest::default()
-        };
-        req.q_target_rad[..n].copy_from_slice(&self.home_q_rad);
+        let req = joints_request(&self.home_q_rad);
         let mut runs = 0;
         loop {
             runs += 1;
@@ -452,7 +450,7 @@ impl BusWorld {
 }
 
 /// A motion stopped for a reason that says nothing about the primitive.
-fn is_system_fault(code: shm_schemas::ErrorCode) -> bool {
+pub(crate) fn is_system_fault(code: shm_schemas::ErrorCode) -> bool {
     use shm_schemas::ErrorCode as E;
     matches!(
         code,
@@ -461,7 +459,61 @@ fn is_system_fault(code: shm_schemas::ErrorCode) -> bool {
 }
 
 /// Runs of a trial before a system fault counts as the trial's failure.
-const MAX_RUNS: usize = 3;
+pub(crate) const MAX_RUNS: usize = 3;
+
+/// `poses` into `p`'s poses at a multiple of their interval `dt_s` that
+/// fits (the id and stamp are the caller's).
+pub(crate) fn fill_path(p: &mut PosePath, poses: &[Pose], dt_s: f64) {
+    let stride = poses.len().div_ceil(MAX_PATH_POSES - 1).max(1);
+    p.dt_ns = (dt_s * stride as f64 * 1e9).round() as u64;
+    let mut n = 0;
+    let last = poses.len() - 1;
+    for (k, pose) in poses.iter().enumerate() {
+        if k % stride != 0 && k != last {
+            continue;
+        }
+        // The last pose keeps the grid: it holds one interval after the
+        // one before it (a shorter final step, slower than the primitive's
+        // own braking, never faster).
+        let q = pose.orientation.quaternion().coords;
+        p.poses[n] = PathPose {
+            base_p_ee_m: pose.p_m.into(),
+            base_quat_ee_xyzw: [q[0], q[1], q[2], q[3]],
+            hand_opening: pose.opening,
+        };
+        n += 1;
+    }
+    p.pose_count = n as u32;
+}
+
+/// A joint move to `q_rad`.
+pub(crate) fn joints_request(q_rad: &[f64]) -> CommandRequest {
+    let n = q_rad.len().min(shm_schemas::MAX_JOINTS);
+    let mut req = CommandRequest {
+        kind: CommandKind::MoveJoints as u32,
+        joint_count: n as u32,
+        ..CommandRequest::default()
+    };
+    req.q_target_rad[..n].copy_from_slice(&q_rad[..n]);
+    req
+}
+
+/// The move to a primitive's first pose (its orientation included).
+pub(crate) fn approach_request(first: &Pose) -> CommandRequest {
+    let q = first.orientation.quaternion().coords;
+    CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: first.p_m.into(),
+            base_quat_target_xyzw: [q[0], q[1], q[2], q[3]],
+            flags: target_flags::HAS_ORIENTATION,
+            // The way back to the start is not part of the trial.
+            max_speed_m_s: APPROACH_SPEED_M_S,
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    }
+}
 
 impl BusWorld {
     /// [`Self::run_on_daemon`], repeated (up to [`MAX_RUNS`]) when the
@@ -588,35 +640,12 @@ impl GraspWorld for BusWorld {
         g: &Generation,
     ) -> Result<Trial, ExperimentError> {
         let t0 = Instant::now();
-        let headless = crate::iedl::grasp::evaluate(scene, prim, g);
-        let mut entry = BusTrial {
-            index: self.log.len(),
-            object_m: scene.object_m,
-            offset_m: prim.offset_m,
-            reward: -1.0,
-            result: "invalid",
-            headless_reward: headless.reward,
-            headless_result: headless.result.name(),
-            daemon_error: None,
-            retries: 0,
-            retry_reason: None,
-            path_poses: 0,
-            path_dt_s: 0.0,
-            tracking_stretch: 1.0,
-            tracking_error_m: 0.0,
-            wall_s: 0.0,
-        };
+        let mut entry = BusTrial::new(self.log.len(), scene, prim, g);
         let trial = match prim.generate(g) {
             Err(_) => Trial::invalid(),
             Ok(poses) if poses.len() < 2 => Trial::invalid(),
             Ok(poses) => {
-                // Faster than the daemon accepts: the same path, slower.
-                let dt_s = g.dt_s
-                    * crate::iedl::grasp::time_stretch(
-                        &poses,
-                        g.dt_s,
-                        crate::iedl::grasp::daemon_path_limits(),
-                    );
+                let dt_s = accepted_dt_s(&poses, g);
                 match self.run_retrying(scene, &poses, dt_s, &mut entry)? {
                     Ok(o) => {
                         entry.path_poses = self.path.pose_count as usize;
@@ -857,39 +886,88 @@ impl Agreement {
     }
 }
 
-/// One seed of the fixed-object experiment in both modes (ours only: the
-/// random searches are compared headless).
+/// Two runs of the same seeds compared trial by trial (the bus and the
+/// arm in the loop). The learner decides from the rewards, so the actions
+/// drift apart as the runs' small reward differences reach the GP; the
+/// objects, the outcomes and the rewards are compared at every trial.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunAgreement {
+    /// Trials compared (the shorter run's).
+    pub trials: usize,
+    /// Trials at which the object stood at a different place.
+    pub object_mismatches: usize,
+    /// Trials with different outcomes.
+    pub outcome_mismatches: usize,
+    /// Mean |reward difference|.
+    pub mean_abs_reward_diff: f64,
+    /// Largest |reward difference|.
+    pub max_abs_reward_diff: f64,
+    /// Trials whose offsets agree within 1 um.
+    pub same_action: usize,
+    /// Largest distance between the two runs' offsets, m.
+    pub max_action_diff_m: f64,
+}
+
+impl RunAgreement {
+    /// `a` against `b`, trial by trial.
+    pub fn of(a: &[BusTrial], b: &[BusTrial]) -> Self {
+        let dist = |x: [f64; 2], y: [f64; 2]| (x[0] - y[0]).hypot(x[1] - y[1]);
+        let pairs = || a.iter().zip(b);
+        let diffs: Vec<f64> = pairs().map(|(x, y)| (x.reward - y.reward).abs()).collect();
+        let n = diffs.len();
+        Self {
+            trials: n,
+            object_mismatches: pairs()
+                .filter(|(x, y)| dist(x.object_m, y.object_m) > 1e-9)
+                .count(),
+            outcome_mismatches: pairs().filter(|(x, y)| x.result != y.result).count(),
+            mean_abs_reward_diff: diffs.iter().sum::<f64>() / n.max(1) as f64,
+            max_abs_reward_diff: diffs.iter().copied().fold(0.0, f64::max),
+            same_action: pairs()
+                .filter(|(x, y)| dist(x.offset_m, y.offset_m) < 1e-6)
+                .count(),
+            max_action_diff_m: pairs()
+                .map(|(x, y)| dist(x.offset_m, y.offset_m))
+                .fold(0.0, f64::max),
+        }
+    }
+}
+
+/// One seed of the fixed-object experiment in the three modes (ours only:
+/// the random searches are compared headless). Each pair of figures is:
+/// full system, headless on the poses, headless with the arm in the loop
+/// ([`crate::grasp_arm`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FixedObjectRun {
     /// The seed.
     pub seed: u64,
-    /// Reward of the imitated demonstration: full system, headless.
-    pub imitation_reward: [f64; 2],
-    /// First trial whose best reward so far reached 0.995: full system,
-    /// headless.
-    pub trials_to_0995: [Option<usize>; 2],
-    /// Mean reward of the last 10 trials: full system, headless.
-    pub mean_reward_last_10: [f64; 2],
-    /// Trials with a reward <= 0: full system, headless.
-    pub failed_trials: [usize; 2],
+    /// Reward of the imitated demonstration.
+    pub imitation_reward: [f64; 3],
+    /// First trial whose best reward so far reached 0.995.
+    pub trials_to_0995: [Option<usize>; 3],
+    /// Mean reward of the last 10 trials.
+    pub mean_reward_last_10: [f64; 3],
+    /// Trials with a reward <= 0.
+    pub failed_trials: [usize; 3],
     /// Every trial on the bus.
     pub trials: Vec<crate::iedl::experiment::TrialRecord>,
 }
 
-/// One seed of the workspace experiment in both modes.
+/// One seed of the workspace experiment in the three modes: each triple
+/// is full system, headless on the poses, headless with the arm in the
+/// loop.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct WorkspaceRun {
     /// The seed.
     pub seed: u64,
-    /// Demonstrations asked for: full system, headless.
-    pub demonstrations: [usize; 2],
-    /// The trial of the last demonstration: full system, headless.
-    pub last_demonstration_trial: [Option<usize>; 2],
-    /// Median reward of the last 100 trials (or all, if fewer): full
-    /// system, headless.
-    pub median_reward_last_100: [f64; 2],
-    /// Trials with a reward <= 0: full system, headless.
-    pub failed_trials: [usize; 2],
+    /// Demonstrations asked for.
+    pub demonstrations: [usize; 3],
+    /// The trial of the last demonstration.
+    pub last_demonstration_trial: [Option<usize>; 3],
+    /// Median reward of the last 100 trials (or all, if fewer).
+    pub median_reward_last_100: [f64; 3],
+    /// Trials with a reward <= 0.
+    pub failed_trials: [usize; 3],
     /// Every trial on the bus.
     pub trials: Vec<crate::iedl::experiment::WorkspaceTrial>,
 }
@@ -900,8 +978,11 @@ pub struct WorkspaceRun {
 pub struct FullSystemReport<R> {
     /// Per seed.
     pub runs: Vec<R>,
-    /// The same primitives judged in both modes.
+    /// The same primitives judged on the bus and on their poses.
     pub agreement: Agreement,
+    /// The bus run against the run with the arm in the loop, trial by
+    /// trial.
+    pub arm_agreement: RunAgreement,
     /// The demonstration requests.
     pub requests: Vec<BusRequest>,
     /// Every trial's two rewards.
@@ -926,6 +1007,7 @@ pub fn fixed_object_full_system(
     mut tick: impl FnMut(&crate::iedl::experiment::TrialRecord),
 ) -> Result<FullSystemReport<FixedObjectRun>, ExperimentError> {
     use crate::iedl::experiment::{Headless, Strategy, run_fixed_object, trials_to_level};
+    let arm_log = Rc::new(RefCell::new(Vec::new()));
     let mut runs = Vec::new();
     for &seed in seeds {
         let bus = run_fixed_object(cfg, Strategy::ExpectedDeviation, seed, world, &mut tick)?;
@@ -939,25 +1021,26 @@ pub fn fixed_object_full_system(
             &mut headless,
             |_| {},
         )?;
-        let rewards = |r: &[crate::iedl::experiment::TrialRecord]| -> Vec<f64> {
-            r.iter().map(|t| t.reward).collect()
-        };
-        let (rb, rl) = (rewards(&bus), rewards(&local));
+        let mut arm = ArmWorld::embedded(cfg.teacher, arm_log.clone())?;
+        let with_arm = run_fixed_object(cfg, Strategy::ExpectedDeviation, seed, &mut arm, |_| {})?;
+        let modes = [&bus, &local, &with_arm];
+        let rewards: Vec<Vec<f64>> = modes
+            .iter()
+            .map(|r| r.iter().map(|t| t.reward).collect())
+            .collect();
         runs.push(FixedObjectRun {
             seed,
-            imitation_reward: [rb[0], rl[0]],
-            trials_to_0995: [trials_to_level(&bus, 0.995), trials_to_level(&local, 0.995)],
-            mean_reward_last_10: [mean_last(&rb, 10), mean_last(&rl, 10)],
-            failed_trials: [
-                rb.iter().filter(|r| **r <= 0.0).count(),
-                rl.iter().filter(|r| **r <= 0.0).count(),
-            ],
+            imitation_reward: [0, 1, 2].map(|m| rewards[m][0]),
+            trials_to_0995: [0, 1, 2].map(|m| trials_to_level(modes[m], 0.995)),
+            mean_reward_last_10: [0, 1, 2].map(|m| mean_last(&rewards[m], 10)),
+            failed_trials: [0, 1, 2].map(|m| rewards[m].iter().filter(|r| **r <= 0.0).count()),
             trials: bus,
         });
     }
     Ok(FullSystemReport {
         runs,
         agreement: Agreement::of(world.log()),
+        arm_agreement: RunAgreement::of(world.log(), &arm_log.borrow()),
         requests: world.requests().to_vec(),
         log: world.log().to_vec(),
     })
@@ -972,6 +1055,7 @@ pub fn workspace_full_system(
     mut tick: impl FnMut(&crate::iedl::experiment::WorkspaceTrial),
 ) -> Result<FullSystemReport<WorkspaceRun>, ExperimentError> {
     use crate::iedl::experiment::{Headless, WorkspaceTrial, run_workspace};
+    let arm_log = Rc::new(RefCell::new(Vec::new()));
     let mut runs = Vec::new();
     for &seed in seeds {
         let bus = run_workspace(cfg, seed, world, &mut tick)?;
@@ -979,6 +1063,8 @@ pub fn workspace_full_system(
             teacher: cfg.teacher,
         };
         let local = run_workspace(cfg, seed, &mut headless, |_| {})?;
+        let mut arm = ArmWorld::embedded(cfg.teacher, arm_log.clone())?;
+        let with_arm = run_workspace(cfg, seed, &mut arm, |_| {})?;
         let summary = |t: &[WorkspaceTrial]| {
             let r: Vec<f64> = t.iter().map(|x| x.reward).collect();
             (
@@ -988,19 +1074,20 @@ pub fn workspace_full_system(
                 r.iter().filter(|v| **v <= 0.0).count(),
             )
         };
-        let (b, l) = (summary(&bus), summary(&local));
+        let (b, l, a) = (summary(&bus), summary(&local), summary(&with_arm));
         runs.push(WorkspaceRun {
             seed,
-            demonstrations: [b.0, l.0],
-            last_demonstration_trial: [b.1, l.1],
-            median_reward_last_100: [b.2, l.2],
-            failed_trials: [b.3, l.3],
+            demonstrations: [b.0, l.0, a.0],
+            last_demonstration_trial: [b.1, l.1, a.1],
+            median_reward_last_100: [b.2, l.2, a.2],
+            failed_trials: [b.3, l.3, a.3],
             trials: bus,
         });
     }
     Ok(FullSystemReport {
         runs,
         agreement: Agreement::of(world.log()),
+        arm_agreement: RunAgreement::of(world.log(), &arm_log.borrow()),
         requests: world.requests().to_vec(),
         log: world.log().to_vec(),
     })

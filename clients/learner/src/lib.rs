@@ -14,6 +14,7 @@ pub mod dmp;
 pub mod dtw;
 pub mod emulation;
 pub mod gp;
+pub mod grasp_arm;
 pub mod grasp_bus;
 pub mod handoff;
 pub mod iedl;

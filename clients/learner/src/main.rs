@@ -25,12 +25,16 @@
 //! ([`apprentice_learner::handoff`]). `teach` stores demonstrations by the
 //! simulated teacher ([`apprentice_learner::teacher`]).
 
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::rc::Rc;
 
 use apprentice_daemon::tgp::mpc::utility::ObstacleDims;
 use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_learner::demo::{DemoObstacle, Store};
+use apprentice_learner::grasp_arm::ArmWorld;
+use apprentice_learner::grasp_bus::Agreement;
 use apprentice_learner::handoff::{Handoff, Verdict};
 use apprentice_learner::pipeline::{
     Generalise, LearnedTask, PipelineConfig, TaskReport, learn_task,
@@ -110,6 +114,12 @@ struct GraspArgs {
     /// reported beside it.
     #[arg(long)]
     bus: bool,
+    /// Headless with the arm in the loop: every primitive runs through the
+    /// daemon's loops and the sim-servo's dynamics in this process (in
+    /// lockstep on simulated time), and the scene judges the measured
+    /// flange, as on the bus.
+    #[arg(long, conflicts_with = "bus")]
+    arm: bool,
     /// Bus prefix with --bus (default: $APPRENTICE_BUS_PREFIX, else
     /// apprentice_).
     #[arg(long)]
@@ -446,17 +456,45 @@ fn write_trials<T: serde::Serialize>(
     Ok(())
 }
 
+/// With --arm, on stderr: how the arm changed the poses' verdicts.
+fn print_arm(arm: Option<&Agreement>) {
+    if let Some(a) = arm {
+        eprintln!(
+            "arm in the loop, {} trials: {} outcome(s) differ from the poses' verdict, {} refused or stopped by the daemon; mean |reward - poses' reward| {:.5}, max {:.5}; {:.3} s per trial",
+            a.trials,
+            a.outcome_mismatches,
+            a.daemon_refusals,
+            a.mean_abs_reward_diff,
+            a.max_abs_reward_diff,
+            a.mean_trial_wall_s
+        );
+    }
+}
+
 /// An experiment report as one JSON object; the per-trial records of the
 /// first seed are for the plot and left out.
 fn print_experiment_json(
     report: &impl serde::Serialize,
     experiment: &str,
     run_s: f64,
+    arm: Option<&Agreement>,
     args: &GraspArgs,
 ) -> Result<(), AnyError> {
     let mut v = serde_json::to_value(report)?;
     if let Some(o) = v.as_object_mut() {
         o.remove("first_seed_trials");
+        o.insert(
+            "mode".into(),
+            serde_json::json!(if arm.is_some() {
+                "headless_arm"
+            } else {
+                "headless"
+            }),
+        );
+        // With --arm: the arm's reward against the poses' on every trial.
+        if let Some(a) = arm {
+            o.insert("arm_vs_poses".into(), serde_json::to_value(a)?);
+        }
         o.insert("experiment".into(), serde_json::json!(experiment));
         o.insert("run_s".into(), serde_json::json!(run_s));
         o.insert(
@@ -469,7 +507,7 @@ fn print_experiment_json(
 }
 
 fn grasp_workspace(args: &GraspArgs) -> Result<(), AnyError> {
-    use apprentice_learner::iedl::experiment::{Workspace, workspace_report};
+    use apprentice_learner::iedl::experiment::{Workspace, workspace_report, workspace_report_in};
     let trials = args.trials.unwrap_or(600);
     if !(50..=100_000).contains(&trials) {
         return Err(format!("--trials {trials}: must be 50..=100000").into());
@@ -481,17 +519,36 @@ fn grasp_workspace(args: &GraspArgs) -> Result<(), AnyError> {
     let seeds: Vec<u64> = (args.seed..args.seed + args.seeds.unwrap_or(10)).collect();
     let bar = progress((seeds.len() * trials) as u64, "workspace trials")?;
     let t0 = std::time::Instant::now();
-    let report = workspace_report(&cfg, &seeds, || bar.inc(1))?;
+    let arm_log = Rc::new(RefCell::new(Vec::new()));
+    let report = if args.arm {
+        let teacher = cfg.teacher;
+        workspace_report_in(
+            &cfg,
+            &seeds,
+            || ArmWorld::embedded(teacher, arm_log.clone()),
+            || bar.inc(1),
+        )?
+    } else {
+        workspace_report(&cfg, &seeds, || bar.inc(1))?
+    };
     bar.finish_and_clear();
     let run_s = t0.elapsed().as_secs_f64();
+    let arm = args.arm.then(|| Agreement::of(&arm_log.borrow()));
+    print_arm(arm.as_ref());
     if let Some(p) = &args.plot {
         apprentice_learner::plot::plot_workspace(&report, cfg.area_min_m, cfg.area_max_m, p)?;
     }
     if let Some(p) = &args.trials_out {
-        write_trials(&report.first_seed_trials, p)?;
+        if args.arm {
+            // The first seed's trials come first in the log.
+            let log = with_log(report.first_seed_trials.iter(), &arm_log.borrow(), "arm")?;
+            write_trials(&log, p)?;
+        } else {
+            write_trials(&report.first_seed_trials, p)?;
+        }
     }
     if args.json {
-        return print_experiment_json(&report, "workspace", run_s, args);
+        return print_experiment_json(&report, "workspace", run_s, arm.as_ref(), args);
     }
     println!(
         "workspace {:.0} x {:.0} cm, {} seeds from {}, {trials} trials each ({run_s:.1} s)",
@@ -525,7 +582,9 @@ fn grasp_workspace(args: &GraspArgs) -> Result<(), AnyError> {
 }
 
 fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
-    use apprentice_learner::iedl::experiment::{COMPARED, FixedObject, fixed_object_report};
+    use apprentice_learner::iedl::experiment::{
+        COMPARED, FixedObject, fixed_object_report, fixed_object_report_in,
+    };
     let trials = args.trials.unwrap_or(60);
     if !(36..=10_000).contains(&trials) {
         return Err(format!(
@@ -540,19 +599,42 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
     let seeds: Vec<u64> = (args.seed..args.seed + args.seeds.unwrap_or(10)).collect();
     let bar = progress((seeds.len() * COMPARED.len()) as u64, "fixed-object runs")?;
     let t0 = std::time::Instant::now();
-    let report = fixed_object_report(&cfg, &seeds, || bar.inc(1))?;
+    let arm_log = Rc::new(RefCell::new(Vec::new()));
+    let report = if args.arm {
+        let teacher = cfg.teacher;
+        fixed_object_report_in(
+            &cfg,
+            &seeds,
+            || ArmWorld::embedded(teacher, arm_log.clone()),
+            || bar.inc(1),
+        )?
+    } else {
+        fixed_object_report(&cfg, &seeds, || bar.inc(1))?
+    };
     bar.finish_and_clear();
     let run_s = t0.elapsed().as_secs_f64();
+    let arm = args.arm.then(|| Agreement::of(&arm_log.borrow()));
+    print_arm(arm.as_ref());
     if let Some(p) = &args.plot {
         apprentice_learner::plot::plot_fixed_object(&report, p)?;
     }
     if let Some(p) = &args.trials_out {
         // Ours, then each random search.
         let all: Vec<_> = report.first_seed_trials.iter().flatten().collect();
-        write_trials(&all, p)?;
+        if args.arm {
+            // Ours on the first seed comes first in the log.
+            let ours = report.first_seed_trials.first().map_or(0, Vec::len);
+            let mut log = with_log(all[..ours].iter().copied(), &arm_log.borrow(), "arm")?;
+            for r in &all[ours..] {
+                log.push(serde_json::to_value(r)?);
+            }
+            write_trials(&log, p)?;
+        } else {
+            write_trials(&all, p)?;
+        }
     }
     if args.json {
-        return print_experiment_json(&report, "fixed_object", run_s, args);
+        return print_experiment_json(&report, "fixed_object", run_s, arm.as_ref(), args);
     }
     println!(
         "fixed object at ({:.2}, {:.2}) m, {} seeds from {}, {} trials after the demonstration ({run_s:.1} s)",
@@ -585,16 +667,17 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
 
 /// Every executed trial as one object: the experiment's record (the
 /// decision, its indicator, the action) with the bus fields (both modes'
-/// rewards, the daemon's refusal, retries) under "bus".
-fn with_decisions<'a, T: serde::Serialize + 'a>(
+/// rewards, the daemon's refusal, retries) under `key`.
+fn with_log<'a, T: serde::Serialize + 'a>(
     records: impl Iterator<Item = &'a T>,
     log: &[apprentice_learner::grasp_bus::BusTrial],
+    key: &str,
 ) -> Result<Vec<serde_json::Value>, AnyError> {
     let mut out = Vec::new();
     for (r, b) in records.zip(log) {
         let mut v = serde_json::to_value(r)?;
         if let Some(o) = v.as_object_mut() {
-            o.insert("bus".into(), serde_json::to_value(b)?);
+            o.insert(key.into(), serde_json::to_value(b)?);
         }
         out.push(v);
     }
@@ -640,20 +723,26 @@ fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
             })?;
             bar.finish_and_clear();
             for run in &r.runs {
+                let level =
+                    |m: usize| run.trials_to_0995[m].map_or("never".into(), |t| t.to_string());
                 eprintln!(
-                    "seed {}: imitation {:.4} (headless {:.4}); trials to 0.995: {} (headless {}); mean reward of the last 10: {:.4} (headless {:.4}); failed trials {} (headless {})",
+                    "seed {} (full system / headless / headless with the arm): imitation {:.4} / {:.4} / {:.4}; trials to 0.995: {} / {} / {}; mean reward of the last 10: {:.4} / {:.4} / {:.4}; failed trials {} / {} / {}",
                     run.seed,
                     run.imitation_reward[0],
                     run.imitation_reward[1],
-                    run.trials_to_0995[0].map_or("never".into(), |t| t.to_string()),
-                    run.trials_to_0995[1].map_or("never".into(), |t| t.to_string()),
+                    run.imitation_reward[2],
+                    level(0),
+                    level(1),
+                    level(2),
                     run.mean_reward_last_10[0],
                     run.mean_reward_last_10[1],
+                    run.mean_reward_last_10[2],
                     run.failed_trials[0],
                     run.failed_trials[1],
+                    run.failed_trials[2],
                 );
             }
-            let log = with_decisions(r.runs.iter().flat_map(|x| &x.trials), &r.log)?;
+            let log = with_log(r.runs.iter().flat_map(|x| &x.trials), &r.log, "bus")?;
             ("fixed_object", serde_json::to_value(&r)?, log)
         }
         GraspExperiment::Workspace => {
@@ -680,20 +769,27 @@ fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
             })?;
             bar.finish_and_clear();
             for run in &r.runs {
+                let last = |m: usize| {
+                    run.last_demonstration_trial[m].map_or("-".into(), |t| t.to_string())
+                };
                 eprintln!(
-                    "seed {}: {} demonstrations (headless {}), the last at trial {} (headless {}); median reward of the last 100: {:.4} (headless {:.4}); failed trials {} (headless {})",
+                    "seed {} (full system / headless / headless with the arm): {} / {} / {} demonstrations, the last at trial {} / {} / {}; median reward of the last 100: {:.4} / {:.4} / {:.4}; failed trials {} / {} / {}",
                     run.seed,
                     run.demonstrations[0],
                     run.demonstrations[1],
-                    run.last_demonstration_trial[0].map_or("-".into(), |t| t.to_string()),
-                    run.last_demonstration_trial[1].map_or("-".into(), |t| t.to_string()),
+                    run.demonstrations[2],
+                    last(0),
+                    last(1),
+                    last(2),
                     run.median_reward_last_100[0],
                     run.median_reward_last_100[1],
+                    run.median_reward_last_100[2],
                     run.failed_trials[0],
                     run.failed_trials[1],
+                    run.failed_trials[2],
                 );
             }
-            let log = with_decisions(r.runs.iter().flat_map(|x| &x.trials), &r.log)?;
+            let log = with_log(r.runs.iter().flat_map(|x| &x.trials), &r.log, "bus")?;
             ("workspace", serde_json::to_value(&r)?, log)
         }
     };
@@ -710,6 +806,17 @@ fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
         a["outcome_mismatches"],
         a["daemon_refusals"],
         a["mean_trial_wall_s"].as_f64().unwrap_or(f64::NAN)
+    );
+    let r = &report["arm_agreement"];
+    eprintln!(
+        "against the run with the arm in the loop, {} trials: {} object place(s) and {} outcome(s) differ; mean |reward difference| {:.5}, max {:.5}; {} trials with the same offsets (within 1 um), the largest offset difference {:.1} mm",
+        r["trials"],
+        r["object_mismatches"],
+        r["outcome_mismatches"],
+        r["mean_abs_reward_diff"].as_f64().unwrap_or(f64::NAN),
+        r["max_abs_reward_diff"].as_f64().unwrap_or(f64::NAN),
+        r["same_action"],
+        r["max_action_diff_m"].as_f64().unwrap_or(f64::NAN) * 1e3
     );
     if args.json {
         let mut v = report;

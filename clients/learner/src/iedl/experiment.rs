@@ -396,6 +396,18 @@ pub const COMPARED: [Strategy; 3] = [
 pub fn fixed_object_report(
     cfg: &FixedObject,
     seeds: &[u64],
+    tick: impl FnMut(),
+) -> Result<FixedObjectReport, ExperimentError> {
+    let teacher = cfg.teacher;
+    fixed_object_report_in(cfg, seeds, || Ok(Headless { teacher }), tick)
+}
+
+/// [`fixed_object_report`] in the worlds `new_world` makes (a fresh one
+/// for every seed and strategy).
+pub fn fixed_object_report_in<W: GraspWorld>(
+    cfg: &FixedObject,
+    seeds: &[u64],
+    mut new_world: impl FnMut() -> Result<W, ExperimentError>,
     mut tick: impl FnMut(),
 ) -> Result<FixedObjectReport, ExperimentError> {
     let mut strategies = Vec::new();
@@ -407,9 +419,7 @@ pub fn fixed_object_report(
         let mut failed = 0;
         let mut curve = vec![0.0; cfg.trials + 1];
         for (i, &seed) in seeds.iter().enumerate() {
-            let mut world = Headless {
-                teacher: cfg.teacher,
-            };
+            let mut world = new_world()?;
             let r = run_fixed_object(cfg, strategy, seed, &mut world, |_| {})?;
             if k == 0 {
                 imitation_reward.push(r[0].reward);
@@ -672,6 +682,18 @@ pub fn median(v: &mut [f64]) -> f64 {
 pub fn workspace_report(
     cfg: &Workspace,
     seeds: &[u64],
+    tick: impl FnMut(),
+) -> Result<WorkspaceReport, ExperimentError> {
+    let teacher = cfg.teacher;
+    workspace_report_in(cfg, seeds, || Ok(Headless { teacher }), tick)
+}
+
+/// [`workspace_report`] in the worlds `new_world` makes (a fresh one for
+/// every seed).
+pub fn workspace_report_in<W: GraspWorld>(
+    cfg: &Workspace,
+    seeds: &[u64],
+    mut new_world: impl FnMut() -> Result<W, ExperimentError>,
     mut tick: impl FnMut(),
 ) -> Result<WorkspaceReport, ExperimentError> {
     let mut r = WorkspaceReport {
@@ -687,9 +709,7 @@ pub fn workspace_report(
     let windows = cfg.trials.div_ceil(50);
     let mut per_window: Vec<Vec<f64>> = vec![Vec::new(); windows];
     for (i, &seed) in seeds.iter().enumerate() {
-        let mut world = Headless {
-            teacher: cfg.teacher,
-        };
+        let mut world = new_world()?;
         let t = run_workspace(cfg, seed, &mut world, |_| tick())?;
         r.demonstrations
             .push(t.iter().filter(|x| x.demonstrated).count());

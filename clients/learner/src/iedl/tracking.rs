@@ -10,8 +10,17 @@
 //! cycle (`IkLoop`, the embedded configuration, a servo that follows the
 //! command exactly, 50 Hz setpoints through the first-order hold as the
 //! task thread sends them) at increasing stretches, and the first stretch
-//! whose flange stays within a tolerance of the reference is used: the
-//! same poses, slower (eq. 10 does not depend on the timing).
+//! whose flange stays within a tolerance of the path is used: the same
+//! poses, slower (eq. 10 does not depend on the timing).
+//!
+//! The deviation that counts is in space (the flange's distance to the
+//! nearest point of the path), not in time: eq. 10 judges where the hand
+//! went, and a flange that lags behind but stays on the path grasps the
+//! same way. Measured on the first 60 workspace trials of seed 0, the
+//! spatial deviation has a floor: 4.5 mm median over the best stretch,
+//! 6.7 mm at stretch 6, where joint limits, not speed, keep the IK off the
+//! path. So when no stretch is within the tolerance, the first one within
+//! [`NEAR_BEST`] of the best is used, not the slowest.
 //!
 //! Pure: no IPC.
 
@@ -19,6 +28,7 @@ use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::tgp::path::sample_path;
+use nalgebra::Vector3;
 use shm_schemas::{JointState, PosePath, TaskSetpoint, setpoint_flags};
 
 /// Stretches tried, in order (the last one is used if none is enough).
@@ -40,6 +50,41 @@ pub struct Tracking {
     pub max_error_m: f64,
     /// Distance from the path's last pose at the end, m.
     pub final_error_m: f64,
+    /// Largest distance of the flange from the path's polyline (the
+    /// nearest point anywhere on it, whenever it is passed), m: how far the
+    /// hand leaves the path in space, whatever its lag in time.
+    pub max_path_error_m: f64,
+}
+
+impl Tracking {
+    /// What the stretch is chosen by: the larger of the spatial deviation
+    /// and the distance from the last pose 1 s after it was due (a flange
+    /// that lags along a straight path leaves it by nothing, but must
+    /// still arrive), m.
+    pub fn deviation_m(&self) -> f64 {
+        self.max_path_error_m.max(self.final_error_m)
+    }
+}
+
+/// Distance from `p` to the polyline through `points`, m.
+fn polyline_distance_m(points: &[Vector3<f64>], p: &Vector3<f64>) -> f64 {
+    if points.len() < 2 {
+        return points.first().map_or(f64::INFINITY, |a| (p - a).norm());
+    }
+    points
+        .windows(2)
+        .map(|w| {
+            let (a, b) = (w[0], w[1]);
+            let ab = b - a;
+            let len2 = ab.norm_squared();
+            let t = if len2 > 0.0 {
+                ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (p - (a + ab * t)).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 impl TrackingModel {
@@ -84,7 +129,13 @@ impl TrackingModel {
         let mut out = Tracking {
             max_error_m: 0.0,
             final_error_m: 0.0,
+            max_path_error_m: 0.0,
         };
+        let points: Vec<Vector3<f64>> = path
+            .poses_in_use()
+            .iter()
+            .map(|p| Vector3::from(p.base_p_ee_m))
+            .collect();
         let mut k = 0u64;
         while k * ik_period_ns <= duration_ns {
             let now = t0_ns + k * ik_period_ns;
@@ -120,15 +171,20 @@ impl TrackingModel {
                 .vector;
             let reference = sample_path(path, t_s).base_t_ee.translation.vector;
             out.max_error_m = out.max_error_m.max((flange - reference).norm());
+            out.max_path_error_m = out
+                .max_path_error_m
+                .max(polyline_distance_m(&points, &flange));
             out.final_error_m = (flange - reference).norm();
             k += 1;
         }
         out
     }
 
-    /// The first of [`STRETCHES`] at which `path` (its `dt_ns` multiplied)
-    /// is followed within `tolerance_m`, and how it was followed; the last
-    /// stretch if none is enough.
+    /// The stretch of [`STRETCHES`] to play `path` at (its `dt_ns`
+    /// multiplied), and how it was followed there: the first whose
+    /// [`Tracking::deviation_m`] is within `tolerance_m`; if none is, the
+    /// first within [`NEAR_BEST`] of the smallest deviation any stretch
+    /// reaches.
     pub fn stretch(
         &self,
         path: &PosePath,
@@ -136,24 +192,36 @@ impl TrackingModel {
         tolerance_m: f64,
     ) -> (f64, Tracking) {
         let mut p = Box::new(*path);
-        let mut last = None;
+        let mut tried = Vec::with_capacity(STRETCHES.len());
         for s in STRETCHES {
             p.dt_ns = (path.dt_ns as f64 * s).round() as u64;
             let t = self.follow(&p, q_start_rad);
-            if t.max_error_m <= tolerance_m {
+            if t.deviation_m() <= tolerance_m {
                 return (s, t);
             }
-            last = Some((s, t));
+            tried.push((s, t));
         }
-        last.unwrap_or((
-            1.0,
-            Tracking {
-                max_error_m: f64::INFINITY,
-                final_error_m: f64::INFINITY,
-            },
-        ))
+        let best = tried
+            .iter()
+            .map(|(_, t)| t.deviation_m())
+            .fold(f64::INFINITY, f64::min);
+        tried
+            .into_iter()
+            .find(|(_, t)| t.deviation_m() <= best * NEAR_BEST)
+            .unwrap_or((
+                1.0,
+                Tracking {
+                    max_error_m: f64::INFINITY,
+                    final_error_m: f64::INFINITY,
+                    max_path_error_m: f64::INFINITY,
+                },
+            ))
     }
 }
+
+/// A stretch this close to the best deviation is as good (the deviation
+/// is not monotonic in the stretch: slower is not always closer).
+pub const NEAR_BEST: f64 = 1.25;
 
 #[cfg(test)]
 mod tests {
@@ -205,19 +273,24 @@ mod tests {
         let q = start_q(&slow);
         let (s, tr) = t.stretch(&slow, &q, 0.003);
         assert_eq!(s, 1.0, "{tr:?}");
-        assert!(tr.max_error_m < 0.003 && tr.final_error_m < 1e-3, "{tr:?}");
+        assert!(
+            tr.deviation_m() < 0.003 && tr.final_error_m < 1e-3,
+            "{tr:?}"
+        );
         // 40 cm and a 120 degree wrist turn in 0.5 s: the joints cannot.
         let fast = line([0.45, 0.2, 0.3], [0.45, -0.2, 0.3], 51, 0.01, 2.1);
         let q = start_q(&fast);
         let at_once = t.follow(&fast, &q);
         let (s, tr) = t.stretch(&fast, &q, 0.003);
         println!("fast path: {at_once:?} unstretched; stretch {s}: {tr:?}");
-        assert!(at_once.max_error_m > 0.02, "{at_once:?}");
-        assert!(s > 1.0 && tr.max_error_m <= 0.003, "{s} {tr:?}");
+        // It lags 35 cm behind on the line and has not arrived 1 s after
+        // its end.
+        assert!(at_once.deviation_m() > 0.02, "{at_once:?}");
+        assert!(s > 1.0 && tr.deviation_m() <= 0.003, "{s} {tr:?}");
         // The stretch is the first that is enough: one step less is not.
         let i = STRETCHES.iter().position(|&x| x == s).unwrap();
         let mut less = fast.clone();
         less.dt_ns = (fast.dt_ns as f64 * STRETCHES[i - 1]).round() as u64;
-        assert!(t.follow(&less, &q).max_error_m > 0.003);
+        assert!(t.follow(&less, &q).deviation_m() > 0.003);
     }
 }
