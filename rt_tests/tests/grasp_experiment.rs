@@ -1,4 +1,4 @@
-//! `apprentice learn grasp --headless`: paper 000's fixed-object experiment
+//! `apprentice learn grasp --headless [--arm]`: paper 000's experiments
 //! through the CLI and the learner process (the figures themselves are
 //! checked over 10 seeds in clients/learner/tests/iedl_fixed_object.rs).
 
@@ -66,7 +66,48 @@ fn the_headless_grasp_experiment_runs_through_the_cli_and_reports_json() {
             "{l}"
         );
     }
+    let _ = std::fs::remove_file(&trials);
+
+    // Headless with the arm in the loop: the daemon's loops and the
+    // servo's dynamics in the learner's process judge the measured flange;
+    // the log of each trial has the arm's and the poses' verdicts.
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "learn",
+            "grasp",
+            "--headless",
+            "--arm",
+            "--experiment",
+            "workspace",
+            "--seeds",
+            "1",
+            "--trials",
+            "50",
+            "--trials-out",
+            trials.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["mode"], "headless_arm");
+    let a = &v["arm_vs_poses"];
+    assert_eq!(a["trials"], 50, "{a}");
+    // Only what the arm cannot finish differs from the poses.
+    assert_eq!(a["outcome_mismatches"], a["daemon_refusals"], "{a}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&trials)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 50);
+    for l in &lines {
+        assert_eq!(l["arm"]["reward"], l["reward"], "{l}");
+        assert!(l["arm"]["tracking_stretch"].as_f64().unwrap() >= 1.0, "{l}");
+    }
     let _ = std::fs::remove_file(trials);
+    // --arm is a headless mode.
+    let out = cli(&prefix, &["learn", "grasp", "--arm"]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
 
     // The full-system mode (tests/grasp_full_system.rs) refuses what only
     // the headless reports have, with the reason, before any trial.

@@ -209,7 +209,7 @@ fn the_grasp_experiment_runs_through_the_real_processes_and_agrees_with_headless
     assert!((bus - with_arm).abs() < 0.002, "{run}");
     let r = &v["arm_agreement"];
     assert_eq!(r["trials"], 7, "{r}");
-    assert_eq!(r["object_mismatches"], 0, "{r}");
+    assert_eq!(r["aligned_trials"], 7, "{r}");
     assert_eq!(r["outcome_mismatches"], 0, "{r}");
     assert!(r["mean_abs_reward_diff"].as_f64().unwrap() < 0.002, "{r}");
     let a = &v["agreement"];

@@ -408,9 +408,9 @@ impl BusWorld {
     }
 }
 
-/// Largest predicted deviation of the flange from a path's reference (an
+/// Largest predicted deviation of the flange from a path, in space (an
 /// exact servo through the daemon's IK), m: well inside the scene's
-/// capture radius, so both modes judge the same hand path.
+/// capture radius, so every mode judges the same hand path.
 pub(crate) const TRACKING_TOLERANCE_M: f64 = 0.003;
 
 const PATHS: usize = 0;
@@ -464,6 +464,10 @@ pub(crate) const MAX_RUNS: usize = 3;
 /// `poses` into `p`'s poses at a multiple of their interval `dt_s` that
 /// fits (the id and stamp are the caller's).
 pub(crate) fn fill_path(p: &mut PosePath, poses: &[Pose], dt_s: f64) {
+    if poses.is_empty() {
+        p.pose_count = 0;
+        return;
+    }
     let stride = poses.len().div_ceil(MAX_PATH_POSES - 1).max(1);
     p.dt_ns = (dt_s * stride as f64 * 1e9).round() as u64;
     let mut n = 0;
@@ -888,23 +892,26 @@ impl Agreement {
 
 /// Two runs of the same seeds compared trial by trial (the bus and the
 /// arm in the loop). The learner decides from the rewards, so the actions
-/// drift apart as the runs' small reward differences reach the GP; the
-/// objects, the outcomes and the rewards are compared at every trial.
+/// drift apart as the runs' small reward differences reach the GP, and
+/// once a decision differs in kind (a perturbed second search in one run
+/// only) the runs draw their object places differently too. Trials are
+/// compared up to the first object place that differs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunAgreement {
-    /// Trials compared (the shorter run's).
+    /// Trials in the shorter run.
     pub trials: usize,
-    /// Trials at which the object stood at a different place.
-    pub object_mismatches: usize,
-    /// Trials with different outcomes.
+    /// Trials before the first one whose object stood elsewhere: those
+    /// compared below.
+    pub aligned_trials: usize,
+    /// Aligned trials with different outcomes.
     pub outcome_mismatches: usize,
-    /// Mean |reward difference|.
+    /// Mean |reward difference| over the aligned trials.
     pub mean_abs_reward_diff: f64,
-    /// Largest |reward difference|.
+    /// Largest |reward difference| over the aligned trials.
     pub max_abs_reward_diff: f64,
-    /// Trials whose offsets agree within 1 um.
+    /// Aligned trials whose offsets agree within 1 um.
     pub same_action: usize,
-    /// Largest distance between the two runs' offsets, m.
+    /// Largest distance between the two runs' offsets, aligned trials, m.
     pub max_action_diff_m: f64,
 }
 
@@ -912,16 +919,19 @@ impl RunAgreement {
     /// `a` against `b`, trial by trial.
     pub fn of(a: &[BusTrial], b: &[BusTrial]) -> Self {
         let dist = |x: [f64; 2], y: [f64; 2]| (x[0] - y[0]).hypot(x[1] - y[1]);
-        let pairs = || a.iter().zip(b);
+        let trials = a.len().min(b.len());
+        let aligned = a
+            .iter()
+            .zip(b)
+            .position(|(x, y)| dist(x.object_m, y.object_m) > 1e-9)
+            .unwrap_or(trials);
+        let pairs = || a.iter().zip(b).take(aligned);
         let diffs: Vec<f64> = pairs().map(|(x, y)| (x.reward - y.reward).abs()).collect();
-        let n = diffs.len();
         Self {
-            trials: n,
-            object_mismatches: pairs()
-                .filter(|(x, y)| dist(x.object_m, y.object_m) > 1e-9)
-                .count(),
+            trials,
+            aligned_trials: aligned,
             outcome_mismatches: pairs().filter(|(x, y)| x.result != y.result).count(),
-            mean_abs_reward_diff: diffs.iter().sum::<f64>() / n.max(1) as f64,
+            mean_abs_reward_diff: diffs.iter().sum::<f64>() / aligned.max(1) as f64,
             max_abs_reward_diff: diffs.iter().copied().fold(0.0, f64::max),
             same_action: pairs()
                 .filter(|(x, y)| dist(x.offset_m, y.offset_m) < 1e-6)
@@ -930,6 +940,58 @@ impl RunAgreement {
                 .map(|(x, y)| dist(x.offset_m, y.offset_m))
                 .fold(0.0, f64::max),
         }
+    }
+}
+
+#[cfg(test)]
+mod run_agreement_tests {
+    use super::*;
+
+    fn trial(
+        object_m: [f64; 2],
+        offset_m: [f64; 2],
+        reward: f64,
+        result: &'static str,
+    ) -> BusTrial {
+        BusTrial {
+            index: 0,
+            object_m,
+            offset_m,
+            reward,
+            result,
+            headless_reward: reward,
+            headless_result: result,
+            daemon_error: None,
+            retries: 0,
+            retry_reason: None,
+            path_poses: 0,
+            path_dt_s: 0.0,
+            tracking_stretch: 1.0,
+            tracking_error_m: 0.0,
+            wall_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn runs_are_compared_until_their_object_places_part() {
+        let a = [
+            trial([0.5, 0.0], [0.1, 0.0], 0.9, "grasped"),
+            trial([0.5, 0.1], [0.1, 0.0], 0.8, "grasped"),
+            trial([0.5, 0.2], [0.1, 0.0], 0.7, "grasped"),
+        ];
+        let b = [
+            trial([0.5, 0.0], [0.1, 0.0], 0.9, "grasped"),
+            trial([0.5, 0.1], [0.1, 0.002], -1.0, "invalid"),
+            // Elsewhere: not compared.
+            trial([0.4, 0.2], [0.1, 0.0], 0.0, "missed"),
+        ];
+        let r = RunAgreement::of(&a, &b);
+        assert_eq!((r.trials, r.aligned_trials), (3, 2));
+        assert_eq!(r.outcome_mismatches, 1);
+        assert!((r.mean_abs_reward_diff - 0.9).abs() < 1e-12);
+        assert!((r.max_abs_reward_diff - 1.8).abs() < 1e-12);
+        assert_eq!(r.same_action, 1);
+        assert!((r.max_action_diff_m - 0.002).abs() < 1e-12);
     }
 }
 

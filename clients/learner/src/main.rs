@@ -809,9 +809,9 @@ fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
     );
     let r = &report["arm_agreement"];
     eprintln!(
-        "against the run with the arm in the loop, {} trials: {} object place(s) and {} outcome(s) differ; mean |reward difference| {:.5}, max {:.5}; {} trials with the same offsets (within 1 um), the largest offset difference {:.1} mm",
+        "against the run with the arm in the loop: the first {} of {} trials had their objects at the same places; on those, {} outcome(s) differ, mean |reward difference| {:.5}, max {:.5}; {} with the same offsets (within 1 um), the largest offset difference {:.1} mm",
+        r["aligned_trials"],
         r["trials"],
-        r["object_mismatches"],
         r["outcome_mismatches"],
         r["mean_abs_reward_diff"].as_f64().unwrap_or(f64::NAN),
         r["max_abs_reward_diff"].as_f64().unwrap_or(f64::NAN),
