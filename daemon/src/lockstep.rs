@@ -143,16 +143,6 @@ impl<S: JointServo> Lockstep<S> {
         }
     }
 
-    /// Simulated time, ns.
-    pub fn now_ns(&self) -> u64 {
-        self.now_ns
-    }
-
-    /// The IK period, ns.
-    pub fn ik_period_ns(&self) -> u64 {
-        self.ik_period_ns
-    }
-
     /// The servo.
     pub fn servo(&self) -> &S {
         &self.servo

@@ -30,7 +30,7 @@ use crate::grasp_bus::{
     BusTrial, MAX_RUNS, TRACKING_TOLERANCE_M, accepted_dt_s, approach_request, fill_path,
     is_system_fault, joints_request,
 };
-use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspTeacher, GraspWorld};
+use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspTeacher, GraspWorld, Headless};
 use crate::iedl::grasp::{GraspScene, Trial};
 use crate::iedl::imitation::Demonstrated;
 use crate::iedl::primitive::{Generation, Pose, Primitive};
@@ -44,7 +44,7 @@ const PATH_SLACK_NS: u64 = 15_000_000_000;
 
 /// The headless world with the daemon's loops and the servo in the loop.
 pub struct ArmWorld {
-    teacher: GraspTeacher,
+    teacher: Headless,
     stack: Lockstep<Servo>,
     tracking: TrackingModel,
     home_q_rad: Vec<f64>,
@@ -83,7 +83,7 @@ impl ArmWorld {
             stack.step();
         }
         Ok(Self {
-            teacher,
+            teacher: Headless { teacher },
             stack,
             tracking: TrackingModel::new(&model, &config),
             home_q_rad: PANDA_READY_RAD.to_vec(),
@@ -194,9 +194,10 @@ impl GraspWorld for ArmWorld {
         &mut self,
         object_m: [f64; 2],
         seed: u64,
-        _ask: &DemoAsk,
+        ask: &DemoAsk,
     ) -> Result<Option<Demonstrated>, ExperimentError> {
-        Ok(Some(self.teacher.demonstrate_near(object_m, seed)))
+        // The headless teacher: the arm does not change what a person shows.
+        self.teacher.demonstrate(object_m, seed, ask)
     }
 
     fn execute(
