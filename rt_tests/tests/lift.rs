@@ -37,6 +37,16 @@ fn learn_lift_runs_fig_8_through_the_learner_process_and_reports_json() {
     let rm = r["extended_mean_iterations"].as_f64().unwrap();
     assert!(gm < rm, "guided {gm} random {rm}");
     assert!(v["closed_loop"].as_array().unwrap().len() == 3, "{v}");
+    // Beyond the paper: the same seeds with the predicted state.
+    let pv = &v["variant"];
+    assert_eq!(pv["state_input"], "predicted", "{v}");
+    assert_eq!(pv["closed_loop"].as_array().unwrap().len(), 2, "{v}");
+    assert!(
+        pv["guided"]["extended_mean_iterations"].as_f64().unwrap()
+            < pv["random"]["extended_mean_iterations"].as_f64().unwrap(),
+        "{pv}"
+    );
+    assert!(pv["guided"].get("reached_fraction").is_none(), "{pv}");
     let svg = std::fs::read_to_string(&plot).unwrap();
     assert!(svg.contains("guided exploration"));
     let _ = std::fs::remove_file(&plot);
@@ -189,9 +199,8 @@ fn the_learned_policy_keeps_the_table_within_the_bound_through_the_daemon_and_be
 {
     let prefix = unique_prefix("demolift");
     let config = config_file(&prefix, 50);
-    let (code, v) = cli_json(
-        &prefix,
-        &[
+    let run = |predict: bool| {
+        let mut args = vec![
             "demo",
             "lift",
             "--duration",
@@ -199,11 +208,32 @@ fn the_learned_policy_keeps_the_table_within_the_bound_through_the_daemon_and_be
             "--config",
             config.to_str().unwrap(),
             "--no-rt",
-        ],
+        ];
+        if predict {
+            args.push("--predict");
+        }
+        cli_json(&prefix, &args)
+    };
+    // Beyond the paper: the policy learned and acting on the predicted
+    // state, live.
+    let (code, v) = run(true);
+    assert_eq!(code, Some(0), "{v}");
+    println!("{v}");
+    assert_eq!(v["state_input"], "predicted", "{v}");
+    assert_eq!(v["policy_optimal"], true, "{v}");
+    let live = &v["live"];
+    assert_eq!(live["resets"], 0, "{live}");
+    assert!(
+        live["within_bound_fraction"].as_f64().unwrap() >= 0.95,
+        "{live}"
     );
+    assert_eq!(v["beats_hold_still"], true, "{v}");
+
+    let (code, v) = run(false);
     let _ = std::fs::remove_file(&config);
     assert_eq!(code, Some(0), "{v}");
     println!("{v}");
+    assert_eq!(v["state_input"], "measured", "{v}");
     assert_eq!(v["steps"], 80);
     let live = &v["live"];
     let still = &v["hold_still"];

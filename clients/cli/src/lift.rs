@@ -12,7 +12,9 @@
 //!
 //! 1. the inclination is computed from the person's end height `Z1` and
 //!    the robot's end `Z2` = the **measured** flange height (the daemon
-//!    status' `base_p_ee_m`) above the flange's start height;
+//!    status' `base_p_ee_m`) above the flange's start height (with
+//!    `--predict`, `Z1` is the person's end one step ahead, extrapolated
+//!    at their recent velocity: `PersonPredictor`);
 //! 2. the policy picks the hand step for that inclination's state and the
 //!    daemon moves the flange by it (a `MoveCartesian` of the hand target;
 //!    x, y and the orientation kept), and the step waits for the arrival;
@@ -34,7 +36,8 @@ use std::time::{Duration, Instant};
 
 use apprentice_learner::lift::experiment::{ClosedLoopStats, InclinationLog, closed_loop};
 use apprentice_learner::lift::qlearn::{
-    Exploration, LiftConfig, ScriptedPerson, inclination_rad, optimal_policy, policy_hand_step_m,
+    Exploration, LiftConfig, PersonPredictor, ScriptedPerson, StateInput, inclination_rad,
+    optimal_policy, policy_hand_step_m, state_inclination_rad,
 };
 use serde_json::json;
 use shm_schemas::{CartesianTarget, CommandKind, CommandRequest, DaemonStatus, target_flags};
@@ -116,6 +119,8 @@ pub struct DemoLiftOptions {
     pub seed: u64,
     /// The person's time to run, s.
     pub duration_s: f64,
+    /// The state from the predicted inclination (beyond the paper).
+    pub predict: bool,
     /// One JSON object.
     pub json: bool,
 }
@@ -170,7 +175,10 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         )
         .into());
     }
-    let cfg = LiftConfig::default();
+    let mut cfg = LiftConfig::default();
+    if o.predict {
+        cfg.learning.state_input = StateInput::Predicted;
+    }
     cfg.validate()?;
     let l = &cfg.learning;
     // Learn the policy: the paper's budget, guided exploration.
@@ -212,6 +220,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     let z0_m = start.base_p_ee_m[2];
     let [x0, y0, _] = LIFT_START_M;
     let mut person = ScriptedPerson::new(&cfg.sim, pseed);
+    let mut predictor = PersonPredictor::new(person.z_m());
     let mut log = InclinationLog::new(&cfg, bound);
     // The hand target above the start height, m (the simulated lift's Z2).
     let mut target_dz_m = person.z_m();
@@ -222,12 +231,13 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     let mut max_tracking_m = 0.0f64;
     for i in 0..n {
         let measured_dz = status.base_p_ee_m[2] - z0_m;
-        let inc = inclination_rad(person.z_m(), measured_dz, cfg.sim.table_length_m);
+        let inc = state_inclination_rad(l, &predictor, measured_dz, cfg.sim.table_length_m);
         let step = policy_hand_step_m(&run.q, inc, l)?;
         target_dz_m += step;
         status = move_to(&mut c, [x0, y0, z0_m + target_dz_m], quat)
             .map_err(|e| format!("decision step {i}: {e}"))?;
         let z1 = person.advance(cfg.sim.step_s);
+        predictor.push(z1);
         let measured_dz = status.base_p_ee_m[2] - z0_m;
         max_tracking_m = max_tracking_m.max((measured_dz - target_dz_m).abs());
         let after = inclination_rad(z1, measured_dz, cfg.sim.table_length_m);
@@ -264,6 +274,8 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
                 "steps": n,
                 "step_s": cfg.sim.step_s,
                 "wall_s": wall_s,
+                "state_input": l.state_input,
+                "prediction_window_steps": l.prediction_window_steps,
                 "policy_optimal": policy_optimal,
                 "policy_iterations": cfg.experiment.iterations,
                 "policy_hand_steps_m": policy_steps_m,
@@ -283,7 +295,11 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         );
     } else {
         println!(
-            "lift through the daemon: policy learned with guided exploration, seed {} ({} iterations; {}), person seed {pseed}",
+            "lift through the daemon: policy learned with guided exploration on the {} state, seed {} ({} iterations; {}), person seed {pseed}",
+            match l.state_input {
+                StateInput::Measured => "measured",
+                StateInput::Predicted => "predicted",
+            },
             o.seed,
             cfg.experiment.iterations,
             if policy_optimal {
@@ -343,6 +359,11 @@ pub struct DemoLiftArgs {
     /// The person's time to run, s (a lift and a lowering take about 18 s).
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
+    /// Learn and act on the predicted inclination: the person's end one
+    /// step ahead at their recent velocity (beyond the paper; the paper's
+    /// robot follows the measured one).
+    #[arg(long)]
+    pub predict: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -354,6 +375,7 @@ impl DemoLiftArgs {
         DemoLiftOptions {
             seed: self.seed,
             duration_s: self.duration,
+            predict: self.predict,
             json: self.json,
         }
     }

@@ -297,6 +297,7 @@ fn lift_config(
 /// `lift`: Fig. 8 over seeds.
 fn lift(args: &LiftArgs) -> Result<(), AnyError> {
     use apprentice_learner::lift::experiment::{ExplorationReport, lift_report};
+    use apprentice_learner::lift::qlearn::StateInput;
     if args.seeds == 0 || args.seeds > 10_000 {
         return Err(format!("--seeds {}: must be 1..=10000", args.seeds).into());
     }
@@ -311,7 +312,7 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
         }
     }
     let seeds: Vec<u64> = (args.seed..args.seed.saturating_add(args.seeds)).collect();
-    let bar = progress(2 * seeds.len() as u64, "lift experiments")?;
+    let bar = progress(4 * seeds.len() as u64, "lift experiments")?;
     let t0 = std::time::Instant::now();
     let report = lift_report(&cfg, &seeds, || bar.inc(1))?;
     bar.finish_and_clear();
@@ -329,25 +330,35 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
         LiftExploration::Both => vec![&report.guided, &report.random],
     };
     if args.json {
-        // The figures; the per-iteration curves are in --report.
+        // The figures; the per-iteration curves are left to --report.
         let mut v = serde_json::to_value(&report)?;
+        let drop_curves = |e: &mut serde_json::Value| {
+            if let Some(e) = e.as_object_mut() {
+                for long in [
+                    "mean_optimal_states",
+                    "first_seed_optimal_states",
+                    "reached_fraction",
+                ] {
+                    e.remove(long);
+                }
+            }
+        };
         if let Some(o) = v.as_object_mut() {
             for key in ["guided", "random"] {
                 let keep = shown.iter().any(|r| {
                     serde_json::to_value(r.exploration).ok() == Some(serde_json::json!(key))
                 });
+                let variant = o.get_mut("variant").and_then(|x| x.as_object_mut());
                 if !keep {
+                    variant.map(|x| x.remove(key));
                     o.remove(key);
                     continue;
                 }
-                if let Some(e) = o.get_mut(key).and_then(|e| e.as_object_mut()) {
-                    for long in [
-                        "mean_optimal_states",
-                        "first_seed_optimal_states",
-                        "reached_fraction",
-                    ] {
-                        e.remove(long);
-                    }
+                if let Some(e) = variant.and_then(|x| x.get_mut(key)) {
+                    drop_curves(e);
+                }
+                if let Some(e) = o.get_mut(key) {
+                    drop_curves(e);
                 }
             }
             o.insert("run_s".into(), serde_json::json!(run_s));
@@ -411,6 +422,42 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
             c.bound_rad.to_degrees(),
             c.within_bound_fraction * 100.0,
             c.resets
+        );
+    }
+    let v = &report.variant;
+    println!(
+        "  the same experiments with the {} state{}:",
+        match v.state_input {
+            StateInput::Measured => "measured",
+            StateInput::Predicted => "predicted",
+        },
+        match v.state_input {
+            StateInput::Predicted => format!(
+                " (the person extrapolated one step at their velocity over {} steps)",
+                v.prediction_window_steps
+            ),
+            StateInput::Measured => String::new(),
+        }
+    );
+    for e in [&v.guided, &v.random] {
+        println!(
+            "  {:<7} within {}: {}/{} experiments, mean {:.1}, median {:.1}; uncut mean {:.1}",
+            format!("{:?}", e.exploration).to_lowercase(),
+            report.iterations,
+            e.reached,
+            seeds.len(),
+            e.mean_iterations_censored,
+            e.median_iterations_censored,
+            e.extended_mean_iterations,
+        );
+    }
+    for c in report.closed_loop.iter().take(2).chain(&v.closed_loop) {
+        println!(
+            "  closed loop, {:<46} mean |incl| {:.3} deg, p95 {:.3} deg, max {:.3} deg",
+            c.controller,
+            c.mean_abs_inclination_rad.to_degrees(),
+            c.p95_abs_inclination_rad.to_degrees(),
+            c.max_abs_inclination_rad.to_degrees(),
         );
     }
     if let Some(p) = &args.plot {

@@ -6,8 +6,9 @@
 
 use apprentice_learner::lift::experiment::{closed_loop, lift_report};
 use apprentice_learner::lift::qlearn::{
-    Exploration, LiftConfig, LiftError, LiftModel, LiftSim, LiftSimConfig, QTable, estimate_model,
-    learn, optimal_policy, policy_hand_step_m, state_of, value_iteration,
+    Exploration, LiftConfig, LiftError, LiftModel, LiftSim, LiftSimConfig, PersonPredictor, QTable,
+    StateInput, estimate_model, learn, optimal_policy, policy_hand_step_m, state_of,
+    value_iteration,
 };
 
 #[test]
@@ -114,6 +115,13 @@ fn algorithm_1_visits_every_action_of_a_state_in_turn() {
             assert!(hi - lo <= 1, "seed {seed} state {s}: {row:?}");
         }
         assert_eq!(run.q.visits.iter().sum::<u32>(), 300);
+        // The first iteration with every pair tried, checked on the
+        // shorter runs (the same run cut earlier).
+        let at = run.all_visited_at.unwrap();
+        let before = learn(&cfg, Exploration::Guided, at - 1, seed).unwrap();
+        assert!(before.q.visits.contains(&0) && before.all_visited_at.is_none());
+        let then = learn(&cfg, Exploration::Guided, at, seed).unwrap();
+        assert!(!then.q.visits.contains(&0) && then.all_visited_at == Some(at));
     }
     // Random exploration does not balance them.
     let run = learn(&cfg, Exploration::Random, 300, 0).unwrap();
@@ -195,7 +203,7 @@ fn fig_8_guided_exploration_reaches_the_optimal_policy_much_sooner_than_random()
     let seeds: Vec<u64> = (0..100).collect();
     let mut ticks = 0;
     let r = lift_report(&cfg, &seeds, || ticks += 1).unwrap();
-    assert_eq!(ticks, 200);
+    assert_eq!(ticks, 400);
     for e in [&r.guided, &r.random] {
         println!(
             "{:?}: reached within {} in {}/100, mean {:.1} (not reached = {}), median {:.1}, \
@@ -234,13 +242,26 @@ fn fig_8_guided_exploration_reaches_the_optimal_policy_much_sooner_than_random()
     assert!(rnd.reached <= 80, "{}", rnd.reached);
     assert!(rnd.mean_iterations_censored > 1.6 * g.mean_iterations_censored);
     assert!(rnd.extended_mean_iterations > 1.8 * g.extended_mean_iterations);
+    // Beyond the paper, the same seeds with the predicted state: guided
+    // 38.4 within 100 (100 reached), random 71.9 (74 reached).
+    let v = &r.variant;
+    assert_eq!(v.state_input, StateInput::Predicted);
+    assert!(v.guided.reached >= 95 && v.random.reached <= 80);
+    assert!(v.guided.mean_iterations_censored < g.mean_iterations_censored);
+    assert!(v.random.mean_iterations_censored > 1.6 * v.guided.mean_iterations_censored);
+    assert!(v.closed_loop_table_optimal);
+    assert!(
+        v.closed_loop[0].mean_abs_inclination_rad
+            < 0.85 * r.closed_loop[0].mean_abs_inclination_rad
+    );
     // Fig. 8 as SVG.
     let path = std::env::temp_dir().join(format!("lift_fig8_{}.svg", std::process::id()));
     apprentice_learner::lift::plot::plot_lift(&r, &path).unwrap();
     let svg = std::fs::read_to_string(&path).unwrap();
     let _ = std::fs::remove_file(&path);
     assert!(svg.starts_with("<svg") && svg.contains("guided exploration (Algorithm 1)"));
-    assert!(svg.contains("random exploration") && svg.matches("<polyline").count() >= 6);
+    assert!(svg.contains("random exploration") && svg.matches("<polyline").count() >= 8);
+    assert!(svg.contains("guided, predicted state"));
     // The budgeted figures are the extended runs cut at the budget.
     for (a, b) in r
         .guided
@@ -339,5 +360,134 @@ fn the_configuration_reads_from_toml_and_bad_values_name_their_key() {
         "sim.reset_inclination_rad",
     );
     bad(&|c| c.experiment.iterations = 0, "experiment.iterations");
+    bad(
+        &|c| c.learning.prediction_window_steps = 0,
+        "learning.prediction_window_steps",
+    );
+    bad(
+        &|c| c.learning.prediction_window_steps = 33,
+        "learning.prediction_window_steps",
+    );
+    let cfg: LiftConfig =
+        toml::from_str("[learning]\nstate_input = \"predicted\"\nprediction_window_steps = 5\n")
+            .unwrap();
+    assert_eq!(cfg.learning.state_input, StateInput::Predicted);
+    assert_eq!(cfg.learning.prediction_window_steps, 5);
+    let e = toml::from_str::<LiftConfig>("[learning]\nstate_input = \"psychic\"\n").unwrap_err();
+    assert!(e.to_string().contains("psychic"), "{e}");
     assert!(lift_report(&LiftConfig::default(), &[], || {}).is_err());
+}
+
+#[test]
+fn the_predictor_extrapolates_the_mean_velocity_of_its_window() {
+    let mut p = PersonPredictor::new(0.1);
+    // One height seen: no motion yet.
+    assert_eq!(p.next_m(3), 0.1);
+    p.push(0.104);
+    // Fewer steps than the window: the velocity of those there are.
+    assert!((p.next_m(3) - 0.108).abs() < 1e-15);
+    p.push(0.106);
+    p.push(0.112);
+    // Window 3: (0.112 - 0.1) / 3 per step; window 1: the last step.
+    assert!((p.next_m(3) - (0.112 + 0.004)).abs() < 1e-15);
+    assert!((p.next_m(1) - (0.112 + 0.006)).abs() < 1e-15);
+    assert!((p.next_m(0) - p.next_m(1)).abs() < 1e-15, "0 clamps to 1");
+    assert_eq!(p.last_m(), 0.112);
+    // It keeps MAX_WINDOW_STEPS + 1 heights: on a ramp, any window is exact.
+    let mut p = PersonPredictor::new(0.0);
+    for i in 1..100 {
+        p.push(0.002 * i as f64);
+    }
+    for w in [1, 7, PersonPredictor::MAX_WINDOW_STEPS, 1000] {
+        assert!(
+            (p.next_m(w) - 0.2).abs() < 1e-12,
+            "window {w}: {}",
+            p.next_m(w)
+        );
+    }
+}
+
+#[test]
+fn the_measured_state_is_the_papers_and_the_predicted_one_leads_a_moving_person() {
+    let cfg = LiftConfig::default();
+    let mut pred = cfg.clone();
+    pred.learning.state_input = StateInput::Predicted;
+    let mut sim = LiftSim::new(&cfg.sim, 5);
+    // The robot stays: the predicted state's inclination and the measured
+    // one, each against the inclination at the end of the step (before any
+    // levelling).
+    let (mut err_measured, mut err_predicted, n) = (0.0, 0.0, 2000);
+    for _ in 0..n {
+        let (m, p) = (
+            sim.state_inclination_rad(&cfg.learning),
+            sim.state_inclination_rad(&pred.learning),
+        );
+        assert_eq!(m, sim.inclination_rad());
+        let next = sim.step(0.0).inclination_rad;
+        err_measured += (next - m).powi(2);
+        err_predicted += (next - p).powi(2);
+    }
+    let (rm, rp) = (
+        (err_measured / n as f64).sqrt(),
+        (err_predicted / n as f64).sqrt(),
+    );
+    println!("rms error of the next inclination: measured {rm:.2e} rad, predicted {rp:.2e} rad");
+    assert!(rp < 0.7 * rm, "{rp} vs {rm}");
+}
+
+#[test]
+fn with_the_predicted_state_the_constructed_policy_is_still_what_value_iteration_finds() {
+    let mut cfg = LiftConfig::default();
+    cfg.learning.state_input = StateInput::Predicted;
+    let optimal = optimal_policy(&cfg);
+    let model = estimate_model(&cfg, 400_000, 78).unwrap();
+    let q = value_iteration(&model, cfg.learning.discount, 1e-12, 100_000);
+    for (s, &a) in optimal.iter().enumerate() {
+        println!("state {s}: Q* {:.4?}", q.row(s));
+        assert_eq!(q.greedy(s), Some(a), "state {s}: {:?}", q.row(s));
+    }
+}
+
+#[test]
+fn predicting_the_person_keeps_the_table_more_level_than_following_them() {
+    // Beyond the paper: the same person (20 seeds, 120 s each), the
+    // optimal policy of each state input, and the policy each learns in the
+    // paper's 100 guided iterations.
+    let measured = LiftConfig::default();
+    let mut predicted = measured.clone();
+    predicted.learning.state_input = StateInput::Predicted;
+    let run = |cfg: &LiftConfig, seed: u64| {
+        let l = &cfg.learning;
+        let optimal = optimal_policy(cfg);
+        closed_loop(cfg, "optimal", seed, 120.0, |inc| {
+            Ok(l.hand_steps_m[optimal[state_of(inc, l)]])
+        })
+        .unwrap()
+    };
+    let (mut m_mean, mut p_mean, mut m_p95, mut p_p95) = (0.0, 0.0, 0.0, 0.0);
+    let mut better = 0;
+    for seed in 100..120 {
+        let (m, p) = (run(&measured, seed), run(&predicted, seed));
+        assert_eq!((m.resets, p.resets), (0, 0), "seed {seed}");
+        m_mean += m.mean_abs_inclination_rad / 20.0;
+        p_mean += p.mean_abs_inclination_rad / 20.0;
+        m_p95 += m.p95_abs_inclination_rad / 20.0;
+        p_p95 += p.p95_abs_inclination_rad / 20.0;
+        better += usize::from(p.mean_abs_inclination_rad < m.mean_abs_inclination_rad);
+    }
+    println!(
+        "20 people x 120 s: mean |incl| {:.3} -> {:.3} deg, p95 {:.3} -> {:.3} deg; predicted better on {better}/20",
+        m_mean.to_degrees(),
+        p_mean.to_degrees(),
+        m_p95.to_degrees(),
+        p_p95.to_degrees()
+    );
+    assert_eq!(better, 20);
+    assert!(p_mean < 0.85 * m_mean && p_p95 < 0.8 * m_p95);
+    // The learned predicted-state table is as good as its optimal policy.
+    let r = learn(&predicted, Exploration::Guided, 100, 3).unwrap();
+    assert_eq!(
+        r.q.states_matching(&optimal_policy(&predicted)),
+        predicted.learning.states
+    );
 }

@@ -12,8 +12,8 @@
 use serde::Serialize;
 
 use super::qlearn::{
-    Exploration, LearningRun, LiftConfig, LiftError, LiftSim, QTable, learn, optimal_policy,
-    policy_hand_step_m, state_of,
+    Exploration, LearningRun, LiftConfig, LiftError, LiftSim, QTable, StateInput, learn,
+    optimal_policy, policy_hand_step_m, state_of,
 };
 
 /// One exploration's figures over the seeds.
@@ -122,6 +122,75 @@ pub struct LiftReport {
     /// The learned policy while the person lifts and lowers; the optimal
     /// policy; and a robot that holds still, for scale.
     pub closed_loop: Vec<ClosedLoopStats>,
+    /// The same experiments with the other state input (beyond the paper:
+    /// predicting the person, or the paper's measured state when the
+    /// configuration predicts).
+    pub variant: VariantReport,
+}
+
+/// Fig. 8 and the closed loop again with the other [`StateInput`], on the
+/// same seeds and the same person.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VariantReport {
+    /// The state input of this variant.
+    pub state_input: StateInput,
+    /// Its velocity window, steps (used when predicting).
+    pub prediction_window_steps: usize,
+    /// Algorithm 1.
+    pub guided: ExplorationReport,
+    /// Random exploration.
+    pub random: ExplorationReport,
+    /// That table's greedy policy is the optimal one.
+    pub closed_loop_table_optimal: bool,
+    /// The learned policy (guided, first seed) and the optimal policy, in
+    /// closed loop with the same person as the main report's.
+    pub closed_loop: Vec<ClosedLoopStats>,
+}
+
+/// Both explorations on every seed; the guided runs are returned too.
+fn explorations(
+    cfg: &LiftConfig,
+    seeds: &[u64],
+    total: usize,
+    tick: &mut impl FnMut(),
+) -> Result<(ExplorationReport, ExplorationReport, Vec<LearningRun>), LiftError> {
+    let mut guided_runs = Vec::with_capacity(seeds.len());
+    let mut random_runs = Vec::with_capacity(seeds.len());
+    for (exploration, runs) in [
+        (Exploration::Guided, &mut guided_runs),
+        (Exploration::Random, &mut random_runs),
+    ] {
+        for &seed in seeds {
+            runs.push(learn(cfg, exploration, total, seed)?);
+            tick();
+        }
+    }
+    Ok((
+        summarise(Exploration::Guided, &guided_runs, cfg, total),
+        summarise(Exploration::Random, &random_runs, cfg, total),
+        guided_runs,
+    ))
+}
+
+/// The learned table (`None`: the optimal policy) in closed loop.
+fn closed_loop_of(
+    cfg: &LiftConfig,
+    controller: &'static str,
+    table: Option<&QTable>,
+    seed: u64,
+) -> Result<ClosedLoopStats, LiftError> {
+    let l = &cfg.learning;
+    let optimal = optimal_policy(cfg);
+    closed_loop(
+        cfg,
+        controller,
+        seed,
+        cfg.experiment.closed_loop_s,
+        |inc| match table {
+            Some(q) => policy_hand_step_m(q, inc, l),
+            None => Ok(l.hand_steps_m[optimal[state_of(inc, l)]]),
+        },
+    )
 }
 
 fn censored(levels: &[Option<usize>], budget: usize) -> (f64, f64) {
@@ -220,7 +289,9 @@ fn summarise(
 }
 
 /// Runs Fig. 8's experiment for both explorations on every seed (`tick`
-/// after each run), then the learned policy in closed loop.
+/// after each run), then the learned policy in closed loop; then both again
+/// with the other state input ([`VariantReport`]): `tick` is called
+/// `4 * seeds.len()` times.
 pub fn lift_report(
     cfg: &LiftConfig,
     seeds: &[u64],
@@ -238,42 +309,51 @@ pub fn lift_report(
         .experiment
         .iterations
         .max(cfg.experiment.extended_iterations);
-    let mut per = Vec::new();
-    for exploration in [Exploration::Guided, Exploration::Random] {
-        let mut runs = Vec::with_capacity(seeds.len());
-        for &seed in seeds {
-            runs.push(learn(cfg, exploration, total, seed)?);
-            tick();
-        }
-        per.push((summarise(exploration, &runs, cfg, total), runs));
-    }
-    let (random, _) = per.pop().ok_or(LiftError::Config {
-        key: "seeds",
-        value: "[]".into(),
-        rule: "at least one seed",
-    })?;
-    let (guided, guided_runs) = per.pop().ok_or(LiftError::Config {
-        key: "seeds",
-        value: "[]".into(),
-        rule: "at least one seed",
-    })?;
+    let (guided, random, guided_runs) = explorations(cfg, seeds, total, &mut tick)?;
     let optimal = optimal_policy(cfg);
     let table: &QTable = &guided_runs[0].q;
     let closed_loop_table_optimal = table.states_matching(&optimal) == cfg.learning.states;
     let loop_seed = seeds[0].wrapping_add(0x00C1_05ED);
     let l = &cfg.learning;
-    let duration = cfg.experiment.closed_loop_s;
-    let learned = closed_loop(
+    let learned = closed_loop_of(cfg, "learned (guided, first seed)", Some(table), loop_seed)?;
+    let best = closed_loop_of(cfg, "optimal policy", None, loop_seed)?;
+    let still = closed_loop(
         cfg,
-        "learned (guided, first seed)",
+        "robot holds still",
         loop_seed,
-        duration,
-        |inc| policy_hand_step_m(table, inc, l),
+        cfg.experiment.closed_loop_s,
+        |_| Ok(0.0),
     )?;
-    let best = closed_loop(cfg, "optimal policy", loop_seed, duration, |inc| {
-        Ok(l.hand_steps_m[optimal[state_of(inc, l)]])
-    })?;
-    let still = closed_loop(cfg, "robot holds still", loop_seed, duration, |_| Ok(0.0))?;
+
+    let mut other = cfg.clone();
+    other.learning.state_input = match l.state_input {
+        StateInput::Measured => StateInput::Predicted,
+        StateInput::Predicted => StateInput::Measured,
+    };
+    let (v_guided, v_random, v_runs) = explorations(&other, seeds, total, &mut tick)?;
+    let v_table = &v_runs[0].q;
+    let (v_learned, v_best) = match other.learning.state_input {
+        StateInput::Predicted => (
+            "learned, predicted state (guided, first seed)",
+            "optimal policy, predicted state",
+        ),
+        StateInput::Measured => (
+            "learned, measured state (guided, first seed)",
+            "optimal policy, measured state",
+        ),
+    };
+    let variant = VariantReport {
+        state_input: other.learning.state_input,
+        prediction_window_steps: other.learning.prediction_window_steps,
+        closed_loop_table_optimal: v_table.states_matching(&optimal_policy(&other))
+            == other.learning.states,
+        closed_loop: vec![
+            closed_loop_of(&other, v_learned, Some(v_table), loop_seed)?,
+            closed_loop_of(&other, v_best, None, loop_seed)?,
+        ],
+        guided: v_guided,
+        random: v_random,
+    };
     Ok(LiftReport {
         seeds: seeds.to_vec(),
         iterations: cfg.experiment.iterations,
@@ -291,6 +371,7 @@ pub fn lift_report(
         ),
         closed_loop_table_optimal,
         closed_loop: vec![learned, best, still],
+        variant,
     })
 }
 
@@ -387,8 +468,10 @@ impl InclinationLog {
     }
 }
 
-/// Runs a controller (inclination, rad -> hand step, m) on the simulated
-/// lift for `duration_s` and collects the inclination statistics.
+/// Runs a controller (the state's inclination, measured or predicted as
+/// `cfg.learning.state_input` says, rad -> hand step, m) on the simulated
+/// lift for `duration_s` and collects the (measured) inclination
+/// statistics.
 pub fn closed_loop(
     cfg: &LiftConfig,
     controller: &'static str,
@@ -402,7 +485,7 @@ pub fn closed_loop(
     let mut log = InclinationLog::new(cfg, cfg.experiment.inclination_bound_rad);
     let t0 = sim.t_s();
     for _ in 0..n {
-        let inc = sim.inclination_rad();
+        let inc = sim.state_inclination_rad(&cfg.learning);
         let step = sim.step(hand_step_m(inc)?);
         log.push(step.inclination_rad, step.reset, sim.person_z_m());
     }

@@ -1,6 +1,7 @@
 //! Paper 003's Fig. 8 as SVG: one experiment's learning performance for
 //! random (a) and guided (b) exploration, and over all seeds the share of
-//! experiments that had reached the optimal policy by each iteration.
+//! experiments that had reached the optimal policy by each iteration (with
+//! the other state input's, the report's variant, beside them).
 
 use std::path::Path;
 
@@ -117,6 +118,28 @@ pub fn plot_lift(report: &LiftReport, path: &Path) -> Result<(), PlotError> {
             super::qlearn::Exploration::Random => "random",
         })
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    // The other state input on the same seeds, thinner and lighter.
+    let v = &report.variant;
+    let input = match v.state_input {
+        super::qlearn::StateInput::Measured => "measured state",
+        super::qlearn::StateInput::Predicted => "predicted state",
+    };
+    for (r, colour, name) in [
+        (&v.random, colours[0], "random"),
+        (&v.guided, colours[1], "guided"),
+    ] {
+        let style = colour.mix(0.45).stroke_width(1);
+        c.draw_series(LineSeries::new(
+            r.reached_fraction
+                .iter()
+                .enumerate()
+                .map(|(i, v)| ((i + 1) as f64, *v)),
+            style,
+        ))
+        .map_err(|e| err(&e))?
+        .label(format!("{name}, {input}"))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
     }
     let budget = report.iterations as f64;
     c.draw_series(LineSeries::new(

@@ -29,6 +29,18 @@
 //!   person's height): the transition is terminal (no bootstrap in eq. 14)
 //!   and counted.
 //!
+//! # Predicting the person (beyond the paper)
+//!
+//! The paper's robot "only behaves as a follower" and names predicting the
+//! person's motion as future work. With `state_input = predicted` the
+//! state is binned from the inclination the table *will* have at the end of
+//! the step if the robot stays: the person's end extrapolated one step at
+//! its mean velocity over the last `prediction_window_steps`
+//! ([`PersonPredictor`]). Everything else is unchanged (eq. 13 on the
+//! measured heights, eq. 14, Algorithm 1, the optimal policy's
+//! construction, which levels the state's representative inclination), so
+//! the two inputs compare on the same experiments.
+//!
 //! # Learning
 //!
 //! Eq. 14, `Q(s,a) += alpha [r + gamma max_a' Q(s',a') - Q(s,a)]`, from a
@@ -63,6 +75,8 @@
 //! them apart.
 //!
 //! Pure: no IPC, no OS.
+
+use std::collections::VecDeque;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -126,6 +140,26 @@ pub struct QLearningConfig {
     pub learning_rate: f64,
     /// Eq. 14's gamma, in [0, 1).
     pub discount: f64,
+    /// What the state's inclination is computed from: the measured table
+    /// (the paper) or the table one step ahead with the person's motion
+    /// predicted (beyond the paper, its future work).
+    pub state_input: StateInput,
+    /// The predicted person's velocity is their mean motion over this many
+    /// past steps (1 to [`PersonPredictor::MAX_WINDOW_STEPS`]).
+    pub prediction_window_steps: usize,
+}
+
+/// What the learner's state (Fig. 4) is computed from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StateInput {
+    /// The table's inclination as measured now (paper 003).
+    #[default]
+    Measured,
+    /// The inclination the table will have at the end of the step if the
+    /// robot stays, with the person's end extrapolated at its recent
+    /// velocity ([`PersonPredictor`]).
+    Predicted,
 }
 
 impl Default for QLearningConfig {
@@ -137,6 +171,12 @@ impl Default for QLearningConfig {
             hand_steps_m: vec![-0.025, -0.01, 0.0, 0.01, 0.025],
             learning_rate: 0.5,
             discount: 0.2,
+            state_input: StateInput::Measured,
+            // 0.4 s. A 1-step velocity follows the tremor; from 3 to 8
+            // steps the mean and p95 are alike, and 4 is the shortest whose
+            // worst step over 20 people stays within the stated bound
+            // (docs/RESULTS.md, "Beyond the paper").
+            prediction_window_steps: 4,
         }
     }
 }
@@ -335,6 +375,12 @@ impl LiftConfig {
             l.discount,
             "in [0, 1)",
         )?;
+        check(
+            (1..=PersonPredictor::MAX_WINDOW_STEPS).contains(&l.prediction_window_steps),
+            "learning.prediction_window_steps",
+            l.prediction_window_steps,
+            "1 to 32",
+        )?;
         let e = &self.experiment;
         check(
             e.iterations >= 1,
@@ -531,6 +577,54 @@ impl ScriptedPerson {
     }
 }
 
+/// Predicts the person's end one step ahead from its recent measurements:
+/// the last height plus the mean motion per step over a window (constant
+/// velocity). The window averages the tremor: the velocity of a window of
+/// `w` steps carries `sqrt(2) person_noise_m / w` of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PersonPredictor {
+    /// The last heights, oldest first, at most `MAX_WINDOW_STEPS + 1`, m.
+    heights_m: VecDeque<f64>,
+}
+
+impl PersonPredictor {
+    /// The longest velocity window, steps.
+    pub const MAX_WINDOW_STEPS: usize = 32;
+
+    /// A predictor that has seen one height (so predicts no motion yet).
+    pub fn new(z_m: f64) -> Self {
+        let mut heights_m = VecDeque::with_capacity(Self::MAX_WINDOW_STEPS + 1);
+        heights_m.push_back(z_m);
+        Self { heights_m }
+    }
+
+    /// The next measured height, m.
+    pub fn push(&mut self, z_m: f64) {
+        if self.heights_m.len() > Self::MAX_WINDOW_STEPS {
+            self.heights_m.pop_front();
+        }
+        self.heights_m.push_back(z_m);
+    }
+
+    /// The last height, m.
+    pub fn last_m(&self) -> f64 {
+        self.heights_m[self.heights_m.len() - 1]
+    }
+
+    /// The height one step after the last, m, with the velocity over the
+    /// last `window_steps` steps (fewer while fewer were seen; clamped to
+    /// 1..=[`Self::MAX_WINDOW_STEPS`]).
+    pub fn next_m(&self, window_steps: usize) -> f64 {
+        let n = self.heights_m.len();
+        let last = self.last_m();
+        let w = window_steps.clamp(1, Self::MAX_WINDOW_STEPS).min(n - 1);
+        if w == 0 {
+            return last;
+        }
+        last + (last - self.heights_m[n - 1 - w]) / w as f64
+    }
+}
+
 /// What one iteration of the simulated lift did.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LiftStep {
@@ -548,6 +642,7 @@ pub struct LiftStep {
 pub struct LiftSim {
     cfg: LiftSimConfig,
     person: ScriptedPerson,
+    predictor: PersonPredictor,
     /// The robot's end, m.
     robot_z_m: f64,
 }
@@ -560,6 +655,7 @@ impl LiftSim {
         Self {
             cfg: cfg.clone(),
             robot_z_m: person.z_m(),
+            predictor: PersonPredictor::new(person.z_m()),
             person,
         }
     }
@@ -584,11 +680,18 @@ impl LiftSim {
         inclination_rad(self.person.z_m(), self.robot_z_m, self.cfg.table_length_m)
     }
 
+    /// The inclination the learner's state is computed from
+    /// ([`QLearningConfig::state_input`]), rad.
+    pub fn state_inclination_rad(&self, l: &QLearningConfig) -> f64 {
+        state_inclination_rad(l, &self.predictor, self.robot_z_m, self.cfg.table_length_m)
+    }
+
     /// One iteration: the robot's hand moves by `hand_step_m` while the
     /// person moves on for `step_s`.
     pub fn step(&mut self, hand_step_m: f64) -> LiftStep {
         let before = (self.robot_z_m - self.person.z_m()).abs();
         let person_z_m = self.person.advance(self.cfg.step_s);
+        self.predictor.push(person_z_m);
         self.robot_z_m += hand_step_m;
         let after = (self.robot_z_m - person_z_m).abs();
         let inclination_rad = self.inclination_rad();
@@ -608,6 +711,22 @@ impl LiftSim {
 /// `atan((Z1 - Z2) / L)`, positive when the person's end (`Z1`) is higher.
 pub fn inclination_rad(person_z_m: f64, robot_z_m: f64, table_length_m: f64) -> f64 {
     ((person_z_m - robot_z_m) / table_length_m).atan()
+}
+
+/// The inclination the learner's state is computed from, rad: the table as
+/// measured (the person's last height) or, with
+/// [`StateInput::Predicted`], with the person's end one step ahead.
+pub fn state_inclination_rad(
+    l: &QLearningConfig,
+    person: &PersonPredictor,
+    robot_z_m: f64,
+    table_length_m: f64,
+) -> f64 {
+    let person_z_m = match l.state_input {
+        StateInput::Measured => person.last_m(),
+        StateInput::Predicted => person.next_m(l.prediction_window_steps),
+    };
+    inclination_rad(person_z_m, robot_z_m, table_length_m)
 }
 
 /// How exploring actions are chosen.
@@ -743,6 +862,9 @@ pub struct LearningRun {
     pub settled_at: Option<usize>,
     /// States whose greedy action was optimal after each iteration.
     pub optimal_states: Vec<usize>,
+    /// The first iteration after which every action of every state had
+    /// been tried at least once (`None`: never).
+    pub all_visited_at: Option<usize>,
     /// Levelling resets.
     pub resets: usize,
     /// The iterations (1-based) that ended in a levelling reset.
@@ -778,9 +900,10 @@ pub fn learn(
     let mut q = QTable::new(l.states, actions);
     let mut optimal_states = Vec::with_capacity(iterations);
     let (mut first, mut resets, mut reset_iterations) = (None, 0, Vec::new());
+    let mut all_visited_at = None;
     let mut ties = Vec::with_capacity(actions);
     for i in 1..=iterations {
-        let s = state_of(sim.inclination_rad(), l); // line 5
+        let s = state_of(sim.state_inclination_rad(l), l); // line 5
         let a = match exploration {
             // Line 6: argmin over Visit(s, .), ties at random.
             Exploration::Guided => {
@@ -794,7 +917,7 @@ pub fn learn(
         };
         let step = sim.step(l.hand_steps_m[a]); // line 7
         q.visits[s * actions + a] += 1; // line 8
-        let next = (!step.reset).then(|| state_of(step.inclination_rad, l));
+        let next = (!step.reset).then(|| state_of(sim.state_inclination_rad(l), l));
         q.update(s, a, step.reward_m, next, l.learning_rate, l.discount); // lines 9-10
         if step.reset {
             resets += 1;
@@ -803,6 +926,9 @@ pub fn learn(
         let matching = q.states_matching(&optimal);
         if matching == l.states && first.is_none() {
             first = Some(i);
+        }
+        if all_visited_at.is_none() && q.visits.iter().all(|&v| v > 0) {
+            all_visited_at = Some(i);
         }
         optimal_states.push(matching);
     }
@@ -817,6 +943,7 @@ pub fn learn(
         iterations_to_optimal: first,
         settled_at,
         optimal_states,
+        all_visited_at,
         resets,
         reset_iterations,
         q,
@@ -856,7 +983,7 @@ pub fn estimate_model(cfg: &LiftConfig, samples: usize, seed: u64) -> Result<Lif
     let mut terminal = vec![0.0; ns * na];
     let mut count = vec![0usize; ns * na];
     for _ in 0..samples {
-        let s = state_of(sim.inclination_rad(), l);
+        let s = state_of(sim.state_inclination_rad(l), l);
         let a = rng.random_range(0..na);
         let st = sim.step(l.hand_steps_m[a]);
         let i = s * na + a;
@@ -865,7 +992,7 @@ pub fn estimate_model(cfg: &LiftConfig, samples: usize, seed: u64) -> Result<Lif
         if st.reset {
             terminal[i] += 1.0;
         } else {
-            trans[i * ns + state_of(st.inclination_rad, l)] += 1.0;
+            trans[i * ns + state_of(sim.state_inclination_rad(l), l)] += 1.0;
         }
     }
     for i in 0..ns * na {
