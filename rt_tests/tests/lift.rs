@@ -60,6 +60,76 @@ fn learn_lift_runs_fig_8_through_the_learner_process_and_reports_json() {
         v.get("guided").is_none() && v.get("random").is_some(),
         "{v}"
     );
+    // Without --report and --plot both go to the results directory.
+    let data = std::env::temp_dir().join(format!("{prefix}data"));
+    let out = std::process::Command::new(binary("apprentice"))
+        .args([
+            "--bus-prefix",
+            &prefix,
+            "learn",
+            "lift",
+            "--seeds",
+            "2",
+            "--json",
+        ])
+        .env("XDG_DATA_HOME", &data)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let dir = data.join("apprentice/results/lift");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        v["report_file"].as_str(),
+        dir.join("report.json").to_str(),
+        "{v}"
+    );
+    assert!(
+        std::fs::read_to_string(dir.join("fig8.svg"))
+            .unwrap()
+            .starts_with("<svg")
+    );
+    let full: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(full["seeds"].as_array().unwrap().len(), 2);
+    let _ = std::fs::remove_dir_all(&data);
+    // The lift configuration through the CLI: the predicted state as the
+    // main one (the variant is then the paper's), and a bad value refused
+    // with its file and key.
+    let cfg = std::env::temp_dir().join(format!("{prefix}lift.toml"));
+    std::fs::write(&cfg, "[learning]\nstate_input = \"predicted\"\n").unwrap();
+    let plot = std::env::temp_dir().join(format!("{prefix}p.svg"));
+    let report = std::env::temp_dir().join(format!("{prefix}r.json"));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "learn",
+            "lift",
+            "--seeds",
+            "2",
+            "--lift-config",
+            cfg.to_str().unwrap(),
+            "--plot",
+            plot.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["variant"]["state_input"], "measured", "{v}");
+    std::fs::write(&cfg, "[learning]\ndiscount = 1.5\n").unwrap();
+    let out = cli(
+        &prefix,
+        &["learn", "lift", "--lift-config", cfg.to_str().unwrap()],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains(cfg.to_str().unwrap()) && err.contains("learning.discount"),
+        "{err}"
+    );
+    for f in [cfg, plot, report] {
+        let _ = std::fs::remove_file(f);
+    }
 }
 
 /// Pairs of a known rotation (30 deg about z, then 10 about x) and

@@ -68,12 +68,25 @@ pub struct LearnLiftOptions<'a> {
     pub seeds: Option<u64>,
     /// Iterations per experiment.
     pub iterations: Option<usize>,
-    /// The full report (JSON).
+    /// The full report (JSON; default: in [`results_dir`]).
     pub report: Option<&'a std::path::Path>,
-    /// Fig. 8 (SVG).
+    /// Fig. 8 (SVG; default: in [`results_dir`]).
     pub plot: Option<&'a std::path::Path>,
+    /// The lift configuration (TOML), default the built-in one.
+    pub config: Option<&'a std::path::Path>,
     /// One JSON object.
     pub json: bool,
+}
+
+/// Where `learn lift` writes its report and figure unless told:
+/// `$XDG_DATA_HOME/apprentice/results/lift`, else
+/// `~/.local/share/apprentice/results/lift` (`None` without either).
+pub fn results_dir() -> Option<std::path::PathBuf> {
+    let base = match std::env::var_os("XDG_DATA_HOME") {
+        Some(p) => std::path::PathBuf::from(p),
+        None => std::path::PathBuf::from(std::env::var_os("HOME")?).join(".local/share"),
+    };
+    Some(base.join("apprentice/results/lift"))
 }
 
 /// `apprentice learn lift`: runs `apprentice-learner lift` (low priority)
@@ -92,7 +105,22 @@ pub fn learn(o: &LearnLiftOptions) -> Result<ExitCode, AnyError> {
     if let Some(n) = o.iterations {
         args.extend(["--iterations".into(), n.to_string()]);
     }
-    for (flag, path) in [("--report", o.report), ("--plot", o.plot)] {
+    if let Some(p) = o.config {
+        args.extend(["--config".into(), p.display().to_string()]);
+    }
+    let default_dir = results_dir();
+    for (flag, path, default_name) in [
+        ("--report", o.report, "report.json"),
+        ("--plot", o.plot, "fig8.svg"),
+    ] {
+        let path = match (path, &default_dir) {
+            (Some(p), _) => Some(p.to_owned()),
+            (None, Some(dir)) => {
+                std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+                Some(dir.join(default_name))
+            }
+            (None, None) => None,
+        };
         if let Some(p) = path {
             args.extend([flag.into(), p.display().to_string()]);
         }
@@ -387,7 +415,15 @@ pub struct LearnLiftArgs {
     /// `learn lift`: which exploration to report: guided, random or both.
     #[arg(long, value_parser = ["guided", "random", "both"])]
     pub exploration: Option<String>,
-    /// `learn lift`: write the whole report (every seed and iteration) as JSON.
+    /// `learn lift`: write the whole report (every seed and iteration) as
+    /// JSON here (default: report.json in
+    /// ~/.local/share/apprentice/results/lift, or under $XDG_DATA_HOME;
+    /// Fig. 8 goes beside it as fig8.svg unless --plot says where).
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
+    /// `learn lift`: the lift configuration (TOML: [sim], [learning] with
+    /// learning_rate, discount, state_input = "measured" | "predicted",
+    /// ...; [experiment]); default the built-in one.
+    #[arg(long)]
+    pub lift_config: Option<std::path::PathBuf>,
 }

@@ -631,6 +631,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             iterations: a.trials,
             report: a.lift.report.as_deref(),
             plot: a.plot.as_deref(),
+            config: a.lift.lift_config.as_deref(),
             json: a.json,
         }),
         Cmd::Learn(a) if a.task == "grasp" => teach::learn_grasp(teach::GraspOptions {
