@@ -269,7 +269,7 @@ fn the_learned_policy_keeps_the_table_within_the_bound_through_the_daemon_and_be
 {
     let prefix = unique_prefix("demolift");
     let config = config_file(&prefix, 50);
-    let run = |predict: bool| {
+    let run = |beyond: bool| {
         let mut args = vec![
             "demo",
             "lift",
@@ -279,19 +279,26 @@ fn the_learned_policy_keeps_the_table_within_the_bound_through_the_daemon_and_be
             config.to_str().unwrap(),
             "--no-rt",
         ];
-        if predict {
-            args.push("--predict");
+        if beyond {
+            args.extend(["--predict", "--continuous"]);
         }
         cli_json(&prefix, &args)
     };
-    // Beyond the paper: the policy learned and acting on the predicted
+    // Beyond the paper: the continuous learner's policy on the predicted
     // state, live.
     let (code, v) = run(true);
     assert_eq!(code, Some(0), "{v}");
     println!("{v}");
     assert_eq!(v["state_input"], "predicted", "{v}");
-    assert_eq!(v["policy_optimal"], true, "{v}");
+    assert_eq!(v["learner"], "continuous_random", "{v}");
+    assert!(v["policy_optimal"].is_null(), "{v}");
     let live = &v["live"];
+    // The daemon executes the simulated hand's steps: the same figures.
+    let (m_live, m_sim) = (
+        live["mean_abs_inclination_rad"].as_f64().unwrap(),
+        v["simulated"]["mean_abs_inclination_rad"].as_f64().unwrap(),
+    );
+    assert!((m_live - m_sim).abs() < 0.1 * m_sim, "{v}");
     assert_eq!(live["resets"], 0, "{live}");
     assert!(
         live["within_bound_fraction"].as_f64().unwrap() >= 0.95,
@@ -304,6 +311,7 @@ fn the_learned_policy_keeps_the_table_within_the_bound_through_the_daemon_and_be
     assert_eq!(code, Some(0), "{v}");
     println!("{v}");
     assert_eq!(v["state_input"], "measured", "{v}");
+    assert_eq!(v["learner"], "tabular_guided", "{v}");
     assert_eq!(v["steps"], 80);
     let live = &v["live"];
     let still = &v["hold_still"];

@@ -15,6 +15,8 @@
 //!    status' `base_p_ee_m`) above the flange's start height (with
 //!    `--predict`, `Z1` is the person's end one step ahead, extrapolated
 //!    at their recent velocity: `PersonPredictor`);
+//!    with `--continuous` the policy is the continuous learner's (any hand
+//!    step, `lift::continuous`), learned in the same 100 iterations;
 //! 2. the policy picks the hand step for that inclination's state and the
 //!    daemon moves the flange by it (a `MoveCartesian` of the hand target;
 //!    x, y and the orientation kept), and the step waits for the arrival;
@@ -34,6 +36,7 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use apprentice_learner::lift::continuous::learn_continuous;
 use apprentice_learner::lift::experiment::{ClosedLoopStats, InclinationLog, closed_loop};
 use apprentice_learner::lift::qlearn::{
     Exploration, LiftConfig, PersonPredictor, ScriptedPerson, StateInput, inclination_rad,
@@ -149,6 +152,9 @@ pub struct DemoLiftOptions {
     pub duration_s: f64,
     /// The state from the predicted inclination (beyond the paper).
     pub predict: bool,
+    /// The continuous learner instead of the tabular one (beyond the
+    /// paper).
+    pub continuous: bool,
     /// One JSON object.
     pub json: bool,
 }
@@ -209,19 +215,31 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     }
     cfg.validate()?;
     let l = &cfg.learning;
-    // Learn the policy: the paper's budget, guided exploration.
+    // Learn the policy: the paper's budget, guided exploration (or the
+    // continuous learner's random exploration).
     let run = apprentice_learner::lift::qlearn::learn(
         &cfg,
         Exploration::Guided,
         cfg.experiment.iterations,
         o.seed,
     )?;
+    let continuous = if o.continuous {
+        Some(learn_continuous(&cfg, cfg.experiment.iterations, o.seed)?)
+    } else {
+        None
+    };
+    let length_m = cfg.sim.table_length_m;
+    let policy = |inc: f64| match &continuous {
+        Some(q) => Ok(q.hand_step_m(inc, length_m)),
+        None => policy_hand_step_m(&run.q, inc, l),
+    };
     let optimal = optimal_policy(&cfg);
     let policy_optimal = run.q.states_matching(&optimal) == l.states;
+    // The hand step at each state's representative inclination.
     let policy_steps_m: Vec<f64> = (0..l.states)
         .map(|s| {
             let k = s as f64 - (l.states / 2) as f64;
-            policy_hand_step_m(&run.q, k * l.inclination_bin_rad, l)
+            policy(k * l.inclination_bin_rad)
         })
         .collect::<Result<_, _>>()?;
     let n = (o.duration_s / cfg.sim.step_s).ceil().max(1.0) as usize;
@@ -233,7 +251,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         "learned policy, simulated hand",
         pseed,
         o.duration_s,
-        |inc| policy_hand_step_m(&run.q, inc, l),
+        policy,
     )?;
     let still = closed_loop(&cfg, "robot holds still", pseed, o.duration_s, |_| Ok(0.0))?;
 
@@ -260,7 +278,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     for i in 0..n {
         let measured_dz = status.base_p_ee_m[2] - z0_m;
         let inc = state_inclination_rad(l, &predictor, measured_dz, cfg.sim.table_length_m);
-        let step = policy_hand_step_m(&run.q, inc, l)?;
+        let step = policy(inc)?;
         target_dz_m += step;
         status = move_to(&mut c, [x0, y0, z0_m + target_dz_m], quat)
             .map_err(|e| format!("decision step {i}: {e}"))?;
@@ -270,7 +288,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         max_tracking_m = max_tracking_m.max((measured_dz - target_dz_m).abs());
         let after = inclination_rad(z1, measured_dz, cfg.sim.table_length_m);
         let reset = after.abs() > cfg.sim.reset_inclination_rad;
-        log.push(after, reset, z1);
+        log.push(step, after, reset, z1);
         if reset {
             // The person stops and the table is levelled again.
             target_dz_m = z1;
@@ -302,9 +320,12 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
                 "steps": n,
                 "step_s": cfg.sim.step_s,
                 "wall_s": wall_s,
+                "learner": if o.continuous { "continuous_random" } else { "tabular_guided" },
+                "continuous_q": continuous,
                 "state_input": l.state_input,
                 "prediction_window_steps": l.prediction_window_steps,
-                "policy_optimal": policy_optimal,
+                // The tabular policy's; the continuous one has no discrete optimum.
+                "policy_optimal": (!o.continuous).then_some(policy_optimal),
                 "policy_iterations": cfg.experiment.iterations,
                 "policy_hand_steps_m": policy_steps_m,
                 "optimal_hand_steps_m": optimal.iter().map(|&a| l.hand_steps_m[a]).collect::<Vec<_>>(),
@@ -323,17 +344,22 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         );
     } else {
         println!(
-            "lift through the daemon: policy learned with guided exploration on the {} state, seed {} ({} iterations; {}), person seed {pseed}",
+            "lift through the daemon: policy learned {} on the {} state, seed {} ({} iterations; {}), person seed {pseed}",
+            if o.continuous {
+                "by the continuous learner (random exploration)"
+            } else {
+                "with guided exploration"
+            },
             match l.state_input {
                 StateInput::Measured => "measured",
                 StateInput::Predicted => "predicted",
             },
             o.seed,
             cfg.experiment.iterations,
-            if policy_optimal {
-                "the optimal policy"
-            } else {
-                "not the optimal policy"
+            match (o.continuous, policy_optimal) {
+                (true, _) => "continuous steps",
+                (false, true) => "the optimal policy",
+                (false, false) => "not the optimal policy",
             }
         );
         println!(
@@ -392,6 +418,10 @@ pub struct DemoLiftArgs {
     /// robot follows the measured one).
     #[arg(long)]
     pub predict: bool,
+    /// Learn and act with the continuous learner: any hand step, a
+    /// quadratic Q (beyond the paper; its future work).
+    #[arg(long)]
+    pub continuous: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -404,6 +434,7 @@ impl DemoLiftArgs {
             seed: self.seed,
             duration_s: self.duration,
             predict: self.predict,
+            continuous: self.continuous,
             json: self.json,
         }
     }

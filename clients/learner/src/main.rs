@@ -296,7 +296,7 @@ fn lift_config(
 
 /// `lift`: Fig. 8 over seeds.
 fn lift(args: &LiftArgs) -> Result<(), AnyError> {
-    use apprentice_learner::lift::experiment::{ExplorationReport, lift_report};
+    use apprentice_learner::lift::experiment::{ExplorationReport, Learner, lift_report};
     use apprentice_learner::lift::qlearn::StateInput;
     if args.seeds == 0 || args.seeds > 10_000 {
         return Err(format!("--seeds {}: must be 1..=10000", args.seeds).into());
@@ -312,7 +312,7 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
         }
     }
     let seeds: Vec<u64> = (args.seed..args.seed.saturating_add(args.seeds)).collect();
-    let bar = progress(4 * seeds.len() as u64, "lift experiments")?;
+    let bar = progress(5 * seeds.len() as u64, "lift experiments")?;
     let t0 = std::time::Instant::now();
     let report = lift_report(&cfg, &seeds, || bar.inc(1))?;
     bar.finish_and_clear();
@@ -458,6 +458,41 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
             c.mean_abs_inclination_rad.to_degrees(),
             c.p95_abs_inclination_rad.to_degrees(),
             c.max_abs_inclination_rad.to_degrees(),
+        );
+    }
+    println!(
+        "  closed loop of the policy after N iterations ({} seeds, each against its own person for {:.0} s): mean |incl| / p95, deg; RMS hand-step change, mm",
+        seeds.len(),
+        cfg.experiment.closed_loop_s
+    );
+    for c in &report.closed_loop_curves {
+        let cells: Vec<String> = c
+            .iterations
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                format!(
+                    "N={n}: {:.3}/{:.3} {:.1}",
+                    c.mean_abs_inclination_rad[i].to_degrees(),
+                    c.p95_abs_inclination_rad[i].to_degrees(),
+                    c.rms_hand_step_change_m[i] * 1e3
+                )
+            })
+            .collect();
+        println!(
+            "    {:<37} {}",
+            format!(
+                "{}, {} state",
+                match c.learner {
+                    Learner::TabularGuided => "tabular (guided)",
+                    Learner::ContinuousRandom => "continuous (random)",
+                },
+                match c.state_input {
+                    StateInput::Measured => "measured",
+                    StateInput::Predicted => "predicted",
+                }
+            ),
+            cells.join("  ")
         );
     }
     if let Some(p) = &args.plot {

@@ -203,7 +203,8 @@ fn fig_8_guided_exploration_reaches_the_optimal_policy_much_sooner_than_random()
     let seeds: Vec<u64> = (0..100).collect();
     let mut ticks = 0;
     let r = lift_report(&cfg, &seeds, || ticks += 1).unwrap();
-    assert_eq!(ticks, 400);
+    assert_eq!(ticks, 500);
+    assert_eq!(r.closed_loop_curves.len(), 4);
     for e in [&r.guided, &r.random] {
         println!(
             "{:?}: reached within {} in {}/100, mean {:.1} (not reached = {}), median {:.1}, \

@@ -90,6 +90,9 @@ pub struct ClosedLoopStats {
     pub resets: usize,
     /// Mean |height difference| of the two ends, m.
     pub mean_abs_height_difference_m: f64,
+    /// RMS of the change of the hand step from one decision to the next,
+    /// m: how jerky the robot's hand is (0 for a constant step).
+    pub rms_hand_step_change_m: f64,
 }
 
 /// The lift experiment.
@@ -126,6 +129,129 @@ pub struct LiftReport {
     /// predicting the person, or the paper's measured state when the
     /// configuration predicts).
     pub variant: VariantReport,
+    /// Beyond the paper: the tabular and the continuous learner's
+    /// policies after each budget, in closed loop.
+    pub closed_loop_curves: Vec<ClosedLoopCurve>,
+}
+
+/// Who learned a closed-loop curve's policies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Learner {
+    /// Tabular Q-learning with Algorithm 1 (the paper).
+    TabularGuided,
+    /// The continuous state and hand step, random exploration
+    /// ([`super::continuous`]).
+    ContinuousRandom,
+}
+
+/// The policy each learner has after each budget, in closed loop: per
+/// seed, learned on that seed and run for `closed_loop_s` against that
+/// seed's person (`seed + 0xC105ED`, as `apprentice demo lift`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClosedLoopCurve {
+    /// The learner.
+    pub learner: Learner,
+    /// Its state input.
+    pub state_input: StateInput,
+    /// The learning budgets, iterations.
+    pub iterations: Vec<usize>,
+    /// Per budget, the mean over the seeds of each run's mean |inclination|,
+    /// rad.
+    pub mean_abs_inclination_rad: Vec<f64>,
+    /// Per budget, the mean over the seeds of each run's p95, rad.
+    pub p95_abs_inclination_rad: Vec<f64>,
+    /// Per budget, the largest |inclination| of any run, rad.
+    pub max_abs_inclination_rad: Vec<f64>,
+    /// Per budget, the mean over the seeds of the RMS hand-step change, m.
+    pub rms_hand_step_change_m: Vec<f64>,
+    /// Per budget, levelling resets over all runs.
+    pub resets: Vec<usize>,
+}
+
+/// The closed-loop curves of the tabular and the continuous learner, each
+/// with the measured and the predicted state (`tick` once per seed).
+pub fn closed_loop_curves(
+    cfg: &LiftConfig,
+    seeds: &[u64],
+    mut tick: impl FnMut(),
+) -> Result<Vec<ClosedLoopCurve>, LiftError> {
+    cfg.validate()?;
+    let budgets = &cfg.experiment.curve_iterations;
+    let longest = budgets.iter().copied().max().unwrap_or(0);
+    let inputs = [StateInput::Measured, StateInput::Predicted];
+    let learners = [Learner::TabularGuided, Learner::ContinuousRandom];
+    // [learner][input][budget] -> per-seed stats.
+    let mut stats: Vec<Vec<Vec<Vec<ClosedLoopStats>>>> =
+        vec![vec![vec![Vec::with_capacity(seeds.len()); budgets.len()]; 2]; 2];
+    for &seed in seeds {
+        let person = seed.wrapping_add(0x00C1_05ED);
+        for (ii, &input) in inputs.iter().enumerate() {
+            let mut c = cfg.clone();
+            c.learning.state_input = input;
+            let l = &c.learning;
+            let length_m = c.sim.table_length_m;
+            let explored = super::continuous::explore(&c, longest, seed)?;
+            for (bi, &n) in budgets.iter().enumerate() {
+                let tab = learn(&c, Exploration::Guided, n, seed)?.q;
+                stats[0][ii][bi].push(closed_loop(
+                    &c,
+                    "tabular",
+                    person,
+                    c.experiment.closed_loop_s,
+                    |inc| policy_hand_step_m(&tab, inc, l),
+                )?);
+                let q = super::continuous::fit(&c, &explored[..n])?;
+                stats[1][ii][bi].push(closed_loop(
+                    &c,
+                    "continuous",
+                    person,
+                    c.experiment.closed_loop_s,
+                    |inc| Ok(q.hand_step_m(inc, length_m)),
+                )?);
+            }
+        }
+        tick();
+    }
+    let mean = |runs: &[ClosedLoopStats], f: fn(&ClosedLoopStats) -> f64| {
+        runs.iter().map(f).sum::<f64>() / runs.len().max(1) as f64
+    };
+    let mut curves = Vec::new();
+    for (li, &learner) in learners.iter().enumerate() {
+        for (ii, &state_input) in inputs.iter().enumerate() {
+            let per = &stats[li][ii];
+            curves.push(ClosedLoopCurve {
+                learner,
+                state_input,
+                iterations: budgets.clone(),
+                mean_abs_inclination_rad: per
+                    .iter()
+                    .map(|r| mean(r, |s| s.mean_abs_inclination_rad))
+                    .collect(),
+                p95_abs_inclination_rad: per
+                    .iter()
+                    .map(|r| mean(r, |s| s.p95_abs_inclination_rad))
+                    .collect(),
+                max_abs_inclination_rad: per
+                    .iter()
+                    .map(|r| {
+                        r.iter()
+                            .map(|s| s.max_abs_inclination_rad)
+                            .fold(0.0, f64::max)
+                    })
+                    .collect(),
+                rms_hand_step_change_m: per
+                    .iter()
+                    .map(|r| mean(r, |s| s.rms_hand_step_change_m))
+                    .collect(),
+                resets: per
+                    .iter()
+                    .map(|r| r.iter().map(|s| s.resets).sum())
+                    .collect(),
+            });
+        }
+    }
+    Ok(curves)
 }
 
 /// Fig. 8 and the closed loop again with the other [`StateInput`], on the
@@ -290,8 +416,9 @@ fn summarise(
 
 /// Runs Fig. 8's experiment for both explorations on every seed (`tick`
 /// after each run), then the learned policy in closed loop; then both again
-/// with the other state input ([`VariantReport`]): `tick` is called
-/// `4 * seeds.len()` times.
+/// with the other state input ([`VariantReport`]); then the closed-loop
+/// curves ([`closed_loop_curves`]): `tick` is called `5 * seeds.len()`
+/// times.
 pub fn lift_report(
     cfg: &LiftConfig,
     seeds: &[u64],
@@ -372,6 +499,7 @@ pub fn lift_report(
         closed_loop_table_optimal,
         closed_loop: vec![learned, best, still],
         variant,
+        closed_loop_curves: closed_loop_curves(cfg, seeds, tick)?,
     })
 }
 
@@ -392,6 +520,9 @@ pub struct InclinationLog {
     within_n: usize,
     dz_sum: f64,
     person_max: f64,
+    last_step_m: Option<f64>,
+    step_change_sq: f64,
+    step_changes: usize,
 }
 
 impl InclinationLog {
@@ -411,12 +542,21 @@ impl InclinationLog {
             within_n: 0,
             dz_sum: 0.0,
             person_max: 0.0,
+            last_step_m: None,
+            step_change_sq: 0.0,
+            step_changes: 0,
         }
     }
 
-    /// One decision step's outcome: the inclination at its end (rad),
-    /// whether it exceeded the reset inclination, the person's height (m).
-    pub fn push(&mut self, inclination_rad: f64, reset: bool, person_z_m: f64) {
+    /// One decision step's outcome: the hand step taken (m), the
+    /// inclination at its end (rad), whether it exceeded the reset
+    /// inclination, the person's height (m).
+    pub fn push(&mut self, hand_step_m: f64, inclination_rad: f64, reset: bool, person_z_m: f64) {
+        if let Some(last) = self.last_step_m {
+            self.step_change_sq += (hand_step_m - last).powi(2);
+            self.step_changes += 1;
+        }
+        self.last_step_m = Some(hand_step_m);
         let a = inclination_rad.abs();
         self.abs_inc.push(a);
         self.sum_sq += inclination_rad * inclination_rad;
@@ -464,6 +604,7 @@ impl InclinationLog {
             within_bound_fraction: self.within_n as f64 / nf,
             resets: self.resets,
             mean_abs_height_difference_m: self.dz_sum / nf,
+            rms_hand_step_change_m: (self.step_change_sq / self.step_changes.max(1) as f64).sqrt(),
         }
     }
 }
@@ -486,8 +627,9 @@ pub fn closed_loop(
     let t0 = sim.t_s();
     for _ in 0..n {
         let inc = sim.state_inclination_rad(&cfg.learning);
-        let step = sim.step(hand_step_m(inc)?);
-        log.push(step.inclination_rad, step.reset, sim.person_z_m());
+        let a_m = hand_step_m(inc)?;
+        let step = sim.step(a_m);
+        log.push(a_m, step.inclination_rad, step.reset, sim.person_z_m());
     }
     Ok(log.stats(controller, sim.t_s() - t0))
 }

@@ -15,6 +15,8 @@
 //!   hand-step actions, eq. 13's reward and tabular Q-learning (eq. 14)
 //!   with guided (Algorithm 1) or random exploration; the known optimal
 //!   policy; the learned policy as a controller.
+//! - [`continuous`]: beyond the paper, a continuous state and hand step
+//!   with a quadratic Q fitted by fitted Q iteration.
 //! - [`experiment`]: Fig. 8 over seeds (trials to the optimal policy,
 //!   guided against random) and the learned policy in closed loop.
 //! - [`reach`]: reach demonstrations, synthetic or read from files (the
@@ -27,6 +29,7 @@
 //! demonstration files, and writing plots).
 
 pub mod calibration;
+pub mod continuous;
 pub mod experiment;
 pub mod frames;
 pub mod gmm;

@@ -207,6 +207,10 @@ pub struct ExperimentConfig {
     /// The stated bound the closed-loop runs are judged against: the share
     /// of steps with |inclination| within it is reported, rad.
     pub inclination_bound_rad: f64,
+    /// The learning budgets of the closed-loop comparison of the learners
+    /// (tabular and continuous, measured and predicted state), iterations,
+    /// ascending.
+    pub curve_iterations: Vec<usize>,
 }
 
 impl Default for ExperimentConfig {
@@ -218,6 +222,7 @@ impl Default for ExperimentConfig {
             // 1.5 bins: 1.5 cm of height difference over the 0.8 m table,
             // the inner edge of the outer states.
             inclination_bound_rad: (0.015f64 / 0.8).atan(),
+            curve_iterations: vec![10, 20, 40, 100, 400],
         }
     }
 }
@@ -399,6 +404,15 @@ impl LiftConfig {
             "experiment.closed_loop_s",
             e.closed_loop_s,
             "finite and > 0",
+        )?;
+        let curve = format!("{:?}", e.curve_iterations);
+        check(
+            !e.curve_iterations.is_empty()
+                && e.curve_iterations.windows(2).all(|w| w[0] < w[1])
+                && e.curve_iterations.iter().all(|n| (1..=100_000).contains(n)),
+            "experiment.curve_iterations",
+            &curve,
+            "ascending, each 1 to 100000",
         )?;
         check(
             pos(e.inclination_bound_rad),
