@@ -263,6 +263,10 @@ fn fig_8_guided_exploration_reaches_the_optimal_policy_much_sooner_than_random()
     assert!(svg.starts_with("<svg") && svg.contains("guided exploration (Algorithm 1)"));
     assert!(svg.contains("random exploration") && svg.matches("<polyline").count() >= 8);
     assert!(svg.contains("guided, predicted state"));
+    assert!(
+        svg.contains("continuous, random, predicted state")
+            && svg.matches("<polyline").count() >= 12
+    );
     // The budgeted figures are the extended runs cut at the budget.
     for (a, b) in r
         .guided
