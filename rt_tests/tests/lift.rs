@@ -15,6 +15,7 @@ use apprentice_rt_tests::*;
 fn learn_lift_runs_fig_8_through_the_learner_process_and_reports_json() {
     let prefix = unique_prefix("learnlift");
     let plot = std::env::temp_dir().join(format!("{prefix}fig8.svg"));
+    let report = std::env::temp_dir().join(format!("{prefix}report.json"));
     let (code, v) = cli_json(
         &prefix,
         &[
@@ -26,6 +27,8 @@ fn learn_lift_runs_fig_8_through_the_learner_process_and_reports_json() {
             "10",
             "--plot",
             plot.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
         ],
     );
     assert_eq!(code, Some(0), "{v}");
@@ -50,11 +53,24 @@ fn learn_lift_runs_fig_8_through_the_learner_process_and_reports_json() {
     let svg = std::fs::read_to_string(&plot).unwrap();
     assert!(svg.contains("guided exploration"));
     let _ = std::fs::remove_file(&plot);
-    // Only one exploration when asked.
+    // Only one exploration when asked; the plot goes beside the report.
     let (code, v) = cli_json(
         &prefix,
-        &["learn", "lift", "--seeds", "3", "--exploration", "random"],
+        &[
+            "learn",
+            "lift",
+            "--seeds",
+            "3",
+            "--exploration",
+            "random",
+            "--report",
+            report.to_str().unwrap(),
+        ],
     );
+    let beside = report.parent().unwrap().join("fig8.svg");
+    assert_eq!(v["plot_file"].as_str(), beside.to_str(), "{v}");
+    let _ = std::fs::remove_file(&beside);
+    let _ = std::fs::remove_file(&report);
     assert_eq!(code, Some(0), "{v}");
     assert!(
         v.get("guided").is_none() && v.get("random").is_some(),

@@ -83,10 +83,14 @@ pub struct LearnLiftOptions<'a> {
 
 /// Where `learn lift` writes its report and figure unless told:
 /// `$XDG_DATA_HOME/apprentice/results/lift`, else
-/// `~/.local/share/apprentice/results/lift` (`None` without either).
+/// `~/.local/share/apprentice/results/lift` (`None` without either). An
+/// empty or relative `XDG_DATA_HOME` is ignored, as the XDG spec says.
 pub fn results_dir() -> Option<std::path::PathBuf> {
-    let base = match std::env::var_os("XDG_DATA_HOME") {
-        Some(p) => std::path::PathBuf::from(p),
+    let xdg = std::env::var_os("XDG_DATA_HOME")
+        .map(std::path::PathBuf::from)
+        .filter(|p| p.is_absolute());
+    let base = match xdg {
+        Some(p) => p,
         None => std::path::PathBuf::from(std::env::var_os("HOME")?).join(".local/share"),
     };
     Some(base.join("apprentice/results/lift"))
@@ -111,19 +115,20 @@ pub fn learn(o: &LearnLiftOptions) -> Result<ExitCode, AnyError> {
     if let Some(p) = o.config {
         args.extend(["--config".into(), p.display().to_string()]);
     }
-    let default_dir = results_dir();
+    // The one not given goes beside the one given, or both to the
+    // results directory (the learner makes it once the run succeeded).
+    let beside = o.report.or(o.plot).map(|p| match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
+        _ => std::path::PathBuf::from("."),
+    });
+    let default_dir = beside.or_else(results_dir);
     for (flag, path, default_name) in [
         ("--report", o.report, "report.json"),
         ("--plot", o.plot, "fig8.svg"),
     ] {
-        let path = match (path, &default_dir) {
-            (Some(p), _) => Some(p.to_owned()),
-            (None, Some(dir)) => {
-                std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-                Some(dir.join(default_name))
-            }
-            (None, None) => None,
-        };
+        let path = path
+            .map(|p| p.to_owned())
+            .or_else(|| default_dir.as_ref().map(|d| d.join(default_name)));
         if let Some(p) = path {
             args.extend([flag.into(), p.display().to_string()]);
         }
@@ -447,9 +452,10 @@ pub struct LearnLiftArgs {
     #[arg(long, value_parser = ["guided", "random", "both"])]
     pub exploration: Option<String>,
     /// `learn lift`: write the whole report (every seed and iteration) as
-    /// JSON here (default: report.json in
-    /// ~/.local/share/apprentice/results/lift, or under $XDG_DATA_HOME;
-    /// Fig. 8 goes beside it as fig8.svg unless --plot says where).
+    /// JSON here (default: report.json beside --plot, else in
+    /// ~/.local/share/apprentice/results/lift or under $XDG_DATA_HOME;
+    /// Fig. 8 goes beside the report as fig8.svg unless --plot says
+    /// where).
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
     /// `learn lift`: the lift configuration (TOML: [sim], [learning] with

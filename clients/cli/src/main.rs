@@ -117,7 +117,9 @@ struct LearnArgs {
     #[arg(long)]
     model_out: Option<std::path::PathBuf>,
     /// Draw demonstrations, nominal with its band and the obstacle
-    /// response to this SVG file.
+    /// response to this SVG file (`learn grasp`: the experiment's curves;
+    /// `learn lift`: Fig. 8 and the closed-loop curves, default fig8.svg
+    /// beside the report).
     #[arg(long)]
     plot: Option<std::path::PathBuf>,
     /// Hand the model to the running daemon and wait for its verdict

@@ -317,6 +317,12 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
     let report = lift_report(&cfg, &seeds, || bar.inc(1))?;
     bar.finish_and_clear();
     let run_s = t0.elapsed().as_secs_f64();
+    // The output directories are made once the run has succeeded.
+    for p in [&args.plot, &args.report].into_iter().flatten() {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        }
+    }
     if let Some(p) = &args.plot {
         apprentice_learner::lift::plot::plot_lift(&report, p)?;
     }
@@ -392,7 +398,7 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
             .collect::<Vec<_>>()
             .join(" ")
     );
-    for e in shown {
+    for e in &shown {
         println!(
             "  {:<7} reached the optimal policy within {} in {}/{} experiments; mean {:.1} (not reached = {}), median {:.1}; uncut mean {:.1}, median {:.1} ({} reached within {}); paper: {}",
             format!("{:?}", e.exploration).to_lowercase(),
@@ -439,7 +445,11 @@ fn lift(args: &LiftArgs) -> Result<(), AnyError> {
             StateInput::Measured => String::new(),
         }
     );
-    for e in [&v.guided, &v.random] {
+    let variant_shown = shown.iter().map(|e| match e.exploration {
+        apprentice_learner::lift::qlearn::Exploration::Guided => &v.guided,
+        apprentice_learner::lift::qlearn::Exploration::Random => &v.random,
+    });
+    for e in variant_shown {
         println!(
             "  {:<7} within {}: {}/{} experiments, mean {:.1}, median {:.1}; uncut mean {:.1}",
             format!("{:?}", e.exploration).to_lowercase(),

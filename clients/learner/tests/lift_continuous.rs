@@ -103,6 +103,18 @@ fn the_greedy_step_is_the_vertex_when_concave_and_the_better_end_otherwise() {
         ..base
     };
     assert_eq!(q.greedy(0.0).0, -0.025);
+    // Convex with the other end better: v^2 + v -> a = +0.025.
+    let q = QuadraticQ {
+        theta: [0.0, 0.0, 1.0, 0.0, 0.0, 1.0],
+        ..base
+    };
+    assert_eq!(q.greedy(0.0).0, 0.025);
+    // Concave with the vertex beyond the bound: -(v - 4)^2 -> a = +0.025.
+    let q = QuadraticQ {
+        theta: [-16.0, 0.0, 8.0, 0.0, 0.0, -1.0],
+        ..base
+    };
+    assert_eq!(q.greedy(0.0).0, 0.025);
     // A state that is no number holds still.
     assert_eq!(q.hand_step_m(f64::NAN, 0.8), 0.0);
 }
@@ -128,6 +140,22 @@ fn exploration_is_seeded_bounded_and_ends_at_resets() {
         }
     }
     assert!(resets > 0, "random steps reset the table now and then");
+    // With the predicted state too the chain holds (the state after a
+    // reset is then the person's predicted motion, not 0).
+    let mut pred = cfg.clone();
+    pred.learning.state_input = StateInput::Predicted;
+    let p = explore(&pred, 500, 3).unwrap();
+    assert_eq!(
+        p.iter().map(|t| t.a_m).collect::<Vec<_>>(),
+        a.iter().map(|t| t.a_m).collect::<Vec<_>>(),
+        "the same exploration stream"
+    );
+    for w in p.windows(2) {
+        if let Some(d) = w[0].next_d_m {
+            assert_eq!(d, w[1].d_m);
+        }
+    }
+    assert!(p.iter().zip(&a).any(|(x, y)| x.d_m != y.d_m));
     // The bad configuration is refused.
     let mut bad = cfg.clone();
     bad.learning.discount = 2.0;

@@ -171,7 +171,9 @@ fn predicting_the_person_with_windows_side_by_side() {
 #[test]
 fn no_bin_width_reset_or_step_size_gives_the_papers_pair_of_figures() {
     // The geometry of the states and actions (Fig. 4 is not in the text):
-    // bins of 0.5-2 cm, resets at 3-8 cm, small/big steps 5/15-15/30 mm.
+    // bins of 0.75-2 cm, resets at 3-8 cm, small/big steps 5/15-15/30 mm
+    // (2 cm bins with a 3 cm reset is no setup: the reset must lie beyond
+    // the outer states' inner edge, and validation says so).
     println!(
         "| bin cm | reset cm | steps mm | guided first (100) | guided uncut | random first (100) | random uncut |"
     );

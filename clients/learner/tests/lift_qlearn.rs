@@ -366,6 +366,14 @@ fn the_configuration_reads_from_toml_and_bad_values_name_their_key() {
     );
     bad(&|c| c.experiment.iterations = 0, "experiment.iterations");
     bad(
+        &|c| c.learning.inclination_bin_rad = 2.0,
+        "learning.inclination_bin_rad",
+    );
+    bad(
+        &|c| c.learning.hand_steps_m = vec![0.0, 1e308],
+        "learning.hand_steps_m",
+    );
+    bad(
         &|c| c.learning.prediction_window_steps = 0,
         "learning.prediction_window_steps",
     );
@@ -495,4 +503,40 @@ fn predicting_the_person_keeps_the_table_more_level_than_following_them() {
         r.q.states_matching(&optimal_policy(&predicted)),
         predicted.learning.states
     );
+}
+
+#[test]
+fn learn_is_algorithm_1_step_by_step_with_the_measured_state() {
+    // Algorithm 1 written out on the simulated lift (the state and the
+    // next state from the measured inclination, ties among the least
+    // visited broken by the learner's own stream): the same table, visits
+    // and iteration to the optimal policy as `learn`, bit for bit.
+    use rand::{Rng, SeedableRng};
+    let cfg = LiftConfig::default();
+    let l = &cfg.learning;
+    let na = l.hand_steps_m.len();
+    let optimal = optimal_policy(&cfg);
+    for seed in 0..5u64 {
+        let mut sim = LiftSim::new(&cfg.sim, seed);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x0A11_6E0D);
+        let mut q = QTable::new(l.states, na);
+        let mut first = None;
+        for i in 1..=500 {
+            let s = state_of(sim.inclination_rad(), l);
+            let row = &q.visits[s * na..(s + 1) * na];
+            let least = *row.iter().min().unwrap();
+            let ties: Vec<usize> = (0..na).filter(|&a| row[a] == least).collect();
+            let a = ties[rng.random_range(0..ties.len())];
+            let step = sim.step(l.hand_steps_m[a]);
+            q.visits[s * na + a] += 1;
+            let next = (!step.reset).then(|| state_of(step.inclination_rad, l));
+            q.update(s, a, step.reward_m, next, l.learning_rate, l.discount);
+            if first.is_none() && q.states_matching(&optimal) == l.states {
+                first = Some(i);
+            }
+        }
+        let run = learn(&cfg, Exploration::Guided, 500, seed).unwrap();
+        assert_eq!(run.q, q, "seed {seed}");
+        assert_eq!(run.iterations_to_optimal, first, "seed {seed}");
+    }
 }

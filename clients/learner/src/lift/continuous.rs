@@ -89,7 +89,10 @@ impl QuadraticQ {
     pub fn greedy(&self, d_m: f64) -> (f64, f64) {
         let t = &self.theta;
         let u = d_m / self.scale_m;
-        let v_max = self.max_step_m / self.scale_m;
+        let v_max = (self.max_step_m / self.scale_m).abs();
+        if !(u.is_finite() && v_max.is_finite()) {
+            return (0.0, self.value(d_m, 0.0));
+        }
         // Q as a function of v: t2 v + t4 u v + t5 v^2 + terms in u.
         let (b, k) = (t[2] + t[4] * u, t[5]);
         let mut best = (-self.max_step_m, self.value(d_m, -self.max_step_m));

@@ -131,10 +131,10 @@ impl Default for LiftSimConfig {
 pub struct QLearningConfig {
     /// Inclination states N (odd, at least 3).
     pub states: usize,
-    /// Width of each inclination bin, rad.
+    /// Width of each inclination bin, rad (below pi/2).
     pub inclination_bin_rad: f64,
     /// The actions: the robot's hand moves up (positive) or down by these,
-    /// m; distinct, one of them 0 (stay).
+    /// m; distinct, each within +-1 m, one of them 0 (stay).
     pub hand_steps_m: Vec<f64>,
     /// Eq. 14's alpha, in (0, 1].
     pub learning_rate: f64,
@@ -173,9 +173,10 @@ impl Default for QLearningConfig {
             discount: 0.2,
             state_input: StateInput::Measured,
             // 0.4 s. A 1-step velocity follows the tremor; from 3 to 8
-            // steps the mean and p95 are alike, and 4 is the shortest whose
-            // worst step over 20 people stays within the stated bound
-            // (docs/RESULTS.md, "Beyond the paper").
+            // steps the mean and p95 are alike, and from 4 on every window
+            // measured keeps the worst step over 20 people within the
+            // stated bound (3 does not; docs/RESULTS.md, "Beyond the
+            // paper").
             prediction_window_steps: 4,
         }
     }
@@ -329,10 +330,10 @@ impl LiftConfig {
             "odd and at least 3 (a level state in the middle)",
         )?;
         check(
-            pos(l.inclination_bin_rad),
+            pos(l.inclination_bin_rad) && l.inclination_bin_rad < std::f64::consts::FRAC_PI_2,
             "learning.inclination_bin_rad",
             l.inclination_bin_rad,
-            "finite and > 0",
+            "in (0, pi/2)",
         )?;
         let outer_edge = (l.states as f64 / 2.0 - 1.0) * l.inclination_bin_rad;
         check(
@@ -349,10 +350,12 @@ impl LiftConfig {
             "at least 2 actions",
         )?;
         check(
-            l.hand_steps_m.iter().all(|v| v.is_finite()),
+            l.hand_steps_m
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= 1.0),
             "learning.hand_steps_m",
             &steps,
-            "finite",
+            "finite, each within +-1 m",
         )?;
         check(
             l.hand_steps_m.contains(&0.0),
