@@ -1,7 +1,10 @@
 //! Paper 003's Fig. 8 over seeds: how many iterations guided (Algorithm 1)
 //! and random exploration need before the greedy policy of the table being
 //! learned is the optimal one, and the learned policy run in closed loop on
-//! the simulated lift.
+//! the simulated lift. Beyond the paper, the same with the other state
+//! input ([`VariantReport`]), and each learner's policy after a range of
+//! budgets in closed loop ([`closed_loop_curves`]: tabular and continuous,
+//! measured and predicted).
 //!
 //! Each seed runs once for `max(iterations, extended_iterations)`
 //! iterations; the first `iterations` of that run are exactly the run the
