@@ -491,7 +491,9 @@ fn read_limited(path: &Path) -> Result<Vec<u8>, DemoError> {
 /// The line a record starts on. The CSV reader stamps a record with its
 /// position before the comment and blank lines it skipped to reach it (a
 /// header after `# frame:` lines would be "line 1"): skip those here.
-fn record_line(bytes: &[u8], pos: &csv::Position) -> u64 {
+/// The 1-based line of a record at `pos`: the csv reader's position is
+/// where it began reading, before the comment and empty lines it skipped.
+pub(crate) fn record_line(bytes: &[u8], pos: &csv::Position) -> u64 {
     let mut line = pos.line();
     let mut rest = usize::try_from(pos.byte())
         .ok()
@@ -508,11 +510,13 @@ fn record_line(bytes: &[u8], pos: &csv::Position) -> u64 {
     line
 }
 
-fn csv_line(bytes: &[u8], e: &csv::Error) -> u64 {
+/// The line of a csv error ([`record_line`]), 0 if it has none.
+pub(crate) fn csv_line(bytes: &[u8], e: &csv::Error) -> u64 {
     e.position().map_or(0, |p| record_line(bytes, p))
 }
 
-fn csv_reason(e: &csv::Error) -> String {
+/// A csv error in words.
+pub(crate) fn csv_reason(e: &csv::Error) -> String {
     match e.kind() {
         csv::ErrorKind::UnequalLengths {
             expected_len, len, ..

@@ -321,6 +321,19 @@ fn bad_pairs_files_name_the_file_line_and_column() {
         "ext_x_m,ext_y_m,ext_z_m,base_x_m,base_y_m,base_zz\n",
         &["pairs.csv:1:", "unknown column \"base_zz\""],
     );
+    // Comment and empty lines count: the line named is the file's.
+    check(
+        "# run 3\n# robot left arm\next_x_m,ext_y_m,ext_q_m,base_x_m,base_y_m,base_z_m\n",
+        &["pairs.csv:3:", "unknown column \"ext_q_m\""],
+    );
+    check(
+        &format!("{header}# a\n\n# b\n1,2,3,4,5\n"),
+        &["pairs.csv:5:", "5 field(s)"],
+    );
+    check(
+        &format!("# c\n{header}# a\n1,2,x,4,5,6\n"),
+        &["pairs.csv:4:", "\"x\" is not a number"],
+    );
     check("", &["pairs.csv", "missing column"]);
     check(&format!("{header}1,2,3,4,5,\u{fffd}\n"), &["pairs.csv:2:"]);
 }

@@ -39,6 +39,7 @@ use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::frames::{Affine, Point, Rigid, RobotExternal, RobotInternal};
+use crate::demo::{csv_line, csv_reason, record_line};
 
 /// Largest pairs file accepted, bytes.
 pub const MAX_PAIRS_FILE_BYTES: u64 = 16 * 1024 * 1024;
@@ -426,10 +427,6 @@ fn fit_umeyama(
     Ok(Affine::new(linear, mu_i - linear * mu_e))
 }
 
-fn csv_line(e: &csv::Error) -> u64 {
-    e.position().map_or(0, |p| p.line())
-}
-
 /// The columns of a pairs file (any order; the `_m` suffix may be left
 /// out): `ext_x_m, ext_y_m, ext_z_m` (motion capture, robot external
 /// frame) and `base_x_m, base_y_m, base_z_m` (forward kinematics, robot
@@ -450,11 +447,11 @@ pub fn read_pairs_csv(bytes: &[u8], origin: &Path) -> Result<Vec<PointPair>, Cal
         .headers()
         .map_err(|e| CalibrationError::Header {
             path: origin.to_owned(),
-            line: csv_line(&e),
+            line: csv_line(bytes, &e),
             reason: format!("cannot read the header: {e}"),
         })?
         .clone();
-    let header_line = headers.position().map_or(1, |p| p.line());
+    let header_line = headers.position().map_or(1, |p| record_line(bytes, p));
     let header_err = |reason: String| CalibrationError::Header {
         path: origin.to_owned(),
         line: header_line,
@@ -489,19 +486,13 @@ pub fn read_pairs_csv(bytes: &[u8], origin: &Path) -> Result<Vec<PointPair>, Cal
             .read_record(&mut record)
             .map_err(|e| CalibrationError::Row {
                 path: origin.to_owned(),
-                line: csv_line(&e),
-                reason: match e.kind() {
-                    csv::ErrorKind::UnequalLengths {
-                        expected_len, len, ..
-                    } => format!("{len} field(s), the header has {expected_len}"),
-                    csv::ErrorKind::Utf8 { .. } => "not UTF-8 text".to_owned(),
-                    _ => e.to_string(),
-                },
+                line: csv_line(bytes, &e),
+                reason: csv_reason(&e),
             })?;
         if !more {
             break;
         }
-        let line = record.position().map_or(0, |p| p.line());
+        let line = record.position().map_or(0, |p| record_line(bytes, p));
         let mut v = [0.0; 6];
         for (k, &c) in cols.iter().enumerate() {
             let text = record.get(c).unwrap_or("");
