@@ -257,6 +257,33 @@ pub fn closed_loop_curves(
     Ok(curves)
 }
 
+/// Fig. 8 for `cfg`'s state input, and its first seed's guided table and
+/// the optimal policy in closed loop against the person `loop_seed`
+/// (`labels`: the two controllers' names).
+fn state_input_report(
+    cfg: &LiftConfig,
+    seeds: &[u64],
+    total: usize,
+    loop_seed: u64,
+    labels: [&'static str; 2],
+    tick: &mut impl FnMut(),
+) -> Result<VariantReport, LiftError> {
+    let (guided, random, guided_runs) = explorations(cfg, seeds, total, tick)?;
+    let table = &guided_runs[0].q;
+    Ok(VariantReport {
+        state_input: cfg.learning.state_input,
+        prediction_window_steps: cfg.learning.prediction_window_steps,
+        closed_loop_table_optimal: table.states_matching(&optimal_policy(cfg))
+            == cfg.learning.states,
+        closed_loop: vec![
+            closed_loop_of(cfg, labels[0], Some(table), loop_seed)?,
+            closed_loop_of(cfg, labels[1], None, loop_seed)?,
+        ],
+        guided,
+        random,
+    })
+}
+
 /// Fig. 8 and the closed loop again with the other [`StateInput`], on the
 /// same seeds and the same person.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -439,14 +466,16 @@ pub fn lift_report(
         .experiment
         .iterations
         .max(cfg.experiment.extended_iterations);
-    let (guided, random, guided_runs) = explorations(cfg, seeds, total, &mut tick)?;
-    let optimal = optimal_policy(cfg);
-    let table: &QTable = &guided_runs[0].q;
-    let closed_loop_table_optimal = table.states_matching(&optimal) == cfg.learning.states;
     let loop_seed = seeds[0].wrapping_add(0x00C1_05ED);
     let l = &cfg.learning;
-    let learned = closed_loop_of(cfg, "learned (guided, first seed)", Some(table), loop_seed)?;
-    let best = closed_loop_of(cfg, "optimal policy", None, loop_seed)?;
+    let main = state_input_report(
+        cfg,
+        seeds,
+        total,
+        loop_seed,
+        ["learned (guided, first seed)", "optimal policy"],
+        &mut tick,
+    )?;
     let still = closed_loop(
         cfg,
         "robot holds still",
@@ -454,36 +483,25 @@ pub fn lift_report(
         cfg.experiment.closed_loop_s,
         |_| Ok(0.0),
     )?;
-
     let mut other = cfg.clone();
     other.learning.state_input = match l.state_input {
         StateInput::Measured => StateInput::Predicted,
         StateInput::Predicted => StateInput::Measured,
     };
-    let (v_guided, v_random, v_runs) = explorations(&other, seeds, total, &mut tick)?;
-    let v_table = &v_runs[0].q;
-    let (v_learned, v_best) = match other.learning.state_input {
-        StateInput::Predicted => (
+    let labels = match other.learning.state_input {
+        StateInput::Predicted => [
             "learned, predicted state (guided, first seed)",
             "optimal policy, predicted state",
-        ),
-        StateInput::Measured => (
+        ],
+        StateInput::Measured => [
             "learned, measured state (guided, first seed)",
             "optimal policy, measured state",
-        ),
-    };
-    let variant = VariantReport {
-        state_input: other.learning.state_input,
-        prediction_window_steps: other.learning.prediction_window_steps,
-        closed_loop_table_optimal: v_table.states_matching(&optimal_policy(&other))
-            == other.learning.states,
-        closed_loop: vec![
-            closed_loop_of(&other, v_learned, Some(v_table), loop_seed)?,
-            closed_loop_of(&other, v_best, None, loop_seed)?,
         ],
-        guided: v_guided,
-        random: v_random,
     };
+    let variant = state_input_report(&other, seeds, total, loop_seed, labels, &mut tick)?;
+    let optimal = optimal_policy(cfg);
+    let mut closed_loop = main.closed_loop;
+    closed_loop.push(still);
     Ok(LiftReport {
         seeds: seeds.to_vec(),
         iterations: cfg.experiment.iterations,
@@ -493,14 +511,14 @@ pub fn lift_report(
         hand_steps_m: l.hand_steps_m.clone(),
         optimal_hand_steps_m: optimal.iter().map(|&a| l.hand_steps_m[a]).collect(),
         optimal_policy: optimal,
-        guided,
-        random,
+        guided: main.guided,
+        random: main.random,
         closed_loop_table: format!(
             "guided exploration, seed {}, after {total} iterations",
             seeds[0]
         ),
-        closed_loop_table_optimal,
-        closed_loop: vec![learned, best, still],
+        closed_loop_table_optimal: main.closed_loop_table_optimal,
+        closed_loop,
         variant,
         closed_loop_curves: closed_loop_curves(cfg, seeds, tick)?,
     })
