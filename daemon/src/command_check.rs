@@ -1,30 +1,113 @@
-//! A client's motion request turned into the task thread's goal: every
-//! check the non-RT thread makes before anything moves (limits, workspace,
-//! speed, reachability by IK).
+//! The request policy: what the daemon does with a client's
+//! `CommandRequest`, and every check it makes before anything moves (mode,
+//! limits, workspace, speed, reachability by IK).
 //!
 //! Pure: the daemon's request handler and the in-process
-//! [`crate::lockstep`] stack both call [`motion_goal`], so both refuse the
-//! same requests with the same codes.
+//! [`crate::lockstep`] stack both call [`decide`], so both accept and
+//! refuse the same requests with the same codes.
 
 use nalgebra::{Isometry3, Vector3};
 use shm_schemas::{CommandKind, CommandRequest, DaemonMode, ErrorCode, PosePath, target_flags};
 
 use crate::config::DaemonConfig;
+use crate::handoff::MotionGoal;
 use crate::ik::{self, SolveOptions};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
+use crate::safety::ModeRequest;
 use crate::safety::{self, Rejection, Workspace};
-use crate::threads::MotionGoal;
 
-/// Whether the IK loop's `mode` lets a motion start: not latched in an
-/// e-stop, not starting up or holding after a fault.
+/// What the daemon does with an accepted request.
+#[derive(Debug, Clone, Copy)]
+pub enum Decision {
+    /// A mode change, for the IK loop to apply at its next cycle boundary
+    /// (where [`crate::safety::Supervisor::request`] may still refuse it).
+    Mode(ModeRequest),
+    /// A motion for the task loop (a `FollowPath` takes the newest path
+    /// with it).
+    Motion {
+        /// Where it goes.
+        goal: MotionGoal,
+        /// Peak speed, m/s (`None`: the default).
+        speed_m_s: Option<f64>,
+    },
+}
+
+/// What a decision depends on besides the request itself.
+#[derive(Debug, Clone, Copy)]
+pub struct RequestContext<'a> {
+    /// The robot.
+    pub model: &'a RobotModel,
+    /// The daemon's limits.
+    pub config: &'a DaemonConfig,
+    /// The IK loop's mode.
+    pub mode: DaemonMode,
+    /// The newest measured joints (`None`: no joint state yet).
+    pub q_measured: Option<&'a JointVector>,
+    /// The task loop has a task-generation pipeline (`RunTask` possible).
+    pub task_available: bool,
+    /// The newest path the daemon received (a `FollowPath` must name it).
+    pub latest_path: &'a PosePath,
+}
+
+/// The request policy: a mode request passes to the IK loop; a motion is
+/// checked against the mode and its own limits and becomes a goal.
 ///
 /// # Errors
-/// `EStopLatched` or `NotReady`.
+/// The rejection the client receives.
+pub fn decide(ctx: &RequestContext<'_>, req: &CommandRequest) -> Result<Decision, Rejection> {
+    let reject = |code| Rejection {
+        code,
+        index: -1,
+        value: 0.0,
+    };
+    let Some(kind) = CommandKind::from_u32(req.kind) else {
+        return Err(Rejection {
+            code: ErrorCode::UnknownCommand,
+            index: -1,
+            value: req.kind as f64,
+        });
+    };
+    let mode_request = match kind {
+        CommandKind::Hold => ModeRequest::Hold,
+        CommandKind::Resume => ModeRequest::Resume,
+        CommandKind::EStop => ModeRequest::EStop,
+        CommandKind::Reset => ModeRequest::Reset,
+        CommandKind::MoveCartesian
+        | CommandKind::MoveJoints
+        | CommandKind::RunTask
+        | CommandKind::FollowPath => {
+            mode_allows_motion(ctx.mode).map_err(reject)?;
+            let Some(q_now) = ctx.q_measured else {
+                return Err(reject(ErrorCode::NotReady));
+            };
+            let goal = if kind == CommandKind::RunTask {
+                if !ctx.task_available {
+                    return Err(reject(ErrorCode::NotReady));
+                }
+                MotionGoal::Task
+            } else {
+                motion_goal(ctx.model, ctx.config, req, q_now, ctx.latest_path)?
+            };
+            let speed_m_s = (req.target.max_speed_m_s > 0.0).then_some(req.target.max_speed_m_s);
+            return Ok(Decision::Motion { goal, speed_m_s });
+        }
+    };
+    Ok(Decision::Mode(mode_request))
+}
+
+/// Whether the IK loop's `mode` lets a motion start. Only `Idle` and
+/// `Tracking` do: a hold of any kind (an operator's, or one the daemon
+/// went into by itself) is left by an explicit `resume` only.
+///
+/// # Errors
+/// `EStopLatched`, `OnHold`, or `NotReady` (starting up, or in a fault
+/// hold).
 pub fn mode_allows_motion(mode: DaemonMode) -> Result<(), ErrorCode> {
     match mode {
         DaemonMode::EStop => Err(ErrorCode::EStopLatched),
         DaemonMode::Starting | DaemonMode::FaultHold => Err(ErrorCode::NotReady),
-        _ => Ok(()),
+        DaemonMode::Hold => Err(ErrorCode::OnHold),
+        DaemonMode::Idle | DaemonMode::Tracking => Ok(()),
     }
 }
 

@@ -107,8 +107,6 @@ pub struct CycleReport {
     pub q_measured_rad: [f64; MAX_JOINTS],
     /// Commanded joint positions, rad.
     pub q_command_rad: [f64; MAX_JOINTS],
-    /// The current hold was asked for by an operator.
-    pub operator_hold: bool,
     /// A fault that began this cycle (stale state, following error, refused
     /// command): motions in progress fail with it.
     pub fault: Option<shm_schemas::ErrorCode>,
@@ -248,7 +246,7 @@ impl IkLoop {
     /// # Real-time
     /// No allocation, no lock.
     pub fn request(&mut self, request: ModeRequest) -> Result<(), shm_schemas::ErrorCode> {
-        let r = self.supervisor.request(request, &self.q_command_rad);
+        let r = self.supervisor.request(request);
         if r.is_ok() && matches!(request, ModeRequest::Hold | ModeRequest::EStop) {
             self.hold.clear();
         }
@@ -354,6 +352,33 @@ impl IkLoop {
         }
     }
 
+    /// One cycle of a controlled stop: the commanded velocity falls towards
+    /// zero at the joint acceleration limit (one scale for all joints, so
+    /// the joint-space path stays straight), integrated from the last
+    /// command, never from a measurement. Returns the new velocity (zero
+    /// once stopped).
+    ///
+    /// # Real-time
+    /// No allocation.
+    fn stop_step(&mut self) -> JointVector {
+        let dv = self.config.joint_accel_limit_rad_s2 * self.dt_s;
+        let fastest = self.qd_command_rad_s.amax();
+        let scale = if fastest <= dv {
+            0.0
+        } else {
+            1.0 - dv / fastest
+        };
+        let l = &self.model.limits;
+        let mut qd = JointVector::zeros();
+        for i in 0..self.joint_count {
+            let v = self.qd_command_rad_s[i] * scale;
+            let q = (self.q_command_rad[i] + v * self.dt_s).clamp(l.lower_rad[i], l.upper_rad[i]);
+            qd[i] = (q - self.q_command_rad[i]) / self.dt_s;
+            self.q_command_rad[i] = q;
+        }
+        qd
+    }
+
     /// One IK cycle. `state` and `setpoint` are the newest samples received
     /// this cycle, if any. Returns the command to publish: `None` while
     /// `Starting` (no joint state yet), since there is no position to hold
@@ -387,7 +412,7 @@ impl IkLoop {
         }
         // The servo must follow: a large gap between command and measurement
         // (a drive in its own watchdog hold, refusing commands, or blocked)
-        // is a fault, held at the measurement.
+        // is a fault: a controlled stop from the last command.
         if let Some(q) = fresh
             && self.supervisor.mode() == DaemonMode::Tracking
             && (self.q_command_rad - q).amax() > self.config.following_error_limit_rad
@@ -447,8 +472,10 @@ impl IkLoop {
                     Err(_) => {
                         s_flags |= safety_flags::COMMAND_REJECTED;
                         self.rejected += 1;
-                        self.supervisor.on_rejected_command(&self.q_command_rad);
+                        self.supervisor.on_rejected_command();
                         fault = Some(shm_schemas::ErrorCode::CommandRejected);
+                        qd = self.stop_step();
+                        mode = JointCommandMode::Position;
                     }
                 }
             }
@@ -456,18 +483,14 @@ impl IkLoop {
                 // Tracking without any setpoint: hold where commanded.
                 s_flags |= safety_flags::SETPOINT_STALE;
             }
-            (Action::Hold { q_rad }, _) => {
-                if self.supervisor.hold_adopts() {
-                    self.q_command_rad = q_rad;
-                } else {
-                    // Slew to the hold position within the velocity limits.
-                    for i in 0..self.joint_count {
-                        let step = self.model.limits.velocity_rad_s[i] * self.dt_s;
-                        let d = (q_rad[i] - self.q_command_rad[i]).clamp(-step, step);
-                        self.q_command_rad[i] += d;
-                    }
+            (Action::Stop, _) => {
+                qd = self.stop_step();
+                if qd.amax() > 0.0 {
+                    // Still braking: the servo follows the ramp.
+                    mode = JointCommandMode::Position;
                 }
             }
+            (Action::Adopt { q_rad }, _) => self.q_command_rad = q_rad,
         }
         if self.supervisor.mode() == DaemonMode::EStop {
             s_flags |= safety_flags::ESTOP_LATCHED;
@@ -476,7 +499,8 @@ impl IkLoop {
             self.q_command_rad[i] = 0.0;
             qd[i] = 0.0;
         }
-        // Holds command zero velocity: tracking restarts from rest.
+        // A hold commands zero velocity once stopped: tracking restarts
+        // from rest (or from the braking ramp, if resumed during it).
         self.qd_command_rad_s = qd;
         let report = CycleReport {
             mode: self.supervisor.mode(),
@@ -484,7 +508,6 @@ impl IkLoop {
             ik_flags: i_flags,
             q_measured_rad: self.q_measured_rad.into(),
             q_command_rad: self.q_command_rad.into(),
-            operator_hold: self.supervisor.operator_hold(),
             fault,
             stale_events: self.supervisor.stale_events(),
             rejected: self.rejected,
@@ -696,6 +719,118 @@ mod tests {
         assert_ne!(report.safety_flags & safety_flags::BAD_PEER_SAMPLE, 0);
         assert!(cmd.q_rad.iter().all(|v| v.is_finite()));
         assert_eq!(report.rejected, 3);
+    }
+
+    /// How a hold is entered in [`every_way_into_a_hold_is_a_controlled_stop`].
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Entry {
+        Operator,
+        EStop,
+        StaleState,
+        FrozenState,
+        FollowingError,
+    }
+
+    #[test]
+    fn every_way_into_a_hold_is_a_controlled_stop() {
+        let dt = PERIOD_NS as f64 * 1e-9;
+        let accel =
+            IkLoopConfig::with_defaults(dt, 3, IkConfig::default()).joint_accel_limit_rad_s2;
+        for entry in [
+            Entry::Operator,
+            Entry::EStop,
+            Entry::StaleState,
+            Entry::FrozenState,
+            Entry::FollowingError,
+        ] {
+            let (model, mut ik, mut state) = panda_loop();
+            let home = model.fk(&JointVector::from_column_slice(&state.q_rad));
+            let (p0, quat) = pose_to_arrays(&home);
+            let mut commands: Vec<JointCommand> = Vec::new();
+            let mut entered_at = None;
+            let mut reference_q = None;
+            for k in 1..400u64 {
+                let now = k * PERIOD_NS;
+                // A setpoint moving at 0.5 m/s along y.
+                let y = 0.5 * now as f64 * 1e-9;
+                let mut sp = setpoint(now, k, [p0[0], p0[1] + y.min(0.3), p0[2]], [0.0, 0.5, 0.0]);
+                sp.base_quat_ee_xyzw = quat;
+                let triggered = k >= 150;
+                if triggered && entered_at.is_none() {
+                    entered_at = Some(commands.len());
+                    match entry {
+                        Entry::Operator => ik.request(ModeRequest::Hold).unwrap(),
+                        Entry::EStop => ik.request(ModeRequest::EStop).unwrap(),
+                        Entry::FrozenState => reference_q = Some(state),
+                        Entry::StaleState | Entry::FollowingError => {}
+                    }
+                }
+                state.seq = k;
+                state.stamp_ns = now;
+                let fed = match entry {
+                    Entry::StaleState if triggered => None,
+                    // The servo still follows, but its state is frozen
+                    // (its `--fault-freeze-after-s`): same seq, old values.
+                    Entry::FrozenState if triggered => reference_q.as_ref(),
+                    Entry::FollowingError if triggered => {
+                        // The arm stopped 0.3 rad short on joint 0.
+                        let mut lagging = state;
+                        lagging.q_rad[0] -= 0.3;
+                        reference_q = Some(lagging);
+                        reference_q.as_ref()
+                    }
+                    _ => Some(&state),
+                };
+                let sp = (!triggered).then_some(sp);
+                let (cmd, report) = ik.step(now, fed, sp.as_ref());
+                let cmd = *cmd.expect("a command once the joint state arrived");
+                if entry != Entry::FrozenState || !triggered {
+                    state.q_rad = cmd.q_rad; // a perfect servo
+                }
+                // Staleness is declared after 3 cycles without fresh state.
+                if k >= 153 {
+                    assert_ne!(report.mode, DaemonMode::Tracking, "{entry:?} cycle {k}");
+                }
+                commands.push(cmd);
+            }
+            let at = entered_at.unwrap();
+            let before = &commands[at - 1];
+            let moving = before
+                .qd_ff_rad_s
+                .iter()
+                .map(|v| v.abs())
+                .fold(0.0, f64::max);
+            assert!(
+                moving > 0.3,
+                "{entry:?}: the arm was moving ({moving} rad/s)"
+            );
+            for (k, w) in commands.windows(3).enumerate() {
+                for i in 0..7 {
+                    let dd = (w[2].q_rad[i] - w[1].q_rad[i]) - (w[1].q_rad[i] - w[0].q_rad[i]);
+                    assert!(
+                        dd.abs() <= accel * dt * dt * (1.0 + 1e-9),
+                        "{entry:?}: commands {k}..{} change joint {i}'s velocity at {} rad/s^2",
+                        k + 2,
+                        dd / (dt * dt)
+                    );
+                }
+            }
+            // No reversal: each joint keeps its direction until it stops.
+            for w in commands[at - 1..].windows(2) {
+                for i in 0..7 {
+                    let step = w[1].q_rad[i] - w[0].q_rad[i];
+                    assert!(
+                        step * before.qd_ff_rad_s[i] >= -1e-15,
+                        "{entry:?}: joint {i} reversed"
+                    );
+                }
+            }
+            // At rest well before the end, holding with zero velocity.
+            let last = commands.last().unwrap();
+            assert_eq!(last.mode, JointCommandMode::Hold as u32, "{entry:?}");
+            assert_eq!(last.qd_ff_rad_s, [0.0; MAX_JOINTS], "{entry:?}");
+            assert_eq!(commands[commands.len() - 50].q_rad, last.q_rad, "{entry:?}");
+        }
     }
 
     #[test]

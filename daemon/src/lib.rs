@@ -10,7 +10,9 @@
 pub mod bus;
 pub mod command_check;
 pub mod config;
+pub mod handoff;
 pub mod ik;
+pub mod ik_cycle;
 pub mod ik_loop;
 pub mod lockstep;
 pub mod robot;

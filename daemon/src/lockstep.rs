@@ -12,17 +12,18 @@
 //! within a period is fixed, so a run is deterministic.
 
 use shm_schemas::{
-    CameraFrameHeader, CommandKind, CommandRequest, DaemonMode, DaemonStatus, ErrorCode,
+    CameraFrameHeader, CommandRequest, DaemonMode, DaemonStatus, ErrorCode, IkCycleTrace,
     JointCommand, JointState, MAX_JOINTS, MotionState, PosePath, TaskModel, TaskSetpoint,
 };
 
-use crate::command_check;
+use crate::command_check::{self, Decision, RequestContext};
 use crate::config::DaemonConfig;
+use crate::handoff::{ModelReport, MotionBoard, MotionGoal, MotionRequest};
+use crate::ik_cycle::{FaultWord, IkIo, IkPhase, run_cycle};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel};
 use crate::safety::{ModeRequest, Rejection};
 use crate::task_loop::{TaskIo, TaskLoop};
-use crate::threads::{ModelReport, MotionBoard, MotionGoal, MotionRequest};
 
 /// The joints the daemon drives.
 pub trait JointServo {
@@ -95,10 +96,10 @@ pub struct Lockstep<S> {
     ik_period_ns: u64,
     task_every: u64,
     cycle: u64,
-    /// The IK thread's fault word (`count << 8 | ErrorCode`).
-    fault_word: u64,
-    faults: u64,
-    operator_hold: bool,
+    /// The IK loop's faults, as the task loop reads them.
+    faults: FaultWord,
+    /// A mode request for the next IK cycle, and its answer.
+    mode_request: Option<(ModeRequest, Option<Result<(), ErrorCode>>)>,
     /// The newest joint state (for requests).
     q_measured: Option<JointVector>,
     /// The newest setpoint the task loop sent, until the IK loop reads it.
@@ -131,9 +132,8 @@ impl<S: JointServo> Lockstep<S> {
             ik_period_ns,
             task_every: (task_period_ns / ik_period_ns.max(1)).max(1),
             cycle: 0,
-            fault_word: 0,
-            faults: 0,
-            operator_hold: false,
+            faults: FaultWord::default(),
+            mode_request: None,
             q_measured: None,
             setpoint: None,
             motion: None,
@@ -179,50 +179,51 @@ impl<S: JointServo> Lockstep<S> {
         )
     }
 
-    /// A motion request, checked as the daemon's request handler checks it
-    /// (`RunTask` and the mode commands are not offered here). Returns the
-    /// motion's id.
+    /// A request, decided by the daemon's request policy
+    /// ([`command_check::decide`]). A mode request is applied at the next
+    /// IK cycle boundary, as the daemon does: one period is stepped.
+    /// Returns the motion's id (0 for a mode request).
     ///
     /// # Errors
     /// The rejection the daemon would answer.
     pub fn request(&mut self, req: &CommandRequest) -> Result<u64, Rejection> {
-        let reject = |code| Rejection {
-            code,
-            index: -1,
-            value: 0.0,
+        let ctx = RequestContext {
+            model: &self.model,
+            config: &self.config,
+            mode: self.ik.mode(),
+            q_measured: self.q_measured.as_ref(),
+            task_available: self.task.pipeline_available(),
+            latest_path: &self.latest_path,
         };
-        match CommandKind::from_u32(req.kind) {
-            Some(
-                CommandKind::MoveCartesian | CommandKind::MoveJoints | CommandKind::FollowPath,
-            ) => {}
-            _ => return Err(reject(ErrorCode::UnknownCommand)),
-        }
-        command_check::mode_allows_motion(self.ik.mode()).map_err(reject)?;
-        let Some(q_now) = self.q_measured else {
-            return Err(reject(ErrorCode::NotReady));
-        };
-        let goal =
-            command_check::motion_goal(&self.model, &self.config, req, &q_now, &self.latest_path)?;
-        if matches!(goal, MotionGoal::Path { .. }) {
-            self.queued_path = Some(self.latest_path.clone());
-        }
-        // As the daemon: a hold it went into by itself is left by a new
-        // move; an operator's hold is not.
-        if self.ik.mode() == DaemonMode::Hold {
-            if self.operator_hold {
-                return Err(reject(ErrorCode::OnHold));
+        match command_check::decide(&ctx, req)? {
+            Decision::Mode(m) => self.mode_request(m).map(|()| 0).map_err(|code| Rejection {
+                code,
+                index: -1,
+                value: 0.0,
+            }),
+            Decision::Motion { goal, speed_m_s } => {
+                if matches!(goal, MotionGoal::Path { .. }) {
+                    self.queued_path = Some(self.latest_path.clone());
+                }
+                let request = MotionRequest::new(&mut self.next_motion_id, goal, speed_m_s);
+                self.motion = Some(request);
+                Ok(request.id)
             }
-            self.ik.request(ModeRequest::Resume).map_err(reject)?;
         }
-        let id = self.next_motion_id;
-        self.next_motion_id += 1;
-        let speed = (req.target.max_speed_m_s > 0.0).then_some(req.target.max_speed_m_s);
-        self.motion = Some(MotionRequest {
-            id,
-            goal,
-            speed_m_s: speed,
-        });
-        Ok(id)
+    }
+
+    /// Hands `m` to the IK loop at the next cycle boundary (one period is
+    /// stepped) and returns its answer.
+    ///
+    /// # Errors
+    /// The code the IK loop refused it with.
+    pub fn mode_request(&mut self, m: ModeRequest) -> Result<(), ErrorCode> {
+        self.mode_request = Some((m, None));
+        self.step();
+        match self.mode_request.take() {
+            Some((_, Some(result))) => result,
+            _ => Err(ErrorCode::Internal),
+        }
     }
 
     /// One IK period.
@@ -240,7 +241,7 @@ impl<S: JointServo> Lockstep<S> {
             let mut io = LockstepIo {
                 state: Some(state),
                 mode: self.ik.mode(),
-                fault_word: self.fault_word,
+                fault_word: self.faults.word(),
                 motion: &mut self.motion,
                 path: &mut self.queued_path,
                 setpoint: &mut self.setpoint,
@@ -248,16 +249,15 @@ impl<S: JointServo> Lockstep<S> {
             };
             self.task.step(now, &mut io);
         }
-        let setpoint = self.setpoint.take();
-        let (command, report) = self.ik.step(now, Some(&state), setpoint.as_ref());
-        if let Some(c) = command {
-            self.servo.command(c, now);
-        }
-        if let Some(code) = report.fault {
-            self.faults += 1;
-            self.fault_word = (self.faults << 8) | code as u64;
-        }
-        self.operator_hold = report.operator_hold;
+        let mut io = LockstepIkIo {
+            mode_request: &mut self.mode_request,
+            state: Some(state),
+            setpoint: self.setpoint.take(),
+            servo: &mut self.servo,
+            now_ns: now,
+        };
+        let report = run_cycle(&mut self.ik, &mut io, now, self.cycle + 1);
+        self.faults.record(&report);
         self.servo.advance(now, self.ik_period_ns);
         self.now_ns += self.ik_period_ns;
         self.cycle += 1;
@@ -283,6 +283,40 @@ impl<S: JointServo> Lockstep<S> {
         }
         MotionEnd::TimedOut
     }
+}
+
+/// The IK loop's view of the lockstep daemon for one cycle: the servo's
+/// state, the task loop's newest setpoint, the command to the servo.
+struct LockstepIkIo<'a, S> {
+    mode_request: &'a mut Option<(ModeRequest, Option<Result<(), ErrorCode>>)>,
+    state: Option<JointState>,
+    setpoint: Option<TaskSetpoint>,
+    servo: &'a mut S,
+    now_ns: u64,
+}
+
+impl<S: JointServo> IkIo for LockstepIkIo<'_, S> {
+    fn enter(&mut self, _phase: IkPhase) {}
+
+    fn serve_mode_requests(&mut self, mut apply: impl FnMut(ModeRequest) -> Result<(), ErrorCode>) {
+        if let Some((m, result @ None)) = self.mode_request.as_mut() {
+            *result = Some(apply(*m));
+        }
+    }
+
+    fn newest_joint_state(&mut self) -> Option<JointState> {
+        self.state.take()
+    }
+
+    fn newest_setpoint(&mut self) -> Option<TaskSetpoint> {
+        self.setpoint.take()
+    }
+
+    fn send_command(&mut self, command: &JointCommand) {
+        self.servo.command(command, self.now_ns);
+    }
+
+    fn send_trace(&mut self, _trace: &IkCycleTrace) {}
 }
 
 /// The task loop's view of the lockstep daemon for one cycle.
@@ -343,7 +377,7 @@ impl TaskIo for LockstepIo<'_> {
 mod tests {
     use super::*;
     use crate::robot::PANDA_READY_RAD;
-    use shm_schemas::{CartesianTarget, PathPose, target_flags};
+    use shm_schemas::{CartesianTarget, CommandKind, PathPose, target_flags};
 
     fn stack() -> Lockstep<ExactServo> {
         let config = DaemonConfig::embedded();

@@ -15,6 +15,7 @@ use shm_schemas::{
 };
 
 use crate::config::DaemonConfig;
+use crate::handoff::{ModelReport, MotionBoard, MotionGoal, MotionRequest};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
 use crate::rt::alloc_counter::{
     count_allocations_in, last_task_step_heap_allocation, task_step_heap_allocations,
@@ -23,7 +24,6 @@ use crate::rt::monotonic_ns;
 use crate::safety;
 use crate::tgp::pipeline::{ModelError, ModelScratch, TaskConfig, TaskGenerator, TaskStatus};
 use crate::tgp::{MinJerkMotion, MotionLimits};
-use crate::threads::{ModelReport, MotionBoard, MotionGoal, MotionRequest};
 
 /// The inputs and effects of one task cycle.
 pub trait TaskIo {

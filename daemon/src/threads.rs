@@ -22,20 +22,23 @@
 //! [`ModelBoard`].
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering, fence};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 use crossbeam::queue::ArrayQueue;
-use nalgebra::Vector3;
 use shm_schemas::{
-    CameraFrameHeader, CommandKind, CommandRequest, CommandResponse, DaemonMode, DaemonStatus,
-    ErrorCode, IkCycleTrace, JointState, ModelRejection, MotionState, PosePath, TaskCycleTrace,
-    TaskModel, TaskSetpoint, safety_flags, trace_flags,
+    CameraFrameHeader, CommandRequest, CommandResponse, DaemonMode, DaemonStatus, ErrorCode,
+    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    safety_flags, trace_flags,
 };
 
 use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
-use crate::command_check;
+use crate::command_check::{self, Decision, RequestContext};
 use crate::config::DaemonConfig;
+use crate::handoff::{
+    CycleSample, ModelBoard, ModelReport, MotionBoard, MotionGoal, MotionRequest, TaskCycleSample,
+};
+use crate::ik_cycle::{FaultWord, IkIo, IkPhase, run_cycle};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
 use crate::robot::{JointVector, RobotModel, pose_to_arrays};
 use crate::rt::alloc_counter::{
@@ -46,280 +49,6 @@ use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest};
 use crate::task_loop::{TaskIo, TaskLoop, trace_motion};
-use crate::tgp::pipeline::ModelError;
-
-/// Per-cycle figures the IK thread hands to the non-RT thread.
-#[derive(Debug, Clone, Copy)]
-pub struct CycleSample {
-    /// Wake-up lateness, ns.
-    pub lateness_ns: u64,
-    /// Compute time of the cycle, ns.
-    pub compute_ns: u64,
-    /// Deadlines skipped before this cycle.
-    pub skipped: u64,
-    /// The cycle finished after the next deadline.
-    pub overrun: bool,
-    /// What the cycle did.
-    pub report: crate::ik_loop::CycleReport,
-    /// Bus faults so far.
-    pub io_faults: u64,
-}
-
-/// Per-cycle figures of the task thread.
-#[derive(Debug, Clone, Copy)]
-pub struct TaskCycleSample {
-    /// Compute time of the cycle, ns.
-    pub compute_ns: u64,
-    /// The cycle finished after the next deadline.
-    pub overrun: bool,
-}
-
-/// A motion for the task thread.
-#[derive(Debug, Clone, Copy)]
-pub struct MotionRequest {
-    /// Id given by the non-RT thread.
-    pub id: u64,
-    /// Goal.
-    pub goal: MotionGoal,
-    /// Peak speed, m/s (None: default).
-    pub speed_m_s: Option<f64>,
-}
-
-/// Where a motion goes.
-#[derive(Debug, Clone, Copy)]
-pub enum MotionGoal {
-    /// A flange pose (orientation `None`: keep the current one).
-    Cartesian {
-        /// Position, base frame, m.
-        position_m: Vector3<f64>,
-        /// Orientation, base frame.
-        orientation: Option<nalgebra::UnitQuaternion<f64>>,
-        /// Posture (joint solution found when checking reachability).
-        posture_rad: JointVector,
-    },
-    /// A joint configuration.
-    Joint {
-        /// Joint goal, rad.
-        q_rad: JointVector,
-    },
-    /// The configured task (pick-and-place): approach the nominal
-    /// trajectory's start, then follow the task-generation pipeline.
-    Task,
-    /// A client's pose path (handed over in `Shared::paths`): approach its
-    /// first pose, then play it at its timing.
-    Path {
-        /// The client's path id.
-        path_id: u64,
-        /// Posture at the first pose (found when checking reachability).
-        posture_rad: JointVector,
-    },
-}
-
-/// Progress of the current motion, written only by the task thread.
-#[derive(Debug, Default)]
-pub struct MotionBoard {
-    /// id << 16 | state << 8 | error, in one word so readers never see the
-    /// state of one motion with the id of another.
-    packed: AtomicU64,
-    goal_m: [AtomicU64; 3],
-    position_error_m: AtomicU64,
-    orientation_error_rad: AtomicU64,
-}
-
-impl MotionBoard {
-    pub(crate) fn set(&self, id: u64, state: MotionState, error: ErrorCode) {
-        let packed = (id << 16) | ((state as u64) << 8) | (error as u64 & 0xff);
-        // SYNC: Release pairs with the Acquire in `read`: a reader that sees
-        // this word sees the goal written before it.
-        self.packed.store(packed, Ordering::Release);
-    }
-
-    pub(crate) fn set_goal(&self, goal_m: &Vector3<f64>) {
-        for (slot, v) in self.goal_m.iter().zip(goal_m.iter()) {
-            slot.store(v.to_bits(), Ordering::Relaxed);
-        }
-    }
-
-    pub(crate) fn set_errors(&self, position_m: f64, orientation_rad: f64) {
-        self.position_error_m
-            .store(position_m.to_bits(), Ordering::Relaxed);
-        self.orientation_error_rad
-            .store(orientation_rad.to_bits(), Ordering::Relaxed);
-    }
-
-    /// The motion's id, state, error, goal and distance to it, into the
-    /// status fields that report them.
-    pub fn read(&self, status: &mut DaemonStatus) {
-        // SYNC: Acquire pairs with the Release in `set`.
-        let packed = self.packed.load(Ordering::Acquire);
-        status.motion_id = packed >> 16;
-        status.motion_state = ((packed >> 8) & 0xff) as u32;
-        status.motion_error = (packed & 0xff) as u32;
-        for (dst, slot) in status.base_p_goal_m.iter_mut().zip(self.goal_m.iter()) {
-            *dst = f64::from_bits(slot.load(Ordering::Relaxed));
-        }
-        status.goal_position_error_m =
-            f64::from_bits(self.position_error_m.load(Ordering::Relaxed));
-        status.goal_orientation_error_rad =
-            f64::from_bits(self.orientation_error_rad.load(Ordering::Relaxed));
-    }
-}
-
-/// What the task thread did with task models, for the status.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ModelReport {
-    /// Model in use (0: the built-in one).
-    pub active_id: u64,
-    /// Validated model waiting for the task to end (0: none).
-    pub pending_id: u64,
-    /// Models adopted since start.
-    pub adopted: u64,
-    /// Models refused since start.
-    pub rejected: u64,
-    /// Id of the last refused model.
-    pub rejected_id: u64,
-    /// [`ModelRejection`] of the last refusal, as u32.
-    pub code: u32,
-    /// Point or class index, -1 when none.
-    pub index: i32,
-    /// Axis or theta entry, -1 when none.
-    pub axis: i32,
-    /// Offending value.
-    pub value: f64,
-    /// Limit it broke.
-    pub limit: f64,
-}
-
-impl ModelReport {
-    const WORDS: usize = 10;
-
-    fn to_words(self) -> [u64; Self::WORDS] {
-        [
-            self.active_id,
-            self.pending_id,
-            self.adopted,
-            self.rejected,
-            self.rejected_id,
-            u64::from(self.code),
-            u64::from(self.index as u32),
-            u64::from(self.axis as u32),
-            self.value.to_bits(),
-            self.limit.to_bits(),
-        ]
-    }
-
-    fn from_words(w: [u64; Self::WORDS]) -> Self {
-        Self {
-            active_id: w[0],
-            pending_id: w[1],
-            adopted: w[2],
-            rejected: w[3],
-            rejected_id: w[4],
-            code: w[5] as u32,
-            index: w[6] as u32 as i32,
-            axis: w[7] as u32 as i32,
-            value: f64::from_bits(w[8]),
-            limit: f64::from_bits(w[9]),
-        }
-    }
-
-    pub(crate) fn reject(&mut self, model_id: u64, e: &ModelError) {
-        let w = e.to_wire();
-        self.rejected += 1;
-        self.rejected_id = model_id;
-        self.code = w.code as u32;
-        self.index = w.index;
-        self.axis = w.axis;
-        self.value = w.value;
-        self.limit = w.limit;
-    }
-
-    /// Copies the report into the status fields.
-    pub fn fill(&self, s: &mut DaemonStatus) {
-        s.model_id = self.active_id;
-        s.model_pending_id = self.pending_id;
-        s.models_adopted = self.adopted;
-        s.models_rejected = self.rejected;
-        s.model_rejected_id = self.rejected_id;
-        s.model_rejection = self.code;
-        s.model_rejection_index = self.index;
-        s.model_rejection_axis = self.axis;
-        s.model_rejection_value = self.value;
-        s.model_rejection_limit = self.limit;
-    }
-}
-
-impl Default for ModelReport {
-    fn default() -> Self {
-        Self {
-            active_id: 0,
-            pending_id: 0,
-            adopted: 0,
-            rejected: 0,
-            rejected_id: 0,
-            code: ModelRejection::None as u32,
-            index: -1,
-            axis: -1,
-            value: 0.0,
-            limit: 0.0,
-        }
-    }
-}
-
-/// The task thread's [`ModelReport`] for the service thread: a seqlock
-/// (one writer, the task thread; a reader retries while a write is under
-/// way), so a status never mixes two reports.
-#[derive(Debug, Default)]
-pub struct ModelBoard {
-    version: AtomicU64,
-    words: [AtomicU64; ModelReport::WORDS],
-}
-
-impl ModelBoard {
-    /// Publishes `r` (the task thread only).
-    ///
-    /// # Real-time
-    /// No allocation, no lock: a dozen atomic stores.
-    pub fn publish(&self, r: &ModelReport) {
-        // SYNC: only the task thread writes: Relaxed load of its own counter.
-        let v = self.version.load(Ordering::Relaxed);
-        // SYNC: an odd version marks a write in progress. The Release fence
-        // orders this store before the data stores below and pairs with the
-        // reader's Acquire fence: a reader that saw any new data word sees
-        // the odd (or a newer) version on its second load and retries.
-        self.version.store(v.wrapping_add(1), Ordering::Relaxed);
-        fence(Ordering::Release);
-        for (slot, w) in self.words.iter().zip(r.to_words()) {
-            // SYNC: Relaxed data stores, ordered by the fence and the
-            // Release store around them.
-            slot.store(w, Ordering::Relaxed);
-        }
-        // SYNC: Release pairs with the reader's first (Acquire) load: a
-        // reader that sees this even version sees every data store above.
-        self.version.store(v.wrapping_add(2), Ordering::Release);
-    }
-
-    /// A consistent copy of the newest report.
-    pub fn read(&self) -> ModelReport {
-        loop {
-            // SYNC: Acquire pairs with the writer's final Release store.
-            let v1 = self.version.load(Ordering::Acquire);
-            if v1 % 2 == 1 {
-                std::hint::spin_loop();
-                continue;
-            }
-            // SYNC: Relaxed data loads, checked by the version below.
-            let w = std::array::from_fn(|i| self.words[i].load(Ordering::Relaxed));
-            // SYNC: the Acquire fence keeps the data loads before the second
-            // version load (pairs with the writer's Release fence).
-            fence(Ordering::Acquire);
-            // SYNC: Relaxed, ordered by the fence above.
-            if self.version.load(Ordering::Relaxed) == v1 {
-                return ModelReport::from_words(w);
-            }
-        }
-    }
-}
 
 /// Everything the threads share.
 pub struct Shared {
@@ -333,8 +62,6 @@ pub struct Shared {
     /// task thread): a motion that saw one fails with that code even if the
     /// hold it caused was too brief for the task loop to observe.
     pub faults: AtomicU64,
-    /// The IK thread holds on an operator's request.
-    pub operator_hold: AtomicBool,
     /// The task thread has a task-generation pipeline (RunTask possible).
     pub task_available: AtomicBool,
     mode_requests: ArrayQueue<(u64, ModeRequest)>,
@@ -362,7 +89,6 @@ impl Shared {
             ik_mode: AtomicU32::new(DaemonMode::Starting as u32),
             ik_rt_ok: AtomicBool::new(false),
             faults: AtomicU64::new(0),
-            operator_hold: AtomicBool::new(false),
             task_available: AtomicBool::new(false),
             mode_requests: ArrayQueue::new(16),
             mode_replies: ArrayQueue::new(16),
@@ -380,7 +106,20 @@ impl Shared {
         })
     }
 
-    fn mode(&self) -> DaemonMode {
+    /// Queues a mode request for the IK thread's next cycle (the service
+    /// thread's path; a bench stands in for it). False when the queue is
+    /// full.
+    pub fn push_mode_request(&self, id: u64, request: ModeRequest) -> bool {
+        self.mode_requests.push((id, request)).is_ok()
+    }
+
+    /// The IK thread's next answer to a queued mode request.
+    pub fn pop_mode_reply(&self) -> Option<(u64, Result<(), ErrorCode>)> {
+        self.mode_replies.pop()
+    }
+
+    /// The IK thread's mode.
+    pub fn mode(&self) -> DaemonMode {
         // SYNC: Acquire pairs with the IK thread's Release store of its mode.
         DaemonMode::from_u32(self.ik_mode.load(Ordering::Acquire)).unwrap_or(DaemonMode::Starting)
     }
@@ -447,107 +186,75 @@ fn apply_rt(thread: &'static str, config: &RtConfig) -> Result<bool, ThreadError
     Ok(report.fifo)
 }
 
-/// Sends the IK step's command and wakes the servo; returns the number of
-/// I/O faults (0..=2). `None` (the loop is starting: no joint state yet, no
-/// position to hold) sends nothing.
-///
-/// # Real-time
-/// No allocation, no lock.
-pub fn publish_command(ports: &IkPorts, command: Option<&shm_schemas::JointCommand>) -> u64 {
-    let Some(command) = command else {
-        return 0;
-    };
-    let mut io_faults = 0;
-    set_step_phase(IkPhase::SendCommand as u8);
-    if ports.send_command(command).is_err() {
-        io_faults += 1;
-    }
-    set_step_phase(IkPhase::NotifyCommand as u8);
-    if ports.notify_command().is_err() {
-        io_faults += 1;
-    }
-    io_faults
+/// The IK cycle's [`IkIo`] on the bus: joint state and setpoints from
+/// [`IkPorts`], mode requests from the service thread through [`Shared`].
+/// The daemon's IK thread, the `ik-loop` bench and the allocation tests all
+/// run [`run_cycle`] through it.
+pub struct BusIkIo<'a> {
+    ports: &'a IkPorts,
+    shared: &'a Shared,
+    /// Bus operations that failed so far.
+    pub io_faults: u64,
+    /// When each phase of the last cycle began (`monotonic_ns`), indexed by
+    /// [`IkPhase`]; `None`: not timed (the daemon's default).
+    pub phase_start_ns: Option<[u64; IkPhase::COUNT]>,
 }
 
-/// What an IK step is doing, for attributing a heap allocation (see
-/// [`crate::rt::alloc_counter::set_step_phase`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum IkPhase {
-    /// Outside the named phases.
-    Other = 0,
-    /// Mode requests from the service thread.
-    Requests = 1,
-    /// Receiving joint state.
-    ReceiveJointState = 2,
-    /// Receiving task setpoints.
-    ReceiveSetpoint = 3,
-    /// Safety checks, hold and IK (`IkLoop::step`).
-    Solve = 4,
-    /// Loaning and sending the joint command.
-    SendCommand = 5,
-    /// Notifying the joint-command event.
-    NotifyCommand = 6,
-    /// Publishing the cycle sample to the service thread.
-    Report = 7,
-    /// Publishing the cycle trace.
-    Trace = 8,
-}
-
-impl IkPhase {
-    /// Lower-case name for logs.
-    pub fn name_of(code: u8) -> &'static str {
-        match code {
-            1 => "mode requests",
-            2 => "receive joint state",
-            3 => "receive setpoint",
-            4 => "solve",
-            5 => "send command",
-            6 => "notify command",
-            7 => "report",
-            8 => "trace",
-            _ => "other",
+impl<'a> BusIkIo<'a> {
+    /// The adapter over `ports` and `shared` (phases not timed).
+    pub fn new(ports: &'a IkPorts, shared: &'a Shared) -> Self {
+        Self {
+            ports,
+            shared,
+            io_faults: 0,
+            phase_start_ns: None,
         }
     }
 }
 
-/// Adds a mode request to the cycle's trace (more than the trace holds
-/// marks it incomplete: such a cycle cannot be re-executed).
-///
-/// # Real-time
-/// No allocation.
-pub fn trace_mode_request(trace: &mut IkCycleTrace, request: ModeRequest) {
-    let i = trace.mode_request_count as usize;
-    if i < trace.mode_requests.len() {
-        trace.mode_requests[i] = request.trace_code();
-        trace.mode_request_count += 1;
-    } else {
-        trace.flags |= trace_flags::INCOMPLETE;
+impl IkIo for BusIkIo<'_> {
+    fn enter(&mut self, phase: IkPhase) {
+        set_step_phase(phase as u8);
+        if let Some(t) = &mut self.phase_start_ns {
+            t[phase as usize] = monotonic_ns();
+        }
     }
-}
 
-/// Names in the cycle's trace the samples handed to `IkLoop::step` and the
-/// command it returned.
-///
-/// # Real-time
-/// No allocation.
-pub fn trace_step(
-    trace: &mut IkCycleTrace,
-    state: Option<&JointState>,
-    setpoint: Option<&TaskSetpoint>,
-    command: Option<&shm_schemas::JointCommand>,
-) {
-    if let Some(s) = state {
-        trace.joint_state_seq = s.seq;
-        trace.flags |= trace_flags::HAS_JOINT_STATE;
+    fn serve_mode_requests(&mut self, mut apply: impl FnMut(ModeRequest) -> Result<(), ErrorCode>) {
+        while let Some((id, request)) = self.shared.mode_requests.pop() {
+            // A full reply queue means nobody waits for these answers.
+            let _ = self.shared.mode_replies.push((id, apply(request)));
+        }
     }
-    if let Some(s) = setpoint {
-        trace.setpoint_seq = s.seq;
-        trace.flags |= trace_flags::HAS_SETPOINT;
+
+    fn newest_joint_state(&mut self) -> Option<JointState> {
+        self.ports.newest_joint_state().unwrap_or_else(|_| {
+            self.io_faults += 1;
+            None
+        })
     }
-    if let Some(c) = command {
-        trace.output_seq = c.seq;
-        trace.flags |= trace_flags::HAS_OUTPUT;
+
+    fn newest_setpoint(&mut self) -> Option<TaskSetpoint> {
+        self.ports.newest_setpoint().unwrap_or_else(|_| {
+            self.io_faults += 1;
+            None
+        })
+    }
+
+    fn send_command(&mut self, command: &JointCommand) {
+        if self.ports.send_command(command).is_err() {
+            self.io_faults += 1;
+        }
+        self.enter(IkPhase::NotifyCommand);
+        if self.ports.notify_command().is_err() {
+            self.io_faults += 1;
+        }
+    }
+
+    fn send_trace(&mut self, trace: &IkCycleTrace) {
+        if self.ports.send_trace(trace).is_err() {
+            self.io_faults += 1;
+        }
     }
 }
 
@@ -574,9 +281,9 @@ pub fn run_ik_thread(
     let period_ns = (1e9 / config.ik_loop.rate_hz).round() as u64;
     let loop_config = IkLoopConfig::from_daemon_config(config);
     let mut ik_loop = IkLoop::new(model, &loop_config);
-    let mut faults = 0u64;
+    let mut faults = FaultWord::default();
     let mut clock = PeriodicClock::new(period_ns);
-    let mut io_faults = 0u64;
+    let mut io = BusIkIo::new(&ports, shared);
     let mut cycle = 0u64;
     while !shared.stopping() {
         let tick = clock.wait();
@@ -585,52 +292,16 @@ pub fn run_ik_thread(
         // Peers joining or leaving are handled here, before the step: it
         // maps shared memory and allocates (only when a peer changed).
         if ports.maintain_connections().is_err() {
-            io_faults += 1;
+            io.io_faults += 1;
         }
         count_allocations_in(|| {
-            // What the step consumes, for re-execution (shm_schemas::trace).
-            let mut trace = IkCycleTrace {
-                stamp_ns: tick.woke_ns,
-                seq: cycle,
-                ..IkCycleTrace::default()
-            };
-            set_step_phase(IkPhase::Requests as u8);
-            while let Some((id, request)) = shared.mode_requests.pop() {
-                trace_mode_request(&mut trace, request);
-                let result = ik_loop.request(request);
-                let _ = shared.mode_replies.push((id, result));
-            }
-            set_step_phase(IkPhase::ReceiveJointState as u8);
-            let state = ports.newest_joint_state().unwrap_or_else(|_| {
-                io_faults += 1;
-                None
-            });
-            set_step_phase(IkPhase::ReceiveSetpoint as u8);
-            let setpoint = ports.newest_setpoint().unwrap_or_else(|_| {
-                io_faults += 1;
-                None
-            });
-            set_step_phase(IkPhase::Solve as u8);
-            let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
-            trace_step(&mut trace, state.as_ref(), setpoint.as_ref(), command);
-            io_faults += publish_command(&ports, command);
-            set_step_phase(IkPhase::Trace as u8);
-            if ports.send_trace(&trace).is_err() {
-                io_faults += 1;
-            }
-            set_step_phase(IkPhase::Report as u8);
-            if let Some(code) = report.fault {
-                faults += 1;
+            let report = run_cycle(&mut ik_loop, &mut io, tick.woke_ns, cycle);
+            io.enter(IkPhase::Report);
+            if let Some(word) = faults.record(&report) {
                 // SYNC: Relaxed: a counter compared by the task thread; no
                 // data is published through it.
-                shared
-                    .faults
-                    .store((faults << 8) | code as u64, Ordering::Relaxed);
+                shared.faults.store(word, Ordering::Relaxed);
             }
-            // SYNC: Relaxed: informational for request handling.
-            shared
-                .operator_hold
-                .store(report.operator_hold, Ordering::Relaxed);
             // SYNC: Release pairs with `Shared::mode`.
             shared.ik_mode.store(report.mode as u32, Ordering::Release);
             let t1 = monotonic_ns();
@@ -640,12 +311,13 @@ pub fn run_ik_thread(
                 skipped: tick.skipped,
                 overrun: t1 > tick.deadline_ns + period_ns,
                 report,
-                io_faults,
+                io_faults: io.io_faults,
             };
             if shared.cycles.push(sample).is_err() {
                 // SYNC: Relaxed: a statistic.
                 shared.dropped_cycle_samples.fetch_add(1, Ordering::Relaxed);
             }
+            io.enter(IkPhase::Other);
         });
     }
     Ok(())
@@ -1078,70 +750,29 @@ impl RequestHandler<'_> {
             index: -1,
             value: 0.0,
         };
-        let Some(kind) = CommandKind::from_u32(req.kind) else {
-            return Err(safety::Rejection {
-                code: ErrorCode::UnknownCommand,
-                index: -1,
-                value: req.kind as f64,
-            });
-        };
-        let mode_request = match kind {
-            CommandKind::Hold => Some(ModeRequest::Hold),
-            CommandKind::Resume => Some(ModeRequest::Resume),
-            CommandKind::EStop => Some(ModeRequest::EStop),
-            CommandKind::Reset => Some(ModeRequest::Reset),
-            CommandKind::MoveCartesian | CommandKind::MoveJoints => None,
-            CommandKind::RunTask | CommandKind::FollowPath => None,
-        };
-        if let Some(m) = mode_request {
-            return self.mode_request(m).map(|()| 0).map_err(reject);
-        }
-        command_check::mode_allows_motion(self.shared.mode()).map_err(reject)?;
-        let Some(q_now) = self.latest_q else {
-            return Err(reject(ErrorCode::NotReady));
-        };
-        let goal = if kind == CommandKind::RunTask {
+        let ctx = RequestContext {
+            model: self.model,
+            config: self.config,
+            mode: self.shared.mode(),
+            q_measured: self.latest_q.as_ref(),
             // SYNC: Relaxed, see `Shared::task_available`.
-            if !self.shared.task_available.load(Ordering::Relaxed) {
-                return Err(reject(ErrorCode::NotReady));
-            }
-            MotionGoal::Task
-        } else {
-            let goal = command_check::motion_goal(
-                self.model,
-                self.config,
-                req,
-                &q_now,
-                &self.latest_path,
-            )?;
-            if kind == CommandKind::FollowPath {
-                self.queue_path()?;
-            }
-            goal
+            task_available: self.shared.task_available.load(Ordering::Relaxed),
+            latest_path: &self.latest_path,
         };
-        // An operator's hold stays until `resume`; a hold the daemon went
-        // into by itself (fault recovery, e-stop reset, refused command) is
-        // left by a new move. Resume first, so a refused resume queues
-        // nothing.
-        if self.shared.mode() == DaemonMode::Hold {
-            // SYNC: Relaxed, see `Shared::operator_hold`.
-            if self.shared.operator_hold.load(Ordering::Relaxed) {
-                return Err(reject(ErrorCode::OnHold));
+        match command_check::decide(&ctx, req)? {
+            Decision::Mode(m) => self.mode_request(m).map(|()| 0).map_err(reject),
+            Decision::Motion { goal, speed_m_s } => {
+                if matches!(goal, MotionGoal::Path { .. }) {
+                    self.queue_path()?;
+                }
+                let request = MotionRequest::new(&mut self.next_motion_id, goal, speed_m_s);
+                self.shared
+                    .motions
+                    .push(request)
+                    .map_err(|_| reject(ErrorCode::Internal))?;
+                Ok(request.id)
             }
-            self.mode_request(ModeRequest::Resume).map_err(reject)?;
         }
-        let id = self.next_motion_id;
-        self.next_motion_id += 1;
-        let speed = (req.target.max_speed_m_s > 0.0).then_some(req.target.max_speed_m_s);
-        self.shared
-            .motions
-            .push(MotionRequest {
-                id,
-                goal,
-                speed_m_s: speed,
-            })
-            .map_err(|_| reject(ErrorCode::Internal))?;
-        Ok(id)
     }
 
     /// Hands the newest path (checked by [`command_check::motion_goal`])
@@ -1164,14 +795,14 @@ impl RequestHandler<'_> {
     fn mode_request(&mut self, m: ModeRequest) -> Result<(), ErrorCode> {
         let id = self.next_mode_request_id;
         self.next_mode_request_id += 1;
-        if self.shared.mode_requests.push((id, m)).is_err() {
+        if !self.shared.push_mode_request(id, m) {
             return Err(ErrorCode::Internal);
         }
         // The IK thread answers at its next cycle boundary (<= one period
         // plus wake-up latency); give it generous slack.
         let deadline = monotonic_ns() + 500_000_000;
         while monotonic_ns() < deadline {
-            while let Some((rid, result)) = self.shared.mode_replies.pop() {
+            while let Some((rid, result)) = self.shared.pop_mode_reply() {
                 if rid == id {
                     return result;
                 }
@@ -1269,64 +900,5 @@ impl Drop for StopOnExit<'_> {
     fn drop(&mut self) {
         // SYNC: Relaxed: a stop flag polled by every loop.
         self.0.stop.store(true, Ordering::Relaxed);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn model_board_readers_never_see_a_torn_report() {
-        let board = Arc::new(ModelBoard::default());
-        let stop = Arc::new(AtomicBool::new(false));
-        let writer = {
-            let (board, stop) = (board.clone(), stop.clone());
-            std::thread::spawn(move || {
-                let mut k = 0u64;
-                while !stop.load(Ordering::Relaxed) {
-                    k += 1;
-                    // Every field derived from k: a torn read mixes two k.
-                    board.publish(&ModelReport {
-                        active_id: k,
-                        pending_id: k + 1,
-                        adopted: k + 2,
-                        rejected: k + 3,
-                        rejected_id: k + 4,
-                        code: k as u32,
-                        index: k as i32,
-                        axis: -(k as i32),
-                        value: k as f64,
-                        limit: -(k as f64),
-                    });
-                }
-            })
-        };
-        // Wait for the writer's first report (the machine may be busy).
-        let t0 = std::time::Instant::now();
-        while board.read().active_id == 0 {
-            assert!(t0.elapsed() < std::time::Duration::from_secs(10));
-            std::thread::yield_now();
-        }
-        let mut seen = 0;
-        for _ in 0..200_000 {
-            let r = board.read();
-            let k = r.active_id;
-            if k == 0 {
-                assert_eq!(r, ModelReport::from_words([0; ModelReport::WORDS]));
-                continue;
-            }
-            seen += 1;
-            assert_eq!(
-                (r.pending_id, r.adopted, r.rejected, r.rejected_id),
-                (k + 1, k + 2, k + 3, k + 4),
-                "{r:?}"
-            );
-            assert_eq!((r.code, r.index, r.axis), (k as u32, k as i32, -(k as i32)));
-            assert_eq!((r.value, r.limit), (k as f64, -(k as f64)));
-        }
-        stop.store(true, Ordering::Relaxed);
-        writer.join().unwrap();
-        assert!(seen > 0);
     }
 }

@@ -1,15 +1,21 @@
-//! The whole IK cycle as the daemon runs it (bus receive -> IkLoop::step ->
-//! bus send) allocates nothing in steady state: counted by a global allocator
-//! over 10,000 cycles, with a peer publishing joint state and setpoints.
+//! The whole IK cycle as the daemon runs it (`ik_cycle::run_cycle` through
+//! the daemon's bus adapter `threads::BusIkIo`: mode requests, bus receive,
+//! `IkLoop::step`, command and trace sent) allocates nothing in steady
+//! state: counted by a global allocator over 10,000 cycles, with a peer
+//! publishing joint state and setpoints and a hold / resume pair every
+//! second going through the service thread's queue.
 
 use apprentice_daemon::bus::{self, IkPorts};
 use apprentice_daemon::ik::IkConfig;
+use apprentice_daemon::ik_cycle::{IkPhase, run_cycle};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, claim_rt_pool, count_allocations_in, pool_free_blocks,
-    step_heap_allocations, step_pool_allocations,
+    CountingAllocator, claim_rt_pool, count_allocations_in, last_step_heap_allocation,
+    pool_free_blocks, step_heap_allocations, step_pool_allocations,
 };
+use apprentice_daemon::safety::ModeRequest;
+use apprentice_daemon::threads::{BusIkIo, Shared};
 use iceoryx2::prelude::*;
 use shm_schemas::{JointState, TaskSetpoint, services};
 
@@ -53,7 +59,9 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
         ..JointState::default()
     };
     state.q_rad.copy_from_slice(q0.as_slice());
-    let mut counts = [0u64; 4];
+    let shared = Shared::new();
+    let mut io = BusIkIo::new(&ports, &shared);
+    let (mut heap, mut counted, mut replies) = (0u64, 0u64, 0u64);
     let mut free_after_warmup = 0;
     let cycles = 10_500u64;
     for k in 0..cycles {
@@ -78,23 +86,21 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
             ..TaskSetpoint::default()
         };
         sp_pub.send_copy(sp).unwrap();
-        // The counted cycle, exactly as in threads::run_ik_thread.
+        // The service thread's side: a hold, and a resume a cycle later.
+        if k % 250 == 100 {
+            assert!(shared.push_mode_request(k, ModeRequest::Hold));
+        }
+        if k % 250 == 101 {
+            assert!(shared.push_mode_request(k, ModeRequest::Resume));
+        }
+        // The counted cycle: the daemon's own.
         let before = step_heap_allocations();
-        let (s, sp_in) = count_allocations_in(|| {
-            (
-                ports.newest_joint_state().unwrap(),
-                ports.newest_setpoint().unwrap(),
-            )
-        });
-        let after_rx = step_heap_allocations();
-        let cmd = count_allocations_in(|| ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0.copied());
-        let after_step = step_heap_allocations();
-        let cmd = cmd.expect("the servo's state arrived before the IK loop started");
-        count_allocations_in(|| {
-            ports.send_command(&cmd).unwrap();
-            ports.notify_command().unwrap();
-        });
-        let after_tx = step_heap_allocations();
+        count_allocations_in(|| run_cycle(&mut ik_loop, &mut io, now, k + 1));
+        let after = step_heap_allocations();
+        while let Some((id, result)) = shared.pop_mode_reply() {
+            assert_eq!(result, Ok(()), "mode request of cycle {id}");
+            replies += 1;
+        }
         while let Some(c) = cmd_sub.receive().unwrap() {
             // Follow the command like a perfect servo.
             state.q_rad = c.q_rad;
@@ -103,23 +109,21 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
             free_after_warmup = pool_free_blocks();
         }
         if k >= 500 {
-            counts[0] += after_rx - before;
-            counts[1] += after_step - after_rx;
-            counts[2] += after_tx - after_step;
-            counts[3] += 1;
+            heap += after - before;
+            counted += 1;
         }
     }
+    let phase = last_step_heap_allocation().map(|(p, bytes)| (IkPhase::name_of(p), bytes));
     assert_eq!(
-        counts[..3],
-        [0, 0, 0],
-        "allocations in (receive, step, send) over {} cycles",
-        counts[3]
+        heap, 0,
+        "heap allocations over {counted} cycles (the newest: phase and bytes {phase:?})"
     );
+    assert_eq!(replies, 2 * (cycles / 250), "every mode request answered");
     assert_eq!(ik_loop.mode(), shm_schemas::DaemonMode::Tracking);
     // iceoryx2 0.10 allocates one small Arc per loaned sample: those came
     // from the RT pool, and every block went back to it.
     assert!(
-        step_pool_allocations() >= counts[3],
+        step_pool_allocations() >= counted,
         "{}",
         step_pool_allocations()
     );

@@ -1,5 +1,6 @@
 //! Peers joining and leaving the IK thread's services put no allocation in
-//! the counted IK step, because the cycle runs
+//! the counted IK cycle (`ik_cycle::run_cycle` through the daemon's
+//! `threads::BusIkIo`), because the thread runs
 //! `IkPorts::maintain_connections` before it (as `threads::run_ik_thread`
 //! does). Without that call iceoryx2 connects inside the first receive, send
 //! or notify after a change; the first half of the test shows that it then
@@ -7,12 +8,14 @@
 
 use apprentice_daemon::bus::{self, IkPorts};
 use apprentice_daemon::ik::IkConfig;
+use apprentice_daemon::ik_cycle::run_cycle;
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::rt::alloc_counter::{
     CountingAllocator, claim_rt_pool, count_allocations_in, step_heap_allocations,
     step_pool_allocations,
 };
+use apprentice_daemon::threads::{BusIkIo, Shared};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -64,6 +67,8 @@ fn run_with_churn(ports: &IkPorts, prefix: &str, maintain: bool, cycles: u64) ->
     };
     state.q_rad.copy_from_slice(q0.as_slice());
     let mut counted = StepAllocations::default();
+    let shared = Shared::new();
+    let mut io = BusIkIo::new(ports, &shared);
     for k in 0..cycles {
         let now = k * 4_000_000 + 1;
         // Peer side, not counted: every 50 cycles one more subscriber and
@@ -98,15 +103,9 @@ fn run_with_churn(ports: &IkPorts, prefix: &str, maintain: bool, cycles: u64) ->
         }
         let heap0 = step_heap_allocations();
         let pool0 = step_pool_allocations();
-        count_allocations_in(|| {
-            let s = ports.newest_joint_state().unwrap();
-            let sp_in = ports.newest_setpoint().unwrap();
-            if let Some(cmd) = ik_loop.step(now, s.as_ref(), sp_in.as_ref()).0.copied() {
-                ports.send_command(&cmd).unwrap();
-                ports.notify_command().unwrap();
-                state.q_rad = cmd.q_rad;
-            }
-        });
+        let report = count_allocations_in(|| run_cycle(&mut ik_loop, &mut io, now, k + 1));
+        // A perfect servo.
+        state.q_rad = report.q_command_rad;
         // Skip the first cycles: the peer's own ports connect there.
         if k >= 10 {
             counted.heap += step_heap_allocations() - heap0;
@@ -117,6 +116,7 @@ fn run_with_churn(ports: &IkPorts, prefix: &str, maintain: bool, cycles: u64) ->
             while let Ok(Some(_)) = sub.receive() {}
         }
     }
+    assert_eq!(io.io_faults, 0);
     counted
 }
 
@@ -136,9 +136,9 @@ fn peers_joining_and_leaving_put_no_allocation_in_the_ik_step() {
     );
 
     // With maintenance at the cycle boundary: no heap allocation at all, and
-    // exactly one pooled allocation per cycle (iceoryx2's Arc per loaned
-    // sample), the same as in steady state.
+    // exactly two pooled allocations per cycle (iceoryx2's Arc per loaned
+    // sample: the command and the cycle trace), the same as in steady state.
     let with = run_with_churn(&ports, &prefix, true, 400);
     assert_eq!(with.heap, 0, "{with:?}");
-    assert_eq!(with.pool, with.cycles, "{with:?}");
+    assert_eq!(with.pool, 2 * with.cycles, "{with:?}");
 }

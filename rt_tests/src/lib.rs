@@ -321,6 +321,50 @@ impl Probe {
     }
 }
 
+/// Checks a stream of joint commands against the limits every command must
+/// keep, over each run of consecutive `seq` (a probe may drop samples under
+/// load): no step faster than a joint's velocity limit, and no change of
+/// step (velocity) faster than `accel_rad_s2` allows. `period_s` is the IK
+/// period. Returns the first violation, naming the command and joint.
+///
+/// The one designed step is an adoption: a servo back after a gap in its
+/// joint state gets its own measurement as the command. Leave that command
+/// out of the slice.
+pub fn check_command_steps(
+    commands: &[JointCommand],
+    velocity_rad_s: &[f64],
+    accel_rad_s2: f64,
+    period_s: f64,
+) -> Result<(), String> {
+    let dv_max = accel_rad_s2 * period_s * period_s;
+    for (k, w) in commands.windows(3).enumerate() {
+        let consecutive = w[1].seq == w[0].seq + 1 && w[2].seq == w[1].seq + 1;
+        for (i, &vmax) in velocity_rad_s.iter().enumerate() {
+            let (a, b, c) = (w[0].q_rad[i], w[1].q_rad[i], w[2].q_rad[i]);
+            if w[1].seq == w[0].seq + 1 && (b - a).abs() > vmax * period_s * 1.01 + 1e-12 {
+                return Err(format!(
+                    "command seq {} steps joint {i} by {} rad (velocity limit {vmax} rad/s)",
+                    w[1].seq,
+                    b - a
+                ));
+            }
+            let dd = (c - b) - (b - a);
+            if consecutive && dd.abs() > dv_max * 1.01 + 1e-12 {
+                return Err(format!(
+                    "commands seq {}..={} change joint {i}'s velocity by {} rad/s in one cycle \
+                     (acceleration {} rad/s^2, limit {accel_rad_s2}); command {k} of {}",
+                    w[0].seq,
+                    w[2].seq,
+                    dd / period_s,
+                    dd / (period_s * period_s),
+                    commands.len()
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Writes `text` to a file named `{prefix}{name}` in the temp directory
 /// (one per test: the prefix is unique) and returns its path.
 pub fn temp_file(prefix: &str, name: &str, text: &str) -> PathBuf {

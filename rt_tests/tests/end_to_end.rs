@@ -111,18 +111,30 @@ fn servo_crash_puts_daemon_in_safe_hold_and_a_restarted_servo_resumes_without_a_
     assert_ne!(code, Some(0));
     assert_eq!(v["error"], "joint_state_stale", "{v}");
 
-    // While the servo is gone the daemon commands a hold at the last
-    // measured position, with zero velocity.
+    // While the servo is gone the daemon stops from its last command (never
+    // back towards the stale measurement), within the acceleration limit,
+    // and then holds there with zero velocity.
     probe.commands.clear();
     probe.watch(Duration::from_millis(300));
     let last_state = probe.last_state.expect("joint state seen before the crash");
     assert!(!probe.commands.is_empty());
-    for c in &probe.commands {
-        assert_eq!(c.mode, JointCommandMode::Hold as u32);
-        for i in 0..7 {
-            assert!((c.q_rad[i] - last_state.q_rad[i]).abs() < 1e-9);
-            assert_eq!(c.qd_ff_rad_s[i], 0.0);
-        }
+    check_command_steps(
+        &probe.commands,
+        &limits.velocity_rad_s.as_slice()[..7],
+        8.0,
+        0.004,
+    )
+    .unwrap();
+    let held = *probe.commands.last().unwrap();
+    assert_eq!(held.mode, JointCommandMode::Hold as u32);
+    assert_eq!(held.qd_ff_rad_s, [0.0; shm_schemas::MAX_JOINTS]);
+    for c in probe.commands.iter().rev().take(10) {
+        assert_eq!(c.q_rad, held.q_rad);
+    }
+    // The stop point is the command's, a tracking lag away from the last
+    // measurement (0.05 m/s: well under 10 mrad), not the measurement.
+    for i in 0..7 {
+        assert!((held.q_rad[i] - last_state.q_rad[i]).abs() < 0.01);
     }
 
     // The arm did not move while its drive was off (brakes): restart the
@@ -155,11 +167,18 @@ fn servo_crash_puts_daemon_in_safe_hold_and_a_restarted_servo_resumes_without_a_
         assert!((c - q).abs() < 1e-9);
     }
 
-    // Resume with a new move: it arrives, and no command ever steps faster
+    // Recovered, the daemon holds until an explicit resume: a move is
+    // refused until then.
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"]);
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "on_hold", "{v}");
+
+    // Resume, then a new move: it arrives, and no command ever steps faster
     // than each joint's velocity limit allows. Watch while it runs.
     probe.commands.clear();
     let mut arrived = false;
     for _attempt in 0..3 {
+        assert!(cli(&prefix, &["resume"]).status.success());
         let mover = std::thread::spawn({
             let prefix = prefix.clone();
             move || cli_json(&prefix, &["move", "--xyz", "0.45,0.0,0.4"])
@@ -173,7 +192,7 @@ fn servo_crash_puts_daemon_in_safe_hold_and_a_restarted_servo_resumes_without_a_
             break;
         }
         // A scheduling stall on this host may trip the staleness again; the
-        // daemon recovers by itself and a new move resumes.
+        // daemon recovers into a hold by itself and is resumed again.
         assert_eq!(v["error"], "joint_state_stale", "{v}");
         probe.wait_status("recovery", Duration::from_secs(10), |s| {
             s.mode == DaemonMode::Hold as u32
@@ -399,6 +418,11 @@ fn estop_latches_until_reset() {
     probe.wait_status("hold after reset", Duration::from_secs(5), |s| {
         s.mode == DaemonMode::Hold as u32
     });
+    // A reset clears the latch; only an explicit resume moves the arm.
+    let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.0,0.45"]);
+    assert_ne!(code, Some(0));
+    assert_eq!(v["error"], "on_hold", "{v}");
+    assert!(cli(&prefix, &["resume"]).status.success());
     let (code, v) = cli_json(&prefix, &["move", "--xyz", "0.4,0.0,0.45"]);
     assert_eq!(code, Some(0), "{v}");
 }
@@ -426,16 +450,21 @@ fn hold_stops_the_arm_and_resume_finishes_the_motion() {
     probe.wait_status("hold", Duration::from_secs(5), |s| {
         s.mode == DaemonMode::Hold as u32
     });
-    probe.commands.clear();
     probe.watch(Duration::from_millis(400));
-    let first = probe
-        .commands
-        .first()
-        .copied()
-        .expect("commands during hold");
-    for c in &probe.commands {
-        assert_eq!(c.mode, JointCommandMode::Hold as u32);
-        assert_eq!(c.q_rad, first.q_rad);
+    // The arm came to rest within the acceleration limit (a controlled
+    // stop), then held still.
+    let model = RobotModel::builtin("panda").unwrap();
+    check_command_steps(
+        &probe.commands,
+        &model.limits.velocity_rad_s.as_slice()[..7],
+        8.0,
+        0.004,
+    )
+    .unwrap();
+    let held = *probe.commands.last().expect("commands during hold");
+    assert_eq!(held.mode, JointCommandMode::Hold as u32);
+    for c in probe.commands.iter().rev().take(50) {
+        assert_eq!(c.q_rad, held.q_rad);
     }
     assert!(cli(&prefix, &["resume"]).status.success());
     let (code, v) = mover.join().unwrap();

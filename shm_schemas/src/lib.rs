@@ -316,10 +316,11 @@ pub enum DaemonMode {
     Idle = 1,
     /// Following the task-space setpoint stream.
     Tracking = 2,
-    /// Holding on request (`hold`); `resume` continues.
+    /// Holding: on an operator's `hold`, after a fault hold cleared, after
+    /// `reset`, or after a refused IK output; only `resume` continues.
     Hold = 3,
-    /// Safe hold after a fault (stale joint state); clears by itself once
-    /// fresh state arrives, into `Hold`.
+    /// Safe hold after a fault (stale joint state, following error); clears
+    /// by itself once fresh state arrives, into `Hold`.
     FaultHold = 4,
     /// Emergency stop, latched until `reset`.
     EStop = 5,
@@ -590,11 +591,11 @@ pub enum CommandKind {
     MoveJoints = 2,
     /// Stop and hold the current pose.
     Hold = 3,
-    /// Continue after `Hold` or a cleared fault.
+    /// Leave `Hold` (of any origin) into `Idle`: the only way out of a hold.
     Resume = 4,
     /// Emergency stop: hold and latch until `Reset`.
     EStop = 5,
-    /// Clear the e-stop latch (the arm stays in `Hold`).
+    /// Clear the e-stop latch (the arm stays in `Hold` until `Resume`).
     Reset = 6,
     /// Run the configured task (pick-and-place around moving obstacles) from
     /// the current pose; progress as a motion in the status.
@@ -655,7 +656,8 @@ pub enum ErrorCode {
     Cancelled = 11,
     /// The daemon could not hand the command to its loops.
     Internal = 12,
-    /// An operator's `hold` is active: only `resume` continues.
+    /// The daemon is in `Hold` (an operator's, or one it entered by
+    /// itself): only `resume` continues.
     OnHold = 13,
     /// `max_speed_m_s` is negative, non-finite or below 1 mm/s
     /// (`detail_value` = the value).

@@ -4,10 +4,10 @@
 //! Phases, one after the other (never concurrently), all in one process:
 //!
 //! 1. baseline, first half: a bare `clock_nanosleep(TIMER_ABSTIME)` thread;
-//! 2. the IK loop: exactly the cycle of `threads::run_ik_thread`
-//!    (`PeriodicClock::wait` -> `IkPorts` receive -> `IkLoop::step` ->
-//!    `IkPorts::send_command` -> `IkPorts::send_trace`, the cycle trace
-//!    timed on its own), fed by an in-process peer thread (its own
+//! 2. the IK loop: the daemon's own cycle (`ik_cycle::run_cycle` through
+//!    `threads::BusIkIo`, as `threads::run_ik_thread` runs it: mode
+//!    requests -> `IkPorts` receive -> `IkLoop::step` -> send command ->
+//!    send trace, each phase timed), fed by an in-process peer thread (its own
 //!    iceoryx2 node) that answers each command like a perfect servo,
 //!    publishes a circular setpoint stream at 50 Hz and reads the cycle
 //!    traces as a recorder would;
@@ -25,20 +25,21 @@ use std::time::Duration;
 use apprentice_bench::{Figures, LatencyRecorder, Out, lock_memory, nproc, ratio, setup_rt_thread};
 use apprentice_daemon::bus::{self, BusConfig, IkPorts};
 use apprentice_daemon::config::DaemonConfig;
+use apprentice_daemon::ik_cycle::{IkPhase, run_cycle};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::rt::alloc_counter::{
     CountingAllocator, claim_rt_pool, count_allocations_in, last_step_heap_allocation,
-    set_step_phase, step_heap_allocations, step_pool_allocations,
+    step_heap_allocations, step_pool_allocations,
 };
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns, sleep_until_ns};
 use apprentice_daemon::safety::ModeRequest;
-use apprentice_daemon::threads::{IkPhase, publish_command, trace_mode_request, trace_step};
+use apprentice_daemon::threads::{BusIkIo, Shared};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use nalgebra::Isometry3;
 use shm_schemas::services;
-use shm_schemas::{DaemonMode, IkCycleTrace, JointState, TaskSetpoint, setpoint_flags};
+use shm_schemas::{DaemonMode, JointState, TaskSetpoint, setpoint_flags};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -307,54 +308,32 @@ fn ik_thread(
     let heap0 = step_heap_allocations();
     let pool0 = step_pool_allocations();
     let mut clock = PeriodicClock::new(period);
-    let mut io_faults = 0u64;
+    // The daemon's bus adapter and hand-off queues, timing each phase.
+    let shared = Shared::new();
+    let mut io = BusIkIo::new(&ports, &shared);
+    io.phase_start_ns = Some([0; IkPhase::COUNT]);
     let mut heap_seen = heap0;
     r.heap_allocation_cycles = Vec::with_capacity(16);
     for k in 0..args.cycles {
         let tick = clock.wait();
         let t0 = monotonic_ns();
         if ports.maintain_connections().is_err() {
-            io_faults += 1;
+            io.io_faults += 1;
         }
-        let (mode, resumed, ta, tb, tc) = count_allocations_in(|| {
-            // The daemon's non-RT thread would forward a client's resume;
-            // here the bench resumes after a stale-state hold itself so the
-            // workload stays "tracking".
-            let resumed =
-                ik_loop.mode() == DaemonMode::Hold && ik_loop.request(ModeRequest::Resume).is_ok();
-            set_step_phase(IkPhase::ReceiveJointState as u8);
-            let state = ports.newest_joint_state().unwrap_or_else(|_| {
-                io_faults += 1;
-                None
-            });
-            set_step_phase(IkPhase::ReceiveSetpoint as u8);
-            let setpoint = ports.newest_setpoint().unwrap_or_else(|_| {
-                io_faults += 1;
-                None
-            });
-            set_step_phase(IkPhase::Solve as u8);
-            let ta = monotonic_ns();
-            let (command, report) = ik_loop.step(tick.woke_ns, state.as_ref(), setpoint.as_ref());
-            let tb = monotonic_ns();
-            // The cycle's trace, as the daemon publishes it (shm_schemas::trace).
-            let mut trace = IkCycleTrace {
-                stamp_ns: tick.woke_ns,
-                seq: k + 1,
-                ..IkCycleTrace::default()
-            };
-            if resumed {
-                trace_mode_request(&mut trace, ModeRequest::Resume);
-            }
-            trace_step(&mut trace, state.as_ref(), setpoint.as_ref(), command);
-            io_faults += publish_command(&ports, command);
-            let tc = monotonic_ns();
-            set_step_phase(IkPhase::Trace as u8);
-            if ports.send_trace(&trace).is_err() {
-                io_faults += 1;
-            }
-            set_step_phase(IkPhase::Other as u8);
-            (report.mode, resumed, ta, tb, tc)
-        });
+        // The daemon's service thread would forward a client's resume;
+        // here the bench resumes after a stale-state hold itself (through
+        // the same queue) so the workload stays "tracking".
+        let resumed = ik_loop.mode() == DaemonMode::Hold
+            && shared.push_mode_request(k + 1, ModeRequest::Resume);
+        let mode =
+            count_allocations_in(|| run_cycle(&mut ik_loop, &mut io, tick.woke_ns, k + 1).mode);
+        while shared.pop_mode_reply().is_some() {}
+        let phase = io.phase_start_ns.unwrap_or_default();
+        let (ta, tb, tc) = (
+            phase[IkPhase::Solve as usize],
+            phase[IkPhase::SendCommand as usize],
+            phase[IkPhase::Trace as usize],
+        );
         let t1 = monotonic_ns();
         let heap_now = step_heap_allocations();
         if heap_now != heap_seen && r.heap_allocation_cycles.len() < 16 {
@@ -380,9 +359,9 @@ fn ik_thread(
     r.final_mode = Some(ik_loop.mode());
     r.heap_allocations = step_heap_allocations() - heap0;
     r.pool_allocations = step_pool_allocations() - pool0;
-    if io_faults > 0 {
+    if io.io_faults > 0 {
         r.refused
-            .push(format!("{io_faults} bus faults in the timed loop"));
+            .push(format!("{} bus faults in the timed loop", io.io_faults));
     }
 
     // Back to back, no bus: `IkLoop::step` alone, on simulated time, with a

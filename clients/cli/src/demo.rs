@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use serde_json::json;
-use shm_schemas::{DaemonMode, ErrorCode};
+use shm_schemas::ErrorCode;
 
 use crate::client::{ClientError, DaemonClient};
 use crate::supervise::{Stack, UpOptions};
@@ -81,7 +81,8 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
             match r {
                 // The safety layer stopped the arm because joint state was
                 // late (a scheduling stall of this host); it recovers into
-                // hold by itself. A new move resumes from there.
+                // hold by itself and waits for an explicit resume, which
+                // this unattended demo gives (and reports).
                 Err(ClientError::MotionFailed {
                     code: ErrorCode::JointStateStale,
                     ..
@@ -92,10 +93,10 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
                 }) if attempts <= 5 => {
                     stale_recoveries += 1;
                     say(&format!(
-                        "  {:<18} joint state went stale (safe hold); retrying from where the arm stopped",
+                        "  {:<18} joint state went stale (safe hold); resuming explicitly and retrying from where the arm stopped",
                         v.name
                     ));
-                    wait_recovered(&mut client)?;
+                    client.resume_after_fault(Duration::from_secs(5))?;
                 }
                 other => break other,
             }
@@ -204,21 +205,4 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
     } else {
         ExitCode::from(1)
     })
-}
-
-/// Waits until the daemon has left the fault hold (fresh joint state again).
-fn wait_recovered(client: &mut DaemonClient) -> Result<(), ClientError> {
-    let start = Instant::now();
-    let mut after = apprentice_daemon::rt::monotonic_ns();
-    loop {
-        let s = client.status_after(after, Duration::from_secs(2))?;
-        after = s.stamp_ns;
-        let recovered = !matches!(
-            DaemonMode::from_u32(s.mode),
-            Some(DaemonMode::FaultHold | DaemonMode::Starting)
-        );
-        if recovered || start.elapsed() > Duration::from_secs(5) {
-            return Ok(());
-        }
-    }
 }

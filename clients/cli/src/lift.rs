@@ -194,7 +194,9 @@ fn move_to(
                 ..
             }) if tries < 2 => {
                 tries += 1;
-                std::thread::sleep(Duration::from_millis(500));
+                // The daemon stopped the arm by itself; this unattended
+                // demo resumes it explicitly before trying again.
+                c.resume_after_fault(Duration::from_secs(5))?;
             }
             other => return other,
         }

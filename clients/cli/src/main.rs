@@ -58,9 +58,10 @@ enum Cmd {
     },
     /// Move the flange to a Cartesian target (or the joints to a joint target).
     Move(MoveArgs),
-    /// Stop and hold the current pose.
+    /// Stop (within the acceleration limit) and hold; only `resume` continues.
     Hold,
-    /// Continue after `hold` or a cleared fault.
+    /// Leave a hold: the operator's, or one the daemon entered by itself
+    /// (after a fault, an e-stop reset or a refused command).
     Resume,
     /// Emergency stop: hold and latch until `reset`.
     Estop,

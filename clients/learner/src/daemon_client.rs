@@ -236,6 +236,40 @@ impl DaemonClient {
         self.request(req, Duration::from_secs(2))
     }
 
+    /// After the daemon stopped the arm by itself (a fault hold, a refused
+    /// IK output): waits until it has recovered into `Hold` and sends the
+    /// explicit `resume` that only a supervising client may give. For
+    /// tools that run unattended in simulation (demos, experiments), which
+    /// count and report each such resume. Returns whether it resumed
+    /// (false: the daemon was not holding).
+    ///
+    /// # Errors
+    /// `Refused` with `EStopLatched` in an e-stop (never resumed from
+    /// here), `NotReady` if it has not recovered within `timeout`.
+    pub fn resume_after_fault(&mut self, timeout: Duration) -> Result<bool, ClientError> {
+        use shm_schemas::DaemonMode as M;
+        let start = Instant::now();
+        let mut after = monotonic_ns();
+        loop {
+            let s = self.status_after(after, Duration::from_secs(2))?;
+            after = s.stamp_ns;
+            let refused = |code| ClientError::Refused {
+                code,
+                index: -1,
+                value: 0.0,
+            };
+            match M::from_u32(s.mode) {
+                Some(M::Hold) => return self.simple(CommandKind::Resume).map(|_| true),
+                Some(M::Idle | M::Tracking) => return Ok(false),
+                Some(M::EStop) => return Err(refused(ErrorCode::EStopLatched)),
+                Some(M::FaultHold | M::Starting) | None => {}
+            }
+            if start.elapsed() >= timeout {
+                return Err(refused(ErrorCode::NotReady));
+            }
+        }
+    }
+
     /// Waits until motion `motion_id` arrives or fails.
     pub fn wait_motion(
         &mut self,

@@ -180,6 +180,19 @@ impl ArmWorld {
 
     /// Moves the joints home (as the bus world does after a failed run).
     fn go_home(&mut self) -> Result<(), ExperimentError> {
+        // A failed run may have left the daemon holding (a refused IK
+        // output): only an explicit resume moves the arm again, and the
+        // experimenter gives it, as the bus world does.
+        if self.stack.mode() == shm_schemas::DaemonMode::Hold {
+            self.stack
+                .mode_request(apprentice_daemon::safety::ModeRequest::Resume)
+                .map_err(|code| {
+                    ExperimentError::World(format!(
+                        "cannot resume the daemon after a failed trial: {}",
+                        code.name()
+                    ))
+                })?;
+        }
         let req = joints_request(&self.home_q_rad);
         self.run(req, MOVE_TIMEOUT_NS, None).map_err(|(why, _)| {
             ExperimentError::World(format!(

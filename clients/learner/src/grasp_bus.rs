@@ -424,6 +424,16 @@ impl BusWorld {
         let mut runs = 0;
         loop {
             runs += 1;
+            // The daemon stopped the failed run by itself and holds until
+            // resumed: the experimenter resumes it (the trial's log entry
+            // already says why the run failed).
+            self.daemon
+                .resume_after_fault(Duration::from_secs(5))
+                .map_err(|e| {
+                    ExperimentError::World(format!(
+                        "cannot resume the daemon after a failed trial: {e}"
+                    ))
+                })?;
             match self
                 .daemon
                 .request(req, Duration::from_secs(3))
@@ -543,8 +553,8 @@ impl BusWorld {
                 Err((why, Some(code))) if is_system_fault(code) && entry.retries + 1 < MAX_RUNS => {
                     entry.retries += 1;
                     entry.retry_reason = Some(why);
-                    // The daemon recovers into a hold by itself; the next
-                    // move leaves it.
+                    // The daemon recovered into a hold by itself and
+                    // `go_home` resumed it explicitly.
                     std::thread::sleep(Duration::from_millis(500));
                 }
                 Err((why, _)) => return Ok(Err(why)),

@@ -27,11 +27,12 @@
 use std::collections::{BTreeMap, HashMap};
 
 use apprentice_daemon::config::DaemonConfig;
+use apprentice_daemon::handoff::{ModelReport, MotionBoard, MotionRequest};
+use apprentice_daemon::ik_cycle::{IkIo, IkPhase, run_cycle};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::RobotModel;
 use apprentice_daemon::safety::ModeRequest;
 use apprentice_daemon::task_loop::{TaskIo, TaskLoop, motion_from_trace};
-use apprentice_daemon::threads::{ModelReport, MotionBoard, MotionRequest};
 use mcap::records::Record;
 use serde::Serialize;
 use shm_schemas::{
@@ -678,19 +679,62 @@ fn reexec_ik(
             break;
         }
         let n = (t.mode_request_count as usize).min(t.mode_requests.len());
-        for &code in &t.mode_requests[..n] {
-            let r = ModeRequest::from_trace_code(code).ok_or_else(|| ReexecError::BadTrace {
+        let mut requests = [ModeRequest::Hold; shm_schemas::MAX_TRACED_MODE_REQUESTS];
+        for (r, &code) in requests[..n].iter_mut().zip(&t.mode_requests[..n]) {
+            *r = ModeRequest::from_trace_code(code).ok_or_else(|| ReexecError::BadTrace {
                 service: s,
                 cycle,
                 reason: format!("unknown mode request code {code}"),
             })?;
-            let _ = ik.request(r);
         }
-        let (command, _) = ik.step(t.stamp_ns, state, setpoint);
+        let mut io = ReplayIkIo {
+            requests: &requests[..n],
+            state: state.copied(),
+            setpoint: setpoint.copied(),
+            produced: None,
+        };
+        run_cycle(&mut ik, &mut io, t.stamp_ns, cycle);
         tally.report.cycles += 1;
-        tally.compare(cycle, recorded, command);
+        tally.compare(cycle, recorded, io.produced.as_ref());
     }
     Ok(tally.report)
+}
+
+/// One traced IK cycle's inputs, served to the daemon's cycle
+/// ([`run_cycle`]); the command it sends is kept for the comparison.
+struct ReplayIkIo<'a> {
+    requests: &'a [ModeRequest],
+    state: Option<JointState>,
+    setpoint: Option<TaskSetpoint>,
+    produced: Option<JointCommand>,
+}
+
+impl IkIo for ReplayIkIo<'_> {
+    fn enter(&mut self, _phase: IkPhase) {}
+
+    fn serve_mode_requests(
+        &mut self,
+        mut apply: impl FnMut(ModeRequest) -> Result<(), shm_schemas::ErrorCode>,
+    ) {
+        for &r in self.requests {
+            // The answer went to the client, not into the recording.
+            let _ = apply(r);
+        }
+    }
+
+    fn newest_joint_state(&mut self) -> Option<JointState> {
+        self.state.take()
+    }
+
+    fn newest_setpoint(&mut self) -> Option<TaskSetpoint> {
+        self.setpoint.take()
+    }
+
+    fn send_command(&mut self, command: &JointCommand) {
+        self.produced = Some(*command);
+    }
+
+    fn send_trace(&mut self, _trace: &IkCycleTrace) {}
 }
 
 /// The daemon configuration, robot spec and robot URDF of a recording.

@@ -237,39 +237,46 @@ impl ModeRequest {
 /// What the IK step must do this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Action {
-    /// Hold `q_rad` with zero velocity.
-    Hold {
-        /// Position to hold, rad.
+    /// Come to rest from the last command, decelerating within the joint
+    /// acceleration limit, then hold where it stopped (a controlled stop:
+    /// every way into a hold, and the hold itself).
+    Stop,
+    /// The servo is back after a gap in its joint state (or reports for the
+    /// first time): the command becomes its measurement, at rest, because
+    /// a servo that was not commanded holds where it is.
+    Adopt {
+        /// The fresh measurement, rad.
         q_rad: JointVector,
     },
     /// Follow the setpoint stream from the commanded position.
     Track,
 }
 
-/// The daemon's safety state machine.
+/// The daemon's safety state machine (drawn in docs/SAFETY.md).
 ///
-/// - `Starting` until the first joint state, then `Idle` holding the measured
+/// - `Starting` until the first joint state, then `Idle` at the measured
 ///   position (the first command equals the measurement).
-/// - A joint state older than `stale_cycles` IK cycles puts any mode but
-///   `EStop` into `FaultHold` at the last measured position.
-/// - In `FaultHold` (and in `EStop` after a stale gap) every fresh sample
-///   becomes the hold position, so a restarted servo's first command is its
+/// - A joint state older than `stale_cycles` IK cycles, or a following
+///   error, puts any mode but `EStop` into `FaultHold`: a controlled stop
+///   from the last command (never towards the old measurement).
+/// - The first fresh sample after a stale gap is adopted as the command
+///   (in `FaultHold` and `EStop`): a restarted servo's first command is its
 ///   own measurement.
-/// - `FaultHold` clears into `Hold` at the measured position once
-///   `stale_cycles` fresh samples have arrived without another stale gap.
-/// - `EStop` latches until `Reset`, which goes to `Hold`.
+/// - `FaultHold` clears into `Hold` once `stale_cycles` fresh samples have
+///   arrived without another stale gap.
+/// - `EStop` stops like a hold (IEC 60204-1 stop category 1) and latches
+///   until `Reset`, which goes to `Hold`.
+/// - Every `Hold` (the operator's, after a fault, after a reset, after a
+///   refused IK output) is left by an explicit `Resume` only, into `Idle`;
+///   a motion setpoint then starts `Tracking`.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     mode: DaemonMode,
     stale_cycles: u32,
     cycles_since_state: u32,
     fresh_since_stale: u32,
-    hold_q_rad: JointVector,
-    last_measured_q_rad: JointVector,
     have_state: bool,
     stale_events: u64,
-    hold_adopt: bool,
-    operator_hold: bool,
 }
 
 impl Supervisor {
@@ -281,12 +288,8 @@ impl Supervisor {
             stale_cycles: stale_cycles.max(1),
             cycles_since_state: 0,
             fresh_since_stale: 0,
-            hold_q_rad: JointVector::zeros(),
-            last_measured_q_rad: JointVector::zeros(),
             have_state: false,
             stale_events: 0,
-            hold_adopt: true,
-            operator_hold: false,
         }
     }
 
@@ -295,35 +298,17 @@ impl Supervisor {
         self.mode
     }
 
-    /// Times the joint state went stale.
+    /// Times the joint state went stale (or the servo did not follow).
     pub fn stale_events(&self) -> u64 {
         self.stale_events
     }
 
     /// Applies a mode request; `Err` when it is not allowed now.
-    ///
-    /// `q_command_rad` is the position commanded last cycle (where a `Hold`
-    /// freezes the arm).
-    pub fn request(
-        &mut self,
-        request: ModeRequest,
-        q_command_rad: &JointVector,
-    ) -> Result<(), ErrorCode> {
+    pub fn request(&mut self, request: ModeRequest) -> Result<(), ErrorCode> {
         use DaemonMode as M;
         match (request, self.mode) {
             (ModeRequest::EStop, _) => {
-                if self.mode != M::EStop {
-                    self.set_hold(
-                        if self.have_state {
-                            self.last_measured_q_rad
-                        } else {
-                            *q_command_rad
-                        },
-                        false,
-                    );
-                }
                 self.mode = M::EStop;
-                self.operator_hold = false;
                 Ok(())
             }
             (ModeRequest::Reset, M::EStop) => {
@@ -335,14 +320,11 @@ impl Supervisor {
             (_, M::Starting) | (_, M::FaultHold) => Err(ErrorCode::NotReady),
             (ModeRequest::Hold, M::Hold) => Ok(()),
             (ModeRequest::Hold, _) => {
-                self.set_hold(*q_command_rad, false);
                 self.mode = M::Hold;
-                self.operator_hold = true;
                 Ok(())
             }
             (ModeRequest::Resume, M::Hold) => {
-                self.mode = M::Tracking;
-                self.operator_hold = false;
+                self.mode = M::Idle;
                 Ok(())
             }
             (ModeRequest::Resume, _) => Ok(()),
@@ -363,53 +345,43 @@ impl Supervisor {
     /// No allocation, no lock.
     pub fn on_cycle(&mut self, fresh_q_rad: Option<&JointVector>) -> Action {
         use DaemonMode as M;
+        let mut adopt = None;
         match fresh_q_rad {
             Some(q) => {
                 // A servo that comes back (restart, reconnect) must first be
                 // told to stay where it is, not to return to the old hold.
-                if self.mode == M::FaultHold
-                    || (self.mode == M::EStop && self.cycles_since_state >= self.stale_cycles)
-                {
-                    self.set_hold(*q, true);
+                let after_gap = !self.have_state || self.cycles_since_state >= self.stale_cycles;
+                if after_gap && matches!(self.mode, M::Starting | M::FaultHold | M::EStop) {
+                    adopt = Some(*q);
                 }
-                self.last_measured_q_rad = *q;
                 self.cycles_since_state = 0;
                 self.fresh_since_stale = self.fresh_since_stale.saturating_add(1);
-                if !self.have_state {
-                    self.have_state = true;
-                    if self.mode == M::Starting {
-                        self.set_hold(*q, true);
-                        self.mode = M::Idle;
-                    }
+                self.have_state = true;
+                if self.mode == M::Starting {
+                    self.mode = M::Idle;
                 }
             }
             None => {
                 self.cycles_since_state = self.cycles_since_state.saturating_add(1);
             }
         }
-        let stale = self.have_state && self.cycles_since_state >= self.stale_cycles;
+        let stale = self.joint_state_stale();
         if stale {
             self.fresh_since_stale = 0;
         }
         if stale && !matches!(self.mode, M::FaultHold | M::EStop | M::Starting) {
-            self.mode = M::FaultHold;
-            self.operator_hold = false;
-            self.set_hold(self.last_measured_q_rad, false);
-            self.stale_events += 1;
+            self.enter_fault_hold();
         }
         // Recovery needs `stale_cycles` fresh samples without a new stale gap
         // (not in consecutive cycles: servo and IK clocks drift in phase, so
         // some cycles see two samples and the next none).
         if self.mode == M::FaultHold && self.fresh_since_stale >= self.stale_cycles {
-            // Recovery: the first command equals the measurement.
-            self.set_hold(self.last_measured_q_rad, true);
             self.mode = M::Hold;
         }
-        match self.mode {
-            M::Tracking => Action::Track,
-            _ => Action::Hold {
-                q_rad: self.hold_q_rad,
-            },
+        match (adopt, self.mode) {
+            (Some(q_rad), _) => Action::Adopt { q_rad },
+            (None, M::Tracking) => Action::Track,
+            (None, _) => Action::Stop,
         }
     }
 
@@ -418,46 +390,28 @@ impl Supervisor {
         self.have_state && self.cycles_since_state >= self.stale_cycles
     }
 
-    /// After the IK output was refused: hold where the arm was commanded.
-    pub fn on_rejected_command(&mut self, q_command_rad: &JointVector) {
+    /// After the IK output was refused: stop and hold.
+    pub fn on_rejected_command(&mut self) {
         if self.mode == DaemonMode::Tracking {
-            self.set_hold(*q_command_rad, false);
             self.mode = DaemonMode::Hold;
         }
     }
 
     /// After a following error (the servo does not follow the commands):
-    /// fault hold at the measurement, which is where the arm really is.
+    /// fault hold.
     pub fn on_following_error(&mut self) {
         if matches!(
             self.mode,
             DaemonMode::Tracking | DaemonMode::Hold | DaemonMode::Idle
         ) {
-            self.mode = DaemonMode::FaultHold;
-            self.operator_hold = false;
-            self.set_hold(self.last_measured_q_rad, true);
-            self.stale_events += 1;
-            self.fresh_since_stale = 0;
+            self.enter_fault_hold();
         }
     }
 
-    fn set_hold(&mut self, q_rad: JointVector, adopt: bool) {
-        self.hold_q_rad = q_rad;
-        self.hold_adopt = adopt;
-    }
-
-    /// Whether the hold position is a fresh measurement of where the arm is
-    /// (at start, after a gap, on recovery): the command takes it at once.
-    /// Otherwise the command slews to it at the velocity limits, so entering
-    /// a hold never steps the command.
-    pub fn hold_adopts(&self) -> bool {
-        self.hold_adopt
-    }
-
-    /// The current `Hold` was asked for by an operator (`hold`): only
-    /// `resume` leaves it, a new move does not.
-    pub fn operator_hold(&self) -> bool {
-        self.operator_hold && self.mode == DaemonMode::Hold
+    fn enter_fault_hold(&mut self) {
+        self.mode = DaemonMode::FaultHold;
+        self.stale_events += 1;
+        self.fresh_since_stale = 0;
     }
 }
 
@@ -547,40 +501,66 @@ mod tests {
         let mut s = Supervisor::new(3);
         let q = JointVector::repeat(0.3);
         assert_eq!(s.mode(), DaemonMode::Starting);
-        assert_eq!(
-            s.on_cycle(None),
-            Action::Hold {
-                q_rad: JointVector::zeros()
-            }
-        );
+        assert_eq!(s.on_cycle(None), Action::Stop);
         assert_eq!(s.mode(), DaemonMode::Starting);
-        assert_eq!(s.on_cycle(Some(&q)), Action::Hold { q_rad: q });
+        assert_eq!(s.on_cycle(Some(&q)), Action::Adopt { q_rad: q });
         assert_eq!(s.mode(), DaemonMode::Idle);
+        // Adopted once: after that the command is held, not the samples.
+        assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
         s.on_motion();
         assert_eq!(s.on_cycle(Some(&q)), Action::Track);
     }
 
     #[test]
-    fn stale_state_faults_and_recovers_into_hold_at_the_new_measurement() {
+    fn stale_state_stops_from_the_command_and_the_servo_coming_back_is_adopted() {
         let mut s = Supervisor::new(3);
         let q = JointVector::repeat(0.3);
         s.on_cycle(Some(&q));
         s.on_motion();
         assert_eq!(s.on_cycle(None), Action::Track);
         assert_eq!(s.on_cycle(None), Action::Track);
-        assert_eq!(s.on_cycle(None), Action::Hold { q_rad: q });
+        // Never back towards the old measurement: a stop from the command.
+        assert_eq!(s.on_cycle(None), Action::Stop);
         assert_eq!(s.mode(), DaemonMode::FaultHold);
         assert_eq!(s.stale_events(), 1);
-        assert_eq!(s.request(ModeRequest::Resume, &q), Err(ErrorCode::NotReady));
+        assert_eq!(s.request(ModeRequest::Resume), Err(ErrorCode::NotReady));
         let q2 = JointVector::repeat(0.25);
         // The first command after the servo is back is its own measurement.
-        assert_eq!(s.on_cycle(Some(&q2)), Action::Hold { q_rad: q2 });
-        s.on_cycle(Some(&q2));
+        assert_eq!(s.on_cycle(Some(&q2)), Action::Adopt { q_rad: q2 });
+        assert_eq!(s.on_cycle(Some(&q2)), Action::Stop);
         assert_eq!(s.mode(), DaemonMode::FaultHold);
-        assert_eq!(s.on_cycle(Some(&q2)), Action::Hold { q_rad: q2 });
+        assert_eq!(s.on_cycle(Some(&q2)), Action::Stop);
         assert_eq!(s.mode(), DaemonMode::Hold);
-        s.request(ModeRequest::Resume, &q2).unwrap();
+        // Recovered, but only an explicit resume moves the arm again.
+        for _ in 0..10 {
+            assert_eq!(s.on_cycle(Some(&q2)), Action::Stop);
+        }
+        s.on_motion();
+        assert_eq!(s.mode(), DaemonMode::Hold);
+        s.request(ModeRequest::Resume).unwrap();
+        assert_eq!(s.mode(), DaemonMode::Idle);
+        s.on_motion();
         assert_eq!(s.on_cycle(Some(&q2)), Action::Track);
+    }
+
+    #[test]
+    fn a_following_error_stops_without_adopting_and_needs_resume() {
+        let mut s = Supervisor::new(3);
+        let q = JointVector::repeat(0.3);
+        s.on_cycle(Some(&q));
+        s.on_motion();
+        s.on_following_error();
+        assert_eq!(s.mode(), DaemonMode::FaultHold);
+        // Fresh samples all along (no gap): nothing is adopted.
+        for _ in 0..3 {
+            assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
+        }
+        assert_eq!(s.mode(), DaemonMode::Hold);
+        s.on_motion();
+        assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
+        s.request(ModeRequest::Resume).unwrap();
+        s.on_motion();
+        assert_eq!(s.on_cycle(Some(&q)), Action::Track);
     }
 
     #[test]
@@ -603,38 +583,52 @@ mod tests {
     }
 
     #[test]
-    fn estop_latches_until_reset() {
-        let mut s = Supervisor::new(3);
-        let q = JointVector::repeat(0.1);
-        s.on_cycle(Some(&q));
-        s.request(ModeRequest::EStop, &q).unwrap();
-        assert_eq!(
-            s.request(ModeRequest::Resume, &q),
-            Err(ErrorCode::EStopLatched)
-        );
-        assert_eq!(
-            s.request(ModeRequest::Hold, &q),
-            Err(ErrorCode::EStopLatched)
-        );
-        // Staleness does not clear or change the latch.
-        for _ in 0..5 {
-            s.on_cycle(None);
-        }
-        assert_eq!(s.mode(), DaemonMode::EStop);
-        s.on_cycle(Some(&q));
-        s.request(ModeRequest::Reset, &q).unwrap();
-        assert_eq!(s.mode(), DaemonMode::Hold);
-    }
-
-    #[test]
-    fn hold_freezes_at_the_commanded_position() {
+    fn estop_stops_latches_until_reset_and_then_holds_until_resume() {
         let mut s = Supervisor::new(3);
         let q = JointVector::repeat(0.1);
         s.on_cycle(Some(&q));
         s.on_motion();
-        let q_cmd = JointVector::repeat(0.2);
-        s.request(ModeRequest::Hold, &q_cmd).unwrap();
-        assert_eq!(s.on_cycle(Some(&q)), Action::Hold { q_rad: q_cmd });
+        s.request(ModeRequest::EStop).unwrap();
+        assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
+        assert_eq!(s.request(ModeRequest::Resume), Err(ErrorCode::EStopLatched));
+        assert_eq!(s.request(ModeRequest::Hold), Err(ErrorCode::EStopLatched));
+        // Staleness does not clear or change the latch; the servo coming
+        // back is adopted.
+        for _ in 0..5 {
+            s.on_cycle(None);
+        }
+        assert_eq!(s.mode(), DaemonMode::EStop);
+        assert_eq!(s.on_cycle(Some(&q)), Action::Adopt { q_rad: q });
+        s.request(ModeRequest::Reset).unwrap();
+        assert_eq!(s.mode(), DaemonMode::Hold);
+        s.on_motion();
+        assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
+        s.request(ModeRequest::Resume).unwrap();
+        assert_eq!(s.mode(), DaemonMode::Idle);
+    }
+
+    #[test]
+    fn every_hold_is_left_by_resume_only_into_idle() {
+        let q = JointVector::repeat(0.1);
+        // An operator's hold, and the hold after a refused IK output.
+        for enter in [
+            |s: &mut Supervisor| s.request(ModeRequest::Hold).unwrap(),
+            |s: &mut Supervisor| s.on_rejected_command(),
+        ] {
+            let mut s = Supervisor::new(3);
+            s.on_cycle(Some(&q));
+            s.on_motion();
+            enter(&mut s);
+            assert_eq!(s.mode(), DaemonMode::Hold);
+            assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
+            s.on_motion();
+            assert_eq!(s.mode(), DaemonMode::Hold, "a setpoint does not resume");
+            assert_eq!(s.request(ModeRequest::Reset), Ok(()));
+            assert_eq!(s.mode(), DaemonMode::Hold, "a reset does not resume");
+            s.request(ModeRequest::Resume).unwrap();
+            assert_eq!(s.mode(), DaemonMode::Idle);
+            assert_eq!(s.on_cycle(Some(&q)), Action::Stop);
+        }
     }
 
     fn line_path(n: usize, step_m: f64, dt_ns: u64) -> Box<shm_schemas::PosePath> {
