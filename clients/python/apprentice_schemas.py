@@ -133,6 +133,8 @@ class ErrorCode(enum.IntEnum):
     UNKNOWN_PATH = 17
     BAD_PATH = 18
     PATH_TOO_FAST = 19
+    REPLAYED_REQUEST = 20
+    STALE_REQUEST = 21
 
 
 class ClassDims(enum.IntEnum):

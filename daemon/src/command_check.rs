@@ -95,6 +95,111 @@ pub fn decide(ctx: &RequestContext<'_>, req: &CommandRequest) -> Result<Decision
     Ok(Decision::Mode(mode_request))
 }
 
+/// How old a request may be when the daemon serves it, ns. The service
+/// thread serves requests every 2 ms, one at a time; a reachability check
+/// takes up to ~50 ms and a mode request up to one IK period plus wake-up
+/// latency, so a request queued behind a few of those is still well under
+/// this.
+pub const REQUEST_MAX_AGE_NS: u64 = 500_000_000;
+
+/// How far ahead of the daemon's CLOCK_MONOTONIC a request may be stamped,
+/// ns. On one host both read the same clock; a client on another host must
+/// be restamped in the daemon's clock by the link that carries it.
+pub const REQUEST_MAX_LEAD_NS: u64 = 5_000_000;
+
+/// Clients the guard remembers: the command service's `max_clients`.
+const GUARDED_CLIENTS: usize = 16;
+
+/// The command contract per client (docs/SCHEMAS.md, Conventions): each
+/// client's `seq` must increase, and a request must be fresh on the
+/// daemon's clock ([`REQUEST_MAX_AGE_NS`], [`REQUEST_MAX_LEAD_NS`]).
+///
+/// `Hold` and `EStop` pass whatever their `seq` or stamp: a late or
+/// repeated request to stop still stops. Everything that can move the arm
+/// (motions, `Resume`, `Reset`) is checked.
+///
+/// The table holds the last accepted `seq` of as many clients as the
+/// service admits; when a client that is not in it arrives and it is full,
+/// the one heard from longest ago (a client that left) is forgotten.
+#[derive(Debug, Clone)]
+pub struct RequestGuard {
+    /// (client id, last accepted seq, when last heard from: a counter).
+    clients: [(u128, u64, u64); GUARDED_CLIENTS],
+    used: usize,
+    heard: u64,
+}
+
+impl Default for RequestGuard {
+    fn default() -> Self {
+        Self {
+            clients: [(0, 0, 0); GUARDED_CLIENTS],
+            used: 0,
+            heard: 0,
+        }
+    }
+}
+
+impl RequestGuard {
+    /// Checks `req` from `client` at `now_ns` and, if it passes, records
+    /// its `seq`.
+    ///
+    /// # Errors
+    /// `ReplayedRequest` (value: the last accepted seq) or `StaleRequest`
+    /// (value: the age, s).
+    pub fn check(
+        &mut self,
+        client: u128,
+        req: &CommandRequest,
+        now_ns: u64,
+    ) -> Result<(), Rejection> {
+        let stops = matches!(
+            CommandKind::from_u32(req.kind),
+            Some(CommandKind::Hold | CommandKind::EStop)
+        );
+        self.heard += 1;
+        let slot = self.slot(client);
+        let entry = &mut self.clients[slot];
+        entry.2 = self.heard;
+        if !stops {
+            if req.seq <= entry.1 {
+                return Err(Rejection {
+                    code: ErrorCode::ReplayedRequest,
+                    index: -1,
+                    value: entry.1 as f64,
+                });
+            }
+            let age_ns = i128::from(now_ns) - i128::from(req.stamp_ns);
+            if age_ns > i128::from(REQUEST_MAX_AGE_NS) || age_ns < -i128::from(REQUEST_MAX_LEAD_NS)
+            {
+                return Err(Rejection {
+                    code: ErrorCode::StaleRequest,
+                    index: -1,
+                    value: age_ns as f64 * 1e-9,
+                });
+            }
+        }
+        entry.1 = entry.1.max(req.seq);
+        Ok(())
+    }
+
+    /// The slot of `client`, taken (with no seq yet) if it is new.
+    fn slot(&mut self, client: u128) -> usize {
+        if let Some(i) = self.clients[..self.used].iter().position(|c| c.0 == client) {
+            return i;
+        }
+        let i = if self.used < GUARDED_CLIENTS {
+            self.used += 1;
+            self.used - 1
+        } else {
+            (0..GUARDED_CLIENTS)
+                .min_by_key(|&i| self.clients[i].2)
+                .unwrap_or(0)
+        };
+        self.clients[i] = (client, 0, 0);
+        i
+    }
+}
+
 /// Whether the IK loop's `mode` lets a motion start. Only `Idle` and
 /// `Tracking` do: a hold of any kind (an operator's, or one the daemon
 /// went into by itself) is left by an explicit `resume` only.
@@ -265,4 +370,123 @@ fn solve(
             value: best_position_error_m,
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const NOW: u64 = 100_000_000_000;
+
+    fn req(kind: CommandKind, seq: u64, stamp_ns: u64) -> CommandRequest {
+        CommandRequest {
+            kind: kind as u32,
+            seq,
+            stamp_ns,
+            ..CommandRequest::default()
+        }
+    }
+
+    fn code(r: Result<(), Rejection>) -> Option<(ErrorCode, f64)> {
+        r.err().map(|e| (e.code, e.value))
+    }
+
+    #[test]
+    fn each_clients_seq_must_increase() {
+        let mut g = RequestGuard::default();
+        let m = CommandKind::MoveCartesian;
+        assert_eq!(
+            code(g.check(7, &req(m, 0, NOW), NOW)),
+            Some((ErrorCode::ReplayedRequest, 0.0))
+        );
+        assert_eq!(g.check(7, &req(m, 1, NOW), NOW), Ok(()));
+        assert_eq!(g.check(7, &req(m, 5, NOW), NOW), Ok(()));
+        // Duplicated and decreasing: refused, naming the last accepted one.
+        assert_eq!(
+            code(g.check(7, &req(m, 5, NOW), NOW)),
+            Some((ErrorCode::ReplayedRequest, 5.0))
+        );
+        assert_eq!(
+            code(g.check(7, &req(m, 3, NOW), NOW)),
+            Some((ErrorCode::ReplayedRequest, 5.0))
+        );
+        assert_eq!(
+            code(g.check(7, &req(CommandKind::Resume, 4, NOW), NOW)),
+            Some((ErrorCode::ReplayedRequest, 5.0))
+        );
+        // Another client counts on its own.
+        assert_eq!(g.check(8, &req(m, 1, NOW), NOW), Ok(()));
+        assert_eq!(g.check(7, &req(m, 6, NOW), NOW), Ok(()));
+    }
+
+    #[test]
+    fn old_and_future_stamps_are_refused_with_their_age() {
+        let mut g = RequestGuard::default();
+        let m = CommandKind::MoveJoints;
+        let e = g
+            .check(1, &req(m, 1, NOW - 10_000_000_000), NOW)
+            .unwrap_err();
+        assert_eq!(e.code, ErrorCode::StaleRequest);
+        assert!((e.value - 10.0).abs() < 1e-9);
+        let e = g
+            .check(1, &req(m, 2, NOW + 3_600_000_000_000), NOW)
+            .unwrap_err();
+        assert_eq!(e.code, ErrorCode::StaleRequest);
+        assert!((e.value + 3600.0).abs() < 1e-6);
+        // A refused request does not use up its seq; within the bounds is fine.
+        assert_eq!(
+            g.check(1, &req(m, 1, NOW - REQUEST_MAX_AGE_NS), NOW),
+            Ok(())
+        );
+        assert_eq!(
+            g.check(1, &req(m, 2, NOW + REQUEST_MAX_LEAD_NS), NOW),
+            Ok(())
+        );
+        assert_eq!(
+            code(g.check(1, &req(m, 3, 0), NOW)).map(|c| c.0),
+            Some(ErrorCode::StaleRequest)
+        );
+    }
+
+    #[test]
+    fn a_late_or_repeated_stop_still_stops() {
+        let mut g = RequestGuard::default();
+        assert_eq!(
+            g.check(1, &req(CommandKind::MoveCartesian, 9, NOW), NOW),
+            Ok(())
+        );
+        for kind in [CommandKind::Hold, CommandKind::EStop] {
+            assert_eq!(g.check(1, &req(kind, 2, 0), NOW), Ok(()));
+            assert_eq!(
+                g.check(1, &req(kind, 9, NOW + 3_600_000_000_000), NOW),
+                Ok(())
+            );
+        }
+        // ... and does not lower the client's seq.
+        assert_eq!(
+            code(g.check(1, &req(CommandKind::Reset, 9, NOW), NOW)).map(|c| c.0),
+            Some(ErrorCode::ReplayedRequest)
+        );
+    }
+
+    #[test]
+    fn a_full_table_forgets_the_client_heard_from_longest_ago() {
+        let mut g = RequestGuard::default();
+        let m = CommandKind::MoveCartesian;
+        for c in 0..GUARDED_CLIENTS as u128 {
+            g.check(c, &req(m, 10, NOW), NOW).unwrap();
+        }
+        // Client 0 is heard from again: client 1 is now the oldest.
+        g.check(0, &req(m, 11, NOW), NOW).unwrap();
+        g.check(99, &req(m, 1, NOW), NOW).unwrap();
+        assert_eq!(
+            code(g.check(0, &req(m, 11, NOW), NOW)).map(|c| c.0),
+            Some(ErrorCode::ReplayedRequest)
+        );
+        assert_eq!(
+            g.check(1, &req(m, 1, NOW), NOW),
+            Ok(()),
+            "client 1 was forgotten"
+        );
+    }
 }

@@ -518,6 +518,8 @@ struct RequestHandler<'a> {
     model: &'a RobotModel,
     config: &'a DaemonConfig,
     shared: &'a Shared,
+    /// Each client's `seq` and the requests' stamps.
+    guard: command_check::RequestGuard,
     next_motion_id: u64,
     next_mode_request_id: u64,
     rejected_requests: u64,
@@ -571,6 +573,7 @@ impl<'a> Service<'a> {
                 model,
                 config,
                 shared,
+                guard: command_check::RequestGuard::default(),
                 next_motion_id: 1,
                 next_mode_request_id: 1,
                 rejected_requests: 0,
@@ -589,7 +592,9 @@ impl<'a> Service<'a> {
             self.drain_cycles();
             let latest_path = &mut self.requests.latest_path;
             let _ = self.ports.for_each_path(|p| **latest_path = *p);
-            let _ = self.ports.serve(|req| self.requests.handle(req));
+            let _ = self
+                .ports
+                .serve(|client, req| self.requests.handle(client, req));
             let now = monotonic_ns();
             if now >= next_status_ns {
                 self.publish_status(now);
@@ -717,13 +722,17 @@ impl<'a> Service<'a> {
 }
 
 impl RequestHandler<'_> {
-    fn handle(&mut self, req: &CommandRequest) -> CommandResponse {
+    fn handle(&mut self, client: u128, req: &CommandRequest) -> CommandResponse {
+        let now = monotonic_ns();
         let mut resp = CommandResponse {
-            stamp_ns: monotonic_ns(),
+            stamp_ns: now,
             request_seq: req.seq,
             ..CommandResponse::default()
         };
-        let result = self.decide(req);
+        let result = self
+            .guard
+            .check(client, req, now)
+            .and_then(|()| self.decide(req));
         match result {
             Ok(motion_id) => resp.motion_id = motion_id,
             Err(r) => {

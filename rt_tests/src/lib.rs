@@ -301,11 +301,18 @@ impl Probe {
         }
     }
 
-    /// Sends a raw request (bypassing the CLI's own checks) and waits for the answer.
+    /// Sends a raw request (bypassing the CLI's own checks), with the
+    /// probe's next `seq` and the current stamp, and waits for the answer.
     pub fn request(&mut self, mut req: CommandRequest) -> CommandResponse {
         self.seq += 1;
         req.seq = self.seq;
         req.stamp_ns = monotonic_ns();
+        self.request_as_is(req)
+    }
+
+    /// Sends `req` with its own `seq` and `stamp_ns` and waits for the answer.
+    pub fn request_as_is(&mut self, req: CommandRequest) -> CommandResponse {
+        self.seq = self.seq.max(req.seq);
         let pending = self.client.send_copy(req).expect("send request");
         let start = Instant::now();
         loop {

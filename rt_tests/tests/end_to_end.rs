@@ -682,3 +682,57 @@ fn peers_joining_and_leaving_put_no_allocation_in_an_ik_step() {
         "heap allocations inside IK steps: {s:?}"
     );
 }
+
+#[test]
+fn replayed_or_stale_commands_are_refused_and_a_late_stop_still_stops() {
+    let prefix = unique_prefix("contract");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let joints = |seq: u64, stamp_ns: u64| {
+        let mut req = CommandRequest {
+            kind: CommandKind::MoveJoints as u32,
+            seq,
+            stamp_ns,
+            joint_count: 7,
+            ..CommandRequest::default()
+        };
+        req.q_target_rad[..7].copy_from_slice(&apprentice_daemon::robot::PANDA_READY_RAD);
+        req
+    };
+    let now = apprentice_daemon::rt::monotonic_ns;
+    let r = probe.request_as_is(joints(5, now()));
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    // The same seq again, and a lower one: replays.
+    for seq in [5, 4] {
+        let r = probe.request_as_is(joints(seq, now()));
+        assert_eq!(r.error, ErrorCode::ReplayedRequest as u32, "{r:?}");
+        assert_eq!(r.detail_value, 5.0);
+    }
+    // Stamped 10 s in the past and 1 h in the future.
+    let r = probe.request_as_is(joints(6, now() - 10_000_000_000));
+    assert_eq!(r.error, ErrorCode::StaleRequest as u32, "{r:?}");
+    assert!(r.detail_value > 9.9, "{r:?}");
+    let r = probe.request_as_is(joints(7, now() + 3_600_000_000_000));
+    assert_eq!(r.error, ErrorCode::StaleRequest as u32, "{r:?}");
+    assert!(r.detail_value < -3599.0, "{r:?}");
+    // A stale, replayed hold is still a hold.
+    let r = probe.request_as_is(CommandRequest {
+        kind: CommandKind::Hold as u32,
+        seq: 1,
+        stamp_ns: 1,
+        ..CommandRequest::default()
+    });
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    probe.wait_status("hold", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    // A replayed resume is not.
+    let r = probe.request_as_is(CommandRequest {
+        kind: CommandKind::Resume as u32,
+        seq: 5,
+        stamp_ns: now(),
+        ..CommandRequest::default()
+    });
+    assert_eq!(r.error, ErrorCode::ReplayedRequest as u32, "{r:?}");
+}

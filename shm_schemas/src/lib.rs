@@ -676,6 +676,13 @@ pub enum ErrorCode {
     /// `detail_index` - 1 and `detail_index` (`detail_value` = the speed,
     /// m/s or rad/s).
     PathTooFast = 19,
+    /// `seq` is not greater than the last one accepted from this client:
+    /// a duplicated, reordered or replayed request (`detail_value` = that
+    /// last `seq`).
+    ReplayedRequest = 20,
+    /// `stamp_ns` is older than the daemon accepts, or ahead of its clock
+    /// (`detail_value` = the request's age, s; negative: from the future).
+    StaleRequest = 21,
 }
 
 impl ErrorCode {
@@ -702,6 +709,8 @@ impl ErrorCode {
             17 => Self::UnknownPath,
             18 => Self::BadPath,
             19 => Self::PathTooFast,
+            20 => Self::ReplayedRequest,
+            21 => Self::StaleRequest,
             _ => return None,
         })
     }
@@ -729,6 +738,8 @@ impl ErrorCode {
             Self::UnknownPath => "unknown_path",
             Self::BadPath => "bad_path",
             Self::PathTooFast => "path_too_fast",
+            Self::ReplayedRequest => "replayed_request",
+            Self::StaleRequest => "stale_request",
         }
     }
 }

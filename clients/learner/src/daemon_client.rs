@@ -83,6 +83,8 @@ fn detail(index: &i32, value: &f64, code: ErrorCode) -> String {
         ErrorCode::BadPath if *index == 0 => format!(" ({value} poses)"),
         ErrorCode::BadPath => format!(" (interval {value} s)"),
         ErrorCode::PathTooFast => format!(" (pose {index}: {value} m/s or rad/s)"),
+        ErrorCode::ReplayedRequest => format!(" (seq not above {value}, the last accepted)"),
+        ErrorCode::StaleRequest => format!(" (stamped {value} s before the daemon's clock)"),
         _ => String::new(),
     }
 }

@@ -360,13 +360,15 @@ impl ServicePorts {
     /// Answers every pending request with `handle`.
     pub fn serve(
         &self,
-        mut handle: impl FnMut(&CommandRequest) -> CommandResponse,
+        mut handle: impl FnMut(u128, &CommandRequest) -> CommandResponse,
     ) -> Result<usize, IoFault> {
         let mut served = 0;
         loop {
             match self.server.receive() {
                 Ok(Some(active)) => {
-                    let response = handle(active.payload());
+                    // The client's unique id: the command contract is kept
+                    // per client (`command_check::RequestGuard`).
+                    let response = handle(active.origin().value(), active.payload());
                     // A client that went away is not our fault; drop the answer.
                     let _ = active.send_copy(response);
                     served += 1;
