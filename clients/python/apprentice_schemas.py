@@ -135,6 +135,7 @@ class ErrorCode(enum.IntEnum):
     PATH_TOO_FAST = 19
     REPLAYED_REQUEST = 20
     STALE_REQUEST = 21
+    PERCEPTION_STALE = 22
 
 
 class ClassDims(enum.IntEnum):
@@ -238,6 +239,7 @@ class SetpointFlags(enum.IntFlag):
 
     POSTURE_VALID = 1 << 0
     FINAL = 1 << 1
+    PERCEPTION_STALE = 1 << 2
 
 
 class SafetyFlags(enum.IntFlag):
@@ -250,6 +252,7 @@ class SafetyFlags(enum.IntFlag):
     NO_RT_PRIORITY = 1 << 4
     BAD_PEER_SAMPLE = 1 << 5
     FOLLOWING_ERROR = 1 << 6
+    PERCEPTION_STALE = 1 << 7
 
 
 class WorldFlags(enum.IntFlag):

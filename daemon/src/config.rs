@@ -102,7 +102,20 @@ pub struct TaskLoopSection {
     pub arrival_joint_tolerance_rad: f64,
     /// How long after the planned end a motion may take to arrive, s.
     pub arrival_timeout_s: f64,
+    /// Oldest camera frame a task may plan on, s: older (frames stopped,
+    /// arriving too late) is a protective stop. At most
+    /// [`PERCEPTION_MAX_AGE_LIMIT_S`].
+    pub perception_max_age_s: f64,
 }
+
+/// The largest `task_loop.perception_max_age_s` accepted, s. The
+/// constant-velocity Kalman filter coasts between frames; an unmodelled
+/// acceleration `a` makes its prediction `a t^2 / 2` wrong after `t`. At
+/// twice the filter's process noise (2 x 2.0 m/s^2, config/task.toml) that
+/// error reaches the spread the MPC already plans with at the end of its
+/// horizon (sigma_b + sigma_a x 15 steps = 0.035 m) after
+/// sqrt(0.035 / 2) = 0.13 s. Older knowledge is not planned on.
+pub const PERCEPTION_MAX_AGE_LIMIT_S: f64 = 0.13;
 
 /// Safety settings.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -277,6 +290,17 @@ impl DaemonConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, v.to_string(), "must be a positive number"));
             }
+        }
+        // A frame period (30 Hz) plus a task period must fit, or every
+        // task would stop at once.
+        if !(t.perception_max_age_s.is_finite()
+            && (0.05..=PERCEPTION_MAX_AGE_LIMIT_S).contains(&t.perception_max_age_s))
+        {
+            return Err(bad(
+                "task_loop.perception_max_age_s",
+                t.perception_max_age_s.to_string(),
+                "must be 0.05 ..= 0.13 s (see PERCEPTION_MAX_AGE_LIMIT_S: older obstacle knowledge is not planned on)",
+            ));
         }
         let s = &self.safety;
         for axis in 0..3 {

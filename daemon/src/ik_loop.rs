@@ -399,9 +399,16 @@ impl IkLoop {
         if let Some(q) = fresh {
             self.q_measured_rad = q;
         }
-        if let Some(sp) = setpoint
-            && self.accept_setpoint(sp, now_ns, &mut s_flags)
+        let mut protective_stop = false;
+        let accepted = setpoint.filter(|sp| self.accept_setpoint(sp, now_ns, &mut s_flags));
+        if let Some(sp) = accepted
+            && sp.flags & setpoint_flags::PERCEPTION_STALE != 0
         {
+            // The task loop can no longer see the obstacles it plans
+            // around: stop, and hold until an explicit resume.
+            s_flags |= safety_flags::PERCEPTION_STALE;
+            protective_stop = self.supervisor.on_protective_stop();
+        } else if let Some(sp) = accepted {
             let mut sp = *sp;
             let posture = self.joints(&sp.q_posture_rad);
             sp.q_posture_rad = posture.into();
@@ -424,6 +431,8 @@ impl IkLoop {
         let action = self.supervisor.on_cycle(fresh.as_ref());
         let mut fault = if s_flags & safety_flags::FOLLOWING_ERROR != 0 {
             Some(shm_schemas::ErrorCode::FollowingError)
+        } else if protective_stop {
+            Some(shm_schemas::ErrorCode::PerceptionStale)
         } else if self.supervisor.stale_events() > stale_events_before {
             Some(shm_schemas::ErrorCode::JointStateStale)
         } else {
@@ -729,6 +738,7 @@ mod tests {
         StaleState,
         FrozenState,
         FollowingError,
+        PerceptionStale,
     }
 
     #[test]
@@ -742,6 +752,7 @@ mod tests {
             Entry::StaleState,
             Entry::FrozenState,
             Entry::FollowingError,
+            Entry::PerceptionStale,
         ] {
             let (model, mut ik, mut state) = panda_loop();
             let home = model.fk(&JointVector::from_column_slice(&state.q_rad));
@@ -762,7 +773,7 @@ mod tests {
                         Entry::Operator => ik.request(ModeRequest::Hold).unwrap(),
                         Entry::EStop => ik.request(ModeRequest::EStop).unwrap(),
                         Entry::FrozenState => reference_q = Some(state),
-                        Entry::StaleState | Entry::FollowingError => {}
+                        Entry::StaleState | Entry::FollowingError | Entry::PerceptionStale => {}
                     }
                 }
                 state.seq = k;
@@ -781,8 +792,20 @@ mod tests {
                     }
                     _ => Some(&state),
                 };
-                let sp = (!triggered).then_some(sp);
+                let sp = match entry {
+                    // The task loop's protective stop, once.
+                    Entry::PerceptionStale if k == 150 => {
+                        sp.flags = setpoint_flags::PERCEPTION_STALE;
+                        Some(sp)
+                    }
+                    _ => (!triggered).then_some(sp),
+                };
                 let (cmd, report) = ik.step(now, fed, sp.as_ref());
+                if entry == Entry::PerceptionStale && k == 150 {
+                    assert_eq!(report.mode, DaemonMode::Hold);
+                    assert_ne!(report.safety_flags & safety_flags::PERCEPTION_STALE, 0);
+                    assert_eq!(report.fault, Some(ErrorCode::PerceptionStale));
+                }
                 let cmd = *cmd.expect("a command once the joint state arrived");
                 if entry != Entry::FrozenState || !triggered {
                     state.q_rad = cmd.q_rad; // a perfect servo

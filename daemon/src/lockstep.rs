@@ -431,6 +431,44 @@ mod tests {
     }
 
     #[test]
+    fn a_task_without_camera_frames_is_a_protective_stop_left_by_resume_only() {
+        let mut s = stack();
+        let run = CommandRequest {
+            kind: CommandKind::RunTask as u32,
+            ..CommandRequest::default()
+        };
+        // No camera here: the task does not start blind.
+        let id = s.request(&run).unwrap();
+        assert_eq!(
+            s.run_motion(id, 1_000_000_000, |_| {}),
+            MotionEnd::Failed(ErrorCode::PerceptionStale)
+        );
+        for _ in 0..10 {
+            s.step();
+        }
+        assert_eq!(s.mode(), DaemonMode::Hold);
+        let start = flange(&s);
+        let mut req = CommandRequest {
+            kind: CommandKind::MoveCartesian as u32,
+            target: CartesianTarget {
+                base_p_target_m: (start + nalgebra::Vector3::new(0.0, 0.05, 0.0)).into(),
+                ..CartesianTarget::default()
+            },
+            ..CommandRequest::default()
+        };
+        assert_eq!(s.request(&req).unwrap_err().code, ErrorCode::OnHold);
+        let resume = CommandRequest {
+            kind: CommandKind::Resume as u32,
+            ..CommandRequest::default()
+        };
+        assert_eq!(s.request(&resume), Ok(0));
+        assert_eq!(s.mode(), DaemonMode::Idle);
+        req.seq = 1;
+        let id = s.request(&req).unwrap();
+        assert_eq!(s.run_motion(id, 10_000_000_000, |_| {}), MotionEnd::Arrived);
+    }
+
+    #[test]
     fn a_path_is_played_to_its_end_and_an_unknown_one_is_refused() {
         let mut s = stack();
         let start = flange(&s);

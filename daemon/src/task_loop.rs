@@ -88,6 +88,8 @@ pub struct TaskLoop {
     /// The task-generation pipeline (tracker -> Kalman -> MPC).
     generator: Option<Pipeline>,
     frame_errors: u64,
+    /// How fresh the obstacle knowledge is (camera frames).
+    perception: PerceptionWatch,
     warned_task_heap: u64,
     /// A validated model that arrives while a task runs waits here (copied
     /// out of shared memory).
@@ -130,6 +132,7 @@ impl TaskLoop {
             seq: 0,
             generator,
             frame_errors: 0,
+            perception: PerceptionWatch::new((t.perception_max_age_s * 1e9) as u64),
             warned_task_heap: 0,
             pending_model: Box::default(),
             active_path: Box::default(),
@@ -150,6 +153,11 @@ impl TaskLoop {
     /// Camera frames the pipeline refused so far.
     pub fn frame_errors(&self) -> u64 {
         self.frame_errors
+    }
+
+    /// How fresh the obstacle knowledge is.
+    pub fn perception(&self) -> &PerceptionWatch {
+        &self.perception
     }
 
     /// The cycle's period, ns.
@@ -176,6 +184,7 @@ impl TaskLoop {
             seq,
             generator,
             frame_errors,
+            perception,
             warned_task_heap,
             pending_model,
             active_path,
@@ -191,8 +200,15 @@ impl TaskLoop {
             if let Some((g, _, _)) = generator.as_mut() {
                 // Frames keep the tracks current even between tasks.
                 io.for_each_camera_frame(|header, pixels| {
+                    if !perception.arrived(header, now) {
+                        // Too old to fuse: the filter would take an old
+                        // measurement for a new one.
+                        return;
+                    }
                     if count_allocations_in(|| g.on_frame(header, pixels)).is_err() {
                         *frame_errors += 1;
+                    } else {
+                        perception.fused(header);
                     }
                 });
             }
@@ -324,6 +340,37 @@ impl TaskLoop {
                     break 'cycle;
                 }
                 DaemonMode::Idle | DaemonMode::Tracking => {}
+            }
+            // A task plans around obstacles it sees: once the newest frame
+            // is older than the bound (or none came), it does not go on
+            // blind. A protective stop: the IK loop stops and holds until
+            // an explicit resume.
+            if matches!(a.request.goal, MotionGoal::Task)
+                && a.state == MotionState::Moving
+                && !perception.fresh(now)
+            {
+                io.board()
+                    .set(a.id, MotionState::Failed, ErrorCode::PerceptionStale);
+                let pose = last_setpoint.map(|(_, p)| p).or(measured_pose);
+                if let Some(pose) = pose {
+                    let (p, quat) = pose_to_arrays(&pose);
+                    *seq += 1;
+                    let stop = TaskSetpoint {
+                        stamp_ns: now,
+                        seq: *seq,
+                        motion_id: a.id,
+                        valid_for_ns: period_ns,
+                        base_p_ee_m: p,
+                        base_quat_ee_xyzw: quat,
+                        joint_count: n as u32,
+                        flags: setpoint_flags::PERCEPTION_STALE,
+                        ..TaskSetpoint::default()
+                    };
+                    io.send_setpoint(&stop);
+                }
+                *active = None;
+                *last_setpoint = None;
+                break 'cycle;
             }
             if a.need_replan {
                 if let (Some(start), Some(q_now)) = (measured_pose, *measured) {
@@ -485,6 +532,65 @@ impl TaskLoop {
                 }
             }
         }
+    }
+}
+
+/// How fresh the task loop's obstacle knowledge is: the newest camera
+/// frame fused, frames lost between those seen, frames too old on arrival.
+///
+/// Pure; every method is real-time (no allocation).
+#[derive(Debug, Clone, Copy)]
+pub struct PerceptionWatch {
+    max_age_ns: u64,
+    newest_stamp_ns: Option<u64>,
+    last_seq: Option<u64>,
+    /// Frames missing between those that arrived (a `seq` gap).
+    pub frames_missed: u64,
+    /// Frames older than the bound on arrival (not fused).
+    pub frames_late: u64,
+}
+
+impl PerceptionWatch {
+    /// A watch that calls frames older than `max_age_ns` stale.
+    pub fn new(max_age_ns: u64) -> Self {
+        Self {
+            max_age_ns,
+            newest_stamp_ns: None,
+            last_seq: None,
+            frames_missed: 0,
+            frames_late: 0,
+        }
+    }
+
+    /// A frame arrived at `now_ns`; false if it is already too old to use.
+    pub fn arrived(&mut self, header: &CameraFrameHeader, now_ns: u64) -> bool {
+        if let Some(last) = self.last_seq
+            && header.seq > last + 1
+        {
+            self.frames_missed += header.seq - last - 1;
+        }
+        self.last_seq = Some(self.last_seq.map_or(header.seq, |l| l.max(header.seq)));
+        if now_ns.saturating_sub(header.stamp_ns) > self.max_age_ns {
+            self.frames_late += 1;
+            return false;
+        }
+        true
+    }
+
+    /// The pipeline took the frame (the tracker refuses one that is not
+    /// newer than the last).
+    pub fn fused(&mut self, header: &CameraFrameHeader) {
+        self.newest_stamp_ns = Some(self.newest_stamp_ns.unwrap_or(0).max(header.stamp_ns));
+    }
+
+    /// Age of the newest fused frame at `now_ns` (`None`: none yet).
+    pub fn age_ns(&self, now_ns: u64) -> Option<u64> {
+        self.newest_stamp_ns.map(|t| now_ns.saturating_sub(t))
+    }
+
+    /// Whether a task may plan on what it knows at `now_ns`.
+    pub fn fresh(&self, now_ns: u64) -> bool {
+        self.age_ns(now_ns).is_some_and(|a| a <= self.max_age_ns)
     }
 }
 

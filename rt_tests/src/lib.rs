@@ -164,6 +164,29 @@ pub fn start_servo(prefix: &str, extra: &[&str]) -> Proc {
     Proc::start("apprentice-sim-servo", &args)
 }
 
+/// Starts the sim-world on `prefix` with extra arguments.
+pub fn start_world(prefix: &str, extra: &[&str]) -> Proc {
+    let mut args = vec!["--bus-prefix".to_string(), prefix.to_string()];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    Proc::start("apprentice-sim-world", &args)
+}
+
+/// The sim-world with one static obstacle out of the task's way, as
+/// `apprentice run` starts it: a task plans only on fresh camera frames
+/// (docs/SAFETY.md), so every test that runs one needs a camera.
+pub fn start_quiet_world(prefix: &str) -> Proc {
+    start_world(
+        prefix,
+        &[
+            "--obstacle",
+            "static",
+            "--obstacle-at",
+            "0.65,0.25",
+            "--single-obstacle",
+        ],
+    )
+}
+
 /// Runs the `apprentice` CLI to completion.
 pub fn cli(prefix: &str, args: &[&str]) -> Output {
     Command::new(binary("apprentice"))

@@ -21,6 +21,7 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
     let cfg = config_file(&prefix, 50);
     let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
     let servo = start_servo(&prefix, &[]);
+    let _world = start_quiet_world(&prefix);
     let mut probe = Probe::new(&prefix);
     probe.wait_ready();
     let _ = std::fs::remove_file(cfg);

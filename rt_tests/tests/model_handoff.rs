@@ -28,11 +28,12 @@ static GLOBAL: CountingAllocator = CountingAllocator;
 /// Tolerant of scheduling stalls on shared VMs, as in end_to_end.rs.
 const RELAXED_STALE_CYCLES: u32 = 50;
 
-/// Daemon + servo on `prefix`, and a probe that has seen the daemon ready.
-fn stack(prefix: &str) -> (Proc, Proc, Probe, DaemonStatus) {
+/// Daemon + servo (and a sim-world, the camera a task needs) on
+/// `prefix`, and a probe that has seen the daemon ready.
+fn stack(prefix: &str) -> (Proc, [Proc; 2], Probe, DaemonStatus) {
     let cfg = config_file(prefix, RELAXED_STALE_CYCLES);
     let daemon = start_daemon(prefix, &["--config", cfg.to_str().unwrap()]);
-    let servo = start_servo(prefix, &[]);
+    let servo = [start_servo(prefix, &[]), start_quiet_world(prefix)];
     let mut probe = Probe::new(prefix);
     let ready = probe.wait_ready();
     // Read at start-up: no longer needed.

@@ -241,6 +241,10 @@ pub mod setpoint_flags {
     pub const POSTURE_VALID: u32 = 1 << 0;
     /// This is the last setpoint of a motion: the pose is the goal.
     pub const FINAL: u32 = 1 << 1;
+    /// A protective stop: the task loop's obstacle knowledge is older than
+    /// its bound (`task_loop.perception_max_age_s`). The IK loop stops and
+    /// holds (`safety_flags::PERCEPTION_STALE`); the pose is not tracked.
+    pub const PERCEPTION_STALE: u32 = 1 << 2;
 }
 
 /// One sample of the task-space reference stream.
@@ -317,7 +321,8 @@ pub enum DaemonMode {
     /// Following the task-space setpoint stream.
     Tracking = 2,
     /// Holding: on an operator's `hold`, after a fault hold cleared, after
-    /// `reset`, or after a refused IK output; only `resume` continues.
+    /// `reset`, after a refused IK output or a protective stop; only
+    /// `resume` continues.
     Hold = 3,
     /// Safe hold after a fault (stale joint state, following error); clears
     /// by itself once fresh state arrives, into `Hold`.
@@ -370,6 +375,9 @@ pub mod safety_flags {
     pub const BAD_PEER_SAMPLE: u32 = 1 << 5;
     /// The servo did not follow the commands (following error): fault hold.
     pub const FOLLOWING_ERROR: u32 = 1 << 6;
+    /// The task loop's obstacle knowledge (camera frames) was older than
+    /// its bound during a task: protective stop, then hold until `resume`.
+    pub const PERCEPTION_STALE: u32 = 1 << 7;
 }
 
 /// Bits of [`DaemonStatus::ik_flags`] (of the last IK step).
@@ -683,6 +691,11 @@ pub enum ErrorCode {
     /// `stamp_ns` is older than the daemon accepts, or ahead of its clock
     /// (`detail_value` = the request's age, s; negative: from the future).
     StaleRequest = 21,
+    /// The task stopped (a protective stop, then hold) because the newest
+    /// camera frame was older than `task_loop.perception_max_age_s`, or
+    /// none had arrived: the daemon does not plan around obstacles it can
+    /// no longer see (`detail_value` in a response: unused).
+    PerceptionStale = 22,
 }
 
 impl ErrorCode {
@@ -711,6 +724,7 @@ impl ErrorCode {
             19 => Self::PathTooFast,
             20 => Self::ReplayedRequest,
             21 => Self::StaleRequest,
+            22 => Self::PerceptionStale,
             _ => return None,
         })
     }
@@ -740,6 +754,7 @@ impl ErrorCode {
             Self::PathTooFast => "path_too_fast",
             Self::ReplayedRequest => "replayed_request",
             Self::StaleRequest => "stale_request",
+            Self::PerceptionStale => "perception_stale",
         }
     }
 }

@@ -803,6 +803,7 @@ fn documented_flag_bits_match_the_rust_constants() {
             &[
                 ("POSTURE_VALID", setpoint_flags::POSTURE_VALID),
                 ("FINAL", setpoint_flags::FINAL),
+                ("PERCEPTION_STALE", setpoint_flags::PERCEPTION_STALE),
             ],
         ),
         (
@@ -815,6 +816,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("NO_RT_PRIORITY", sf::NO_RT_PRIORITY),
                 ("BAD_PEER_SAMPLE", sf::BAD_PEER_SAMPLE),
                 ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
+                ("PERCEPTION_STALE", sf::PERCEPTION_STALE),
             ],
         ),
         (

@@ -397,6 +397,17 @@ impl Supervisor {
         }
     }
 
+    /// A protective stop (the task loop's obstacle knowledge is stale):
+    /// stop and hold until `resume`. Returns whether it stopped a motion
+    /// (from `Idle` or `Tracking`).
+    pub fn on_protective_stop(&mut self) -> bool {
+        let moving = matches!(self.mode, DaemonMode::Tracking | DaemonMode::Idle);
+        if moving {
+            self.mode = DaemonMode::Hold;
+        }
+        moving
+    }
+
     /// After a following error (the servo does not follow the commands):
     /// fault hold.
     pub fn on_following_error(&mut self) {
