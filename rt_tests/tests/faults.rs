@@ -12,12 +12,53 @@ use std::time::{Duration, Instant};
 use apprentice_daemon::robot::RobotModel;
 use apprentice_rt_tests::*;
 use shm_schemas::{
-    CommandKind, CommandRequest, DaemonMode, ErrorCode, JointCommandMode, MotionState,
+    CartesianTarget, CommandKind, CommandRequest, DaemonMode, ErrorCode, JointCommandMode,
+    MotionState, joint_state_flags,
 };
 
 /// As the other rt tests: a 50-cycle joint-state staleness, so host stalls
 /// do not trip it (the perception bound under test is the shipped one).
 const RELAXED_STALE_CYCLES: u32 = 50;
+
+/// A slow Cartesian move that takes several seconds: a fault lands mid-motion.
+fn slow_move(probe: &mut Probe, xyz: [f64; 3]) -> u64 {
+    let r = probe.request(CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: xyz,
+            max_speed_m_s: 0.08,
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    });
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    r.motion_id
+}
+
+fn wait_moving(probe: &mut Probe, id: u64) {
+    probe.wait_status("motion under way", Duration::from_secs(20), |s| {
+        s.motion_id == id
+            && s.motion_state == MotionState::Moving as u32
+            && s.mode == DaemonMode::Tracking as u32
+    });
+}
+
+fn request_kind(probe: &mut Probe, kind: CommandKind) -> ErrorCode {
+    let r = probe.request(CommandRequest {
+        kind: kind as u32,
+        ..CommandRequest::default()
+    });
+    ErrorCode::from_u32(r.error).unwrap_or(ErrorCode::Internal)
+}
+
+fn velocity_limits() -> Vec<f64> {
+    RobotModel::builtin("panda")
+        .unwrap()
+        .limits
+        .velocity_rad_s
+        .as_slice()[..7]
+        .to_vec()
+}
 
 fn run_task(probe: &mut Probe) -> u64 {
     let r = probe.request(CommandRequest {
@@ -121,4 +162,222 @@ fn a_task_with_no_world_is_refused_blind_by_the_daemon_itself() {
         s.mode == DaemonMode::Hold as u32
     });
     assert_stopped_and_still(&mut probe, Duration::from_millis(300));
+}
+
+#[test]
+fn a_frozen_joint_state_stops_from_the_last_command_within_the_limits() {
+    let prefix = unique_prefix("freeze");
+    // The shipped staleness (3 cycles): this test is about it.
+    let cfg = config_file(&prefix, 3);
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    // The servo keeps following commands but stops publishing its state.
+    let _servo = start_servo(&prefix, &["--fault-freeze-after-s", "4"]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let id = slow_move(&mut probe, [0.45, -0.25, 0.35]);
+    let s = probe.wait_status("fault hold", Duration::from_secs(20), |s| {
+        s.mode == DaemonMode::FaultHold as u32
+    });
+    assert!(s.stale_events >= 1);
+    probe.wait_status("the motion's end", Duration::from_secs(5), |s| {
+        s.motion_id == id && s.motion_state == MotionState::Failed as u32
+    });
+    let s = probe.last_status.unwrap();
+    assert_eq!(s.motion_error, ErrorCode::JointStateStale as u32, "{s:?}");
+    probe.watch(Duration::from_millis(300));
+    // The whole stream, the stop included: no reversal towards the frozen
+    // measurement (that would break the acceleration bound), then at rest.
+    check_command_steps(&probe.commands, &velocity_limits(), 8.0, 0.004).unwrap();
+    let last = *probe.commands.last().unwrap();
+    assert_eq!(last.mode, JointCommandMode::Hold as u32);
+    assert!(
+        probe
+            .commands
+            .iter()
+            .rev()
+            .take(25)
+            .all(|c| c.q_rad == last.q_rad)
+    );
+    // Without fresh state there is no way out, not even by resume.
+    assert_eq!(
+        request_kind(&mut probe, CommandKind::Resume),
+        ErrorCode::NotReady
+    );
+}
+
+#[test]
+fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume() {
+    let prefix = unique_prefix("servo_stop");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let id = slow_move(&mut probe, [0.45, 0.25, 0.35]);
+    wait_moving(&mut probe, id);
+    probe.watch(Duration::from_millis(300));
+    servo.signal(libc::SIGSTOP);
+    probe.wait_status("fault hold", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::FaultHold as u32
+    });
+    probe.watch(Duration::from_millis(300));
+    check_command_steps(&probe.commands, &velocity_limits(), 8.0, 0.004).unwrap();
+    let stopped = *probe.commands.last().unwrap();
+    assert_eq!(stopped.mode, JointCommandMode::Hold as u32);
+    probe.commands.clear();
+    servo.signal(libc::SIGCONT);
+    probe.wait_status("recovery into hold", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    probe.watch(Duration::from_millis(200));
+    // The servo came back where it was: the command is its measurement.
+    let state = probe.last_state.expect("joint state after the return");
+    let held = *probe.commands.last().unwrap();
+    for i in 0..7 {
+        assert!(
+            (held.q_rad[i] - state.q_rad[i]).abs() < 0.01,
+            "joint {i}: held {} measured {}",
+            held.q_rad[i],
+            state.q_rad[i]
+        );
+    }
+    assert!(
+        probe
+            .commands
+            .iter()
+            .rev()
+            .take(25)
+            .all(|c| c.q_rad == held.q_rad)
+    );
+    // Recovered, but only an explicit resume moves the arm again.
+    let r = probe.request(CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: [0.45, 0.0, 0.4],
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    });
+    assert_eq!(r.error, ErrorCode::OnHold as u32, "{r:?}");
+    assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
+    let id = slow_move(&mut probe, [0.45, 0.0, 0.4]);
+    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
+        s.motion_id == id && s.motion_state != MotionState::Moving as u32
+    });
+    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+}
+
+#[test]
+fn a_daemon_killed_under_a_running_servo_is_replaced_cleanly_on_the_same_prefix() {
+    let prefix = unique_prefix("daemon_kill");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let _servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let id = slow_move(&mut probe, [0.45, -0.2, 0.4]);
+    wait_moving(&mut probe, id);
+    probe.watch(Duration::from_millis(300));
+    daemon.kill9();
+    // The servo's own watchdog brakes and holds.
+    let t0 = Instant::now();
+    loop {
+        probe.poll();
+        if probe
+            .last_state
+            .is_some_and(|s| s.status_flags & joint_state_flags::WATCHDOG_HOLD != 0)
+        {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "no watchdog hold");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    probe.watch(Duration::from_millis(300));
+    let resting = probe.last_state.unwrap();
+    probe.commands.clear();
+    // A new daemon on the same prefix: its first command is the
+    // measurement, and it takes moves again.
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    probe.wait_status("the new daemon ready", Duration::from_secs(20), |s| {
+        s.mode == DaemonMode::Idle as u32 && s.motion_id == 0
+    });
+    let first = *probe.commands.first().expect("commands of the new daemon");
+    assert_eq!(first.seq, 1, "{first:?}");
+    for i in 0..7 {
+        assert!(
+            (first.q_rad[i] - resting.q_rad[i]).abs() < 1e-3,
+            "joint {i}"
+        );
+    }
+    let id = slow_move(&mut probe, [0.45, 0.0, 0.4]);
+    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
+        s.motion_id == id && s.motion_state != MotionState::Moving as u32
+    });
+    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+}
+
+#[test]
+fn the_daemon_survives_a_stopped_and_a_killed_recorder_and_the_prefix_records_again() {
+    let prefix = unique_prefix("recorder_kill");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let _servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let out = std::env::temp_dir().join(format!("{prefix}a.mcap"));
+    let recorder = Proc::start(
+        "apprentice-recorder",
+        &[
+            "--bus-prefix".into(),
+            prefix.clone(),
+            "-o".into(),
+            out.to_string_lossy().into_owned(),
+        ],
+    );
+    probe.watch(Duration::from_millis(500));
+    recorder.signal(libc::SIGSTOP);
+    let id = slow_move(&mut probe, [0.45, 0.1, 0.42]);
+    probe.watch(Duration::from_millis(500));
+    recorder.kill9();
+    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
+        s.motion_id == id && s.motion_state != MotionState::Moving as u32
+    });
+    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+    // Another recorder on the same prefix records what the bus carries.
+    let again = std::env::temp_dir().join(format!("{prefix}b.mcap"));
+    let out = cli(
+        &prefix,
+        &[
+            "record",
+            "-o",
+            again.to_str().unwrap(),
+            "--duration",
+            "1",
+            "--json",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let written = |service: &str| {
+        v["services"]
+            .as_array()
+            .and_then(|a| a.iter().find(|s| s["service"] == service))
+            .and_then(|s| s["written"].as_u64())
+            .unwrap_or(0)
+    };
+    assert!(written("apprentice/joint_state") > 100, "{v}");
+    assert!(written("apprentice/status") > 0, "{v}");
+    let _ = std::fs::remove_file(std::env::temp_dir().join(format!("{prefix}a.mcap")));
+    let _ = std::fs::remove_file(again);
+    assert!(
+        probe
+            .last_status
+            .is_some_and(|s| s.mode == DaemonMode::Tracking as u32),
+        "{:?}",
+        probe.last_status
+    );
 }
