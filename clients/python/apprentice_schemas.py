@@ -30,6 +30,7 @@ JOINT_COMMAND_EVENT = "apprentice/joint_command/event"
 TASK_SETPOINT = "apprentice/task_setpoint"
 STATUS = "apprentice/status"
 COMMAND = "apprentice/command"
+LIMITS = "apprentice/limits"
 CAMERA_TOP = "apprentice/camera/top"
 CAMERA_TOP_EVENT = "apprentice/camera/top/event"
 WORLD_TRUTH = "apprentice/world/truth"
@@ -496,6 +497,38 @@ class CommandResponse(ctypes.Structure):
         return "apprentice::CommandResponse/1"
 
 
+class DaemonLimits(ctypes.Structure):
+    """The limits the daemon enforces (`apprentice/limits`, published once, history 1)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("workspace_min_m", _f64 * 3),
+        ("workspace_max_m", _f64 * 3),
+        ("joint_lower_rad", _joints),
+        ("joint_upper_rad", _joints),
+        ("joint_velocity_rad_s", _joints),
+        ("joint_limit_margin_rad", _f64),
+        ("joint_accel_limit_rad_s2", _f64),
+        ("setpoint_max_speed_m_s", _f64),
+        ("setpoint_max_angular_speed_rad_s", _f64),
+        ("following_error_limit_rad", _f64),
+        ("request_max_age_ns", _u64),
+        ("request_max_lead_ns", _u64),
+        ("joint_state_max_age_ns", _u64),
+        ("perception_max_age_ns", _u64),
+        ("ik_period_ns", _u64),
+        ("task_period_ns", _u64),
+        ("tracker_class_count", _u32),
+        ("joint_count", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::DaemonLimits/1"
+
+
 class CameraFrameHeader(ctypes.Structure):
     """User header of an `apprentice/camera/top` sample (pixels: the `[u8]` payload)."""
 
@@ -829,6 +862,7 @@ LAYOUTS = [
     (DaemonStatus, 520, 8),
     (CommandRequest, 184, 8),
     (CommandResponse, 40, 8),
+    (DaemonLimits, 352, 8),
     (CameraFrameHeader, 120, 8),
     (ObstacleTruth, 72, 8),
     (WorldTruth, 832, 8),
@@ -858,6 +892,7 @@ assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 832
 assert ctypes.sizeof(CommandRequest) == 184
 assert ctypes.sizeof(CommandResponse) == 40
+assert ctypes.sizeof(DaemonLimits) == 352
 assert ctypes.sizeof(ObstacleClassModel) == 96
 assert ctypes.sizeof(DmpModel) == 1616
 assert ctypes.sizeof(TaskModel) == 59768

@@ -55,6 +55,7 @@ SERVICES = {
     s.TASK_SETPOINT: (s.TaskSetpoint,),
     s.STATUS: (s.DaemonStatus,),
     s.COMMAND: (s.CommandRequest, s.CommandResponse),
+    s.LIMITS: (s.DaemonLimits,),
     s.CAMERA_TOP: (),
     s.CAMERA_TOP_EVENT: (),
     s.WORLD_TRUTH: (s.WorldTruth,),

@@ -107,6 +107,44 @@ pub const REQUEST_MAX_AGE_NS: u64 = 500_000_000;
 /// be restamped in the daemon's clock by the link that carries it.
 pub const REQUEST_MAX_LEAD_NS: u64 = 5_000_000;
 
+/// The limits the daemon enforces, as published on `apprentice/limits`
+/// for clients to check before they send (`tracker_class_count`: the task
+/// pipeline's obstacle classes, 0 without one).
+pub fn published_limits(
+    model: &RobotModel,
+    config: &DaemonConfig,
+    tracker_class_count: u32,
+) -> shm_schemas::DaemonLimits {
+    let ik_period_ns = (1e9 / config.ik_loop.rate_hz).round() as u64;
+    let n = model.joint_count().min(shm_schemas::MAX_JOINTS);
+    let mut l = shm_schemas::DaemonLimits {
+        seq: 1,
+        workspace_min_m: config.safety.workspace_min_m,
+        workspace_max_m: config.safety.workspace_max_m,
+        joint_limit_margin_rad: config.safety.joint_limit_margin_rad,
+        joint_accel_limit_rad_s2: config.ik_loop.joint_accel_limit_rad_s2,
+        setpoint_max_speed_m_s: config.safety.setpoint_max_speed_m_s,
+        setpoint_max_angular_speed_rad_s: config.safety.setpoint_max_angular_speed_rad_s,
+        following_error_limit_rad: config.safety.following_error_limit_rad,
+        request_max_age_ns: REQUEST_MAX_AGE_NS,
+        request_max_lead_ns: REQUEST_MAX_LEAD_NS,
+        joint_state_max_age_ns: u64::from(config.ik_loop.stale_cycles) * ik_period_ns,
+        perception_max_age_ns: (config.task_loop.perception_max_age_s * 1e9).round() as u64,
+        ik_period_ns,
+        task_period_ns: (1e9 / config.task_loop.rate_hz).round() as u64,
+        tracker_class_count,
+        joint_count: n as u32,
+        ..shm_schemas::DaemonLimits::default()
+    };
+    let lim = &model.limits;
+    for i in 0..n {
+        l.joint_lower_rad[i] = lim.lower_rad[i];
+        l.joint_upper_rad[i] = lim.upper_rad[i];
+        l.joint_velocity_rad_s[i] = lim.velocity_rad_s[i];
+    }
+    l
+}
+
 /// Clients the guard remembers: the command service's `max_clients`.
 const GUARDED_CLIENTS: usize = 16;
 
@@ -375,6 +413,34 @@ fn solve(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_published_limits_are_the_enforced_ones() {
+        let config = DaemonConfig::embedded();
+        let model = RobotModel::load(&config.robot).unwrap();
+        let l = published_limits(&model, &config, 2);
+        assert_eq!(l.workspace_min_m, [-0.9, -0.9, 0.02]);
+        assert_eq!(l.workspace_max_m, [0.9, 0.9, 1.2]);
+        assert_eq!(l.joint_count, 7);
+        assert_eq!(l.joint_upper_rad[0], model.limits.upper_rad[0]);
+        assert_eq!(l.joint_velocity_rad_s[6], model.limits.velocity_rad_s[6]);
+        assert_eq!(l.joint_lower_rad[7], 0.0);
+        // 3 cycles at 250 Hz; the shipped perception bound; 50 Hz tasks.
+        assert_eq!(l.joint_state_max_age_ns, 12_000_000);
+        assert_eq!(l.perception_max_age_ns, 120_000_000);
+        assert_eq!((l.ik_period_ns, l.task_period_ns), (4_000_000, 20_000_000));
+        assert_eq!(l.request_max_age_ns, REQUEST_MAX_AGE_NS);
+        assert_eq!(l.tracker_class_count, 2);
+        // A MoveJoints target at the published margin is refused, just
+        // inside it accepted: the same numbers as the check.
+        let lim = &model.limits;
+        let mut q = [0.0; 7];
+        q.copy_from_slice(&crate::robot::PANDA_READY_RAD);
+        q[0] = l.joint_upper_rad[0] - l.joint_limit_margin_rad + 1e-6;
+        assert!(safety::validate_joints(&q, 7, lim, l.joint_limit_margin_rad).is_err());
+        q[0] = l.joint_upper_rad[0] - l.joint_limit_margin_rad - 1e-6;
+        assert!(safety::validate_joints(&q, 7, lim, l.joint_limit_margin_rad).is_ok());
+    }
 
     const NOW: u64 = 100_000_000_000;
 

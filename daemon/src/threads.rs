@@ -540,6 +540,14 @@ impl<'a> Service<'a> {
             thread: "service",
             source,
         })?;
+        // What a client needs to check a request before it sends it.
+        let classes = crate::tgp::pipeline::TaskConfig::embedded()
+            .map_or(0, |c| c.tracker.classes.len() as u32);
+        let mut limits = command_check::published_limits(model, config, classes);
+        limits.stamp_ns = monotonic_ns();
+        if ports.send_limits(&limits).is_err() {
+            tracing::warn!("could not publish the daemon's limits on apprentice/limits");
+        }
         let cleaned = ports.cleanup_dead_nodes();
         if cleaned > 0 {
             tracing::info!("removed the resources of {cleaned} dead bus node(s)");
@@ -597,6 +605,8 @@ impl<'a> Service<'a> {
                 .serve(|client, req| self.requests.handle(client, req));
             let now = monotonic_ns();
             if now >= next_status_ns {
+                // Late subscribers get the limits (history 1) from here.
+                let _ = self.ports.maintain_limits();
                 self.publish_status(now);
                 next_status_ns = now + status_period_ns;
             }

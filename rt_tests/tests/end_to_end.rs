@@ -736,3 +736,45 @@ fn replayed_or_stale_commands_are_refused_and_a_late_stop_still_stops() {
     });
     assert_eq!(r.error, ErrorCode::ReplayedRequest as u32, "{r:?}");
 }
+
+#[test]
+fn a_client_that_attaches_late_receives_the_limits_the_daemon_enforces() {
+    use iceoryx2::prelude::*;
+    let prefix = unique_prefix("limits");
+    let (_daemon, _servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    // Attach after the daemon published them (history 1).
+    let config = shm_schemas::services::bus_config(Some(&prefix)).unwrap();
+    let node = shm_schemas::services::node::<ipc::Service>("late-client", &config).unwrap();
+    let sub = shm_schemas::services::limits(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let limits = loop {
+        if let Ok(Some(s)) = sub.receive() {
+            break *s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no limits");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(limits.seq, 1);
+    assert_eq!(limits.joint_count, 7);
+    assert_eq!(limits.workspace_min_m, [-0.9, -0.9, 0.02]);
+    // The relaxed config's staleness: 50 cycles of 4 ms.
+    assert_eq!(limits.joint_state_max_age_ns, 200_000_000);
+    assert_eq!(limits.tracker_class_count, 2);
+    // A target just outside the published box is refused with the axis.
+    let r = probe.request(CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: [0.4, 0.0, limits.workspace_min_m[2] - 1e-3],
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    });
+    assert_eq!(r.error, ErrorCode::OutsideWorkspace as u32, "{r:?}");
+    assert_eq!(r.detail_index, 2);
+}

@@ -759,6 +759,89 @@ impl ErrorCode {
     }
 }
 
+/// The limits the daemon enforces, so a client can check a request before
+/// it sends it. Published once at start on `apprentice/limits` (history 1:
+/// a late subscriber gets it too).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("apprentice::DaemonLimits/1")]
+pub struct DaemonLimits {
+    /// CLOCK_MONOTONIC time of publication, ns.
+    pub stamp_ns: u64,
+    /// Sample counter (1: the daemon's start).
+    pub seq: u64,
+    /// Lower corner of the box the flange must stay in, base frame, m.
+    pub workspace_min_m: [f64; 3],
+    /// Upper corner of that box, base frame, m.
+    pub workspace_max_m: [f64; 3],
+    /// Lower joint position limits, rad.
+    pub joint_lower_rad: [f64; MAX_JOINTS],
+    /// Upper joint position limits, rad.
+    pub joint_upper_rad: [f64; MAX_JOINTS],
+    /// Joint velocity limits, rad/s.
+    pub joint_velocity_rad_s: [f64; MAX_JOINTS],
+    /// A `MoveJoints` target must stay this far inside the position
+    /// limits, rad.
+    pub joint_limit_margin_rad: f64,
+    /// Largest change of commanded joint velocity per second (also every
+    /// controlled stop's deceleration), rad/s^2.
+    pub joint_accel_limit_rad_s2: f64,
+    /// Fastest flange speed of a setpoint or between two path poses, m/s.
+    pub setpoint_max_speed_m_s: f64,
+    /// Fastest flange rotation of a setpoint or between two path poses,
+    /// rad/s.
+    pub setpoint_max_angular_speed_rad_s: f64,
+    /// |command - measurement| beyond this is a fault hold, rad.
+    pub following_error_limit_rad: f64,
+    /// Oldest `CommandRequest.stamp_ns` accepted when served, ns.
+    pub request_max_age_ns: u64,
+    /// Furthest ahead of the daemon's clock a request may be stamped, ns.
+    pub request_max_lead_ns: u64,
+    /// No fresh joint state for this long is a fault hold, ns.
+    pub joint_state_max_age_ns: u64,
+    /// Oldest camera frame a task plans on, ns.
+    pub perception_max_age_ns: u64,
+    /// IK period, ns.
+    pub ik_period_ns: u64,
+    /// Task period, ns (a `TaskModel`'s `period_ns` must equal it).
+    pub task_period_ns: u64,
+    /// Obstacle classes of the tracker (a `TaskModel`'s `class_count` must
+    /// equal it).
+    pub tracker_class_count: u32,
+    /// Joints of the robot.
+    pub joint_count: u32,
+}
+
+impl Default for DaemonLimits {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            workspace_min_m: [0.0; 3],
+            workspace_max_m: [0.0; 3],
+            joint_lower_rad: [0.0; MAX_JOINTS],
+            joint_upper_rad: [0.0; MAX_JOINTS],
+            joint_velocity_rad_s: [0.0; MAX_JOINTS],
+            joint_limit_margin_rad: 0.0,
+            joint_accel_limit_rad_s2: 0.0,
+            setpoint_max_speed_m_s: 0.0,
+            setpoint_max_angular_speed_rad_s: 0.0,
+            following_error_limit_rad: 0.0,
+            request_max_age_ns: 0,
+            request_max_lead_ns: 0,
+            joint_state_max_age_ns: 0,
+            perception_max_age_ns: 0,
+            ik_period_ns: 0,
+            task_period_ns: 0,
+            tracker_class_count: 0,
+            joint_count: 0,
+        }
+    }
+}
+
+const _: () = assert!(core::mem::size_of::<DaemonLimits>() == 352);
+const _: () = assert!(core::mem::align_of::<DaemonLimits>() == 8);
+
 /// A command to the daemon.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]

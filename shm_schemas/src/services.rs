@@ -50,6 +50,8 @@ pub const TASK_SETPOINT: &str = "apprentice/task_setpoint";
 pub const STATUS: &str = "apprentice/status";
 /// Request/response service of [`CommandRequest`] / [`CommandResponse`].
 pub const COMMAND: &str = "apprentice/command";
+/// Service name of the limits the daemon enforces ([`crate::DaemonLimits`]).
+pub const LIMITS: &str = "apprentice/limits";
 
 /// Service name of the top-down camera: `[u8]` pixels with a
 /// [`CameraFrameHeader`](crate::CameraFrameHeader) user header.
@@ -290,6 +292,25 @@ pub fn task_model<S: Service>(
         .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| err(TASK_MODEL, e))
+}
+
+/// [`LIMITS`]: one publisher (the daemon, once at start), history 1 so a
+/// client that subscribes later still gets them (delivered when the
+/// daemon next updates its connections), buffer 1, 16 subscribers.
+pub fn limits<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::DaemonLimits, ()>, OpenError> {
+    node.service_builder(&name(LIMITS)?)
+        .publish_subscribe::<crate::DaemonLimits>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .max_publishers(1)
+        .max_subscribers(16)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(LIMITS, e))
 }
 
 /// Pub/sub factory of a message topic between non-RT peers: a few

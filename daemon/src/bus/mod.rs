@@ -11,8 +11,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
-    CommandRequest, CommandResponse, DaemonStatus, IkCycleTrace, JointCommand, JointState,
-    PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    CommandRequest, CommandResponse, DaemonLimits, DaemonStatus, IkCycleTrace, JointCommand,
+    JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
 };
 
 pub use iceoryx2::config::Config as BusConfig;
@@ -308,6 +308,7 @@ impl TaskPorts {
 pub struct ServicePorts {
     node: Node<Svc>,
     status: Publisher<Svc, DaemonStatus, ()>,
+    limits: Publisher<Svc, DaemonLimits, ()>,
     server: Server<Svc, CommandRequest, (), CommandResponse, ()>,
     paths: Subscriber<Svc, PosePath, ()>,
 }
@@ -320,6 +321,10 @@ impl ServicePorts {
             .publisher_builder()
             .create()
             .map_err(|e| port_err(services::STATUS, e))?;
+        let limits = services::limits(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::LIMITS, e))?;
         let server = services::command(&node)?
             .server_builder()
             .create()
@@ -331,6 +336,7 @@ impl ServicePorts {
         Ok(Self {
             node,
             status,
+            limits,
             server,
             paths,
         })
@@ -355,6 +361,20 @@ impl ServicePorts {
     /// Publishes a status sample.
     pub fn send_status(&self, status: &DaemonStatus) -> Result<(), IoFault> {
         publish(&self.status, status)
+    }
+
+    /// Publishes the limits (once, at start).
+    pub fn send_limits(&self, limits: &DaemonLimits) -> Result<(), IoFault> {
+        publish(&self.limits, limits)
+    }
+
+    /// Delivers the limits' history to clients that subscribed since the
+    /// last call (iceoryx2 connects a new subscriber, and hands it the
+    /// history, only when the publisher sends or updates its connections).
+    pub fn maintain_limits(&self) -> Result<(), IoFault> {
+        self.limits
+            .update_connections()
+            .map_err(|_| IoFault::Connect)
     }
 
     /// Answers every pending request with `handle`.
