@@ -149,8 +149,19 @@ pub fn node<S: Service>(node_name: &str, config: &Config) -> Result<Node<S>, Ope
         .map_err(|e| err("<node>", e))
 }
 
-/// Pub/sub factory of a joint-rate topic: a reader keeps the newest few
-/// samples and never blocks the writer (safe overflow drops the oldest).
+/// Buffer of a loop's subscriber on a joint-rate topic: a loop reads the
+/// newest sample each cycle, so a few suffice.
+pub const LOOP_BUFFER_SIZE: usize = 4;
+
+/// Deepest subscriber buffer of a joint-rate topic (the default of a
+/// subscriber that asks for none: the recorder's): 256 ms at 250 Hz, so a
+/// reader stalled by the host for up to that long loses nothing.
+pub const JOINT_RATE_MAX_BUFFER_SIZE: usize = 64;
+
+/// Pub/sub factory of a joint-rate topic: a reader keeps up to
+/// [`JOINT_RATE_MAX_BUFFER_SIZE`] samples (loops ask for
+/// [`LOOP_BUFFER_SIZE`]) and never blocks the writer (safe overflow drops
+/// the oldest).
 /// One publisher only: a second writer (a rogue tool, a second daemon or
 /// servo) is refused at port creation instead of fighting over the arm. A
 /// crashed writer's port is freed by the dead-node cleanup every node runs
@@ -163,7 +174,7 @@ fn joint_rate_topic<S: Service, T: core::fmt::Debug + ZeroCopySend>(
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
         .history_size(1)
-        .subscriber_max_buffer_size(4)
+        .subscriber_max_buffer_size(JOINT_RATE_MAX_BUFFER_SIZE)
         .subscriber_max_borrowed_samples(2)
         .max_publishers(1)
         .max_subscribers(16)
@@ -185,21 +196,21 @@ fn event_service<S: Service>(
         .map_err(|e| err(service, e))
 }
 
-/// [`JOINT_STATE`]: history 1, buffer 4, 1 publisher, 16 subscribers.
+/// [`JOINT_STATE`]: history 1, buffer up to 64, 1 publisher, 16 subscribers.
 pub fn joint_state<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, JointState, ()>, OpenError> {
     joint_rate_topic(node, JOINT_STATE)
 }
 
-/// [`JOINT_COMMAND`]: history 1, buffer 4, 1 publisher, 16 subscribers.
+/// [`JOINT_COMMAND`]: history 1, buffer up to 64, 1 publisher, 16 subscribers.
 pub fn joint_command<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, JointCommand, ()>, OpenError> {
     joint_rate_topic(node, JOINT_COMMAND)
 }
 
-/// [`TASK_SETPOINT`]: history 1, buffer 4, 1 publisher, 16 subscribers.
+/// [`TASK_SETPOINT`]: history 1, buffer up to 64, 1 publisher, 16 subscribers.
 pub fn task_setpoint<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, TaskSetpoint, ()>, OpenError> {
@@ -266,7 +277,7 @@ pub fn camera_top_event<S: Service>(node: &Node<S>) -> Result<event::PortFactory
     event_service(node, CAMERA_TOP_EVENT)
 }
 
-/// [`WORLD_TRUTH`]: like the joint-rate topics (history 1, buffer 4).
+/// [`WORLD_TRUTH`]: like the joint-rate topics (history 1, buffer up to 64).
 pub fn world_truth<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, crate::WorldTruth, ()>, OpenError> {

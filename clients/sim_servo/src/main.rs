@@ -308,6 +308,7 @@ fn run(args: Args) -> Result<(), AppError> {
     let notifier = services::notifier(&state_event, services::JOINT_STATE_EVENT)?;
     let command_sub = services::joint_command(&node)?
         .subscriber_builder()
+        .buffer_size(services::LOOP_BUFFER_SIZE)
         .create()
         .map_err(port_err("joint command subscriber"))?;
 

@@ -468,6 +468,7 @@ fn run(args: Args) -> Result<(), AppError> {
         .map_err(port_err("world truth publisher"))?;
     let state_sub = services::joint_state(&node)?
         .subscriber_builder()
+        .buffer_size(services::LOOP_BUFFER_SIZE)
         .create()
         .map_err(port_err("joint state subscriber"))?;
     let mut judge = GraspJudge::open(&node)?;

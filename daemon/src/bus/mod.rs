@@ -108,10 +108,12 @@ impl IkPorts {
         let node = services::node::<Svc>("apprentice-daemon-ik", config)?;
         let joint_state = services::joint_state(&node)?
             .subscriber_builder()
+            .buffer_size(services::LOOP_BUFFER_SIZE)
             .create()
             .map_err(|e| port_err(services::JOINT_STATE, e))?;
         let setpoint = services::task_setpoint(&node)?
             .subscriber_builder()
+            .buffer_size(services::LOOP_BUFFER_SIZE)
             .create()
             .map_err(|e| port_err(services::TASK_SETPOINT, e))?;
         let command = services::joint_command(&node)?
@@ -216,6 +218,7 @@ impl TaskPorts {
         let node = services::node::<Svc>("apprentice-daemon-task", config)?;
         let joint_state = services::joint_state(&node)?
             .subscriber_builder()
+            .buffer_size(services::LOOP_BUFFER_SIZE)
             .create()
             .map_err(|e| port_err(services::JOINT_STATE, e))?;
         let setpoint = services::task_setpoint(&node)?
