@@ -355,12 +355,13 @@ impl IkLoop {
     /// One cycle of a controlled stop: the commanded velocity falls towards
     /// zero at the joint acceleration limit (one scale for all joints, so
     /// the joint-space path stays straight), integrated from the last
-    /// command, never from a measurement. Returns the new velocity (zero
-    /// once stopped).
+    /// command, never from a measurement. Returns the new velocity and the
+    /// command's mode: `Position` while braking (the servo follows the
+    /// ramp), `Hold` at rest.
     ///
     /// # Real-time
     /// No allocation.
-    fn stop_step(&mut self) -> JointVector {
+    fn stop_step(&mut self) -> (JointVector, JointCommandMode) {
         let dv = self.config.joint_accel_limit_rad_s2 * self.dt_s;
         let fastest = self.qd_command_rad_s.amax();
         let scale = if fastest <= dv {
@@ -376,7 +377,12 @@ impl IkLoop {
             qd[i] = (q - self.q_command_rad[i]) / self.dt_s;
             self.q_command_rad[i] = q;
         }
-        qd
+        let mode = if qd.amax() > 0.0 {
+            JointCommandMode::Position
+        } else {
+            JointCommandMode::Hold
+        };
+        (qd, mode)
     }
 
     /// One IK cycle. `state` and `setpoint` are the newest samples received
@@ -483,22 +489,16 @@ impl IkLoop {
                         self.rejected += 1;
                         self.supervisor.on_rejected_command();
                         fault = Some(shm_schemas::ErrorCode::CommandRejected);
-                        qd = self.stop_step();
-                        mode = JointCommandMode::Position;
+                        (qd, mode) = self.stop_step();
                     }
                 }
             }
             (Action::Track, None) => {
-                // Tracking without any setpoint: hold where commanded.
+                // Tracking without any setpoint: stop where commanded.
                 s_flags |= safety_flags::SETPOINT_STALE;
+                (qd, mode) = self.stop_step();
             }
-            (Action::Stop, _) => {
-                qd = self.stop_step();
-                if qd.amax() > 0.0 {
-                    // Still braking: the servo follows the ramp.
-                    mode = JointCommandMode::Position;
-                }
-            }
+            (Action::Stop, _) => (qd, mode) = self.stop_step(),
             (Action::Adopt { q_rad }, _) => self.q_command_rad = q_rad,
         }
         if self.supervisor.mode() == DaemonMode::EStop {
