@@ -35,6 +35,26 @@ fn slow_move(probe: &mut Probe, xyz: [f64; 3]) -> u64 {
     r.motion_id
 }
 
+/// Waits until motion `id` has ended and asserts it arrived.
+fn assert_arrives(probe: &mut Probe, id: u64) {
+    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
+        s.motion_id == id && s.motion_state != MotionState::Moving as u32
+    });
+    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+}
+
+/// Daemon (relaxed staleness, `servo_args` for the servo) and sim-servo on
+/// `prefix`, and a probe that has seen the daemon ready. The daemon's
+/// config file is returned for a restart.
+fn stack(prefix: &str, servo_args: &[&str]) -> (Proc, Proc, Probe, std::path::PathBuf) {
+    let cfg = config_file(prefix, RELAXED_STALE_CYCLES);
+    let daemon = start_daemon(prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(prefix, servo_args);
+    let mut probe = Probe::new(prefix);
+    probe.wait_ready();
+    (daemon, servo, probe, cfg)
+}
+
 fn wait_moving(probe: &mut Probe, id: u64) {
     probe.wait_status("motion under way", Duration::from_secs(20), |s| {
         s.motion_id == id
@@ -148,11 +168,7 @@ fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again
 #[test]
 fn a_task_with_no_world_is_refused_blind_by_the_daemon_itself() {
     let prefix = unique_prefix("no_world");
-    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let _servo = start_servo(&prefix, &[]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
+    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
     let id = run_task(&mut probe);
     let s = probe.wait_status("the task's end", Duration::from_secs(10), |s| {
         s.motion_id == id && s.motion_state == MotionState::Failed as u32
@@ -211,11 +227,7 @@ fn a_frozen_joint_state_stops_from_the_last_command_within_the_limits() {
 #[test]
 fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume() {
     let prefix = unique_prefix("servo_stop");
-    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let servo = start_servo(&prefix, &[]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
+    let (_daemon, servo, mut probe, _) = stack(&prefix, &[]);
     let id = slow_move(&mut probe, [0.45, 0.25, 0.35]);
     wait_moving(&mut probe, id);
     probe.watch(Duration::from_millis(300));
@@ -264,20 +276,13 @@ fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume()
     assert_eq!(r.error, ErrorCode::OnHold as u32, "{r:?}");
     assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
     let id = slow_move(&mut probe, [0.45, 0.0, 0.4]);
-    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
-        s.motion_id == id && s.motion_state != MotionState::Moving as u32
-    });
-    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+    assert_arrives(&mut probe, id);
 }
 
 #[test]
 fn a_daemon_killed_under_a_running_servo_is_replaced_cleanly_on_the_same_prefix() {
     let prefix = unique_prefix("daemon_kill");
-    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let _servo = start_servo(&prefix, &[]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
+    let (daemon, _servo, mut probe, cfg) = stack(&prefix, &[]);
     let id = slow_move(&mut probe, [0.45, -0.2, 0.4]);
     wait_moving(&mut probe, id);
     probe.watch(Duration::from_millis(300));
@@ -313,20 +318,13 @@ fn a_daemon_killed_under_a_running_servo_is_replaced_cleanly_on_the_same_prefix(
         );
     }
     let id = slow_move(&mut probe, [0.45, 0.0, 0.4]);
-    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
-        s.motion_id == id && s.motion_state != MotionState::Moving as u32
-    });
-    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+    assert_arrives(&mut probe, id);
 }
 
 #[test]
 fn the_daemon_survives_a_stopped_and_a_killed_recorder_and_the_prefix_records_again() {
     let prefix = unique_prefix("recorder_kill");
-    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let _servo = start_servo(&prefix, &[]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
+    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
     let out = std::env::temp_dir().join(format!("{prefix}a.mcap"));
     let recorder = Proc::start(
         "apprentice-recorder",
@@ -342,10 +340,7 @@ fn the_daemon_survives_a_stopped_and_a_killed_recorder_and_the_prefix_records_ag
     let id = slow_move(&mut probe, [0.45, 0.1, 0.42]);
     probe.watch(Duration::from_millis(500));
     recorder.kill9();
-    let s = probe.wait_status("arrival", Duration::from_secs(30), |s| {
-        s.motion_id == id && s.motion_state != MotionState::Moving as u32
-    });
-    assert_eq!(s.motion_state, MotionState::Arrived as u32, "{s:?}");
+    assert_arrives(&mut probe, id);
     // Another recorder on the same prefix records what the bus carries.
     let again = std::env::temp_dir().join(format!("{prefix}b.mcap"));
     let out = cli(
@@ -388,11 +383,7 @@ fn the_daemon_survives_a_stopped_and_a_killed_recorder_and_the_prefix_records_ag
 #[test]
 fn a_recorder_stalled_for_150_ms_loses_no_joint_rate_sample() {
     let prefix = unique_prefix("recorder_stall");
-    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let _servo = start_servo(&prefix, &[]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
+    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
     let out = std::env::temp_dir().join(format!("{prefix}stall.mcap"));
     let recorder = std::process::Command::new(binary("apprentice-recorder"))
         .args(["--bus-prefix", &prefix, "-o"])
