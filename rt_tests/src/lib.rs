@@ -172,10 +172,11 @@ pub fn start_world(prefix: &str, extra: &[&str]) -> Proc {
 }
 
 /// The sim-world with one static obstacle out of the task's way, as
-/// `apprentice run` starts it: a task plans only on fresh camera frames
-/// (docs/SAFETY.md), so every test that runs one needs a camera.
+/// `apprentice run` starts it, once it runs: a task plans only on fresh
+/// camera frames (docs/SAFETY.md), so every test that runs one needs a
+/// camera.
 pub fn start_quiet_world(prefix: &str) -> Proc {
-    start_world(
+    let world = start_world(
         prefix,
         &[
             "--obstacle",
@@ -184,7 +185,37 @@ pub fn start_quiet_world(prefix: &str) -> Proc {
             "0.65,0.25",
             "--single-obstacle",
         ],
-    )
+    );
+    wait_world_running(prefix);
+    world
+}
+
+/// Waits until the sim-world on `prefix` publishes (its truth, at 200 Hz)
+/// and a few camera periods more, so its frames reach the daemon; panics
+/// after 20 s (a hang guard).
+pub fn wait_world_running(prefix: &str) {
+    let config = services::bus_config(Some(prefix)).expect("bus config");
+    let node = services::node::<Svc>(&format!("rt-world-wait-{}", std::process::id()), &config)
+        .expect("node");
+    let truth = services::world_truth(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let start = Instant::now();
+    let mut seen = 0;
+    // A tenth of a second of truth samples (and so of camera frames).
+    while seen < 20 {
+        if let Ok(Some(_)) = truth.receive() {
+            seen += 1;
+        } else {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the sim-world on {prefix} does not publish"
+        );
+    }
 }
 
 /// Runs the `apprentice` CLI to completion.

@@ -114,7 +114,8 @@ fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again
     let mut probe = Probe::new(&prefix);
     probe.wait_ready();
     // Let the tracker see the scene before the task starts.
-    probe.watch(Duration::from_millis(500));
+    wait_world_running(&prefix);
+    probe.watch(Duration::from_millis(200));
     let id = run_task(&mut probe);
     probe.wait_status("task under way", Duration::from_secs(20), |s| {
         s.motion_id == id

@@ -28,9 +28,25 @@ static GLOBAL: CountingAllocator = CountingAllocator;
 /// Tolerant of scheduling stalls on shared VMs, as in end_to_end.rs.
 const RELAXED_STALE_CYCLES: u32 = 50;
 
+/// The tests here each run a whole stack with a sim-world rendering its
+/// camera: one at a time, so four cameras and trackers do not starve each
+/// other's frames on this 2-core machine (a task stops, correctly, when its
+/// frames are late: docs/SAFETY.md).
+static ONE_STACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Daemon + servo (and a sim-world, the camera a task needs) on
-/// `prefix`, and a probe that has seen the daemon ready.
-fn stack(prefix: &str) -> (Proc, [Proc; 2], Probe, DaemonStatus) {
+/// `prefix`, and a probe that has seen the daemon ready. The guard keeps
+/// the other tests' stacks out until the test ends.
+fn stack(
+    prefix: &str,
+) -> (
+    Proc,
+    [Proc; 2],
+    Probe,
+    DaemonStatus,
+    std::sync::MutexGuard<'static, ()>,
+) {
+    let guard = ONE_STACK.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config_file(prefix, RELAXED_STALE_CYCLES);
     let daemon = start_daemon(prefix, &["--config", cfg.to_str().unwrap()]);
     let servo = [start_servo(prefix, &[]), start_quiet_world(prefix)];
@@ -38,7 +54,7 @@ fn stack(prefix: &str) -> (Proc, [Proc; 2], Probe, DaemonStatus) {
     let ready = probe.wait_ready();
     // Read at start-up: no longer needed.
     let _ = std::fs::remove_file(cfg);
-    (daemon, servo, probe, ready)
+    (daemon, servo, probe, ready, guard)
 }
 
 /// The built-in task's start (the servo starts at the ready pose).
@@ -138,7 +154,7 @@ fn wait_arrived(probe: &mut Probe, motion_id: u64) -> DaemonStatus {
 #[test]
 fn a_valid_model_is_adopted_and_drives_the_next_task_while_the_ik_loop_keeps_running() {
     let prefix = unique_prefix("adopt");
-    let (daemon, servo, mut probe, s0) = stack(&prefix);
+    let (daemon, servo, mut probe, s0, _one) = stack(&prefix);
     assert_eq!(s0.model_id, 0, "the built-in model is id 0");
 
     // Same obstacle terms as the built-in model: only the nominal changes.
@@ -197,7 +213,7 @@ fn a_valid_model_is_adopted_and_drives_the_next_task_while_the_ik_loop_keeps_run
 #[test]
 fn an_invalid_model_is_rejected_with_its_reason_and_the_old_model_stays_active() {
     let prefix = unique_prefix("reject");
-    let (daemon, servo, mut probe, _) = stack(&prefix);
+    let (daemon, servo, mut probe, _, _one) = stack(&prefix);
     let pts = line(150, 0.08);
     let (code, v) = push(&prefix, "ok.toml", &model_toml(201, &pts, [0.05, 0.05]));
     assert_eq!(code, Some(0), "{v}");
@@ -271,7 +287,7 @@ fn an_invalid_model_is_rejected_with_its_reason_and_the_old_model_stays_active()
 #[test]
 fn a_model_arriving_mid_task_waits_for_the_task_to_end_and_is_then_adopted() {
     let prefix = unique_prefix("pending");
-    let (daemon, servo, mut probe, _) = stack(&prefix);
+    let (daemon, servo, mut probe, _, _one) = stack(&prefix);
     // A 6 s task.
     let first = line(300, 0.1);
     let (code, v) = push(

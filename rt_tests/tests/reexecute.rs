@@ -13,9 +13,9 @@ use std::time::Duration;
 use apprentice_rt_tests::*;
 
 /// The tests here each run a whole stack and a recorder: one at a time, so
-/// on a 2-core host the recorder keeps up with the 250 Hz topics (their
-/// readers buffer 16 ms; a dropped sample makes re-execution refuse, as it
-/// should).
+/// on a 2-core host the recorder keeps up with the 250 Hz topics (its
+/// buffer spans 256 ms of them; a dropped sample makes re-execution
+/// refuse, as it should).
 static ONE_STACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn one_stack() -> std::sync::MutexGuard<'static, ()> {
