@@ -406,15 +406,18 @@ impl IkLoop {
             self.q_measured_rad = q;
         }
         let mut protective_stop = false;
-        let accepted = setpoint.filter(|sp| self.accept_setpoint(sp, now_ns, &mut s_flags));
-        if let Some(sp) = accepted
+        if let Some(sp) = setpoint
             && sp.flags & setpoint_flags::PERCEPTION_STALE != 0
         {
             // The task loop can no longer see the obstacles it plans
-            // around: stop, and hold until an explicit resume.
+            // around: stop, and hold until an explicit resume. A stop is
+            // always safe to take, so it is honoured before the sample's
+            // own checks (its pose is not tracked).
             s_flags |= safety_flags::PERCEPTION_STALE;
             protective_stop = self.supervisor.on_protective_stop();
-        } else if let Some(sp) = accepted {
+        } else if let Some(sp) = setpoint
+            && self.accept_setpoint(sp, now_ns, &mut s_flags)
+        {
             let mut sp = *sp;
             let posture = self.joints(&sp.q_posture_rad);
             sp.q_posture_rad = posture.into();

@@ -208,7 +208,7 @@ impl TaskLoop {
                     if count_allocations_in(|| g.on_frame(header, pixels)).is_err() {
                         *frame_errors += 1;
                     } else {
-                        perception.fused(header);
+                        perception.fused(header, now);
                     }
                 });
             }
@@ -351,23 +351,26 @@ impl TaskLoop {
             {
                 io.board()
                     .set(a.id, MotionState::Failed, ErrorCode::PerceptionStale);
-                let pose = last_setpoint.map(|(_, p)| p).or(measured_pose);
-                if let Some(pose) = pose {
-                    let (p, quat) = pose_to_arrays(&pose);
-                    *seq += 1;
-                    let stop = TaskSetpoint {
-                        stamp_ns: now,
-                        seq: *seq,
-                        motion_id: a.id,
-                        valid_for_ns: period_ns,
-                        base_p_ee_m: p,
-                        base_quat_ee_xyzw: quat,
-                        joint_count: n as u32,
-                        flags: setpoint_flags::PERCEPTION_STALE,
-                        ..TaskSetpoint::default()
-                    };
-                    io.send_setpoint(&stop);
-                }
+                // The IK loop takes the stop whatever the pose; it carries
+                // the last one for readers of the stream.
+                let pose = last_setpoint
+                    .map(|(_, p)| p)
+                    .or(measured_pose)
+                    .unwrap_or_else(Isometry3::identity);
+                let (p, quat) = pose_to_arrays(&pose);
+                *seq += 1;
+                let stop = TaskSetpoint {
+                    stamp_ns: now,
+                    seq: *seq,
+                    motion_id: a.id,
+                    valid_for_ns: period_ns,
+                    base_p_ee_m: p,
+                    base_quat_ee_xyzw: quat,
+                    joint_count: n as u32,
+                    flags: setpoint_flags::PERCEPTION_STALE,
+                    ..TaskSetpoint::default()
+                };
+                io.send_setpoint(&stop);
                 *active = None;
                 *last_setpoint = None;
                 break 'cycle;
@@ -564,23 +567,30 @@ impl PerceptionWatch {
 
     /// A frame arrived at `now_ns`; false if it is already too old to use.
     pub fn arrived(&mut self, header: &CameraFrameHeader, now_ns: u64) -> bool {
+        // The seq is the camera's: saturating, a peer's value never panics.
         if let Some(last) = self.last_seq
-            && header.seq > last + 1
+            && header.seq > last
         {
-            self.frames_missed += header.seq - last - 1;
+            self.frames_missed = self.frames_missed.saturating_add(header.seq - last - 1);
         }
         self.last_seq = Some(self.last_seq.map_or(header.seq, |l| l.max(header.seq)));
-        if now_ns.saturating_sub(header.stamp_ns) > self.max_age_ns {
-            self.frames_late += 1;
+        // Too old, or stamped so far ahead that the camera's clock cannot
+        // be trusted (a frame from the future would look fresh forever).
+        if now_ns.saturating_sub(header.stamp_ns) > self.max_age_ns
+            || header.stamp_ns > now_ns.saturating_add(self.max_age_ns)
+        {
+            self.frames_late = self.frames_late.saturating_add(1);
             return false;
         }
         true
     }
 
-    /// The pipeline took the frame (the tracker refuses one that is not
-    /// newer than the last).
-    pub fn fused(&mut self, header: &CameraFrameHeader) {
-        self.newest_stamp_ns = Some(self.newest_stamp_ns.unwrap_or(0).max(header.stamp_ns));
+    /// The pipeline took the frame at `now_ns` (the tracker refuses one
+    /// that is not newer than the last). Its age counts from its stamp, but
+    /// never from later than its arrival.
+    pub fn fused(&mut self, header: &CameraFrameHeader, now_ns: u64) {
+        let stamp = header.stamp_ns.min(now_ns);
+        self.newest_stamp_ns = Some(self.newest_stamp_ns.unwrap_or(0).max(stamp));
     }
 
     /// Age of the newest fused frame at `now_ns` (`None`: none yet).
@@ -893,6 +903,40 @@ pub fn motion_from_trace(trace: &TaskCycleTrace) -> Option<MotionRequest> {
 mod tests {
     use super::*;
     use nalgebra::UnitQuaternion;
+
+    fn frame(seq: u64, stamp_ns: u64) -> CameraFrameHeader {
+        CameraFrameHeader {
+            seq,
+            stamp_ns,
+            ..CameraFrameHeader::default()
+        }
+    }
+
+    #[test]
+    fn perception_is_fresh_only_on_frames_no_older_than_the_bound_and_never_from_the_future() {
+        const MS: u64 = 1_000_000;
+        let mut w = PerceptionWatch::new(120 * MS);
+        assert!(!w.fresh(1_000 * MS), "no frame yet");
+        let f = frame(1, 990 * MS);
+        assert!(w.arrived(&f, 1_000 * MS));
+        w.fused(&f, 1_000 * MS);
+        assert!(w.fresh(1_100 * MS));
+        assert!(!w.fresh(1_111 * MS), "121 ms old");
+        // Lost frames are counted; a frame already too old is not used.
+        assert!(!w.arrived(&frame(5, 800 * MS), 1_000 * MS));
+        assert_eq!((w.frames_missed, w.frames_late), (3, 1));
+        // A camera clock 1 s ahead: refused, so frames that stop cannot
+        // look fresh forever; one slightly ahead counts from its arrival.
+        assert!(!w.arrived(&frame(6, 2_000 * MS), 1_000 * MS));
+        let ahead = frame(7, 1_010 * MS);
+        assert!(w.arrived(&ahead, 1_000 * MS));
+        w.fused(&ahead, 1_000 * MS);
+        assert_eq!(w.age_ns(1_000 * MS), Some(0));
+        assert!(!w.fresh(1_121 * MS));
+        // A peer's extreme seq values never panic.
+        assert!(w.arrived(&frame(u64::MAX, 1_000 * MS), 1_000 * MS));
+        assert!(w.arrived(&frame(0, 1_000 * MS), 1_000 * MS));
+    }
 
     fn q(v: f64) -> JointVector {
         JointVector::from_fn(|i, _| v + i as f64 * 0.1)
