@@ -384,8 +384,31 @@ fn the_daemon_survives_a_stopped_and_a_killed_recorder_and_the_prefix_records_ag
 #[test]
 fn a_recorder_stalled_for_150_ms_loses_no_joint_rate_sample() {
     let prefix = unique_prefix("recorder_stall");
-    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
+    let (_daemon, _servo, _probe, _) = stack(&prefix, &[]);
     let out = std::env::temp_dir().join(format!("{prefix}stall.mcap"));
+    // Subscribers before the recorder: it reads all three services once
+    // each has one more.
+    use iceoryx2::service::port_factory::PortFactory;
+    let config = shm_schemas::services::bus_config(Some(&prefix)).unwrap();
+    let node = shm_schemas::services::node::<iceoryx2::prelude::ipc::Service>("rt-count", &config)
+        .unwrap();
+    let subscribers = || {
+        [
+            shm_schemas::services::joint_state(&node)
+                .unwrap()
+                .dynamic_config()
+                .number_of_subscribers(),
+            shm_schemas::services::joint_command(&node)
+                .unwrap()
+                .dynamic_config()
+                .number_of_subscribers(),
+            shm_schemas::services::trace_ik(&node)
+                .unwrap()
+                .dynamic_config()
+                .number_of_subscribers(),
+        ]
+    };
+    let before = subscribers();
     let recorder = std::process::Command::new(binary("apprentice-recorder"))
         .args(["--bus-prefix", &prefix, "-o"])
         .arg(&out)
@@ -401,7 +424,18 @@ fn a_recorder_stalled_for_150_ms_loses_no_joint_rate_sample() {
         .stderr(std::process::Stdio::inherit())
         .spawn()
         .unwrap();
-    probe.watch(Duration::from_millis(700));
+    let recorder_start = Instant::now();
+    while subscribers()
+        .iter()
+        .zip(&before)
+        .any(|(now, was)| now <= was)
+    {
+        assert!(
+            recorder_start.elapsed() < Duration::from_secs(20),
+            "the recorder does not subscribe"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
     // A host stall of the recorder, as the VM gives one now and then: the
     // joint-rate topics' subscriber buffer (64 samples, 256 ms) spans it.
     // SAFETY: kill(2) on our own child's pid.

@@ -246,8 +246,10 @@ impl DaemonClient {
     /// (false: the daemon was not holding).
     ///
     /// # Errors
-    /// `Refused` with `EStopLatched` in an e-stop (never resumed from
-    /// here), `NotReady` if it has not recovered within `timeout`.
+    /// `Refused` with `EStopLatched` in an e-stop and `OnHold` in a hold
+    /// the last motion did not end in with a fault (an operator's: neither
+    /// is resumed from here), `NotReady` if it has not recovered within
+    /// `timeout`.
     pub fn resume_after_fault(&mut self, timeout: Duration) -> Result<bool, ClientError> {
         use shm_schemas::DaemonMode as M;
         let start = Instant::now();
@@ -261,6 +263,12 @@ impl DaemonClient {
                 value: 0.0,
             };
             match M::from_u32(s.mode) {
+                // Only a hold the daemon entered after a fault: an
+                // operator's hold (the motion then ended `Cancelled`) is
+                // the operator's to leave, never a tool's.
+                Some(M::Hold) if !stopped_by_a_fault(s.motion_error) => {
+                    return Err(refused(ErrorCode::OnHold));
+                }
                 Some(M::Hold) => return self.simple(CommandKind::Resume).map(|_| true),
                 Some(M::Idle | M::Tracking) => return Ok(false),
                 Some(M::EStop) => return Err(refused(ErrorCode::EStopLatched)),
@@ -311,6 +319,16 @@ impl DaemonClient {
             }
         }
     }
+}
+
+/// Whether a motion that ended with `motion_error` was stopped by the
+/// daemon itself after a fault (not by an operator's hold or e-stop).
+fn stopped_by_a_fault(motion_error: u32) -> bool {
+    use ErrorCode as E;
+    matches!(
+        ErrorCode::from_u32(motion_error),
+        Some(E::JointStateStale | E::FollowingError | E::CommandRejected | E::PerceptionStale)
+    )
 }
 
 /// Reads the simulator's ground truth (evaluation only: demos and tests).
