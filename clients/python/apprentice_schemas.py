@@ -263,6 +263,7 @@ class WorldFlags(enum.IntFlag):
     PLACED = 1 << 1
     DROPPED = 1 << 2
     IN_COLLISION = 1 << 3
+    MOVING = 1 << 4
 
 
 class IkFlags(enum.IntFlag):
@@ -572,7 +573,13 @@ class ObstacleTruth(ctypes.Structure):
 
 
 class WorldTruth(ctypes.Structure):
-    """The simulator's ground truth (evaluation only)."""
+    """The simulator's ground truth (evaluation only).
+
+    Contact means separation < 0; `collisions` counts every entry into
+    contact, `contacts_while_moving` those while the robot moved (see
+    docs/SCHEMAS.md); `collisions - contacts_while_moving` happened at
+    standstill.
+    """
 
     _fields_ = [
         ("stamp_ns", _u64),
@@ -585,13 +592,14 @@ class WorldTruth(ctypes.Structure):
         ("obstacle_count", _u32),
         ("collisions", _u32),
         ("flags", _u32),
-        ("reserved", _u32),
+        ("contacts_while_moving", _u32),
+        ("min_separation_while_moving_m", _f64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::WorldTruth/1"
+        return "apprentice::WorldTruth/2"
 
 
 class ObstacleClassModel(ctypes.Structure):
@@ -865,7 +873,7 @@ LAYOUTS = [
     (DaemonLimits, 352, 8),
     (CameraFrameHeader, 120, 8),
     (ObstacleTruth, 72, 8),
-    (WorldTruth, 832, 8),
+    (WorldTruth, 840, 8),
     (ObstacleClassModel, 96, 8),
     (DmpModel, 1616, 8),
     (TaskModel, 59768, 8),
@@ -889,7 +897,7 @@ assert ctypes.sizeof(LatencySummary) == 32
 assert ctypes.sizeof(DaemonStatus) == 520
 assert ctypes.sizeof(CameraFrameHeader) == 120
 assert ctypes.sizeof(ObstacleTruth) == 72
-assert ctypes.sizeof(WorldTruth) == 832
+assert ctypes.sizeof(WorldTruth) == 840
 assert ctypes.sizeof(CommandRequest) == 184
 assert ctypes.sizeof(CommandResponse) == 40
 assert ctypes.sizeof(DaemonLimits) == 352

@@ -95,15 +95,20 @@ pub mod world_flags {
     pub const PLACED: u32 = 1 << 1;
     /// The object fell or was released outside the goal.
     pub const DROPPED: u32 = 1 << 2;
-    /// The flange is closer to an obstacle than its radius: a collision now.
+    /// The flange is in contact with an obstacle now: its separation (the
+    /// distance from the flange centre to the obstacle's surface minus the
+    /// flange radius) is below 0.
     pub const IN_COLLISION: u32 = 1 << 3;
+    /// The robot moves now: the flange speed (from successive measured
+    /// joint states) is above the scene's `arm.standstill_speed_m_s`.
+    pub const MOVING: u32 = 1 << 4;
 }
 
 /// The simulator's ground truth, for evaluation and tests only: the
 /// controller never reads it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::WorldTruth/1")]
+#[type_name("apprentice::WorldTruth/2")]
 pub struct WorldTruth {
     /// CLOCK_MONOTONIC time, ns.
     pub stamp_ns: u64,
@@ -117,16 +122,24 @@ pub struct WorldTruth {
     pub goal_base_p_m: [f64; 3],
     /// Flange position (FK of the measured joints), base frame, m.
     pub ee_base_p_m: [f64; 3],
-    /// Smallest flange-to-obstacle-surface distance since start, m.
+    /// Smallest separation (flange-to-obstacle-surface distance minus the
+    /// flange radius; negative: penetration) since start, m.
     pub min_separation_m: f64,
     /// Number of obstacles.
     pub obstacle_count: u32,
-    /// Collisions counted since start (entries into contact).
+    /// Collisions counted since start: entries into contact (separation
+    /// below 0), moving or not.
     pub collisions: u32,
     /// [`world_flags`] bits.
     pub flags: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Contacts while the robot moves, since start: a contact that begins
+    /// while [`world_flags::MOVING`], or one that persists into the instant
+    /// the robot starts moving, counts once (so at most `collisions`;
+    /// `collisions - contacts_while_moving` are contacts at standstill).
+    pub contacts_while_moving: u32,
+    /// Smallest separation over the instants the robot moved, m; +inf
+    /// while it has not moved.
+    pub min_separation_while_moving_m: f64,
 }
 
 impl Default for WorldTruth {
@@ -142,10 +155,13 @@ impl Default for WorldTruth {
             obstacle_count: 0,
             collisions: 0,
             flags: 0,
-            reserved: 0,
+            contacts_while_moving: 0,
+            min_separation_while_moving_m: f64::INFINITY,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<WorldTruth>() == 832);
+const _: () = assert!(core::mem::size_of::<WorldTruth>() == 840);
+const _: () = assert!(core::mem::offset_of!(WorldTruth, contacts_while_moving) == 828);
+const _: () = assert!(core::mem::offset_of!(WorldTruth, min_separation_while_moving_m) == 832);
 const _: () = assert!(core::mem::align_of::<WorldTruth>() == 8);

@@ -238,7 +238,8 @@ fn layouts() -> Vec<Layout> {
             obstacle_count,
             collisions,
             flags,
-            reserved,
+            contacts_while_moving,
+            min_separation_while_moving_m,
         }),
         layout!(ObstacleClassModel {
             theta_m2,
@@ -858,6 +859,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("PLACED", world_flags::PLACED),
                 ("DROPPED", world_flags::DROPPED),
                 ("IN_COLLISION", world_flags::IN_COLLISION),
+                ("MOVING", world_flags::MOVING),
             ],
         ),
         (

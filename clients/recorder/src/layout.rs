@@ -261,7 +261,8 @@ repr_c!(ObstacleTruth, {
 repr_c!(WorldTruth, {
     stamp_ns: u64, seq: u64, obstacles: [ObstacleTruth; OBS], object_base_p_m: [f64; 3],
     goal_base_p_m: [f64; 3], ee_base_p_m: [f64; 3], min_separation_m: f64,
-    obstacle_count: u32, collisions: u32, flags: u32, reserved: u32,
+    obstacle_count: u32, collisions: u32, flags: u32, contacts_while_moving: u32,
+    min_separation_while_moving_m: f64,
 });
 repr_c!(ObstacleClassModel, {
     theta_m2: [f64; 9], weight: f64, dims: u32, reserved: u32, top_m: f64,

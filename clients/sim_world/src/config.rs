@@ -12,8 +12,23 @@ pub const DEFAULT_WORLD_TOML: &str = include_str!("../../../config/world.toml");
 /// Name used for the embedded default in error messages.
 pub const DEFAULT_SOURCE: &str = "<embedded config/world.toml>";
 
-/// Allowed person speed range, m/s.
-pub const SPEED_RANGE_M_S: (f64, f64) = (0.1, 1.0);
+/// Allowed person speed range, m/s: up to ISO 13855's hand-arm approach
+/// speed (2.0 m/s; 1.6 m/s is its walking speed), the bound the daemon's
+/// separation monitor must hold against.
+pub const SPEED_RANGE_M_S: (f64, f64) = (0.1, 2.0);
+
+/// Allowed `arm.standstill_speed_m_s`, m/s.
+pub const STANDSTILL_SPEED_RANGE_M_S: (f64, f64) = (0.0001, 0.1);
+
+/// Keys that older scene files had and that are gone, with why: named in
+/// the parse error, so an old file fails with a hint rather than only
+/// "unknown field".
+const REMOVED_KEYS: &[(&str, &str, &str)] = &[(
+    "arm",
+    "contact_height_margin_m",
+    "removed: contact is now exactly separation < 0 (the flange sphere touching \
+     or entering an obstacle's side or top), with no height margin; delete the key",
+)];
 
 /// A scene file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -128,10 +143,13 @@ pub struct CameraConfig {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ArmConfig {
-    /// Radius of the sphere standing for the flange, m.
+    /// Radius of the sphere standing for the flange, m: the separation from
+    /// an obstacle is the distance to its surface minus this, and contact
+    /// is separation < 0.
     pub flange_radius_m: f64,
-    /// Contact needs the flange below the obstacle top plus this, m.
-    pub contact_height_margin_m: f64,
+    /// The robot moves while the flange speed (from successive measured
+    /// joint states) is above this, m/s; within 0.0001..=0.1.
+    pub standstill_speed_m_s: f64,
     /// Grasp / release tolerance, m.
     pub grasp_tolerance_m: f64,
     /// Draw the arm blob.
@@ -340,6 +358,24 @@ pub fn on_table(t: &TableConfig, p: [f64; 2], inset_m: f64) -> bool {
         && p[1] <= t.y_max_m - inset_m
 }
 
+/// `message` with a note for every key of [`REMOVED_KEYS`] that `text`
+/// still has (when `text` is TOML at all).
+fn with_removed_key_hint(text: &str, mut message: String) -> String {
+    let Ok(table) = toml::from_str::<toml::Table>(text) else {
+        return message;
+    };
+    for (section, key, why) in REMOVED_KEYS {
+        let present = table
+            .get(*section)
+            .and_then(|v| v.as_table())
+            .is_some_and(|t| t.contains_key(*key));
+        if present {
+            message.push_str(&format!("\nnote: {section}.{key} was {why}"));
+        }
+    }
+    message
+}
+
 fn fmt2(p: [f64; 2]) -> String {
     format!("[{}, {}]", p[0], p[1])
 }
@@ -349,7 +385,7 @@ impl WorldConfig {
     pub fn parse(text: &str, file: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
         let mut cfg: WorldConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: file.to_owned(),
-            message: e.to_string(),
+            message: with_removed_key_hint(text, e.to_string()),
         })?;
         let cli = Checker {
             file: "<command line>",
@@ -472,10 +508,10 @@ impl WorldConfig {
         let a = &self.arm;
         c.positive("arm.flange_radius_m", a.flange_radius_m, 0.5)?;
         c.range(
-            "arm.contact_height_margin_m",
-            a.contact_height_margin_m,
-            0.0,
-            0.5,
+            "arm.standstill_speed_m_s",
+            a.standstill_speed_m_s,
+            STANDSTILL_SPEED_RANGE_M_S.0,
+            STANDSTILL_SPEED_RANGE_M_S.1,
         )?;
         c.positive("arm.grasp_tolerance_m", a.grasp_tolerance_m, 0.2)?;
         c.positive("arm.blob_radius_m", a.blob_radius_m, 0.5)?;
@@ -656,13 +692,64 @@ mod tests {
     }
 
     #[test]
+    fn the_removed_contact_height_margin_is_refused_with_a_hint() {
+        let e = with(|s| {
+            s.replace(
+                "flange_radius_m = 0.04\n",
+                "flange_radius_m = 0.04\ncontact_height_margin_m = 0.02\n",
+            )
+        })
+        .unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, ConfigError::Parse { .. }), "{msg}");
+        assert!(msg.starts_with("test.toml:"), "{msg}");
+        assert!(msg.contains("contact_height_margin_m"), "{msg}");
+        assert!(msg.contains("separation < 0"), "{msg}");
+        assert!(msg.contains("line"), "{msg}");
+        // Another unknown key gets no such note.
+        let msg = with(|s| s.replace("[arm]\n", "[arm]\nflange_raduis_m = 1\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(!msg.contains("note:"), "{msg}");
+    }
+
+    #[test]
+    fn standstill_speed_is_required_and_checked() {
+        let cfg = WorldConfig::default_with(&Overrides::default()).unwrap();
+        assert_eq!(cfg.arm.standstill_speed_m_s, 0.005);
+        for bad in ["0.0", "0.00005", "0.2", "nan", "inf", "-0.005"] {
+            let r = with(|s| {
+                s.replace(
+                    "standstill_speed_m_s = 0.005",
+                    &format!("standstill_speed_m_s = {bad}"),
+                )
+            });
+            assert_eq!(invalid_key(r).1, "arm.standstill_speed_m_s", "{bad}");
+        }
+        for good in ["0.0001", "0.1"] {
+            with(|s| {
+                s.replace(
+                    "standstill_speed_m_s = 0.005",
+                    &format!("standstill_speed_m_s = {good}"),
+                )
+            })
+            .unwrap();
+        }
+        let msg = with(|s| s.replace("standstill_speed_m_s = 0.005\n", ""))
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("standstill_speed_m_s"), "{msg}");
+    }
+
+    #[test]
     fn speed_outside_range_names_file_key_and_value() {
-        let r = with(|s| s.replace("speed_m_s = 0.2", "speed_m_s = 1.5"));
+        let r = with(|s| s.replace("speed_m_s = 0.2", "speed_m_s = 2.5"));
         let (file, key, value) = invalid_key(r);
         assert_eq!(
             (file.as_str(), key.as_str(), value.as_str()),
-            ("test.toml", "obstacle[0].speed_m_s", "1.5")
+            ("test.toml", "obstacle[0].speed_m_s", "2.5")
         );
+        with(|s| s.replace("speed_m_s = 0.2", "speed_m_s = 2.0")).unwrap();
         let r = with(|s| s.replace("speed_m_s = 0.15", "speed_m_s = 0.05"));
         assert_eq!(invalid_key(r).1, "obstacle[1].speed_m_s");
     }
@@ -741,13 +828,13 @@ mod tests {
         assert_eq!(cfg.obstacle[0].speed_m_s, 0.5);
         assert_eq!(cfg.camera.rate_hz, 10.0);
         let bad = Overrides {
-            speed_m_s: Some(2.0),
+            speed_m_s: Some(2.5),
             ..Overrides::default()
         };
         let (file, key, value) = invalid_key(WorldConfig::default_with(&bad));
         assert_eq!(
             (file.as_str(), key.as_str(), value.as_str()),
-            ("<command line>", "--speed", "2")
+            ("<command line>", "--speed", "2.5")
         );
     }
 

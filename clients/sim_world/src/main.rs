@@ -4,7 +4,8 @@
 //! model, and runs two loops on absolute-deadline clocks:
 //!
 //! - the **world** loop (`physics.rate_hz`, 200 Hz by default, main thread):
-//!   takes the newest joint state, computes the flange with the robot's FK,
+//!   takes the newest joint state, computes the flange with the robot's FK
+//!   (with the joint state's stamp, for the flange speed: moving or not),
 //!   steps the [`World`] (person, contacts, grasp / place) and publishes the
 //!   [`WorldTruth`](shm_schemas::WorldTruth) on `apprentice/world/truth`;
 //! - the **camera** loop (`camera.rate_hz`, 30 Hz, own thread and node):
@@ -83,7 +84,7 @@ struct Args {
     /// Keep only the first obstacle of the scene.
     #[arg(long)]
     single_obstacle: bool,
-    /// Speed of the first obstacle, m/s (0.1..=1.0).
+    /// Speed of the first obstacle, m/s (0.1..=2.0).
     #[arg(long, value_name = "M_S")]
     speed: Option<f64>,
     /// Camera frame rate, Hz.
@@ -583,8 +584,11 @@ fn run(args: Args) -> Result<(), AppError> {
                     q[j] = state.q_rad[j];
                 }
                 let p = model.fk(&q).translation.vector;
-                world.set_flange(p);
-                fresh_flange_m = Some(p);
+                // The speed (moving or not) comes from successive joint
+                // states' stamps; a duplicate or reordered one is not fresh.
+                if world.set_flange(p, state.stamp_ns) {
+                    fresh_flange_m = Some(p);
+                }
             } else {
                 events.emit(LoopEvent::BadJointState {
                     joint_count: state.joint_count,
@@ -608,9 +612,11 @@ fn run(args: Args) -> Result<(), AppError> {
     stop_threads(&done);
     let _ = reporter.join();
     tracing::info!(
-        "stopping: {} collision(s), min separation {:.3} m, object {:?}",
+        "stopping: {} collision(s), {} while moving, min separation {:.3} m ({:.3} m while moving), object {:?}",
         world.collisions(),
+        world.contacts_while_moving(),
         world.min_separation_m(),
+        world.min_separation_while_moving_m(),
         world.object_state()
     );
     Ok(())

@@ -376,7 +376,7 @@ mod tests {
     fn arm_blob_occludes_what_is_below_it() {
         let (cfg, mut w) = scene(0.0);
         let q = w.obstacle_position(0).unwrap();
-        w.set_flange(Vector3::new(q[0], q[1], 0.4));
+        w.set_flange(Vector3::new(q[0], q[1], 0.4), 1);
         let mut r = Renderer::new(&cfg, 1);
         let mut img = vec![0u8; r.frame_len()];
         r.render_bytes(&w.truth(0, 0), &mut img);

@@ -47,9 +47,11 @@ const MODES: [MotionKind; 4] = [
 struct RunResult {
     mode: MotionKind,
     collisions: u32,
+    contacts_while_moving: u32,
     placed: bool,
     finished: bool,
     min_separation_m: f64,
+    min_separation_while_moving_m: f64,
     sim_s: f64,
     holds: u32,
 }
@@ -121,7 +123,7 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
     let mut tg = TaskGenerator::new(task).unwrap();
     let t0 = 1_000_000_000u64;
     let mut flange = tg.nominal()[0];
-    world.set_flange(flange);
+    world.set_flange(flange, t0);
     // APPRENTICE_CLOSED_LOOP_WORLD_LEAD_S: the world (the person) runs this
     // long before the task starts, as when the demo starts the processes.
     let lead_s: f64 = std::env::var("APPRENTICE_CLOSED_LOOP_WORLD_LEAD_S")
@@ -209,7 +211,8 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
                 flange += flange_v * dt;
             }
         }
-        world.set_flange(flange);
+        // Measured at the end of this world step.
+        world.set_flange(flange, now + WORLD_DT_NS);
         let before = world.collisions();
         world.step(WORLD_DT_NS as f64 * 1e-9);
         if debug && world.collisions() > before {
@@ -248,9 +251,11 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
     RunResult {
         mode,
         collisions: world.collisions(),
+        contacts_while_moving: world.contacts_while_moving(),
         placed: world.object_state() == ObjectState::Placed,
         finished: finished_at.is_some(),
         min_separation_m: world.min_separation_m(),
+        min_separation_while_moving_m: world.min_separation_while_moving_m(),
         sim_s: (k * WORLD_DT_NS) as f64 * 1e-9,
         holds,
     }
@@ -314,19 +319,25 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<Run
         }
         let coll_runs = r.iter().filter(|r| r.collisions > 0).count();
         let coll: u32 = r.iter().map(|r| r.collisions).sum();
+        let moving: u32 = r.iter().map(|r| r.contacts_while_moving).sum();
         let placed = r.iter().filter(|r| r.placed).count();
         let finished = r.iter().filter(|r| r.finished).count();
         let min_sep = r
             .iter()
             .map(|r| r.min_separation_m)
             .fold(f64::INFINITY, f64::min);
+        let min_sep_moving = r
+            .iter()
+            .map(|r| r.min_separation_while_moving_m)
+            .fold(f64::INFINITY, f64::min);
         let mean_sep = r.iter().map(|r| r.min_separation_m).sum::<f64>() / r.len() as f64;
         let mean_t = r.iter().map(|r| r.sim_s).sum::<f64>() / r.len() as f64;
         let holds: u32 = r.iter().map(|r| r.holds).sum();
         println!(
-            "  {:<12} runs {:>3}  collisions {coll:>3} (in {coll_runs} runs)  placed {placed:>3}  \
-             finished {finished:>3}  min separation {min_sep:+.3} m (mean of run minima \
-             {mean_sep:+.3})  mean time {mean_t:.1} s  holds {holds}",
+            "  {:<12} runs {:>3}  collisions {coll:>3} (in {coll_runs} runs, {moving} while \
+             moving)  placed {placed:>3}  finished {finished:>3}  min separation {min_sep:+.3} m \
+             (mean of run minima {mean_sep:+.3}; while moving {min_sep_moving:+.3})  mean time \
+             {mean_t:.1} s  holds {holds}",
             format!("{mode:?}").to_lowercase(),
             r.len()
         );
@@ -334,11 +345,15 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<Run
     results
 }
 
-/// Zero collisions and a finished, placed task in every run at 0.45 m/s,
-/// three runs per motion (about 20 s in a debug build). Over 400 runs
-/// (release, 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions,
-/// all placed; at 1.0 m/s line 17 of 100 runs with a collision, sine 7,
-/// walk 1, adversarial 0, all placed.
+/// No contact while the robot moves (speed-and-separation monitoring
+/// allows contacts at standstill: an obstacle pushed into the standing
+/// robot) and a finished, placed task in every run at 0.45 m/s, three runs
+/// per motion (about 20 s in a debug build). Over 400 runs (release,
+/// 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions, all placed;
+/// at 1.0 m/s line 17 of 100 runs with a collision, sine 7, walk 1,
+/// adversarial 0, all placed. Those figures predate the one contact
+/// definition (separation < 0): contact then also needed the flange below
+/// the column top plus 2 cm, which hid a flange sphere dipping into a top.
 #[test]
 fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
     // APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks for more (or fewer).
@@ -346,7 +361,7 @@ fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
     let failed: Vec<_> = results
         .iter()
         .enumerate()
-        .filter(|(_, r)| r.collisions > 0 || !r.placed || !r.finished)
+        .filter(|(_, r)| r.contacts_while_moving > 0 || !r.placed || !r.finished)
         .map(|(i, r)| (1000 + i as u64, *r))
         .collect();
     assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
