@@ -388,6 +388,43 @@ fn a_new_disc_is_confirmed_after_birth_frames() {
 }
 
 #[test]
+fn a_disc_faster_than_the_gate_per_frame_is_confirmed_within_max_speed() {
+    // 3 m/s at 50 Hz: 60 mm per frame against a 50 mm gate. Before it has
+    // a velocity, a track gates at gate + max_speed x dt; without that
+    // allowance (max speed 0) each frame starts a new tentative track and
+    // the disc is never confirmed.
+    let speed_m_s = 3.0;
+    let run = |max_speed_m_s: f64| {
+        let mut cfg = config();
+        cfg.max_speed_m_s = max_speed_m_s;
+        let mut tracker = Tracker::new(cfg).unwrap();
+        let mut r = Renderer::new(5, 8.0);
+        let mut px = pixels();
+        let mut out = TrackerOutput::default();
+        let mut counts = Vec::new();
+        let mut last = None;
+        for f in 0..8u64 {
+            let t = f as f64 * DT_NS as f64 * 1e-9;
+            let d = Disc::new(0, 0.1 + speed_m_s * t, 0.05);
+            r.render(&[d], &mut px);
+            tracker
+                .process(&r.header(f * DT_NS + 1), &px, &mut out)
+                .unwrap();
+            counts.push(out.tracks().len());
+            last = out.tracks().first().copied().map(|e| (e, d));
+        }
+        (counts, last)
+    };
+    let (counts, last) = run(3.5);
+    assert_eq!(counts, [0, 0, 1, 1, 1, 1, 1, 1]);
+    let (e, d) = last.unwrap();
+    assert!(planar_error(&e.measured_base_p_m.unwrap(), &d.truth()) < TOL_M);
+    assert!((e.base_v_m_s.x - speed_m_s).abs() < 0.1, "{}", e.base_v_m_s);
+    let (counts, _) = run(0.0);
+    assert_eq!(counts, [0; 8]);
+}
+
+#[test]
 fn a_disc_leaving_the_image_is_dropped_after_loss_frames() {
     let cfg = config();
     let loss = cfg.loss_frames as u64;

@@ -48,7 +48,8 @@
 //!    (`truncated`) but never associated: a cut disc has a biased centroid.
 //! 5. **Association** per class: all (track, detection) pairs whose distance
 //!    from the track's prediction (last position + velocity x elapsed time)
-//!    is within `gate_m`, sorted by distance, assigned greedily (global
+//!    is within `gate_m` (`gate_m + max_speed_m_s x elapsed` for a track
+//!    that has no velocity yet), sorted by distance, assigned greedily (global
 //!    nearest neighbour, not optimal assignment; with the gate well below the
 //!    obstacle spacing the two coincide).
 //! 6. **Life cycle**: an unassigned detection farther than the gate from
@@ -188,6 +189,17 @@ pub struct TrackerConfig {
     pub max_labels: usize,
     /// Weight of a new velocity sample in the exponential smoothing, (0, 1].
     pub velocity_alpha: f64,
+    /// Fastest an obstacle may move, m/s, in [0, 10]: a track without a
+    /// velocity yet (its first frame) gates at `gate_m + max_speed_m_s * dt`,
+    /// so an obstacle crossing more than `gate_m` per frame is still
+    /// confirmed (at 2.0 m/s and 30 Hz it moves 67 mm per frame). Default
+    /// 2.0, ISO 13855's hand-arm approach speed.
+    #[serde(default = "default_max_speed_m_s")]
+    pub max_speed_m_s: f64,
+}
+
+fn default_max_speed_m_s() -> f64 {
+    2.0
 }
 
 impl TrackerConfig {
@@ -212,6 +224,7 @@ impl TrackerConfig {
             max_height_px: 480,
             max_labels: 65_536,
             velocity_alpha: 0.3,
+            max_speed_m_s: default_max_speed_m_s(),
         }
     }
 
@@ -304,6 +317,9 @@ impl TrackerConfig {
             && self.velocity_alpha <= 1.0)
         {
             return field("velocity_alpha", self.velocity_alpha, "must be in (0, 1]");
+        }
+        if !(self.max_speed_m_s.is_finite() && (0.0..=10.0).contains(&self.max_speed_m_s)) {
+            return field("max_speed_m_s", self.max_speed_m_s, "must be in [0, 10]");
         }
         for (index, c) in self.classes.iter().enumerate() {
             let class = |field: &'static str, value: String, reason: &'static str| {
@@ -981,6 +997,8 @@ struct Track {
     v_m_s: Vector3<f64>,
     has_v: bool,
     predicted_m: Vector3<f64>,
+    /// Association gate at this frame, m (wider before a velocity exists).
+    gate_m: f64,
 }
 
 impl Track {
@@ -997,6 +1015,7 @@ impl Track {
             v_m_s: Vector3::zeros(),
             has_v: false,
             predicted_m: Vector3::zeros(),
+            gate_m: 0.0,
         }
     }
 }
@@ -1488,12 +1507,17 @@ impl Tracker {
     }
 
     fn associate(&mut self, stamp_ns: u64, out: &mut TrackerOutput) {
-        let gate = self.config.gate_m;
         let slots = self.config.max_tracks;
-        // Predictions at this frame's stamp.
+        // Predictions at this frame's stamp, and each track's gate: a track
+        // without a velocity may have moved at up to `max_speed_m_s`.
         for t in self.tracks[..slots].iter_mut().filter(|t| t.active) {
             let dt = stamp_ns.saturating_sub(t.last_seen_ns) as f64 * 1e-9;
             t.predicted_m = t.last_p_m + t.v_m_s * dt;
+            t.gate_m = if t.has_v {
+                self.config.gate_m
+            } else {
+                self.config.gate_m + self.config.max_speed_m_s * dt
+            };
         }
         // Candidate pairs within the gate, same class, untruncated.
         let mut np = 0;
@@ -1506,7 +1530,7 @@ impl Tracker {
                     continue;
                 }
                 let dist = planar_distance(&t.predicted_m, &d.base_p_m);
-                if dist <= gate {
+                if dist <= t.gate_m {
                     self.pairs[np] = (dist, i as u8, j as u8);
                     np += 1;
                 }
@@ -1564,7 +1588,7 @@ impl Tracker {
             let near = self.tracks[..slots].iter().any(|t| {
                 t.active
                     && t.class_id == d.class_id
-                    && planar_distance(&t.predicted_m, &d.base_p_m) <= gate
+                    && planar_distance(&t.predicted_m, &d.base_p_m) <= t.gate_m
             });
             if near {
                 continue;
@@ -1585,6 +1609,7 @@ impl Tracker {
                 v_m_s: Vector3::zeros(),
                 has_v: false,
                 predicted_m: d.base_p_m,
+                gate_m: self.config.gate_m,
             };
             self.next_id = self.next_id.wrapping_add(1).max(1);
         }
