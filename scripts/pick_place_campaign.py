@@ -7,18 +7,87 @@ the obstacle modes in turn, and prints a table per mode plus one JSON line.
     python3 scripts/pick_place_campaign.py --runs 200 --speed 0.45
     python3 scripts/pick_place_campaign.py --runs 200 --speed 1.0
 
-Exit status 1 when any run collided or did not place the object (so the
-campaign can gate a release); 2 on a usage or start-up error.
+Per mode and in total (the JSON line: `<mode>_<key>` and `<key>`):
+runs; `placed_pct`; `contacts_while_moving` (summed over the runs: contact,
+i.e. separation < 0, while the robot moved); `contacts_at_standstill`
+(summed: contacts while it stood still, which speed-and-separation
+monitoring allows); `min_separation_while_moving_m` and `min_separation_m`
+(the smallest over the runs; null when no run has one, e.g. the robot never
+moved); `protective_stop_runs_pct` and `protective_stop_s` (the share of
+the runs reporting `ssm_protective_stops` that had at least one, and the
+summed `ssm_protective_stop_s`; null when no run reports them);
+`mean_task_time_s` (of the runs' `task_time_s`; null when none reports it);
+`not_started`. Every run that did not place the object is listed
+with its seed and the demo's `reason` (`not_placed`).
+
+Exit status 1 when any run had a contact while the robot moved (contacts at
+standstill do not count) or a run failed to start (no JSON from the demo,
+or `started` false); a run that started but did not place is listed, not a
+failure of the campaign. 2 on a usage error or a missing CLI.
 """
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
 import time
 
 MODES = ["line", "sine", "walk", "adversarial"]
+
+
+def num(v):
+    """A finite float, or None (JSON null for NaN / infinity, missing keys)."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+        return float(v)
+    return None
+
+
+def fmt_mm(v):
+    return "-" if v is None else f"{v * 1e3:+.1f} mm"
+
+
+def summarize(rs):
+    """The statistics of runs `rs` (see the module docstring)."""
+    started = [r for r in rs if r.get("started", True) and not r.get("no_output")]
+    placed = sum(1 for r in rs if r.get("placed"))
+    moving = sum(r.get("contacts_while_moving") or 0 for r in started)
+    standstill = sum(r.get("contacts_at_standstill") or 0 for r in started)
+    sep_moving = [x for x in (num(r.get("min_separation_while_moving_m")) for r in started)
+                  if x is not None]
+    sep = [x for x in (num(r.get("min_separation_m")) for r in started) if x is not None]
+    stops = [r["ssm_protective_stops"] for r in started
+             if isinstance(r.get("ssm_protective_stops"), (int, float))]
+    stop_s = [x for x in (num(r.get("ssm_protective_stop_s")) for r in started) if x is not None]
+    task_t = [x for x in (num(r.get("task_time_s")) for r in started) if x is not None]
+    return {
+        "runs": len(rs),
+        "not_started": len(rs) - len(started),
+        "placed_pct": 100.0 * placed / len(rs) if rs else None,
+        "contacts_while_moving": moving,
+        "contact_while_moving_runs": sum(1 for r in started if (r.get("contacts_while_moving") or 0) > 0),
+        "contacts_at_standstill": standstill,
+        "min_separation_while_moving_m": min(sep_moving) if sep_moving else None,
+        "min_separation_m": min(sep) if sep else None,
+        "protective_stop_runs_pct": (100.0 * sum(1 for n in stops if n > 0) / len(stops)
+                                     if stops else None),
+        "protective_stop_s": sum(stop_s) if stop_s else None,
+        "mean_task_time_s": sum(task_t) / len(task_t) if task_t else None,
+    }
+
+
+def line_of(name, s):
+    pct = lambda v: "-" if v is None else f"{v:.0f} %"
+    secs = lambda v: "-" if v is None else f"{v:.1f} s"
+    return (f"  {name:<11} runs {s['runs']:>3}  placed {pct(s['placed_pct']):>5}  "
+            f"contacts while moving {s['contacts_while_moving']:>3} "
+            f"(in {s['contact_while_moving_runs']} runs)  at standstill {s['contacts_at_standstill']:>3}  "
+            f"min separation moving {fmt_mm(s['min_separation_while_moving_m'])}, "
+            f"overall {fmt_mm(s['min_separation_m'])}  protective stops "
+            f"{pct(s['protective_stop_runs_pct'])} of runs, {secs(s['protective_stop_s'])}  "
+            f"mean task time {secs(s['mean_task_time_s'])}"
+            + (f"  NOT STARTED {s['not_started']}" if s["not_started"] else ""))
 
 
 def main() -> int:
@@ -39,8 +108,9 @@ def main() -> int:
     args = ap.parse_args()
     modes = [m for m in args.modes.split(",") if m]
     bad = [m for m in modes if m not in MODES]
-    if bad or args.runs < 1:
-        print(f"pick_place_campaign: bad --modes {bad} or --runs {args.runs}", file=sys.stderr)
+    if bad or not modes or args.runs < 1:
+        print(f"pick_place_campaign: bad --modes {bad or args.modes!r} or --runs {args.runs}",
+              file=sys.stderr)
         return 2
     if not os.access(args.cli, os.X_OK):
         print(f"pick_place_campaign: {args.cli} not found; run `cargo build --release` first",
@@ -58,17 +128,31 @@ def main() -> int:
             cmd += ["--config", args.daemon_config]
         p = subprocess.run(cmd, capture_output=True, text=True)
         line = next((l for l in reversed(p.stdout.splitlines()) if l.startswith("{")), None)
-        if line is None:
+        r = None
+        if line is not None:
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                r = None
+        if r is None:
+            tail = p.stderr.strip().splitlines()[-1:] or [""]
             print(f"run {i} ({mode}, seed {seed}): no JSON; exit {p.returncode}\n{p.stderr[-2000:]}",
                   file=sys.stderr)
-            r = {"obstacle": mode, "seed": seed, "placed": False, "collisions": -1,
-                 "min_separation_m": float("nan"), "task_finished": False, "error": "no output"}
-        else:
-            r = json.loads(line)
+            r = {"started": False, "no_output": True, "placed": False,
+                 "reason": f"no JSON from the demo (exit {p.returncode}): {tail[0]}"}
+        r["obstacle"], r["seed"] = mode, seed
         results.append(r)
-        print(f"run {i + 1:>3}/{args.runs}  {mode:<11} seed {seed}  placed {r['placed']!s:<5}  "
-              f"collisions {r['collisions']:>2}  min separation {r['min_separation_m'] * 1e3:+7.1f} mm  "
-              f"{r.get('duration_s', 0.0):5.1f} s", flush=True)
+        if r.get("started", True) and not r.get("no_output"):
+            msg = (f"placed {r.get('placed')!s:<5}  moving contacts "
+                   f"{r.get('contacts_while_moving', '?'):>2}  standstill "
+                   f"{r.get('contacts_at_standstill', '?'):>2}  min separation moving "
+                   f"{fmt_mm(num(r.get('min_separation_while_moving_m')))}, overall "
+                   f"{fmt_mm(num(r.get('min_separation_m')))}  {num(r.get('duration_s')) or 0.0:5.1f} s")
+        else:
+            msg = "NOT STARTED"
+        if r.get("reason"):
+            msg += f"  ({r['reason']})"
+        print(f"run {i + 1:>3}/{args.runs}  {mode:<11} seed {seed}  {msg}", flush=True)
 
     print(f"\nclosed loop through the real processes at {args.speed} m/s, {args.runs} runs "
           f"({time.monotonic() - t0:.0f} s):")
@@ -77,22 +161,26 @@ def main() -> int:
         rs = [r for r in results if r["obstacle"] == mode]
         if not rs:
             continue
-        coll = sum(max(r["collisions"], 0) for r in rs)
-        coll_runs = sum(1 for r in rs if r["collisions"] != 0)
-        placed = sum(1 for r in rs if r["placed"])
-        seps = [r["min_separation_m"] for r in rs if r["min_separation_m"] == r["min_separation_m"]]
-        min_sep = min(seps) if seps else float("nan")
-        print(f"  {mode:<11} runs {len(rs):>3}  collisions {coll:>3} (in {coll_runs} runs)  "
-              f"placed {placed:>3}  min separation {min_sep * 1e3:+.1f} mm")
-        summary[f"{mode}_runs"] = len(rs)
-        summary[f"{mode}_collisions"] = coll
-        summary[f"{mode}_collision_runs"] = coll_runs
-        summary[f"{mode}_placed"] = placed
-        summary[f"{mode}_min_separation_m"] = min_sep
-    failed = [r["seed"] for r in results if r["collisions"] != 0 or not r["placed"]]
-    summary["failed_seeds"] = failed
+        s = summarize(rs)
+        print(line_of(mode, s))
+        for k, v in s.items():
+            summary[f"{mode}_{k}"] = v
+    total = summarize(results)
+    print(line_of("all", total))
+    summary.update(total)
+    not_placed = [{"seed": r["seed"], "obstacle": r["obstacle"], "reason": r.get("reason")}
+                  for r in results if not r.get("placed")]
+    if not_placed:
+        print("  not placed:")
+        for n in not_placed:
+            print(f"    seed {n['seed']} ({n['obstacle']}): {n['reason']}")
+    summary["not_placed"] = not_placed
+    moving_seeds = [r["seed"] for r in results if (r.get("contacts_while_moving") or 0) > 0]
+    not_started = [r["seed"] for r in results if not r.get("started", True) or r.get("no_output")]
+    summary["contact_while_moving_seeds"] = moving_seeds
+    summary["not_started_seeds"] = not_started
     print(json.dumps(summary, sort_keys=True))
-    return 1 if failed else 0
+    return 1 if moving_seeds or not_started else 0
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ JOINT_STATE_EVENT = "apprentice/joint_state/event"
 JOINT_COMMAND = "apprentice/joint_command"
 JOINT_COMMAND_EVENT = "apprentice/joint_command/event"
 TASK_SETPOINT = "apprentice/task_setpoint"
+OBSTACLE_TRACKS = "apprentice/obstacle_tracks"
 STATUS = "apprentice/status"
 COMMAND = "apprentice/command"
 LIMITS = "apprentice/limits"
@@ -254,6 +255,8 @@ class SafetyFlags(enum.IntFlag):
     BAD_PEER_SAMPLE = 1 << 5
     FOLLOWING_ERROR = 1 << 6
     PERCEPTION_STALE = 1 << 7
+    SEPARATION_STOP = 1 << 8
+    SPEED_SCALED = 1 << 9
 
 
 class WorldFlags(enum.IntFlag):
@@ -287,6 +290,7 @@ class TraceFlags(enum.IntFlag):
     MOTION_HAS_ORIENTATION = 1 << 6
     MOTION_HAS_SPEED = 1 << 7
     PATH_FOUND = 1 << 8
+    HAS_TRACKS = 1 << 9
 
 
 def enum_name(enum_type, value):
@@ -393,6 +397,48 @@ class TaskSetpoint(ctypes.Structure):
         return "apprentice::TaskSetpoint/2"
 
 
+MAX_TRACKED_OBSTACLES = 32
+
+
+class TrackedObstacle(ctypes.Structure):
+    """One tracked obstacle, base frame (inside `ObstacleTracks`)."""
+
+    _fields_ = [
+        ("base_p_m", _f64 * 3),
+        ("base_v_m_s", _f64 * 3),
+        ("position_sigma_m", _f64),
+        ("velocity_sigma_m_s", _f64),
+        ("radius_m", _f64),
+        ("height_m", _f64),
+        ("measured_stamp_ns", _u64),
+        ("id", _u32),
+        ("class_id", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]` (never a service payload on its own)."""
+        return "apprentice::TrackedObstacle/1"
+
+
+class ObstacleTracks(ctypes.Structure):
+    """The task loop's obstacle tracks, daemon soft-RT -> daemon IK."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("source_frame_stamp_ns", _u64),
+        ("tracks", TrackedObstacle * MAX_TRACKED_OBSTACLES),
+        ("count", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::ObstacleTracks/1"
+
+
 class LatencySummary(ctypes.Structure):
     """Percentiles of one latency figure, ns (inside DaemonStatus)."""
 
@@ -453,12 +499,22 @@ class DaemonStatus(ctypes.Structure):
         ("model_rejection_index", _i32),
         ("model_rejection_axis", _i32),
         ("reserved", _u32),
+        ("ssm_separation_m", _f64),
+        ("ssm_protective_distance_m", _f64),
+        ("ssm_speed_scale", _f64),
+        ("ssm_min_separation_m", _f64),
+        ("ssm_stops", _u64),
+        ("ssm_stop_cycles", _u64),
+        ("ssm_scaled_cycles", _u64),
+        ("perception_frame_age_ns", _u64),
+        ("perception_frames_missed", _u64),
+        ("perception_frames_late", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::DaemonStatus/3"
+        return "apprentice::DaemonStatus/4"
 
 
 class CommandRequest(ctypes.Structure):
@@ -819,12 +875,13 @@ class IkCycleTrace(ctypes.Structure):
         ("mode_requests", _u32 * MAX_TRACED_MODE_REQUESTS),
         ("mode_request_count", _u32),
         ("flags", _u32),
+        ("tracks_seq", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::IkCycleTrace/1"
+        return "apprentice::IkCycleTrace/2"
 
 
 class TaskCycleTrace(ctypes.Structure):
@@ -852,12 +909,13 @@ class TaskCycleTrace(ctypes.Structure):
         ("motion_q_rad", _joints),
         ("flags", _u32),
         ("reserved", _u32),
+        ("speed_scale", _f64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::TaskCycleTrace/1"
+        return "apprentice::TaskCycleTrace/2"
 
 
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
@@ -866,8 +924,10 @@ LAYOUTS = [
     (JointCommand, 160, 8),
     (CartesianTarget, 88, 8),
     (TaskSetpoint, 216, 8),
+    (TrackedObstacle, 96, 8),
+    (ObstacleTracks, 3104, 8),
     (LatencySummary, 32, 8),
-    (DaemonStatus, 520, 8),
+    (DaemonStatus, 600, 8),
     (CommandRequest, 184, 8),
     (CommandResponse, 40, 8),
     (DaemonLimits, 352, 8),
@@ -885,8 +945,8 @@ LAYOUTS = [
     (DemoRequest, 64, 8),
     (DemoSample, 40, 8),
     (GraspDemonstration, 32 + 40 * MAX_DEMO_SAMPLES, 8),
-    (IkCycleTrace, 64, 8),
-    (TaskCycleTrace, 240, 8),
+    (IkCycleTrace, 72, 8),
+    (TaskCycleTrace, 248, 8),
 ]
 
 assert ctypes.sizeof(JointState) == 224
@@ -894,7 +954,7 @@ assert ctypes.sizeof(JointCommand) == 160
 assert ctypes.sizeof(CartesianTarget) == 88
 assert ctypes.sizeof(TaskSetpoint) == 216
 assert ctypes.sizeof(LatencySummary) == 32
-assert ctypes.sizeof(DaemonStatus) == 520
+assert ctypes.sizeof(DaemonStatus) == 600
 assert ctypes.sizeof(CameraFrameHeader) == 120
 assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 840
@@ -912,8 +972,8 @@ assert ctypes.sizeof(GraspOutcome) == 80
 assert ctypes.sizeof(DemoRequest) == 64
 assert ctypes.sizeof(DemoSample) == 40
 assert ctypes.sizeof(GraspDemonstration) == 40992
-assert ctypes.sizeof(IkCycleTrace) == 64
-assert ctypes.sizeof(TaskCycleTrace) == 240
+assert ctypes.sizeof(IkCycleTrace) == 72
+assert ctypes.sizeof(TaskCycleTrace) == 248
 for _t, _size, _align in LAYOUTS:
     assert ctypes.sizeof(_t) == _size, _t.__name__
     assert ctypes.alignment(_t) == _align, _t.__name__

@@ -53,6 +53,7 @@ SERVICES = {
     s.JOINT_COMMAND: (s.JointCommand,),
     s.JOINT_COMMAND_EVENT: (),
     s.TASK_SETPOINT: (s.TaskSetpoint,),
+    s.OBSTACLE_TRACKS: (s.ObstacleTracks,),
     s.STATUS: (s.DaemonStatus,),
     s.COMMAND: (s.CommandRequest, s.CommandResponse),
     s.LIMITS: (s.DaemonLimits,),

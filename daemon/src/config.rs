@@ -150,6 +150,63 @@ pub struct DaemonConfig {
     pub task_loop: TaskLoopSection,
     /// Safety.
     pub safety: SafetySection,
+    /// Speed and separation monitoring.
+    pub ssm: SsmSection,
+}
+
+/// `[ssm]`: speed and separation monitoring (ISO/TS 15066 5.5.4) in the IK
+/// loop; see [`crate::safety::ssm`] for the terms.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SsmSection {
+    /// Monitor on.
+    pub enabled: bool,
+    /// Obstacle speed while a track's speed is not measured, m/s (ISO 13855).
+    pub human_speed_bound_m_s: f64,
+    /// A track's speed counts as measured below this velocity sigma, m/s.
+    pub measured_velocity_sigma_max_m_s: f64,
+    /// Standard deviations added to measured speeds and positions.
+    pub sigma_factor: f64,
+    /// Intrusion distance C, m.
+    pub intrusion_distance_m: f64,
+    /// Fixed part of the sensing uncertainty Z_d, m.
+    pub sensing_uncertainty_m: f64,
+    /// Robot position uncertainty Z_r, m.
+    pub robot_uncertainty_m: f64,
+    /// Radius of the monitored sphere around the flange, m.
+    pub robot_radius_m: f64,
+    /// Drive latency (command to motion), s.
+    pub drive_latency_s: f64,
+    /// Separation beyond S_p(0) that ends a separation stop, m.
+    pub resume_margin_m: f64,
+    /// Tracks older than this stop the arm, s.
+    pub tracks_max_age_s: f64,
+}
+
+impl SsmSection {
+    /// The monitor's configuration for an IK loop at `ik_period_s`
+    /// stopping at `joint_accel_limit_rad_s2`.
+    pub fn monitor_config(
+        &self,
+        ik_period_s: f64,
+        joint_accel_limit_rad_s2: f64,
+    ) -> crate::safety::ssm::SsmConfig {
+        crate::safety::ssm::SsmConfig {
+            enabled: self.enabled,
+            human_speed_bound_m_s: self.human_speed_bound_m_s,
+            measured_velocity_sigma_max_m_s: self.measured_velocity_sigma_max_m_s,
+            sigma_factor: self.sigma_factor,
+            intrusion_distance_m: self.intrusion_distance_m,
+            sensing_uncertainty_m: self.sensing_uncertainty_m,
+            robot_uncertainty_m: self.robot_uncertainty_m,
+            robot_radius_m: self.robot_radius_m,
+            drive_latency_s: self.drive_latency_s,
+            resume_margin_m: self.resume_margin_m,
+            tracks_max_age_s: self.tracks_max_age_s,
+            ik_period_s,
+            joint_accel_limit_rad_s2,
+        }
+    }
 }
 
 const MAX_CONFIG_BYTES: u64 = 1 << 20;
@@ -301,6 +358,43 @@ impl DaemonConfig {
                 t.perception_max_age_s.to_string(),
                 "must be 0.05 ..= 0.13 s (see PERCEPTION_MAX_AGE_LIMIT_S: older obstacle knowledge is not planned on)",
             ));
+        }
+        let m = &self.ssm;
+        for (key, v, lo, hi) in [
+            (
+                "ssm.human_speed_bound_m_s",
+                m.human_speed_bound_m_s,
+                0.1,
+                5.0,
+            ),
+            (
+                "ssm.measured_velocity_sigma_max_m_s",
+                m.measured_velocity_sigma_max_m_s,
+                0.0,
+                2.0,
+            ),
+            ("ssm.sigma_factor", m.sigma_factor, 0.0, 6.0),
+            ("ssm.intrusion_distance_m", m.intrusion_distance_m, 0.0, 1.0),
+            (
+                "ssm.sensing_uncertainty_m",
+                m.sensing_uncertainty_m,
+                0.0,
+                0.5,
+            ),
+            ("ssm.robot_uncertainty_m", m.robot_uncertainty_m, 0.0, 0.5),
+            ("ssm.robot_radius_m", m.robot_radius_m, 0.0, 0.5),
+            ("ssm.drive_latency_s", m.drive_latency_s, 0.0, 0.1),
+            ("ssm.resume_margin_m", m.resume_margin_m, 0.0, 0.5),
+            ("ssm.tracks_max_age_s", m.tracks_max_age_s, 0.02, 1.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(ConfigError::Invalid {
+                    origin: origin.to_owned(),
+                    key,
+                    value: v.to_string(),
+                    reason: "out of range (see config/daemon.toml for each key's range)",
+                });
+            }
         }
         let s = &self.safety;
         for axis in 0..3 {

@@ -38,6 +38,13 @@ pub struct TaskCycleSample {
     pub compute_ns: u64,
     /// The cycle finished after the next deadline.
     pub overrun: bool,
+    /// Age of the newest fused camera frame at the cycle, ns (u64::MAX:
+    /// none yet).
+    pub frame_age_ns: u64,
+    /// Camera frames lost between those seen, so far.
+    pub frames_missed: u64,
+    /// Camera frames too old or out of order on arrival, so far.
+    pub frames_late: u64,
 }
 
 /// A motion for the task thread.

@@ -10,7 +10,9 @@
 //!
 //! Pure: no bus and no OS here.
 
-use shm_schemas::{ErrorCode, IkCycleTrace, JointCommand, JointState, TaskSetpoint, trace_flags};
+use shm_schemas::{
+    ErrorCode, IkCycleTrace, JointCommand, JointState, ObstacleTracks, TaskSetpoint, trace_flags,
+};
 
 use crate::ik_loop::{CycleReport, IkLoop};
 use crate::safety::ModeRequest;
@@ -38,11 +40,13 @@ pub enum IkPhase {
     Report = 7,
     /// Publishing the cycle trace.
     Trace = 8,
+    /// Receiving obstacle tracks (the separation monitor's input).
+    ReceiveTracks = 9,
 }
 
 impl IkPhase {
     /// Number of phases (the largest code + 1).
-    pub const COUNT: usize = 9;
+    pub const COUNT: usize = 10;
 
     /// Lower-case name for logs.
     pub fn name_of(code: u8) -> &'static str {
@@ -55,6 +59,7 @@ impl IkPhase {
             6 => "notify command",
             7 => "report",
             8 => "trace",
+            9 => "receive tracks",
             _ => "other",
         }
     }
@@ -75,6 +80,9 @@ pub trait IkIo {
     fn newest_joint_state(&mut self) -> Option<JointState>;
     /// The newest task setpoint received since the last cycle.
     fn newest_setpoint(&mut self) -> Option<TaskSetpoint>;
+    /// Hands the newest obstacle tracks received since the last cycle to
+    /// `f` (in place: the sample is 3 KiB).
+    fn with_newest_tracks(&mut self, f: impl FnOnce(&ObstacleTracks));
     /// Sends the cycle's joint command (and wakes the servo).
     fn send_command(&mut self, command: &JointCommand);
     /// Publishes what the cycle consumed.
@@ -104,6 +112,12 @@ pub fn run_cycle(ik: &mut IkLoop, io: &mut impl IkIo, now_ns: u64, cycle: u64) -
     let state = io.newest_joint_state();
     io.enter(IkPhase::ReceiveSetpoint);
     let setpoint = io.newest_setpoint();
+    io.enter(IkPhase::ReceiveTracks);
+    io.with_newest_tracks(|tracks| {
+        trace.tracks_seq = tracks.seq;
+        trace.flags |= trace_flags::HAS_TRACKS;
+        ik.on_tracks(tracks, now_ns);
+    });
     io.enter(IkPhase::Solve);
     let (command, report) = ik.step(now_ns, state.as_ref(), setpoint.as_ref());
     trace_step(&mut trace, state.as_ref(), setpoint.as_ref(), command);
@@ -220,6 +234,7 @@ mod tests {
         fn newest_setpoint(&mut self) -> Option<TaskSetpoint> {
             None
         }
+        fn with_newest_tracks(&mut self, _f: impl FnOnce(&ObstacleTracks)) {}
         fn send_command(&mut self, command: &JointCommand) {
             self.commands.push(*command);
         }
@@ -276,6 +291,7 @@ mod tests {
                 IkPhase::Requests,
                 IkPhase::ReceiveJointState,
                 IkPhase::ReceiveSetpoint,
+                IkPhase::ReceiveTracks,
                 IkPhase::Solve,
                 IkPhase::SendCommand,
                 IkPhase::Trace,
@@ -296,6 +312,9 @@ mod tests {
             fault: None,
             stale_events: 0,
             rejected: 0,
+            ssm: crate::safety::ssm::SsmVerdict::FREE,
+            ssm_counts: [0; 3],
+            ssm_min_separation_m: f64::INFINITY,
         };
         assert_eq!(w.record(&report), None);
         report.fault = Some(ErrorCode::JointStateStale);

@@ -13,6 +13,7 @@ use shm_schemas::{
 
 use crate::ik::{DiffIk, IkConfig, IkTarget};
 use crate::robot::{JointVector, RobotModel};
+use crate::safety::ssm::{SeparationMonitor, SsmConfig, SsmVerdict};
 use crate::safety::{self, Action, ModeRequest, Supervisor, Workspace};
 
 fn norm(v: &[f64]) -> f64 {
@@ -114,6 +115,13 @@ pub struct CycleReport {
     pub stale_events: u64,
     /// Commands or samples refused so far.
     pub rejected: u64,
+    /// The separation monitor's verdict this cycle ([`SsmVerdict::FREE`]
+    /// when the arm was not tracking).
+    pub ssm: SsmVerdict,
+    /// Separation stops, stop cycles and scaled cycles so far.
+    pub ssm_counts: [u64; 3],
+    /// Smallest separation while the arm was commanded to move, m.
+    pub ssm_min_separation_m: f64,
 }
 
 /// Configuration of the IK cycle.
@@ -140,6 +148,8 @@ pub struct IkLoopConfig {
     /// Largest change of commanded joint velocity per second, rad/s^2
     /// (drives have acceleration limits: a velocity step makes them lag).
     pub joint_accel_limit_rad_s2: f64,
+    /// Speed and separation monitoring.
+    pub ssm: SsmConfig,
 }
 
 impl IkLoopConfig {
@@ -170,6 +180,9 @@ impl IkLoopConfig {
             max_setpoint_validity_ns: 5 * task_period_ns,
             following_error_limit_rad: s.following_error_limit_rad,
             joint_accel_limit_rad_s2: k.joint_accel_limit_rad_s2,
+            ssm: config
+                .ssm
+                .monitor_config(period_ns as f64 * 1e-9, k.joint_accel_limit_rad_s2),
         }
     }
 
@@ -189,6 +202,9 @@ impl IkLoopConfig {
             max_setpoint_validity_ns: 100_000_000,
             following_error_limit_rad: 0.25,
             joint_accel_limit_rad_s2: 8.0,
+            ssm: crate::config::DaemonConfig::embedded()
+                .ssm
+                .monitor_config(dt_s, 8.0),
         }
     }
 }
@@ -210,6 +226,8 @@ pub struct IkLoop {
     command_seq: u64,
     rejected: u64,
     command: JointCommand,
+    ssm: SeparationMonitor,
+    bad_tracks: bool,
 }
 
 impl IkLoop {
@@ -233,7 +251,28 @@ impl IkLoop {
             command_seq: 0,
             rejected: 0,
             command: JointCommand::default(),
+            ssm: SeparationMonitor::new(config.ssm),
+            bad_tracks: false,
         }
+    }
+
+    /// Hands the newest obstacle tracks (from the task loop) to the
+    /// separation monitor; false if refused or not newer.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn on_tracks(&mut self, tracks: &shm_schemas::ObstacleTracks, now_ns: u64) -> bool {
+        let refused_before = self.ssm.rejected;
+        let taken = self.ssm.on_tracks(tracks, now_ns);
+        // A refused sample is flagged with the other bad peer samples; the
+        // monitor keeps the previous tracks, which age towards a stop.
+        self.bad_tracks |= self.ssm.rejected > refused_before;
+        taken
+    }
+
+    /// The separation monitor.
+    pub fn separation_monitor(&self) -> &SeparationMonitor {
+        &self.ssm
     }
 
     /// Current mode.
@@ -352,6 +391,39 @@ impl IkLoop {
         }
     }
 
+    /// Applies the separation monitor to the candidate `(q_rad, qd_rad_s)`
+    /// (already within the acceleration limit): the flange's candidate
+    /// velocity and stopping time go to [`SeparationMonitor::evaluate`];
+    /// a scale below 1 replaces the candidate by the scaled velocity,
+    /// reached within the acceleration limit (one scale for all joints,
+    /// as in a controlled stop).
+    ///
+    /// # Real-time
+    /// No allocation: two forward kinematics.
+    fn separate(
+        &mut self,
+        now_ns: u64,
+        q_rad: &mut JointVector,
+        qd_rad_s: &mut JointVector,
+    ) -> SsmVerdict {
+        if !self.ssm.config().enabled {
+            return SsmVerdict::FREE;
+        }
+        let p_now = self.model.fk(&self.q_command_rad).translation.vector;
+        let p_next = self.model.fk(q_rad).translation.vector;
+        let v = (p_next - p_now) / self.dt_s;
+        let stop_time_s = qd_rad_s.amax() / self.config.joint_accel_limit_rad_s2;
+        let verdict = self.ssm.evaluate(now_ns, &p_now, &v, stop_time_s);
+        if verdict.scale < 1.0 {
+            let mut qd = *qd_rad_s * verdict.scale;
+            let mut q = self.q_command_rad + qd * self.dt_s;
+            self.limit_acceleration(&mut q, &mut qd);
+            *q_rad = q;
+            *qd_rad_s = qd;
+        }
+        verdict
+    }
+
     /// One cycle of a controlled stop: the commanded velocity falls towards
     /// zero at the joint acceleration limit (one scale for all joints, so
     /// the joint-space path stays straight), integrated from the last
@@ -400,6 +472,9 @@ impl IkLoop {
         setpoint: Option<&TaskSetpoint>,
     ) -> (Option<&JointCommand>, CycleReport) {
         let mut s_flags = 0u32;
+        if std::mem::take(&mut self.bad_tracks) {
+            s_flags |= safety_flags::BAD_PEER_SAMPLE;
+        }
         let mut i_flags = 0u32;
         let fresh = state.and_then(|s| self.accept_state(s, now_ns, &mut s_flags));
         if let Some(q) = fresh {
@@ -452,12 +527,14 @@ impl IkLoop {
             // that arrive after it count, so the arm never heads back to an
             // old reference.
             self.hold.clear();
+            self.ssm.reset_stop();
         }
         if self.supervisor.joint_state_stale() {
             s_flags |= safety_flags::JOINT_STATE_STALE;
         }
         let mut mode = JointCommandMode::Hold;
         let mut qd = JointVector::zeros();
+        let mut ssm = SsmVerdict::FREE;
         // Only a command computed from a setpoint reflects its camera frame.
         let mut source_frame_stamp_ns = 0;
         match (action, self.hold.reference(now_ns)) {
@@ -474,6 +551,15 @@ impl IkLoop {
                 let mut out = self.ik.step(&self.q_command_rad, &target);
                 i_flags = out.flags;
                 self.limit_acceleration(&mut out.q_rad, &mut out.qd_rad_s);
+                // Speed and separation monitoring on the candidate: scale
+                // its velocity (a stop at 0), then brake towards that
+                // within the acceleration limit.
+                ssm = self.separate(now_ns, &mut out.q_rad, &mut out.qd_rad_s);
+                if ssm.stopped {
+                    s_flags |= safety_flags::SEPARATION_STOP;
+                } else if ssm.scale < 1.0 {
+                    s_flags |= safety_flags::SPEED_SCALED;
+                }
                 match safety::check_command(
                     &out.q_rad,
                     &self.q_command_rad,
@@ -522,7 +608,10 @@ impl IkLoop {
             q_command_rad: self.q_command_rad.into(),
             fault,
             stale_events: self.supervisor.stale_events(),
-            rejected: self.rejected,
+            rejected: self.rejected + self.ssm.rejected,
+            ssm,
+            ssm_counts: [self.ssm.stops, self.ssm.stop_cycles, self.ssm.scaled_cycles],
+            ssm_min_separation_m: self.ssm.min_separation_m,
         };
         if report.mode == DaemonMode::Starting {
             return (None, report);

@@ -13,7 +13,8 @@
 
 use shm_schemas::{
     CameraFrameHeader, CommandRequest, DaemonMode, DaemonStatus, ErrorCode, IkCycleTrace,
-    JointCommand, JointState, MAX_JOINTS, MotionState, PosePath, TaskModel, TaskSetpoint,
+    JointCommand, JointState, MAX_JOINTS, MotionState, ObstacleTracks, PosePath, TaskModel,
+    TaskSetpoint,
 };
 
 use crate::command_check::{self, Decision, RequestContext};
@@ -312,6 +313,9 @@ impl<S: JointServo> IkIo for LockstepIkIo<'_, S> {
         self.setpoint.take()
     }
 
+    // No camera here: nothing is tracked, the separation monitor is idle.
+    fn with_newest_tracks(&mut self, _f: impl FnOnce(&ObstacleTracks)) {}
+
     fn send_command(&mut self, command: &JointCommand) {
         self.servo.command(command, self.now_ns);
     }
@@ -332,6 +336,12 @@ struct LockstepIo<'a> {
 
 impl TaskIo for LockstepIo<'_> {
     fn for_each_camera_frame(&mut self, _f: impl FnMut(&CameraFrameHeader, &[u8])) {}
+
+    fn send_tracks(&mut self, _tracks: &ObstacleTracks) {}
+
+    fn speed_scale(&mut self) -> f64 {
+        1.0
+    }
 
     fn newest_joint_state(&mut self) -> Option<JointState> {
         self.state.take()

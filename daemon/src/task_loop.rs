@@ -10,8 +10,8 @@
 
 use nalgebra::{Isometry3, Vector3};
 use shm_schemas::{
-    CameraFrameHeader, DaemonMode, ErrorCode, JointState, MAX_JOINTS, MotionState, PosePath,
-    TaskCycleTrace, TaskModel, TaskSetpoint, setpoint_flags, trace_flags, traced_motion,
+    CameraFrameHeader, DaemonMode, ErrorCode, JointState, MAX_JOINTS, MotionState, ObstacleTracks,
+    PosePath, TaskCycleTrace, TaskModel, TaskSetpoint, setpoint_flags, trace_flags, traced_motion,
 };
 
 use crate::config::DaemonConfig;
@@ -38,6 +38,8 @@ pub trait TaskIo {
     fn mode(&mut self) -> DaemonMode;
     /// The IK thread's fault word (`count << 8 | ErrorCode`).
     fn fault_word(&mut self) -> u64;
+    /// The IK loop's separation-monitor speed scale (`[0, 1]`, 1: free).
+    fn speed_scale(&mut self) -> f64;
     /// The next motion request, oldest first.
     fn pop_motion(&mut self) -> Option<MotionRequest>;
     /// Moves the validated path `path_id` into `active`; false if it is not
@@ -45,6 +47,8 @@ pub trait TaskIo {
     fn take_path(&mut self, active: &mut Box<PosePath>, path_id: u64) -> bool;
     /// Publishes a setpoint; false if it could not be sent.
     fn send_setpoint(&mut self, sp: &TaskSetpoint) -> bool;
+    /// Publishes the obstacle tracks (for the IK loop's separation monitor).
+    fn send_tracks(&mut self, tracks: &ObstacleTracks);
     /// Where motion progress goes.
     fn board(&self) -> &MotionBoard;
     /// The model outcomes changed.
@@ -97,6 +101,8 @@ pub struct TaskLoop {
     /// The path being played (swapped with the queued one, never copied).
     active_path: Box<PosePath>,
     models: ModelReport,
+    /// The tracks sample, refilled each cycle.
+    tracks: Box<ObstacleTracks>,
 }
 
 impl TaskLoop {
@@ -137,6 +143,7 @@ impl TaskLoop {
             pending_model: Box::default(),
             active_path: Box::default(),
             models: ModelReport::default(),
+            tracks: Box::default(),
         }
     }
 
@@ -189,6 +196,7 @@ impl TaskLoop {
             pending_model,
             active_path,
             models,
+            tracks,
         } = self;
         let model = &*model;
         let limits = &*limits;
@@ -196,6 +204,10 @@ impl TaskLoop {
         let n = model.joint_count();
         let mode = io.mode();
         let fault_word = io.fault_word();
+        // The IK loop slows the arm near obstacles (separation monitor):
+        // the references slow down with it, so the arm is not left behind
+        // (a task would skip its grasp; a motion would time out).
+        let speed_scale = io.speed_scale().clamp(0.0, 1.0);
         'cycle: {
             if let Some((g, _, _)) = generator.as_mut() {
                 // Frames keep the tracks current even between tasks.
@@ -388,6 +400,19 @@ impl TaskLoop {
                     break 'cycle;
                 }
             }
+            if speed_scale < 1.0 && a.state == MotionState::Moving {
+                let lag_ns = ((1.0 - speed_scale) * period_ns as f64) as u64;
+                a.motion.delay(lag_ns);
+                if let Some(t0) = a.path_start_ns.as_mut() {
+                    *t0 = t0.saturating_add(lag_ns);
+                }
+                if let Some(t1) = a.path_end_ns.as_mut() {
+                    *t1 = t1.saturating_add(lag_ns);
+                }
+            }
+            if let Some((g, _, _)) = generator.as_mut() {
+                g.set_progress_scale(speed_scale);
+            }
             let mut sample = a.motion.sample(model, now);
             if matches!(a.request.goal, MotionGoal::Path { .. }) {
                 match a.path_start_ns {
@@ -534,6 +559,14 @@ impl TaskLoop {
                     }
                 }
             }
+        }
+        // The tracks, every cycle, for the IK loop's separation monitor
+        // (between tasks too: a person may come near any motion).
+        if let Some((g, _, _)) = generator.as_mut() {
+            g.track(now);
+            g.fill_tracks(tracks);
+            tracks.seq += 1;
+            io.send_tracks(tracks);
         }
     }
 }

@@ -28,8 +28,8 @@ use std::time::Duration;
 use crossbeam::queue::ArrayQueue;
 use shm_schemas::{
     CameraFrameHeader, CommandRequest, CommandResponse, DaemonMode, DaemonStatus, ErrorCode,
-    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
-    safety_flags, trace_flags,
+    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
+    TaskSetpoint, safety_flags, trace_flags,
 };
 
 use crate::bus::{self, BusConfig, IkPorts, ServicePorts, TaskPorts};
@@ -64,6 +64,9 @@ pub struct Shared {
     pub faults: AtomicU64,
     /// The task thread has a task-generation pipeline (RunTask possible).
     pub task_available: AtomicBool,
+    /// The separation monitor's newest speed scale (f64 bits; IK thread ->
+    /// task thread, which slows its references to match).
+    pub speed_scale_bits: AtomicU64,
     mode_requests: ArrayQueue<(u64, ModeRequest)>,
     mode_replies: ArrayQueue<(u64, Result<(), ErrorCode>)>,
     cycles: ArrayQueue<CycleSample>,
@@ -90,6 +93,7 @@ impl Shared {
             ik_rt_ok: AtomicBool::new(false),
             faults: AtomicU64::new(0),
             task_available: AtomicBool::new(false),
+            speed_scale_bits: AtomicU64::new(1.0f64.to_bits()),
             mode_requests: ArrayQueue::new(16),
             mode_replies: ArrayQueue::new(16),
             cycles: ArrayQueue::new(4096),
@@ -241,6 +245,12 @@ impl IkIo for BusIkIo<'_> {
         })
     }
 
+    fn with_newest_tracks(&mut self, f: impl FnOnce(&ObstacleTracks)) {
+        if self.ports.with_newest_tracks(f).is_err() {
+            self.io_faults += 1;
+        }
+    }
+
     fn send_command(&mut self, command: &JointCommand) {
         if self.ports.send_command(command).is_err() {
             self.io_faults += 1;
@@ -304,6 +314,10 @@ pub fn run_ik_thread(
             }
             // SYNC: Release pairs with `Shared::mode`.
             shared.ik_mode.store(report.mode as u32, Ordering::Release);
+            // SYNC: Relaxed: a value on its own, no data published with it.
+            shared
+                .speed_scale_bits
+                .store(report.ssm.progress_scale().to_bits(), Ordering::Relaxed);
             let t1 = monotonic_ns();
             let sample = CycleSample {
                 lateness_ns: tick.lateness_ns(),
@@ -372,6 +386,13 @@ impl TaskIo for LiveTaskIo<'_> {
         mode
     }
 
+    fn speed_scale(&mut self) -> f64 {
+        // SYNC: Relaxed, see `Shared::speed_scale_bits`.
+        let s = f64::from_bits(self.shared.speed_scale_bits.load(Ordering::Relaxed));
+        self.trace.speed_scale = s;
+        s
+    }
+
     fn fault_word(&mut self) -> u64 {
         // SYNC: Relaxed, see `Shared::faults`.
         let w = self.shared.faults.load(Ordering::Relaxed);
@@ -400,6 +421,12 @@ impl TaskIo for LiveTaskIo<'_> {
             self.trace.flags |= trace_flags::HAS_OUTPUT;
         }
         ok
+    }
+
+    fn send_tracks(&mut self, tracks: &ObstacleTracks) {
+        // A lost sample ages the IK loop's copy: its monitor stops the arm
+        // if they stay lost.
+        let _ = self.ports.send_tracks(tracks);
     }
 
     fn board(&self) -> &MotionBoard {
@@ -478,9 +505,13 @@ pub fn run_task_thread(
         task.step(now, &mut io);
         let _ = ports.send_trace(&io.trace);
         let t1 = monotonic_ns();
+        let perception = task.perception();
         let sample = TaskCycleSample {
             compute_ns: t1 - t0,
             overrun: t1 > tick.deadline_ns + period_ns,
+            frame_age_ns: perception.age_ns(now).unwrap_or(u64::MAX),
+            frames_missed: perception.frames_missed,
+            frames_late: perception.frames_late,
         };
         if shared.task_cycles.push(sample).is_err() {
             // SYNC: Relaxed: a statistic.
@@ -624,6 +655,9 @@ impl<'a> Service<'a> {
             if c.overrun {
                 self.status.task_overruns += 1;
             }
+            self.status.perception_frame_age_ns = c.frame_age_ns;
+            self.status.perception_frames_missed = c.frames_missed;
+            self.status.perception_frames_late = c.frames_late;
         }
         while let Some(c) = self.shared.cycles.pop() {
             self.cycles += 1;
@@ -635,6 +669,13 @@ impl<'a> Service<'a> {
                 self.overruns += 1;
             }
             self.sticky_safety_flags |= c.report.safety_flags;
+            if c.report.ssm.stop_began {
+                tracing::info!(
+                    "separation stop: an obstacle is {:.3} m from the flange, inside its protective separation distance {:.3} m; the arm goes on once it is clear",
+                    c.report.ssm.separation_m,
+                    c.report.ssm.protective_distance_m
+                );
+            }
             if c.report.mode as u32 != self.status.mode {
                 let from = DaemonMode::from_u32(self.status.mode).map_or("?", DaemonMode::name);
                 let why = if c.report.safety_flags & safety_flags::JOINT_STATE_STALE != 0 {
@@ -650,6 +691,11 @@ impl<'a> Service<'a> {
             s.q_measured_rad = c.report.q_measured_rad;
             s.q_command_rad = c.report.q_command_rad;
             s.stale_events = c.report.stale_events;
+            s.ssm_separation_m = c.report.ssm.separation_m;
+            s.ssm_protective_distance_m = c.report.ssm.protective_distance_m;
+            s.ssm_speed_scale = c.report.ssm.scale;
+            s.ssm_min_separation_m = c.report.ssm_min_separation_m;
+            [s.ssm_stops, s.ssm_stop_cycles, s.ssm_scaled_cycles] = c.report.ssm_counts;
             s.rejected_commands = c.report.rejected + self.requests.rejected_requests;
             if c.report.mode != DaemonMode::Starting {
                 self.requests.latest_q =

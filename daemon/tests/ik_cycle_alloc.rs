@@ -2,8 +2,10 @@
 //! the daemon's bus adapter `threads::BusIkIo`: mode requests, bus receive,
 //! `IkLoop::step`, command and trace sent) allocates nothing in steady
 //! state: counted by a global allocator over 10,000 cycles, with a peer
-//! publishing joint state and setpoints and a hold / resume pair every
-//! second going through the service thread's queue.
+//! publishing joint state, setpoints and obstacle tracks (an obstacle that
+//! comes and goes, so the separation monitor scales, stops and restarts
+//! the arm) and a hold / resume pair every second going through the
+//! service thread's queue.
 
 use apprentice_daemon::bus::{self, IkPorts};
 use apprentice_daemon::ik::IkConfig;
@@ -17,7 +19,7 @@ use apprentice_daemon::rt::alloc_counter::{
 use apprentice_daemon::safety::ModeRequest;
 use apprentice_daemon::threads::{BusIkIo, Shared};
 use iceoryx2::prelude::*;
-use shm_schemas::{JointState, TaskSetpoint, services};
+use shm_schemas::{JointState, ObstacleTracks, TaskSetpoint, TrackedObstacle, services};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -38,6 +40,11 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
         .create()
         .unwrap();
     let sp_pub = services::task_setpoint(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let tracks_pub = services::obstacle_tracks(&node)
         .unwrap()
         .publisher_builder()
         .create()
@@ -72,7 +79,8 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
         state_pub.send_copy(state).unwrap();
         let t = k as f64 * 0.004;
         let mut pose = home;
-        pose.translation.vector.y += 0.05 * (t * 1.5).sin();
+        // Back and forth towards the obstacle's side at up to 0.3 m/s.
+        pose.translation.vector.x += 0.1 * (t * 3.0).sin();
         pose.translation.vector.z += 0.05 * (t * 1.5).cos() - 0.05;
         let (p, q) = pose_to_arrays(&pose);
         let sp = TaskSetpoint {
@@ -86,6 +94,32 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
             ..TaskSetpoint::default()
         };
         sp_pub.send_copy(sp).unwrap();
+        if k % 5 == 0 {
+            // A column beside the flange's mean position, touching it to
+            // 50 cm away and back every 2 s.
+            let gap_m = 0.25 - 0.27 * (t * std::f64::consts::PI).cos();
+            let speed_m_s = 0.27 * std::f64::consts::PI * (t * std::f64::consts::PI).sin();
+            let mut tracks = ObstacleTracks {
+                stamp_ns: now,
+                seq: k / 5 + 1,
+                source_frame_stamp_ns: now,
+                count: 1,
+                ..ObstacleTracks::default()
+            };
+            let x = home.translation.vector.x + 0.04 + 0.05 + gap_m;
+            tracks.tracks[0] = TrackedObstacle {
+                base_p_m: [x, 0.0, 0.0],
+                base_v_m_s: [speed_m_s, 0.0, 0.0],
+                position_sigma_m: 0.005,
+                velocity_sigma_m_s: 0.05,
+                radius_m: 0.05,
+                height_m: 1.0,
+                measured_stamp_ns: now,
+                id: 1,
+                class_id: 0,
+            };
+            tracks_pub.send_copy(tracks).unwrap();
+        }
         // The service thread's side: a hold, and a resume a cycle later.
         if k % 250 == 100 {
             assert!(shared.push_mode_request(k, ModeRequest::Hold));
@@ -119,6 +153,15 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
         "heap allocations over {counted} cycles (the newest: phase and bytes {phase:?})"
     );
     assert_eq!(replies, 2 * (cycles / 250), "every mode request answered");
+    // The monitor's whole path ran: scaled, stopped and restarted.
+    let m = ik_loop.separation_monitor();
+    assert!(m.scaled_cycles > 500, "scaled cycles {}", m.scaled_cycles);
+    assert!(m.stops >= 5, "separation stops {}", m.stops);
+    assert!(
+        m.stop_cycles > 100 && m.stop_cycles < counted,
+        "stop cycles {}",
+        m.stop_cycles
+    );
     assert_eq!(ik_loop.mode(), shm_schemas::DaemonMode::Tracking);
     // iceoryx2 0.10 allocates one small Arc per loaned sample: those came
     // from the RT pool, and every block went back to it.

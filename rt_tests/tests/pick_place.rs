@@ -61,7 +61,7 @@ fn pick_and_place_through_the_real_processes_places_the_object_despite_an_advers
     assert!(rows.len() > 300, "{} trace rows", rows.len());
     assert_eq!(v["trace_rows"], rows.len(), "{v}");
     assert!(
-        rows.iter().all(|r| r.split(',').count() == 24),
+        rows.iter().all(|r| r.split(',').count() == 26),
         "{}",
         rows[0]
     );

@@ -35,6 +35,7 @@ pub mod model;
 pub mod motion;
 pub mod services;
 pub mod trace;
+pub mod tracks;
 pub mod world;
 
 pub use grasp::{
@@ -51,6 +52,7 @@ pub use model::{
     ClassDims, DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS,
     ModelRejection, ObstacleClassModel, TaskModel, model_point_flags,
 };
+pub use tracks::{MAX_TRACKED_OBSTACLES, ObstacleTracks, TrackedObstacle};
 pub use world::{
     CameraFrameHeader, ENCODING_RGB8, MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags,
 };
@@ -378,6 +380,14 @@ pub mod safety_flags {
     /// The task loop's obstacle knowledge (camera frames) was older than
     /// its bound during a task: protective stop, then hold until `resume`.
     pub const PERCEPTION_STALE: u32 = 1 << 7;
+    /// Speed and separation monitoring: an obstacle is closer than the
+    /// protective separation distance even at standstill: the arm is
+    /// stopped (a monitored standstill; it goes on by itself once the
+    /// separation is restored, ISO/TS 15066 5.5.4).
+    pub const SEPARATION_STOP: u32 = 1 << 8;
+    /// Speed and separation monitoring scaled the arm's speed down this
+    /// cycle (`DaemonStatus::ssm_speed_scale` < 1).
+    pub const SPEED_SCALED: u32 = 1 << 9;
 }
 
 /// Bits of [`DaemonStatus::ik_flags`] (of the last IK step).
@@ -447,7 +457,7 @@ pub struct LatencySummary {
 /// Daemon health and loop statistics.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::DaemonStatus/3")]
+#[type_name("apprentice::DaemonStatus/4")]
 pub struct DaemonStatus {
     /// CLOCK_MONOTONIC time of the status, ns.
     pub stamp_ns: u64,
@@ -532,6 +542,32 @@ pub struct DaemonStatus {
     pub model_rejection_axis: i32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// Speed and separation monitoring: the separation S between the flange
+    /// and the nearest tracked obstacle at the last IK cycle, m (infinite
+    /// when none is tracked).
+    pub ssm_separation_m: f64,
+    /// The protective separation distance S_p for that obstacle at the
+    /// commanded speed, m.
+    pub ssm_protective_distance_m: f64,
+    /// Speed scale the monitor applied at the last IK cycle (1: none, 0:
+    /// stopped).
+    pub ssm_speed_scale: f64,
+    /// Smallest separation S seen while the arm was commanded to move,
+    /// since the daemon started, m.
+    pub ssm_min_separation_m: f64,
+    /// Entries into a separation stop since the daemon started.
+    pub ssm_stops: u64,
+    /// IK cycles spent in a separation stop since the daemon started.
+    pub ssm_stop_cycles: u64,
+    /// IK cycles whose speed the monitor scaled down, since start.
+    pub ssm_scaled_cycles: u64,
+    /// Age of the newest camera frame fused by the task loop, ns
+    /// (u64::MAX: none yet).
+    pub perception_frame_age_ns: u64,
+    /// Camera frames lost between those the task loop saw (seq gaps).
+    pub perception_frames_missed: u64,
+    /// Camera frames too old or out of order on arrival (not fused).
+    pub perception_frames_late: u64,
 }
 
 impl Default for DaemonStatus {
@@ -577,12 +613,22 @@ impl Default for DaemonStatus {
             model_rejection_index: -1,
             model_rejection_axis: -1,
             reserved: 0,
+            ssm_separation_m: f64::INFINITY,
+            ssm_protective_distance_m: 0.0,
+            ssm_speed_scale: 1.0,
+            ssm_min_separation_m: f64::INFINITY,
+            ssm_stops: 0,
+            ssm_stop_cycles: 0,
+            ssm_scaled_cycles: 0,
+            perception_frame_age_ns: u64::MAX,
+            perception_frames_missed: 0,
+            perception_frames_late: 0,
         }
     }
 }
 
 const _: () = assert!(core::mem::size_of::<LatencySummary>() == 32);
-const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 520);
+const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 600);
 const _: () = assert!(core::mem::align_of::<DaemonStatus>() == 8);
 
 // ---------------------------------------------------------------------------

@@ -9,6 +9,7 @@
 //! | `apprentice/joint_state` | pub/sub + event | [`JointState`] | servo -> daemon, tools |
 //! | `apprentice/joint_command` | pub/sub + event | [`JointCommand`] | daemon IK thread -> servo |
 //! | `apprentice/task_setpoint` | pub/sub | [`TaskSetpoint`] | daemon soft-RT -> daemon IK |
+//! | `apprentice/obstacle_tracks` | pub/sub | [`ObstacleTracks`] | daemon soft-RT -> daemon IK (separation monitor), recorder |
 //! | `apprentice/status` | pub/sub | [`DaemonStatus`] | daemon -> CLI, tools |
 //! | `apprentice/command` | request/response | [`CommandRequest`] / [`CommandResponse`] | clients -> daemon |
 //! | `apprentice/camera/top` | pub/sub (`[u8]` + header) + event | [`CameraFrameHeader`](crate::CameraFrameHeader) | sim-world -> daemon task loop |
@@ -32,8 +33,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 
 use crate::{
-    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, TaskModel,
-    TaskSetpoint,
+    CommandRequest, CommandResponse, DaemonStatus, JointCommand, JointState, ObstacleTracks,
+    TaskModel, TaskSetpoint,
 };
 
 /// Service name of [`JointState`].
@@ -46,6 +47,8 @@ pub const JOINT_COMMAND: &str = "apprentice/joint_command";
 pub const JOINT_COMMAND_EVENT: &str = "apprentice/joint_command/event";
 /// Service name of [`TaskSetpoint`].
 pub const TASK_SETPOINT: &str = "apprentice/task_setpoint";
+/// Service name of [`ObstacleTracks`].
+pub const OBSTACLE_TRACKS: &str = "apprentice/obstacle_tracks";
 /// Service name of [`DaemonStatus`].
 pub const STATUS: &str = "apprentice/status";
 /// Request/response service of [`CommandRequest`] / [`CommandResponse`].
@@ -215,6 +218,14 @@ pub fn task_setpoint<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, TaskSetpoint, ()>, OpenError> {
     joint_rate_topic(node, TASK_SETPOINT)
+}
+
+/// [`OBSTACLE_TRACKS`]: history 1, buffer up to 64, 1 publisher, 16
+/// subscribers (50 Hz; a recorder stalled for a second loses nothing).
+pub fn obstacle_tracks<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, ObstacleTracks, ()>, OpenError> {
+    joint_rate_topic(node, OBSTACLE_TRACKS)
 }
 
 /// [`STATUS`]: history 1 so a late reader sees the newest status at once.

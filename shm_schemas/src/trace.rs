@@ -38,6 +38,8 @@ pub mod trace_flags {
     pub const MOTION_HAS_SPEED: u32 = 1 << 7;
     /// A path was found for the motion request (`motion_path_id`).
     pub const PATH_FOUND: u32 = 1 << 8;
+    /// Obstacle tracks were handed to the IK step (`tracks_seq`).
+    pub const HAS_TRACKS: u32 = 1 << 9;
 }
 
 /// Mode requests in an [`IkCycleTrace`].
@@ -58,7 +60,7 @@ pub mod traced_mode_request {
 /// One IK cycle's inputs (daemon IK thread, every cycle, 250 Hz).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::IkCycleTrace/1")]
+#[type_name("apprentice::IkCycleTrace/2")]
 pub struct IkCycleTrace {
     /// The cycle's time given to the step (its wake-up), CLOCK_MONOTONIC ns.
     pub stamp_ns: u64,
@@ -77,6 +79,8 @@ pub struct IkCycleTrace {
     pub mode_request_count: u32,
     /// [`trace_flags`] bits.
     pub flags: u32,
+    /// `seq` of the obstacle tracks handed to the step (`HAS_TRACKS`).
+    pub tracks_seq: u64,
 }
 
 impl Default for IkCycleTrace {
@@ -90,11 +94,12 @@ impl Default for IkCycleTrace {
             mode_requests: [0; MAX_TRACED_MODE_REQUESTS],
             mode_request_count: 0,
             flags: 0,
+            tracks_seq: 0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<IkCycleTrace>() == 64);
+const _: () = assert!(core::mem::size_of::<IkCycleTrace>() == 72);
 const _: () = assert!(core::mem::align_of::<IkCycleTrace>() == 8);
 
 /// Goal kinds in [`TaskCycleTrace::motion_kind`].
@@ -113,7 +118,7 @@ pub mod traced_motion {
 /// One task cycle's inputs (daemon task thread, every cycle, 50 Hz).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::TaskCycleTrace/1")]
+#[type_name("apprentice::TaskCycleTrace/2")]
 pub struct TaskCycleTrace {
     /// The cycle's time given to the step (its wake-up), CLOCK_MONOTONIC ns.
     pub stamp_ns: u64,
@@ -160,6 +165,8 @@ pub struct TaskCycleTrace {
     pub flags: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The IK loop's separation-monitor speed scale the step was given.
+    pub speed_scale: f64,
 }
 
 impl Default for TaskCycleTrace {
@@ -186,9 +193,10 @@ impl Default for TaskCycleTrace {
             motion_q_rad: [0.0; MAX_JOINTS],
             flags: 0,
             reserved: 0,
+            speed_scale: 1.0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<TaskCycleTrace>() == 240);
+const _: () = assert!(core::mem::size_of::<TaskCycleTrace>() == 248);
 const _: () = assert!(core::mem::align_of::<TaskCycleTrace>() == 8);

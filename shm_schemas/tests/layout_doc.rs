@@ -20,11 +20,11 @@ use shm_schemas::{
     ErrorCode, GraspDemonstration, GraspOutcome, GraspResult, GraspSceneSpec, GraspTrial,
     IkCycleTrace, JointCommand, JointCommandMode, JointState, LatencySummary, MAX_DEMO_SAMPLES,
     MAX_DMP_WEIGHTS_PER_DIM, MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES,
-    MAX_PATH_POSES, MAX_TRACED_MODE_REQUESTS, ModelRejection, MotionState, ObstacleClassModel,
-    ObstacleTruth, PathPose, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint, WorldTruth,
-    demo_status, grasp_phase, ik_flags, joint_state_flags, model_point_flags, safety_flags,
-    services, setpoint_flags, target_flags, trace_flags, traced_mode_request, traced_motion,
-    world_flags,
+    MAX_PATH_POSES, MAX_TRACED_MODE_REQUESTS, MAX_TRACKED_OBSTACLES, ModelRejection, MotionState,
+    ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, TrackedObstacle, WorldTruth, demo_status, grasp_phase, ik_flags,
+    joint_state_flags, model_point_flags, safety_flags, services, setpoint_flags, target_flags,
+    trace_flags, traced_mode_request, traced_motion, world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -118,6 +118,25 @@ fn layouts() -> Vec<Layout> {
             flags,
             source_frame_stamp_ns,
         }),
+        layout!(TrackedObstacle {
+            base_p_m,
+            base_v_m_s,
+            position_sigma_m,
+            velocity_sigma_m_s,
+            radius_m,
+            height_m,
+            measured_stamp_ns,
+            id,
+            class_id,
+        }),
+        layout!(ObstacleTracks {
+            stamp_ns,
+            seq,
+            source_frame_stamp_ns,
+            tracks,
+            count,
+            reserved,
+        }),
         layout!(LatencySummary {
             p50_ns,
             p99_ns,
@@ -165,6 +184,16 @@ fn layouts() -> Vec<Layout> {
             model_rejection_index,
             model_rejection_axis,
             reserved,
+            ssm_separation_m,
+            ssm_protective_distance_m,
+            ssm_speed_scale,
+            ssm_min_separation_m,
+            ssm_stops,
+            ssm_stop_cycles,
+            ssm_scaled_cycles,
+            perception_frame_age_ns,
+            perception_frames_missed,
+            perception_frames_late,
         }),
         layout!(CommandRequest {
             stamp_ns,
@@ -345,6 +374,7 @@ fn layouts() -> Vec<Layout> {
             mode_requests,
             mode_request_count,
             flags,
+            tracks_seq,
         }),
         layout!(TaskCycleTrace {
             stamp_ns,
@@ -368,6 +398,7 @@ fn layouts() -> Vec<Layout> {
             motion_q_rad,
             flags,
             reserved,
+            speed_scale,
         }),
     ]
 }
@@ -840,6 +871,8 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("BAD_PEER_SAMPLE", sf::BAD_PEER_SAMPLE),
                 ("FOLLOWING_ERROR", sf::FOLLOWING_ERROR),
                 ("PERCEPTION_STALE", sf::PERCEPTION_STALE),
+                ("SEPARATION_STOP", sf::SEPARATION_STOP),
+                ("SPEED_SCALED", sf::SPEED_SCALED),
             ],
         ),
         (
@@ -877,6 +910,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ),
                 ("MOTION_HAS_SPEED", trace_flags::MOTION_HAS_SPEED),
                 ("PATH_FOUND", trace_flags::PATH_FOUND),
+                ("HAS_TRACKS", trace_flags::HAS_TRACKS),
             ],
         ),
     ];
@@ -959,6 +993,7 @@ fn documented_services_and_constants_match_shm_schemas() {
             (services::JOINT_STATE, &[JointState::type_name()]),
             (services::JOINT_COMMAND, &[JointCommand::type_name()]),
             (services::TASK_SETPOINT, &[TaskSetpoint::type_name()]),
+            (services::OBSTACLE_TRACKS, &[ObstacleTracks::type_name()]),
             (services::STATUS, &[DaemonStatus::type_name()]),
             (
                 services::COMMAND,
@@ -1020,6 +1055,7 @@ fn documented_services_and_constants_match_shm_schemas() {
         ("MAX_PATH_POSES", MAX_PATH_POSES),
         ("MAX_DEMO_SAMPLES", MAX_DEMO_SAMPLES),
         ("MAX_TRACED_MODE_REQUESTS", MAX_TRACED_MODE_REQUESTS),
+        ("MAX_TRACKED_OBSTACLES", MAX_TRACKED_OBSTACLES),
     ] {
         assert!(
             text.contains(&format!("{name} = {value}")),

@@ -39,7 +39,9 @@ use clap::Parser;
 use iceoryx2::prelude::*;
 use nalgebra::Isometry3;
 use shm_schemas::services;
-use shm_schemas::{DaemonMode, JointState, TaskSetpoint, setpoint_flags};
+use shm_schemas::{
+    DaemonMode, JointState, ObstacleTracks, TaskSetpoint, TrackedObstacle, setpoint_flags,
+};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -115,6 +117,9 @@ struct LoopResult {
     resumes: u64,
     final_mode: Option<DaemonMode>,
     step_compute: Vec<u64>,
+    /// The same steps with the separation monitor fed 8 tracked obstacles.
+    step_ssm_compute: Vec<u64>,
+    ssm_scaled_steps: u64,
     step_heap_allocations: u64,
 }
 
@@ -270,6 +275,41 @@ fn peer(
     Ok(())
 }
 
+/// Eight columns around the flange's home, at rest but for one that
+/// walks back and forth past it at 1 m/s (a 4 s period).
+fn bench_tracks(home: &Isometry3<f64>, now_ns: u64, seq: u64) -> ObstacleTracks {
+    let mut t = ObstacleTracks {
+        stamp_ns: now_ns,
+        seq,
+        source_frame_stamp_ns: now_ns,
+        count: 8,
+        ..ObstacleTracks::default()
+    };
+    let c = home.translation.vector;
+    let phase = (now_ns as f64 * 1e-9 * std::f64::consts::FRAC_PI_2).sin();
+    for (i, o) in t.tracks.iter_mut().take(8).enumerate() {
+        let a = i as f64 * std::f64::consts::FRAC_PI_4;
+        let (mut x, y) = (c.x + 0.6 * a.cos(), c.y + 0.6 * a.sin());
+        let mut vx = 0.0;
+        if i == 0 {
+            x = c.x + 0.25 + 0.3 * phase;
+            vx = 1.0;
+        }
+        *o = TrackedObstacle {
+            base_p_m: [x, y, 0.0],
+            base_v_m_s: [vx, 0.0, 0.0],
+            position_sigma_m: 0.005,
+            velocity_sigma_m_s: 0.05,
+            radius_m: 0.05,
+            height_m: 1.0,
+            measured_stamp_ns: now_ns,
+            id: i as u32 + 1,
+            class_id: 0,
+        };
+    }
+    t
+}
+
 fn loop_config(rate_hz: f64) -> IkLoopConfig {
     let mut config = DaemonConfig::embedded();
     config.ik_loop.rate_hz = rate_hz;
@@ -365,29 +405,16 @@ fn ik_thread(
     }
 
     // Back to back, no bus: `IkLoop::step` alone, on simulated time, with a
-    // perfect servo and the 50 Hz circle, on the same RT thread.
-    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
-    let home = model.fk(&JointVector::from_column_slice(&ready_state().q_rad));
-    let mut state = ready_state();
-    let sp_every = (args.rate_hz / SETPOINT_RATE_HZ).round().max(1.0) as u64;
-    r.step_compute = Vec::with_capacity(args.compute_steps as usize);
+    // perfect servo and the 50 Hz circle, on the same RT thread; then again
+    // with the separation monitor at work: 8 tracked columns, one walking
+    // past the flange so the speed is scaled part of the time.
     let heap0 = step_heap_allocations();
-    for k in 0..args.compute_steps {
-        let now = 1 + k * period;
-        state.seq = k + 1;
-        state.stamp_ns = now;
-        let sp = k
-            .is_multiple_of(sp_every)
-            .then(|| circle_setpoint(&home, now as f64 * 1e-9, k / sp_every + 1, now));
-        let t0 = monotonic_ns();
-        let cmd = count_allocations_in(|| ik_loop.step(now, Some(&state), sp.as_ref()).0.copied());
-        let t1 = monotonic_ns();
-        // Every step here has a joint state, so there is always a command.
-        if let Some(cmd) = cmd {
-            state.q_rad = cmd.q_rad;
-        }
-        r.step_compute.push(t1 - t0);
-    }
+    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
+    r.step_compute = back_to_back(&mut ik_loop, model, args, false);
+    let mut ik_ssm = IkLoop::new(model, &loop_config(args.rate_hz));
+    r.step_ssm_compute = back_to_back(&mut ik_ssm, model, args, true);
+    r.ssm_scaled_steps =
+        ik_ssm.separation_monitor().scaled_cycles + ik_ssm.separation_monitor().stop_cycles;
     r.step_heap_allocations = step_heap_allocations() - heap0;
     if ik_loop.mode() != DaemonMode::Tracking {
         r.refused.push(format!(
@@ -396,6 +423,37 @@ fn ik_thread(
         ));
     }
     Ok(r)
+}
+
+/// `compute_steps` IK steps back to back on simulated time (a perfect servo,
+/// the 50 Hz circle; with `tracks`, 8 tracked columns each setpoint
+/// period); the compute time of each, ns.
+fn back_to_back(ik: &mut IkLoop, model: &RobotModel, args: &Args, tracks: bool) -> Vec<u64> {
+    let period = period_ns(args.rate_hz);
+    let home = model.fk(&JointVector::from_column_slice(&ready_state().q_rad));
+    let mut state = ready_state();
+    let sp_every = (args.rate_hz / SETPOINT_RATE_HZ).round().max(1.0) as u64;
+    let mut compute = Vec::with_capacity(args.compute_steps as usize);
+    for k in 0..args.compute_steps {
+        let now = 1 + k * period;
+        state.seq = k + 1;
+        state.stamp_ns = now;
+        let sp = k
+            .is_multiple_of(sp_every)
+            .then(|| circle_setpoint(&home, now as f64 * 1e-9, k / sp_every + 1, now));
+        if tracks && k.is_multiple_of(sp_every) {
+            ik.on_tracks(&bench_tracks(&home, now, k / sp_every + 1), now);
+        }
+        let t0 = monotonic_ns();
+        let cmd = count_allocations_in(|| ik.step(now, Some(&state), sp.as_ref()).0.copied());
+        let t1 = monotonic_ns();
+        // Every step here has a joint state, so there is always a command.
+        if let Some(cmd) = cmd {
+            state.q_rad = cmd.q_rad;
+        }
+        compute.push(t1 - t0);
+    }
+    compute
 }
 
 fn summarize(values: impl IntoIterator<Item = u64>) -> apprentice_bench::Summary {
@@ -558,6 +616,13 @@ fn run(args: &Args) -> Result<(), String> {
     f.latency("ik_cycle_send", &tx);
     f.latency("ik_cycle_trace", &trace);
     f.latency("ik_step_compute", &step);
+    let step_ssm = summarize(ik.step_ssm_compute.iter().copied());
+    f.latency("ik_step_ssm_compute", &step_ssm);
+    f.set(
+        "ratio_ssm_step_to_step_p50",
+        step_ssm.p50_ns as f64 / step.p50_ns.max(1) as f64,
+    );
+    f.set("ssm_limited_steps", ik.ssm_scaled_steps);
     f.set("overruns", overruns);
     f.set("skipped_cycles", skipped);
     f.set("tracking_cycles", ik.tracking_cycles);

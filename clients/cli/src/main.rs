@@ -392,7 +392,7 @@ enum DemoCmd {
         /// Obstacle motion: line, sine, walk or adversarial.
         #[arg(long, default_value = "adversarial")]
         obstacle: String,
-        /// Obstacle speed, m/s (0.1..=1.0).
+        /// Obstacle speed, m/s (0.1..=2.0; ISO 13855: 1.6 walking, 2.0 hand-arm).
         #[arg(long, default_value_t = 0.45)]
         speed: f64,
         /// Scene seed.
@@ -715,7 +715,7 @@ fn us(ns: u64) -> f64 {
 /// The status as one JSON object (units in key names).
 pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
     let n = (s.joint_count as usize).min(MAX_JOINTS);
-    json!({
+    let mut v = json!({
         "mode": mode_name(s),
         "safety_flags": monitor::safety_names(s.safety_flags),
         "ik_rate_hz": s.ik_rate_hz,
@@ -756,7 +756,31 @@ pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
         "models_rejected": s.models_rejected,
         "model_rejected_id": s.model_rejected_id,
         "model_rejection": ModelRejection::from_u32(s.model_rejection).map_or("unknown", ModelRejection::name),
-    })
+    });
+    // Separation monitoring and perception; one `json!` of every key passes
+    // the macro's recursion limit.
+    let safety = json!({
+        // Non-finite values (nothing tracked) are null.
+        "ssm_separation_m": finite_or_null(s.ssm_separation_m),
+        "ssm_protective_distance_m": finite_or_null(s.ssm_protective_distance_m),
+        "ssm_speed_scale": s.ssm_speed_scale,
+        "ssm_min_separation_m": finite_or_null(s.ssm_min_separation_m),
+        "ssm_stops": s.ssm_stops,
+        "ssm_stop_s": s.ssm_stop_cycles as f64 * s.ik_period_ns as f64 * 1e-9,
+        "ssm_scaled_s": s.ssm_scaled_cycles as f64 * s.ik_period_ns as f64 * 1e-9,
+        "perception_frame_age_ms": (s.perception_frame_age_ns != u64::MAX)
+            .then_some(s.perception_frame_age_ns as f64 * 1e-6),
+        "perception_frames_missed": s.perception_frames_missed,
+        "perception_frames_late": s.perception_frames_late,
+    });
+    if let (Some(all), serde_json::Value::Object(extra)) = (v.as_object_mut(), safety) {
+        all.extend(extra);
+    }
+    v
+}
+
+fn finite_or_null(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
 }
 
 fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
@@ -808,6 +832,35 @@ fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
         us(s.task_compute.max_ns)
     );
     println!("  step allocs     {}", s.ik_step_allocations);
+    let mm = |v: f64| {
+        if v.is_finite() {
+            format!("{:.0} mm", v * 1e3)
+        } else {
+            "-".to_string()
+        }
+    };
+    println!(
+        "  separation      S {} (S_p {}), speed scale {:.2}; min while moving {}; {} stop(s), {:.1} s stopped",
+        mm(s.ssm_separation_m),
+        mm(s.ssm_protective_distance_m),
+        s.ssm_speed_scale,
+        mm(s.ssm_min_separation_m),
+        s.ssm_stops,
+        s.ssm_stop_cycles as f64 * s.ik_period_ns as f64 * 1e-9
+    );
+    println!(
+        "  perception      {}; {} frame(s) missed, {} late",
+        if s.perception_frame_age_ns == u64::MAX {
+            "no camera frame yet".to_string()
+        } else {
+            format!(
+                "newest frame {:.0} ms old",
+                s.perception_frame_age_ns as f64 * 1e-6
+            )
+        },
+        s.perception_frames_missed,
+        s.perception_frames_late
+    );
     println!(
         "  flange          [{:.4}, {:.4}, {:.4}] m",
         s.base_p_ee_m[0], s.base_p_ee_m[1], s.base_p_ee_m[2]

@@ -204,7 +204,7 @@ impl Snapshot {
 // Names
 // ---------------------------------------------------------------------------
 
-const SAFETY_NAMES: [(u32, &str); 8] = [
+const SAFETY_NAMES: [(u32, &str); 10] = [
     (safety_flags::JOINT_STATE_STALE, "joint_state_stale"),
     (safety_flags::SETPOINT_STALE, "setpoint_stale"),
     (safety_flags::COMMAND_REJECTED, "command_rejected"),
@@ -213,6 +213,8 @@ const SAFETY_NAMES: [(u32, &str); 8] = [
     (safety_flags::BAD_PEER_SAMPLE, "bad_peer_sample"),
     (safety_flags::FOLLOWING_ERROR, "following_error"),
     (safety_flags::PERCEPTION_STALE, "perception_stale"),
+    (safety_flags::SEPARATION_STOP, "separation_stop"),
+    (safety_flags::SPEED_SCALED, "speed_scaled"),
 ];
 
 const IK_NAMES: [(u32, &str); 4] = [

@@ -1158,14 +1158,15 @@ mod tests {
         w.put(ch, 1, &[0u8; 16]);
         let e = read_recording(&w.finish()).unwrap_err().to_string();
         assert!(
-            e.contains("apprentice::DaemonStatus/2") && e.contains("/3"),
+            e.contains("apprentice::DaemonStatus/2") && e.contains(type_name::<DaemonStatus>()),
             "{e}"
         );
         let mut w = Writer::new();
         let ch = w.channel(services::STATUS, type_name::<DaemonStatus>());
         w.put(ch, 1, &[0u8; 16]);
         let e = read_recording(&w.finish()).unwrap_err().to_string();
-        assert!(e.contains("16 bytes") && e.contains("520"), "{e}");
+        let size = std::mem::size_of::<DaemonStatus>().to_string();
+        assert!(e.contains("16 bytes") && e.contains(&size), "{e}");
     }
 
     #[test]

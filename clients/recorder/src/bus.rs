@@ -22,8 +22,8 @@ use iceoryx2::service::Service as _;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
-    WorldTruth,
+    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
+    TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::Service;
@@ -67,6 +67,7 @@ enum Port {
     JointState(Sub<JointState>),
     JointCommand(Sub<JointCommand>),
     TaskSetpoint(Sub<TaskSetpoint>),
+    ObstacleTracks(Sub<ObstacleTracks>),
     Status(Sub<DaemonStatus>),
     Camera(Sub<[u8], CameraFrameHeader>),
     WorldTruth(Sub<WorldTruth>),
@@ -115,6 +116,12 @@ fn open(service: Service, node: &Node<ipc::Service>) -> Result<Port, OpenError> 
         ),
         Service::TaskSetpoint => Port::TaskSetpoint(
             services::task_setpoint(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
+        Service::ObstacleTracks => Port::ObstacleTracks(
+            services::obstacle_tracks(node)?
                 .subscriber_builder()
                 .create()
                 .map_err(e)?,
@@ -208,6 +215,9 @@ impl Port {
             Self::JointState(s) => drain_typed(s, |p| Sample::JointState(*p), take),
             Self::JointCommand(s) => drain_typed(s, |p| Sample::JointCommand(*p), take),
             Self::TaskSetpoint(s) => drain_typed(s, |p| Sample::TaskSetpoint(*p), take),
+            Self::ObstacleTracks(s) => {
+                drain_typed(s, |p| Sample::ObstacleTracks(Box::new(*p)), take)
+            }
             Self::Status(s) => drain_typed(s, |p| Sample::Status(Box::new(*p)), take),
             Self::WorldTruth(s) => drain_typed(s, |p| Sample::WorldTruth(Box::new(*p)), take),
             Self::TaskModel(s) => drain_typed(s, |p| Sample::TaskModel(Box::new(*p)), take),

@@ -19,6 +19,8 @@ pub enum Service {
     JointCommand,
     /// `apprentice/task_setpoint`.
     TaskSetpoint,
+    /// `apprentice/obstacle_tracks` (the task loop's tracked obstacles).
+    ObstacleTracks,
     /// `apprentice/status`.
     Status,
     /// `apprentice/camera/top` (`[u8]` pixels + `CameraFrameHeader`).
@@ -44,7 +46,7 @@ pub enum Service {
 }
 
 /// Number of [`Service`]s.
-pub const SERVICE_COUNT: usize = 14;
+pub const SERVICE_COUNT: usize = 15;
 
 /// A Foxglove view: a JSON channel derived from a service's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -138,6 +140,7 @@ impl Service {
         Service::JointState,
         Service::JointCommand,
         Service::TaskSetpoint,
+        Service::ObstacleTracks,
         Service::Status,
         Service::CameraTop,
         Service::WorldTruth,
@@ -162,6 +165,7 @@ impl Service {
             Self::JointState => services::JOINT_STATE,
             Self::JointCommand => services::JOINT_COMMAND,
             Self::TaskSetpoint => services::TASK_SETPOINT,
+            Self::ObstacleTracks => services::OBSTACLE_TRACKS,
             Self::Status => services::STATUS,
             Self::CameraTop => services::CAMERA_TOP,
             Self::WorldTruth => services::WORLD_TRUTH,
@@ -188,6 +192,7 @@ impl Service {
             Self::JointState => "/apprentice/joint_state",
             Self::JointCommand => "/apprentice/joint_command",
             Self::TaskSetpoint => "/apprentice/task_setpoint",
+            Self::ObstacleTracks => "/apprentice/obstacle_tracks",
             Self::Status => "/apprentice/status",
             Self::CameraTop => "/apprentice/camera/top",
             Self::WorldTruth => "/apprentice/world/truth",
@@ -208,7 +213,7 @@ impl Service {
             Self::JointState => &[View::MeasuredJoints, View::FlangePose, View::Transforms],
             Self::JointCommand => &[View::CommandedJoints],
             Self::TaskSetpoint => &[View::SetpointPose],
-            Self::Status => &[],
+            Self::ObstacleTracks | Self::Status => &[],
             // The camera also adds its pose to `/tf`.
             Self::CameraTop => &[View::Image, View::Calibration],
             Self::WorldTruth => &[View::Scene],

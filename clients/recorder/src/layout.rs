@@ -23,8 +23,8 @@ use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, DemoSample, DmpModel, GraspDemonstration,
     GraspOutcome, GraspSceneSpec, GraspTrial, IkCycleTrace, JointCommand, JointState,
-    LatencySummary, ObstacleClassModel, ObstacleTruth, PathPose, PosePath, TaskCycleTrace,
-    TaskModel, TaskSetpoint, WorldTruth,
+    LatencySummary, ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath,
+    TaskCycleTrace, TaskModel, TaskSetpoint, TrackedObstacle, WorldTruth,
 };
 
 /// MCAP message encoding of the exact channels: the `#[repr(C)]` bytes.
@@ -220,6 +220,7 @@ const DMPW: usize = 3 * shm_schemas::MAX_DMP_WEIGHTS_PER_DIM;
 const POSES: usize = shm_schemas::MAX_PATH_POSES;
 const DEMO: usize = shm_schemas::MAX_DEMO_SAMPLES;
 const MODE_REQUESTS: usize = shm_schemas::MAX_TRACED_MODE_REQUESTS;
+const TRACKS: usize = shm_schemas::MAX_TRACKED_OBSTACLES;
 
 repr_c!(JointState, {
     stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_rad_s: [f64; J], tau_nm: [f64; J],
@@ -234,6 +235,14 @@ repr_c!(TaskSetpoint, {
     base_quat_ee_xyzw: [f64; 4], base_v_ee_m_s: [f64; 3], base_w_ee_rad_s: [f64; 3],
     q_posture_rad: [f64; J], joint_count: u32, flags: u32, source_frame_stamp_ns: u64,
 });
+repr_c!(TrackedObstacle, {
+    base_p_m: [f64; 3], base_v_m_s: [f64; 3], position_sigma_m: f64, velocity_sigma_m_s: f64,
+    radius_m: f64, height_m: f64, measured_stamp_ns: u64, id: u32, class_id: u32,
+});
+repr_c!(ObstacleTracks, {
+    stamp_ns: u64, seq: u64, source_frame_stamp_ns: u64, tracks: [TrackedObstacle; TRACKS],
+    count: u32, reserved: u32,
+});
 repr_c!(LatencySummary, { p50_ns: u64, p99_ns: u64, p999_ns: u64, max_ns: u64 });
 repr_c!(DaemonStatus, {
     stamp_ns: u64, seq: u64, ik_cycles: u64, ik_overruns: u64, ik_skipped_cycles: u64,
@@ -247,7 +256,10 @@ repr_c!(DaemonStatus, {
     model_id: u64, model_pending_id: u64, models_adopted: u64, models_rejected: u64,
     model_rejected_id: u64, model_rejection_value: f64, model_rejection_limit: f64,
     model_rejection: u32, model_rejection_index: i32, model_rejection_axis: i32,
-    reserved: u32,
+    reserved: u32, ssm_separation_m: f64, ssm_protective_distance_m: f64,
+    ssm_speed_scale: f64, ssm_min_separation_m: f64, ssm_stops: u64, ssm_stop_cycles: u64,
+    ssm_scaled_cycles: u64, perception_frame_age_ns: u64, perception_frames_missed: u64,
+    perception_frames_late: u64,
 });
 repr_c!(CameraFrameHeader, {
     stamp_ns: u64, seq: u64, width_px: u32, height_px: u32, stride_bytes: u32,
@@ -301,7 +313,7 @@ repr_c!(DemoRequest, {
 repr_c!(DemoSample, { t_s: f64, base_p_m: [f64; 3], opening: f64 });
 repr_c!(IkCycleTrace, {
     stamp_ns: u64, seq: u64, joint_state_seq: u64, setpoint_seq: u64, output_seq: u64,
-    mode_requests: [u32; MODE_REQUESTS], mode_request_count: u32, flags: u32,
+    mode_requests: [u32; MODE_REQUESTS], mode_request_count: u32, flags: u32, tracks_seq: u64,
 });
 repr_c!(TaskCycleTrace, {
     stamp_ns: u64, seq: u64, joint_state_seq: u64, first_frame_seq: u64, last_frame_seq: u64,
@@ -309,6 +321,7 @@ repr_c!(TaskCycleTrace, {
     output_seq: u64, motion_requests: u32, motion_kind: u32, motion_id: u64,
     motion_path_id: u64, motion_speed_m_s: f64, motion_position_m: [f64; 3],
     motion_quat_xyzw: [f64; 4], motion_q_rad: [f64; J], flags: u32, reserved: u32,
+    speed_scale: f64,
 });
 repr_c!(GraspDemonstration, {
     stamp_ns: u64, seq: u64, request_id: u64, sample_count: u32, status: u32,
@@ -377,6 +390,7 @@ mod tests {
             JointState::layout(),
             JointCommand::layout(),
             TaskSetpoint::layout(),
+            ObstacleTracks::layout(),
             DaemonStatus::layout(),
             CameraFrameHeader::layout(),
             WorldTruth::layout(),
@@ -418,6 +432,43 @@ mod tests {
             GraspDemonstration::layout().type_name,
             "apprentice::GraspDemonstration/1"
         );
+    }
+
+    #[test]
+    fn changed_bus_contract_layouts_name_their_versions_and_sizes() {
+        let l = ObstacleTracks::layout();
+        assert_eq!(l.type_name, "apprentice::ObstacleTracks/1");
+        assert_eq!(l.size_bytes, 3104);
+        let doc = l.schema_json(None);
+        let tracked = &doc["structs"]["apprentice::TrackedObstacle/1"];
+        assert_eq!(tracked["size_bytes"], 96);
+        let count = doc["fields"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["name"] == "count")
+            .unwrap();
+        assert_eq!(
+            count["offset_bytes"],
+            24 + 96 * shm_schemas::MAX_TRACKED_OBSTACLES
+        );
+        let s = DaemonStatus::layout();
+        assert_eq!(
+            (s.type_name, s.size_bytes),
+            ("apprentice::DaemonStatus/4", 600)
+        );
+        let ik = IkCycleTrace::layout();
+        assert_eq!(
+            (ik.type_name, ik.size_bytes),
+            ("apprentice::IkCycleTrace/2", 72)
+        );
+        assert_eq!(ik.fields.last().map(|f| f.name), Some("tracks_seq"));
+        let task = TaskCycleTrace::layout();
+        assert_eq!(
+            (task.type_name, task.size_bytes),
+            ("apprentice::TaskCycleTrace/2", 248)
+        );
+        assert_eq!(task.fields.last().map(|f| f.name), Some("speed_scale"));
     }
 
     #[test]

@@ -25,8 +25,8 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
-    WorldTruth,
+    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
+    TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::{Service, View};
@@ -43,6 +43,8 @@ pub enum Sample {
     JointCommand(JointCommand),
     /// From `apprentice/task_setpoint`.
     TaskSetpoint(TaskSetpoint),
+    /// From `apprentice/obstacle_tracks` (3 KiB: boxed).
+    ObstacleTracks(Box<ObstacleTracks>),
     /// From `apprentice/status`.
     Status(Box<DaemonStatus>),
     /// From `apprentice/camera/top`.
@@ -79,6 +81,7 @@ impl Sample {
             Self::JointState(_) => Service::JointState,
             Self::JointCommand(_) => Service::JointCommand,
             Self::TaskSetpoint(_) => Service::TaskSetpoint,
+            Self::ObstacleTracks(_) => Service::ObstacleTracks,
             Self::Status(_) => Service::Status,
             Self::Camera { .. } => Service::CameraTop,
             Self::WorldTruth(_) => Service::WorldTruth,
@@ -99,6 +102,7 @@ impl Sample {
             Self::JointState(s) => s.stamp_ns,
             Self::JointCommand(s) => s.stamp_ns,
             Self::TaskSetpoint(s) => s.stamp_ns,
+            Self::ObstacleTracks(s) => s.stamp_ns,
             Self::Status(s) => s.stamp_ns,
             Self::Camera { header, .. } => header.stamp_ns,
             Self::WorldTruth(s) => s.stamp_ns,
@@ -119,6 +123,7 @@ impl Sample {
             Self::JointState(s) => s.seq,
             Self::JointCommand(s) => s.seq,
             Self::TaskSetpoint(s) => s.seq,
+            Self::ObstacleTracks(s) => s.seq,
             Self::Status(s) => s.seq,
             Self::Camera { header, .. } => header.seq,
             Self::WorldTruth(s) => s.seq,
@@ -149,6 +154,7 @@ pub fn exact_schema(s: Service) -> (String, Value) {
         Service::JointState => (JointState::layout(), None, None, None),
         Service::JointCommand => (JointCommand::layout(), None, None, None),
         Service::TaskSetpoint => (TaskSetpoint::layout(), None, None, None),
+        Service::ObstacleTracks => (ObstacleTracks::layout(), None, None, None),
         Service::Status => (DaemonStatus::layout(), None, None, None),
         Service::WorldTruth => (WorldTruth::layout(), None, None, None),
         Service::TaskModel => (TaskModel::layout(), None, None, None),
@@ -499,6 +505,7 @@ impl<W: Write + Seek> Recording<W> {
             Sample::JointState(v) => self.put(exact, log, stamp, bytes_of(v))?,
             Sample::JointCommand(v) => self.put(exact, log, stamp, bytes_of(v))?,
             Sample::TaskSetpoint(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::ObstacleTracks(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::Status(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::WorldTruth(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::TaskModel(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
@@ -536,7 +543,7 @@ impl<W: Write + Seek> Recording<W> {
             Sample::TaskSetpoint(v) => {
                 foxglove::setpoint_pose(v, &self.robot).map(|p| vec![(View::SetpointPose, p)])
             }
-            Sample::Status(_) => Ok(vec![]),
+            Sample::ObstacleTracks(_) | Sample::Status(_) => Ok(vec![]),
             Sample::Camera { header, pixels } => {
                 foxglove::camera_views(header, pixels, &self.robot).map(
                     |(image, calibration, tf)| {

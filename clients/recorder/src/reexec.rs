@@ -12,8 +12,9 @@
 //! - the task step: camera frames, joint state, task models, client paths
 //!   and the traced requests; its setpoint must equal the recorded
 //!   `TaskSetpoint` of that cycle;
-//! - the IK step: the traced mode requests, the joint state and the
-//!   *recorded* setpoint it took; its command must equal the recorded
+//! - the IK step: the traced mode requests, the joint state, the
+//!   *recorded* setpoint and the *recorded* obstacle tracks (for its
+//!   separation monitor) it took; its command must equal the recorded
 //!   `JointCommand`.
 //!
 //! The configuration and robot come from the recording's metadata
@@ -36,8 +37,8 @@ use apprentice_daemon::task_loop::{TaskIo, TaskLoop, motion_from_trace};
 use mcap::records::Record;
 use serde::Serialize;
 use shm_schemas::{
-    CameraFrameHeader, DaemonMode, IkCycleTrace, JointCommand, JointState, PosePath,
-    TaskCycleTrace, TaskModel, TaskSetpoint, trace_flags,
+    CameraFrameHeader, DaemonMode, IkCycleTrace, JointCommand, JointState, ObstacleTracks,
+    PosePath, TaskCycleTrace, TaskModel, TaskSetpoint, trace_flags,
 };
 
 use crate::catalog::Service;
@@ -45,10 +46,11 @@ use crate::layout::{self, Layout, ReprC};
 use crate::replay::{ReplayError, read_exact};
 
 /// The services re-execution reads.
-pub const INPUTS: [Service; 8] = [
+pub const INPUTS: [Service; 9] = [
     Service::JointState,
     Service::JointCommand,
     Service::TaskSetpoint,
+    Service::ObstacleTracks,
     Service::CameraTop,
     Service::TaskModel,
     Service::PosePath,
@@ -205,6 +207,8 @@ struct Inputs {
     joint_states: BTreeMap<u64, JointState>,
     commands: BTreeMap<u64, JointCommand>,
     setpoints: BTreeMap<u64, TaskSetpoint>,
+    /// seq -> tracks (3 KiB each: boxed).
+    tracks: BTreeMap<u64, Box<ObstacleTracks>>,
     /// seq -> (header, pixels).
     frames: BTreeMap<u64, (CameraFrameHeader, Vec<u8>)>,
     /// (seq, stamp) -> model.
@@ -257,6 +261,10 @@ impl Inputs {
                 Service::TaskSetpoint => {
                     let v: TaskSetpoint = typed(m);
                     insert(&mut x.setpoints, m.service, v.seq, v)
+                }
+                Service::ObstacleTracks => {
+                    let v: Box<ObstacleTracks> = Box::new(typed(m));
+                    insert(&mut x.tracks, m.service, v.seq, v)
                 }
                 Service::CameraTop => {
                     let h = core::mem::size_of::<CameraFrameHeader>();
@@ -497,6 +505,10 @@ impl TaskIo for ReplayTaskIo<'_> {
         self.trace.fault_word
     }
 
+    fn speed_scale(&mut self) -> f64 {
+        self.trace.speed_scale
+    }
+
     fn pop_motion(&mut self) -> Option<MotionRequest> {
         self.motion.take()
     }
@@ -510,6 +522,10 @@ impl TaskIo for ReplayTaskIo<'_> {
             None => false,
         }
     }
+
+    // The tracks are an output the IK trace names by seq; the IK
+    // re-execution reads the recorded ones.
+    fn send_tracks(&mut self, _tracks: &ObstacleTracks) {}
 
     fn send_setpoint(&mut self, sp: &TaskSetpoint) -> bool {
         self.produced = Some(*sp);
@@ -661,6 +677,13 @@ fn reexec_ik(
         } else {
             None
         };
+        let tracks = if t.flags & trace_flags::HAS_TRACKS != 0 {
+            let v = lookup(&x.tracks, t.tracks_seq, s, cycle, "obstacle tracks")?;
+            at_end |= v.is_none();
+            v.map(|b| &**b)
+        } else {
+            None
+        };
         let recorded = if t.flags & trace_flags::HAS_OUTPUT != 0 {
             let v = lookup(
                 &x.commands,
@@ -691,6 +714,7 @@ fn reexec_ik(
             requests: &requests[..n],
             state: state.copied(),
             setpoint: setpoint.copied(),
+            tracks,
             produced: None,
         };
         run_cycle(&mut ik, &mut io, t.stamp_ns, cycle);
@@ -706,6 +730,7 @@ struct ReplayIkIo<'a> {
     requests: &'a [ModeRequest],
     state: Option<JointState>,
     setpoint: Option<TaskSetpoint>,
+    tracks: Option<&'a ObstacleTracks>,
     produced: Option<JointCommand>,
 }
 
@@ -728,6 +753,12 @@ impl IkIo for ReplayIkIo<'_> {
 
     fn newest_setpoint(&mut self) -> Option<TaskSetpoint> {
         self.setpoint.take()
+    }
+
+    fn with_newest_tracks(&mut self, f: impl FnOnce(&ObstacleTracks)) {
+        if let Some(t) = self.tracks.take() {
+            f(t);
+        }
     }
 
     fn send_command(&mut self, command: &JointCommand) {

@@ -42,8 +42,8 @@ use serde::Serialize;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
-    WorldTruth,
+    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
+    TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::{SERVICE_COUNT, Service};
@@ -230,6 +230,7 @@ pub fn payload_layout(s: Service) -> layout::Layout {
         Service::JointState => JointState::layout(),
         Service::JointCommand => JointCommand::layout(),
         Service::TaskSetpoint => TaskSetpoint::layout(),
+        Service::ObstacleTracks => ObstacleTracks::layout(),
         Service::Status => DaemonStatus::layout(),
         Service::CameraTop => CameraFrameHeader::layout(),
         Service::WorldTruth => WorldTruth::layout(),
@@ -570,6 +571,7 @@ enum Port {
     JointState(Pub<JointState>),
     JointCommand(Pub<JointCommand>),
     TaskSetpoint(Pub<TaskSetpoint>),
+    ObstacleTracks(Pub<ObstacleTracks>),
     Status(Pub<DaemonStatus>),
     Camera(Pub<[u8], CameraFrameHeader>),
     WorldTruth(Pub<WorldTruth>),
@@ -618,6 +620,7 @@ impl Port {
             Self::JointState(p) => send_bytes(p, data),
             Self::JointCommand(p) => send_bytes(p, data),
             Self::TaskSetpoint(p) => send_bytes(p, data),
+            Self::ObstacleTracks(p) => send_bytes(p, data),
             Self::Status(p) => send_bytes(p, data),
             Self::WorldTruth(p) => send_bytes(p, data),
             Self::TaskModel(p) => send_bytes(p, data),
@@ -753,6 +756,12 @@ impl Publishers {
                 Service::TaskSetpoint => {
                     typed_port!(services::task_setpoint(&node)?, TaskSetpoint, s, &prefix)
                 }
+                Service::ObstacleTracks => typed_port!(
+                    services::obstacle_tracks(&node)?,
+                    ObstacleTracks,
+                    s,
+                    &prefix
+                ),
                 Service::Status => typed_port!(services::status(&node)?, Status, s, &prefix),
                 Service::WorldTruth => {
                     typed_port!(services::world_truth(&node)?, WorldTruth, s, &prefix)
@@ -828,6 +837,9 @@ impl Publishers {
                     .dynamic_config()
                     .number_of_subscribers(),
                 Service::TaskSetpoint => services::task_setpoint(&self.node)?
+                    .dynamic_config()
+                    .number_of_subscribers(),
+                Service::ObstacleTracks => services::obstacle_tracks(&self.node)?
                     .dynamic_config()
                     .number_of_subscribers(),
                 Service::Status => services::status(&self.node)?

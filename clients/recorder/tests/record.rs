@@ -15,8 +15,8 @@ use iceoryx2::prelude::*;
 use shm_schemas::services;
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
-    WorldTruth, trace_flags,
+    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
+    TaskSetpoint, WorldTruth, trace_flags,
 };
 
 /// Samples published per service.
@@ -47,6 +47,29 @@ fn joint_state(i: u64) -> JointState {
         s.tau_nm[j] = -0.5 * j as f64;
     }
     s
+}
+
+/// The obstacle tracks of round `i`: two tracks in use, the rest zero.
+fn obstacle_tracks(i: u64) -> ObstacleTracks {
+    let mut t = ObstacleTracks {
+        stamp_ns: stamp(12, i),
+        seq: i + 1,
+        source_frame_stamp_ns: stamp(4, i),
+        count: 2,
+        ..Default::default()
+    };
+    for (k, o) in t.tracks[..2].iter_mut().enumerate() {
+        o.base_p_m = [0.6 - 0.1 * k as f64, 0.01 * i as f64, 0.0];
+        o.base_v_m_s = [0.0, 0.45, 0.0];
+        o.position_sigma_m = 0.01;
+        o.velocity_sigma_m_s = 0.05;
+        o.radius_m = 0.05;
+        o.height_m = 0.15 + 0.1 * k as f64;
+        o.measured_stamp_ns = stamp(4, i);
+        o.id = 7 + k as u32;
+        o.class_id = k as u32;
+    }
+    t
 }
 
 /// The grasp-task and path samples of round `i`.
@@ -128,6 +151,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let js_f = services::joint_state(&node).unwrap();
     let jc_f = services::joint_command(&node).unwrap();
     let sp_f = services::task_setpoint(&node).unwrap();
+    let ot_f = services::obstacle_tracks(&node).unwrap();
     let st_f = services::status(&node).unwrap();
     let cam_f = services::camera_top(&node).unwrap();
     let wt_f = services::world_truth(&node).unwrap();
@@ -142,6 +166,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let js = js_f.publisher_builder().create().unwrap();
     let jc = jc_f.publisher_builder().create().unwrap();
     let sp = sp_f.publisher_builder().create().unwrap();
+    let ot = ot_f.publisher_builder().create().unwrap();
     let st = st_f.publisher_builder().create().unwrap();
     let frame_len = (H * W * 3) as usize;
     let cam = cam_f
@@ -164,6 +189,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             js_f.dynamic_config().number_of_subscribers(),
             jc_f.dynamic_config().number_of_subscribers(),
             sp_f.dynamic_config().number_of_subscribers(),
+            ot_f.dynamic_config().number_of_subscribers(),
             st_f.dynamic_config().number_of_subscribers(),
             cam_f.dynamic_config().number_of_subscribers(),
             wt_f.dynamic_config().number_of_subscribers(),
@@ -190,6 +216,8 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let mut published_models = Vec::new();
     let mut published_grasp = Vec::new();
     let mut published_traces = Vec::new();
+    let mut published_task_traces = Vec::new();
+    let mut published_tracks = Vec::new();
     for i in 0..N {
         let s = joint_state(i);
         js.send_copy(s).unwrap();
@@ -209,10 +237,16 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             ..Default::default()
         })
         .unwrap();
+        let tracks = obstacle_tracks(i);
+        ot.send_copy(tracks).unwrap();
+        published_tracks.push(tracks);
         st.send_copy(DaemonStatus {
             stamp_ns: stamp(3, i),
             seq: i + 1,
             ik_cycles: 10 * i,
+            ssm_separation_m: 0.3 - 0.001 * i as f64,
+            ssm_speed_scale: 0.5,
+            perception_frames_late: i,
             ..Default::default()
         })
         .unwrap();
@@ -273,20 +307,23 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             seq: i + 1,
             joint_state_seq: i + 1,
             output_seq: i + 1,
-            flags: trace_flags::HAS_JOINT_STATE | trace_flags::HAS_OUTPUT,
+            tracks_seq: i + 1,
+            flags: trace_flags::HAS_JOINT_STATE | trace_flags::HAS_OUTPUT | trace_flags::HAS_TRACKS,
             ..Default::default()
         };
         ti.send_copy(ik_trace).unwrap();
         published_traces.push(ik_trace);
-        tt.send_copy(TaskCycleTrace {
+        let task_trace = TaskCycleTrace {
             stamp_ns: stamp(8, i),
             seq: i + 1,
             output_seq: i + 1,
             motion_q_rad: [0.1 * i as f64; shm_schemas::MAX_JOINTS],
             flags: trace_flags::HAS_OUTPUT,
+            speed_scale: 1.0 - 0.01 * i as f64,
             ..Default::default()
-        })
-        .unwrap();
+        };
+        tt.send_copy(task_trace).unwrap();
+        published_task_traces.push(task_trace);
         published_grasp.push((p, t, o, r, d));
         std::thread::sleep(ROUND);
     }
@@ -353,6 +390,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         ("/apprentice/joint_state", n),
         ("/apprentice/joint_command", n),
         ("/apprentice/task_setpoint", n),
+        ("/apprentice/obstacle_tracks", n),
         ("/apprentice/status", n),
         ("/apprentice/camera/top", n + 1),
         ("/apprentice/world/truth", n),
@@ -414,11 +452,57 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .iter()
         .filter(|m| m.topic == "/apprentice/trace/ik")
         .map(|m| {
-            assert_eq!(m.schema_name, "apprentice::IkCycleTrace/1");
+            assert_eq!(m.schema_name, "apprentice::IkCycleTrace/2");
+            assert_eq!(m.data.len(), 72);
             decode(&m.data)
         })
         .collect();
     assert_eq!(traces, published_traces);
+    let task_traces: Vec<TaskCycleTrace> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/trace/task")
+        .map(|m| {
+            assert_eq!(m.schema_name, "apprentice::TaskCycleTrace/2");
+            assert_eq!(m.data.len(), 248);
+            decode(&m.data)
+        })
+        .collect();
+    assert_eq!(task_traces, published_task_traces);
+    let tracks: Vec<ObstacleTracks> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/obstacle_tracks")
+        .map(|m| {
+            assert_eq!(m.schema_name, "apprentice::ObstacleTracks/1");
+            assert_eq!(m.data.len(), 3104);
+            decode(&m.data)
+        })
+        .collect();
+    assert_eq!(tracks, published_tracks);
+    let statuses: Vec<DaemonStatus> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/status")
+        .map(|m| {
+            assert_eq!(m.schema_name, "apprentice::DaemonStatus/4");
+            assert_eq!(m.data.len(), 600);
+            decode(&m.data)
+        })
+        .collect();
+    assert_eq!(statuses.len(), n);
+    assert_eq!(statuses[3].perception_frames_late, 3);
+    assert_eq!(statuses[3].ssm_speed_scale, 0.5);
+    let tracks_layout: serde_json::Value = serde_json::from_slice(
+        &exact
+            .iter()
+            .find(|m| m.topic == "/apprentice/obstacle_tracks")
+            .unwrap()
+            .schema_data,
+    )
+    .unwrap();
+    assert_eq!(tracks_layout["service"], services::OBSTACLE_TRACKS);
+    assert_eq!(
+        tracks_layout["structs"]["apprentice::TrackedObstacle/1"]["size_bytes"],
+        96
+    );
     let grasp: Vec<(
         PosePath,
         GraspTrial,

@@ -17,7 +17,10 @@ use apprentice_recorder::stats::Counters;
 use common::*;
 use iceoryx2::prelude::*;
 use shm_schemas::services;
-use shm_schemas::{CameraFrameHeader, GraspOutcome, JointState, PosePath, TaskModel};
+use shm_schemas::{
+    CameraFrameHeader, GraspOutcome, IkCycleTrace, JointState, ObstacleTracks, PosePath, TaskModel,
+    trace_flags,
+};
 
 const CAMERA_W: u32 = 6;
 const CAMERA_H: u32 = 2;
@@ -75,6 +78,30 @@ fn joint_state(i: u64) -> JointState {
     s
 }
 
+fn obstacle_tracks(i: u64) -> ObstacleTracks {
+    let mut t = ObstacleTracks {
+        stamp_ns: 5_000_000_000 + 20_000_000 * i,
+        seq: i + 1,
+        source_frame_stamp_ns: 4_990_000_000 + 20_000_000 * i,
+        count: 3,
+        ..Default::default()
+    };
+    for (k, o) in t.tracks[..3].iter_mut().enumerate() {
+        o.base_p_m = [0.5 + 0.05 * k as f64, -0.2 + 0.01 * i as f64, 0.0];
+        o.base_v_m_s = [0.0, 0.45, 0.0];
+        o.position_sigma_m = 0.004 * (k + 1) as f64;
+        o.velocity_sigma_m_s = 0.03;
+        o.radius_m = 0.06;
+        o.height_m = 0.2;
+        o.measured_stamp_ns = t.source_frame_stamp_ns;
+        o.id = 100 + k as u32;
+        o.class_id = (k % 2) as u32;
+    }
+    // The last slot, beyond `count`, keeps what the publisher left there.
+    t.tracks[shm_schemas::MAX_TRACKED_OBSTACLES - 1].id = 0xdead;
+    t
+}
+
 /// The exact bytes of a sample, as an exact channel carries them.
 fn exact_bytes(s: &Sample) -> Vec<u8> {
     match s {
@@ -82,6 +109,8 @@ fn exact_bytes(s: &Sample) -> Vec<u8> {
         Sample::GraspOutcome(v) => bytes_of(v).to_vec(),
         Sample::PosePath(v) => bytes_of(&**v).to_vec(),
         Sample::TaskModel(v) => bytes_of(&**v).to_vec(),
+        Sample::ObstacleTracks(v) => bytes_of(&**v).to_vec(),
+        Sample::TraceIk(v) => bytes_of(v).to_vec(),
         Sample::Camera { header, pixels } => {
             let mut b = bytes_of(header).to_vec();
             b.extend_from_slice(pixels);
@@ -139,6 +168,7 @@ fn replay_as_fast_as_possible_delivers_the_recorded_bytes() {
         };
         path.poses[1].base_p_ee_m = [0.4, 0.1 * i as f64, 0.3];
         samples.push((t + 1, Sample::PosePath(Box::new(path))));
+        samples.push((t + 1, Sample::ObstacleTracks(Box::new(obstacle_tracks(i)))));
         if i < 2 {
             let header = CameraFrameHeader {
                 stamp_ns: t - 20,
@@ -188,6 +218,11 @@ fn replay_as_fast_as_possible_delivers_the_recorded_bytes() {
         .subscriber_builder()
         .create()
         .unwrap();
+    let ot = services::obstacle_tracks(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
     let tm = services::task_model(&node)
         .unwrap()
         .subscriber_builder()
@@ -224,6 +259,9 @@ fn replay_as_fast_as_possible_delivers_the_recorded_bytes() {
         while let Some(s) = tm.receive().unwrap() {
             got.push((Service::TaskModel, bytes_of(s.payload()).to_vec()));
         }
+        while let Some(s) = ot.receive().unwrap() {
+            got.push((Service::ObstacleTracks, bytes_of(s.payload()).to_vec()));
+        }
     };
     let done = wait_for(Duration::from_secs(60), || {
         drain(&mut got);
@@ -243,6 +281,7 @@ fn replay_as_fast_as_possible_delivers_the_recorded_bytes() {
         Service::PosePath,
         Service::CameraTop,
         Service::TaskModel,
+        Service::ObstacleTracks,
     ] {
         let want: Vec<Vec<u8>> = samples
             .iter()
@@ -257,6 +296,70 @@ fn replay_as_fast_as_possible_delivers_the_recorded_bytes() {
         assert_eq!(have.len(), want.len(), "{service}");
         assert!(have == want, "{service}: the received bytes differ");
     }
+}
+
+/// Obstacle tracks and the IK traces that name them, written by the
+/// recorder's writer and read back as the replay and re-execution read
+/// files: same bytes, same times, schemas of this build.
+#[test]
+fn obstacle_tracks_and_the_ik_traces_naming_them_read_back_byte_for_byte() {
+    let mut samples = Vec::new();
+    for i in 0..10u64 {
+        let tracks = obstacle_tracks(i);
+        samples.push((
+            7_000_000_000 + 20_000_000 * i,
+            Sample::ObstacleTracks(Box::new(tracks)),
+        ));
+        samples.push((
+            7_000_000_100 + 20_000_000 * i,
+            Sample::TraceIk(IkCycleTrace {
+                stamp_ns: tracks.stamp_ns + 1,
+                seq: i + 1,
+                tracks_seq: tracks.seq,
+                flags: trace_flags::HAS_TRACKS,
+                ..Default::default()
+            }),
+        ));
+    }
+    let buf = write_file(&samples);
+    let mut got: Vec<(Service, u64, u64, Vec<u8>)> = Vec::new();
+    let report = apprentice_recorder::replay::read_exact(&buf, &Service::ALL, |m| {
+        got.push((m.service, m.log_time_ns, m.publish_time_ns, m.data.to_vec()));
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(
+        report.file_end,
+        apprentice_recorder::replay::FileEnd::Complete
+    );
+    assert_eq!(report.messages, samples.len() as u64);
+    assert_eq!(got.len(), samples.len());
+    for ((service, log, publish, data), (want_log, want)) in got.iter().zip(&samples) {
+        assert_eq!(*service, want.service());
+        assert_eq!(*log, *want_log);
+        assert_eq!(*publish, want.stamp_ns());
+        assert!(*data == exact_bytes(want), "{service} seq {}", want.seq());
+    }
+    let tracks: Vec<ObstacleTracks> = got
+        .iter()
+        .filter(|(s, ..)| *s == Service::ObstacleTracks)
+        .map(|(.., d)| apprentice_recorder::layout::from_bytes(d).unwrap())
+        .collect();
+    assert_eq!(tracks.len(), 10);
+    assert_eq!(tracks[4], obstacle_tracks(4));
+    assert_eq!(tracks[4].active().len(), 3);
+    // The channel is named and described for non-Rust readers.
+    let summary = mcap::Summary::read(&buf).unwrap().unwrap();
+    let channel = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/apprentice/obstacle_tracks")
+        .expect("an obstacle tracks channel");
+    let schema = channel.schema.as_ref().unwrap();
+    assert_eq!(schema.name, "apprentice::ObstacleTracks/1");
+    let doc: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+    assert_eq!(doc["size_bytes"], 3104);
+    assert_eq!(doc["iceoryx2_payload"], "apprentice::ObstacleTracks/1");
 }
 
 /// 40 joint states 10 ms apart, replayed at speed 2 into a recorder on a

@@ -23,18 +23,24 @@
 //! flange), `APPRENTICE_CLOSED_LOOP_WORLD_LEAD_S` (the person moves this
 //! long before the task starts).
 
+use apprentice_daemon::config::DaemonConfig;
+use apprentice_daemon::safety::ssm::SeparationMonitor;
 use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator, TaskStatus};
 use apprentice_sim_world::config::{Axis, MotionKind, ObstacleConfig, Overrides, WorldConfig};
 use apprentice_sim_world::render::Renderer;
 use apprentice_sim_world::world::{ObjectState, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shm_schemas::CameraFrameHeader;
+use shm_schemas::{CameraFrameHeader, ObstacleTracks};
 
 const WORLD_DT_NS: u64 = 5_000_000;
 const TASK_EVERY: u64 = 4; // 20 ms
 const ARM_LAG_S: f64 = 0.05;
 const MAX_SIM_S: f64 = 40.0;
+/// Flange deceleration the separation monitor's stopping time assumes,
+/// m/s^2 (the daemon derives it from the joint acceleration limit; the
+/// ideal arm here stops within one world step).
+const ARM_DECEL_M_S2: f64 = 4.0;
 
 const MODES: [MotionKind; 4] = [
     MotionKind::Line,
@@ -54,6 +60,8 @@ struct RunResult {
     min_separation_while_moving_m: f64,
     sim_s: f64,
     holds: u32,
+    /// Entries into a separation stop.
+    ssm_stops: u64,
 }
 
 fn red_obstacle(mode: MotionKind, speed: f64, rng: &mut ChaCha8Rng) -> ObstacleConfig {
@@ -121,6 +129,16 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
     let camera_period_ns = (1e9 / cfg.camera.rate_hz).round() as u64;
 
     let mut tg = TaskGenerator::new(task).unwrap();
+    // The daemon's separation monitor, as its IK loop runs it (here at the
+    // world rate), on the tracks the task generator publishes; its scale
+    // slows the flange and the nominal's progress.
+    let daemon = DaemonConfig::embedded();
+    let mut ssm = SeparationMonitor::new(daemon.ssm.monitor_config(
+        WORLD_DT_NS as f64 * 1e-9,
+        daemon.ik_loop.joint_accel_limit_rad_s2,
+    ));
+    let mut tracks = Box::new(ObstacleTracks::default());
+    let mut ssm_scale = 1.0;
     let t0 = 1_000_000_000u64;
     let mut flange = tg.nominal()[0];
     world.set_flange(flange, t0);
@@ -167,7 +185,11 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
                 tg.on_frame(&h, &image).unwrap();
             }
             if k > 0 {
+                tg.set_progress_scale(ssm_scale);
                 let out = tg.step(now);
+                tg.fill_tracks(&mut tracks);
+                tracks.seq += 1;
+                ssm.on_tracks(&tracks, now);
                 if std::env::var_os("CLOSED_LOOP_TRACE").is_some() {
                     eprintln!(
                         "trace seed {seed} t {:.2} flange {flange:.3?} sp {:.3?} obstacles {:.3?} {:.3?} {:?}",
@@ -196,6 +218,7 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
         } else {
             sp_prev + (sp - sp_prev) * frac
         };
+        let before_m = flange;
         match arm_accel {
             None => flange += (target - flange) * alpha,
             Some(a) => {
@@ -210,6 +233,15 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
                 };
                 flange += flange_v * dt;
             }
+        }
+        // The monitor scales this step's motion (0: a separation stop).
+        let dt_s = WORLD_DT_NS as f64 * 1e-9;
+        let v = (flange - before_m) / dt_s;
+        let verdict = ssm.evaluate(now, &before_m, &v, v.norm() / ARM_DECEL_M_S2);
+        ssm_scale = verdict.progress_scale();
+        if verdict.scale < 1.0 {
+            flange = before_m + (flange - before_m) * verdict.scale;
+            flange_v *= verdict.scale;
         }
         // Measured at the end of this world step.
         world.set_flange(flange, now + WORLD_DT_NS);
@@ -258,6 +290,7 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
         min_separation_while_moving_m: world.min_separation_while_moving_m(),
         sim_s: (k * WORLD_DT_NS) as f64 * 1e-9,
         holds,
+        ssm_stops: ssm.stops,
     }
 }
 
@@ -333,11 +366,12 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<Run
         let mean_sep = r.iter().map(|r| r.min_separation_m).sum::<f64>() / r.len() as f64;
         let mean_t = r.iter().map(|r| r.sim_s).sum::<f64>() / r.len() as f64;
         let holds: u32 = r.iter().map(|r| r.holds).sum();
+        let stops: u64 = r.iter().map(|r| r.ssm_stops).sum();
         println!(
             "  {:<12} runs {:>3}  collisions {coll:>3} (in {coll_runs} runs, {moving} while \
              moving)  placed {placed:>3}  finished {finished:>3}  min separation {min_sep:+.3} m \
              (mean of run minima {mean_sep:+.3}; while moving {min_sep_moving:+.3})  mean time \
-             {mean_t:.1} s  holds {holds}",
+             {mean_t:.1} s  holds {holds}  separation stops {stops}",
             format!("{mode:?}").to_lowercase(),
             r.len()
         );
@@ -345,10 +379,16 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<Run
     results
 }
 
-/// No contact while the robot moves (speed-and-separation monitoring
-/// allows contacts at standstill: an obstacle pushed into the standing
-/// robot) and a finished, placed task in every run at 0.45 m/s, three runs
-/// per motion (about 20 s in a debug build). Over 400 runs (release,
+/// Runs the daemon's separation monitor between the plan and the arm, as
+/// the IK loop does. No contact while the robot moves in any run (the
+/// monitor allows contacts at standstill: an obstacle pushed into the
+/// standing robot), and a finished, placed task in every `line` and `sine`
+/// run at 0.45 m/s, three runs per motion (about 20 s in a debug build).
+/// `walk` and `adversarial` runs are printed, not required to finish: the
+/// adversary walks under the flange and stays there, and a person who
+/// parks at the arm keeps it in its separation stop (2026-12-23: walk 2 of
+/// 3 placed, adversarial 0 of 3, 0 contacts while moving; without the
+/// monitor, seed 1007 (adversarial) touched the moving arm, -8.9 mm). Over 400 runs (release,
 /// 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions, all placed;
 /// at 1.0 m/s line 17 of 100 runs with a collision, sine 7, walk 1,
 /// adversarial 0, all placed. Those figures predate the one contact
@@ -361,7 +401,10 @@ fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
     let failed: Vec<_> = results
         .iter()
         .enumerate()
-        .filter(|(_, r)| r.contacts_while_moving > 0 || !r.placed || !r.finished)
+        .filter(|(_, r)| {
+            let must_finish = matches!(r.mode, MotionKind::Line | MotionKind::Sine);
+            r.contacts_while_moving > 0 || (must_finish && (!r.placed || !r.finished))
+        })
         .map(|(i, r)| (1000 + i as u64, *r))
         .collect();
     assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
@@ -372,10 +415,12 @@ fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
 /// places the object. Before that fix the nominal ran ahead of the held
 /// setpoint, no later plan could close the gap along the path and 36 of 80
 /// such runs never placed it. Contacts are printed, not asserted: a stall
-/// freezes the arm while the obstacle moves on (3 of 80 runs).
+/// freezes the arm while the obstacle moves on (3 of 80 runs). The
+/// obstacles pass by (line, sine): one that parks at the arm keeps it in
+/// its separation stop (see above).
 #[test]
 fn a_late_task_loop_slows_the_task_down_and_still_places_the_object() {
-    let results = campaign_of(runs(4), 0.45, &MODES, 3);
+    let results = campaign_of(runs(4), 0.45, &[MotionKind::Line, MotionKind::Sine], 3);
     let failed: Vec<_> = results
         .iter()
         .enumerate()

@@ -12,7 +12,7 @@ use iceoryx2::prelude::*;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CommandRequest, CommandResponse, DaemonLimits, DaemonStatus, IkCycleTrace, JointCommand,
-    JointState, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
+    JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel, TaskSetpoint,
 };
 
 pub use iceoryx2::config::Config as BusConfig;
@@ -97,6 +97,7 @@ pub struct IkPorts {
     _node: Node<Svc>,
     joint_state: Subscriber<Svc, JointState, ()>,
     setpoint: Subscriber<Svc, TaskSetpoint, ()>,
+    tracks: Subscriber<Svc, ObstacleTracks, ()>,
     command: Publisher<Svc, JointCommand, ()>,
     command_event: Notifier<Svc>,
     trace: Publisher<Svc, IkCycleTrace, ()>,
@@ -116,6 +117,11 @@ impl IkPorts {
             .buffer_size(services::LOOP_BUFFER_SIZE)
             .create()
             .map_err(|e| port_err(services::TASK_SETPOINT, e))?;
+        let tracks = services::obstacle_tracks(&node)?
+            .subscriber_builder()
+            .buffer_size(services::LOOP_BUFFER_SIZE)
+            .create()
+            .map_err(|e| port_err(services::OBSTACLE_TRACKS, e))?;
         let command = services::joint_command(&node)?
             .publisher_builder()
             .create()
@@ -130,6 +136,7 @@ impl IkPorts {
             _node: node,
             joint_state,
             setpoint,
+            tracks,
             command,
             command_event,
             trace,
@@ -151,7 +158,8 @@ impl IkPorts {
         let c = self.command.update_connections();
         let d = self.command_event.update_connections();
         let e = self.trace.update_connections();
-        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() && e.is_ok() {
+        let f = self.tracks.update_connections();
+        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() && e.is_ok() && f.is_ok() {
             Ok(())
         } else {
             Err(IoFault::Connect)
@@ -172,6 +180,26 @@ impl IkPorts {
     /// No allocation, no lock.
     pub fn newest_setpoint(&self) -> Result<Option<TaskSetpoint>, IoFault> {
         newest(&self.setpoint)
+    }
+
+    /// Hands the newest obstacle tracks received since the last call to
+    /// `f`, in place in shared memory (older ones are released unread).
+    ///
+    /// # Real-time
+    /// No allocation, no lock; at most two samples borrowed.
+    pub fn with_newest_tracks(&self, f: impl FnOnce(&ObstacleTracks)) -> Result<(), IoFault> {
+        let mut newest = None;
+        loop {
+            match self.tracks.receive() {
+                Ok(Some(sample)) => newest = Some(sample),
+                Ok(None) => break,
+                Err(_) => return Err(IoFault::Receive),
+            }
+        }
+        if let Some(sample) = newest {
+            f(sample.payload());
+        }
+        Ok(())
     }
 
     /// Sends a joint command (follow with [`Self::notify_command`]).
@@ -207,6 +235,7 @@ pub struct TaskPorts {
     _node: Node<Svc>,
     joint_state: Subscriber<Svc, JointState, ()>,
     setpoint: Publisher<Svc, TaskSetpoint, ()>,
+    tracks: Publisher<Svc, ObstacleTracks, ()>,
     camera: Subscriber<Svc, [u8], shm_schemas::CameraFrameHeader>,
     model: Subscriber<Svc, TaskModel, ()>,
     trace: Publisher<Svc, TaskCycleTrace, ()>,
@@ -225,6 +254,10 @@ impl TaskPorts {
             .publisher_builder()
             .create()
             .map_err(|e| port_err(services::TASK_SETPOINT, e))?;
+        let tracks = services::obstacle_tracks(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::OBSTACLE_TRACKS, e))?;
         let camera = services::camera_top(&node)?
             .subscriber_builder()
             .create()
@@ -241,6 +274,7 @@ impl TaskPorts {
             _node: node,
             joint_state,
             setpoint,
+            tracks,
             camera,
             model,
             trace,
@@ -255,6 +289,11 @@ impl TaskPorts {
     /// Sends a setpoint.
     pub fn send_setpoint(&self, sp: &TaskSetpoint) -> Result<(), IoFault> {
         publish(&self.setpoint, sp)
+    }
+
+    /// Sends the obstacle tracks.
+    pub fn send_tracks(&self, tracks: &ObstacleTracks) -> Result<(), IoFault> {
+        publish(&self.tracks, tracks)
     }
 
     /// Sends the cycle's trace.

@@ -9,6 +9,8 @@ use shm_schemas::{DaemonMode, ErrorCode};
 
 use crate::robot::{JointLimits, JointVector};
 
+pub mod ssm;
+
 /// A refused request or command: the typed code plus where it went wrong.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rejection {

@@ -155,6 +155,12 @@ impl MinJerkMotion {
         self.start_ns
     }
 
+    /// Shifts the motion later by `lag_ns` (a slowed arm: the reference
+    /// waits for it).
+    pub fn delay(&mut self, lag_ns: u64) {
+        self.start_ns = self.start_ns.saturating_add(lag_ns);
+    }
+
     /// Duration, s.
     pub fn duration_s(&self) -> f64 {
         self.duration_s

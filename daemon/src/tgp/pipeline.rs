@@ -665,6 +665,26 @@ pub struct TaskOutput {
 
 // -------------------------------------------------------------- generator --
 
+/// Fuses a slot's pending measurement (moved to `now_ns` by the filter's
+/// velocity); a refused one (not finite) leaves the track coasting.
+fn fuse_pending(slot: &mut Slot, now_ns: u64, fused_frame_stamp_ns: &mut u64) {
+    if let Some((z, stamp_ns)) = slot.pending.take() {
+        *fused_frame_stamp_ns = (*fused_frame_stamp_ns).max(stamp_ns);
+        let age_s = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
+        let z_now = z + slot.track.velocity_m_s() * age_s.min(0.2);
+        if slot.track.update(&z_now).is_ok() {
+            slot.measured_ns = slot.measured_ns.max(stamp_ns);
+        }
+    }
+}
+
+/// Square root of the larger eigenvalue of the symmetric 2x2 `[a b; b d]`.
+fn largest_sigma(a: f64, b: f64, d: f64) -> f64 {
+    let mean = 0.5 * (a + d);
+    let half = (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    (mean + half).max(0.0).sqrt()
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     id: u32,
@@ -674,6 +694,8 @@ struct Slot {
     pending: Option<(Position, u64)>,
     /// Seen by the tracker in its last output.
     alive: bool,
+    /// Stamp of the newest measurement fused (its birth's before any).
+    measured_ns: u64,
 }
 
 /// The pipeline; see the module docs.
@@ -684,6 +706,7 @@ pub struct TaskGenerator {
     table_z_m: f64,
     flange_radius_m: f64,
     radii_m: Vec<f64>,
+    heights_m: Vec<f64>,
     /// Height of the flange centre above which an obstacle of the class
     /// cannot be touched (table + obstacle height + flange radius), m.
     over_top_m: Vec<f64>,
@@ -723,6 +746,12 @@ pub struct TaskGenerator {
     /// Stamp of the newest camera frame whose measurement a step has fused
     /// (0: none yet); the e2e latency is measured from it.
     fused_frame_stamp_ns: u64,
+    /// The Kalman tracks are predicted up to here (ns; 0: not yet).
+    tracks_ns: u64,
+    /// Progress per period the separation monitor allows (`[0, 1]`).
+    progress_scale: f64,
+    /// Progress owed at that scale, periods (the index moves when >= 1).
+    progress_credit: f64,
 }
 
 impl TaskGenerator {
@@ -751,6 +780,7 @@ impl TaskGenerator {
             table_z_m: cfg.tracker.table_z_m,
             flange_radius_m: cfg.task.flange_radius_m,
             radii_m: cfg.tracker.classes.iter().map(|c| c.radius_m).collect(),
+            heights_m: cfg.tracker.classes.iter().map(|c| c.height_m).collect(),
             over_top_m: cfg
                 .tracker
                 .classes
@@ -787,6 +817,9 @@ impl TaskGenerator {
             rejected: 0,
             dropped: 0,
             fused_frame_stamp_ns: 0,
+            tracks_ns: 0,
+            progress_scale: 1.0,
+            progress_credit: 0.0,
         })
     }
 
@@ -838,6 +871,9 @@ impl TaskGenerator {
         self.started = true;
         self.finished = false;
         self.last_step_ns = now_ns;
+        if self.tracks_ns == 0 {
+            self.tracks_ns = now_ns;
+        }
         self.index = 0;
         self.waited_cycles = 0;
         self.retimed_cycles = 0;
@@ -915,6 +951,7 @@ impl TaskGenerator {
                     track,
                     pending: None,
                     alive: true,
+                    measured_ns: out.stamp_ns,
                 });
             } else {
                 self.dropped += 1;
@@ -974,15 +1011,36 @@ impl TaskGenerator {
         let elapsed = now_ns.saturating_sub(self.last_step_ns);
         let periods = ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE);
         self.last_step_ns = now_ns;
+        // The Kalman tracks may have been predicted between tasks
+        // ([`Self::track`]): from where they are.
+        let periods = if self.tracks_ns == 0 {
+            periods
+        } else {
+            let elapsed = now_ns.saturating_sub(self.tracks_ns);
+            ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE)
+        };
+        self.tracks_ns = now_ns;
         self.fill_obstacles(now_ns, periods);
         // After a held cycle the setpoint did not move: the nominal waits
         // for it (else the gap along the path grows past what the action
         // bound can close, and every later plan fails).
-        let rate = if self.held {
+        let mut rate = if self.held {
             ProgressRate::Pause
         } else {
             self.choose_rate()
         };
+        // The separation monitor slows the arm: the nominal moves on at the
+        // same scale (on average), and waits while the arm is stopped.
+        if self.progress_scale < 1.0 && rate != ProgressRate::Reverse {
+            self.progress_credit += self.progress_scale;
+            if self.progress_credit >= 1.0 {
+                self.progress_credit -= 1.0;
+            } else {
+                rate = ProgressRate::Pause;
+            }
+        } else {
+            self.progress_credit = 0.0;
+        }
         diag.progress_rate = rate;
         // One period of progress per step, however late the step: a late
         // loop slows the task down instead of jumping the nominal ahead of
@@ -1160,14 +1218,7 @@ impl TaskGenerator {
             for _ in 0..periods {
                 slot.track.predict();
             }
-            if let Some((z, stamp_ns)) = slot.pending.take() {
-                self.fused_frame_stamp_ns = self.fused_frame_stamp_ns.max(stamp_ns);
-                let age_s = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
-                let z_now = z + slot.track.velocity_m_s() * age_s.min(0.2);
-                // A refused measurement (not finite) just leaves the track
-                // coasting.
-                let _ = slot.track.update(&z_now);
-            }
+            fuse_pending(slot, now_ns, &mut self.fused_frame_stamp_ns);
             let p = slot.track.position_m();
             if !(p.x.is_finite() && p.y.is_finite()) {
                 continue;
@@ -1190,6 +1241,78 @@ impl TaskGenerator {
                 }
             }
         }
+    }
+
+    /// The speed scale of the separation monitor (`[0, 1]`), for the next
+    /// [`step`](Self::step)'s progress along the nominal.
+    pub fn set_progress_scale(&mut self, scale: f64) {
+        self.progress_scale = if scale.is_finite() {
+            scale.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+    }
+
+    /// Between tasks (no [`step`](Self::step) this period): the Kalman
+    /// predict (one per elapsed period) and update of every track, so the
+    /// estimates stay current for the separation monitor and a task starts
+    /// on filtered tracks.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn track(&mut self, now_ns: u64) {
+        let periods = if self.tracks_ns == 0 {
+            1
+        } else {
+            let elapsed = now_ns.saturating_sub(self.tracks_ns);
+            if elapsed < self.period_ns / 2 {
+                return; // already predicted to now
+            }
+            ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE)
+        };
+        self.tracks_ns = now_ns;
+        for slot in self.slots.iter_mut().flatten() {
+            for _ in 0..periods {
+                slot.track.predict();
+            }
+            fuse_pending(slot, now_ns, &mut self.fused_frame_stamp_ns);
+        }
+    }
+
+    /// The current Kalman tracks, for the separation monitor
+    /// (`apprentice/obstacle_tracks`): estimates at the last predict, each
+    /// with its largest position and velocity standard deviations.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn fill_tracks(&self, out: &mut shm_schemas::ObstacleTracks) {
+        out.stamp_ns = self.tracks_ns;
+        out.source_frame_stamp_ns = self.fused_frame_stamp_ns;
+        let mut n = 0;
+        for slot in self.slots.iter().flatten() {
+            let Some(dst) = out.tracks.get_mut(n) else {
+                break;
+            };
+            let p = slot.track.position_m();
+            let v = slot.track.velocity_m_s();
+            if !(p.x.is_finite() && p.y.is_finite() && v.x.is_finite() && v.y.is_finite()) {
+                continue;
+            }
+            let cov = slot.track.covariance();
+            *dst = shm_schemas::TrackedObstacle {
+                base_p_m: [p.x, p.y, self.table_z_m],
+                base_v_m_s: [v.x, v.y, 0.0],
+                position_sigma_m: largest_sigma(cov[(0, 0)], cov[(0, 1)], cov[(1, 1)]),
+                velocity_sigma_m_s: largest_sigma(cov[(2, 2)], cov[(2, 3)], cov[(3, 3)]),
+                radius_m: self.radii_m[slot.class_id],
+                height_m: self.heights_m[slot.class_id],
+                measured_stamp_ns: slot.measured_ns,
+                id: slot.id,
+                class_id: slot.class_id as u32,
+            };
+            n += 1;
+        }
+        out.count = n as u32;
     }
 
     /// Stamp (CLOCK_MONOTONIC, ns) of the newest camera frame whose

@@ -1,0 +1,554 @@
+//! Speed and separation monitoring (ISO/TS 15066:2016, 5.5.4), in the IK
+//! loop: the layer that holds when planning fails.
+//!
+//! Every IK cycle, for each tracked obstacle `j` (an upright cylinder on the
+//! table, from the task loop's Kalman tracks) and the flange (a sphere of
+//! `robot_radius_m` at the commanded position `p`, moving with the IK's
+//! candidate velocity `v`), the monitor compares the separation `S_j`
+//! (distance between the two surfaces) with the protective separation
+//! distance
+//!
+//! ```text
+//! S_p = S_h + S_r + S_s + C + Z_d + Z_r
+//!     = v_h (T_r + T_s) + v_r T_r + v_r T_s / 2 + C + Z_d + Z_r
+//! ```
+//!
+//! - `v_h`: the obstacle's speed towards the flange: its measured speed
+//!   `|v_j| + k sigma_v` once the track's velocity is known to
+//!   `measured_velocity_sigma_max_m_s`, else `human_speed_bound_m_s`
+//!   (ISO 13855: 1.6 m/s walking, 2.0 m/s hand-arm), times `|n_xy|`, the
+//!   horizontal part of the separation direction `n` (a column slides on
+//!   the table; it cannot rise to a flange above its top).
+//! - `v_r = max(0, -v . n)`: the flange's speed towards the obstacle.
+//! - `T_r`: reaction time, measured per track: the age of its newest camera
+//!   measurement (camera latency + task loop delay) + one IK period + the
+//!   drive's latency.
+//! - `T_s = max_i |qd_i| / a_joint`: the controlled stop decelerates every
+//!   joint with one scale at the joint acceleration limit
+//!   ([`crate::ik_loop`]), so the flange's speed falls linearly to zero
+//!   and it travels `v_r T_s / 2` towards the obstacle.
+//! - `C` (intrusion distance), `Z_d = sensing_uncertainty_m + k sigma_p`
+//!   (the track's position uncertainty) and `Z_r` (the robot's position
+//!   uncertainty: its tracking lag) are margins.
+//!
+//! Scaling the commanded velocity by `s` scales `v_r` and `T_s`, so `S_p`
+//! is a quadratic in `s`; the monitor takes the largest `s` in `[0, 1]`
+//! with `S_p(s) <= S_j` for every obstacle. When even `s = 0` does not
+//! satisfy it (`S_j < S_p(0)`), the arm is brought to a separation stop: a
+//! monitored standstill (stop category 2). No motion is let through in the
+//! stop, not even one away from the obstacle: a retreat was tried and, in
+//! the closed-loop runs, turned contacts at standstill into contacts while
+//! moving (an obstacle that turned back met the retreating arm). It goes on
+//! by itself once every obstacle is `resume_margin_m` beyond its `S_p(0)`:
+//! in ISO/TS 15066 an ordinary separation event restarts automatically; a
+//! sensor fault does not (that is the perception watchdog's latched
+//! protective stop).
+//!
+//! Pure: no IPC, no OS; every method is real-time (no allocation).
+
+use nalgebra::Vector3;
+use shm_schemas::{MAX_TRACKED_OBSTACLES, ObstacleTracks, TrackedObstacle};
+
+/// `[ssm]` of the daemon configuration, in the units the monitor uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SsmConfig {
+    /// Monitor on (off: every scale is 1).
+    pub enabled: bool,
+    /// Obstacle speed assumed while a track's speed is not measured, m/s.
+    pub human_speed_bound_m_s: f64,
+    /// A track's speed counts as measured once its velocity standard
+    /// deviation is below this, m/s.
+    pub measured_velocity_sigma_max_m_s: f64,
+    /// `k`: standard deviations added to measured speeds and positions.
+    pub sigma_factor: f64,
+    /// `C`, m.
+    pub intrusion_distance_m: f64,
+    /// Fixed part of `Z_d`, m.
+    pub sensing_uncertainty_m: f64,
+    /// `Z_r`, m.
+    pub robot_uncertainty_m: f64,
+    /// Radius of the monitored sphere around the flange, m.
+    pub robot_radius_m: f64,
+    /// The drive's delay between a command and its motion, s (part of `T_r`).
+    pub drive_latency_s: f64,
+    /// A separation stop ends once every `S_j - S_p(0)` reaches this, m.
+    pub resume_margin_m: f64,
+    /// Tracks older than this (their sample or their newest measurement)
+    /// stop the arm, s: the monitor cannot see.
+    pub tracks_max_age_s: f64,
+    /// IK period, s.
+    pub ik_period_s: f64,
+    /// Joint acceleration limit of the controlled stop, rad/s^2.
+    pub joint_accel_limit_rad_s2: f64,
+}
+
+/// What the monitor decided for one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SsmVerdict {
+    /// Speed scale for the commanded velocity, `[0, 1]`.
+    pub scale: f64,
+    /// Separation S to the obstacle that limits the speed most, m
+    /// (infinite: none tracked).
+    pub separation_m: f64,
+    /// S_p of that obstacle at the scaled speed, m.
+    pub protective_distance_m: f64,
+    /// In a separation stop.
+    pub stopped: bool,
+    /// This cycle entered the stop.
+    pub stop_began: bool,
+}
+
+impl SsmVerdict {
+    /// No constraint (monitor off, or nothing tracked).
+    pub const FREE: Self = Self {
+        scale: 1.0,
+        separation_m: f64::INFINITY,
+        protective_distance_m: 0.0,
+        stopped: false,
+        stop_began: false,
+    };
+
+    /// The scale for the task's progress along its nominal: 0 in a stop
+    /// (0 in a stop), whatever the arm does meanwhile.
+    pub fn progress_scale(&self) -> f64 {
+        if self.stopped { 0.0 } else { self.scale }
+    }
+}
+
+/// Distance from the point `p` to an upright solid cylinder (bottom-face
+/// centre `base`, radius `r`, height `h`; negative inside) and the unit
+/// direction in which it grows fastest (from the cylinder towards `p`).
+///
+/// # Real-time
+/// No allocation.
+pub fn cylinder_distance(
+    p: &Vector3<f64>,
+    base: &Vector3<f64>,
+    r: f64,
+    h: f64,
+) -> (f64, Vector3<f64>) {
+    let dx = p.x - base.x;
+    let dy = p.y - base.y;
+    let d = dx.hypot(dy);
+    let radial = if d > 1e-12 {
+        Vector3::new(dx / d, dy / d, 0.0)
+    } else {
+        Vector3::x()
+    };
+    let (bottom, top) = (base.z, base.z + h);
+    let dr = d - r;
+    let dz_up = p.z - top;
+    let dz_down = bottom - p.z;
+    let dz = dz_up.max(dz_down);
+    let up = if dz_up >= dz_down {
+        Vector3::z()
+    } else {
+        -Vector3::z()
+    };
+    if dr <= 0.0 && dz <= 0.0 {
+        // Inside: the nearest face.
+        return if dr > dz { (dr, radial) } else { (dz, up) };
+    }
+    let (a, b) = (dr.max(0.0), dz.max(0.0));
+    let dist = a.hypot(b);
+    let n = (radial * a + up * b) / dist;
+    (dist, n)
+}
+
+/// The largest `s` in `[0, 1]` with
+/// `v_h (T_r + s T_1) + s a T_r + s^2 a T_1 / 2 + margin <= separation`
+/// (`None` when even `s = 0` fails).
+fn largest_scale(
+    separation_m: f64,
+    human_m_s: f64,
+    approach_m_s: f64,
+    reaction_s: f64,
+    stop_time_1_s: f64,
+    margin_m: f64,
+) -> Option<f64> {
+    let c0 = human_m_s * reaction_s + margin_m - separation_m;
+    if c0 > 0.0 || c0.is_nan() {
+        return None;
+    }
+    let a = 0.5 * approach_m_s * stop_time_1_s;
+    let b = human_m_s * stop_time_1_s + approach_m_s * reaction_s;
+    let s = if a > 1e-12 {
+        (-b + (b * b - 4.0 * a * c0).sqrt()) / (2.0 * a)
+    } else if b > 1e-12 {
+        -c0 / b
+    } else {
+        1.0
+    };
+    Some(s.clamp(0.0, 1.0))
+}
+
+/// The protective separation distance (module docs) at scale `s`, m.
+fn protective_distance_m(
+    s: f64,
+    human_m_s: f64,
+    approach_m_s: f64,
+    reaction_s: f64,
+    stop_time_1_s: f64,
+    margin_m: f64,
+) -> f64 {
+    let stop_s = s * stop_time_1_s;
+    human_m_s * (reaction_s + stop_s)
+        + s * approach_m_s * reaction_s
+        + 0.5 * s * approach_m_s * stop_s
+        + margin_m
+}
+
+/// The monitor's state: the newest tracks, the stop latch and counters.
+#[derive(Debug, Clone)]
+pub struct SeparationMonitor {
+    config: SsmConfig,
+    tracks: Box<ObstacleTracks>,
+    have_tracks: bool,
+    last_seq: Option<u64>,
+    stopped: bool,
+    /// Entries into a separation stop.
+    pub stops: u64,
+    /// Cycles in a separation stop.
+    pub stop_cycles: u64,
+    /// Cycles whose speed was scaled down.
+    pub scaled_cycles: u64,
+    /// Smallest separation while the arm was commanded to move, m.
+    pub min_separation_m: f64,
+    /// Tracks samples refused (malformed), so far.
+    pub rejected: u64,
+}
+
+/// Flange speeds below this count as standstill (for
+/// [`SeparationMonitor::min_separation_m`]), m/s.
+const MOVING_M_S: f64 = 1e-3;
+
+impl SeparationMonitor {
+    /// A monitor with no tracks yet (allocates the track buffer once).
+    pub fn new(config: SsmConfig) -> Self {
+        Self {
+            config,
+            tracks: Box::default(),
+            have_tracks: false,
+            last_seq: None,
+            stopped: false,
+            stops: 0,
+            stop_cycles: 0,
+            scaled_cycles: 0,
+            min_separation_m: f64::INFINITY,
+            rejected: 0,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SsmConfig {
+        &self.config
+    }
+
+    /// Takes a tracks sample from the task loop. A malformed one (count
+    /// beyond the slots, a non-finite or negative field, a stamp in the
+    /// future) is refused and counted; a duplicate or older `seq` is
+    /// ignored. Returns whether it was taken.
+    ///
+    /// # Real-time
+    /// No allocation (a 3 KiB copy).
+    pub fn on_tracks(&mut self, t: &ObstacleTracks, now_ns: u64) -> bool {
+        let future_tolerance_ns = (self.config.ik_period_s * 1e9) as u64;
+        let well_formed = (t.count as usize) <= MAX_TRACKED_OBSTACLES
+            && t.stamp_ns <= now_ns.saturating_add(future_tolerance_ns)
+            && t.active()
+                .iter()
+                .all(|o| well_formed_track(o, now_ns, future_tolerance_ns));
+        if !well_formed {
+            self.rejected += 1;
+            return false;
+        }
+        if self.last_seq.is_some_and(|last| t.seq <= last) {
+            return false;
+        }
+        self.last_seq = Some(t.seq);
+        *self.tracks = *t;
+        self.have_tracks = true;
+        true
+    }
+
+    /// In a separation stop.
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+
+    /// Forgets the stop (the arm left tracking: a hold of any kind takes
+    /// over, and the next motion starts from a fresh verdict).
+    pub fn reset_stop(&mut self) {
+        self.stopped = false;
+    }
+
+    /// The verdict for the flange at `p_m` (commanded, base frame) moving
+    /// with the candidate velocity `v_m_s`, whose controlled stop would take
+    /// `stop_time_s` (at scale 1).
+    ///
+    /// # Real-time
+    /// No allocation: one pass over at most 32 tracks.
+    pub fn evaluate(
+        &mut self,
+        now_ns: u64,
+        p_m: &Vector3<f64>,
+        v_m_s: &Vector3<f64>,
+        stop_time_s: f64,
+    ) -> SsmVerdict {
+        let c = self.config;
+        if !c.enabled || !self.have_tracks {
+            return SsmVerdict::FREE;
+        }
+        let mut verdict = SsmVerdict::FREE;
+        let mut blind = false;
+        // The tightest obstacle: smallest scale, then smallest S - S_p(0).
+        let mut tightest = (f64::INFINITY, f64::INFINITY);
+        let mut resume_ok = true;
+        let sample_age_s = now_ns.saturating_sub(self.tracks.stamp_ns) as f64 * 1e-9;
+        if sample_age_s > c.tracks_max_age_s {
+            blind = true;
+        }
+        for o in self.tracks.active() {
+            let base = Vector3::from(o.base_p_m);
+            let (d, n) = cylinder_distance(p_m, &base, o.radius_m, o.height_m);
+            let separation = d - c.robot_radius_m;
+            let measured_age_s = now_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
+            if measured_age_s > c.tracks_max_age_s {
+                blind = true;
+            }
+            let reaction_s = measured_age_s + c.ik_period_s + c.drive_latency_s;
+            let speed = Vector3::from(o.base_v_m_s).norm();
+            let v_h = if o.velocity_sigma_m_s <= c.measured_velocity_sigma_max_m_s {
+                speed + c.sigma_factor * o.velocity_sigma_m_s
+            } else {
+                c.human_speed_bound_m_s.max(speed)
+            };
+            let human = v_h * n.xy().norm();
+            let approach = (-v_m_s.dot(&n)).max(0.0);
+            let margin = c.intrusion_distance_m
+                + c.sensing_uncertainty_m
+                + c.sigma_factor * o.position_sigma_m
+                + c.robot_uncertainty_m;
+            let at_rest = protective_distance_m(0.0, human, approach, reaction_s, 0.0, margin);
+            let s = largest_scale(separation, human, approach, reaction_s, stop_time_s, margin)
+                .unwrap_or(0.0);
+            if separation - at_rest < c.resume_margin_m {
+                resume_ok = false;
+            }
+            let key = (s, separation - at_rest);
+            if key < tightest {
+                tightest = key;
+                verdict.scale = s;
+                verdict.separation_m = separation;
+                verdict.protective_distance_m =
+                    protective_distance_m(s, human, approach, reaction_s, stop_time_s, margin);
+            }
+        }
+        let must_stop = blind || verdict.scale <= 0.0;
+        let was_stopped = self.stopped;
+        self.stopped = if was_stopped {
+            must_stop || !resume_ok
+        } else {
+            must_stop
+        };
+        if self.stopped {
+            verdict.scale = 0.0;
+            self.stop_cycles += 1;
+        } else if verdict.scale < 1.0 {
+            self.scaled_cycles += 1;
+        }
+        verdict.stopped = self.stopped;
+        verdict.stop_began = self.stopped && !was_stopped;
+        if verdict.stop_began {
+            self.stops += 1;
+        }
+        if v_m_s.norm() > MOVING_M_S {
+            self.min_separation_m = self.min_separation_m.min(verdict.separation_m);
+        }
+        verdict
+    }
+}
+
+fn well_formed_track(o: &TrackedObstacle, now_ns: u64, future_tolerance_ns: u64) -> bool {
+    let finite = o
+        .base_p_m
+        .iter()
+        .chain(o.base_v_m_s.iter())
+        .all(|v| v.is_finite());
+    let non_negative = [
+        o.position_sigma_m,
+        o.velocity_sigma_m_s,
+        o.radius_m,
+        o.height_m,
+    ]
+    .iter()
+    .all(|v| v.is_finite() && *v >= 0.0);
+    finite
+        && non_negative
+        && o.radius_m < 10.0
+        && o.height_m < 10.0
+        && o.measured_stamp_ns <= now_ns.saturating_add(future_tolerance_ns)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> SsmConfig {
+        SsmConfig {
+            enabled: true,
+            human_speed_bound_m_s: 1.6,
+            measured_velocity_sigma_max_m_s: 0.25,
+            sigma_factor: 2.0,
+            intrusion_distance_m: 0.01,
+            sensing_uncertainty_m: 0.01,
+            robot_uncertainty_m: 0.01,
+            robot_radius_m: 0.04,
+            drive_latency_s: 0.004,
+            resume_margin_m: 0.02,
+            tracks_max_age_s: 0.2,
+            ik_period_s: 0.004,
+            joint_accel_limit_rad_s2: 8.0,
+        }
+    }
+
+    fn tracks(now_ns: u64, x: f64, vx: f64) -> ObstacleTracks {
+        let mut t = ObstacleTracks {
+            stamp_ns: now_ns,
+            seq: now_ns,
+            source_frame_stamp_ns: now_ns,
+            count: 1,
+            ..ObstacleTracks::default()
+        };
+        t.tracks[0] = TrackedObstacle {
+            base_p_m: [x, 0.0, 0.0],
+            base_v_m_s: [vx, 0.0, 0.0],
+            position_sigma_m: 0.0,
+            velocity_sigma_m_s: 0.0,
+            radius_m: 0.05,
+            height_m: 0.3,
+            measured_stamp_ns: now_ns,
+            id: 1,
+            class_id: 0,
+        };
+        t
+    }
+
+    #[test]
+    fn cylinder_distance_is_the_surface_distance_and_its_direction() {
+        let base = Vector3::new(0.0, 0.0, 0.0);
+        // Beside: radial.
+        let (d, n) = cylinder_distance(&Vector3::new(0.3, 0.0, 0.1), &base, 0.1, 0.2);
+        assert!((d - 0.2).abs() < 1e-12 && (n - Vector3::x()).norm() < 1e-12);
+        // Above the top: vertical.
+        let (d, n) = cylinder_distance(&Vector3::new(0.05, 0.0, 0.5), &base, 0.1, 0.2);
+        assert!((d - 0.3).abs() < 1e-12 && (n - Vector3::z()).norm() < 1e-12);
+        // Off the rim: diagonal, a 3-4-5 triangle.
+        let (d, n) = cylinder_distance(&Vector3::new(0.4, 0.0, 0.6), &base, 0.1, 0.2);
+        assert!((d - 0.5).abs() < 1e-12);
+        assert!((n - Vector3::new(0.6, 0.0, 0.8)).norm() < 1e-12);
+        // Inside: negative.
+        let (d, _) = cylinder_distance(&Vector3::new(0.08, 0.0, 0.1), &base, 0.1, 0.2);
+        assert!((d + 0.02).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_scale_meets_the_protective_distance_exactly_when_it_binds() {
+        // S_p(s) = S at the returned scale: the largest admissible one.
+        let (sep, vh, a, tr, t1, m) = (0.4, 1.0, 0.8, 0.05, 0.2, 0.03);
+        let s = largest_scale(sep, vh, a, tr, t1, m).unwrap();
+        assert!(s > 0.0 && s < 1.0);
+        let sp = protective_distance_m(s, vh, a, tr, t1, m);
+        assert!((sp - sep).abs() < 1e-12, "S_p {sp} vs S {sep}");
+        // Closer than S_p(0): no admissible speed.
+        assert!(largest_scale(vh * tr + m - 1e-6, vh, a, tr, t1, m).is_none());
+        // Far away: full speed.
+        assert_eq!(largest_scale(5.0, vh, a, tr, t1, m), Some(1.0));
+    }
+
+    #[test]
+    fn an_approaching_obstacle_slows_then_stops_the_arm_and_leaving_restarts_it() {
+        let mut m = SeparationMonitor::new(config());
+        let p = Vector3::new(0.0, 0.0, 0.1);
+        let v = Vector3::new(0.5, 0.0, 0.0); // towards +x
+        let now = 1_000_000_000;
+        // Nothing tracked yet: free.
+        assert_eq!(m.evaluate(now, &p, &v, 0.2), SsmVerdict::FREE);
+        // An obstacle 1.5 m ahead, coming at 1 m/s: full speed.
+        assert!(m.on_tracks(&tracks(now, 1.5, -1.0), now));
+        let far = m.evaluate(now, &p, &v, 0.2);
+        assert_eq!(far.scale, 1.0);
+        // 0.2 m ahead: scaled down, S_p(s) = S.
+        assert!(m.on_tracks(&tracks(now + 1, 0.2 + 0.05 + 0.04, -1.0), now + 1));
+        let near = m.evaluate(now + 1, &p, &v, 0.2);
+        assert!(near.scale > 0.0 && near.scale < 1.0, "{near:?}");
+        assert!((near.separation_m - 0.2).abs() < 1e-9);
+        assert!((near.protective_distance_m - near.separation_m).abs() < 1e-9);
+        assert!(!near.stopped);
+        // 3 cm: inside S_p(0) = 1.0 m/s * 0.008 s + 0.03 m: a stop.
+        assert!(m.on_tracks(&tracks(now + 2, 0.03 + 0.09, -1.0), now + 2));
+        let stop = m.evaluate(now + 2, &p, &v, 0.2);
+        assert!(stop.stopped && stop.stop_began && stop.scale == 0.0);
+        assert_eq!(m.stops, 1);
+        // Beyond S_p(0) (0.03 m for a resting obstacle), within the resume
+        // margin: still stopped.
+        assert!(m.on_tracks(&tracks(now + 3, 0.045 + 0.09, 0.0), now + 3));
+        let held = m.evaluate(now + 3, &p, &Vector3::zeros(), 0.0);
+        assert!(held.stopped && !held.stop_began);
+        // The obstacle walked away: the arm goes on by itself.
+        assert!(m.on_tracks(&tracks(now + 4, 1.0, 1.0), now + 4));
+        let gone = m.evaluate(now + 4, &p, &v, 0.2);
+        assert!(!gone.stopped && gone.scale > 0.0);
+        assert_eq!(m.stops, 1);
+    }
+
+    #[test]
+    fn in_a_stop_no_motion_is_let_through_not_even_away() {
+        let mut m = SeparationMonitor::new(config());
+        let p = Vector3::new(0.0, 0.0, 0.1);
+        let now = 1_000_000_000;
+        // A resting obstacle 2 cm from the flange (+x): inside S_p(0).
+        assert!(m.on_tracks(&tracks(now, 0.02 + 0.09, 0.0), now));
+        for (k, v) in [[0.3, 0.0, 0.0], [-0.3, 0.0, 0.0], [0.0, 0.3, 0.0]]
+            .into_iter()
+            .enumerate()
+        {
+            let verdict = m.evaluate(now + k as u64, &p, &Vector3::from(v), 0.1);
+            assert!(
+                verdict.stopped && verdict.scale == 0.0,
+                "{v:?}: {verdict:?}"
+            );
+            assert_eq!(verdict.progress_scale(), 0.0);
+        }
+        assert_eq!((m.stops, m.stop_cycles), (1, 3));
+    }
+
+    #[test]
+    fn tracks_that_stop_arriving_stop_the_arm() {
+        let mut m = SeparationMonitor::new(config());
+        let p = Vector3::new(0.0, 0.0, 0.1);
+        let now = 1_000_000_000;
+        assert!(m.on_tracks(&tracks(now, 1.5, 0.0), now));
+        assert!(!m.evaluate(now, &p, &Vector3::zeros(), 0.0).stopped);
+        let later = now + 250_000_000;
+        assert!(m.evaluate(later, &p, &Vector3::zeros(), 0.0).stopped);
+    }
+
+    #[test]
+    fn malformed_tracks_are_refused_and_old_ones_ignored() {
+        let mut m = SeparationMonitor::new(config());
+        let now = 1_000_000_000;
+        let mut bad = tracks(now, 1.0, 0.0);
+        bad.count = 33;
+        assert!(!m.on_tracks(&bad, now));
+        let mut bad = tracks(now, 1.0, 0.0);
+        bad.tracks[0].radius_m = f64::NAN;
+        assert!(!m.on_tracks(&bad, now));
+        let mut bad = tracks(now, 1.0, 0.0);
+        bad.tracks[0].measured_stamp_ns = now + 1_000_000_000;
+        assert!(!m.on_tracks(&bad, now));
+        assert_eq!(m.rejected, 3);
+        assert!(m.on_tracks(&tracks(now, 1.0, 0.0), now));
+        assert!(!m.on_tracks(&tracks(now, 1.0, 0.0), now), "same seq");
+    }
+}
