@@ -406,7 +406,7 @@ impl IkLoop {
         q_rad: &mut JointVector,
         qd_rad_s: &mut JointVector,
     ) -> SsmVerdict {
-        if !self.ssm.config().enabled {
+        if !self.ssm.watching() {
             return SsmVerdict::FREE;
         }
         let p_now = self.model.fk(&self.q_command_rad).translation.vector;

@@ -405,9 +405,10 @@ fn ik_thread(
     }
 
     // Back to back, no bus: `IkLoop::step` alone, on simulated time, with a
-    // perfect servo and the 50 Hz circle, on the same RT thread; then again
-    // with the separation monitor at work: 8 tracked columns, one walking
-    // past the flange so the speed is scaled part of the time.
+    // perfect servo and the 50 Hz circle, on the same RT thread (no tracks:
+    // the monitor is idle); then again with the separation monitor at
+    // work: 8 tracked columns, one walking past the flange so the speed is
+    // scaled part of the time.
     let heap0 = step_heap_allocations();
     let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
     r.step_compute = back_to_back(&mut ik_loop, model, args, false);
@@ -621,6 +622,11 @@ fn run(args: &Args) -> Result<(), String> {
     f.set(
         "ratio_ssm_step_to_step_p50",
         step_ssm.p50_ns as f64 / step.p50_ns.max(1) as f64,
+    );
+    // What the monitor adds to a step (two FKs and 8 tracks).
+    f.set(
+        "ssm_step_cost_p50_us",
+        (step_ssm.p50_ns as f64 - step.p50_ns as f64) * 1e-3,
     );
     f.set("ssm_limited_steps", ik.ssm_scaled_steps);
     f.set("overruns", overruns);

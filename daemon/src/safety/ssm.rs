@@ -271,6 +271,12 @@ impl SeparationMonitor {
         true
     }
 
+    /// Enabled and holding tracks: only then can [`Self::evaluate`] return
+    /// anything but [`SsmVerdict::FREE`] (callers skip the flange's FK).
+    pub fn watching(&self) -> bool {
+        self.config.enabled && self.have_tracks
+    }
+
     /// In a separation stop.
     pub fn stopped(&self) -> bool {
         self.stopped
