@@ -200,6 +200,44 @@ impl Snapshot {
     }
 }
 
+/// `S` against `S_p` and the speed scale, or that nothing is tracked.
+fn separation_text(s: &DaemonStatus) -> String {
+    if !s.ssm_separation_m.is_finite() {
+        return "nothing tracked".into();
+    }
+    format!(
+        "{:.0} mm (protective {:.0} mm), speed x{:.2}, min while moving {}",
+        s.ssm_separation_m * 1e3,
+        s.ssm_protective_distance_m * 1e3,
+        s.ssm_speed_scale,
+        if s.ssm_min_separation_m.is_finite() {
+            format!("{:.0} mm", s.ssm_min_separation_m * 1e3)
+        } else {
+            "-".into()
+        }
+    )
+}
+
+/// The newest fused frame's age and the frames lost or late.
+fn perception_text(s: &DaemonStatus) -> String {
+    let age = if s.perception_frame_age_ns == u64::MAX {
+        "no frame yet".to_string()
+    } else {
+        format!(
+            "frame age {:.0} ms",
+            s.perception_frame_age_ns as f64 * 1e-6
+        )
+    };
+    format!(
+        "{age}, missed {}, late {}",
+        s.perception_frames_missed, s.perception_frames_late
+    )
+}
+
+fn cycles_s(cycles: u64, period_ns: u64) -> f64 {
+    cycles as f64 * period_ns as f64 * 1e-9
+}
+
 // ---------------------------------------------------------------------------
 // Names
 // ---------------------------------------------------------------------------
@@ -426,6 +464,17 @@ fn daemon_sections(s: &DaemonStatus) -> Vec<Section> {
                 Span::raw(", rejected commands "),
                 counted(s.rejected_commands),
             ]),
+            kv("separation", separation_text(s)),
+            Line::from(vec![
+                label("SSM stops"),
+                counted(s.ssm_stops),
+                Span::raw(format!(
+                    " ({:.1} s stopped, {:.1} s slowed)",
+                    cycles_s(s.ssm_stop_cycles, s.ik_period_ns),
+                    cycles_s(s.ssm_scaled_cycles, s.ik_period_ns)
+                )),
+            ]),
+            kv("camera", perception_text(s)),
         ],
     };
     let state = motion_state_name(s);
@@ -1004,6 +1053,16 @@ mod tests {
             model_rejection: ModelRejection::NonFinitePoint as u32,
             model_rejection_index: 2,
             model_rejection_axis: 1,
+            ssm_separation_m: 0.1234,
+            ssm_protective_distance_m: 0.0871,
+            ssm_speed_scale: 0.5,
+            ssm_min_separation_m: 0.0456,
+            ssm_stops: 3,
+            ssm_stop_cycles: 500,
+            ssm_scaled_cycles: 250,
+            perception_frame_age_ns: 21_000_000,
+            perception_frames_missed: 4,
+            perception_frames_late: 1,
             ..DaemonStatus::default()
         };
         s.ik_lateness.p50_ns = 12_000;
@@ -1074,6 +1133,9 @@ mod tests {
             "tracking",
             "no_rt_priority, following_error",
             "velocity_limited",
+            "123 mm (protective 87 mm), speed x0.50, min while moving 46 mm",
+            "3 (2.0 s stopped, 1.0 s slowed)",
+            "frame age 21 ms, missed 4, late 1",
             "#7 failed",
             "joint_state_stale",
             "#4",
