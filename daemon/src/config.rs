@@ -181,6 +181,9 @@ pub struct SsmSection {
     pub resume_margin_m: f64,
     /// Tracks older than this stop the arm, s.
     pub tracks_max_age_s: f64,
+    /// Radius around the flange's vertical in which the arm hides an
+    /// obstacle from the top-down camera, m.
+    pub occlusion_radius_m: f64,
 }
 
 impl SsmSection {
@@ -203,6 +206,7 @@ impl SsmSection {
             drive_latency_s: self.drive_latency_s,
             resume_margin_m: self.resume_margin_m,
             tracks_max_age_s: self.tracks_max_age_s,
+            occlusion_radius_m: self.occlusion_radius_m,
             ik_period_s,
             joint_accel_limit_rad_s2,
         }
@@ -386,6 +390,7 @@ impl DaemonConfig {
             ("ssm.drive_latency_s", m.drive_latency_s, 0.0, 0.1),
             ("ssm.resume_margin_m", m.resume_margin_m, 0.0, 0.5),
             ("ssm.tracks_max_age_s", m.tracks_max_age_s, 0.02, 1.0),
+            ("ssm.occlusion_radius_m", m.occlusion_radius_m, 0.0, 1.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(ConfigError::Invalid {

@@ -285,9 +285,15 @@ impl IkLoop {
     /// # Real-time
     /// No allocation, no lock.
     pub fn request(&mut self, request: ModeRequest) -> Result<(), shm_schemas::ErrorCode> {
+        let mode_before = self.supervisor.mode();
         let r = self.supervisor.request(request);
         if r.is_ok() && matches!(request, ModeRequest::Hold | ModeRequest::EStop) {
             self.hold.clear();
+        }
+        // Leaving a hold, the operator vouches for the scene: obstacles held
+        // as hidden under the arm are let go.
+        if r.is_ok() && request == ModeRequest::Resume && mode_before == DaemonMode::Hold {
+            self.ssm.clear_hidden();
         }
         r
     }

@@ -68,6 +68,7 @@ fn the_monitor_matches_the_iso_ts_15066_reference_on_every_case() {
         drive_latency_s: c.drive_latency_s,
         resume_margin_m: 0.02,
         tracks_max_age_s: 1.0,
+        occlusion_radius_m: 0.1,
         ik_period_s: c.ik_period_s,
         joint_accel_limit_rad_s2: 8.0,
     };

@@ -76,6 +76,9 @@ pub struct SsmConfig {
     /// Tracks older than this (their sample or their newest measurement)
     /// stop the arm, s: the monitor cannot see.
     pub tracks_max_age_s: f64,
+    /// A track that vanishes within this horizontal distance of the
+    /// flange (plus its radius) was hidden by the arm, not gone, m.
+    pub occlusion_radius_m: f64,
     /// IK period, s.
     pub ik_period_s: f64,
     /// Joint acceleration limit of the controlled stop, rad/s^2.
@@ -203,6 +206,12 @@ fn protective_distance_m(
 pub struct SeparationMonitor {
     config: SsmConfig,
     tracks: Box<ObstacleTracks>,
+    /// Tracks that vanished under the arm, kept where they were last seen
+    /// (their measurement ages: the arm stays stopped while any is held).
+    hidden: Box<[TrackedObstacle; MAX_TRACKED_OBSTACLES]>,
+    hidden_count: usize,
+    /// The flange at the last evaluation (for the occlusion test).
+    last_p_m: Option<Vector3<f64>>,
     have_tracks: bool,
     last_seq: Option<u64>,
     stopped: bool,
@@ -228,6 +237,9 @@ impl SeparationMonitor {
         Self {
             config,
             tracks: Box::default(),
+            hidden: Box::new([TrackedObstacle::default(); MAX_TRACKED_OBSTACLES]),
+            hidden_count: 0,
+            last_p_m: None,
             have_tracks: false,
             last_seq: None,
             stopped: false,
@@ -266,9 +278,57 @@ impl SeparationMonitor {
             return false;
         }
         self.last_seq = Some(t.seq);
+        self.update_hidden(t);
         *self.tracks = *t;
         self.have_tracks = true;
         true
+    }
+
+    /// Occlusion: a track of the old sample missing from `new` that stood
+    /// under the arm is held as hidden; a hidden track is let go once `new`
+    /// has a track of its class that the old sample did not (re-acquired).
+    fn update_hidden(&mut self, new: &ObstacleTracks) {
+        let old = self.tracks.active();
+        let born = |class_id: u32| {
+            new.active()
+                .iter()
+                .any(|n| n.class_id == class_id && !old.iter().any(|o| o.id == n.id))
+        };
+        let mut k = 0;
+        while k < self.hidden_count {
+            if born(self.hidden[k].class_id) {
+                self.hidden_count -= 1;
+                self.hidden[k] = self.hidden[self.hidden_count];
+            } else {
+                k += 1;
+            }
+        }
+        let Some(p) = self.last_p_m else {
+            return;
+        };
+        for o in old {
+            let gone = !new.active().iter().any(|n| n.id == o.id);
+            let under = (p.x - o.base_p_m[0]).hypot(p.y - o.base_p_m[1])
+                <= o.radius_m + self.config.occlusion_radius_m;
+            let held = self.hidden[..self.hidden_count]
+                .iter()
+                .any(|h| h.id == o.id);
+            if gone && under && !held && self.hidden_count < MAX_TRACKED_OBSTACLES {
+                self.hidden[self.hidden_count] = *o;
+                self.hidden_count += 1;
+            }
+        }
+    }
+
+    /// Tracks held as hidden under the arm.
+    pub fn hidden_count(&self) -> usize {
+        self.hidden_count
+    }
+
+    /// Lets go of the hidden tracks: an operator's explicit `resume`
+    /// (who sees the scene) vouches that nothing is under the arm.
+    pub fn clear_hidden(&mut self) {
+        self.hidden_count = 0;
     }
 
     /// Enabled and holding tracks: only then can [`Self::evaluate`] return
@@ -314,7 +374,9 @@ impl SeparationMonitor {
         if sample_age_s > c.tracks_max_age_s {
             blind = true;
         }
-        for o in self.tracks.active() {
+        self.last_p_m = Some(*p_m);
+        let hidden = &self.hidden[..self.hidden_count];
+        for o in self.tracks.active().iter().chain(hidden) {
             let base = Vector3::from(o.base_p_m);
             let (d, n) = cylinder_distance(p_m, &base, o.radius_m, o.height_m);
             let separation = d - c.robot_radius_m;
@@ -413,6 +475,7 @@ mod tests {
             drive_latency_s: 0.004,
             resume_margin_m: 0.02,
             tracks_max_age_s: 0.2,
+            occlusion_radius_m: 0.1,
             ik_period_s: 0.004,
             joint_accel_limit_rad_s2: 8.0,
         }
@@ -527,6 +590,56 @@ mod tests {
             assert_eq!(verdict.progress_scale(), 0.0);
         }
         assert_eq!((m.stops, m.stop_cycles), (1, 3));
+    }
+
+    #[test]
+    fn a_track_that_vanishes_under_the_arm_keeps_it_stopped_until_seen_again() {
+        let mut m = SeparationMonitor::new(config());
+        let p = Vector3::new(0.0, 0.0, 0.3); // above the column's axis
+        let v = Vector3::new(0.0, 0.0, -0.2); // coming down
+        let now = 1_000_000_000;
+        let ms = 1_000_000;
+        // A column right under the flange: seen, then its track is dropped
+        // (the arm hides it from the top-down camera).
+        let mut seen = tracks(now, 0.0, 0.0);
+        seen.tracks[0].position_sigma_m = 0.0;
+        assert!(m.on_tracks(&seen, now));
+        m.evaluate(now, &p, &v, 0.1);
+        let mut empty = ObstacleTracks {
+            stamp_ns: now + 20 * ms,
+            seq: seen.seq + 1,
+            ..ObstacleTracks::default()
+        };
+        assert!(m.on_tracks(&empty, now + 20 * ms));
+        assert_eq!(m.hidden_count(), 1);
+        // Its measurement ages past tracks_max_age_s: a stop, however long
+        // the tracks stay empty.
+        for k in 1..=20 {
+            let t = now + 20 * ms + k * 50 * ms;
+            empty.seq += 1;
+            empty.stamp_ns = t;
+            assert!(m.on_tracks(&empty, t));
+            let verdict = m.evaluate(t, &p, &v, 0.1);
+            if k >= 4 {
+                assert!(verdict.stopped && verdict.scale == 0.0, "{k}: {verdict:?}");
+            }
+        }
+        // The camera sees a column of that class again (a new track, away
+        // from the arm): the hidden one is let go and the arm goes on.
+        let t = now + 2_000 * ms;
+        let mut back = tracks(t, 1.0, 0.0);
+        back.seq = empty.seq + 1;
+        back.tracks[0].id = 2;
+        assert!(m.on_tracks(&back, t));
+        assert_eq!(m.hidden_count(), 0);
+        assert!(!m.evaluate(t, &p, &v, 0.1).stopped);
+        // A track that vanishes far from the arm (it left the image) is not
+        // held.
+        let mut gone = back;
+        gone.seq += 1;
+        gone.count = 0;
+        assert!(m.on_tracks(&gone, t + ms));
+        assert_eq!(m.hidden_count(), 0);
     }
 
     #[test]
