@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 use apprentice_daemon::robot::RobotModel;
 use apprentice_rt_tests::*;
 use shm_schemas::{
-    CartesianTarget, CommandKind, CommandRequest, DaemonMode, ErrorCode, JointCommandMode,
-    MotionState, joint_state_flags,
+    CartesianTarget, CommandKind, CommandRequest, DaemonMode, DaemonStatus, ErrorCode,
+    JointCommandMode, MotionState, joint_state_flags,
 };
 
 /// As the other rt tests: a 50-cycle joint-state staleness, so host stalls
@@ -166,6 +166,71 @@ fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again
     assert!(probe.commands.iter().all(|c| c.q_rad == first.q_rad));
 }
 
+/// The world frozen with SIGSTOP for `freeze` during a task, then let go.
+/// Returns the daemon's status once the freeze is over plus 0.5 s, and
+/// whether the task failed in a protective stop (checked to be typed,
+/// held and within the limits).
+fn freeze_world_during_task(name: &str, freeze: Duration) -> (DaemonStatus, bool) {
+    let prefix = unique_prefix(name);
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let _servo = start_servo(&prefix, &[]);
+    let world = start_world(&prefix, &["--obstacle", "line", "--speed", "0.2"]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    wait_world_running(&prefix);
+    probe.watch(Duration::from_millis(200));
+    let id = run_task(&mut probe);
+    probe.wait_status("task under way", Duration::from_secs(20), |s| {
+        s.motion_id == id
+            && s.motion_state == MotionState::Moving as u32
+            && s.mode == DaemonMode::Tracking as u32
+    });
+    probe.watch(Duration::from_millis(300));
+    world.signal(libc::SIGSTOP);
+    probe.watch(freeze);
+    world.signal(libc::SIGCONT);
+    probe.watch(Duration::from_millis(500));
+    let s = probe.last_status.expect("status");
+    let stopped = s.motion_id == id && s.motion_state == MotionState::Failed as u32;
+    if stopped {
+        assert_eq!(s.motion_error, ErrorCode::PerceptionStale as u32, "{s:?}");
+        probe.wait_status("hold", Duration::from_secs(5), |s| {
+            s.mode == DaemonMode::Hold as u32
+        });
+        assert_stopped_and_still(&mut probe, Duration::from_millis(300));
+    } else {
+        // Going on: the task never saw frames older than the bound.
+        assert_eq!(
+            s.safety_flags & shm_schemas::safety_flags::PERCEPTION_STALE,
+            0
+        );
+        assert_eq!(s.mode, DaemonMode::Tracking as u32, "{s:?}");
+    }
+    (s, stopped)
+}
+
+#[test]
+fn a_world_frozen_for_1_s_stops_the_task_and_one_frozen_for_100_ms_may_go_on() {
+    // 1 s is far beyond perception_max_age_s (0.12 s): always a stop.
+    let (_, stopped) = freeze_world_during_task("freeze_1s", Duration::from_secs(1));
+    assert!(stopped, "a 1 s camera freeze must stop the task");
+    // 100 ms plus the age of the last frame (up to a 30 Hz period) is on
+    // either side of the bound: a stop (typed, held) or the task going on
+    // with fresh frames; both are checked, which happened is printed.
+    let (s, stopped) = freeze_world_during_task("freeze_100ms", Duration::from_millis(100));
+    println!(
+        "world frozen 100 ms: {}; frames late {}, missed {}",
+        if stopped {
+            "protective stop"
+        } else {
+            "task went on"
+        },
+        s.perception_frames_late,
+        s.perception_frames_missed
+    );
+}
+
 #[test]
 fn a_task_with_no_world_is_refused_blind_by_the_daemon_itself() {
     let prefix = unique_prefix("no_world");
@@ -278,6 +343,53 @@ fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume()
     assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
     let id = slow_move(&mut probe, [0.45, 0.0, 0.4]);
     assert_arrives(&mut probe, id);
+}
+
+#[test]
+fn a_client_killed_while_it_waits_leaves_its_motion_bounded_and_the_daemon_serving() {
+    let prefix = unique_prefix("client_kill");
+    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
+    // `apprentice move` sends the request, then waits for arrival on the
+    // status: killed while it waits, with its request-response port open.
+    let client = Proc::start(
+        "apprentice",
+        &[
+            "--bus-prefix".into(),
+            prefix.clone(),
+            "move".into(),
+            "--xyz".into(),
+            "0.45,0.2,0.4".into(),
+            "--speed".into(),
+            "0.08".into(),
+        ],
+    );
+    let s = probe.wait_status(
+        "the client's motion under way",
+        Duration::from_secs(20),
+        |s| s.motion_id > 0 && s.motion_state == MotionState::Moving as u32,
+    );
+    let id = s.motion_id;
+    probe.watch(Duration::from_millis(300));
+    client.kill9();
+    // The daemon does not depend on the client: the motion keeps the limits
+    // and arrives, and the daemon takes the next client's requests.
+    assert_arrives(&mut probe, id);
+    let limits = RobotModel::builtin("panda").unwrap().limits;
+    check_command_steps(
+        &probe.commands,
+        &limits.velocity_rad_s.as_slice()[..7],
+        8.0,
+        0.004,
+    )
+    .unwrap();
+    let next = slow_move(&mut probe, [0.45, 0.0, 0.4]);
+    assert!(next > id);
+    assert_arrives(&mut probe, next);
+    // And the dead client's prefix serves a new CLI.
+    let (code, v) = cli_json(&prefix, &["status"]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["mode"], "tracking", "{v}");
+    assert_eq!(v["motion_state"], "arrived", "{v}");
 }
 
 #[test]
