@@ -317,7 +317,7 @@ pub fn run_ik_thread(
             // SYNC: Relaxed: a value on its own, no data published with it.
             shared
                 .speed_scale_bits
-                .store(report.ssm.progress_scale().to_bits(), Ordering::Relaxed);
+                .store(report.ssm.scale.to_bits(), Ordering::Relaxed);
             let t1 = monotonic_ns();
             let sample = CycleSample {
                 lateness_ns: tick.lateness_ns(),

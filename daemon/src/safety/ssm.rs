@@ -110,12 +110,6 @@ impl SsmVerdict {
         stopped: false,
         stop_began: false,
     };
-
-    /// The scale for the task's progress along its nominal: 0 in a stop
-    /// (0 in a stop), whatever the arm does meanwhile.
-    pub fn progress_scale(&self) -> f64 {
-        if self.stopped { 0.0 } else { self.scale }
-    }
 }
 
 /// Distance from the point `p` to an upright solid cylinder (bottom-face
@@ -289,6 +283,22 @@ impl SeparationMonitor {
     /// has a track of its class that the old sample did not (re-acquired).
     fn update_hidden(&mut self, new: &ObstacleTracks) {
         let old = self.tracks.active();
+        // Hold first, then release: a track dropped and re-born under a new
+        // id in the same sample (an id switch) is seen, not hidden.
+        if let Some(p) = self.last_p_m {
+            for o in old {
+                let gone = !new.active().iter().any(|n| n.id == o.id);
+                let under = (p.x - o.base_p_m[0]).hypot(p.y - o.base_p_m[1])
+                    <= o.radius_m + self.config.occlusion_radius_m;
+                let held = self.hidden[..self.hidden_count]
+                    .iter()
+                    .any(|h| h.id == o.id);
+                if gone && under && !held && self.hidden_count < MAX_TRACKED_OBSTACLES {
+                    self.hidden[self.hidden_count] = *o;
+                    self.hidden_count += 1;
+                }
+            }
+        }
         let born = |class_id: u32| {
             new.active()
                 .iter()
@@ -301,21 +311,6 @@ impl SeparationMonitor {
                 self.hidden[k] = self.hidden[self.hidden_count];
             } else {
                 k += 1;
-            }
-        }
-        let Some(p) = self.last_p_m else {
-            return;
-        };
-        for o in old {
-            let gone = !new.active().iter().any(|n| n.id == o.id);
-            let under = (p.x - o.base_p_m[0]).hypot(p.y - o.base_p_m[1])
-                <= o.radius_m + self.config.occlusion_radius_m;
-            let held = self.hidden[..self.hidden_count]
-                .iter()
-                .any(|h| h.id == o.id);
-            if gone && under && !held && self.hidden_count < MAX_TRACKED_OBSTACLES {
-                self.hidden[self.hidden_count] = *o;
-                self.hidden_count += 1;
             }
         }
     }
@@ -587,7 +582,6 @@ mod tests {
                 verdict.stopped && verdict.scale == 0.0,
                 "{v:?}: {verdict:?}"
             );
-            assert_eq!(verdict.progress_scale(), 0.0);
         }
         assert_eq!((m.stops, m.stop_cycles), (1, 3));
     }
@@ -633,9 +627,25 @@ mod tests {
         assert!(m.on_tracks(&back, t));
         assert_eq!(m.hidden_count(), 0);
         assert!(!m.evaluate(t, &p, &v, 0.1).stopped);
+        // An id switch under the arm (dropped and re-born in one sample):
+        // seen, so not held.
+        let mut under = back;
+        under.seq += 1;
+        under.tracks[0].base_p_m = [0.05, 0.0, 0.0];
+        assert!(m.on_tracks(&under, t));
+        m.evaluate(t, &p, &v, 0.1);
+        let mut switched = under;
+        switched.seq += 1;
+        switched.tracks[0].id = 3;
+        assert!(m.on_tracks(&switched, t));
+        assert_eq!(m.hidden_count(), 0);
         // A track that vanishes far from the arm (it left the image) is not
         // held.
-        let mut gone = back;
+        let mut far = switched;
+        far.seq += 1;
+        far.tracks[0].base_p_m = [1.0, 0.0, 0.0];
+        assert!(m.on_tracks(&far, t));
+        let mut gone = far;
         gone.seq += 1;
         gone.count = 0;
         assert!(m.on_tracks(&gone, t + ms));
