@@ -35,11 +35,13 @@ fn demo(obstacle: &str, speed: &str, seed: &str, trace: &std::path::Path) -> ser
 }
 
 #[test]
-fn pick_and_place_through_the_real_processes_places_the_object_despite_an_adversary() {
-    // The README's run command (adversarial at 0.45 m/s), traced.
+fn pick_and_place_through_the_real_processes_places_the_object_across_a_moving_obstacle() {
+    // The README's run command (an obstacle crossing the path at 0.45
+    // m/s), traced.
     let trace =
         std::env::temp_dir().join(format!("apprentice_pick_trace_{}.csv", std::process::id()));
-    let v = demo("adversarial", "0.45", "1", &trace);
+    let v = demo("line", "0.45", "1", &trace);
+    assert_eq!(v["contacts_while_moving"], 0, "{v}");
     assert_eq!(v["placed"], true, "{v}");
     assert_eq!(v["task_finished"], true, "{v}");
     assert_eq!(v["clean_shutdown"], true, "{v}");
@@ -65,6 +67,39 @@ fn pick_and_place_through_the_real_processes_places_the_object_despite_an_advers
         "{}",
         rows[0]
     );
+}
+
+/// The adversary walks at the flange and parks under it: the separation
+/// monitor stops the arm before it and keeps it stopped, so the task times
+/// out, untouched while it moved, and the run says why.
+#[test]
+fn an_adversary_at_the_arm_stops_it_without_a_contact_while_it_moves() {
+    let prefix = unique_prefix("pick_adv");
+    let cfg = config_file(&prefix, 50);
+    let (_, v) = cli_json(
+        &prefix,
+        &[
+            "demo",
+            "pick-place",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--obstacle",
+            "adversarial",
+            "--seed",
+            "1",
+            "--timeout",
+            "15",
+        ],
+    );
+    println!("pick-place adversarial at 0.45 m/s, seed 1: {v}");
+    assert_eq!(v["started"], true, "{v}");
+    assert_eq!(v["contacts_while_moving"], 0, "{v}");
+    assert_eq!(v["clean_shutdown"], true, "{v}");
+    assert!(v["ssm_protective_stops"].as_u64().unwrap() >= 1, "{v}");
+    if v["placed"] != true {
+        let reason = v["reason"].as_str().unwrap_or_default();
+        assert!(reason.contains("separation_stop"), "{v}");
+    }
 }
 
 #[test]

@@ -389,8 +389,10 @@ enum DemoCmd {
     PickPlace {
         #[command(flatten)]
         up: UpArgs,
-        /// Obstacle motion: line, sine, walk or adversarial.
-        #[arg(long, default_value = "adversarial")]
+        /// Obstacle motion: line, sine, walk or adversarial (walks at the
+        /// flange and parks under it: the separation monitor keeps the arm
+        /// stopped while it stays, so the task does not finish).
+        #[arg(long, default_value = "line")]
         obstacle: String,
         /// Obstacle speed, m/s (0.1..=2.0; ISO 13855: 1.6 walking, 2.0 hand-arm).
         #[arg(long, default_value_t = 0.45)]
