@@ -104,16 +104,18 @@ fn assert_stopped_and_still(probe: &mut Probe, watch: Duration) {
     }
 }
 
-#[test]
-fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again() {
-    let prefix = unique_prefix("frozen_world");
+/// Daemon (relaxed staleness), servo and a world with one obstacle
+/// crossing at 0.2 m/s on a fresh prefix, and a task under way for 0.3 s
+/// (the tracker saw the scene before it started): the daemon and servo,
+/// the world, the probe and the task's motion id.
+fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64) {
+    let prefix = unique_prefix(name);
     let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let _servo = start_servo(&prefix, &[]);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
     let world = start_world(&prefix, &["--obstacle", "line", "--speed", "0.2"]);
     let mut probe = Probe::new(&prefix);
     probe.wait_ready();
-    // Let the tracker see the scene before the task starts.
     wait_world_running(&prefix);
     probe.watch(Duration::from_millis(200));
     let id = run_task(&mut probe);
@@ -123,6 +125,12 @@ fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again
             && s.mode == DaemonMode::Tracking as u32
     });
     probe.watch(Duration::from_millis(300));
+    ([daemon, servo], world, probe, id)
+}
+
+#[test]
+fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again() {
+    let (_stack, world, mut probe, id) = task_under_way("frozen_world");
     world.signal(libc::SIGSTOP);
     let frozen_at = Instant::now();
     let s = probe.wait_status("protective stop", Duration::from_secs(10), |s| {
@@ -171,22 +179,7 @@ fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again
 /// whether the task failed in a protective stop (checked to be typed,
 /// held and within the limits).
 fn freeze_world_during_task(name: &str, freeze: Duration) -> (DaemonStatus, bool) {
-    let prefix = unique_prefix(name);
-    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
-    let _daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
-    let _servo = start_servo(&prefix, &[]);
-    let world = start_world(&prefix, &["--obstacle", "line", "--speed", "0.2"]);
-    let mut probe = Probe::new(&prefix);
-    probe.wait_ready();
-    wait_world_running(&prefix);
-    probe.watch(Duration::from_millis(200));
-    let id = run_task(&mut probe);
-    probe.wait_status("task under way", Duration::from_secs(20), |s| {
-        s.motion_id == id
-            && s.motion_state == MotionState::Moving as u32
-            && s.mode == DaemonMode::Tracking as u32
-    });
-    probe.watch(Duration::from_millis(300));
+    let (_stack, world, mut probe, id) = task_under_way(name);
     world.signal(libc::SIGSTOP);
     probe.watch(freeze);
     world.signal(libc::SIGCONT);
