@@ -89,12 +89,18 @@ fn run_task(probe: &mut Probe) -> u64 {
     r.motion_id
 }
 
+/// The panda's velocity limits and the shipped 8 rad/s^2 at 250 Hz held
+/// by every step of `commands`.
+fn assert_commands_within_limits(commands: &[shm_schemas::JointCommand]) {
+    let limits = RobotModel::builtin("panda").unwrap().limits;
+    let velocity = &limits.velocity_rad_s.as_slice()[..7];
+    check_command_steps(commands, velocity, 8.0, 0.004).unwrap();
+}
+
 /// After a stop: the command stream kept the limits, ends at rest, and
 /// nothing moves for `watch` while nobody resumes.
 fn assert_stopped_and_still(probe: &mut Probe, watch: Duration) {
-    let limits = RobotModel::builtin("panda").unwrap().limits;
-    let velocity = &limits.velocity_rad_s.as_slice()[..7];
-    check_command_steps(&probe.commands, velocity, 8.0, 0.004).unwrap();
+    assert_commands_within_limits(&probe.commands);
     probe.commands.clear();
     probe.watch(watch);
     let first = *probe.commands.first().expect("commands while holding");
@@ -367,14 +373,7 @@ fn a_client_killed_while_it_waits_leaves_its_motion_bounded_and_the_daemon_servi
     // The daemon does not depend on the client: the motion keeps the limits
     // and arrives, and the daemon takes the next client's requests.
     assert_arrives(&mut probe, id);
-    let limits = RobotModel::builtin("panda").unwrap().limits;
-    check_command_steps(
-        &probe.commands,
-        &limits.velocity_rad_s.as_slice()[..7],
-        8.0,
-        0.004,
-    )
-    .unwrap();
+    assert_commands_within_limits(&probe.commands);
     let next = slow_move(&mut probe, [0.45, 0.0, 0.4]);
     assert!(next > id);
     assert_arrives(&mut probe, next);
