@@ -170,6 +170,7 @@ class ModelRejection(enum.IntEnum):
     BAD_TOP = 17
     NOT_NEWER = 18
     BAD_DMP = 19
+    CLEARANCE_UNREACHABLE = 20
 
 
 class GraspResult(enum.IntEnum):

@@ -186,7 +186,29 @@ pub struct SsmSection {
     pub occlusion_radius_m: f64,
 }
 
+/// What the monitor adds to C + Z_d + Z_r for a static, tracked obstacle:
+/// 2 sigma of its position (3.3 to 4.4 mm in the Kalman filter's steady
+/// state at 5 mm measurement noise) and its speed bound |v| + 2 sigma_v
+/// (~0.2 m/s from sigma_v ~0.07 m/s) times the reaction time (~45 ms), m.
+pub const STATIC_TRACK_ALLOWANCE_M: f64 = 0.02;
+
 impl SsmSection {
+    /// The clearance beyond the flange sphere and the obstacle that the
+    /// planner keeps from a static obstacle so that the monitor neither
+    /// stops the arm beside it nor keeps it stopped there after a stop:
+    /// S_p at standstill (C + Z_d + Z_r + [`STATIC_TRACK_ALLOWANCE_M`]) +
+    /// the resume margin, m; 0 with the monitor off.
+    pub fn standstill_clearance_m(&self) -> f64 {
+        if !self.enabled {
+            return 0.0;
+        }
+        self.intrusion_distance_m
+            + self.sensing_uncertainty_m
+            + self.robot_uncertainty_m
+            + STATIC_TRACK_ALLOWANCE_M
+            + self.resume_margin_m
+    }
+
     /// The monitor's configuration for an IK loop at `ik_period_s`
     /// stopping at `joint_accel_limit_rad_s2`.
     pub fn monitor_config(

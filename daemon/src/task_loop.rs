@@ -112,6 +112,15 @@ impl TaskLoop {
         let t = &config.task_loop;
         let generator = match TaskConfig::embedded()
             .map_err(|e| e.to_string())
+            .map(|mut c| {
+                // The planner keeps the separation monitor's distance: a
+                // path inside it would stop beside a static obstacle.
+                let floor_m = config.ssm.standstill_clearance_m();
+                if c.task.min_clearance_margin_m < floor_m {
+                    c.task.min_clearance_margin_m = floor_m;
+                }
+                c
+            })
             .and_then(|c| {
                 TaskGenerator::new(&c)
                     .map(|g| (g, c.task.start_tolerance_m, ModelScratch::new(&c)))
@@ -119,7 +128,10 @@ impl TaskLoop {
             }) {
             Ok(g) => Some(g),
             Err(e) => {
-                tracing::warn!("task pipeline unavailable (RunTask will be refused): {e}");
+                tracing::warn!(
+                    "task pipeline unavailable (RunTask will be refused): {e} (task.min_clearance_margin_m is raised to [ssm]'s standstill clearance, {:.3} m)",
+                    config.ssm.standstill_clearance_m()
+                );
                 None
             }
         };
@@ -733,6 +745,15 @@ fn adopt_model(
         Ok(()) => {
             report.active_id = m.model_id;
             report.adopted += 1;
+            for (k, w0) in scratch.raised_weights().iter().enumerate() {
+                if let Some(w0) = w0 {
+                    tracing::info!(
+                        "task model {}: class {k}'s weight raised from {w0:.2} to {:.2} to keep the required clearance (task.min_clearance_margin_m, [ssm])",
+                        m.model_id,
+                        scratch.classes()[k].weight
+                    );
+                }
+            }
             tracing::info!(
                 "task model {} adopted: {} points ({:.1} s), {} obstacle classes{}, in {} us",
                 m.model_id,

@@ -200,15 +200,12 @@ fn apprentice_learner_demo(store: &std::path::Path) -> apprentice_learner::demo:
     loaded.into_iter().next().unwrap().1
 }
 
-/// Known failure since speed and separation monitoring (issue 16): the
-/// learned path passes 36 mm from the static column (measured with
-/// `[ssm] enabled = false`: arrived, goal error 0.2 mm), inside the
-/// monitor's protective distance at standstill (C + Z_d + Z_r + the
-/// track's sigmas, about 3 to 4 cm), so the arm stops beside it and the
-/// run times out. The planner must keep the monitor's distance; until it
-/// does, this test is ignored rather than weakened.
+/// The demonstrations pass the red column about 36 mm clear, inside the
+/// separation monitor's protective distance at standstill (about 4 cm): the
+/// daemon raises the learned term's weight to [ssm]'s standstill clearance
+/// on adoption, so the path it plans neither stops beside the column nor
+/// stays stopped there.
 #[test]
-#[ignore = "known failure (issue 16): the learned path's 36 mm clearance is inside the SSM protective distance"]
 fn apprentice_run_executes_the_learned_task_to_a_new_goal_around_an_obstacle_placed_elsewhere() {
     let prefix = unique_prefix("run");
     let store = copy_samples(&prefix);
@@ -244,7 +241,9 @@ fn apprentice_run_executes_the_learned_task_to_a_new_goal_around_an_obstacle_pla
     assert_eq!(v["arrived"], true, "{v}");
     assert_eq!(v["collisions"], 0, "{v}");
     assert!(v["goal_error_m"].as_f64().unwrap() < 0.005, "{v}");
-    assert!(v["min_separation_m"].as_f64().unwrap() > 0.0, "{v}");
+    // 36 mm before the floor (and a stop beside the column); C + Z_d + Z_r
+    // is 20 mm.
+    assert!(v["min_separation_m"].as_f64().unwrap() > 0.03, "{v}");
     assert_eq!(v["clean_shutdown"], true, "{v}");
     let _ = std::fs::remove_file(cfg);
     let _ = std::fs::remove_dir_all(&store);

@@ -272,6 +272,12 @@ pub enum ModelRejection {
     /// `base_p_goal_m`, 6 `weights`; `axis` = the entry or -1, `value` =
     /// it).
     BadDmp = 19,
+    /// An obstacle term cannot keep the clearance the daemon requires
+    /// beside its class (radius + flange radius + the separation
+    /// monitor's standstill distance) at any weight the MPC can use: its
+    /// theta is too narrow (`index` = class, `value` = the smallest
+    /// planar standard deviation, `limit` = the clearance, m).
+    ClearanceUnreachable = 20,
 }
 
 impl ModelRejection {
@@ -298,6 +304,7 @@ impl ModelRejection {
             17 => Self::BadTop,
             18 => Self::NotNewer,
             19 => Self::BadDmp,
+            20 => Self::ClearanceUnreachable,
             _ => return None,
         })
     }
@@ -325,6 +332,7 @@ impl ModelRejection {
             Self::BadTop => "bad_top",
             Self::NotNewer => "not_newer",
             Self::BadDmp => "bad_dmp",
+            Self::ClearanceUnreachable => "clearance_unreachable",
         }
     }
 }

@@ -706,6 +706,9 @@ pub struct TaskGenerator {
     table_z_m: f64,
     flange_radius_m: f64,
     radii_m: Vec<f64>,
+    /// Per class: the clearance a model's term must keep, flange centre to
+    /// obstacle axis (radius + flange radius + `min_clearance_margin_m`), m.
+    clearance_need_m: Vec<f64>,
     heights_m: Vec<f64>,
     /// Height of the flange centre above which an obstacle of the class
     /// cannot be touched (table + obstacle height + flange radius), m.
@@ -780,6 +783,12 @@ impl TaskGenerator {
             table_z_m: cfg.tracker.table_z_m,
             flange_radius_m: cfg.task.flange_radius_m,
             radii_m: cfg.tracker.classes.iter().map(|c| c.radius_m).collect(),
+            clearance_need_m: cfg
+                .tracker
+                .classes
+                .iter()
+                .map(|c| c.radius_m + cfg.task.flange_radius_m + cfg.task.min_clearance_margin_m)
+                .collect(),
             heights_m: cfg.tracker.classes.iter().map(|c| c.height_m).collect(),
             over_top_m: cfg
                 .tracker

@@ -124,7 +124,7 @@ use nalgebra::{Matrix2, Vector2, Vector3};
 pub use frame::NormalFrame;
 pub use utility::{
     ClassError, GaussianTerm, ObstacleClass, ObstacleDims, ObstaclesFull, PredictedObstacles,
-    clearance_m,
+    clearance_m, weight_for_clearance,
 };
 
 /// Action rows per horizon step (3 axes, both signs).

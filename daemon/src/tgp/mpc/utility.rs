@@ -230,6 +230,23 @@ pub fn clearance_m(sigma_m: f64, weight: f64, attraction_per_m2: f64) -> Option<
     (r > 1.0).then(|| sigma_m * (2.0 * r.ln()).sqrt())
 }
 
+/// The smallest weight at which a term whose planar covariance has the
+/// eigenvalues `variances_m2` keeps at least `need_m` of clearance
+/// ([`clearance_m`]) in every direction beside the obstacle.
+///
+/// Along a direction `e` the term's variance is `1 / (e^T theta^-1 e)`,
+/// between the two eigenvalues, and the squared clearance
+/// `2 s ln(w / (2 w_a s))` is concave in the variance `s`: its minimum over
+/// the directions is at an eigenvalue. Inverting [`clearance_m`] at each
+/// gives `w = 2 w_a s exp(need^2 / (2 s))`; the larger of the two holds in
+/// every direction.
+pub fn weight_for_clearance(variances_m2: [f64; 2], need_m: f64, attraction_per_m2: f64) -> f64 {
+    variances_m2
+        .iter()
+        .map(|&s| 2.0 * attraction_per_m2 * s * (need_m * need_m / (2.0 * s)).exp())
+        .fold(0.0, f64::max)
+}
+
 /// Obstacle `j` could not be added.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("obstacle buffer full ({capacity} obstacles)")]
@@ -458,5 +475,24 @@ mod tests {
         let grad = 2.0 * wa * u - w * u / (sigma * sigma) * (-u * u / (2.0 * sigma * sigma)).exp();
         assert!(grad.abs() < 1e-9);
         assert_eq!(clearance_m(sigma, 0.1, wa), None);
+    }
+
+    #[test]
+    fn the_weight_for_a_clearance_keeps_it_in_every_direction_and_no_more_than_needed() {
+        // The learned red term of the rt test: principal sigmas 63 and 41 mm.
+        let theta = nalgebra::Matrix2::new(0.0036, 0.0008, 0.0008, 0.0020);
+        let eig = theta.symmetric_eigenvalues();
+        let (need, wa) = (0.14, 100.0);
+        let w = weight_for_clearance([eig[0], eig[1]], need, wa);
+        let inv = theta.try_inverse().unwrap();
+        let mut least = f64::INFINITY;
+        for k in 0..3600 {
+            let a = k as f64 * std::f64::consts::PI / 3600.0;
+            let e = nalgebra::Vector2::new(a.cos(), a.sin());
+            let var = 1.0 / (e.transpose() * inv * e)[0];
+            least = least.min(clearance_m(var.sqrt(), w, wa).unwrap());
+        }
+        // Binding in the narrow direction, within the angular sampling.
+        assert!(least >= need - 1e-9 && least < need + 1e-6, "{least}");
     }
 }

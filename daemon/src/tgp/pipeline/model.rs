@@ -36,7 +36,9 @@ use shm_schemas::{
 };
 
 use super::{TaskConfig, TaskGenerator};
-use crate::tgp::mpc::{ClassError, GaussianTerm, Mpc, ObstacleClass, ObstacleDims};
+use crate::tgp::mpc::{
+    ClassError, GaussianTerm, Mpc, ObstacleClass, ObstacleDims, weight_for_clearance,
+};
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 
@@ -48,6 +50,12 @@ const SYMMETRY_TOL: f64 = 1e-12;
 
 /// Tolerance of the step check, m (as the setpoint validation's).
 const STEP_EPS_M: f64 = 1e-9;
+
+/// A term is raised to the required clearance only while that clearance is
+/// at most this many of its planar standard deviations: beyond, the weight
+/// grows as exp(need^2 / 2 sigma^2) (e^12.5 ~ 3e5 here) and the term's
+/// gradient is a cliff the MPC's linearisation cannot follow.
+pub const MAX_CLEARANCE_SIGMAS: f64 = 5.0;
 
 /// Why a [`TaskModel`] was refused. Each message names the point or class
 /// and the value and limit involved.
@@ -197,6 +205,18 @@ pub enum ModelError {
         id: u64,
         /// The newest id in use or pending.
         newest: u64,
+    },
+    /// The term cannot keep the clearance required beside its class.
+    #[error(
+        "class {class}: theta is too narrow (smallest planar sigma {sigma_m:.4} m) to keep the {need_m:.3} m clearance the daemon requires beside this class (radius + flange radius + margin) at a weight the MPC can use (need <= {MAX_CLEARANCE_SIGMAS} sigma)"
+    )]
+    ClearanceUnreachable {
+        /// Class index.
+        class: usize,
+        /// The smallest standard deviation of theta's planar block, m.
+        sigma_m: f64,
+        /// The clearance required, flange centre to obstacle axis, m.
+        need_m: f64,
     },
     /// The carried DMP is malformed.
     #[error("dmp.{}{}: {value} {}", .field.name(), .entry.map_or(String::new(), |e| format!("[{e}]")), .field.rule())]
@@ -437,6 +457,11 @@ impl ModelError {
                 entry,
                 value,
             } => w(R::BadDmp, Some(field as usize), entry, value, 0.0),
+            Self::ClearanceUnreachable {
+                class,
+                sigma_m,
+                need_m,
+            } => w(R::ClearanceUnreachable, Some(class), None, sigma_m, need_m),
         }
     }
 
@@ -523,6 +548,11 @@ impl ModelError {
                 entry: uidx(w.axis),
                 value: w.value,
             },
+            R::ClearanceUnreachable => Self::ClearanceUnreachable {
+                class: index?,
+                sigma_m: w.value,
+                need_m: w.limit,
+            },
         })
     }
 }
@@ -537,6 +567,9 @@ pub struct ModelScratch {
     classes: Vec<ObstacleClass>,
     next_classes: Vec<ObstacleClass>,
     mpc_rebuilt: bool,
+    /// Per class of the last adopted model: the weight it arrived with, if
+    /// the daemon raised it to keep the required clearance.
+    raised_from: Vec<Option<f64>>,
 }
 
 impl ModelScratch {
@@ -552,7 +585,16 @@ impl ModelScratch {
             classes,
             next_classes: Vec::with_capacity(MAX_MODEL_CLASSES),
             mpc_rebuilt: false,
+            raised_from: Vec::with_capacity(MAX_MODEL_CLASSES),
         }
+    }
+
+    /// Per class of the last successful
+    /// [`TaskGenerator::try_replace_model`]: `Some(weight)` if the model's
+    /// term kept less than the required clearance and the daemon raised
+    /// its weight from `weight` (the new one is in [`classes`](Self::classes)).
+    pub fn raised_weights(&self) -> &[Option<f64>] {
+        &self.raised_from
     }
 
     /// Whether the last successful [`TaskGenerator::try_replace_model`]
@@ -579,6 +621,13 @@ fn class_of(c: &ObstacleClassModel) -> ObstacleClass {
         weight: c.weight,
         top_m: c.top_m,
     }
+}
+
+/// The eigenvalues of a (validated) class's planar theta block, ascending, m^2.
+fn planar_variances_m2(c: &ObstacleClassModel) -> [f64; 2] {
+    let t = Matrix2::new(c.theta_m2[0], c.theta_m2[1], c.theta_m2[3], c.theta_m2[4]);
+    let e = t.symmetric_eigenvalues();
+    [e.min(), e.max()]
 }
 
 /// The wire form of an MPC class.
@@ -713,8 +762,10 @@ impl TaskGenerator {
     /// finite and strictly inside the MPC workspace box, consecutive points
     /// at most the MPC's per-step action bound apart along each axis, no
     /// unknown point flags, one term per tracker class, each with a valid
-    /// `dims`, a finite symmetric positive-definite theta (its used block)
-    /// and a finite weight >= 0, and a well-formed DMP if one is carried.
+    /// `dims`, a finite symmetric positive-definite theta (its used block),
+    /// a finite weight >= 0 and a planar sigma wide enough to keep the
+    /// required clearance (see [`MAX_CLEARANCE_SIGMAS`]), and a well-formed
+    /// DMP if one is carried.
     /// The first problem found is returned. (Whether the id is newer than
     /// the model in use is the caller's check: it holds the ids.)
     ///
@@ -793,6 +844,15 @@ impl TaskGenerator {
         }
         for (k, c) in model.classes[..expected].iter().enumerate() {
             validate_class(k, c)?;
+            let need_m = self.clearance_need_m[k];
+            let sigma_m = planar_variances_m2(c)[0].sqrt();
+            if need_m > MAX_CLEARANCE_SIGMAS * sigma_m {
+                return Err(ModelError::ClearanceUnreachable {
+                    class: k,
+                    sigma_m,
+                    need_m,
+                });
+            }
         }
         validate_dmp(&model.dmp)
     }
@@ -824,6 +884,24 @@ impl TaskGenerator {
         scratch.next_classes.clear();
         let classes = &model.classes[..model.class_count as usize];
         scratch.next_classes.extend(classes.iter().map(class_of));
+        // The separation monitor stops the arm closer than its standstill
+        // distance: a term that would lead the path inside it is raised to
+        // the required clearance (validated reachable above).
+        let attraction = self.mpc.config().attraction_per_m2;
+        scratch.raised_from.clear();
+        for (k, c) in scratch.next_classes.iter_mut().enumerate() {
+            let w = weight_for_clearance(
+                planar_variances_m2(&classes[k]),
+                self.clearance_need_m[k],
+                attraction,
+            );
+            if c.weight < w {
+                scratch.raised_from.push(Some(c.weight));
+                c.weight = w;
+            } else {
+                scratch.raised_from.push(None);
+            }
+        }
         let rebuild = scratch.next_classes != scratch.classes;
         if rebuild {
             let mut mpc = Mpc::new(self.mpc.config().clone(), &scratch.next_classes)
@@ -949,6 +1027,43 @@ mod tests {
         // The same model again: nothing to rebuild.
         g.try_replace_model(&m, &mut s).unwrap();
         assert!(!s.mpc_rebuilt());
+    }
+
+    #[test]
+    fn a_term_that_would_lead_the_path_inside_the_required_clearance_is_raised_to_it() {
+        let (cfg, mut g, mut s) = setup();
+        let mut m = task_model_from_config(&cfg, 5).unwrap();
+        // Red's learned theta of the rt test (sigmas 63 and 41 mm) with a
+        // weight that deflects the path by less than its radius.
+        m.classes[0].theta_m2 = [0.0036, 0.0008, 0.0, 0.0008, 0.0020, 0.0, 0.0, 0.0, 0.0004];
+        m.classes[0].weight = 10.0;
+        g.try_replace_model(&m, &mut s).unwrap();
+        assert_eq!(s.raised_weights(), &[Some(10.0), None]);
+        let need = cfg.tracker.classes[0].radius_m
+            + cfg.task.flange_radius_m
+            + cfg.task.min_clearance_margin_m;
+        let w = s.classes()[0].weight;
+        let wa = cfg.mpc.attraction_per_m2;
+        for var in planar_variances_m2(&m.classes[0]) {
+            let c = crate::tgp::mpc::clearance_m(var.sqrt(), w, wa).unwrap();
+            assert!(c >= need - 1e-12, "clearance {c} m < {need} m");
+        }
+        // Blue's term keeps its own (larger) clearance: unchanged.
+        assert_eq!(s.classes()[1].weight, m.classes[1].weight);
+    }
+
+    #[test]
+    fn a_term_too_narrow_for_the_required_clearance_is_refused() {
+        let (cfg, mut g, mut s) = setup();
+        let mut m = task_model_from_config(&cfg, 6).unwrap();
+        // sigma 2 cm: red needs 0.05 + 0.04 + margin > 5 sigma.
+        m.classes[0].theta_m2 = [0.0004, 0.0, 0.0, 0.0, 0.0004, 0.0, 0.0, 0.0, 0.0004];
+        let e = rejected(&mut g, &mut s, &m);
+        assert!(
+            matches!(e, ModelError::ClearanceUnreachable { class: 0, sigma_m, need_m }
+                if (sigma_m - 0.02).abs() < 1e-12 && need_m > 0.1),
+            "{e}"
+        );
     }
 
     fn rejected(g: &mut TaskGenerator, s: &mut ModelScratch, m: &TaskModel) -> ModelError {
