@@ -112,6 +112,21 @@ impl Proc {
         }
     }
 
+    /// Waits up to `timeout` for it to exit by itself (reaps it); `None`
+    /// if it is still running.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.exited() {
+                return Some(s);
+            }
+            if start.elapsed() > timeout {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Whether it has exited (reaps it).
     pub fn exited(&mut self) -> Option<ExitStatus> {
         self.child
@@ -432,4 +447,21 @@ pub fn temp_file(prefix: &str, name: &str, text: &str) -> PathBuf {
     let path = std::env::temp_dir().join(format!("{prefix}{name}"));
     std::fs::write(&path, text).unwrap_or_else(|e| panic!("write {}: {e}", path.display()));
     path
+}
+
+/// A scratch copy of the learner's bundled transfer demonstrations (the
+/// repository's stay untouched): the store directory.
+pub fn copy_transfer_samples(prefix: &str) -> PathBuf {
+    let samples = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../clients/learner/samples/transfer"
+    );
+    let store = std::env::temp_dir().join(format!("{prefix}store"));
+    let _ = std::fs::remove_dir_all(&store);
+    std::fs::create_dir_all(store.join("transfer")).unwrap();
+    for e in std::fs::read_dir(samples).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), store.join("transfer").join(e.file_name())).unwrap();
+    }
+    store
 }

@@ -110,11 +110,24 @@ fn assert_stopped_and_still(probe: &mut Probe, watch: Duration) {
     }
 }
 
+/// Task `id` fails `PerceptionStale`, the daemon holds, and nothing moves
+/// for 300 ms.
+fn assert_perception_stop(probe: &mut Probe, id: u64) {
+    let s = probe.wait_status("protective stop", Duration::from_secs(10), |s| {
+        s.motion_id == id && s.motion_state == MotionState::Failed as u32
+    });
+    assert_eq!(s.motion_error, ErrorCode::PerceptionStale as u32, "{s:?}");
+    probe.wait_status("hold", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    assert_stopped_and_still(probe, Duration::from_millis(300));
+}
+
 /// Daemon (relaxed staleness), servo and a world with one obstacle
 /// crossing at 0.2 m/s on a fresh prefix, and a task under way for 0.3 s
 /// (the tracker saw the scene before it started): the daemon and servo,
 /// the world, the probe and the task's motion id.
-fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64) {
+fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64, String) {
     let prefix = unique_prefix(name);
     let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
     let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
@@ -131,12 +144,12 @@ fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64) {
             && s.mode == DaemonMode::Tracking as u32
     });
     probe.watch(Duration::from_millis(300));
-    ([daemon, servo], world, probe, id)
+    ([daemon, servo], world, probe, id, prefix)
 }
 
 #[test]
 fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again() {
-    let (_stack, world, mut probe, id) = task_under_way("frozen_world");
+    let (_stack, world, mut probe, id, _) = task_under_way("frozen_world");
     world.signal(libc::SIGSTOP);
     let frozen_at = Instant::now();
     let s = probe.wait_status("protective stop", Duration::from_secs(10), |s| {
@@ -185,7 +198,7 @@ fn a_frozen_world_stops_the_task_with_a_typed_reason_and_only_resume_moves_again
 /// whether the task failed in a protective stop (checked to be typed,
 /// held and within the limits).
 fn freeze_world_during_task(name: &str, freeze: Duration) -> (DaemonStatus, bool) {
-    let (_stack, world, mut probe, id) = task_under_way(name);
+    let (_stack, world, mut probe, id, _) = task_under_way(name);
     world.signal(libc::SIGSTOP);
     probe.watch(freeze);
     world.signal(libc::SIGCONT);
@@ -210,10 +223,39 @@ fn freeze_world_during_task(name: &str, freeze: Duration) -> (DaemonStatus, bool
 }
 
 #[test]
-fn a_world_frozen_for_1_s_stops_the_task_and_one_frozen_for_100_ms_may_go_on() {
-    // 1 s is far beyond perception_max_age_s (0.12 s): always a stop.
-    let (_, stopped) = freeze_world_during_task("freeze_1s", Duration::from_secs(1));
-    assert!(stopped, "a 1 s camera freeze must stop the task");
+fn a_world_killed_during_a_task_stops_it_and_its_replacement_moves_nothing_before_resume() {
+    let (_stack, world, mut probe, id, prefix) = task_under_way("world_kill");
+    world.kill9();
+    assert_perception_stop(&mut probe, id);
+    // A new world on the same prefix: frames flow again, the arm stays put.
+    let _world = start_world(&prefix, &["--obstacle", "line", "--speed", "0.2"]);
+    wait_world_running(&prefix);
+    assert_stopped_and_still(&mut probe, Duration::from_millis(500));
+    assert_eq!(
+        probe.last_status.map(|s| s.mode),
+        Some(DaemonMode::Hold as u32)
+    );
+    // Resume, and a new task runs on the new world's frames.
+    assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
+    probe.wait_status("idle after resume", Duration::from_secs(5), |s| {
+        s.mode == DaemonMode::Idle as u32
+    });
+    let next = run_task(&mut probe);
+    assert!(next > id);
+    probe.wait_status("the new task under way", Duration::from_secs(20), |s| {
+        s.motion_id == next && s.motion_state == MotionState::Moving as u32
+    });
+    probe.watch(Duration::from_millis(300));
+    assert_commands_within_limits(&probe.commands);
+}
+
+#[test]
+fn a_world_frozen_for_1_or_3_s_stops_the_task_and_one_frozen_for_100_ms_may_go_on() {
+    // 1 and 3 s are far beyond perception_max_age_s (0.12 s): always a stop.
+    for (name, freeze_s) in [("freeze_1s", 1), ("freeze_3s", 3)] {
+        let (_, stopped) = freeze_world_during_task(name, Duration::from_secs(freeze_s));
+        assert!(stopped, "a {freeze_s} s camera freeze must stop the task");
+    }
     // 100 ms plus the age of the last frame (up to a 30 Hz period) is on
     // either side of the bound: a stop (typed, held) or the task going on
     // with fresh frames; both are checked, which happened is printed.
@@ -235,14 +277,7 @@ fn a_task_with_no_world_is_refused_blind_by_the_daemon_itself() {
     let prefix = unique_prefix("no_world");
     let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
     let id = run_task(&mut probe);
-    let s = probe.wait_status("the task's end", Duration::from_secs(10), |s| {
-        s.motion_id == id && s.motion_state == MotionState::Failed as u32
-    });
-    assert_eq!(s.motion_error, ErrorCode::PerceptionStale as u32, "{s:?}");
-    probe.wait_status("hold", Duration::from_secs(5), |s| {
-        s.mode == DaemonMode::Hold as u32
-    });
-    assert_stopped_and_still(&mut probe, Duration::from_millis(300));
+    assert_perception_stop(&mut probe, id);
 }
 
 #[test]
@@ -289,6 +324,38 @@ fn a_frozen_joint_state_stops_from_the_last_command_within_the_limits() {
     );
 }
 
+/// The newest command holds the newest measured position (a servo's
+/// return adopted): that command.
+fn assert_held_at_measurement(probe: &mut Probe) -> shm_schemas::JointCommand {
+    let state = probe.last_state.expect("joint state after the return");
+    let held = *probe.commands.last().expect("commands after the return");
+    for i in 0..7 {
+        assert!(
+            (held.q_rad[i] - state.q_rad[i]).abs() < 0.01,
+            "joint {i}: held {} measured {}",
+            held.q_rad[i],
+            state.q_rad[i]
+        );
+    }
+    held
+}
+
+/// In hold: a move is refused `OnHold`; after `resume` one arrives.
+fn assert_moves_only_after_resume(probe: &mut Probe) {
+    let r = probe.request(CommandRequest {
+        kind: CommandKind::MoveCartesian as u32,
+        target: CartesianTarget {
+            base_p_target_m: [0.45, 0.0, 0.4],
+            ..CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    });
+    assert_eq!(r.error, ErrorCode::OnHold as u32, "{r:?}");
+    assert_eq!(request_kind(probe, CommandKind::Resume), ErrorCode::Ok);
+    let id = slow_move(probe, [0.45, 0.0, 0.4]);
+    assert_arrives(probe, id);
+}
+
 #[test]
 fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume() {
     let prefix = unique_prefix("servo_stop");
@@ -311,16 +378,7 @@ fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume()
     });
     probe.watch(Duration::from_millis(200));
     // The servo came back where it was: the command is its measurement.
-    let state = probe.last_state.expect("joint state after the return");
-    let held = *probe.commands.last().unwrap();
-    for i in 0..7 {
-        assert!(
-            (held.q_rad[i] - state.q_rad[i]).abs() < 0.01,
-            "joint {i}: held {} measured {}",
-            held.q_rad[i],
-            state.q_rad[i]
-        );
-    }
+    let held = assert_held_at_measurement(&mut probe);
     assert!(
         probe
             .commands
@@ -330,31 +388,107 @@ fn a_stopped_servo_is_a_fault_hold_its_return_is_adopted_and_held_until_resume()
             .all(|c| c.q_rad == held.q_rad)
     );
     // Recovered, but only an explicit resume moves the arm again.
-    let r = probe.request(CommandRequest {
-        kind: CommandKind::MoveCartesian as u32,
-        target: CartesianTarget {
-            base_p_target_m: [0.45, 0.0, 0.4],
-            ..CartesianTarget::default()
-        },
-        ..CommandRequest::default()
-    });
-    assert_eq!(r.error, ErrorCode::OnHold as u32, "{r:?}");
-    assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
-    let id = slow_move(&mut probe, [0.45, 0.0, 0.4]);
-    assert_arrives(&mut probe, id);
+    assert_moves_only_after_resume(&mut probe);
 }
 
 #[test]
-fn a_client_killed_while_it_waits_leaves_its_motion_bounded_and_the_daemon_serving() {
-    let prefix = unique_prefix("client_kill");
+fn a_killed_servo_is_a_fault_hold_and_its_replacement_is_held_until_resume() {
+    let prefix = unique_prefix("servo_kill");
+    let (_daemon, servo, mut probe, _) = stack(&prefix, &[]);
+    let id = slow_move(&mut probe, [0.45, 0.25, 0.35]);
+    wait_moving(&mut probe, id);
+    probe.watch(Duration::from_millis(300));
+    servo.kill9();
+    probe.wait_status("fault hold", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::FaultHold as u32
+    });
+    probe.watch(Duration::from_millis(300));
+    check_command_steps(&probe.commands, &velocity_limits(), 8.0, 0.004).unwrap();
+    assert_eq!(
+        probe.commands.last().unwrap().mode,
+        JointCommandMode::Hold as u32
+    );
+    // A new servo (it starts at its own initial pose, as a restarted drive
+    // reports wherever the arm is): adopted as the measurement, held. The
+    // command steps once to the measurement (a re-synchronisation, not a
+    // motion: the drive is already there); the limits hold from then on.
+    let _servo = start_servo(&prefix, &[]);
+    probe.wait_status("recovery into hold", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    probe.commands.clear();
+    probe.watch(Duration::from_millis(200));
+    assert_held_at_measurement(&mut probe);
+    assert_stopped_and_still(&mut probe, Duration::from_millis(300));
+    assert_moves_only_after_resume(&mut probe);
+}
+
+/// `apprentice-learner learn transfer --publish` on `prefix` from `store`.
+fn start_learner(prefix: &str, store: &std::path::Path, model: &std::path::Path) -> Proc {
+    let args: Vec<String> = [
+        "learn",
+        "--store",
+        store.to_str().unwrap(),
+        "--task",
+        "transfer",
+        "--goal",
+        "0.40,-0.20,0.15",
+        "--model-out",
+        model.to_str().unwrap(),
+        "--publish",
+        "--prefix",
+        prefix,
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    Proc::start("apprentice-learner", &args)
+}
+
+#[test]
+fn a_learner_killed_or_stopped_while_it_learns_leaves_the_daemon_serving_and_the_prefix_open() {
+    let prefix = unique_prefix("learner");
     let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
-    // `apprentice move` sends the request, then waits for arrival on the
-    // status: killed while it waits, with its request-response port open.
+    let store = copy_transfer_samples(&prefix);
+    let model = store.join("model.toml");
+    // Killed while it learns, with its hand-off ports open (it connects
+    // first, so that a missing daemon is reported at once).
+    let learner = start_learner(&prefix, &store, &model);
+    probe.watch(Duration::from_secs(2));
+    learner.kill9();
+    let id = slow_move(&mut probe, [0.45, 0.1, 0.4]);
+    assert_arrives(&mut probe, id);
+    let s = probe.last_status.unwrap();
+    assert_eq!((s.model_id, s.models_adopted), (0, 0), "{s:?}");
+    assert_commands_within_limits(&probe.commands);
+    // Stopped for 1 s while it learns, then continued: the daemon served on
+    // (its status kept coming), and the learner's model is adopted.
+    let mut learner = start_learner(&prefix, &store, &model);
+    probe.watch(Duration::from_secs(1));
+    learner.signal(libc::SIGSTOP);
+    let before = probe.last_status.unwrap().stamp_ns;
+    probe.watch(Duration::from_secs(1));
+    assert!(probe.last_status.unwrap().stamp_ns > before + 500_000_000);
+    learner.signal(libc::SIGCONT);
+    let exit = learner
+        .wait_exit(Duration::from_secs(180))
+        .expect("the learner finishes");
+    assert!(exit.success(), "{exit:?}");
+    let s = probe.wait_status("model 1 in use", Duration::from_secs(5), |s| {
+        s.model_id == 1
+    });
+    assert_eq!(s.models_adopted, 1, "{s:?}");
+    let _ = std::fs::remove_dir_all(&store);
+}
+
+/// `apprentice move` (it sends the request, then waits for arrival on the
+/// status) with its motion under way: the client and the motion id.
+fn client_move_under_way(prefix: &str, probe: &mut Probe) -> (Proc, u64) {
     let client = Proc::start(
         "apprentice",
         &[
             "--bus-prefix".into(),
-            prefix.clone(),
+            prefix.to_string(),
             "move".into(),
             "--xyz".into(),
             "0.45,0.2,0.4".into(),
@@ -367,7 +501,34 @@ fn a_client_killed_while_it_waits_leaves_its_motion_bounded_and_the_daemon_servi
         Duration::from_secs(20),
         |s| s.motion_id > 0 && s.motion_state == MotionState::Moving as u32,
     );
-    let id = s.motion_id;
+    (client, s.motion_id)
+}
+
+#[test]
+fn a_client_stopped_while_it_waits_holds_nothing_up_and_finishes_when_continued() {
+    let prefix = unique_prefix("client_stop");
+    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
+    let (mut client, id) = client_move_under_way(&prefix, &mut probe);
+    client.signal(libc::SIGSTOP);
+    // The motion does not wait for its client: it keeps the limits and
+    // arrives, and the daemon serves on.
+    assert_arrives(&mut probe, id);
+    assert_commands_within_limits(&probe.commands);
+    let (code, v) = cli_json(&prefix, &["status"]);
+    assert_eq!(code, Some(0), "{v}");
+    client.signal(libc::SIGCONT);
+    let exit = client
+        .wait_exit(Duration::from_secs(10))
+        .expect("the continued client sees its arrival and exits");
+    assert!(exit.success(), "{exit:?}");
+}
+
+#[test]
+fn a_client_killed_while_it_waits_leaves_its_motion_bounded_and_the_daemon_serving() {
+    let prefix = unique_prefix("client_kill");
+    let (_daemon, _servo, mut probe, _) = stack(&prefix, &[]);
+    // Killed while it waits, with its request-response port open.
+    let (client, id) = client_move_under_way(&prefix, &mut probe);
     probe.watch(Duration::from_millis(300));
     client.kill9();
     // The daemon does not depend on the client: the motion keeps the limits

@@ -15,7 +15,7 @@ use shm_schemas::{CommandKind, CommandRequest, ErrorCode, MotionState};
 #[test]
 fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the_daemon() {
     let prefix = unique_prefix("learned");
-    let store = copy_samples(&prefix);
+    let store = copy_transfer_samples(&prefix);
     let model = store.join("model.toml");
     let goal = [0.40, -0.20, 0.15];
     let cfg = config_file(&prefix, 50);
@@ -208,7 +208,7 @@ fn apprentice_learner_demo(store: &std::path::Path) -> apprentice_learner::demo:
 #[test]
 fn apprentice_run_executes_the_learned_task_to_a_new_goal_around_an_obstacle_placed_elsewhere() {
     let prefix = unique_prefix("run");
-    let store = copy_samples(&prefix);
+    let store = copy_transfer_samples(&prefix);
     let cfg = config_file(&prefix, 50);
     // The demonstrations had the red column at (0.47, 0.13), (0.43, -0.07)
     // and (0.47, -0.18); here it stands beside the path at (0.47, 0.03),
@@ -247,20 +247,4 @@ fn apprentice_run_executes_the_learned_task_to_a_new_goal_around_an_obstacle_pla
     assert_eq!(v["clean_shutdown"], true, "{v}");
     let _ = std::fs::remove_file(cfg);
     let _ = std::fs::remove_dir_all(&store);
-}
-
-/// A scratch copy of the bundled samples (the repository's stay untouched).
-fn copy_samples(prefix: &str) -> std::path::PathBuf {
-    let samples = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../clients/learner/samples/transfer"
-    );
-    let store = std::env::temp_dir().join(format!("{prefix}store"));
-    let _ = std::fs::remove_dir_all(&store);
-    std::fs::create_dir_all(store.join("transfer")).unwrap();
-    for e in std::fs::read_dir(samples).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), store.join("transfer").join(e.file_name())).unwrap();
-    }
-    store
 }
