@@ -18,12 +18,15 @@
 //! recorder killed mid-write) is plotted up to where it can be read, with a
 //! warning; with nothing readable it is an error.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use apprentice_daemon::robot::{JointVector, RobotModel};
+use apprentice_recorder::layout::schema_layout;
+use apprentice_recorder::walk::{FileEnd, walk};
 use iceoryx2::prelude::ZeroCopySend;
+use mcap::records::Record;
 use plotters::prelude::*;
 use shm_schemas::{
     DaemonStatus, GraspOutcome, GraspResult, JointState, MAX_JOINTS, TaskSetpoint, services,
@@ -223,34 +226,58 @@ fn topic_of(service: &str) -> String {
     format!("/{service}")
 }
 
+/// A schema's name and what its layout document says (type name, size).
+type SchemaInfo = (String, Result<(String, usize), String>);
+
+/// A channel as its records describe it.
+struct ChannelInfo {
+    topic: String,
+    message_encoding: String,
+    /// The schema's name and what its layout document says.
+    schema: Option<SchemaInfo>,
+}
+
 fn take<T: Wire>(
     out: &mut Vec<T>,
-    m: &mcap::Message<'_>,
+    ch: &ChannelInfo,
+    data: &[u8],
     checked: &mut BTreeSet<String>,
 ) -> Result<(), PlotError> {
-    let topic = &m.channel.topic;
+    let topic = &ch.topic;
     if !checked.contains(topic) {
-        let found = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-        if found != type_name::<T>() || m.channel.message_encoding != MESSAGE_ENCODING {
+        let found = ch.schema.as_ref().map_or("", |(name, _)| name.as_str());
+        let size = core::mem::size_of::<T>();
+        let layout_ok = matches!(
+            ch.schema.as_ref().map(|(_, l)| l),
+            Some(Ok((name, bytes))) if name == type_name::<T>() && *bytes == size
+        );
+        if found != type_name::<T>() || ch.message_encoding != MESSAGE_ENCODING || !layout_ok {
             return Err(PlotError::WrongSchema {
                 topic: topic.clone(),
-                found: found.to_owned(),
-                encoding: m.channel.message_encoding.clone(),
+                found: match ch.schema.as_ref().map(|(_, l)| l) {
+                    Some(Ok((name, bytes))) => format!("{found}: layout {name} of {bytes} bytes"),
+                    Some(Err(e)) => format!("{found}: {e}"),
+                    None => "no schema".to_owned(),
+                },
+                encoding: ch.message_encoding.clone(),
                 expected: type_name::<T>(),
             });
         }
         checked.insert(topic.clone());
     }
-    out.push(decode::<T>(topic, out.len(), &m.data)?);
+    out.push(decode::<T>(topic, out.len(), data)?);
     Ok(())
 }
 
 /// Decodes the exact channels the plots use, the robot metadata and the
-/// URDF attachment.
+/// URDF attachment, through the bounded walk of `apprentice_recorder`
+/// (every length checked before it is used; damage ends the read with its
+/// byte offset in [`Recording::truncated`]).
 ///
 /// # Errors
 /// [`PlotError::NotMcap`], [`PlotError::Unreadable`] (nothing readable),
-/// [`PlotError::WrongSchema`], [`PlotError::WrongSize`].
+/// [`PlotError::WrongSchema`] (another type name, encoding or layout
+/// size), [`PlotError::WrongSize`].
 pub fn read_recording(bytes: &[u8]) -> Result<Recording, PlotError> {
     if !bytes.starts_with(MCAP_MAGIC) {
         return Err(PlotError::NotMcap {
@@ -262,9 +289,6 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, PlotError> {
         });
     }
     let mut rec = Recording::default();
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| PlotError::NotMcap {
-        reason: e.to_string(),
-    })?;
     let (status, joints, setpoints, outcomes) = (
         topic_of(services::STATUS),
         topic_of(services::JOINT_STATE),
@@ -272,51 +296,61 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, PlotError> {
         topic_of(services::GRASP_OUTCOME),
     );
     let mut checked = BTreeSet::new();
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                rec.truncated = Some(e.to_string());
-                break;
+    let mut schemas: BTreeMap<u16, SchemaInfo> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
+    let end = walk(bytes, |r, _at| {
+        match r {
+            Record::Schema { header, data } => {
+                let layout = schema_layout(&header.name, &header.encoding, &data);
+                schemas.insert(header.id, (header.name, layout));
             }
-        };
-        rec.messages += 1;
-        let topic = m.channel.topic.as_str();
-        if !rec.topics.contains(topic) {
-            rec.topics.insert(topic.to_owned());
-        }
-        if topic == status {
-            take(&mut rec.status, &m, &mut checked)?;
-        } else if topic == joints {
-            take(&mut rec.joint_state, &m, &mut checked)?;
-        } else if topic == setpoints {
-            take(&mut rec.setpoints, &m, &mut checked)?;
-        } else if topic == outcomes {
-            take(&mut rec.outcomes, &m, &mut checked)?;
-        }
-    }
-    // Metadata and attachments are top-level records (outside chunks).
-    let records = mcap::read::LinearReader::new_with_options(
-        bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    );
-    if let Ok(records) = records {
-        for r in records {
-            match r {
-                Ok(mcap::records::Record::Metadata(md)) if md.name == "apprentice.recorder" => {
-                    rec.robot = md.metadata.get("robot").cloned();
-                }
-                Ok(mcap::records::Record::Attachment { header, data, .. })
-                    if rec.urdf.is_none()
-                        && header.media_type == "application/xml"
-                        && header.name.ends_with(".urdf") =>
-                {
-                    rec.urdf = String::from_utf8(data.into_owned()).ok();
-                }
-                Ok(_) => {}
-                Err(_) => break,
+            Record::Channel(c) => {
+                channels.insert(
+                    c.id,
+                    ChannelInfo {
+                        schema: schemas.get(&c.schema_id).cloned(),
+                        topic: c.topic,
+                        message_encoding: c.message_encoding,
+                    },
+                );
             }
+            Record::Message { header, data } => {
+                // A message of an undefined channel is skipped (the
+                // replay names it; a plot only needs its own channels).
+                let Some(ch) = channels.get(&header.channel_id) else {
+                    return Ok(());
+                };
+                rec.messages += 1;
+                let topic = ch.topic.as_str();
+                if !rec.topics.contains(topic) {
+                    rec.topics.insert(topic.to_owned());
+                }
+                if topic == status {
+                    take(&mut rec.status, ch, &data, &mut checked)?;
+                } else if topic == joints {
+                    take(&mut rec.joint_state, ch, &data, &mut checked)?;
+                } else if topic == setpoints {
+                    take(&mut rec.setpoints, ch, &data, &mut checked)?;
+                } else if topic == outcomes {
+                    take(&mut rec.outcomes, ch, &data, &mut checked)?;
+                }
+            }
+            Record::Metadata(md) if md.name == "apprentice.recorder" => {
+                rec.robot = md.metadata.get("robot").cloned();
+            }
+            Record::Attachment { header, data, .. }
+                if rec.urdf.is_none()
+                    && header.media_type == "application/xml"
+                    && header.name.ends_with(".urdf") =>
+            {
+                rec.urdf = String::from_utf8(data.into_owned()).ok();
+            }
+            _ => {}
         }
+        Ok(())
+    })?;
+    if let FileEnd::Damaged { at, reason } = end {
+        rec.truncated = Some(format!("{at}: {reason}"));
     }
     if rec.messages == 0
         && let Some(reason) = &rec.truncated
@@ -887,7 +921,7 @@ pub fn run(args: &PlotArgs) -> Result<ExitCode, AnyError> {
     let rec = read_recording(&bytes).map_err(at)?;
     if let Some(why) = &rec.truncated {
         eprintln!(
-            "apprentice: warning: {file} ends early ({why}); plotting the {} messages before that",
+            "apprentice: warning: {file} is truncated or damaged ({why}); plotting the {} messages before that",
             rec.messages
         );
     }
@@ -975,10 +1009,36 @@ mod tests {
             }
         }
 
+        /// An exact channel whose layout document names `schema` and the
+        /// size of the payload of that name (0 for an unknown name).
         fn channel(&mut self, service: &str, schema: &str) -> u16 {
+            let size = [
+                (type_name::<DaemonStatus>(), size_of::<DaemonStatus>()),
+                (type_name::<JointState>(), size_of::<JointState>()),
+                (type_name::<TaskSetpoint>(), size_of::<TaskSetpoint>()),
+                (type_name::<GraspOutcome>(), size_of::<GraspOutcome>()),
+            ]
+            .iter()
+            .find(|(n, _)| *n == schema)
+            .map_or(0, |(_, s)| *s);
+            self.channel_with_layout(service, schema, schema, size)
+        }
+
+        fn channel_with_layout(
+            &mut self,
+            service: &str,
+            schema: &str,
+            layout_name: &str,
+            size_bytes: usize,
+        ) -> u16 {
+            let doc = serde_json::json!({ "type_name": layout_name, "size_bytes": size_bytes });
             let sid = self
                 .w
-                .add_schema(schema, "apprentice-layout", b"{}")
+                .add_schema(
+                    schema,
+                    "apprentice-layout",
+                    &serde_json::to_vec(&doc).unwrap(),
+                )
                 .unwrap();
             self.w
                 .add_channel(
@@ -1167,6 +1227,44 @@ mod tests {
         let e = read_recording(&w.finish()).unwrap_err().to_string();
         let size = std::mem::size_of::<DaemonStatus>().to_string();
         assert!(e.contains("16 bytes") && e.contains(&size), "{e}");
+    }
+
+    #[test]
+    fn a_layout_document_of_another_size_or_name_is_refused() {
+        let name = type_name::<JointState>();
+        for (layout, size) in [
+            (name, 999),
+            ("apprentice::JointState/99", size_of::<JointState>()),
+        ] {
+            let mut w = Writer::new();
+            let ch = w.channel_with_layout(services::JOINT_STATE, name, layout, size);
+            w.put(ch, 1, &[0u8; size_of::<JointState>()]);
+            let e = read_recording(&w.finish()).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("layout {layout} of {size} bytes")),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_flipped_byte_is_reported_with_its_offset_never_a_panic() {
+        let full = recording();
+        let mut damaged = 0;
+        for i in (8..full.len()).step_by(7) {
+            let mut b = full.clone();
+            b[i] ^= 0x5a;
+            match read_recording(&b) {
+                Ok(rec) => {
+                    if let Some(why) = rec.truncated {
+                        assert!(why.contains("byte offset"), "{why}");
+                        damaged += 1;
+                    }
+                }
+                Err(e) => assert!(!e.to_string().is_empty()),
+            }
+        }
+        assert!(damaged > 0);
     }
 
     #[test]

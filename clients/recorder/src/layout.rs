@@ -32,6 +32,29 @@ pub const MESSAGE_ENCODING: &str = "apprentice-repr-c";
 /// MCAP schema encoding of the exact channels: a JSON layout document.
 pub const SCHEMA_ENCODING: &str = "apprentice-layout";
 
+/// What an exact channel's schema record says: the type name and size of
+/// its layout document (`name`, `encoding` and `data` are the record's).
+///
+/// # Errors
+/// Another schema encoding, a document that is not JSON or lacks
+/// `type_name` / `size_bytes`: the reason, naming the schema.
+pub fn schema_layout(name: &str, encoding: &str, data: &[u8]) -> Result<(String, usize), String> {
+    if encoding != SCHEMA_ENCODING {
+        return Err(format!(
+            "schema {name} with encoding {encoding:?} (expected {SCHEMA_ENCODING:?})"
+        ));
+    }
+    let doc: Value =
+        serde_json::from_slice(data).map_err(|e| format!("schema {name} is not JSON: {e}"))?;
+    let type_name = doc["type_name"]
+        .as_str()
+        .ok_or_else(|| format!("schema {name} has no type_name"))?;
+    let size = doc["size_bytes"]
+        .as_u64()
+        .ok_or_else(|| format!("schema {name} has no size_bytes"))?;
+    Ok((type_name.to_owned(), size as usize))
+}
+
 /// Element type of a field.
 #[derive(Debug, Clone, Copy)]
 pub enum ElemType {

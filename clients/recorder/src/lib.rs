@@ -30,7 +30,9 @@
 //!
 //! [`replay`] (the `apprentice-replay` binary) reads a recording back
 //! record by record and republishes its exact channels with their timing;
-//! it and [`bus`] are the modules that import iceoryx2.
+//! it and [`bus`] are the modules that import iceoryx2. Every reader of a
+//! recording (replay, re-execution, `apprentice plot`) goes through
+//! [`walk`], which bounds every length the file states.
 //!
 //! ```
 //! use apprentice_recorder::catalog::{Service, select};
@@ -50,3 +52,4 @@ pub mod record;
 pub mod reexec;
 pub mod replay;
 pub mod stats;
+pub mod walk;

@@ -44,6 +44,7 @@ use shm_schemas::{
 use crate::catalog::Service;
 use crate::layout::{self, Layout, ReprC};
 use crate::replay::{ReplayError, read_exact};
+use crate::walk::FileEnd;
 
 /// The services re-execution reads.
 pub const INPUTS: [Service; 9] = [
@@ -199,6 +200,9 @@ pub struct ReexecReport {
     pub ik: LoopReport,
     /// Every compared output was identical (and there was at least one).
     pub identical: bool,
+    /// How the file ended: a damaged or truncated file is re-executed up
+    /// to the damage, and this says where it is.
+    pub file_end: FileEnd,
 }
 
 /// A recording's samples, by what traces name them by.
@@ -217,6 +221,7 @@ struct Inputs {
     paths: HashMap<u64, Box<PosePath>>,
     ik: Vec<IkCycleTrace>,
     task: Vec<TaskCycleTrace>,
+    file_end: Option<FileEnd>,
 }
 
 fn insert<T: PartialEq>(
@@ -245,7 +250,7 @@ impl Inputs {
     fn read(buf: &[u8]) -> Result<Self, ReexecError> {
         let mut x = Self::default();
         let mut problem: Option<ReexecError> = None;
-        read_exact(buf, &INPUTS, |m| {
+        let report = read_exact(buf, &INPUTS, |m| {
             if problem.is_some() {
                 return Ok(());
             }
@@ -310,6 +315,7 @@ impl Inputs {
         if let Some(e) = problem {
             return Err(e);
         }
+        x.file_end = Some(report.file_end);
         x.ik.sort_by_key(|t| t.seq);
         x.task.sort_by_key(|t| t.seq);
         check_cycles(Service::TraceIk, x.ik.iter().map(|t| t.seq))?;
@@ -773,12 +779,9 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
     let mut config: Option<(String, String)> = None;
     let mut robot: Option<String> = None;
     let mut urdf: Option<String> = None;
-    let reader = mcap::read::LinearReader::new(buf).map_err(|e| ReexecError::Metadata {
-        what: "records",
-        reason: e.to_string(),
-    })?;
-    for record in reader {
-        let Ok(record) = record else { break };
+    // Damage is reported by the message read (`Inputs::read`); here the
+    // records before it are what there is.
+    let _ = crate::walk::walk(buf, |record, _| {
         match record {
             Record::Metadata(m) if m.name == "apprentice.config" => {
                 if let (Some(o), Some(t)) = (
@@ -798,7 +801,8 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
             }
             _ => {}
         }
-    }
+        Ok::<(), ()>(())
+    });
     let (origin, text) = config.ok_or(ReexecError::Metadata {
         what: "apprentice.config metadata",
         reason: "missing (daemon_config_origin, daemon_config_toml)".into(),
@@ -845,7 +849,8 @@ pub fn reexecute(
         what: "robot",
         reason: format!("{robot}: {e}"),
     })?;
-    let x = Inputs::read(buf)?;
+    let mut x = Inputs::read(buf)?;
+    let file_end = x.file_end.take().unwrap_or(FileEnd::Complete);
     let task = reexec_task(&x, &model, &config)?;
     let ik = reexec_ik(&x, &model, &config)?;
     let identical = task.first_difference.is_none()
@@ -859,6 +864,7 @@ pub fn reexecute(
         task,
         ik,
         identical,
+        file_end,
     })
 }
 

@@ -37,7 +37,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::prelude::*;
-use mcap::records::{Record, op};
+use mcap::records::Record;
 use serde::Serialize;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
@@ -52,25 +52,7 @@ use crate::layout::{self, ReprC};
 /// Node name of the replayer on the bus.
 pub const NODE_NAME: &str = "apprentice-replay";
 
-/// Where in the file a record is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub struct Where {
-    /// Byte offset of the top-level record (the chunk, for a record inside
-    /// one).
-    pub offset: u64,
-    /// Whether the record is inside the chunk at `offset`.
-    pub in_chunk: bool,
-}
-
-impl fmt::Display for Where {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.in_chunk {
-            write!(f, "in the chunk at byte offset {}", self.offset)
-        } else {
-            write!(f, "at byte offset {}", self.offset)
-        }
-    }
-}
+pub use crate::walk::{FileEnd, Where};
 
 /// A replay could not be done.
 #[derive(Debug, thiserror::Error)]
@@ -96,16 +78,6 @@ pub enum ReplayError {
         /// Where reading stopped.
         at: Where,
         /// Why.
-        reason: String,
-    },
-    /// A record could not be parsed.
-    #[error("{what} record {at}: {reason}")]
-    BadRecord {
-        /// Record kind.
-        what: &'static str,
-        /// Where.
-        at: Where,
-        /// The parser's error.
         reason: String,
     },
     /// An exact channel of a replayed service describes another payload
@@ -192,21 +164,6 @@ pub enum ReplayError {
     },
 }
 
-/// How the file ended.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-#[serde(tag = "end", rename_all = "snake_case")]
-pub enum FileEnd {
-    /// Read to its data-end record.
-    Complete,
-    /// Reading stopped early; the messages before were delivered.
-    Damaged {
-        /// Where.
-        at: Where,
-        /// Why (truncated, bad chunk, ...).
-        reason: String,
-    },
-}
-
 /// One exact message.
 #[derive(Debug, Clone, Copy)]
 pub struct ExactMessage<'a> {
@@ -254,45 +211,12 @@ struct SchemaInfo {
 /// A known channel: replayed (`Some(service)`) or skipped (`None`).
 type Channels = BTreeMap<u16, Option<(Service, &'static str, usize)>>;
 
-fn record_name(opcode: u8) -> &'static str {
-    match opcode {
-        op::HEADER => "header",
-        op::FOOTER => "footer",
-        op::SCHEMA => "schema",
-        op::CHANNEL => "channel",
-        op::MESSAGE => "message",
-        op::CHUNK => "chunk",
-        op::MESSAGE_INDEX => "message index",
-        op::CHUNK_INDEX => "chunk index",
-        op::ATTACHMENT => "attachment",
-        op::METADATA => "metadata",
-        op::DATA_END => "data end",
-        _ => "other",
-    }
-}
-
 /// What the recorded schema document of an exact channel says.
 fn recorded_layout(schema: Option<&SchemaInfo>) -> Result<(String, usize), String> {
     let Some(s) = schema else {
         return Err("no schema".into());
     };
-    if s.encoding != layout::SCHEMA_ENCODING {
-        return Err(format!(
-            "schema {} with encoding {:?} (expected {:?})",
-            s.name,
-            s.encoding,
-            layout::SCHEMA_ENCODING
-        ));
-    }
-    let doc: serde_json::Value = serde_json::from_slice(&s.data)
-        .map_err(|e| format!("schema {} is not JSON: {e}", s.name))?;
-    let name = doc["type_name"]
-        .as_str()
-        .ok_or_else(|| format!("schema {} has no type_name", s.name))?;
-    let size = doc["size_bytes"]
-        .as_u64()
-        .ok_or_else(|| format!("schema {} has no size_bytes", s.name))?;
-    Ok((name.to_owned(), size as usize))
+    layout::schema_layout(&s.name, &s.encoding, &s.data)
 }
 
 struct Walker<'s, F> {
@@ -437,7 +361,7 @@ pub fn read_exact(
         delivered: 0,
         visit,
     };
-    let end = walk(buf, &mut w)?;
+    let end = crate::walk::walk(buf, |rec, at| w.record(rec, at))?;
     let delivered = w.delivered;
     drop(w);
     if let FileEnd::Damaged { at, reason } = &end
@@ -453,96 +377,6 @@ pub fn read_exact(
         messages: delivered,
         skipped_channels: skipped.into_keys().collect(),
     })
-}
-
-/// The top-level walk: record headers by hand (so every offset is known),
-/// bodies through `mcap::parse_record`, chunks through `ChunkReader`.
-fn walk<F: FnMut(&ExactMessage) -> Result<(), ReplayError>>(
-    buf: &[u8],
-    w: &mut Walker<'_, F>,
-) -> Result<FileEnd, ReplayError> {
-    let mut off = mcap::MAGIC.len();
-    loop {
-        let at = Where {
-            offset: off as u64,
-            in_chunk: false,
-        };
-        let rest = &buf[off..];
-        if rest.is_empty() {
-            return Ok(FileEnd::Damaged {
-                at,
-                reason: "the file ends without its data-end record and summary (truncated: a killed recording?)".into(),
-            });
-        }
-        if rest.len() < 9 {
-            return Ok(FileEnd::Damaged {
-                at,
-                reason: format!(
-                    "{} bytes left, a record header needs 9 (truncated)",
-                    rest.len()
-                ),
-            });
-        }
-        let opcode = rest[0];
-        let mut len_bytes = [0u8; 8];
-        len_bytes.copy_from_slice(&rest[1..9]);
-        let len = u64::from_le_bytes(len_bytes);
-        let avail = (rest.len() - 9) as u64;
-        if len > avail {
-            return Ok(FileEnd::Damaged {
-                at,
-                reason: format!(
-                    "a {} record of {len} bytes, only {avail} bytes left (truncated: a killed recording?)",
-                    record_name(opcode)
-                ),
-            });
-        }
-        let body = &rest[9..9 + len as usize];
-        off += 9 + len as usize;
-        match opcode {
-            op::DATA_END | op::FOOTER => return Ok(FileEnd::Complete),
-            op::SCHEMA | op::CHANNEL | op::MESSAGE | op::CHUNK => {}
-            _ => continue,
-        }
-        let rec = match mcap::parse_record(opcode, body) {
-            Ok(r) => r,
-            Err(e) => {
-                return Err(ReplayError::BadRecord {
-                    what: record_name(opcode),
-                    at,
-                    reason: e.to_string(),
-                });
-            }
-        };
-        if let Record::Chunk { header, data } = rec {
-            let inside = Where {
-                offset: at.offset,
-                in_chunk: true,
-            };
-            let reader = match mcap::read::ChunkReader::new(header, &data) {
-                Ok(r) => r,
-                Err(e) => {
-                    return Ok(FileEnd::Damaged {
-                        at,
-                        reason: format!("unreadable chunk: {e}"),
-                    });
-                }
-            };
-            for r in reader {
-                match r {
-                    Ok(r) => w.record(r, inside)?,
-                    Err(e) => {
-                        return Ok(FileEnd::Damaged {
-                            at: inside,
-                            reason: format!("damaged chunk: {e}"),
-                        });
-                    }
-                }
-            }
-        } else {
-            w.record(rec, at)?;
-        }
-    }
 }
 
 /// How fast to replay.
@@ -1154,8 +988,12 @@ mod tests {
     fn file_with(services: &[Service], n: u64, compression: Option<mcap::Compression>) -> Vec<u8> {
         let mut out = std::io::Cursor::new(Vec::new());
         {
+            // Uncompressed files are written without CRCs, so that a test
+            // can patch them (the walk checks CRCs that are there).
             let mut w = mcap::WriteOptions::new()
                 .compression(compression)
+                .calculate_chunk_crcs(compression.is_some())
+                .calculate_data_section_crc(compression.is_some())
                 .create(&mut out)
                 .unwrap();
             for &s in services {

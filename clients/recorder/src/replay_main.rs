@@ -190,6 +190,11 @@ fn print_reexec(r: &reexec::ReexecReport) {
             "OUTPUTS DIFFER"
         }
     );
+    if let FileEnd::Damaged { at, reason } = &r.file_end {
+        eprintln!(
+            "  THE FILE IS DAMAGED {at}: {reason}; the cycles before it were re-executed"
+        );
+    }
     for l in [&r.task, &r.ik] {
         eprintln!(
             "  {:<24} {:>7} cycles ({} at the file's end not re-executed), {:>7} of {} recorded outputs compared, {:>7} identical",
