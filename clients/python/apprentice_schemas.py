@@ -258,6 +258,7 @@ class SafetyFlags(enum.IntFlag):
     PERCEPTION_STALE = 1 << 7
     SEPARATION_STOP = 1 << 8
     SPEED_SCALED = 1 << 9
+    SIMULATION_RELAXED = 1 << 10
 
 
 class WorldFlags(enum.IntFlag):

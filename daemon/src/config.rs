@@ -38,6 +38,20 @@ pub enum ConfigError {
         /// The parser's message (it names line, column and key).
         message: String,
     },
+    /// A safety parameter outside its documented range.
+    #[error("config {origin}: `{key}` = {value} is outside {range}: {why}")]
+    OutOfRange {
+        /// File name or `<embedded>`.
+        origin: String,
+        /// Dotted key.
+        key: &'static str,
+        /// The value as written.
+        value: String,
+        /// The allowed range, with its unit.
+        range: String,
+        /// What the bound protects.
+        why: &'static str,
+    },
     /// A value outside its allowed range.
     #[error("config {origin}: `{key}` = {value}: {reason}")]
     Invalid {
@@ -152,7 +166,35 @@ pub struct DaemonConfig {
     pub safety: SafetySection,
     /// Speed and separation monitoring.
     pub ssm: SsmSection,
+    /// Relaxations for simulation and tests (absent: none).
+    #[serde(default)]
+    pub simulation: SimulationSection,
 }
+
+/// `[simulation]`: safety checks a simulation or a test may relax. Without
+/// `relaxed = true` a config that relaxes one is refused; with it, the
+/// daemon logs each relaxation at start and raises
+/// `safety_flags::SIMULATION_RELAXED` in every status.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSection {
+    /// Allow `ik_loop.stale_cycles` up to [`RELAXED_STALE_S`] and
+    /// `ssm.enabled = false`.
+    pub relaxed: bool,
+}
+
+/// Longest joint-state staleness (`ik_loop.stale_cycles / rate_hz`)
+/// accepted, s: 5 cycles at 250 Hz. A drive that has not reported for
+/// longer is not being watched.
+pub const SAFE_STALE_S: f64 = 0.02;
+
+/// With `[simulation] relaxed = true`: the longest staleness accepted, s
+/// (a shared VM stalls for tens of ms; the rt tests use 50 cycles).
+pub const RELAXED_STALE_S: f64 = 1.0;
+
+/// Every coordinate of the workspace box is within this of the base, m
+/// (the arms here reach under 1 m; a box of +-1e300 m checks nothing).
+pub const WORKSPACE_LIMIT_M: f64 = 2.0;
 
 /// `[ssm]`: speed and separation monitoring (ISO/TS 15066 5.5.4) in the IK
 /// loop; see [`crate::safety::ssm`] for the terms.
@@ -274,12 +316,64 @@ impl DaemonConfig {
         Ok(c)
     }
 
+    /// The relaxations of `[simulation]` in force (for the log), empty
+    /// without `relaxed = true`.
+    pub fn relaxations(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if !self.simulation.relaxed {
+            return out;
+        }
+        let stale_s = f64::from(self.ik_loop.stale_cycles) / self.ik_loop.rate_hz;
+        if stale_s > SAFE_STALE_S {
+            out.push(format!(
+                "ik_loop.stale_cycles = {} ({:.0} ms, beyond the {:.0} ms of a watched drive)",
+                self.ik_loop.stale_cycles,
+                stale_s * 1e3,
+                SAFE_STALE_S * 1e3
+            ));
+        }
+        if !self.ssm.enabled {
+            out.push("ssm.enabled = false (no speed and separation monitoring)".to_owned());
+        }
+        out
+    }
+
+    /// Checks every value (as [`from_toml`](Self::from_toml) does); call
+    /// it again after overriding a field (e.g. the IK rate).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] or [`ConfigError::OutOfRange`], naming
+    /// `origin` and the key.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        self.check(origin)
+    }
+
     fn check(&self, origin: &str) -> Result<(), ConfigError> {
         let bad = |key: &'static str, value: String, reason: &'static str| ConfigError::Invalid {
             origin: origin.to_owned(),
             key,
             value,
             reason,
+        };
+        // A safety bound: `lo < v <= hi` (`lo_open`) or `lo <= v <= hi`.
+        let bound = |key: &'static str,
+                     v: f64,
+                     (lo, lo_open): (f64, bool),
+                     hi: f64,
+                     unit: &str,
+                     why: &'static str| {
+            let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                Err(ConfigError::OutOfRange {
+                    origin: origin.to_owned(),
+                    key,
+                    value: format!("{v:?}"),
+                    range: format!("{}{lo}, {hi}] {unit}", if lo_open { "(" } else { "[" }),
+                    why,
+                })
+            }
         };
         let k = &self.ik_loop;
         if !(50.0..=1000.0).contains(&k.rate_hz) {
@@ -299,33 +393,68 @@ impl DaemonConfig {
         if k.stale_cycles == 0 {
             return Err(bad("ik_loop.stale_cycles", "0".into(), "must be >= 1"));
         }
+        let stale_s = f64::from(k.stale_cycles) / k.rate_hz;
+        let max_stale_s = if self.simulation.relaxed {
+            RELAXED_STALE_S
+        } else {
+            SAFE_STALE_S
+        };
+        if stale_s > max_stale_s {
+            return Err(ConfigError::OutOfRange {
+                origin: origin.to_owned(),
+                key: "ik_loop.stale_cycles",
+                value: k.stale_cycles.to_string(),
+                range: format!(
+                    "1 ..= {} cycles at {} Hz ({:.0} ms{})",
+                    (max_stale_s * k.rate_hz).floor(),
+                    k.rate_hz,
+                    max_stale_s * 1e3,
+                    if self.simulation.relaxed {
+                        ", [simulation] relaxed"
+                    } else {
+                        "; up to 1 s with [simulation] relaxed = true"
+                    }
+                ),
+                why: "the joint-state watchdog: a drive silent for longer is not watched",
+            });
+        }
+        if !self.ssm.enabled && !self.simulation.relaxed {
+            return Err(bad(
+                "ssm.enabled",
+                "false".into(),
+                "switches speed and separation monitoring off: only with [simulation] relaxed = true",
+            ));
+        }
+        bound(
+            "ik_loop.joint_accel_limit_rad_s2",
+            k.joint_accel_limit_rad_s2,
+            (0.0, true),
+            50.0,
+            "rad/s^2",
+            "every stop decelerates at it: a higher one is not a controlled stop",
+        )?;
+        bound(
+            "ik_loop.position_brake_accel_m_s2",
+            k.position_brake_accel_m_s2,
+            (0.0, true),
+            10.0,
+            "m/s^2",
+            "the feedback's planned deceleration",
+        )?;
+        bound(
+            "ik_loop.orientation_brake_accel_rad_s2",
+            k.orientation_brake_accel_rad_s2,
+            (0.0, true),
+            50.0,
+            "rad/s^2",
+            "the feedback's planned deceleration",
+        )?;
         for (key, v) in [
             ("ik_loop.position_gain_1_s", k.position_gain_1_s),
             ("ik_loop.orientation_gain_1_s", k.orientation_gain_1_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v * (1.0 / k.rate_hz) <= 1.0) {
                 return Err(bad(key, v.to_string(), "must be > 0 and gain/rate_hz <= 1"));
-            }
-        }
-        if !(k.joint_accel_limit_rad_s2.is_finite() && k.joint_accel_limit_rad_s2 > 0.0) {
-            return Err(bad(
-                "ik_loop.joint_accel_limit_rad_s2",
-                k.joint_accel_limit_rad_s2.to_string(),
-                "must be a positive number",
-            ));
-        }
-        for (key, v) in [
-            (
-                "ik_loop.position_brake_accel_m_s2",
-                k.position_brake_accel_m_s2,
-            ),
-            (
-                "ik_loop.orientation_brake_accel_rad_s2",
-                k.orientation_brake_accel_rad_s2,
-            ),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(key, v.to_string(), "must be a positive number"));
             }
         }
         if !(k.posture_gain_1_s.is_finite() && k.posture_gain_1_s >= 0.0) {
@@ -350,12 +479,31 @@ impl DaemonConfig {
                 "must be 0..=99 and below ik_loop.fifo_priority",
             ));
         }
+        bound(
+            "task_loop.max_speed_m_s",
+            t.max_speed_m_s,
+            (0.0, true),
+            2.0,
+            "m/s",
+            "the flange speed of generated motions",
+        )?;
+        bound(
+            "task_loop.max_angular_speed_rad_s",
+            t.max_angular_speed_rad_s,
+            (0.0, true),
+            std::f64::consts::TAU,
+            "rad/s",
+            "the flange angular speed of generated motions",
+        )?;
+        bound(
+            "task_loop.arrival_timeout_s",
+            t.arrival_timeout_s,
+            (0.0, true),
+            60.0,
+            "s",
+            "how long a motion may miss its goal before it fails",
+        )?;
         for (key, v) in [
-            ("task_loop.max_speed_m_s", t.max_speed_m_s),
-            (
-                "task_loop.max_angular_speed_rad_s",
-                t.max_angular_speed_rad_s,
-            ),
             (
                 "task_loop.arrival_position_tolerance_m",
                 t.arrival_position_tolerance_m,
@@ -368,7 +516,6 @@ impl DaemonConfig {
                 "task_loop.arrival_joint_tolerance_rad",
                 t.arrival_joint_tolerance_rad,
             ),
-            ("task_loop.arrival_timeout_s", t.arrival_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, v.to_string(), "must be a positive number"));
@@ -425,14 +572,24 @@ impl DaemonConfig {
         }
         let s = &self.safety;
         for axis in 0..3 {
-            if !(s.workspace_min_m[axis].is_finite()
-                && s.workspace_max_m[axis].is_finite()
-                && s.workspace_min_m[axis] < s.workspace_max_m[axis])
-            {
+            for (key, v) in [
+                ("safety.workspace_min_m", s.workspace_min_m[axis]),
+                ("safety.workspace_max_m", s.workspace_max_m[axis]),
+            ] {
+                bound(
+                    key,
+                    v,
+                    (-WORKSPACE_LIMIT_M, false),
+                    WORKSPACE_LIMIT_M,
+                    "m on every axis",
+                    "the box every setpoint and IK target must lie in",
+                )?;
+            }
+            if s.workspace_min_m[axis] >= s.workspace_max_m[axis] {
                 return Err(bad(
                     "safety.workspace_min_m",
                     format!("{:?} .. {:?}", s.workspace_min_m, s.workspace_max_m),
-                    "each min must be finite and below its max",
+                    "each min must be below its max",
                 ));
             }
         }
@@ -444,21 +601,30 @@ impl DaemonConfig {
                 "must be 0 <= margin < 0.2",
             ));
         }
-        for (key, v) in [
-            ("safety.setpoint_max_speed_m_s", s.setpoint_max_speed_m_s),
-            (
-                "safety.setpoint_max_angular_speed_rad_s",
-                s.setpoint_max_angular_speed_rad_s,
-            ),
-            (
-                "safety.following_error_limit_rad",
-                s.following_error_limit_rad,
-            ),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(key, v.to_string(), "must be a positive number"));
-            }
-        }
+        bound(
+            "safety.setpoint_max_speed_m_s",
+            s.setpoint_max_speed_m_s,
+            (0.0, true),
+            2.0,
+            "m/s",
+            "setpoints faster than this are refused",
+        )?;
+        bound(
+            "safety.setpoint_max_angular_speed_rad_s",
+            s.setpoint_max_angular_speed_rad_s,
+            (0.0, true),
+            2.0 * std::f64::consts::TAU,
+            "rad/s",
+            "setpoints turning faster than this are refused",
+        )?;
+        bound(
+            "safety.following_error_limit_rad",
+            s.following_error_limit_rad,
+            (0.0, true),
+            0.5,
+            "rad",
+            "a servo this far from its command is a fault hold",
+        )?;
         if s.setpoint_max_speed_m_s < t.max_speed_m_s {
             return Err(bad(
                 "safety.setpoint_max_speed_m_s",
@@ -521,6 +687,107 @@ mod tests {
             e.contains("ik_loop.position_brake_accel_m_s2") && e.contains("-1"),
             "{e}"
         );
+    }
+
+    fn refused(text: &str) -> String {
+        DaemonConfig::from_toml(text, "z.toml")
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn a_safety_parameter_outside_its_range_is_refused_with_file_key_and_range() {
+        for (from, to, key) in [
+            (
+                "stale_cycles = 3",
+                "stale_cycles = 4294967295",
+                "ik_loop.stale_cycles",
+            ),
+            (
+                "stale_cycles = 3",
+                "stale_cycles = 6",
+                "ik_loop.stale_cycles",
+            ),
+            (
+                "following_error_limit_rad = 0.25",
+                "following_error_limit_rad = 1e300",
+                "safety.following_error_limit_rad",
+            ),
+            (
+                "workspace_max_m = [0.9, 0.9, 1.2]",
+                "workspace_max_m = [1e300, 0.9, 1.2]",
+                "safety.workspace_max_m",
+            ),
+            (
+                "workspace_min_m = [-0.9, -0.9, 0.02]",
+                "workspace_min_m = [-0.9, -1e300, 0.02]",
+                "safety.workspace_min_m",
+            ),
+            (
+                "joint_accel_limit_rad_s2 = 8.0",
+                "joint_accel_limit_rad_s2 = 1e9",
+                "ik_loop.joint_accel_limit_rad_s2",
+            ),
+            (
+                "setpoint_max_speed_m_s = 1.0",
+                "setpoint_max_speed_m_s = 100.0",
+                "safety.setpoint_max_speed_m_s",
+            ),
+            (
+                "max_speed_m_s = 0.25",
+                "max_speed_m_s = nan",
+                "task_loop.max_speed_m_s",
+            ),
+        ] {
+            assert!(DEFAULT_TOML.contains(from), "{from}");
+            let e = refused(&DEFAULT_TOML.replacen(from, to, 1));
+            assert!(
+                e.contains("z.toml") && e.contains(key) && e.contains("is outside"),
+                "{to}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn relaxing_a_safety_check_needs_the_simulation_opt_in_which_is_then_listed() {
+        let stale = DEFAULT_TOML.replace("stale_cycles = 3", "stale_cycles = 50");
+        let e = refused(&stale);
+        assert!(e.contains("[simulation] relaxed = true"), "{e}");
+        let off = DEFAULT_TOML.replace("enabled = true", "enabled = false");
+        let e = refused(&off);
+        assert!(
+            e.contains("ssm.enabled") && e.contains("[simulation]"),
+            "{e}"
+        );
+        let both = stale
+            .replace("enabled = true", "enabled = false")
+            .replace("relaxed = false", "relaxed = true");
+        let c = DaemonConfig::from_toml(&both, "sim.toml").unwrap();
+        let r = c.relaxations();
+        assert_eq!(r.len(), 2, "{r:?}");
+        assert!(
+            r[0].contains("200 ms") && r[1].contains("ssm.enabled"),
+            "{r:?}"
+        );
+        // Even relaxed, the watchdog stays on: 1 s at most.
+        let e = refused(&both.replace("stale_cycles = 50", "stale_cycles = 251"));
+        assert!(
+            e.contains("ik_loop.stale_cycles") && e.contains("1000 ms"),
+            "{e}"
+        );
+        // The default relaxes nothing, and the section may be left out.
+        assert!(DaemonConfig::embedded().relaxations().is_empty());
+        let i = DEFAULT_TOML.find("\n[simulation]\n").unwrap();
+        DaemonConfig::from_toml(&DEFAULT_TOML[..i], "x").unwrap();
+    }
+
+    #[test]
+    fn an_override_is_checked_as_the_file_is() {
+        let mut c = DaemonConfig::embedded();
+        // 3 cycles are 12 ms at 250 Hz, 60 ms at 50 Hz.
+        c.ik_loop.rate_hz = 50.0;
+        let e = c.validate("cli").unwrap_err().to_string();
+        assert!(e.contains("ik_loop.stale_cycles"), "{e}");
     }
 
     #[test]

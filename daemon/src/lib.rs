@@ -15,6 +15,7 @@ pub mod ik;
 pub mod ik_cycle;
 pub mod ik_loop;
 pub mod lockstep;
+pub mod numeric;
 pub mod robot;
 pub mod rt;
 pub mod safety;

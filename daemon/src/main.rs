@@ -26,7 +26,7 @@ struct Args {
     #[arg(long)]
     robot: Option<String>,
     /// IK loop rate, Hz; overrides the config (50..=1000).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     ik_rate_hz: Option<f64>,
     /// Bus prefix (default: $APPRENTICE_BUS_PREFIX or "apprentice_").
     #[arg(long)]
@@ -74,6 +74,15 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if args.no_rt {
         config.ik_loop.lock_memory = false;
         config.ik_loop.cpu_affinity.clear();
+    }
+    // The overrides are checked as the file was (stale_cycles is bounded
+    // in time, so the rate matters).
+    config.validate(&args.config.as_ref().map_or_else(
+        || "<embedded> with the command-line overrides".to_owned(),
+        |p| format!("{} with the command-line overrides", p.display()),
+    ))?;
+    for r in config.relaxations() {
+        tracing::warn!("[simulation] relaxed: {r}; not for a robot beside people");
     }
     let model = RobotModel::load(&config.robot)?;
     let bus_config = bus::config(args.bus_prefix.as_deref())?;

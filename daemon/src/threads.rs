@@ -764,6 +764,9 @@ impl<'a> Service<'a> {
         if self.shared.mode() == DaemonMode::EStop {
             flags |= safety_flags::ESTOP_LATCHED;
         }
+        if self.requests.config.simulation.relaxed {
+            flags |= safety_flags::SIMULATION_RELAXED;
+        }
         s.safety_flags = flags;
         self.sticky_safety_flags = 0;
         if let Some(q) = &self.requests.latest_q {

@@ -144,12 +144,17 @@ impl Drop for Proc {
     }
 }
 
-/// A daemon config file with `stale_cycles` replaced (other values default).
+/// A daemon config file with `stale_cycles` replaced (other values
+/// default); beyond the 20 ms a watched drive allows, with the explicit
+/// `[simulation] relaxed = true` opt-in.
 pub fn config_file(prefix: &str, stale_cycles: u32) -> PathBuf {
-    let text = apprentice_daemon::config::DEFAULT_TOML.replace(
+    let mut text = apprentice_daemon::config::DEFAULT_TOML.replace(
         "stale_cycles = 3",
         &format!("stale_cycles = {stale_cycles}"),
     );
+    if f64::from(stale_cycles) / 250.0 > apprentice_daemon::config::SAFE_STALE_S {
+        text = text.replace("relaxed = false", "relaxed = true");
+    }
     let path = std::env::temp_dir().join(format!("{prefix}daemon.toml"));
     std::fs::write(&path, text).expect("write temp config");
     path

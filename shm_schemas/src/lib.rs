@@ -388,6 +388,9 @@ pub mod safety_flags {
     /// Speed and separation monitoring scaled the arm's speed down this
     /// cycle (`DaemonStatus::ssm_speed_scale` < 1).
     pub const SPEED_SCALED: u32 = 1 << 9;
+    /// The daemon runs with `[simulation] relaxed = true`: a safety check
+    /// is relaxed for simulation or tests (the log names which).
+    pub const SIMULATION_RELAXED: u32 = 1 << 10;
 }
 
 /// Bits of [`DaemonStatus::ik_flags`] (of the last IK step).

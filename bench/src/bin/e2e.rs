@@ -68,13 +68,13 @@ struct Args {
     #[arg(long, default_value_t = 500)]
     samples: usize,
     /// Give up collecting after this long, s (the figures so far are reported).
-    #[arg(long, default_value_t = 240.0)]
+    #[arg(long, default_value_t = 240.0, value_parser = apprentice_daemon::numeric::timeout_s)]
     timeout_s: f64,
     /// Obstacle motion of sim-world: line, sine, walk or adversarial.
     #[arg(long, default_value = "adversarial", value_parser = ["line", "sine", "walk", "adversarial"])]
     obstacle: String,
     /// Obstacle speed, m/s (0.1..=1.0).
-    #[arg(long, default_value_t = 0.45)]
+    #[arg(long, default_value_t = 0.45, value_parser = apprentice_daemon::numeric::speed_m_s)]
     speed: f64,
     /// Scene seed.
     #[arg(long, default_value_t = 1)]
@@ -694,12 +694,16 @@ fn run(args: &Args) -> Result<(), BenchError> {
             "the embedded daemon config no longer contains `{default_stale}`; update the bench"
         )));
     }
+    // A staleness beyond a watched drive's needs the explicit opt-in (the
+    // daemon then flags its status SIMULATION_RELAXED).
     std::fs::write(
         &daemon_config,
-        apprentice_daemon::config::DEFAULT_TOML.replace(
-            default_stale,
-            &format!("stale_cycles = {}", args.stale_cycles),
-        ),
+        apprentice_daemon::config::DEFAULT_TOML
+            .replace(
+                default_stale,
+                &format!("stale_cycles = {}", args.stale_cycles),
+            )
+            .replace("relaxed = false", "relaxed = true"),
     )
     .map_err(|e| fail(&format!("writing {}", daemon_config.display()), e))?;
     let _config_file = RemoveOnDrop(daemon_config.clone());

@@ -67,7 +67,7 @@ struct Args {
     #[arg(long, default_value_t = 10_000)]
     cycles: u64,
     /// IK rate, Hz.
-    #[arg(long, default_value_t = 250.0)]
+    #[arg(long, default_value_t = 250.0, value_parser = apprentice_daemon::numeric::finite)]
     rate_hz: f64,
     /// Cycles of the bare clock_nanosleep baseline (half before, half after
     /// the IK loop).

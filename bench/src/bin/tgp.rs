@@ -156,10 +156,10 @@ struct Args {
     #[arg(long, default_value_t = 500)]
     cobyla_instances: usize,
     /// COBYLA's initial simplex size (rhobeg), m.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, value_parser = apprentice_daemon::numeric::finite)]
     cobyla_rhobeg_m: f64,
     /// COBYLA's final simplex size (rhoend, via xtol_abs), m.
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = 1e-5, value_parser = apprentice_daemon::numeric::finite)]
     cobyla_xtol_m: f64,
     /// COBYLA's budget of objective evaluations.
     #[arg(long, default_value_t = 20_000)]

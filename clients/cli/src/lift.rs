@@ -418,7 +418,7 @@ pub struct DemoLiftArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// The person's time to run, s (a lift and a lowering take about 18 s).
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = apprentice_daemon::numeric::timeout_s)]
     pub duration: f64,
     /// Learn and act on the predicted inclination: the person's end one
     /// step ahead at their recent velocity (beyond the paper; the paper's

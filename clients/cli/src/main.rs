@@ -189,7 +189,7 @@ struct RunArgs {
     #[arg(long)]
     store: Option<std::path::PathBuf>,
     /// Give up the task after this long, s.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = apprentice_daemon::numeric::timeout_s)]
     timeout: f64,
     /// Print one JSON object.
     #[arg(long)]
@@ -228,7 +228,7 @@ enum TeachCmd {
         #[arg(long)]
         name: String,
         /// Stop after this long, s (default: at Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = apprentice_daemon::numeric::timeout_s)]
         duration: Option<f64>,
         /// Robot (built-in name or URDF path): the FK of the recording.
         #[arg(long, default_value = "panda")]
@@ -263,7 +263,7 @@ enum TeachCmd {
         simulated: bool,
         /// The simulated teacher's object stands this far (std) from the
         /// robot's, m.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = apprentice_daemon::numeric::finite)]
         placement_m: f64,
         /// Stop after this many answers (default: at Ctrl-C).
         #[arg(long)]
@@ -303,7 +303,7 @@ enum ModelCmd {
         file: std::path::PathBuf,
         /// Give up waiting for the verdict after this long, s (a model
         /// that arrives while a task runs waits for the task to end).
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = 60.0, value_parser = apprentice_daemon::numeric::timeout_s)]
         timeout: f64,
         /// Print one JSON object.
         #[arg(long)]
@@ -339,10 +339,10 @@ struct MoveArgs {
     #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
     joints: Option<Floats>,
     /// Peak speed, m/s (default: the daemon's).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::speed_m_s)]
     speed: Option<f64>,
     /// Give up waiting for arrival after this long, s.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = apprentice_daemon::numeric::timeout_s)]
     timeout: f64,
     /// Print one JSON object.
     #[arg(long)]
@@ -395,13 +395,13 @@ enum DemoCmd {
         #[arg(long, default_value = "line")]
         obstacle: String,
         /// Obstacle speed, m/s (0.1..=2.0; ISO 13855: 1.6 walking, 2.0 hand-arm).
-        #[arg(long, default_value_t = 0.45)]
+        #[arg(long, default_value_t = 0.45, value_parser = apprentice_daemon::numeric::speed_m_s)]
         speed: f64,
         /// Scene seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Give up after this long, s.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = 60.0, value_parser = apprentice_daemon::numeric::timeout_s)]
         timeout: f64,
         /// Write a CSV trace (the world's ground truth and the daemon's
         /// measured flange, one row per daemon status) to FILE.

@@ -242,7 +242,7 @@ fn cycles_s(cycles: u64, period_ns: u64) -> f64 {
 // Names
 // ---------------------------------------------------------------------------
 
-const SAFETY_NAMES: [(u32, &str); 10] = [
+const SAFETY_NAMES: [(u32, &str); 11] = [
     (safety_flags::JOINT_STATE_STALE, "joint_state_stale"),
     (safety_flags::SETPOINT_STALE, "setpoint_stale"),
     (safety_flags::COMMAND_REJECTED, "command_rejected"),
@@ -253,6 +253,7 @@ const SAFETY_NAMES: [(u32, &str); 10] = [
     (safety_flags::PERCEPTION_STALE, "perception_stale"),
     (safety_flags::SEPARATION_STOP, "separation_stop"),
     (safety_flags::SPEED_SCALED, "speed_scaled"),
+    (safety_flags::SIMULATION_RELAXED, "simulation_relaxed"),
 ];
 
 const IK_NAMES: [(u32, &str); 4] = [

@@ -506,7 +506,7 @@ fn motion_error_hint(code: ErrorCode) -> &'static str {
             ", no fresh camera frame from apprentice-sim-world reached the task loop"
         }
         ErrorCode::JointStateStale => {
-            ", the servo's joint state arrived late (a host stall? see `--config` with a larger stale_cycles in the README)"
+            ", the servo's joint state arrived late (a host stall? see `--config` with a larger stale_cycles and [simulation] relaxed = true in the README)"
         }
         ErrorCode::FollowingError => ", the servo did not follow the commands",
         ErrorCode::CommandRejected => ", an IK output failed validation",

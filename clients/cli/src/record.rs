@@ -32,7 +32,7 @@ pub struct RecordArgs {
     #[arg(long, num_args = 1.., value_name = "PATTERN")]
     services: Vec<String>,
     /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = apprentice_daemon::numeric::timeout_s)]
     duration: Option<f64>,
     /// Print the summary as one JSON object.
     #[arg(long)]
@@ -45,7 +45,7 @@ pub struct ReplayArgs {
     /// The recording.
     file: PathBuf,
     /// Replay speed (the recorded time between samples is divided by it).
-    #[arg(long, conflicts_with = "as_fast_as_possible")]
+    #[arg(long, conflicts_with = "as_fast_as_possible", value_parser = apprentice_daemon::numeric::replay_factor)]
     speed: Option<f64>,
     /// Publish back to back, ignoring the recorded timing.
     #[arg(long)]
@@ -55,7 +55,7 @@ pub struct ReplayArgs {
     services: Vec<String>,
     /// Before the first sample, wait up to S seconds for a reader on every
     /// replayed service.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = apprentice_daemon::numeric::timeout_s)]
     wait_for_readers: Option<f64>,
     /// Publish nothing: re-run the daemon's task and IK steps on the
     /// recorded inputs and compare their outputs with the recorded ones,

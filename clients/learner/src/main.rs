@@ -126,7 +126,7 @@ struct GraspArgs {
     prefix: Option<String>,
     /// With --bus: seconds to wait for a demonstration (default: as long
     /// as it takes).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::timeout_s)]
     demo_timeout: Option<f64>,
     /// Draw the reward curves and the offsets tried (SVG).
     #[arg(long)]
@@ -206,7 +206,7 @@ struct LearnArgs {
     #[arg(long)]
     prefix: Option<String>,
     /// Seconds to wait for the daemon's verdict with --publish.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = apprentice_daemon::numeric::timeout_s)]
     timeout: f64,
     /// The DMP's new start, goal and duration.
     #[command(flatten)]

@@ -211,7 +211,7 @@ pub struct Generalise {
     #[arg(long = "goal", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub goal_m: Option<[f64; 3]>,
     /// Take this long, s, in (0, 40] (default: the demonstrated duration).
-    #[arg(long = "duration")]
+    #[arg(long = "duration", value_parser = apprentice_daemon::numeric::timeout_s)]
     pub duration_s: Option<f64>,
 }
 

@@ -535,14 +535,7 @@ fn main() -> ExitCode {
 }
 
 fn parse_duration(s: &str) -> Result<Duration, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|e| format!("{s:?} is not a number of seconds: {e}"))?;
-    if !(v.is_finite() && v > 0.0 && v < 1e9) {
-        return Err(format!("{s:?}: expected seconds > 0"));
-    }
-    Ok(Duration::from_secs_f64(v))
+    apprentice_daemon::numeric::timeout(s)
 }
 
 fn parse_seed(s: &str) -> Result<(String, String), String> {

@@ -71,25 +71,15 @@ struct Args {
 }
 
 fn parse_speed(s: &str) -> Result<f64, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|e| format!("{s:?} is not a number: {e}"))?;
-    if !(v.is_finite() && (1e-3..=1e6).contains(&v)) {
-        return Err(format!("{s:?}: expected a factor within 0.001..=1e6"));
-    }
-    Ok(v)
+    apprentice_daemon::numeric::replay_factor(s)
 }
 
 fn parse_seconds(s: &str) -> Result<Duration, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|e| format!("{s:?} is not a number of seconds: {e}"))?;
-    if !(v.is_finite() && (0.0..1e6).contains(&v)) {
-        return Err(format!("{s:?}: expected seconds >= 0"));
+    // 0 is allowed here (do not wait); the rest as every timeout.
+    if apprentice_daemon::numeric::finite(s) == Ok(0.0) {
+        return Ok(Duration::ZERO);
     }
-    Ok(Duration::from_secs_f64(v))
+    apprentice_daemon::numeric::timeout(s)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -191,9 +181,7 @@ fn print_reexec(r: &reexec::ReexecReport) {
         }
     );
     if let FileEnd::Damaged { at, reason } = &r.file_end {
-        eprintln!(
-            "  THE FILE IS DAMAGED {at}: {reason}; the cycles before it were re-executed"
-        );
+        eprintln!("  THE FILE IS DAMAGED {at}: {reason}; the cycles before it were re-executed");
     }
     for l in [&r.task, &r.ik] {
         eprintln!(

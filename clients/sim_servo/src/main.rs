@@ -53,10 +53,10 @@ struct Args {
     #[arg(long)]
     bus_prefix: Option<String>,
     /// Dynamics (integration) rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 1000.0, value_parser = apprentice_daemon::numeric::finite)]
     rate_hz: f64,
     /// Joint state publish rate, Hz; must divide the dynamics rate.
-    #[arg(long, default_value_t = 250.0)]
+    #[arg(long, default_value_t = 250.0, value_parser = apprentice_daemon::numeric::finite)]
     publish_hz: f64,
     /// Run the loop thread SCHED_FIFO at this priority (1..=99); a refusal
     /// (no privileges) is a warning.
@@ -66,10 +66,10 @@ struct Args {
     #[arg(long, value_delimiter = ',', value_name = "CPU,...")]
     cpu_affinity: Vec<usize>,
     /// Servo natural frequency wn, rad/s.
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = 50.0, value_parser = apprentice_daemon::numeric::finite)]
     natural_frequency_rad_s: f64,
     /// Servo damping ratio zeta (1: critically damped).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = apprentice_daemon::numeric::finite)]
     damping_ratio: f64,
     /// Acceleration limit, rad/s^2: one value for all joints or one per joint.
     #[arg(long, default_value = "10", value_name = "A or A1,...,AN")]
@@ -79,13 +79,13 @@ struct Args {
     #[arg(long, default_value = "0.5", value_name = "I or I1,...,IN")]
     inertia_kgm2: String,
     /// Hold position when no command arrived for this long, ms.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = apprentice_daemon::numeric::finite)]
     watchdog_ms: f64,
     /// Fault injection: publish the state this much later, us.
     #[arg(long, default_value_t = 0)]
     fault_latency_us: u64,
     /// Fault injection: Gaussian noise (std) on the published q, rad.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = apprentice_daemon::numeric::finite)]
     fault_noise_rad: f64,
     /// Fault injection: drop every Nth state sample (0: off, N >= 2).
     #[arg(long, default_value_t = 0)]
@@ -94,7 +94,7 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     fault_seed: u64,
     /// Fault injection: stop publishing state this many seconds after start.
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::timeout_s)]
     fault_freeze_after_s: Option<f64>,
 }
 

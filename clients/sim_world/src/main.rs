@@ -85,13 +85,13 @@ struct Args {
     #[arg(long)]
     single_obstacle: bool,
     /// Speed of the first obstacle, m/s (0.1..=2.0).
-    #[arg(long, value_name = "M_S")]
+    #[arg(long, value_name = "M_S", value_parser = apprentice_daemon::numeric::speed_m_s)]
     speed: Option<f64>,
     /// Camera frame rate, Hz.
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     camera_hz: Option<f64>,
     /// Camera pixel noise (std), grey levels.
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     noise_std: Option<f64>,
     /// Robot model: a built-in name (panda, ur5) or a path to a URDF file.
     #[arg(long, default_value = "panda")]

@@ -1,0 +1,127 @@
+//! One parser for the numbers a user or a file gives: finite, in range, and
+//! refused with the range named. The command-line tools use the clap value
+//! parsers below (`#[arg(value_parser = numeric::timeout_s)]`); readers of
+//! files and configs call [`check`] with their key.
+//!
+//! ```
+//! use apprentice_daemon::numeric::{check, timeout_s};
+//! assert_eq!(timeout_s("2.5"), Ok(2.5));
+//! assert!(timeout_s("1e308").unwrap_err().contains("(0, 86400] s"));
+//! assert!(timeout_s("NaN").unwrap_err().contains("not finite"));
+//! assert!(check("speed", 3.0, 0.0..=2.0, "m/s").is_err());
+//! ```
+
+use std::ops::RangeInclusive;
+use std::time::Duration;
+
+/// The longest timeout or duration a tool accepts, s (a day).
+pub const MAX_TIMEOUT_S: f64 = 86_400.0;
+
+/// The fastest flange speed a tool may ask for, m/s (the daemon's own
+/// limit, `safety.setpoint_max_speed_m_s`, is checked by the daemon).
+pub const MAX_SPEED_M_S: f64 = 2.0;
+
+/// Parses a finite number.
+///
+/// # Errors
+/// What `s` is instead: not a number, or NaN / infinite.
+pub fn finite(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let v: f64 = t.parse().map_err(|_| format!("'{t}' is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("'{t}' is not finite"))
+    }
+}
+
+/// `v` if it is finite and in `range`.
+///
+/// # Errors
+/// `"<what> = <v> is outside [lo, hi] <unit>"`.
+pub fn check(what: &str, v: f64, range: RangeInclusive<f64>, unit: &str) -> Result<f64, String> {
+    if v.is_finite() && range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{what} = {v:?} is outside [{}, {}] {unit}",
+            range.start(),
+            range.end()
+        ))
+    }
+}
+
+/// A finite number with `lo < v <= hi`.
+///
+/// # Errors
+/// Not a number, not finite, or outside `(lo, hi] unit`.
+pub fn positive_up_to(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v > lo && v <= hi {
+        Ok(v)
+    } else {
+        Err(format!("'{}' is outside ({lo}, {hi}] {unit}", s.trim()))
+    }
+}
+
+/// A timeout or duration: (0, [`MAX_TIMEOUT_S`]] s.
+///
+/// # Errors
+/// As [`positive_up_to`].
+pub fn timeout_s(s: &str) -> Result<f64, String> {
+    positive_up_to(s, 0.0, MAX_TIMEOUT_S, "s")
+}
+
+/// A timeout as a [`Duration`] (never panics: the range fits).
+///
+/// # Errors
+/// As [`timeout_s`].
+pub fn timeout(s: &str) -> Result<Duration, String> {
+    timeout_s(s).map(Duration::from_secs_f64)
+}
+
+/// A flange speed: (0, [`MAX_SPEED_M_S`]] m/s.
+///
+/// # Errors
+/// As [`positive_up_to`].
+pub fn speed_m_s(s: &str) -> Result<f64, String> {
+    positive_up_to(s, 0.0, MAX_SPEED_M_S, "m/s")
+}
+
+/// A replay speed factor: [0.001, 1e6] (the recorded time between samples
+/// is divided by it).
+///
+/// # Errors
+/// Not a number, not finite, or outside the range.
+pub fn replay_factor(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    check("the replay speed", v, 1e-3..=1e6, "(a factor)")
+}
+
+/// A duration in seconds from a computed value, saturated into
+/// `[0, MAX_TIMEOUT_S]` (NaN: 0): for deadlines derived from inputs.
+pub fn duration_saturating(seconds: f64) -> Duration {
+    if seconds.is_nan() {
+        return Duration::ZERO;
+    }
+    Duration::from_secs_f64(seconds.clamp(0.0, MAX_TIMEOUT_S))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_out_of_range_name_the_range_and_never_panic() {
+        for bad in ["1e308", "-1", "0", "inf", "-inf", "NaN", "", "x", "86400.1"] {
+            assert!(timeout_s(bad).is_err(), "{bad}");
+            assert!(timeout(bad).is_err(), "{bad}");
+        }
+        assert_eq!(timeout("86400"), Ok(Duration::from_secs(86_400)));
+        assert!(speed_m_s("1e308").unwrap_err().contains("(0, 2] m/s"));
+        assert_eq!(speed_m_s(" 0.1 "), Ok(0.1));
+        assert_eq!(duration_saturating(f64::NAN), Duration::ZERO);
+        assert_eq!(duration_saturating(1e308), Duration::from_secs(86_400));
+        assert_eq!(duration_saturating(-3.0), Duration::ZERO);
+    }
+}

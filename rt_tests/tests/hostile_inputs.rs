@@ -1,0 +1,110 @@
+//! Hostile inputs to the real binaries: arguments and configs a user gets
+//! wrong. Each is refused before anything starts, with exit code 2 and a
+//! message naming the argument or key and its range (no panic, no hang).
+
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use apprentice_rt_tests::*;
+
+/// Runs `name` with `args` on a fresh prefix and waits (a refusal is
+/// immediate: 20 s is a hang).
+fn run(name: &str, args: &[&str]) -> Output {
+    let start = Instant::now();
+    let out = Command::new(binary(name))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert!(
+        start.elapsed() < Duration::from_secs(20),
+        "{name} {args:?} took {:?}",
+        start.elapsed()
+    );
+    out
+}
+
+fn refused(name: &str, args: &[&str], needles: &[&str]) {
+    let out = run(name, args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{name} {args:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for n in needles {
+        assert!(stderr.contains(n), "{name} {args:?}: no {n:?} in {stderr}");
+    }
+}
+
+#[test]
+fn nan_and_huge_numeric_arguments_are_refused_with_their_range() {
+    let prefix = unique_prefix("hostile_args");
+    let p = ["--bus-prefix", prefix.as_str()];
+    for (args, needles) in [
+        (
+            vec!["move", "--xyz", "0.4,0,0.4", "--timeout", "1e308"],
+            vec!["--timeout", "(0, 86400] s"],
+        ),
+        (
+            vec!["move", "--xyz", "0.4,0,0.4", "--speed", "1e308"],
+            vec!["--speed", "(0, 2] m/s"],
+        ),
+        (
+            vec!["demo", "pick-place", "--timeout", "NaN"],
+            vec!["--timeout", "not finite"],
+        ),
+        (
+            vec!["move", "--xyz", "0.4,nan,0.4"],
+            vec!["--xyz", "not finite"],
+        ),
+    ] {
+        let all: Vec<&str> = p.iter().copied().chain(args).collect();
+        refused("apprentice", &all, &needles);
+    }
+    refused(
+        "apprentice-sim-world",
+        &["--bus-prefix", &prefix, "--speed", "inf"],
+        &["--speed", "not finite"],
+    );
+}
+
+#[test]
+fn a_daemon_config_that_switches_a_safety_check_off_is_refused_with_key_and_range() {
+    let prefix = unique_prefix("hostile_cfg");
+    let base = apprentice_daemon::config::DEFAULT_TOML;
+    for (from, to, needles) in [
+        (
+            "stale_cycles = 3",
+            "stale_cycles = 4294967295",
+            vec![
+                "ik_loop.stale_cycles",
+                "1 ..= 5 cycles at 250 Hz",
+                "[simulation]",
+            ],
+        ),
+        (
+            "following_error_limit_rad = 0.25",
+            "following_error_limit_rad = 1e300",
+            vec!["safety.following_error_limit_rad", "(0, 0.5] rad"],
+        ),
+        (
+            "workspace_max_m = [0.9, 0.9, 1.2]",
+            "workspace_max_m = [1e300, 1e300, 1e300]",
+            vec!["safety.workspace_max_m", "[-2, 2] m"],
+        ),
+        (
+            "enabled = true",
+            "enabled = false",
+            vec!["ssm.enabled", "[simulation] relaxed = true"],
+        ),
+    ] {
+        assert!(base.contains(from), "{from}");
+        let cfg = temp_file(&prefix, "daemon.toml", &base.replacen(from, to, 1));
+        let path = cfg.to_str().unwrap();
+        let mut needles = needles;
+        needles.push(path);
+        refused(
+            "apprentice-daemon",
+            &["--bus-prefix", &prefix, "--config", path],
+            &needles,
+        );
+        let _ = std::fs::remove_file(&cfg);
+    }
+}
