@@ -226,7 +226,10 @@ fn malformed_xml_is_a_parse_error() {
         "<robot><joint/></robot>",
     ] {
         let e = load_err(xml, None);
-        assert!(matches!(e, RobotError::Parse { .. }), "{xml:?}: {e}");
+        assert!(
+            matches!(e, RobotError::Parse { .. } | RobotError::Xml { .. }),
+            "{xml:?}: {e}"
+        );
     }
 }
 

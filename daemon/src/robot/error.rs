@@ -29,6 +29,24 @@ pub enum RobotError {
         #[source]
         source: std::io::Error,
     },
+    /// Found by the pass before the parser: the line and element.
+    #[error("line {line}, {element}: {problem}")]
+    Xml {
+        /// 1-based line.
+        line: usize,
+        /// The element (and its joint or link).
+        element: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The URDF is over the size limit.
+    #[error("the URDF is {bytes} bytes; the limit is {limit}")]
+    TooLarge {
+        /// Its size.
+        bytes: usize,
+        /// The limit.
+        limit: usize,
+    },
     /// Not well-formed XML, or not a URDF `<robot>` document.
     #[error("malformed URDF: {message}")]
     Parse {

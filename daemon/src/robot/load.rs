@@ -13,6 +13,8 @@ pub(super) const CONTINUOUS_RANGE_RAD: f64 = TAU;
 
 /// Parses URDF text; a parser panic is reported as a parse error.
 pub(super) fn parse(xml: &str) -> Result<urdf_rs::Robot, RobotError> {
+    // Bounds and line-numbered checks first: the parser recurses.
+    super::prescan::prescan(xml)?;
     // The XML crates under urdf-rs are not documented as panic-free; the
     // daemon must not die on a bad config file, so contain any panic here.
     let result = std::panic::catch_unwind(|| urdf_rs::read_from_string(xml));

@@ -26,6 +26,7 @@ pub use shm_schemas::MAX_JOINTS;
 
 mod error;
 mod load;
+pub mod prescan;
 
 pub use error::RobotError;
 
@@ -140,10 +141,21 @@ impl RobotModel {
         path: &Path,
         flange_link: Option<&str>,
     ) -> Result<RobotModel, RobotError> {
-        let xml = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+        let io = |source| RobotError::Io {
             path: path.to_owned(),
             source,
-        })?;
+        };
+        let bytes = std::fs::metadata(path).map_err(io)?.len();
+        if bytes > prescan::MAX_URDF_BYTES as u64 {
+            return Err(RobotError::File {
+                path: path.to_owned(),
+                error: Box::new(RobotError::TooLarge {
+                    bytes: bytes as usize,
+                    limit: prescan::MAX_URDF_BYTES,
+                }),
+            });
+        }
+        let xml = std::fs::read_to_string(path).map_err(io)?;
         Self::from_urdf_str(&xml, flange_link).map_err(|e| RobotError::File {
             path: path.to_owned(),
             error: Box::new(e),
