@@ -84,7 +84,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     for r in config.relaxations() {
         tracing::warn!("[simulation] relaxed: {r}; not for a robot beside people");
     }
-    let model = RobotModel::load(&config.robot)?;
+    let model = RobotModel::load(&config.robot).map_err(|e| {
+        let from = if args.robot.is_some() {
+            "--robot".to_owned()
+        } else {
+            format!(
+                "config {}: `robot`",
+                args.config
+                    .as_ref()
+                    .map_or_else(|| "<embedded>".to_owned(), |p| p.display().to_string())
+            )
+        };
+        format!("{from} = {:?}: {e}", config.robot)
+    })?;
     let bus_config = bus::config(args.bus_prefix.as_deref())?;
     let stop_signal = rt::install_stop_signals()?;
     let shared = threads::Shared::new();

@@ -98,6 +98,33 @@ pub fn replay_factor(s: &str) -> Result<f64, String> {
     check("the replay speed", v, 1e-3..=1e6, "(a factor)")
 }
 
+/// The largest count (seeds, trials, iterations, demonstrations) a tool
+/// accepts: each is at least one simulated run or step.
+pub const MAX_COUNT: u64 = 1_000_000;
+
+/// A count: 0 ..= [`MAX_COUNT`].
+///
+/// # Errors
+/// Not a whole number, or above the limit.
+pub fn count(s: &str) -> Result<usize, String> {
+    let t = s.trim();
+    let v: u64 = t
+        .parse()
+        .map_err(|_| format!("'{t}' is not a whole number"))?;
+    if v > MAX_COUNT {
+        return Err(format!("'{t}' is above the limit of {MAX_COUNT}"));
+    }
+    Ok(v as usize)
+}
+
+/// A count as `u64` (seeds).
+///
+/// # Errors
+/// As [`count`].
+pub fn count_u64(s: &str) -> Result<u64, String> {
+    count(s).map(|v| v as u64)
+}
+
 /// A duration in seconds from a computed value, saturated into
 /// `[0, MAX_TIMEOUT_S]` (NaN: 0): for deadlines derived from inputs.
 pub fn duration_saturating(seconds: f64) -> Duration {
@@ -123,5 +150,9 @@ mod tests {
         assert_eq!(duration_saturating(f64::NAN), Duration::ZERO);
         assert_eq!(duration_saturating(1e308), Duration::from_secs(86_400));
         assert_eq!(duration_saturating(-3.0), Duration::ZERO);
+        assert_eq!(count("7"), Ok(7));
+        for bad in ["1e12", "-1", "1000001", "x", "2.5"] {
+            assert!(count(bad).is_err(), "{bad}");
+        }
     }
 }

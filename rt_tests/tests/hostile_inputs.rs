@@ -94,6 +94,11 @@ fn a_daemon_config_that_switches_a_safety_check_off_is_refused_with_key_and_rang
             "enabled = false",
             vec!["ssm.enabled", "[simulation] relaxed = true"],
         ),
+        (
+            "robot = \"panda\"",
+            "robot = \"pandaa\"",
+            vec!["`robot` = \"pandaa\"", "unknown robot"],
+        ),
     ] {
         assert!(base.contains(from), "{from}");
         let cfg = temp_file(&prefix, "daemon.toml", &base.replacen(from, to, 1));

@@ -68,23 +68,40 @@ const METHODS: [CalibrationMethod; 3] = [
     CalibrationMethod::Affine,
 ];
 
-/// Leave-one-out residuals of `method` on `pairs`, m (None when a subset
-/// cannot be fitted, e.g. too few pairs left).
+/// Above this many pairs the held-out residuals come from
+/// [`HELD_OUT_FOLDS`]-fold cross-validation instead of leave-one-out
+/// (whose n fits of n - 1 pairs are O(n^2): 200,000 pairs ran for hours).
+pub const LEAVE_ONE_OUT_MAX_PAIRS: usize = 2000;
+
+/// Folds of the cross-validation of large pair sets.
+pub const HELD_OUT_FOLDS: usize = 20;
+
+/// Held-out residuals of `method` on `pairs`, m: each pair's residual
+/// under the map fitted without it (leave-one-out up to
+/// [`LEAVE_ONE_OUT_MAX_PAIRS`] pairs, else without its fold). None when a
+/// subset cannot be fitted, e.g. too few pairs left.
 fn leave_one_out_m(pairs: &[PointPair], method: CalibrationMethod) -> Option<Residuals> {
     let cfg = CalibrationConfig {
         method,
         ..CalibrationConfig::default()
     };
-    let mut per = Vec::with_capacity(pairs.len());
-    for i in 0..pairs.len() {
+    let folds = if pairs.len() <= LEAVE_ONE_OUT_MAX_PAIRS {
+        pairs.len()
+    } else {
+        HELD_OUT_FOLDS
+    };
+    let mut per = vec![0.0; pairs.len()];
+    for f in 0..folds {
         let rest: Vec<PointPair> = pairs
             .iter()
             .enumerate()
-            .filter(|&(j, _)| j != i)
+            .filter(|&(j, _)| j % folds != f)
             .map(|(_, p)| *p)
             .collect();
         let c = calibrate(&rest, &cfg).ok()?;
-        per.push(Residuals::of(&c.transform, &pairs[i..=i]).rms_m);
+        for (i, p) in pairs.iter().enumerate().filter(|(i, _)| i % folds == f) {
+            per[i] = Residuals::of(&c.transform, std::slice::from_ref(p)).rms_m;
+        }
     }
     let n = per.len().max(1) as f64;
     let (max_index, max_m) = per
@@ -512,6 +529,30 @@ mod tests {
             },
         )
         .unwrap()
+    }
+
+    #[test]
+    fn held_out_residuals_of_a_large_set_are_cross_validated_and_exact_for_exact_pairs() {
+        // 5000 exact pairs of a rigid map: leave-one-out would be 5000 fits.
+        let (a, t) = (0.4f64, [0.1, -0.2, 0.3]);
+        let pairs: Vec<PointPair> = (0..5000)
+            .map(|i| {
+                let e = [
+                    0.001 * (i % 97) as f64,
+                    0.002 * (i % 89) as f64,
+                    0.0005 * (i % 83) as f64,
+                ];
+                let b = [
+                    a.cos() * e[0] - a.sin() * e[1] + t[0],
+                    a.sin() * e[0] + a.cos() * e[1] + t[1],
+                    e[2] + t[2],
+                ];
+                PointPair::new(e, b)
+            })
+            .collect();
+        let r = leave_one_out_m(&pairs, CalibrationMethod::Rigid).unwrap();
+        assert_eq!(r.per_pair_m.len(), 5000);
+        assert!(r.max_m < 1e-9, "{}", r.max_m);
     }
 
     #[test]

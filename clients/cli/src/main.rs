@@ -138,7 +138,7 @@ struct LearnArgs {
     #[arg(long, requires = "headless")]
     arm: bool,
     /// `learn grasp`: trials (fixed-object: after the demonstration).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::count)]
     trials: Option<usize>,
     /// `learn grasp` on the bus: who answers the demonstration requests
     /// (person: you, with `apprentice teach grasp` in another terminal).
@@ -151,7 +151,7 @@ struct LearnArgs {
     #[arg(long)]
     seed: Option<u64>,
     /// `learn grasp`: how many seeds.
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::count_u64)]
     seeds: Option<u64>,
     /// `learn grasp`: fixed-object (paper 000, Fig. 5/6) or workspace
     /// (paper 001, 6.5).
@@ -266,7 +266,7 @@ enum TeachCmd {
         #[arg(long, default_value_t = 0.0, value_parser = apprentice_daemon::numeric::finite)]
         placement_m: f64,
         /// Stop after this many answers (default: at Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = apprentice_daemon::numeric::count)]
         count: Option<usize>,
         /// One JSON object per answer.
         #[arg(long)]
@@ -279,10 +279,10 @@ enum TeachCmd {
         #[arg(long)]
         task: String,
         /// Demonstrations without an obstacle.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = 4, value_parser = apprentice_daemon::numeric::count)]
         demos: usize,
         /// Demonstrations with an obstacle.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = apprentice_daemon::numeric::count)]
         obstacle_demos: usize,
         /// Seed of the first demonstration.
         #[arg(long, default_value_t = 1)]

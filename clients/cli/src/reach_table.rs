@@ -393,7 +393,7 @@ pub struct ReachTableArgs {
     #[arg(long)]
     pub mirror: bool,
     /// Synthetic demonstrations (used when no --demo or --demos-dir is given).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = apprentice_daemon::numeric::count)]
     pub demos: usize,
     /// Their seed.
     #[arg(long, default_value_t = 1)]

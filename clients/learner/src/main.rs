@@ -72,10 +72,10 @@ enum Cmd {
         #[arg(long)]
         task: String,
         /// Demonstrations without an obstacle.
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = 4, value_parser = apprentice_daemon::numeric::count)]
         demos: usize,
         /// Demonstrations with a static red obstacle near the path.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = apprentice_daemon::numeric::count)]
         obstacle_demos: usize,
         /// Seed of the first demonstration.
         #[arg(long, default_value_t = 1)]
@@ -102,11 +102,11 @@ struct GraspArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Number of seeds (seed, seed + 1, ...; default 10, with --bus 1).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::count_u64)]
     seeds: Option<u64>,
     /// Trials (fixed-object: after the demonstration; default 60, with
     /// --bus 35; the workspace: 600).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::count)]
     trials: Option<usize>,
     /// Run through the real processes on the bus (the daemon executes each
     /// primitive on the servo, sim-world judges it, a teacher answers the
@@ -159,10 +159,10 @@ struct LiftArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Number of seeds (the paper: 100 experiments).
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = apprentice_daemon::numeric::count_u64)]
     seeds: u64,
     /// Iterations per experiment (the paper: 100; default from the config).
-    #[arg(long)]
+    #[arg(long, value_parser = apprentice_daemon::numeric::count)]
     iterations: Option<usize>,
     /// Lift configuration (TOML: [sim], [learning], [experiment]; default
     /// the built-in one).

@@ -337,3 +337,20 @@ fn bad_pairs_files_name_the_file_line_and_column() {
     check("", &["pairs.csv", "missing column"]);
     check(&format!("{header}1,2,3,4,5,\u{fffd}\n"), &["pairs.csv:2:"]);
 }
+
+#[test]
+fn a_pairs_file_beyond_the_pair_limit_is_refused_at_its_line() {
+    use apprentice_learner::lift::calibration::MAX_PAIRS;
+    let mut text = String::from("ext_x_m,ext_y_m,ext_z_m,base_x_m,base_y_m,base_z_m\n");
+    for i in 0..=MAX_PAIRS {
+        text.push_str(&format!("{i},0,0,{i},0,0\n"));
+    }
+    let e = read_pairs_csv(text.as_bytes(), Path::new("big.csv")).unwrap_err();
+    let m = e.to_string();
+    assert!(
+        m.contains("big.csv")
+            && m.contains("100000 pairs")
+            && m.contains(&format!("{}", MAX_PAIRS + 2)),
+        "{m}"
+    );
+}

@@ -365,6 +365,18 @@ fn the_configuration_reads_from_toml_and_bad_values_name_their_key() {
         "sim.reset_inclination_rad",
     );
     bad(&|c| c.experiment.iterations = 0, "experiment.iterations");
+    // Too expensive: refused up front with the limit, not run for hours
+    // (1e12 iterations allocated 8 TB; 1e9 states hung).
+    bad(
+        &|c| c.experiment.iterations = 1_000_000_000_000,
+        "experiment.iterations",
+    );
+    bad(&|c| c.learning.states = 1_000_000_001, "learning.states");
+    bad(
+        &|c| c.experiment.closed_loop_s = 1e9,
+        "experiment.closed_loop_s",
+    );
+    bad(&|c| c.sim.step_s = 1e-9, "sim.step_s");
     bad(
         &|c| c.learning.inclination_bin_rad = 2.0,
         "learning.inclination_bin_rad",

@@ -44,6 +44,10 @@ use crate::demo::{csv_line, csv_reason, record_line};
 /// Largest pairs file accepted, bytes.
 pub const MAX_PAIRS_FILE_BYTES: u64 = 16 * 1024 * 1024;
 
+/// Most pairs accepted (a calibration needs tens; 100,000 fit in well
+/// under a second).
+pub const MAX_PAIRS: usize = 100_000;
+
 /// One hand position seen both ways.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointPair {
@@ -493,6 +497,13 @@ pub fn read_pairs_csv(bytes: &[u8], origin: &Path) -> Result<Vec<PointPair>, Cal
             break;
         }
         let line = record.position().map_or(0, |p| record_line(bytes, p));
+        if pairs.len() == MAX_PAIRS {
+            return Err(CalibrationError::Row {
+                path: origin.to_owned(),
+                line,
+                reason: format!("more than {MAX_PAIRS} pairs (the limit)"),
+            });
+        }
         let mut v = [0.0; 6];
         for (k, &c) in cols.iter().enumerate() {
             let text = record.get(c).unwrap_or("");

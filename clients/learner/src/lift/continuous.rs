@@ -186,9 +186,9 @@ pub fn fit(cfg: &LiftConfig, transitions: &[Transition]) -> Result<QuadraticQ, L
         // The ridge keeps the Gram matrix positive definite; a non-finite
         // transition is what can break it.
         return Err(LiftError::Config {
-            key: "transitions",
+            key: "the explored transitions (from the [sim] settings)",
             value: format!("{} transitions", transitions.len()),
-            rule: "finite height differences, steps and rewards",
+            rule: "must have finite height differences, steps and rewards",
         });
     };
     for _ in 0..MAX_SWEEPS {

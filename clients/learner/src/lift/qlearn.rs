@@ -228,6 +228,14 @@ impl Default for ExperimentConfig {
     }
 }
 
+/// The most inclination states accepted (the Q table is states x actions).
+pub const MAX_STATES: usize = 1001;
+/// The most actions accepted.
+pub const MAX_ACTIONS: usize = 64;
+/// The most iterations of one run accepted (each is a simulated step; a
+/// million take seconds, 1e12 would allocate terabytes).
+pub const MAX_ITERATIONS: usize = 1_000_000;
+
 /// A setting out of range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LiftError {
@@ -279,17 +287,22 @@ impl LiftConfig {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         check(
-            pos(s.table_length_m),
+            pos(s.table_length_m) && s.table_length_m <= 10.0,
             "sim.table_length_m",
             s.table_length_m,
-            "finite and > 0",
+            "in (0, 10] m",
         )?;
-        check(pos(s.step_s), "sim.step_s", s.step_s, "finite and > 0")?;
         check(
-            nonneg(s.lift_height_m),
+            s.step_s.is_finite() && (1e-3..=10.0).contains(&s.step_s),
+            "sim.step_s",
+            s.step_s,
+            "in [0.001, 10] s",
+        )?;
+        check(
+            nonneg(s.lift_height_m) && s.lift_height_m <= 2.0,
             "sim.lift_height_m",
             s.lift_height_m,
-            "finite and >= 0",
+            "in [0, 2] m",
         )?;
         check(
             nonneg(s.lift_height_jitter_m) && s.lift_height_jitter_m <= s.lift_height_m,
@@ -298,10 +311,10 @@ impl LiftConfig {
             "finite, >= 0 and at most lift_height_m",
         )?;
         check(
-            pos(s.lift_duration_s),
+            pos(s.lift_duration_s) && s.lift_duration_s <= 600.0,
             "sim.lift_duration_s",
             s.lift_duration_s,
-            "finite and > 0",
+            "in (0, 600] s",
         )?;
         check(
             nonneg(s.lift_duration_jitter_s) && s.lift_duration_jitter_s < s.lift_duration_s,
@@ -309,12 +322,17 @@ impl LiftConfig {
             s.lift_duration_jitter_s,
             "finite, >= 0 and less than lift_duration_s",
         )?;
-        check(nonneg(s.hold_s), "sim.hold_s", s.hold_s, "finite and >= 0")?;
         check(
-            nonneg(s.person_noise_m),
+            nonneg(s.hold_s) && s.hold_s <= 600.0,
+            "sim.hold_s",
+            s.hold_s,
+            "in [0, 600] s",
+        )?;
+        check(
+            nonneg(s.person_noise_m) && s.person_noise_m <= 1.0,
             "sim.person_noise_m",
             s.person_noise_m,
-            "finite and >= 0",
+            "in [0, 1] m",
         )?;
         check(
             pos(s.reset_inclination_rad) && s.reset_inclination_rad < std::f64::consts::FRAC_PI_2,
@@ -324,10 +342,10 @@ impl LiftConfig {
         )?;
         let l = &self.learning;
         check(
-            l.states >= 3 && l.states % 2 == 1,
+            l.states >= 3 && l.states % 2 == 1 && l.states <= MAX_STATES,
             "learning.states",
             l.states,
-            "odd and at least 3 (a level state in the middle)",
+            "odd, 3 to 1001 (a level state in the middle)",
         )?;
         check(
             pos(l.inclination_bin_rad) && l.inclination_bin_rad < std::f64::consts::FRAC_PI_2,
@@ -344,10 +362,10 @@ impl LiftConfig {
         )?;
         let steps = format!("{:?}", l.hand_steps_m);
         check(
-            l.hand_steps_m.len() >= 2,
+            (2..=MAX_ACTIONS).contains(&l.hand_steps_m.len()),
             "learning.hand_steps_m",
             &steps,
-            "at least 2 actions",
+            "2 to 64 actions",
         )?;
         check(
             l.hand_steps_m
@@ -391,22 +409,23 @@ impl LiftConfig {
         )?;
         let e = &self.experiment;
         check(
-            e.iterations >= 1,
+            (1..=MAX_ITERATIONS).contains(&e.iterations),
             "experiment.iterations",
             e.iterations,
-            "at least 1",
+            "1 to 1000000",
         )?;
         check(
-            e.extended_iterations == 0 || e.extended_iterations >= e.iterations,
+            e.extended_iterations == 0
+                || (e.iterations..=MAX_ITERATIONS).contains(&e.extended_iterations),
             "experiment.extended_iterations",
             e.extended_iterations,
-            "0 or at least iterations",
+            "0, or iterations to 1000000",
         )?;
         check(
-            pos(e.closed_loop_s),
+            pos(e.closed_loop_s) && e.closed_loop_s / s.step_s <= MAX_ITERATIONS as f64,
             "experiment.closed_loop_s",
             e.closed_loop_s,
-            "finite and > 0",
+            "finite, > 0 and at most 1000000 steps of sim.step_s",
         )?;
         let curve = format!("{:?}", e.curve_iterations);
         check(
