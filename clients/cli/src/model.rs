@@ -160,7 +160,11 @@ pub enum ModelFileError {
 /// Reads `path` into a task model (see the module docs for the format).
 pub fn load(path: &Path) -> Result<Box<TaskModel>, ModelFileError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ModelFileError::Io {
+    let text = apprentice_daemon::files::read_to_string_limited(
+        path,
+        apprentice_daemon::files::MAX_MODEL_FILE_BYTES,
+    )
+    .map_err(|source| ModelFileError::Io {
         file: file.clone(),
         source,
     })?;

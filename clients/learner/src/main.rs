@@ -282,7 +282,11 @@ fn lift_config(
 ) -> Result<apprentice_learner::lift::qlearn::LiftConfig, AnyError> {
     let cfg: apprentice_learner::lift::qlearn::LiftConfig = match path {
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            let text = apprentice_daemon::files::read_to_string_limited(
+                p,
+                apprentice_daemon::files::MAX_CONFIG_FILE_BYTES,
+            )
+            .map_err(|e| format!("{}: {e}", p.display()))?;
             toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
         }
         None => Default::default(),

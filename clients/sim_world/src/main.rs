@@ -244,7 +244,11 @@ fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
         None => WorldConfig::default_with(&overrides)?,
         Some(path) => {
             let name = path.display().to_string();
-            let text = std::fs::read_to_string(path).map_err(|source| AppError::ConfigFile {
+            let text = apprentice_daemon::files::read_to_string_limited(
+                path,
+                apprentice_daemon::files::MAX_CONFIG_FILE_BYTES,
+            )
+            .map_err(|source| AppError::ConfigFile {
                 path: name.clone(),
                 source,
             })?;

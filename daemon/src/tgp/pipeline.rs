@@ -229,10 +229,11 @@ impl TaskConfig {
     /// Reads and validates a task file.
     pub fn from_file(path: &Path) -> Result<Self, TaskConfigError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TaskConfigError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let text = crate::files::read_to_string_limited(path, crate::files::MAX_CONFIG_FILE_BYTES)
+            .map_err(|source| TaskConfigError::Io {
+                file: file.clone(),
+                source,
+            })?;
         Self::parse(&text, &file)
     }
 
