@@ -873,6 +873,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("PERCEPTION_STALE", sf::PERCEPTION_STALE),
                 ("SEPARATION_STOP", sf::SEPARATION_STOP),
                 ("SPEED_SCALED", sf::SPEED_SCALED),
+                ("SIMULATION_RELAXED", sf::SIMULATION_RELAXED),
             ],
         ),
         (
