@@ -8,7 +8,8 @@ the obstacle modes in turn, and prints a table per mode plus one JSON line.
     python3 scripts/pick_place_campaign.py --runs 200 --speed 1.0
 
 Per mode and in total (the JSON line: `<mode>_<key>` and `<key>`):
-runs; `placed_pct`; `contacts_while_moving` (summed over the runs: contact,
+runs; `placed_pct`; `placed_without_stop_pct` (placed with no separation
+stop: the issue's completion criterion); `contacts_while_moving` (summed over the runs: contact,
 i.e. separation < 0, while the robot moved); `contacts_at_standstill`
 (summed: contacts while it stood still, which speed-and-separation
 monitoring allows); `min_separation_while_moving_m` and `min_separation_m`
@@ -65,6 +66,11 @@ def summarize(rs):
         "runs": len(rs),
         "not_started": len(rs) - len(started),
         "placed_pct": 100.0 * placed / len(rs) if rs else None,
+        # Placed with no separation stop (runs that report the monitor).
+        "placed_without_stop_pct": (
+            100.0 * sum(1 for r in started if r.get("placed")
+                        and r.get("ssm_protective_stops") == 0) / len(rs)
+            if rs else None),
         "contacts_while_moving": moving,
         "contact_while_moving_runs": sum(1 for r in started if (r.get("contacts_while_moving") or 0) > 0),
         "contacts_at_standstill": standstill,
@@ -80,7 +86,8 @@ def summarize(rs):
 def line_of(name, s):
     pct = lambda v: "-" if v is None else f"{v:.0f} %"
     secs = lambda v: "-" if v is None else f"{v:.1f} s"
-    return (f"  {name:<11} runs {s['runs']:>3}  placed {pct(s['placed_pct']):>5}  "
+    return (f"  {name:<11} runs {s['runs']:>3}  placed {pct(s['placed_pct']):>5} "
+            f"(without a stop {pct(s['placed_without_stop_pct'])})  "
             f"contacts while moving {s['contacts_while_moving']:>3} "
             f"(in {s['contact_while_moving_runs']} runs)  at standstill {s['contacts_at_standstill']:>3}  "
             f"min separation moving {fmt_mm(s['min_separation_while_moving_m'])}, "
@@ -98,8 +105,8 @@ def main() -> int:
     ap.add_argument("--modes", default=",".join(MODES), help="comma-separated obstacle modes")
     ap.add_argument("--timeout-s", type=float, default=60.0, help="per-run task timeout")
     ap.add_argument("--daemon-config", default=None,
-                    help="daemon config file passed to the demo (e.g. a relaxed stale_cycles "
-                         "on a busy machine)")
+                    help="daemon config file passed to the demo (e.g. a larger stale_cycles "
+                         "with [simulation] relaxed = true on a busy machine)")
     ap.add_argument(
         "--cli",
         default=os.path.join(os.path.dirname(__file__), "..", "target", "release", "apprentice"),
