@@ -470,3 +470,13 @@ pub fn copy_transfer_samples(prefix: &str) -> PathBuf {
     }
     store
 }
+
+static ONE_STACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Held by a test that runs a whole stack doing heavy work (a task with the
+/// camera, a learner, a recorder): such tests of one file run one at a
+/// time, so that on a 2-core host none starves another's camera or
+/// recorder.
+pub fn one_stack() -> std::sync::MutexGuard<'static, ()> {
+    ONE_STACK.lock().unwrap_or_else(|e| e.into_inner())
+}

@@ -14,6 +14,7 @@ use shm_schemas::{CommandKind, CommandRequest, ErrorCode, MotionState};
 
 #[test]
 fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the_daemon() {
+    let _one = one_stack();
     let prefix = unique_prefix("learned");
     let store = copy_transfer_samples(&prefix);
     let model = store.join("model.toml");
@@ -207,6 +208,7 @@ fn apprentice_learner_demo(store: &std::path::Path) -> apprentice_learner::demo:
 /// stays stopped there.
 #[test]
 fn apprentice_run_executes_the_learned_task_to_a_new_goal_around_an_obstacle_placed_elsewhere() {
+    let _one = one_stack();
     let prefix = unique_prefix("run");
     let store = copy_transfer_samples(&prefix);
     let cfg = config_file(&prefix, 50);

@@ -112,5 +112,5 @@ fn pick_place_refuses_a_bad_obstacle_mode_and_speed() {
     let out = cli(&prefix, &["demo", "pick-place", "--speed", "3"]);
     assert_ne!(out.status.code(), Some(0));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--speed 3"), "{err}");
+    assert!(err.contains("--speed") && err.contains("'3'"), "{err}");
 }

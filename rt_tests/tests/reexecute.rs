@@ -12,15 +12,10 @@ use std::time::Duration;
 
 use apprentice_rt_tests::*;
 
-/// The tests here each run a whole stack and a recorder: one at a time, so
-/// on a 2-core host the recorder keeps up with the 250 Hz topics (its
-/// buffer spans 256 ms of them; a dropped sample makes re-execution
-/// refuse, as it should).
-static ONE_STACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn one_stack() -> std::sync::MutexGuard<'static, ()> {
-    ONE_STACK.lock().unwrap_or_else(|e| e.into_inner())
-}
+// The tests here each run a whole stack and a recorder: one at a time
+// (`one_stack`), so on a 2-core host the recorder keeps up with the 250 Hz
+// topics (its buffer spans 256 ms of them; a dropped sample makes
+// re-execution refuse, as it should).
 
 fn channel_messages(recording: &serde_json::Value, topic: &str) -> u64 {
     recording["channels"]
@@ -71,6 +66,7 @@ fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not
     println!("re-execution: exit {code:?} {r}");
     assert_eq!(code, Some(0), "{r}");
     assert_eq!(r["identical"], true, "{r}");
+    assert_eq!(r["file_end"]["end"], "complete", "{r}");
     assert_eq!(
         r["daemon_config_origin"],
         cfg.to_str().unwrap(),
@@ -92,6 +88,27 @@ fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not
             "{outputs} outputs compared of {recorded} recorded: {l}"
         );
     }
+
+    // Cut in half (copied off the robot before the recorder closed it):
+    // the cycles before the cut are re-executed and the damage is stated
+    // with its offset.
+    let bytes = std::fs::read(&mcap).unwrap();
+    let half = std::env::temp_dir().join(format!("{prefix}half.mcap"));
+    std::fs::write(&half, &bytes[..bytes.len() / 2]).unwrap();
+    let (code, h) = cli_json(&prefix, &["replay", half.to_str().unwrap(), "--reexecute"]);
+    println!("half: exit {code:?} {h}");
+    assert_eq!(code, Some(0), "{h}");
+    assert_eq!(h["identical"], true, "{h}");
+    assert_eq!(h["file_end"]["end"], "damaged", "{h}");
+    assert!(h["file_end"]["at"]["offset"].as_u64().unwrap() <= bytes.len() as u64 / 2);
+    assert!(h["ik"]["outputs"].as_u64().unwrap() < r["ik"]["outputs"].as_u64().unwrap());
+    let out = cli(&prefix, &["replay", half.to_str().unwrap(), "--reexecute"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("THE FILE IS DAMAGED at byte offset"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_file(&half);
 
     // What if the IK's position gain had been lower? Same inputs, other
     // commands: the first difference is named. The task loop's setpoints
