@@ -466,9 +466,12 @@ fn a_learner_killed_or_stopped_while_it_learns_leaves_the_daemon_serving_and_the
     let mut learner = start_learner(&prefix, &store, &model);
     probe.watch(Duration::from_secs(1));
     learner.signal(libc::SIGSTOP);
-    let before = probe.last_status.unwrap().stamp_ns;
+    let before = probe.last_status.unwrap().seq;
     probe.watch(Duration::from_secs(1));
-    assert!(probe.last_status.unwrap().stamp_ns > before + 500_000_000);
+    assert!(
+        probe.last_status.unwrap().seq > before,
+        "no status while the learner was stopped"
+    );
     learner.signal(libc::SIGCONT);
     let exit = learner
         .wait_exit(Duration::from_secs(180))

@@ -504,21 +504,26 @@ mod tests {
     use super::*;
     use apprentice_learner::lift::calibration::PointPair;
 
-    fn fitted(method: CalibrationMethod) -> Calibration {
+    /// The pair of `e` (external frame) under a known rigid map: a 0.4 rad
+    /// turn about z and a translation.
+    fn rigid_pair(e: [f64; 3]) -> PointPair {
         let (a, t) = (0.4f64, [0.1, -0.2, 0.3]);
+        let b = [
+            a.cos() * e[0] - a.sin() * e[1] + t[0],
+            a.sin() * e[0] + a.cos() * e[1] + t[1],
+            e[2] + t[2],
+        ];
+        PointPair::new(e, b)
+    }
+
+    fn fitted(method: CalibrationMethod) -> Calibration {
         let pairs: Vec<PointPair> = (0..12)
             .map(|i| {
-                let e = [
+                rigid_pair([
                     0.1 * (i % 3) as f64,
                     0.2 * ((i / 3) % 2) as f64,
                     0.05 * i as f64,
-                ];
-                let b = [
-                    a.cos() * e[0] - a.sin() * e[1] + t[0],
-                    a.sin() * e[0] + a.cos() * e[1] + t[1],
-                    e[2] + t[2],
-                ];
-                PointPair::new(e, b)
+                ])
             })
             .collect();
         calibrate(
@@ -534,20 +539,13 @@ mod tests {
     #[test]
     fn held_out_residuals_of_a_large_set_are_cross_validated_and_exact_for_exact_pairs() {
         // 5000 exact pairs of a rigid map: leave-one-out would be 5000 fits.
-        let (a, t) = (0.4f64, [0.1, -0.2, 0.3]);
         let pairs: Vec<PointPair> = (0..5000)
             .map(|i| {
-                let e = [
+                rigid_pair([
                     0.001 * (i % 97) as f64,
                     0.002 * (i % 89) as f64,
                     0.0005 * (i % 83) as f64,
-                ];
-                let b = [
-                    a.cos() * e[0] - a.sin() * e[1] + t[0],
-                    a.sin() * e[0] + a.cos() * e[1] + t[1],
-                    e[2] + t[2],
-                ];
-                PointPair::new(e, b)
+                ])
             })
             .collect();
         let r = leave_one_out_m(&pairs, CalibrationMethod::Rigid).unwrap();

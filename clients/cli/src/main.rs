@@ -439,15 +439,7 @@ pub struct Floats(pub Vec<f64>);
 fn parse_list(s: &str) -> Result<Floats, String> {
     let values: Result<Vec<f64>, String> = s
         .split(',')
-        .map(|t| {
-            let t = t.trim();
-            let v: f64 = t.parse().map_err(|_| format!("'{t}' is not a number"))?;
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(format!("'{t}' is not finite"))
-            }
-        })
+        .map(apprentice_daemon::numeric::finite)
         .collect();
     let values = values?;
     if values.len() > MAX_JOINTS {
