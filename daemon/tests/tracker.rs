@@ -358,6 +358,50 @@ fn an_occluded_disc_keeps_its_id_and_is_reassociated() {
 }
 
 #[test]
+fn a_disc_that_turns_while_hidden_is_reassociated_not_born_again() {
+    // Hidden for 6 frames (120 ms), it reverses at 0.5 m/s: it comes back
+    // 0.12 m from the track's coasting prediction, beyond the 5 cm gate.
+    // The missed frames widen the gate (max_speed x time unseen), so the
+    // track takes it again: one track, one id, measured at once.
+    let hidden = 12..18u64;
+    let y_at = |f: u64| {
+        let t_s = |k: u64| k as f64 * DT_NS as f64 * 1e-9;
+        if f < hidden.start {
+            0.3 - 0.5 * t_s(f)
+        } else {
+            0.3 - 0.5 * t_s(hidden.start) + 0.5 * t_s(f - hidden.start)
+        }
+    };
+    let mut r = Renderer::new(4, 10.0);
+    let mut px = pixels();
+    let mut tracker = Tracker::new(config()).unwrap();
+    let mut out = TrackerOutput::default();
+    let mut id = None;
+    for f in 0..26u64 {
+        let d = Disc::new(0, 0.5, y_at(f));
+        let discs = if hidden.contains(&f) { vec![] } else { vec![d] };
+        r.render(&discs, &mut px);
+        tracker
+            .process(&r.header((f + 1) * DT_NS), &px, &mut out)
+            .unwrap();
+        if f < 2 {
+            continue;
+        }
+        assert_eq!(out.tracks().len(), 1, "frame {f}: {:?}", out.tracks());
+        let t = out.tracks()[0];
+        assert_eq!(*id.get_or_insert(t.id), t.id, "frame {f}");
+        if f == hidden.end {
+            let predicted_off = planar_error(&t.base_p_m, &d.truth());
+            let e = planar_error(&t.measured_base_p_m.unwrap(), &d.truth());
+            assert!(
+                e < TOL_M,
+                "frame {f}: {e} (prediction was {predicted_off} m off)"
+            );
+        }
+    }
+}
+
+#[test]
 fn a_new_disc_is_confirmed_after_birth_frames() {
     let mut cfg = config();
     cfg.birth_frames = 4;

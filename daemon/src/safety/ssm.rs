@@ -21,8 +21,14 @@
 //!   the table; it cannot rise to a flange above its top).
 //! - `v_r = max(0, -v . n)`: the flange's speed towards the obstacle.
 //! - `T_r`: reaction time, measured per track: the age of its newest camera
-//!   measurement (camera latency + task loop delay) + one IK period + the
-//!   drive's latency.
+//!   measurement (camera latency + task loop delay, and the time it has
+//!   coasted unseen) + one IK period + the drive's latency. A track the
+//!   camera has not measured for a while (another obstacle hides it, or it
+//!   left the image) is not a blind spot: its Kalman prediction stands,
+//!   with `S_p` growing by `v_h` per second of age and `Z_d` by its
+//!   growing `sigma_p`, and its speed falls back to the bound once its
+//!   velocity sigma grows past `measured_velocity_sigma_max_m_s`. The
+//!   tracker drops it after `loss_frames`.
 //! - `T_s = max_i |qd_i| / a_joint`: the controlled stop decelerates every
 //!   joint with one scale at the joint acceleration limit
 //!   ([`crate::ik_loop`]), so the flange's speed falls linearly to zero
@@ -73,8 +79,8 @@ pub struct SsmConfig {
     pub drive_latency_s: f64,
     /// A separation stop ends once every `S_j - S_p(0)` reaches this, m.
     pub resume_margin_m: f64,
-    /// Tracks older than this (their sample or their newest measurement)
-    /// stop the arm, s: the monitor cannot see.
+    /// A tracks sample older than this, or a track hidden under the arm
+    /// whose measurement is older, stops the arm, s: the monitor cannot see.
     pub tracks_max_age_s: f64,
     /// A track that vanishes within this horizontal distance of the
     /// flange (plus its radius) was hidden by the arm, not gone, m.
@@ -204,6 +210,9 @@ pub struct SeparationMonitor {
     /// (their measurement ages: the arm stays stopped while any is held).
     hidden: Box<[TrackedObstacle; MAX_TRACKED_OBSTACLES]>,
     hidden_count: usize,
+    /// When each track of `tracks` was first seen (`stamp_ns` of the first
+    /// sample that held its id), by slot.
+    first_seen_ns: Box<[u64; MAX_TRACKED_OBSTACLES]>,
     /// The flange at the last evaluation (for the occlusion test).
     last_p_m: Option<Vector3<f64>>,
     have_tracks: bool,
@@ -233,6 +242,7 @@ impl SeparationMonitor {
             tracks: Box::default(),
             hidden: Box::new([TrackedObstacle::default(); MAX_TRACKED_OBSTACLES]),
             hidden_count: 0,
+            first_seen_ns: Box::new([0; MAX_TRACKED_OBSTACLES]),
             last_p_m: None,
             have_tracks: false,
             last_seq: None,
@@ -272,15 +282,33 @@ impl SeparationMonitor {
             return false;
         }
         self.last_seq = Some(t.seq);
+        self.update_first_seen(t);
         self.update_hidden(t);
         *self.tracks = *t;
         self.have_tracks = true;
         true
     }
 
+    /// Carries each track's first-seen stamp from the old sample to `new`
+    /// (by id); a new id is first seen now. Called before `tracks` becomes
+    /// `new`: `first_seen_ns` is then indexed by `new`'s slots.
+    fn update_first_seen(&mut self, new: &ObstacleTracks) {
+        let mut next = [0u64; MAX_TRACKED_OBSTACLES];
+        let old = self.tracks.active();
+        for (slot, n) in new.active().iter().enumerate() {
+            next[slot] = old
+                .iter()
+                .position(|o| o.id == n.id)
+                .map_or(new.stamp_ns, |k| self.first_seen_ns[k]);
+        }
+        *self.first_seen_ns = next;
+    }
+
     /// Occlusion: a track of the old sample missing from `new` that stood
     /// under the arm is held as hidden; a hidden track is let go once `new`
-    /// has a track of its class that the old sample did not (re-acquired).
+    /// has a track of its class first seen after the hidden one's last
+    /// measurement (re-acquired, maybe under a new id while the old one
+    /// still coasted). Needs `first_seen_ns` of `new` ([`Self::update_first_seen`]).
     fn update_hidden(&mut self, new: &ObstacleTracks) {
         let old = self.tracks.active();
         // Hold first, then release: a track dropped and re-born under a new
@@ -299,14 +327,15 @@ impl SeparationMonitor {
                 }
             }
         }
-        let born = |class_id: u32| {
-            new.active()
-                .iter()
-                .any(|n| n.class_id == class_id && !old.iter().any(|o| o.id == n.id))
+        let first_seen = &self.first_seen_ns;
+        let seen_since = |h: &TrackedObstacle| {
+            new.active().iter().enumerate().any(|(slot, n)| {
+                n.class_id == h.class_id && n.id != h.id && first_seen[slot] >= h.measured_stamp_ns
+            })
         };
         let mut k = 0;
         while k < self.hidden_count {
-            if born(self.hidden[k].class_id) {
+            if seen_since(&self.hidden[k]) {
                 self.hidden_count -= 1;
                 self.hidden[k] = self.hidden[self.hidden_count];
             } else {
@@ -370,13 +399,16 @@ impl SeparationMonitor {
             blind = true;
         }
         self.last_p_m = Some(*p_m);
+        let seen_count = self.tracks.active().len();
         let hidden = &self.hidden[..self.hidden_count];
-        for o in self.tracks.active().iter().chain(hidden) {
+        for (k, o) in self.tracks.active().iter().chain(hidden).enumerate() {
             let base = Vector3::from(o.base_p_m);
             let (d, n) = cylinder_distance(p_m, &base, o.radius_m, o.height_m);
             let separation = d - c.robot_radius_m;
             let measured_age_s = now_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
-            if measured_age_s > c.tracks_max_age_s {
+            // Under the arm the camera cannot see it come closer: stop. A
+            // track hidden elsewhere is a prediction (the module docs).
+            if k >= seen_count && measured_age_s > c.tracks_max_age_s {
                 blind = true;
             }
             let reaction_s = measured_age_s + c.ik_period_s + c.drive_latency_s;
@@ -650,6 +682,88 @@ mod tests {
         gone.count = 0;
         assert!(m.on_tracks(&gone, t + ms));
         assert_eq!(m.hidden_count(), 0);
+    }
+
+    #[test]
+    fn a_track_the_camera_lost_sight_of_is_a_growing_prediction_not_a_blind_spot() {
+        // Another obstacle hides a column from the camera: its track coasts
+        // while the others are measured. Far away it does not stop the arm;
+        // its protective distance grows with the age of its measurement.
+        let ms = 1_000_000;
+        let now = 1_000_000_000;
+        let p = Vector3::new(0.0, 0.0, 0.1);
+        let v = Vector3::new(0.1, 0.0, 0.0);
+        let coasting = |age_ms: u64, x: f64| {
+            let mut t = tracks(now, x, 0.0);
+            t.tracks[0].measured_stamp_ns = now - age_ms * ms;
+            t.tracks[0].velocity_sigma_m_s = 0.1;
+            t.tracks[0].base_v_m_s = [-0.3, 0.0, 0.0];
+            t
+        };
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&coasting(300, 0.6), now));
+        let far = m.evaluate(now, &p, &v, 0.1);
+        assert!(!far.stopped && far.scale == 1.0, "{far:?}");
+        // S_p grows by v_h = |v| + k sigma_v = 0.5 m/s per second of age.
+        let sp_at = |age_ms: u64| {
+            let mut m = SeparationMonitor::new(config());
+            assert!(m.on_tracks(&coasting(age_ms, 0.3), now));
+            m.evaluate(now, &p, &Vector3::zeros(), 0.0)
+                .protective_distance_m
+        };
+        assert!((sp_at(300) - sp_at(100) - 0.5 * 0.2).abs() < 1e-9);
+        // Close, it does stop.
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&coasting(300, 0.05 + 0.04 + 0.1), now));
+        assert!(m.evaluate(now, &p, &v, 0.1).stopped);
+    }
+
+    #[test]
+    fn a_hidden_track_is_let_go_when_its_class_was_seen_since_even_under_an_id_born_earlier() {
+        // The tracker lost a column (coasting id 1) and re-acquired it as
+        // id 2; then id 1 coasts under the flange and is dropped. Id 2,
+        // first seen after id 1's last measurement, is that column.
+        let ms = 1_000_000;
+        let now = 1_000_000_000;
+        let p = Vector3::new(0.0, 0.0, 0.3);
+        let mut m = SeparationMonitor::new(config());
+        let mut both = tracks(now, 0.02, 0.0);
+        both.tracks[0].measured_stamp_ns = now - 250 * ms;
+        both.tracks[1] = both.tracks[0];
+        both.tracks[1].id = 2;
+        both.tracks[1].base_p_m = [0.5, 0.0, 0.0];
+        both.tracks[1].measured_stamp_ns = now;
+        both.count = 2;
+        assert!(m.on_tracks(&both, now));
+        m.evaluate(now, &p, &Vector3::zeros(), 0.0);
+        let mut dropped = both;
+        dropped.seq += 1;
+        dropped.stamp_ns = now + 20 * ms;
+        dropped.tracks[0] = dropped.tracks[1];
+        dropped.count = 1;
+        assert!(m.on_tracks(&dropped, now + 20 * ms));
+        assert_eq!(m.hidden_count(), 0, "re-acquired before it vanished");
+        assert!(
+            !m.evaluate(now + 20 * ms, &p, &Vector3::zeros(), 0.0)
+                .stopped
+        );
+
+        // Without that second track, the same drop is held, and stops the arm.
+        let mut m = SeparationMonitor::new(config());
+        let mut one = both;
+        one.count = 1;
+        assert!(m.on_tracks(&one, now));
+        m.evaluate(now, &p, &Vector3::zeros(), 0.0);
+        let mut empty = one;
+        empty.seq += 1;
+        empty.stamp_ns = now + 20 * ms;
+        empty.count = 0;
+        assert!(m.on_tracks(&empty, now + 20 * ms));
+        assert_eq!(m.hidden_count(), 1);
+        assert!(
+            m.evaluate(now + 20 * ms, &p, &Vector3::zeros(), 0.0)
+                .stopped
+        );
     }
 
     #[test]

@@ -49,9 +49,9 @@
 //! 5. **Association** per class: all (track, detection) pairs whose distance
 //!    from the track's prediction (last position + velocity x elapsed time)
 //!    is within `gate_m` (`gate_m + max_speed_m_s x elapsed` for a track
-//!    that has no velocity yet), sorted by distance, assigned greedily (global
-//!    nearest neighbour, not optimal assignment; with the gate well below the
-//!    obstacle spacing the two coincide).
+//!    that has no velocity yet or has missed frames), sorted by distance,
+//!    assigned greedily (global nearest neighbour, not optimal assignment;
+//!    with the gate well below the obstacle spacing the two coincide).
 //! 6. **Life cycle**: an unassigned detection farther than the gate from
 //!    every track of its class starts a tentative track; a track is
 //!    confirmed at its `birth_frames`-th consecutive detection; a tentative
@@ -1509,11 +1509,17 @@ impl Tracker {
     fn associate(&mut self, stamp_ns: u64, out: &mut TrackerOutput) {
         let slots = self.config.max_tracks;
         // Predictions at this frame's stamp, and each track's gate: a track
-        // without a velocity may have moved at up to `max_speed_m_s`.
+        // without a velocity, or one that has missed frames (hidden by
+        // another obstacle, whose edge then biased its last centroids and
+        // velocity), may have moved at up to `max_speed_m_s` since it was
+        // seen. With the plain gate, the column came back out of the gate
+        // of its drifted prediction and was born again under a new id while
+        // the old track coasted on: two tracks of one column, one of them
+        // unmeasured for `loss_frames`.
         for t in self.tracks[..slots].iter_mut().filter(|t| t.active) {
             let dt = stamp_ns.saturating_sub(t.last_seen_ns) as f64 * 1e-9;
             t.predicted_m = t.last_p_m + t.v_m_s * dt;
-            t.gate_m = if t.has_v {
+            t.gate_m = if t.has_v && t.misses == 0 {
                 self.config.gate_m
             } else {
                 self.config.gate_m + self.config.max_speed_m_s * dt
