@@ -107,6 +107,8 @@ def main() -> int:
     ap.add_argument("--daemon-config", default=None,
                     help="daemon config file passed to the demo (e.g. a larger stale_cycles "
                          "with [simulation] relaxed = true on a busy machine)")
+    ap.add_argument("--out", default=None,
+                    help="also write every run's JSON (with its mode and seed) to this JSONL file")
     ap.add_argument(
         "--cli",
         default=os.path.join(os.path.dirname(__file__), "..", "target", "release", "apprentice"),
@@ -149,6 +151,9 @@ def main() -> int:
                  "reason": f"no JSON from the demo (exit {p.returncode}): {tail[0]}"}
         r["obstacle"], r["seed"] = mode, seed
         results.append(r)
+        if args.out:
+            with open(args.out, "a") as f:
+                f.write(json.dumps(r, sort_keys=True) + "\n")
         if r.get("started", True) and not r.get("no_output"):
             msg = (f"placed {r.get('placed')!s:<5}  moving contacts "
                    f"{r.get('contacts_while_moving', '?'):>2}  standstill "

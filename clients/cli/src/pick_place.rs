@@ -436,7 +436,7 @@ fn failure_reason(f: &FailureFacts) -> Option<String> {
             ));
         }
         Err(TaskError::Client(e @ ClientError::Refused { .. })) => {
-            return Some(e.to_string());
+            return Some(format!("{e}{}", daemon_state(f.end)));
         }
         Err(TaskError::Client(ClientError::Timeout { .. })) => {
             return Some(format!(
@@ -491,8 +491,18 @@ fn failure_reason(f: &FailureFacts) -> Option<String> {
 /// hold, safety flags [..]`, or nothing without a status.
 fn daemon_state(s: Option<&shm_schemas::DaemonStatus>) -> String {
     s.map_or(String::new(), |s| {
+        // A stale joint state leaves a fault hold for a hold, which refuses
+        // motions until `resume`: say so, or "on_hold" has no cause.
+        let stale = if s.stale_events > 0 {
+            format!(
+                ", joint state stale {} times (a host stall? see `--config` with a larger stale_cycles and [simulation] relaxed = true in the README)",
+                s.stale_events
+            )
+        } else {
+            String::new()
+        };
         format!(
-            "; the daemon: mode {}, safety flags [{}]",
+            "; the daemon: mode {}, safety flags [{}]{stale}",
             DaemonMode::from_u32(s.mode).map_or("unknown", DaemonMode::name),
             crate::monitor::safety_names(s.safety_flags).join(", ")
         )
