@@ -136,8 +136,10 @@ pub const PERCEPTION_MAX_AGE_LIMIT_S: f64 = 0.13;
 #[serde(deny_unknown_fields)]
 pub struct SafetySection {
     /// Lower corner of the Cartesian workspace box, base frame, m.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub workspace_min_m: [f64; 3],
     /// Upper corner of the Cartesian workspace box, base frame, m.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub workspace_max_m: [f64; 3],
     /// Margin inside the joint limits for joint targets, rad.
     pub joint_limit_margin_rad: f64,
@@ -746,6 +748,20 @@ mod tests {
                 "{to}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn a_workspace_corner_with_a_fourth_number_is_refused_not_cut_to_three() {
+        // toml 0.9 alone takes the first three numbers (crate::exact).
+        let e = refused(&DEFAULT_TOML.replacen(
+            "workspace_max_m = [0.9, 0.9, 1.2]",
+            "workspace_max_m = [0.9, 0.9, 1.2, 1.0]",
+            1,
+        ));
+        assert!(
+            e.contains("z.toml") && e.contains("workspace_max_m") && e.contains("invalid length 4"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -43,3 +43,29 @@ pub fn read_to_string_limited(path: &Path, limit: u64) -> Result<String, Error> 
     }
     Ok(text)
 }
+
+/// An input the user gave that cannot be used (a file, a config, an
+/// argument): exit code 2 in every binary (docs/LIMITS.md), where a refusal
+/// or a failure is 1. Wrap a message in it where the error is a string.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl core::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// Whether `e` is about unusable input: a [`BadInput`], or one of the
+/// daemon crate's file and config errors (URDF, daemon config, task config,
+/// task model). Binaries add their own reader errors.
+pub fn is_bad_input(e: &(dyn std::error::Error + 'static)) -> bool {
+    e.is::<BadInput>()
+        || e.is::<crate::robot::RobotError>()
+        || e.is::<crate::config::ConfigError>()
+        || e.is::<crate::tgp::pipeline::TaskConfigError>()
+        || e.is::<crate::tgp::pipeline::ModelError>()
+        || e.is::<toml::de::Error>()
+}

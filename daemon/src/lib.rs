@@ -10,6 +10,7 @@
 pub mod bus;
 pub mod command_check;
 pub mod config;
+pub mod exact;
 pub mod files;
 pub mod handoff;
 pub mod ik;

@@ -17,7 +17,7 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// Apprentice controller daemon: 250 Hz IK loop, 50 Hz task loop, safety layer.
 #[derive(Debug, Parser)]
-#[command(name = "apprentice-daemon", version)]
+#[command(name = "apprentice-daemon", version, allow_negative_numbers = true)]
 struct Args {
     /// Configuration file (TOML); default: the embedded config/daemon.toml.
     #[arg(long)]

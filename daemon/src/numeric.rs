@@ -9,6 +9,9 @@
 //! assert!(timeout_s("1e308").unwrap_err().contains("(0, 86400] s"));
 //! assert!(timeout_s("NaN").unwrap_err().contains("not finite"));
 //! assert!(check("speed", 3.0, 0.0..=2.0, "m/s").is_err());
+//! assert!(apprentice_daemon::numeric::position_m("0.45,1e308,0.13")
+//!     .unwrap_err()
+//!     .contains("y = 1e308 is outside [-100, 100] m"));
 //! ```
 
 use std::ops::RangeInclusive;
@@ -20,6 +23,32 @@ pub const MAX_TIMEOUT_S: f64 = 86_400.0;
 /// The fastest flange speed a tool may ask for, m/s (the daemon's own
 /// limit, `safety.setpoint_max_speed_m_s`, is checked by the daemon).
 pub const MAX_SPEED_M_S: f64 = 2.0;
+
+/// The farthest a position argument may be from the base, per coordinate,
+/// m (a robot reaches about a metre; the daemon's workspace box is within
+/// 2 m).
+pub const MAX_POSITION_M: f64 = 100.0;
+
+/// Parses `x,y,z`: a position, base frame, m, each coordinate finite and
+/// within [`MAX_POSITION_M`].
+///
+/// # Errors
+/// Not three numbers, or a coordinate not finite or out of range.
+pub fn position_m(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [x, y, z] = parts[..] else {
+        return Err(format!("expected three numbers x,y,z, got {s:?}"));
+    };
+    let mut out = [0.0; 3];
+    for (o, (axis, t)) in out
+        .iter_mut()
+        .zip(["x", "y", "z"].into_iter().zip([x, y, z]))
+    {
+        let v = finite(t)?;
+        *o = check(axis, v, -MAX_POSITION_M..=MAX_POSITION_M, "m")?;
+    }
+    Ok(out)
+}
 
 /// Parses a finite number.
 ///
@@ -132,6 +161,21 @@ pub fn duration_saturating(seconds: f64) -> Duration {
         return Duration::ZERO;
     }
     Duration::from_secs_f64(seconds.clamp(0.0, MAX_TIMEOUT_S))
+}
+
+/// `cmd` and every subcommand, recursively, taking `-1` or `-0.5` as an
+/// argument's value rather than as an unknown flag (clap does not propagate
+/// the setting): `--x -0.3` is a number a user types.
+pub fn with_negative_numbers(cmd: clap::Command) -> clap::Command {
+    cmd.allow_negative_numbers(true)
+        .mut_subcommands(with_negative_numbers)
+}
+
+/// Parses the command line of `P` with [`with_negative_numbers`]; exits
+/// with clap's message and code 2 on a bad argument, like `P::parse`.
+pub fn parse_args<P: clap::Parser>() -> P {
+    let matches = with_negative_numbers(P::command()).get_matches();
+    P::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
 #[cfg(test)]

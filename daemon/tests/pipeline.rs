@@ -205,6 +205,21 @@ fn start_far_from_the_nominal_start_is_refused() {
 }
 
 #[test]
+fn an_sqp_budget_of_2_pow_63_is_refused_with_its_key() {
+    // toml 0.9 reads 9223372036854775808 (beyond TOML's i64) into a usize.
+    let text = apprentice_daemon::tgp::pipeline::EMBEDDED_TASK_TOML.replacen(
+        "sqp_iterations = 2",
+        "sqp_iterations = 9223372036854775808",
+        1,
+    );
+    let e = TaskConfig::parse(&text, "t.toml").unwrap_err().to_string();
+    assert!(
+        e.contains("t.toml") && e.contains("mpc.sqp_iterations"),
+        "{e}"
+    );
+}
+
+#[test]
 fn without_obstacles_the_setpoints_follow_the_nominal_exactly_and_finish() {
     let cfg = TaskConfig::embedded().unwrap();
     let n = TaskGenerator::new(&cfg).unwrap().nominal().len();

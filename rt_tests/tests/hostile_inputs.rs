@@ -99,6 +99,11 @@ fn a_daemon_config_that_switches_a_safety_check_off_is_refused_with_key_and_rang
             "robot = \"pandaa\"",
             vec!["`robot` = \"pandaa\"", "unknown robot"],
         ),
+        (
+            "workspace_max_m = [0.9, 0.9, 1.2]",
+            "workspace_max_m = [0.9, 0.9, 1.2, 1.0]",
+            vec!["workspace_max_m", "invalid length 4"],
+        ),
     ] {
         assert!(base.contains(from), "{from}");
         let cfg = temp_file(&prefix, "daemon.toml", &base.replacen(from, to, 1));
@@ -112,4 +117,57 @@ fn a_daemon_config_that_switches_a_safety_check_off_is_refused_with_key_and_rang
         );
         let _ = std::fs::remove_file(&cfg);
     }
+}
+
+#[test]
+fn a_calibration_that_cannot_be_fitted_names_its_pairs_file() {
+    let prefix = unique_prefix("hostile_calib");
+    let header = "ext_x_m,ext_y_m,ext_z_m,base_x_m,base_y_m,base_z_m\n";
+    for (rows, needles) in [
+        ("0,0,0,0,0,0\n1,0,0,1,0,0\n", vec!["point pair(s)"]),
+        (
+            "0,0,0,0,0,0\n1,0,0,1,0,0\n2,0,0,2,0,0\n3,0,0,3,0,0\n4,0,0,4,0,0\n",
+            vec!["degenerate (collinear)"],
+        ),
+        (
+            "0,0,0,0,0,0\n1,0,0,1e308,0,0\n",
+            vec![":3:", "beyond 1000 m"],
+        ),
+    ] {
+        let pairs = temp_file(&prefix, "pairs.csv", &format!("{header}{rows}"));
+        let path = pairs.to_str().unwrap();
+        let mut needles = needles;
+        needles.push(path);
+        refused("apprentice", &["calibrate", path], &needles);
+        let _ = std::fs::remove_file(&pairs);
+    }
+}
+
+#[test]
+fn a_demo_whose_daemon_refuses_the_urdf_says_why() {
+    let prefix = unique_prefix("hostile_demo_urdf");
+    let urdf = temp_file(&prefix, "robot.urdf", "<robto></robto>\n");
+    let path = urdf.to_str().unwrap();
+    let out = run(
+        "apprentice",
+        &[
+            "--bus-prefix",
+            &prefix,
+            "demo",
+            "reach",
+            "--no-rt",
+            "--robot",
+            path,
+            "--json",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("apprentice-daemon exited unexpectedly")
+            && stderr.contains(path)
+            && stderr.contains("the root element is <robto>"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_file(&urdf);
 }

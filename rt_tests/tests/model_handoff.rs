@@ -250,13 +250,30 @@ fn an_invalid_model_is_rejected_with_its_reason_and_the_old_model_stays_active()
     );
 
     // A point outside the MPC workspace box and a theta that is not
-    // positive definite (sigma 0 gives theta = 0).
+    // positive definite (an explicit theta_m2 with a negative eigenvalue;
+    // sigma_m = 0 is refused by the CLI before it is sent, exit 2).
     let mut out = pts.clone();
     out[5][2] = 0.01;
     let (code, v) = push(&prefix, "out.toml", &model_toml(204, &out, [0.05, 0.05]));
     assert_eq!(code, Some(3), "{v}");
     assert_eq!(v["error"], ModelRejection::OutsideWorkspace.name(), "{v}");
-    let (code, v) = push(&prefix, "theta.toml", &model_toml(205, &pts, [0.05, 0.0]));
+    let (code, v) = push(&prefix, "sigma0.toml", &model_toml(205, &pts, [0.05, 0.0]));
+    assert_eq!(code, Some(2), "{v}");
+    assert_eq!(v["error"], "bad_input", "{v}");
+    assert!(
+        v["message"]
+            .as_str()
+            .unwrap()
+            .contains("`obstacle_term[1].sigma_m`: 0: must be finite and > 0"),
+        "{v}"
+    );
+    let not_pd = model_toml(205, &pts, [0.05, 0.05]).replacen(
+        "sigma_m = 0.05\nweight = 9.0",
+        "theta_m2 = [[0.0025, 0.0, 0.0], [0.0, -0.0025, 0.0], [0.0, 0.0, 0.0025]]\nweight = 9.0",
+        1,
+    );
+    assert!(not_pd.contains("theta_m2"));
+    let (code, v) = push(&prefix, "theta.toml", &not_pd);
     assert_eq!(code, Some(3), "{v}");
     assert_eq!(
         v["error"],

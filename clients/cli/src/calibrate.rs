@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use apprentice_learner::lift::calibration::{
-    Calibration, CalibrationConfig, CalibrationError, CalibrationMethod, PointPair, Residuals,
-    calibrate, read_pairs_csv_file,
+    Calibration, CalibrationConfig, CalibrationMethod, PointPair, Residuals, calibrate,
+    read_pairs_csv_file,
 };
 use apprentice_learner::lift::frames::{Rigid, RobotExternal, RobotInternal};
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -193,6 +193,7 @@ pub struct CalibrationFile {
     /// Pairs it was fitted to.
     pub pairs: Option<usize>,
     /// External (motion capture, torso body) to internal (base), row-major.
+    #[serde(deserialize_with = "apprentice_daemon::exact::matrix")]
     pub internal_from_external: [[f64; 4]; 4],
     /// The uniform scale.
     pub scale: Option<f64>,
@@ -327,7 +328,7 @@ impl CalibrationFile {
     }
 }
 
-fn input_error(e: &CalibrationError, json: bool) -> ExitCode {
+fn input_error(e: &dyn std::fmt::Display, json: bool) -> ExitCode {
     if json {
         println!(
             "{}",
@@ -352,7 +353,11 @@ pub fn run(o: &CalibrateOptions) -> Result<ExitCode, AnyError> {
         };
         match calibrate(&pairs, &cfg) {
             Ok(c) => fits.push((c, leave_one_out_m(&pairs, method))),
-            Err(e) if method == o.method => return Ok(input_error(&e, o.json)),
+            // The fit's own errors (too few pairs, degenerate points) are
+            // about the file's contents: name it.
+            Err(e) if method == o.method => {
+                return Ok(input_error(&format!("{}: {e}", o.pairs.display()), o.json));
+            }
             // Another estimate's failure (e.g. affine on coplanar points)
             // is reported below as missing, not fatal.
             Err(_) => {}

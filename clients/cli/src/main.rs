@@ -466,14 +466,21 @@ fn parse_vec4(s: &str) -> Result<[f64; 4], String> {
 type AnyError = Box<dyn std::error::Error>;
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = apprentice_daemon::numeric::parse_args();
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("apprentice: error: {e}");
-            ExitCode::from(1)
+            ExitCode::from(exit_code_of(e.as_ref()))
         }
     }
+}
+
+/// 2 for unusable input (a file, a config, an argument), 1 for a refusal
+/// or a failure (docs/LIMITS.md).
+fn exit_code_of(e: &(dyn std::error::Error + 'static)) -> u8 {
+    let input = apprentice_learner::is_bad_input(e) || e.is::<model::ModelFileError>();
+    if input { 2 } else { 1 }
 }
 
 fn run(cli: Cli) -> Result<ExitCode, AnyError> {
@@ -1006,14 +1013,15 @@ fn simple(prefix: Option<&str>, kind: CommandKind, done: &str) -> Result<ExitCod
     Ok(ExitCode::SUCCESS)
 }
 
-fn joints_for(model: &RobotModel, q: &[f64]) -> Result<JointVector, AnyError> {
+/// `q` (the argument `flag`) as a joint vector of `model`.
+fn joints_for(model: &RobotModel, q: &[f64], flag: &str) -> Result<JointVector, AnyError> {
     let n = model.joint_count();
     if q.len() != n {
-        return Err(format!(
-            "--q has {} values; robot '{}' has {n} joints",
+        return Err(apprentice_daemon::files::BadInput(format!(
+            "{flag} has {} values; robot '{}' has {n} joints",
             q.len(),
             model.name
-        )
+        ))
         .into());
     }
     let mut v = JointVector::zeros();
@@ -1023,7 +1031,7 @@ fn joints_for(model: &RobotModel, q: &[f64]) -> Result<JointVector, AnyError> {
 
 fn kin_fk(robot: &str, q: &[f64], json: bool) -> Result<ExitCode, AnyError> {
     let model = RobotModel::load(robot)?;
-    let q = joints_for(&model, q)?;
+    let q = joints_for(&model, q, "--q")?;
     let (p, quat) = pose_to_arrays(&model.fk(&q));
     if json {
         println!("{}", json!({"position_m": p, "orientation_xyzw": quat}));
@@ -1051,7 +1059,7 @@ fn kin_ik(
     let model = RobotModel::load(robot)?;
     let n = model.joint_count();
     let q_seed = match seed {
-        Some(s) => joints_for(&model, &s)?,
+        Some(s) => joints_for(&model, &s, "--seed")?,
         None => model.home(),
     };
     let orientation = quat.unwrap_or([0.0, 0.0, 0.0, 1.0]);

@@ -87,7 +87,9 @@ struct DmpSection {
     execution_time_s: f64,
     alpha_y: f64,
     beta_y: f64,
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     start_m: [f64; 3],
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     goal_m: [f64; 3],
     /// One row per axis (x, y, z), the same length each.
     weights: Vec<Vec<f64>>,
@@ -104,6 +106,7 @@ struct PathSection {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct NominalSection {
+    #[serde(deserialize_with = "apprentice_daemon::exact::vec_of_arrays")]
     points_m: Vec<[f64; 3]>,
     #[serde(default)]
     wait: Vec<usize>,
@@ -113,6 +116,7 @@ struct NominalSection {
 #[serde(deny_unknown_fields)]
 struct TermSection {
     class: Option<String>,
+    #[serde(default, deserialize_with = "apprentice_daemon::exact::option_matrix")]
     theta_m2: Option<[[f64; 3]; 3]>,
     sigma_m: Option<f64>,
     weight: f64,
@@ -259,7 +263,14 @@ pub fn parse(text: &str, file: &str) -> Result<Box<TaskModel>, ModelFileError> {
         }
         let theta_m2 = match (t.theta_m2, t.sigma_m) {
             (Some(rows), None) => Matrix3::from_fn(|r, c| rows[r][c]),
-            (None, Some(s)) => Matrix3::identity() * (s * s),
+            // A standard deviation: a negative one is a typo, not its square.
+            (None, Some(s)) if s.is_finite() && s > 0.0 => Matrix3::identity() * (s * s),
+            (None, Some(s)) => {
+                return Err(bad(
+                    &key("sigma_m"),
+                    format!("{s}: must be finite and > 0 (a standard deviation, m)"),
+                ));
+            }
             _ => {
                 return Err(bad(
                     &key("theta_m2"),
@@ -443,7 +454,19 @@ fn push_with(
     if !(timeout_s.is_finite() && timeout_s > 0.0) {
         return Err(format!("--timeout {timeout_s}: must be a positive number of seconds").into());
     }
-    let mut model = load(file)?;
+    let mut model = match load(file) {
+        Ok(m) => m,
+        Err(e) => {
+            // A JSON reader gets the refusal on stdout too (exit 2).
+            if json_out {
+                println!(
+                    "{}",
+                    json!({"error": "bad_input", "message": e.to_string()})
+                );
+            }
+            return Err(e.into());
+        }
+    };
     let id = model.model_id;
     let (points, classes) = (model.point_count, model.class_count);
     let period_s = model.period_ns as f64 * 1e-9;
@@ -571,6 +594,18 @@ mod tests {
         assert!(e.contains("`obstacle_term[0].class`: \"green\""), "{e}");
         let e = err("model_id = 4\n[nominal]\npoints_m = []\n[[obstacle_term]]\nweight = 1.0\n");
         assert!(e.contains("`obstacle_term[0].theta_m2`"), "{e}");
+        let e = err(
+            "model_id = 4\n[nominal]\npoints_m = []\n[[obstacle_term]]\nsigma_m = -0.05\nweight = 1.0\n",
+        );
+        assert!(
+            e.contains("`obstacle_term[0].sigma_m`: -0.05: must be finite and > 0"),
+            "{e}"
+        );
+        let e = err("model_id = 4\n[nominal]\npoints_m = [[0.3, 0.0, 0.5, 1.0]]\n");
+        assert!(
+            e.contains("invalid length 4") && e.contains("points_m"),
+            "{e}"
+        );
         let e = err("model_id = 4\nbogus = 1\n");
         assert!(e.contains("unknown field `bogus`"), "{e}");
         let e = err(

@@ -55,12 +55,15 @@ pub enum SuperviseError {
         source: std::io::Error,
     },
     /// A child exited during start-up or operation.
-    #[error("{name} exited unexpectedly ({status})")]
+    #[error("{name} exited unexpectedly ({status}){said}")]
     ChildExited {
         /// Which child.
         name: &'static str,
         /// How.
         status: ExitStatus,
+        /// What it said last on stderr when that was silenced (`quiet`):
+        /// `": <line>"`, or empty.
+        said: String,
     },
     /// A daemon already runs on the prefix.
     #[error("a daemon is already running on bus prefix '{0}'; stop it first or use --bus-prefix")]
@@ -108,6 +111,20 @@ pub struct Stack {
     children: Vec<(&'static str, Child)>,
     /// Bus prefix used.
     pub prefix: String,
+    /// Where the daemon's stderr goes when `quiet` (its refusal of a bad
+    /// config or URDF is the reason a start fails).
+    daemon_log: Option<PathBuf>,
+}
+
+/// `": <the file's last non-empty line>"` (at most 1 KiB of it), or empty.
+fn last_line(path: &Path) -> String {
+    let text = std::fs::read(path).unwrap_or_default();
+    let tail = &text[text.len().saturating_sub(1024)..];
+    String::from_utf8_lossy(tail)
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .map_or(String::new(), |l| format!(": {}", l.trim()))
 }
 
 fn cleanup_dead_nodes(prefix: &str) -> u64 {
@@ -137,9 +154,13 @@ impl Stack {
         }
         let daemon = sibling_binary("apprentice-daemon")?;
         let servo = sibling_binary("apprentice-sim-servo")?;
+        let daemon_log = opts
+            .quiet
+            .then(|| std::env::temp_dir().join(format!("{prefix}daemon.stderr")));
         let mut stack = Stack {
             children: Vec::new(),
             prefix: prefix.clone(),
+            daemon_log: daemon_log.clone(),
         };
         let stderr = || {
             if opts.quiet {
@@ -149,9 +170,16 @@ impl Stack {
             }
         };
         let mut cmd = Command::new(&daemon);
+        let daemon_err = match daemon_log
+            .as_ref()
+            .and_then(|p| std::fs::File::create(p).ok())
+        {
+            Some(f) => Stdio::from(f),
+            None => stderr(),
+        };
         cmd.arg("--bus-prefix")
             .arg(&prefix)
-            .stderr(stderr())
+            .stderr(daemon_err)
             .stdout(stderr());
         if let Some(r) = &opts.robot {
             cmd.arg("--robot").arg(r);
@@ -219,7 +247,11 @@ impl Stack {
         let start = Instant::now();
         while start.elapsed() < timeout {
             if let Some((name, status)) = self.exited_child() {
-                return Err(SuperviseError::ChildExited { name, status });
+                let said = match (&self.daemon_log, name) {
+                    (Some(log), "apprentice-daemon") => last_line(log),
+                    _ => String::new(),
+                };
+                return Err(SuperviseError::ChildExited { name, status, said });
             }
             if let Ok(s) = client.status(Duration::from_millis(200))
                 && DaemonMode::from_u32(s.mode).is_some_and(|m| m != DaemonMode::Starting)
@@ -299,6 +331,9 @@ impl Drop for Stack {
     fn drop(&mut self) {
         if !self.children.is_empty() {
             self.stop();
+        }
+        if let Some(log) = &self.daemon_log {
+            let _ = std::fs::remove_file(log);
         }
     }
 }

@@ -581,6 +581,7 @@ pub struct DemoObstacle {
     /// Obstacle class (as in the task model: "red", "blue", ...).
     pub class: String,
     /// Position, base frame, m.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub base_p_m: [f64; 3],
 }
 
@@ -613,6 +614,38 @@ pub struct Manifest {
     #[serde(default)]
     pub demonstrations: Vec<DemoEntry>,
 }
+
+impl Manifest {
+    /// The numbers a learner uses: finite durations and obstacle positions
+    /// within [`MAX_OBSTACLE_COORDINATE_M`] (`Err`: the key and why).
+    fn check(&self) -> Result<(), String> {
+        for (i, d) in self.demonstrations.iter().enumerate() {
+            if !(d.duration_s.is_finite() && d.duration_s >= 0.0) {
+                return Err(format!(
+                    "demonstrations[{i}].duration_s = {}: must be finite and >= 0",
+                    d.duration_s
+                ));
+            }
+            for (j, o) in d.obstacles.iter().enumerate() {
+                if !o
+                    .base_p_m
+                    .iter()
+                    .all(|v| v.is_finite() && v.abs() <= MAX_OBSTACLE_COORDINATE_M)
+                {
+                    return Err(format!(
+                        "demonstrations[{i}].obstacles[{j}].base_p_m = {:?}: each coordinate must be finite and within {MAX_OBSTACLE_COORDINATE_M} m",
+                        o.base_p_m
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Largest obstacle coordinate a manifest may give, m (a robot's reach is
+/// about a metre; this only refuses what cannot be a position).
+pub const MAX_OBSTACLE_COORDINATE_M: f64 = 100.0;
 
 /// The file name of a task's manifest.
 pub const MANIFEST_FILE: &str = "manifest.toml";
@@ -712,6 +745,9 @@ impl Store {
                 path,
                 reason: format!("version {} (this build reads version 1)", m.version),
             });
+        }
+        if let Err(reason) = m.check() {
+            return Err(DemoError::Manifest { path, reason });
         }
         Ok(m)
     }

@@ -23,3 +23,12 @@ pub mod nominal;
 pub mod pipeline;
 pub mod plot;
 pub mod teacher;
+
+/// Whether `e` is about unusable input (exit code 2, docs/LIMITS.md): the
+/// daemon crate's readers ([`apprentice_daemon::files::is_bad_input`]) and
+/// this crate's (demonstration store, calibration pairs).
+pub fn is_bad_input(e: &(dyn std::error::Error + 'static)) -> bool {
+    apprentice_daemon::files::is_bad_input(e)
+        || e.is::<demo::DemoError>()
+        || e.is::<lift::calibration::CalibrationError>()
+}

@@ -30,6 +30,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::rc::Rc;
 
+use apprentice_daemon::files::BadInput;
 use apprentice_daemon::tgp::mpc::utility::ObstacleDims;
 use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_learner::demo::{DemoObstacle, Store};
@@ -235,7 +236,7 @@ type AnyError = Box<dyn std::error::Error>;
 
 fn main() -> ExitCode {
     lower_priority();
-    let cli = Cli::parse();
+    let cli: Cli = apprentice_daemon::numeric::parse_args();
     let r = match cli.command {
         Cmd::Learn(args) => learn(&args).map(|adopted| {
             if adopted {
@@ -258,7 +259,13 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("apprentice-learner: {e}");
-            ExitCode::FAILURE
+            // 2: unusable input (a file, a config); 1: a failure
+            // (docs/LIMITS.md).
+            ExitCode::from(if apprentice_learner::is_bad_input(e.as_ref()) {
+                2
+            } else {
+                1
+            })
         }
     }
 }
@@ -286,14 +293,16 @@ fn lift_config(
                 p,
                 apprentice_daemon::files::MAX_CONFIG_FILE_BYTES,
             )
-            .map_err(|e| format!("{}: {e}", p.display()))?;
-            toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?
+            .map_err(|e| BadInput(format!("{}: {e}", p.display())))?;
+            toml::from_str(&text).map_err(|e| BadInput(format!("{}: {e}", p.display())))?
         }
         None => Default::default(),
     };
-    cfg.validate().map_err(|e| match path {
-        Some(p) => format!("{}: {e}", p.display()),
-        None => e.to_string(),
+    cfg.validate().map_err(|e| {
+        BadInput(match path {
+            Some(p) => format!("{}: {e}", p.display()),
+            None => e.to_string(),
+        })
     })?;
     Ok(cfg)
 }

@@ -233,16 +233,9 @@ impl Generalise {
     }
 }
 
-/// `x,y,z` as three finite numbers (a command-line value).
+/// `x,y,z`: a position (a command-line value, `numeric::position_m`).
 pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
-        _ => Err(format!("expected three finite numbers x,y,z, got {s:?}")),
-    }
+    apprentice_daemon::numeric::position_m(s)
 }
 
 /// What the pipeline learned.

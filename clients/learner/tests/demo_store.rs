@@ -234,3 +234,33 @@ fn names_and_manifests_cannot_escape_the_store() {
     let e = store.load("t").unwrap_err().to_string();
     assert!(e.contains("manifest.toml"), "{e}");
 }
+
+#[test]
+fn a_manifest_obstacle_at_nan_or_with_a_fourth_coordinate_is_refused_with_its_key() {
+    let root = scratch("manifest_numbers");
+    let store = Store::new(&root);
+    let d = parse("t_s,x_m,y_m,z_m\n0,0,0,0\n1,0,0,0\n").unwrap();
+    let obstacle = apprentice_learner::demo::DemoObstacle {
+        class: "red".into(),
+        base_p_m: [0.53, 0.1, 0.0],
+    };
+    store.add("t", "a", &d, "t", vec![obstacle], 0).unwrap();
+    let manifest = root.join("t/manifest.toml");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    assert!(store.load("t").is_ok());
+    for (to, says) in [
+        (
+            "[0.53, nan, 0.0]",
+            "demonstrations[0].obstacles[0].base_p_m",
+        ),
+        (
+            "[0.53, 1e300, 0.0]",
+            "demonstrations[0].obstacles[0].base_p_m",
+        ),
+        ("[0.53, 0.1, 0.0, 7.0]", "invalid length 4"),
+    ] {
+        std::fs::write(&manifest, text.replace("[0.53, 0.1, 0.0]", to)).unwrap();
+        let e = store.load("t").unwrap_err().to_string();
+        assert!(e.contains("manifest.toml") && e.contains(says), "{to}: {e}");
+    }
+}

@@ -310,6 +310,10 @@ fn bad_pairs_files_name_the_file_line_and_column() {
         &["pairs.csv:2:", "not finite"],
     );
     check(
+        &format!("{header}1,2,3,4,5,6\n1,2,3,1e308,5,6\n"),
+        &["pairs.csv:3:", "base_x_m", "beyond 1000 m"],
+    );
+    check(
         "ext_x_m,ext_y_m,base_x_m,base_y_m,base_z_m\n1,2,3,4,5\n",
         &["pairs.csv:1:", "missing column ext_z_m"],
     );
@@ -343,7 +347,8 @@ fn a_pairs_file_beyond_the_pair_limit_is_refused_at_its_line() {
     use apprentice_learner::lift::calibration::MAX_PAIRS;
     let mut text = String::from("ext_x_m,ext_y_m,ext_z_m,base_x_m,base_y_m,base_z_m\n");
     for i in 0..=MAX_PAIRS {
-        text.push_str(&format!("{i},0,0,{i},0,0\n"));
+        let x = i as f64 * 1e-3;
+        text.push_str(&format!("{x},0,0,{x},0,0\n"));
     }
     let e = read_pairs_csv(text.as_bytes(), Path::new("big.csv")).unwrap_err();
     let m = e.to_string();

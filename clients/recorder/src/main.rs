@@ -44,7 +44,12 @@ use shm_schemas::services::OpenError;
 /// to an MCAP file with zstd chunks: exact `#[repr(C)]` channels for replay
 /// and Foxglove JSON views.
 #[derive(Debug, Parser)]
-#[command(name = "apprentice-recorder", version, about)]
+#[command(
+    name = "apprentice-recorder",
+    version,
+    about,
+    allow_negative_numbers = true
+)]
 struct Args {
     /// Output file (default: apprentice-YYYYMMDD-HHMMSS.mcap, UTC).
     #[arg(short = 'o', long = "output", value_name = "FILE.mcap")]

@@ -780,8 +780,9 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
     let mut robot: Option<String> = None;
     let mut urdf: Option<String> = None;
     // Damage is reported by the message read (`Inputs::read`); here the
-    // records before it are what there is.
-    let _ = crate::walk::walk(buf, |record, _| {
+    // records before it are what there is, and missing metadata says where
+    // the file stopped.
+    let end = crate::walk::walk(buf, |record, _| {
         match record {
             Record::Metadata(m) if m.name == "apprentice.config" => {
                 if let (Some(o), Some(t)) = (
@@ -803,13 +804,17 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
         }
         Ok::<(), ()>(())
     });
-    let (origin, text) = config.ok_or(ReexecError::Metadata {
+    let damage = match end {
+        Ok(FileEnd::Damaged { at, reason }) => format!("; the file is damaged {at}: {reason}"),
+        _ => String::new(),
+    };
+    let (origin, text) = config.ok_or_else(|| ReexecError::Metadata {
         what: "apprentice.config metadata",
-        reason: "missing (daemon_config_origin, daemon_config_toml)".into(),
+        reason: format!("missing (daemon_config_origin, daemon_config_toml){damage}"),
     })?;
-    let robot = robot.ok_or(ReexecError::Metadata {
+    let robot = robot.ok_or_else(|| ReexecError::Metadata {
         what: "apprentice.recorder metadata",
-        reason: "no robot".into(),
+        reason: format!("no robot{damage}"),
     })?;
     Ok((origin, text, robot, urdf))
 }

@@ -27,7 +27,12 @@ use clap::Parser;
 /// Republishes a recording's exact `#[repr(C)]` channels on the Apprentice
 /// bus with their original timing.
 #[derive(Debug, Parser)]
-#[command(name = "apprentice-replay", version, about)]
+#[command(
+    name = "apprentice-replay",
+    version,
+    about,
+    allow_negative_numbers = true
+)]
 struct Args {
     /// The recording (an apprentice-recorder MCAP file).
     file: PathBuf,

@@ -13,9 +13,10 @@
 //! already hold them. Damage ends the walk with a [`FileEnd::Damaged`]
 //! naming the byte offset, after the records before it were visited.
 //!
-//! Only the data section is walked: the walk ends at the data-end record,
-//! whose CRC of the data section is checked; the summary repeats what the
-//! data section holds.
+//! Only the data section's records are visited: the summary repeats what
+//! the data section holds. The data-end record's CRC of the data section
+//! is checked; then the summary section is walked (lengths bounded), its
+//! CRC in the footer checked, and the closing magic must end the file.
 //!
 //! ```
 //! use apprentice_recorder::walk::{FileEnd, walk};
@@ -249,7 +250,12 @@ pub fn walk<E>(
         };
         off += used;
         match opcode {
-            op::DATA_END => return Ok(data_end(buf, body, at)),
+            op::DATA_END => {
+                return Ok(match data_end(buf, body, at) {
+                    FileEnd::Complete => summary_end(buf, off),
+                    damaged => damaged,
+                });
+            }
             op::FOOTER => return damaged("a footer before the data-end record".into()),
             op::CHUNK => {
                 if let Err(reason) = walk_chunk(body, at, &mut visit)? {
@@ -295,6 +301,76 @@ fn data_end(buf: &[u8], body: &[u8], at: Where) -> FileEnd {
         }
     }
     FileEnd::Complete
+}
+
+/// After the data-end record (at `off`): the summary section's records
+/// (lengths bounded, not visited), the footer with its CRC of the summary
+/// (when the writer computed one), and the closing magic, which must end
+/// the file. The data section was whole, so its records stand; damage here
+/// is still reported (a file that was copied short, or altered after it was
+/// written).
+fn summary_end(buf: &[u8], mut off: usize) -> FileEnd {
+    loop {
+        let at = Where {
+            offset: off as u64,
+            in_chunk: false,
+        };
+        let damaged = |reason: String| FileEnd::Damaged { at, reason };
+        let rest = &buf[off..];
+        if rest.is_empty() {
+            return damaged("the file ends in the summary section, before its footer".into());
+        }
+        let (opcode, body, used) = match split_record(rest) {
+            Ok(r) => r,
+            Err(reason) => return damaged(format!("in the summary section: {reason}")),
+        };
+        off += used;
+        if opcode != op::FOOTER {
+            continue;
+        }
+        // Footer: summary_start u64, summary_offset_start u64, summary_crc u32.
+        let Some(f) = body.get(..20) else {
+            return damaged(format!("a footer of {} bytes, it needs 20", body.len()));
+        };
+        let summary_start = u64::from_le_bytes(f[..8].try_into().unwrap_or_default()) as usize;
+        let saved = u32::from_le_bytes(f[16..20].try_into().unwrap_or_default());
+        // The CRC covers the summary section up to the footer's
+        // summary_offset_start field, inclusive.
+        let crc_end = at.offset as usize + 1 + 8 + 16;
+        if saved != 0 {
+            if summary_start == 0 || summary_start > crc_end {
+                return damaged(format!(
+                    "the footer's summary_start {summary_start} is not in the summary section"
+                ));
+            }
+            let crc = crc32fast::hash(&buf[summary_start..crc_end]);
+            if crc != saved {
+                return damaged(format!(
+                    "the summary section's CRC is {crc:#010x}, the footer claims {saved:#010x}: the index after the data is damaged (the data section itself is whole)"
+                ));
+            }
+        }
+        let tail = &buf[off..];
+        return if tail == mcap::MAGIC {
+            FileEnd::Complete
+        } else {
+            FileEnd::Damaged {
+                at: Where {
+                    offset: off as u64,
+                    in_chunk: false,
+                },
+                reason: format!(
+                    "the file should end with the 8 MCAP magic bytes after its footer; it has {} byte(s){}",
+                    tail.len(),
+                    if tail.len() == mcap::MAGIC.len() {
+                        " that differ"
+                    } else {
+                        ""
+                    }
+                ),
+            }
+        };
+    }
 }
 
 /// The fixed part of a chunk header, bytes: start and end time, the
@@ -503,13 +579,39 @@ mod tests {
             let (m, _, end) = count(&buf[..len]);
             assert!(m >= last || len < 8, "fewer messages at {len}");
             last = m;
-            // Only the whole data section (and the summary after it) is
-            // complete.
-            if let FileEnd::Damaged { reason, .. } = end {
-                assert!(!reason.is_empty());
-            }
+            // Only the whole file is complete: a cut in the summary, the
+            // footer or the closing magic is damage too.
+            let FileEnd::Damaged { reason, .. } = end else {
+                panic!("{len} of {} bytes read as complete", buf.len())
+            };
+            assert!(!reason.is_empty());
         }
         assert_eq!(last, 50);
+        assert_eq!(count(&buf).2, FileEnd::Complete);
+    }
+
+    #[test]
+    fn a_flipped_byte_after_the_data_section_is_reported_with_the_data_kept() {
+        let buf = file(50, Some(mcap::Compression::Zstd));
+        let summary = find(&buf, op::DATA_END) + 9 + 4;
+        let mut reported = 0;
+        for i in summary..buf.len() {
+            let mut b = buf.clone();
+            b[i] ^= 0x20;
+            let (m, _, end) = count(&b);
+            assert_eq!(m, 50, "byte {i}: the data section is whole");
+            if matches!(end, FileEnd::Damaged { .. }) {
+                reported += 1;
+            }
+        }
+        // Every byte of the summary up to the footer's CRC field is under
+        // the CRC; the CRC itself and the magic are checked directly.
+        let n = buf.len() - summary;
+        assert_eq!(reported, n, "{reported} of {n} flipped bytes reported");
+        // Bytes after the closing magic are damage.
+        let mut long = buf.clone();
+        long.extend_from_slice(b"extra");
+        assert!(matches!(count(&long).2, FileEnd::Damaged { .. }));
     }
 
     #[test]

@@ -13,6 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use apprentice_daemon::numeric::positive_up_to;
 use apprentice_daemon::robot::{RobotError, RobotModel};
 use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, RtConfig, monotonic_ns};
@@ -39,7 +40,12 @@ const WARN_INTERVAL: Duration = Duration::from_secs(1);
 /// Simulated joint servo: second-order joint dynamics behind the Apprentice
 /// joint state / joint command bus.
 #[derive(Debug, Parser)]
-#[command(name = "apprentice-sim-servo", version, about)]
+#[command(
+    name = "apprentice-sim-servo",
+    version,
+    about,
+    allow_negative_numbers = true
+)]
 struct Args {
     /// Robot model: a built-in name (panda, ur5) or a path to a URDF file.
     #[arg(long, default_value = "panda")]
@@ -53,10 +59,10 @@ struct Args {
     #[arg(long)]
     bus_prefix: Option<String>,
     /// Dynamics (integration) rate, Hz.
-    #[arg(long, default_value_t = 1000.0, value_parser = apprentice_daemon::numeric::finite)]
+    #[arg(long, default_value_t = 1000.0, value_parser = |s: &str| positive_up_to(s, 0.0, 100_000.0, "Hz"))]
     rate_hz: f64,
     /// Joint state publish rate, Hz; must divide the dynamics rate.
-    #[arg(long, default_value_t = 250.0, value_parser = apprentice_daemon::numeric::finite)]
+    #[arg(long, default_value_t = 250.0, value_parser = |s: &str| positive_up_to(s, 0.0, 100_000.0, "Hz"))]
     publish_hz: f64,
     /// Run the loop thread SCHED_FIFO at this priority (1..=99); a refusal
     /// (no privileges) is a warning.
@@ -66,10 +72,10 @@ struct Args {
     #[arg(long, value_delimiter = ',', value_name = "CPU,...")]
     cpu_affinity: Vec<usize>,
     /// Servo natural frequency wn, rad/s.
-    #[arg(long, default_value_t = 50.0, value_parser = apprentice_daemon::numeric::finite)]
+    #[arg(long, default_value_t = 50.0, value_parser = |s: &str| positive_up_to(s, 0.0, 10_000.0, "rad/s"))]
     natural_frequency_rad_s: f64,
     /// Servo damping ratio zeta (1: critically damped).
-    #[arg(long, default_value_t = 1.0, value_parser = apprentice_daemon::numeric::finite)]
+    #[arg(long, default_value_t = 1.0, value_parser = |s: &str| positive_up_to(s, 0.0, 100.0, ""))]
     damping_ratio: f64,
     /// Acceleration limit, rad/s^2: one value for all joints or one per joint.
     #[arg(long, default_value = "10", value_name = "A or A1,...,AN")]
@@ -79,7 +85,7 @@ struct Args {
     #[arg(long, default_value = "0.5", value_name = "I or I1,...,IN")]
     inertia_kgm2: String,
     /// Hold position when no command arrived for this long, ms.
-    #[arg(long, default_value_t = 20.0, value_parser = apprentice_daemon::numeric::finite)]
+    #[arg(long, default_value_t = 20.0, value_parser = |s: &str| positive_up_to(s, 0.0, 60_000.0, "ms"))]
     watchdog_ms: f64,
     /// Fault injection: publish the state this much later, us.
     #[arg(long, default_value_t = 0)]
@@ -237,6 +243,17 @@ fn build(args: &Args) -> Result<Setup, AppError> {
             flag: "--watchdog-ms",
             problem: format!("must be > 0 ms, got {}", args.watchdog_ms),
         });
+    }
+    for (flag, text) in [
+        ("--accel-limit-rad-s2", &args.accel_limit_rad_s2),
+        ("--inertia-kgm2", &args.inertia_kgm2),
+    ] {
+        if let Some(v) = setup::parse_list(flag, text)?.iter().find(|v| **v <= 0.0) {
+            return Err(AppError::Arg {
+                flag,
+                problem: format!("every value must be > 0, got {v}"),
+            });
+        }
     }
     let period_ns = (1e9 / args.rate_hz).round() as u64;
     let params = ServoParams {

@@ -20,6 +20,16 @@ pub enum SetupError {
         /// The item text.
         item: String,
     },
+    /// An item of a comma-separated list is NaN or infinite.
+    #[error("{what}: item {index} ('{item}') is not finite")]
+    NotFinite {
+        /// Which argument.
+        what: &'static str,
+        /// Item index, from 0.
+        index: usize,
+        /// The item text.
+        item: String,
+    },
     /// Wrong number of values.
     #[error("{what}: got {got} values, the robot has {expected} joints{hint}")]
     Count {
@@ -54,11 +64,22 @@ pub fn parse_list(what: &'static str, text: &str) -> Result<Vec<f64>, SetupError
         .enumerate()
         .map(|(index, item)| {
             let item = item.trim();
-            item.parse::<f64>().map_err(|_| SetupError::NotANumber {
+            let v = item.parse::<f64>().map_err(|_| SetupError::NotANumber {
                 what,
                 index,
                 item: item.to_owned(),
-            })
+            })?;
+            // The servo's own limits may be infinite (a URDF without one);
+            // a value typed on the command line is a number.
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(SetupError::NotFinite {
+                    what,
+                    index,
+                    item: item.to_owned(),
+                })
+            }
         })
         .collect()
 }
@@ -185,6 +206,15 @@ mod tests {
         assert_eq!(parse_list("x", "1, -2.5,3").unwrap(), vec![1.0, -2.5, 3.0]);
         let e = parse_list("--q0", "1,abc").unwrap_err();
         assert!(e.to_string().contains("item 1 ('abc')"), "{e}");
+        for bad in ["inf", "-inf", "NaN"] {
+            let e = parse_list("--accel-limit-rad-s2", &format!("1,{bad}")).unwrap_err();
+            assert!(
+                e.to_string().starts_with(&format!(
+                    "--accel-limit-rad-s2: item 1 ('{bad}') is not finite"
+                )),
+                "{e}"
+            );
+        }
     }
 
     #[test]

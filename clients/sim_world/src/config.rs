@@ -112,6 +112,7 @@ pub struct TableConfig {
     /// Height of the table top in the base frame, m.
     pub z_m: f64,
     /// Colour.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub colour_rgb: Rgb,
 }
 
@@ -157,6 +158,7 @@ pub struct ArmConfig {
     /// Radius of the drawn blob, m.
     pub blob_radius_m: f64,
     /// Colour of the blob.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub colour_rgb: Rgb,
 }
 
@@ -181,8 +183,10 @@ pub struct ObjectConfig {
     /// Height, m.
     pub height_m: f64,
     /// Start position on the table (x, y), m.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub position_m: [f64; 2],
     /// Colour.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub colour_rgb: Rgb,
 }
 
@@ -191,14 +195,18 @@ pub struct ObjectConfig {
 #[serde(deny_unknown_fields)]
 pub struct GoalConfig {
     /// Centre (x, y), m.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub position_m: [f64; 2],
     /// Outer size along x and y, m.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub size_m: [f64; 2],
     /// Wall height, m.
     pub height_m: f64,
     /// Colour of the floor.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub colour_rgb: Rgb,
     /// Colour of the walls (the outline in the image).
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub wall_colour_rgb: Rgb,
 }
 
@@ -213,6 +221,7 @@ pub struct ObstacleClass {
     /// Cylinder height, m.
     pub height_m: f64,
     /// Colour of the top face.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub colour_rgb: Rgb,
 }
 
@@ -265,6 +274,7 @@ pub struct ObstacleConfig {
     /// Name of an `obstacle_class`.
     pub class: String,
     /// Start position (x, y), m.
+    #[serde(deserialize_with = "apprentice_daemon::exact::array")]
     pub start_m: [f64; 2],
     /// Motion.
     pub motion: MotionKind,
@@ -272,7 +282,7 @@ pub struct ObstacleConfig {
     pub speed_m_s: f64,
     /// `line`: the other end; default: `start_m` mirrored across the table's
     /// centre line in y.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "apprentice_daemon::exact::option_array")]
     pub end_m: Option<[f64; 2]>,
     /// `sine`: axis; default y.
     #[serde(default)]

@@ -62,7 +62,12 @@ const WARN_INTERVAL: Duration = Duration::from_secs(1);
 /// Simulated scene: table, object, goal box, obstacles moved by a scripted
 /// person, a synthetic top-down camera and the ground truth.
 #[derive(Debug, Parser)]
-#[command(name = "apprentice-sim-world", version, about)]
+#[command(
+    name = "apprentice-sim-world",
+    version,
+    about,
+    allow_negative_numbers = true
+)]
 struct Args {
     /// Scene file (TOML) replacing the embedded `config/world.toml`.
     #[arg(long, value_name = "FILE")]

@@ -90,10 +90,13 @@ pub struct MpcSection {
     /// Action-smoothness weight w_s, 1/m^2.
     pub smoothness_per_m2: f64,
     /// Per-axis action bound per period, m.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub max_action_m: [f64; 3],
     /// Workspace box, lower corner, m.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub workspace_min_m: [f64; 3],
     /// Workspace box, upper corner, m.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub workspace_max_m: [f64; 3],
     /// Largest deviation per normal-plane coordinate, m.
     pub max_deviation_m: f64,
@@ -131,6 +134,7 @@ pub struct Waypoint {
     /// Name, for logs.
     pub name: String,
     /// Flange position, base frame, m.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub p_m: [f64; 3],
     /// Time held at the waypoint, s.
     pub dwell_s: f64,
@@ -384,6 +388,14 @@ impl TaskConfig {
             ));
         }
         let m = &self.mpc;
+        let max_sqp = crate::tgp::mpc::MAX_SQP_ITERATIONS;
+        if !(1..=max_sqp).contains(&m.sqp_iterations) {
+            return Err(bad(
+                "mpc.sqp_iterations",
+                &m.sqp_iterations,
+                &format!("must be in 1..={max_sqp} (each is a QP solve in one task period)"),
+            ));
+        }
         if !m.max_action_m.iter().all(|v| pos(*v)) {
             return Err(bad("mpc.max_action_m", &m.max_action_m, "must be > 0"));
         }

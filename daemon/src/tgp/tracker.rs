@@ -139,6 +139,7 @@ pub struct ObstacleClassConfig {
     /// Name, for logs and configs.
     pub name: String,
     /// Reference colour of the cylinder, 8-bit R, G, B.
+    #[serde(deserialize_with = "crate::exact::array")]
     pub rgb: [u8; 3],
     /// Radius of the accepted window in (R/S, G/S) chromaticity, unitless,
     /// in (0, 0.5].

@@ -439,6 +439,10 @@ pub const PAIR_COLUMNS: [&str; 6] = [
     "ext_x_m", "ext_y_m", "ext_z_m", "base_x_m", "base_y_m", "base_z_m",
 ];
 
+/// Largest coordinate a pairs file may give, m: a position in a robot cell
+/// (squares of larger ones overflow the spread and fit arithmetic).
+pub const MAX_COORDINATE_M: f64 = 1000.0;
+
 /// Parses a pairs CSV (one header line, `#` comment lines); `origin` names
 /// it in errors.
 pub fn read_pairs_csv(bytes: &[u8], origin: &Path) -> Result<Vec<PointPair>, CalibrationError> {
@@ -517,6 +521,16 @@ pub fn read_pairs_csv(bytes: &[u8], origin: &Path) -> Result<Vec<PointPair>, Cal
                     path: origin.to_owned(),
                     line,
                     reason: format!("column {}: {text} is not finite", &headers[c]),
+                });
+            }
+            if x.abs() > MAX_COORDINATE_M {
+                return Err(CalibrationError::Row {
+                    path: origin.to_owned(),
+                    line,
+                    reason: format!(
+                        "column {}: {text} is beyond {MAX_COORDINATE_M} m (a position in the robot's cell)",
+                        &headers[c]
+                    ),
                 });
             }
             v[k] = x;

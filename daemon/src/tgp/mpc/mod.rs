@@ -594,6 +594,10 @@ impl std::fmt::Debug for Mpc {
     }
 }
 
+/// The most SQP iterations a task period may run
+/// ([`MpcConfig::sqp_iterations`]; `bench/` measures 1 to 10).
+pub const MAX_SQP_ITERATIONS: usize = 20;
+
 fn bad(field: &'static str, value: impl std::fmt::Debug) -> MpcError {
     MpcError::Config {
         field,
@@ -1116,7 +1120,9 @@ impl Mpc {
         if !(cfg.constraint_margin_m.is_finite() && cfg.constraint_margin_m >= 0.0) {
             return Err(bad("constraint_margin_m", cfg.constraint_margin_m));
         }
-        if cfg.sqp_iterations == 0 {
+        // Each iteration is a QP solve inside one 20 ms task period: a
+        // budget beyond MAX_SQP_ITERATIONS is a typo, and 2^63 a hang.
+        if cfg.sqp_iterations == 0 || cfg.sqp_iterations > MAX_SQP_ITERATIONS {
             return Err(bad("sqp_iterations", cfg.sqp_iterations));
         }
         if cfg.sqp_continue_step_m.is_nan() || cfg.sqp_continue_step_m < 0.0 {
