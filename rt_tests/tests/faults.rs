@@ -81,12 +81,32 @@ fn velocity_limits() -> Vec<f64> {
 }
 
 fn run_task(probe: &mut Probe) -> u64 {
-    let r = probe.request(CommandRequest {
-        kind: CommandKind::RunTask as u32,
-        ..CommandRequest::default()
-    });
-    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
-    r.motion_id
+    for _ in 0..3 {
+        let r = probe.request(CommandRequest {
+            kind: CommandKind::RunTask as u32,
+            ..CommandRequest::default()
+        });
+        if r.error == ErrorCode::Ok as u32 {
+            return r.motion_id;
+        }
+        // A host stall beyond the relaxed staleness (this VM has stalled
+        // for a second under a parallel test run) puts the daemon in a
+        // fault hold before the task: NotReady. It recovers into a hold by
+        // itself; resume and try again. Any other refusal is a failure.
+        probe.poll();
+        let stalled = probe.last_status.is_some_and(|s| s.stale_events > 0);
+        assert!(
+            r.error == ErrorCode::NotReady as u32 && stalled,
+            "{r:?} {:?}",
+            probe.last_status
+        );
+        eprintln!("RunTask refused after a host stall (joint state stale); resuming");
+        probe.wait_status("recovery", Duration::from_secs(10), |s| {
+            s.mode == DaemonMode::Hold as u32
+        });
+        assert_eq!(request_kind(probe, CommandKind::Resume), ErrorCode::Ok);
+    }
+    panic!("RunTask refused three times after host stalls");
 }
 
 /// The panda's velocity limits and the shipped 8 rad/s^2 at 250 Hz held
