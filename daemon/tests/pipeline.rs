@@ -173,7 +173,7 @@ fn config_errors_name_the_key() {
     .to_string();
     assert!(e.contains("task.cruise_speed_m_s"), "{e}");
     let e = TaskConfig::parse(
-        &text.replace("sigma_z_m = 0.02", "sigma_z_m = -1"),
+        &text.replace("sigma_z_m = 0.032", "sigma_z_m = -1"),
         "t.toml",
     )
     .unwrap_err()
@@ -202,6 +202,26 @@ fn start_far_from_the_nominal_start_is_refused() {
         tg.start(T0_NS, far),
         Err(StartError::FarFromStart { .. })
     ));
+}
+
+#[test]
+fn a_column_term_whose_pass_over_the_top_would_not_keep_the_margin_is_refused() {
+    // The shipped sigma_z (32 mm) keeps the flange sphere + the daemon's
+    // raised margin (0.06 m, [ssm]) above both tops: 0.111 and 0.105 m.
+    let mut cfg = TaskConfig::embedded().unwrap();
+    cfg.task.min_clearance_margin_m = 0.06;
+    assert!(TaskGenerator::new(&cfg).is_ok());
+    // The former 20 mm gives 0.075 / 0.071 m: the path passed 3 cm over a
+    // column's top, inside the monitor's stop distance of one under it.
+    let text = apprentice_daemon::tgp::pipeline::EMBEDDED_TASK_TOML
+        .replace("sigma_z_m = 0.032", "sigma_z_m = 0.02");
+    let mut cfg = TaskConfig::parse(&text, "t.toml").unwrap();
+    cfg.task.min_clearance_margin_m = 0.06;
+    let e = TaskGenerator::new(&cfg).unwrap_err().to_string();
+    assert!(
+        e.contains("obstacle_term[0].sigma_z_m") && e.contains("above the top"),
+        "{e}"
+    );
 }
 
 #[test]

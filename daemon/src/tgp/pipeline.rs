@@ -480,6 +480,22 @@ impl TaskConfig {
                     ),
                 ));
             }
+            // Above a column the term fades with sigma_z: the same balance
+            // against the attraction sets how high the path passes over its
+            // top, and that must keep the flange sphere and the margin too.
+            if term.top_m > 0.0 {
+                let need_z = t.flange_radius_m + t.min_clearance_margin_m;
+                let have_z = clearance_m(term.sigma_z_m, term.weight, m.attraction_per_m2);
+                if have_z.is_none_or(|c| c < need_z) {
+                    return Err(bad(
+                        &key("sigma_z_m"),
+                        &term.sigma_z_m,
+                        &format!(
+                            "the term's clearance above the top {have_z:?} m is below flange radius + margin = {need_z:.3} m"
+                        ),
+                    ));
+                }
+            }
         }
         for (k, v) in [
             ("task.cruise_speed_m_s", t.cruise_speed_m_s),
