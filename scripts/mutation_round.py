@@ -727,6 +727,21 @@ def urdf_movable(data):
                if j.get("type") in ("revolute", "continuous", "prismatic"))
 
 
+def rename_joints(root, names):
+    """A copy of `root` with the one joint whose name is not in `names`
+    renamed to the one name of `names` it lacks (unchanged otherwise): tells
+    a pure joint rename from other damage."""
+    import copy
+    r = copy.deepcopy(root)
+    old = {x.get("name") or "" for x in root.iter() if x.tag == "joint"}
+    gone, added = sorted(old - set(names)), sorted(set(names) - old)
+    if len(gone) == 1 and len(added) == 1:
+        for x in r.iter():
+            if x.tag == "joint" and x.get("name") == gone[0]:
+                x.set("name", added[0])
+    return r
+
+
 def urdf_semantic_expect(orig, new):
     try:
         a = ET.fromstring(orig)
@@ -744,10 +759,16 @@ def urdf_semantic_expect(orig, new):
         return "valid", "same document (comment/whitespace changed)"
     if b.tag != "robot":
         return "invalid", "root element <%s>" % b.tag
-    names_a = sorted(x.get("name") or "" for x in a.iter() if x.tag in ("link", "joint"))
-    names_b = sorted(x.get("name") or "" for x in b.iter() if x.tag in ("link", "joint"))
+    # Only link names are referenced (a joint's parent and child); a joint's
+    # name is referenced nowhere in these URDFs, so renaming one is valid.
+    names_a = sorted(x.get("name") or "" for x in a.iter() if x.tag == "link")
+    names_b = sorted(x.get("name") or "" for x in b.iter() if x.tag == "link")
     if names_a != names_b:
-        return "invalid", "a link/joint name changed (parent/child references break)"
+        return "invalid", "a link name changed (parent/child references break)"
+    joints_a = sorted(x.get("name") or "" for x in a.iter() if x.tag == "joint")
+    joints_b = sorted(x.get("name") or "" for x in b.iter() if x.tag == "joint")
+    if joints_a != joints_b and canon_el(rename_joints(a, joints_b)) == canon_el(b):
+        return "valid", "a joint renamed (joint names are referenced nowhere)"
     for el in b.iter():
         for k, v in el.attrib.items():
             if k in ("xyz", "rpy", "lower", "upper", "velocity", "effort"):
@@ -1920,7 +1941,7 @@ class Round:
             ([A, "teach", "teacher", "--task", "t", "--store", "{d}/st", "--demos", "1", "--obstacle-demos", "0"], "--seed", "count", "{}", [], None),
             ([A, "model", "push", os.path.join(self.root, "clients/cli/models/pick_place.toml")], "--timeout", "dur", "{}", [], None),
             ([A, "replay", rec], "--speed", "rspeed", "{}", [], 3.0),
-            ([A, "replay", "--as-fast-as-possible", rec], "--wait-for-readers", "dur", "{}", [], 3.0),
+            ([A, "replay", "--as-fast-as-possible", rec], "--wait-for-readers", "nonneg_dur", "{}", [], 3.0),
             ([A, "record", "-o", "{d}/r.mcap", "--force"], "--duration", "dur", "{}", [], 3.0),
             ([self.b("apprentice-daemon"), "--no-rt"], "--ik-rate-hz", "ikrate", "{}", [], 2.5),
             ([L, "learn", "--store", st, "--task", "transfer", "--model-out", "{d}/m.toml"], "--model-id", "count_pos", "{}", [], None),
@@ -1939,7 +1960,7 @@ class Round:
             ([L, "teach", "--store", "{d}/st", "--task", "t", "--demos", "1"], "--obstacle-demos", "count", "{}", [], None),
             ([L, "teach", "--store", "{d}/st", "--task", "t", "--demos", "1", "--obstacle-demos", "0"], "--seed", "count", "{}", [], None),
             ([self.b("apprentice-replay"), rec], "--speed", "rspeed", "{}", [], 3.0),
-            ([self.b("apprentice-replay"), rec, "--as-fast-as-possible"], "--wait-for-readers", "dur", "{}", [], 3.0),
+            ([self.b("apprentice-replay"), rec, "--as-fast-as-possible"], "--wait-for-readers", "nonneg_dur", "{}", [], 3.0),
             ([self.b("apprentice-replay"), rec, "--as-fast-as-possible"], "--linger", "nonneg_dur", "{}", [], 3.0),
         ]
         S = self.b("apprentice-sim-servo")

@@ -171,16 +171,65 @@ pub fn with_negative_numbers(cmd: clap::Command) -> clap::Command {
         .mut_subcommands(with_negative_numbers)
 }
 
-/// Parses the command line of `P` with [`with_negative_numbers`]; exits
-/// with clap's message and code 2 on a bad argument, like `P::parse`.
+/// Parses the command line of `P` with [`with_negative_numbers`] and
+/// [`joined_non_finite_values`]; exits with clap's message and code 2 on a
+/// bad argument, like `P::parse`.
 pub fn parse_args<P: clap::Parser>() -> P {
-    let matches = with_negative_numbers(P::command()).get_matches();
+    let args = joined_non_finite_values(std::env::args_os());
+    let matches = with_negative_numbers(P::command()).get_matches_from(args);
     P::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
+}
+
+/// `--flag -inf` (or `-nan`, `-infinity`, any case) joined into
+/// `--flag=-inf`. clap's negative-number rule covers only what parses as a
+/// number, so it took `-inf` for the short flags `-i -n -f` and said
+/// "unexpected argument '-i'" without naming `--flag`; joined, the value
+/// reaches the flag's own parser, whose error names the flag and its range.
+pub fn joined_non_finite_values(
+    args: impl IntoIterator<Item = std::ffi::OsString>,
+) -> Vec<std::ffi::OsString> {
+    let mut out: Vec<std::ffi::OsString> = Vec::new();
+    for arg in args {
+        let word = arg.to_str().map(str::to_ascii_lowercase);
+        let non_finite = matches!(word.as_deref(), Some("-inf" | "-infinity" | "-nan"));
+        let after_flag = out
+            .last()
+            .and_then(|a| a.to_str())
+            .is_some_and(|a| a.len() > 2 && a.starts_with("--") && !a.contains('='));
+        match (non_finite, after_flag, out.last_mut()) {
+            (true, true, Some(flag)) => {
+                flag.push("=");
+                flag.push(&arg);
+            }
+            _ => out.push(arg),
+        }
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_non_finite_negative_value_is_joined_to_its_flag_and_nothing_else_is() {
+        let v = |a: &[&str]| -> Vec<String> {
+            joined_non_finite_values(a.iter().map(std::ffi::OsString::from))
+                .into_iter()
+                .map(|s| s.into_string().unwrap())
+                .collect()
+        };
+        assert_eq!(
+            v(&["apprentice", "move", "--speed", "-inf", "--timeout", "-NaN"]),
+            ["apprentice", "move", "--speed=-inf", "--timeout=-NaN"]
+        );
+        // Not after a flag, after a joined flag, a finite number, a word.
+        assert_eq!(v(&["x", "-inf"]), ["x", "-inf"]);
+        assert_eq!(v(&["x", "--a=1", "-inf"]), ["x", "--a=1", "-inf"]);
+        assert_eq!(v(&["x", "--a", "-1"]), ["x", "--a", "-1"]);
+        assert_eq!(v(&["x", "--a", "-info"]), ["x", "--a", "-info"]);
+        assert_eq!(v(&["x", "--", "-inf"]), ["x", "--", "-inf"]);
+    }
 
     #[test]
     fn numbers_out_of_range_name_the_range_and_never_panic() {

@@ -54,6 +54,16 @@ fn nan_and_huge_numeric_arguments_are_refused_with_their_range() {
             vec!["move", "--xyz", "0.4,nan,0.4"],
             vec!["--xyz", "not finite"],
         ),
+        // clap took `-inf` for the short flags -i -n -f: "unexpected
+        // argument '-i'", the flag unnamed (mutation round, seed 2).
+        (
+            vec!["move", "--xyz", "0.4,0,0.4", "--speed", "-inf"],
+            vec!["--speed", "not finite"],
+        ),
+        (
+            vec!["run", "transfer", "--obstacle", "red:0.5,1e308"],
+            vec!["--obstacle", "100 m"],
+        ),
     ] {
         let all: Vec<&str> = p.iter().copied().chain(args).collect();
         refused("apprentice", &all, &needles);
@@ -62,6 +72,21 @@ fn nan_and_huge_numeric_arguments_are_refused_with_their_range() {
         "apprentice-sim-world",
         &["--bus-prefix", &prefix, "--speed", "inf"],
         &["--speed", "not finite"],
+    );
+    for (name, flag) in [
+        ("apprentice-sim-servo", "--fault-noise-rad"),
+        ("apprentice-daemon", "--ik-rate-hz"),
+    ] {
+        refused(
+            name,
+            &["--bus-prefix", &prefix, flag, "-inf"],
+            &[flag, "not finite"],
+        );
+    }
+    refused(
+        "apprentice-sim-servo",
+        &["--bus-prefix", &prefix, "--fault-noise-rad", "-1"],
+        &["--fault-noise-rad", "[0, 1] rad"],
     );
 }
 

@@ -38,11 +38,14 @@ pub fn parse_table_obstacle(s: &str) -> Result<(String, [f64; 2]), String> {
         .split(',')
         .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
         .collect::<Result<_, _>>()?;
+    let max = apprentice_daemon::numeric::MAX_POSITION_M;
     match v[..] {
-        [x, y] if x.is_finite() && y.is_finite() && !class.is_empty() => {
+        [x, y] if v.iter().all(|c| c.is_finite() && c.abs() <= max) && !class.is_empty() => {
             Ok((class.to_owned(), [x, y]))
         }
-        _ => Err(format!("{s:?}: expected CLASS:x,y with two finite numbers")),
+        _ => Err(format!(
+            "{s:?}: expected CLASS:x,y with two finite numbers within ±{max} m"
+        )),
     }
 }
 
@@ -209,4 +212,31 @@ pub fn run(
     } else {
         ExitCode::from(1)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_table_obstacle;
+    use crate::teach::parse_obstacle;
+
+    #[test]
+    fn obstacle_arguments_far_beyond_the_table_are_refused_with_the_range() {
+        // 1e308 reached the sim-world, which exited 2 behind a quiet
+        // supervisor: "apprentice-sim-world exited unexpectedly".
+        let e = parse_table_obstacle("red:0.5,1e308").unwrap_err();
+        assert!(e.contains("red:0.5,1e308") && e.contains("100 m"), "{e}");
+        assert!(
+            parse_obstacle("red:0.5,0,-101")
+                .unwrap_err()
+                .contains("100 m")
+        );
+        assert_eq!(
+            parse_table_obstacle("red:0.45,-0.1"),
+            Ok(("red".to_owned(), [0.45, -0.1]))
+        );
+        assert_eq!(
+            parse_obstacle("blue:0.4,0.1,0").unwrap().base_p_m,
+            [0.4, 0.1, 0.0]
+        );
+    }
 }

@@ -41,13 +41,16 @@ pub fn parse_obstacle(s: &str) -> Result<DemoObstacle, String> {
         .split(',')
         .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
         .collect::<Result<_, _>>()?;
+    let max = apprentice_daemon::numeric::MAX_POSITION_M;
     match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) && !class.is_empty() => Ok(DemoObstacle {
-            class: class.to_owned(),
-            base_p_m: [x, y, z],
-        }),
+        [x, y, z] if v.iter().all(|c| c.is_finite() && c.abs() <= max) && !class.is_empty() => {
+            Ok(DemoObstacle {
+                class: class.to_owned(),
+                base_p_m: [x, y, z],
+            })
+        }
         _ => Err(format!(
-            "{s:?}: expected CLASS:x,y,z with three finite numbers"
+            "{s:?}: expected CLASS:x,y,z with three finite numbers within ±{max} m"
         )),
     }
 }

@@ -250,7 +250,7 @@ fn run_reexec(args: &Args) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = apprentice_daemon::numeric::parse_args();
     if args.reexecute {
         return run_reexec(&args);
     }

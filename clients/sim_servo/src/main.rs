@@ -91,7 +91,10 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     fault_latency_us: u64,
     /// Fault injection: Gaussian noise (std) on the published q, rad.
-    #[arg(long, default_value_t = 0.0, value_parser = apprentice_daemon::numeric::finite)]
+    #[arg(long, default_value_t = 0.0, value_parser = |s: &str| {
+        let v = apprentice_daemon::numeric::finite(s)?;
+        apprentice_daemon::numeric::check("noise std", v, 0.0..=1.0, "rad")
+    })]
     fault_noise_rad: f64,
     /// Fault injection: drop every Nth state sample (0: off, N >= 2).
     #[arg(long, default_value_t = 0)]
@@ -465,7 +468,7 @@ fn run(args: Args) -> Result<(), AppError> {
 
 fn main() -> ExitCode {
     // Bad arguments: clap prints usage and exits with code 2.
-    let args = Args::parse();
+    let args: Args = apprentice_daemon::numeric::parse_args();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     tracing_subscriber::fmt()

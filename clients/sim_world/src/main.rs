@@ -633,7 +633,7 @@ fn run(args: Args) -> Result<(), AppError> {
 
 fn main() -> ExitCode {
     // Bad arguments: clap prints usage and exits with code 2.
-    let args = Args::parse();
+    let args: Args = apprentice_daemon::numeric::parse_args();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     tracing_subscriber::fmt()
