@@ -135,7 +135,11 @@ pub fn reach(prefix: Option<&str>, up: &UpOptions, json_out: bool) -> Result<Exi
             }
         }
         if let Some((name, status)) = stack.exited_child() {
-            return Err(format!("{name} exited during the demo ({status})").into());
+            return Err(format!(
+                "{name} exited during the demo ({status}){}",
+                stack.said(name)
+            )
+            .into());
         }
     }
     let end = client.status(Duration::from_secs(2))?;

@@ -211,7 +211,10 @@ pub fn learn_full_system(up: &UpOptions, o: FullSystemOptions) -> Result<ExitCod
     let status = crate::record::run_child_recorded(Command::new(&bin).args(&args), recording)
         .map_err(|e| format!("{}: {e}", bin.display()))?;
     if let Some((name, st)) = stack.exited_child() {
-        eprintln!("apprentice: {name} exited during the experiment ({st})");
+        eprintln!(
+            "apprentice: {name} exited during the experiment ({st}){}",
+            stack.said(name)
+        );
     }
     stack.stop();
     Ok(ExitCode::from(

@@ -303,7 +303,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
                 .map_err(|e| format!("levelling after step {i}: {e}"))?;
         }
         if let Some((name, st)) = stack.exited_child() {
-            return Err(format!("{name} exited during the lift ({st})").into());
+            return Err(format!("{name} exited during the lift ({st}){}", stack.said(name)).into());
         }
     }
     let wall_s = wall0.elapsed().as_secs_f64();

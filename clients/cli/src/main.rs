@@ -689,7 +689,10 @@ fn up(prefix: Option<&str>, args: &UpArgs) -> Result<ExitCode, AnyError> {
     let mut code = ExitCode::SUCCESS;
     while !stop.load(Ordering::Relaxed) {
         if let Some((name, status)) = stack.exited_child() {
-            eprintln!("apprentice: {name} exited unexpectedly ({status}); stopping the rest");
+            eprintln!(
+                "apprentice: {name} exited unexpectedly ({status}){}; stopping the rest",
+                stack.said(name)
+            );
             code = ExitCode::from(1);
             break;
         }

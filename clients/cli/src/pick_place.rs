@@ -301,7 +301,10 @@ fn start_stack(up: &UpOptions) -> Result<(Stack, DaemonClient, TruthReader), Str
     let t0 = Instant::now();
     loop {
         if let Some((name, status)) = stack.exited_child() {
-            return Err(format!("{name} exited before the task started ({status})"));
+            return Err(format!(
+                "{name} exited before the task started ({status}){}",
+                stack.said(name)
+            ));
         }
         if truth
             .poll()

@@ -111,9 +111,9 @@ pub struct Stack {
     children: Vec<(&'static str, Child)>,
     /// Bus prefix used.
     pub prefix: String,
-    /// Where the daemon's stderr goes when `quiet` (its refusal of a bad
-    /// config or URDF is the reason a start fails).
-    daemon_log: Option<PathBuf>,
+    /// Where a child's stderr goes when `quiet` (a refusal of a bad
+    /// config, URDF or argument is the reason a start fails), by name.
+    logs: Vec<(&'static str, PathBuf)>,
 }
 
 /// `": <the file's last non-empty line>"` (at most 1 KiB of it), or empty.
@@ -154,13 +154,10 @@ impl Stack {
         }
         let daemon = sibling_binary("apprentice-daemon")?;
         let servo = sibling_binary("apprentice-sim-servo")?;
-        let daemon_log = opts
-            .quiet
-            .then(|| std::env::temp_dir().join(format!("{prefix}daemon.stderr")));
         let mut stack = Stack {
             children: Vec::new(),
             prefix: prefix.clone(),
-            daemon_log: daemon_log.clone(),
+            logs: Vec::new(),
         };
         let stderr = || {
             if opts.quiet {
@@ -170,16 +167,9 @@ impl Stack {
             }
         };
         let mut cmd = Command::new(&daemon);
-        let daemon_err = match daemon_log
-            .as_ref()
-            .and_then(|p| std::fs::File::create(p).ok())
-        {
-            Some(f) => Stdio::from(f),
-            None => stderr(),
-        };
         cmd.arg("--bus-prefix")
             .arg(&prefix)
-            .stderr(daemon_err)
+            .stderr(stack.child_stderr("apprentice-daemon", opts.quiet))
             .stdout(stderr());
         if let Some(r) = &opts.robot {
             cmd.arg("--robot").arg(r);
@@ -209,7 +199,9 @@ impl Stack {
             // simulated hardware and its controller alike, as one clock.
             cmd.arg("--cpu-affinity").arg("1");
         }
-        cmd.args(&opts.servo_args).stderr(stderr()).stdout(stderr());
+        cmd.args(&opts.servo_args)
+            .stderr(stack.child_stderr("apprentice-sim-servo", opts.quiet))
+            .stdout(stderr());
         if let Some(r) = &opts.robot {
             cmd.arg("--robot").arg(r);
         }
@@ -225,7 +217,7 @@ impl Stack {
             cmd.arg("--bus-prefix")
                 .arg(&prefix)
                 .args(world_args)
-                .stderr(stderr())
+                .stderr(stack.child_stderr("apprentice-sim-world", opts.quiet))
                 .stdout(stderr());
             if let Some(r) = &opts.robot {
                 cmd.arg("--robot").arg(r);
@@ -247,10 +239,7 @@ impl Stack {
         let start = Instant::now();
         while start.elapsed() < timeout {
             if let Some((name, status)) = self.exited_child() {
-                let said = match (&self.daemon_log, name) {
-                    (Some(log), "apprentice-daemon") => last_line(log),
-                    _ => String::new(),
-                };
+                let said = self.said(name);
                 return Err(SuperviseError::ChildExited { name, status, said });
             }
             if let Ok(s) = client.status(Duration::from_millis(200))
@@ -285,6 +274,31 @@ impl Stack {
             .map_err(|source| SuperviseError::Spawn { name, source })?;
         self.children.push((name, child));
         Ok(())
+    }
+
+    /// The stderr of child `name`: inherited, or (`quiet`) a temp file
+    /// whose last line [`Stack::said`] reports if it exits.
+    fn child_stderr(&mut self, name: &'static str, quiet: bool) -> Stdio {
+        if !quiet {
+            return Stdio::inherit();
+        }
+        let path = std::env::temp_dir().join(format!("{}{name}.stderr", self.prefix));
+        match std::fs::File::create(&path) {
+            Ok(f) => {
+                self.logs.push((name, path));
+                Stdio::from(f)
+            }
+            Err(_) => Stdio::null(),
+        }
+    }
+
+    /// `": <last line>"` of what child `name` said on a silenced stderr,
+    /// or empty.
+    pub fn said(&self, name: &str) -> String {
+        self.logs
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map_or(String::new(), |(_, p)| last_line(p))
     }
 
     /// A child that has exited (reaped), if any.
@@ -332,8 +346,41 @@ impl Drop for Stack {
         if !self.children.is_empty() {
             self.stop();
         }
-        if let Some(log) = &self.daemon_log {
+        for (_, log) in &self.logs {
             let _ = std::fs::remove_file(log);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_quiet_child_that_exits_is_reported_with_its_last_stderr_line() {
+        // The sim-world's refusal of an off-table obstacle used to end in
+        // "apprentice-sim-world exited unexpectedly (exit status: 2)".
+        let mut stack = Stack {
+            children: Vec::new(),
+            prefix: format!("said_test_{}_", std::process::id()),
+            logs: Vec::new(),
+        };
+        let mut child = Command::new("sh")
+            .args([
+                "-c",
+                "echo starting >&2; echo 'x.toml: start_m off the table' >&2; exit 2",
+            ])
+            .stderr(stack.child_stderr("apprentice-sim-world", true))
+            .spawn()
+            .unwrap();
+        assert_eq!(child.wait().unwrap().code(), Some(2));
+        assert_eq!(
+            stack.said("apprentice-sim-world"),
+            ": x.toml: start_m off the table"
+        );
+        assert_eq!(stack.said("apprentice-sim-servo"), "");
+        let log = stack.logs[0].1.clone();
+        drop(stack);
+        assert!(!log.exists(), "the log is removed with the stack");
     }
 }
