@@ -374,6 +374,15 @@ impl Demonstration {
                 )));
             }
             let p = [value(cols.p[0])?, value(cols.p[1])?, value(cols.p[2])?];
+            // A position beyond any reach (1e308 broke the GMM's covariance
+            // far from the file): refused here, with its line and column.
+            let max = apprentice_daemon::numeric::MAX_POSITION_M;
+            if let Some(k) = (0..3).find(|&k| p[k].abs() > max) {
+                return Err(row_err(format!(
+                    "column {}: {} is beyond ±{max} m (not a position)",
+                    &headers[cols.p[k]], p[k]
+                )));
+            }
             if let (Some(q), Some(out)) = (cols.quat, demo.base_quat_xyzw.as_mut()) {
                 let q = [value(q[0])?, value(q[1])?, value(q[2])?, value(q[3])?];
                 let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();

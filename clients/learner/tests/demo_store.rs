@@ -70,6 +70,13 @@ fn bad_rows_name_the_line_and_the_reason() {
         e.contains("demo.csv:2") && e.contains("quaternion norm"),
         "{e}"
     );
+    // Mutation round 3: 1e308 reached the GMM ("covariance not positive
+    // definite"), which named neither the file nor the line.
+    let e = err("t_s,x_m,y_m,z_m\n0,0,0,0\n0.1,0,0,1e308\n");
+    assert!(
+        e.contains("demo.csv:3") && e.contains("z_m") && e.contains("100 m"),
+        "{e}"
+    );
     let e = err("t_s,x_m,y_m,z_m,gripper\n0,0,0,0,1.5\n");
     assert!(e.contains("demo.csv:2") && e.contains("gripper"), "{e}");
     let e = err("t_s,x_m,y_m,z_m\n0,0,0,0\n");
