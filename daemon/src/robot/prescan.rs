@@ -53,6 +53,64 @@ fn name_attr(e: &BytesStart<'_>) -> Option<String> {
         .and_then(|a| a.unescape_value().ok().map(|v| v.into_owned()))
 }
 
+/// Checks the XML declaration `<?xml version="1.x" encoding=".." standalone=".."?>`:
+/// first in the document, its attributes known and in order (quick-xml
+/// reads `versioo="1.0"` as a declaration without complaint).
+fn declaration(
+    xml: &str,
+    at: u64,
+    seen_root: bool,
+    d: &quick_xml::events::BytesDecl<'_>,
+) -> Result<(), RobotError> {
+    let bad = |problem: String| Err(err(xml, at, "<?xml?>", problem));
+    // A byte-order mark is the only thing allowed before it.
+    let before = xml.get(..at as usize).unwrap_or("?");
+    if seen_root || !before.trim_start_matches('\u{feff}').is_empty() {
+        return bad("the XML declaration must come first in the file".into());
+    }
+    // The content is `xml version=...`: attributes start after "xml".
+    let Ok(content) = std::str::from_utf8(d) else {
+        return bad("the declaration is not UTF-8".into());
+    };
+    let attributes = quick_xml::events::attributes::Attributes::new(content, 3);
+    let expected = ["version", "encoding", "standalone"];
+    let mut next = 0usize;
+    for a in attributes {
+        let a = match a {
+            Ok(a) => a,
+            Err(e) => return bad(format!("bad declaration attribute: {e}")),
+        };
+        let key = String::from_utf8_lossy(a.key.as_ref()).into_owned();
+        let value = String::from_utf8_lossy(&a.value).into_owned();
+        let Some(i) = expected[next..].iter().position(|k| *k == key) else {
+            return bad(format!(
+                "`{key}` is not a declaration attribute here (version, encoding, standalone, in that order)"
+            ));
+        };
+        let i = next + i;
+        if next == 0 && i != 0 {
+            return bad("the declaration must begin with version=\"1.0\"".into());
+        }
+        next = i + 1;
+        let ok = match key.as_str() {
+            "version" => value == "1.0" || value == "1.1",
+            "encoding" => {
+                value.eq_ignore_ascii_case("utf-8") || value.eq_ignore_ascii_case("us-ascii")
+            }
+            _ => value == "yes" || value == "no",
+        };
+        if !ok {
+            return bad(format!(
+                "{key}=\"{value}\" is not accepted (version 1.0 or 1.1, encoding UTF-8, standalone yes or no)"
+            ));
+        }
+    }
+    if next == 0 {
+        return bad("the declaration has no version".into());
+    }
+    Ok(())
+}
+
 /// Checks `xml` (see the module docs).
 ///
 /// # Errors
@@ -91,6 +149,10 @@ pub fn prescan(xml: &str) -> Result<(), RobotError> {
                 continue;
             }
             Event::Eof => break,
+            Event::Decl(d) => {
+                declaration(xml, at, seen_root, &d)?;
+                continue;
+            }
             _ => continue,
         };
         let tag = String::from_utf8_lossy(e.name().as_ref()).into_owned();
@@ -234,6 +296,34 @@ mod tests {
         assert!(e.contains("malformed XML"), "{e}");
         let e = problem("");
         assert!(e.contains("no <robot>"), "{e}");
+    }
+
+    #[test]
+    fn a_damaged_xml_declaration_is_refused() {
+        // Mutation round 3: `versioo="1.0"` was accepted by `kin fk`.
+        for (decl, says) in [
+            (r#"<?xml versioo="1.0"?>"#, "`versioo`"),
+            (r#"<?xml version="2.0"?>"#, "version=\"2.0\""),
+            (r#"<?xml encoding="UTF-8"?>"#, "begin with version"),
+            (r#"<?xml version="1.0" encoding="EBCDIC"?>"#, "EBCDIC"),
+            (r#"<?xml version="1.0" standalone="maybe"?>"#, "maybe"),
+            (
+                r#"<?xml standalone="yes" version="1.0"?>"#,
+                "begin with version",
+            ),
+            (r#"<?xml?>"#, "no version"),
+        ] {
+            let e = problem(&OK.replace(r#"<?xml version="1.0"?>"#, decl));
+            assert!(e.contains("line 1") && e.contains(says), "{decl}: {e}");
+        }
+        let e = problem(&format!("\n<!-- c -->\n{OK}"));
+        assert!(e.contains("must come first"), "{e}");
+        prescan(&OK.replace(
+            r#"<?xml version="1.0"?>"#,
+            r#"<?xml version="1.0" encoding="utf-8" standalone="no"?>"#,
+        ))
+        .unwrap();
+        prescan(&format!("\u{feff}{OK}")).unwrap();
     }
 
     #[test]
