@@ -137,9 +137,34 @@ fn a_recorded_pick_and_place_re_executes_bit_for_bit_and_a_changed_gain_does_not
     assert_eq!(w["ik"]["first_difference"]["field"], "q_rad", "{w}");
     assert!(w["ik"]["identical"].as_u64().unwrap() < w["ik"]["outputs"].as_u64().unwrap() / 2);
 
+    // A what-if configuration naming another robot is refused with the
+    // key (it used to be ignored: the recorded robot ran).
+    let other = temp_file(
+        &prefix,
+        "other_robot.toml",
+        &text.replace("robot = \"panda\"", "robot = \"pandaa\""),
+    );
+    let out = cli(
+        &prefix,
+        &[
+            "replay",
+            mcap.to_str().unwrap(),
+            "--reexecute",
+            "--daemon-config",
+            other.to_str().unwrap(),
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("`robot` = \"pandaa\"") && err.contains("other_robot.toml"),
+        "{err}"
+    );
+
     let _ = std::fs::remove_file(&mcap);
     let _ = std::fs::remove_file(&cfg);
     let _ = std::fs::remove_file(&whatif);
+    let _ = std::fs::remove_file(&other);
 }
 
 #[test]

@@ -264,10 +264,40 @@ impl CalibrationFile {
 
     /// Parses calibration TOML; `origin` names it in errors.
     pub fn parse(text: &str, origin: &Path) -> Result<Self, CalibrationFileError> {
-        toml::from_str(text).map_err(|e: toml::de::Error| CalibrationFileError::Parse {
-            path: origin.to_owned(),
-            message: e.to_string().trim_end().to_owned(),
-        })
+        let file: Self =
+            toml::from_str(text).map_err(|e: toml::de::Error| CalibrationFileError::Parse {
+                path: origin.to_owned(),
+                message: e.to_string().trim_end().to_owned(),
+            })?;
+        // The statistics are printed and reported as the calibration's
+        // quality: a NaN or negative one is a damaged file, not a figure.
+        let mut checks: Vec<(&str, f64, bool)> = Vec::new();
+        if let Some(s) = file.scale {
+            checks.push(("scale", s, false));
+        }
+        if let Some(r) = &file.residuals {
+            checks.extend([
+                ("residuals.rms_m", r.rms_m, false),
+                ("residuals.mean_m", r.mean_m, false),
+                ("residuals.max_m", r.max_m, false),
+                // NaN: too few pairs to leave one out (as written).
+                ("residuals.leave_one_out_rms_m", r.leave_one_out_rms_m, true),
+            ]);
+        }
+        for (key, v, nan_ok) in checks {
+            let ok = (v.is_finite() && v >= 0.0 && (key != "scale" || v > 0.0))
+                || (nan_ok && v.is_nan());
+            if !ok {
+                return Err(CalibrationFileError::Invalid {
+                    path: origin.to_owned(),
+                    reason: format!(
+                        "`{key}` = {v}: must be a finite number {}",
+                        if key == "scale" { "> 0" } else { ">= 0" }
+                    ),
+                });
+            }
+        }
+        Ok(file)
     }
 
     /// The transform as a rigid map (rotation and translation), checked:
@@ -577,6 +607,34 @@ mod tests {
         let text = calibration_toml(&c, Path::new("pairs.csv"), 12, None);
         let f = CalibrationFile::parse(&text, Path::new("c.toml")).unwrap();
         assert!(f.residuals.unwrap().leave_one_out_rms_m.is_nan());
+    }
+
+    #[test]
+    fn a_nan_or_negative_statistic_is_refused_with_its_key() {
+        // Mutation round 4: `residuals.max_m = nan` was read and printed.
+        let c = fitted(CalibrationMethod::Rigid);
+        let text = calibration_toml(&c, Path::new("pairs.csv"), 12, Some(1e-3));
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("max_m"))
+            .unwrap()
+            .to_owned();
+        for bad in ["nan", "-0.001", "inf"] {
+            let damaged = text.replace(&line, &format!("max_m = {bad}"));
+            let e = CalibrationFile::parse(&damaged, Path::new("c.toml")).unwrap_err();
+            assert!(
+                e.to_string().starts_with("c.toml: `residuals.max_m` ="),
+                "{bad}: {e}"
+            );
+        }
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("scale"))
+            .unwrap()
+            .to_owned();
+        let e = CalibrationFile::parse(&text.replace(&line, "scale = 0.0"), Path::new("c.toml"))
+            .unwrap_err();
+        assert!(e.to_string().contains("`scale` = 0"), "{e}");
     }
 
     #[test]

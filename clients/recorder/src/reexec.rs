@@ -832,6 +832,7 @@ pub fn reexecute(
     config: Option<(String, String)>,
 ) -> Result<ReexecReport, ReexecError> {
     let (origin, text, robot, urdf) = metadata(buf)?;
+    let given = config.is_some();
     let (origin, text) = config.unwrap_or((origin, text));
     let config = DaemonConfig::from_toml(&text, &origin).map_err(|e| ReexecError::Metadata {
         what: "daemon configuration",
@@ -843,6 +844,17 @@ pub fn reexecute(
     let spec = robot
         .rsplit_once(" (")
         .map_or(robot.as_str(), |(spec, _)| spec);
+    // The recorded robot is re-executed; a given configuration naming
+    // another one would be silently ignored.
+    if given && config.robot != spec {
+        return Err(ReexecError::Metadata {
+            what: "daemon configuration",
+            reason: format!(
+                "config {origin}: `robot` = \"{}\", but the recording's robot is {robot} (re-execution runs the recorded robot; name it, or leave the key to the recording)",
+                config.robot
+            ),
+        });
+    }
     let model = match spec {
         "panda" | "ur5" => RobotModel::builtin(spec),
         _ => match &urdf {
