@@ -28,7 +28,12 @@
 //!   with `S_p` growing by `v_h` per second of age and `Z_d` by its
 //!   growing `sigma_p`, and its speed falls back to the bound once its
 //!   velocity sigma grows past `measured_velocity_sigma_max_m_s`. The
-//!   tracker drops it after `loss_frames`.
+//!   tracker drops it after `loss_frames`. A track that vanished under the
+//!   arm (the top-down camera cannot see there) is held as hidden, and
+//!   placed at its worst: its axis right under the flange. Its separation
+//!   is the flange's height above its top (negative at or below the top:
+//!   a stop); a column cannot rise, so only the flange's own downward
+//!   speed enters its `S_p`.
 //! - `T_s = max_i |qd_i| / a_joint`: the controlled stop decelerates every
 //!   joint with one scale at the joint acceleration limit
 //!   ([`crate::ik_loop`]), so the flange's speed falls linearly to zero
@@ -79,8 +84,8 @@ pub struct SsmConfig {
     pub drive_latency_s: f64,
     /// A separation stop ends once every `S_j - S_p(0)` reaches this, m.
     pub resume_margin_m: f64,
-    /// A tracks sample older than this, or a track hidden under the arm
-    /// whose measurement is older, stops the arm, s: the monitor cannot see.
+    /// A tracks sample older than this stops the arm, s: the monitor
+    /// cannot see.
     pub tracks_max_age_s: f64,
     /// A track that vanishes within this horizontal distance of the
     /// flange (plus its radius) was hidden by the arm, not gone, m.
@@ -402,15 +407,17 @@ impl SeparationMonitor {
         let seen_count = self.tracks.active().len();
         let hidden = &self.hidden[..self.hidden_count];
         for (k, o) in self.tracks.active().iter().chain(hidden).enumerate() {
-            let base = Vector3::from(o.base_p_m);
+            // A column hidden under the arm may stand anywhere the camera
+            // cannot see: the worst place is right under the flange (the
+            // module docs). A track hidden elsewhere is a prediction.
+            let base = if k >= seen_count {
+                Vector3::new(p_m.x, p_m.y, o.base_p_m[2])
+            } else {
+                Vector3::from(o.base_p_m)
+            };
             let (d, n) = cylinder_distance(p_m, &base, o.radius_m, o.height_m);
             let separation = d - c.robot_radius_m;
             let measured_age_s = now_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
-            // Under the arm the camera cannot see it come closer: stop. A
-            // track hidden elsewhere is a prediction (the module docs).
-            if k >= seen_count && measured_age_s > c.tracks_max_age_s {
-                blind = true;
-            }
             let reaction_s = measured_age_s + c.ik_period_s + c.drive_latency_s;
             let speed = Vector3::from(o.base_v_m_s).norm();
             let v_h = if o.velocity_sigma_m_s <= c.measured_velocity_sigma_max_m_s {
@@ -638,17 +645,16 @@ mod tests {
         };
         assert!(m.on_tracks(&empty, now + 20 * ms));
         assert_eq!(m.hidden_count(), 1);
-        // Its measurement ages past tracks_max_age_s: a stop, however long
-        // the tracks stay empty.
-        for k in 1..=20 {
+        // The flange is level with the column's top (0.3 m): held right
+        // under it, the column touches the sphere. A stop at once, however
+        // long the tracks stay empty.
+        for k in 0..=20 {
             let t = now + 20 * ms + k * 50 * ms;
             empty.seq += 1;
             empty.stamp_ns = t;
             assert!(m.on_tracks(&empty, t));
             let verdict = m.evaluate(t, &p, &v, 0.1);
-            if k >= 4 {
-                assert!(verdict.stopped && verdict.scale == 0.0, "{k}: {verdict:?}");
-            }
+            assert!(verdict.stopped && verdict.scale == 0.0, "{k}: {verdict:?}");
         }
         // The camera sees a column of that class again (a new track, away
         // from the arm): the hidden one is let go and the arm goes on.
@@ -682,6 +688,48 @@ mod tests {
         gone.count = 0;
         assert!(m.on_tracks(&gone, t + ms));
         assert_eq!(m.hidden_count(), 0);
+    }
+
+    #[test]
+    fn a_hidden_column_is_under_the_flange_wherever_it_goes_and_lets_it_pass_above_its_top() {
+        let ms = 1_000_000;
+        let now = 1_000_000_000;
+        let mut m = SeparationMonitor::new(config());
+        let mut seen = tracks(now, 0.05, 0.0);
+        seen.tracks[0].height_m = 0.15;
+        assert!(m.on_tracks(&seen, now));
+        // The flange 0.27 m up, 5 cm beside the column's axis: the camera
+        // loses the column under the arm's disc.
+        let high = Vector3::new(0.0, 0.0, 0.27);
+        let across = Vector3::new(0.0, 0.2, 0.0);
+        assert!(!m.evaluate(now, &high, &across, 0.05).stopped);
+        let mut empty = ObstacleTracks {
+            stamp_ns: now + 20 * ms,
+            seq: seen.seq + 1,
+            ..ObstacleTracks::default()
+        };
+        assert!(m.on_tracks(&empty, now + 20 * ms));
+        assert_eq!(m.hidden_count(), 1);
+        // Moving across, 0.3 m away from where it was last seen, and long
+        // after: the separation is the height above the top, 0.27 - 0.15 -
+        // 0.04 = 80 mm, beyond S_p (margins 30 mm, no downward speed).
+        for k in 1..=20u64 {
+            let t = now + 20 * ms + k * 50 * ms;
+            empty.seq += 1;
+            empty.stamp_ns = t;
+            assert!(m.on_tracks(&empty, t));
+            let p = Vector3::new(0.0, 0.3 * k as f64 / 20.0, 0.27);
+            let verdict = m.evaluate(t, &p, &across, 0.05);
+            assert!(!verdict.stopped && verdict.scale == 1.0, "{k}: {verdict:?}");
+            assert!((verdict.separation_m - 0.08).abs() < 1e-12, "{verdict:?}");
+        }
+        // Coming down towards the top: scaled, then stopped.
+        let t = now + 1_100 * ms;
+        let down = Vector3::new(0.0, 0.0, -0.3);
+        let v = m.evaluate(t, &Vector3::new(0.0, 0.3, 0.23), &down, 0.1);
+        assert!(!v.stopped && v.scale < 1.0, "{v:?}");
+        let v = m.evaluate(t, &Vector3::new(0.0, 0.3, 0.21), &down, 0.1);
+        assert!(v.stopped, "{v:?}");
     }
 
     #[test]
