@@ -107,6 +107,9 @@ def main() -> int:
     ap.add_argument("--daemon-config", default=None,
                     help="daemon config file passed to the demo (e.g. a larger stale_cycles "
                          "with [simulation] relaxed = true on a busy machine)")
+    ap.add_argument("--keep-clear", type=float, default=None,
+                    help="the person's distance from the pick spot and the goal, m (demo "
+                         "--keep-clear; 0 lets an adversary reach the arm where it comes down)")
     ap.add_argument("--out", default=None,
                     help="also write every run's JSON (with its mode and seed) to this JSONL file")
     ap.add_argument(
@@ -135,6 +138,8 @@ def main() -> int:
                "--seed", str(seed), "--timeout", str(args.timeout_s), "--json"]
         if args.daemon_config:
             cmd += ["--config", args.daemon_config]
+        if args.keep_clear is not None:
+            cmd += ["--keep-clear", str(args.keep_clear)]
         p = subprocess.run(cmd, capture_output=True, text=True)
         line = next((l for l in reversed(p.stdout.splitlines()) if l.startswith("{")), None)
         r = None
@@ -168,7 +173,8 @@ def main() -> int:
 
     print(f"\nclosed loop through the real processes at {args.speed} m/s, {args.runs} runs "
           f"({time.monotonic() - t0:.0f} s):")
-    summary = {"runs": args.runs, "speed_m_s": args.speed, "first_seed": args.first_seed}
+    summary = {"runs": args.runs, "speed_m_s": args.speed, "first_seed": args.first_seed,
+               "keep_clear_m": args.keep_clear}
     for mode in modes:
         rs = [r for r in results if r["obstacle"] == mode]
         if not rs:

@@ -71,7 +71,9 @@ fn pick_and_place_through_the_real_processes_places_the_object_across_a_moving_o
 
 /// The adversary walks at the flange and parks under it: the separation
 /// monitor stops the arm before it and keeps it stopped, so the task times
-/// out, untouched while it moved, and the run says why.
+/// out, untouched while it moved, and the run says why. `--keep-clear 0`:
+/// the transfer passes over the columns' tops, so only where the arm comes
+/// down (the pick spot) can the adversary reach it.
 #[test]
 fn an_adversary_at_the_arm_stops_it_without_a_contact_while_it_moves() {
     let prefix = unique_prefix("pick_adv");
@@ -85,6 +87,8 @@ fn an_adversary_at_the_arm_stops_it_without_a_contact_while_it_moves() {
             cfg.to_str().unwrap(),
             "--obstacle",
             "adversarial",
+            "--keep-clear",
+            "0",
             "--seed",
             "1",
             "--timeout",

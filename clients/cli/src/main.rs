@@ -411,6 +411,11 @@ enum DemoCmd {
         /// apprentice-recorder.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<std::path::PathBuf>,
+        /// How far the person keeps the obstacle from the pick spot and the
+        /// goal box, m (0..=0.5; default: the scene's 0.10). With 0 an
+        /// adversary reaches the arm where it comes down.
+        #[arg(long, value_name = "M", value_parser = apprentice_daemon::numeric::finite)]
+        keep_clear: Option<f64>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -530,6 +535,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             timeout,
             trace,
             record,
+            keep_clear,
             json,
         }) => pick_place::run(
             prefix,
@@ -541,6 +547,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
                 timeout_s: timeout,
                 trace,
                 record,
+                keep_clear_m: keep_clear,
             },
             json,
         ),

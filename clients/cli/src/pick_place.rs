@@ -39,6 +39,8 @@ pub struct PickPlaceOptions {
     pub trace: Option<std::path::PathBuf>,
     /// MCAP recording of the run (`--record`).
     pub record: Option<std::path::PathBuf>,
+    /// The sim-world's `--keep-clear`, m (None: the scene's).
+    pub keep_clear_m: Option<f64>,
 }
 
 /// Runs the demo; `prefix` None uses a private prefix for this run.
@@ -57,6 +59,11 @@ pub fn run(
     }
     if !(opts.speed_m_s.is_finite() && (0.1..=2.0).contains(&opts.speed_m_s)) {
         return Err(format!("--speed {}: must be within 0.1..=2.0 m/s", opts.speed_m_s).into());
+    }
+    if let Some(m) = opts.keep_clear_m
+        && !(m.is_finite() && (0.0..=0.5).contains(&m))
+    {
+        return Err(format!("--keep-clear {m}: must be within 0..=0.5 m").into());
     }
     // Created before anything starts, so a bad path costs nothing.
     let mut trace = match &opts.trace {
@@ -78,6 +85,9 @@ pub fn run(
         "--seed".into(),
         opts.seed.to_string(),
     ]);
+    if let (Some(m), Some(args)) = (opts.keep_clear_m, up.world_args.as_mut()) {
+        args.extend(["--keep-clear".into(), m.to_string()]);
+    }
     let say = |s: &str| {
         if !json_out {
             println!("{s}");
@@ -97,6 +107,11 @@ pub fn run(
                     ("scene", opts.seed.to_string()),
                     ("obstacle", opts.obstacle.clone()),
                     ("obstacle_speed_m_s", opts.speed_m_s.to_string()),
+                    (
+                        "keep_clear_m",
+                        opts.keep_clear_m
+                            .map_or_else(|| "scene".into(), |m| m.to_string()),
+                    ),
                 ],
             )?)
         }

@@ -327,6 +327,8 @@ pub struct Overrides {
     pub first_start_m: Option<[f64; 2]>,
     /// `--single-obstacle`: drop every obstacle but the first.
     pub single_obstacle: bool,
+    /// `--keep-clear` (physics.keep_clear_m), m.
+    pub keep_clear_m: Option<f64>,
 }
 
 struct Checker<'a> {
@@ -413,6 +415,10 @@ impl WorldConfig {
         }
         if overrides.single_obstacle {
             cfg.obstacle.truncate(1);
+        }
+        if let Some(m) = overrides.keep_clear_m {
+            cli.range("--keep-clear", m, 0.0, 0.5)?;
+            cfg.physics.keep_clear_m = m;
         }
         if let Some(p) = overrides.first_start_m {
             let Some(first) = cfg.obstacle.first_mut() else {
@@ -846,6 +852,29 @@ mod tests {
             (file.as_str(), key.as_str(), value.as_str()),
             ("<command line>", "--speed", "2.5")
         );
+    }
+
+    #[test]
+    fn keep_clear_is_overridden_within_its_range() {
+        let o = Overrides {
+            keep_clear_m: Some(0.0),
+            ..Overrides::default()
+        };
+        assert_eq!(
+            WorldConfig::default_with(&o).unwrap().physics.keep_clear_m,
+            0.0
+        );
+        for bad in [-0.01, 0.6, f64::NAN] {
+            let o = Overrides {
+                keep_clear_m: Some(bad),
+                ..Overrides::default()
+            };
+            let (file, key, _) = invalid_key(WorldConfig::default_with(&o));
+            assert_eq!(
+                (file.as_str(), key.as_str()),
+                ("<command line>", "--keep-clear")
+            );
+        }
     }
 
     #[test]

@@ -92,6 +92,11 @@ struct Args {
     /// Speed of the first obstacle, m/s (0.1..=2.0).
     #[arg(long, value_name = "M_S", value_parser = apprentice_daemon::numeric::speed_m_s)]
     speed: Option<f64>,
+    /// How far the person keeps obstacles from the pick spot and the goal
+    /// box, m (0..=0.5; replaces physics.keep_clear_m). 0 lets an
+    /// adversary reach the arm where it comes down.
+    #[arg(long, value_name = "M", value_parser = apprentice_daemon::numeric::finite)]
+    keep_clear: Option<f64>,
     /// Camera frame rate, Hz.
     #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     camera_hz: Option<f64>,
@@ -244,6 +249,7 @@ fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
         noise_std: args.noise_std,
         first_start_m: args.obstacle_at,
         single_obstacle: args.single_obstacle,
+        keep_clear_m: args.keep_clear,
     };
     Ok(match &args.config {
         None => WorldConfig::default_with(&overrides)?,
