@@ -20,7 +20,7 @@ use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::robot::RobotModel;
 use apprentice_daemon::safety::ssm::SeparationMonitor;
 use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator};
-use apprentice_learner::demo::Demonstration;
+use apprentice_learner::lfd::demo::Demonstration;
 use apprentice_learner::lift::calibration::read_pairs_csv;
 use apprentice_learner::lift::qlearn::LiftConfig;
 use proptest::prelude::*;

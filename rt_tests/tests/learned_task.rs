@@ -192,8 +192,10 @@ fn a_demonstration_recorded_from_the_bus_keeps_every_sample_and_its_stamp() {
     let _ = std::fs::remove_dir_all(&store);
 }
 
-fn apprentice_learner_demo(store: &std::path::Path) -> apprentice_learner::demo::Demonstration {
-    let loaded = apprentice_learner::demo::Store::new(store)
+fn apprentice_learner_demo(
+    store: &std::path::Path,
+) -> apprentice_learner::lfd::demo::Demonstration {
+    let loaded = apprentice_learner::lfd::demo::Store::new(store)
         .load("jog")
         .unwrap();
     assert_eq!(loaded.len(), 1);

@@ -9,9 +9,9 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use apprentice_daemon::rt;
-use apprentice_learner::demo::Demonstration;
-use apprentice_learner::grasp_bus::{Answer, TeacherPorts, from_recorded};
+use apprentice_learner::bus::teacher_ports::{Answer, TeacherPorts, from_recorded};
 use apprentice_learner::iedl::experiment::GraspTeacher;
+use apprentice_learner::lfd::demo::Demonstration;
 use serde_json::json;
 
 use crate::AnyError;

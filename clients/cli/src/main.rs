@@ -3,7 +3,7 @@
 //! Every command that reports figures takes `--json` and then prints exactly
 //! one JSON object on stdout; errors go to stderr with a non-zero exit.
 
-use apprentice_learner::daemon_client as client;
+use apprentice_learner::bus::daemon_client as client;
 mod calibrate;
 mod demo;
 mod grasp;
@@ -113,7 +113,7 @@ struct LearnArgs {
     store: Option<std::path::PathBuf>,
     /// The nominal trajectory's new start, goal and duration.
     #[command(flatten)]
-    to: apprentice_learner::pipeline::Generalise,
+    to: apprentice_learner::lfd::pipeline::Generalise,
     /// Write the model here (default: <store>/<task>/model.toml).
     #[arg(long)]
     model_out: Option<std::path::PathBuf>,
@@ -210,7 +210,7 @@ enum TeachCmd {
         name: Option<String>,
         /// A static obstacle present during it, CLASS:x,y,z (repeatable).
         #[arg(long, value_parser = teach::parse_obstacle, allow_hyphen_values = true)]
-        obstacle: Vec<apprentice_learner::demo::DemoObstacle>,
+        obstacle: Vec<apprentice_learner::lfd::demo::DemoObstacle>,
         /// Demonstration store.
         #[arg(long)]
         store: Option<std::path::PathBuf>,
@@ -235,7 +235,7 @@ enum TeachCmd {
         robot: String,
         /// A static obstacle present during it, CLASS:x,y,z (repeatable).
         #[arg(long, value_parser = teach::parse_obstacle, allow_hyphen_values = true)]
-        obstacle: Vec<apprentice_learner::demo::DemoObstacle>,
+        obstacle: Vec<apprentice_learner::lfd::demo::DemoObstacle>,
         /// Demonstration store.
         #[arg(long)]
         store: Option<std::path::PathBuf>,

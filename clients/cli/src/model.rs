@@ -57,7 +57,7 @@ use std::time::Duration;
 use apprentice_daemon::tgp::MIN_JERK_PEAK_RATE;
 use apprentice_daemon::tgp::mpc::{ObstacleClass, ObstacleDims};
 use apprentice_daemon::tgp::pipeline::{TaskConfig, Waypoint, task_model_from_parts};
-use apprentice_learner::handoff::{Handoff, Verdict};
+use apprentice_learner::bus::handoff::{Handoff, Verdict};
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 use serde_json::json;

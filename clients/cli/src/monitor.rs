@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 
 use apprentice_daemon::rt::{self, monotonic_ns};
 use apprentice_daemon::tgp::pipeline::{ModelError, WireRejection};
-use apprentice_learner::daemon_client::{ClientError, effective_prefix};
+use apprentice_learner::bus::daemon_client::{ClientError, effective_prefix};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ratatui::Frame;

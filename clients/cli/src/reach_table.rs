@@ -12,7 +12,7 @@
 //! Synthetic by default (`apprentice_learner::lift::reach`, `--demos`,
 //! `--seed`). `--demo FILE` (repeatable) and `--demos-dir DIR` (its
 //! `*.csv` files) read recorded ones instead, with the parser and
-//! validation of every demonstration (`apprentice_learner::demo`). A reach
+//! validation of every demonstration (`apprentice_learner::lfd::demo`). A reach
 //! file states its frame in a `# frame:` comment line: `world`, the
 //! motion-capture frame a recording is in, with the table's pose during it
 //! (`# table_in_world: x_m, y_m, z_m, qx, qy, qz, qw`), mapped into the

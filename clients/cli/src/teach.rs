@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
-use apprentice_learner::demo::{DemoObstacle, Demonstration, Store};
+use apprentice_learner::lfd::demo::{DemoObstacle, Demonstration, Store};
 use serde_json::json;
 
 use crate::AnyError;
@@ -66,7 +66,7 @@ fn stored_json(
     task: &str,
     name: &str,
     dir: &Path,
-    s: &apprentice_learner::demo::SamplingReport,
+    s: &apprentice_learner::lfd::demo::SamplingReport,
 ) -> serde_json::Value {
     json!({"task": task, "name": name, "store": dir.display().to_string(),
            "samples": s.samples, "duration_s": s.duration_s, "median_dt_s": s.median_dt_s,
@@ -293,7 +293,7 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
 /// Options of `apprentice learn TASK`.
 pub struct LearnOptions<'a> {
     /// The DMP's new start, goal and duration.
-    pub to: apprentice_learner::pipeline::Generalise,
+    pub to: apprentice_learner::lfd::pipeline::Generalise,
     /// Model file.
     pub model_out: Option<&'a Path>,
     /// SVG plot.

@@ -1,34 +1,28 @@
-//! Learning from demonstrations (paper 002, sections 3-4): demonstrations
-//! as data, the nominal trajectory by GP regression (mimicking), DMPs to new
-//! goals (imitation), and obstacle terms learned from demonstrations with
-//! DTW alignment (emulation).
+//! The learner: one folder per paper.
 //!
-//! Pure (no IPC, no OS beyond reading and writing demonstration files)
-//! except the bus modules: [`handoff`] (models to the daemon),
-//! [`daemon_client`] (commands and status) and [`grasp_bus`] (the grasp
-//! task through the real processes).
+//! - [`lfd`]: learning from demonstrations (paper 002): GP nominal, DMP,
+//!   DTW emulation, the pipeline to a task model.
+//! - [`iedl`]: interactive expected-deviation learning (papers 000 and
+//!   001): the grasp task's GP reward model, ask or practise, and the
+//!   in-process arm world.
+//! - [`lift`]: human-robot collaborative lifting (paper 003): calibration,
+//!   GMM/GMR reaching, Q-learning to keep the table level.
+//! - [`bus`]: the only part that talks to the daemon and the scene.
+//! - [`plot`]: the SVG scaffold the three share.
+//!
+//! Pure (no IPC, no OS beyond reading and writing files) except [`bus`].
 
-pub mod daemon_client;
-pub mod demo;
-pub mod dmp;
-pub mod dtw;
-pub mod emulation;
-pub mod gp;
-pub mod grasp_arm;
-pub mod grasp_bus;
-pub mod handoff;
+pub mod bus;
 pub mod iedl;
+pub mod lfd;
 pub mod lift;
-pub mod nominal;
-pub mod pipeline;
 pub mod plot;
-pub mod teacher;
 
 /// Whether `e` is about unusable input (exit code 2, docs/LIMITS.md): the
 /// daemon crate's readers ([`apprentice_daemon::files::is_bad_input`]) and
 /// this crate's (demonstration store, calibration pairs).
 pub fn is_bad_input(e: &(dyn std::error::Error + 'static)) -> bool {
     apprentice_daemon::files::is_bad_input(e)
-        || e.is::<demo::DemoError>()
+        || e.is::<lfd::demo::DemoError>()
         || e.is::<lift::calibration::CalibrationError>()
 }

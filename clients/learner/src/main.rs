@@ -16,14 +16,14 @@
 //!
 //! `grasp --bus` runs the experiment through the real processes (a daemon,
 //! sim-servo and sim-world on the prefix, a teacher answering requests):
-//! [`apprentice_learner::grasp_bus`].
+//! [`apprentice_learner::bus::grasp_world`].
 //!
 //! `learn` writes the model in the file format of `apprentice model push`
 //! (explicit nominal points at the daemon's task period, one obstacle term
 //! per class, and the DMP) and prints the report; with `--publish` it also
 //! hands the model to the daemon on the bus and waits for its verdict
-//! ([`apprentice_learner::handoff`]). `teach` stores demonstrations by the
-//! simulated teacher ([`apprentice_learner::teacher`]).
+//! ([`apprentice_learner::bus::handoff`]). `teach` stores demonstrations by the
+//! simulated teacher ([`apprentice_learner::lfd::teacher`]).
 
 use std::cell::RefCell;
 use std::path::PathBuf;
@@ -33,14 +33,14 @@ use std::rc::Rc;
 use apprentice_daemon::files::BadInput;
 use apprentice_daemon::tgp::mpc::utility::ObstacleDims;
 use apprentice_daemon::tgp::pipeline::TaskConfig;
-use apprentice_learner::demo::{DemoObstacle, Store};
-use apprentice_learner::grasp_arm::ArmWorld;
-use apprentice_learner::grasp_bus::Agreement;
-use apprentice_learner::handoff::{Handoff, Verdict};
-use apprentice_learner::pipeline::{
+use apprentice_learner::bus::grasp_world::Agreement;
+use apprentice_learner::bus::handoff::{Handoff, Verdict};
+use apprentice_learner::iedl::arm_world::ArmWorld;
+use apprentice_learner::lfd::demo::{DemoObstacle, Store};
+use apprentice_learner::lfd::pipeline::{
     Generalise, LearnedTask, PipelineConfig, TaskReport, learn_task,
 };
-use apprentice_learner::teacher::{Lesson, demonstrate};
+use apprentice_learner::lfd::teacher::{Lesson, demonstrate};
 use clap::{Parser, Subcommand};
 use nalgebra::Vector3;
 
@@ -775,7 +775,7 @@ fn grasp_fixed_object(args: &GraspArgs) -> Result<(), AnyError> {
 /// rewards, the daemon's refusal, retries) under `key`.
 fn with_log<'a, T: serde::Serialize + 'a>(
     records: impl Iterator<Item = &'a T>,
-    log: &[apprentice_learner::grasp_bus::BusTrial],
+    log: &[apprentice_learner::iedl::trial::BusTrial],
     key: &str,
 ) -> Result<Vec<serde_json::Value>, AnyError> {
     let mut out = Vec::new();
@@ -791,7 +791,7 @@ fn with_log<'a, T: serde::Serialize + 'a>(
 
 /// `grasp --bus`: the experiment through the real processes.
 fn grasp_bus(args: &GraspArgs, seeds: u64) -> Result<(), AnyError> {
-    use apprentice_learner::grasp_bus::{
+    use apprentice_learner::bus::grasp_world::{
         BusOptions, BusWorld, fixed_object_full_system, workspace_full_system,
     };
     use apprentice_learner::iedl::experiment::{FixedObject, Workspace};

@@ -8,8 +8,8 @@ use std::path::Path;
 use nalgebra::Matrix2;
 use plotters::prelude::*;
 
-use crate::demo::{DemoEntry, Demonstration};
-use crate::pipeline::LearnedTask;
+use crate::lfd::demo::{DemoEntry, Demonstration};
+use crate::lfd::pipeline::LearnedTask;
 
 /// A plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]

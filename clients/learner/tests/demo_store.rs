@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use apprentice_learner::demo::{
+use apprentice_learner::lfd::demo::{
     DemoError, DemoObstacle, Demonstration, MAX_DEMO_FILE_BYTES, Store,
 };
 
@@ -247,7 +247,7 @@ fn a_manifest_obstacle_at_nan_or_with_a_fourth_coordinate_is_refused_with_its_ke
     let root = scratch("manifest_numbers");
     let store = Store::new(&root);
     let d = parse("t_s,x_m,y_m,z_m\n0,0,0,0\n1,0,0,0\n").unwrap();
-    let obstacle = apprentice_learner::demo::DemoObstacle {
+    let obstacle = apprentice_learner::lfd::demo::DemoObstacle {
         class: "red".into(),
         base_p_m: [0.53, 0.1, 0.0],
     };

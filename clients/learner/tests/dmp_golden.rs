@@ -11,7 +11,7 @@
 //! difference (e.g. evaluating the forcing phase at the step start instead of
 //! the reference's step end moves the rollout by millimetres).
 
-use apprentice_learner::dmp::{self, Dmp, DmpConfig, DmpError, Rollout};
+use apprentice_learner::lfd::dmp::{self, Dmp, DmpConfig, DmpError, Rollout};
 use serde::Deserialize;
 
 const GOLDEN: &str = include_str!("data/dmp_golden.json");

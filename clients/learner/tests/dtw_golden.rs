@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use apprentice_learner::dtw::{self, Dtw, DtwError, Sequence};
+use apprentice_learner::lfd::dtw::{self, Dtw, DtwError, Sequence};
 use serde::Deserialize;
 
 /// Relative tolerance on the distance against the golden.

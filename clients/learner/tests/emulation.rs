@@ -3,7 +3,7 @@
 //! wrong isotropic start recovers theta and reaches the paper's figures.
 
 use apprentice_daemon::tgp::mpc::utility::{ObstacleClass, ObstacleDims};
-use apprentice_learner::emulation::{
+use apprentice_learner::lfd::emulation::{
     AlignBy, EmulationError, LearnOptions, ObstacleDemo, StaticObstacle, Utility, learn_theta,
     with_planar_theta,
 };

@@ -2,7 +2,7 @@
 //! (scripts/goldens/gp_goldens.py): the algebra at a fixed kernel, the
 //! marginal-likelihood optimum, and the predictions there.
 
-use apprentice_learner::gp::{FitOptions, Gp, GpError, Kernel};
+use apprentice_learner::lfd::gp::{FitOptions, Gp, GpError, Kernel};
 use serde::Deserialize;
 
 #[derive(Deserialize)]

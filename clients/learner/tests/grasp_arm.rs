@@ -7,10 +7,10 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
-use apprentice_learner::grasp_arm::ArmWorld;
-use apprentice_learner::grasp_bus::BusTrial;
+use apprentice_learner::iedl::arm_world::ArmWorld;
 use apprentice_learner::iedl::experiment::{Workspace, run_workspace};
 use apprentice_learner::iedl::tracking::STRETCHES;
+use apprentice_learner::iedl::trial::BusTrial;
 
 fn arm_run(cfg: &Workspace, seed: u64) -> (Vec<f64>, Vec<BusTrial>) {
     let log = Rc::new(RefCell::new(Vec::new()));

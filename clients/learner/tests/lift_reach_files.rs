@@ -13,7 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
-use apprentice_learner::demo::{DemoError, Demonstration};
+use apprentice_learner::lfd::demo::{DemoError, Demonstration};
 use apprentice_learner::lift::calibration::{
     CalibrationConfig, PointPair, calibrate, read_pairs_csv_file,
 };
@@ -238,7 +238,9 @@ fn the_sample_files_are_what_the_generator_writes() {
 }
 
 /// The directives and the rows of a CSV text in any frame.
-fn directives_and_demo(text: &str) -> (Vec<apprentice_learner::demo::Directive>, Demonstration) {
+fn directives_and_demo(
+    text: &str,
+) -> (Vec<apprentice_learner::lfd::demo::Directive>, Demonstration) {
     let path = scratch("generated.csv", text);
     let r = Demonstration::from_csv_file_with_directives(&path).unwrap();
     let _ = std::fs::remove_file(&path);

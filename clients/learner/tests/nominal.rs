@@ -2,8 +2,8 @@
 //! the GP mean recovers the path the demonstrations were drawn around, and
 //! the fitted noise is the noise they were drawn with.
 
-use apprentice_learner::demo::Demonstration;
-use apprentice_learner::nominal::{NominalError, NominalOptions, nominal_trajectory};
+use apprentice_learner::lfd::demo::Demonstration;
+use apprentice_learner::lfd::nominal::{NominalError, NominalOptions, nominal_trajectory};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -103,7 +103,7 @@ fn the_gp_mean_recovers_the_demonstrated_path() {
 }
 
 /// RMS distance of the nominal from the true path, m.
-fn rms_to_truth(n: &apprentice_learner::nominal::Nominal) -> f64 {
+fn rms_to_truth(n: &apprentice_learner::lfd::nominal::Nominal) -> f64 {
     let k = n.t_s.len();
     let sq: f64 = (0..k)
         .map(|i| {

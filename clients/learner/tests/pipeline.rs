@@ -3,9 +3,9 @@
 //! teacher's covariance recovered, a model that ends at a new goal.
 
 use apprentice_daemon::tgp::pipeline::TaskConfig;
-use apprentice_learner::demo::{DemoEntry, DemoObstacle, Demonstration};
-use apprentice_learner::pipeline::{Generalise, PipelineConfig, PipelineError, learn_task};
-use apprentice_learner::teacher::{Lesson, demonstrate};
+use apprentice_learner::lfd::demo::{DemoEntry, DemoObstacle, Demonstration};
+use apprentice_learner::lfd::pipeline::{Generalise, PipelineConfig, PipelineError, learn_task};
+use apprentice_learner::lfd::teacher::{Lesson, demonstrate};
 use nalgebra::{Matrix2, Vector3};
 
 fn entry(name: &str, d: &Demonstration, obstacles: Vec<DemoObstacle>) -> DemoEntry {
@@ -170,7 +170,7 @@ fn the_teacher_refuses_an_obstacle_its_avoidance_would_jump_around() {
         0.3 * 0.06 * 0.045,
         0.045f64.powi(2),
     );
-    let red = apprentice_learner::emulation::with_planar_theta(&config.classes[0].1, &theta);
+    let red = apprentice_learner::lfd::emulation::with_planar_theta(&config.classes[0].1, &theta);
     // 2 cm beside the path: eq. 3's branch folds and the detour snaps back.
     let p = lesson.path(0.55);
     let close = Vector3::new(p.x + 0.02, p.y, 0.0);
@@ -178,7 +178,7 @@ fn the_teacher_refuses_an_obstacle_its_avoidance_would_jump_around() {
         panic!("a demonstration with a jump was recorded");
     };
     assert!(
-        matches!(e, apprentice_learner::emulation::EmulationError::TeacherJump { step_m, .. } if step_m > 0.05),
+        matches!(e, apprentice_learner::lfd::emulation::EmulationError::TeacherJump { step_m, .. } if step_m > 0.05),
         "{e}"
     );
     assert!(

@@ -33,7 +33,7 @@ pub enum ExperimentError {
 }
 
 /// Where trials run: in-process ([`Headless`]) or through the real
-/// processes (`apprentice_learner::grasp_bus::BusWorld`). The experiments
+/// processes (`apprentice_learner::bus::grasp_world::BusWorld`). The experiments
 /// are the same code over either.
 pub trait GraspWorld {
     /// A demonstration of grasping an object at `object_m` (the teacher's

@@ -14,9 +14,14 @@
 //! - [`decide`]: the best known action (eq. 7-8), ask or practise (delta),
 //!   the safe improvement step on g(x) (eq. 9) with goal-directed eta and
 //!   the escape from local maxima.
+//! - [`experiment`], [`grasp`], [`primitive`], [`imitation`], [`tracking`]:
+//!   the grasp task and its experiments, run headless or in [`arm_world`]
+//!   (the daemon's IK and the servo in process, lockstep); [`trial`] is
+//!   what that world and the bus world (`crate::bus::grasp_world`) share.
 //!
 //! Pure: no IPC, no OS.
 
+pub mod arm_world;
 pub mod decide;
 pub mod deviation;
 pub mod experiment;
@@ -26,3 +31,4 @@ pub mod imitation;
 pub mod mixture;
 pub mod primitive;
 pub mod tracking;
+pub mod trial;

@@ -39,7 +39,7 @@ use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::frames::{Affine, Point, Rigid, RobotExternal, RobotInternal};
-use crate::demo::{csv_line, csv_reason, record_line};
+use crate::lfd::demo::{csv_line, csv_reason, record_line};
 
 /// Largest pairs file accepted, bytes.
 pub const MAX_PAIRS_FILE_BYTES: u64 = 16 * 1024 * 1024;

@@ -31,7 +31,7 @@
 //! # Demonstration files
 //!
 //! [`read_reach_demos`] reads reach demonstrations with the parser and
-//! validation of every other demonstration ([`crate::demo`]: `t_s,x_m,y_m,
+//! validation of every other demonstration ([`crate::lfd::demo`]: `t_s,x_m,y_m,
 //! z_m`, optional quaternion and gripper, unknown columns refused, errors
 //! naming file and line). A person's wrist is not a flange path in the
 //! robot base frame, the format's default, so a reach file must say which
@@ -73,7 +73,7 @@ use super::frames::{
     World,
 };
 use super::gmm::{GmmConfig, GmmError, generalise};
-use crate::demo::{
+use crate::lfd::demo::{
     DemoError, Demonstration, Directive, FRAME_DIRECTIVE, QUAT_NORM_TOLERANCE, directive,
 };
 

@@ -3,15 +3,15 @@
 //!
 //! Demonstrations of one task take different times, so each is mapped to
 //! the phase `s = (t - t_0) / T` in [0, 1] and the three axes are regressed
-//! over s independently ([`crate::gp`], hyperparameters by maximum
+//! over s independently ([`crate::lfd::gp`], hyperparameters by maximum
 //! likelihood per axis). The nominal trajectory is the GP mean sampled at
 //! the requested number of phases, timed over the demonstrations' mean
 //! duration. Each demonstration contributes at most
 //! [`NominalOptions::max_points_per_demo`] samples, evenly spread over its
 //! indices, because the fit is cubic in the number of points.
 
-use crate::demo::Demonstration;
-use crate::gp::{FitOptions, Gp, GpError, Kernel};
+use crate::lfd::demo::Demonstration;
+use crate::lfd::gp::{FitOptions, Gp, GpError, Kernel};
 
 /// Why a nominal trajectory cannot be computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -118,7 +118,8 @@ fn subsample(len: usize, at_most: usize) -> Vec<usize> {
 /// The phase (of `reference`) of every sample of `demo`: the mean phase of
 /// the reference samples DTW pairs it with.
 fn align_to(reference: &Demonstration, demo: &Demonstration) -> Option<Vec<f64>> {
-    let (path, _) = crate::dtw::warping_path(&reference.base_p_m, &demo.base_p_m, None).ok()?;
+    let (path, _) =
+        crate::lfd::dtw::warping_path(&reference.base_p_m, &demo.base_p_m, None).ok()?;
     let t0 = *reference.t_s.first()?;
     let duration = reference.duration_s();
     let mut sum = vec![0.0; demo.len()];

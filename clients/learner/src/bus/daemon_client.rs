@@ -103,7 +103,7 @@ fn bus_err(e: impl std::fmt::Display) -> ClientError {
     ClientError::Bus(e.to_string())
 }
 
-pub use crate::handoff::effective_prefix;
+pub use crate::bus::handoff::effective_prefix;
 
 impl DaemonClient {
     /// Attaches to the bus (does not yet check that a daemon is there).

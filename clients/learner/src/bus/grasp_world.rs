@@ -23,27 +23,28 @@ use apprentice_daemon::rt::monotonic_ns;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use nalgebra::Vector3;
 use serde::Serialize;
 use shm_schemas::{
-    CartesianTarget, CommandKind, CommandRequest, DemoRequest, GraspDemonstration, GraspOutcome,
-    GraspTrial, MAX_PATH_POSES, PathPose, PosePath, demo_status, grasp_phase, services,
-    target_flags,
+    CommandKind, CommandRequest, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
+    PosePath, demo_status, grasp_phase, services,
 };
 
-use crate::daemon_client::{ClientError, DaemonClient};
-use crate::grasp_arm::ArmWorld;
+use crate::iedl::arm_world::ArmWorld;
 use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspWorld};
 use crate::iedl::grasp::{GraspResult, GraspScene, Trial};
 use crate::iedl::imitation::Demonstrated;
 use crate::iedl::primitive::{Generation, Pose, Primitive};
 use crate::iedl::tracking::TrackingModel;
+use crate::iedl::trial::{
+    BusTrial, MAX_RUNS, TRACKING_TOLERANCE_M, accepted_dt_s, approach_request, fill_path,
+    is_system_fault, joints_request,
+};
+
+use super::daemon_client::{ClientError, DaemonClient};
+use super::teacher_ports::demonstrated;
+use super::{bus, port};
 
 type Svc = ipc::Service;
-
-/// Peak speed of the move back to a primitive's start, m/s (the daemon's
-/// setpoint limit is 1 m/s).
-const APPROACH_SPEED_M_S: f64 = 0.5;
 
 /// How the bus world waits.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,78 +65,6 @@ impl Default for BusOptions {
             scene_timeout: Duration::from_secs(5),
         }
     }
-}
-
-/// One trial as both modes saw it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct BusTrial {
-    /// 0-based, in execution order.
-    pub index: usize,
-    /// The object, m.
-    pub object_m: [f64; 2],
-    /// The offsets executed, m.
-    pub offset_m: [f64; 2],
-    /// Eq. 10 as the scene judged the measured hand.
-    pub reward: f64,
-    /// What happened on the bus.
-    pub result: &'static str,
-    /// Eq. 10 on the generated poses (the headless mode's reward).
-    pub headless_reward: f64,
-    /// What the headless mode says happened.
-    pub headless_result: &'static str,
-    /// The daemon's reason when it refused or stopped the primitive.
-    pub daemon_error: Option<String>,
-    /// Runs stopped by a fault of the system, not of the primitive (a
-    /// stale joint state on a stalled host, a following error), and
-    /// repeated.
-    pub retries: usize,
-    /// Why the last repeated run stopped.
-    pub retry_reason: Option<String>,
-    /// Poses in the path sent, and their interval, s.
-    pub path_poses: usize,
-    /// Interval of the path's poses, s.
-    pub path_dt_s: f64,
-    /// The path's slow-down for the IK to follow it
-    /// ([`crate::iedl::tracking`]; 1: none).
-    pub tracking_stretch: f64,
-    /// The largest flange deviation from the path, in space, predicted at
-    /// that stretch (exact servo), m.
-    pub tracking_error_m: f64,
-    /// Wall time of the trial, s.
-    pub wall_s: f64,
-}
-
-impl BusTrial {
-    /// Trial `index` before it runs: judged headless on its poses, failed
-    /// until it has run.
-    pub(crate) fn new(index: usize, scene: &GraspScene, prim: &Primitive, g: &Generation) -> Self {
-        let headless = crate::iedl::grasp::evaluate(scene, prim, g);
-        Self {
-            index,
-            object_m: scene.object_m,
-            offset_m: prim.offset_m,
-            reward: -1.0,
-            result: "invalid",
-            headless_reward: headless.reward,
-            headless_result: headless.result.name(),
-            daemon_error: None,
-            retries: 0,
-            retry_reason: None,
-            path_poses: 0,
-            path_dt_s: 0.0,
-            tracking_stretch: 1.0,
-            tracking_error_m: 0.0,
-            wall_s: 0.0,
-        }
-    }
-}
-
-/// The interval of a primitive's poses the daemon accepts: the
-/// primitive's own, or slower where it moves faster than the daemon's
-/// setpoint limits (the same path, so the same reward).
-pub(crate) fn accepted_dt_s(poses: &[Pose], g: &Generation) -> f64 {
-    g.dt_s
-        * crate::iedl::grasp::time_stretch(poses, g.dt_s, crate::iedl::grasp::daemon_path_limits())
 }
 
 /// A demonstration request as the learner made it.
@@ -183,14 +112,6 @@ pub struct BusWorld {
     home_q_rad: Vec<f64>,
     log: Vec<BusTrial>,
     requests: Vec<BusRequest>,
-}
-
-fn bus(e: impl std::fmt::Display) -> ExperimentError {
-    ExperimentError::World(e.to_string())
-}
-
-fn port<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> ExperimentError {
-    move |e| ExperimentError::World(format!("{what}: {e:?}"))
 }
 
 impl BusWorld {
@@ -408,11 +329,6 @@ impl BusWorld {
     }
 }
 
-/// Largest predicted deviation of the flange from a path, in space (an
-/// exact servo through the daemon's IK), m: well inside the scene's
-/// capture radius, so every mode judges the same hand path.
-pub(crate) const TRACKING_TOLERANCE_M: f64 = 0.003;
-
 const PATHS: usize = 0;
 const TRIALS: usize = 1;
 const REQUESTS: usize = 2;
@@ -456,76 +372,6 @@ impl BusWorld {
                 }
             }
         }
-    }
-}
-
-/// A motion stopped for a reason that says nothing about the primitive.
-pub(crate) fn is_system_fault(code: shm_schemas::ErrorCode) -> bool {
-    use shm_schemas::ErrorCode as E;
-    matches!(
-        code,
-        E::JointStateStale | E::FollowingError | E::Cancelled | E::NotReady
-    )
-}
-
-/// Runs of a trial before a system fault counts as the trial's failure.
-pub(crate) const MAX_RUNS: usize = 3;
-
-/// `poses` into `p`'s poses at a multiple of their interval `dt_s` that
-/// fits (the id and stamp are the caller's).
-pub(crate) fn fill_path(p: &mut PosePath, poses: &[Pose], dt_s: f64) {
-    if poses.is_empty() {
-        p.pose_count = 0;
-        return;
-    }
-    let stride = poses.len().div_ceil(MAX_PATH_POSES - 1).max(1);
-    p.dt_ns = (dt_s * stride as f64 * 1e9).round() as u64;
-    let mut n = 0;
-    let last = poses.len() - 1;
-    for (k, pose) in poses.iter().enumerate() {
-        if k % stride != 0 && k != last {
-            continue;
-        }
-        // The last pose keeps the grid: it holds one interval after the
-        // one before it (a shorter final step, slower than the primitive's
-        // own braking, never faster).
-        let q = pose.orientation.quaternion().coords;
-        p.poses[n] = PathPose {
-            base_p_ee_m: pose.p_m.into(),
-            base_quat_ee_xyzw: [q[0], q[1], q[2], q[3]],
-            hand_opening: pose.opening,
-        };
-        n += 1;
-    }
-    p.pose_count = n as u32;
-}
-
-/// A joint move to `q_rad`.
-pub(crate) fn joints_request(q_rad: &[f64]) -> CommandRequest {
-    let n = q_rad.len().min(shm_schemas::MAX_JOINTS);
-    let mut req = CommandRequest {
-        kind: CommandKind::MoveJoints as u32,
-        joint_count: n as u32,
-        ..CommandRequest::default()
-    };
-    req.q_target_rad[..n].copy_from_slice(&q_rad[..n]);
-    req
-}
-
-/// The move to a primitive's first pose (its orientation included).
-pub(crate) fn approach_request(first: &Pose) -> CommandRequest {
-    let q = first.orientation.quaternion().coords;
-    CommandRequest {
-        kind: CommandKind::MoveCartesian as u32,
-        target: CartesianTarget {
-            base_p_target_m: first.p_m.into(),
-            base_quat_target_xyzw: [q[0], q[1], q[2], q[3]],
-            flags: target_flags::HAS_ORIENTATION,
-            // The way back to the start is not part of the trial.
-            max_speed_m_s: APPROACH_SPEED_M_S,
-            ..CartesianTarget::default()
-        },
-        ..CommandRequest::default()
     }
 }
 
@@ -712,158 +558,6 @@ fn wire_result(o: &GraspOutcome) -> Option<GraspResult> {
     })
 }
 
-/// The samples of a demonstration message (not yet checked).
-pub fn demonstrated(d: &GraspDemonstration) -> Demonstrated {
-    let s = d.samples_in_use();
-    Demonstrated {
-        t_s: s.iter().map(|x| x.t_s).collect(),
-        p_m: s.iter().map(|x| Vector3::from(x.base_p_m)).collect(),
-        opening: s.iter().map(|x| x.opening).collect(),
-    }
-}
-
-/// A demonstration message of `d` answering `request_id` (at most
-/// `MAX_DEMO_SAMPLES` samples: longer ones are refused).
-pub fn demonstration_message(
-    d: &Demonstrated,
-    request_id: u64,
-) -> Result<Box<GraspDemonstration>, String> {
-    let n = d.t_s.len();
-    if n > shm_schemas::MAX_DEMO_SAMPLES {
-        return Err(format!(
-            "{n} samples: a demonstration on the bus holds at most {}",
-            shm_schemas::MAX_DEMO_SAMPLES
-        ));
-    }
-    let mut m = Box::<GraspDemonstration>::default();
-    m.stamp_ns = monotonic_ns();
-    m.request_id = request_id;
-    m.sample_count = n as u32;
-    for (i, slot) in m.samples[..n].iter_mut().enumerate() {
-        slot.t_s = d.t_s[i];
-        slot.base_p_m = d.p_m.get(i).copied().unwrap_or_default().into();
-        slot.opening = d.opening.get(i).copied().unwrap_or(0.0);
-    }
-    Ok(m)
-}
-
-/// What a teacher does with a request.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Answer {
-    /// This demonstration.
-    Demonstrate(Demonstrated),
-    /// Decline: the learner practises instead (or asks again).
-    Decline,
-}
-
-/// A teacher's ports: demonstration requests in, demonstrations out. Each
-/// request id is handed out once (the learner repeats open requests).
-pub struct TeacherPorts {
-    _node: Node<Svc>,
-    requests: Subscriber<Svc, DemoRequest, ()>,
-    answers: Publisher<Svc, GraspDemonstration, ()>,
-    answered: std::collections::HashSet<u64>,
-    seq: u64,
-}
-
-impl TeacherPorts {
-    /// Attaches to `prefix` (None: the default).
-    pub fn connect(prefix: Option<&str>) -> Result<Self, ExperimentError> {
-        let prefix = crate::handoff::effective_prefix(prefix);
-        let config = services::bus_config(Some(&prefix)).map_err(bus)?;
-        let name = format!("apprentice-teacher-{}", std::process::id());
-        let node = services::node::<Svc>(&name, &config).map_err(bus)?;
-        Ok(Self {
-            requests: services::demo_request(&node)
-                .map_err(bus)?
-                .subscriber_builder()
-                .create()
-                .map_err(port("demonstration request subscriber"))?,
-            answers: services::grasp_demonstration(&node)
-                .map_err(bus)?
-                .publisher_builder()
-                .create()
-                .map_err(port("demonstration publisher"))?,
-            _node: node,
-            answered: std::collections::HashSet::new(),
-            seq: 0,
-        })
-    }
-
-    /// The next request not yet answered, waiting at most `timeout`.
-    pub fn next_request(
-        &mut self,
-        timeout: Duration,
-    ) -> Result<Option<DemoRequest>, ExperimentError> {
-        let start = Instant::now();
-        loop {
-            while let Some(r) = self
-                .requests
-                .receive()
-                .map_err(port("receiving a demonstration request"))?
-            {
-                let r = *r;
-                if r.request_id != 0 && !self.answered.contains(&r.request_id) {
-                    return Ok(Some(r));
-                }
-            }
-            if start.elapsed() >= timeout {
-                return Ok(None);
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-
-    /// Answers `request` (once; a second answer to the same id is refused).
-    pub fn answer(
-        &mut self,
-        request: &DemoRequest,
-        answer: &Answer,
-    ) -> Result<(), ExperimentError> {
-        if !self.answered.insert(request.request_id) {
-            return Err(ExperimentError::World(format!(
-                "request {} is already answered",
-                request.request_id
-            )));
-        }
-        let mut m = match answer {
-            Answer::Demonstrate(d) => {
-                d.check()
-                    .map_err(|e| ExperimentError::World(e.to_string()))?;
-                demonstration_message(d, request.request_id).map_err(ExperimentError::World)?
-            }
-            Answer::Decline => {
-                let mut m = Box::<GraspDemonstration>::default();
-                m.request_id = request.request_id;
-                m.status = demo_status::DECLINED;
-                m
-            }
-        };
-        self.seq += 1;
-        m.seq = self.seq;
-        m.stamp_ns = monotonic_ns();
-        self.answers
-            .send_copy(*m)
-            .map(|_| ())
-            .map_err(port("sending a demonstration"))
-    }
-}
-
-/// A recorded demonstration file (`apprentice teach import` format) as a
-/// grasp demonstration: it needs the gripper column (the hand opening).
-pub fn from_recorded(d: &crate::demo::Demonstration) -> Result<Demonstrated, String> {
-    let opening = d.gripper.clone().ok_or_else(|| {
-        "the file has no gripper column: a grasp demonstration needs the hand opening (0 closed .. 1 open) per sample".to_string()
-    })?;
-    let out = Demonstrated {
-        t_s: d.t_s.clone(),
-        p_m: d.base_p_m.iter().map(|p| Vector3::from(*p)).collect(),
-        opening,
-    };
-    out.check().map_err(|e| e.to_string())?;
-    Ok(out)
-}
-
 /// How the two modes agreed on the same primitives.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Agreement {
@@ -1008,7 +702,7 @@ mod run_agreement_tests {
 /// One seed of the fixed-object experiment in the three modes (ours only:
 /// the random searches are compared headless). Each pair of figures is:
 /// full system, headless on the poses, headless with the arm in the loop
-/// ([`crate::grasp_arm`]).
+/// ([`crate::iedl::arm_world`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FixedObjectRun {
     /// The seed.

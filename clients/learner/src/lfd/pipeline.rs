@@ -11,12 +11,12 @@ use nalgebra::{Matrix2, Vector3};
 use serde::Serialize;
 use shm_schemas::TaskModel;
 
-use crate::demo::{DemoEntry, Demonstration, SamplingReport};
-use crate::dmp::{Dmp, DmpConfig, DmpError};
-use crate::emulation::{
+use crate::lfd::demo::{DemoEntry, Demonstration, SamplingReport};
+use crate::lfd::dmp::{Dmp, DmpConfig, DmpError};
+use crate::lfd::emulation::{
     EmulationError, LearnOptions, ObstacleDemo, StaticObstacle, Utility, learn_theta,
 };
-use crate::nominal::{NominalError, NominalOptions, nominal_trajectory};
+use crate::lfd::nominal::{NominalError, NominalOptions, nominal_trajectory};
 
 /// Why a task cannot be learned.
 #[derive(Debug, thiserror::Error)]
@@ -448,7 +448,7 @@ pub fn learn_task(
         if !shown.is_empty() {
             let ds: Vec<ObstacleDemo> = shown.iter().map(|(_, d)| d.clone()).collect();
             let l = learn_theta(&utility, &classes, c, &ds, &config.learn)?;
-            classes[c] = crate::emulation::with_planar_theta(&classes[c], &l.theta_xy_m2);
+            classes[c] = crate::lfd::emulation::with_planar_theta(&classes[c], &l.theta_xy_m2);
             report.learned = true;
             report.loss_start_m = l.loss_start;
             report.loss_m = l.loss;

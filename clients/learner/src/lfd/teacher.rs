@@ -20,8 +20,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::demo::Demonstration;
-use crate::emulation::{EmulationError, StaticObstacle, Utility};
+use crate::lfd::demo::Demonstration;
+use crate::lfd::emulation::{EmulationError, StaticObstacle, Utility};
 
 /// What the teacher demonstrates.
 #[derive(Debug, Clone, PartialEq)]

@@ -358,7 +358,7 @@ fn aligned(
 ) -> Result<Vec<(usize, usize)>, EmulationError> {
     let a: Vec<[f64; 3]> = generated.iter().map(|p| [p.x, p.y, p.z]).collect();
     let b: Vec<[f64; 3]> = demo.iter().map(|p| [p.x, p.y, p.z]).collect();
-    crate::dtw::warping_path(&a, &b, None)
+    crate::lfd::dtw::warping_path(&a, &b, None)
         .map(|(path, _)| path)
         .map_err(|e| EmulationError::Alignment(e.to_string()))
 }

@@ -1,5 +1,5 @@
 //! The grasp experiment's headless world with the arm in the loop: each
-//! trial runs exactly as on the bus ([`crate::grasp_bus::BusWorld`]), but
+//! trial runs exactly as on the bus ([`crate::bus::grasp_world::BusWorld`]), but
 //! through the daemon's own loops and the sim-servo's dynamics stepped in
 //! lockstep in this process ([`apprentice_daemon::lockstep`]), and the
 //! scene judges the measured flange as sim-world does.
@@ -26,15 +26,15 @@ use apprentice_sim_servo::dynamics::Servo;
 use apprentice_sim_world::grasp::GraspWatch;
 use shm_schemas::{CommandKind, CommandRequest, ErrorCode, PosePath};
 
-use crate::grasp_bus::{
-    BusTrial, MAX_RUNS, TRACKING_TOLERANCE_M, accepted_dt_s, approach_request, fill_path,
-    is_system_fault, joints_request,
-};
 use crate::iedl::experiment::{DemoAsk, ExperimentError, GraspTeacher, GraspWorld, Headless};
 use crate::iedl::grasp::{GraspScene, Trial};
 use crate::iedl::imitation::Demonstrated;
 use crate::iedl::primitive::{Generation, Pose, Primitive};
 use crate::iedl::tracking::TrackingModel;
+use crate::iedl::trial::{
+    BusTrial, MAX_RUNS, TRACKING_TOLERANCE_M, accepted_dt_s, approach_request, fill_path,
+    is_system_fault, joints_request,
+};
 
 /// Simulated time the approach and the move home may take, ns (as the
 /// bus world waits).
