@@ -36,7 +36,7 @@ fn demo(obstacle: &str, speed: &str, seed: &str, trace: &std::path::Path) -> ser
 
 #[test]
 fn pick_and_place_through_the_real_processes_places_the_object_across_a_moving_obstacle() {
-    // The README's run command (an obstacle crossing the path at 0.45
+    // The README's run command (an obstacle crossing under the path at 0.45
     // m/s), traced.
     let trace =
         std::env::temp_dir().join(format!("apprentice_pick_trace_{}.csv", std::process::id()));
@@ -69,7 +69,7 @@ fn pick_and_place_through_the_real_processes_places_the_object_across_a_moving_o
     );
 }
 
-/// The adversary walks at the flange and parks under it: the separation
+/// The adversary walks at the flange and parks beside the grasp: the separation
 /// monitor stops the arm before it and keeps it stopped, so the task times
 /// out, untouched while it moved, and the run says why. `--keep-clear 0`:
 /// the transfer passes over the columns' tops, so only where the arm comes

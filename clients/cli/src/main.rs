@@ -390,8 +390,9 @@ enum DemoCmd {
         #[command(flatten)]
         up: UpArgs,
         /// Obstacle motion: line, sine, walk or adversarial (walks at the
-        /// flange and parks under it: the separation monitor keeps the arm
-        /// stopped while it stays, so the task does not finish).
+        /// flange; with --keep-clear 0 it parks beside the grasp, and the
+        /// separation monitor keeps the arm stopped while it stays, so the
+        /// task does not finish).
         #[arg(long, default_value = "line")]
         obstacle: String,
         /// Obstacle speed, m/s (0.1..=2.0; ISO 13855: 1.6 walking, 2.0 hand-arm).

@@ -7,7 +7,8 @@
 //!
 //! Scene: world.toml's, with the red obstacle (first entry) replaced per
 //! run by a seeded line / sine / walk / adversarial motion across the
-//! object-to-goal transfer, and the blue one as in world.toml (sine, 0.15
+//! object-to-goal transfer (planned at 13 cm, below the columns' tops, not
+//! the shipped 27 cm: this campaign tests the MPC's avoidance), and the blue one as in world.toml (sine, 0.15
 //! m/s). Always run: twelve runs (line, sine, walk, adversarial in turn) at
 //! 0.45 m/s (the paper's tested range) must place the object without a
 //! collision. Ignored (long): `closed_loop_200_runs` (`--release
@@ -321,12 +322,34 @@ fn campaign(n: u64, speed: f64) -> Vec<RunResult> {
     campaign_of(n, speed, &modes, stalls)
 }
 
+/// The transfer height this campaign plans at, m: 13 cm, below both
+/// columns' tops (0.15 / 0.12 m), where the MPC must steer around them.
+/// The shipped task passes over the tops at 27 cm (config/task.toml).
+const TRANSFER_BELOW_TOPS_Z_M: f64 = 0.13;
+
+/// `task` with its transfer (the waypoints above the object and the goal,
+/// and the lift) at [`TRANSFER_BELOW_TOPS_Z_M`].
+fn below_the_tops(mut task: TaskConfig) -> TaskConfig {
+    let mut moved = 0;
+    for w in &mut task.task.waypoints {
+        if ["above-object", "lift", "above-goal"].contains(&w.name.as_str()) {
+            w.p_m[2] = TRANSFER_BELOW_TOPS_Z_M;
+            moved += 1;
+        }
+    }
+    assert_eq!(
+        moved, 3,
+        "the embedded task's transfer waypoints were renamed"
+    );
+    task
+}
+
 /// Runs `n` seeded runs (`modes` in turn) and prints a table per mode.
 fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<RunResult> {
     // APPRENTICE_TASK_CONFIG: a task file replacing the embedded one (tuning).
     let task = match std::env::var_os("APPRENTICE_TASK_CONFIG") {
         Some(path) => TaskConfig::from_file(std::path::Path::new(&path)).unwrap(),
-        None => TaskConfig::embedded().unwrap(),
+        None => below_the_tops(TaskConfig::embedded().unwrap()),
     };
     let results: Vec<RunResult> = (0..n)
         .map(|s| {
