@@ -1,7 +1,7 @@
 //! A task learned from the bundled demonstrations (clients/learner/samples:
 //! the simulated teacher, with and without a red obstacle) is handed to the
 //! real daemon and executed on the sim-servo to a new goal:
-//! `apprentice learn --publish` (the learner process hands the model over
+//! `apprentice learn demos --publish` (the learner process hands the model over
 //! the bus) -> RunTask. Checks the report's figures, the adoption, the
 //! version rule (the same id again is refused) and the arrival at the new
 //! goal. (`apprentice run` adds an obstacle during execution.)
@@ -30,6 +30,7 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
         &prefix,
         &[
             "learn",
+            "demos",
             "transfer",
             "--store",
             store.to_str().unwrap(),
@@ -113,6 +114,80 @@ fn a_task_learned_from_the_bundled_demonstrations_runs_to_a_new_goal_through_the
             .terminate(Duration::from_secs(5))
             .is_some_and(|s| s.success())
     );
+    let _ = std::fs::remove_dir_all(&store);
+}
+
+#[test]
+fn learn_has_one_subcommand_per_paper_each_with_only_its_flags_and_the_old_spelling_still_works() {
+    let prefix = unique_prefix("learn_cmds");
+    let help = |args: &[&str]| {
+        let out = cli(&prefix, args);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {out:?}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let grasp = help(&["learn", "grasp", "--help"]);
+    assert!(
+        grasp.contains("--headless") && grasp.contains("--teacher"),
+        "{grasp}"
+    );
+    for other in [
+        "--goal",
+        "--store",
+        "--exploration",
+        "--lift-config",
+        "--publish",
+    ] {
+        assert!(
+            !grasp.contains(other),
+            "learn grasp lists {other}:\n{grasp}"
+        );
+    }
+    let lift = help(&["learn", "lift", "--help"]);
+    assert!(
+        lift.contains("--exploration") && lift.contains("--lift-config"),
+        "{lift}"
+    );
+    for other in ["--goal", "--store", "--headless", "--teacher", "`learn"] {
+        assert!(!lift.contains(other), "learn lift lists {other}:\n{lift}");
+    }
+    let demos = help(&["learn", "demos", "--help"]);
+    assert!(
+        demos.contains("--goal") && demos.contains("--store"),
+        "{demos}"
+    );
+    for other in ["--headless", "--exploration", "--teacher"] {
+        assert!(
+            !demos.contains(other),
+            "learn demos lists {other}:\n{demos}"
+        );
+    }
+    // `learn TASK` (before `learn demos TASK`) still learns, with a note.
+    let store = copy_transfer_samples(&prefix);
+    let model = store.join("model.toml");
+    let out = cli(
+        &prefix,
+        &[
+            "learn",
+            "transfer",
+            "--store",
+            store.to_str().unwrap(),
+            "--goal",
+            "0.40,-0.20,0.15",
+            "--model-out",
+            model.to_str().unwrap(),
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("is now `apprentice learn demos transfer`"),
+        "{err}"
+    );
+    assert!(model.is_file());
+    // A bad flag in the old spelling is a usage error (2), named.
+    let out = cli(&prefix, &["learn", "transfer", "--gaol", "1,2,3"]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--gaol"));
     let _ = std::fs::remove_dir_all(&store);
 }
 

@@ -450,17 +450,17 @@ impl DemoLiftArgs {
 /// `apprentice learn lift`'s own options (flattened into `apprentice learn`).
 #[derive(Debug, clap::Args)]
 pub struct LearnLiftArgs {
-    /// `learn lift`: which exploration to report: guided, random or both.
+    /// Which exploration to report: guided, random or both.
     #[arg(long, value_parser = ["guided", "random", "both"])]
     pub exploration: Option<String>,
-    /// `learn lift`: write the whole report (every seed and iteration) as
+    /// Write the whole report (every seed and iteration) as
     /// JSON here (default: report.json beside --plot, else in
     /// ~/.local/share/apprentice/results/lift or under $XDG_DATA_HOME;
     /// Fig. 8 goes beside the report as fig8.svg unless --plot says
     /// where).
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
-    /// `learn lift`: the lift configuration (TOML: [sim], [learning] with
+    /// The lift configuration (TOML: [sim], [learning] with
     /// learning_rate, discount, state_input = "measured" | "predicted",
     /// ...; [experiment]); default the built-in one.
     #[arg(long)]

@@ -86,9 +86,10 @@ enum Cmd {
     /// Learn a task to a new goal and run it on the simulated robot around a
     /// static obstacle (daemon, sim-servo and sim-world are started).
     Run(RunArgs),
-    /// Learn a task from its demonstrations (runs apprentice-learner at low
-    /// priority), write its model and print the report.
-    Learn(Box<LearnArgs>),
+    /// Learn: a task from its demonstrations (paper 002), the grasp by
+    /// asking or practising (papers 000/001), or the lift (paper 003).
+    #[command(subcommand)]
+    Learn(LearnCmd),
     /// Live terminal view of the loops, safety state, motion, task models
     /// and the grasp learner (`--once [--json]`: one snapshot, no TUI).
     Monitor(monitor::MonitorArgs),
@@ -103,8 +104,28 @@ enum Cmd {
     Replay(record::ReplayArgs),
 }
 
+#[derive(Debug, Subcommand)]
+enum LearnCmd {
+    /// Learn a task from its demonstrations (paper 002; runs
+    /// apprentice-learner at low priority), write its model and print the
+    /// report.
+    Demos(Box<LearnDemosArgs>),
+    /// Paper 000's grasp experiment (paper 001's workspace experiment with
+    /// --experiment workspace): the learner asks for a demonstration or
+    /// practises, through the daemon, sim-servo, sim-world and a teacher on
+    /// the bus, or --headless in one process.
+    Grasp(Box<LearnGraspArgs>),
+    /// Paper 003's collaborative lift: reach for the table as demonstrated,
+    /// then learn by Q-learning to keep it level.
+    Lift(LearnLiftCmdArgs),
+    /// `learn TASK ...`, the spelling before `learn demos TASK`: still
+    /// accepted for this release, with a note.
+    #[command(external_subcommand)]
+    Legacy(Vec<String>),
+}
+
 #[derive(Debug, Args)]
-struct LearnArgs {
+struct LearnDemosArgs {
     /// Task name.
     task: String,
     /// Demonstration store (default: $APPRENTICE_DEMO_STORE or
@@ -118,54 +139,88 @@ struct LearnArgs {
     #[arg(long)]
     model_out: Option<std::path::PathBuf>,
     /// Draw demonstrations, nominal with its band and the obstacle
-    /// response to this SVG file (`learn grasp`: the experiment's curves;
-    /// `learn lift`: Fig. 8 and the closed-loop curves, default fig8.svg
-    /// beside the report).
+    /// response to this SVG file.
     #[arg(long)]
     plot: Option<std::path::PathBuf>,
     /// Hand the model to the running daemon and wait for its verdict
     /// (exit code 3 if refused).
     #[arg(long)]
     publish: bool,
-    /// `learn grasp`: run paper 000's grasp experiment in one process
-    /// (learner, simulated teacher and task model) instead of through the
-    /// daemon, sim-servo, sim-world and a teacher on the bus.
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `apprentice learn TASK ...` (the old spelling), parsed as `learn demos`.
+#[derive(Debug, Parser)]
+#[command(name = "apprentice learn", allow_negative_numbers = true)]
+struct LegacyLearn {
+    #[command(flatten)]
+    args: LearnDemosArgs,
+}
+
+#[derive(Debug, Args)]
+struct LearnGraspArgs {
+    /// Run the experiment in one process (learner, simulated teacher and
+    /// task model) instead of through the daemon, sim-servo, sim-world and
+    /// a teacher on the bus.
     #[arg(long)]
     headless: bool,
-    /// `learn grasp --headless`: with the arm in the loop (the daemon's
-    /// loops and the sim-servo's dynamics stepped in the learner's
-    /// process; the scene judges the measured flange, as on the bus).
+    /// With --headless: the arm in the loop (the daemon's loops and the
+    /// sim-servo's dynamics stepped in the learner's process; the scene
+    /// judges the measured flange, as on the bus).
     #[arg(long, requires = "headless")]
     arm: bool,
-    /// `learn grasp`: trials (fixed-object: after the demonstration).
+    /// Trials (fixed-object: after the demonstration).
     #[arg(long, value_parser = apprentice_daemon::numeric::count)]
     trials: Option<usize>,
-    /// `learn grasp` on the bus: who answers the demonstration requests
-    /// (person: you, with `apprentice teach grasp` in another terminal).
+    /// On the bus: who answers the demonstration requests (person: you,
+    /// with `apprentice teach grasp` in another terminal).
     #[arg(long, value_parser = ["simulated", "person"], default_value = "simulated")]
     teacher: String,
-    /// `learn grasp` on the bus: the processes started.
+    /// On the bus: the processes started.
     #[command(flatten)]
     up: UpArgs,
-    /// `learn grasp`: the first seed.
+    /// The first seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// `learn grasp`: how many seeds.
+    /// How many seeds.
     #[arg(long, value_parser = apprentice_daemon::numeric::count_u64)]
     seeds: Option<u64>,
-    /// `learn grasp`: fixed-object (paper 000, Fig. 5/6) or workspace
-    /// (paper 001, 6.5).
+    /// fixed-object (paper 000, Fig. 5/6) or workspace (paper 001, 6.5).
     #[arg(long)]
     experiment: Option<String>,
-    /// `learn grasp`: every trial of the first seed (decision, indicator,
-    /// action, outcome) to this file as JSON lines.
+    /// Every trial of the first seed (decision, indicator, action, outcome)
+    /// to this file as JSON lines.
     #[arg(long)]
     trials_out: Option<std::path::PathBuf>,
-    /// `learn grasp` on the bus: record the run (every bus service) to this
-    /// MCAP file with apprentice-recorder.
+    /// With --headless: the experiment's curves to this SVG file.
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+    /// On the bus: record the run (every bus service) to this MCAP file
+    /// with apprentice-recorder.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<std::path::PathBuf>,
-    /// `learn lift`'s options.
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+struct LearnLiftCmdArgs {
+    /// Q-learning iterations per seed.
+    #[arg(long, value_parser = apprentice_daemon::numeric::count)]
+    trials: Option<usize>,
+    /// The first seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// How many seeds.
+    #[arg(long, value_parser = apprentice_daemon::numeric::count_u64)]
+    seeds: Option<u64>,
+    /// Fig. 8 and the closed-loop curves to this SVG file (default fig8.svg
+    /// beside the report).
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
     #[command(flatten)]
     lift: lift::LearnLiftArgs,
     /// Print one JSON object.
@@ -491,10 +546,10 @@ fn exit_code_of(e: &(dyn std::error::Error + 'static)) -> u8 {
 
 fn run(cli: Cli) -> Result<ExitCode, AnyError> {
     let prefix = cli.bus_prefix.as_deref();
-    if let Cmd::Learn(a) = &cli.command
+    if let Cmd::Learn(LearnCmd::Grasp(a)) = &cli.command
         && let Some(r) = &a.record
     {
-        if a.task != "grasp" || a.headless {
+        if a.headless {
             return Err(
                 "--record: only `learn grasp` on the bus (not --headless) runs the system to record"
                     .into(),
@@ -636,7 +691,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         }
         Cmd::Record(a) => record::record(prefix, &a),
         Cmd::Replay(a) => record::replay(prefix, &a),
-        Cmd::Learn(a) if a.task == "lift" => lift::learn(&lift::LearnLiftOptions {
+        Cmd::Learn(LearnCmd::Lift(a)) => lift::learn(&lift::LearnLiftOptions {
             exploration: a.lift.exploration.as_deref(),
             seed: a.seed,
             seeds: a.seeds,
@@ -646,7 +701,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             config: a.lift.lift_config.as_deref(),
             json: a.json,
         }),
-        Cmd::Learn(a) if a.task == "grasp" => teach::learn_grasp(teach::GraspOptions {
+        Cmd::Learn(LearnCmd::Grasp(a)) => teach::learn_grasp(teach::GraspOptions {
             headless: a.headless,
             arm: a.arm,
             up: up_options(prefix, &a.up, true),
@@ -660,18 +715,35 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             record: a.record.as_deref(),
             json: a.json,
         }),
-        Cmd::Learn(a) => teach::learn(
-            a.store.as_deref(),
-            &a.task,
-            teach::LearnOptions {
-                to: a.to,
-                model_out: a.model_out.as_deref(),
-                plot: a.plot.as_deref(),
-                publish_on: a.publish.then_some(prefix),
-                json: a.json,
-            },
-        ),
+        Cmd::Learn(LearnCmd::Demos(a)) => learn_demos(prefix, *a),
+        Cmd::Learn(LearnCmd::Legacy(words)) => {
+            // `learn TASK ...`: words[0] is the task.
+            let a = LegacyLearn::try_parse_from(
+                std::iter::once("apprentice learn".to_string()).chain(words),
+            )
+            .unwrap_or_else(|e| e.exit());
+            eprintln!(
+                "apprentice: note: `apprentice learn {0}` is now `apprentice learn demos {0}`; the old spelling goes in the next release",
+                a.args.task
+            );
+            learn_demos(prefix, a.args)
+        }
     }
+}
+
+/// `apprentice learn demos TASK`.
+fn learn_demos(prefix: Option<&str>, a: LearnDemosArgs) -> Result<ExitCode, AnyError> {
+    teach::learn(
+        a.store.as_deref(),
+        &a.task,
+        teach::LearnOptions {
+            to: a.to,
+            model_out: a.model_out.as_deref(),
+            plot: a.plot.as_deref(),
+            publish_on: a.publish.then_some(prefix),
+            json: a.json,
+        },
+    )
 }
 
 fn up_options(prefix: Option<&str>, args: &UpArgs, quiet: bool) -> UpOptions {

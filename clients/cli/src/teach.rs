@@ -1,4 +1,4 @@
-//! `apprentice teach ...` and `apprentice learn TASK`: the demonstration
+//! `apprentice teach ...` and `apprentice learn demos TASK`: the demonstration
 //! store and the learner process.
 //!
 //! The store defaults to `$APPRENTICE_DEMO_STORE`, else
@@ -290,7 +290,7 @@ pub fn learn_grasp(o: GraspOptions) -> Result<ExitCode, AnyError> {
     learner(&args)
 }
 
-/// Options of `apprentice learn TASK`.
+/// Options of `apprentice learn demos TASK`.
 pub struct LearnOptions<'a> {
     /// The DMP's new start, goal and duration.
     pub to: apprentice_learner::lfd::pipeline::Generalise,
@@ -305,7 +305,7 @@ pub struct LearnOptions<'a> {
     pub json: bool,
 }
 
-/// `apprentice learn TASK`.
+/// `apprentice learn demos TASK`.
 pub fn learn(store: Option<&Path>, task: &str, o: LearnOptions) -> Result<ExitCode, AnyError> {
     let LearnOptions {
         to,
