@@ -112,13 +112,6 @@ fn converge(
     None
 }
 
-fn percentile(sorted: &[usize], p: f64) -> usize {
-    if sorted.is_empty() {
-        return 0;
-    }
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 /// Posture reference of a trial.
 #[derive(Clone, Copy, PartialEq)]
 enum Posture {
@@ -153,7 +146,11 @@ fn convergence_fraction(
             ticks.push(t);
         }
     }
-    ticks.sort_unstable();
+    // The one percentile implementation (its values are ticks here, not ns).
+    let mut hist = apprentice_daemon::rt::stats::LatencyHistogram::new();
+    for t in &ticks {
+        hist.record(*t as u64);
+    }
     let fraction = ticks.len() as f64 / trials as f64;
     println!(
         "{name} ({}): RT step converged {}/{trials} = {:.3} (< {POSITION_TOL_M} m, < {ORIENTATION_TOL_DEG} deg, \
@@ -165,9 +162,9 @@ fn convergence_fraction(
         },
         ticks.len(),
         fraction,
-        percentile(&ticks, 0.5),
-        percentile(&ticks, 0.95),
-        ticks.last().copied().unwrap_or(0),
+        hist.quantile_ns(0.5),
+        hist.quantile_ns(0.95),
+        hist.summary().max_ns,
     );
     fraction
 }

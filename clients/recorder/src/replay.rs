@@ -35,6 +35,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::time::{Duration, Instant};
 
+use apprentice_daemon::rt::stats::LatencyHistogram;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::prelude::*;
 use mcap::records::Record;
@@ -804,16 +805,17 @@ pub struct LatencyReport {
     pub max: u64,
 }
 
-fn percentiles(mut v: Vec<u64>) -> Option<LatencyReport> {
-    if v.is_empty() {
+/// The report of `h` (the daemon's histogram: 3 significant figures, one
+/// percentile implementation for every latency figure); `None` when empty.
+fn percentiles(h: &LatencyHistogram) -> Option<LatencyReport> {
+    if h.is_empty() {
         return None;
     }
-    v.sort_unstable();
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    let s = h.summary();
     Some(LatencyReport {
-        p50: at(0.5),
-        p99: at(0.99),
-        max: v[v.len() - 1],
+        p50: s.p50_ns,
+        p99: s.p99_ns,
+        max: s.max_ns,
     })
 }
 
@@ -901,7 +903,7 @@ pub fn replay(
     let subscribers = pubs.subscribers;
     let (t0, t_last) = scan.log_time_range_ns.unwrap_or((0, 0));
     let mut published = [0u64; SERVICE_COUNT];
-    let mut lateness = Vec::new();
+    let mut lateness = LatencyHistogram::new();
     let mut interrupted = false;
     let start_ns = apprentice_daemon::rt::monotonic_ns();
     let started = Instant::now();
@@ -935,7 +937,7 @@ pub fn replay(
                     });
                 }
             }
-            lateness.push(apprentice_daemon::rt::monotonic_ns().saturating_sub(due));
+            lateness.record(apprentice_daemon::rt::monotonic_ns().saturating_sub(due));
         }
         pubs.send(m)?;
         published[m.service.index()] += 1;
@@ -963,7 +965,7 @@ pub fn replay(
         interrupted,
         recorded_span_s: (t_last - t0) as f64 * 1e-9,
         duration_s: duration_s.max(0.0),
-        lateness_ns: percentiles(lateness),
+        lateness_ns: percentiles(&lateness),
         services: present
             .iter()
             .map(|&s| ServiceReplay {
@@ -1095,7 +1097,12 @@ mod tests {
         assert_eq!(Pace::Speed(1.0).deadline_offset_ns(7), Some(7));
         assert_eq!(Pace::Speed(0.5).deadline_offset_ns(7), Some(14));
         assert_eq!(Pace::AsFastAsPossible.deadline_offset_ns(7), None);
-        let p = percentiles(vec![5, 1, 3]).unwrap();
+        let mut h = LatencyHistogram::new();
+        for ns in [5, 1, 3] {
+            h.record(ns);
+        }
+        let p = percentiles(&h).unwrap();
         assert_eq!((p.p50, p.max), (3, 5));
+        assert!(percentiles(&LatencyHistogram::new()).is_none());
     }
 }
