@@ -123,6 +123,19 @@ pub fn prescan(xml: &str) -> Result<(), RobotError> {
             limit: MAX_URDF_BYTES,
         });
     }
+    // XML 1.0 `Char`: no control characters but tab, LF and CR, anywhere
+    // (quick-xml passes a NUL in a comment or a byte after the root).
+    if let Some((at, c)) = xml.char_indices().find(|&(_, c)| {
+        ((c as u32) < 0x20 && !matches!(c, '\t' | '\n' | '\r'))
+            || matches!(c, '\u{fffe}' | '\u{ffff}')
+    }) {
+        return Err(err(
+            xml,
+            at as u64,
+            "xml",
+            format!("character U+{:04X} is not allowed in XML", c as u32),
+        ));
+    }
     let mut reader = Reader::from_str(xml);
     let mut depth = 0usize;
     let mut seen_root = false;
@@ -152,6 +165,19 @@ pub fn prescan(xml: &str) -> Result<(), RobotError> {
             Event::Decl(d) => {
                 declaration(xml, at, seen_root, &d)?;
                 continue;
+            }
+            // Outside the root only markup and white space may stand.
+            Event::Text(t) if depth == 0 && !t.iter().all(u8::is_ascii_whitespace) => {
+                return Err(err(
+                    xml,
+                    at,
+                    "xml",
+                    if seen_root {
+                        "text after </robot>".into()
+                    } else {
+                        "text before <robot>".into()
+                    },
+                ));
             }
             _ => continue,
         };
@@ -324,6 +350,18 @@ mod tests {
         ))
         .unwrap();
         prescan(&format!("\u{feff}{OK}")).unwrap();
+    }
+
+    #[test]
+    fn control_characters_and_text_outside_the_root_are_refused() {
+        // Mutation round 5: a NUL in a comment, a backspace after </robot>.
+        let e = problem(&OK.replacen("<robot", "<!-- a\0b -->\n<robot", 1));
+        assert!(e.contains("line 2") && e.contains("U+0000"), "{e}");
+        let e = problem(&format!("{OK}\u{8}"));
+        assert!(e.contains("U+0008"), "{e}");
+        let e = problem(&format!("{OK}\ntrailing words\n"));
+        assert!(e.contains("text after </robot>"), "{e}");
+        prescan(&format!("{OK}\n\t\r\n<!-- ok -->\n")).unwrap();
     }
 
     #[test]
