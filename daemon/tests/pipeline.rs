@@ -186,6 +186,36 @@ fn config_errors_name_the_key() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("task.max_retime_s"), "{e}");
+    // The MPC's own ranges are the file's too (mutation round 5: a NaN
+    // smoothness weight passed the learner, which builds no MPC).
+    for (from, to, key) in [
+        (
+            "smoothness_per_m2 = 20.0",
+            "smoothness_per_m2 = nan",
+            "mpc.smoothness_per_m2",
+        ),
+        (
+            "attraction_per_m2 = 100.0",
+            "attraction_per_m2 = -1.0",
+            "mpc.attraction_per_m2",
+        ),
+        (
+            "trust_region_m = 0.05",
+            "trust_region_m = inf",
+            "mpc.trust_region_m",
+        ),
+        (
+            "max_deviation_m = 0.3",
+            "max_deviation_m = 0.0",
+            "mpc.max_deviation_m",
+        ),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let e = TaskConfig::parse(&text.replace(from, to), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.toml") && e.contains(key), "{to}: {e}");
+    }
     let e = TaskConfig::parse(&format!("{text}\nbogus = 1\n"), "t.toml")
         .unwrap_err()
         .to_string();

@@ -424,6 +424,17 @@ impl TaskConfig {
                 "must be > 0",
             ));
         }
+        // The MPC's own ranges (weights, trust region, ...): the daemon
+        // would refuse them when it builds the MPC; the learner builds none.
+        if let Err(crate::tgp::mpc::MpcError::Config { field, value }) =
+            self.mpc_config().validate()
+        {
+            return Err(bad(
+                &format!("mpc.{field}"),
+                &value,
+                "out of range (see config/task.toml)",
+            ));
+        }
         if self.obstacle_term.len() != self.tracker.classes.len() {
             return Err(bad(
                 "obstacle_term",

@@ -1071,79 +1071,93 @@ impl DualActiveSet {
     }
 }
 
-impl Mpc {
-    /// Builds the solvers (full sparsity patterns) and all buffers.
-    /// `classes[i]` is obstacle class id `i`.
-    pub fn new(cfg: MpcConfig, classes: &[ObstacleClass]) -> Result<Self, MpcError> {
-        if cfg.horizon_steps == 0 || cfg.horizon_steps > 200 {
-            return Err(bad("horizon_steps", cfg.horizon_steps));
+impl MpcConfig {
+    /// Checks every value's range (what [`Mpc::new`] needs), without
+    /// building anything: a task file is checked with it where no MPC is
+    /// built (the learner).
+    ///
+    /// # Errors
+    /// [`MpcError::Config`] naming the field.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        if self.horizon_steps == 0 || self.horizon_steps > 200 {
+            return Err(bad("horizon_steps", self.horizon_steps));
         }
-        if cfg.max_nominal_len == 0 {
-            return Err(bad("max_nominal_len", cfg.max_nominal_len));
+        if self.max_nominal_len == 0 {
+            return Err(bad("max_nominal_len", self.max_nominal_len));
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !positive(cfg.attraction_per_m2) {
-            return Err(bad("attraction_per_m2", cfg.attraction_per_m2));
+        if !positive(self.attraction_per_m2) {
+            return Err(bad("attraction_per_m2", self.attraction_per_m2));
         }
-        if !(cfg.anchor_attraction_scale.is_finite() && cfg.anchor_attraction_scale >= 1.0) {
-            return Err(bad("anchor_attraction_scale", cfg.anchor_attraction_scale));
+        if !(self.anchor_attraction_scale.is_finite() && self.anchor_attraction_scale >= 1.0) {
+            return Err(bad("anchor_attraction_scale", self.anchor_attraction_scale));
         }
-        if !positive(cfg.anchor_radius_m) {
-            return Err(bad("anchor_radius_m", cfg.anchor_radius_m));
+        if !positive(self.anchor_radius_m) {
+            return Err(bad("anchor_radius_m", self.anchor_radius_m));
         }
-        if !(cfg.smoothness_per_m2.is_finite() && cfg.smoothness_per_m2 >= 0.0) {
-            return Err(bad("smoothness_per_m2", cfg.smoothness_per_m2));
+        if !(self.smoothness_per_m2.is_finite() && self.smoothness_per_m2 >= 0.0) {
+            return Err(bad("smoothness_per_m2", self.smoothness_per_m2));
         }
-        if !cfg
+        if !self
             .max_action_m
             .iter()
-            .all(|v| positive(*v - cfg.constraint_margin_m))
+            .all(|v| positive(*v - self.constraint_margin_m))
         {
-            return Err(bad("max_action_m", cfg.max_action_m));
+            return Err(bad("max_action_m", self.max_action_m));
         }
-        let span = cfg.workspace_max_m - cfg.workspace_min_m;
+        let span = self.workspace_max_m - self.workspace_min_m;
         if !span
             .iter()
-            .all(|v| positive(*v - 2.0 * cfg.constraint_margin_m))
+            .all(|v| positive(*v - 2.0 * self.constraint_margin_m))
         {
             return Err(bad(
                 "workspace_min_m/workspace_max_m",
-                (cfg.workspace_min_m, cfg.workspace_max_m),
+                (self.workspace_min_m, self.workspace_max_m),
             ));
         }
-        if !positive(cfg.max_deviation_m) {
-            return Err(bad("max_deviation_m", cfg.max_deviation_m));
+        if !positive(self.max_deviation_m) {
+            return Err(bad("max_deviation_m", self.max_deviation_m));
         }
-        if !positive(cfg.trust_region_m) {
-            return Err(bad("trust_region_m", cfg.trust_region_m));
+        if !positive(self.trust_region_m) {
+            return Err(bad("trust_region_m", self.trust_region_m));
         }
-        if !(cfg.constraint_margin_m.is_finite() && cfg.constraint_margin_m >= 0.0) {
-            return Err(bad("constraint_margin_m", cfg.constraint_margin_m));
+        if !(self.constraint_margin_m.is_finite() && self.constraint_margin_m >= 0.0) {
+            return Err(bad("constraint_margin_m", self.constraint_margin_m));
         }
         // Each iteration is a QP solve inside one 20 ms task period: a
         // budget beyond MAX_SQP_ITERATIONS is a typo, and 2^63 a hang.
-        if cfg.sqp_iterations == 0 || cfg.sqp_iterations > MAX_SQP_ITERATIONS {
-            return Err(bad("sqp_iterations", cfg.sqp_iterations));
+        if self.sqp_iterations == 0 || self.sqp_iterations > MAX_SQP_ITERATIONS {
+            return Err(bad("sqp_iterations", self.sqp_iterations));
         }
-        if cfg.sqp_continue_step_m.is_nan() || cfg.sqp_continue_step_m < 0.0 {
-            return Err(bad("sqp_continue_step_m", cfg.sqp_continue_step_m));
+        if self.sqp_continue_step_m.is_nan() || self.sqp_continue_step_m < 0.0 {
+            return Err(bad("sqp_continue_step_m", self.sqp_continue_step_m));
         }
-        if !(cfg.switch_hysteresis.is_finite() && (0.0..1.0).contains(&cfg.switch_hysteresis)) {
-            return Err(bad("switch_hysteresis", cfg.switch_hysteresis));
+        if !(self.switch_hysteresis.is_finite() && (0.0..1.0).contains(&self.switch_hysteresis)) {
+            return Err(bad("switch_hysteresis", self.switch_hysteresis));
         }
-        if cfg.side_threat_sigmas.is_nan() || cfg.side_threat_sigmas <= 0.0 {
-            return Err(bad("side_threat_sigmas", cfg.side_threat_sigmas));
+        if self.side_threat_sigmas.is_nan() || self.side_threat_sigmas <= 0.0 {
+            return Err(bad("side_threat_sigmas", self.side_threat_sigmas));
         }
-        if !positive(cfg.fallback_tangent.norm()) {
-            return Err(bad("fallback_tangent", cfg.fallback_tangent));
+        if !positive(self.fallback_tangent.norm()) {
+            return Err(bad("fallback_tangent", self.fallback_tangent));
         }
-        let qp = cfg.qp;
+        let qp = self.qp;
         if !(positive(qp.gap_abs) && positive(qp.gap_rel) && positive(qp.feas)) {
             return Err(bad("qp tolerances", qp));
         }
         if !(positive(qp.ktratio) && qp.max_iter > 0 && positive(qp.static_regularization)) {
             return Err(bad("qp settings", qp));
         }
+        Ok(())
+    }
+}
+
+impl Mpc {
+    /// Builds the solvers (full sparsity patterns) and all buffers.
+    /// `classes[i]` is obstacle class id `i`.
+    pub fn new(cfg: MpcConfig, classes: &[ObstacleClass]) -> Result<Self, MpcError> {
+        cfg.validate()?;
+        let qp = cfg.qp;
         let terms = classes
             .iter()
             .enumerate()
