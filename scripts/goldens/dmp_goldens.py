@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Golden reference for clients/learner/src/dmp.rs (discrete DMP).
+"""Golden reference for clients/learner/src/lfd/dmp.rs (discrete DMP).
 
 Reference: ``movement_primitives.dmp.DMP`` of movement_primitives 0.9.1
 (DFKI), with its compiled ``dmp_fast`` extension, so ``open_loop`` runs its

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Golden data for the learner's GP regression (clients/learner/src/gp.rs).
+"""Golden data for the learner's GP regression (clients/learner/src/lfd/gp.rs).
 
 Reference: scikit-learn's GaussianProcessRegressor with
 ConstantKernel * RBF + WhiteKernel, normalize_y=True, alpha=1e-10 (defaults),
