@@ -296,7 +296,10 @@ fn without_obstacles_the_setpoints_follow_the_nominal_exactly_and_finish() {
 
 #[test]
 fn a_static_obstacle_on_the_path_causes_a_deviation_that_keeps_the_clearance() {
-    let cfg = TaskConfig::embedded().unwrap();
+    // The transfer at 13 cm, below the column's top (the shipped one
+    // passes over it at 27 cm): the MPC must steer around or over.
+    let mut cfg = TaskConfig::embedded().unwrap();
+    assert_eq!(cfg.set_transfer_z_m(0.13), 3);
     let n = TaskGenerator::new(&cfg).unwrap().nominal().len();
     // On the transfer from above the object (0.45, 0.2) to above the goal
     // (0.45, -0.25), slightly off-centre.

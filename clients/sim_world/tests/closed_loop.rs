@@ -327,16 +327,9 @@ fn campaign(n: u64, speed: f64) -> Vec<RunResult> {
 /// The shipped task passes over the tops at 27 cm (config/task.toml).
 const TRANSFER_BELOW_TOPS_Z_M: f64 = 0.13;
 
-/// `task` with its transfer (the waypoints above the object and the goal,
-/// and the lift) at [`TRANSFER_BELOW_TOPS_Z_M`].
+/// `task` with its transfer at [`TRANSFER_BELOW_TOPS_Z_M`].
 fn below_the_tops(mut task: TaskConfig) -> TaskConfig {
-    let mut moved = 0;
-    for w in &mut task.task.waypoints {
-        if ["above-object", "lift", "above-goal"].contains(&w.name.as_str()) {
-            w.p_m[2] = TRANSFER_BELOW_TOPS_Z_M;
-            moved += 1;
-        }
-    }
+    let moved = task.set_transfer_z_m(TRANSFER_BELOW_TOPS_Z_M);
     assert_eq!(
         moved, 3,
         "the embedded task's transfer waypoints were renamed"

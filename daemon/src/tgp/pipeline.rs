@@ -64,6 +64,9 @@ use super::tracker::{
 /// The embedded default, `config/task.toml`.
 pub const EMBEDDED_TASK_TOML: &str = include_str!("../../../config/task.toml");
 
+/// The waypoints of the pick-and-place transfer in config/task.toml.
+pub const TRANSFER_WAYPOINTS: [&str; 3] = ["above-object", "lift", "above-goal"];
+
 /// Most waypoints in `[task]`.
 pub const MAX_WAYPOINTS: usize = 64;
 
@@ -249,6 +252,21 @@ impl TaskConfig {
         })?;
         cfg.validate(file)?;
         Ok(cfg)
+    }
+
+    /// Moves the pick-and-place transfer (the waypoints named in
+    /// [`TRANSFER_WAYPOINTS`]) to height `z_m`; returns how many moved.
+    /// The shipped transfer passes over the columns; the tests of the MPC's
+    /// avoidance plan it below their tops.
+    pub fn set_transfer_z_m(&mut self, z_m: f64) -> usize {
+        let mut moved = 0;
+        for w in &mut self.task.waypoints {
+            if TRANSFER_WAYPOINTS.contains(&w.name.as_str()) {
+                w.p_m[2] = z_m;
+                moved += 1;
+            }
+        }
+        moved
     }
 
     /// The [`MpcConfig`] this file describes.
