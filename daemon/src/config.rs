@@ -66,6 +66,10 @@ pub enum ConfigError {
     },
 }
 
+/// CPU indices `ik_loop.cpu_affinity` may name: below the kernel's
+/// `CPU_SETSIZE` (glibc's 1024), the bound `sched_setaffinity` takes.
+pub const MAX_CPU_INDEX: usize = 1024;
+
 /// Hard-RT IK loop settings.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -390,6 +394,19 @@ impl DaemonConfig {
                 "ik_loop.fifo_priority",
                 k.fifo_priority.to_string(),
                 "must be 1..=99",
+            ));
+        }
+        // Checked here, not only when pinning: `--no-rt` drops the pinning,
+        // and a file that names a CPU no kernel has must not pass then.
+        if let Some(cpu) = k
+            .cpu_affinity
+            .iter()
+            .find(|&&c| c >= MAX_CPU_INDEX)
+        {
+            return Err(bad(
+                "ik_loop.cpu_affinity",
+                format!("{cpu} in {:?}", k.cpu_affinity),
+                "each CPU index must be below 1024 (CPU_SETSIZE)",
             ));
         }
         if k.stale_cycles == 0 {
@@ -748,6 +765,25 @@ mod tests {
                 "{to}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn a_cpu_no_kernel_has_is_refused_with_the_key_even_where_pinning_is_dropped() {
+        // Mutation round 6: 2^63 passed, because `--no-rt` clears the
+        // pinning before the only check (at sched_setaffinity).
+        let line = DEFAULT_TOML
+            .lines()
+            .find(|l| l.starts_with("cpu_affinity"))
+            .expect("the default names cpu_affinity");
+        for to in ["cpu_affinity = [9223372036854775808]", "cpu_affinity = [0, 1024]"] {
+            let e = refused(&DEFAULT_TOML.replacen(line, to, 1));
+            assert!(
+                e.contains("z.toml") && e.contains("ik_loop.cpu_affinity") && e.contains("1024"),
+                "{to}: {e}"
+            );
+        }
+        let ok = DEFAULT_TOML.replacen(line, "cpu_affinity = [1023]", 1);
+        assert!(DaemonConfig::from_toml(&ok, "z.toml").is_ok());
     }
 
     #[test]
