@@ -391,7 +391,7 @@ def value_ok(v):
     return True
 
 
-def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error):
+def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error, optional=()):
     """Judges a structural mutation (truncation, byte flip) of a TOML file by
     comparing what it means with the seed's."""
     a, _ = toml_parse(orig_bytes)
@@ -401,7 +401,7 @@ def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error):
     if canon(a) == canon(b):
         return "valid", "same document (comment or whitespace changed)"
     fa, fb = flatten(a), flatten(b)
-    missing = [k for k in fa if k not in fb]
+    missing = [k for k in fa if k not in fb and strip_index(k) not in optional]
     extra = [k for k in fb if k not in fa]
     if missing and all_required:
         return "invalid", "keys lost: %s" % ", ".join(missing[:4])
@@ -555,8 +555,11 @@ class TomlKind:
     """Generic TOML mutations for a seed file."""
 
     def __init__(self, name, seed_path, ranges, all_required, unknown_is_error,
-                 max_bytes, rng):
+                 max_bytes, rng, optional=()):
         self.name = name
+        # Keys (without indices) the reader documents as optional, with a
+        # default: deleting one is a valid file.
+        self.optional = set(optional)
         self.seed_path = seed_path
         with open(seed_path, "rb") as f:
             self.data = f.read()
@@ -631,6 +634,9 @@ class TomlKind:
         t = self.text[:it["start"]] + self.text[it["end"]:]
         if it.get("multiline"):
             return None
+        if strip_index(it["key"]) in self.optional:
+            return self.mut(t, {"op": "delete_key", "key": it["key"], "line": it["line"]}, "valid",
+                            "documented optional key (its default applies)")
         expect = "invalid" if self.all_required else "doubtful"
         return self.mut(t, {"op": "delete_key", "key": it["key"], "line": it["line"]}, expect,
                         "every key is required" if self.all_required else "optional?", it["key"])
@@ -666,7 +672,7 @@ class TomlKind:
             cut = self.rng.randrange(1, L)
             d = self.data[:cut]
             expect, why = toml_semantic_expect(self.data, d, self.all_required,
-                                               self.unknown_is_error)
+                                               self.unknown_is_error, optional=self.optional)
             out.append({"data": d, "mutation": {"op": "truncate", "length": cut, "of": L},
                         "expect": expect, "why": why, "needles": []})
         for _ in range(n_flip):
@@ -676,7 +682,7 @@ class TomlKind:
             d[off] ^= bit
             d = bytes(d)
             expect, why = toml_semantic_expect(self.data, d, self.all_required,
-                                               self.unknown_is_error)
+                                               self.unknown_is_error, optional=self.optional)
             line = self.data[:off].count(b"\n") + 1
             out.append({"data": d, "mutation": {"op": "bitflip", "offset": off, "bit": bit,
                                                  "line": line},
@@ -1113,8 +1119,11 @@ def csv_mutations(data, rng, n_cells, n_trunc, n_flip, ncols_ok, time_col=True, 
         "header removed", [])
     hs = header.split(",")
     hs[1], hs[2] = hs[2], hs[1]
-    add(build(",".join(hs), body), {"op": "header_columns_swapped"}, "invalid",
-        "columns named in another order", [])
+    # Columns are taken by name (documented for every CSV reader): two
+    # names swapped is another well-formed file, which no reader can tell
+    # from the original (rounds 4-6 judged these by hand as non-findings).
+    add(build(",".join(hs), body), {"op": "header_columns_swapped"}, "valid",
+        "columns are taken by name: another well-formed file", [])
     add(build(header.replace(cols[-1], cols[-1] + "x"), body), {"op": "header_renamed"},
         "invalid", "unknown column name", [cols[-1] + "x"])
     add(b"", {"op": "empty"}, "invalid", "empty file", [])
@@ -1463,7 +1472,9 @@ class Round:
     def kind_world_config(self, rng):
         seed = os.path.join(self.root, "config", "world.toml")
         K = TomlKind("world", seed, WORLD_RANGES, all_required=True, unknown_is_error=True,
-                     max_bytes=1024 * 1024, rng=rng)
+                     max_bytes=1024 * 1024, rng=rng,
+                     optional=("obstacle.end_m", "obstacle.axis", "obstacle.amplitude_m",
+                               "obstacle.turn_rate_rad_s"))
         ms = [{"data": K.data, "mutation": {"op": "none"}, "expect": "valid", "why": "baseline", "needles": []}]
         ms += K.ranged_boundaries()
         ms += K.random_numbers(14)
