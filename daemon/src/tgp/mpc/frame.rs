@@ -75,8 +75,30 @@ pub fn compute_frames(
     fallback_tangent: &Vector3<f64>,
     out: &mut Vec<NormalFrame>,
 ) {
+    compute_frames_over(points, 0.0, fallback_tangent, out);
+}
+
+/// As [`compute_frames`], with each tangent a difference over at least
+/// `baseline_m` of path (half before the sample, half after, fewer at the
+/// ends) instead of over its two neighbours; 0 is [`compute_frames`].
+///
+/// For a nominal that is an estimate (the learner's GP mean): near a slow
+/// end its samples are a fraction of a millimetre apart and the mean's
+/// sub-millimetre wiggle turns a neighbour difference by up to 180 degrees
+/// within a few samples, so the normal planes there sweep through the
+/// workspace (measured on clients/learner/tests/data/eq3).
+///
+/// # Real-time
+/// As [`compute_frames`].
+pub fn compute_frames_over(
+    points: &[Vector3<f64>],
+    baseline_m: f64,
+    fallback_tangent: &Vector3<f64>,
+    out: &mut Vec<NormalFrame>,
+) {
     out.clear();
     let n = points.len();
+    let half = 0.5 * baseline_m;
     let zero = NormalFrame {
         tangent: Vector3::zeros(),
         n1: Vector3::zeros(),
@@ -84,9 +106,15 @@ pub fn compute_frames(
     };
     // Raw tangents; zero marks "stationary".
     for i in 0..n {
-        let a = points[i.saturating_sub(1)];
-        let b = points[(i + 1).min(n - 1)];
-        let d = b - a;
+        let mut a = i.saturating_sub(1);
+        while a > 0 && (points[i] - points[a]).norm() < half {
+            a -= 1;
+        }
+        let mut b = (i + 1).min(n - 1);
+        while b + 1 < n && (points[b] - points[i]).norm() < half {
+            b += 1;
+        }
+        let d = points[b] - points[a];
         let tangent = if d.norm() >= STATIONARY_M {
             d.normalize()
         } else {
@@ -168,6 +196,34 @@ mod tests {
             assert!((f.tangent - Vector3::x()).norm() < 1e-12);
             // Horizontal first normal for a horizontal path.
             assert!(f.n1.z.abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_baseline_keeps_the_tangent_of_a_slow_wiggling_end_and_zero_is_the_neighbour_difference() {
+        // Along x, then an end where the samples are 0.02 mm apart and
+        // wiggle 0.01 mm sideways (a GP mean at rest).
+        let mut pts: Vec<_> = (0..50)
+            .map(|i| Vector3::new(0.005 * i as f64, 0.0, 0.1))
+            .collect();
+        let end = *pts.last().unwrap();
+        for i in 1..30 {
+            let side = if i % 2 == 0 { 1e-5 } else { -1e-5 };
+            pts.push(end + Vector3::new(2e-5 * i as f64, side, 0.0));
+        }
+        let (mut plain, mut over) = (Vec::new(), Vec::new());
+        compute_frames(&pts, &Vector3::z(), &mut plain);
+        compute_frames_over(&pts, 0.0, &Vector3::z(), &mut over);
+        assert_eq!(plain, over);
+        let worst = plain.iter().map(|f| f.tangent.x).fold(1.0, f64::min);
+        assert!(
+            worst < 0.95,
+            "the neighbour difference turns with the wiggle: {worst}"
+        );
+        compute_frames_over(&pts, 0.01, &Vector3::z(), &mut over);
+        for f in &over {
+            check_orthonormal(f);
+            assert!(f.tangent.x > 0.999, "{:?}", f.tangent);
         }
     }
 
