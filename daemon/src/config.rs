@@ -398,11 +398,7 @@ impl DaemonConfig {
         }
         // Checked here, not only when pinning: `--no-rt` drops the pinning,
         // and a file that names a CPU no kernel has must not pass then.
-        if let Some(cpu) = k
-            .cpu_affinity
-            .iter()
-            .find(|&&c| c >= MAX_CPU_INDEX)
-        {
+        if let Some(cpu) = k.cpu_affinity.iter().find(|&&c| c >= MAX_CPU_INDEX) {
             return Err(bad(
                 "ik_loop.cpu_affinity",
                 format!("{cpu} in {:?}", k.cpu_affinity),
@@ -775,7 +771,10 @@ mod tests {
             .lines()
             .find(|l| l.starts_with("cpu_affinity"))
             .expect("the default names cpu_affinity");
-        for to in ["cpu_affinity = [9223372036854775808]", "cpu_affinity = [0, 1024]"] {
+        for to in [
+            "cpu_affinity = [9223372036854775808]",
+            "cpu_affinity = [0, 1024]",
+        ] {
             let e = refused(&DEFAULT_TOML.replacen(line, to, 1));
             assert!(
                 e.contains("z.toml") && e.contains("ik_loop.cpu_affinity") && e.contains("1024"),
