@@ -1278,10 +1278,12 @@ fn print_report(r: &TaskReport) {
     for c in &r.classes {
         if !c.learned {
             println!(
-                "emulation: class {}: no demonstration, theta kept (sigma {:.1} x {:.1} cm)",
+                "emulation: class {} from {} demonstrations: theta not learned, kept (sigma {:.1} x {:.1} cm): {}",
                 c.class,
+                c.demonstrations,
                 c.sigma_principal_m[0] * 100.0,
-                c.sigma_principal_m[1] * 100.0
+                c.sigma_principal_m[1] * 100.0,
+                c.not_learned.as_deref().unwrap_or("no reason given")
             );
             continue;
         }
@@ -1299,13 +1301,14 @@ fn print_report(r: &TaskReport) {
         );
         for d in &c.deviations {
             println!(
-                "  {:<14} deviates up to {:.1} mm from the nominal (at {:.3}, {:.3}, {:.3}); reproduced within {:.1} mm",
+                "  {:<14} deviates up to {:.1} mm from the nominal (at {:.3}, {:.3}, {:.3}); reproduced within {:.1} mm (rms {:.2} mm)",
                 d.demo,
                 d.max_deviation_m * 1e3,
                 d.at_m[0],
                 d.at_m[1],
                 d.at_m[2],
-                d.max_reproduction_error_m * 1e3
+                d.max_reproduction_error_m * 1e3,
+                d.mse_u_m2.sqrt() * 1e3
             );
         }
     }

@@ -125,9 +125,9 @@ fn theta_is_recovered_from_noisy_demonstrations() {
         learned.mse_r(),
         learned.pr_percent(),
         learned
-            .mse
+            .figures
             .iter()
-            .map(|m| format!("{:.2e}", m.0))
+            .map(|m| format!("{:.2e}", m.to_nominal.mse_m2))
             .collect::<Vec<_>>()
     );
     assert!(rel < 0.10, "theta {} vs {truth}", learned.theta_xy_m2);
@@ -213,10 +213,10 @@ fn each_class_gets_its_own_theta() {
             "class {c}: |theta - theta*| / |theta*| = {:.1} %, Pr {:.1} %, from {} demonstrations",
             r * 100.0,
             l.pr_percent(),
-            l.mse.len()
+            l.figures.len()
         );
         assert_eq!(
-            l.mse.len(),
+            l.figures.len(),
             3,
             "only the demonstrations that show class {c}"
         );

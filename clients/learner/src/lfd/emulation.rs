@@ -38,13 +38,25 @@
 //!
 //! # Figures (footnote 2 of the paper)
 //!
-//! `MSE_d = 1/t_d sum |zeta_d(k) - zeta^N(k)|^2`, `MSE_U = 1/t_d sum
-//! |zeta_d(k) - zeta_U(k)|^2` over the DTW-aligned pairs, and
+//! `MSE_d = 1/t_d sum_k |zeta_d(k) - zeta^N(k)|^2`, `MSE_U = 1/t_d sum_k
+//! |zeta_d(k) - zeta_U(k)|^2`, with each demonstration sample `k` compared
+//! with the points DTW pairs it with ([`aligned_error`]), and
 //! `Pr = (MSE_d - MSE_U) / MSE_d * 100`: the share of the demonstrated
 //! deviation from the nominal trajectory the learned utility reproduces.
-//! MSE_R is MSE_U at the learned theta.
+//! MSE_R is MSE_U at the learned theta. The worst error the report gives
+//! comes from the same per-sample values.
+//!
+//! # When the data do not determine theta
+//!
+//! [`Sensitivity`]: the rise of eq. 4's loss when a principal sigma of the
+//! learned theta changes by 10 %. Below [`MIN_LOSS_RISE`] the pipeline
+//! keeps the configured theta and says why.
+//!
+//! The reading of eq. 3 (the 1/2, the units, the column) is documented in
+//! docs/RESULTS.md, "The reading of eq. 3"; `scripts/goldens/eq3_demos.py`
+//! generates demonstrations from it independently.
 
-use apprentice_daemon::tgp::mpc::frame::{NormalFrame, compute_frames};
+use apprentice_daemon::tgp::mpc::frame::{NormalFrame, compute_frames_over};
 use apprentice_daemon::tgp::mpc::utility::{GaussianTerm, ObstacleClass};
 use nalgebra::{Matrix2, Matrix3, SymmetricEigen, Vector2, Vector3};
 
@@ -117,6 +129,11 @@ pub struct Utility {
     attraction_per_m2: f64,
 }
 
+/// Path length each normal plane's tangent spans, m: the nominal is a GP
+/// mean whose sub-millimetre wiggle at the slow ends would otherwise tilt
+/// the planes there ([`compute_frames_over`]); mid-path, where samples are
+/// millimetres apart, it is the neighbour difference.
+const TANGENT_BASELINE_M: f64 = 0.01;
 /// Newton iterations per sample at most.
 const MAX_NEWTON: usize = 60;
 /// A Newton step shorter than this ends the iteration, m.
@@ -134,7 +151,7 @@ impl Utility {
             return Err(EmulationError::BadNominal(nominal.len()));
         }
         let mut frames = Vec::new();
-        compute_frames(nominal, &Vector3::z(), &mut frames);
+        compute_frames_over(nominal, TANGENT_BASELINE_M, &Vector3::z(), &mut frames);
         Ok(Self {
             nominal: nominal.to_vec(),
             frames,
@@ -302,22 +319,58 @@ impl Utility {
         for k in 0..self.nominal.len() {
             let f = &self.frames[k];
             let z = self.nominal[k];
-            // The guide point closest to the normal plane (and, among
-            // those, to the nominal sample).
-            let seed = guide
-                .iter()
-                .map(|p| (p, f.tangent.dot(&(p - z)).abs() + 1e-3 * (p - z).norm()))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map_or(Vector2::zeros(), |(p, _)| {
-                    let (u0, u1) = f.coords(&(p - z));
-                    Vector2::new(u0, u1)
-                });
+            // The crossing nearest to the previous solution, if it is near
+            // it; else the previous solution itself. Nearest to the plane
+            // is not enough: on a bent path a normal plane also cuts the
+            // guide on the other side of the bend, and near the slow ends
+            // a plane the guide never reaches still cuts it in the middle.
+            // A seed there descends to another minimum (measured on
+            // clients/learner/tests/data/eq3: reproductions with samples
+            // 10 to 20 cm from the demonstration, MSE_U ten to a hundred
+            // times the noise).
+            let (anchor, reach) = match (k.checked_sub(1), out.last()) {
+                (Some(j), Some(prev)) => (*prev, GUIDE_REACH_M + (z - self.nominal[j]).norm()),
+                _ => (z, f64::INFINITY),
+            };
+            let start = plane_crossing(f, &z, &anchor, guide)
+                .filter(|p| (p - anchor).norm() <= reach)
+                .unwrap_or(anchor);
+            let (u0, u1) = f.coords(&(start - z));
+            let seed = Vector2::new(u0, u1);
             let (u, _) = self.descend(k, seed, &terms);
             out.push(z + f.offset(u.x, u.y));
         }
         Ok(out)
     }
 }
+
+/// Where `guide` crosses the normal plane `f` of the nominal sample `z`
+/// nearest to `anchor` (linear between the two guide samples on either
+/// side of the plane), if it crosses at all.
+fn plane_crossing(
+    f: &NormalFrame,
+    z: &Vector3<f64>,
+    anchor: &Vector3<f64>,
+    guide: &[Vector3<f64>],
+) -> Option<Vector3<f64>> {
+    guide
+        .windows(2)
+        .filter_map(|s| {
+            let a = f.tangent.dot(&(s[0] - z));
+            let b = f.tangent.dot(&(s[1] - z));
+            ((a <= 0.0 && b >= 0.0) || (a >= 0.0 && b <= 0.0)).then(|| {
+                let t = if a == b { 0.0 } else { a / (a - b) };
+                s[0] + (s[1] - s[0]) * t
+            })
+        })
+        .map(|p| ((p - anchor).norm(), p))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, p)| p)
+}
+
+/// How far the guide's crossing may lie from the previous sample's
+/// solution (beyond the nominal's own step) to seed the next one, m.
+const GUIDE_REACH_M: f64 = 0.02;
 
 /// The table-plane covariance from its Cholesky parameters
 /// `(a, b, c)`: `L = [[e^a, 0], [b, e^c]]`, `theta = L L^T`.
@@ -376,19 +429,46 @@ pub fn eq4_loss(generated: &[Vector3<f64>], demo: &[Vector3<f64>]) -> Result<f64
         .sum())
 }
 
-/// Mean squared distance from the demonstration to `trajectory` over
-/// their DTW alignment, m^2 (MSE_d with the nominal, MSE_U with zeta_U).
-pub fn aligned_mse(
+/// How far a demonstration is from a trajectory over their DTW alignment
+/// (footnote 2 of the paper; [`aligned_error`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlignedError {
+    /// `1/t_d sum_k e_k^2`, m^2: MSE_d with the nominal, MSE_U with zeta_U.
+    pub mse_m2: f64,
+    /// `max_k e_k`, m: the demonstration sample farthest from its aligned
+    /// points.
+    pub max_m: f64,
+}
+
+/// Footnote 2's error of demonstration `demo` against `trajectory`: DTW
+/// (squared Euclidean, the paper's alignment) pairs the two; `e_k^2` of
+/// demonstration sample `k` is the mean squared distance over the pairs
+/// that contain it, so every one of the demonstration's `t_d` samples
+/// counts once. The MSE and the largest error come from the same `e_k`,
+/// so a report cannot give one fit a small worst error and a large MSE
+/// (`scripts/goldens/eq3_demos.py` computes the same, independently).
+pub fn aligned_error(
     trajectory: &[Vector3<f64>],
     demo: &[Vector3<f64>],
-) -> Result<f64, EmulationError> {
+) -> Result<AlignedError, EmulationError> {
     let path = aligned(trajectory, demo)?;
-    let n = path.len().max(1) as f64;
-    Ok(path
-        .iter()
-        .map(|&(i, j)| (trajectory[i] - demo[j]).norm_squared())
-        .sum::<f64>()
-        / n)
+    let mut sq = vec![0.0; demo.len()];
+    let mut pairs = vec![0u32; demo.len()];
+    for &(i, j) in &path {
+        sq[j] += (trajectory[i] - demo[j]).norm_squared();
+        pairs[j] += 1;
+    }
+    let (mut sum, mut max) = (0.0, 0.0f64);
+    for (s, n) in sq.iter().zip(&pairs) {
+        // A warping path visits every sample of both series.
+        let e2 = s / f64::from((*n).max(1));
+        sum += e2;
+        max = max.max(e2);
+    }
+    Ok(AlignedError {
+        mse_m2: sum / demo.len().max(1) as f64,
+        max_m: max.sqrt(),
+    })
 }
 
 /// How zeta_U and a demonstration are aligned for eq. 4.
@@ -487,22 +567,132 @@ pub struct Learned {
     pub iterations: u64,
     /// Loss evaluations (each one solution trajectory per demonstration).
     pub evaluations: u64,
-    /// Per demonstration: (MSE_d, MSE_U) at the learned theta, m^2.
-    pub mse: Vec<(f64, f64)>,
+    /// Per demonstration, footnote 2's figures at the learned theta.
+    pub figures: Vec<DemoFigures>,
+    /// How much the data pin theta down ([`Sensitivity`]).
+    pub sensitivity: Sensitivity,
+}
+
+/// How much eq. 4's loss rises when the learned theta's principal standard
+/// deviations are changed by [`SENSITIVITY_STEP`] (the mean of the rise for
+/// a larger and a smaller one, relative to the loss at the optimum).
+///
+/// A rise near zero means the demonstrations do not determine that spread:
+/// the obstacles are too far from the paths to bend them, or the
+/// demonstrations that pass them are too few; any number returned there
+/// would be the optimiser's start, not something learned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensitivity {
+    /// Unit direction of the major principal axis, table plane.
+    pub major_axis: Vector2<f64>,
+    /// Relative rise of the loss for the major (0) and minor (1) sigma.
+    pub rise: [f64; 2],
+}
+
+/// Relative change of each principal sigma in [`Sensitivity`].
+pub const SENSITIVITY_STEP: f64 = 0.1;
+/// The least relative rise of eq. 4's loss for a [`SENSITIVITY_STEP`]
+/// change of a principal sigma for theta to count as learned. Measured on
+/// clients/learner/tests/data/eq3 (tests/emulation_independent.rs):
+/// obstacles at 2 to 3 sigma from the path give rises of 80 to 300 %; at
+/// 4.5 to 5.5 sigma 1.2 and 3.3 % (and theta within 1.3 %); at 7 to 8
+/// sigma, where nothing bends, 0.03 % (and a theta 30 % off).
+pub const MIN_LOSS_RISE: f64 = 0.005;
+
+fn loss_sensitivity(
+    problem: &Eq4<'_>,
+    theta: &Matrix2<f64>,
+    loss: f64,
+) -> Result<Sensitivity, EmulationError> {
+    let e = SymmetricEigen::new(*theta);
+    let (i, j) = if e.eigenvalues[0] >= e.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    let axes = [
+        e.eigenvectors.column(i).into_owned(),
+        e.eigenvectors.column(j).into_owned(),
+    ];
+    let var = [e.eigenvalues[i].max(0.0), e.eigenvalues[j].max(0.0)];
+    let mut rise = [0.0; 2];
+    for (a, r) in rise.iter_mut().enumerate() {
+        let mut sum = 0.0;
+        for f in [1.0 + SENSITIVITY_STEP, 1.0 - SENSITIVITY_STEP] {
+            let mut t = Matrix2::zeros();
+            for b in 0..2 {
+                let v = if a == b { var[b] * f * f } else { var[b] };
+                t += axes[b] * axes[b].transpose() * v;
+            }
+            let p = params_from_theta(&t).ok_or(EmulationError::BadClass {
+                class: problem.class,
+                reason: "a perturbed theta is not positive definite".into(),
+            })?;
+            sum += problem.loss(&p)?;
+        }
+        *r = if loss > 0.0 {
+            (0.5 * sum - loss) / loss
+        } else {
+            f64::INFINITY
+        };
+    }
+    Ok(Sensitivity {
+        major_axis: axes[0],
+        rise,
+    })
 }
 
 impl Learned {
     /// Mean MSE_U over the demonstrations (the paper's MSE_R), m^2.
     pub fn mse_r(&self) -> f64 {
-        self.mse.iter().map(|m| m.1).sum::<f64>() / self.mse.len().max(1) as f64
+        mse_r(&self.figures)
     }
 
-    /// `Pr = (MSE_d - MSE_U) / MSE_d * 100` over the demonstrations' sums.
+    /// The paper's Pr over the demonstrations ([`pr_percent`]).
     pub fn pr_percent(&self) -> f64 {
-        let d: f64 = self.mse.iter().map(|m| m.0).sum();
-        let u: f64 = self.mse.iter().map(|m| m.1).sum();
-        if d > 0.0 { (d - u) / d * 100.0 } else { 0.0 }
+        pr_percent(&self.figures)
     }
+}
+
+/// Footnote 2's figures of one demonstration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoFigures {
+    /// The demonstration against the nominal (MSE_d and its worst sample).
+    pub to_nominal: AlignedError,
+    /// The demonstration against the reproduction zeta_U (MSE_U).
+    pub to_reproduction: AlignedError,
+}
+
+/// The reproduction zeta_U of `demo` for `classes` ([`Utility::solve_guided`])
+/// and its figures.
+pub fn demo_figures(
+    utility: &Utility,
+    classes: &[ObstacleClass],
+    demo: &ObstacleDemo,
+) -> Result<(Vec<Vector3<f64>>, DemoFigures), EmulationError> {
+    let z = utility.solve_guided(classes, &demo.obstacles, &demo.base_p_m)?;
+    let f = DemoFigures {
+        to_nominal: aligned_error(utility.nominal(), &demo.base_p_m)?,
+        to_reproduction: aligned_error(&z, &demo.base_p_m)?,
+    };
+    Ok((z, f))
+}
+
+/// The paper's MSE_R: the mean MSE_U over the demonstrations, m^2.
+pub fn mse_r(figures: &[DemoFigures]) -> f64 {
+    figures
+        .iter()
+        .map(|f| f.to_reproduction.mse_m2)
+        .sum::<f64>()
+        / figures.len().max(1) as f64
+}
+
+/// `Pr = (MSE_d - MSE_U) / MSE_d * 100` over the demonstrations' sums (each
+/// demonstration weighs by its deviation; 0 where nothing deviates).
+pub fn pr_percent(figures: &[DemoFigures]) -> f64 {
+    let d: f64 = figures.iter().map(|f| f.to_nominal.mse_m2).sum();
+    let u: f64 = figures.iter().map(|f| f.to_reproduction.mse_m2).sum();
+    if d > 0.0 { (d - u) / d * 100.0 } else { 0.0 }
 }
 
 struct Eq4<'a> {
@@ -702,26 +892,37 @@ pub fn learn_theta(
     let theta = theta_from_params(&[clamp(0), clamp(1), clamp(2)]);
     let mut learned_classes = classes.to_vec();
     learned_classes[class] = with_planar_theta(start_class, &theta);
-    let mut loss = 0.0;
-    let mut mse = Vec::with_capacity(used.len());
     let samples: usize = used.iter().map(|d| d.base_p_m.len()).sum();
+    let mut loss = 0.0;
+    let mut figures = Vec::with_capacity(used.len());
     for d in &used {
-        let z = utility.solve_guided(&learned_classes, &d.obstacles, &d.base_p_m)?;
+        let (z, f) = demo_figures(utility, &learned_classes, d)?;
         loss += match options.align {
             AlignBy::Euclidean => eq4_loss(&z, &d.base_p_m)?,
             AlignBy::Eq4Cost => eq4_loss_min_path(&z, &d.base_p_m),
         } / samples as f64;
-        mse.push((
-            aligned_mse(utility.nominal(), &d.base_p_m)?,
-            aligned_mse(&z, &d.base_p_m)?,
-        ));
+        figures.push(f);
     }
+    let sensitivity = {
+        let check = Eq4 {
+            utility,
+            classes,
+            class,
+            demos: &used,
+            samples: samples as f64,
+            align: options.align,
+            step: options.gradient_step,
+            evaluations: &std::cell::Cell::new(0),
+        };
+        loss_sensitivity(&check, &theta, loss)?
+    };
     Ok(Learned {
+        sensitivity,
         theta_xy_m2: theta,
         loss_start,
         loss,
         iterations,
         evaluations,
-        mse,
+        figures,
     })
 }

@@ -14,7 +14,8 @@ use shm_schemas::TaskModel;
 use crate::lfd::demo::{DemoEntry, Demonstration, SamplingReport};
 use crate::lfd::dmp::{Dmp, DmpConfig, DmpError};
 use crate::lfd::emulation::{
-    EmulationError, LearnOptions, ObstacleDemo, StaticObstacle, Utility, learn_theta,
+    EmulationError, LearnOptions, MIN_LOSS_RISE, ObstacleDemo, SENSITIVITY_STEP, StaticObstacle,
+    Utility, demo_figures, learn_theta, mse_r, pr_percent,
 };
 use crate::lfd::nominal::{NominalError, NominalOptions, nominal_trajectory};
 
@@ -151,7 +152,7 @@ pub struct ClassReport {
     pub sigma_principal_m: [f64; 2],
     /// Angle of the major axis from the base x axis, degrees.
     pub major_axis_deg: f64,
-    /// Whether theta was learned (false: no demonstration, kept as given).
+    /// Whether theta was learned (false: kept as given, see `not_learned`).
     pub learned: bool,
     /// Eq. 4's loss (mean per sample, m) at the start and at the end.
     pub loss_start_m: f64,
@@ -164,6 +165,12 @@ pub struct ClassReport {
     /// Per demonstration: the largest deviation of the demonstration from
     /// the nominal, m, and of the reproduction from the demonstration, m.
     pub deviations: Vec<DeviationReport>,
+    /// Relative rise of eq. 4's loss for a 10 % change of the major and
+    /// the minor sigma ([`crate::lfd::emulation::Sensitivity`]); `None`
+    /// where theta was not searched.
+    pub sensitivity: Option<[f64; 2]>,
+    /// Why theta was not learned (kept as configured), if it was not.
+    pub not_learned: Option<String>,
 }
 
 /// Where a demonstration with an obstacle deviates, and how well the
@@ -176,9 +183,15 @@ pub struct DeviationReport {
     pub max_deviation_m: f64,
     /// The demonstration's point where it occurs, base frame, m.
     pub at_m: [f64; 3],
-    /// Largest distance of the reproduction zeta_U from the demonstration
-    /// over the DTW alignment, m.
+    /// Largest distance of a demonstration sample from the reproduction
+    /// zeta_U over the DTW alignment MSE_R is computed on, m
+    /// ([`crate::lfd::emulation::aligned_error`]).
     pub max_reproduction_error_m: f64,
+    /// Footnote 2's MSE_d of this demonstration, m^2.
+    pub mse_d_m2: f64,
+    /// Its MSE_U (over the same alignment as `max_reproduction_error_m`,
+    /// so `sqrt(mse_u_m2) <= max_reproduction_error_m`), m^2.
+    pub mse_u_m2: f64,
 }
 
 /// Everything `apprentice learn` reports.
@@ -444,17 +457,49 @@ pub fn learn_task(
             mse_r_m2: 0.0,
             pr_percent: 0.0,
             deviations: Vec::new(),
+            sensitivity: None,
+            not_learned: (shown.is_empty()).then(|| "no demonstration shows it".to_owned()),
         };
         if !shown.is_empty() {
             let ds: Vec<ObstacleDemo> = shown.iter().map(|(_, d)| d.clone()).collect();
             let l = learn_theta(&utility, &classes, c, &ds, &config.learn)?;
-            classes[c] = crate::lfd::emulation::with_planar_theta(&classes[c], &l.theta_xy_m2);
-            report.learned = true;
             report.loss_start_m = l.loss_start;
             report.loss_m = l.loss;
-            report.mse_r_m2 = l.mse_r();
-            report.pr_percent = l.pr_percent();
-            for (dname, d) in &shown {
+            report.sensitivity = Some(l.sensitivity.rise);
+            let (axis, rise) = if l.sensitivity.rise[0] <= l.sensitivity.rise[1] {
+                ("major", l.sensitivity.rise[0])
+            } else {
+                ("minor", l.sensitivity.rise[1])
+            };
+            // The figures are those of the theta the model keeps.
+            let figures = if rise >= MIN_LOSS_RISE {
+                classes[c] = crate::lfd::emulation::with_planar_theta(&classes[c], &l.theta_xy_m2);
+                report.learned = true;
+                l.figures.clone()
+            } else {
+                let deviation_m = l
+                    .figures
+                    .iter()
+                    .map(|f| f.to_nominal.max_m)
+                    .fold(0.0, f64::max);
+                let change = if rise > 0.0 {
+                    format!("raises eq. 4's loss by only {:.3} %", rise * 100.0)
+                } else {
+                    "does not raise eq. 4's loss".to_owned()
+                };
+                report.not_learned = Some(format!(
+                    "the demonstrations do not determine theta: a {:.0} % change of its {axis} sigma {change} (at least {:.1} % is needed); they deviate at most {:.1} mm from the nominal, so the obstacles are too far from the paths to bend them, or too few demonstrations pass them",
+                    SENSITIVITY_STEP * 100.0,
+                    MIN_LOSS_RISE * 100.0,
+                    deviation_m * 1e3
+                ));
+                ds.iter()
+                    .map(|d| demo_figures(&utility, &classes, d).map(|(_, f)| f))
+                    .collect::<Result<Vec<_>, _>>()?
+            };
+            report.mse_r_m2 = mse_r(&figures);
+            report.pr_percent = pr_percent(&figures);
+            for ((dname, d), fig) in shown.iter().zip(&figures) {
                 let z = utility.solve_guided(&classes, &d.obstacles, &d.base_p_m)?;
                 let (mut dev, mut at) = (0.0f64, [0.0; 3]);
                 for p in &d.base_p_m {
@@ -467,21 +512,14 @@ pub fn learn_task(
                         at = [p.x, p.y, p.z];
                     }
                 }
-                let worst = d
-                    .base_p_m
-                    .iter()
-                    .map(|p| {
-                        z.iter()
-                            .map(|q| (p - q).norm())
-                            .fold(f64::INFINITY, f64::min)
-                    })
-                    .fold(0.0, f64::max);
                 reproductions.push((dname.clone(), d.obstacles.clone(), z.clone()));
                 report.deviations.push(DeviationReport {
                     demo: dname.clone(),
                     max_deviation_m: dev,
                     at_m: at,
-                    max_reproduction_error_m: worst,
+                    max_reproduction_error_m: fig.to_reproduction.max_m,
+                    mse_d_m2: fig.to_nominal.mse_m2,
+                    mse_u_m2: fig.to_reproduction.mse_m2,
                 });
             }
         }
