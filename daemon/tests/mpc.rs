@@ -7,7 +7,6 @@
 use apprentice_daemon::rt::alloc_counter::{
     CountingAllocator, count_allocations_in, thread_heap_allocations,
 };
-use std::time::Instant;
 
 use apprentice_daemon::tgp::mpc::{
     Mpc, MpcConfig, MpcInput, MpcStatus, ObstacleClass, ObstacleDims, PredictedObstacles,
@@ -76,7 +75,6 @@ struct Run {
     qp_iters: u64,
     active_set_iters: u64,
     cost: f64,
-    times_s: Vec<f64>,
 }
 
 /// Closed loop: each cycle's first planned point becomes the next current
@@ -97,20 +95,17 @@ fn run(
         qp_iters: 0,
         active_set_iters: 0,
         cost: 0.0,
-        times_s: Vec::new(),
     };
     for k in 0..cycles {
         obstacles(k, &mut buf);
         if cold {
             mpc.reset();
         }
-        let t0 = Instant::now();
         let out = mpc.step(&MpcInput {
             index: k,
             current_m: current,
             obstacles: &buf,
         });
-        r.times_s.push(t0.elapsed().as_secs_f64());
         r.statuses.push(out.status);
         r.sides += out.sides_evaluated as usize;
         r.sqp += out.sqp_iterations as u64;
@@ -134,13 +129,6 @@ fn static_obstacle(p: Vector3<f64>) -> impl FnMut(usize, &mut PredictedObstacles
 
 fn planar_dist(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     (a.xy() - b.xy()).norm()
-}
-
-fn stats_ms(times: &mut [f64]) -> (f64, f64, f64) {
-    times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let mean = times.iter().sum::<f64>() / times.len() as f64;
-    let p99 = times[((times.len() as f64 * 0.99) as usize).min(times.len() - 1)];
-    (mean * 1e3, p99 * 1e3, times[times.len() - 1] * 1e3)
 }
 
 // ---- tests ----
@@ -449,13 +437,21 @@ fn bounds_hold_in_randomised_scenarios() {
 
 #[test]
 fn warm_start_needs_fewer_iterations_than_cold_start() {
+    // Iterations, not time: speed is the bench's (`tgp`, ablation_rti_*).
+    // Measured 2026-12-24: converged, warm 358 SQP / 0 active-set against
+    // cold 849 / 2720; real-time, warm 257 / 0 against cold 425 / 1732.
     let nominal = straight_nominal();
     let obstacle = Vector3::new(0.0, -0.02, 0.0);
-    for (label, iters, continue_m) in [
-        ("converged (<= 10 SQP)", 10usize, 0.0),
-        ("real-time (1 SQP, a 2nd after a step > 2 mm)", 2, 2e-3),
+    for (label, iters, continue_m, cost_rel) in [
+        ("converged (<= 10 SQP)", 10usize, 0.0, 1e-6),
+        (
+            "real-time (1 SQP, a 2nd after a step > 2 mm)",
+            2,
+            2e-3,
+            1e-3,
+        ),
     ] {
-        let mut line = String::new();
+        let mut runs = Vec::new();
         for cold in [false, true] {
             let mut mpc = Mpc::new(
                 MpcConfig {
@@ -467,18 +463,37 @@ fn warm_start_needs_fewer_iterations_than_cold_start() {
             )
             .unwrap();
             mpc.set_nominal(&nominal).unwrap();
-            let mut r = run(&mut mpc, nominal.len(), cold, static_obstacle(obstacle));
-            let (mean, p99, max) = stats_ms(&mut r.times_s);
-            line += &format!(
-                "\n  {}: SQP iterations {}, active-set iterations {}, clarabel iterations {}, summed cost {:.5}, time mean {mean:.3} ms p99 {p99:.3} ms max {max:.3} ms",
-                if cold { "cold" } else { "warm" },
-                r.sqp,
-                r.active_set_iters,
-                r.qp_iters,
-                r.cost
-            );
+            runs.push(run(
+                &mut mpc,
+                nominal.len(),
+                cold,
+                static_obstacle(obstacle),
+            ));
         }
-        println!("warm vs cold, {label}:{line}");
+        let (warm, cold) = (&runs[0], &runs[1]);
+        println!(
+            "{label}: warm SQP {} active-set {}, cold SQP {} active-set {}, cost {:.5} / {:.5}",
+            warm.sqp, warm.active_set_iters, cold.sqp, cold.active_set_iters, warm.cost, cold.cost
+        );
+        assert!(
+            warm.sqp < cold.sqp,
+            "{label}: SQP {} vs {}",
+            warm.sqp,
+            cold.sqp
+        );
+        assert!(
+            warm.active_set_iters < cold.active_set_iters,
+            "{label}: active set {} vs {}",
+            warm.active_set_iters,
+            cold.active_set_iters
+        );
+        // The same plans: warm starting changes the work, not the answer.
+        assert!(
+            (warm.cost - cold.cost).abs() <= cost_rel * cold.cost,
+            "{label}: cost {} vs {}",
+            warm.cost,
+            cold.cost
+        );
     }
 }
 
@@ -595,7 +610,9 @@ fn steady_state_step_does_not_allocate() {
 }
 
 #[test]
-fn report_solve_times_and_tolerances() {
+fn random_scenarios_solve_without_failure_at_every_tolerance_and_the_tolerances_agree() {
+    // Failures and costs, not time: speed is the bench's (`tgp`,
+    // ablation_*).
     let cycles = 1000;
     for n_obs in [1usize, 2, 5, 10] {
         let mut mpc = Mpc::new(config(), &[planar_class()]).unwrap();
@@ -608,22 +625,21 @@ fn report_solve_times_and_tolerances() {
             nominal.extend_from_slice(&sc.nominal);
         }
         mpc.set_nominal(&nominal).unwrap();
-        let mut r = run(&mut mpc, cycles, false, |k, buf| {
+        let r = run(&mut mpc, cycles, false, |k, buf| {
             // Obstacles keep moving: restart their sweep every 200 cycles.
             sc.fill(k % 200, buf)
         });
         let fails = r.statuses.iter().filter(|s| !s.is_ok()).count();
-        let (mean, p99, max) = stats_ms(&mut r.times_s);
         println!(
-            "timing, {n_obs:2} obstacles, t_p = 15, n_s = 10: mean {mean:.3} ms, p99 {p99:.3} ms, max {max:.3} ms; \
-             clarabel iterations/cycle {:.1}, two-sided cycles {}, failed {fails} (paper's COBYLA TGP: 1.5 ms mean, 16.7 ms max)",
-            r.qp_iters as f64 / cycles as f64,
+            "{n_obs:2} obstacles, t_p = 15, n_s = 10: two-sided cycles {}, failed {fails}",
             r.sides
         );
+        assert_eq!(fails, 0, "{n_obs} obstacles");
     }
     // clarabel's tolerances (every QP by clarabel): same scenario, four
     // settings; the margin twice the feasibility tolerance. The bench `tgp`
     // measures every setting on the pipeline's problems (`ablation_*`).
+    let mut costs = Vec::new();
     for (label, tol) in [
         (
             "clarabel defaults 1e-8",
@@ -666,12 +682,27 @@ fn report_solve_times_and_tolerances() {
         let mut sc = RandomScenario::new(5, 5);
         mpc.set_nominal(&sc.nominal).unwrap();
         let n = sc.nominal.len();
-        let mut r = run(&mut mpc, n, false, |k, buf| sc.fill(k, buf));
+        let r = run(&mut mpc, n, false, |k, buf| sc.fill(k, buf));
         let fails = r.statuses.iter().filter(|s| !s.is_ok()).count();
-        let (mean, p99, max) = stats_ms(&mut r.times_s);
         println!(
-            "tolerances {label}: mean {mean:.3} ms p99 {p99:.3} ms max {max:.3} ms, QP iterations {}, summed cost {:.6}, failed {fails}",
+            "tolerances {label}: QP iterations {}, summed cost {:.6}, failed {fails}",
             r.qp_iters, r.cost
+        );
+        assert_eq!(fails, 0, "{label}");
+        costs.push((label, r.cost));
+    }
+    // Measured 2026-12-24: 3271.326105 (1e-8), .326019, .326026 (chosen),
+    // .595488 (loose): the chosen setting is the 1e-8 answer to 1e-7, the
+    // loose one to 1e-4.
+    let reference = costs[0].1;
+    for (label, cost, rel) in [
+        (costs[1].0, costs[1].1, 1e-6),
+        (costs[2].0, costs[2].1, 1e-6),
+        (costs[3].0, costs[3].1, 1e-3),
+    ] {
+        assert!(
+            (cost - reference).abs() <= rel * reference,
+            "{label}: summed cost {cost} vs {reference} at 1e-8"
         );
     }
 }
