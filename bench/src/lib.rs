@@ -118,9 +118,11 @@ pub fn ratio(a: u64, b: u64) -> Option<f64> {
     (b > 0).then(|| (a as f64 / b as f64 * 1e3).round() / 1e3)
 }
 
-/// Moments and exact order statistics of raw samples, for figures that
-/// report mean and standard deviation next to the percentiles (the paper's
-/// Table 1 gives mean, std, min, max).
+/// Moments of raw samples next to their percentiles, for figures that
+/// report mean and standard deviation (the paper's Table 1 gives mean,
+/// std, min, max). Mean, std, min and max are exact; the percentiles are
+/// the [`LatencyRecorder`]'s (hdrhistogram, 3 significant figures), the
+/// one percentile implementation of the workspace.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SampleStats {
     /// Number of samples.
@@ -131,11 +133,11 @@ pub struct SampleStats {
     pub std_ns: f64,
     /// Smallest sample, ns.
     pub min_ns: u64,
-    /// Median (nearest rank), ns.
+    /// Median, ns.
     pub p50_ns: u64,
-    /// 99th percentile (nearest rank), ns.
+    /// 99th percentile, ns.
     pub p99_ns: u64,
-    /// 99.9th percentile (nearest rank), ns.
+    /// 99.9th percentile, ns.
     pub p999_ns: u64,
     /// Largest sample, ns.
     pub max_ns: u64,
@@ -149,11 +151,9 @@ impl SampleStats {
         if n == 0 {
             return Self::default();
         }
-        let mut sorted = samples_ns.to_vec();
-        sorted.sort_unstable();
-        let mean = sorted.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let mean = samples_ns.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
         let var = if n > 1 {
-            sorted
+            samples_ns
                 .iter()
                 .map(|&v| (v as f64 - mean).powi(2))
                 .sum::<f64>()
@@ -161,17 +161,20 @@ impl SampleStats {
         } else {
             0.0
         };
-        // Nearest rank: the smallest value with at least q n samples <= it.
-        let rank = |q: f64| sorted[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        let mut recorder = LatencyRecorder::new();
+        for &v in samples_ns {
+            recorder.record_ns(v);
+        }
+        let p = recorder.summary();
         Self {
             count: n,
             mean_ns: mean,
             std_ns: var.sqrt(),
-            min_ns: sorted[0],
-            p50_ns: rank(0.5),
-            p99_ns: rank(0.99),
-            p999_ns: rank(0.999),
-            max_ns: sorted[n - 1],
+            min_ns: samples_ns.iter().copied().min().unwrap_or(0),
+            p50_ns: p.p50_ns,
+            p99_ns: p.p99_ns,
+            p999_ns: p.p999_ns,
+            max_ns: samples_ns.iter().copied().max().unwrap_or(0),
         }
     }
 
@@ -418,16 +421,16 @@ mod tests {
     }
 
     #[test]
-    fn sample_stats_match_hand_computed_moments_and_ranks() {
+    fn sample_stats_match_hand_computed_moments_and_the_histograms_percentiles() {
         let s = SampleStats::of(&[4_000, 1_000, 3_000, 2_000]);
         assert_eq!(s.count, 4);
         assert_eq!(s.mean_ns, 2_500.0);
         // Sample variance: (2.25 + 0.25 + 0.25 + 2.25) / 3 * 1e6.
         assert!((s.std_ns - (5.0f64 / 3.0).sqrt() * 1e3).abs() < 1e-9);
-        assert_eq!(
-            (s.min_ns, s.p50_ns, s.p99_ns, s.max_ns),
-            (1_000, 2_000, 4_000, 4_000)
-        );
+        assert_eq!((s.min_ns, s.max_ns), (1_000, 4_000));
+        // hdrhistogram at 3 significant figures: exact below 2048 ns, the
+        // top of a 2 ns bucket above.
+        assert_eq!((s.p50_ns, s.p99_ns), (2_000, 4_001));
         assert_eq!(SampleStats::of(&[]), SampleStats::default());
         let mut f = Figures::new("t");
         f.stats("x", &s);
