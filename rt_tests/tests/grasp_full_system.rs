@@ -23,6 +23,21 @@ fn follow(probe: &mut Probe, path_id: u64) -> shm_schemas::CommandResponse {
     })
 }
 
+/// `follow` once the daemon has received path `path_id`: a path is a
+/// sample on its own topic, the request another port, so a request sent
+/// right after the path may overtake it (fixed 50 ms sleeps did this under a
+/// VM stall). Waits on the answer, not on the clock.
+fn follow_received(probe: &mut Probe, path_id: u64) -> shm_schemas::CommandResponse {
+    let t0 = Instant::now();
+    loop {
+        let r = follow(probe, path_id);
+        if r.error != ErrorCode::UnknownPath as u32 || t0.elapsed() > Duration::from_secs(10) {
+            return r;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 #[test]
 fn a_pose_path_is_followed_and_bad_paths_are_refused_with_the_pose() {
     let prefix = unique_prefix("path");
@@ -64,10 +79,17 @@ fn a_pose_path_is_followed_and_bad_paths_are_refused_with_the_pose() {
         };
     }
     publisher.send_copy(*path).unwrap();
-    std::thread::sleep(Duration::from_millis(50));
 
-    // An id the daemon has not received.
-    let r = follow(&mut probe, 8);
+    // An id the daemon has not received: the answer names the one it has
+    // (asked until path 7 has arrived).
+    let t0 = Instant::now();
+    let r = loop {
+        let r = follow(&mut probe, 8);
+        if r.detail_value == 7.0 || t0.elapsed() > Duration::from_secs(10) {
+            break r;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
     assert_eq!(r.error, ErrorCode::UnknownPath as u32, "{r:?}");
     assert_eq!(r.detail_value, 7.0);
     // A jump of 3 cm in 10 ms at pose 40 (3 m/s).
@@ -75,16 +97,14 @@ fn a_pose_path_is_followed_and_bad_paths_are_refused_with_the_pose() {
     bad.path_id = 9;
     bad.poses[40].base_p_ee_m[2] += 0.03;
     publisher.send_copy(*bad).unwrap();
-    std::thread::sleep(Duration::from_millis(50));
-    let r = follow(&mut probe, 9);
+    let r = follow_received(&mut probe, 9);
     assert_eq!(r.error, ErrorCode::PathTooFast as u32, "{r:?}");
     assert_eq!(r.detail_index, 40);
     assert!(r.detail_value > 2.9, "{r:?}");
 
     // The good one, followed: the measured flange stays on the arc.
     publisher.send_copy(*path).unwrap();
-    std::thread::sleep(Duration::from_millis(50));
-    let r = follow(&mut probe, 7);
+    let r = follow_received(&mut probe, 7);
     assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
     let model = RobotModel::load("panda").unwrap();
     let t0 = Instant::now();
@@ -140,8 +160,7 @@ fn a_pose_path_is_followed_and_bad_paths_are_refused_with_the_pose() {
     slow.dt_ns = 40_000_000;
     slow.poses[n - 1].base_p_ee_m[2] += 0.025;
     publisher.send_copy(*slow).unwrap();
-    std::thread::sleep(Duration::from_millis(50));
-    let r = follow(&mut probe, 10);
+    let r = follow_received(&mut probe, 10);
     assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
     let t0 = Instant::now();
     let done = loop {

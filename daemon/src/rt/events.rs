@@ -116,9 +116,17 @@ mod tests {
                 q.report(&done, Duration::from_secs(60), |e, n| logged.push((e, n)));
                 logged
             });
-            std::thread::sleep(Duration::from_millis(150));
+            // Waits on the drained queue, not on the clock.
+            let drained = || {
+                let t0 = Instant::now();
+                while !q.queue.is_empty() && t0.elapsed() < Duration::from_secs(10) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                assert!(q.queue.is_empty(), "the reporter never drained the queue");
+            };
+            drained();
             q.emit(Ev::A(9));
-            std::thread::sleep(Duration::from_millis(150));
+            drained();
             done.store(true, Ordering::Relaxed);
             h.join().unwrap()
         });

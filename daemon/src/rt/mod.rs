@@ -327,10 +327,14 @@ mod tests {
         assert!(late.skipped >= 4, "skipped {}", late.skipped);
         // The deadline after the skip is on the original grid.
         assert_eq!((late.deadline_ns - first.deadline_ns) % 1_000_000, 0);
-        // And the cycle after it is exactly one period later: no burst.
+        // And the cycle after it is on the grid too, one period later plus
+        // whatever a stall of this host skipped: no burst of catch-up
+        // cycles (no wall-clock exactness asserted).
         let next = clock.wait();
-        assert_eq!(next.deadline_ns - late.deadline_ns, 1_000_000);
-        assert_eq!(next.skipped, 0);
+        assert_eq!(
+            next.deadline_ns - late.deadline_ns,
+            (next.skipped + 1) * 1_000_000
+        );
     }
 
     #[test]
