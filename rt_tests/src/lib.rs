@@ -21,6 +21,8 @@ use shm_schemas::{
 /// The Panda home configuration the sim-servo starts in, rad.
 pub use apprentice_daemon::robot::PANDA_READY_RAD as PANDA_HOME_RAD;
 
+pub mod fuzz;
+
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
 /// A bus prefix no other test or process uses.

@@ -8,6 +8,9 @@
 //! (every field of the `#[repr(C)]` types is a plain number, so any bit
 //! pattern is a value a peer can send).
 //!
+//! A case that runs longer than [`apprentice_rt_tests::fuzz::CASE_TIMEOUT`]
+//! aborts the binary too (a hang).
+//!
 //! Cases per target: `PROPTEST_CASES` (default 256 here). A failing input
 //! is kept by proptest in `rt_tests/tests/fuzz_inputs.proptest-regressions`
 //! and replayed first on every later run: commit it with the fix.
@@ -23,8 +26,8 @@ use apprentice_daemon::tgp::pipeline::{TaskConfig, TaskGenerator};
 use apprentice_learner::lfd::demo::Demonstration;
 use apprentice_learner::lift::calibration::read_pairs_csv;
 use apprentice_learner::lift::qlearn::LiftConfig;
+use apprentice_rt_tests::fuzz::{Case, mutated};
 use proptest::prelude::*;
-use proptest::sample::Index;
 use shm_schemas::{CommandRequest, DaemonMode, ObstacleTracks, PosePath, TaskModel};
 
 /// The largest single allocation any reader may make, bytes (the largest
@@ -65,58 +68,6 @@ unsafe impl GlobalAlloc for Capped {
 
 #[global_allocator]
 static ALLOC: Capped = Capped;
-
-/// One edit of a seed.
-#[derive(Debug, Clone)]
-enum Edit {
-    Set(Index, u8),
-    Insert(Index, u8),
-    Remove(Index),
-    /// A run of digits (huge numbers, counts and lengths).
-    Digits(Index, usize),
-}
-
-fn edit() -> impl Strategy<Value = Edit> {
-    prop_oneof![
-        (any::<Index>(), any::<u8>()).prop_map(|(i, b)| Edit::Set(i, b)),
-        (any::<Index>(), any::<u8>()).prop_map(|(i, b)| Edit::Insert(i, b)),
-        any::<Index>().prop_map(Edit::Remove),
-        (any::<Index>(), 1usize..40).prop_map(|(i, n)| Edit::Digits(i, n)),
-    ]
-}
-
-/// `seed` with 1 to 8 edits, and sometimes cut short.
-fn mutated(seed: Vec<u8>) -> impl Strategy<Value = Vec<u8>> {
-    (prop::collection::vec(edit(), 1..8), any::<Option<Index>>()).prop_map(move |(edits, cut)| {
-        let mut b = seed.clone();
-        for e in edits {
-            let at = |i: &Index, len: usize| i.index(len.max(1)).min(len);
-            match e {
-                Edit::Set(i, v) if !b.is_empty() => {
-                    let k = at(&i, b.len() - 1);
-                    b[k] = v;
-                }
-                Edit::Insert(i, v) => {
-                    let k = at(&i, b.len());
-                    b.insert(k, v);
-                }
-                Edit::Remove(i) if !b.is_empty() => {
-                    let k = at(&i, b.len() - 1);
-                    b.remove(k);
-                }
-                Edit::Digits(i, n) => {
-                    let k = at(&i, b.len());
-                    b.splice(k..k, std::iter::repeat_n(b'9', n));
-                }
-                _ => {}
-            }
-        }
-        if let Some(c) = cut {
-            b.truncate(c.index(b.len() + 1));
-        }
-        b
-    })
-}
 
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
@@ -192,26 +143,23 @@ fn payload<T: Copy + Default>(bytes: &[u8]) -> Box<T> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig {
-        cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(256),
-        failure_persistence: Some(Box::new(
-            proptest::test_runner::FileFailurePersistence::WithSource("proptest-regressions"),
-        )),
-        ..ProptestConfig::default()
-    })]
+    #![proptest_config(apprentice_rt_tests::fuzz::config())]
 
     #[test]
     fn urdf(b in mutated(seed_file("robots/panda.urdf"))) {
+        let _case = Case::start("urdf");
         let _ = RobotModel::from_urdf_str(&text(&b), None);
     }
 
     #[test]
     fn daemon_config(b in mutated(apprentice_daemon::config::DEFAULT_TOML.as_bytes().to_vec())) {
+        let _case = Case::start("daemon_config");
         let _ = DaemonConfig::from_toml(&text(&b), "fuzz.toml");
     }
 
     #[test]
     fn task_config(b in mutated(seed_file("config/task.toml"))) {
+        let _case = Case::start("task_config");
         if let Ok(c) = TaskConfig::parse(&text(&b), "fuzz.toml") {
             // A config that parses builds its pipeline or says why.
             let _ = TaskGenerator::new(&c);
@@ -220,16 +168,19 @@ proptest! {
 
     #[test]
     fn demonstration_csv(b in mutated(seed_file("clients/learner/samples/transfer/plain_1.csv"))) {
+        let _case = Case::start("demonstration_csv");
         let _ = Demonstration::from_csv_bytes(&b, Path::new("fuzz.csv"));
     }
 
     #[test]
     fn calibration_csv(b in mutated(seed_file("clients/learner/samples/reach/calibration/pairs.csv"))) {
+        let _case = Case::start("calibration_csv");
         let _ = read_pairs_csv(&b, Path::new("fuzz.csv"));
     }
 
     #[test]
     fn lift_config(b in mutated(toml::to_string(&LiftConfig::default()).unwrap().into_bytes())) {
+        let _case = Case::start("lift_config");
         if let Ok(c) = toml::from_str::<LiftConfig>(&text(&b)) {
             let _ = c.validate();
         }
@@ -237,6 +188,7 @@ proptest! {
 
     #[test]
     fn recording_walk_and_replay_read(b in mutated(recording())) {
+        let _case = Case::start("recording_walk_and_replay_read");
         let _ = apprentice_recorder::walk::walk(&b, |_, _| Ok::<(), ()>(()));
         let _ = apprentice_recorder::replay::read_exact(
             &b,
@@ -246,7 +198,42 @@ proptest! {
     }
 
     #[test]
+    fn world_config(b in mutated(seed_file("config/world.toml"))) {
+        let _case = Case::start("world_config");
+        let _ = apprentice_sim_world::config::WorldConfig::parse(
+            &text(&b),
+            "fuzz.toml",
+            &apprentice_sim_world::config::Overrides::default(),
+        );
+    }
+
+    #[test]
+    fn demonstration_manifest(b in mutated(seed_file("clients/learner/samples/transfer/manifest.toml"))) {
+        let _case = Case::start("demonstration_manifest");
+        // The store reads its manifest from disk: one scratch store per
+        // case, the bundled CSVs beside the mutated manifest.
+        let dir = std::env::temp_dir().join(format!(
+            "apprentice-fuzz-manifest-{}-{:?}",
+            std::process::id(),
+            std::thread::current().id()
+        ));
+        let task = dir.join("transfer");
+        std::fs::create_dir_all(&task).unwrap();
+        let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/learner/samples/transfer");
+        for e in std::fs::read_dir(&samples).unwrap().flatten() {
+            if e.path().extension().is_some_and(|x| x == "csv") {
+                std::fs::copy(e.path(), task.join(e.file_name())).unwrap();
+            }
+        }
+        std::fs::write(task.join("manifest.toml"), &b).unwrap();
+        let store = apprentice_learner::lfd::demo::Store::new(&dir);
+        let _ = store.load("transfer");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn bus_payloads(bytes in prop::collection::vec(any::<u8>(), 0..4096)) {
+        let _case = Case::start("bus_payloads");
         let config = DaemonConfig::embedded();
         let model = RobotModel::builtin("panda").unwrap();
         let path = PosePath::default();

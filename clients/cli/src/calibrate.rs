@@ -700,4 +700,16 @@ mod tests {
                 .contains("last row")
         );
     }
+
+    // A fuzz target (docs/LIMITS.md): the shipped file mutated must parse
+    // or be refused, never panic or hang (rt_tests/tests/fuzz_inputs.rs
+    // has the other readers' targets and the allocation cap).
+    proptest::proptest! {
+        #![proptest_config(apprentice_rt_tests::fuzz::config())]
+        #[test]
+        fn fuzz_calibration_file(b in apprentice_rt_tests::fuzz::mutated(include_bytes!("../../learner/samples/reach/calibration/calibration.toml").to_vec())) {
+            let _case = apprentice_rt_tests::fuzz::Case::start("calibration_file");
+            let _ = CalibrationFile::parse(&String::from_utf8_lossy(&b), std::path::Path::new("fuzz.toml"));
+        }
+    }
 }

@@ -647,4 +647,16 @@ mod tests {
             .to_string();
         assert!(e.contains("`dmp.weights`: 1 rows"), "{e}");
     }
+
+    // A fuzz target (docs/LIMITS.md): the shipped file mutated must parse
+    // or be refused, never panic or hang (rt_tests/tests/fuzz_inputs.rs
+    // has the other readers' targets and the allocation cap).
+    proptest::proptest! {
+        #![proptest_config(apprentice_rt_tests::fuzz::config())]
+        #[test]
+        fn fuzz_model_file(b in apprentice_rt_tests::fuzz::mutated(include_bytes!("../models/pick_place.toml").to_vec())) {
+            let _case = apprentice_rt_tests::fuzz::Case::start("model_file");
+            let _ = parse(&String::from_utf8_lossy(&b), "fuzz.toml");
+        }
+    }
 }
