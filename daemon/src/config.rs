@@ -204,7 +204,7 @@ pub const WORKSPACE_LIMIT_M: f64 = 2.0;
 
 /// `[ssm]`: speed and separation monitoring (ISO/TS 15066 5.5.4) in the IK
 /// loop; see [`crate::safety::ssm`] for the terms.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SsmSection {
     /// Monitor on.
@@ -265,18 +265,7 @@ impl SsmSection {
         joint_accel_limit_rad_s2: f64,
     ) -> crate::safety::ssm::SsmConfig {
         crate::safety::ssm::SsmConfig {
-            enabled: self.enabled,
-            human_speed_bound_m_s: self.human_speed_bound_m_s,
-            measured_velocity_sigma_max_m_s: self.measured_velocity_sigma_max_m_s,
-            sigma_factor: self.sigma_factor,
-            intrusion_distance_m: self.intrusion_distance_m,
-            sensing_uncertainty_m: self.sensing_uncertainty_m,
-            robot_uncertainty_m: self.robot_uncertainty_m,
-            robot_radius_m: self.robot_radius_m,
-            drive_latency_s: self.drive_latency_s,
-            resume_margin_m: self.resume_margin_m,
-            tracks_max_age_s: self.tracks_max_age_s,
-            occlusion_radius_m: self.occlusion_radius_m,
+            section: *self,
             ik_period_s,
             joint_accel_limit_rad_s2,
         }

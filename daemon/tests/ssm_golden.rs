@@ -4,6 +4,7 @@
 //! scale, the ISO/TS 15066 formula written from the standard): 60 seeded
 //! cycles with one to three obstacles, measured and unmeasured speeds.
 
+use apprentice_daemon::config::SsmSection;
 use apprentice_daemon::safety::ssm::{SeparationMonitor, SsmConfig};
 use nalgebra::Vector3;
 use serde::Deserialize;
@@ -57,18 +58,20 @@ fn the_monitor_matches_the_iso_ts_15066_reference_on_every_case() {
     let g: Golden = serde_json::from_str(GOLDEN).expect("tests/data/ssm_cases.json parses");
     let c = &g.config;
     let config = SsmConfig {
-        enabled: true,
-        human_speed_bound_m_s: c.human_speed_bound_m_s,
-        measured_velocity_sigma_max_m_s: c.measured_velocity_sigma_max_m_s,
-        sigma_factor: c.sigma_factor,
-        intrusion_distance_m: c.intrusion_distance_m,
-        sensing_uncertainty_m: c.sensing_uncertainty_m,
-        robot_uncertainty_m: c.robot_uncertainty_m,
-        robot_radius_m: c.robot_radius_m,
-        drive_latency_s: c.drive_latency_s,
-        resume_margin_m: 0.02,
-        tracks_max_age_s: 1.0,
-        occlusion_radius_m: 0.1,
+        section: SsmSection {
+            enabled: true,
+            human_speed_bound_m_s: c.human_speed_bound_m_s,
+            measured_velocity_sigma_max_m_s: c.measured_velocity_sigma_max_m_s,
+            sigma_factor: c.sigma_factor,
+            intrusion_distance_m: c.intrusion_distance_m,
+            sensing_uncertainty_m: c.sensing_uncertainty_m,
+            robot_uncertainty_m: c.robot_uncertainty_m,
+            robot_radius_m: c.robot_radius_m,
+            drive_latency_s: c.drive_latency_s,
+            resume_margin_m: 0.02,
+            tracks_max_age_s: 1.0,
+            occlusion_radius_m: 0.1,
+        },
         ik_period_s: c.ik_period_s,
         joint_accel_limit_rad_s2: 8.0,
     };

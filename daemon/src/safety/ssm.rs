@@ -60,36 +60,14 @@
 use nalgebra::Vector3;
 use shm_schemas::{MAX_TRACKED_OBSTACLES, ObstacleTracks, TrackedObstacle};
 
-/// `[ssm]` of the daemon configuration, in the units the monitor uses.
+use crate::config::SsmSection;
+
+/// The monitor's configuration: `[ssm]` of the daemon configuration as
+/// read (its fields are the terms above) and what the IK loop adds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SsmConfig {
-    /// Monitor on (off: every scale is 1).
-    pub enabled: bool,
-    /// Obstacle speed assumed while a track's speed is not measured, m/s.
-    pub human_speed_bound_m_s: f64,
-    /// A track's speed counts as measured once its velocity standard
-    /// deviation is below this, m/s.
-    pub measured_velocity_sigma_max_m_s: f64,
-    /// `k`: standard deviations added to measured speeds and positions.
-    pub sigma_factor: f64,
-    /// `C`, m.
-    pub intrusion_distance_m: f64,
-    /// Fixed part of `Z_d`, m.
-    pub sensing_uncertainty_m: f64,
-    /// `Z_r`, m.
-    pub robot_uncertainty_m: f64,
-    /// Radius of the monitored sphere around the flange, m.
-    pub robot_radius_m: f64,
-    /// The drive's delay between a command and its motion, s (part of `T_r`).
-    pub drive_latency_s: f64,
-    /// A separation stop ends once every `S_j - S_p(0)` reaches this, m.
-    pub resume_margin_m: f64,
-    /// A tracks sample older than this stops the arm, s: the monitor
-    /// cannot see.
-    pub tracks_max_age_s: f64,
-    /// A track that vanishes within this horizontal distance of the
-    /// flange (plus its radius) was hidden by the arm, not gone, m.
-    pub occlusion_radius_m: f64,
+    /// `[ssm]`: C, Z_d, Z_r, the speed bound, the robot sphere, margins.
+    pub section: SsmSection,
     /// IK period, s.
     pub ik_period_s: f64,
     /// Joint acceleration limit of the controlled stop, rad/s^2.
@@ -322,7 +300,7 @@ impl SeparationMonitor {
             for o in old {
                 let gone = !new.active().iter().any(|n| n.id == o.id);
                 let under = (p.x - o.base_p_m[0]).hypot(p.y - o.base_p_m[1])
-                    <= o.radius_m + self.config.occlusion_radius_m;
+                    <= o.radius_m + self.config.section.occlusion_radius_m;
                 let held = self.hidden[..self.hidden_count]
                     .iter()
                     .any(|h| h.id == o.id);
@@ -363,7 +341,7 @@ impl SeparationMonitor {
     /// Enabled and holding tracks: only then can [`Self::evaluate`] return
     /// anything but [`SsmVerdict::FREE`] (callers skip the flange's FK).
     pub fn watching(&self) -> bool {
-        self.config.enabled && self.have_tracks
+        self.config.section.enabled && self.have_tracks
     }
 
     /// In a separation stop.
@@ -391,7 +369,7 @@ impl SeparationMonitor {
         stop_time_s: f64,
     ) -> SsmVerdict {
         let c = self.config;
-        if !c.enabled || !self.have_tracks {
+        if !c.section.enabled || !self.have_tracks {
             return SsmVerdict::FREE;
         }
         let mut verdict = SsmVerdict::FREE;
@@ -400,7 +378,7 @@ impl SeparationMonitor {
         let mut tightest = (f64::INFINITY, f64::INFINITY);
         let mut resume_ok = true;
         let sample_age_s = now_ns.saturating_sub(self.tracks.stamp_ns) as f64 * 1e-9;
-        if sample_age_s > c.tracks_max_age_s {
+        if sample_age_s > c.section.tracks_max_age_s {
             blind = true;
         }
         self.last_p_m = Some(*p_m);
@@ -416,25 +394,25 @@ impl SeparationMonitor {
                 Vector3::from(o.base_p_m)
             };
             let (d, n) = cylinder_distance(p_m, &base, o.radius_m, o.height_m);
-            let separation = d - c.robot_radius_m;
+            let separation = d - c.section.robot_radius_m;
             let measured_age_s = now_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
-            let reaction_s = measured_age_s + c.ik_period_s + c.drive_latency_s;
+            let reaction_s = measured_age_s + c.ik_period_s + c.section.drive_latency_s;
             let speed = Vector3::from(o.base_v_m_s).norm();
-            let v_h = if o.velocity_sigma_m_s <= c.measured_velocity_sigma_max_m_s {
-                speed + c.sigma_factor * o.velocity_sigma_m_s
+            let v_h = if o.velocity_sigma_m_s <= c.section.measured_velocity_sigma_max_m_s {
+                speed + c.section.sigma_factor * o.velocity_sigma_m_s
             } else {
-                c.human_speed_bound_m_s.max(speed)
+                c.section.human_speed_bound_m_s.max(speed)
             };
             let human = v_h * n.xy().norm();
             let approach = (-v_m_s.dot(&n)).max(0.0);
-            let margin = c.intrusion_distance_m
-                + c.sensing_uncertainty_m
-                + c.sigma_factor * o.position_sigma_m
-                + c.robot_uncertainty_m;
+            let margin = c.section.intrusion_distance_m
+                + c.section.sensing_uncertainty_m
+                + c.section.sigma_factor * o.position_sigma_m
+                + c.section.robot_uncertainty_m;
             let at_rest = protective_distance_m(0.0, human, approach, reaction_s, 0.0, margin);
             let s = largest_scale(separation, human, approach, reaction_s, stop_time_s, margin)
                 .unwrap_or(0.0);
-            if separation - at_rest < c.resume_margin_m {
+            if separation - at_rest < c.section.resume_margin_m {
                 resume_ok = false;
             }
             let key = (s, separation - at_rest);
@@ -498,18 +476,20 @@ mod tests {
 
     fn config() -> SsmConfig {
         SsmConfig {
-            enabled: true,
-            human_speed_bound_m_s: 1.6,
-            measured_velocity_sigma_max_m_s: 0.25,
-            sigma_factor: 2.0,
-            intrusion_distance_m: 0.01,
-            sensing_uncertainty_m: 0.01,
-            robot_uncertainty_m: 0.01,
-            robot_radius_m: 0.04,
-            drive_latency_s: 0.004,
-            resume_margin_m: 0.02,
-            tracks_max_age_s: 0.2,
-            occlusion_radius_m: 0.1,
+            section: SsmSection {
+                enabled: true,
+                human_speed_bound_m_s: 1.6,
+                measured_velocity_sigma_max_m_s: 0.25,
+                sigma_factor: 2.0,
+                intrusion_distance_m: 0.01,
+                sensing_uncertainty_m: 0.01,
+                robot_uncertainty_m: 0.01,
+                robot_radius_m: 0.04,
+                drive_latency_s: 0.004,
+                resume_margin_m: 0.02,
+                tracks_max_age_s: 0.2,
+                occlusion_radius_m: 0.1,
+            },
             ik_period_s: 0.004,
             joint_accel_limit_rad_s2: 8.0,
         }
