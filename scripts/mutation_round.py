@@ -391,7 +391,8 @@ def value_ok(v):
     return True
 
 
-def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error, optional=()):
+def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error, optional=(),
+                         lists=()):
     """Judges a structural mutation (truncation, byte flip) of a TOML file by
     comparing what it means with the seed's."""
     a, _ = toml_parse(orig_bytes)
@@ -401,7 +402,15 @@ def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error, 
     if canon(a) == canon(b):
         return "valid", "same document (comment or whitespace changed)"
     fa, fb = flatten(a), flatten(b)
-    missing = [k for k in fa if k not in fb and strip_index(k) not in optional]
+    # A list of tables (world.toml's [[obstacle]]) that lost whole entries
+    # is a shorter list: a valid, smaller scene, which the reader states
+    # ("N obstacle(s)"), not a damaged entry.
+    def whole_entry_gone(k):
+        m = re.match(r"^(\w+)\[(\d+)\]\.", k)
+        return m is not None and m.group(1) in lists and not any(
+            x.startswith("%s[%s]." % (m.group(1), m.group(2))) for x in fb)
+    missing = [k for k in fa if k not in fb and strip_index(k) not in optional
+               and not whole_entry_gone(k)]
     extra = [k for k in fb if k not in fa]
     if missing and all_required:
         return "invalid", "keys lost: %s" % ", ".join(missing[:4])
@@ -417,6 +426,9 @@ def toml_semantic_expect(orig_bytes, new_bytes, all_required, unknown_is_error, 
                 return "doubtful", "length of %s changed" % k
     if missing or extra:
         return "doubtful", "keys changed: -%s +%s" % (missing[:3], extra[:3])
+    gone = [k for k in fa if k not in fb and whole_entry_gone(k)]
+    if gone and all(fa[k] == fb[k] for k in fb):
+        return "valid", "whole list entries gone (%s): a smaller valid file" % gone[0].split(".")[0]
     return "doubtful", "a value changed"
 
 
@@ -555,8 +567,10 @@ class TomlKind:
     """Generic TOML mutations for a seed file."""
 
     def __init__(self, name, seed_path, ranges, all_required, unknown_is_error,
-                 max_bytes, rng, optional=()):
+                 max_bytes, rng, optional=(), lists=()):
         self.name = name
+        # Top-level lists of tables whose whole entries may be absent.
+        self.lists = set(lists)
         # Keys (without indices) the reader documents as optional, with a
         # default: deleting one is a valid file.
         self.optional = set(optional)
@@ -672,7 +686,8 @@ class TomlKind:
             cut = self.rng.randrange(1, L)
             d = self.data[:cut]
             expect, why = toml_semantic_expect(self.data, d, self.all_required,
-                                               self.unknown_is_error, optional=self.optional)
+                                               self.unknown_is_error, optional=self.optional,
+                                               lists=self.lists)
             out.append({"data": d, "mutation": {"op": "truncate", "length": cut, "of": L},
                         "expect": expect, "why": why, "needles": []})
         for _ in range(n_flip):
@@ -682,7 +697,8 @@ class TomlKind:
             d[off] ^= bit
             d = bytes(d)
             expect, why = toml_semantic_expect(self.data, d, self.all_required,
-                                               self.unknown_is_error, optional=self.optional)
+                                               self.unknown_is_error, optional=self.optional,
+                                               lists=self.lists)
             line = self.data[:off].count(b"\n") + 1
             out.append({"data": d, "mutation": {"op": "bitflip", "offset": off, "bit": bit,
                                                  "line": line},
@@ -1474,7 +1490,8 @@ class Round:
         K = TomlKind("world", seed, WORLD_RANGES, all_required=True, unknown_is_error=True,
                      max_bytes=1024 * 1024, rng=rng,
                      optional=("obstacle.end_m", "obstacle.axis", "obstacle.amplitude_m",
-                               "obstacle.turn_rate_rad_s"))
+                               "obstacle.turn_rate_rad_s"),
+                     lists=("obstacle",))
         ms = [{"data": K.data, "mutation": {"op": "none"}, "expect": "valid", "why": "baseline", "needles": []}]
         ms += K.ranged_boundaries()
         ms += K.random_numbers(14)
@@ -1650,13 +1667,22 @@ class Round:
                     t = K.text[:pts.start(1)] + rows[0].replace("[", "[0.1, ", 1) + "".join(rows[1:]) + K.text[pts.end(1):]
                     ms.append({"data": t.encode(), "mutation": {"op": "point_with_4_numbers", "index": 0},
                                "expect": "invalid", "why": "a point with four coordinates", "needles": ["points_m"]})
-                    t = K.text.replace("theta_m2 = [[0.00360009561565082", "theta_m2 = [[-0.00360009561565082", 1)
-                    ms.append({"data": t.encode(), "mutation": {"op": "theta_not_pd", "class": "red"},
-                               "expect": "invalid", "why": "covariance with a negative variance", "needles": ["theta_m2", "red"]})
-                    t = K.text.replace("[0.0007963703645446499, 0.002007563596557286, 0]",
-                                       "[0.0, 0.002007563596557286, 0]", 1)
-                    ms.append({"data": t.encode(), "mutation": {"op": "theta_not_symmetric", "class": "red"},
-                               "expect": "invalid", "why": "covariance not symmetric", "needles": ["theta_m2", "red"]})
+                    # The learned theta's digits change with the learner, so
+                    # the first theta_m2 (class red) is edited by pattern; a
+                    # mutation that changes nothing would be judged valid
+                    # and adopted (round 7 found two such, from literal
+                    # digits of an older model).
+                    th = re.search(r"(?m)^theta_m2 = \[\[([-\d.e+]+), ([-\d.e+]+), ([-\d.e+]+)\], \[([-\d.e+]+), ", K.text)
+                    if th:
+                        t = K.text[:th.start(1)] + "-" + K.text[th.start(1):]
+                        ms.append({"data": t.encode(), "mutation": {"op": "theta_not_pd", "class": "red"},
+                                   "expect": "invalid", "why": "covariance with a negative variance",
+                                   "needles": ["theta_m2", "red"]})
+                        t = K.text[:th.start(4)] + "0.0" + K.text[th.end(4):]
+                        if th.group(2) != "0" and float(th.group(2)) != 0.0:
+                            ms.append({"data": t.encode(), "mutation": {"op": "theta_not_symmetric", "class": "red"},
+                                       "expect": "invalid", "why": "covariance not symmetric",
+                                       "needles": ["theta_m2", "red"]})
                     t = K.text.replace('dims = "spatial"', 'dims = "temporal"', 1)
                     ms.append({"data": t.encode(), "mutation": {"op": "dims", "to": "temporal"}, "expect": "invalid",
                                "why": "unknown dims", "needles": ["dims"]})
@@ -1712,7 +1738,7 @@ class Round:
                 ms.append({"data": d9, "mutation": {"op": "nine_columns"}, "expect": "valid",
                            "why": "documented columns", "needles": []})
                 for r, (q, e, w) in enumerate([("0,0,0,0", "invalid", "zero quaternion"),
-                                               ("2,0,0,0", "doubtful", "non-unit quaternion"),
+                                               ("2,0,0,0", "invalid", "non-unit quaternion (norm within 1e-3 of 1, docs/LIMITS.md)"),
                                                ("nan,0,0,1", "invalid", "quaternion not finite")]):
                     ln = list(nine)
                     ln[5 + r] = ",".join(ln[5 + r].split(",")[:4]) + "," + q + ",0.5"
@@ -2233,7 +2259,8 @@ def numeric_expect(kind, v):
     if kind == "quat":
         if x == 0:
             return "valid", "unit quaternion (1,0,0,0)"
-        return "doubtful", "non-unit quaternion"
+        # numeric::unit_quaternion_xyzw: norm within 1e-3 of 1.
+        return "invalid", "non-unit quaternion"
     if kind in ("finite_pos", "finite_q", "finite_pose"):
         if abs(x) >= 1e20:
             return "doubtful", "finite (LIMITS) but far outside any workspace / joint range"

@@ -50,6 +50,34 @@ pub fn position_m(s: &str) -> Result<[f64; 3], String> {
     Ok(out)
 }
 
+/// How far from 1 a quaternion's norm may be: the daemon's check of a
+/// Cartesian target, `--quat` arguments, demonstration files.
+pub const QUAT_NORM_TOLERANCE: f64 = 1e-3;
+
+/// Parses `x,y,z,w`: a unit quaternion (norm within
+/// [`QUAT_NORM_TOLERANCE`] of 1), each component finite.
+///
+/// # Errors
+/// Not four numbers, a component not finite, or not of unit norm.
+pub fn unit_quaternion_xyzw(s: &str) -> Result<[f64; 4], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [_, _, _, _] = parts[..] else {
+        return Err(format!("expected four numbers x,y,z,w, got {s:?}"));
+    };
+    let mut q = [0.0; 4];
+    for (o, t) in q.iter_mut().zip(parts) {
+        *o = finite(t)?;
+    }
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    // Finite components: the norm is finite or, on overflow, +inf.
+    if (norm - 1.0).abs() > QUAT_NORM_TOLERANCE {
+        return Err(format!(
+            "{s:?} has norm {norm}; it must be a unit quaternion (within {QUAT_NORM_TOLERANCE})"
+        ));
+    }
+    Ok(q)
+}
+
 /// Parses a finite number.
 ///
 /// # Errors
@@ -210,6 +238,26 @@ pub fn joined_non_finite_values(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_quaternion_argument_must_be_four_finite_numbers_of_unit_norm() {
+        assert_eq!(unit_quaternion_xyzw("0,0,0,1"), Ok([0.0, 0.0, 0.0, 1.0]));
+        assert!(unit_quaternion_xyzw("0,0,0.0007,1").is_ok());
+        // Mutation round 7: `move --quat 1,0,0,1e20` went to the daemon
+        // (and, without one, ended in "no daemon is running").
+        for (bad, says) in [
+            ("1,0,0,1e20", "norm"),
+            ("1,0,0,1e308", "norm inf"),
+            ("1,0,0,-1", "norm 1.414"),
+            ("0,0,0,0", "norm 0"),
+            ("0,0,1", "four numbers"),
+            ("0,0,0,1,0", "four numbers"),
+            ("0,0,nan,1", "not finite"),
+        ] {
+            let e = unit_quaternion_xyzw(bad).unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
 
     #[test]
     fn a_non_finite_negative_value_is_joined_to_its_flag_and_nothing_else_is() {

@@ -388,7 +388,7 @@ struct MoveArgs {
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, conflicts_with = "joints")]
     xyz: Option<[f64; 3]>,
     /// Target orientation, unit quaternion x,y,z,w (default: keep the current one).
-    #[arg(long, value_parser = parse_vec4, allow_hyphen_values = true, requires = "xyz")]
+    #[arg(long, value_parser = apprentice_daemon::numeric::unit_quaternion_xyzw, allow_hyphen_values = true, requires = "xyz")]
     quat: Option<[f64; 4]>,
     /// Joint target, rad: q1,...,qn.
     #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
@@ -427,7 +427,7 @@ enum KinCmd {
         #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
         xyz: [f64; 3],
         /// Flange orientation, unit quaternion x,y,z,w (default: position only).
-        #[arg(long, value_parser = parse_vec4, allow_hyphen_values = true)]
+        #[arg(long, value_parser = apprentice_daemon::numeric::unit_quaternion_xyzw, allow_hyphen_values = true)]
         quat: Option<[f64; 4]>,
         /// Seed configuration, rad (default: the robot's home pose).
         #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
@@ -518,10 +518,6 @@ fn parse_fixed<const N: usize>(s: &str) -> Result<[f64; N], String> {
 
 fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     parse_fixed::<3>(s)
-}
-
-fn parse_vec4(s: &str) -> Result<[f64; 4], String> {
-    parse_fixed::<4>(s)
 }
 
 type AnyError = Box<dyn std::error::Error>;
@@ -1146,12 +1142,6 @@ fn kin_ik(
         None => model.home(),
     };
     let orientation = quat.unwrap_or([0.0, 0.0, 0.0, 1.0]);
-    if let Some(q) = quat {
-        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if (norm - 1.0).abs() > 1e-3 {
-            return Err(format!("--quat has norm {norm}; it must be a unit quaternion").into());
-        }
-    }
     let target = pose_from_arrays(&xyz, &orientation).ok_or("--xyz/--quat are not a valid pose")?;
     let opts = SolveOptions {
         ignore_orientation: quat.is_none(),

@@ -69,7 +69,7 @@ pub fn validate_cartesian_target(
         }
     }
     let norm = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    if (norm - 1.0).abs() > 1e-3 {
+    if (norm - 1.0).abs() > crate::numeric::QUAT_NORM_TOLERANCE {
         return Err(Rejection::new(ErrorCode::InvalidQuaternion, -1, norm));
     }
     Ok(Some(UnitQuaternion::from_quaternion(Quaternion::new(

@@ -45,8 +45,9 @@ use serde::{Deserialize, Serialize};
 pub const MAX_DEMO_FILE_BYTES: u64 = 64 * 1024 * 1024;
 /// An interval longer than this many times the median is reported as a gap.
 pub const GAP_FACTOR: f64 = 2.5;
-/// A quaternion whose norm is farther than this from 1 is refused.
-pub const QUAT_NORM_TOLERANCE: f64 = 1e-3;
+/// A quaternion whose norm is farther than this from 1 is refused (the
+/// daemon's and the CLI's tolerance).
+pub use apprentice_daemon::numeric::QUAT_NORM_TOLERANCE;
 
 /// What is wrong with a demonstration file, and where.
 #[derive(Debug, thiserror::Error)]
