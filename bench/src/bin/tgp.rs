@@ -230,6 +230,11 @@ fn scene(seed: u64) -> Result<WorldConfig, String> {
     })
     .map_err(|e| e.to_string())?;
     cfg.arm.draw = false;
+    // The person's keep-clear zones (world.toml, 10 cm around the pick spot
+    // and the goal) bend the red line near the pick spot, and the ring is
+    // then not periodic (a 5 cm jump at the wrap): the bench measures the
+    // pipeline on the scene it had before them.
+    cfg.physics.keep_clear_m = 0.0;
     if cfg.obstacle.len() < 2 {
         return Err("the default scene no longer has two obstacles".into());
     }
@@ -741,11 +746,13 @@ impl CostTally {
     }
 }
 
-/// The chosen MPC run to convergence: up to 25 SQP iterations per cycle,
-/// no real-time-iteration cut-off (it stops at `step_tolerance_m`).
+/// The chosen MPC run to convergence: up to the most SQP iterations a
+/// config may ask for (20), no real-time-iteration cut-off (it stops at
+/// `step_tolerance_m`). It was 25 until `MpcConfig::validate` bounded the
+/// count, which made this bench refuse its own config.
 fn converged_config(cfg: &MpcConfig) -> MpcConfig {
     MpcConfig {
-        sqp_iterations: 25,
+        sqp_iterations: apprentice_daemon::tgp::mpc::MAX_SQP_ITERATIONS,
         sqp_continue_step_m: 0.0,
         ..cfg.clone()
     }
