@@ -14,8 +14,9 @@
 //!    (`--terms planar`, transfer at 25 cm);
 //! 2. the TGP loop, `--iterations` times, each timed per stage:
 //!    `Tracker::process` on the frame (detection + association) ->
-//!    one `KalmanTrack` per confirmed track (predict, update) +
-//!    `UncertaintySampler::predict_and_sample` -> `PredictedObstacles` ->
+//!    the pipeline's `ObstacleEstimator` (one `KalmanTrack` per confirmed
+//!    track: predict, update; `UncertaintySampler::predict_and_sample`) ->
+//!    `PredictedObstacles` ->
 //!    `Mpc::step` (clarabel SQP, warm started, closed loop: the first planned
 //!    point becomes the next current position); after each iteration a
 //!    fixed workload about as long is timed too (`host_spin_*`, the
@@ -27,7 +28,7 @@
 //!    box, tightened by the same margin), same cost (this file's
 //!    re-implementation of the MPC objective, checked against the MPC's
 //!    reported cost on every solved iteration); and the same SQP run to
-//!    convergence from the same start (`sqp_converged_*`: up to 25
+//!    convergence from the same start (`sqp_converged_*`: up to 20
 //!    iterations, no real-time-iteration cut-off), so that the cost of
 //!    real-time iteration (at most 2 iterations a cycle, the plan improving
 //!    over the following cycles) is told apart from the solver's;
@@ -67,8 +68,9 @@ use apprentice_daemon::rt::alloc_counter::{
     count_allocations_in, last_task_step_heap_allocation, pool_free_blocks, pool_min_free_blocks,
     task_step_heap_allocations, task_step_pool_allocations,
 };
+use apprentice_daemon::tgp::estimator::ObstacleEstimator;
 use apprentice_daemon::tgp::kalman::{
-    CvModel, KalmanConfig, KalmanTrack, Position, Prediction, State, UncertaintySampler,
+    CvModel, KalmanConfig, KalmanTrack, Prediction, State, UncertaintySampler,
 };
 use apprentice_daemon::tgp::min_jerk;
 use apprentice_daemon::tgp::mpc::{
@@ -76,9 +78,7 @@ use apprentice_daemon::tgp::mpc::{
     ObstacleDims, PredictedObstacles, QpTolerances,
 };
 use apprentice_daemon::tgp::pipeline::TaskConfig;
-use apprentice_daemon::tgp::tracker::{
-    MAX_TRACKS, ObstacleClassConfig, Tracker, TrackerConfig, TrackerOutput,
-};
+use apprentice_daemon::tgp::tracker::{ObstacleClassConfig, Tracker, TrackerConfig, TrackerOutput};
 use apprentice_sim_world::config::{Axis, MotionKind, Overrides, WorldConfig};
 use apprentice_sim_world::render::Renderer;
 use apprentice_sim_world::world::World;
@@ -898,86 +898,6 @@ fn say_comparison(out: &Out, label: &str, c: &Comparison) {
 
 type Pred = Prediction<{ apprentice_daemon::tgp::kalman::MAX_HORIZON }, 16>;
 
-/// One Kalman filter per confirmed tracker track, in fixed slots.
-struct KalmanStage {
-    model: CvModel,
-    sampler: UncertaintySampler,
-    slots: [Option<(u32, KalmanTrack)>; MAX_TRACKS],
-    seen: [bool; MAX_TRACKS],
-    preds: Vec<Pred>,
-    table_z_m: f64,
-    dropped: u64,
-}
-
-impl KalmanStage {
-    fn new(cfg: &KalmanConfig, table_z_m: f64) -> Result<Self, String> {
-        Ok(Self {
-            model: CvModel::new(cfg).map_err(|e| e.to_string())?,
-            sampler: UncertaintySampler::new(cfg).map_err(|e| e.to_string())?,
-            slots: [None; MAX_TRACKS],
-            seen: [false; MAX_TRACKS],
-            preds: (0..MAX_TRACKS).map(|_| Pred::new()).collect(),
-            table_z_m,
-            dropped: 0,
-        })
-    }
-
-    /// Filters every confirmed track, predicts and samples its horizon and
-    /// fills `obs` (class id = tracker class id).
-    ///
-    /// # Real-time
-    /// No allocation.
-    fn step(&mut self, tracks: &TrackerOutput, obs: &mut PredictedObstacles) {
-        self.seen = [false; MAX_TRACKS];
-        obs.clear();
-        for tr in tracks.tracks() {
-            let z = tr.measured_base_p_m.unwrap_or(tr.base_p_m);
-            let z = Position::new(z.x, z.y);
-            let slot = match self
-                .slots
-                .iter()
-                .position(|s| s.is_some_and(|(id, _)| id == tr.id))
-            {
-                Some(i) => {
-                    let (_, kf) = self.slots[i].as_mut().expect("slot checked above");
-                    kf.predict();
-                    if tr.measured_base_p_m.is_some() {
-                        let _ = kf.update(&z);
-                    }
-                    i
-                }
-                None => match self.slots.iter().position(Option::is_none) {
-                    Some(i) => {
-                        self.slots[i] =
-                            Some((tr.id, KalmanTrack::from_measurement(&self.model, &z)));
-                        i
-                    }
-                    None => {
-                        self.dropped += 1;
-                        continue;
-                    }
-                },
-            };
-            self.seen[slot] = true;
-            let (_, kf) = self.slots[slot].as_ref().expect("slot set above");
-            let pred = &mut self.preds[slot];
-            self.sampler.predict_and_sample(kf, pred);
-            let p = kf.position_m();
-            let Ok(j) = obs.push(tr.class_id as usize, Vector3::new(p.x, p.y, self.table_z_m))
-            else {
-                self.dropped += 1;
-                continue;
-            };
-            fill_samples(obs, j, pred, self.table_z_m);
-        }
-        for (slot, seen) in self.slots.iter_mut().zip(self.seen) {
-            if !seen {
-                *slot = None;
-            }
-        }
-    }
-}
-
 fn fill_samples(obs: &mut PredictedObstacles, j: usize, pred: &Pred, z: f64) {
     for t in 1..=obs.horizon_steps().min(pred.steps()) {
         let src = pred.samples_m(t);
@@ -1483,7 +1403,10 @@ fn run(args: &Args) -> Result<(), String> {
         seed: args.seed,
         ..KalmanConfig::default()
     };
-    let mut kalman = KalmanStage::new(&kalman_cfg, world_cfg.table.z_m)?;
+    // The pipeline's own estimator (tgp::estimator), not a copy of it.
+    let mut kalman = ObstacleEstimator::new(&kalman_cfg, world_cfg.obstacle_class.len())
+        .map_err(|e| e.to_string())?;
+    let table_z_m = world_cfg.table.z_m;
     let steps_total = args.warmup + args.iterations;
     let nominal_len = steps_total + horizon + 2;
     let high_z_m = match args.terms {
@@ -1599,7 +1522,12 @@ fn run(args: &Args) -> Result<(), String> {
             count_allocations_in(|| tracker.process(&header, frame, &mut tracks).is_ok());
         let t1 = Instant::now();
         let h1 = task_step_heap_allocations();
-        count_allocations_in(|| kalman.step(&tracks, &mut obs));
+        count_allocations_in(|| {
+            // One task period per frame; the frame's stamp is the clock.
+            kalman.absorb(&tracks);
+            kalman.advance(tracks.stamp_ns, 1);
+            kalman.fill(&mut obs, table_z_m);
+        });
         let t2 = Instant::now();
         let h2 = task_step_heap_allocations();
         let outcome = count_allocations_in(|| {
@@ -1851,7 +1779,7 @@ fn run(args: &Args) -> Result<(), String> {
     f.set("kalman_heap_allocations", heap_stage[1]);
     f.set("mpc_heap_allocations", heap_stage[2]);
     f.set("tgp_heap_allocations_incl_warmup", heap_total);
-    f.set("kalman_tracks_dropped", kalman.dropped);
+    f.set("kalman_tracks_dropped", kalman.dropped());
     f.set(
         "cobyla_start",
         "the SQP's warm start (previous plan shifted one step, clamped), before the SQP's two-sided seeding",

@@ -7,6 +7,7 @@
 //! Pure: no IPC, no OS.
 
 pub mod camera;
+pub mod estimator;
 pub mod kalman;
 pub mod mpc;
 pub mod path;

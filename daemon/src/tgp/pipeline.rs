@@ -48,10 +48,8 @@ use serde::Deserialize;
 use shm_schemas::CameraFrameHeader;
 
 use super::MIN_JERK_PEAK_RATE;
-use super::kalman::{
-    CvModel, KalmanConfig, KalmanConfigError, KalmanTrack, MAX_HORIZON, MAX_SAMPLES, Position,
-    Prediction, UncertaintySampler,
-};
+use super::estimator::ObstacleEstimator;
+use super::kalman::{KalmanConfig, KalmanConfigError, MAX_HORIZON, MAX_SAMPLES};
 use super::min_jerk;
 use super::mpc::{
     Mpc, MpcConfig, MpcError, MpcInput, MpcStatus, ObstacleClass, ObstacleDims, PredictedObstacles,
@@ -723,37 +721,11 @@ pub struct TaskOutput {
 
 // -------------------------------------------------------------- generator --
 
-/// Fuses a slot's pending measurement (moved to `now_ns` by the filter's
-/// velocity); a refused one (not finite) leaves the track coasting.
-fn fuse_pending(slot: &mut Slot, now_ns: u64, fused_frame_stamp_ns: &mut u64) {
-    if let Some((z, stamp_ns)) = slot.pending.take() {
-        *fused_frame_stamp_ns = (*fused_frame_stamp_ns).max(stamp_ns);
-        let age_s = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
-        let z_now = z + slot.track.velocity_m_s() * age_s.min(0.2);
-        if slot.track.update(&z_now).is_ok() {
-            slot.measured_ns = slot.measured_ns.max(stamp_ns);
-        }
-    }
-}
-
 /// Square root of the larger eigenvalue of the symmetric 2x2 `[a b; b d]`.
 fn largest_sigma(a: f64, b: f64, d: f64) -> f64 {
     let mean = 0.5 * (a + d);
     let half = (0.25 * (a - d) * (a - d) + b * b).sqrt();
     (mean + half).max(0.0).sqrt()
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Slot {
-    id: u32,
-    class_id: usize,
-    track: KalmanTrack,
-    /// Newest measurement not yet fused: position and stamp.
-    pending: Option<(Position, u64)>,
-    /// Seen by the tracker in its last output.
-    alive: bool,
-    /// Stamp of the newest measurement fused (its birth's before any).
-    measured_ns: u64,
 }
 
 /// The pipeline; see the module docs.
@@ -787,10 +759,7 @@ pub struct TaskGenerator {
     max_action: Vector3<f64>,
     tracker: Tracker,
     tracker_out: Box<TrackerOutput>,
-    model: CvModel,
-    slots: [Option<Slot>; MAX_TRACKS],
-    sampler: UncertaintySampler,
-    prediction: Box<Prediction>,
+    estimator: ObstacleEstimator,
     obstacles: PredictedObstacles,
     mpc: Mpc,
     gates: Vec<Option<usize>>,
@@ -803,10 +772,6 @@ pub struct TaskGenerator {
     waited_cycles: u64,
     setpoint: Vector3<f64>,
     rejected: u64,
-    dropped: u64,
-    /// Stamp of the newest camera frame whose measurement a step has fused
-    /// (0: none yet); the e2e latency is measured from it.
-    fused_frame_stamp_ns: u64,
     /// The Kalman tracks are predicted up to here (ns; 0: not yet).
     tracks_ns: u64,
     /// Progress per period the separation monitor allows (`[0, 1]`).
@@ -822,8 +787,7 @@ impl TaskGenerator {
     pub fn new(cfg: &TaskConfig) -> Result<Self, TaskError> {
         cfg.validate("task config")?;
         let tracker = Tracker::new(cfg.tracker.clone())?;
-        let model = CvModel::new(&cfg.kalman)?;
-        let sampler = UncertaintySampler::new(&cfg.kalman)?;
+        let estimator = ObstacleEstimator::new(&cfg.kalman, cfg.tracker.classes.len())?;
         let mut mpc = Mpc::new(cfg.mpc_config(), &cfg.obstacle_classes())?;
         let (nominal, gates) = cfg.nominal();
         mpc.set_nominal(&nominal)?;
@@ -867,10 +831,7 @@ impl TaskGenerator {
             max_action: Vector3::from(cfg.mpc.max_action_m),
             tracker,
             tracker_out: Box::default(),
-            model,
-            slots: [None; MAX_TRACKS],
-            sampler,
-            prediction: Box::default(),
+            estimator,
             obstacles,
             len: nominal.len(),
             gates,
@@ -882,8 +843,6 @@ impl TaskGenerator {
             waited_cycles: 0,
             setpoint: nominal[0],
             rejected: 0,
-            dropped: 0,
-            fused_frame_stamp_ns: 0,
             tracks_ns: 0,
             progress_scale: 1.0,
             progress_credit: 0.0,
@@ -948,7 +907,7 @@ impl TaskGenerator {
         self.last_plan_separation_m = f64::INFINITY;
         self.setpoint = current_base_p_m;
         self.rejected = 0;
-        self.dropped = 0;
+        self.estimator.reset_dropped();
         Ok(())
     }
 
@@ -982,53 +941,7 @@ impl TaskGenerator {
     }
 
     fn absorb_tracks(&mut self) {
-        let out = &*self.tracker_out;
-        for s in self.slots.iter_mut().flatten() {
-            s.alive = false;
-        }
-        for t in out.tracks() {
-            let class_id = t.class_id as usize;
-            if class_id >= self.radii_m.len() {
-                continue;
-            }
-            let z = t.measured_base_p_m.map(|p| Position::new(p.x, p.y));
-            if let Some(s) = self.slots.iter_mut().flatten().find(|s| s.id == t.id) {
-                s.alive = true;
-                if let Some(z) = z {
-                    s.pending = Some((z, out.stamp_ns));
-                }
-                continue;
-            }
-            // Born: start at the measurement (or the tracker's estimate).
-            let z0 = z.unwrap_or(Position::new(t.base_p_m.x, t.base_p_m.y));
-            if !(z0.x.is_finite() && z0.y.is_finite()) {
-                continue;
-            }
-            let mut track = KalmanTrack::from_measurement(&self.model, &z0);
-            // The tracker's smoothed velocity is a better prior than zero.
-            let v = t.base_v_m_s;
-            if v.iter().all(|c| c.is_finite()) {
-                let x = nalgebra::Vector4::new(z0.x, z0.y, v.x, v.y);
-                track = KalmanTrack::from_state(&self.model, &x, &self.model.initial_covariance());
-            }
-            if let Some(free) = self.slots.iter_mut().find(|s| s.is_none()) {
-                *free = Some(Slot {
-                    id: t.id,
-                    class_id,
-                    track,
-                    pending: None,
-                    alive: true,
-                    measured_ns: out.stamp_ns,
-                });
-            } else {
-                self.dropped += 1;
-            }
-        }
-        for s in self.slots.iter_mut() {
-            if s.is_some_and(|s| !s.alive) {
-                *s = None;
-            }
-        }
+        self.estimator.absorb(&self.tracker_out);
     }
 
     /// One task period at `now_ns`: runs the Kalman predict / update and
@@ -1053,7 +966,7 @@ impl TaskGenerator {
             progress_rate: ProgressRate::Normal,
             nominal_index: self.index,
             rejected_setpoints: self.rejected,
-            dropped_tracks: self.dropped,
+            dropped_tracks: self.estimator.dropped(),
         };
         if !self.started {
             return TaskOutput {
@@ -1158,7 +1071,7 @@ impl TaskGenerator {
         }
         self.held = status == TaskStatus::HoldingLastPlan;
         diag.rejected_setpoints = self.rejected;
-        diag.dropped_tracks = self.dropped;
+        diag.dropped_tracks = self.estimator.dropped();
         diag.min_predicted_clearance_m = self.min_predicted_clearance();
         self.last_plan_separation_m = diag.min_predicted_clearance_m;
 
@@ -1278,36 +1191,8 @@ impl TaskGenerator {
     /// measurement (moved to `now` by the filter's velocity), then the
     /// filtered positions and feed-forward samples into the MPC buffer.
     fn fill_obstacles(&mut self, now_ns: u64, periods: u64) {
-        self.obstacles.clear();
-        let z_m = self.table_z_m;
-        let horizon = self.obstacles.horizon_steps();
-        for slot in self.slots.iter_mut().flatten() {
-            for _ in 0..periods {
-                slot.track.predict();
-            }
-            fuse_pending(slot, now_ns, &mut self.fused_frame_stamp_ns);
-            let p = slot.track.position_m();
-            if !(p.x.is_finite() && p.y.is_finite()) {
-                continue;
-            }
-            let Ok(j) = self
-                .obstacles
-                .push(slot.class_id, Vector3::new(p.x, p.y, z_m))
-            else {
-                self.dropped += 1;
-                continue;
-            };
-            self.sampler
-                .predict_and_sample(&slot.track, &mut *self.prediction);
-            let steps = self.prediction.steps().min(horizon);
-            for t in 1..=steps {
-                let src = self.prediction.samples_m(t);
-                let dst = self.obstacles.samples_mut(j, t);
-                for (d, s) in dst.iter_mut().zip(src) {
-                    *d = Vector3::new(s.x, s.y, z_m);
-                }
-            }
-        }
+        self.estimator.advance(now_ns, periods);
+        self.estimator.fill(&mut self.obstacles, self.table_z_m);
     }
 
     /// The speed scale of the separation monitor (`[0, 1]`), for the next
@@ -1338,12 +1223,7 @@ impl TaskGenerator {
             ((elapsed + self.period_ns / 2) / self.period_ns).clamp(1, MAX_ADVANCE)
         };
         self.tracks_ns = now_ns;
-        for slot in self.slots.iter_mut().flatten() {
-            for _ in 0..periods {
-                slot.track.predict();
-            }
-            fuse_pending(slot, now_ns, &mut self.fused_frame_stamp_ns);
-        }
+        self.estimator.advance(now_ns, periods);
     }
 
     /// The current Kalman tracks, for the separation monitor
@@ -1354,9 +1234,9 @@ impl TaskGenerator {
     /// No allocation.
     pub fn fill_tracks(&self, out: &mut shm_schemas::ObstacleTracks) {
         out.stamp_ns = self.tracks_ns;
-        out.source_frame_stamp_ns = self.fused_frame_stamp_ns;
+        out.source_frame_stamp_ns = self.estimator.fused_frame_stamp_ns();
         let mut n = 0;
-        for slot in self.slots.iter().flatten() {
+        for slot in self.estimator.tracks() {
             let Some(dst) = out.tracks.get_mut(n) else {
                 break;
             };
@@ -1386,7 +1266,7 @@ impl TaskGenerator {
     /// measurement has reached the plan, i.e. the newest frame the last
     /// setpoint reflects; 0 before the first.
     pub fn fused_frame_stamp_ns(&self) -> u64 {
-        self.fused_frame_stamp_ns
+        self.estimator.fused_frame_stamp_ns()
     }
 
     fn valid_setpoint(&self, prev: &Vector3<f64>, x: &Vector3<f64>) -> bool {
