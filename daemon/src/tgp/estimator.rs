@@ -6,8 +6,8 @@
 //!
 //! A track is born at its first measurement (with the tracker's smoothed
 //! velocity as the prior, where it has one) and dies when the tracker
-//! drops it. A measurement is fused at the next [`advance`]
-//! (ObstacleEstimator::advance), moved to that instant by the filter's
+//! drops it. A measurement is fused at the next
+//! [`advance`](ObstacleEstimator::advance), moved to that instant by the filter's
 //! velocity (at most 0.2 s), so the filter runs on the task clock.
 //!
 //! Pure: no IPC, no OS.

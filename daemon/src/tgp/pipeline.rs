@@ -1,5 +1,5 @@
 //! The 50 Hz task-generation pipeline (paper 002, sections 5-6, Fig. 6b):
-//! camera frame -> [`Tracker`] -> one [`KalmanTrack`] per confirmed track
+//! camera frame -> [`Tracker`] -> the [`ObstacleEstimator`]: one Kalman track per confirmed track
 //! (filtered position `y_hat_{j,0}` and `t_p x n_s` feed-forward samples) ->
 //! [`Mpc`] over the cotangent space of the nominal pick-and-place trajectory
 //! -> one validated task-space setpoint per period.
@@ -926,7 +926,7 @@ impl TaskGenerator {
     ) -> Result<(), FrameError> {
         self.tracker
             .process(header, pixels, &mut self.tracker_out)?;
-        self.absorb_tracks();
+        self.estimator.absorb(&self.tracker_out);
         Ok(())
     }
 
@@ -937,10 +937,6 @@ impl TaskGenerator {
     /// No allocation.
     pub fn on_tracker_output(&mut self, out: &TrackerOutput) {
         (*self.tracker_out).clone_from(out);
-        self.absorb_tracks();
-    }
-
-    fn absorb_tracks(&mut self) {
         self.estimator.absorb(&self.tracker_out);
     }
 
