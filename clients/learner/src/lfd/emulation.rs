@@ -569,6 +569,8 @@ pub struct Learned {
     pub evaluations: u64,
     /// Per demonstration, footnote 2's figures at the learned theta.
     pub figures: Vec<DemoFigures>,
+    /// Per demonstration, the reproduction zeta_U those figures are of.
+    pub reproductions: Vec<Vec<Vector3<f64>>>,
     /// How much the data pin theta down ([`Sensitivity`]).
     pub sensitivity: Sensitivity,
 }
@@ -895,6 +897,7 @@ pub fn learn_theta(
     let samples: usize = used.iter().map(|d| d.base_p_m.len()).sum();
     let mut loss = 0.0;
     let mut figures = Vec::with_capacity(used.len());
+    let mut reproductions = Vec::with_capacity(used.len());
     for d in &used {
         let (z, f) = demo_figures(utility, &learned_classes, d)?;
         loss += match options.align {
@@ -902,6 +905,7 @@ pub fn learn_theta(
             AlignBy::Eq4Cost => eq4_loss_min_path(&z, &d.base_p_m),
         } / samples as f64;
         figures.push(f);
+        reproductions.push(z);
     }
     let sensitivity = {
         let check = Eq4 {
@@ -924,5 +928,6 @@ pub fn learn_theta(
         iterations,
         evaluations,
         figures,
+        reproductions,
     })
 }

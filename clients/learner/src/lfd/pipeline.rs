@@ -475,7 +475,10 @@ pub fn learn_task(
             let figures = if rise >= MIN_LOSS_RISE {
                 classes[c] = crate::lfd::emulation::with_planar_theta(&classes[c], &l.theta_xy_m2);
                 report.learned = true;
-                l.figures.clone()
+                l.reproductions
+                    .into_iter()
+                    .zip(l.figures)
+                    .collect::<Vec<_>>()
             } else {
                 let deviation_m = l
                     .figures
@@ -494,13 +497,14 @@ pub fn learn_task(
                     deviation_m * 1e3
                 ));
                 ds.iter()
-                    .map(|d| demo_figures(&utility, &classes, d).map(|(_, f)| f))
+                    .map(|d| demo_figures(&utility, &classes, d))
                     .collect::<Result<Vec<_>, _>>()?
             };
-            report.mse_r_m2 = mse_r(&figures);
-            report.pr_percent = pr_percent(&figures);
-            for ((dname, d), fig) in shown.iter().zip(&figures) {
-                let z = utility.solve_guided(&classes, &d.obstacles, &d.base_p_m)?;
+            let figs: Vec<_> = figures.iter().map(|(_, f)| *f).collect();
+            report.mse_r_m2 = mse_r(&figs);
+            report.pr_percent = pr_percent(&figs);
+            // The reproduction is the one the figures were computed on.
+            for ((dname, d), (z, fig)) in shown.iter().zip(&figures) {
                 let (mut dev, mut at) = (0.0f64, [0.0; 3]);
                 for p in &d.base_p_m {
                     let m = nominal_m
