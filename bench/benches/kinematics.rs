@@ -48,7 +48,7 @@ fn kinematics(c: &mut Criterion) {
 
     // One IkLoop::step in tracking: a fresh joint state and a setpoint.
     let config = IkLoopConfig::with_defaults(0.004, 3, IkConfig::default());
-    let mut ik_loop = IkLoop::new(&panda, &config);
+    let mut ik_loop = IkLoop::new(&panda, &config).unwrap();
     let mut state = JointState {
         joint_count: 7,
         ..JointState::default()

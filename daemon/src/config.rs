@@ -223,6 +223,9 @@ pub struct SsmSection {
     pub robot_uncertainty_m: f64,
     /// Radius of the monitored sphere around the flange, m.
     pub robot_radius_m: f64,
+    /// Radius of the spheres strung along the links, m
+    /// ([`crate::robot::body`]).
+    pub link_radius_m: f64,
     /// Drive latency (command to motion), s.
     pub drive_latency_s: f64,
     /// Separation beyond S_p(0) that ends a separation stop, m.
@@ -560,6 +563,7 @@ impl DaemonConfig {
             ),
             ("ssm.robot_uncertainty_m", m.robot_uncertainty_m, 0.0, 0.5),
             ("ssm.robot_radius_m", m.robot_radius_m, 0.0, 0.5),
+            ("ssm.link_radius_m", m.link_radius_m, 0.03, 0.5),
             ("ssm.drive_latency_s", m.drive_latency_s, 0.0, 0.1),
             ("ssm.resume_margin_m", m.resume_margin_m, 0.0, 0.5),
             ("ssm.tracks_max_age_s", m.tracks_max_age_s, 0.02, 1.0),

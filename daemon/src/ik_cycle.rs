@@ -249,7 +249,8 @@ mod tests {
         let mut ik = IkLoop::new(
             &model,
             &IkLoopConfig::with_defaults(0.004, 3, IkConfig::default()),
-        );
+        )
+        .unwrap();
         let mut io = Script::default();
         // Starting: nothing to command, the trace says so.
         let r = run_cycle(&mut ik, &mut io, 4_000_000, 1);

@@ -12,6 +12,7 @@ use shm_schemas::{
 };
 
 use crate::ik::{DiffIk, IkConfig, IkTarget};
+use crate::robot::body::{BodyError, BodyModel, BodySpheres, MAX_BODY_SPHERES};
 use crate::robot::{JointVector, RobotModel};
 use crate::safety::ssm::{SeparationMonitor, SsmConfig, SsmVerdict};
 use crate::safety::{self, Action, ModeRequest, Supervisor, Workspace};
@@ -228,14 +229,29 @@ pub struct IkLoop {
     command: JointCommand,
     ssm: SeparationMonitor,
     bad_tracks: bool,
+    /// The robot's spheres, for the monitor; placed at the last command
+    /// and at the candidate each cycle (buffers kept here: 2 KiB each).
+    body: BodyModel,
+    body_now: Box<BodySpheres>,
+    body_next: Box<BodySpheres>,
+    body_velocity_m_s: Box<[Vector3<f64>; MAX_BODY_SPHERES]>,
 }
 
 impl IkLoop {
     /// Builds the cycle for `model` (allocates; call before the loop).
-    pub fn new(model: &RobotModel, config: &IkLoopConfig) -> Self {
+    ///
+    /// # Errors
+    /// The robot's body for the separation monitor cannot be built from
+    /// `[ssm]`'s radii (more spheres than [`MAX_BODY_SPHERES`]).
+    pub fn new(model: &RobotModel, config: &IkLoopConfig) -> Result<Self, BodyError> {
         let mut ik_config = config.ik;
         ik_config.dt_s = config.dt_s;
-        Self {
+        let body = BodyModel::new(
+            model,
+            config.ssm.section.robot_radius_m,
+            config.ssm.section.link_radius_m,
+        )?;
+        Ok(Self {
             model: model.clone(),
             joint_count: model.joint_count(),
             dt_s: config.dt_s,
@@ -253,7 +269,11 @@ impl IkLoop {
             command: JointCommand::default(),
             ssm: SeparationMonitor::new(config.ssm),
             bad_tracks: false,
-        }
+            body,
+            body_now: Box::default(),
+            body_next: Box::default(),
+            body_velocity_m_s: Box::new([Vector3::zeros(); MAX_BODY_SPHERES]),
+        })
     }
 
     /// Hands the newest obstacle tracks (from the task loop) to the
@@ -398,14 +418,14 @@ impl IkLoop {
     }
 
     /// Applies the separation monitor to the candidate `(q_rad, qd_rad_s)`
-    /// (already within the acceleration limit): the flange's candidate
-    /// velocity and stopping time go to [`SeparationMonitor::evaluate`];
-    /// a scale below 1 replaces the candidate by the scaled velocity,
-    /// reached within the acceleration limit (one scale for all joints,
-    /// as in a controlled stop).
+    /// (already within the acceleration limit): the body's spheres at the
+    /// last command, their candidate velocities and the stopping time go
+    /// to [`SeparationMonitor::evaluate`]; a scale below 1 replaces the
+    /// candidate by the scaled velocity, reached within the acceleration
+    /// limit (one scale for all joints, as in a controlled stop).
     ///
     /// # Real-time
-    /// No allocation: two forward kinematics.
+    /// No allocation: two walks of the chain.
     fn separate(
         &mut self,
         now_ns: u64,
@@ -415,11 +435,17 @@ impl IkLoop {
         if !self.ssm.watching() {
             return SsmVerdict::FREE;
         }
-        let p_now = self.model.fk(&self.q_command_rad).translation.vector;
-        let p_next = self.model.fk(q_rad).translation.vector;
-        let v = (p_next - p_now) / self.dt_s;
+        self.body
+            .place(&self.model, &self.q_command_rad, &mut self.body_now);
+        self.body.place(&self.model, q_rad, &mut self.body_next);
+        for k in 0..self.body_now.count {
+            self.body_velocity_m_s[k] =
+                (self.body_next.centre_m[k] - self.body_now.centre_m[k]) / self.dt_s;
+        }
         let stop_time_s = qd_rad_s.amax() / self.config.joint_accel_limit_rad_s2;
-        let verdict = self.ssm.evaluate(now_ns, &p_now, &v, stop_time_s);
+        let verdict =
+            self.ssm
+                .evaluate(now_ns, &self.body_now, &self.body_velocity_m_s, stop_time_s);
         if verdict.scale < 1.0 {
             let mut qd = *qd_rad_s * verdict.scale;
             let mut q = self.q_command_rad + qd * self.dt_s;
@@ -688,7 +714,8 @@ mod tests {
         let ik = IkLoop::new(
             &model,
             &IkLoopConfig::with_defaults(PERIOD_NS as f64 * 1e-9, 3, IkConfig::default()),
-        );
+        )
+        .unwrap();
         let mut state = JointState {
             seq: 0,
             joint_count: 7,

@@ -22,6 +22,7 @@ use crate::config::DaemonConfig;
 use crate::handoff::{ModelReport, MotionBoard, MotionGoal, MotionRequest};
 use crate::ik_cycle::{FaultWord, IkIo, IkPhase, run_cycle};
 use crate::ik_loop::{IkLoop, IkLoopConfig};
+use crate::robot::body::BodyError;
 use crate::robot::{JointVector, RobotModel};
 use crate::safety::{ModeRequest, Rejection};
 use crate::task_loop::{TaskIo, TaskLoop};
@@ -118,15 +119,23 @@ impl<S: JointServo> Lockstep<S> {
     /// The daemon of `config` on `model` driving `servo`, at time
     /// `start_ns`. The loops start as the daemon's do (`Starting` until the
     /// first joint state): call [`Self::step`] a few times before a request.
-    pub fn new(model: &RobotModel, config: &DaemonConfig, servo: S, start_ns: u64) -> Self {
+    ///
+    /// # Errors
+    /// The IK loop's (the robot's body for `[ssm]`).
+    pub fn new(
+        model: &RobotModel,
+        config: &DaemonConfig,
+        servo: S,
+        start_ns: u64,
+    ) -> Result<Self, BodyError> {
         let ik_config = IkLoopConfig::from_daemon_config(config);
         let ik_period_ns = (ik_config.dt_s * 1e9).round() as u64;
         let task_period_ns = (1e9 / config.task_loop.rate_hz).round() as u64;
-        Self {
+        Ok(Self {
             model: model.clone(),
             config: config.clone(),
             task: TaskLoop::new(model, config),
-            ik: IkLoop::new(model, &ik_config),
+            ik: IkLoop::new(model, &ik_config)?,
             servo,
             board: MotionBoard::default(),
             now_ns: start_ns,
@@ -141,7 +150,7 @@ impl<S: JointServo> Lockstep<S> {
             latest_path: Box::default(),
             queued_path: None,
             next_motion_id: 1,
-        }
+        })
     }
 
     /// The servo.
@@ -397,7 +406,8 @@ mod tests {
             &config,
             ExactServo::new(&PANDA_READY_RAD),
             1_000_000_000,
-        );
+        )
+        .unwrap();
         for _ in 0..5 {
             s.step();
         }

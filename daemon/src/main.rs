@@ -97,6 +97,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         };
         format!("{from} = {:?}: {e}", config.robot)
     })?;
+    // The separation monitor's body: refused here, before any thread.
+    apprentice_daemon::robot::body::BodyModel::new(
+        &model,
+        config.ssm.robot_radius_m,
+        config.ssm.link_radius_m,
+    )
+    .map_err(|e| format!("robot {:?} with [ssm]: {e}", config.robot))?;
     let bus_config = bus::config(args.bus_prefix.as_deref())?;
     let stop_signal = rt::install_stop_signals()?;
     let shared = threads::Shared::new();

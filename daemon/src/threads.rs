@@ -159,6 +159,12 @@ pub enum ThreadError {
         /// Which thread.
         thread: &'static str,
     },
+    /// The robot's body for the separation monitor cannot be built.
+    #[error("ik thread: the robot's body for [ssm]: {reason}")]
+    Body {
+        /// Why.
+        reason: String,
+    },
     /// RT set-up was refused and `--require-rt` was given.
     #[error(
         "{thread} thread: real-time set-up refused ({reasons}); run as root or with CAP_SYS_NICE + RLIMIT_MEMLOCK, or drop --require-rt"
@@ -290,7 +296,9 @@ pub fn run_ik_thread(
     })?;
     let period_ns = (1e9 / config.ik_loop.rate_hz).round() as u64;
     let loop_config = IkLoopConfig::from_daemon_config(config);
-    let mut ik_loop = IkLoop::new(model, &loop_config);
+    let mut ik_loop = IkLoop::new(model, &loop_config).map_err(|e| ThreadError::Body {
+        reason: e.to_string(),
+    })?;
     let mut faults = FaultWord::default();
     let mut clock = PeriodicClock::new(period_ns);
     let mut io = BusIkIo::new(&ports, shared);

@@ -58,7 +58,8 @@ fn steady_state_ik_cycle_with_bus_io_allocates_nothing() {
     let mut ik_loop = IkLoop::new(
         &model,
         &IkLoopConfig::with_defaults(0.004, 3, IkConfig::default()),
-    );
+    )
+    .unwrap();
     let q0 = JointVector::from_column_slice(&[0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0]);
     let home = model.fk(&q0);
     let mut state = JointState {

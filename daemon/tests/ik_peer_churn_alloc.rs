@@ -58,7 +58,8 @@ fn run_with_churn(ports: &IkPorts, prefix: &str, maintain: bool, cycles: u64) ->
     let mut ik_loop = IkLoop::new(
         &model,
         &IkLoopConfig::with_defaults(0.004, 3, IkConfig::default()),
-    );
+    )
+    .unwrap();
     let q0 = JointVector::from_column_slice(&[0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0]);
     let home = model.fk(&q0);
     let mut state = JointState {

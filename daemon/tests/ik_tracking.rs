@@ -46,7 +46,7 @@ fn overshoot(
         &SolveOptions::default(),
     )
     .unwrap();
-    let mut ik_loop = IkLoop::new(&model, config);
+    let mut ik_loop = IkLoop::new(&model, config).unwrap();
     let mut state = JointState {
         joint_count: n as u32,
         ..JointState::default()

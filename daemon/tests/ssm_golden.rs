@@ -67,6 +67,7 @@ fn the_monitor_matches_the_iso_ts_15066_reference_on_every_case() {
             sensing_uncertainty_m: c.sensing_uncertainty_m,
             robot_uncertainty_m: c.robot_uncertainty_m,
             robot_radius_m: c.robot_radius_m,
+            link_radius_m: 0.05,
             drive_latency_s: c.drive_latency_s,
             resume_margin_m: 0.02,
             tracks_max_age_s: 1.0,
@@ -103,7 +104,7 @@ fn the_monitor_matches_the_iso_ts_15066_reference_on_every_case() {
             monitor.on_tracks(&tracks, now_ns),
             "case {i}: tracks refused"
         );
-        let v = monitor.evaluate(
+        let v = monitor.evaluate_point(
             now_ns,
             &Vector3::from(case.p_m),
             &Vector3::from(case.v_m_s),

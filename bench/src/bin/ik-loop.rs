@@ -335,7 +335,7 @@ fn ik_thread(
     }
     let ports = IkPorts::open(config).map_err(|e| e.to_string())?;
     let period = period_ns(args.rate_hz);
-    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
+    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz)).map_err(|e| e.to_string())?;
     let t_wait = monotonic_ns();
     // SYNC: Acquire pairs with the peer's Release: its ports exist.
     while !peer_ready.load(Ordering::Acquire) {
@@ -410,9 +410,9 @@ fn ik_thread(
     // work: 8 tracked columns, one walking past the flange so the speed is
     // scaled part of the time.
     let heap0 = step_heap_allocations();
-    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz));
+    let mut ik_loop = IkLoop::new(model, &loop_config(args.rate_hz)).map_err(|e| e.to_string())?;
     r.step_compute = back_to_back(&mut ik_loop, model, args, false);
-    let mut ik_ssm = IkLoop::new(model, &loop_config(args.rate_hz));
+    let mut ik_ssm = IkLoop::new(model, &loop_config(args.rate_hz)).map_err(|e| e.to_string())?;
     r.step_ssm_compute = back_to_back(&mut ik_ssm, model, args, true);
     r.ssm_scaled_steps =
         ik_ssm.separation_monitor().scaled_cycles + ik_ssm.separation_monitor().stop_cycles;

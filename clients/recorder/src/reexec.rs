@@ -661,7 +661,12 @@ fn reexec_ik(
     config: &DaemonConfig,
 ) -> Result<LoopReport, ReexecError> {
     let s = Service::TraceIk;
-    let mut ik = IkLoop::new(model, &IkLoopConfig::from_daemon_config(config));
+    let mut ik = IkLoop::new(model, &IkLoopConfig::from_daemon_config(config)).map_err(|e| {
+        ReexecError::Metadata {
+            what: "daemon config [ssm]",
+            reason: e.to_string(),
+        }
+    })?;
     let mut tally = Tally::new(s, x.commands.len());
     for (i, t) in x.ik.iter().enumerate() {
         let cycle = t.seq;

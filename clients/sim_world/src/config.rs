@@ -148,6 +148,9 @@ pub struct ArmConfig {
     /// an obstacle is the distance to its surface minus this, and contact
     /// is separation < 0.
     pub flange_radius_m: f64,
+    /// Radius of the spheres strung along the links, m (the daemon's
+    /// `ssm.link_radius_m`; `apprentice_daemon::robot::body`).
+    pub link_radius_m: f64,
     /// The robot moves while the flange speed (from successive measured
     /// joint states) is above this, m/s; within 0.0001..=0.1.
     pub standstill_speed_m_s: f64,
@@ -523,6 +526,7 @@ impl WorldConfig {
 
         let a = &self.arm;
         c.positive("arm.flange_radius_m", a.flange_radius_m, 0.5)?;
+        c.range("arm.link_radius_m", a.link_radius_m, 0.03, 0.5)?;
         c.range(
             "arm.standstill_speed_m_s",
             a.standstill_speed_m_s,

@@ -29,6 +29,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use apprentice_daemon::robot::body::{BodyModel, BodySpheres};
 use apprentice_daemon::robot::{JointVector, RobotError, RobotModel};
 use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns};
@@ -124,6 +125,8 @@ enum AppError {
         #[source]
         source: RobotError,
     },
+    #[error("--robot {spec} with [arm] link_radius_m: {reason}")]
+    Body { spec: String, reason: String },
     #[error(transparent)]
     Bus(#[from] OpenError),
     #[error("cannot create the {port} port: {reason}")]
@@ -469,6 +472,16 @@ fn run(args: Args) -> Result<(), AppError> {
         source,
     })?;
     let n_joints = model.joint_count();
+    // The robot's spheres, with the world's own radii (contact is the
+    // world's truth; the daemon's monitor has its [ssm] radii).
+    let body =
+        BodyModel::new(&model, cfg.arm.flange_radius_m, cfg.arm.link_radius_m).map_err(|e| {
+            AppError::Body {
+                spec: args.robot.clone(),
+                reason: e.to_string(),
+            }
+        })?;
+    let mut spheres = BodySpheres::default();
     let mut world = World::new(&cfg);
     let renderer = Renderer::new(&cfg, cfg.seed);
     let world_period_ns = (1e9 / cfg.physics.rate_hz).round() as u64;
@@ -598,10 +611,11 @@ fn run(args: Args) -> Result<(), AppError> {
                 for j in 0..n_joints.min(MAX_JOINTS) {
                     q[j] = state.q_rad[j];
                 }
-                let p = model.fk(&q).translation.vector;
+                body.place(&model, &q, &mut spheres);
+                let p = spheres.flange_m();
                 // The speed (moving or not) comes from successive joint
                 // states' stamps; a duplicate or reordered one is not fresh.
-                if world.set_flange(p, state.stamp_ns) {
+                if world.set_body(&spheres, state.stamp_ns) {
                     fresh_flange_m = Some(p);
                 }
             } else {

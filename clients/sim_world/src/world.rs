@@ -8,19 +8,23 @@
 //!   `physics.keep_clear_m` away from the goal box and from the pick spot
 //!   (the object's footprint where it rested at start, for the whole run),
 //!   sliding it along those keep-outs.
-//! - The flange is a point `p` (FK of the measured joints) with a radius
-//!   `arm.flange_radius_m`: a sphere. Its **separation** from an obstacle is
-//!   the distance from `p` to the cylinder's surface minus
-//!   `flange_radius_m` (negative inside; [`separation_m`]), and it is **in
-//!   contact** exactly when the smallest separation over the obstacles is
-//!   below 0: one definition, so beside a column, on its top face or
-//!   dipping into it are all contact, and `min_separation_m < 0` if and
-//!   only if a contact happened. A collision is counted on every entry into
+//! - The robot is a set of spheres ([`apprentice_daemon::robot::body`],
+//!   the geometry the daemon's separation monitor uses): the flange, a
+//!   point `p` (FK of the measured joints) with a radius
+//!   `arm.flange_radius_m`, and spheres of `arm.link_radius_m` strung
+//!   along the links from the shoulder. The **separation** of a sphere
+//!   from an obstacle is the distance from its centre to the cylinder's
+//!   surface minus its radius (negative inside; [`separation_m`]); the
+//!   robot's is the smallest over its spheres, and it is **in contact**
+//!   exactly when the smallest separation over the obstacles is below 0:
+//!   one definition, so a link or the flange beside a column, on its top
+//!   face or dipping into it are all contact, and `min_separation_m < 0` if
+//!   and only if a contact happened. A collision is counted on every entry into
 //!   contact (the flag `IN_COLLISION` is set while in contact);
 //!   `min_separation_m` is the minimum separation since start.
-//! - The robot **moves** while the flange speed is above
+//! - The robot **moves** while its fastest sphere's speed is above
 //!   `arm.standstill_speed_m_s` (flag `MOVING`). The speed is the distance
-//!   between the two newest flange positions over the difference of their
+//!   between a sphere's two newest positions over the difference of their
 //!   joint-state stamps (CLOCK_MONOTONIC ns, [`World::set_flange`]); a
 //!   sample whose stamp is not newer than the last taken one (a duplicate
 //!   or a reordered sample) is ignored, position and all. Before the second
@@ -49,6 +53,7 @@
 //!
 //! Pure: no IPC, no OS.
 
+use apprentice_daemon::robot::body::{BodySpheres, MAX_BODY_SPHERES};
 use nalgebra::Vector3;
 use shm_schemas::{MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags};
 
@@ -138,7 +143,10 @@ pub struct World {
     ee: Option<Vector3<f64>>,
     /// Joint-state stamp of `ee`, ns.
     ee_stamp_ns: u64,
-    /// Flange speed from the two newest samples, m/s (None before two).
+    /// The robot's spheres at `ee_stamp_ns` (sphere 0 the flange's).
+    body: BodySpheres,
+    /// Fastest sphere's speed from the two newest samples, m/s (None
+    /// before two).
     speed_m_s: Option<f64>,
     moving: bool,
     contact: bool,
@@ -209,6 +217,7 @@ impl World {
             grasp_tol_m: cfg.arm.grasp_tolerance_m,
             ee: None,
             ee_stamp_ns: 0,
+            body: BodySpheres::default(),
             speed_m_s: None,
             moving: false,
             contact: false,
@@ -220,31 +229,57 @@ impl World {
         }
     }
 
-    /// Sets the flange position (FK of the newest joint state) measured at
-    /// `stamp_ns` (the joint state's CLOCK_MONOTONIC stamp) and updates the
-    /// flange speed and the moving state (see the module docs). Returns
-    /// whether the sample was taken: a non-finite position, or a stamp not
-    /// newer than the last taken sample's (duplicate or out of order), is
-    /// ignored and changes nothing.
+    /// Sets the flange alone (a body of one sphere of `arm.flange_radius_m`)
+    /// at `base_p_ee_m`; see [`World::set_body`].
     ///
     /// # Real-time
     /// No allocation.
     pub fn set_flange(&mut self, base_p_ee_m: Vector3<f64>, stamp_ns: u64) -> bool {
-        if !base_p_ee_m.iter().all(|v| v.is_finite()) {
+        self.set_body(
+            &BodySpheres::single(base_p_ee_m, self.flange_radius_m),
+            stamp_ns,
+        )
+    }
+
+    /// Sets the robot's body (its spheres at the newest joint state, sphere
+    /// 0 the flange's: [`apprentice_daemon::robot::body`]) measured at
+    /// `stamp_ns` (the joint state's CLOCK_MONOTONIC stamp) and updates the
+    /// speed and the moving state (see the module docs). Returns whether
+    /// the sample was taken: an empty body, a non-finite centre or radius,
+    /// or a stamp not newer than the last taken sample's (duplicate or out
+    /// of order), is ignored and changes nothing.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn set_body(&mut self, body: &BodySpheres, stamp_ns: u64) -> bool {
+        let n = body.count.min(MAX_BODY_SPHERES);
+        let finite = n > 0
+            && body.centre_m[..n]
+                .iter()
+                .all(|c| c.iter().all(|v| v.is_finite()))
+            && body.radius_m[..n]
+                .iter()
+                .all(|r| r.is_finite() && *r >= 0.0);
+        if !finite {
             return false;
         }
-        if let Some(prev) = self.ee {
+        if self.ee.is_some() {
             if stamp_ns <= self.ee_stamp_ns {
                 return false;
             }
-            // > 0 ns: checked above.
+            // > 0 ns: checked above. Spheres that are in both samples (a
+            // body of another size compares its flange only).
             let dt_s = (stamp_ns - self.ee_stamp_ns) as f64 * 1e-9;
-            let speed = (base_p_ee_m - prev).norm() / dt_s;
+            let common = if self.body.count == n { n } else { 1 };
+            let speed = (0..common)
+                .map(|k| (body.centre_m[k] - self.body.centre_m[k]).norm() / dt_s)
+                .fold(0.0, f64::max);
             self.speed_m_s = Some(speed);
             self.moving = speed > self.standstill_speed_m_s;
         }
-        self.ee = Some(base_p_ee_m);
+        self.ee = Some(body.flange_m());
         self.ee_stamp_ns = stamp_ns;
+        self.body = *body;
         true
     }
 
@@ -253,12 +288,13 @@ impl World {
         self.ee
     }
 
-    /// The flange speed from the two newest samples, m/s (None before two).
+    /// The fastest sphere's speed from the two newest samples, m/s (None
+    /// before two).
     pub fn flange_speed_m_s(&self) -> Option<f64> {
         self.speed_m_s
     }
 
-    /// Whether the robot moves (flange speed above
+    /// Whether the robot moves (fastest sphere's speed above
     /// `arm.standstill_speed_m_s`).
     pub fn moving(&self) -> bool {
         self.moving
@@ -319,18 +355,23 @@ impl World {
     }
 
     fn update_contacts(&mut self) {
-        let Some(p) = self.ee else { return };
+        if self.ee.is_none() {
+            return;
+        }
         let mut sep = f64::INFINITY;
+        let n = self.body.count.min(MAX_BODY_SPHERES);
         for o in self.obstacles.iter().flatten() {
             let q = o.motion.position_m();
             let base = Vector3::new(q[0], q[1], self.table_z_m);
-            sep = sep.min(separation_m(
-                &p,
-                &base,
-                o.radius_m,
-                o.height_m,
-                self.flange_radius_m,
-            ));
+            for k in 0..n {
+                sep = sep.min(separation_m(
+                    &self.body.centre_m[k],
+                    &base,
+                    o.radius_m,
+                    o.height_m,
+                    self.body.radius_m[k],
+                ));
+            }
         }
         let contact = sep < 0.0;
         if contact && !self.contact {
@@ -544,6 +585,42 @@ mod tests {
             assert_eq!(t.contacts_while_moving, 0);
             assert_eq!(t.min_separation_while_moving_m, f64::INFINITY);
         }
+    }
+
+    #[test]
+    fn a_link_sphere_in_a_column_is_a_contact_and_a_moving_link_moves_the_robot() {
+        // A body of three spheres: the flange 0.35 m above the red column
+        // at (0.65, 0.0) (h 0.15 m), a link sphere (r 0.05) 4 cm off its
+        // side at mid-height (separation -1 cm), one more far away.
+        let mut s = BodySpheres::single(Vector3::new(0.65, 0.0, 0.5), 0.04);
+        for (k, c) in [[0.56, 0.0, 0.075], [0.3, 0.0, 0.4]].iter().enumerate() {
+            s.centre_m[k + 1] = Vector3::from(*c);
+            s.radius_m[k + 1] = 0.05;
+        }
+        s.count = 3;
+        let (_, mut w) = static_world();
+        assert!(w.set_body(&s, 1));
+        w.step(1e-3);
+        let t = w.truth(0, 0);
+        assert!((t.min_separation_m + 0.01).abs() < 1e-9, "{t:?}");
+        assert_eq!(t.collisions, 1);
+        // The flange alone there is clear of the column.
+        let (_, mut alone) = static_world();
+        assert!(alone.set_flange(s.flange_m(), 1));
+        alone.step(1e-3);
+        assert_eq!(alone.truth(0, 0).collisions, 0);
+        // Only a link moves (the flange stays): the robot moves, and the
+        // contact counts as one while moving.
+        let mut moved = s;
+        moved.centre_m[1].x += 0.001;
+        assert!(w.set_body(&moved, 1 + DT_NS));
+        w.step(1e-3);
+        assert!(w.moving());
+        assert_eq!(w.contacts_while_moving(), 1);
+        // A body with a non-finite centre is refused.
+        let mut bad = moved;
+        bad.centre_m[2].y = f64::NAN;
+        assert!(!w.set_body(&bad, 1 + 2 * DT_NS));
     }
 
     #[test]

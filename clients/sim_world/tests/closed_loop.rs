@@ -238,7 +238,7 @@ fn run_once(task: &TaskConfig, seed: u64, mode: MotionKind, speed: f64, stalls: 
         // The monitor scales this step's motion (0: a separation stop).
         let dt_s = WORLD_DT_NS as f64 * 1e-9;
         let v = (flange - before_m) / dt_s;
-        let verdict = ssm.evaluate(now, &before_m, &v, v.norm() / ARM_DECEL_M_S2);
+        let verdict = ssm.evaluate_point(now, &before_m, &v, v.norm() / ARM_DECEL_M_S2);
         ssm_scale = verdict.scale;
         if verdict.scale < 1.0 {
             flange = before_m + (flange - before_m) * verdict.scale;

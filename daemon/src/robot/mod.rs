@@ -24,6 +24,7 @@ use nalgebra::{
 };
 pub use shm_schemas::MAX_JOINTS;
 
+pub mod body;
 mod error;
 mod load;
 pub mod prescan;
@@ -37,6 +38,11 @@ pub const CONTINUOUS_RANGE_RAD: f64 = load::CONTINUOUS_RANGE_RAD;
 pub const PANDA_URDF: &str = include_str!("../../../robots/panda.urdf");
 /// URDF of the built-in UR5 (flange `ee_link`).
 pub const UR5_URDF: &str = include_str!("../../../robots/ur5.urdf");
+
+/// Most points [`RobotModel::chain_points`] returns: the base, two per
+/// joint (a prismatic joint's origin before and after its travel), the
+/// flange.
+pub const MAX_CHAIN_POINTS: usize = 2 * MAX_JOINTS + 2;
 
 /// Joint-space vector with [`MAX_JOINTS`] slots; slots past the robot's
 /// joint count are zero.
@@ -286,6 +292,34 @@ impl RobotModel {
     pub fn fk(&self, q: &JointVector) -> Isometry3<f64> {
         let (r, p) = self.walk(q, |_, _, _| {});
         to_isometry(&r, &p)
+    }
+
+    /// The chain's points in the base frame at `q`, into `out`: the base
+    /// origin, each joint's origin (a prismatic joint's before and after
+    /// its travel), the flange origin. Returns how many; the straight
+    /// segment between two successive points is rigid in one link
+    /// ([`body`]).
+    ///
+    /// # Real-time
+    /// Allocation-free, lock-free, no syscalls; O(joint count).
+    pub fn chain_points(
+        &self,
+        q: &JointVector,
+        out: &mut [Vector3<f64>; MAX_CHAIN_POINTS],
+    ) -> usize {
+        out[0] = Vector3::zeros();
+        let mut n = 1;
+        let kinds = self.kinds;
+        let (_, flange) = self.walk(q, |i, z, o| {
+            out[n] = *o;
+            n += 1;
+            if kinds[i] == JointKind::Prismatic {
+                out[n] = o + z * q[i];
+                n += 1;
+            }
+        });
+        out[n] = flange;
+        n + 1
     }
 
     /// Flange pose (as [`fk`](Self::fk)) and, into `jac`, the geometric

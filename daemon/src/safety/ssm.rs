@@ -61,6 +61,7 @@ use nalgebra::Vector3;
 use shm_schemas::{MAX_TRACKED_OBSTACLES, ObstacleTracks, TrackedObstacle};
 
 use crate::config::SsmSection;
+use crate::robot::body::{BodySpheres, MAX_BODY_SPHERES};
 
 /// The monitor's configuration: `[ssm]` of the daemon configuration as
 /// read (its fields are the terms above) and what the IK loop adds.
@@ -88,6 +89,8 @@ pub struct SsmVerdict {
     pub stopped: bool,
     /// This cycle entered the stop.
     pub stop_began: bool,
+    /// The body sphere of that pair (0: the flange's).
+    pub sphere: u32,
 }
 
 impl SsmVerdict {
@@ -98,6 +101,7 @@ impl SsmVerdict {
         protective_distance_m: 0.0,
         stopped: false,
         stop_began: false,
+        sphere: 0,
     };
 }
 
@@ -355,46 +359,60 @@ impl SeparationMonitor {
         self.stopped = false;
     }
 
-    /// The verdict for the flange at `p_m` (commanded, base frame) moving
-    /// with the candidate velocity `v_m_s`, whose controlled stop would take
-    /// `stop_time_s` (at scale 1).
+    /// The verdict for the flange sphere alone at `p_m` (commanded, base
+    /// frame, radius `robot_radius_m`) moving with `v_m_s`: a body that is
+    /// only its flange (a Cartesian arm; the golden cases).
     ///
     /// # Real-time
-    /// No allocation: one pass over at most 32 tracks.
-    pub fn evaluate(
+    /// No allocation.
+    pub fn evaluate_point(
         &mut self,
         now_ns: u64,
         p_m: &Vector3<f64>,
         v_m_s: &Vector3<f64>,
         stop_time_s: f64,
     ) -> SsmVerdict {
+        let body = BodySpheres::single(*p_m, self.config.section.robot_radius_m);
+        let mut v = [Vector3::zeros(); MAX_BODY_SPHERES];
+        v[0] = *v_m_s;
+        self.evaluate(now_ns, &body, &v, stop_time_s)
+    }
+
+    /// The verdict for the robot's body: its spheres `body` (at the last
+    /// command, base frame; sphere 0 the flange's), each moving with its
+    /// candidate velocity `v_m_s[k]`, and a controlled stop that would
+    /// take `stop_time_s` (at scale 1). Every sphere is checked against
+    /// every obstacle; the tightest pair sets the verdict.
+    ///
+    /// # Real-time
+    /// No allocation: one pass over the spheres for each of at most 32
+    /// tracks (and the hidden ones).
+    pub fn evaluate(
+        &mut self,
+        now_ns: u64,
+        body: &BodySpheres,
+        v_m_s: &[Vector3<f64>; MAX_BODY_SPHERES],
+        stop_time_s: f64,
+    ) -> SsmVerdict {
         let c = self.config;
-        if !c.section.enabled || !self.have_tracks {
+        if !c.section.enabled || !self.have_tracks || body.count == 0 {
             return SsmVerdict::FREE;
         }
         let mut verdict = SsmVerdict::FREE;
         let mut blind = false;
-        // The tightest obstacle: smallest scale, then smallest S - S_p(0).
+        // The tightest pair: smallest scale, then smallest S - S_p(0).
         let mut tightest = (f64::INFINITY, f64::INFINITY);
         let mut resume_ok = true;
+        let mut cycle_min_m = f64::INFINITY;
         let sample_age_s = now_ns.saturating_sub(self.tracks.stamp_ns) as f64 * 1e-9;
         if sample_age_s > c.section.tracks_max_age_s {
             blind = true;
         }
-        self.last_p_m = Some(*p_m);
+        let count = body.count.min(MAX_BODY_SPHERES);
+        self.last_p_m = Some(body.flange_m());
         let seen_count = self.tracks.active().len();
         let hidden = &self.hidden[..self.hidden_count];
         for (k, o) in self.tracks.active().iter().chain(hidden).enumerate() {
-            // A column hidden under the arm may stand anywhere the camera
-            // cannot see: the worst place is right under the flange (the
-            // module docs). A track hidden elsewhere is a prediction.
-            let base = if k >= seen_count {
-                Vector3::new(p_m.x, p_m.y, o.base_p_m[2])
-            } else {
-                Vector3::from(o.base_p_m)
-            };
-            let (d, n) = cylinder_distance(p_m, &base, o.radius_m, o.height_m);
-            let separation = d - c.section.robot_radius_m;
             let measured_age_s = now_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
             let reaction_s = measured_age_s + c.ik_period_s + c.section.drive_latency_s;
             let speed = Vector3::from(o.base_v_m_s).norm();
@@ -403,25 +421,44 @@ impl SeparationMonitor {
             } else {
                 c.section.human_speed_bound_m_s.max(speed)
             };
-            let human = v_h * n.xy().norm();
-            let approach = (-v_m_s.dot(&n)).max(0.0);
             let margin = c.section.intrusion_distance_m
                 + c.section.sensing_uncertainty_m
                 + c.section.sigma_factor * o.position_sigma_m
                 + c.section.robot_uncertainty_m;
-            let at_rest = protective_distance_m(0.0, human, approach, reaction_s, 0.0, margin);
-            let s = largest_scale(separation, human, approach, reaction_s, stop_time_s, margin)
-                .unwrap_or(0.0);
-            if separation - at_rest < c.section.resume_margin_m {
-                resume_ok = false;
-            }
-            let key = (s, separation - at_rest);
-            if key < tightest {
-                tightest = key;
-                verdict.scale = s;
-                verdict.separation_m = separation;
-                verdict.protective_distance_m =
-                    protective_distance_m(s, human, approach, reaction_s, stop_time_s, margin);
+            for (j, (p, v)) in body.centre_m[..count]
+                .iter()
+                .zip(&v_m_s[..count])
+                .enumerate()
+            {
+                // A column hidden under the arm may stand anywhere the
+                // camera cannot see: the worst place is right under each
+                // sphere (the module docs). A track hidden elsewhere is a
+                // prediction.
+                let base = if k >= seen_count {
+                    Vector3::new(p.x, p.y, o.base_p_m[2])
+                } else {
+                    Vector3::from(o.base_p_m)
+                };
+                let (d, n) = cylinder_distance(p, &base, o.radius_m, o.height_m);
+                let separation = d - body.radius_m[j];
+                let human = v_h * n.xy().norm();
+                let approach = (-v.dot(&n)).max(0.0);
+                let at_rest = protective_distance_m(0.0, human, approach, reaction_s, 0.0, margin);
+                let s = largest_scale(separation, human, approach, reaction_s, stop_time_s, margin)
+                    .unwrap_or(0.0);
+                if separation - at_rest < c.section.resume_margin_m {
+                    resume_ok = false;
+                }
+                let key = (s, separation - at_rest);
+                if key < tightest {
+                    tightest = key;
+                    verdict.scale = s;
+                    verdict.separation_m = separation;
+                    verdict.protective_distance_m =
+                        protective_distance_m(s, human, approach, reaction_s, stop_time_s, margin);
+                    verdict.sphere = j as u32;
+                }
+                cycle_min_m = cycle_min_m.min(separation);
             }
         }
         let must_stop = blind || verdict.scale <= 0.0;
@@ -442,8 +479,9 @@ impl SeparationMonitor {
         if verdict.stop_began {
             self.stops += 1;
         }
-        if v_m_s.norm() > MOVING_M_S {
-            self.min_separation_m = self.min_separation_m.min(verdict.separation_m);
+        let moving = v_m_s[..count].iter().any(|v| v.norm() > MOVING_M_S);
+        if moving {
+            self.min_separation_m = self.min_separation_m.min(cycle_min_m);
         }
         verdict
     }
@@ -485,6 +523,7 @@ mod tests {
                 sensing_uncertainty_m: 0.01,
                 robot_uncertainty_m: 0.01,
                 robot_radius_m: 0.04,
+                link_radius_m: 0.05,
                 drive_latency_s: 0.004,
                 resume_margin_m: 0.02,
                 tracks_max_age_s: 0.2,
@@ -556,33 +595,74 @@ mod tests {
         let v = Vector3::new(0.5, 0.0, 0.0); // towards +x
         let now = 1_000_000_000;
         // Nothing tracked yet: free.
-        assert_eq!(m.evaluate(now, &p, &v, 0.2), SsmVerdict::FREE);
+        assert_eq!(m.evaluate_point(now, &p, &v, 0.2), SsmVerdict::FREE);
         // An obstacle 1.5 m ahead, coming at 1 m/s: full speed.
         assert!(m.on_tracks(&tracks(now, 1.5, -1.0), now));
-        let far = m.evaluate(now, &p, &v, 0.2);
+        let far = m.evaluate_point(now, &p, &v, 0.2);
         assert_eq!(far.scale, 1.0);
         // 0.2 m ahead: scaled down, S_p(s) = S.
         assert!(m.on_tracks(&tracks(now + 1, 0.2 + 0.05 + 0.04, -1.0), now + 1));
-        let near = m.evaluate(now + 1, &p, &v, 0.2);
+        let near = m.evaluate_point(now + 1, &p, &v, 0.2);
         assert!(near.scale > 0.0 && near.scale < 1.0, "{near:?}");
         assert!((near.separation_m - 0.2).abs() < 1e-9);
         assert!((near.protective_distance_m - near.separation_m).abs() < 1e-9);
         assert!(!near.stopped);
         // 3 cm: inside S_p(0) = 1.0 m/s * 0.008 s + 0.03 m: a stop.
         assert!(m.on_tracks(&tracks(now + 2, 0.03 + 0.09, -1.0), now + 2));
-        let stop = m.evaluate(now + 2, &p, &v, 0.2);
+        let stop = m.evaluate_point(now + 2, &p, &v, 0.2);
         assert!(stop.stopped && stop.stop_began && stop.scale == 0.0);
         assert_eq!(m.stops, 1);
         // Beyond S_p(0) (0.03 m for a resting obstacle), within the resume
         // margin: still stopped.
         assert!(m.on_tracks(&tracks(now + 3, 0.045 + 0.09, 0.0), now + 3));
-        let held = m.evaluate(now + 3, &p, &Vector3::zeros(), 0.0);
+        let held = m.evaluate_point(now + 3, &p, &Vector3::zeros(), 0.0);
         assert!(held.stopped && !held.stop_began);
         // The obstacle walked away: the arm goes on by itself.
         assert!(m.on_tracks(&tracks(now + 4, 1.0, 1.0), now + 4));
-        let gone = m.evaluate(now + 4, &p, &v, 0.2);
+        let gone = m.evaluate_point(now + 4, &p, &v, 0.2);
         assert!(!gone.stopped && gone.scale > 0.0);
         assert_eq!(m.stops, 1);
+    }
+
+    #[test]
+    fn every_sphere_of_the_body_is_monitored_with_its_own_velocity() {
+        // A body of two spheres: the flange far from the obstacle, a link
+        // sphere (radius 0.05) 0.1 m beside it and moving towards it.
+        let now = 1_000_000_000;
+        let mut body = BodySpheres::single(Vector3::new(-1.0, 0.0, 0.1), 0.04);
+        body.centre_m[1] = Vector3::new(0.0, 0.0, 0.1);
+        body.radius_m[1] = 0.05;
+        body.count = 2;
+        let mut v = [Vector3::zeros(); MAX_BODY_SPHERES];
+        v[0] = Vector3::new(-0.5, 0.0, 0.0); // the flange moves away
+        v[1] = Vector3::new(0.5, 0.0, 0.0); // the link towards +x
+        let mut m = SeparationMonitor::new(config());
+        // The obstacle's surface 0.12 m from the link sphere's centre: a
+        // separation of 0.07 m, inside S_p at full speed (0.084 m).
+        assert!(m.on_tracks(&tracks(now, 0.12 + 0.05, 0.0), now));
+        let verdict = m.evaluate(now, &body, &v, 0.2);
+        assert_eq!(verdict.sphere, 1, "{verdict:?}");
+        assert!((verdict.separation_m - 0.07).abs() < 1e-12, "{verdict:?}");
+        assert!(verdict.scale > 0.0 && verdict.scale < 1.0, "{verdict:?}");
+        assert!(
+            (verdict.protective_distance_m - 0.07).abs() < 1e-9,
+            "{verdict:?}"
+        );
+        // The flange alone, in the same place: free.
+        let mut flange_only = SeparationMonitor::new(config());
+        assert!(flange_only.on_tracks(&tracks(now, 0.12 + 0.05, 0.0), now));
+        let alone = flange_only.evaluate_point(now, &body.centre_m[0], &v[0], 0.2);
+        assert_eq!(alone.scale, 1.0, "{alone:?}");
+        // The link sphere 1 cm from the obstacle: a stop, and the minimum
+        // separation while moving is the link's.
+        assert!(m.on_tracks(&tracks(now + 1, 0.06 + 0.05, 0.0), now + 1));
+        let stop = m.evaluate(now + 1, &body, &v, 0.2);
+        assert!(stop.stopped && stop.sphere == 1, "{stop:?}");
+        assert!(
+            (m.min_separation_m - 0.01).abs() < 1e-12,
+            "{}",
+            m.min_separation_m
+        );
     }
 
     #[test]
@@ -596,7 +676,7 @@ mod tests {
             .into_iter()
             .enumerate()
         {
-            let verdict = m.evaluate(now + k as u64, &p, &Vector3::from(v), 0.1);
+            let verdict = m.evaluate_point(now + k as u64, &p, &Vector3::from(v), 0.1);
             assert!(
                 verdict.stopped && verdict.scale == 0.0,
                 "{v:?}: {verdict:?}"
@@ -617,7 +697,7 @@ mod tests {
         let mut seen = tracks(now, 0.0, 0.0);
         seen.tracks[0].position_sigma_m = 0.0;
         assert!(m.on_tracks(&seen, now));
-        m.evaluate(now, &p, &v, 0.1);
+        m.evaluate_point(now, &p, &v, 0.1);
         let mut empty = ObstacleTracks {
             stamp_ns: now + 20 * ms,
             seq: seen.seq + 1,
@@ -633,7 +713,7 @@ mod tests {
             empty.seq += 1;
             empty.stamp_ns = t;
             assert!(m.on_tracks(&empty, t));
-            let verdict = m.evaluate(t, &p, &v, 0.1);
+            let verdict = m.evaluate_point(t, &p, &v, 0.1);
             assert!(verdict.stopped && verdict.scale == 0.0, "{k}: {verdict:?}");
         }
         // The camera sees a column of that class again (a new track, away
@@ -644,14 +724,14 @@ mod tests {
         back.tracks[0].id = 2;
         assert!(m.on_tracks(&back, t));
         assert_eq!(m.hidden_count(), 0);
-        assert!(!m.evaluate(t, &p, &v, 0.1).stopped);
+        assert!(!m.evaluate_point(t, &p, &v, 0.1).stopped);
         // An id switch under the arm (dropped and re-born in one sample):
         // seen, so not held.
         let mut under = back;
         under.seq += 1;
         under.tracks[0].base_p_m = [0.05, 0.0, 0.0];
         assert!(m.on_tracks(&under, t));
-        m.evaluate(t, &p, &v, 0.1);
+        m.evaluate_point(t, &p, &v, 0.1);
         let mut switched = under;
         switched.seq += 1;
         switched.tracks[0].id = 3;
@@ -682,7 +762,7 @@ mod tests {
         // loses the column under the arm's disc.
         let high = Vector3::new(0.0, 0.0, 0.27);
         let across = Vector3::new(0.0, 0.2, 0.0);
-        assert!(!m.evaluate(now, &high, &across, 0.05).stopped);
+        assert!(!m.evaluate_point(now, &high, &across, 0.05).stopped);
         let mut empty = ObstacleTracks {
             stamp_ns: now + 20 * ms,
             seq: seen.seq + 1,
@@ -699,16 +779,16 @@ mod tests {
             empty.stamp_ns = t;
             assert!(m.on_tracks(&empty, t));
             let p = Vector3::new(0.0, 0.3 * k as f64 / 20.0, 0.27);
-            let verdict = m.evaluate(t, &p, &across, 0.05);
+            let verdict = m.evaluate_point(t, &p, &across, 0.05);
             assert!(!verdict.stopped && verdict.scale == 1.0, "{k}: {verdict:?}");
             assert!((verdict.separation_m - 0.08).abs() < 1e-12, "{verdict:?}");
         }
         // Coming down towards the top: scaled, then stopped.
         let t = now + 1_100 * ms;
         let down = Vector3::new(0.0, 0.0, -0.3);
-        let v = m.evaluate(t, &Vector3::new(0.0, 0.3, 0.23), &down, 0.1);
+        let v = m.evaluate_point(t, &Vector3::new(0.0, 0.3, 0.23), &down, 0.1);
         assert!(!v.stopped && v.scale < 1.0, "{v:?}");
-        let v = m.evaluate(t, &Vector3::new(0.0, 0.3, 0.21), &down, 0.1);
+        let v = m.evaluate_point(t, &Vector3::new(0.0, 0.3, 0.21), &down, 0.1);
         assert!(v.stopped, "{v:?}");
     }
 
@@ -730,20 +810,20 @@ mod tests {
         };
         let mut m = SeparationMonitor::new(config());
         assert!(m.on_tracks(&coasting(300, 0.6), now));
-        let far = m.evaluate(now, &p, &v, 0.1);
+        let far = m.evaluate_point(now, &p, &v, 0.1);
         assert!(!far.stopped && far.scale == 1.0, "{far:?}");
         // S_p grows by v_h = |v| + k sigma_v = 0.5 m/s per second of age.
         let sp_at = |age_ms: u64| {
             let mut m = SeparationMonitor::new(config());
             assert!(m.on_tracks(&coasting(age_ms, 0.3), now));
-            m.evaluate(now, &p, &Vector3::zeros(), 0.0)
+            m.evaluate_point(now, &p, &Vector3::zeros(), 0.0)
                 .protective_distance_m
         };
         assert!((sp_at(300) - sp_at(100) - 0.5 * 0.2).abs() < 1e-9);
         // Close, it does stop.
         let mut m = SeparationMonitor::new(config());
         assert!(m.on_tracks(&coasting(300, 0.05 + 0.04 + 0.1), now));
-        assert!(m.evaluate(now, &p, &v, 0.1).stopped);
+        assert!(m.evaluate_point(now, &p, &v, 0.1).stopped);
     }
 
     #[test]
@@ -763,7 +843,7 @@ mod tests {
         both.tracks[1].measured_stamp_ns = now;
         both.count = 2;
         assert!(m.on_tracks(&both, now));
-        m.evaluate(now, &p, &Vector3::zeros(), 0.0);
+        m.evaluate_point(now, &p, &Vector3::zeros(), 0.0);
         let mut dropped = both;
         dropped.seq += 1;
         dropped.stamp_ns = now + 20 * ms;
@@ -772,7 +852,7 @@ mod tests {
         assert!(m.on_tracks(&dropped, now + 20 * ms));
         assert_eq!(m.hidden_count(), 0, "re-acquired before it vanished");
         assert!(
-            !m.evaluate(now + 20 * ms, &p, &Vector3::zeros(), 0.0)
+            !m.evaluate_point(now + 20 * ms, &p, &Vector3::zeros(), 0.0)
                 .stopped
         );
 
@@ -781,7 +861,7 @@ mod tests {
         let mut one = both;
         one.count = 1;
         assert!(m.on_tracks(&one, now));
-        m.evaluate(now, &p, &Vector3::zeros(), 0.0);
+        m.evaluate_point(now, &p, &Vector3::zeros(), 0.0);
         let mut empty = one;
         empty.seq += 1;
         empty.stamp_ns = now + 20 * ms;
@@ -789,7 +869,7 @@ mod tests {
         assert!(m.on_tracks(&empty, now + 20 * ms));
         assert_eq!(m.hidden_count(), 1);
         assert!(
-            m.evaluate(now + 20 * ms, &p, &Vector3::zeros(), 0.0)
+            m.evaluate_point(now + 20 * ms, &p, &Vector3::zeros(), 0.0)
                 .stopped
         );
     }
@@ -800,9 +880,9 @@ mod tests {
         let p = Vector3::new(0.0, 0.0, 0.1);
         let now = 1_000_000_000;
         assert!(m.on_tracks(&tracks(now, 1.5, 0.0), now));
-        assert!(!m.evaluate(now, &p, &Vector3::zeros(), 0.0).stopped);
+        assert!(!m.evaluate_point(now, &p, &Vector3::zeros(), 0.0).stopped);
         let later = now + 250_000_000;
-        assert!(m.evaluate(later, &p, &Vector3::zeros(), 0.0).stopped);
+        assert!(m.evaluate_point(later, &p, &Vector3::zeros(), 0.0).stopped);
     }
 
     #[test]

@@ -77,7 +77,8 @@ impl ArmWorld {
         let model = RobotModel::load(&config.robot).map_err(|e| world(e.to_string()))?;
         let servo = apprentice_sim_servo::lockstep::default_servo(&model, &PANDA_READY_RAD)
             .map_err(|e| world(e.to_string()))?;
-        let mut stack = Lockstep::new(&model, &config, servo, 1_000_000_000);
+        let mut stack = Lockstep::new(&model, &config, servo, 1_000_000_000)
+            .map_err(|e| world(e.to_string()))?;
         // Out of Starting: the first joint states.
         for _ in 0..5 {
             stack.step();
@@ -85,7 +86,7 @@ impl ArmWorld {
         Ok(Self {
             teacher: Headless { teacher },
             stack,
-            tracking: TrackingModel::new(&model, &config),
+            tracking: TrackingModel::new(&model, &config).map_err(|e| world(e.to_string()))?,
             home_q_rad: PANDA_READY_RAD.to_vec(),
             path: Box::default(),
             next_path_id: 1,

@@ -26,6 +26,7 @@
 
 use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
+use apprentice_daemon::robot::body::{BodyError, BodyModel};
 use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
 use apprentice_daemon::tgp::path::sample_path;
 use nalgebra::Vector3;
@@ -95,16 +96,21 @@ impl TrackingModel {
     pub fn embedded() -> Result<Self, String> {
         let c = DaemonConfig::embedded();
         let model = RobotModel::load(&c.robot).map_err(|e| e.to_string())?;
-        Ok(Self::new(&model, &c))
+        Self::new(&model, &c).map_err(|e| e.to_string())
     }
 
     /// The IK cycle of `config` on `model`.
-    pub fn new(model: &RobotModel, config: &DaemonConfig) -> Self {
-        Self {
+    ///
+    /// # Errors
+    /// The robot's body for `[ssm]` does not build.
+    pub fn new(model: &RobotModel, config: &DaemonConfig) -> Result<Self, BodyError> {
+        // Checked once here: `follow` builds its IK loop from the same parts.
+        BodyModel::new(model, config.ssm.robot_radius_m, config.ssm.link_radius_m)?;
+        Ok(Self {
             model: model.clone(),
             config: IkLoopConfig::from_daemon_config(config),
             task_period_ns: (1e9 / config.task_loop.rate_hz).round() as u64,
-        }
+        })
     }
 
     /// Plays `path` from the joint position `q_start_rad` (the arm at the
@@ -116,7 +122,9 @@ impl TrackingModel {
         let per_task = (self.task_period_ns / ik_period_ns).max(1);
         let duration_ns =
             (path.pose_count.saturating_sub(1) as u64).saturating_mul(path.dt_ns) + 1_000_000_000;
-        let mut ik = IkLoop::new(&self.model, &self.config);
+        let Ok(mut ik) = IkLoop::new(&self.model, &self.config) else {
+            unreachable!("the body was built in TrackingModel::new");
+        };
         let mut state = JointState {
             joint_count: n as u32,
             ..JointState::default()
