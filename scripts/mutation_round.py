@@ -461,6 +461,7 @@ DAEMON_RANGES = {
     "ssm.sensing_uncertainty_m": (0, True, 0.5, True, "daemon.toml [0, 0.5]"),
     "ssm.robot_uncertainty_m": (0, True, 0.5, True, "daemon.toml [0, 0.5]"),
     "ssm.robot_radius_m": (0, True, 0.5, True, "daemon.toml [0, 0.5]"),
+    "ssm.link_radius_m": (0.03, True, 0.5, True, "daemon.toml [0.03, 0.5]"),
     "ssm.drive_latency_s": (0, True, 0.1, True, "daemon.toml [0, 0.1]"),
     "ssm.resume_margin_m": (0, True, 0.5, True, "daemon.toml [0, 0.5]"),
     "ssm.tracks_max_age_s": (0.02, True, 1, True, "daemon.toml [0.02, 1]"),
@@ -472,6 +473,7 @@ WORLD_RANGES = {
     "wall_colour_rgb": (0, True, 255, True, "world.toml: colours 0..255"),
     "background_rgb": (0, True, 255, True, "world.toml: colours 0..255"),
     "arm.standstill_speed_m_s": (0.0001, True, 0.1, True, "world.toml: 0.0001..0.1 m/s"),
+    "arm.link_radius_m": (0.03, True, 0.5, True, "world.toml [0.03, 0.5]"),
 }
 TASK_RANGES = {
     "tracker.classes.rgb": (0, True, 255, True, "an RGB colour, 0..255"),

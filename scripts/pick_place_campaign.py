@@ -107,6 +107,9 @@ def main() -> int:
     ap.add_argument("--daemon-config", default=None,
                     help="daemon config file passed to the demo (e.g. a larger stale_cycles "
                          "with [simulation] relaxed = true on a busy machine)")
+    ap.add_argument("--task-config", default=None,
+                    help="daemon task file passed to the demo (e.g. config/task.toml with the "
+                         "transfer at 0.13 m, below the columns' tops)")
     ap.add_argument("--keep-clear", type=float, default=None,
                     help="the person's distance from the pick spot and the goal, m (demo "
                          "--keep-clear; 0 lets an adversary reach the arm where it comes down)")
@@ -138,6 +141,8 @@ def main() -> int:
                "--seed", str(seed), "--timeout", str(args.timeout_s), "--json"]
         if args.daemon_config:
             cmd += ["--config", args.daemon_config]
+        if args.task_config:
+            cmd += ["--task-config", args.task_config]
         if args.keep_clear is not None:
             cmd += ["--keep-clear", str(args.keep_clear)]
         p = subprocess.run(cmd, capture_output=True, text=True)
@@ -174,7 +179,7 @@ def main() -> int:
     print(f"\nclosed loop through the real processes at {args.speed} m/s, {args.runs} runs "
           f"({time.monotonic() - t0:.0f} s):")
     summary = {"runs": args.runs, "speed_m_s": args.speed, "first_seed": args.first_seed,
-               "keep_clear_m": args.keep_clear}
+               "keep_clear_m": args.keep_clear, "task_config": args.task_config}
     for mode in modes:
         rs = [r for r in results if r["obstacle"] == mode]
         if not rs:

@@ -26,6 +26,7 @@ use crate::robot::body::BodyError;
 use crate::robot::{JointVector, RobotModel};
 use crate::safety::{ModeRequest, Rejection};
 use crate::task_loop::{TaskIo, TaskLoop};
+use crate::tgp::pipeline::TaskConfig;
 
 /// The joints the daemon drives.
 pub trait JointServo {
@@ -116,7 +117,8 @@ pub struct Lockstep<S> {
 }
 
 impl<S: JointServo> Lockstep<S> {
-    /// The daemon of `config` on `model` driving `servo`, at time
+    /// The daemon of `config` and the task file `task` on `model` driving
+    /// `servo`, at time
     /// `start_ns`. The loops start as the daemon's do (`Starting` until the
     /// first joint state): call [`Self::step`] a few times before a request.
     ///
@@ -125,6 +127,7 @@ impl<S: JointServo> Lockstep<S> {
     pub fn new(
         model: &RobotModel,
         config: &DaemonConfig,
+        task: &TaskConfig,
         servo: S,
         start_ns: u64,
     ) -> Result<Self, BodyError> {
@@ -134,7 +137,7 @@ impl<S: JointServo> Lockstep<S> {
         Ok(Self {
             model: model.clone(),
             config: config.clone(),
-            task: TaskLoop::new(model, config),
+            task: TaskLoop::new(model, config, task),
             ik: IkLoop::new(model, &ik_config)?,
             servo,
             board: MotionBoard::default(),
@@ -404,6 +407,7 @@ mod tests {
         let mut s = Lockstep::new(
             &model,
             &config,
+            &TaskConfig::embedded().unwrap(),
             ExactServo::new(&PANDA_READY_RAD),
             1_000_000_000,
         )

@@ -8,6 +8,7 @@ use std::sync::atomic::Ordering;
 use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::robot::RobotModel;
 use apprentice_daemon::rt::alloc_counter::CountingAllocator;
+use apprentice_daemon::tgp::pipeline::TaskConfig;
 use apprentice_daemon::{bus, rt, threads};
 use clap::Parser;
 
@@ -22,6 +23,10 @@ struct Args {
     /// Configuration file (TOML); default: the embedded config/daemon.toml.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Task file (TOML: the pick-and-place scene's waypoints, the tracker's
+    /// classes, the MPC's terms); default: the embedded config/task.toml.
+    #[arg(long)]
+    task_config: Option<PathBuf>,
     /// Robot (built-in name or URDF path); overrides the config.
     #[arg(long)]
     robot: Option<String>,
@@ -97,13 +102,22 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         };
         format!("{from} = {:?}: {e}", config.robot)
     })?;
+    let task = match &args.task_config {
+        Some(path) => TaskConfig::from_file(path).map_err(|e| format!("--task-config: {e}"))?,
+        None => TaskConfig::embedded()?,
+    };
     // The separation monitor's body: refused here, before any thread.
-    apprentice_daemon::robot::body::BodyModel::new(
+    let body = apprentice_daemon::robot::body::BodyModel::new(
         &model,
         config.ssm.robot_radius_m,
         config.ssm.link_radius_m,
     )
     .map_err(|e| format!("robot {:?} with [ssm]: {e}", config.robot))?;
+    tracing::info!(
+        "separation monitor: the flange and {} link spheres of {} m",
+        body.len() - 1,
+        config.ssm.link_radius_m
+    );
     let bus_config = bus::config(args.bus_prefix.as_deref())?;
     let stop_signal = rt::install_stop_signals()?;
     let shared = threads::Shared::new();
@@ -122,6 +136,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     threads::run_daemon(
         model,
         config,
+        task,
         bus_config,
         args.require_rt,
         args.no_rt,

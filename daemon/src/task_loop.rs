@@ -106,26 +106,22 @@ pub struct TaskLoop {
 }
 
 impl TaskLoop {
-    /// Builds the cycle and its pipeline (allocates; before the loop). A
-    /// pipeline that cannot be built is logged: RunTask is then refused.
-    pub fn new(model: &RobotModel, config: &DaemonConfig) -> Self {
+    /// Builds the cycle and its pipeline for the task file `task`
+    /// (allocates; before the loop). A pipeline that cannot be built is
+    /// logged: RunTask is then refused.
+    pub fn new(model: &RobotModel, config: &DaemonConfig, task: &TaskConfig) -> Self {
         let t = &config.task_loop;
-        let generator = match TaskConfig::embedded()
+        let mut c = task.clone();
+        // The planner keeps the separation monitor's distance: a path
+        // inside it would stop beside a static obstacle.
+        let floor_m = config.ssm.standstill_clearance_m();
+        if c.task.min_clearance_margin_m < floor_m {
+            c.task.min_clearance_margin_m = floor_m;
+        }
+        let generator = match TaskGenerator::new(&c)
+            .map(|g| (g, c.task.start_tolerance_m, ModelScratch::new(&c)))
             .map_err(|e| e.to_string())
-            .map(|mut c| {
-                // The planner keeps the separation monitor's distance: a
-                // path inside it would stop beside a static obstacle.
-                let floor_m = config.ssm.standstill_clearance_m();
-                if c.task.min_clearance_margin_m < floor_m {
-                    c.task.min_clearance_margin_m = floor_m;
-                }
-                c
-            })
-            .and_then(|c| {
-                TaskGenerator::new(&c)
-                    .map(|g| (g, c.task.start_tolerance_m, ModelScratch::new(&c)))
-                    .map_err(|e| e.to_string())
-            }) {
+        {
             Ok(g) => Some(g),
             Err(e) => {
                 tracing::warn!(

@@ -49,6 +49,7 @@ use crate::rt::stats::LatencyHistogram;
 use crate::rt::{PeriodicClock, RtConfig, monotonic_ns};
 use crate::safety::{self, ModeRequest};
 use crate::task_loop::{TaskIo, TaskLoop, trace_motion};
+use crate::tgp::pipeline::TaskConfig;
 
 /// Everything the threads share.
 pub struct Shared {
@@ -470,6 +471,7 @@ fn take_path(shared: &Shared, active: &mut Box<PosePath>, path_id: u64) -> bool 
 pub fn run_task_thread(
     model: &RobotModel,
     config: &DaemonConfig,
+    task_config: &TaskConfig,
     bus_config: &BusConfig,
     rt_config: &RtConfig,
     shared: &Shared,
@@ -487,7 +489,7 @@ pub fn run_task_thread(
         thread: "task",
         source,
     })?;
-    let mut task = TaskLoop::new(model, config);
+    let mut task = TaskLoop::new(model, config, task_config);
     if task.pipeline_available() {
         // SYNC: Relaxed: read by the request handler, no data with it.
         shared.task_available.store(true, Ordering::Relaxed);
@@ -572,6 +574,7 @@ impl<'a> Service<'a> {
     pub fn new(
         model: &'a RobotModel,
         config: &'a DaemonConfig,
+        tracker_classes: u32,
         bus_config: &BusConfig,
         shared: &'a Shared,
     ) -> Result<Self, ThreadError> {
@@ -580,9 +583,7 @@ impl<'a> Service<'a> {
             source,
         })?;
         // What a client needs to check a request before it sends it.
-        let classes = crate::tgp::pipeline::TaskConfig::embedded()
-            .map_or(0, |c| c.tracker.classes.len() as u32);
-        let mut limits = command_check::published_limits(model, config, classes);
+        let mut limits = command_check::published_limits(model, config, tracker_classes);
         limits.stamp_ns = monotonic_ns();
         if ports.send_limits(&limits).is_err() {
             tracing::warn!("could not publish the daemon's limits on apprentice/limits");
@@ -893,6 +894,7 @@ impl RequestHandler<'_> {
 pub fn run_daemon(
     model: RobotModel,
     config: DaemonConfig,
+    task_config: TaskConfig,
     bus_config: BusConfig,
     require_rt: bool,
     no_rt: bool,
@@ -913,6 +915,8 @@ pub fn run_daemon(
     };
     let model = Arc::new(model);
     let config = Arc::new(config);
+    let classes = task_config.tracker.classes.len() as u32;
+    let task_config = Arc::new(task_config);
     let spawn = |name: &'static str,
                  body: ThreadBody|
      -> Result<std::thread::JoinHandle<Result<(), ThreadError>>, ThreadError> {
@@ -939,21 +943,25 @@ pub fn run_daemon(
     };
     let task = {
         let (model, config, bus) = (model.clone(), config.clone(), bus_config.clone());
+        let task_config = task_config.clone();
         spawn(
             "task",
-            Box::new(move |shared| run_task_thread(&model, &config, &bus, &task_rt, shared)),
+            Box::new(move |shared| {
+                run_task_thread(&model, &config, &task_config, &bus, &task_rt, shared)
+            }),
         )?
     };
-    let service_result = Service::new(&model, &config, &bus_config, &shared).map(|mut s| {
-        tracing::info!(
-            "apprentice-daemon: {} ({} joints), IK at {} Hz, task loop at {} Hz",
-            model.name,
-            model.joint_count(),
-            config.ik_loop.rate_hz,
-            config.task_loop.rate_hz
-        );
-        s.run()
-    });
+    let service_result =
+        Service::new(&model, &config, classes, &bus_config, &shared).map(|mut s| {
+            tracing::info!(
+                "apprentice-daemon: {} ({} joints), IK at {} Hz, task loop at {} Hz",
+                model.name,
+                model.joint_count(),
+                config.ik_loop.rate_hz,
+                config.task_loop.rate_hz
+            );
+            s.run()
+        });
     if service_result.is_err() {
         shared.stop.store(true, Ordering::Relaxed);
     }

@@ -145,6 +145,35 @@ fn a_daemon_config_that_switches_a_safety_check_off_is_refused_with_key_and_rang
 }
 
 #[test]
+fn a_bad_task_file_is_refused_by_the_daemon_and_the_recorder_with_file_and_key() {
+    let prefix = unique_prefix("hostile_task");
+    let base = apprentice_daemon::tgp::pipeline::EMBEDDED_TASK_TOML;
+    let from = "gate_m = 0.06";
+    assert!(base.contains(from));
+    let bad = temp_file(
+        &prefix,
+        "task.toml",
+        &base.replacen(from, "gate_m = -1.0", 1),
+    );
+    let path = bad.to_str().unwrap();
+    for name in ["apprentice-daemon", "apprentice-recorder"] {
+        refused(
+            name,
+            &["--bus-prefix", &prefix, "--task-config", path],
+            &["--task-config", path, "gate_m"],
+        );
+    }
+    // A file that is not there.
+    let missing = format!("{path}.missing");
+    refused(
+        "apprentice-daemon",
+        &["--bus-prefix", &prefix, "--task-config", &missing],
+        &["--task-config", &missing],
+    );
+    let _ = std::fs::remove_file(&bad);
+}
+
+#[test]
 fn a_calibration_that_cannot_be_fitted_names_its_pairs_file() {
     let prefix = unique_prefix("hostile_calib");
     let header = "ext_x_m,ext_y_m,ext_z_m,base_x_m,base_y_m,base_z_m\n";

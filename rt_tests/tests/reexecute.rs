@@ -300,3 +300,44 @@ fn moves_holds_joint_goals_and_a_client_path_re_execute_bit_for_bit() {
     let _ = std::fs::remove_file(&mcap);
     let _ = std::fs::remove_file(&cfg);
 }
+
+#[test]
+fn a_run_on_its_own_task_file_records_it_and_re_executes_with_it() {
+    let _one = one_stack();
+    // The transfer at 13 cm instead of 27 cm: a plan the embedded task
+    // never makes, so a re-execution that fell back to the embedded file
+    // would differ at the first setpoint of the transfer.
+    let prefix = unique_prefix("reexec_task");
+    let cfg = config_file(&prefix, 50);
+    let base = apprentice_daemon::tgp::pipeline::EMBEDDED_TASK_TOML;
+    assert_eq!(
+        base.matches(", 0.27]").count(),
+        3,
+        "the three transfer waypoints"
+    );
+    let task = temp_file(&prefix, "task.toml", &base.replace(", 0.27]", ", 0.13]"));
+    let mcap = std::env::temp_dir().join(format!("{prefix}run.mcap"));
+    let (code, v) = cli_json(
+        &prefix,
+        &[
+            "demo",
+            "pick-place",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--task-config",
+            task.to_str().unwrap(),
+            "--record",
+            mcap.to_str().unwrap(),
+            "--timeout",
+            "90",
+        ],
+    );
+    println!("pick-place on its task file: exit {code:?} {v}");
+    assert_eq!(v["placed"], true, "{v}");
+    let r = reexecute(&prefix, &mcap);
+    assert_eq!(r["task_config_origin"], task.to_str().unwrap(), "{r}");
+    assert!(r["task"]["outputs"].as_u64().unwrap() > 400, "{r}");
+    for f in [&mcap, &task, &cfg] {
+        let _ = std::fs::remove_file(f);
+    }
+}

@@ -545,8 +545,9 @@ pub struct DaemonStatus {
     pub model_rejection_axis: i32,
     /// Reserved, zero.
     pub reserved: u32,
-    /// Speed and separation monitoring: the separation S between the flange
-    /// and the nearest tracked obstacle at the last IK cycle, m (infinite
+    /// Speed and separation monitoring: the separation S of the pair that
+    /// limits the speed most at the last IK cycle (a sphere of the robot's
+    /// body, the flange's or a link's, and a tracked obstacle), m (infinite
     /// when none is tracked).
     pub ssm_separation_m: f64,
     /// The protective separation distance S_p for that obstacle at the
@@ -555,8 +556,9 @@ pub struct DaemonStatus {
     /// Speed scale the monitor applied at the last IK cycle (1: none, 0:
     /// stopped).
     pub ssm_speed_scale: f64,
-    /// Smallest separation S seen while the arm was commanded to move,
-    /// since the daemon started, m.
+    /// Smallest separation S of any sphere of the body from any tracked
+    /// obstacle while the arm was commanded to move, since the daemon
+    /// started, m.
     pub ssm_min_separation_m: f64,
     /// Entries into a separation stop since the daemon started.
     pub ssm_stops: u64,

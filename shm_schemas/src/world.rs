@@ -122,8 +122,9 @@ pub struct WorldTruth {
     pub goal_base_p_m: [f64; 3],
     /// Flange position (FK of the measured joints), base frame, m.
     pub ee_base_p_m: [f64; 3],
-    /// Smallest separation (flange-to-obstacle-surface distance minus the
-    /// flange radius; negative: penetration) since start, m.
+    /// Smallest separation since start (over the robot's spheres, the
+    /// flange's and the links': a sphere's centre-to-obstacle-surface
+    /// distance minus its radius; negative: penetration), m.
     pub min_separation_m: f64,
     /// Number of obstacles.
     pub obstacle_count: u32,

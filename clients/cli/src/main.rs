@@ -374,6 +374,11 @@ struct UpArgs {
     /// Daemon configuration file.
     #[arg(long)]
     config: Option<std::path::PathBuf>,
+    /// Daemon task file (the pick-and-place scene's waypoints, the
+    /// tracker's classes, the MPC's terms; default: the embedded
+    /// config/task.toml).
+    #[arg(long)]
+    task_config: Option<std::path::PathBuf>,
     /// Run the daemon without SCHED_FIFO / mlockall.
     #[arg(long)]
     no_rt: bool,
@@ -747,6 +752,7 @@ fn up_options(prefix: Option<&str>, args: &UpArgs, quiet: bool) -> UpOptions {
         prefix: prefix.map(str::to_owned),
         robot: args.robot.clone(),
         config: args.config.clone(),
+        task_config: args.task_config.clone(),
         no_rt: args.no_rt,
         require_rt: args.require_rt,
         servo_args: Vec::new(),

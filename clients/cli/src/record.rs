@@ -247,6 +247,9 @@ impl RunRecording {
         if let Some(c) = &up.config {
             cmd.arg("--config").arg(c);
         }
+        if let Some(c) = &up.task_config {
+            cmd.arg("--task-config").arg(c);
+        }
         if create_services {
             cmd.arg("--create-services");
         }

@@ -21,6 +21,8 @@ pub struct UpOptions {
     pub robot: Option<String>,
     /// Daemon config file.
     pub config: Option<PathBuf>,
+    /// Daemon task file.
+    pub task_config: Option<PathBuf>,
     /// Pass `--no-rt` to the daemon.
     pub no_rt: bool,
     /// Pass `--require-rt` to the daemon.
@@ -176,6 +178,9 @@ impl Stack {
         }
         if let Some(c) = &opts.config {
             cmd.arg("--config").arg(c);
+        }
+        if let Some(c) = &opts.task_config {
+            cmd.arg("--task-config").arg(c);
         }
         if opts.no_rt {
             cmd.arg("--no-rt");

@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 
 use apprentice_daemon::config::{ConfigError as DaemonConfigError, DEFAULT_TOML, DaemonConfig};
 use apprentice_daemon::robot::{PANDA_URDF, RobotError, RobotModel, UR5_URDF};
+use apprentice_daemon::tgp::pipeline::{EMBEDDED_TASK_TOML, TaskConfig, TaskConfigError};
 use apprentice_recorder::bus::{self, BusError, BusOptions};
 use apprentice_recorder::catalog::{self, NoMatch};
 use apprentice_recorder::foxglove::{RobotInfo, RobotInfoError, SceneInfo};
@@ -79,6 +80,11 @@ struct Args {
     /// (default: the embedded config/daemon.toml).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// The daemon's task file of the run (its `--task-config`), stored in
+    /// the metadata for re-execution (default: the embedded
+    /// config/task.toml).
+    #[arg(long, value_name = "FILE")]
+    task_config: Option<PathBuf>,
     /// The sim-world scene of the run: table, object and obstacle sizes and
     /// colours for the scene view, stored in the metadata (default: the
     /// embedded config/world.toml).
@@ -138,6 +144,8 @@ enum AppError {
     DaemonConfig(#[from] DaemonConfigError),
     #[error("--world-config: {0}")]
     WorldConfig(#[from] WorldConfigError),
+    #[error("--task-config: {0}")]
+    TaskConfig(#[from] TaskConfigError),
     #[error("output {path}: {source}")]
     Output {
         path: String,
@@ -298,6 +306,16 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
             (p.display().to_string(), read("--config", p)?)
         }
     };
+    let task_config = match &args.task_config {
+        None => (
+            "<embedded config/task.toml>".to_owned(),
+            EMBEDDED_TASK_TOML.to_owned(),
+        ),
+        Some(p) => {
+            TaskConfig::from_file(p)?;
+            (p.display().to_string(), read("--task-config", p)?)
+        }
+    };
     let (world_origin, world_text) = match &args.world_config {
         None => (
             "<embedded config/world.toml>".to_owned(),
@@ -332,6 +350,7 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         command_line: std::env::args().collect(),
         robot: format!("{} ({})", args.robot, robot.model.name),
         daemon_config,
+        task_config,
         world_config: (world_origin, world_text),
         seeds: args.seed_info.clone(),
     };

@@ -66,6 +66,8 @@ pub struct MetaInputs {
     pub robot: String,
     /// Daemon configuration text and where it came from.
     pub daemon_config: (String, String),
+    /// The daemon's task file text and where it came from.
+    pub task_config: (String, String),
     /// Sim-world configuration text and where it came from.
     pub world_config: (String, String),
     /// `key=value` seeds.
@@ -100,6 +102,8 @@ pub fn records(inputs: &MetaInputs, clock: &ClockPair) -> Vec<(String, BTreeMap<
     let config = BTreeMap::from([
         (s("daemon_config_origin"), inputs.daemon_config.0.clone()),
         (s("daemon_config_toml"), inputs.daemon_config.1.clone()),
+        (s("task_config_origin"), inputs.task_config.0.clone()),
+        (s("task_config_toml"), inputs.task_config.1.clone()),
         (s("world_config_origin"), inputs.world_config.0.clone()),
         (s("world_config_toml"), inputs.world_config.1.clone()),
     ]);

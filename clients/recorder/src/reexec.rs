@@ -17,8 +17,9 @@
 //!   separation monitor) it took; its command must equal the recorded
 //!   `JointCommand`.
 //!
-//! The configuration and robot come from the recording's metadata
-//! (`apprentice.config`, the robot attachment). A recording must hold each
+//! The configuration, the task file and the robot come from the
+//! recording's metadata (`apprentice.config`, the robot attachment; a
+//! recording without a task file ran the embedded one). A recording must hold each
 //! loop's traces from its first cycle (the recorder started before the
 //! daemon, `--create-services`), without gaps; a sample a trace names must
 //! be in the file. At the end of a file, where the recorder stopped between
@@ -34,6 +35,7 @@ use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::RobotModel;
 use apprentice_daemon::safety::ModeRequest;
 use apprentice_daemon::task_loop::{TaskIo, TaskLoop, motion_from_trace};
+use apprentice_daemon::tgp::pipeline::TaskConfig;
 use mcap::records::Record;
 use serde::Serialize;
 use shm_schemas::{
@@ -192,6 +194,8 @@ pub struct ReexecReport {
     pub file: String,
     /// Where the daemon's configuration came from (as recorded).
     pub daemon_config_origin: String,
+    /// Where the daemon's task file came from (as recorded).
+    pub task_config_origin: String,
     /// The robot (as recorded).
     pub robot: String,
     /// The task loop.
@@ -550,9 +554,10 @@ fn reexec_task(
     x: &Inputs,
     model: &RobotModel,
     config: &DaemonConfig,
+    task_config: &TaskConfig,
 ) -> Result<LoopReport, ReexecError> {
     let s = Service::TraceTask;
-    let mut task = TaskLoop::new(model, config);
+    let mut task = TaskLoop::new(model, config, task_config);
     let board = MotionBoard::default();
     let mut tally = Tally::new(s, x.setpoints.len());
     for (i, t) in x.task.iter().enumerate() {
@@ -779,9 +784,23 @@ impl IkIo for ReplayIkIo<'_> {
     fn send_trace(&mut self, _trace: &IkCycleTrace) {}
 }
 
-/// The daemon configuration, robot spec and robot URDF of a recording.
-fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), ReexecError> {
+/// What a recording says about the run it recorded.
+struct RunMetadata {
+    /// The daemon configuration: where it came from, its TOML text.
+    daemon_config: (String, String),
+    /// The daemon's task file (recordings made before 2026-12-24 have
+    /// none: their daemons ran the embedded one).
+    task_config: Option<(String, String)>,
+    /// The robot spec as the recorder wrote it, "spec (model name)".
+    robot: String,
+    /// The attached URDF.
+    urdf: Option<String>,
+}
+
+/// The daemon configuration, task file, robot spec and URDF of a recording.
+fn metadata(buf: &[u8]) -> Result<RunMetadata, ReexecError> {
     let mut config: Option<(String, String)> = None;
+    let mut task_config: Option<(String, String)> = None;
     let mut robot: Option<String> = None;
     let mut urdf: Option<String> = None;
     // Damage is reported by the message read (`Inputs::read`); here the
@@ -790,12 +809,14 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
     let end = crate::walk::walk(buf, |record, _| {
         match record {
             Record::Metadata(m) if m.name == "apprentice.config" => {
-                if let (Some(o), Some(t)) = (
-                    m.metadata.get("daemon_config_origin"),
-                    m.metadata.get("daemon_config_toml"),
-                ) {
-                    config = Some((o.clone(), t.clone()));
-                }
+                let pair = |origin: &str, toml: &str| {
+                    m.metadata
+                        .get(origin)
+                        .zip(m.metadata.get(toml))
+                        .map(|(o, t)| (o.clone(), t.clone()))
+                };
+                config = pair("daemon_config_origin", "daemon_config_toml");
+                task_config = pair("task_config_origin", "task_config_toml");
             }
             Record::Metadata(m) if m.name == "apprentice.recorder" => {
                 robot = m.metadata.get("robot").cloned();
@@ -813,7 +834,7 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
         Ok(FileEnd::Damaged { at, reason }) => format!("; the file is damaged {at}: {reason}"),
         _ => String::new(),
     };
-    let (origin, text) = config.ok_or_else(|| ReexecError::Metadata {
+    let daemon_config = config.ok_or_else(|| ReexecError::Metadata {
         what: "apprentice.config metadata",
         reason: format!("missing (daemon_config_origin, daemon_config_toml){damage}"),
     })?;
@@ -821,7 +842,12 @@ fn metadata(buf: &[u8]) -> Result<(String, String, String, Option<String>), Reex
         what: "apprentice.recorder metadata",
         reason: format!("no robot{damage}"),
     })?;
-    Ok((origin, text, robot, urdf))
+    Ok(RunMetadata {
+        daemon_config,
+        task_config,
+        robot,
+        urdf,
+    })
 }
 
 /// Re-executes the recording `buf` (the file `name`) with its recorded
@@ -836,9 +862,14 @@ pub fn reexecute(
     buf: &[u8],
     config: Option<(String, String)>,
 ) -> Result<ReexecReport, ReexecError> {
-    let (origin, text, robot, urdf) = metadata(buf)?;
+    let RunMetadata {
+        daemon_config,
+        task_config,
+        robot,
+        urdf,
+    } = metadata(buf)?;
     let given = config.is_some();
-    let (origin, text) = config.unwrap_or((origin, text));
+    let (origin, text) = config.unwrap_or(daemon_config);
     let config = DaemonConfig::from_toml(&text, &origin).map_err(|e| ReexecError::Metadata {
         what: "daemon configuration",
         reason: e.to_string(),
@@ -871,9 +902,25 @@ pub fn reexecute(
         what: "robot",
         reason: format!("{robot}: {e}"),
     })?;
+    let (task_origin, task_config) = match task_config {
+        Some((origin, text)) => {
+            let parsed = TaskConfig::parse(&text, &origin).map_err(|e| ReexecError::Metadata {
+                what: "task file",
+                reason: e.to_string(),
+            })?;
+            (origin, parsed)
+        }
+        None => (
+            "<embedded config/task.toml> (the recording names none)".to_owned(),
+            TaskConfig::embedded().map_err(|e| ReexecError::Metadata {
+                what: "task file",
+                reason: e.to_string(),
+            })?,
+        ),
+    };
     let mut x = Inputs::read(buf)?;
     let file_end = x.file_end.take().unwrap_or(FileEnd::Complete);
-    let task = reexec_task(&x, &model, &config)?;
+    let task = reexec_task(&x, &model, &config, &task_config)?;
     let ik = reexec_ik(&x, &model, &config)?;
     let identical = task.first_difference.is_none()
         && ik.first_difference.is_none()
@@ -882,6 +929,7 @@ pub fn reexecute(
     Ok(ReexecReport {
         file: name.to_owned(),
         daemon_config_origin: origin,
+        task_config_origin: task_origin,
         robot,
         task,
         ik,

@@ -175,9 +175,10 @@ fn print_summary(s: &ReplaySummary) {
 
 fn print_reexec(r: &reexec::ReexecReport) {
     eprintln!(
-        "apprentice-replay: re-executed {} ({}, robot {}): {}",
+        "apprentice-replay: re-executed {} ({}, task {}, robot {}): {}",
         r.file,
         r.daemon_config_origin,
+        r.task_config_origin,
         r.robot,
         if r.identical {
             "every output identical"

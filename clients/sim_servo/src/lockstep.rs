@@ -68,7 +68,8 @@ mod tests {
         let config = DaemonConfig::embedded();
         let model = RobotModel::load(&config.robot).unwrap();
         let servo = default_servo(&model, &PANDA_READY_RAD).unwrap();
-        let mut s = Lockstep::new(&model, &config, servo, 1_000_000_000).unwrap();
+        let task = apprentice_daemon::tgp::pipeline::TaskConfig::embedded().unwrap();
+        let mut s = Lockstep::new(&model, &config, &task, servo, 1_000_000_000).unwrap();
         for _ in 0..5 {
             s.step();
         }

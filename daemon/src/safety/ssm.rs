@@ -2,11 +2,12 @@
 //! loop: the layer that holds when planning fails.
 //!
 //! Every IK cycle, for each tracked obstacle `j` (an upright cylinder on the
-//! table, from the task loop's Kalman tracks) and the flange (a sphere of
-//! `robot_radius_m` at the commanded position `p`, moving with the IK's
-//! candidate velocity `v`), the monitor compares the separation `S_j`
-//! (distance between the two surfaces) with the protective separation
-//! distance
+//! table, from the task loop's Kalman tracks) and each sphere of the
+//! robot's body ([`crate::robot::body`]: the flange's, of `robot_radius_m`,
+//! and those along the links, of `link_radius_m`; at the last command,
+//! each moving with its own candidate velocity `v`), the monitor compares
+//! the separation `S_j` (distance between the two surfaces) with the
+//! protective separation distance
 //!
 //! ```text
 //! S_p = S_h + S_r + S_s + C + Z_d + Z_r
@@ -19,7 +20,7 @@
 //!   (ISO 13855: 1.6 m/s walking, 2.0 m/s hand-arm), times `|n_xy|`, the
 //!   horizontal part of the separation direction `n` (a column slides on
 //!   the table; it cannot rise to a flange above its top).
-//! - `v_r = max(0, -v . n)`: the flange's speed towards the obstacle.
+//! - `v_r = max(0, -v . n)`: the sphere's speed towards the obstacle.
 //! - `T_r`: reaction time, measured per track: the age of its newest camera
 //!   measurement (camera latency + task loop delay, and the time it has
 //!   coasted unseen) + one IK period + the drive's latency. A track the
@@ -30,13 +31,13 @@
 //!   velocity sigma grows past `measured_velocity_sigma_max_m_s`. The
 //!   tracker drops it after `loss_frames`. A track that vanished under the
 //!   arm (the top-down camera cannot see there) is held as hidden, and
-//!   placed at its worst: its axis right under the flange. Its separation
-//!   is the flange's height above its top (negative at or below the top:
-//!   a stop); a column cannot rise, so only the flange's own downward
+//!   placed at its worst: its axis right under each sphere. Its separation
+//!   is the sphere's height above its top (negative at or below the top:
+//!   a stop); a column cannot rise, so only the sphere's own downward
 //!   speed enters its `S_p`.
 //! - `T_s = max_i |qd_i| / a_joint`: the controlled stop decelerates every
 //!   joint with one scale at the joint acceleration limit
-//!   ([`crate::ik_loop`]), so the flange's speed falls linearly to zero
+//!   ([`crate::ik_loop`]), so every sphere's speed falls linearly to zero
 //!   and it travels `v_r T_s / 2` towards the obstacle.
 //! - `C` (intrusion distance), `Z_d = sensing_uncertainty_m + k sigma_p`
 //!   (the track's position uncertainty) and `Z_r` (the robot's position
@@ -44,7 +45,7 @@
 //!
 //! Scaling the commanded velocity by `s` scales `v_r` and `T_s`, so `S_p`
 //! is a quadratic in `s`; the monitor takes the largest `s` in `[0, 1]`
-//! with `S_p(s) <= S_j` for every obstacle. When even `s = 0` does not
+//! with `S_p(s) <= S_j` for every pair of sphere and obstacle. When even `s = 0` does not
 //! satisfy it (`S_j < S_p(0)`), the arm is brought to a separation stop: a
 //! monitored standstill (stop category 2). No motion is let through in the
 //! stop, not even one away from the obstacle: a retreat was tried and, in

@@ -77,7 +77,9 @@ impl ArmWorld {
         let model = RobotModel::load(&config.robot).map_err(|e| world(e.to_string()))?;
         let servo = apprentice_sim_servo::lockstep::default_servo(&model, &PANDA_READY_RAD)
             .map_err(|e| world(e.to_string()))?;
-        let mut stack = Lockstep::new(&model, &config, servo, 1_000_000_000)
+        let task = apprentice_daemon::tgp::pipeline::TaskConfig::embedded()
+            .map_err(|e| world(e.to_string()))?;
+        let mut stack = Lockstep::new(&model, &config, &task, servo, 1_000_000_000)
             .map_err(|e| world(e.to_string()))?;
         // Out of Starting: the first joint states.
         for _ in 0..5 {
