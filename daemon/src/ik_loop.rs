@@ -103,7 +103,7 @@ pub struct CycleReport {
     pub mode: DaemonMode,
     /// [`safety_flags`] raised this cycle.
     pub safety_flags: u32,
-    /// [`ik_flags`] of this cycle's IK step (0 when holding).
+    /// [`shm_schemas::ik_flags`] of this cycle's IK step (0 when holding).
     pub ik_flags: u32,
     /// Newest measured joint positions, rad.
     pub q_measured_rad: [f64; MAX_JOINTS],
