@@ -356,3 +356,164 @@ impl DualActiveSet {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// QPs solved by quadprog (scripts/goldens/active_set_goldens.py).
+    const GOLDEN: &str = include_str!("../../../tests/data/active_set_qps.json");
+
+    fn floats(v: &serde_json::Value) -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn the_dual_active_set_solver_matches_quadprog_on_the_mpcs_qp_shapes() {
+        let golden: serde_json::Value = serde_json::from_str(GOLDEN).unwrap();
+        let band = golden["band"].as_u64().unwrap() as usize;
+        let cases = golden["cases"].as_array().unwrap();
+        assert_eq!(cases.len(), 32);
+        let mut worst_x = 0.0f64;
+        let mut active_rows = 0;
+        for (k, c) in cases.iter().enumerate() {
+            let n = c["n"].as_u64().unwrap() as usize;
+            let mut g = vec![0.0; n * n];
+            for (col, entries) in c["g_lower_band"].as_array().unwrap().iter().enumerate() {
+                for (d, v) in floats(entries).into_iter().enumerate() {
+                    g[col * n + col + d] = v;
+                    g[(col + d) * n + col] = v;
+                }
+            }
+            let grad = floats(&c["gradient"]);
+            let rows: Vec<SparseRow> = c["rows"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| {
+                    let mut row = SparseRow::default();
+                    let index = r["index"].as_array().unwrap();
+                    for (i, v) in index.iter().zip(floats(&r["value"])) {
+                        row.push(i.as_u64().unwrap() as usize, v);
+                    }
+                    row.b = r["b"].as_f64().unwrap();
+                    row
+                })
+                .collect();
+            let mut qp = DualActiveSet::new(n, rows.len());
+            qp.factor(&g, band).unwrap();
+            let mut x = vec![0.0; n];
+            qp.solve(&grad, &rows, &mut x, 500)
+                .unwrap_or_else(|e| panic!("case {k}: {e:?}"));
+            let want = floats(&c["x"]);
+            let dx = x
+                .iter()
+                .zip(&want)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(dx < 1e-9, "case {k}: |x - x_quadprog| = {dx}");
+            worst_x = worst_x.max(dx);
+            // The same active set, with the same multipliers.
+            let mut active: Vec<(usize, f64)> = qp
+                .active
+                .iter()
+                .copied()
+                .zip(qp.u.iter().copied())
+                .collect();
+            active.sort_by_key(|a| a.0);
+            let want_active: Vec<usize> = c["active"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|i| i.as_u64().unwrap() as usize)
+                .collect();
+            let got: Vec<usize> = active.iter().map(|a| a.0).collect();
+            assert_eq!(got, want_active, "case {k}: active rows");
+            for ((_, u), w) in active.iter().zip(floats(&c["multipliers"])) {
+                assert!(
+                    (u - w).abs() < 1e-8 * (1.0 + w.abs()),
+                    "case {k}: multiplier {u} vs {w}"
+                );
+            }
+            active_rows += got.len();
+        }
+        assert!(active_rows > 100, "{active_rows} active rows in all");
+        println!("32 QPs: max |x - x_quadprog| {worst_x:.2e}, {active_rows} active rows");
+    }
+
+    /// Random banded positive-definite QPs with sparse rows: the dual
+    /// active-set solution satisfies the KKT conditions.
+    #[test]
+    fn dual_active_set_solutions_satisfy_the_kkt_conditions() {
+        let mut seed = 12345u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let (n, band) = (12, 3);
+        let mut qp = DualActiveSet::new(n, 60);
+        let mut solved = 0;
+        for _ in 0..200 {
+            // G = B B^T + I with B banded lower: banded, positive definite.
+            let mut bm = vec![0.0; n * n];
+            for c in 0..n {
+                for r in c..n.min(c + 2) {
+                    bm[c * n + r] = rnd();
+                }
+            }
+            let mut g = vec![0.0; n * n];
+            for c in 0..n {
+                for r in 0..n {
+                    let mut v = if r == c { 1.0 } else { 0.0 };
+                    for k in 0..n {
+                        v += bm[k * n + r] * bm[k * n + c];
+                    }
+                    g[c * n + r] = v;
+                }
+            }
+            let grad: Vec<f64> = (0..n).map(|_| 3.0 * rnd()).collect();
+            // Rows through a point near 0, so the QP is feasible.
+            let rows: Vec<SparseRow> = (0..40)
+                .map(|_| {
+                    let mut row = SparseRow::default();
+                    let i = ((rnd() + 1.0) * 0.5 * (n - 2) as f64) as usize;
+                    row.push(i, rnd());
+                    row.push(i + 1, rnd());
+                    row.b = 0.2 * (rnd() + 1.0);
+                    row
+                })
+                .collect();
+            qp.factor(&g, band).unwrap();
+            let mut x = vec![0.0; n];
+            if qp.solve(&grad, &rows, &mut x, 200).is_err() {
+                continue;
+            }
+            solved += 1;
+            // Primal feasibility.
+            for row in &rows {
+                assert!(row.dot(&x) <= row.b + 1e-9);
+            }
+            // Stationarity G x + g + sum u_i a_i = 0 with u >= 0 on active
+            // rows, which hold with equality.
+            let mut res: Vec<f64> = (0..n)
+                .map(|r| (0..n).map(|c| g[c * n + r] * x[c]).sum::<f64>() + grad[r])
+                .collect();
+            for (k, &i) in qp.active.iter().enumerate() {
+                let u = qp.u[k];
+                assert!(u >= -1e-9, "negative multiplier {u}");
+                assert!((rows[i].dot(&x) - rows[i].b).abs() < 1e-9);
+                for m in 0..rows[i].len {
+                    res[rows[i].index[m]] += u * rows[i].value[m];
+                }
+            }
+            let worst = res.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(worst < 1e-8, "stationarity residual {worst}");
+        }
+        assert!(solved > 150, "only {solved} solved");
+    }
+}
