@@ -23,7 +23,7 @@ use crate::rt::alloc_counter::{
 use crate::rt::monotonic_ns;
 use crate::safety;
 use crate::tgp::pipeline::{ModelError, ModelScratch, TaskConfig, TaskGenerator, TaskStatus};
-use crate::tgp::{MinJerkMotion, MotionLimits};
+use crate::tgp::{MinJerkMotion, MotionLimits, MotionSample};
 
 /// The inputs and effects of one task cycle.
 pub trait TaskIo {
@@ -180,7 +180,10 @@ impl TaskLoop {
         self.period_ns
     }
 
-    /// One task cycle at `now` (ns).
+    /// One task cycle at `now` (ns), in its phases: [`Self::ingest`]
+    /// (frames, joint state, models), [`Self::start_newest_motion`],
+    /// [`Self::advance`] (the active motion's sample), [`Self::emit`] (its
+    /// setpoint and arrival), [`Self::publish_tracks`].
     ///
     /// # Real-time
     /// Soft-RT: the pipeline's step and the path playback are counted by
@@ -188,6 +191,182 @@ impl TaskLoop {
     /// tests/path_playback_alloc.rs); models and motion starts are handled
     /// at the cycle boundary as before.
     pub fn step(&mut self, now: u64, io: &mut impl TaskIo) {
+        let mode = io.mode();
+        let fault_word = io.fault_word();
+        // The IK loop slows the arm near obstacles (separation monitor):
+        // the references slow down with it, so the arm is not left behind
+        // (a task would skip its grasp; a motion would time out).
+        let speed_scale = io.speed_scale().clamp(0.0, 1.0);
+        let measured_pose = self.ingest(now, io);
+        self.start_newest_motion(now, io, mode, fault_word, measured_pose);
+        if let Some((sample, source_frame_stamp_ns)) =
+            self.advance(now, io, mode, fault_word, speed_scale, measured_pose)
+        {
+            self.emit(now, io, &sample, source_frame_stamp_ns, measured_pose);
+        }
+        self.publish_tracks(now, io);
+    }
+
+    /// Ingest: camera frames into the pipeline (the perception watch
+    /// notes their age), the newest joint state, task models at the cycle
+    /// boundary. Returns the measured flange pose.
+    fn ingest(&mut self, now: u64, io: &mut impl TaskIo) -> Option<Isometry3<f64>> {
+        let Self {
+            model,
+            measured,
+            active,
+            generator,
+            frame_errors,
+            perception,
+            pending_model,
+            models,
+            ..
+        } = self;
+        let model = &*model;
+        let n = model.joint_count();
+        if let Some((g, _, _)) = generator.as_mut() {
+            // Frames keep the tracks current even between tasks.
+            io.for_each_camera_frame(|header, pixels| {
+                if !perception.arrived(header, now) {
+                    // Too old to fuse: the filter would take an old
+                    // measurement for a new one.
+                    return;
+                }
+                if count_allocations_in(|| g.on_frame(header, pixels)).is_err() {
+                    *frame_errors += 1;
+                } else {
+                    perception.fused(header, now);
+                }
+            });
+        }
+        if let Some(js) = io.newest_joint_state()
+            && js.joint_count as usize == n
+            && js.q_rad[..n].iter().all(|v| v.is_finite())
+        {
+            let mut q = JointVector::zeros();
+            q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
+            *measured = Some(q);
+        }
+        // Task models, at the cycle boundary (before this cycle's motion
+        // requests: a task started now runs on the newest model).
+        let task_busy = active.as_ref().is_some_and(|a| {
+            matches!(a.request.goal, MotionGoal::Task) && a.state == MotionState::Moving
+        });
+        if handle_models(io, generator, pending_model, models, task_busy) {
+            io.publish_models(models);
+        }
+        measured.map(|q| model.fk(&q))
+    }
+
+    /// Start: the newest motion request replaces the active motion (an
+    /// unfinished one is cancelled) and is planned from where the
+    /// reference is.
+    fn start_newest_motion(
+        &mut self,
+        now: u64,
+        io: &mut impl TaskIo,
+        mode: DaemonMode,
+        fault_word: u64,
+        measured_pose: Option<Isometry3<f64>>,
+    ) {
+        let Self {
+            model,
+            limits,
+            period_ns,
+            measured,
+            active,
+            last_setpoint,
+            generator,
+            active_path,
+            ..
+        } = self;
+        let model = &*model;
+        let limits = &*limits;
+        let period_ns = *period_ns;
+        // Newest motion request wins; an unfinished older one is cancelled.
+        let mut newest = None;
+        while let Some(r) = io.pop_motion() {
+            if let Some(old) = newest.replace(r) {
+                io.board()
+                    .set(old.id, MotionState::Failed, ErrorCode::Cancelled);
+            }
+        }
+        if let Some(request) = newest {
+            if let Some(a) = &active
+                && a.state == MotionState::Moving
+            {
+                io.board()
+                    .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
+            }
+            // Start where the reference is, so the stream stays continuous.
+            let start = match (*last_setpoint, measured_pose) {
+                (Some((stamp, pose)), _)
+                    if mode == DaemonMode::Tracking
+                        && now.saturating_sub(stamp) < 3 * period_ns =>
+                {
+                    Some(pose)
+                }
+                (_, Some(pose)) => Some(pose),
+                _ => None,
+            };
+            let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
+            let path_ok = match request.goal {
+                MotionGoal::Path { path_id, .. } => io.take_path(active_path, path_id),
+                _ => true,
+            };
+            match (start, *measured) {
+                _ if !path_ok => {
+                    io.board()
+                        .set(request.id, MotionState::Failed, ErrorCode::Internal);
+                    *active = None;
+                }
+                (Some(start), Some(q_now)) => {
+                    let first = first_pose(active_path);
+                    let (motion, mut goal) = plan(
+                        model, &request, &start, &q_now, now, limits, task_start, &first,
+                    );
+                    if matches!(request.goal, MotionGoal::Path { .. }) {
+                        // Arrival is at the path's end.
+                        goal = last_pose(active_path);
+                    }
+                    io.board().set_goal(&goal.translation.vector);
+                    io.board()
+                        .set(request.id, MotionState::Moving, ErrorCode::Ok);
+                    *active = Some(ActiveMotion {
+                        id: request.id,
+                        request,
+                        motion,
+                        goal,
+                        state: MotionState::Moving,
+                        need_replan: false,
+                        // SYNC: Relaxed, see `Shared::faults`.
+                        faults_at_start: fault_word >> 8,
+                        task_running: false,
+                        path_start_ns: None,
+                        path_end_ns: None,
+                    });
+                }
+                _ => io
+                    .board()
+                    .set(request.id, MotionState::Failed, ErrorCode::NotReady),
+            }
+        }
+    }
+
+    /// Advance: the active motion through the IK loop's mode and faults,
+    /// the perception watchdog, a re-plan, the speed scale, then its
+    /// sample for `now` (the task pipeline's step, a path's playback).
+    /// Returns the sample to send and the camera frame it reflects, or
+    /// `None` when no setpoint goes out this cycle.
+    fn advance(
+        &mut self,
+        now: u64,
+        io: &mut impl TaskIo,
+        mode: DaemonMode,
+        fault_word: u64,
+        speed_scale: f64,
+        measured_pose: Option<Isometry3<f64>>,
+    ) -> Option<(MotionSample, u64)> {
         let Self {
             model,
             config: t,
@@ -198,378 +377,292 @@ impl TaskLoop {
             last_setpoint,
             seq,
             generator,
-            frame_errors,
             perception,
             warned_task_heap,
-            pending_model,
             active_path,
-            models,
-            tracks,
+            ..
         } = self;
         let model = &*model;
         let limits = &*limits;
         let period_ns = *period_ns;
         let n = model.joint_count();
-        let mode = io.mode();
-        let fault_word = io.fault_word();
-        // The IK loop slows the arm near obstacles (separation monitor):
-        // the references slow down with it, so the arm is not left behind
-        // (a task would skip its grasp; a motion would time out).
-        let speed_scale = io.speed_scale().clamp(0.0, 1.0);
-        'cycle: {
-            if let Some((g, _, _)) = generator.as_mut() {
-                // Frames keep the tracks current even between tasks.
-                io.for_each_camera_frame(|header, pixels| {
-                    if !perception.arrived(header, now) {
-                        // Too old to fuse: the filter would take an old
-                        // measurement for a new one.
-                        return;
-                    }
-                    if count_allocations_in(|| g.on_frame(header, pixels)).is_err() {
-                        *frame_errors += 1;
-                    } else {
-                        perception.fused(header, now);
-                    }
-                });
-            }
-            if let Some(js) = io.newest_joint_state()
-                && js.joint_count as usize == n
-                && js.q_rad[..n].iter().all(|v| v.is_finite())
-            {
-                let mut q = JointVector::zeros();
-                q.as_mut_slice()[..n].copy_from_slice(&js.q_rad[..n]);
-                *measured = Some(q);
-            }
-            // Task models, at the cycle boundary (before this cycle's motion
-            // requests: a task started now runs on the newest model).
-            let task_busy = active.as_ref().is_some_and(|a| {
-                matches!(a.request.goal, MotionGoal::Task) && a.state == MotionState::Moving
+        let a = active.as_mut()?;
+        let fault =
+            (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start).then(|| {
+                ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal)
             });
-            if handle_models(io, generator, pending_model, models, task_busy) {
-                io.publish_models(models);
-            }
-            let measured_pose = measured.map(|q| model.fk(&q));
-
-            // Newest motion request wins; an unfinished older one is cancelled.
-            let mut newest = None;
-            while let Some(r) = io.pop_motion() {
-                if let Some(old) = newest.replace(r) {
-                    io.board()
-                        .set(old.id, MotionState::Failed, ErrorCode::Cancelled);
+        let mode = if fault.is_some() {
+            DaemonMode::FaultHold
+        } else {
+            mode
+        };
+        match mode {
+            DaemonMode::EStop | DaemonMode::FaultHold => {
+                if a.state == MotionState::Moving {
+                    let why = match (mode, fault) {
+                        (DaemonMode::EStop, _) => ErrorCode::Cancelled,
+                        (_, Some(code)) => code,
+                        _ => ErrorCode::JointStateStale,
+                    };
+                    io.board().set(a.id, MotionState::Failed, why);
                 }
-            }
-            if let Some(request) = newest {
-                if let Some(a) = &active
-                    && a.state == MotionState::Moving
-                {
-                    io.board()
-                        .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
-                }
-                // Start where the reference is, so the stream stays continuous.
-                let start = match (*last_setpoint, measured_pose) {
-                    (Some((stamp, pose)), _)
-                        if mode == DaemonMode::Tracking
-                            && now.saturating_sub(stamp) < 3 * period_ns =>
-                    {
-                        Some(pose)
-                    }
-                    (_, Some(pose)) => Some(pose),
-                    _ => None,
-                };
-                let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
-                let path_ok = match request.goal {
-                    MotionGoal::Path { path_id, .. } => io.take_path(active_path, path_id),
-                    _ => true,
-                };
-                match (start, *measured) {
-                    _ if !path_ok => {
-                        io.board()
-                            .set(request.id, MotionState::Failed, ErrorCode::Internal);
-                        *active = None;
-                    }
-                    (Some(start), Some(q_now)) => {
-                        let first = first_pose(active_path);
-                        let (motion, mut goal) = plan(
-                            model, &request, &start, &q_now, now, limits, task_start, &first,
-                        );
-                        if matches!(request.goal, MotionGoal::Path { .. }) {
-                            // Arrival is at the path's end.
-                            goal = last_pose(active_path);
-                        }
-                        io.board().set_goal(&goal.translation.vector);
-                        io.board()
-                            .set(request.id, MotionState::Moving, ErrorCode::Ok);
-                        *active = Some(ActiveMotion {
-                            id: request.id,
-                            request,
-                            motion,
-                            goal,
-                            state: MotionState::Moving,
-                            need_replan: false,
-                            // SYNC: Relaxed, see `Shared::faults`.
-                            faults_at_start: fault_word >> 8,
-                            task_running: false,
-                            path_start_ns: None,
-                            path_end_ns: None,
-                        });
-                    }
-                    _ => io
-                        .board()
-                        .set(request.id, MotionState::Failed, ErrorCode::NotReady),
-                }
-            }
-
-            let Some(a) = active.as_mut() else {
-                break 'cycle;
-            };
-            let fault = (a.state == MotionState::Moving && fault_word >> 8 > a.faults_at_start)
-                .then(|| {
-                    ErrorCode::from_u32((fault_word & 0xff) as u32).unwrap_or(ErrorCode::Internal)
-                });
-            let mode = if fault.is_some() {
-                DaemonMode::FaultHold
-            } else {
-                mode
-            };
-            match mode {
-                DaemonMode::EStop | DaemonMode::FaultHold => {
-                    if a.state == MotionState::Moving {
-                        let why = match (mode, fault) {
-                            (DaemonMode::EStop, _) => ErrorCode::Cancelled,
-                            (_, Some(code)) => code,
-                            _ => ErrorCode::JointStateStale,
-                        };
-                        io.board().set(a.id, MotionState::Failed, why);
-                    }
-                    *active = None;
-                    *last_setpoint = None;
-                    break 'cycle;
-                }
-                DaemonMode::Hold | DaemonMode::Starting => {
-                    if (a.task_running || a.path_start_ns.is_some())
-                        && a.state == MotionState::Moving
-                    {
-                        // The pipeline follows time along its nominal; it is
-                        // not paused: a held task ends here.
-                        io.board()
-                            .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
-                        *active = None;
-                        break 'cycle;
-                    }
-                    a.need_replan = true;
-                    break 'cycle;
-                }
-                DaemonMode::Idle | DaemonMode::Tracking => {}
-            }
-            // A task plans around obstacles it sees: once the newest frame
-            // is older than the bound (or none came), it does not go on
-            // blind. A protective stop: the IK loop stops and holds until
-            // an explicit resume.
-            if matches!(a.request.goal, MotionGoal::Task)
-                && a.state == MotionState::Moving
-                && !perception.fresh(now)
-            {
-                io.board()
-                    .set(a.id, MotionState::Failed, ErrorCode::PerceptionStale);
-                // The IK loop takes the stop whatever the pose; it carries
-                // the last one for readers of the stream.
-                let pose = last_setpoint
-                    .map(|(_, p)| p)
-                    .or(measured_pose)
-                    .unwrap_or_else(Isometry3::identity);
-                let (p, quat) = pose_to_arrays(&pose);
-                *seq += 1;
-                let stop = TaskSetpoint {
-                    stamp_ns: now,
-                    seq: *seq,
-                    motion_id: a.id,
-                    valid_for_ns: period_ns,
-                    base_p_ee_m: p,
-                    base_quat_ee_xyzw: quat,
-                    joint_count: n as u32,
-                    flags: setpoint_flags::PERCEPTION_STALE,
-                    ..TaskSetpoint::default()
-                };
-                io.send_setpoint(&stop);
                 *active = None;
                 *last_setpoint = None;
-                break 'cycle;
+                return None;
             }
-            if a.need_replan {
-                if let (Some(start), Some(q_now)) = (measured_pose, *measured) {
-                    let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
-                    let first = first_pose(active_path);
-                    let (motion, _) = plan(
-                        model, &a.request, &start, &q_now, now, limits, task_start, &first,
-                    );
-                    a.motion = motion;
-                    a.need_replan = false;
-                } else {
-                    break 'cycle;
+            DaemonMode::Hold | DaemonMode::Starting => {
+                if (a.task_running || a.path_start_ns.is_some()) && a.state == MotionState::Moving {
+                    // The pipeline follows time along its nominal; it is
+                    // not paused: a held task ends here.
+                    io.board()
+                        .set(a.id, MotionState::Failed, ErrorCode::Cancelled);
+                    *active = None;
+                    return None;
                 }
+                a.need_replan = true;
+                return None;
             }
-            if speed_scale < 1.0 && a.state == MotionState::Moving {
-                let lag_ns = ((1.0 - speed_scale) * period_ns as f64) as u64;
-                a.motion.delay(lag_ns);
-                if let Some(t0) = a.path_start_ns.as_mut() {
-                    *t0 = t0.saturating_add(lag_ns);
-                }
-                if let Some(t1) = a.path_end_ns.as_mut() {
-                    *t1 = t1.saturating_add(lag_ns);
-                }
-            }
-            if let Some((g, _, _)) = generator.as_mut() {
-                g.set_progress_scale(speed_scale);
-            }
-            let mut sample = a.motion.sample(model, now);
-            if matches!(a.request.goal, MotionGoal::Path { .. }) {
-                match a.path_start_ns {
-                    None => {
-                        let first = first_pose(active_path);
-                        let there = measured_pose.is_some_and(|p| {
-                            safety::position_error_m(
-                                &p.translation.vector,
-                                &first.translation.vector,
-                            ) <= PATH_START_TOLERANCE_M
-                                && safety::orientation_error_rad(&p.rotation, &first.rotation)
-                                    <= PATH_START_TOLERANCE_RAD
-                        });
-                        if sample.finished && there {
-                            a.path_start_ns = Some(now);
-                            let duration_s = crate::tgp::path::path_duration_s(active_path);
-                            a.path_end_ns = Some(now.saturating_add((duration_s * 1e9) as u64));
-                        } else if sample.finished
-                            && a.state == MotionState::Moving
-                            && now
-                                > a.motion_end_ns()
-                                    .saturating_add((t.arrival_timeout_s * 1e9) as u64)
-                        {
-                            a.state = MotionState::Failed;
-                            io.board()
-                                .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
-                        }
-                        // Approaching: the path's end is not reached yet.
-                        sample.finished = false;
-                    }
-                    Some(t0) => {
-                        // Counted like the pipeline's step
-                        // (tests/path_playback_alloc.rs: never the heap).
-                        let ps = count_allocations_in(|| {
-                            crate::tgp::path::sample_path(
-                                active_path,
-                                now.saturating_sub(t0) as f64 * 1e-9,
-                            )
-                        });
-                        sample.base_t_ee = ps.base_t_ee;
-                        sample.base_v_ee_m_s = ps.base_v_ee_m_s;
-                        sample.base_w_ee_rad_s = ps.base_w_ee_rad_s;
-                        sample.finished = ps.finished;
-                    }
-                }
-            }
-            // The camera frame the setpoint reflects (task pipeline only).
-            let mut source_frame_stamp_ns = 0;
-            if matches!(a.request.goal, MotionGoal::Task)
-                && let Some((g, start_tol, _)) = generator.as_mut()
-            {
-                if !a.task_running
-                    && sample.finished
-                    && let Some(pose) = measured_pose
-                    && (pose.translation.vector - g.nominal()[0]).norm() <= *start_tol
-                    && g.start(now, pose.translation.vector).is_ok()
-                {
-                    a.task_running = true;
-                }
-                if a.task_running {
-                    let out = count_allocations_in(|| g.step(now));
-                    let heap = task_step_heap_allocations();
-                    if heap != *warned_task_heap {
-                        // Rare by construction (tests/task_step_alloc.rs);
-                        // logged once per new count, outside the step.
-                        let bytes = last_task_step_heap_allocation().map_or(0, |(_, b)| b);
-                        tracing::error!(
-                            "task steps reached the heap: {heap} allocation(s) so far, the newest {bytes} bytes"
-                        );
-                        *warned_task_heap = heap;
-                    }
-                    source_frame_stamp_ns = g.fused_frame_stamp_ns();
-                    sample.base_t_ee =
-                        Isometry3::from_parts(out.base_p_ee_m.into(), a.goal.rotation);
-                    sample.base_v_ee_m_s = out.base_v_ee_m_s;
-                    sample.base_w_ee_rad_s = Vector3::zeros();
-                    // Keep the posture the approach ended with.
-                    sample.posture_rad = a.motion.sample(model, now).posture_rad;
-                    let end = *g.nominal().last().unwrap_or(&out.base_p_ee_m);
-                    sample.finished = out.status == TaskStatus::Finished;
-                    // Arrival at the end of the task: the goal is the last
-                    // nominal point.
-                    a.goal = Isometry3::from_parts(end.into(), a.goal.rotation);
-                    if sample.finished {
-                        io.board().set_goal(&end);
-                    }
-                }
-            }
-            let (p, quat) = pose_to_arrays(&sample.base_t_ee);
+            DaemonMode::Idle | DaemonMode::Tracking => {}
+        }
+        // A task plans around obstacles it sees: once the newest frame
+        // is older than the bound (or none came), it does not go on
+        // blind. A protective stop: the IK loop stops and holds until
+        // an explicit resume.
+        if matches!(a.request.goal, MotionGoal::Task)
+            && a.state == MotionState::Moving
+            && !perception.fresh(now)
+        {
+            io.board()
+                .set(a.id, MotionState::Failed, ErrorCode::PerceptionStale);
+            // The IK loop takes the stop whatever the pose; it carries
+            // the last one for readers of the stream.
+            let pose = last_setpoint
+                .map(|(_, p)| p)
+                .or(measured_pose)
+                .unwrap_or_else(Isometry3::identity);
+            let (p, quat) = pose_to_arrays(&pose);
             *seq += 1;
-            let mut sp = TaskSetpoint {
+            let stop = TaskSetpoint {
                 stamp_ns: now,
                 seq: *seq,
                 motion_id: a.id,
-                // One missed task cycle is bridged by extrapolation, then the
-                // IK holds the last pose.
-                valid_for_ns: period_ns * 5 / 2,
+                valid_for_ns: period_ns,
                 base_p_ee_m: p,
                 base_quat_ee_xyzw: quat,
-                base_v_ee_m_s: sample.base_v_ee_m_s.into(),
-                base_w_ee_rad_s: sample.base_w_ee_rad_s.into(),
-                q_posture_rad: [0.0; MAX_JOINTS],
                 joint_count: n as u32,
-                flags: if sample.finished {
-                    setpoint_flags::FINAL
-                } else {
-                    0
-                },
-                source_frame_stamp_ns,
+                flags: setpoint_flags::PERCEPTION_STALE,
+                ..TaskSetpoint::default()
             };
-            if let Some(q) = sample.posture_rad {
-                sp.q_posture_rad.copy_from_slice(q.as_slice());
-                sp.flags |= setpoint_flags::POSTURE_VALID;
+            io.send_setpoint(&stop);
+            *active = None;
+            *last_setpoint = None;
+            return None;
+        }
+        if a.need_replan {
+            if let (Some(start), Some(q_now)) = (measured_pose, *measured) {
+                let task_start = generator.as_ref().map(|(g, _, _)| g.nominal()[0]);
+                let first = first_pose(active_path);
+                let (motion, _) = plan(
+                    model, &a.request, &start, &q_now, now, limits, task_start, &first,
+                );
+                a.motion = motion;
+                a.need_replan = false;
+            } else {
+                return None;
             }
-            if io.send_setpoint(&sp) {
-                *last_setpoint = Some((now, sample.base_t_ee));
+        }
+        if speed_scale < 1.0 && a.state == MotionState::Moving {
+            let lag_ns = ((1.0 - speed_scale) * period_ns as f64) as u64;
+            a.motion.delay(lag_ns);
+            if let Some(t0) = a.path_start_ns.as_mut() {
+                *t0 = t0.saturating_add(lag_ns);
             }
-            if let Some(pose) = measured_pose {
-                let pe =
-                    safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
-                let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
-                io.board().set_errors(pe, oe);
-                // A joint goal also needs the posture (the null space) to arrive.
-                let joints_there = match (a.request.goal, *measured) {
-                    (MotionGoal::Joint { q_rad }, Some(q)) => {
-                        (q - q_rad).amax() <= t.arrival_joint_tolerance_rad
-                    }
-                    _ => true,
-                };
-                if a.state == MotionState::Moving && sample.finished {
-                    if pe <= t.arrival_position_tolerance_m
-                        && oe <= t.arrival_orientation_tolerance_rad
-                        && joints_there
-                    {
-                        a.state = MotionState::Arrived;
-                        io.board().set(a.id, MotionState::Arrived, ErrorCode::Ok);
-                    } else if now
-                        > a.motion_end_ns()
-                            .saturating_add((t.arrival_timeout_s * 1e9) as u64)
+            if let Some(t1) = a.path_end_ns.as_mut() {
+                *t1 = t1.saturating_add(lag_ns);
+            }
+        }
+        if let Some((g, _, _)) = generator.as_mut() {
+            g.set_progress_scale(speed_scale);
+        }
+        let mut sample = a.motion.sample(model, now);
+        if matches!(a.request.goal, MotionGoal::Path { .. }) {
+            match a.path_start_ns {
+                None => {
+                    let first = first_pose(active_path);
+                    let there = measured_pose.is_some_and(|p| {
+                        safety::position_error_m(&p.translation.vector, &first.translation.vector)
+                            <= PATH_START_TOLERANCE_M
+                            && safety::orientation_error_rad(&p.rotation, &first.rotation)
+                                <= PATH_START_TOLERANCE_RAD
+                    });
+                    if sample.finished && there {
+                        a.path_start_ns = Some(now);
+                        let duration_s = crate::tgp::path::path_duration_s(active_path);
+                        a.path_end_ns = Some(now.saturating_add((duration_s * 1e9) as u64));
+                    } else if sample.finished
+                        && a.state == MotionState::Moving
+                        && now
+                            > a.motion_end_ns()
+                                .saturating_add((t.arrival_timeout_s * 1e9) as u64)
                     {
                         a.state = MotionState::Failed;
                         io.board()
                             .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
                     }
+                    // Approaching: the path's end is not reached yet.
+                    sample.finished = false;
+                }
+                Some(t0) => {
+                    // Counted like the pipeline's step
+                    // (tests/path_playback_alloc.rs: never the heap).
+                    let ps = count_allocations_in(|| {
+                        crate::tgp::path::sample_path(
+                            active_path,
+                            now.saturating_sub(t0) as f64 * 1e-9,
+                        )
+                    });
+                    sample.base_t_ee = ps.base_t_ee;
+                    sample.base_v_ee_m_s = ps.base_v_ee_m_s;
+                    sample.base_w_ee_rad_s = ps.base_w_ee_rad_s;
+                    sample.finished = ps.finished;
                 }
             }
         }
-        // The tracks, every cycle, for the IK loop's separation monitor
-        // (between tasks too: a person may come near any motion).
+        // The camera frame the setpoint reflects (task pipeline only).
+        let mut source_frame_stamp_ns = 0;
+        if matches!(a.request.goal, MotionGoal::Task)
+            && let Some((g, start_tol, _)) = generator.as_mut()
+        {
+            if !a.task_running
+                && sample.finished
+                && let Some(pose) = measured_pose
+                && (pose.translation.vector - g.nominal()[0]).norm() <= *start_tol
+                && g.start(now, pose.translation.vector).is_ok()
+            {
+                a.task_running = true;
+            }
+            if a.task_running {
+                let out = count_allocations_in(|| g.step(now));
+                let heap = task_step_heap_allocations();
+                if heap != *warned_task_heap {
+                    // Rare by construction (tests/task_step_alloc.rs);
+                    // logged once per new count, outside the step.
+                    let bytes = last_task_step_heap_allocation().map_or(0, |(_, b)| b);
+                    tracing::error!(
+                        "task steps reached the heap: {heap} allocation(s) so far, the newest {bytes} bytes"
+                    );
+                    *warned_task_heap = heap;
+                }
+                source_frame_stamp_ns = g.fused_frame_stamp_ns();
+                sample.base_t_ee = Isometry3::from_parts(out.base_p_ee_m.into(), a.goal.rotation);
+                sample.base_v_ee_m_s = out.base_v_ee_m_s;
+                sample.base_w_ee_rad_s = Vector3::zeros();
+                // Keep the posture the approach ended with.
+                sample.posture_rad = a.motion.sample(model, now).posture_rad;
+                let end = *g.nominal().last().unwrap_or(&out.base_p_ee_m);
+                sample.finished = out.status == TaskStatus::Finished;
+                // Arrival at the end of the task: the goal is the last
+                // nominal point.
+                a.goal = Isometry3::from_parts(end.into(), a.goal.rotation);
+                if sample.finished {
+                    io.board().set_goal(&end);
+                }
+            }
+        }
+        Some((sample, source_frame_stamp_ns))
+    }
+
+    /// Emit: the setpoint of `sample`, then the motion's arrival (or its
+    /// timeout) against the measured pose.
+    fn emit(
+        &mut self,
+        now: u64,
+        io: &mut impl TaskIo,
+        sample: &MotionSample,
+        source_frame_stamp_ns: u64,
+        measured_pose: Option<Isometry3<f64>>,
+    ) {
+        let Self {
+            model,
+            config: t,
+            period_ns,
+            measured,
+            active,
+            last_setpoint,
+            seq,
+            ..
+        } = self;
+        let model = &*model;
+        let period_ns = *period_ns;
+        let n = model.joint_count();
+        let Some(a) = active.as_mut() else {
+            return;
+        };
+        let (p, quat) = pose_to_arrays(&sample.base_t_ee);
+        *seq += 1;
+        let mut sp = TaskSetpoint {
+            stamp_ns: now,
+            seq: *seq,
+            motion_id: a.id,
+            // One missed task cycle is bridged by extrapolation, then the
+            // IK holds the last pose.
+            valid_for_ns: period_ns * 5 / 2,
+            base_p_ee_m: p,
+            base_quat_ee_xyzw: quat,
+            base_v_ee_m_s: sample.base_v_ee_m_s.into(),
+            base_w_ee_rad_s: sample.base_w_ee_rad_s.into(),
+            q_posture_rad: [0.0; MAX_JOINTS],
+            joint_count: n as u32,
+            flags: if sample.finished {
+                setpoint_flags::FINAL
+            } else {
+                0
+            },
+            source_frame_stamp_ns,
+        };
+        if let Some(q) = sample.posture_rad {
+            sp.q_posture_rad.copy_from_slice(q.as_slice());
+            sp.flags |= setpoint_flags::POSTURE_VALID;
+        }
+        if io.send_setpoint(&sp) {
+            *last_setpoint = Some((now, sample.base_t_ee));
+        }
+        if let Some(pose) = measured_pose {
+            let pe = safety::position_error_m(&pose.translation.vector, &a.goal.translation.vector);
+            let oe = safety::orientation_error_rad(&pose.rotation, &a.goal.rotation);
+            io.board().set_errors(pe, oe);
+            // A joint goal also needs the posture (the null space) to arrive.
+            let joints_there = match (a.request.goal, *measured) {
+                (MotionGoal::Joint { q_rad }, Some(q)) => {
+                    (q - q_rad).amax() <= t.arrival_joint_tolerance_rad
+                }
+                _ => true,
+            };
+            if a.state == MotionState::Moving && sample.finished {
+                if pe <= t.arrival_position_tolerance_m
+                    && oe <= t.arrival_orientation_tolerance_rad
+                    && joints_there
+                {
+                    a.state = MotionState::Arrived;
+                    io.board().set(a.id, MotionState::Arrived, ErrorCode::Ok);
+                } else if now
+                    > a.motion_end_ns()
+                        .saturating_add((t.arrival_timeout_s * 1e9) as u64)
+                {
+                    a.state = MotionState::Failed;
+                    io.board()
+                        .set(a.id, MotionState::Failed, ErrorCode::Unreachable);
+                }
+            }
+        }
+    }
+
+    /// The tracks, every cycle, for the IK loop's separation monitor
+    /// (between tasks too: a person may come near any motion).
+    fn publish_tracks(&mut self, now: u64, io: &mut impl TaskIo) {
+        let Self {
+            generator, tracks, ..
+        } = self;
         if let Some((g, _, _)) = generator.as_mut() {
             g.track(now);
             g.fill_tracks(tracks);
