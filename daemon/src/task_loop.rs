@@ -180,10 +180,10 @@ impl TaskLoop {
         self.period_ns
     }
 
-    /// One task cycle at `now` (ns), in its phases: [`Self::ingest`]
-    /// (frames, joint state, models), [`Self::start_newest_motion`],
-    /// [`Self::advance`] (the active motion's sample), [`Self::emit`] (its
-    /// setpoint and arrival), [`Self::publish_tracks`].
+    /// One task cycle at `now` (ns), in its phases: `ingest` (frames,
+    /// joint state, models), `start_newest_motion`, `advance` (the active
+    /// motion's sample), `emit` (its setpoint and arrival),
+    /// `publish_tracks`.
     ///
     /// # Real-time
     /// Soft-RT: the pipeline's step and the path playback are counted by
