@@ -30,7 +30,10 @@
 //!   growing `sigma_p`, and its speed falls back to the bound once its
 //!   velocity sigma grows past `measured_velocity_sigma_max_m_s`. The
 //!   tracker drops it after `loss_frames`. A track that vanished under the
-//!   arm (the top-down camera cannot see there) is held as hidden, and
+//!   arm (the top-down camera cannot see there), or that the newest frame
+//!   did not measure near the flange's vertical (the arm may be what hides
+//!   it, and its prediction coasts away from a person who follows the
+//!   arm), is held as hidden, and
 //!   placed at its worst: its axis right under each sphere. Its separation
 //!   is the sphere's height above its top (negative at or below the top:
 //!   a stop); a column cannot rise, so only the sphere's own downward
@@ -410,13 +413,27 @@ impl SeparationMonitor {
             blind = true;
         }
         let count = body.count.min(MAX_BODY_SPHERES);
-        self.last_p_m = Some(body.flange_m());
+        let flange = body.flange_m();
+        self.last_p_m = Some(flange);
         let seen_count = self.tracks.active().len();
+        let newest_frame_ns = self.tracks.source_frame_stamp_ns;
+        let occlusion_m = c.section.occlusion_radius_m;
         let hidden = &self.hidden[..self.hidden_count];
         for (k, o) in self.tracks.active().iter().chain(hidden).enumerate() {
             let measured_age_s = now_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
             let reaction_s = measured_age_s + c.ik_period_s + c.section.drive_latency_s;
             let speed = Vector3::from(o.base_v_m_s).norm();
+            // Under the arm already: a track the newest frame did not
+            // measure, last measured near the flange's vertical, is as good
+            // as hidden (the arm may be what hides it) before the tracker
+            // drops it. Its prediction cannot be trusted there: a person
+            // who follows the arm stays under it while the prediction
+            // coasts away (at `speed`, for `measured_age_s`).
+            let unseen_under_arm = k < seen_count
+                && o.measured_stamp_ns < newest_frame_ns
+                && (flange.x - o.base_p_m[0]).hypot(flange.y - o.base_p_m[1])
+                    <= o.radius_m + occlusion_m + speed * measured_age_s;
+            let worst_place = k >= seen_count || unseen_under_arm;
             let v_h = if o.velocity_sigma_m_s <= c.section.measured_velocity_sigma_max_m_s {
                 speed + c.section.sigma_factor * o.velocity_sigma_m_s
             } else {
@@ -435,7 +452,7 @@ impl SeparationMonitor {
                 // camera cannot see: the worst place is right under each
                 // sphere (the module docs). A track hidden elsewhere is a
                 // prediction.
-                let base = if k >= seen_count {
+                let base = if worst_place {
                     Vector3::new(p.x, p.y, o.base_p_m[2])
                 } else {
                     Vector3::from(o.base_p_m)
@@ -791,6 +808,48 @@ mod tests {
         assert!(!v.stopped && v.scale < 1.0, "{v:?}");
         let v = m.evaluate_point(t, &Vector3::new(0.0, 0.3, 0.21), &down, 0.1);
         assert!(v.stopped, "{v:?}");
+    }
+
+    #[test]
+    fn a_track_the_newest_frame_missed_under_the_arm_is_placed_at_its_worst_at_once() {
+        // A person follows the arm, right under the flange, and the arm
+        // hides them from the camera: the tracker coasts their track away
+        // on its old velocity (0.6 m/s for 0.5 s: 0.3 m off) before it
+        // drops it. The arm coming down must stop on what may be under it,
+        // not on the drifted prediction (the 13 cm campaign, seed 5005 at
+        // 1.0 m/s: -50 mm while moving, docs/RESULTS.md).
+        let ms = 1_000_000;
+        let now = 1_000_000_000;
+        let mut coasting = tracks(now, 0.30, 0.6);
+        coasting.tracks[0].height_m = 0.15;
+        coasting.tracks[0].measured_stamp_ns = now - 500 * ms;
+        coasting.source_frame_stamp_ns = now - 10 * ms;
+        // The flange 0.2 m up, over the column's last place, coming down.
+        let p = Vector3::new(0.0, 0.0, 0.20);
+        let down = Vector3::new(0.0, 0.0, -0.4);
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&coasting, now));
+        // Placed under the flange: 0.20 - 0.15 - 0.04 = 10 mm above the top.
+        let v = m.evaluate_point(now, &p, &down, 0.1);
+        assert!(v.stopped, "{v:?}");
+        assert!((v.separation_m - 0.01).abs() < 1e-12, "{v:?}");
+        // The same estimate measured in the newest frame is believed: the
+        // column stands 0.3 m off, and the arm goes on.
+        let mut seen = coasting;
+        seen.tracks[0].measured_stamp_ns = seen.source_frame_stamp_ns;
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&seen, now));
+        let v = m.evaluate_point(now, &p, &down, 0.1);
+        assert!(!v.stopped && v.separation_m > 0.2, "{v:?}");
+        // Unseen for one frame but last measured far from the flange's
+        // vertical: a prediction, as before.
+        let mut far = coasting;
+        far.tracks[0].base_p_m = [1.0, 0.0, 0.0];
+        far.tracks[0].measured_stamp_ns = now - 50 * ms;
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&far, now));
+        let v = m.evaluate_point(now, &p, &down, 0.1);
+        assert!(!v.stopped && v.separation_m > 0.8, "{v:?}");
     }
 
     #[test]
