@@ -79,10 +79,19 @@ fn the_monitor_matches_the_iso_ts_15066_reference_on_every_case() {
     let now_ns = 10_000_000_000u64;
     let (mut stops, mut scaled) = (0, 0);
     for (i, case) in g.cases.iter().enumerate() {
+        // Every track was measured in the newest frame (its age is the
+        // camera's latency): the reference has no occlusion, so none is
+        // coasting under the arm.
+        let oldest_ns = case
+            .obstacles
+            .iter()
+            .map(|o| now_ns - (o.age_s * 1e9).round() as u64)
+            .min()
+            .unwrap_or(now_ns);
         let mut tracks = ObstacleTracks {
             stamp_ns: now_ns,
             seq: 1,
-            source_frame_stamp_ns: now_ns,
+            source_frame_stamp_ns: oldest_ns,
             count: case.obstacles.len() as u32,
             ..ObstacleTracks::default()
         };
