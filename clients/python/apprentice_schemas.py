@@ -348,12 +348,13 @@ class JointCommand(ctypes.Structure):
         ("joint_count", _u32),
         ("mode", _u32),
         ("source_frame_stamp_ns", _u64),
+        ("source_state_stamp_ns", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::JointCommand/2"
+        return "apprentice::JointCommand/3"
 
 
 class CartesianTarget(ctypes.Structure):
@@ -923,7 +924,7 @@ class TaskCycleTrace(ctypes.Structure):
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.
 LAYOUTS = [
     (JointState, 224, 8),
-    (JointCommand, 160, 8),
+    (JointCommand, 168, 8),
     (CartesianTarget, 88, 8),
     (TaskSetpoint, 216, 8),
     (TrackedObstacle, 96, 8),
@@ -952,7 +953,7 @@ LAYOUTS = [
 ]
 
 assert ctypes.sizeof(JointState) == 224
-assert ctypes.sizeof(JointCommand) == 160
+assert ctypes.sizeof(JointCommand) == 168
 assert ctypes.sizeof(CartesianTarget) == 88
 assert ctypes.sizeof(TaskSetpoint) == 216
 assert ctypes.sizeof(LatencySummary) == 32

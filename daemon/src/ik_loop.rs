@@ -223,6 +223,10 @@ pub struct IkLoop {
     qd_command_rad_s: JointVector,
     q_measured_rad: JointVector,
     last_state_seq: Option<u64>,
+    /// `stamp_ns` of the newest fresh joint state (0: none yet); each
+    /// command carries it, so a servo can tell commands computed from its
+    /// own states from those computed from a previous servo's.
+    last_state_stamp_ns: u64,
     last_setpoint_seq: Option<u64>,
     command_seq: u64,
     rejected: u64,
@@ -263,6 +267,7 @@ impl IkLoop {
             qd_command_rad_s: JointVector::zeros(),
             q_measured_rad: JointVector::zeros(),
             last_state_seq: None,
+            last_state_stamp_ns: 0,
             last_setpoint_seq: None,
             command_seq: 0,
             rejected: 0,
@@ -349,6 +354,7 @@ impl IkLoop {
         if now_ns.saturating_sub(s.stamp_ns) > max_age_ns {
             return None;
         }
+        self.last_state_stamp_ns = s.stamp_ns;
         Some(self.joints(&s.q_rad))
     }
 
@@ -657,6 +663,7 @@ impl IkLoop {
             joint_count: self.joint_count as u32,
             mode: mode as u32,
             source_frame_stamp_ns,
+            source_state_stamp_ns: self.last_state_stamp_ns,
         };
         (Some(&self.command), report)
     }

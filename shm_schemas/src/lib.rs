@@ -147,7 +147,7 @@ impl JointCommandMode {
 /// A joint position command with velocity feed-forward.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::JointCommand/2")]
+#[type_name("apprentice::JointCommand/3")]
 pub struct JointCommand {
     /// CLOCK_MONOTONIC time the command was computed, ns.
     pub stamp_ns: u64,
@@ -166,6 +166,11 @@ pub struct JointCommand {
     /// (0: the command does not come from a camera-driven setpoint, e.g. a
     /// hold or a point-to-point motion).
     pub source_frame_stamp_ns: u64,
+    /// `stamp_ns` of the newest joint state the sender had accepted when it
+    /// computed this command (0: none). A servo follows only commands
+    /// computed from its own states: one restarted under a daemon that is
+    /// still holding the previous servo's position drops those commands.
+    pub source_state_stamp_ns: u64,
 }
 
 impl Default for JointCommand {
@@ -178,11 +183,12 @@ impl Default for JointCommand {
             joint_count: 0,
             mode: JointCommandMode::Hold as u32,
             source_frame_stamp_ns: 0,
+            source_state_stamp_ns: 0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<JointCommand>() == 160);
+const _: () = assert!(core::mem::size_of::<JointCommand>() == 168);
 const _: () = assert!(core::mem::align_of::<JointCommand>() == 8);
 
 // ---------------------------------------------------------------------------

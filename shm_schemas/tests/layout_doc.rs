@@ -94,6 +94,7 @@ fn layouts() -> Vec<Layout> {
             joint_count,
             mode,
             source_frame_stamp_ns,
+            source_state_stamp_ns,
         }),
         layout!(CartesianTarget {
             stamp_ns,

@@ -10,7 +10,7 @@
 //!    (`.../event`, iceoryx2 listener `timed_wait`) and are woken by the
 //!    other side's `notify` after each sample, as the daemon and servo do;
 //! 2. `polled`: both sides spin on `receive()`;
-//! 3. `uds` (the baseline): the same 160-byte / 224-byte payloads over a
+//! 3. `uds` (the baseline): the same 168-byte / 224-byte payloads over a
 //!    Unix-domain stream socket pair, blocking reads.
 //!
 //! The bus prefix (`bench_rtt_<pid>_`) is private to the run; the echo child
@@ -119,7 +119,7 @@ fn main() {
 // ---------------------------------------------------------------------------
 
 fn command_to_bytes(c: &JointCommand) -> [u8; COMMAND_BYTES] {
-    // SAFETY: JointCommand is repr(C), 160 bytes without padding (asserted in
+    // SAFETY: JointCommand is repr(C), 168 bytes without padding (asserted in
     // shm_schemas), so every byte is initialised.
     unsafe { core::mem::transmute::<JointCommand, [u8; COMMAND_BYTES]>(*c) }
 }

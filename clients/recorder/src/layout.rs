@@ -251,7 +251,7 @@ repr_c!(JointState, {
 });
 repr_c!(JointCommand, {
     stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_ff_rad_s: [f64; J], joint_count: u32,
-    mode: u32, source_frame_stamp_ns: u64,
+    mode: u32, source_frame_stamp_ns: u64, source_state_stamp_ns: u64,
 });
 repr_c!(TaskSetpoint, {
     stamp_ns: u64, seq: u64, motion_id: u64, valid_for_ns: u64, base_p_ee_m: [f64; 3],

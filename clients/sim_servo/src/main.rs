@@ -398,11 +398,12 @@ fn run(args: Args) -> Result<(), AppError> {
         loop {
             match command_sub.receive() {
                 Ok(Some(sample)) => {
-                    // A command stamped before our first published state was
-                    // computed without seeing this servo (a controller's
-                    // history sample, or in-flight commands meant for a
-                    // previous servo): following it could jump the arm.
-                    if first_state_ns.is_none_or(|t| sample.stamp_ns <= t) {
+                    // A command computed from a state this servo did not
+                    // publish (a controller's history sample, commands in
+                    // flight for a previous servo, or a daemon still holding
+                    // the previous servo's position until it sees ours):
+                    // following it could jump the arm.
+                    if first_state_ns.is_none_or(|t| sample.source_state_stamp_ns < t) {
                         predating_commands += 1;
                         continue;
                     }
@@ -457,7 +458,7 @@ fn run(args: Args) -> Result<(), AppError> {
     let _ = reporter.join();
     let c = servo.counters();
     tracing::info!(
-        "stopping: {} commands applied, {} ignored, {} stamped before our first state, {} watchdog holds",
+        "stopping: {} commands applied, {} ignored, {} computed from states before our first, {} watchdog holds",
         c.accepted,
         c.rejected(),
         predating_commands,

@@ -84,6 +84,8 @@ struct Peer {
     states: Subscriber<ipc::Service, JointState, ()>,
     commands: Publisher<ipc::Service, JointCommand, ()>,
     seq: u64,
+    /// Newest state seen: commands say they were computed from it.
+    last_state_stamp_ns: std::cell::Cell<u64>,
 }
 
 impl Peer {
@@ -105,6 +107,7 @@ impl Peer {
             states,
             commands,
             seq: 0,
+            last_state_stamp_ns: std::cell::Cell::new(0),
         }
     }
 
@@ -112,6 +115,7 @@ impl Peer {
     fn drain(&self) -> Vec<JointState> {
         let mut out = Vec::new();
         while let Some(s) = self.states.receive().unwrap() {
+            self.last_state_stamp_ns.set(s.stamp_ns);
             out.push(*s);
         }
         out
@@ -134,12 +138,19 @@ impl Peer {
     }
 
     fn send(&mut self, q: &[f64], qd_ff: &[f64]) {
+        self.send_computed_from(self.last_state_stamp_ns.get(), q, qd_ff);
+    }
+
+    /// Sends a command that says it was computed from the state stamped
+    /// `source_state_stamp_ns`.
+    fn send_computed_from(&mut self, source_state_stamp_ns: u64, q: &[f64], qd_ff: &[f64]) {
         self.seq += 1;
         let mut c = JointCommand {
             stamp_ns: monotonic_ns(),
             seq: self.seq,
             joint_count: q.len() as u32,
             mode: JointCommandMode::Position as u32,
+            source_state_stamp_ns,
             ..JointCommand::default()
         };
         c.q_rad[..q.len()].copy_from_slice(q);
@@ -218,6 +229,58 @@ fn servo_process_follows_joint_commands_and_exits_cleanly_on_sigterm() {
 
     let (status, stderr) = servo.terminate();
     assert_eq!(status.code(), Some(0), "{stderr}");
+}
+
+#[test]
+fn servo_process_ignores_commands_computed_from_states_it_did_not_publish() {
+    let prefix = prefix("foreign");
+    let mut peer = Peer::new(&prefix);
+    let servo = ServoProcess::start(&["--bus-prefix", &prefix]);
+    let first = peer
+        .wait_for(Duration::from_secs(20), |_| true)
+        .unwrap_or_else(|| panic!("no joint state:\n{}", servo.stderr()));
+    let mut target = PANDA_HOME;
+    target[0] += 0.1;
+    // A daemon still holding a previous servo's position: fresh stamps,
+    // computed from a state older than this servo's first.
+    for _ in 0..75 {
+        peer.send_computed_from(first.stamp_ns - 1, &target, &[]);
+        std::thread::sleep(Duration::from_millis(4));
+    }
+    let s = peer.drain().pop().expect("states while commanding");
+    assert_ne!(
+        s.status_flags & joint_state_flags::NO_COMMAND_YET,
+        0,
+        "{s:?}"
+    );
+    assert!((s.q_rad[0] - PANDA_HOME[0]).abs() < 1e-9, "{s:?}");
+    // Computed from its own state: followed.
+    let moved = loop {
+        peer.send(&target, &[]);
+        std::thread::sleep(Duration::from_millis(4));
+        if let Some(s) = peer.drain().pop()
+            && (s.q_rad[0] - target[0]).abs() < 1e-3
+        {
+            break s;
+        }
+        assert!(
+            first.stamp_ns + 10_000_000_000 > monotonic_ns(),
+            "did not follow:\n{}",
+            servo.stderr()
+        );
+    };
+    assert!(moved.last_command_seq > 75, "{moved:?}");
+    let (status, stderr) = servo.terminate();
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    // Every one of the 75 is counted (a stalled host may overwrite a few
+    // in the subscriber's buffer before they are read).
+    let ignored: u64 = stderr
+        .split(" computed from states before our first")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count of ignored commands:\n{stderr}"));
+    assert!((60..=75).contains(&ignored), "{ignored} ignored:\n{stderr}");
 }
 
 #[test]
