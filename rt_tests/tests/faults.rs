@@ -157,14 +157,35 @@ fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64, String) {
     probe.wait_ready();
     wait_world_running(&prefix);
     probe.watch(Duration::from_millis(200));
-    let id = run_task(&mut probe);
-    probe.wait_status("task under way", Duration::from_secs(20), |s| {
-        s.motion_id == id
-            && s.motion_state == MotionState::Moving as u32
-            && s.mode == DaemonMode::Tracking as u32
-    });
-    probe.watch(Duration::from_millis(300));
-    ([daemon, servo], world, probe, id, prefix)
+    for _ in 0..3 {
+        let id = run_task(&mut probe);
+        let s = probe.wait_status("task under way", Duration::from_secs(20), |s| {
+            s.motion_id == id
+                && (s.motion_state == MotionState::Failed as u32
+                    || (s.motion_state == MotionState::Moving as u32
+                        && s.mode == DaemonMode::Tracking as u32))
+        });
+        if s.motion_state == MotionState::Moving as u32 {
+            probe.watch(Duration::from_millis(300));
+            return ([daemon, servo], world, probe, id, prefix);
+        }
+        // A host stall that delayed the world or the task loop beyond the
+        // shipped perception bound (0.12 s) before any fault was injected:
+        // a correct protective stop, but not this test's. Resume, retry.
+        assert_eq!(s.motion_error, ErrorCode::PerceptionStale as u32, "{s:?}");
+        eprintln!(
+            "task {id} stopped for stale perception before the fault (host stall: IK lateness max {} us); resuming",
+            s.ik_lateness.max_ns / 1000
+        );
+        probe.wait_status("hold", Duration::from_secs(5), |s| {
+            s.mode == DaemonMode::Hold as u32
+        });
+        assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
+        probe.wait_status("idle after resume", Duration::from_secs(5), |s| {
+            s.mode == DaemonMode::Idle as u32
+        });
+    }
+    panic!("the task stopped for stale perception three times before any fault");
 }
 
 #[test]
