@@ -286,9 +286,10 @@ pub struct TaskSetpoint {
     pub joint_count: u32,
     /// [`setpoint_flags`] bits.
     pub flags: u32,
-    /// `stamp_ns` of the newest camera frame whose measurement reached the
-    /// plan this setpoint comes from (0: none, e.g. a point-to-point motion
-    /// or no obstacle seen yet).
+    /// `stamp_ns` of the newest camera frame the tracker had processed when
+    /// the plan this setpoint comes from was made, whether or not it
+    /// measured an obstacle (0: none, e.g. a point-to-point motion or no
+    /// frame yet).
     pub source_frame_stamp_ns: u64,
 }
 
@@ -1021,6 +1022,7 @@ mod tests {
         assert_eq!(offset_of!(JointCommand, joint_count), 144);
         assert_eq!(offset_of!(JointCommand, mode), 148);
         assert_eq!(offset_of!(JointCommand, source_frame_stamp_ns), 152);
+        assert_eq!(offset_of!(JointCommand, source_state_stamp_ns), 160);
         assert_eq!(offset_of!(CartesianTarget, max_speed_m_s), 72);
         assert_eq!(offset_of!(TaskSetpoint, q_posture_rad), 136);
         assert_eq!(offset_of!(TaskSetpoint, flags), 204);

@@ -61,7 +61,9 @@ pub struct ObstacleTracks {
     pub stamp_ns: u64,
     /// Sample counter of the publisher.
     pub seq: u64,
-    /// `stamp_ns` of the newest camera frame fused (0: none yet).
+    /// `stamp_ns` of the newest camera frame fused, whether or not it
+    /// measured any track (0: none yet). A track whose `measured_stamp_ns`
+    /// is older went unmeasured in that frame.
     pub source_frame_stamp_ns: u64,
     /// Tracks; the first `count` slots are in use.
     pub tracks: [TrackedObstacle; MAX_TRACKED_OBSTACLES],

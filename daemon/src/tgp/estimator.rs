@@ -46,6 +46,8 @@ pub struct ObstacleEstimator {
     prediction: Box<Prediction>,
     classes: usize,
     dropped: u64,
+    /// Newest frame absorbed, fused at the next `advance`, ns.
+    pending_frame_ns: u64,
     fused_frame_stamp_ns: u64,
 }
 
@@ -60,6 +62,7 @@ impl ObstacleEstimator {
             prediction: Box::default(),
             classes,
             dropped: 0,
+            pending_frame_ns: 0,
             fused_frame_stamp_ns: 0,
         })
     }
@@ -71,6 +74,7 @@ impl ObstacleEstimator {
     /// # Real-time
     /// No allocation.
     pub fn absorb(&mut self, out: &TrackerOutput) {
+        self.pending_frame_ns = self.pending_frame_ns.max(out.stamp_ns);
         for s in self.slots.iter_mut().flatten() {
             s.alive = false;
         }
@@ -126,12 +130,14 @@ impl ObstacleEstimator {
     /// # Real-time
     /// No allocation.
     pub fn advance(&mut self, now_ns: u64, periods: u64) {
+        // Every frame counts, measured or not: a frame in which the arm
+        // hides the only column still says that column went unmeasured.
+        self.fused_frame_stamp_ns = self.fused_frame_stamp_ns.max(self.pending_frame_ns);
         for slot in self.slots.iter_mut().flatten() {
             for _ in 0..periods {
                 slot.track.predict();
             }
             if let Some((z, stamp_ns)) = slot.pending.take() {
-                self.fused_frame_stamp_ns = self.fused_frame_stamp_ns.max(stamp_ns);
                 let age_s = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
                 let z_now = z + slot.track.velocity_m_s() * age_s.min(0.2);
                 if slot.track.update(&z_now).is_ok() {
@@ -188,9 +194,54 @@ impl ObstacleEstimator {
         self.dropped = 0;
     }
 
-    /// Stamp of the newest camera frame whose measurement has been fused
-    /// (0: none yet), ns.
+    /// Stamp of the newest camera frame fused (0: none yet), ns: the newest
+    /// frame the tracker processed before the last
+    /// [`advance`](Self::advance), whether or not it measured any track.
     pub fn fused_frame_stamp_ns(&self) -> u64 {
         self.fused_frame_stamp_ns
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tgp::tracker::TrackEstimate;
+
+    const MS: u64 = 1_000_000;
+
+    fn column(measured: bool) -> TrackEstimate {
+        let p = Vector3::new(0.4, 0.1, 0.0);
+        TrackEstimate {
+            id: 1,
+            class_id: 0,
+            measured_base_p_m: measured.then_some(p),
+            base_p_m: p,
+            ..TrackEstimate::default()
+        }
+    }
+
+    #[test]
+    fn a_frame_that_measures_no_track_still_advances_the_fused_frame_stamp() {
+        let mut e = ObstacleEstimator::new(&KalmanConfig::default(), 2).unwrap();
+        e.absorb(&TrackerOutput::with_tracks(100 * MS, &[column(true)]));
+        e.advance(100 * MS, 1);
+        assert_eq!(e.fused_frame_stamp_ns(), 100 * MS);
+        assert_eq!(e.tracks().next().unwrap().measured_ns, 100 * MS);
+        // The arm hides the only column: the tracker coasts it.
+        e.absorb(&TrackerOutput::with_tracks(133 * MS, &[column(false)]));
+        assert_eq!(e.fused_frame_stamp_ns(), 100 * MS, "fused at advance");
+        e.advance(140 * MS, 1);
+        assert_eq!(e.fused_frame_stamp_ns(), 133 * MS);
+        let slot = e.tracks().next().unwrap();
+        assert_eq!(slot.measured_ns, 100 * MS);
+        assert!(
+            slot.measured_ns < e.fused_frame_stamp_ns(),
+            "unmeasured in the newest frame"
+        );
+        // Seen again: measured in the newest frame.
+        e.absorb(&TrackerOutput::with_tracks(166 * MS, &[column(true)]));
+        e.advance(170 * MS, 1);
+        assert_eq!(e.fused_frame_stamp_ns(), 166 * MS);
+        assert_eq!(e.tracks().next().unwrap().measured_ns, 166 * MS);
     }
 }

@@ -308,6 +308,19 @@ impl TrackerOutput {
     pub fn track(&self, id: u32) -> Option<&TrackEstimate> {
         self.tracks().iter().find(|t| t.id == id)
     }
+
+    /// An output with these confirmed tracks and no detections (the
+    /// estimator's tests).
+    #[cfg(test)]
+    pub(crate) fn with_tracks(stamp_ns: u64, tracks: &[TrackEstimate]) -> Self {
+        let mut out = Self {
+            stamp_ns,
+            ..Self::default()
+        };
+        out.tracks[..tracks.len()].copy_from_slice(tracks);
+        out.track_count = tracks.len();
+        out
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
