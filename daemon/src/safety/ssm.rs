@@ -307,8 +307,11 @@ impl SeparationMonitor {
         if let Some(p) = self.last_p_m {
             for o in old {
                 let gone = !new.active().iter().any(|n| n.id == o.id);
-                let under = (p.x - o.base_p_m[0]).hypot(p.y - o.base_p_m[1])
-                    <= o.radius_m + self.config.section.occlusion_radius_m;
+                // As in `evaluate`: a track that coasted away from under
+                // the arm before the tracker dropped it may still be there.
+                let coast_s =
+                    self.tracks.stamp_ns.saturating_sub(o.measured_stamp_ns) as f64 * 1e-9;
+                let under = maybe_under(o, &p, coast_s, self.config.section.occlusion_radius_m);
                 let held = self.hidden[..self.hidden_count]
                     .iter()
                     .any(|h| h.id == o.id);
@@ -431,8 +434,7 @@ impl SeparationMonitor {
             // coasts away (at `speed`, for `measured_age_s`).
             let unseen_under_arm = k < seen_count
                 && o.measured_stamp_ns < newest_frame_ns
-                && (flange.x - o.base_p_m[0]).hypot(flange.y - o.base_p_m[1])
-                    <= o.radius_m + occlusion_m + speed * measured_age_s;
+                && maybe_under(o, &flange, measured_age_s, occlusion_m);
             let worst_place = k >= seen_count || unseen_under_arm;
             let v_h = if o.velocity_sigma_m_s <= c.section.measured_velocity_sigma_max_m_s {
                 speed + c.section.sigma_factor * o.velocity_sigma_m_s
@@ -524,6 +526,22 @@ fn well_formed_track(o: &TrackedObstacle, now_ns: u64, future_tolerance_ns: u64)
         && o.radius_m < 10.0
         && o.height_m < 10.0
         && o.measured_stamp_ns <= now_ns.saturating_add(future_tolerance_ns)
+}
+
+/// Whether `o` may stand under the flange at `flange_m`: its axis within
+/// its radius plus `occlusion_m` of the flange's vertical, widened by how
+/// far its prediction has coasted since its last measurement (its speed
+/// times `coast_s`): a person who follows the arm stays under it while
+/// the prediction drifts away.
+fn maybe_under(
+    o: &TrackedObstacle,
+    flange_m: &Vector3<f64>,
+    coast_s: f64,
+    occlusion_m: f64,
+) -> bool {
+    let speed = Vector3::from(o.base_v_m_s).norm();
+    (flange_m.x - o.base_p_m[0]).hypot(flange_m.y - o.base_p_m[1])
+        <= o.radius_m + occlusion_m + speed * coast_s
 }
 
 #[cfg(test)]
@@ -850,6 +868,50 @@ mod tests {
         assert!(m.on_tracks(&far, now));
         let v = m.evaluate_point(now, &p, &down, 0.1);
         assert!(!v.stopped && v.separation_m > 0.8, "{v:?}");
+    }
+
+    #[test]
+    fn a_track_dropped_after_coasting_away_from_under_the_arm_is_held_as_hidden() {
+        // The same person under the arm: the tracker coasts the track 0.3 m
+        // away (0.6 m/s, 0.5 s) and then drops it. Dropped, it is held
+        // under the arm, not forgotten because its prediction drifted
+        // beyond radius + occlusion_radius_m (the 13 cm campaign, seed 5038
+        // at 1.6 m/s: -47 mm while moving, docs/RESULTS.md).
+        let ms = 1_000_000;
+        let now = 1_000_000_000;
+        let mut coasting = tracks(now, 0.30, 0.6);
+        coasting.tracks[0].height_m = 0.15;
+        coasting.tracks[0].measured_stamp_ns = now - 500 * ms;
+        coasting.source_frame_stamp_ns = now - 10 * ms;
+        let p = Vector3::new(0.0, 0.0, 0.20);
+        let down = Vector3::new(0.0, 0.0, -0.4);
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&coasting, now));
+        assert!(m.evaluate_point(now, &p, &down, 0.1).stopped);
+        let t = now + 20 * ms;
+        let dropped = ObstacleTracks {
+            stamp_ns: t,
+            seq: t,
+            source_frame_stamp_ns: t - 10 * ms,
+            count: 0,
+            ..ObstacleTracks::default()
+        };
+        assert!(m.on_tracks(&dropped, t));
+        assert_eq!(m.hidden_count(), 1);
+        let v = m.evaluate_point(t, &p, &down, 0.1);
+        assert!(v.stopped, "{v:?}");
+        assert!((v.separation_m - 0.01).abs() < 1e-12, "{v:?}");
+        // Dropped far from the flange's vertical (1 m off, coasted 30 mm):
+        // forgotten, as before.
+        let mut far = coasting;
+        far.tracks[0].base_p_m = [1.0, 0.0, 0.0];
+        far.tracks[0].measured_stamp_ns = now - 50 * ms;
+        let mut m = SeparationMonitor::new(config());
+        assert!(m.on_tracks(&far, now));
+        m.evaluate_point(now, &p, &down, 0.1);
+        assert!(m.on_tracks(&dropped, t));
+        assert_eq!(m.hidden_count(), 0);
+        assert!(!m.evaluate_point(t, &p, &down, 0.1).stopped);
     }
 
     #[test]
