@@ -828,6 +828,18 @@ mod tests {
         assert!(v.stopped, "{v:?}");
     }
 
+    /// A 0.15 m column last measured under the flange (at the origin) 0.5
+    /// s before `now`, its track coasted 0.3 m away at 0.6 m/s; the newest
+    /// frame, 10 ms old, did not measure it.
+    fn coasting_from_under_the_flange(now: u64) -> ObstacleTracks {
+        let ms = 1_000_000;
+        let mut t = tracks(now, 0.30, 0.6);
+        t.tracks[0].height_m = 0.15;
+        t.tracks[0].measured_stamp_ns = now - 500 * ms;
+        t.source_frame_stamp_ns = now - 10 * ms;
+        t
+    }
+
     #[test]
     fn a_track_the_newest_frame_missed_under_the_arm_is_placed_at_its_worst_at_once() {
         // A person follows the arm, right under the flange, and the arm
@@ -838,10 +850,7 @@ mod tests {
         // 1.0 m/s: -50 mm while moving, docs/RESULTS.md).
         let ms = 1_000_000;
         let now = 1_000_000_000;
-        let mut coasting = tracks(now, 0.30, 0.6);
-        coasting.tracks[0].height_m = 0.15;
-        coasting.tracks[0].measured_stamp_ns = now - 500 * ms;
-        coasting.source_frame_stamp_ns = now - 10 * ms;
+        let coasting = coasting_from_under_the_flange(now);
         // The flange 0.2 m up, over the column's last place, coming down.
         let p = Vector3::new(0.0, 0.0, 0.20);
         let down = Vector3::new(0.0, 0.0, -0.4);
@@ -879,10 +888,7 @@ mod tests {
         // at 1.6 m/s: -47 mm while moving, docs/RESULTS.md).
         let ms = 1_000_000;
         let now = 1_000_000_000;
-        let mut coasting = tracks(now, 0.30, 0.6);
-        coasting.tracks[0].height_m = 0.15;
-        coasting.tracks[0].measured_stamp_ns = now - 500 * ms;
-        coasting.source_frame_stamp_ns = now - 10 * ms;
+        let coasting = coasting_from_under_the_flange(now);
         let p = Vector3::new(0.0, 0.0, 0.20);
         let down = Vector3::new(0.0, 0.0, -0.4);
         let mut m = SeparationMonitor::new(config());
