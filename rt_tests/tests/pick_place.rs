@@ -34,13 +34,29 @@ fn demo(obstacle: &str, speed: &str, seed: &str, trace: &std::path::Path) -> ser
     v
 }
 
+/// The run ended in a perception stop while the daemon's IK loop saw a
+/// host stall (a wake-up more than 20 ms late; its p99.9 is ~1.7 ms here).
+fn stopped_by_a_host_stall(v: &serde_json::Value) -> bool {
+    v["error_code"] == "perception_stale"
+        && v["status"]["lateness_max_us"]
+            .as_f64()
+            .is_some_and(|us| us > 20_000.0)
+}
+
 #[test]
 fn pick_and_place_through_the_real_processes_places_the_object_across_a_moving_obstacle() {
     // The README's run command (an obstacle crossing under the path at 0.45
     // m/s), traced.
     let trace =
         std::env::temp_dir().join(format!("apprentice_pick_trace_{}.csv", std::process::id()));
-    let v = demo("line", "0.45", "1", &trace);
+    let mut v = demo("line", "0.45", "1", &trace);
+    if stopped_by_a_host_stall(&v) {
+        // A correct protective stop (the shipped 0.12 s perception bound
+        // after a VM stall of tens of ms), but not this test's subject:
+        // faults.rs tests that stop. Once more.
+        eprintln!("perception stop after a host stall; running the demo once more");
+        v = demo("line", "0.45", "1", &trace);
+    }
     assert_eq!(v["contacts_while_moving"], 0, "{v}");
     assert_eq!(v["placed"], true, "{v}");
     assert_eq!(v["task_finished"], true, "{v}");
