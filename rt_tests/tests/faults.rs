@@ -157,8 +157,15 @@ fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64, String) {
     probe.wait_ready();
     wait_world_running(&prefix);
     probe.watch(Duration::from_millis(200));
+    let id = start_task(&mut probe);
+    probe.watch(Duration::from_millis(300));
+    ([daemon, servo], world, probe, id, prefix)
+}
+
+/// Starts a task and waits until it moves: its motion id.
+fn start_task(probe: &mut Probe) -> u64 {
     for _ in 0..3 {
-        let id = run_task(&mut probe);
+        let id = run_task(probe);
         let s = probe.wait_status("task under way", Duration::from_secs(20), |s| {
             s.motion_id == id
                 && (s.motion_state == MotionState::Failed as u32
@@ -166,8 +173,7 @@ fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64, String) {
                         && s.mode == DaemonMode::Tracking as u32))
         });
         if s.motion_state == MotionState::Moving as u32 {
-            probe.watch(Duration::from_millis(300));
-            return ([daemon, servo], world, probe, id, prefix);
+            return id;
         }
         // A host stall that delayed the world or the task loop beyond the
         // shipped perception bound (0.12 s) before any fault was injected:
@@ -180,7 +186,7 @@ fn task_under_way(name: &str) -> ([Proc; 2], Proc, Probe, u64, String) {
         probe.wait_status("hold", Duration::from_secs(5), |s| {
             s.mode == DaemonMode::Hold as u32
         });
-        assert_eq!(request_kind(&mut probe, CommandKind::Resume), ErrorCode::Ok);
+        assert_eq!(request_kind(probe, CommandKind::Resume), ErrorCode::Ok);
         probe.wait_status("idle after resume", Duration::from_secs(5), |s| {
             s.mode == DaemonMode::Idle as u32
         });
@@ -281,11 +287,8 @@ fn a_world_killed_during_a_task_stops_it_and_its_replacement_moves_nothing_befor
     probe.wait_status("idle after resume", Duration::from_secs(5), |s| {
         s.mode == DaemonMode::Idle as u32
     });
-    let next = run_task(&mut probe);
+    let next = start_task(&mut probe);
     assert!(next > id);
-    probe.wait_status("the new task under way", Duration::from_secs(20), |s| {
-        s.motion_id == next && s.motion_state == MotionState::Moving as u32
-    });
     probe.watch(Duration::from_millis(300));
     assert_commands_within_limits(&probe.commands);
 }
