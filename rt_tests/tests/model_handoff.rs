@@ -152,65 +152,6 @@ fn wait_arrived(probe: &mut Probe, motion_id: u64) -> DaemonStatus {
 }
 
 #[test]
-fn a_valid_model_is_adopted_and_drives_the_next_task_while_the_ik_loop_keeps_running() {
-    let prefix = unique_prefix("adopt");
-    let (daemon, servo, mut probe, s0, _one) = stack(&prefix);
-    assert_eq!(s0.model_id, 0, "the built-in model is id 0");
-
-    // Same obstacle terms as the built-in model: only the nominal changes.
-    let pts = line(150, 0.08);
-    let (code, v) = push(&prefix, "a.toml", &model_toml(101, &pts, [0.05, 0.05]));
-    assert_eq!(code, Some(0), "{v}");
-    assert_eq!(v["outcome"], "adopted", "{v}");
-    assert_eq!(v["points"], 150);
-    let s1 = probe.wait_status("model 101 active", Duration::from_secs(5), |s| {
-        s.model_id == 101
-    });
-    assert_eq!(s1.models_adopted, s0.models_adopted + 1);
-    assert_eq!(s1.models_rejected, 0);
-    assert_eq!(s1.model_pending_id, 0);
-
-    // New thetas: the daemon rebuilds its MPC (between tasks, on the task
-    // thread); the IK loop must not notice.
-    let (code, v) = push(&prefix, "b.toml", &model_toml(102, &pts, [0.04, 0.045]));
-    assert_eq!(code, Some(0), "{v}");
-    let s2 = probe.wait_status("model 102 active", Duration::from_secs(5), |s| {
-        s.model_id == 102
-    });
-    let s3 = status_after(&mut probe, &s2);
-    healthy(&s3);
-    assert!(s3.ik_cycles > s0.ik_cycles, "IK cycles stopped advancing");
-    assert!(
-        s3.task_cycles > s0.task_cycles,
-        "task cycles stopped advancing"
-    );
-    eprintln!(
-        "IK overruns across two adoptions: {} (of {} cycles), task overruns {}",
-        s3.ik_overruns - s0.ik_overruns,
-        s3.ik_cycles - s0.ik_cycles,
-        s3.task_overruns - s0.task_overruns
-    );
-
-    // The next task follows the new nominal: its goal is the model's end.
-    let id = run_task(&mut probe);
-    let end = wait_arrived(&mut probe, id);
-    let last = pts[pts.len() - 1];
-    let goal = Vector3::from(end.base_p_goal_m);
-    assert!(
-        (goal - Vector3::from(last)).norm() < 1e-9,
-        "goal {goal:?}, model end {last:?}"
-    );
-    healthy(&end);
-    assert_eq!(end.model_id, 102);
-    drop(servo);
-    assert!(
-        daemon
-            .terminate(Duration::from_secs(5))
-            .is_some_and(|s| s.success())
-    );
-}
-
-#[test]
 fn an_invalid_model_is_rejected_with_its_reason_and_the_old_model_stays_active() {
     let prefix = unique_prefix("reject");
     let (daemon, servo, mut probe, _, _one) = stack(&prefix);
@@ -302,55 +243,6 @@ fn an_invalid_model_is_rejected_with_its_reason_and_the_old_model_stays_active()
 }
 
 #[test]
-fn a_model_arriving_mid_task_waits_for_the_task_to_end_and_is_then_adopted() {
-    let prefix = unique_prefix("pending");
-    let (daemon, servo, mut probe, _, _one) = stack(&prefix);
-    // A 6 s task.
-    let first = line(300, 0.1);
-    let (code, v) = push(
-        &prefix,
-        "first.toml",
-        &model_toml(301, &first, [0.05, 0.05]),
-    );
-    assert_eq!(code, Some(0), "{v}");
-    let id = run_task(&mut probe);
-    probe.wait_status("task running", Duration::from_secs(20), |s| {
-        s.motion_id == id && s.motion_state == MotionState::Moving as u32
-    });
-
-    let second = line(100, -0.05);
-    let pusher = std::thread::spawn({
-        let prefix = prefix.clone();
-        let text = model_toml(302, &second, [0.05, 0.05]);
-        move || push(&prefix, "second.toml", &text)
-    });
-    let s = probe.wait_status("model 302 pending", Duration::from_secs(10), |s| {
-        s.model_pending_id == 302
-    });
-    assert_eq!(s.model_id, 301, "adopted mid-task: {s:?}");
-    assert_eq!(s.motion_state, MotionState::Moving as u32);
-
-    let end = wait_arrived(&mut probe, id);
-    // The task finished on the model it started with.
-    assert!((Vector3::from(end.base_p_goal_m) - Vector3::from(first[299])).norm() < 1e-9);
-    let s = probe.wait_status("model 302 active", Duration::from_secs(5), |s| {
-        s.model_id == 302
-    });
-    assert_eq!(s.model_pending_id, 0);
-    let (code, v) = pusher.join().unwrap();
-    assert_eq!(code, Some(0), "{v}");
-    assert_eq!(v["outcome"], "adopted", "{v}");
-    assert_eq!(v["waited_for_task"], true, "{v}");
-    healthy(&s);
-    drop(servo);
-    assert!(
-        daemon
-            .terminate(Duration::from_secs(5))
-            .is_some_and(|s| s.success())
-    );
-}
-
-#[test]
 fn swapping_the_nominal_makes_no_heap_allocation_and_new_thetas_rebuild_the_mpc() {
     let cfg = TaskConfig::embedded().unwrap();
     let mut g = TaskGenerator::new(&cfg).unwrap();
@@ -383,4 +275,119 @@ fn swapping_the_nominal_makes_no_heap_allocation_and_new_thetas_rebuild_the_mpc(
         "new obstacle terms: the MPC rebuild made {} heap allocations",
         thread_heap_allocations() - before
     );
+}
+
+/// The slow set: run by CI after the README's test command (README, "Set-up").
+mod slow {
+    use super::*;
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn a_valid_model_is_adopted_and_drives_the_next_task_while_the_ik_loop_keeps_running() {
+        let prefix = unique_prefix("adopt");
+        let (daemon, servo, mut probe, s0, _one) = stack(&prefix);
+        assert_eq!(s0.model_id, 0, "the built-in model is id 0");
+
+        // Same obstacle terms as the built-in model: only the nominal changes.
+        let pts = line(150, 0.08);
+        let (code, v) = push(&prefix, "a.toml", &model_toml(101, &pts, [0.05, 0.05]));
+        assert_eq!(code, Some(0), "{v}");
+        assert_eq!(v["outcome"], "adopted", "{v}");
+        assert_eq!(v["points"], 150);
+        let s1 = probe.wait_status("model 101 active", Duration::from_secs(5), |s| {
+            s.model_id == 101
+        });
+        assert_eq!(s1.models_adopted, s0.models_adopted + 1);
+        assert_eq!(s1.models_rejected, 0);
+        assert_eq!(s1.model_pending_id, 0);
+
+        // New thetas: the daemon rebuilds its MPC (between tasks, on the task
+        // thread); the IK loop must not notice.
+        let (code, v) = push(&prefix, "b.toml", &model_toml(102, &pts, [0.04, 0.045]));
+        assert_eq!(code, Some(0), "{v}");
+        let s2 = probe.wait_status("model 102 active", Duration::from_secs(5), |s| {
+            s.model_id == 102
+        });
+        let s3 = status_after(&mut probe, &s2);
+        healthy(&s3);
+        assert!(s3.ik_cycles > s0.ik_cycles, "IK cycles stopped advancing");
+        assert!(
+            s3.task_cycles > s0.task_cycles,
+            "task cycles stopped advancing"
+        );
+        eprintln!(
+            "IK overruns across two adoptions: {} (of {} cycles), task overruns {}",
+            s3.ik_overruns - s0.ik_overruns,
+            s3.ik_cycles - s0.ik_cycles,
+            s3.task_overruns - s0.task_overruns
+        );
+
+        // The next task follows the new nominal: its goal is the model's end.
+        let id = run_task(&mut probe);
+        let end = wait_arrived(&mut probe, id);
+        let last = pts[pts.len() - 1];
+        let goal = Vector3::from(end.base_p_goal_m);
+        assert!(
+            (goal - Vector3::from(last)).norm() < 1e-9,
+            "goal {goal:?}, model end {last:?}"
+        );
+        healthy(&end);
+        assert_eq!(end.model_id, 102);
+        drop(servo);
+        assert!(
+            daemon
+                .terminate(Duration::from_secs(5))
+                .is_some_and(|s| s.success())
+        );
+    }
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn a_model_arriving_mid_task_waits_for_the_task_to_end_and_is_then_adopted() {
+        let prefix = unique_prefix("pending");
+        let (daemon, servo, mut probe, _, _one) = stack(&prefix);
+        // A 6 s task.
+        let first = line(300, 0.1);
+        let (code, v) = push(
+            &prefix,
+            "first.toml",
+            &model_toml(301, &first, [0.05, 0.05]),
+        );
+        assert_eq!(code, Some(0), "{v}");
+        let id = run_task(&mut probe);
+        probe.wait_status("task running", Duration::from_secs(20), |s| {
+            s.motion_id == id && s.motion_state == MotionState::Moving as u32
+        });
+
+        let second = line(100, -0.05);
+        let pusher = std::thread::spawn({
+            let prefix = prefix.clone();
+            let text = model_toml(302, &second, [0.05, 0.05]);
+            move || push(&prefix, "second.toml", &text)
+        });
+        let s = probe.wait_status("model 302 pending", Duration::from_secs(10), |s| {
+            s.model_pending_id == 302
+        });
+        assert_eq!(s.model_id, 301, "adopted mid-task: {s:?}");
+        assert_eq!(s.motion_state, MotionState::Moving as u32);
+
+        let end = wait_arrived(&mut probe, id);
+        // The task finished on the model it started with.
+        assert!((Vector3::from(end.base_p_goal_m) - Vector3::from(first[299])).norm() < 1e-9);
+        let s = probe.wait_status("model 302 active", Duration::from_secs(5), |s| {
+            s.model_id == 302
+        });
+        assert_eq!(s.model_pending_id, 0);
+        let (code, v) = pusher.join().unwrap();
+        assert_eq!(code, Some(0), "{v}");
+        assert_eq!(v["outcome"], "adopted", "{v}");
+        assert_eq!(v["waited_for_task"], true, "{v}");
+        healthy(&s);
+        drop(servo);
+        assert!(
+            daemon
+                .terminate(Duration::from_secs(5))
+                .is_some_and(|s| s.success())
+        );
+    }
 }

@@ -114,63 +114,6 @@ fn assert_recovered(name: &str, sigma_tol: f64, axis_tol_deg: f64) {
 
 // Tolerances: the issue asks for 5 % and 3 deg; measured 0.4 % and 0.2 deg.
 
-#[test]
-fn an_isotropic_theta_is_recovered_from_independent_demonstrations() {
-    assert_recovered("iso4_s0", 0.02, 1.0);
-    assert_recovered("iso4_s1", 0.02, 1.0);
-}
-
-#[test]
-fn an_anisotropic_rotated_theta_is_recovered_from_independent_demonstrations() {
-    assert_recovered("aniso5x3_30_s0", 0.02, 1.0);
-    assert_recovered("aniso5x3_30_s1", 0.02, 1.0);
-}
-
-#[test]
-fn a_strongly_elongated_theta_is_recovered_from_independent_demonstrations() {
-    assert_recovered("long10x2p5_100_s0", 0.02, 1.0);
-    assert_recovered("long10x2p5_100_s1", 0.02, 1.0);
-}
-
-#[test]
-fn one_avoiding_demonstration_is_enough_when_it_bends_as_the_papers_yumi_task() {
-    // The paper learns its YuMi task from one demonstration with the
-    // obstacle; a count of demonstrations is not what decides.
-    assert_recovered("single_aniso5x3_30_s0", 0.02, 1.0);
-}
-
-#[test]
-fn weakly_bent_demonstrations_still_determine_theta() {
-    // Obstacles 4.5 to 5.5 sigma from the path: the paths bend 3 to 6 mm.
-    let r = learn("weak_iso4_s0");
-    assert!(r.learned, "{:?}", r.not_learned);
-    let s = r.sensitivity.expect("searched");
-    assert!(s[0].min(s[1]) < 0.05, "weak: {s:?}");
-    for v in r.sigma_principal_m {
-        assert!((v / 0.04 - 1.0).abs() <= 0.03, "{:?}", r.sigma_principal_m);
-    }
-}
-
-#[test]
-fn demonstrations_that_do_not_bend_give_a_reason_instead_of_a_theta() {
-    // Obstacles 7 to 8 sigma from the path: nothing bends, and the search
-    // found 5.3 x 3.9 cm at -40 deg for a true 4 x 4 cm.
-    let r = learn("far_iso4_s0");
-    assert!(!r.learned);
-    let why = r.not_learned.as_deref().expect("a reason");
-    assert!(
-        why.contains("do not determine theta") && why.contains("too far from the paths"),
-        "{why}"
-    );
-    let config = PipelineConfig::from_task_config(&TaskConfig::embedded().unwrap());
-    let kept = config.classes[0].1.theta_m2;
-    assert_eq!(r.theta_xy_m2[0][0], kept[(0, 0)]);
-    assert_eq!(r.theta_xy_m2[1][1], kept[(1, 1)]);
-    assert_eq!(r.theta_xy_m2[0][1], kept[(0, 1)]);
-    let s = r.sensitivity.expect("searched");
-    assert!(s[0].min(s[1]) < 0.001, "{s:?}");
-}
-
 /// The nominal the generator used, base frame, m.
 fn true_nominal() -> Vec<Vector3<f64>> {
     std::fs::read_to_string(data().join("nominal.csv"))
@@ -341,5 +284,73 @@ fn ablation_of_the_search_choices() {
             "{{\"variant\":\"{variant}\",\"recovered_of_6\":{recovered},\"worst_sigma_error\":{worst_sigma:.4},\"worst_axis_error_deg\":{worst_axis:.2},\"worst_mse_r_m2\":{worst_mse:.3e},\"worst_pr_percent\":{worst_pr:.2},\"wall_s\":{:.1}}}",
             t0.elapsed().as_secs_f64()
         );
+    }
+}
+
+/// The slow set: run by CI after the README's test command (README, "Set-up").
+mod slow {
+    use super::*;
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn an_isotropic_theta_is_recovered_from_independent_demonstrations() {
+        assert_recovered("iso4_s0", 0.02, 1.0);
+        assert_recovered("iso4_s1", 0.02, 1.0);
+    }
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn an_anisotropic_rotated_theta_is_recovered_from_independent_demonstrations() {
+        assert_recovered("aniso5x3_30_s0", 0.02, 1.0);
+        assert_recovered("aniso5x3_30_s1", 0.02, 1.0);
+    }
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn a_strongly_elongated_theta_is_recovered_from_independent_demonstrations() {
+        assert_recovered("long10x2p5_100_s0", 0.02, 1.0);
+        assert_recovered("long10x2p5_100_s1", 0.02, 1.0);
+    }
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn one_avoiding_demonstration_is_enough_when_it_bends_as_the_papers_yumi_task() {
+        // The paper learns its YuMi task from one demonstration with the
+        // obstacle; a count of demonstrations is not what decides.
+        assert_recovered("single_aniso5x3_30_s0", 0.02, 1.0);
+    }
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn weakly_bent_demonstrations_still_determine_theta() {
+        // Obstacles 4.5 to 5.5 sigma from the path: the paths bend 3 to 6 mm.
+        let r = learn("weak_iso4_s0");
+        assert!(r.learned, "{:?}", r.not_learned);
+        let s = r.sensitivity.expect("searched");
+        assert!(s[0].min(s[1]) < 0.05, "weak: {s:?}");
+        for v in r.sigma_principal_m {
+            assert!((v / 0.04 - 1.0).abs() <= 0.03, "{:?}", r.sigma_principal_m);
+        }
+    }
+
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn demonstrations_that_do_not_bend_give_a_reason_instead_of_a_theta() {
+        // Obstacles 7 to 8 sigma from the path: nothing bends, and the search
+        // found 5.3 x 3.9 cm at -40 deg for a true 4 x 4 cm.
+        let r = learn("far_iso4_s0");
+        assert!(!r.learned);
+        let why = r.not_learned.as_deref().expect("a reason");
+        assert!(
+            why.contains("do not determine theta") && why.contains("too far from the paths"),
+            "{why}"
+        );
+        let config = PipelineConfig::from_task_config(&TaskConfig::embedded().unwrap());
+        let kept = config.classes[0].1.theta_m2;
+        assert_eq!(r.theta_xy_m2[0][0], kept[(0, 0)]);
+        assert_eq!(r.theta_xy_m2[1][1], kept[(1, 1)]);
+        assert_eq!(r.theta_xy_m2[0][1], kept[(0, 1)]);
+        let s = r.sensitivity.expect("searched");
+        assert!(s[0].min(s[1]) < 0.001, "{s:?}");
     }
 }

@@ -395,59 +395,6 @@ fn campaign_of(n: u64, speed: f64, modes: &[MotionKind], stalls: u64) -> Vec<Run
     results
 }
 
-/// Runs the daemon's separation monitor between the plan and the arm, as
-/// the IK loop does. No contact while the robot moves in any run (the
-/// monitor allows contacts at standstill: an obstacle pushed into the
-/// standing robot), and a finished, placed task in every `line` run at
-/// 0.45 m/s, three runs per motion (about 20 s in a debug build). `sine`,
-/// `walk` and `adversarial` runs are printed, not required to finish: the
-/// adversary walks under the flange and stays there, a person who parks at
-/// the arm keeps it in its separation stop, and an obstacle held as hidden
-/// under the arm keeps it stopped until it is seen again (2026-12-23, with
-/// the occlusion hold: sine 2 of 3 placed, walk 2 of 3, adversarial 0 of
-/// 3, 0 contacts while moving; a sine run that stays stopped with the
-/// obstacle 0.33 m away is an open problem of the hold's release; without
-/// the monitor, seed 1007 (adversarial) touched the moving arm, -8.9 mm). Over 400 runs (release,
-/// 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions, all placed;
-/// at 1.0 m/s line 17 of 100 runs with a collision, sine 7, walk 1,
-/// adversarial 0, all placed. Those figures predate the one contact
-/// definition (separation < 0): contact then also needed the flange below
-/// the column top plus 2 cm, which hid a flange sphere dipping into a top.
-#[test]
-fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
-    // APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks for more (or fewer).
-    let results = campaign(runs(12), 0.45);
-    let failed: Vec<_> = results
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| {
-            let must_finish = r.mode == MotionKind::Line;
-            r.contacts_while_moving > 0 || (must_finish && (!r.placed || !r.finished))
-        })
-        .map(|(i, r)| (1000 + i as u64, *r))
-        .collect();
-    assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
-}
-
-/// Three stalls of 60..140 ms per run (the task loop wakes late, as on a
-/// busy host): the nominal waits for the held setpoint, so every run still
-/// places the object. Before that fix the nominal ran ahead of the held
-/// setpoint, no later plan could close the gap along the path and 36 of 80
-/// such runs never placed it. Contacts are printed, not asserted: a stall
-/// freezes the arm while the obstacle moves on (3 of 80 runs). The
-/// obstacle crosses the path (line): see above for the other motions.
-#[test]
-fn a_late_task_loop_slows_the_task_down_and_still_places_the_object() {
-    let results = campaign_of(runs(4), 0.45, &[MotionKind::Line], 3);
-    let failed: Vec<_> = results
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| !r.placed || !r.finished)
-        .map(|(i, r)| (1000 + i as u64, *r))
-        .collect();
-    assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
-}
-
 #[test]
 #[ignore = "a report, not a check: prints collisions at 1.0 m/s"]
 fn report_closed_loop_at_1_0_m_s() {
@@ -473,4 +420,64 @@ fn runs(default: u64) -> u64 {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(default)
+}
+
+/// The slow set: run by CI after the README's test command (README, "Set-up").
+mod slow {
+    use super::*;
+
+    /// Runs the daemon's separation monitor between the plan and the arm, as
+    /// the IK loop does. No contact while the robot moves in any run (the
+    /// monitor allows contacts at standstill: an obstacle pushed into the
+    /// standing robot), and a finished, placed task in every `line` run at
+    /// 0.45 m/s, three runs per motion (about 20 s in a debug build). `sine`,
+    /// `walk` and `adversarial` runs are printed, not required to finish: the
+    /// adversary walks under the flange and stays there, a person who parks at
+    /// the arm keeps it in its separation stop, and an obstacle held as hidden
+    /// under the arm keeps it stopped until it is seen again (2026-12-23, with
+    /// the occlusion hold: sine 2 of 3 placed, walk 2 of 3, adversarial 0 of
+    /// 3, 0 contacts while moving; a sine run that stays stopped with the
+    /// obstacle 0.33 m away is an open problem of the hold's release; without
+    /// the monitor, seed 1007 (adversarial) touched the moving arm, -8.9 mm). Over 400 runs (release,
+    /// 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions, all placed;
+    /// at 1.0 m/s line 17 of 100 runs with a collision, sine 7, walk 1,
+    /// adversarial 0, all placed. Those figures predate the one contact
+    /// definition (separation < 0): contact then also needed the flange below
+    /// the column top plus 2 cm, which hid a flange sphere dipping into a top.
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn pick_and_place_places_the_object_without_collisions_at_0_45_m_s() {
+        // APPRENTICE_CLOSED_LOOP_QUICK_RUNS asks for more (or fewer).
+        let results = campaign(runs(12), 0.45);
+        let failed: Vec<_> = results
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| {
+                let must_finish = r.mode == MotionKind::Line;
+                r.contacts_while_moving > 0 || (must_finish && (!r.placed || !r.finished))
+            })
+            .map(|(i, r)| (1000 + i as u64, *r))
+            .collect();
+        assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
+    }
+
+    /// Three stalls of 60..140 ms per run (the task loop wakes late, as on a
+    /// busy host): the nominal waits for the held setpoint, so every run still
+    /// places the object. Before that fix the nominal ran ahead of the held
+    /// setpoint, no later plan could close the gap along the path and 36 of 80
+    /// such runs never placed it. Contacts are printed, not asserted: a stall
+    /// freezes the arm while the obstacle moves on (3 of 80 runs). The
+    /// obstacle crosses the path (line): see above for the other motions.
+    #[test]
+    #[ignore = "slow set (paper reproduction or long real-process run): cargo test --workspace --tests -- --ignored slow::"]
+    fn a_late_task_loop_slows_the_task_down_and_still_places_the_object() {
+        let results = campaign_of(runs(4), 0.45, &[MotionKind::Line], 3);
+        let failed: Vec<_> = results
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| !r.placed || !r.finished)
+            .map(|(i, r)| (1000 + i as u64, *r))
+            .collect();
+        assert!(failed.is_empty(), "failed runs (seed, result): {failed:#?}");
+    }
 }
