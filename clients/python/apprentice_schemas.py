@@ -911,14 +911,14 @@ class TaskCycleTrace(ctypes.Structure):
         ("motion_quat_xyzw", _f64 * 4),
         ("motion_q_rad", _joints),
         ("flags", _u32),
-        ("reserved", _u32),
+        ("step_us", _u32),
         ("speed_scale", _f64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::TaskCycleTrace/2"
+        return "apprentice::TaskCycleTrace/3"
 
 
 #: (struct, size in bytes, alignment in bytes) as in docs/SCHEMAS.md.

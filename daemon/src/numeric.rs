@@ -129,6 +129,14 @@ pub fn timeout_s(s: &str) -> Result<f64, String> {
     positive_up_to(s, 0.0, MAX_TIMEOUT_S, "s")
 }
 
+/// A sleep between re-executed steps: [0, 1000] ms.
+///
+/// # Errors
+/// Not a number, not finite, or outside [0, 1000] ms.
+pub fn pace_ms(s: &str) -> Result<f64, String> {
+    check(&format!("'{}'", s.trim()), finite(s)?, 0.0..=1000.0, "ms")
+}
+
 /// A timeout as a [`Duration`] (never panics: the range fits).
 ///
 /// # Errors

@@ -152,6 +152,18 @@ mod slow {
         assert_eq!(code, Some(0), "{r}");
         assert_eq!(r["identical"], true, "{r}");
         assert_eq!(r["file_end"]["end"], "complete", "{r}");
+        // Every re-executed task cycle carries its live step time, and the
+        // same steps were timed again here.
+        let t = &r["task_step_time"];
+        assert_eq!(t["cycles"], r["task"]["cycles"], "{t}");
+        for k in [
+            "live_p50_us",
+            "replay_p50_us",
+            "live_max_us",
+            "replay_max_us",
+        ] {
+            assert!(t[k].as_f64().unwrap() > 0.0, "{k}: {t}");
+        }
         assert_eq!(
             r["daemon_config_origin"],
             cfg.to_str().unwrap(),

@@ -118,7 +118,7 @@ pub mod traced_motion {
 /// One task cycle's inputs (daemon task thread, every cycle, 50 Hz).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::TaskCycleTrace/2")]
+#[type_name("apprentice::TaskCycleTrace/3")]
 pub struct TaskCycleTrace {
     /// The cycle's time given to the step (its wake-up), CLOCK_MONOTONIC ns.
     pub stamp_ns: u64,
@@ -163,8 +163,10 @@ pub struct TaskCycleTrace {
     pub motion_q_rad: [f64; MAX_JOINTS],
     /// [`trace_flags`] bits.
     pub flags: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Live time of the step (from the cycle's wake-up to the step's
+    /// return, before this trace is sent), µs, saturating: what
+    /// re-execution compares its own step time with.
+    pub step_us: u32,
     /// The IK loop's separation-monitor speed scale the step was given.
     pub speed_scale: f64,
 }
@@ -192,7 +194,7 @@ impl Default for TaskCycleTrace {
             motion_quat_xyzw: [0.0, 0.0, 0.0, 1.0],
             motion_q_rad: [0.0; MAX_JOINTS],
             flags: 0,
-            reserved: 0,
+            step_us: 0,
             speed_scale: 1.0,
         }
     }

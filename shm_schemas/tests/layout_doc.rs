@@ -398,7 +398,7 @@ fn layouts() -> Vec<Layout> {
             motion_quat_xyzw,
             motion_q_rad,
             flags,
-            reserved,
+            step_us,
             speed_scale,
         }),
     ]

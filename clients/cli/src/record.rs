@@ -68,6 +68,11 @@ pub struct ReplayArgs {
     /// recorded one (what-if: where do the outputs first differ?).
     #[arg(long, value_name = "FILE", requires = "reexecute")]
     daemon_config: Option<PathBuf>,
+    /// With --reexecute: sleep this long before each task step, as the
+    /// live thread sleeps between cycles; `task_step_time` in the report
+    /// compares the live step time with the re-executed one.
+    #[arg(long, value_name = "MS", requires = "reexecute", value_parser = apprentice_daemon::numeric::pace_ms)]
+    task_pace_ms: Option<f64>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -169,6 +174,9 @@ pub fn replay(prefix: Option<&str>, a: &ReplayArgs) -> Result<ExitCode, AnyError
     }
     if let Some(c) = &a.daemon_config {
         cmd.arg("--daemon-config").arg(c);
+    }
+    if let Some(ms) = a.task_pace_ms {
+        cmd.arg("--task-pace-ms").arg(ms.to_string());
     }
     if a.json {
         cmd.arg("--json");

@@ -343,7 +343,7 @@ repr_c!(TaskCycleTrace, {
     frame_count: u32, mode: u32, fault_word: u64, model_seq: u64, model_stamp_ns: u64,
     output_seq: u64, motion_requests: u32, motion_kind: u32, motion_id: u64,
     motion_path_id: u64, motion_speed_m_s: f64, motion_position_m: [f64; 3],
-    motion_quat_xyzw: [f64; 4], motion_q_rad: [f64; J], flags: u32, reserved: u32,
+    motion_quat_xyzw: [f64; 4], motion_q_rad: [f64; J], flags: u32, step_us: u32,
     speed_scale: f64,
 });
 repr_c!(GraspDemonstration, {
@@ -489,7 +489,7 @@ mod tests {
         let task = TaskCycleTrace::layout();
         assert_eq!(
             (task.type_name, task.size_bytes),
-            ("apprentice::TaskCycleTrace/2", 248)
+            ("apprentice::TaskCycleTrace/3", 248)
         );
         assert_eq!(task.fields.last().map(|f| f.name), Some("speed_scale"));
     }

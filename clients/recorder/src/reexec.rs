@@ -33,6 +33,7 @@ use apprentice_daemon::handoff::{ModelReport, MotionBoard, MotionRequest};
 use apprentice_daemon::ik_cycle::{IkIo, IkPhase, run_cycle};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::RobotModel;
+use apprentice_daemon::rt::stats::LatencyHistogram;
 use apprentice_daemon::safety::ModeRequest;
 use apprentice_daemon::task_loop::{TaskIo, TaskLoop, motion_from_trace};
 use apprentice_daemon::tgp::pipeline::TaskConfig;
@@ -187,6 +188,66 @@ pub struct LoopReport {
     pub first_difference: Option<Difference>,
 }
 
+/// The task step's time: live (each cycle's trace carries it) against
+/// this re-execution of the same steps on the same inputs in this process,
+/// µs. Their ratio is what the live thread's surroundings add to the same
+/// work: the wake-up, caches gone cold in the 20 ms sleep, the IK thread
+/// and the other processes on the CPUs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StepTime {
+    /// Re-executed cycles with a live time (a trace older than
+    /// `TaskCycleTrace/3`, or a cycle the daemon did not time, has none).
+    pub cycles: u64,
+    /// Sleep between two re-executed steps, ms (0: back to back).
+    pub pace_ms: f64,
+    /// Live, µs.
+    pub live_p50_us: f64,
+    /// Live, µs.
+    pub live_p99_us: f64,
+    /// Live, µs.
+    pub live_p999_us: f64,
+    /// Live, µs.
+    pub live_max_us: f64,
+    /// Re-executed, µs.
+    pub replay_p50_us: f64,
+    /// Re-executed, µs.
+    pub replay_p99_us: f64,
+    /// Re-executed, µs.
+    pub replay_p999_us: f64,
+    /// Re-executed, µs.
+    pub replay_max_us: f64,
+    /// Live p50 / re-executed p50 (None without cycles).
+    pub live_over_replay_p50: Option<f64>,
+}
+
+impl StepTime {
+    fn of(live_ns: &[u64], replay_ns: &[u64], pace: std::time::Duration) -> Self {
+        let hist = |v: &[u64]| {
+            let mut h = LatencyHistogram::new();
+            for &ns in v {
+                h.record(ns);
+            }
+            h.summary()
+        };
+        let (l, r) = (hist(live_ns), hist(replay_ns));
+        let us = |ns: u64| ns as f64 * 1e-3;
+        Self {
+            cycles: live_ns.len() as u64,
+            pace_ms: pace.as_secs_f64() * 1e3,
+            live_p50_us: us(l.p50_ns),
+            live_p99_us: us(l.p99_ns),
+            live_p999_us: us(l.p999_ns),
+            live_max_us: us(l.max_ns),
+            replay_p50_us: us(r.p50_ns),
+            replay_p99_us: us(r.p99_ns),
+            replay_p999_us: us(r.p999_ns),
+            replay_max_us: us(r.max_ns),
+            live_over_replay_p50: (!live_ns.is_empty() && r.p50_ns > 0)
+                .then(|| l.p50_ns as f64 / r.p50_ns as f64),
+        }
+    }
+}
+
 /// What a re-execution found.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReexecReport {
@@ -202,6 +263,8 @@ pub struct ReexecReport {
     pub task: LoopReport,
     /// The IK loop.
     pub ik: LoopReport,
+    /// The task step's time, live against this re-execution.
+    pub task_step_time: StepTime,
     /// Every compared output was identical (and there was at least one).
     pub identical: bool,
     /// How the file ended: a damaged or truncated file is re-executed up
@@ -555,11 +618,17 @@ fn reexec_task(
     model: &RobotModel,
     config: &DaemonConfig,
     task_config: &TaskConfig,
-) -> Result<LoopReport, ReexecError> {
+    pace: std::time::Duration,
+) -> Result<(LoopReport, StepTime), ReexecError> {
     let s = Service::TraceTask;
     let mut task = TaskLoop::new(model, config, task_config);
     let board = MotionBoard::default();
     let mut tally = Tally::new(s, x.setpoints.len());
+    // Step times of the cycles the live daemon timed (step_us > 0).
+    let (mut live_ns, mut replay_ns) = (
+        Vec::with_capacity(x.task.len()),
+        Vec::with_capacity(x.task.len()),
+    );
     for (i, t) in x.task.iter().enumerate() {
         let cycle = t.seq;
         if t.flags & trace_flags::INCOMPLETE != 0 {
@@ -653,11 +722,20 @@ fn reexec_task(
             board: &board,
             produced: None,
         };
+        if !pace.is_zero() {
+            std::thread::sleep(pace);
+        }
+        let t0 = std::time::Instant::now();
         task.step(t.stamp_ns, &mut io);
+        let step_ns = t0.elapsed().as_nanos() as u64;
+        if t.step_us > 0 {
+            live_ns.push(u64::from(t.step_us) * 1000);
+            replay_ns.push(step_ns);
+        }
         tally.report.cycles += 1;
         tally.compare(cycle, recorded, io.produced.as_ref());
     }
-    Ok(tally.report)
+    Ok((tally.report, StepTime::of(&live_ns, &replay_ns, pace)))
 }
 
 fn reexec_ik(
@@ -862,6 +940,21 @@ pub fn reexecute(
     buf: &[u8],
     config: Option<(String, String)>,
 ) -> Result<ReexecReport, ReexecError> {
+    reexecute_paced(name, buf, config, std::time::Duration::ZERO)
+}
+
+/// [`reexecute`], sleeping `task_pace` before each task step (as the live
+/// thread sleeps between cycles), so that [`StepTime`] can tell the cost of
+/// caches gone cold from the rest of the live surroundings.
+///
+/// # Errors
+/// As [`reexecute`].
+pub fn reexecute_paced(
+    name: &str,
+    buf: &[u8],
+    config: Option<(String, String)>,
+    task_pace: std::time::Duration,
+) -> Result<ReexecReport, ReexecError> {
     let RunMetadata {
         daemon_config,
         task_config,
@@ -920,7 +1013,7 @@ pub fn reexecute(
     };
     let mut x = Inputs::read(buf)?;
     let file_end = x.file_end.take().unwrap_or(FileEnd::Complete);
-    let task = reexec_task(&x, &model, &config, &task_config)?;
+    let (task, task_step_time) = reexec_task(&x, &model, &config, &task_config, task_pace)?;
     let ik = reexec_ik(&x, &model, &config)?;
     let identical = task.first_difference.is_none()
         && ik.first_difference.is_none()
@@ -933,6 +1026,7 @@ pub fn reexecute(
         robot,
         task,
         ik,
+        task_step_time,
         identical,
         file_end,
     })
@@ -978,6 +1072,25 @@ mod tests {
             })
         ));
         assert_eq!(lookup(&m, 5, s, 7, "x").unwrap(), None);
+    }
+
+    #[test]
+    fn step_times_are_summarised_side_by_side_with_their_ratio() {
+        let live: Vec<u64> = (1..=100).map(|i| i * 2_000).collect();
+        let replay: Vec<u64> = (1..=100).map(|i| i * 1_000).collect();
+        let t = StepTime::of(&live, &replay, std::time::Duration::from_millis(20));
+        assert_eq!(t.cycles, 100);
+        assert_eq!(t.pace_ms, 20.0);
+        // hdrhistogram at 3 significant figures.
+        assert!((t.live_p50_us - 100.0).abs() < 0.1, "{t:?}");
+        assert!((t.replay_p50_us - 50.0).abs() < 0.1, "{t:?}");
+        assert!((t.live_max_us - 200.0).abs() < 0.2, "{t:?}");
+        assert!(
+            (t.live_over_replay_p50.unwrap() - 2.0).abs() < 1e-2,
+            "{t:?}"
+        );
+        let none = StepTime::of(&[], &[], std::time::Duration::ZERO);
+        assert_eq!((none.cycles, none.live_over_replay_p50), (0, None));
     }
 
     #[test]

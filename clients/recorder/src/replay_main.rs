@@ -70,6 +70,11 @@ struct Args {
     /// differ).
     #[arg(long, value_name = "FILE", requires = "reexecute")]
     daemon_config: Option<PathBuf>,
+    /// With --reexecute: sleep this long before each task step, as the
+    /// live thread sleeps between cycles (its caches go cold); the report's
+    /// `task_step_time` compares the live step time with the re-executed one.
+    #[arg(long, value_name = "MS", default_value_t = 0.0, requires = "reexecute", value_parser = apprentice_daemon::numeric::pace_ms)]
+    task_pace_ms: f64,
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -189,6 +194,22 @@ fn print_reexec(r: &reexec::ReexecReport) {
     if let FileEnd::Damaged { at, reason } = &r.file_end {
         eprintln!("  THE FILE IS DAMAGED {at}: {reason}; the cycles before it were re-executed");
     }
+    let t = &r.task_step_time;
+    if t.cycles > 0 {
+        eprintln!(
+            "  task step, us (p50 / p99 / p99.9 / max), {} cycles: live {:.1} / {:.1} / {:.1} / {:.1}, re-executed (pace {} ms) {:.1} / {:.1} / {:.1} / {:.1}",
+            t.cycles,
+            t.live_p50_us,
+            t.live_p99_us,
+            t.live_p999_us,
+            t.live_max_us,
+            t.pace_ms,
+            t.replay_p50_us,
+            t.replay_p99_us,
+            t.replay_p999_us,
+            t.replay_max_us
+        );
+    }
     for l in [&r.task, &r.ik] {
         eprintln!(
             "  {:<24} {:>7} cycles ({} at the file's end not re-executed), {:>7} of {} recorded outputs compared, {:>7} identical",
@@ -225,7 +246,8 @@ fn run_reexec(args: &Args) -> ExitCode {
                     })?,
                 )),
             };
-            reexec::reexecute(&name, &buf, config)
+            let pace = std::time::Duration::from_secs_f64(args.task_pace_ms * 1e-3);
+            reexec::reexecute_paced(&name, &buf, config, pace)
         });
     match result {
         Ok(r) => {

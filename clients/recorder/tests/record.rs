@@ -462,7 +462,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .iter()
         .filter(|m| m.topic == "/apprentice/trace/task")
         .map(|m| {
-            assert_eq!(m.schema_name, "apprentice::TaskCycleTrace/2");
+            assert_eq!(m.schema_name, "apprentice::TaskCycleTrace/3");
             assert_eq!(m.data.len(), 248);
             decode(&m.data)
         })
