@@ -147,6 +147,16 @@ class ClassDims(enum.IntEnum):
     SPATIAL = 3
 
 
+class TaskStage(enum.IntEnum):
+    """`DaemonStatus.task_worst_stage`: the longest part of the slowest task cycle."""
+
+    NONE = 0
+    INGEST = 1
+    PLAN = 2
+    PUBLISH = 3
+    OUTSIDE = 4
+
+
 class ModelRejection(enum.IntEnum):
     """`DaemonStatus.model_rejection`: why the daemon refused a `TaskModel`."""
 
@@ -512,12 +522,17 @@ class DaemonStatus(ctypes.Structure):
         ("perception_frame_age_ns", _u64),
         ("perception_frames_missed", _u64),
         ("perception_frames_late", _u64),
+        ("task_worst_cycle", _u64),
+        ("task_worst_compute_ns", _u64),
+        ("task_worst_stage_ns", _u64 * 3),
+        ("task_worst_frames", _u32),
+        ("task_worst_stage", _u32),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::DaemonStatus/4"
+        return "apprentice::DaemonStatus/5"
 
 
 class CommandRequest(ctypes.Structure):
@@ -930,7 +945,7 @@ LAYOUTS = [
     (TrackedObstacle, 96, 8),
     (ObstacleTracks, 3104, 8),
     (LatencySummary, 32, 8),
-    (DaemonStatus, 600, 8),
+    (DaemonStatus, 648, 8),
     (CommandRequest, 184, 8),
     (CommandResponse, 40, 8),
     (DaemonLimits, 352, 8),
@@ -957,7 +972,7 @@ assert ctypes.sizeof(JointCommand) == 168
 assert ctypes.sizeof(CartesianTarget) == 88
 assert ctypes.sizeof(TaskSetpoint) == 216
 assert ctypes.sizeof(LatencySummary) == 32
-assert ctypes.sizeof(DaemonStatus) == 600
+assert ctypes.sizeof(DaemonStatus) == 648
 assert ctypes.sizeof(CameraFrameHeader) == 120
 assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 840

@@ -38,6 +38,7 @@ ENUMS = {
     "ClassDims": s.ClassDims,
     "ModelRejection": s.ModelRejection,
     "GraspResult": s.GraspResult,
+    "TaskStage": s.TaskStage,
 }
 #: `### values module` tables (Rust constant modules) -> their Python IntEnum.
 VALUES = {

@@ -45,6 +45,30 @@ pub struct TaskCycleSample {
     pub frames_missed: u64,
     /// Camera frames too old or out of order on arrival, so far.
     pub frames_late: u64,
+    /// The step's phases, ns: ingest, plan, publish (`TaskLoop::last_profile`).
+    pub stage_ns: [u64; 3],
+    /// Camera frames the step fused.
+    pub frames: u32,
+}
+
+impl TaskCycleSample {
+    /// The longest part of the cycle: one of the step's phases, or what
+    /// the cycle spent outside the step (the trace's send).
+    pub fn longest_stage(&self) -> shm_schemas::TaskStage {
+        use shm_schemas::TaskStage;
+        let outside = self.compute_ns.saturating_sub(self.stage_ns.iter().sum());
+        let mut best = (TaskStage::Outside, outside);
+        for (stage, ns) in [
+            (TaskStage::Ingest, self.stage_ns[0]),
+            (TaskStage::Plan, self.stage_ns[1]),
+            (TaskStage::Publish, self.stage_ns[2]),
+        ] {
+            if ns >= best.1 {
+                best = (stage, ns);
+            }
+        }
+        best.0
+    }
 }
 
 /// A motion for the task thread.
@@ -365,5 +389,27 @@ mod tests {
         stop.store(true, Ordering::Relaxed);
         writer.join().unwrap();
         assert!(seen > 0);
+    }
+
+    #[test]
+    fn a_cycles_longest_stage_counts_the_time_outside_the_step() {
+        use shm_schemas::TaskStage;
+        let c = |compute_ns, stage_ns| TaskCycleSample {
+            compute_ns,
+            overrun: false,
+            frame_age_ns: 0,
+            frames_missed: 0,
+            frames_late: 0,
+            stage_ns,
+            frames: 1,
+        };
+        assert_eq!(c(100, [60, 30, 5]).longest_stage(), TaskStage::Ingest);
+        assert_eq!(c(100, [20, 70, 5]).longest_stage(), TaskStage::Plan);
+        assert_eq!(c(100, [5, 5, 80]).longest_stage(), TaskStage::Publish);
+        // 70 of 100 ns went to the trace's send, after the step.
+        assert_eq!(c(100, [10, 10, 10]).longest_stage(), TaskStage::Outside);
+        // Phases timed longer than the whole (clock reads straddle it):
+        // no underflow.
+        assert_eq!(c(10, [5, 20, 0]).longest_stage(), TaskStage::Plan);
     }
 }

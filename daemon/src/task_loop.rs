@@ -79,6 +79,21 @@ const PATH_START_TOLERANCE_M: f64 = 0.002;
 /// The same for the orientation, rad.
 const PATH_START_TOLERANCE_RAD: f64 = 0.02;
 
+/// Where one task step's time went, ns (CLOCK_MONOTONIC read at its phase
+/// boundaries: four vDSO calls a step).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StepProfile {
+    /// `ingest`: camera frames through the tracker, the joint state, models.
+    pub ingest_ns: u64,
+    /// `start_newest_motion` and `advance`: for a task, the Kalman
+    /// prediction and the MPC; otherwise the motion's next sample.
+    pub plan_ns: u64,
+    /// `emit` and `publish_tracks`: the setpoint and the tracks sent.
+    pub publish_ns: u64,
+    /// Camera frames the step fused.
+    pub frames: u32,
+}
+
 /// The task cycle's state (allocates once in [`TaskLoop::new`]).
 pub struct TaskLoop {
     model: RobotModel,
@@ -103,6 +118,8 @@ pub struct TaskLoop {
     models: ModelReport,
     /// The tracks sample, refilled each cycle.
     tracks: Box<ObstacleTracks>,
+    /// The last step's phases.
+    profile: StepProfile,
 }
 
 impl TaskLoop {
@@ -152,7 +169,13 @@ impl TaskLoop {
             active_path: Box::default(),
             models: ModelReport::default(),
             tracks: Box::default(),
+            profile: StepProfile::default(),
         }
+    }
+
+    /// Where the last step's time went.
+    pub fn last_profile(&self) -> StepProfile {
+        self.profile
     }
 
     /// The task-generation pipeline could be built (RunTask possible).
@@ -197,14 +220,25 @@ impl TaskLoop {
         // the references slow down with it, so the arm is not left behind
         // (a task would skip its grasp; a motion would time out).
         let speed_scale = io.speed_scale().clamp(0.0, 1.0);
+        let t0 = monotonic_ns();
+        let frames_before = self.perception.frames_fused;
         let measured_pose = self.ingest(now, io);
+        let t1 = monotonic_ns();
         self.start_newest_motion(now, io, mode, fault_word, measured_pose);
-        if let Some((sample, source_frame_stamp_ns)) =
-            self.advance(now, io, mode, fault_word, speed_scale, measured_pose)
-        {
+        let planned = self.advance(now, io, mode, fault_word, speed_scale, measured_pose);
+        let t2 = monotonic_ns();
+        if let Some((sample, source_frame_stamp_ns)) = planned {
             self.emit(now, io, &sample, source_frame_stamp_ns, measured_pose);
         }
         self.publish_tracks(now, io);
+        let t3 = monotonic_ns();
+        self.profile = StepProfile {
+            ingest_ns: t1.saturating_sub(t0),
+            plan_ns: t2.saturating_sub(t1),
+            publish_ns: t3.saturating_sub(t2),
+            frames: u32::try_from(self.perception.frames_fused.saturating_sub(frames_before))
+                .unwrap_or(u32::MAX),
+        };
     }
 
     /// Ingest: camera frames into the pipeline (the perception watch
@@ -685,6 +719,8 @@ pub struct PerceptionWatch {
     pub frames_missed: u64,
     /// Frames older than the bound on arrival (not fused).
     pub frames_late: u64,
+    /// Frames the pipeline took.
+    pub frames_fused: u64,
 }
 
 impl PerceptionWatch {
@@ -696,6 +732,7 @@ impl PerceptionWatch {
             last_seq: None,
             frames_missed: 0,
             frames_late: 0,
+            frames_fused: 0,
         }
     }
 
@@ -725,6 +762,7 @@ impl PerceptionWatch {
     pub fn fused(&mut self, header: &CameraFrameHeader, now_ns: u64) {
         let stamp = header.stamp_ns.min(now_ns);
         self.newest_stamp_ns = Some(self.newest_stamp_ns.unwrap_or(0).max(stamp));
+        self.frames_fused = self.frames_fused.saturating_add(1);
     }
 
     /// Age of the newest fused frame at `now_ns` (`None`: none yet).

@@ -518,12 +518,15 @@ pub fn run_task_thread(
         let _ = ports.send_trace(&io.trace);
         let t1 = monotonic_ns();
         let perception = task.perception();
+        let profile = task.last_profile();
         let sample = TaskCycleSample {
             compute_ns: t1 - t0,
             overrun: t1 > tick.deadline_ns + period_ns,
             frame_age_ns: perception.age_ns(now).unwrap_or(u64::MAX),
             frames_missed: perception.frames_missed,
             frames_late: perception.frames_late,
+            stage_ns: [profile.ingest_ns, profile.plan_ns, profile.publish_ns],
+            frames: profile.frames,
         };
         if shared.task_cycles.push(sample).is_err() {
             // SYNC: Relaxed: a statistic.
@@ -663,6 +666,13 @@ impl<'a> Service<'a> {
         while let Some(c) = self.shared.task_cycles.pop() {
             self.status.task_cycles += 1;
             self.task_compute.record(c.compute_ns);
+            if c.compute_ns > self.status.task_worst_compute_ns {
+                self.status.task_worst_cycle = self.status.task_cycles;
+                self.status.task_worst_compute_ns = c.compute_ns;
+                self.status.task_worst_stage_ns = c.stage_ns;
+                self.status.task_worst_frames = c.frames;
+                self.status.task_worst_stage = c.longest_stage() as u32;
+            }
             if c.overrun {
                 self.status.task_overruns += 1;
             }

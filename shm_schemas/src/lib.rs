@@ -467,7 +467,7 @@ pub struct LatencySummary {
 /// Daemon health and loop statistics.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::DaemonStatus/4")]
+#[type_name("apprentice::DaemonStatus/5")]
 pub struct DaemonStatus {
     /// CLOCK_MONOTONIC time of the status, ns.
     pub stamp_ns: u64,
@@ -580,6 +580,61 @@ pub struct DaemonStatus {
     pub perception_frames_missed: u64,
     /// Camera frames too old or out of order on arrival (not fused).
     pub perception_frames_late: u64,
+    /// The slowest task cycle since start: its cycle number (0: none yet).
+    pub task_worst_cycle: u64,
+    /// Its compute time (as in `task_compute`), ns.
+    pub task_worst_compute_ns: u64,
+    /// Its phases, ns: ingest (camera frames through the tracker), plan
+    /// (Kalman prediction and MPC, or the motion's sample), publish
+    /// (setpoint and tracks). The rest of its compute time went outside the
+    /// step (the trace's send).
+    pub task_worst_stage_ns: [u64; 3],
+    /// Camera frames that cycle fused.
+    pub task_worst_frames: u32,
+    /// Its longest part ([`TaskStage`]).
+    pub task_worst_stage: u32,
+}
+
+/// The part of a task cycle that took longest
+/// ([`DaemonStatus::task_worst_stage`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum TaskStage {
+    /// No task cycle yet.
+    None = 0,
+    /// Camera frames through the tracker.
+    Ingest = 1,
+    /// Kalman prediction and MPC, or the motion's sample.
+    Plan = 2,
+    /// The setpoint and the tracks sent.
+    Publish = 3,
+    /// Outside the step: the trace's send.
+    Outside = 4,
+}
+
+impl TaskStage {
+    /// From the status field; `None` for an unknown value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => Self::None,
+            1 => Self::Ingest,
+            2 => Self::Plan,
+            3 => Self::Publish,
+            4 => Self::Outside,
+            _ => return None,
+        })
+    }
+
+    /// Its name in status output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Ingest => "ingest",
+            Self::Plan => "plan",
+            Self::Publish => "publish",
+            Self::Outside => "outside",
+        }
+    }
 }
 
 impl Default for DaemonStatus {
@@ -635,12 +690,17 @@ impl Default for DaemonStatus {
             perception_frame_age_ns: u64::MAX,
             perception_frames_missed: 0,
             perception_frames_late: 0,
+            task_worst_cycle: 0,
+            task_worst_compute_ns: 0,
+            task_worst_stage_ns: [0; 3],
+            task_worst_frames: 0,
+            task_worst_stage: TaskStage::None as u32,
         }
     }
 }
 
 const _: () = assert!(core::mem::size_of::<LatencySummary>() == 32);
-const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 600);
+const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 648);
 const _: () = assert!(core::mem::align_of::<DaemonStatus>() == 8);
 
 // ---------------------------------------------------------------------------

@@ -22,9 +22,9 @@ use shm_schemas::{
     MAX_DMP_WEIGHTS_PER_DIM, MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES,
     MAX_PATH_POSES, MAX_TRACED_MODE_REQUESTS, MAX_TRACKED_OBSTACLES, ModelRejection, MotionState,
     ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath, TaskCycleTrace,
-    TaskModel, TaskSetpoint, TrackedObstacle, WorldTruth, demo_status, grasp_phase, ik_flags,
-    joint_state_flags, model_point_flags, safety_flags, services, setpoint_flags, target_flags,
-    trace_flags, traced_mode_request, traced_motion, world_flags,
+    TaskModel, TaskSetpoint, TaskStage, TrackedObstacle, WorldTruth, demo_status, grasp_phase,
+    ik_flags, joint_state_flags, model_point_flags, safety_flags, services, setpoint_flags,
+    target_flags, trace_flags, traced_mode_request, traced_motion, world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -195,6 +195,11 @@ fn layouts() -> Vec<Layout> {
             perception_frame_age_ns,
             perception_frames_missed,
             perception_frames_late,
+            task_worst_cycle,
+            task_worst_compute_ns,
+            task_worst_stage_ns,
+            task_worst_frames,
+            task_worst_stage,
         }),
         layout!(CommandRequest {
             stamp_ns,
@@ -740,6 +745,7 @@ fn documented_enum_values_match_the_rust_enums() {
     check!(ModelRejection);
     check!(ClassDims);
     check!(GraspResult);
+    check!(TaskStage);
     for name in doc.enums.keys() {
         if ![
             "JointCommandMode",
@@ -750,6 +756,7 @@ fn documented_enum_values_match_the_rust_enums() {
             "ModelRejection",
             "ClassDims",
             "GraspResult",
+            "TaskStage",
         ]
         .contains(&name.as_str())
         {

@@ -859,8 +859,20 @@ pub fn status_json(s: &DaemonStatus) -> serde_json::Value {
         "perception_frames_missed": s.perception_frames_missed,
         "perception_frames_late": s.perception_frames_late,
     });
-    if let (Some(all), serde_json::Value::Object(extra)) = (v.as_object_mut(), safety) {
-        all.extend(extra);
+    // The slowest task cycle and where its time went.
+    let worst = json!({
+        "task_worst_cycle": s.task_worst_cycle,
+        "task_worst_compute_us": us(s.task_worst_compute_ns),
+        "task_worst_stage": worst_stage_name(s),
+        "task_worst_ingest_us": us(s.task_worst_stage_ns[0]),
+        "task_worst_plan_us": us(s.task_worst_stage_ns[1]),
+        "task_worst_publish_us": us(s.task_worst_stage_ns[2]),
+        "task_worst_frames": s.task_worst_frames,
+    });
+    for part in [safety, worst] {
+        if let (Some(all), serde_json::Value::Object(extra)) = (v.as_object_mut(), part) {
+            all.extend(extra);
+        }
     }
     v
 }
@@ -917,6 +929,18 @@ fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
         us(s.task_compute.p99_ns),
         us(s.task_compute.max_ns)
     );
+    if s.task_worst_cycle > 0 {
+        println!(
+            "  slowest task    cycle {}: {:.1} us, most in {} (ingest {:.1} / plan {:.1} / publish {:.1} us, {} frames)",
+            s.task_worst_cycle,
+            us(s.task_worst_compute_ns),
+            worst_stage_name(&s),
+            us(s.task_worst_stage_ns[0]),
+            us(s.task_worst_stage_ns[1]),
+            us(s.task_worst_stage_ns[2]),
+            s.task_worst_frames
+        );
+    }
     println!("  step allocs     {}", s.ik_step_allocations);
     let mm = |v: f64| {
         if v.is_finite() {
@@ -1194,4 +1218,12 @@ fn kin_ik(
             Ok(ExitCode::from(3))
         }
     }
+}
+
+/// `task_worst_stage` by name (`unknown(N)` for a value this CLI does not know).
+fn worst_stage_name(s: &DaemonStatus) -> String {
+    shm_schemas::TaskStage::from_u32(s.task_worst_stage).map_or_else(
+        || format!("unknown({})", s.task_worst_stage),
+        |t| t.name().to_owned(),
+    )
 }

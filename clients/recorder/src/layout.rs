@@ -282,7 +282,8 @@ repr_c!(DaemonStatus, {
     reserved: u32, ssm_separation_m: f64, ssm_protective_distance_m: f64,
     ssm_speed_scale: f64, ssm_min_separation_m: f64, ssm_stops: u64, ssm_stop_cycles: u64,
     ssm_scaled_cycles: u64, perception_frame_age_ns: u64, perception_frames_missed: u64,
-    perception_frames_late: u64,
+    perception_frames_late: u64, task_worst_cycle: u64, task_worst_compute_ns: u64,
+    task_worst_stage_ns: [u64; 3], task_worst_frames: u32, task_worst_stage: u32,
 });
 repr_c!(CameraFrameHeader, {
     stamp_ns: u64, seq: u64, width_px: u32, height_px: u32, stride_bytes: u32,
@@ -478,7 +479,7 @@ mod tests {
         let s = DaemonStatus::layout();
         assert_eq!(
             (s.type_name, s.size_bytes),
-            ("apprentice::DaemonStatus/4", 600)
+            ("apprentice::DaemonStatus/5", 648)
         );
         let ik = IkCycleTrace::layout();
         assert_eq!(

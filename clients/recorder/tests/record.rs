@@ -482,7 +482,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .iter()
         .filter(|m| m.topic == "/apprentice/status")
         .map(|m| {
-            assert_eq!(m.schema_name, "apprentice::DaemonStatus/4");
+            assert_eq!(m.schema_name, "apprentice::DaemonStatus/5");
             assert_eq!(m.data.len(), 600);
             decode(&m.data)
         })
