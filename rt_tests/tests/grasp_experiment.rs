@@ -1,6 +1,6 @@
 //! `apprentice learn grasp --headless [--arm]`: paper 000's experiments
 //! through the CLI and the learner process (the figures themselves are
-//! checked over 10 seeds in clients/learner/tests/iedl_fixed_object.rs).
+//! checked over 10 seeds in clients/learner/tests/learner/iedl_fixed_object.rs).
 
 use apprentice_rt_tests::*;
 

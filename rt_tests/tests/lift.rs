@@ -7,7 +7,7 @@
 //! from synthetic demonstrations and from the bundled demonstration and
 //! calibration files (`clients/learner/samples/reach`), and refusing bad
 //! files. Fig. 8's figures over 100 seeds are checked in
-//! clients/learner/tests/lift_qlearn.rs.
+//! clients/learner/tests/learner/lift_qlearn.rs.
 
 use apprentice_rt_tests::*;
 

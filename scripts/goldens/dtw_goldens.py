@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Generate the DTW goldens for clients/learner/tests/dtw_golden.rs.
+"""Generate the DTW goldens for clients/learner/tests/learner/dtw_golden.rs.
 
 The reference is the Python package dtaidistance 2.5.1 (numpy 2.4.6,
 CPython 3.11), not our code:

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent eq. 3 demonstrations for clients/learner/tests/emulation_independent.rs.
+"""Independent eq. 3 demonstrations for clients/learner/tests/learner/emulation_independent.rs.
 
 Written from paper 002 (section 4, eq. 1-4 and footnote 2) with numpy,
 scipy and dtaidistance; it calls none of our Rust. It makes, per case (a

@@ -595,7 +595,7 @@ pub struct Sensitivity {
 pub const SENSITIVITY_STEP: f64 = 0.1;
 /// The least relative rise of eq. 4's loss for a [`SENSITIVITY_STEP`]
 /// change of a principal sigma for theta to count as learned. Measured on
-/// clients/learner/tests/data/eq3 (tests/emulation_independent.rs):
+/// clients/learner/tests/data/eq3 (tests/learner/emulation_independent.rs):
 /// obstacles at 2 to 3 sigma from the path give rises of 80 to 300 %; at
 /// 4.5 to 5.5 sigma 1.2 and 3.3 % (and theta within 1.3 %); at 7 to 8
 /// sigma, where nothing bends, 0.03 % (and a theta 30 % off).

@@ -55,7 +55,7 @@
 //! Orientations and gripper values, when present, are validated and not
 //! used (the reach is learned in position, eq. 3-9). The bundled samples,
 //! `clients/learner/samples/reach` (and its README), are written by
-//! `clients/learner/tests/lift_reach_files.rs` (`scripts/reach_samples.sh`).
+//! `clients/learner/tests/learner/lift_reach_files.rs` (`scripts/reach_samples.sh`).
 //!
 //! Pure but for [`read_reach_demo_file`] and [`reach_demo_files_in`],
 //! which read files: no IPC.

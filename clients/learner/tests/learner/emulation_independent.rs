@@ -198,8 +198,9 @@ fn footnote_2s_figures_agree_with_the_independent_computation_at_the_true_theta(
 
 /// The choices of eq. 4's search, each switched off in turn on the six
 /// cases (docs/RESULTS.md, "Emulation on independent data"). Run with
-/// `cargo test --release -p apprentice-learner --test emulation_independent
-/// -- --ignored --nocapture`; prints one JSON line per variant.
+/// `cargo test --release -p apprentice-learner --test learner
+/// emulation_independent::ablation_of_the_search_choices -- --ignored --nocapture`;
+/// prints one JSON line per variant.
 #[test]
 #[ignore = "a measurement (about a minute in release), not a check"]
 fn ablation_of_the_search_choices() {

@@ -25,7 +25,7 @@ struct Case {
 }
 
 fn golden() -> Golden {
-    serde_json::from_str(include_str!("data/iedl_gp_golden.json")).unwrap()
+    serde_json::from_str(include_str!("../data/iedl_gp_golden.json")).unwrap()
 }
 
 fn fitted(c: &Case) -> IncrementalGp {

@@ -14,7 +14,7 @@
 use apprentice_learner::lfd::dmp::{self, Dmp, DmpConfig, DmpError, Rollout};
 use serde::Deserialize;
 
-const GOLDEN: &str = include_str!("data/dmp_golden.json");
+const GOLDEN: &str = include_str!("../data/dmp_golden.json");
 
 /// Weights: |w - w_ref| <= TOL * max |w_ref| of the case (measured 6.8e-13).
 const WEIGHT_REL_TOL: f64 = 1e-10;

@@ -103,7 +103,7 @@ fn sample_csv(s: &Sample) -> String {
         "# A person's left wrist reaching the table's grasp point, as the simulated motion\n\
          # capture records it (synthetic reach {} of seed {SAMPLE_SEED}, lift::reach, the table\n\
          # at x {:.3} m, y {:.3} m, yaw {:.1} deg in the robot base frame).\n\
-         # Written by clients/learner/tests/lift_reach_files.rs (write_the_sample_files).\n\
+         # Written by clients/learner/tests/learner/lift_reach_files.rs (write_the_sample_files).\n\
          # frame: world\n\
          # table_in_world: {}, {}, {}, {}, {}, {}, {}\n{}",
         s.name.trim_start_matches("reach_").trim_end_matches(".csv"),
@@ -149,7 +149,7 @@ fn pairs_csv(pairs: &[PointPair]) -> String {
     let mut text = format!(
         "# Calibration pairs of the simulated scene (lift::reach): the hand by the motion\n\
          # capture in the torso body's frame (+-{} mm per axis) and by forward kinematics.\n\
-         # Written by clients/learner/tests/lift_reach_files.rs (write_the_sample_files).\n\
+         # Written by clients/learner/tests/learner/lift_reach_files.rs (write_the_sample_files).\n\
          ext_x_m,ext_y_m,ext_z_m,base_x_m,base_y_m,base_z_m\n",
         PAIRS_NOISE_M * 1e3
     );

@@ -47,7 +47,7 @@ struct Case {
 }
 
 fn golden() -> Golden {
-    serde_json::from_str(include_str!("data/lift_gmm_golden.json")).unwrap()
+    serde_json::from_str(include_str!("../data/lift_gmm_golden.json")).unwrap()
 }
 
 fn mat4(m: &[[f64; 4]; 4]) -> Matrix4<f64> {
