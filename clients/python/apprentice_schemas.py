@@ -620,12 +620,14 @@ class CameraFrameHeader(ctypes.Structure):
         ("cy_px", _f64),
         ("base_p_camera_m", _f64 * 3),
         ("base_quat_camera_xyzw", _f64 * 4),
+        ("render_start_ns", _u64),
+        ("publish_ns", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
-        return "apprentice::CameraFrameHeader/1"
+        return "apprentice::CameraFrameHeader/2"
 
 
 class ObstacleTruth(ctypes.Structure):
@@ -949,7 +951,7 @@ LAYOUTS = [
     (CommandRequest, 184, 8),
     (CommandResponse, 40, 8),
     (DaemonLimits, 352, 8),
-    (CameraFrameHeader, 120, 8),
+    (CameraFrameHeader, 136, 8),
     (ObstacleTruth, 72, 8),
     (WorldTruth, 840, 8),
     (ObstacleClassModel, 96, 8),
@@ -973,7 +975,7 @@ assert ctypes.sizeof(CartesianTarget) == 88
 assert ctypes.sizeof(TaskSetpoint) == 216
 assert ctypes.sizeof(LatencySummary) == 32
 assert ctypes.sizeof(DaemonStatus) == 648
-assert ctypes.sizeof(CameraFrameHeader) == 120
+assert ctypes.sizeof(CameraFrameHeader) == 136
 assert ctypes.sizeof(ObstacleTruth) == 72
 assert ctypes.sizeof(WorldTruth) == 840
 assert ctypes.sizeof(CommandRequest) == 184

@@ -16,7 +16,7 @@ pub const MAX_OBSTACLES: usize = 10;
 /// (`height_px * stride_bytes` bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("apprentice::CameraFrameHeader/1")]
+#[type_name("apprentice::CameraFrameHeader/2")]
 pub struct CameraFrameHeader {
     /// CLOCK_MONOTONIC time of exposure, ns.
     pub stamp_ns: u64,
@@ -42,6 +42,13 @@ pub struct CameraFrameHeader {
     pub base_p_camera_m: [f64; 3],
     /// Camera orientation in the robot base frame, x y z w.
     pub base_quat_camera_xyzw: [f64; 4],
+    /// CLOCK_MONOTONIC time the camera began to produce this image (the
+    /// simulator: its wake-up, before rendering), ns; 0: not given.
+    pub render_start_ns: u64,
+    /// CLOCK_MONOTONIC time just before the frame was sent, ns; 0: not
+    /// given. With `stamp_ns` and the time of receipt, these split the
+    /// camera's latency into the scene's age, the rendering and the delivery.
+    pub publish_ns: u64,
 }
 
 impl Default for CameraFrameHeader {
@@ -59,11 +66,13 @@ impl Default for CameraFrameHeader {
             cy_px: 0.0,
             base_p_camera_m: [0.0; 3],
             base_quat_camera_xyzw: [0.0, 0.0, 0.0, 1.0],
+            render_start_ns: 0,
+            publish_ns: 0,
         }
     }
 }
 
-const _: () = assert!(core::mem::size_of::<CameraFrameHeader>() == 120);
+const _: () = assert!(core::mem::size_of::<CameraFrameHeader>() == 136);
 const _: () = assert!(core::mem::align_of::<CameraFrameHeader>() == 8);
 
 /// Ground truth of one obstacle.

@@ -253,6 +253,8 @@ fn layouts() -> Vec<Layout> {
             cy_px,
             base_p_camera_m,
             base_quat_camera_xyzw,
+            render_start_ns,
+            publish_ns,
         }),
         layout!(ObstacleTruth {
             base_p_m,

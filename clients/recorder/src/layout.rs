@@ -288,7 +288,8 @@ repr_c!(DaemonStatus, {
 repr_c!(CameraFrameHeader, {
     stamp_ns: u64, seq: u64, width_px: u32, height_px: u32, stride_bytes: u32,
     encoding: u32, fx_px: f64, fy_px: f64, cx_px: f64, cy_px: f64,
-    base_p_camera_m: [f64; 3], base_quat_camera_xyzw: [f64; 4],
+    base_p_camera_m: [f64; 3], base_quat_camera_xyzw: [f64; 4], render_start_ns: u64,
+    publish_ns: u64,
 });
 repr_c!(ObstacleTruth, {
     base_p_m: [f64; 3], base_v_m_s: [f64; 3], radius_m: f64, height_m: f64,

@@ -483,7 +483,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .filter(|m| m.topic == "/apprentice/status")
         .map(|m| {
             assert_eq!(m.schema_name, "apprentice::DaemonStatus/5");
-            assert_eq!(m.data.len(), 600);
+            assert_eq!(m.data.len(), 648);
             decode(&m.data)
         })
         .collect();
@@ -547,14 +547,14 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             .schema_data,
     )
     .unwrap();
-    assert_eq!(layout["type_name"], "apprentice::CameraFrameHeader/1");
-    assert_eq!(layout["size_bytes"], 120);
+    assert_eq!(layout["type_name"], "apprentice::CameraFrameHeader/2");
+    assert_eq!(layout["size_bytes"], 136);
     let frames: Vec<&&Msg> = exact
         .iter()
         .filter(|m| m.topic == "/apprentice/camera/top")
         .collect();
-    assert_eq!(frames[0].data.len(), 120 + (W * H * 3) as usize);
-    assert_eq!(frames[n].data.len(), 120 + (W * H * 3) as usize - 5);
+    assert_eq!(frames[0].data.len(), 136 + (W * H * 3) as usize);
+    assert_eq!(frames[n].data.len(), 136 + (W * H * 3) as usize - 5);
 
     // JSON views carry the same times as their exact messages.
     for m in msgs

@@ -333,10 +333,12 @@ fn camera_loop(
         *header = CameraFrameHeader {
             stamp_ns: snapshot.stamp_ns,
             seq,
+            render_start_ns: tick.woke_ns,
             ..CameraFrameHeader::default()
         };
         cam.fill_header(header);
         renderer.render(snapshot, sample.payload_mut());
+        sample.user_header_mut().publish_ns = monotonic_ns();
         // SAFETY: `render` wrote every byte of the `len`-byte slice
         // (`len` = width * height * 3 = the rows it renders).
         let sample = unsafe { sample.assume_init() };
