@@ -271,14 +271,99 @@ impl Out {
     }
 }
 
-/// `{"nproc", "kernel", "cpu_model", "date_utc"}` of this machine.
+/// `{"nproc", "kernel", "cpu_model", "date_utc", "sched_rt_runtime_us",
+/// "sched_rt_period_us"}` of this machine. The RT bandwidth is there because
+/// it explains a class of maxima: a SCHED_FIFO thread that does not sleep
+/// for `runtime` of a `period` is preempted for the rest of it (see
+/// [`PACE_REASON`]).
 pub fn host_info() -> Value {
     json!({
         "nproc": nproc(),
         "kernel": kernel(),
         "cpu_model": cpu_model(),
         "date_utc": utc_date(),
+        "sched_rt_runtime_us": proc_sys_i64("/proc/sys/kernel/sched_rt_runtime_us"),
+        "sched_rt_period_us": proc_sys_i64("/proc/sys/kernel/sched_rt_period_us"),
     })
+}
+
+/// Why a bench loop that runs SCHED_FIFO steps back to back rests between
+/// them ([`Breather`]), as the daemon's loops sleep every cycle.
+///
+/// Linux lets real-time threads use at most `sched_rt_runtime_us` of every
+/// `sched_rt_period_us` (950 ms of 1 s by default; since 6.12 the fair
+/// deadline server enforces it, 50 ms per second for SCHED_OTHER tasks).
+/// A FIFO thread that has not slept for about 950 ms is preempted for up to
+/// 50 ms while a normal task runs: one 47-50 ms "step" per second of
+/// back-to-back work, landing in whichever step is running. The daemon's
+/// loops sleep every cycle and never reach the limit; a bench that does not
+/// sleep measures the kernel's throttle instead of the step.
+pub const PACE_REASON: &str = "a SCHED_FIFO thread that does not sleep for 950 ms of a 1 s period is preempted for up to 50 ms (sched_rt_runtime_us, the fair deadline server): the bench rests 1 ms per 5 ms of work between steps";
+
+/// Keeps a SCHED_FIFO bench loop under the kernel's RT budget (see
+/// [`PACE_REASON`]): between two timed steps, once 5 ms of work have run
+/// since the last rest, it sleeps a fifth of that work (at least 1 ms). The
+/// loop's duty cycle stays at or below 5/6, so normal tasks get more than
+/// their 50 ms a second during the rests and the kernel never has to take
+/// the CPU inside a timed step. A rest is never inside a timed section.
+///
+/// ```
+/// let mut b = apprentice_bench::Breather::new();
+/// for _ in 0..3 {
+///     // ... one timed step ...
+///     b.between_steps();
+/// }
+/// ```
+#[derive(Debug)]
+pub struct Breather {
+    since: std::time::Instant,
+    rests: u64,
+}
+
+impl Breather {
+    /// Work between two rests, at least.
+    const WORK: std::time::Duration = std::time::Duration::from_millis(5);
+    /// Shortest rest.
+    const MIN_REST: std::time::Duration = std::time::Duration::from_millis(1);
+
+    /// Starts counting work now.
+    pub fn new() -> Self {
+        Self {
+            since: std::time::Instant::now(),
+            rests: 0,
+        }
+    }
+
+    /// Rests if enough work ran since the last rest; call between steps.
+    pub fn between_steps(&mut self) {
+        let worked = self.since.elapsed();
+        if worked >= Self::WORK {
+            std::thread::sleep((worked / 5).max(Self::MIN_REST));
+            self.rests += 1;
+            self.since = std::time::Instant::now();
+        }
+    }
+
+    /// Rests taken so far.
+    pub fn rests(&self) -> u64 {
+        self.rests
+    }
+}
+
+impl Default for Breather {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A goal of docs/BENCHMARKS.md as it appears in a bench's JSON
+/// (`goal_*` keys): `"pass"` or `"fail"`.
+pub fn goal(met: bool) -> &'static str {
+    if met { "pass" } else { "fail" }
+}
+
+fn proc_sys_i64(path: &str) -> Option<i64> {
+    std::fs::read_to_string(path).ok()?.trim().parse().ok()
 }
 
 fn kernel() -> String {
@@ -437,6 +522,28 @@ mod tests {
         let v: Value = serde_json::from_str(&f.to_json_line()).unwrap();
         assert_eq!(v["x_mean_us"], json!(2.5));
         assert_eq!(v["x_min_us"], json!(1.0));
+    }
+
+    #[test]
+    fn a_breather_rests_at_least_a_millisecond_once_five_of_work_have_run() {
+        let mut b = Breather::new();
+        let start = std::time::Instant::now();
+        while start.elapsed() < std::time::Duration::from_millis(6) {
+            std::hint::spin_loop();
+        }
+        let before = std::time::Instant::now();
+        b.between_steps();
+        assert_eq!(b.rests(), 1);
+        assert!(before.elapsed() >= std::time::Duration::from_millis(1));
+    }
+
+    #[test]
+    fn host_info_reports_the_rt_bandwidth_the_kernel_enforces() {
+        let h = host_info();
+        // Linux has had both knobs since 2.6.25; -1 means unlimited.
+        let runtime = h["sched_rt_runtime_us"].as_i64().unwrap();
+        let period = h["sched_rt_period_us"].as_i64().unwrap();
+        assert!(period > 0 && runtime <= period, "{h}");
     }
 
     #[test]

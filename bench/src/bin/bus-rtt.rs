@@ -23,7 +23,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use apprentice_bench::{
-    BenchError, Figures, LatencyRecorder, Out, fail, nproc, ratio, setup_rt_thread,
+    BenchError, Figures, LatencyRecorder, Out, fail, goal, nproc, ratio, setup_rt_thread,
 };
 use apprentice_daemon::rt::monotonic_ns;
 use clap::{Parser, ValueEnum};
@@ -622,6 +622,10 @@ fn pinger_main(args: &Args) -> Result<(), BenchError> {
     f.set("ratio_event_to_uds_p99", ratio(e.p99_ns, u.p99_ns));
     f.set("ratio_polled_to_uds_p50", ratio(p.p50_ns, u.p50_ns));
     f.set("ratio_polled_to_uds_p99", ratio(p.p99_ns, u.p99_ns));
+    // The goals of docs/BENCHMARKS.md (issue 20): the event round trip no
+    // slower than the socket's, in the same run.
+    f.set("goal_event_rtt_p50_le_uds", goal(e.p50_ns <= u.p50_ns));
+    f.set("goal_event_rtt_p99_le_uds", goal(e.p99_ns <= u.p99_ns));
     f.host();
     out.finish(&f);
     Ok(())

@@ -19,7 +19,11 @@
 //! - `camera` (**baseline**): subscribes to `apprentice/camera/top` and
 //!   records `now at receipt - CameraFrameHeader::stamp_ns` for every frame:
 //!   the camera transport alone (render, publish, wake-up), the first leg of
-//!   the e2e path.
+//!   the e2e path; split by the header's stamps (`CameraFrameHeader/2`)
+//!   into `camera_scene_age` (the world snapshot's age when the camera
+//!   woke: the world runs at 200 Hz, the camera at 30 Hz, so up to 5 ms),
+//!   `camera_render` (wake-up to send) and `camera_delivery` (send, notify
+//!   and this receiver's wake-up, to the frame in hand).
 //!
 //! Frames whose measurement never reached a command (superseded within one
 //! task cycle, or no obstacle tracked) have no e2e sample.
@@ -36,7 +40,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use apprentice_bench::{BenchError, Figures, Out, SampleStats, fail, ratio, setup_rt_thread};
+use apprentice_bench::{BenchError, Figures, Out, SampleStats, fail, goal, ratio, setup_rt_thread};
 use apprentice_daemon::rt::{self, monotonic_ns};
 use clap::Parser;
 use iceoryx2::port::client::Client;
@@ -398,6 +402,10 @@ impl DaemonView {
 #[derive(Debug, Default)]
 struct Received {
     latencies_ns: Vec<u64>,
+    /// Camera frames only, split by the header's stamps: the scene's age
+    /// when the camera woke to render it, the rendering (wake to send), the
+    /// delivery (send to this receiver awake and holding it), ns.
+    stages_ns: [Vec<u64>; 3],
     /// Samples received (commands or frames).
     samples: u64,
     /// Gaps in the publisher's `seq` (samples lost to buffer overflow).
@@ -510,6 +518,12 @@ fn camera_receiver(
             out.samples += 1;
             count_gap(&mut last_seq, header.seq, &mut out.seq_gaps);
             out.latencies_ns.push(now.saturating_sub(header.stamp_ns));
+            let (start, sent) = (header.render_start_ns, header.publish_ns);
+            if start >= header.stamp_ns && sent >= start && now >= sent {
+                out.stages_ns[0].push(start - header.stamp_ns);
+                out.stages_ns[1].push(sent - start);
+                out.stages_ns[2].push(now - sent);
+            }
             // SYNC: Relaxed: a progress counter for the main thread.
             flags.frames.fetch_add(1, Ordering::Relaxed);
         }
@@ -813,6 +827,13 @@ fn run(args: &Args) -> Result<(), BenchError> {
     ));
     out.say(e2e.line("e2e (frame -> command)"));
     out.say(cam.line("camera (baseline)"));
+    let stages: Vec<(&str, SampleStats)> = ["scene_age", "render", "delivery"]
+        .into_iter()
+        .zip(camera.stages_ns.iter().map(|v| SampleStats::of(v)))
+        .collect();
+    for (name, st) in &stages {
+        out.say(st.line(&format!("  camera {name}")));
+    }
     out.say(format!(
         "ratio e2e / camera: p50 {:?}  p99 {:?}  max {:?}  mean {:?}",
         ratio(e2e.p50_ns, cam.p50_ns),
@@ -830,6 +851,9 @@ fn run(args: &Args) -> Result<(), BenchError> {
     let mut f = Figures::new("e2e");
     f.stats("e2e", &e2e);
     f.stats("camera", &cam);
+    for (name, st) in &stages {
+        f.stats(&format!("camera_{name}"), st);
+    }
     f.set("ratio_e2e_to_camera_p50", ratio(e2e.p50_ns, cam.p50_ns));
     f.set("ratio_e2e_to_camera_p99", ratio(e2e.p99_ns, cam.p99_ns));
     f.set("ratio_e2e_to_camera_max", ratio(e2e.max_ns, cam.max_ns));
@@ -837,6 +861,10 @@ fn run(args: &Args) -> Result<(), BenchError> {
         "ratio_e2e_to_camera_mean",
         ratio(e2e.mean_ns as u64, cam.mean_ns as u64),
     );
+    // The goals of docs/BENCHMARKS.md (issue 20), quiet host.
+    f.set("goal_e2e_p50_le_12ms", goal(e2e.p50_ns <= 12_000_000));
+    f.set("goal_e2e_p99_le_26ms", goal(e2e.p99_ns <= 26_000_000));
+    f.set("goal_camera_p50_le_1ms", goal(cam.p50_ns <= 1_000_000));
     f.set("target_samples", args.samples as u64);
     f.set("joint_commands", commands.samples);
     f.set("joint_command_seq_gaps", commands.seq_gaps);

@@ -22,7 +22,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use apprentice_bench::{Figures, LatencyRecorder, Out, lock_memory, nproc, ratio, setup_rt_thread};
+use apprentice_bench::{
+    Figures, LatencyRecorder, Out, goal, lock_memory, nproc, ratio, setup_rt_thread,
+};
 use apprentice_daemon::bus::{self, BusConfig, IkPorts};
 use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::ik_cycle::{IkPhase, run_cycle};
@@ -647,6 +649,15 @@ fn run(args: &Args) -> Result<(), String> {
         format!("{} ({bytes} B)", IkPhase::name_of(phase)),
     );
     f.set("step_pool_allocations", ik.pool_allocations);
+    // The goals of docs/BENCHMARKS.md (issue 20).
+    f.set(
+        "goal_ik_cycle_compute_p999_le_100us",
+        goal(compute.p999_ns <= 100_000),
+    );
+    f.set(
+        "goal_step_heap_allocations_zero",
+        goal(ik.heap_allocations + ik.step_heap_allocations == 0),
+    );
     f.host();
     out.finish(&f);
     Ok(())

@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use apprentice_bench::SampleStats;
+use apprentice_bench::{Breather, SampleStats};
 use apprentice_daemon::rt::alloc_counter::{
     count_allocations_in, task_step_heap_allocations, task_step_pool_allocations,
 };
@@ -130,7 +130,9 @@ pub(crate) fn replay(
     let (mut active_set, mut active_set_iterations, mut fallbacks) = (0u64, 0u64, 0u64);
     let (mut cost, mut ok, mut iters) = (0.0, 0u64, 0u64);
     let (mut heap, mut pool) = (0u64, 0u64);
+    let mut breather = Breather::new();
     for s in 0..rec.len() {
+        breather.between_steps();
         let (index, current) = rec.load(s, &mut obs);
         let (h0, p0) = (task_step_heap_allocations(), task_step_pool_allocations());
         let t0 = Instant::now();

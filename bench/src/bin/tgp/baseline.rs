@@ -4,7 +4,7 @@
 use std::cell::Cell;
 use std::time::Instant;
 
-use apprentice_bench::{Figures, Out, SampleStats, ratio};
+use apprentice_bench::{Breather, Figures, Out, SampleStats, ratio};
 use apprentice_daemon::tgp::mpc::{
     GaussianTerm, Mpc, MpcConfig, MpcInput, NormalFrame, ObstacleClass, PredictedObstacles,
 };
@@ -391,7 +391,11 @@ pub(crate) fn compare(
     label: &str,
 ) -> Comparison {
     let mut c = Comparison::default();
+    let mut breather = Breather::new();
     for (i, p) in problems.iter().enumerate() {
+        // A COBYLA solve takes 0.1 to 0.9 s: without rests, back-to-back
+        // solves reach the kernel's RT budget (PACE_REASON).
+        breather.between_steps();
         let r = solve_cobyla(model, p, s);
         let t0 = Instant::now();
         let o = conv.step_from(

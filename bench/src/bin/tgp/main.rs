@@ -21,6 +21,12 @@
 //!    point becomes the next current position); after each iteration a
 //!    fixed workload about as long is timed too (`host_spin_*`, the
 //!    baseline in the same run: what the host's stalls add to a maximum);
+//!    between iterations the thread rests 1 ms per 5 ms of work
+//!    (`Breather`; `--back-to-back` turns it off): a FIFO thread that never
+//!    sleeps is preempted by the kernel for up to 50 ms a second, which was
+//!    this bench's 47 ms "MPC step" (`PACE_REASON`); the slowest iteration
+//!    is reported with its stage and solver path (`worst_*`), and a maximum
+//!    more than 10x the host workload's is flagged (`unexplained_max`);
 //! 3. COBYLA (`cobyla` crate) on `--cobyla-instances` of those MPC problems,
 //!    evenly spread over the run: same start (the SQP's warm start, i.e. the
 //!    previous plan shifted by one step, before the SQP's own two-sided
@@ -61,7 +67,9 @@
 
 use std::time::Instant;
 
-use apprentice_bench::{Figures, Out, SampleStats, lock_memory, nproc, setup_rt_thread};
+use apprentice_bench::{
+    Breather, Figures, Out, PACE_REASON, SampleStats, goal, lock_memory, nproc, setup_rt_thread,
+};
 use apprentice_daemon::rt::alloc_counter::{
     CountingAllocator, TASK_POOL_BLOCK_BYTES, TASK_POOL_BLOCKS, claim_task_pool,
     count_allocations_in, last_task_step_heap_allocation, pool_free_blocks, pool_min_free_blocks,
@@ -199,6 +207,11 @@ struct Args {
     /// variant's least disturbed replay is reported.
     #[arg(long, default_value_t = 3)]
     ablation_repeats: usize,
+    /// Run the TGP loop's iterations back to back, without the rests that
+    /// keep the thread under the kernel's RT budget (reproduces the 47-50
+    /// ms maxima of runs longer than about 0.95 s).
+    #[arg(long)]
+    back_to_back: bool,
     /// Obstacle terms of the TGP loop (and its COBYLA problems): `columns`,
     /// the daemon's (config/task.toml: columns with a height, so the MPC
     /// also tries passing over them; transfer at 13 cm), or `planar`, the
@@ -399,6 +412,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut spin_ns = vec![0u64; args.iterations];
     // The slowest MPC step's outcome (which path made it slow).
     let mut slowest_mpc: Option<(u64, usize, MpcOutcome)> = None;
+    // The slowest whole iteration's MPC outcome.
+    let mut slowest_total: Option<(u64, usize, MpcOutcome)> = None;
     let mut obstacle_counts = vec![0u32; args.iterations];
     let mut counters = MpcCounters::default();
     let mut frame_errors = 0u64;
@@ -462,7 +477,11 @@ fn run(args: &Args) -> Result<(), String> {
     let mut pool_timed = 0u64;
     let mut pool_free_after_warmup = pool_free_blocks();
     let mut pool_min_free_after_warmup = pool_min_free_blocks();
+    let mut breather = Breather::new();
     for k in 0..steps_total {
+        if !args.back_to_back {
+            breather.between_steps();
+        }
         let frame = &ring.frames[k % ring.frames.len()];
         header.stamp_ns = (k as u64 + 1) * (DT_S * 1e9) as u64;
         header.seq = k as u64;
@@ -545,6 +564,12 @@ fn run(args: &Args) -> Result<(), String> {
                 slowest_mpc = Some((mpc_ns[i], i, outcome));
             }
             total_ns[i] = (t3 - t0).as_nanos() as u64;
+            if slowest_total
+                .as_ref()
+                .is_none_or(|(ns, _, _)| total_ns[i] > *ns)
+            {
+                slowest_total = Some((total_ns[i], i, outcome));
+            }
             obstacle_counts[i] = obs.len() as u32;
             let t4 = Instant::now();
             std::hint::black_box(spin_work(SPIN_ITERATIONS));
@@ -566,6 +591,28 @@ fn run(args: &Args) -> Result<(), String> {
         out.say(format!(
             "  slowest MPC step: {:.1} us at iteration {i}: {o:?}",
             *ns as f64 * 1e-3
+        ));
+    }
+    let worst = slowest_total.map(|(_, i, o)| Worst::of(i, &tracker_ns, &kalman_ns, &mpc_ns, &o));
+    if let Some(w) = &worst {
+        out.say(format!(
+            "  slowest iteration: {i}, {stage} ({tr:.1} / {ka:.1} / {mp:.1} us tracker / Kalman / MPC), MPC path: {path}",
+            i = w.iteration,
+            stage = w.stage,
+            tr = w.tracker_us,
+            ka = w.kalman_us,
+            mp = w.mpc_us,
+            path = w.mpc_path
+        ));
+    }
+    // A maximum far beyond the host workload's in the same thread and run
+    // is the code's, not the host's.
+    let unexplained_max = total.max_ns > 10 * spin.max_ns;
+    if unexplained_max {
+        out.say(format!(
+            "  UNEXPLAINED MAX: {:.1} us, more than 10x the host workload's {:.1} us",
+            total.max_ns as f64 * 1e-3,
+            spin.max_ns as f64 * 1e-3
         ));
     }
     out.say(st_tracker.line("  detect + track"));
@@ -707,6 +754,32 @@ fn run(args: &Args) -> Result<(), String> {
     f.set("paper_cobyla_max_us", PAPER_MAX_US);
     f.stats("total", &total);
     f.stats("host_spin", &spin);
+    f.set("rests", !args.back_to_back);
+    f.set("rests_reason", PACE_REASON);
+    f.set("unexplained_max", unexplained_max);
+    if let Some(w) = &worst {
+        f.set("worst_iteration", w.iteration);
+        f.set("worst_stage", w.stage);
+        f.set("worst_tracker_us", w.tracker_us);
+        f.set("worst_kalman_us", w.kalman_us);
+        f.set("worst_mpc_us", w.mpc_us);
+        f.set("worst_mpc_path", w.mpc_path.as_str());
+    }
+    // The goals of docs/BENCHMARKS.md (issue 20), columns scene.
+    f.set("goal_total_mean_le_80us", goal(total.mean_ns <= 80_000.0));
+    f.set("goal_total_p999_le_300us", goal(total.p999_ns <= 300_000));
+    f.set(
+        "goal_total_max_le_1ms",
+        if total.max_ns <= 1_000_000 {
+            "pass"
+        } else if spin.max_ns >= 1_000_000 {
+            // The goal holds "whenever the same run's host workload max is
+            // below 1 ms": here it was not.
+            "host_stall"
+        } else {
+            "fail"
+        },
+    );
     f.set("host_spin_iterations", SPIN_ITERATIONS);
     f.stats("tracker", &st_tracker);
     f.stats("kalman", &st_kalman);
@@ -817,6 +890,48 @@ fn run(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
+/// The slowest iteration of the TGP loop: where its time went.
+struct Worst {
+    iteration: usize,
+    stage: &'static str,
+    tracker_us: f64,
+    kalman_us: f64,
+    mpc_us: f64,
+    mpc_path: String,
+}
+
+impl Worst {
+    fn of(i: usize, tracker: &[u64], kalman: &[u64], mpc: &[u64], o: &MpcOutcome) -> Self {
+        let (tr, ka, mp) = (tracker[i], kalman[i], mpc[i]);
+        let stage = if mp >= tr && mp >= ka {
+            "mpc"
+        } else if tr >= ka {
+            "tracker"
+        } else {
+            "kalman"
+        };
+        Self {
+            iteration: i,
+            stage,
+            tracker_us: tr as f64 * 1e-3,
+            kalman_us: ka as f64 * 1e-3,
+            mpc_us: mp as f64 * 1e-3,
+            mpc_path: format!(
+                "{:?}: {} SQP iterations, {} Newton steps, {} active-set solves ({} iterations, {} fallbacks), {} clarabel solves ({} IPM iterations), two-sided {}",
+                o.status,
+                o.sqp_iterations,
+                o.newton_steps,
+                o.active_set_solves,
+                o.active_set_iterations,
+                o.active_set_fallbacks,
+                o.qp_solves,
+                o.qp_iterations,
+                o.sides_evaluated
+            ),
+        }
+    }
+}
+
 struct ScalingResult {
     mpc_ns: Vec<u64>,
     counters: MpcCounters,
@@ -865,7 +980,9 @@ fn scaling_run(
     let mut current = nom[0];
     let mut last_ok = None;
     let mut next = 0;
+    let mut breather = Breather::new();
     for k in 0..args.scaling_iterations {
+        breather.between_steps();
         obs.clear();
         for j in 0..n {
             let (p, v) = synthetic_obstacle(j, n, k as f64 * DT_S);
