@@ -1,20 +1,41 @@
-//! `bus-rtt`: JointCommand -> JointState round trip between two processes.
+//! `bus-rtt`: JointCommand -> JointState round trip between two processes,
+//! and what the wake-up costs.
 //!
 //! The pinger (this process) publishes a [`JointCommand`] on the real
 //! `apprentice/joint_command` service; an echo process (this binary again,
 //! started with the hidden `--echo-role`) copies its `seq` into a
-//! [`JointState`] and publishes it on `apprentice/joint_state`. Three modes,
-//! one fresh echo process each, in this order:
+//! [`JointState`] and publishes it on `apprentice/joint_state`. The samples
+//! always travel through iceoryx2; the modes differ in how each side sleeps
+//! until the other's sample is there, and how it wakes the other (one fresh
+//! echo process each, in this order):
 //!
-//! 1. `event`: both sides sleep on the paired event services
-//!    (`.../event`, iceoryx2 listener `timed_wait`) and are woken by the
-//!    other side's `notify` after each sample, as the daemon and servo do;
-//! 2. `polled`: both sides spin on `receive()`;
-//! 3. `uds` (the baseline): the same 168-byte / 224-byte payloads over a
+//! 1. `event`: the paired event services (iceoryx2 listener `timed_wait`
+//!    after the other side's `notify`), as the daemon and servo do. The
+//!    event is iceoryx2's default for `ipc::Service`: a Unix datagram
+//!    socket, so a listener has a file descriptor and can sit in a WaitSet;
+//! 2. `waitset`: the same listeners, waited on through an iceoryx2 WaitSet
+//!    (epoll underneath), as a process with several inputs would;
+//! 3. `semaphore`: `ipc::Service` with one concept changed: iceoryx2's
+//!    POSIX-semaphore event in shared memory. Its listeners have no file
+//!    descriptor, so they cannot sit in a WaitSet, and its `timed_wait`
+//!    (iceoryx2-bb-posix 0.10, `AdaptiveWait`) is not a sleep on the
+//!    semaphore: 10,000 `sched_yield`s, then 100 us sleeps, then 10 ms
+//!    sleeps, polling. Fast while it yields, at the price of the CPU (see
+//!    the echo's CPU time); only `blocking_wait`, without a timeout, sleeps;
+//! 4. `futex`: no iceoryx2 event: a futex word per direction in a
+//!    shared-memory file, FUTEX_WAKE after the send, FUTEX_WAIT on the
+//!    value last seen (the kernel compares first, so no wake is lost);
+//! 5. `polled`: both sides spin on `receive()` (a core each: the floor);
+//! 6. `uds` (the baseline): the same 168-byte / 224-byte payloads over a
 //!    Unix-domain stream socket pair, blocking reads.
 //!
-//! The bus prefix (`bench_rtt_<pid>_`) is private to the run; the echo child
-//! dies with the pinger (`PR_SET_PDEATHSIG`) and is always reaped.
+//! For each mode the echo process's CPU time per round trip comes from
+//! `/proc/<pid>/schedstat`: what a wake-up costs in CPU, not only in
+//! latency (a spinning echo costs its whole core).
+//!
+//! The bus prefix (`bench_rtt_<pid>_`, and `bench_rtt_<pid>_sem_` for the
+//! semaphore mode's other service type) is private to the run; the echo
+//! child dies with the pinger (`PR_SET_PDEATHSIG`) and is always reaped.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::fd::{AsFd, OwnedFd};
@@ -27,15 +48,53 @@ use apprentice_bench::{
 };
 use apprentice_daemon::rt::monotonic_ns;
 use clap::{Parser, ValueEnum};
+use core::fmt::Debug;
+use core::sync::atomic::{AtomicU32, Ordering};
+
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
+use iceoryx2_cal::shm_allocator::bump_allocator::BumpAllocator;
+use iceoryx2_cal::shm_allocator::pool_allocator::PoolAllocator;
 use shm_schemas::services;
 use shm_schemas::{JointCommand, JointState};
 
 type Svc = ipc::Service;
+
+/// `ipc::Service` with its event concept swapped for iceoryx2's POSIX
+/// semaphore in shared memory; every other concept is `ipc::Service`'s
+/// (iceoryx2 0.10, `service/ipc.rs`).
+#[derive(Debug, Clone)]
+struct SemIpc;
+
+impl iceoryx2::service::Service for SemIpc {
+    type StaticStorage = iceoryx2_cal::static_storage::recommended::Ipc;
+    type ConfigSerializer = iceoryx2_cal::serialize::recommended::Recommended;
+    type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        iceoryx2_cal::dynamic_storage::recommended::PersistentIpc<T>;
+    type Bag = iceoryx2_cal::bag::recommended::Recommended;
+    type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        iceoryx2_cal::dynamic_storage::recommended::Ipc<T>;
+    type ServiceNameHasher = iceoryx2_cal::hash::recommended::Recommended;
+    type SharedMemory = iceoryx2_cal::shared_memory::recommended::Ipc<PoolAllocator>;
+    type ResizableSharedMemory =
+        iceoryx2_cal::resizable_shared_memory::recommended::Ipc<PoolAllocator>;
+    type Connection = iceoryx2_cal::zero_copy_connection::recommended::Ipc;
+    type Event = iceoryx2_cal::event::SemaphoreShmCountingBitSet;
+    type Monitoring = iceoryx2_cal::monitoring::recommended::Ipc;
+    type Reactor = iceoryx2_cal::reactor::recommended::Ipc;
+    type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+        iceoryx2_cal::arc_sync_policy::single_threaded::SingleThreaded<T>;
+    type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
+        iceoryx2_cal::dynamic_storage::recommended::Ipc<KeyType>;
+    type BlackboardPayload = iceoryx2_cal::shared_memory::recommended::Ipc<BumpAllocator>;
+    type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
+}
+
+impl iceoryx2::service::internal::ServiceInternal<SemIpc> for SemIpc {}
 
 /// `seq` of the command that tells the echo process to exit.
 const QUIT_SEQ: u64 = u64::MAX;
@@ -47,22 +106,50 @@ const STATE_BYTES: usize = core::mem::size_of::<JointState>();
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mode {
     Event,
+    Waitset,
+    Semaphore,
+    Futex,
     Polled,
     Uds,
 }
 
 impl Mode {
+    /// Every mode, in the order of a run.
+    const ALL: [Mode; 6] = [
+        Mode::Event,
+        Mode::Waitset,
+        Mode::Semaphore,
+        Mode::Futex,
+        Mode::Polled,
+        Mode::Uds,
+    ];
+
     fn name(self) -> &'static str {
         match self {
             Mode::Event => "event",
+            Mode::Waitset => "waitset",
+            Mode::Semaphore => "semaphore",
+            Mode::Futex => "futex",
             Mode::Polled => "polled",
             Mode::Uds => "uds",
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Mode::Event => "iceoryx2 event (unix datagram socket)",
+            Mode::Waitset => "iceoryx2 event through a WaitSet",
+            Mode::Semaphore => "iceoryx2 event (shm semaphore)",
+            Mode::Futex => "iceoryx2 samples + a shm futex",
+            Mode::Polled => "iceoryx2 polled (spinning)",
+            Mode::Uds => "unix socket (baseline)",
         }
     }
 }
 
 /// JointCommand -> JointState round trip between two processes: iceoryx2
-/// event-driven, iceoryx2 polled, and a Unix-domain socket baseline.
+/// with five ways to wake the peer (event, WaitSet, semaphore event, futex,
+/// spinning) against a Unix-domain socket baseline.
 #[derive(Debug, Parser)]
 #[command(name = "bus-rtt")]
 struct Args {
@@ -165,8 +252,8 @@ fn echo_state(cmd: &JointCommand) -> JointState {
 // Ports
 // ---------------------------------------------------------------------------
 
-fn publish<T: Copy + core::fmt::Debug + ZeroCopySend>(
-    publisher: &Publisher<Svc, T, ()>,
+fn publish<S: Service, T: Copy + Debug + ZeroCopySend>(
+    publisher: &Publisher<S, T, ()>,
     value: &T,
 ) -> Result<(), BenchError> {
     let sample = publisher.loan_uninit().map_err(|e| fail("loan", e))?;
@@ -177,17 +264,17 @@ fn publish<T: Copy + core::fmt::Debug + ZeroCopySend>(
     Ok(())
 }
 
-struct PingerPorts {
-    node: Node<Svc>,
-    command: Publisher<Svc, JointCommand, ()>,
-    command_event: Notifier<Svc>,
-    state: Subscriber<Svc, JointState, ()>,
-    state_event: Listener<Svc>,
+struct PingerPorts<S: Service> {
+    node: Node<S>,
+    command: Publisher<S, JointCommand, ()>,
+    command_event: Notifier<S>,
+    state: Subscriber<S, JointState, ()>,
+    state_event: Listener<S>,
 }
 
-impl PingerPorts {
+impl<S: Service> PingerPorts<S> {
     fn open(config: &iceoryx2::config::Config) -> Result<Self, BenchError> {
-        let node = services::node::<Svc>("bench-rtt-pinger", config)?;
+        let node = services::node::<S>("bench-rtt-pinger", config)?;
         let command = services::joint_command(&node)?
             .publisher_builder()
             .create()
@@ -214,17 +301,17 @@ impl PingerPorts {
     }
 }
 
-struct EchoPorts {
-    _node: Node<Svc>,
-    command: Subscriber<Svc, JointCommand, ()>,
-    command_event: Listener<Svc>,
-    state: Publisher<Svc, JointState, ()>,
-    state_event: Notifier<Svc>,
+struct EchoPorts<S: Service> {
+    _node: Node<S>,
+    command: Subscriber<S, JointCommand, ()>,
+    command_event: Listener<S>,
+    state: Publisher<S, JointState, ()>,
+    state_event: Notifier<S>,
 }
 
-impl EchoPorts {
+impl<S: Service> EchoPorts<S> {
     fn open(config: &iceoryx2::config::Config) -> Result<Self, BenchError> {
-        let node = services::node::<Svc>("bench-rtt-echo", config)?;
+        let node = services::node::<S>("bench-rtt-echo", config)?;
         let command = services::joint_command(&node)?
             .subscriber_builder()
             .create()
@@ -252,6 +339,131 @@ impl EchoPorts {
 }
 
 // ---------------------------------------------------------------------------
+// The futex notifier
+// ---------------------------------------------------------------------------
+
+/// Word of [`FutexPair`] the pinger bumps after each command.
+const COMMAND_WORD: usize = 0;
+/// Word of [`FutexPair`] the echo process bumps after each state.
+const STATE_WORD: usize = 1;
+
+/// Two futex words, one per direction, in a shared-memory file both
+/// processes map. The waker bumps its word and calls FUTEX_WAKE; the
+/// sleeper calls FUTEX_WAIT with the value it read before it last looked
+/// for a sample, so a wake in between is not lost (the kernel compares
+/// the word before sleeping).
+struct FutexPair {
+    words: *mut AtomicU32,
+    path: String,
+    owner: bool,
+}
+
+impl FutexPair {
+    fn path_of(prefix: &str) -> String {
+        format!("/dev/shm/{prefix}futex")
+    }
+
+    /// The pinger's side: creates the file (removed on drop).
+    fn create(prefix: &str) -> Result<Self, BenchError> {
+        let path = Self::path_of(prefix);
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(|e| BenchError(format!("futex file {path}: {e}")))?;
+        file.set_len(4096)?;
+        Self::map(&file, path, true)
+    }
+
+    /// The echo process's side.
+    fn open(prefix: &str) -> Result<Self, BenchError> {
+        let path = Self::path_of(prefix);
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&path)
+            .map_err(|e| BenchError(format!("futex file {path}: {e}")))?;
+        Self::map(&file, path, false)
+    }
+
+    fn map(file: &std::fs::File, path: String, owner: bool) -> Result<Self, BenchError> {
+        use std::os::fd::AsRawFd;
+        // SAFETY: a fresh shared mapping of 4096 bytes of a file at least
+        // that long; unmapped in Drop.
+        let p = unsafe {
+            libc::mmap(
+                core::ptr::null_mut(),
+                4096,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(BenchError(format!(
+                "mmap {path}: {}",
+                std::io::Error::last_os_error()
+            )));
+        }
+        Ok(Self {
+            words: p.cast(),
+            path,
+            owner,
+        })
+    }
+
+    fn word(&self, i: usize) -> &AtomicU32 {
+        // SAFETY: the mapping is page-aligned and 4096 bytes long, so words
+        // 0 and 1 are in bounds and aligned; AtomicU32 has u32's layout.
+        unsafe { &*self.words.add(i) }
+    }
+
+    fn seen(&self, i: usize) -> u32 {
+        self.word(i).load(Ordering::Acquire)
+    }
+
+    fn wake(&self, i: usize) {
+        let w = self.word(i);
+        w.fetch_add(1, Ordering::Release);
+        // SAFETY: FUTEX_WAKE on a valid shared word (not PRIVATE: the
+        // sleeper is another process).
+        unsafe { libc::syscall(libc::SYS_futex, w.as_ptr(), libc::FUTEX_WAKE, 1) };
+    }
+
+    /// Sleeps while word `i` still holds `seen`, at most `timeout_ns`.
+    /// Returns early on a wake, a changed word or a signal: the caller
+    /// looks for its sample either way.
+    fn wait(&self, i: usize, seen: u32, timeout_ns: u64) {
+        let ts = libc::timespec {
+            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: FUTEX_WAIT on a valid shared word with a relative timeout.
+        unsafe {
+            libc::syscall(
+                libc::SYS_futex,
+                self.word(i).as_ptr(),
+                libc::FUTEX_WAIT,
+                seen,
+                &ts as *const libc::timespec,
+            )
+        };
+    }
+}
+
+impl Drop for FutexPair {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `map`, unmapped once.
+        unsafe { libc::munmap(self.words.cast(), 4096) };
+        if self.owner {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
 // Echo process
 // ---------------------------------------------------------------------------
 
@@ -272,53 +484,128 @@ fn echo_main(args: &Args, mode: Mode) -> Result<(), BenchError> {
     for r in &rt.refused {
         ready.push_str(&format!(" refused: {r};"));
     }
-    let mut stdout = std::io::stdout();
+    if mode == Mode::Uds {
+        // The pinger hands us our end of the socket pair as stdin.
+        let fd: OwnedFd = std::io::stdin().as_fd().try_clone_to_owned()?;
+        let sock = UnixStream::from(fd);
+        say_ready(&ready)?;
+        return echo_uds(sock);
+    }
+    let prefix = args
+        .prefix
+        .as_deref()
+        .ok_or_else(|| BenchError("--echo-role needs --prefix".into()))?;
+    let config = services::bus_config(Some(prefix))?;
+    let parent = args.parent_pid;
     match mode {
-        Mode::Event | Mode::Polled => {
-            let prefix = args
-                .prefix
-                .as_deref()
-                .ok_or_else(|| BenchError("--echo-role needs --prefix".into()))?;
-            let config = services::bus_config(Some(prefix))?;
-            let ports = EchoPorts::open(&config)?;
-            writeln!(stdout, "{ready}")?;
-            stdout.flush()?;
-            if mode == Mode::Event {
-                echo_event(&ports, args.parent_pid)
-            } else {
-                echo_polled(&ports, args.parent_pid, rt.pinned && args.cpu != Some(0))
-            }
+        Mode::Semaphore => {
+            let ports = EchoPorts::<SemIpc>::open(&config)?;
+            say_ready(&ready)?;
+            echo_event(&ports, parent)
         }
-        Mode::Uds => {
-            // The pinger hands us our end of the socket pair as stdin.
-            let fd: OwnedFd = std::io::stdin().as_fd().try_clone_to_owned()?;
-            let sock = UnixStream::from(fd);
-            writeln!(stdout, "{ready}")?;
-            stdout.flush()?;
-            echo_uds(sock)
+        Mode::Event => {
+            let ports = EchoPorts::<Svc>::open(&config)?;
+            say_ready(&ready)?;
+            echo_event(&ports, parent)
         }
+        Mode::Waitset => {
+            let ports = EchoPorts::<Svc>::open(&config)?;
+            say_ready(&ready)?;
+            echo_waitset(&ports, parent)
+        }
+        Mode::Futex => {
+            let ports = EchoPorts::<Svc>::open(&config)?;
+            let futex = FutexPair::open(prefix)?;
+            say_ready(&ready)?;
+            echo_futex(&ports, &futex, parent)
+        }
+        Mode::Polled => {
+            let ports = EchoPorts::<Svc>::open(&config)?;
+            say_ready(&ready)?;
+            echo_polled(&ports, parent, rt.pinned && args.cpu != Some(0))
+        }
+        Mode::Uds => unreachable!("handled above"),
     }
 }
 
-fn echo_event(ports: &EchoPorts, parent: Option<i32>) -> Result<(), BenchError> {
+fn say_ready(ready: &str) -> Result<(), BenchError> {
+    let mut stdout = std::io::stdout();
+    writeln!(stdout, "{ready}")?;
+    stdout.flush()?;
+    Ok(())
+}
+
+/// Answers every command that is there; `Ok(true)` on the quit command.
+fn echo_pending<S: Service>(
+    ports: &EchoPorts<S>,
+    futex: Option<&FutexPair>,
+) -> Result<bool, BenchError> {
+    while let Some(cmd) = ports.command.receive().map_err(|e| fail("receive", e))? {
+        if cmd.seq == QUIT_SEQ {
+            return Ok(true);
+        }
+        publish(&ports.state, &echo_state(&cmd))?;
+        match futex {
+            Some(f) => f.wake(STATE_WORD),
+            None => {
+                ports
+                    .state_event
+                    .notify()
+                    .map_err(|e| fail("echo notify", e))?;
+            }
+        }
+    }
+    Ok(false)
+}
+
+fn echo_event<S: Service>(ports: &EchoPorts<S>, parent: Option<i32>) -> Result<(), BenchError> {
     loop {
         ports
             .command_event
             .timed_wait(|_| {}, Duration::from_millis(500))
             .map_err(|e| fail("echo timed_wait", e))?;
-        while let Some(cmd) = ports.command.receive().map_err(|e| fail("receive", e))? {
-            if cmd.seq == QUIT_SEQ {
-                return Ok(());
-            }
-            publish(&ports.state, &echo_state(&cmd))?;
-            ports
-                .state_event
-                .notify()
-                .map_err(|e| fail("echo notify", e))?;
-        }
-        if parent_gone(parent) {
+        if echo_pending(ports, None)? || parent_gone(parent) {
             return Ok(());
         }
+    }
+}
+
+fn echo_waitset(ports: &EchoPorts<Svc>, parent: Option<i32>) -> Result<(), BenchError> {
+    let waitset = WaitSetBuilder::new()
+        .create::<Svc>()
+        .map_err(|e| fail("echo waitset", e))?;
+    let _guard = waitset
+        .attach_notification(&ports.command_event)
+        .map_err(|e| fail("echo waitset attach", e))?;
+    loop {
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Stop,
+                Duration::from_millis(500),
+            )
+            .map_err(|e| fail("echo waitset wait", e))?;
+        // Consume the events, or the socket stays readable.
+        ports
+            .command_event
+            .try_wait(|_| {})
+            .map_err(|e| fail("echo try_wait", e))?;
+        if echo_pending(ports, None)? || parent_gone(parent) {
+            return Ok(());
+        }
+    }
+}
+
+fn echo_futex(
+    ports: &EchoPorts<Svc>,
+    futex: &FutexPair,
+    parent: Option<i32>,
+) -> Result<(), BenchError> {
+    loop {
+        let seen = futex.seen(COMMAND_WORD);
+        if echo_pending(ports, Some(futex))? || parent_gone(parent) {
+            return Ok(());
+        }
+        futex.wait(COMMAND_WORD, seen, 500_000_000);
     }
 }
 
@@ -333,7 +620,11 @@ fn poll_pause(own_cpu: bool) {
     }
 }
 
-fn echo_polled(ports: &EchoPorts, parent: Option<i32>, own_cpu: bool) -> Result<(), BenchError> {
+fn echo_polled(
+    ports: &EchoPorts<Svc>,
+    parent: Option<i32>,
+    own_cpu: bool,
+) -> Result<(), BenchError> {
     let mut idle = 0u64;
     loop {
         match ports.command.receive().map_err(|e| fail("receive", e))? {
@@ -372,6 +663,13 @@ fn echo_uds(mut sock: UnixStream) -> Result<(), BenchError> {
 // ---------------------------------------------------------------------------
 // Pinger
 // ---------------------------------------------------------------------------
+
+/// Nanoseconds process `pid` has run on a CPU (`/proc/<pid>/schedstat`,
+/// first field); `None` where the kernel does not provide it.
+fn cpu_time_ns(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/schedstat")).ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
 
 /// The echo process; killed and reaped on drop, whatever happened.
 struct EchoChild {
@@ -428,6 +726,10 @@ impl EchoChild {
         Ok(me)
     }
 
+    fn cpu_time_ns(&self) -> Option<u64> {
+        cpu_time_ns(self.child.id())
+    }
+
     /// Waits up to 2 s for a clean exit, then kills.
     fn finish(mut self) {
         let deadline = monotonic_ns() + 2_000_000_000;
@@ -460,51 +762,176 @@ fn timed_out(t0: u64, what: &str) -> Result<(), BenchError> {
     }
 }
 
-fn run_bus(
+/// One mode's figures.
+struct ModeRun {
+    mode: Mode,
+    rec: LatencyRecorder,
+    ready: String,
+    /// The echo process's CPU time over the measured round trips, per round
+    /// trip, ns.
+    echo_cpu_ns_per_rtt: Option<f64>,
+    /// The same for the pinger process.
+    pinger_cpu_ns_per_rtt: Option<f64>,
+}
+
+/// CPU time per round trip between two readings.
+fn per_rtt(before: Option<u64>, after: Option<u64>, n: u64) -> Option<f64> {
+    Some(after?.checked_sub(before?)? as f64 / n.max(1) as f64)
+}
+
+/// How the pinger waits for the echo's state; the ports are `S`'s.
+enum PingerWait<'w, S: Service> {
+    Listener,
+    Waitset(&'w WaitSet<S>),
+    Futex(&'w FutexPair),
+    Spin,
+}
+
+fn run_bus<S: Service>(
     args: &Args,
     prefix: &str,
     mode: Mode,
     own_cpu: bool,
-) -> Result<(LatencyRecorder, String), BenchError> {
+) -> Result<ModeRun, BenchError> {
     let config = services::bus_config(Some(prefix))?;
-    // Fresh ports per mode: a new publisher has no history, so the new echo
-    // process never sees the previous one's quit sample.
-    let ports = PingerPorts::open(&config)?;
+    let ports = PingerPorts::<S>::open(&config)?;
+    let futex = match mode {
+        Mode::Futex => Some(FutexPair::create(prefix)?),
+        _ => None,
+    };
     let child = EchoChild::spawn(args, mode, prefix, None)?;
+    let wait = match (&futex, mode) {
+        (Some(f), _) => PingerWait::Futex(f),
+        (None, Mode::Polled) => PingerWait::Spin,
+        (None, _) => PingerWait::Listener,
+    };
+    let run = ping(args, &ports, &child, wait, mode, own_cpu)?;
+    finish_bus(&ports, child, futex.as_ref(), run)
+}
+
+/// The `waitset` mode: the ipc service's listener in a WaitSet. Only
+/// `ipc::Service` can do it: a listener goes into a WaitSet only if its
+/// event has a file descriptor (iceoryx2's `SynchronousMultiplexing`),
+/// which the semaphore event does not.
+fn run_waitset(args: &Args, prefix: &str, own_cpu: bool) -> Result<ModeRun, BenchError> {
+    let config = services::bus_config(Some(prefix))?;
+    let ports = PingerPorts::<Svc>::open(&config)?;
+    let child = EchoChild::spawn(args, Mode::Waitset, prefix, None)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<Svc>()
+        .map_err(|e| fail("waitset", e))?;
+    let guard = waitset
+        .attach_notification(&ports.state_event)
+        .map_err(|e| fail("waitset attach", e))?;
+    let run = ping(
+        args,
+        &ports,
+        &child,
+        PingerWait::Waitset(&waitset),
+        Mode::Waitset,
+        own_cpu,
+    )?;
+    drop(guard);
+    finish_bus(&ports, child, None, run)
+}
+
+/// Tells the echo process to quit, reaps it, and completes `run`.
+fn finish_bus<S: Service>(
+    ports: &PingerPorts<S>,
+    child: EchoChild,
+    futex: Option<&FutexPair>,
+    run: ModeRun,
+) -> Result<ModeRun, BenchError> {
+    let mut cmd = sample_command();
+    cmd.seq = QUIT_SEQ;
+    publish(&ports.command, &cmd)?;
+    let _ = ports.command_event.notify();
+    if let Some(f) = futex {
+        f.wake(COMMAND_WORD);
+    }
+    let ready = child.ready.clone();
+    child.finish();
+    // Resources of a killed echo node, if any.
+    let _ = ports.node.try_cleanup_dead_nodes();
+    Ok(ModeRun { ready, ..run })
+}
+
+/// The measured loop of one bus mode: warm-up, then `iterations` round
+/// trips, with both processes' CPU time read around the measured ones.
+fn ping<S: Service>(
+    args: &Args,
+    ports: &PingerPorts<S>,
+    child: &EchoChild,
+    wait: PingerWait<'_, S>,
+    mode: Mode,
+    own_cpu: bool,
+) -> Result<ModeRun, BenchError> {
     let mut rec = LatencyRecorder::new();
     let mut cmd = sample_command();
     let total = args.warmup + args.iterations;
+    let (mut echo_cpu0, mut own_cpu0) = (None, None);
     for i in 0..total {
+        if i == args.warmup {
+            echo_cpu0 = child.cpu_time_ns();
+            own_cpu0 = cpu_time_ns(std::process::id());
+        }
         let seq = i + 1;
         cmd.seq = seq;
         let t0 = monotonic_ns();
         cmd.stamp_ns = t0;
         publish(&ports.command, &cmd)?;
-        if mode == Mode::Event {
-            ports
-                .command_event
-                .notify()
-                .map_err(|e| fail("notify", e))?;
+        match wait {
+            PingerWait::Listener | PingerWait::Waitset(_) => {
+                ports
+                    .command_event
+                    .notify()
+                    .map_err(|e| fail("notify", e))?;
+            }
+            PingerWait::Futex(f) => f.wake(COMMAND_WORD),
+            PingerWait::Spin => {}
         }
         let mut polls = 0u64;
         loop {
+            let seen = match wait {
+                PingerWait::Futex(f) => f.seen(STATE_WORD),
+                _ => 0,
+            };
             match ports.state.receive().map_err(|e| fail("receive", e))? {
                 Some(s) if s.seq == seq => break,
                 Some(_) => continue,
                 None => {}
             }
-            if mode == Mode::Event {
-                ports
-                    .state_event
-                    .timed_wait(|_| {}, Duration::from_millis(500))
-                    .map_err(|e| fail("timed_wait", e))?;
-                timed_out(t0, mode.name())?;
-            } else {
-                polls += 1;
-                if polls.is_multiple_of(4096) {
+            match wait {
+                PingerWait::Listener => {
+                    ports
+                        .state_event
+                        .timed_wait(|_| {}, Duration::from_millis(500))
+                        .map_err(|e| fail("timed_wait", e))?;
                     timed_out(t0, mode.name())?;
                 }
-                poll_pause(own_cpu);
+                PingerWait::Waitset(ws) => {
+                    ws.wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Stop,
+                        Duration::from_millis(500),
+                    )
+                    .map_err(|e| fail("waitset wait", e))?;
+                    ports
+                        .state_event
+                        .try_wait(|_| {})
+                        .map_err(|e| fail("try_wait", e))?;
+                    timed_out(t0, mode.name())?;
+                }
+                PingerWait::Futex(f) => {
+                    f.wait(STATE_WORD, seen, 500_000_000);
+                    timed_out(t0, mode.name())?;
+                }
+                PingerWait::Spin => {
+                    polls += 1;
+                    if polls.is_multiple_of(4096) {
+                        timed_out(t0, mode.name())?;
+                    }
+                    poll_pause(own_cpu);
+                }
             }
         }
         let t1 = monotonic_ns();
@@ -512,24 +939,28 @@ fn run_bus(
             rec.record_ns(t1 - t0);
         }
     }
-    cmd.seq = QUIT_SEQ;
-    publish(&ports.command, &cmd)?;
-    let _ = ports.command_event.notify();
-    let ready = child.ready.clone();
-    child.finish();
-    // Resources of a killed echo node, if any.
-    let _ = ports.node.try_cleanup_dead_nodes();
-    Ok((rec, ready))
+    Ok(ModeRun {
+        mode,
+        rec,
+        ready: String::new(),
+        echo_cpu_ns_per_rtt: per_rtt(echo_cpu0, child.cpu_time_ns(), args.iterations),
+        pinger_cpu_ns_per_rtt: per_rtt(own_cpu0, cpu_time_ns(std::process::id()), args.iterations),
+    })
 }
 
-fn run_uds(args: &Args, prefix: &str) -> Result<(LatencyRecorder, String), BenchError> {
+fn run_uds(args: &Args, prefix: &str) -> Result<ModeRun, BenchError> {
     let (mut mine, theirs) = UnixStream::pair()?;
     let child = EchoChild::spawn(args, Mode::Uds, prefix, Some(OwnedFd::from(theirs)))?;
     mine.set_read_timeout(Some(Duration::from_nanos(PEER_TIMEOUT_NS)))?;
     let mut rec = LatencyRecorder::new();
     let mut cmd = sample_command();
     let mut reply = [0u8; STATE_BYTES];
+    let (mut echo_cpu0, mut own_cpu0) = (None, None);
     for i in 0..args.warmup + args.iterations {
+        if i == args.warmup {
+            echo_cpu0 = child.cpu_time_ns();
+            own_cpu0 = cpu_time_ns(std::process::id());
+        }
         let seq = i + 1;
         cmd.seq = seq;
         let t0 = monotonic_ns();
@@ -548,10 +979,18 @@ fn run_uds(args: &Args, prefix: &str) -> Result<(LatencyRecorder, String), Bench
             rec.record_ns(t1 - t0);
         }
     }
+    let echo_cpu_ns_per_rtt = per_rtt(echo_cpu0, child.cpu_time_ns(), args.iterations);
+    let pinger_cpu_ns_per_rtt = per_rtt(own_cpu0, cpu_time_ns(std::process::id()), args.iterations);
     drop(mine);
     let ready = child.ready.clone();
     child.finish();
-    Ok((rec, ready))
+    Ok(ModeRun {
+        mode: Mode::Uds,
+        rec,
+        ready,
+        echo_cpu_ns_per_rtt,
+        pinger_cpu_ns_per_rtt,
+    })
 }
 
 fn pinger_main(args: &Args) -> Result<(), BenchError> {
@@ -581,30 +1020,47 @@ fn pinger_main(args: &Args) -> Result<(), BenchError> {
         rt.pinned,
         args.echo_cpu
     ));
-    let (event, event_ready) = run_bus(args, &prefix, Mode::Event, own_cpu)?;
-    out.say(format!("echo (event):  {event_ready}"));
-    out.say(event.summary().line("iceoryx2 event-driven"));
-    let (polled, polled_ready) = run_bus(args, &prefix, Mode::Polled, own_cpu)?;
-    out.say(format!("echo (polled): {polled_ready}"));
-    out.say(polled.summary().line("iceoryx2 polled"));
-    let (uds, uds_ready) = run_uds(args, &prefix)?;
-    out.say(format!("echo (uds):    {uds_ready}"));
-    out.say(uds.summary().line("unix socket (baseline)"));
-
-    let (e, p, u) = (event.summary(), polled.summary(), uds.summary());
-    let echo_fifo = [&event_ready, &polled_ready, &uds_ready]
+    let mut runs = Vec::new();
+    for mode in Mode::ALL {
+        // The semaphore mode's services are of another service type under
+        // the same names: a bus of their own. The other modes take turns
+        // on one (fresh ports each, so no history crosses over).
+        let p = match mode {
+            Mode::Semaphore => format!("{prefix}sem_"),
+            _ => prefix.clone(),
+        };
+        let run = match mode {
+            Mode::Semaphore => run_bus::<SemIpc>(args, &p, mode, own_cpu)?,
+            Mode::Waitset => run_waitset(args, &p, own_cpu)?,
+            Mode::Uds => run_uds(args, &p)?,
+            _ => run_bus::<Svc>(args, &p, mode, own_cpu)?,
+        };
+        out.say(format!("echo ({}): {}", mode.name(), run.ready));
+        let cpu = run.echo_cpu_ns_per_rtt.map_or_else(String::new, |c| {
+            format!("  (echo CPU {:.1} us per round trip)", c / 1e3)
+        });
+        out.say(format!("{}{cpu}", run.rec.summary().line(mode.label())));
+        runs.push(run);
+    }
+    let summary = |m: Mode| runs.iter().find(|r| r.mode == m).map(|r| r.rec.summary());
+    let u = summary(Mode::Uds).ok_or_else(|| BenchError("no uds run".into()))?;
+    let e = summary(Mode::Event).ok_or_else(|| BenchError("no event run".into()))?;
+    let ratios: Vec<String> = runs
         .iter()
-        .all(|r| r.contains("fifo=true"));
-    let echo_pinned = [&event_ready, &polled_ready, &uds_ready]
-        .iter()
-        .all(|r| r.contains("pinned=true"));
-    out.say(format!(
-        "ratios vs unix socket: event p50 {:?} p99 {:?}; polled p50 {:?} p99 {:?}",
-        ratio(e.p50_ns, u.p50_ns),
-        ratio(e.p99_ns, u.p99_ns),
-        ratio(p.p50_ns, u.p50_ns),
-        ratio(p.p99_ns, u.p99_ns)
-    ));
+        .filter(|r| r.mode != Mode::Uds)
+        .map(|r| {
+            let s = r.rec.summary();
+            format!(
+                "{} p50 {:?} p99 {:?}",
+                r.mode.name(),
+                ratio(s.p50_ns, u.p50_ns),
+                ratio(s.p99_ns, u.p99_ns)
+            )
+        })
+        .collect();
+    out.say(format!("ratios vs unix socket: {}", ratios.join("; ")));
+    let echo_fifo = runs.iter().all(|r| r.ready.contains("fifo=true"));
+    let echo_pinned = runs.iter().all(|r| r.ready.contains("pinned=true"));
     let mut f = Figures::new("bus-rtt");
     f.set("iterations", args.iterations);
     f.set("warmup", args.warmup);
@@ -615,13 +1071,37 @@ fn pinger_main(args: &Args) -> Result<(), BenchError> {
     f.set("pinned", rt.pinned && echo_pinned);
     f.set("pinger_cpu", 0);
     f.set("echo_cpu", args.echo_cpu as u64);
-    f.latency("event", &e);
-    f.latency("polled", &p);
-    f.latency("uds", &u);
-    f.set("ratio_event_to_uds_p50", ratio(e.p50_ns, u.p50_ns));
-    f.set("ratio_event_to_uds_p99", ratio(e.p99_ns, u.p99_ns));
-    f.set("ratio_polled_to_uds_p50", ratio(p.p50_ns, u.p50_ns));
-    f.set("ratio_polled_to_uds_p99", ratio(p.p99_ns, u.p99_ns));
+    for r in &runs {
+        let name = r.mode.name();
+        let s = r.rec.summary();
+        f.latency(name, &s);
+        if r.mode != Mode::Uds {
+            f.set(
+                &format!("ratio_{name}_to_uds_p50"),
+                ratio(s.p50_ns, u.p50_ns),
+            );
+            f.set(
+                &format!("ratio_{name}_to_uds_p99"),
+                ratio(s.p99_ns, u.p99_ns),
+            );
+        }
+        f.set(
+            &format!("{name}_echo_cpu_us_per_rtt"),
+            r.echo_cpu_ns_per_rtt.map(|c| c / 1e3),
+        );
+        f.set(
+            &format!("{name}_pinger_cpu_us_per_rtt"),
+            r.pinger_cpu_ns_per_rtt.map(|c| c / 1e3),
+        );
+    }
+    // The sleeping mode with the lowest p99 (spinning burns a core, so it
+    // is the floor, not a candidate).
+    let best = runs
+        .iter()
+        .filter(|r| !matches!(r.mode, Mode::Polled | Mode::Uds))
+        .min_by_key(|r| r.rec.summary().p99_ns)
+        .map(|r| r.mode.name());
+    f.set("best_sleeping_wake_p99", best);
     // The goals of docs/BENCHMARKS.md (issue 20): the event round trip no
     // slower than the socket's, in the same run.
     f.set("goal_event_rtt_p50_le_uds", goal(e.p50_ns <= u.p50_ns));
