@@ -4,8 +4,8 @@
 //! The pinger (this process) publishes a [`JointCommand`] on the real
 //! `apprentice/joint_command` service; an echo process (this binary again,
 //! started with the hidden `--echo-role`) copies its `seq` into a
-//! [`JointState`] and publishes it on `apprentice/joint_state`. The samples
-//! always travel through iceoryx2; the modes differ in how each side sleeps
+//! [`JointState`] and publishes it on `apprentice/joint_state`. In the
+//! first five modes the samples travel through iceoryx2; they differ in how each side sleeps
 //! until the other's sample is there, and how it wakes the other (one fresh
 //! echo process each, in this order):
 //!
@@ -25,15 +25,18 @@
 //! 4. `futex`: no iceoryx2 event: a futex word per direction in a
 //!    shared-memory file, FUTEX_WAKE after the send, FUTEX_WAIT on the
 //!    value last seen (the kernel compares first, so no wake is lost);
-//! 5. `polled`: both sides spin on `receive()` (a core each: the floor);
+//! 5. `polled`: both sides spin on `receive()` (a core each when each has
+//!    its own CPU, else they `sched_yield`): the floor;
 //! 6. `uds` (the baseline): the same 168-byte / 224-byte payloads over a
 //!    Unix-domain stream socket pair, blocking reads.
 //!
-//! For each mode the echo process's CPU time per round trip comes from
-//! `/proc/<pid>/schedstat`: what a wake-up costs in CPU, not only in
-//! latency (a spinning echo costs its whole core).
+//! For each mode the echo's and the pinger's CPU time per round trip come
+//! from their process CPU-time clocks (`clock_getcpuclockid`, which counts
+//! a running task's time up to the call, unlike `/proc/<pid>/schedstat`):
+//! what a wake-up costs in CPU, not only in latency (a spinning echo costs
+//! its whole core).
 //!
-//! The bus prefix (`bench_rtt_<pid>_`, and `bench_rtt_<pid>_sem_` for the
+//! The bus prefix (`bench_rtt_<pid>_`, and `bench_rtt_sem_<pid>_` for the
 //! semaphore mode's other service type) is private to the run; the echo
 //! child dies with the pinger (`PR_SET_PDEATHSIG`) and is always reaped.
 
@@ -372,8 +375,14 @@ impl FutexPair {
             .create_new(true)
             .open(&path)
             .map_err(|e| BenchError(format!("futex file {path}: {e}")))?;
-        file.set_len(4096)?;
-        Self::map(&file, path, true)
+        let mapped = file
+            .set_len(4096)
+            .map_err(BenchError::from)
+            .and_then(|()| Self::map(&file, path.clone(), true));
+        if mapped.is_err() {
+            let _ = std::fs::remove_file(&path);
+        }
+        mapped
     }
 
     /// The echo process's side.
@@ -571,7 +580,10 @@ fn echo_event<S: Service>(ports: &EchoPorts<S>, parent: Option<i32>) -> Result<(
 }
 
 fn echo_waitset(ports: &EchoPorts<Svc>, parent: Option<i32>) -> Result<(), BenchError> {
+    // Signals stay the process's (as `services::node` keeps them): by
+    // default a WaitSet installs iceoryx2's termination handlers.
     let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| fail("echo waitset", e))?;
     let _guard = waitset
@@ -664,11 +676,25 @@ fn echo_uds(mut sock: UnixStream) -> Result<(), BenchError> {
 // Pinger
 // ---------------------------------------------------------------------------
 
-/// Nanoseconds process `pid` has run on a CPU (`/proc/<pid>/schedstat`,
-/// first field); `None` where the kernel does not provide it.
+/// Nanoseconds process `pid` has run on a CPU, all its threads, up to
+/// now: its process CPU-time clock. (`/proc/<pid>/schedstat` lags a task
+/// that spins without syscalls by up to a scheduler tick.) `None` if the
+/// clock cannot be read.
 fn cpu_time_ns(pid: u32) -> Option<u64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/schedstat")).ok()?;
-    s.split_whitespace().next()?.parse().ok()
+    let mut clock: libc::clockid_t = 0;
+    // SAFETY: writes one clockid_t into `clock`.
+    if unsafe { libc::clock_getcpuclockid(pid as libc::pid_t, &mut clock) } != 0 {
+        return None;
+    }
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: writes one timespec into `ts`.
+    if unsafe { libc::clock_gettime(clock, &mut ts) } != 0 {
+        return None;
+    }
+    Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
 }
 
 /// The echo process; killed and reaped on drop, whatever happened.
@@ -818,6 +844,7 @@ fn run_waitset(args: &Args, prefix: &str, own_cpu: bool) -> Result<ModeRun, Benc
     let ports = PingerPorts::<Svc>::open(&config)?;
     let child = EchoChild::spawn(args, Mode::Waitset, prefix, None)?;
     let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| fail("waitset", e))?;
     let guard = waitset
@@ -1026,7 +1053,7 @@ fn pinger_main(args: &Args) -> Result<(), BenchError> {
         // the same names: a bus of their own. The other modes take turns
         // on one (fresh ports each, so no history crosses over).
         let p = match mode {
-            Mode::Semaphore => format!("{prefix}sem_"),
+            Mode::Semaphore => format!("bench_rtt_sem_{}_", std::process::id()),
             _ => prefix.clone(),
         };
         let run = match mode {
@@ -1094,11 +1121,12 @@ fn pinger_main(args: &Args) -> Result<(), BenchError> {
             r.pinger_cpu_ns_per_rtt.map(|c| c / 1e3),
         );
     }
-    // The sleeping mode with the lowest p99 (spinning burns a core, so it
-    // is the floor, not a candidate).
+    // The sleeping mode with the lowest p99. Spinning burns a core (the
+    // floor, not a candidate), and the semaphore event's timed wait yields
+    // 10,000 times before it sleeps: it polls too.
     let best = runs
         .iter()
-        .filter(|r| !matches!(r.mode, Mode::Polled | Mode::Uds))
+        .filter(|r| !matches!(r.mode, Mode::Polled | Mode::Semaphore | Mode::Uds))
         .min_by_key(|r| r.rec.summary().p99_ns)
         .map(|r| r.mode.name());
     f.set("best_sleeping_wake_p99", best);
