@@ -499,6 +499,11 @@ pub fn run_task_thread(
     let mut clock = PeriodicClock::new(period_ns);
     let mut cycle = 0u64;
     while !shared.stopping() {
+        // Peers that joined or left are connected here, before the sleep
+        // and outside the timed step: connecting maps shared memory. A
+        // failed connection is retried by iceoryx2 in the next receive or
+        // send, as without this call.
+        let _ = ports.maintain_connections();
         let tick = clock.wait();
         let now = tick.woke_ns;
         let t0 = monotonic_ns();

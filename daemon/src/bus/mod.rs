@@ -281,6 +281,29 @@ impl TaskPorts {
         })
     }
 
+    /// Connects to peers that joined and drops those that left, for every
+    /// port of this thread: at the cycle boundary, outside the timed step,
+    /// as [`IkPorts::maintain_connections`] does. Without it the first
+    /// receive or send after a camera, learner or recorder joins maps the
+    /// peer's data segment inside the step.
+    ///
+    /// # Real-time
+    /// With no peer change: no allocation, no syscall. On a change it maps
+    /// or unmaps shared memory and allocates.
+    pub fn maintain_connections(&self) -> Result<(), IoFault> {
+        let a = self.joint_state.update_connections();
+        let b = self.setpoint.update_connections();
+        let c = self.tracks.update_connections();
+        let d = self.camera.update_connections();
+        let e = self.model.update_connections();
+        let f = self.trace.update_connections();
+        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() && e.is_ok() && f.is_ok() {
+            Ok(())
+        } else {
+            Err(IoFault::Connect)
+        }
+    }
+
     /// The newest joint state received since the last call.
     pub fn newest_joint_state(&self) -> Result<Option<JointState>, IoFault> {
         newest(&self.joint_state)
