@@ -211,7 +211,7 @@ impl TaskLoop {
     /// # Real-time
     /// Soft-RT: the pipeline's step and the path playback are counted by
     /// the allocation counter (tests/task_step_alloc.rs,
-    /// tests/path_playback_alloc.rs); models and motion starts are handled
+    /// tests/daemon/path_playback_alloc.rs); models and motion starts are handled
     /// at the cycle boundary as before.
     pub fn step(&mut self, now: u64, io: &mut impl TaskIo) {
         let mode = io.mode();
@@ -548,7 +548,7 @@ impl TaskLoop {
                 }
                 Some(t0) => {
                     // Counted like the pipeline's step
-                    // (tests/path_playback_alloc.rs: never the heap).
+                    // (tests/daemon/path_playback_alloc.rs: never the heap).
                     let ps = count_allocations_in(|| {
                         crate::tgp::path::sample_path(
                             active_path,

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Generate the forward-kinematics goldens for daemon/tests/robot_fk.rs.
+"""Generate the forward-kinematics goldens for daemon/tests/daemon/robot_fk.rs.
 
 The reference is an implementation independent of the daemon:
 roboticstoolbox-python's DH models (its own DH forward kinematics, with DH

@@ -123,7 +123,7 @@ pub fn solve(
     let mut ik = DiffIk::new(model, config);
     // Near-singular targets make the damped step crawl the last fraction of a
     // millimetre; a nearly undamped Gauss-Newton polish from the best point
-    // of an attempt finishes them (measured: tests/ik_converge.rs).
+    // of an attempt finishes them (measured: tests/daemon/ik_converge.rs).
     let mut polish = DiffIk::new(
         model,
         IkConfig {

@@ -35,7 +35,7 @@
 //!
 //! This is exactly filterpy's
 //! `Q_discrete_white_noise(dim=2, dt, var=sigma_acc^2, block_size=2, order_by_dim=False)`
-//! (checked against it in `tests/kalman_golden.rs`).
+//! (checked against it in `tests/daemon/kalman_golden.rs`).
 //!
 //! A track starts from its first measurement `z0` with
 //! `x0 = [z0, 0, 0]` and `P0 = diag(sigma_meas^2, sigma_meas^2, sigma_v0^2, sigma_v0^2)`.

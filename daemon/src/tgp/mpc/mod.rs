@@ -534,7 +534,7 @@ impl Mpc {
     ///
     /// # Real-time
     /// No allocation in this crate's code (a clarabel solve, the fallback,
-    /// allocates one timer map, see tests/mpc.rs and `rt::alloc_counter`),
+    /// allocates one timer map, see tests/daemon/mpc.rs and `rt::alloc_counter`),
     /// no lock, no syscall. Bounded: at most `4 (2 sqp_iterations)` QPs
     /// (the previous plan, two sides and over the columns, each iteration possibly retried
     /// without the trust region), each at most `8 (t_p + 1)` active-set

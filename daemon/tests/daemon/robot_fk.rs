@@ -374,31 +374,7 @@ fn cycles_and_disconnected_links_are_refused() {
 
 mod allocations {
     use super::*;
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
-
-    /// Counts allocations per thread, so parallel tests do not interfere.
-    struct Counting;
-
-    thread_local! {
-        static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-    }
-
-    // SAFETY: forwards to the system allocator; only adds a thread-local count.
-    unsafe impl GlobalAlloc for Counting {
-        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-            ALLOCATIONS.with(|c| c.set(c.get() + 1));
-            // SAFETY: same contract as the caller's.
-            unsafe { System.alloc(layout) }
-        }
-        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-            // SAFETY: same contract as the caller's.
-            unsafe { System.dealloc(ptr, layout) }
-        }
-    }
-
-    #[global_allocator]
-    static GLOBAL: Counting = Counting;
+    use apprentice_daemon::rt::alloc_counter::{count_allocations_in, thread_heap_allocations};
 
     #[test]
     fn fk_and_jacobian_do_not_allocate() {
@@ -408,13 +384,15 @@ mod allocations {
             let qs: Vec<JointVector> = (0..1000).map(|_| random_q(&model, &mut rng)).collect();
             let mut jac = Jacobian::zeros();
             let mut sink = 0.0;
-            let before = ALLOCATIONS.with(Cell::get);
-            for q in &qs {
-                sink += model.fk(q).translation.x;
-                sink += model.fk_jacobian(q, &mut jac).translation.y + jac[(0, 0)];
-                sink += pose_to_arrays(&model.fk(q)).1[3];
-            }
-            let after = ALLOCATIONS.with(Cell::get);
+            let before = thread_heap_allocations();
+            count_allocations_in(|| {
+                for q in &qs {
+                    sink += model.fk(q).translation.x;
+                    sink += model.fk_jacobian(q, &mut jac).translation.y + jac[(0, 0)];
+                    sink += pose_to_arrays(&model.fk(q)).1[3];
+                }
+            });
+            let after = thread_heap_allocations();
             assert!(sink.is_finite());
             assert_eq!(after - before, 0, "{name}: FK/Jacobian allocated");
         }

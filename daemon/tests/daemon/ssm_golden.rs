@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 use shm_schemas::{ObstacleTracks, TrackedObstacle};
 
-const GOLDEN: &str = include_str!("data/ssm_cases.json");
+const GOLDEN: &str = include_str!("../data/ssm_cases.json");
 
 #[derive(Deserialize)]
 struct Golden {

@@ -2,10 +2,6 @@
 //! `scripts/goldens/kalman_goldens.py`), and the real-time claim: zero heap
 //! allocations across 10,000 predict / update / predict_horizon cycles.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use apprentice_daemon::tgp::kalman::{
     CvModel, KalmanConfig, KalmanTrack, MAX_HORIZON, MAX_SAMPLES, Prediction, State, StateCov,
     UncertaintySampler,
@@ -13,55 +9,7 @@ use apprentice_daemon::tgp::kalman::{
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2};
 use serde::Deserialize;
 
-// ---------------------------------------------------------------------------
-// Counting allocator. The flag is thread-local so the other tests of this
-// file, running on their own threads, are not counted.
-
-struct CountingAllocator;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            // SYNC: Relaxed; only read on the counting thread after the
-            // measured loop (no ordering with other data).
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            // SYNC: Relaxed, as in `alloc`.
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            // SYNC: Relaxed, as in `alloc`.
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+use apprentice_daemon::rt::alloc_counter::{count_allocations_in, thread_heap_allocations};
 
 // ---------------------------------------------------------------------------
 // Golden file.
@@ -106,7 +54,7 @@ struct Step {
     P_post: Vec<Vec<f64>>,
 }
 
-const GOLDEN: &str = include_str!("data/kalman_cv.json");
+const GOLDEN: &str = include_str!("../data/kalman_cv.json");
 
 /// Relative 1e-9 with an absolute floor of 1e-12 (covariance entries are
 /// ~1e-5 m^2, so a pure 1e-9 absolute tolerance would be loose).
@@ -260,23 +208,22 @@ fn predict_update_and_sampling_do_not_allocate() {
     );
     let mut checksum = 0.0;
 
-    COUNTING.with(|c| c.set(true));
-    for k in 0..10_000u32 {
-        let t = f64::from(k) * config.dt_s;
-        track.predict();
-        if k % 17 != 0 {
-            let z = Vector2::new(0.3 + 0.1 * t.sin(), 0.05 * t.cos());
-            checksum += track.innovation_mahalanobis2(&z);
-            let _ = track.update(&z);
+    let before = thread_heap_allocations();
+    count_allocations_in(|| {
+        for k in 0..10_000u32 {
+            let t = f64::from(k) * config.dt_s;
+            track.predict();
+            if k % 17 != 0 {
+                let z = Vector2::new(0.3 + 0.1 * t.sin(), 0.05 * t.cos());
+                checksum += track.innovation_mahalanobis2(&z);
+                let _ = track.update(&z);
+            }
+            track.predict_horizon(&mut *out);
+            sampler.sample(&mut *out);
+            checksum += out.samples_m(MAX_HORIZON)[MAX_SAMPLES - 1].x;
         }
-        track.predict_horizon(&mut *out);
-        sampler.sample(&mut *out);
-        checksum += out.samples_m(MAX_HORIZON)[MAX_SAMPLES - 1].x;
-    }
-    COUNTING.with(|c| c.set(false));
-
-    // SYNC: Relaxed; written on this thread only while COUNTING was set.
-    let n = ALLOCATIONS.load(Ordering::Relaxed);
+    });
+    let n = thread_heap_allocations() - before;
     assert!(checksum.is_finite());
     assert_eq!(out.steps(), MAX_HORIZON);
     assert_eq!(n, 0, "{n} heap allocations in 10,000 filter cycles");

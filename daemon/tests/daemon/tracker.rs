@@ -11,9 +11,7 @@
 
 use std::time::Instant;
 
-use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, count_allocations_in, step_heap_allocations,
-};
+use apprentice_daemon::rt::alloc_counter::{count_allocations_in, thread_heap_allocations};
 use apprentice_daemon::tgp::camera::{CameraError, PinholeCamera};
 use apprentice_daemon::tgp::tracker::{
     FrameError, ObstacleClassConfig, TrackEstimate, Tracker, TrackerConfig, TrackerOutput,
@@ -23,9 +21,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use shm_schemas::CameraFrameHeader;
-
-#[global_allocator]
-static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 const W: u32 = 320;
 const H: u32 = 240;
@@ -661,7 +656,7 @@ fn process_allocates_nothing_over_1000_frames_and_is_timed() {
             px.clone()
         })
         .collect();
-    let before = step_heap_allocations();
+    let before = thread_heap_allocations();
     let mut times_ns = vec![0u64; 1000];
     for (f, slot) in times_ns.iter_mut().enumerate() {
         // Ping-pong through the frames so consecutive positions stay close.
@@ -673,7 +668,7 @@ fn process_allocates_nothing_over_1000_frames_and_is_timed() {
         count_allocations_in(|| tracker.process(&h, img, &mut out)).unwrap();
         *slot = t0.elapsed().as_nanos() as u64;
     }
-    let allocations = step_heap_allocations() - before;
+    let allocations = thread_heap_allocations() - before;
     assert_eq!(allocations, 0, "process allocated {allocations} times");
     assert!(!out.tracks().is_empty());
     times_ns.sort_unstable();

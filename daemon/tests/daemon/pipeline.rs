@@ -4,9 +4,7 @@
 //! (rendered here, independently of the tracker), setpoint invariants, and
 //! the allocation count of steady-state `on_frame` + `step`.
 
-use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, count_allocations_in, thread_heap_allocations,
-};
+use apprentice_daemon::rt::alloc_counter::{count_allocations_in, thread_heap_allocations};
 
 use apprentice_daemon::tgp::pipeline::{
     StartError, TaskConfig, TaskGenerator, TaskOutput, TaskStatus,
@@ -14,8 +12,6 @@ use apprentice_daemon::tgp::pipeline::{
 use nalgebra::Vector3;
 
 // The crate's counting allocator; each test thread reads its own count.
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Runs `f`, counting its heap allocations on this thread when `on`.
 fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
@@ -27,8 +23,7 @@ fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
 const PERIOD_NS: u64 = 20_000_000;
 const T0_NS: u64 = 1_000_000_000;
 
-mod common;
-use common::Scene;
+use crate::common::Scene;
 
 const RED: [u8; 3] = [210, 30, 30];
 
@@ -97,7 +92,7 @@ fn embedded_config_is_valid_and_matches_the_sim_world_scene() {
     let cfg = TaskConfig::embedded().unwrap();
     assert_eq!(cfg.kalman.dt_s, cfg.period_s);
     // The obstacle classes are world.toml's (colour, radius, height).
-    let world: toml::Value = toml::from_str(include_str!("../../config/world.toml")).unwrap();
+    let world: toml::Value = toml::from_str(include_str!("../../../config/world.toml")).unwrap();
     let classes = world["obstacle_class"].as_array().unwrap();
     assert_eq!(classes.len(), cfg.tracker.classes.len());
     for (w, c) in classes.iter().zip(&cfg.tracker.classes) {
@@ -153,7 +148,7 @@ fn embedded_config_is_valid_and_matches_the_sim_world_scene() {
 
 #[test]
 fn config_errors_name_the_key() {
-    let text = include_str!("../../config/task.toml");
+    let text = include_str!("../../../config/task.toml");
     let e = TaskConfig::parse(&text.replace("weight = 83.68", "weight = 0.5"), "t.toml")
         .unwrap_err()
         .to_string();
@@ -411,7 +406,7 @@ fn steady_state_frame_and_step_allocate_only_clarabels_timer_without_the_task_po
     );
     assert_eq!(frame_allocs, 0, "on_frame allocated");
     // Without the task thread's pool, clarabel 0.11's solve allocates once
-    // (its solve timer; see tests/mpc.rs); clarabel is only the fallback of
+    // (its solve timer; see tests/daemon/mpc.rs); clarabel is only the fallback of
     // the exact QP paths, so `solves` is usually 0. tests/task_step_alloc.rs
     // proves the pooled step reaches the heap never.
     assert_eq!(

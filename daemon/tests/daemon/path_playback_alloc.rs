@@ -2,15 +2,10 @@
 //! from before its start to after its end) does not allocate: counted by
 //! the crate's global allocator around each step, as the task thread does.
 
-use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, count_allocations_in, thread_heap_allocations,
-};
+use apprentice_daemon::rt::alloc_counter::{count_allocations_in, thread_heap_allocations};
 use apprentice_daemon::tgp::path::{path_duration_s, sample_path};
 use nalgebra::{UnitQuaternion, Vector3};
 use shm_schemas::{MAX_PATH_POSES, PosePath};
-
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn sampling_a_full_path_in_counted_steps_never_reaches_the_heap() {

@@ -4,9 +4,7 @@
 //! step, dual active set) against clarabel, warm start, allocations, and
 //! printed timings (`--nocapture`; no timing asserts).
 
-use apprentice_daemon::rt::alloc_counter::{
-    CountingAllocator, count_allocations_in, thread_heap_allocations,
-};
+use apprentice_daemon::rt::alloc_counter::{count_allocations_in, thread_heap_allocations};
 
 use apprentice_daemon::tgp::mpc::{
     Mpc, MpcConfig, MpcInput, MpcStatus, ObstacleClass, ObstacleDims, PredictedObstacles,
@@ -18,8 +16,6 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 // The crate's counting allocator; each test thread reads its own count.
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Runs `f`, counting its heap allocations on this thread when `on`.
 fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {

@@ -11,13 +11,13 @@ use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::ik::{self, SolveOptions};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::body::{BodyModel, BodySpheres};
-use apprentice_daemon::robot::{JointVector, PANDA_READY_RAD, RobotModel, pose_to_arrays};
+use apprentice_daemon::robot::{JointVector, PANDA_READY_RAD, RobotModel};
 use apprentice_daemon::safety::ssm::SeparationMonitor;
 use nalgebra::{Isometry3, Translation3, Vector3};
-use shm_schemas::{DaemonMode, JointState, ObstacleTracks, TaskSetpoint, TrackedObstacle};
+use shm_schemas::{DaemonMode, JointState, ObstacleTracks, TrackedObstacle};
 
 const IK_PERIOD_NS: u64 = 4_000_000;
-const TASK_PERIOD_NS: u64 = 20_000_000;
+use crate::TASK_PERIOD_NS;
 const COLUMN_RADIUS_M: f64 = 0.05;
 const COLUMN_HEIGHT_M: f64 = 1.0;
 
@@ -114,19 +114,7 @@ fn a_column_beside_the_elbow_stops_the_arm_before_any_link_touches_it() {
                 let t = (k * IK_PERIOD_NS) as f64 * 1e-9;
                 let p = path(t);
                 let v = (path(t + 0.02) - p) / 0.02;
-                let (pa, qa) =
-                    pose_to_arrays(&Isometry3::from_parts(Translation3::from(p), rotation));
-                TaskSetpoint {
-                    stamp_ns: now,
-                    seq: k + 1,
-                    motion_id: 1,
-                    valid_for_ns: TASK_PERIOD_NS * 5 / 2,
-                    base_p_ee_m: pa,
-                    base_quat_ee_xyzw: qa,
-                    base_v_ee_m_s: v.into(),
-                    joint_count: n as u32,
-                    ..TaskSetpoint::default()
-                }
+                crate::flange_setpoint(now, k + 1, p, v, rotation, n)
             });
             state.seq = k + 1;
             state.stamp_ns = now;

@@ -15,12 +15,12 @@
 use apprentice_daemon::config::DaemonConfig;
 use apprentice_daemon::ik::{self, SolveOptions};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
-use apprentice_daemon::robot::{JointVector, RobotModel, pose_to_arrays};
+use apprentice_daemon::robot::{JointVector, RobotModel};
 use nalgebra::{Isometry3, Translation3, Vector3};
-use shm_schemas::{JointState, TaskSetpoint};
+use shm_schemas::JointState;
 
 const IK_PERIOD_NS: u64 = 4_000_000;
-const TASK_PERIOD_NS: u64 = 20_000_000;
+use crate::TASK_PERIOD_NS;
 
 /// The reference moves at `speed` along `dir` for `move_s`, then stops and
 /// holds (or, with `back`, returns at the same speed to the start and holds
@@ -74,18 +74,7 @@ fn overshoot(
             let p = path(t);
             // Each sample's velocity lands on the next sample (as the MPC's do).
             let v = (path(t + TASK_PERIOD_NS as f64 * 1e-9) - p) / (TASK_PERIOD_NS as f64 * 1e-9);
-            let (pa, qa) = pose_to_arrays(&Isometry3::from_parts(Translation3::from(p), rotation));
-            TaskSetpoint {
-                stamp_ns: now,
-                seq: k + 1,
-                motion_id: 1,
-                valid_for_ns: TASK_PERIOD_NS * 5 / 2,
-                base_p_ee_m: pa,
-                base_quat_ee_xyzw: qa,
-                base_v_ee_m_s: v.into(),
-                joint_count: n as u32,
-                ..TaskSetpoint::default()
-            }
+            crate::flange_setpoint(now, k + 1, p, v, rotation, n)
         });
         state.seq = k + 1;
         state.stamp_ns = now;
