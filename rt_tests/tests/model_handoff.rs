@@ -243,6 +243,55 @@ fn an_invalid_model_is_rejected_with_its_reason_and_the_old_model_stays_active()
 }
 
 #[test]
+fn the_bundled_model_file_is_published_again_with_id_next_and_refused_as_not_newer_without_it() {
+    let prefix = unique_prefix("idnext");
+    let (daemon, servo, mut probe, _, _one) = stack(&prefix);
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../clients/cli/models/pick_place.toml"
+    );
+    let (code, v) = cli_json(&prefix, &["model", "push", file]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["model_id"], 1, "{v}");
+
+    // The same file again: its id is not newer than the one in use.
+    let (code, v) = cli_json(&prefix, &["model", "push", file]);
+    assert_eq!(code, Some(3), "{v}");
+    assert_eq!(v["error"], ModelRejection::NotNewer.name(), "{v}");
+
+    // `--id next` takes one above every id the daemon holds, twice in a row.
+    for want in [2, 3] {
+        let (code, v) = cli_json(&prefix, &["model", "push", file, "--id", "next"]);
+        assert_eq!(code, Some(0), "{v}");
+        assert_eq!(v["model_id"], want, "{v}");
+        assert_eq!(v["outcome"], "adopted", "{v}");
+    }
+    let (code, v) = cli_json(&prefix, &["model", "push", file, "--id", "10"]);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["model_id"], 10, "{v}");
+    let s = probe.wait_status("model 10 in use", Duration::from_secs(5), |s| {
+        s.model_id == 10
+    });
+    assert_eq!(s.models_adopted, 4);
+    assert_eq!(s.models_rejected, 1);
+    healthy(&s);
+
+    // A bad id is refused by the CLI before anything is sent (exit 2).
+    let out = cli(&prefix, &["model", "push", file, "--id", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("0 is reserved"),
+        "{out:?}"
+    );
+    drop(servo);
+    assert!(
+        daemon
+            .terminate(Duration::from_secs(5))
+            .is_some_and(|s| s.success())
+    );
+}
+
+#[test]
 fn swapping_the_nominal_makes_no_heap_allocation_and_new_thetas_rebuild_the_mpc() {
     let cfg = TaskConfig::embedded().unwrap();
     let mut g = TaskGenerator::new(&cfg).unwrap();

@@ -356,6 +356,12 @@ enum ModelCmd {
     Push {
         /// The model file.
         file: std::path::PathBuf,
+        /// Publish under this model id instead of the file's `model_id`:
+        /// an integer > 0, or `next` (one above every id the daemon
+        /// holds), so that a bundled file can be published again: the
+        /// daemon only takes ids newer than the one in use.
+        #[arg(long, value_parser = model::parse_id_choice)]
+        id: Option<model::IdChoice>,
         /// Give up waiting for the verdict after this long, s (a model
         /// that arrives while a task runs waits for the task to end).
         #[arg(long, default_value_t = 60.0, value_parser = apprentice_daemon::numeric::timeout_s)]
@@ -613,9 +619,10 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         }
         Cmd::Model(ModelCmd::Push {
             file,
+            id,
             timeout,
             json,
-        }) => model::push(prefix, &file, timeout, json),
+        }) => model::push(prefix, &file, id, timeout, json),
         Cmd::Teach(TeachCmd::Import {
             file,
             task,

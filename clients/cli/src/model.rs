@@ -424,13 +424,38 @@ fn path_nominal(
 }
 
 /// `apprentice model push FILE`.
+/// `model push --id`: the id to publish the file's model under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdChoice {
+    /// This id (> 0).
+    Id(u64),
+    /// One above every id the daemon holds (active, pending, rejected), so
+    /// that the same file can be published again.
+    Next,
+}
+
+/// Parses `--id`: `next` or an integer > 0.
+pub fn parse_id_choice(s: &str) -> Result<IdChoice, String> {
+    if s == "next" {
+        return Ok(IdChoice::Next);
+    }
+    match s.parse::<u64>() {
+        Ok(0) => {
+            Err("0 is reserved for the daemon's built-in model; use an id > 0 or `next`".into())
+        }
+        Ok(id) => Ok(IdChoice::Id(id)),
+        Err(_) => Err(format!("`{s}`: expected `next` or an integer > 0")),
+    }
+}
+
 pub fn push(
     prefix: Option<&str>,
     file: &Path,
+    id: Option<IdChoice>,
     timeout_s: f64,
     json_out: bool,
 ) -> Result<ExitCode, AnyError> {
-    push_with(prefix, file, timeout_s, json_out, false)
+    push_with(prefix, file, id, timeout_s, json_out, false)
 }
 
 /// [`push`] without printing on stdout (a rejection still goes to stderr):
@@ -441,12 +466,13 @@ pub fn push_quietly(
     file: &Path,
     timeout_s: f64,
 ) -> Result<ExitCode, AnyError> {
-    push_with(prefix, file, timeout_s, false, true)
+    push_with(prefix, file, None, timeout_s, false, true)
 }
 
 fn push_with(
     prefix: Option<&str>,
     file: &Path,
+    id_choice: Option<IdChoice>,
     timeout_s: f64,
     json_out: bool,
     quiet: bool,
@@ -467,10 +493,15 @@ fn push_with(
             return Err(e.into());
         }
     };
-    let id = model.model_id;
     let (points, classes) = (model.point_count, model.class_count);
     let period_s = model.period_ns as f64 * 1e-9;
     let mut handoff = Handoff::connect(prefix, "cli")?;
+    match id_choice {
+        Some(IdChoice::Id(id)) => model.model_id = id,
+        Some(IdChoice::Next) => model.model_id = handoff.next_model_id()?,
+        None => {}
+    }
+    let id = model.model_id;
     let say = |s: &str| {
         if !json_out && !quiet {
             println!("{s}");
@@ -544,6 +575,20 @@ fn finite_or_null(v: f64) -> serde_json::Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn id_is_next_or_a_positive_integer_and_anything_else_says_what_it_expects() {
+        assert_eq!(parse_id_choice("next"), Ok(IdChoice::Next));
+        assert_eq!(parse_id_choice("42"), Ok(IdChoice::Id(42)));
+        assert!(parse_id_choice("0").unwrap_err().contains("reserved"));
+        for bad in ["", "-1", "Next", "1.5", "18446744073709551616"] {
+            let e = parse_id_choice(bad).unwrap_err();
+            assert!(
+                e.contains("expected `next` or an integer > 0"),
+                "{bad}: {e}"
+            );
+        }
+    }
 
     const EXAMPLE: &str = include_str!("../models/pick_place.toml");
 

@@ -157,7 +157,11 @@ impl Handoff {
     /// An id the daemon will take as newer: one above the ids it holds.
     pub fn next_model_id(&mut self) -> Result<u64, HandoffError> {
         let s = self.status()?;
-        Ok(s.model_id.max(s.model_pending_id).max(s.model_rejected_id) + 1)
+        // Saturating: at u64::MAX the daemon refuses the id as not newer.
+        Ok(s.model_id
+            .max(s.model_pending_id)
+            .max(s.model_rejected_id)
+            .saturating_add(1))
     }
 
     /// Stamps and publishes `model`, then waits up to `timeout` for the
