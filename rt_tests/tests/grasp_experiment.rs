@@ -122,3 +122,148 @@ mod slow {
         assert!(err.contains("--plot is for the headless reports"), "{err}");
     }
 }
+
+/// `apprentice teach grasp` with a person at the prompt, against
+/// demonstration requests sent from here: `skip` declines and the next
+/// request is asked, a file is taken, and Ctrl-C at the prompt declines
+/// the open request and ends the command (a prompt read in place would
+/// wait for Enter: std retries a read that a signal interrupted).
+#[test]
+fn teach_grasp_moves_on_after_skip_takes_a_file_and_stops_on_ctrl_c_at_the_prompt() {
+    use std::io::{Read, Write};
+    use std::process::{Command, Stdio};
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+
+    use apprentice_daemon::rt::monotonic_ns;
+    use iceoryx2::port::update_connections::UpdateConnections;
+    use iceoryx2::prelude::*;
+    use shm_schemas::{DemoRequest, demo_status, services};
+
+    const PROMPT: &str = "Demonstration CSV";
+    let prefix = unique_prefix("teachgrasp");
+    let config = services::bus_config(Some(&prefix)).unwrap();
+    let node = services::node::<ipc::Service>("rt-learner", &config).unwrap();
+    let requests = services::demo_request(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let answers = services::grasp_demonstration(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let demo = temp_file(
+        &prefix,
+        "demo.csv",
+        &(0..=20).fold(String::from("t_s,x_m,y_m,z_m,gripper\n"), |t, i| {
+            let s = f64::from(i) / 20.0;
+            t + &format!(
+                "{},{},{},0.1,{}\n",
+                f64::from(i) * 0.05,
+                0.2 + 0.3 * s,
+                0.3 - 0.3 * s,
+                0.9 - 0.9 * s
+            )
+        }),
+    );
+
+    let mut teacher = Command::new(binary("apprentice"))
+        .args(["--bus-prefix", &prefix, "teach", "grasp"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = Arc::new(Mutex::new(String::new()));
+    let reader = {
+        let (mut pipe, stderr) = (teacher.stderr.take().unwrap(), stderr.clone());
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = pipe.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                stderr
+                    .lock()
+                    .unwrap()
+                    .push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        })
+    };
+    let prompts = || stderr.lock().unwrap().matches(PROMPT).count();
+    let mut seq = 0;
+    // Repeats request `id` (as the learner repeats open requests) until
+    // the teacher shows its `n`th prompt.
+    let mut ask = |id: u64, n: usize| {
+        let start = Instant::now();
+        while prompts() < n {
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "no prompt {n} for request {id}: {}",
+                stderr.lock().unwrap()
+            );
+            seq += 1;
+            let _ = requests.update_connections();
+            requests
+                .send_copy(DemoRequest {
+                    stamp_ns: monotonic_ns(),
+                    seq,
+                    request_id: id,
+                    object_base_p_m: [0.45, -0.1],
+                    trial: id,
+                    degraded_value: f64::NAN,
+                    teacher_seed: 1,
+                })
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    let answer = |id: u64| {
+        let start = Instant::now();
+        loop {
+            if let Some(a) = answers.receive().unwrap()
+                && a.request_id == id
+            {
+                return (a.status, a.sample_count);
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "no answer to request {id}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    let mut stdin = teacher.stdin.take().unwrap();
+
+    ask(1, 1);
+    stdin.write_all(b"skip\n").unwrap();
+    assert_eq!(answer(1), (demo_status::DECLINED, 0));
+
+    ask(2, 2);
+    writeln!(stdin, "{}", demo.display()).unwrap();
+    assert_eq!(answer(2), (demo_status::OK, 21));
+
+    ask(3, 3);
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(teacher.id() as i32, libc::SIGINT) }, 0);
+    assert_eq!(answer(3), (demo_status::DECLINED, 0));
+    let start = Instant::now();
+    let status = loop {
+        if let Some(st) = teacher.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "teach grasp still runs after Ctrl-C at the prompt"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    reader.join().unwrap();
+    let err = stderr.lock().unwrap().clone();
+    assert!(status.success(), "{status}: {err}");
+    assert!(err.contains("stopped: request 3 declined"), "{err}");
+    drop(stdin);
+    let _ = std::fs::remove_file(demo);
+}

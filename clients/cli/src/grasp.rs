@@ -5,7 +5,8 @@
 use std::io::{BufRead, Write};
 use std::path::Path;
 use std::process::{Command, ExitCode};
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::Duration;
 
 use apprentice_daemon::rt;
@@ -50,7 +51,8 @@ pub fn teach(prefix: Option<&str>, o: &TeachGraspOptions) -> Result<ExitCode, An
     eprintln!(
         "apprentice teach grasp: {who} will answer the grasp learner's demonstration requests; Ctrl-C stops"
     );
-    let stdin = std::io::stdin();
+    // Only a person's answers are read; the simulated teacher never asks.
+    let lines = (!o.simulated).then(StdinLines::spawn);
     let mut answered = 0usize;
     while !stop.load(Ordering::Relaxed) && o.count.is_none_or(|c| answered < c) {
         let Some(req) = ports.next_request(Duration::from_millis(200))? else {
@@ -69,7 +71,17 @@ pub fn teach(prefix: Option<&str>, o: &TeachGraspOptions) -> Result<ExitCode, An
                 "\nThe robot asks for a demonstration (trial {}, {indicator}): grasp an object at x {x:.3} m, y {y:.3} m.",
                 req.trial
             );
-            ask_person(&mut stdin.lock())?
+            let lines = lines.as_ref().ok_or("no input to ask a person on")?;
+            match ask_person(&mut || lines.next(stop))? {
+                Some(a) => a,
+                None => {
+                    // Ctrl-C at the prompt: the learner is not left
+                    // waiting for this request.
+                    ports.answer(&req, &Answer::Decline)?;
+                    eprintln!("\nstopped: request {} declined", req.request_id);
+                    break;
+                }
+            }
         };
         let samples = match &answer {
             Answer::Demonstrate(d) => d.t_s.len(),
@@ -104,28 +116,81 @@ pub fn teach(prefix: Option<&str>, o: &TeachGraspOptions) -> Result<ExitCode, An
     Ok(ExitCode::SUCCESS)
 }
 
-/// Asks on stderr for a demonstration file (or "skip") until one is valid.
-fn ask_person(input: &mut impl BufRead) -> Result<Answer, AnyError> {
+/// One line of a person's input, or why there is none.
+#[derive(Debug)]
+enum Input {
+    Line(String),
+    /// The input ended (stdin closed).
+    End,
+    /// Ctrl-C (SIGINT / SIGTERM).
+    Stopped,
+}
+
+/// Stdin's lines, read on a thread of their own: std's `read_line`
+/// retries a read that a signal interrupted, so a prompt read in place
+/// would not notice Ctrl-C until the person pressed Enter.
+struct StdinLines {
+    rx: mpsc::Receiver<std::io::Result<String>>,
+}
+
+impl StdinLines {
+    fn spawn() -> Self {
+        let (tx, rx) = mpsc::sync_channel(1);
+        // The thread ends when stdin does, or at the process's exit while
+        // it blocks in a read (nothing of it needs to be cleaned up).
+        std::thread::spawn(move || {
+            for line in std::io::stdin().lock().lines() {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self { rx }
+    }
+
+    /// The next line, or [`Input::Stopped`] as soon as `stop` is set.
+    fn next(&self, stop: &AtomicBool) -> std::io::Result<Input> {
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(Input::Stopped);
+            }
+            match self.rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(line) => return line.map(Input::Line),
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(Input::End),
+            }
+        }
+    }
+}
+
+/// Asks on stderr for a demonstration file (or "skip") until one is valid;
+/// None when stopped (Ctrl-C) at the prompt.
+fn ask_person(
+    next: &mut impl FnMut() -> std::io::Result<Input>,
+) -> Result<Option<Answer>, AnyError> {
     loop {
         eprint!(
             "Demonstration CSV (t_s,x_m,y_m,z_m[,qx,qy,qz,qw],gripper; gripper = hand opening 0..1), or 'skip' to decline: "
         );
         std::io::stderr().flush().ok();
-        let mut line = String::new();
-        if input.read_line(&mut line)? == 0 {
-            // End of input: decline rather than leave the robot waiting.
-            eprintln!("(end of input: declined)");
-            return Ok(Answer::Decline);
-        }
+        let line = match next()? {
+            Input::Line(line) => line,
+            Input::End => {
+                // End of input: decline rather than leave the robot waiting.
+                eprintln!("(end of input: declined)");
+                return Ok(Some(Answer::Decline));
+            }
+            Input::Stopped => return Ok(None),
+        };
         let line = line.trim();
         if line.eq_ignore_ascii_case("skip") {
-            return Ok(Answer::Decline);
+            return Ok(Some(Answer::Decline));
         }
         match Demonstration::from_csv_file(Path::new(line))
             .map_err(|e| e.to_string())
             .and_then(|d| from_recorded(&d).map_err(|e| format!("{line}: {e}")))
         {
-            Ok(d) => return Ok(Answer::Demonstrate(d)),
+            Ok(d) => return Ok(Some(Answer::Demonstrate(d))),
             Err(e) => eprintln!("not used: {e}"),
         }
     }
@@ -229,6 +294,12 @@ pub fn learn_full_system(up: &UpOptions, o: FullSystemOptions) -> Result<ExitCod
 mod tests {
     use super::*;
 
+    /// `text`'s lines as a person's input, then its end.
+    fn lines_of(text: &str) -> impl FnMut() -> std::io::Result<Input> + '_ {
+        let mut lines = text.lines();
+        move || Ok(lines.next().map_or(Input::End, |l| Input::Line(l.into())))
+    }
+
     #[test]
     fn a_person_may_decline_or_retry_after_a_bad_file() {
         let dir = std::env::temp_dir().join(format!("apprentice-grasp-{}", std::process::id()));
@@ -257,15 +328,24 @@ mod tests {
             no_gripper.display(),
             good.display()
         );
-        match ask_person(&mut input.as_bytes()).unwrap() {
-            Answer::Demonstrate(d) => assert_eq!(d.t_s.len(), 21),
-            Answer::Decline => panic!("the good file was not taken"),
+        match ask_person(&mut lines_of(&input)).unwrap() {
+            Some(Answer::Demonstrate(d)) => assert_eq!(d.t_s.len(), 21),
+            other => panic!("the good file was not taken: {other:?}"),
         }
         assert_eq!(
-            ask_person(&mut "skip\n".as_bytes()).unwrap(),
-            Answer::Decline
+            ask_person(&mut lines_of("skip\n")).unwrap(),
+            Some(Answer::Decline)
         );
-        assert_eq!(ask_person(&mut "".as_bytes()).unwrap(), Answer::Decline);
+        assert_eq!(
+            ask_person(&mut lines_of("")).unwrap(),
+            Some(Answer::Decline)
+        );
+        // Ctrl-C after a bad file: no answer, the caller declines and stops.
+        let mut inputs = vec![Input::Line("missing.csv".into()), Input::Stopped].into_iter();
+        assert_eq!(
+            ask_person(&mut || Ok(inputs.next().unwrap())).unwrap(),
+            None
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 }
