@@ -341,7 +341,7 @@ pub fn receive_loop(
                     log_time_ns,
                     sample,
                 }) {
-                    Ok(()) => {}
+                    Ok(()) => counters.note_queue_len(tx.len()),
                     Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
                         Counters::bump(&c.queue_drops, 1)
                     }

@@ -102,6 +102,11 @@ struct Args {
     /// recorder loses at most).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     chunk_period_ms: u64,
+    /// zstd level of the chunks. 1 costs the writer about half the CPU of
+    /// zstd's default 3 for a file about 6 % larger (docs/BENCHMARKS.md,
+    /// "Recorder"); higher levels trade more CPU for less disk.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=19))]
+    zstd_level: u32,
     /// How often to look for services that are not on the bus yet, ms.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     retry_ms: u64,
@@ -188,6 +193,10 @@ struct Summary {
     error: Option<String>,
     services: Vec<ServiceStats>,
     channels: Vec<ChannelCount>,
+    /// CPU time the writer thread used (compression and I/O), s.
+    writer_cpu_s: f64,
+    /// The most samples the writer's queue held at once (of `--queue-capacity`).
+    queue_peak: u64,
 }
 
 fn read(flag: &'static str, path: &std::path::Path) -> Result<String, AppError> {
@@ -257,6 +266,16 @@ type Writer = BufWriter<std::fs::File>;
 
 /// The writer thread: writes until the queue is closed and drained.
 fn write_loop(
+    recording: Recording<Writer>,
+    rx: crossbeam::channel::Receiver<Received>,
+    poll: Duration,
+) -> (Vec<ChannelCount>, Option<RecordError>, f64) {
+    let (counts, err) = write_all(recording, rx, poll);
+    let cpu_s = apprentice_daemon::rt::thread_cpu_ns() as f64 * 1e-9;
+    (counts, err, cpu_s)
+}
+
+fn write_all(
     mut recording: Recording<Writer>,
     rx: crossbeam::channel::Receiver<Received>,
     poll: Duration,
@@ -358,7 +377,7 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
     let options = RecordingOptions {
         services: services.clone(),
         chunk_period_ns: args.chunk_period_ms * 1_000_000,
-        zstd_level: 0,
+        zstd_level: args.zstd_level,
         start_ns: clock.monotonic_ns,
         metadata: meta::records(&inputs, &clock),
         attachments: vec![urdf],
@@ -467,13 +486,14 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         std::thread::sleep(Duration::from_millis(10));
     }
     let _ = receiver.join();
-    let (channels, error) = writer.join().unwrap_or_else(|_| {
+    let (channels, error, writer_cpu_s) = writer.join().unwrap_or_else(|_| {
         (
             Vec::new(),
             Some(RecordError::Mcap {
                 what: "writing (the writer thread panicked)",
                 source: mcap::McapError::AttemptedWriteAfterFailure,
             }),
+            0.0,
         )
     });
     let services = counters.snapshot(&services);
@@ -489,6 +509,8 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
             error: error.map(|e| e.to_string()),
             services,
             channels,
+            writer_cpu_s,
+            queue_peak: counters.queue_peak(),
         },
         failed,
     ))
@@ -502,6 +524,12 @@ fn print_summary(s: &Summary) {
         s.duration_s,
         s.file,
         if s.complete { "" } else { " (incomplete)" }
+    );
+    eprintln!(
+        "  writer: {:.1} s CPU ({:.0} % of the recording); queue peak {} samples",
+        s.writer_cpu_s,
+        100.0 * s.writer_cpu_s / s.duration_s.max(1e-9),
+        s.queue_peak
     );
     eprintln!(
         "  {:<32} {:>9} {:>9} {:>9} {:>11} {:>8}",

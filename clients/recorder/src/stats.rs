@@ -73,9 +73,23 @@ pub struct ServiceCounters {
 #[derive(Debug, Default)]
 pub struct Counters {
     services: [ServiceCounters; SERVICE_COUNT],
+    /// The most samples the writer's queue held at once.
+    queue_peak: AtomicU64,
 }
 
 impl Counters {
+    /// Notes the writer's queue length after a send.
+    pub fn note_queue_len(&self, len: usize) {
+        // SYNC: Relaxed, see `bump`.
+        self.queue_peak.fetch_max(len as u64, Ordering::Relaxed);
+    }
+
+    /// The most samples the writer's queue held at once.
+    pub fn queue_peak(&self) -> u64 {
+        // SYNC: Relaxed, see `bump`.
+        self.queue_peak.load(Ordering::Relaxed)
+    }
+
     /// The counters of `s`.
     pub fn of(&self, s: Service) -> &ServiceCounters {
         &self.services[s.index()]

@@ -349,6 +349,10 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     // The exit summary: one JSON object.
     let summary: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
     assert_eq!(summary["complete"], true);
+    // The writer's own cost and the queue's high-water mark are reported.
+    assert!(summary["writer_cpu_s"].as_f64().unwrap() > 0.0, "{summary}");
+    let peak = summary["queue_peak"].as_u64().unwrap();
+    assert!((1..=4096).contains(&peak), "{summary}");
     for s in summary["services"].as_array().unwrap() {
         let want = if s["service"] == services::CAMERA_TOP {
             N + 1
