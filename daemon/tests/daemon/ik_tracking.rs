@@ -13,10 +13,9 @@
 //! Run with `--nocapture` to see the figures.
 
 use apprentice_daemon::config::DaemonConfig;
-use apprentice_daemon::ik::{self, SolveOptions};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::{JointVector, RobotModel};
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::Vector3;
 use shm_schemas::JointState;
 
 const IK_PERIOD_NS: u64 = 4_000_000;
@@ -35,17 +34,8 @@ fn overshoot(
 ) -> (f64, f64) {
     let model = RobotModel::builtin("panda").unwrap();
     let n = model.joint_count();
-    let mut ready = JointVector::zeros();
-    ready.as_mut_slice()[..n].copy_from_slice(&apprentice_daemon::robot::PANDA_READY_RAD);
-    let rotation = model.fk(&ready).rotation;
     let start = Vector3::new(0.45, 0.05, 0.25);
-    let q0 = ik::solve(
-        &model,
-        &Isometry3::from_parts(Translation3::from(start), rotation),
-        &ready,
-        &SolveOptions::default(),
-    )
-    .unwrap();
+    let (_, rotation, q0) = crate::panda_at(&model, start);
     let mut ik_loop = IkLoop::new(&model, config).unwrap();
     let mut state = JointState {
         joint_count: n as u32,

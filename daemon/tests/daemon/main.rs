@@ -18,6 +18,32 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 #[path = "../common/mod.rs"]
 mod common;
 
+/// The Panda's ready configuration, its flange rotation there, and the
+/// joint configuration that puts the flange at `start_m` with that rotation.
+pub(crate) fn panda_at(
+    model: &apprentice_daemon::robot::RobotModel,
+    start_m: nalgebra::Vector3<f64>,
+) -> (
+    apprentice_daemon::robot::JointVector,
+    nalgebra::UnitQuaternion<f64>,
+    apprentice_daemon::robot::JointVector,
+) {
+    use apprentice_daemon::ik::{self, SolveOptions};
+    use nalgebra::{Isometry3, Translation3};
+    let n = model.joint_count();
+    let mut ready = apprentice_daemon::robot::JointVector::zeros();
+    ready.as_mut_slice()[..n].copy_from_slice(&apprentice_daemon::robot::PANDA_READY_RAD);
+    let rotation = model.fk(&ready).rotation;
+    let q0 = ik::solve(
+        model,
+        &Isometry3::from_parts(Translation3::from(start_m), rotation),
+        &ready,
+        &SolveOptions::default(),
+    )
+    .expect("the start is reachable from the ready pose");
+    (ready, rotation, q0)
+}
+
 /// The task loop's period (50 Hz).
 pub(crate) const TASK_PERIOD_NS: u64 = 20_000_000;
 

@@ -8,12 +8,11 @@
 //! runs at full speed past the column: that is what this replaces.
 
 use apprentice_daemon::config::DaemonConfig;
-use apprentice_daemon::ik::{self, SolveOptions};
 use apprentice_daemon::ik_loop::{IkLoop, IkLoopConfig};
 use apprentice_daemon::robot::body::{BodyModel, BodySpheres};
-use apprentice_daemon::robot::{JointVector, PANDA_READY_RAD, RobotModel};
+use apprentice_daemon::robot::{JointVector, RobotModel};
 use apprentice_daemon::safety::ssm::SeparationMonitor;
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::Vector3;
 use shm_schemas::{DaemonMode, JointState, ObstacleTracks, TrackedObstacle};
 
 const IK_PERIOD_NS: u64 = 4_000_000;
@@ -69,17 +68,8 @@ fn a_column_beside_the_elbow_stops_the_arm_before_any_link_touches_it() {
     let model = RobotModel::builtin("panda").unwrap();
     let n = model.joint_count();
     let body = BodyModel::new(&model, section.robot_radius_m, section.link_radius_m).unwrap();
-    let mut ready = JointVector::zeros();
-    ready.as_mut_slice()[..n].copy_from_slice(&PANDA_READY_RAD);
-    let rotation = model.fk(&ready).rotation;
     let start = Vector3::new(0.45, 0.15, 0.25);
-    let q0 = ik::solve(
-        &model,
-        &Isometry3::from_parts(Translation3::from(start), rotation),
-        &ready,
-        &SolveOptions::default(),
-    )
-    .unwrap();
+    let (_, rotation, q0) = crate::panda_at(&model, start);
     // The flange sweeps -y at 0.25 m/s for 1.2 s; the arm swings with it.
     let mut s0 = BodySpheres::default();
     body.place(&model, &q0, &mut s0);
