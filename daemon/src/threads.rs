@@ -499,13 +499,13 @@ pub fn run_task_thread(
     let mut clock = PeriodicClock::new(period_ns);
     let mut cycle = 0u64;
     while !shared.stopping() {
-        // Peers that joined or left are connected here, before the sleep
-        // and outside the timed step: connecting maps shared memory. A
-        // failed connection is retried by iceoryx2 in the next receive or
-        // send, as without this call.
-        let _ = ports.maintain_connections();
         let tick = clock.wait();
         let now = tick.woke_ns;
+        // Peers that joined or left (during the sleep, too) are connected
+        // here, after the wake and outside the timed step: connecting maps
+        // shared memory. A failed connection is retried by iceoryx2 in the
+        // next receive or send, as without this call.
+        let _ = ports.maintain_connections();
         let t0 = monotonic_ns();
         cycle += 1;
         let mut io = LiveTaskIo {
