@@ -8,9 +8,17 @@
 //! the goal box rim at its wall height, the arm blob at the flange): at every
 //! pixel the highest shape wins (the arm occludes what is under it). The
 //! goal box is a filled rectangle (its floor colour) with a wall-coloured
-//! outline of the wall thickness (`WALL_M`). Noise: independent Gaussian per
-//! pixel and channel, `noise_std` grey levels, from a seeded ChaCha8
-//! generator (same seed, same noise).
+//! outline of the wall thickness (`WALL_M`). Noise: independent per pixel
+//! and channel, a Gaussian of `noise_std` grey levels rounded to whole grey
+//! levels (the image is 8-bit), drawn by inverse CDF from a 65,536-entry
+//! table with 16 bits of a seeded ChaCha8 generator per draw (same seed,
+//! same noise).
+//!
+//! Speed: shapes are painted in height order, each only over the pixels of
+//! its bounding box, and a noise draw is one table look-up; at 320x240 with
+//! obstacles a frame costs a fraction of the per-pixel shape test and
+//! per-pixel Gaussian it replaced (`bench render` times both in one run;
+//! figures in docs/BENCHMARKS.md).
 //!
 //! Pure: no IPC, no OS.
 
@@ -18,9 +26,8 @@ use core::mem::MaybeUninit;
 
 use apprentice_daemon::tgp::camera::PinholeCamera;
 use nalgebra::Vector3;
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use shm_schemas::{MAX_OBSTACLES, WorldTruth};
 
 use crate::config::{ObjectShape, Rgb, WorldConfig};
@@ -71,6 +78,20 @@ impl Shape {
         }
         (lo as u32, hi as u32)
     }
+
+    /// Columns the shape touches, clipped to the image.
+    fn columns(&self, w: u32) -> (u32, u32) {
+        let (a, b) = match *self {
+            Shape::Disc { u, r, .. } => (u - r, u + r),
+            Shape::Rect { u0, u1, .. } => (u0, u1),
+        };
+        let lo = a.ceil().max(0.0);
+        let hi = b.floor().min(w as f64 - 1.0);
+        if lo.is_nan() || hi.is_nan() || lo > hi {
+            return (1, 0);
+        }
+        (lo as u32, hi as u32)
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -99,8 +120,53 @@ pub struct Renderer {
     object_rgb: Rgb,
     class_rgb: [Rgb; 16],
     arm: Option<(f64, Rgb)>,
-    noise: Option<Normal<f64>>,
+    /// Inverse CDF of the rounded noise, grey levels; `None`: no noise.
+    noise: Option<Box<NoiseTable>>,
     rng: ChaCha8Rng,
+    /// One row of colours before the noise (width entries).
+    row: Vec<Rgb>,
+}
+
+/// Entries of the noise's inverse-CDF table (16 bits per draw).
+const NOISE_TABLE_LEN: usize = 1 << 16;
+
+/// `table[i]` = the smallest integer k with P(round(sigma Z) <= k) >
+/// (i + 0.5) / 65,536, Z standard normal: each grey-level offset k fills a
+/// share of the table equal to its probability, to within one entry.
+pub struct NoiseTable([i16; NOISE_TABLE_LEN]);
+
+impl NoiseTable {
+    /// The table for a standard deviation of `sigma` grey levels (> 0).
+    pub fn new(sigma: f64) -> Box<Self> {
+        let mut t = Box::new(Self([0; NOISE_TABLE_LEN]));
+        // P(round(sigma Z) <= k) = Phi((k + 1/2) / sigma).
+        let cdf =
+            |k: i32| 0.5 * libm::erfc(-(f64::from(k) + 0.5) / (sigma * core::f64::consts::SQRT_2));
+        // Beyond 255 the offset saturates any 8-bit value anyway.
+        let mut k = -256i32;
+        let mut below = cdf(k);
+        for (i, slot) in t.0.iter_mut().enumerate() {
+            let p = (i as f64 + 0.5) / NOISE_TABLE_LEN as f64;
+            while below <= p && k < 256 {
+                k += 1;
+                below = cdf(k);
+            }
+            *slot = k as i16;
+        }
+        t
+    }
+
+    /// The offset for 16 random bits.
+    #[inline]
+    pub fn offset(&self, bits: u16) -> i16 {
+        self.0[bits as usize]
+    }
+
+    /// How many entries hold `k`: the table's probability of k is this /
+    /// 65,536.
+    pub fn count(&self, k: i16) -> usize {
+        self.0.iter().filter(|&&v| v == k).count()
+    }
 }
 
 impl Renderer {
@@ -135,10 +201,9 @@ impl Renderer {
                 .arm
                 .draw
                 .then_some((cfg.arm.blob_radius_m, cfg.arm.colour_rgb)),
-            noise: (sigma > 0.0)
-                .then(|| Normal::new(0.0, sigma).ok())
-                .flatten(),
+            noise: (sigma > 0.0 && sigma.is_finite()).then(|| NoiseTable::new(sigma)),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xCA3E_2A00_0000_0001),
+            row: vec![[0; 3]; cam.width_px as usize],
         }
     }
 
@@ -229,13 +294,100 @@ impl Renderer {
     /// Renders the snapshot into `out` (`frame_len()` bytes; extra bytes
     /// are left alone, a short buffer renders only the rows that fit).
     ///
+    /// At every pixel the highest shape covering it wins, the later one of
+    /// equal height: the shapes are painted lowest first (a stable sort),
+    /// each over its bounding box only.
+    ///
     /// # Real-time
-    /// No allocation, no lock, no syscall; O(pixels x shapes).
+    /// No allocation, no lock, no syscall; O(pixels + shape areas).
     pub fn render(&mut self, s: &WorldTruth, out: &mut [MaybeUninit<u8>]) {
         let mut items = [None; MAX_ITEMS];
         self.items(s, &mut items);
         let (w, h) = (self.cam.width_px as usize, self.cam.height_px as usize);
-        // Per-row spans to skip shapes that do not touch a row.
+        // Painter's order: lowest first; `sort_by` is stable, so of equal
+        // heights the later item is painted last and wins, as before.
+        items.sort_by(|a, b| match (a, b) {
+            (Some(a), Some(b)) => a.z_m.total_cmp(&b.z_m),
+            (Some(_), None) => core::cmp::Ordering::Less,
+            (None, Some(_)) => core::cmp::Ordering::Greater,
+            (None, None) => core::cmp::Ordering::Equal,
+        });
+        // Each shape's rows and columns, clipped to the image.
+        let mut boxes = [((1u32, 0u32), (1u32, 0u32)); MAX_ITEMS];
+        for (b, it) in boxes.iter_mut().zip(items.iter()) {
+            if let Some(it) = it {
+                *b = (it.shape.rows(h as u32), it.shape.columns(w as u32));
+            }
+        }
+        let row = &mut self.row[..w];
+        for (v, out_row) in out.chunks_exact_mut(w * 3).take(h).enumerate() {
+            let vf = v as f64;
+            row.fill(self.background);
+            for (it, &((r0, r1), (c0, c1))) in items.iter().zip(boxes.iter()) {
+                let Some(it) = it else { break };
+                if (v as u32) < r0 || (v as u32) > r1 || c0 > c1 {
+                    continue;
+                }
+                for (u, px) in row
+                    .iter_mut()
+                    .enumerate()
+                    .take(c1 as usize + 1)
+                    .skip(c0 as usize)
+                {
+                    if it.shape.covers(u as f64, vf) {
+                        *px = it.rgb;
+                    }
+                }
+            }
+            match &self.noise {
+                None => {
+                    for (bytes, rgb) in out_row.chunks_exact_mut(3).zip(row.iter()) {
+                        for (b, c) in bytes.iter_mut().zip(rgb) {
+                            b.write(*c);
+                        }
+                    }
+                }
+                Some(table) => {
+                    // Four 16-bit draws per 64-bit word of the generator.
+                    let mut bits = 0u64;
+                    let mut left = 0u32;
+                    for (b, c) in out_row.iter_mut().zip(row.iter().flatten()) {
+                        if left == 0 {
+                            bits = self.rng.next_u64();
+                            left = 4;
+                        }
+                        let k = table.offset(bits as u16);
+                        bits >>= 16;
+                        left -= 1;
+                        b.write((i16::from(*c) + k).clamp(0, 255) as u8);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The renderer this one replaced, kept as the reference of the tests
+    /// and the baseline of `bench render`: every shape tested at every
+    /// pixel, the highest wins, and a `rand_distr` Gaussian per channel
+    /// rounded to the nearest grey level (its own generator, seeded as
+    /// [`new`](Self::new) seeds this one's). Same image as
+    /// [`render`](Self::render) without noise; the same distribution of
+    /// noise, not the same draws.
+    #[doc(hidden)]
+    pub fn render_per_pixel(
+        &mut self,
+        s: &WorldTruth,
+        sigma: f64,
+        rng: &mut ChaCha8Rng,
+        out: &mut [u8],
+    ) {
+        use rand_distr::{Distribution, Normal};
+        let noise = (sigma > 0.0)
+            .then(|| Normal::new(0.0, sigma).ok())
+            .flatten();
+        let mut items = [None; MAX_ITEMS];
+        self.items(s, &mut items);
+        let (w, h) = (self.cam.width_px as usize, self.cam.height_px as usize);
         let mut rows = [(1u32, 0u32); MAX_ITEMS];
         for (r, it) in rows.iter_mut().zip(items.iter()) {
             if let Some(it) = it {
@@ -259,13 +411,10 @@ impl Renderer {
                     }
                 }
                 for (byte, c) in px.iter_mut().zip(rgb) {
-                    let value = match &self.noise {
-                        Some(n) => (c as f64 + n.sample(&mut self.rng))
-                            .round()
-                            .clamp(0.0, 255.0) as u8,
+                    *byte = match &noise {
+                        Some(n) => (c as f64 + n.sample(rng)).round().clamp(0.0, 255.0) as u8,
                         None => c,
                     };
-                    byte.write(value);
                 }
             }
         }
@@ -414,5 +563,77 @@ mod tests {
         let std = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
         assert!(mean.abs() < 0.1, "mean {mean}");
         assert!((std - 4.0).abs() < 0.15, "std {std}");
+    }
+
+    /// The painter's order over bounding boxes draws exactly the image of
+    /// the per-pixel highest-wins test, scene after scene (obstacles
+    /// walking, the arm over an obstacle, over the goal, out of view).
+    #[test]
+    fn render_matches_the_per_pixel_reference_without_noise() {
+        let (cfg, mut w) = scene(0.0);
+        let mut r = Renderer::new(&cfg, 3);
+        let mut fast = vec![0u8; r.frame_len()];
+        let mut slow = vec![1u8; r.frame_len()];
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let q = w.obstacle_position(0).unwrap();
+        let g = cfg.goal.position_m;
+        let flanges = [
+            Vector3::new(q[0], q[1], 0.4),
+            Vector3::new(g[0], g[1], 0.05),
+            Vector3::new(0.5, 0.0, 5.0),
+        ];
+        let mut frames = 0;
+        for step in 0..600 {
+            w.set_flange(flanges[step % 3], step as u64 * 5_000_000);
+            w.step(0.005);
+            if step % 20 != 0 {
+                continue;
+            }
+            let truth = w.truth(step as u64, step as u64);
+            r.render_bytes(&truth, &mut fast);
+            r.render_per_pixel(&truth, 0.0, &mut rng, &mut slow);
+            assert!(fast == slow, "frame of step {step} differs");
+            frames += 1;
+        }
+        assert_eq!(frames, 30);
+    }
+
+    /// Each offset's share of the noise table is its probability under a
+    /// rounded Gaussian, from scipy (scripts/goldens/camera_noise_goldens.py),
+    /// to within one of the 65,536 entries.
+    #[test]
+    fn noise_table_holds_the_rounded_gaussian_of_scipy() {
+        #[derive(serde::Deserialize)]
+        struct Case {
+            sigma: f64,
+            k_min: i32,
+            p: Vec<f64>,
+        }
+        #[derive(serde::Deserialize)]
+        struct Golden {
+            case: Vec<Case>,
+        }
+        let g: Golden = toml::from_str(include_str!("../tests/data/camera_noise.toml")).unwrap();
+        assert_eq!(g.case.len(), 5);
+        for c in &g.case {
+            let t = NoiseTable::new(c.sigma);
+            let mut counted = 0;
+            for (i, p) in c.p.iter().enumerate() {
+                let k = c.k_min + i as i32;
+                let n = t.count(k as i16);
+                let want = p * NOISE_TABLE_LEN as f64;
+                assert!(
+                    (n as f64 - want).abs() <= 1.0,
+                    "sigma {}: offset {k} fills {n} entries, scipy's probability {want}",
+                    c.sigma
+                );
+                counted += n;
+            }
+            assert_eq!(
+                counted, NOISE_TABLE_LEN,
+                "sigma {}: offsets outside scipy's range",
+                c.sigma
+            );
+        }
     }
 }
