@@ -67,31 +67,30 @@ impl Shape {
 
     /// Rows the shape touches, clipped to the image.
     fn rows(&self, h: u32) -> (u32, u32) {
-        let (a, b) = match *self {
-            Shape::Disc { v, r, .. } => (v - r, v + r),
-            Shape::Rect { v0, v1, .. } => (v0, v1),
-        };
-        let lo = a.ceil().max(0.0);
-        let hi = b.floor().min(h as f64 - 1.0);
-        if lo.is_nan() || hi.is_nan() || lo > hi {
-            return (1, 0);
+        match *self {
+            Shape::Disc { v, r, .. } => pixel_span(v - r, v + r, h),
+            Shape::Rect { v0, v1, .. } => pixel_span(v0, v1, h),
         }
-        (lo as u32, hi as u32)
     }
 
     /// Columns the shape touches, clipped to the image.
     fn columns(&self, w: u32) -> (u32, u32) {
-        let (a, b) = match *self {
-            Shape::Disc { u, r, .. } => (u - r, u + r),
-            Shape::Rect { u0, u1, .. } => (u0, u1),
-        };
-        let lo = a.ceil().max(0.0);
-        let hi = b.floor().min(w as f64 - 1.0);
-        if lo.is_nan() || hi.is_nan() || lo > hi {
-            return (1, 0);
+        match *self {
+            Shape::Disc { u, r, .. } => pixel_span(u - r, u + r, w),
+            Shape::Rect { u0, u1, .. } => pixel_span(u0, u1, w),
         }
-        (lo as u32, hi as u32)
     }
+}
+
+/// The pixel indices `a..=b` of an image `n` pixels wide holds: `(1, 0)`
+/// (empty) when none.
+fn pixel_span(a: f64, b: f64, n: u32) -> (u32, u32) {
+    let lo = a.ceil().max(0.0);
+    let hi = b.floor().min(n as f64 - 1.0);
+    if lo.is_nan() || hi.is_nan() || lo > hi {
+        return (1, 0);
+    }
+    (lo as u32, hi as u32)
 }
 
 #[derive(Debug, Clone, Copy)]
