@@ -778,3 +778,88 @@ fn a_client_that_attaches_late_receives_the_limits_the_daemon_enforces() {
     assert_eq!(r.error, ErrorCode::OutsideWorkspace as u32, "{r:?}");
     assert_eq!(r.detail_index, 2);
 }
+
+/// Frames seen by a test subscriber and the task cycles that took them.
+fn camera_phase(prefix: &str, world_args: &[&str]) -> (usize, usize) {
+    use iceoryx2::prelude::*;
+    use shm_schemas::services;
+    let _one = one_stack();
+    let (daemon, servo) = relaxed_stack(prefix);
+    let mut probe = Probe::new(prefix);
+    probe.wait_ready();
+    let config = services::bus_config(Some(prefix)).unwrap();
+    let node =
+        services::node::<ipc::Service>(&format!("rt-camera-phase-{}", std::process::id()), &config)
+            .unwrap();
+    let frames = services::camera_top(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let cycles = services::trace_task(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let world = start_world(prefix, world_args);
+    wait_world_running(prefix);
+    // The lock learns the grid from 15 task cycles (0.3 s): skip 1 s.
+    std::thread::sleep(Duration::from_secs(1));
+    while let Ok(Some(_)) = frames.receive() {}
+    while let Ok(Some(_)) = cycles.receive() {}
+    let (mut published, mut taken) = (Vec::new(), Vec::new());
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < Duration::from_secs(2) {
+        while let Ok(Some(f)) = frames.receive() {
+            published.push((f.user_header().seq, f.user_header().publish_ns));
+        }
+        while let Ok(Some(c)) = cycles.receive() {
+            if c.frame_count > 0 {
+                taken.push((c.first_frame_seq, c.last_frame_seq, c.stamp_ns));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = world.terminate(Duration::from_secs(3));
+    let _ = servo.terminate(Duration::from_secs(3));
+    let _ = daemon.terminate(Duration::from_secs(3));
+    // A frame is "just in time" when the task cycle that took it woke at
+    // most 2.5 ms (the lead of 2 ms and a little) after it was sent.
+    let mut just_in_time = 0;
+    let mut matched = 0;
+    for (seq, sent) in &published {
+        if let Some((_, _, woke)) = taken.iter().find(|(a, b, _)| a <= seq && seq <= b) {
+            matched += 1;
+            if *woke >= *sent && woke - sent <= 2_500_000 {
+                just_in_time += 1;
+            }
+        }
+    }
+    println!(
+        "{world_args:?}: {} frames, {matched} taken by a task cycle, {just_in_time} of them within 2.5 ms of their send",
+        published.len()
+    );
+    assert!(published.len() >= 30, "{} frames in 2 s", published.len());
+    (matched, just_in_time)
+}
+
+/// `camera.sync = "task_cycle"` (the scene's default): the camera exposes
+/// 2 ms before every other task cycle, so the frames reach the task loop
+/// just before a cycle takes them; a free-running 30 Hz camera hands most
+/// of its frames over with a wait of up to a task period.
+#[test]
+fn the_locked_camera_sends_each_frame_just_before_the_task_cycle_that_takes_it() {
+    let (matched, in_time) = camera_phase(&unique_prefix("cam_lock"), &[]);
+    assert!(
+        in_time * 10 >= matched * 7,
+        "locked: only {in_time} of {matched} frames just in time"
+    );
+    let (matched, in_time) = camera_phase(
+        &unique_prefix("cam_free"),
+        &["--camera-sync", "free", "--camera-hz", "30"],
+    );
+    assert!(
+        in_time * 2 < matched,
+        "free-running: {in_time} of {matched} frames just in time (the lock is not what makes them so)"
+    );
+}

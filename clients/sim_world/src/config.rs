@@ -138,6 +138,31 @@ pub struct CameraConfig {
     pub noise_std: f64,
     /// Colour outside the table.
     pub background_rgb: Rgb,
+    /// When the camera exposes: on its own clock, or locked to the daemon's
+    /// task cycles (`trigger.rs`). Missing: `task_cycle`.
+    #[serde(default)]
+    pub sync: CameraSync,
+    /// With `sync = "task_cycle"`: how long before a task cycle the camera
+    /// wakes to expose, ms (its render and delivery must fit). Missing: 2.
+    #[serde(default = "default_sync_lead_ms")]
+    pub sync_lead_ms: f64,
+}
+
+/// `camera.sync`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraSync {
+    /// Every `1 / rate_hz` on the camera's own clock.
+    Free,
+    /// `sync_lead_ms` before every k-th task cycle of the daemon, k = task
+    /// rate / `rate_hz` (a whole number, else the camera runs free and
+    /// says so); free while no daemon runs.
+    #[default]
+    TaskCycle,
+}
+
+fn default_sync_lead_ms() -> f64 {
+    2.0
 }
 
 /// `[arm]`.
@@ -324,6 +349,8 @@ pub struct Overrides {
     pub speed_m_s: Option<f64>,
     /// `--camera-hz`.
     pub camera_hz: Option<f64>,
+    /// `--camera-sync`.
+    pub camera_sync: Option<CameraSync>,
     /// `--noise-std`.
     pub noise_std: Option<f64>,
     /// `--obstacle-at` (first obstacle's start), m.
@@ -411,6 +438,9 @@ impl WorldConfig {
         if let Some(hz) = overrides.camera_hz {
             cli.range("--camera-hz", hz, 0.1, 1000.0)?;
             cfg.camera.rate_hz = hz;
+        }
+        if let Some(sync) = overrides.camera_sync {
+            cfg.camera.sync = sync;
         }
         if let Some(s) = overrides.noise_std {
             cli.range("--noise-std", s, 0.0, 100.0)?;
@@ -521,6 +551,12 @@ impl WorldConfig {
         c.range("camera.y_m", cam.y_m, -5.0, 5.0)?;
         c.range("camera.z_m", cam.z_m, t.z_m + 0.3, t.z_m + 10.0)?;
         c.range("camera.noise_std", cam.noise_std, 0.0, 100.0)?;
+        c.range(
+            "camera.sync_lead_ms",
+            cam.sync_lead_ms,
+            0.1,
+            (500.0 / cam.rate_hz).min(50.0),
+        )?;
 
         c.range("physics.keep_clear_m", self.physics.keep_clear_m, 0.0, 0.5)?;
 
@@ -697,7 +733,9 @@ mod tests {
         assert!(cfg.obstacle_class.len() >= 2);
         assert_eq!(cfg.camera.width_px, 320);
         assert_eq!(cfg.camera.height_px, 240);
-        assert_eq!(cfg.camera.rate_hz, 30.0);
+        assert_eq!(cfg.camera.rate_hz, 25.0);
+        assert_eq!(cfg.camera.sync, CameraSync::TaskCycle);
+        assert_eq!(cfg.camera.sync_lead_ms, 2.0);
         assert_eq!(cfg.camera.noise_std, 4.0);
         assert_eq!(cfg.obstacle[0].motion, MotionKind::Line);
     }

@@ -40,4 +40,5 @@ pub mod config;
 pub mod grasp;
 pub mod person;
 pub mod render;
+pub mod trigger;
 pub mod world;

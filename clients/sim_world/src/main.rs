@@ -8,8 +8,10 @@
 //!   (with the joint state's stamp, for the flange speed: moving or not),
 //!   steps the [`World`] (person, contacts, grasp / place) and publishes the
 //!   [`WorldTruth`](shm_schemas::WorldTruth) on `apprentice/world/truth`;
-//! - the **camera** loop (`camera.rate_hz`, 30 Hz, own thread and node):
-//!   renders the newest world snapshot straight into a loaned iceoryx2
+//! - the **camera** loop (`camera.rate_hz`, 25 Hz, own thread and node;
+//!   with `camera.sync = "task_cycle"` it wakes `sync_lead_ms` before every
+//!   other cycle of the daemon's task loop, learnt from the task trace:
+//!   `trigger.rs`): renders the newest world snapshot straight into a loaned iceoryx2
 //!   slice, fills the [`CameraFrameHeader`] (stamp = the snapshot's stamp,
 //!   i.e. the instant the rendered scene held), sends it on
 //!   `apprentice/camera/top` and notifies `apprentice/camera/top/event`.
@@ -33,9 +35,13 @@ use apprentice_daemon::robot::body::{BodyModel, BodySpheres};
 use apprentice_daemon::robot::{JointVector, RobotError, RobotModel};
 use apprentice_daemon::rt::events::EventQueue;
 use apprentice_daemon::rt::{PeriodicClock, monotonic_ns};
-use apprentice_sim_world::config::{ConfigError, MotionKind, Overrides, WorldConfig};
+use apprentice_daemon::tgp::camera::PinholeCamera;
+use apprentice_sim_world::config::{
+    CameraConfig, CameraSync, ConfigError, MotionKind, Overrides, WorldConfig,
+};
 use apprentice_sim_world::grasp::{GraspResult, GraspScene, GraspWatch};
 use apprentice_sim_world::render::Renderer;
+use apprentice_sim_world::trigger::{CycleLock, LockState};
 use apprentice_sim_world::world::World;
 use clap::Parser;
 use crossbeam::queue::ArrayQueue;
@@ -101,6 +107,11 @@ struct Args {
     /// Camera frame rate, Hz.
     #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     camera_hz: Option<f64>,
+    /// When the camera exposes: task-cycle (locked to the daemon's task
+    /// cycles, camera.sync_lead_ms before every k-th) or free (its own
+    /// clock). Replaces camera.sync.
+    #[arg(long, value_parser = ["task-cycle", "free"])]
+    camera_sync: Option<String>,
     /// Camera pixel noise (std), grey levels.
     #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     noise_std: Option<f64>,
@@ -156,6 +167,9 @@ enum LoopEvent {
     CameraOverrun {
         skipped: u64,
     },
+    CameraSync {
+        state: LockState,
+    },
     BadJointState {
         joint_count: u32,
     },
@@ -178,7 +192,7 @@ enum LoopEvent {
 }
 
 impl apprentice_daemon::rt::events::LoopEvent for LoopEvent {
-    const KINDS: usize = 11;
+    const KINDS: usize = 12;
     fn kind(&self) -> usize {
         match self {
             Self::WorldOverrun { .. } => 0,
@@ -192,6 +206,7 @@ impl apprentice_daemon::rt::events::LoopEvent for LoopEvent {
             Self::BadGraspScene { .. } => 8,
             Self::BadGraspPhase { .. } => 9,
             Self::GraspSendFailed => 10,
+            Self::CameraSync { .. } => 11,
         }
     }
 }
@@ -208,6 +223,18 @@ fn report(events: &Events, done: &AtomicBool) {
         LoopEvent::CameraOverrun { skipped } => tracing::warn!(
             "camera loop overrun: skipped {skipped} frame(s) ({more} more overruns since)"
         ),
+        LoopEvent::CameraSync { state } => match state {
+            LockState::Locked { task_period_ns, k } => tracing::info!(
+                "camera locked to the daemon's task cycles: a frame every {k} cycle(s) of {:.3} ms",
+                task_period_ns as f64 * 1e-6
+            ),
+            LockState::Learning => tracing::info!(
+                "camera runs on its own clock: no task cycles heard (no daemon, or it stopped)"
+            ),
+            LockState::Incompatible { ratio } => tracing::warn!(
+                "camera runs on its own clock: its period is {ratio:.2} task periods, not a whole number (camera.rate_hz must be the task rate / 1, 2, 3, ...)"
+            ),
+        },
         LoopEvent::BadJointState { joint_count } => tracing::warn!(
             "ignored a joint state with {joint_count} joints or non-finite values ({more} more)"
         ),
@@ -249,6 +276,10 @@ fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
         motion: args.obstacle.as_deref().and_then(MotionKind::from_name),
         speed_m_s: args.speed,
         camera_hz: args.camera_hz,
+        camera_sync: args.camera_sync.as_deref().map(|s| match s {
+            "free" => CameraSync::Free,
+            _ => CameraSync::TaskCycle,
+        }),
         noise_std: args.noise_std,
         first_start_m: args.obstacle_at,
         single_obstacle: args.single_obstacle,
@@ -274,14 +305,21 @@ fn load_config(args: &Args) -> Result<WorldConfig, AppError> {
 /// The camera loop; runs on its own thread with its own node (iceoryx2 ports
 /// of the `ipc` service are not `Send`). Reports its set-up result on
 /// `ready` before looping.
+///
+/// With `camera.sync = "task_cycle"` it reads the daemon's task trace and
+/// wakes `sync_lead_ms` before every k-th task cycle ([`CycleLock`]);
+/// without a lock (no daemon yet, or rates that do not divide) it wakes
+/// every camera period on its own clock, skipping (never catching up)
+/// periods it overslept.
 fn camera_loop(
     config: Config,
     mut renderer: Renderer,
-    period_ns: u64,
+    camera: CameraConfig,
     snapshots: Arc<ArrayQueue<WorldTruth>>,
     events: Events,
     ready: std::sync::mpsc::SyncSender<Result<(), AppError>>,
 ) {
+    let period_ns = (1e9 / camera.rate_hz).round() as u64;
     let setup = || -> Result<_, AppError> {
         let node = services::node::<ipc::Service>(CAMERA_NODE_NAME, &config)?;
         let publisher = services::camera_top(&node)?
@@ -291,9 +329,18 @@ fn camera_loop(
             .map_err(port_err("camera publisher"))?;
         let event = services::camera_top_event(&node)?;
         let notifier = services::notifier(&event, services::CAMERA_TOP_EVENT)?;
-        Ok((node, publisher, notifier))
+        let cycles = match camera.sync {
+            CameraSync::Free => None,
+            CameraSync::TaskCycle => Some(
+                services::trace_task(&node)?
+                    .subscriber_builder()
+                    .create()
+                    .map_err(port_err("task trace subscriber"))?,
+            ),
+        };
+        Ok((node, publisher, notifier, cycles))
     };
-    let (_node, publisher, notifier) = match setup() {
+    let (_node, publisher, notifier, cycles) = match setup() {
         Ok(ports) => {
             let _ = ready.send(Ok(()));
             ports
@@ -307,46 +354,96 @@ fn camera_loop(
     let cam = *renderer.camera();
     let mut latest: Option<WorldTruth> = None;
     let mut seq: u64 = 0;
-    let mut clock = PeriodicClock::new(period_ns);
+    let lead_ns = (camera.sync_lead_ms * 1e6).round() as u64;
+    let mut lock = CycleLock::new(period_ns, lead_ns);
+    let mut lock_state = lock.state();
+    let mut wake_ns = monotonic_ns() + period_ns;
     while !apprentice_daemon::rt::stop_requested() {
-        let tick = clock.wait();
-        if tick.skipped > 0 {
-            events.emit(LoopEvent::CameraOverrun {
-                skipped: tick.skipped,
-            });
+        apprentice_daemon::rt::sleep_until_ns(wake_ns);
+        let woke_ns = monotonic_ns();
+        if let Some(sub) = &cycles {
+            while let Ok(Some(t)) = sub.receive() {
+                lock.on_task_cycle(t.stamp_ns, t.seq, woke_ns);
+            }
         }
         while let Some(s) = snapshots.pop() {
             latest = Some(s);
         }
-        let Some(snapshot) = latest.as_ref() else {
-            continue;
-        };
-        let mut sample = match publisher.loan_slice_uninit(len) {
-            Ok(s) => s,
-            Err(_) => {
-                events.emit(LoopEvent::FrameLoanFailed);
-                continue;
+        if let Some(snapshot) = latest.as_ref() {
+            publish_frame(
+                &publisher,
+                &notifier,
+                &mut renderer,
+                &cam,
+                len,
+                snapshot,
+                &mut seq,
+                woke_ns,
+                &events,
+            );
+        }
+        let now = monotonic_ns();
+        wake_ns = match lock.next_wake(now) {
+            Some(w) => w,
+            None => {
+                // Free: the next period of the camera's own clock.
+                let mut next = wake_ns + period_ns;
+                let mut skipped = 0;
+                while next <= now {
+                    next += period_ns;
+                    skipped += 1;
+                }
+                if skipped > 0 {
+                    events.emit(LoopEvent::CameraOverrun { skipped });
+                }
+                next
             }
         };
-        seq += 1;
-        let header = sample.user_header_mut();
-        *header = CameraFrameHeader {
-            stamp_ns: snapshot.stamp_ns,
-            seq,
-            render_start_ns: tick.woke_ns,
-            ..CameraFrameHeader::default()
-        };
-        cam.fill_header(header);
-        renderer.render(snapshot, sample.payload_mut());
-        sample.user_header_mut().publish_ns = monotonic_ns();
-        // SAFETY: `render` wrote every byte of the `len`-byte slice
-        // (`len` = width * height * 3 = the rows it renders).
-        let sample = unsafe { sample.assume_init() };
-        if sample.send().is_err() {
-            events.emit(LoopEvent::FrameSendFailed);
-        } else if notifier.notify().is_err() {
-            events.emit(LoopEvent::NotifyFailed);
+        if lock.state() != lock_state {
+            lock_state = lock.state();
+            events.emit(LoopEvent::CameraSync { state: lock_state });
         }
+    }
+}
+
+/// Renders `snapshot` into a loaned frame and sends it.
+#[allow(clippy::too_many_arguments)]
+fn publish_frame(
+    publisher: &Publisher<ipc::Service, [u8], CameraFrameHeader>,
+    notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+    renderer: &mut Renderer,
+    cam: &PinholeCamera,
+    len: usize,
+    snapshot: &WorldTruth,
+    seq: &mut u64,
+    woke_ns: u64,
+    events: &Events,
+) {
+    let mut sample = match publisher.loan_slice_uninit(len) {
+        Ok(s) => s,
+        Err(_) => {
+            events.emit(LoopEvent::FrameLoanFailed);
+            return;
+        }
+    };
+    *seq += 1;
+    let header = sample.user_header_mut();
+    *header = CameraFrameHeader {
+        stamp_ns: snapshot.stamp_ns,
+        seq: *seq,
+        render_start_ns: woke_ns,
+        ..CameraFrameHeader::default()
+    };
+    cam.fill_header(header);
+    renderer.render(snapshot, sample.payload_mut());
+    sample.user_header_mut().publish_ns = monotonic_ns();
+    // SAFETY: `render` wrote every byte of the `len`-byte slice
+    // (`len` = width * height * 3 = the rows it renders).
+    let sample = unsafe { sample.assume_init() };
+    if sample.send().is_err() {
+        events.emit(LoopEvent::FrameSendFailed);
+    } else if notifier.notify().is_err() {
+        events.emit(LoopEvent::NotifyFailed);
     }
 }
 
@@ -487,7 +584,7 @@ fn run(args: Args) -> Result<(), AppError> {
     let mut world = World::new(&cfg);
     let renderer = Renderer::new(&cfg, cfg.seed);
     let world_period_ns = (1e9 / cfg.physics.rate_hz).round() as u64;
-    let camera_period_ns = (1e9 / cfg.camera.rate_hz).round() as u64;
+    let camera_config = cfg.camera.clone();
     let dt_s = world_period_ns as f64 * 1e-9;
 
     let config = services::bus_config(args.bus_prefix.as_deref())?;
@@ -529,14 +626,7 @@ fn run(args: Args) -> Result<(), AppError> {
         std::thread::Builder::new()
             .name("world-camera".into())
             .spawn(move || {
-                camera_loop(
-                    config,
-                    renderer,
-                    camera_period_ns,
-                    snapshots,
-                    events,
-                    ready_tx,
-                )
+                camera_loop(config, renderer, camera_config, snapshots, events, ready_tx)
             })
             .map_err(|e| AppError::Thread {
                 what: "camera",
