@@ -218,6 +218,13 @@ pub struct StepTime {
     pub replay_max_us: f64,
     /// Live p50 / re-executed p50 (None without cycles).
     pub live_over_replay_p50: Option<f64>,
+    /// Issue 20's goal for the live step, judged against this
+    /// re-execution of the same steps: live p50 at most 1.3x the
+    /// re-executed p50 ("pass" / "fail"; None without cycles). Meaningful
+    /// with `--task-pace-ms 20`, the live thread's sleep.
+    pub goal_live_p50_le_1_3x_replay: Option<&'static str>,
+    /// Issue 20's goal: live p99.9 at most 1 ms on a quiet host.
+    pub goal_live_p999_le_1ms: Option<&'static str>,
 }
 
 impl StepTime {
@@ -244,8 +251,15 @@ impl StepTime {
             replay_max_us: us(r.max_ns),
             live_over_replay_p50: (!live_ns.is_empty() && r.p50_ns > 0)
                 .then(|| l.p50_ns as f64 / r.p50_ns as f64),
+            goal_live_p50_le_1_3x_replay: (!live_ns.is_empty() && r.p50_ns > 0)
+                .then(|| pass(l.p50_ns as f64 <= 1.3 * r.p50_ns as f64)),
+            goal_live_p999_le_1ms: (!live_ns.is_empty()).then(|| pass(l.p999_ns <= 1_000_000)),
         }
     }
+}
+
+fn pass(met: bool) -> &'static str {
+    if met { "pass" } else { "fail" }
 }
 
 /// What a re-execution found.
@@ -1089,8 +1103,18 @@ mod tests {
             (t.live_over_replay_p50.unwrap() - 2.0).abs() < 1e-2,
             "{t:?}"
         );
+        // 2x fails the 1.3x goal; a 200 us maximum meets the 1 ms one.
+        assert_eq!(t.goal_live_p50_le_1_3x_replay, Some("fail"));
+        assert_eq!(t.goal_live_p999_le_1ms, Some("pass"));
+        let near: Vec<u64> = (1..=100).map(|i| i * 1_250).collect();
+        let slow: Vec<u64> = (1..=1000).map(|i| i * 1_500).collect();
+        let t = StepTime::of(&near, &replay, std::time::Duration::ZERO);
+        assert_eq!(t.goal_live_p50_le_1_3x_replay, Some("pass"));
+        let t = StepTime::of(&slow, &replay, std::time::Duration::ZERO);
+        assert_eq!(t.goal_live_p999_le_1ms, Some("fail"));
         let none = StepTime::of(&[], &[], std::time::Duration::ZERO);
         assert_eq!((none.cycles, none.live_over_replay_p50), (0, None));
+        assert_eq!(none.goal_live_p999_le_1ms, None);
     }
 
     #[test]
