@@ -518,8 +518,10 @@ pub fn run_task_thread(
             },
         };
         task.step(now, &mut io);
+        // From t0, as the status's compute time: a peer's connection
+        // above is not the step's.
         io.trace.step_us =
-            u32::try_from(monotonic_ns().saturating_sub(now) / 1000).unwrap_or(u32::MAX);
+            u32::try_from(monotonic_ns().saturating_sub(t0) / 1000).unwrap_or(u32::MAX);
         let _ = ports.send_trace(&io.trace);
         let t1 = monotonic_ns();
         let perception = task.perception();

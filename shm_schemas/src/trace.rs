@@ -163,8 +163,9 @@ pub struct TaskCycleTrace {
     pub motion_q_rad: [f64; MAX_JOINTS],
     /// [`trace_flags`] bits.
     pub flags: u32,
-    /// Live time of the step (from the cycle's wake-up to the step's
-    /// return, before this trace is sent), µs, saturating: what
+    /// Live time of the step (from the cycle's start, after the wake-up
+    /// and the connection of peers that joined, to the step's return,
+    /// before this trace is sent), µs, saturating: what
     /// re-execution compares its own step time with.
     pub step_us: u32,
     /// The IK loop's separation-monitor speed scale the step was given.
