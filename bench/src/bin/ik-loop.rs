@@ -8,9 +8,11 @@
 //!    `threads::BusIkIo`, as `threads::run_ik_thread` runs it: mode
 //!    requests -> `IkPorts` receive -> `IkLoop::step` -> send command ->
 //!    send trace, each phase timed), fed by an in-process peer thread (its own
-//!    iceoryx2 node) that answers each command like a perfect servo,
-//!    publishes a circular setpoint stream at 50 Hz and reads the cycle
-//!    traces as a recorder would;
+//!    iceoryx2 node) that answers commands like a perfect servo (`--peer
+//!    clock`, the default: on its own 1 kHz clock, polling, as the
+//!    sim-servo; `--peer event`: woken by the command event), publishes a
+//!    circular setpoint stream at 50 Hz and reads the cycle traces as a
+//!    recorder would;
 //! 3. baseline, second half (the halves bracket the IK run, so a VM that
 //!    gets noisier or quieter during the run affects both alike);
 //! 4. `IkLoop::step` alone, back to back, for the compute percentiles.
@@ -90,6 +92,12 @@ struct Args {
     /// Built-in robot.
     #[arg(long, default_value = "panda")]
     robot: String,
+    /// The servo stand-in: `clock` (as apprentice-sim-servo and a hardware
+    /// driver: its own 1 kHz clock, polling the commands, a state every
+    /// 4 ms; no listener on the command event) or `event` (woken by the
+    /// command event, answering each command at once).
+    #[arg(long, value_enum, default_value_t = PeerMode::Clock)]
+    peer: PeerMode,
 }
 
 /// One timed cycle, recorded into a preallocated buffer by the RT thread.
@@ -192,15 +200,41 @@ fn ready_state() -> JointState {
     s
 }
 
-/// The servo and task loop stand-in: answers every joint command with a
-/// joint state at the commanded position (woken by the command event) and
-/// publishes the circular setpoint stream at 50 Hz.
-/// The peer's joint-state period without commands, ns (the sim-servo's 250 Hz).
+/// The peer's joint-state period, ns (the sim-servo's 250 Hz).
 const STATE_PERIOD_NS: u64 = 4_000_000;
 
+/// The servo's clock period in `PeerMode::Clock`, ns (the sim-servo's 1 kHz).
+const SERVO_TICK_NS: u64 = 1_000_000;
+
+/// How the servo stand-in learns of a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum PeerMode {
+    /// Its own 1 kHz clock, polling (apprentice-sim-servo, a hardware driver).
+    Clock,
+    /// Woken by the command event.
+    Event,
+}
+
+impl PeerMode {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Clock => "clock",
+            Self::Event => "event",
+        }
+    }
+}
+
+/// The servo and task loop stand-in: a perfect servo (the joint state at
+/// the commanded position) and the circular setpoint stream at 50 Hz. With
+/// `PeerMode::Event` it sleeps on the command event and answers each
+/// command at once; with `PeerMode::Clock` it runs on its own 1 kHz
+/// absolute clock as the sim-servo does, takes the commands that arrived
+/// and publishes a state every 4 ms, and has no listener, so the IK
+/// cycle's notify wakes nobody.
 fn peer(
     config: &BusConfig,
     home: Isometry3<f64>,
+    mode: PeerMode,
     stop: &AtomicBool,
     ready: &AtomicBool,
 ) -> Result<(), String> {
@@ -221,11 +255,17 @@ fn peer(
         .subscriber_builder()
         .create()
         .map_err(|err| format!("joint_command subscriber: {err:?}"))?;
-    let cmd_listener = services::listener(
-        &services::joint_command_event(&node).map_err(e("joint_command_event"))?,
-        services::JOINT_COMMAND_EVENT,
-    )
-    .map_err(e("listener"))?;
+    let cmd_listener = match mode {
+        PeerMode::Event => Some(
+            services::listener(
+                &services::joint_command_event(&node).map_err(e("joint_command_event"))?,
+                services::JOINT_COMMAND_EVENT,
+            )
+            .map_err(e("listener"))?,
+        ),
+        PeerMode::Clock => None,
+    };
+    let mut clock = PeriodicClock::new(SERVO_TICK_NS);
     // A reader of the cycle traces, as a recorder is (the trace's cost is
     // measured with one subscriber to deliver to).
     let trace_sub = services::trace_ik(&node)
@@ -259,20 +299,29 @@ fn peer(
             state.last_command_seq = c.seq;
             got = true;
         }
-        // Answer each command at once; without commands (the IK loop sends
-        // none until it has a joint state) keep publishing at the servo's
-        // rate, as the sim-servo does.
+        // Event: answer each command at once; without commands (the IK
+        // loop sends none until it has a joint state) keep publishing at
+        // the servo's rate, as the sim-servo does. Clock: the servo's rate
+        // only.
         let now = monotonic_ns();
-        if got || now.saturating_sub(state.stamp_ns) >= STATE_PERIOD_NS {
+        let answer = got && mode == PeerMode::Event;
+        if answer || now.saturating_sub(state.stamp_ns) >= STATE_PERIOD_NS {
             state.seq += 1;
             state.stamp_ns = now;
             let _ = state_pub.send_copy(state);
         }
-        let wait_ns = next_sp_ns
-            .min(state.stamp_ns + STATE_PERIOD_NS)
-            .saturating_sub(monotonic_ns())
-            .max(100_000);
-        let _ = cmd_listener.timed_wait(|_| {}, Duration::from_nanos(wait_ns));
+        match &cmd_listener {
+            Some(listener) => {
+                let wait_ns = next_sp_ns
+                    .min(state.stamp_ns + STATE_PERIOD_NS)
+                    .saturating_sub(monotonic_ns())
+                    .max(100_000);
+                let _ = listener.timed_wait(|_| {}, Duration::from_nanos(wait_ns));
+            }
+            None => {
+                clock.wait();
+            }
+        }
     }
     Ok(())
 }
@@ -521,6 +570,7 @@ fn run(args: &Args) -> Result<(), String> {
     let stop = Arc::new(AtomicBool::new(false));
     let peer_ready = Arc::new(AtomicBool::new(false));
     let peer_cpu = (0..nproc()).find(|&c| c != args.cpu);
+    let peer_mode = args.peer;
     let peer_handle = {
         let (config, stop, ready) = (config.clone(), stop.clone(), peer_ready.clone());
         let priority = rt_priority(args).map(|p| (p - 10).max(1));
@@ -528,7 +578,7 @@ fn run(args: &Args) -> Result<(), String> {
             .name("bench-ik-peer".into())
             .spawn(move || {
                 let _ = setup_rt_thread(priority, peer_cpu);
-                let r = peer(&config, home, &stop, &ready);
+                let r = peer(&config, home, peer_mode, &stop, &ready);
                 // SYNC: Relaxed: wakes nobody; the IK thread times out on its own.
                 ready.store(true, Ordering::Relaxed);
                 r
@@ -604,6 +654,7 @@ fn run(args: &Args) -> Result<(), String> {
     f.set("rate_hz", args.rate_hz);
     f.set("period_ns", period);
     f.set("cpu", args.cpu as u64);
+    f.set("peer", args.peer.name());
     f.set("fifo", ik.fifo);
     f.set("fifo_priority", rt_priority(args).unwrap_or(0));
     f.set("baseline_fifo", base_fifo_a && base_fifo_b);
