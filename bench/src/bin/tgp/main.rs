@@ -188,6 +188,13 @@ struct Args {
     /// Frames rendered ahead (the scene's period is 5 s = 250 frames).
     #[arg(long, default_value_t = 250)]
     ring_frames: usize,
+    /// Obstacles in the scene, 2..=10 (issue 20's goals: also 10).
+    #[arg(long, default_value_t = 2)]
+    obstacles: usize,
+    /// Every obstacle's speed, m/s, 0.01..=2.0 (default: the scene's, 0.12
+    /// and 0.15; issue 20's goals: also 2.0).
+    #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
+    obstacle_speed: Option<f64>,
     /// Seed of the scene (camera noise) and of the uncertainty samples.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -365,7 +372,14 @@ fn run(args: &Args) -> Result<(), String> {
     };
 
     // ---- set-up (not timed) ----
-    let world_cfg = scene(args.seed)?;
+    if let Some(v) = args.obstacle_speed
+        && !(0.01..=2.0).contains(&v)
+    {
+        return Err(format!(
+            "--obstacle-speed {v}: must be within 0.01..=2.0 m/s"
+        ));
+    }
+    let world_cfg = scene(args.seed, args.obstacles, args.obstacle_speed)?;
     let ring = render_ring(&world_cfg, args.ring_frames);
     let mut tracker = Tracker::new(tracker_config(&world_cfg)).map_err(|e| e.to_string())?;
     let mut tracks = TrackerOutput::default();
@@ -738,6 +752,8 @@ fn run(args: &Args) -> Result<(), String> {
     f.set("frame_height_px", ring.header.height_px);
     f.set("ring_frames", ring.frames.len());
     f.set("ring_wrap_jump_m", ring.wrap_jump_m);
+    f.set("scene_obstacles", args.obstacles as u64);
+    f.set("scene_obstacle_speed_m_s", args.obstacle_speed);
     f.set("frame_errors", frame_errors);
     f.set("horizon_steps", horizon);
     f.set("kalman_samples_per_step", kalman_cfg.samples_per_step);

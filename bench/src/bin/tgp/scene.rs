@@ -13,12 +13,27 @@ use shm_schemas::CameraFrameHeader;
 
 use crate::{DT_S, LOW_Z_M, PICK_XY_M, PLACE_XY_M, SIGMA_M};
 
+/// The scene's period, s: the ring of frames covers it exactly.
+pub(crate) const SCENE_PERIOD_S: f64 = 5.0;
+
 /// The default scene with two obstacles that cross the pick-and-place path
 /// (x = 0.45, y 0.2 -> -0.25), both periodic with 5 s: red back and forth
 /// along y = 0 between x = 0.30 and 0.60 at 0.12 m/s, blue a sinusoid along
 /// x about (0.45, -0.10) with amplitude 0.12 m and period 5 s. The arm blob
 /// is not drawn (the nominal path's period differs from the ring's).
-pub(crate) fn scene(seed: u64) -> Result<WorldConfig, String> {
+///
+/// `obstacles` (2..=10) adds lines across the table beside the two, red
+/// and blue in turn; `speed_m_s` sets every obstacle's speed (the line's
+/// length or the sine's amplitude adjusted so that its period still divides
+/// the scene's 5 s: a line of at most 0.3 m, a sine of at most 0.12 m).
+pub(crate) fn scene(
+    seed: u64,
+    obstacles: usize,
+    speed_m_s: Option<f64>,
+) -> Result<WorldConfig, String> {
+    if !(2..=10).contains(&obstacles) {
+        return Err(format!("--obstacles {obstacles}: must be within 2..=10"));
+    }
     let mut cfg = WorldConfig::default_with(&Overrides {
         seed: Some(seed),
         ..Overrides::default()
@@ -37,19 +52,66 @@ pub(crate) fn scene(seed: u64) -> Result<WorldConfig, String> {
     let red = &mut cfg.obstacle[0];
     red.class = "red".into();
     red.motion = MotionKind::Line;
-    red.start_m = [0.30, 0.0];
-    red.end_m = Some([0.60, 0.0]);
-    red.speed_m_s = 0.12;
+    let (a, b) = periodic_line([0.45, 0.0], 0, speed_m_s.unwrap_or(0.12));
+    red.start_m = a;
+    red.end_m = Some(b);
+    red.speed_m_s = speed_m_s.unwrap_or(0.12);
     let blue = &mut cfg.obstacle[1];
     blue.class = "blue".into();
     blue.motion = MotionKind::Sine;
     blue.start_m = [0.45, -0.10];
     blue.axis = Some(Axis::X);
-    blue.amplitude_m = Some(0.12);
-    blue.speed_m_s = 2.0 * std::f64::consts::PI * 0.12 / 5.0;
+    let (amplitude, speed) = periodic_sine(speed_m_s);
+    blue.amplitude_m = Some(amplitude);
+    blue.speed_m_s = speed;
+    // Further obstacles: lines along x across the transfer (y within
+    // +-0.12 m: clear of the object and the goal box, which obstacles do
+    // not cross), alternating class, each with its own centre and speed.
+    for i in 2..obstacles {
+        let mut o = cfg.obstacle[i % 2].clone();
+        o.class = if i % 2 == 0 { "red" } else { "blue" }.into();
+        o.motion = MotionKind::Line;
+        o.axis = None;
+        o.amplitude_m = None;
+        let x = 0.40 + 0.025 * ((i * 3) % 5) as f64;
+        let y = -0.12 + 0.24 * ((i * 5) % 8) as f64 / 7.0;
+        let v = speed_m_s.unwrap_or(0.1 + 0.02 * i as f64);
+        let (a, b) = periodic_line([x, y], 0, v);
+        o.start_m = a;
+        o.end_m = Some(b);
+        o.speed_m_s = v;
+        cfg.obstacle.push(o);
+    }
     cfg.validate("<tgp bench scene>")
         .map_err(|e| e.to_string())?;
     Ok(cfg)
+}
+
+/// End points of a back-and-forth line about `centre` along `axis` (0: x,
+/// 1: y) at `speed`, at most 0.3 m long, whose period (twice its length
+/// over the speed) divides [`SCENE_PERIOD_S`].
+fn periodic_line(centre: [f64; 2], axis: usize, speed_m_s: f64) -> ([f64; 2], [f64; 2]) {
+    // 2 L / v = T / m  =>  L = v T / (2 m), the smallest m with L <= 0.3.
+    let m = (speed_m_s * SCENE_PERIOD_S / (2.0 * 0.3)).ceil().max(1.0);
+    let half = 0.5 * speed_m_s * SCENE_PERIOD_S / (2.0 * m);
+    let (mut a, mut b) = (centre, centre);
+    a[axis] -= half;
+    b[axis] += half;
+    (a, b)
+}
+
+/// Amplitude and peak speed of the blue sinusoid: 0.12 m and a 5 s period
+/// by default; at `speed` the amplitude that makes a period of 5 s / m with
+/// the smallest m keeping it at most 0.12 m.
+fn periodic_sine(speed_m_s: Option<f64>) -> (f64, f64) {
+    let Some(v) = speed_m_s else {
+        return (0.12, 2.0 * std::f64::consts::PI * 0.12 / SCENE_PERIOD_S);
+    };
+    // v = 2 pi A / (T / m)  =>  A = v T / (2 pi m).
+    let m = (v * SCENE_PERIOD_S / (2.0 * std::f64::consts::PI * 0.12))
+        .ceil()
+        .max(1.0);
+    (v * SCENE_PERIOD_S / (2.0 * std::f64::consts::PI * m), v)
 }
 
 /// Frames rendered ahead: one buffer each, allocated before the loop.
