@@ -18,9 +18,10 @@
 //!   `foxglove.RawImage`, `foxglove.CameraCalibration`, and
 //!   `apprentice.GraspOutcome` (a trial's reward, for plots).
 //!
-//! Times: `publish_time` = the sample's `stamp_ns`, `log_time` = receive
-//! time, both CLOCK_MONOTONIC ns; the metadata ([`meta`]) holds the
-//! wall-clock offset, the version, the git revision, the configuration and
+//! Times: `publish_time` = the sample's `stamp_ns` (CLOCK_MONOTONIC ns, as
+//! every payload stamp), `log_time` = receive time on the wall clock (ns
+//! since the Unix epoch: a viewer shows the recording at its date); the
+//! metadata ([`meta`]) holds the wall-clock offset, the version, the git revision, the configuration and
 //! the seeds; the robot URDF is an attachment.
 //!
 //! The recorder only subscribes ([`bus`]); samples go through a bounded

@@ -379,6 +379,7 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         chunk_period_ns: args.chunk_period_ms * 1_000_000,
         zstd_level: args.zstd_level,
         start_ns: clock.monotonic_ns,
+        wall_minus_monotonic_ns: i64::try_from(clock.offset_ns()).unwrap_or(0),
         metadata: meta::records(&inputs, &clock),
         attachments: vec![urdf],
     };

@@ -87,10 +87,18 @@ pub fn records(inputs: &MetaInputs, clock: &ClockPair) -> Vec<(String, BTreeMap<
         (s("robot"), inputs.robot.clone()),
         (
             s("time_clock"),
-            s("CLOCK_MONOTONIC ns (log_time and publish_time)"),
+            s(
+                "log_time: wall clock, ns since the Unix epoch (CLOCK_MONOTONIC receive time + wall_minus_monotonic_ns); publish_time and every payload stamp: CLOCK_MONOTONIC ns",
+            ),
         ),
-        (s("publish_time"), s("the sample's stamp_ns")),
-        (s("log_time"), s("receive time in the recorder")),
+        (
+            s("publish_time"),
+            s("the sample's stamp_ns (CLOCK_MONOTONIC)"),
+        ),
+        (
+            s("log_time"),
+            s("receive time in the recorder, on the wall clock"),
+        ),
         (s("start_monotonic_ns"), clock.monotonic_ns.to_string()),
         (s("start_wall_ns"), clock.wall_ns.to_string()),
         (s("wall_minus_monotonic_ns"), clock.offset_ns().to_string()),

@@ -3,10 +3,14 @@
 //! [`Recording`] takes [`Received`] samples (from the receive thread, via a
 //! bounded queue) and writes, per sample, one message on its service's
 //! exact channel and one on each Foxglove view the sample converts to.
-//! Every message has `publish_time` = the sample's own `stamp_ns` and
-//! `log_time` = the instant the recorder took it from the bus; both are
-//! CLOCK_MONOTONIC ns (the metadata record `apprentice.recorder` holds the
-//! wall-clock offset at start to convert them).
+//! Every message has `publish_time` = the sample's own `stamp_ns`
+//! (CLOCK_MONOTONIC ns, as every stamp in every payload) and `log_time` =
+//! the instant the recorder took it from the bus on the wall clock (ns
+//! since the Unix epoch: the monotonic receive time plus
+//! [`RecordingOptions::wall_minus_monotonic_ns`], measured once at start,
+//! so the log times keep the monotonic clock's spacing and a viewer places
+//! the recording at its date). The metadata record `apprentice.recorder`
+//! holds the offset.
 //!
 //! Chunks are zstd-compressed and closed at least every
 //! [`RecordingOptions::chunk_period_ns`] (and at 1 MiB), then flushed to
@@ -237,9 +241,13 @@ pub struct RecordingOptions {
     pub chunk_period_ns: u64,
     /// zstd level (0: the library default).
     pub zstd_level: u32,
-    /// CLOCK_MONOTONIC time the recording starts, ns (metadata and
-    /// attachment times).
+    /// CLOCK_MONOTONIC time the recording starts, ns (attachment times,
+    /// moved to the wall clock as the log times are).
     pub start_ns: u64,
+    /// Wall clock minus CLOCK_MONOTONIC at start, ns: added to every
+    /// monotonic receive time to make its `log_time` (0 keeps them
+    /// monotonic).
+    pub wall_minus_monotonic_ns: i64,
     /// Metadata records: name -> key/value map.
     pub metadata: Vec<(String, BTreeMap<String, String>)>,
     /// Attachments.
@@ -281,6 +289,8 @@ pub struct Recording<W: Write + Seek> {
     counters: Arc<Counters>,
     chunk_period_ns: u64,
     last_flush_ns: u64,
+    /// See [`RecordingOptions::wall_minus_monotonic_ns`].
+    log_offset_ns: i64,
     scratch: Vec<u8>,
     /// Per service: last warning time, warnings held back since.
     warned: [(u64, u64); crate::catalog::SERVICE_COUNT],
@@ -321,8 +331,12 @@ impl<W: Write + Seek> Recording<W> {
         for a in &options.attachments {
             writer
                 .attach(&mcap::Attachment {
-                    log_time: options.start_ns,
-                    create_time: options.start_ns,
+                    log_time: options
+                        .start_ns
+                        .saturating_add_signed(options.wall_minus_monotonic_ns),
+                    create_time: options
+                        .start_ns
+                        .saturating_add_signed(options.wall_minus_monotonic_ns),
                     name: a.name.clone(),
                     media_type: a.media_type.clone(),
                     data: std::borrow::Cow::Borrowed(&a.data),
@@ -428,6 +442,7 @@ impl<W: Write + Seek> Recording<W> {
             counters,
             chunk_period_ns: options.chunk_period_ns.max(1),
             last_flush_ns: options.start_ns,
+            log_offset_ns: options.wall_minus_monotonic_ns,
             scratch: Vec::new(),
             warned: [(0, 0); crate::catalog::SERVICE_COUNT],
         })
@@ -444,7 +459,7 @@ impl<W: Write + Seek> Recording<W> {
         let header = MessageHeader {
             channel_id: c.id,
             sequence: c.messages as u32,
-            log_time: log_time_ns,
+            log_time: log_time_ns.saturating_add_signed(self.log_offset_ns),
             publish_time: publish_time_ns,
         };
         c.messages += 1;

@@ -139,6 +139,7 @@ pub fn grasp_samples(
 fn recording_of_every_service_reads_back_complete_and_valid() {
     let prefix = unique_prefix("all");
     let out = temp_mcap("all");
+    let t_start_ns = apprentice_daemon::rt::monotonic_ns();
     // The recorder starts first: the services appear later.
     let mut rec = start_recorder(
         &prefix,
@@ -430,11 +431,24 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         .iter()
         .filter(|m| m.message_encoding == "apprentice-repr-c")
         .collect();
+    // Log times on the wall clock: the recording opens at today's date,
+    // its receive times a little after the monotonic stamps (plus the
+    // offset).
+    let now_wall_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    let day_ns = 86_400_000_000_000u64;
     for m in &exact {
         assert_eq!(m.schema_encoding, "apprentice-layout");
         let stamp_ns: u64 = decode(&m.data);
         assert_eq!(m.publish_time, stamp_ns, "{}", m.topic);
-        assert!(m.log_time > 0);
+        assert!(
+            m.log_time + day_ns > now_wall_ns && m.log_time <= now_wall_ns,
+            "{}: log_time {} is not within the last day of the wall clock ({now_wall_ns})",
+            m.topic,
+            m.log_time
+        );
     }
     let states: Vec<JointState> = exact
         .iter()
@@ -620,7 +634,19 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     assert_eq!(recorder["software_version"], env!("CARGO_PKG_VERSION"));
     assert!(!recorder["git_revision"].is_empty());
     assert_eq!(recorder["bus_prefix"], prefix);
-    assert!(recorder["wall_minus_monotonic_ns"].parse::<i128>().is_ok());
+    let offset: i128 = recorder["wall_minus_monotonic_ns"].parse().unwrap();
+    // Each log time is a monotonic receive time moved by the offset: back
+    // on the monotonic clock it falls inside this test's run.
+    let t_end_ns = apprentice_daemon::rt::monotonic_ns() as i128;
+    for m in &msgs {
+        let received_ns = m.log_time as i128 - offset;
+        assert!(
+            (t_start_ns as i128..=t_end_ns).contains(&received_ns),
+            "{}: log_time {} - offset {offset} = {received_ns} ns is outside the test's run ({t_start_ns}..={t_end_ns})",
+            m.topic,
+            m.log_time
+        );
+    }
     assert!(metadata["apprentice.config"]["daemon_config_toml"].contains("[ik_loop]"));
     assert_eq!(metadata["apprentice.seeds"]["world"], "3");
     assert_eq!(
