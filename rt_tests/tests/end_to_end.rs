@@ -863,3 +863,116 @@ fn the_locked_camera_sends_each_frame_just_before_the_task_cycle_that_takes_it()
         "free-running: {in_time} of {matched} frames just in time (the lock is not what makes them so)"
     );
 }
+
+/// `apprentice bus list|echo|hz` on a live bus, then on a replay of a
+/// recording of it onto another prefix (no daemon there).
+#[test]
+fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
+    let prefix = unique_prefix("bus_cli");
+    let (daemon, servo) = relaxed_stack(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+
+    let (code, v) = cli_json(&prefix, &["bus", "list", "--window-s", "2"]);
+    assert_eq!(code, Some(0), "{v}");
+    let services = v["services"].as_array().unwrap();
+    let find = |name: &str| {
+        services
+            .iter()
+            .find(|s| s["service"] == name)
+            .unwrap_or_else(|| panic!("{name} not listed: {v}"))
+    };
+    let js = find("apprentice/joint_state");
+    assert_eq!(js["pattern"], "publish-subscribe");
+    assert_eq!(js["type"], "apprentice::JointState/1");
+    assert_eq!(js["publishers"], 1, "{js}");
+    // The servo publishes at 250 Hz: a rate, not a speed bound.
+    let rate = js["rate_hz"].as_f64().unwrap();
+    assert!((100.0..=400.0).contains(&rate), "joint_state at {rate} Hz");
+    assert_eq!(find("apprentice/command")["pattern"], "request-response");
+    assert_eq!(find("apprentice/joint_command/event")["pattern"], "event");
+
+    let out = cli(
+        &prefix,
+        &["bus", "echo", "joint_state", "--json", "--count", "3"],
+    );
+    assert!(out.status.success(), "{out:?}");
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    for l in &lines {
+        assert_eq!(l["service"], "apprentice/joint_state");
+        assert_eq!(l["sample"]["joint_count"], 7);
+        assert_eq!(l["sample"]["q_rad"].as_array().unwrap().len(), 8);
+    }
+    let seqs: Vec<u64> = lines
+        .iter()
+        .map(|l| l["sample"]["seq"].as_u64().unwrap())
+        .collect();
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
+
+    let (code, hz) = cli_json(&prefix, &["bus", "hz", "joint_state", "--duration-s", "2"]);
+    assert_eq!(code, Some(0), "{hz}");
+    let rate = hz["rate_hz"].as_f64().unwrap();
+    assert!((100.0..=400.0).contains(&rate), "{hz}");
+    let period = hz["period_mean_ms"].as_f64().unwrap();
+    assert!((2.5..=10.0).contains(&period), "{hz}");
+
+    // A bad name says what is known.
+    let out = cli(&prefix, &["bus", "echo", "nope"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("joint_state"),
+        "{out:?}"
+    );
+
+    // Record 2 s of joint states, then replay them onto an empty prefix.
+    let file = std::env::temp_dir().join(format!("{prefix}bus.mcap"));
+    let out = cli(
+        &prefix,
+        &[
+            "record",
+            "-o",
+            file.to_str().unwrap(),
+            "--force",
+            "--services",
+            "joint_state",
+            "--duration",
+            "2",
+        ],
+    );
+    assert!(out.status.success(), "{out:?}");
+    let _ = servo.terminate(Duration::from_secs(3));
+    let _ = daemon.terminate(Duration::from_secs(3));
+    let replayed = unique_prefix("bus_replay");
+    let mut replay = std::process::Command::new(binary("apprentice"))
+        .args(["--bus-prefix", &replayed, "replay", file.to_str().unwrap()])
+        .args(["--wait-for-readers", "10"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let out = cli(
+        &replayed,
+        &[
+            "bus",
+            "echo",
+            "joint_state",
+            "--json",
+            "--count",
+            "5",
+            "--wait-s",
+            "10",
+        ],
+    );
+    let _ = replay.wait();
+    let _ = std::fs::remove_file(&file);
+    assert!(out.status.success(), "{out:?}");
+    let n = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| l.contains("\"joint_count\":7"))
+        .count();
+    assert_eq!(n, 5, "{out:?}");
+}

@@ -4,6 +4,7 @@
 //! one JSON object on stdout; errors go to stderr with a non-zero exit.
 
 use apprentice_learner::bus::daemon_client as client;
+mod bus;
 mod calibrate;
 mod demo;
 mod grasp;
@@ -99,6 +100,10 @@ enum Cmd {
     /// Record the bus to MCAP (exact channels for replay, Foxglove views)
     /// until Ctrl-C or --duration; prints what was written.
     Record(record::RecordArgs),
+    /// Bus introspection: `list` the services, `echo` one, measure its
+    /// rate (`hz`); on a live or a replayed bus.
+    #[command(subcommand)]
+    Bus(bus::BusCmd),
     /// Republish a recording's samples on the bus with their original
     /// timing (onto a bus where their producers do not run).
     Replay(record::ReplayArgs),
@@ -567,6 +572,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
     match cli.command {
         Cmd::Up(args) => up(prefix, &args),
         Cmd::Monitor(args) => monitor::run(prefix, &args),
+        Cmd::Bus(cmd) => bus::run(prefix, &cmd),
         Cmd::Plot(args) => plot_mcap::run(&args),
         Cmd::Status { json } => status(prefix, json),
         Cmd::Move(args) => move_cmd(prefix, &args),

@@ -91,7 +91,7 @@ fn port_err(
 }
 
 /// Whether a pub/sub service of this name exists on the bus.
-fn exists(service: Service, config: &iceoryx2::config::Config) -> bool {
+pub fn exists(service: Service, config: &iceoryx2::config::Config) -> bool {
     let Ok(name) = ServiceName::new(service.service_name()) else {
         return false;
     };
@@ -244,6 +244,72 @@ impl Port {
             }
         }
     }
+}
+
+/// A subscription to one service, for tools that read the bus (`apprentice
+/// bus echo|hz|list`): opened through `shm_schemas::services` as the
+/// recorder's own ports are, only once the service exists (opening never
+/// creates a service that is not there).
+pub struct Subscription(Port);
+
+impl Subscription {
+    /// Subscribes to `service` if it exists on the bus of `node`; `None`
+    /// when it does not.
+    ///
+    /// # Errors
+    /// [`OpenError`] naming the service when it exists but cannot be
+    /// opened (another type or QoS, no free subscriber slot).
+    pub fn open(
+        service: Service,
+        node: &Node<ipc::Service>,
+        config: &iceoryx2::config::Config,
+    ) -> Result<Option<Self>, OpenError> {
+        if !exists(service, config) {
+            return Ok(None);
+        }
+        open(service, node).map(|p| Some(Self(p)))
+    }
+
+    /// Copies out every sample waiting, oldest first.
+    ///
+    /// # Errors
+    /// The receive error of iceoryx2.
+    pub fn drain(&self, take: impl FnMut(Sample)) -> Result<(), iceoryx2::port::ReceiveError> {
+        self.0.drain(take)
+    }
+}
+
+/// Publishers and subscribers of an existing `service` now, and the number
+/// of nodes attached to it.
+///
+/// # Errors
+/// [`OpenError`] when the service cannot be opened.
+pub fn census(service: Service, node: &Node<ipc::Service>) -> Result<(usize, usize), OpenError> {
+    use iceoryx2::service::port_factory::PortFactory as _;
+    macro_rules! count {
+        ($factory:expr) => {{
+            let f = $factory?;
+            let d = f.dynamic_config();
+            (d.number_of_publishers(), d.number_of_subscribers())
+        }};
+    }
+    Ok(match service {
+        Service::JointState => count!(services::joint_state(node)),
+        Service::JointCommand => count!(services::joint_command(node)),
+        Service::TaskSetpoint => count!(services::task_setpoint(node)),
+        Service::ObstacleTracks => count!(services::obstacle_tracks(node)),
+        Service::Status => count!(services::status(node)),
+        Service::CameraTop => count!(services::camera_top(node)),
+        Service::WorldTruth => count!(services::world_truth(node)),
+        Service::TaskModel => count!(services::task_model(node)),
+        Service::PosePath => count!(services::pose_path(node)),
+        Service::GraspTrial => count!(services::grasp_trial(node)),
+        Service::GraspOutcome => count!(services::grasp_outcome(node)),
+        Service::DemoRequest => count!(services::demo_request(node)),
+        Service::GraspDemonstration => count!(services::grasp_demonstration(node)),
+        Service::TraceIk => count!(services::trace_ik(node)),
+        Service::TraceTask => count!(services::trace_task(node)),
+    })
 }
 
 struct Slot {

@@ -55,6 +55,54 @@ pub fn schema_layout(name: &str, encoding: &str, data: &[u8]) -> Result<(String,
     Ok((type_name.to_owned(), size as usize))
 }
 
+/// The fields of a `layout`-typed value in `bytes` as a JSON object, by
+/// the layout's names (nested structs as objects, arrays as arrays;
+/// integers exact, floats as JSON numbers, a non-finite float as a string
+/// such as `"NaN"`). `None` when `bytes` is shorter than the layout.
+pub fn decode_json(layout: &Layout, bytes: &[u8]) -> Option<Value> {
+    if bytes.len() < layout.size_bytes {
+        return None;
+    }
+    let mut obj = serde_json::Map::new();
+    for f in &layout.fields {
+        let elem_size = f.elem.size_bytes();
+        let one = |i: usize| -> Option<Value> {
+            let at = f.offset_bytes + i * elem_size;
+            let b = bytes.get(at..at + elem_size)?;
+            Some(match f.elem {
+                ElemType::Struct(l) => decode_json(&l(), b)?,
+                ElemType::Prim(name, _) => prim_json(name, b)?,
+            })
+        };
+        let v = if f.count == 1 {
+            one(0)?
+        } else {
+            Value::Array((0..f.count).map(one).collect::<Option<Vec<_>>>()?)
+        };
+        obj.insert(f.name.to_owned(), v);
+    }
+    Some(Value::Object(obj))
+}
+
+fn prim_json(name: &str, b: &[u8]) -> Option<Value> {
+    let float = |v: f64| {
+        if v.is_finite() {
+            json!(v)
+        } else {
+            json!(v.to_string())
+        }
+    };
+    Some(match name {
+        // The primitives `prim!` below declares.
+        "u8" => json!(b[0]),
+        "u32" => json!(u32::from_le_bytes(b.try_into().ok()?)),
+        "i32" => json!(i32::from_le_bytes(b.try_into().ok()?)),
+        "u64" => json!(u64::from_le_bytes(b.try_into().ok()?)),
+        "f64" => float(f64::from_le_bytes(b.try_into().ok()?)),
+        _ => return None,
+    })
+}
+
 /// Element type of a field.
 #[derive(Debug, Clone, Copy)]
 pub enum ElemType {
@@ -528,5 +576,40 @@ mod tests {
             .find(|f| f["name"] == "dmp")
             .unwrap();
         assert_eq!(dmp["offset_bytes"], 58152);
+    }
+
+    #[test]
+    fn decode_json_reads_every_field_by_its_name() {
+        let mut s = JointState {
+            seq: 7,
+            stamp_ns: 123_456_789_012,
+            joint_count: 7,
+            ..Default::default()
+        };
+        s.q_rad[2] = 0.5;
+        s.q_rad[3] = f64::NAN;
+        let v = decode_json(&JointState::layout(), bytes_of(&s)).unwrap();
+        assert_eq!(v["seq"], 7);
+        assert_eq!(v["stamp_ns"], 123_456_789_012u64);
+        assert_eq!(v["joint_count"], 7);
+        assert_eq!(v["q_rad"][2], 0.5);
+        assert_eq!(v["q_rad"][3], "NaN");
+        assert_eq!(
+            v.as_object().unwrap().len(),
+            JointState::layout().fields.len()
+        );
+        // Nested structs, and a short buffer.
+        let mut t = ObstacleTracks {
+            count: 1,
+            ..Default::default()
+        };
+        t.tracks[0].radius_m = 0.05;
+        t.tracks[0].id = 9;
+        let v = decode_json(&ObstacleTracks::layout(), bytes_of(&t)).unwrap();
+        assert_eq!(v["tracks"][0]["radius_m"], 0.05);
+        assert_eq!(v["tracks"][0]["id"], 9);
+        assert_eq!(v["count"], 1);
+        let b = bytes_of(&s);
+        assert!(decode_json(&JointState::layout(), &b[..b.len() - 1]).is_none());
     }
 }

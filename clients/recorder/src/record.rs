@@ -100,6 +100,34 @@ impl Sample {
         }
     }
 
+    /// Every field as JSON, by the `shm_schemas` names (the layout the
+    /// exact channel's schema names); a camera frame is its header and
+    /// `pixel_bytes`, without the pixels.
+    pub fn to_json(&self) -> Value {
+        fn j<T: ReprC>(v: &T) -> Value {
+            layout::decode_json(&T::layout(), bytes_of(v)).unwrap_or(Value::Null)
+        }
+        match self {
+            Self::JointState(v) => j(v),
+            Self::JointCommand(v) => j(v),
+            Self::TaskSetpoint(v) => j(v),
+            Self::ObstacleTracks(v) => j(&**v),
+            Self::Status(v) => j(&**v),
+            Self::Camera { header, pixels } => {
+                json!({"header": j(header), "pixel_bytes": pixels.len()})
+            }
+            Self::WorldTruth(v) => j(&**v),
+            Self::TaskModel(v) => j(&**v),
+            Self::PosePath(v) => j(&**v),
+            Self::GraspTrial(v) => j(v),
+            Self::GraspOutcome(v) => j(v),
+            Self::DemoRequest(v) => j(v),
+            Self::GraspDemonstration(v) => j(&**v),
+            Self::TraceIk(v) => j(v),
+            Self::TraceTask(v) => j(v),
+        }
+    }
+
     /// Its `stamp_ns` (CLOCK_MONOTONIC, ns).
     pub fn stamp_ns(&self) -> u64 {
         match self {
