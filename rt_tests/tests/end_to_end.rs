@@ -928,7 +928,9 @@ fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
         "{out:?}"
     );
 
-    // Record 2 s of joint states, then replay them onto an empty prefix.
+    // Record 2 s of joint states and statuses, then replay them onto an
+    // empty prefix, one service at a time (a replay waits for a reader on
+    // each service it replays).
     let file = std::env::temp_dir().join(format!("{prefix}bus.mcap"));
     let out = cli(
         &prefix,
@@ -939,6 +941,7 @@ fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
             "--force",
             "--services",
             "joint_state",
+            "status",
             "--duration",
             "2",
         ],
@@ -946,14 +949,17 @@ fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
     assert!(out.status.success(), "{out:?}");
     let _ = servo.terminate(Duration::from_secs(3));
     let _ = daemon.terminate(Duration::from_secs(3));
+    let replay = |replayed: &str, service: &str| {
+        std::process::Command::new(binary("apprentice"))
+            .args(["--bus-prefix", replayed, "replay", file.to_str().unwrap()])
+            .args(["--services", service, "--wait-for-readers", "10"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
     let replayed = unique_prefix("bus_replay");
-    let mut replay = std::process::Command::new(binary("apprentice"))
-        .args(["--bus-prefix", &replayed, "replay", file.to_str().unwrap()])
-        .args(["--wait-for-readers", "10"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut r = replay(&replayed, "joint_state");
     let out = cli(
         &replayed,
         &[
@@ -967,12 +973,37 @@ fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
             "10",
         ],
     );
-    let _ = replay.wait();
-    let _ = std::fs::remove_file(&file);
+    let _ = r.wait();
     assert!(out.status.success(), "{out:?}");
     let n = String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter(|l| l.contains("\"joint_count\":7"))
         .count();
     assert_eq!(n, 5, "{out:?}");
+
+    // `status` and `monitor` see a replayed status, and say it is one.
+    for (i, what) in ["status", "monitor"].into_iter().enumerate() {
+        let replayed = unique_prefix(&format!("status_replay{i}"));
+        let mut r = replay(&replayed, "status");
+        // The replay starts once this reader is there; the command waits
+        // for two statuses.
+        let args: &[&str] = if what == "status" {
+            &["status"]
+        } else {
+            &["monitor", "--once"]
+        };
+        let mut got = None;
+        for _ in 0..20 {
+            let (code, v) = cli_json(&replayed, args);
+            if code == Some(0) {
+                got = Some(v);
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        let _ = r.wait();
+        let v = got.unwrap_or_else(|| panic!("{what} saw no replayed status"));
+        assert_eq!(v["replayed"], true, "{what}: {v}");
+    }
+    let _ = std::fs::remove_file(&file);
 }

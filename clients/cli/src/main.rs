@@ -896,13 +896,25 @@ fn finite_or_null(v: f64) -> Option<f64> {
 
 fn status(prefix: Option<&str>, json: bool) -> Result<ExitCode, AnyError> {
     let mut c = DaemonClient::connect(prefix)?;
-    let s = c.status(Duration::from_secs(1))?;
+    // A replay's statuses count too (stamped when they were recorded).
+    let (s, source) = c.status_live_or_replayed(Duration::from_secs(1))?;
+    let replayed = source == client::StatusSource::Replayed;
     if json {
-        println!("{}", status_json(&s));
+        let mut v = status_json(&s);
+        v["replayed"] = json!(replayed);
+        println!("{v}");
         return Ok(ExitCode::SUCCESS);
     }
     let flags = monitor::safety_names(s.safety_flags);
-    println!("daemon on bus prefix '{}'", c.prefix());
+    if replayed {
+        println!(
+            "replayed status on bus prefix '{}' (a recording, not a running daemon: stamped {:.1} s from now)",
+            c.prefix(),
+            rt::monotonic_ns().abs_diff(s.stamp_ns) as f64 * 1e-9
+        );
+    } else {
+        println!("daemon on bus prefix '{}'", c.prefix());
+    }
     println!("  mode            {}", mode_name(&s));
     println!(
         "  safety          {}",

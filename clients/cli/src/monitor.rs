@@ -25,11 +25,13 @@ use std::collections::VecDeque;
 use std::io::IsTerminal;
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use apprentice_daemon::rt::{self, monotonic_ns};
 use apprentice_daemon::tgp::pipeline::{ModelError, WireRejection};
-use apprentice_learner::bus::daemon_client::{ClientError, effective_prefix};
+use apprentice_learner::bus::daemon_client::{
+    ClientError, StatusSource, effective_prefix, status_source, wait_for_status,
+};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ratatui::Frame;
@@ -47,9 +49,6 @@ use shm_schemas::{
 type Svc = ipc::Service;
 type AnyError = Box<dyn std::error::Error>;
 
-/// A status older than this is not the daemon's current one, ns (the
-/// daemon publishes at 10 Hz; the same bound as `apprentice status`).
-const FRESH_NS: u64 = 1_000_000_000;
 /// How long `monitor` waits for a first fresh status before it says that
 /// no daemon runs.
 const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
@@ -187,16 +186,20 @@ pub struct Snapshot {
     pub prefix: String,
     /// The newest daemon status (None: none received).
     pub status: Option<DaemonStatus>,
-    /// Age of `status` when the snapshot was taken, ms.
+    /// Age of `status` when the snapshot was taken, ms: since its stamp,
+    /// or for a replayed one since it was received.
     pub status_age_ms: f64,
+    /// Where `status` comes from: a running daemon or a replay.
+    pub source: StatusSource,
     /// The grasp learner's activity.
     pub grasp: GraspActivity,
 }
 
 impl Snapshot {
-    /// Whether the status is recent enough to be the daemon's current one.
+    /// Whether the status is recent enough to be the daemon's current one
+    /// (or, replayed, the replay's current one).
     pub fn is_live(&self) -> bool {
-        self.status.is_some() && self.status_age_ms * 1e6 < FRESH_NS as f64
+        self.status.is_some() && self.source != StatusSource::Stale
     }
 }
 
@@ -670,6 +673,12 @@ fn header(snap: &Snapshot) -> Line<'static> {
             "  status age {:.0} ms",
             snap.status_age_ms
         )));
+        if snap.source == StatusSource::Replayed {
+            spans.push(Span::styled(
+                "  REPLAY (a recording, not a running daemon)",
+                Style::new().fg(Color::Yellow).add_modifier(Modifier::BOLD),
+            ));
+        }
     } else {
         spans.push(Span::styled(
             format!(
@@ -780,6 +789,7 @@ pub fn snapshot_json(snap: &Snapshot) -> Value {
     json!({
         "bus_prefix": snap.prefix,
         "live": snap.is_live(),
+        "replayed": snap.source == StatusSource::Replayed,
         "status_age_ms": snap.status.as_ref().map(|_| snap.status_age_ms),
         "daemon": daemon,
         "grasp": {
@@ -833,6 +843,9 @@ pub struct BusWatch {
     outcome: Subscriber<Svc, GraspOutcome, ()>,
     request: Subscriber<Svc, DemoRequest, ()>,
     latest: Option<DaemonStatus>,
+    /// When `latest` was received, and how many distinct statuses were.
+    received_ns: u64,
+    received: u64,
     grasp: GraspActivity,
 }
 
@@ -878,6 +891,8 @@ impl BusWatch {
             outcome,
             request,
             latest: None,
+            received_ns: 0,
+            received: 0,
             grasp: GraspActivity::default(),
         })
     }
@@ -888,6 +903,13 @@ impl BusWatch {
     /// [`ClientError::Bus`] if a receive fails.
     pub fn poll(&mut self) -> Result<(), ClientError> {
         while let Some(s) = self.status.receive().map_err(bus_err("status receive"))? {
+            if self
+                .latest
+                .is_none_or(|l| l.seq != s.seq || l.stamp_ns != s.stamp_ns)
+            {
+                self.received += 1;
+            }
+            self.received_ns = monotonic_ns();
             self.latest = Some(*s);
         }
         while let Some(r) = self
@@ -914,26 +936,17 @@ impl BusWatch {
         Ok(())
     }
 
-    /// Polls until a status newer than [`FRESH_NS`] ago arrives.
+    /// Polls until a running daemon's status, or a replay's, arrives
+    /// ([`status_source`]).
     ///
     /// # Errors
     /// [`ClientError::NotRunning`] after `timeout`; bus errors.
     pub fn wait_live(&mut self, timeout: Duration) -> Result<(), ClientError> {
-        let start = Instant::now();
-        loop {
+        let prefix = self.prefix.clone();
+        wait_for_status(&prefix, timeout, || {
             self.poll()?;
-            if self.snapshot().is_live() {
-                return Ok(());
-            }
-            if start.elapsed() >= timeout {
-                return Err(ClientError::NotRunning {
-                    prefix: self.prefix.clone(),
-                    what: "status",
-                    waited_ms: timeout.as_millis() as u64,
-                });
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+            Ok(self.snapshot().is_live().then_some(()))
+        })
     }
 
     /// What has been seen so far, with the status' age now.
@@ -942,7 +955,15 @@ impl BusWatch {
             prefix: self.prefix.clone(),
             status: self.latest,
             status_age_ms: self.latest.map_or(0.0, |s| {
-                monotonic_ns().saturating_sub(s.stamp_ns) as f64 / 1e6
+                let now = monotonic_ns();
+                let since = match status_source(s.stamp_ns, self.received_ns, self.received, now) {
+                    StatusSource::Replayed => self.received_ns,
+                    StatusSource::Live | StatusSource::Stale => s.stamp_ns,
+                };
+                now.saturating_sub(since) as f64 / 1e6
+            }),
+            source: self.latest.map_or(StatusSource::Stale, |s| {
+                status_source(s.stamp_ns, self.received_ns, self.received, monotonic_ns())
             }),
             grasp: self.grasp.clone(),
         }
@@ -1103,6 +1124,7 @@ mod tests {
             prefix: "test_".into(),
             status: Some(status()),
             status_age_ms: 42.0,
+            source: StatusSource::Live,
             grasp: g,
         }
     }
@@ -1165,7 +1187,11 @@ mod tests {
     #[test]
     fn a_stale_or_missing_status_is_flagged() {
         let mut snap = snapshot();
+        assert!(!screen(&snap, 120, 40).contains("REPLAY"));
+        snap.source = StatusSource::Replayed;
+        assert!(screen(&snap, 120, 40).contains("REPLAY (a recording"));
         snap.status_age_ms = 5_000.0;
+        snap.source = StatusSource::Stale;
         assert!(screen(&snap, 120, 40).contains("NO FRESH STATUS (last one 5.0 s ago)"));
         snap.status = None;
         let text = screen(&snap, 120, 40);

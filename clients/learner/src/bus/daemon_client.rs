@@ -89,6 +89,68 @@ fn detail(index: &i32, value: &f64, code: ErrorCode) -> String {
     }
 }
 
+/// Status samples older than this (by their stamp, or since they were
+/// received) are not a running daemon's current status, ns.
+pub const STATUS_FRESH_NS: u64 = 1_000_000_000;
+
+/// Where the status a reader holds comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum StatusSource {
+    /// A running daemon: the newest status is stamped within
+    /// [`STATUS_FRESH_NS`] of now.
+    Live,
+    /// A replay (`apprentice replay`): statuses keep arriving (two or more
+    /// since the reader attached, the newest received within
+    /// [`STATUS_FRESH_NS`]) but carry their recorded stamps.
+    Replayed,
+    /// Neither: no status, or only an old one (the history sample a
+    /// stopped daemon left, a replay that ended).
+    #[default]
+    Stale,
+}
+
+/// What the newest status (`stamp_ns`, received at `received_ns`, the
+/// `count`-th distinct one since attaching) says at `now_ns`. One sample
+/// alone is never a replay: a late reader gets the last status of a
+/// stopped daemon as the service's history.
+pub fn status_source(stamp_ns: u64, received_ns: u64, count: u64, now_ns: u64) -> StatusSource {
+    // A daemon on this host stamps with this clock: never ahead of it (a
+    // recording from another boot can be).
+    if stamp_ns <= now_ns && now_ns - stamp_ns < STATUS_FRESH_NS {
+        StatusSource::Live
+    } else if count >= 2 && now_ns.saturating_sub(received_ns) < STATUS_FRESH_NS {
+        StatusSource::Replayed
+    } else {
+        StatusSource::Stale
+    }
+}
+
+/// Calls `attempt` every 5 ms until it gives a value; after `timeout`,
+/// [`ClientError::NotRunning`] for the status on `prefix`.
+///
+/// # Errors
+/// `attempt`'s error, or `NotRunning` at the timeout.
+pub fn wait_for_status<T>(
+    prefix: &str,
+    timeout: Duration,
+    mut attempt: impl FnMut() -> Result<Option<T>, ClientError>,
+) -> Result<T, ClientError> {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = attempt()? {
+            return Ok(v);
+        }
+        if start.elapsed() >= timeout {
+            return Err(ClientError::NotRunning {
+                prefix: prefix.to_owned(),
+                what: "status",
+                waited_ms: timeout.as_millis() as u64,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// A connection to the daemon's status and command services.
 pub struct DaemonClient {
     _node: Node<Svc>,
@@ -97,6 +159,9 @@ pub struct DaemonClient {
     client: RrClient<Svc, CommandRequest, (), CommandResponse, ()>,
     seq: u64,
     latest: Option<DaemonStatus>,
+    /// When `latest` was received, and how many distinct statuses were.
+    received_ns: u64,
+    received: u64,
 }
 
 fn bus_err(e: impl std::fmt::Display) -> ClientError {
@@ -129,6 +194,8 @@ impl DaemonClient {
             client,
             seq: 0,
             latest: None,
+            received_ns: 0,
+            received: 0,
         })
     }
 
@@ -147,6 +214,13 @@ impl DaemonClient {
             }
         }
         if let Some(s) = fresh {
+            if self
+                .latest
+                .is_none_or(|l| l.seq != s.seq || l.stamp_ns != s.stamp_ns)
+            {
+                self.received += 1;
+            }
+            self.received_ns = monotonic_ns();
             self.latest = Some(s);
         }
         Ok(fresh)
@@ -158,29 +232,37 @@ impl DaemonClient {
         after_stamp_ns: u64,
         timeout: Duration,
     ) -> Result<DaemonStatus, ClientError> {
-        let start = Instant::now();
-        loop {
+        let prefix = self.prefix.clone();
+        wait_for_status(&prefix, timeout, || {
             self.poll_status()?;
-            if let Some(s) = self.latest
-                && s.stamp_ns > after_stamp_ns
-            {
-                return Ok(s);
-            }
-            if start.elapsed() >= timeout {
-                return Err(ClientError::NotRunning {
-                    prefix: self.prefix.clone(),
-                    what: "status",
-                    waited_ms: timeout.as_millis() as u64,
-                });
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+            Ok(self.latest.filter(|s| s.stamp_ns > after_stamp_ns))
+        })
     }
 
     /// A current status: newer than one second ago.
     pub fn status(&mut self, timeout: Duration) -> Result<DaemonStatus, ClientError> {
-        let recent = monotonic_ns().saturating_sub(1_000_000_000);
+        let recent = monotonic_ns().saturating_sub(STATUS_FRESH_NS);
         self.status_after(recent, timeout)
+    }
+
+    /// A running daemon's current status, or the status a replay
+    /// republishes ([`status_source`]), whichever comes within `timeout`.
+    ///
+    /// # Errors
+    /// [`ClientError::NotRunning`] when neither does.
+    pub fn status_live_or_replayed(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<(DaemonStatus, StatusSource), ClientError> {
+        let prefix = self.prefix.clone();
+        wait_for_status(&prefix, timeout, || {
+            self.poll_status()?;
+            Ok(self.latest.and_then(|s| {
+                let source =
+                    status_source(s.stamp_ns, self.received_ns, self.received, monotonic_ns());
+                (source != StatusSource::Stale).then_some((s, source))
+            }))
+        })
     }
 
     /// Sends a request and waits for the daemon's answer.
@@ -391,5 +473,43 @@ impl JointStateReader {
         while let Ok(Some(s)) = self.sub.receive() {
             f(&s);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn a_status_is_live_replayed_or_stale_by_its_stamp_and_its_arrivals() {
+        let now = 100 * S;
+        // Stamped just now: a running daemon, even as the first sample.
+        assert_eq!(status_source(now - S / 10, now, 1, now), StatusSource::Live);
+        // Stamped long ago but arriving: a replay, once two have come.
+        assert_eq!(
+            status_source(5 * S, now - S / 10, 2, now),
+            StatusSource::Replayed
+        );
+        // One old sample only: a stopped daemon's history, not a replay.
+        assert_eq!(
+            status_source(5 * S, now - S / 10, 1, now),
+            StatusSource::Stale
+        );
+        // A replay that stopped a while ago.
+        assert_eq!(
+            status_source(5 * S, now - 2 * S, 30, now),
+            StatusSource::Stale
+        );
+        // A stamp from another boot, ahead of this clock: not live.
+        assert_eq!(
+            status_source(now + 50 * S, now, 3, now),
+            StatusSource::Replayed
+        );
+        assert_eq!(
+            status_source(now + 50 * S, now, 1, now),
+            StatusSource::Stale
+        );
     }
 }
