@@ -18,6 +18,7 @@ pub mod ik_cycle;
 pub mod ik_loop;
 pub mod lockstep;
 pub mod numeric;
+pub mod progress;
 pub mod robot;
 pub mod rt;
 pub mod safety;

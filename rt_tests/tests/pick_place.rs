@@ -11,7 +11,7 @@ fn demo(obstacle: &str, speed: &str, seed: &str, trace: &std::path::Path) -> ser
     // Relaxed staleness (50 cycles) as in the other rt tests: this shared
     // VM stalls for tens of ms now and then.
     let cfg = config_file(&prefix, 50);
-    let (code, v) = cli_json(
+    let out = cli(
         &prefix,
         &[
             "demo",
@@ -28,9 +28,29 @@ fn demo(obstacle: &str, speed: &str, seed: &str, trace: &std::path::Path) -> ser
             seed,
             "--timeout",
             "90",
+            "--json",
         ],
     );
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim())
+        .unwrap_or_else(|e| panic!("not one JSON object ({e}): {stdout:?}, stderr {stderr:?}"));
+    let code = out.status.code();
     println!("pick-place {obstacle} at {speed} m/s, seed {seed}: exit {code:?} {v}");
+    // Never silent for long: with stderr not a terminal, a progress line
+    // at the start and then at most every 3 s while the task runs.
+    let lines = stderr
+        .lines()
+        .filter(|l| l.starts_with("pick-and-place: "))
+        .count();
+    if let Some(t) = v["task_time_s"].as_f64() {
+        assert!(
+            lines as f64 >= (t / 3.0).floor(),
+            "{lines} progress lines in a {t:.1} s task: {stderr}"
+        );
+    }
     v
 }
 

@@ -222,6 +222,9 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     }
     cfg.validate()?;
     let l = &cfg.learning;
+    // On stderr: the JSON summary on stdout stays one object.
+    let progress = apprentice_daemon::progress::Progress::new("demo lift", None);
+    progress.set_message("learning the policy");
     // Learn the policy: the paper's budget, guided exploration (or the
     // continuous learner's random exploration).
     let run = apprentice_learner::lift::qlearn::learn(
@@ -250,6 +253,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         })
         .collect::<Result<_, _>>()?;
     let n = (o.duration_s / cfg.sim.step_s).ceil().max(1.0) as usize;
+    progress.set_message("the simulated runs");
     let pseed = person_seed(o.seed);
     let bound = cfg.experiment.inclination_bound_rad;
     // The same policy and person on the simulated lift, and holding still.
@@ -265,6 +269,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     if !o.json {
         eprintln!("apprentice: starting apprentice-daemon and apprentice-sim-servo ...");
     }
+    progress.set_message("starting the daemon and the servo");
     let mut stack = Stack::start(up)?;
     let mut c = DaemonClient::connect(Some(&stack.prefix))?;
     let s0 = c.status(Duration::from_secs(2))?;
@@ -283,6 +288,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
     let wall0 = Instant::now();
     let mut max_tracking_m = 0.0f64;
     for i in 0..n {
+        progress.set_message(format!("decision step {} of {n} on the arm", i + 1));
         let measured_dz = status.base_p_ee_m[2] - z0_m;
         let inc = state_inclination_rad(l, &predictor, measured_dz, cfg.sim.table_length_m);
         let step = policy(inc)?;
@@ -307,6 +313,7 @@ pub fn demo(up: &UpOptions, o: &DemoLiftOptions) -> Result<ExitCode, AnyError> {
         }
     }
     let wall_s = wall0.elapsed().as_secs_f64();
+    progress.finish_and_clear();
     let final_status = c.status(Duration::from_secs(2))?;
     stack.stop();
     let live = log.stats(

@@ -552,6 +552,8 @@ fn wait_task(
 ) -> Result<(), TaskError> {
     let start = Instant::now();
     let mut last_stamp = 0;
+    // stderr: the JSON summary on stdout stays one object.
+    let progress = apprentice_daemon::progress::Progress::new("pick-and-place", None);
     loop {
         truth.poll();
         if let Some((name, status)) = stack.exited_child() {
@@ -561,6 +563,7 @@ fn wait_task(
             .status_after(last_stamp, Duration::from_secs(2))
             .map_err(TaskError::Client)?;
         last_stamp = s.stamp_ns;
+        progress.set_message(task_progress_text(&s, motion_id));
         if s.motion_id == motion_id {
             match MotionState::from_u32(s.motion_state) {
                 Some(MotionState::Arrived) => return Ok(()),
@@ -581,6 +584,31 @@ fn wait_task(
             }));
         }
     }
+}
+
+/// What the progress line says of the task: its state and the separation
+/// monitor's view.
+fn task_progress_text(s: &shm_schemas::DaemonStatus, motion_id: u64) -> String {
+    let state = if s.motion_id == motion_id {
+        match MotionState::from_u32(s.motion_state) {
+            Some(MotionState::Moving) => "moving",
+            Some(MotionState::Arrived) => "arrived",
+            Some(MotionState::Failed) => "failed",
+            _ => "planning",
+        }
+    } else {
+        "starting"
+    };
+    let sep = if s.ssm_separation_m.is_finite() {
+        format!(
+            ", separation {:.0} mm, speed x{:.2}",
+            s.ssm_separation_m * 1e3,
+            s.ssm_speed_scale
+        )
+    } else {
+        String::new()
+    };
+    format!("{state}{sep}")
 }
 
 /// `--trace FILE`: a thread with its own subscribers writes one CSV row per

@@ -125,15 +125,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn progress(len: u64, what: &str) -> Result<indicatif::ProgressBar, AnyError> {
-    let bar = indicatif::ProgressBar::new(len);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:30}] {pos}/{len}, {elapsed} elapsed, eta {eta}",
-        )
-        .map_err(|e| e.to_string())?
-        .progress_chars("=> "),
-    );
-    bar.set_message(what.to_owned());
-    Ok(bar)
+/// A bar on a terminal, a line every few seconds on stderr otherwise.
+fn progress(len: u64, what: &str) -> Result<apprentice_daemon::progress::Progress, AnyError> {
+    Ok(apprentice_daemon::progress::Progress::new(what, Some(len)))
 }

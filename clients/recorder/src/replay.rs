@@ -908,7 +908,13 @@ pub fn replay(
     let start_ns = apprentice_daemon::rt::monotonic_ns();
     let started = Instant::now();
     let mut last_due = 0u64;
+    // Seconds of recorded time published so far.
+    let progress = apprentice_daemon::progress::Progress::new(
+        "replay (recorded s)",
+        Some((t_last.saturating_sub(t0)).div_ceil(1_000_000_000)),
+    );
     let second = read_exact(buf, &present, |m| {
+        progress.set_position(m.log_time_ns.saturating_sub(t0) / 1_000_000_000);
         if stop() {
             interrupted = true;
             return Err(ReplayError::Publish {
@@ -943,6 +949,7 @@ pub fn replay(
         published[m.service.index()] += 1;
         Ok(())
     });
+    progress.finish_and_clear();
     match second {
         Ok(_) => {}
         Err(_) if interrupted => {}

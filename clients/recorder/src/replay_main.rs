@@ -247,7 +247,11 @@ fn run_reexec(args: &Args) -> ExitCode {
                 )),
             };
             let pace = std::time::Duration::from_secs_f64(args.task_pace_ms * 1e-3);
-            reexec::reexecute_paced(&name, &buf, config, pace)
+            let progress = apprentice_daemon::progress::Progress::new("re-execution", None);
+            progress.set_message("the task and IK steps on the recorded inputs");
+            let r = progress.while_running(|| reexec::reexecute_paced(&name, &buf, config, pace));
+            progress.finish_and_clear();
+            r
         });
     match result {
         Ok(r) => {
