@@ -34,6 +34,11 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "S", value_parser = apprentice_daemon::numeric::timeout_s)]
     duration: Option<f64>,
+    /// The camera's Foxglove image view for every N-th frame only (0:
+    /// never); every frame stays on the exact channel for replay and
+    /// re-execution.
+    #[arg(long, value_name = "N")]
+    camera_view_every: Option<u32>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -144,6 +149,9 @@ pub fn record(prefix: Option<&str>, a: &RecordArgs) -> Result<ExitCode, AnyError
     }
     if let Some(d) = a.duration {
         cmd.arg("--duration").arg(d.to_string());
+    }
+    if let Some(n) = a.camera_view_every {
+        cmd.arg("--camera-view-every").arg(n.to_string());
     }
     if a.json {
         cmd.arg("--json");

@@ -27,7 +27,7 @@ use apprentice_daemon::config::{ConfigError as DaemonConfigError, DEFAULT_TOML, 
 use apprentice_daemon::robot::{PANDA_URDF, RobotError, RobotModel, UR5_URDF};
 use apprentice_daemon::tgp::pipeline::{EMBEDDED_TASK_TOML, TaskConfig, TaskConfigError};
 use apprentice_recorder::bus::{self, BusError, BusOptions};
-use apprentice_recorder::catalog::{self, NoMatch};
+use apprentice_recorder::catalog::{self, NoMatch, Service};
 use apprentice_recorder::foxglove::{RobotInfo, RobotInfoError, SceneInfo};
 use apprentice_recorder::meta::{self, ClockPair, MetaInputs};
 use apprentice_recorder::record::{
@@ -44,6 +44,12 @@ use shm_schemas::services::OpenError;
 /// Records the Apprentice bus (every pub/sub service, or the chosen ones)
 /// to an MCAP file with zstd chunks: exact `#[repr(C)]` channels for replay
 /// and Foxglove JSON views.
+/// A whole recording with the camera and its Foxglove image view, MiB/s
+/// (the default scene: 25 Hz, 320 x 240, zstd level 1; docs/BENCHMARKS.md).
+const CAMERA_MIB_S_WITH_VIEW: f64 = 9.5;
+/// The same with `--camera-view-every 0`, MiB/s.
+const CAMERA_MIB_S_NO_VIEW: f64 = 4.4;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "apprentice-recorder",
@@ -107,6 +113,13 @@ struct Args {
     /// "Recorder"); higher levels trade more CPU for less disk.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=19))]
     zstd_level: u32,
+    /// Write the camera's Foxglove image view (`foxglove.RawImage`, the
+    /// pixels again, base64 in JSON) for every N-th frame only; 0: never.
+    /// The exact channel keeps every frame (re-execution needs them), so
+    /// this only thins what Foxglove shows; docs/BENCHMARKS.md has the
+    /// MiB/s of each choice.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    camera_view_every: u32,
     /// How often to look for services that are not on the bus yet, ms.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     retry_ms: u64,
@@ -378,6 +391,7 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         services: services.clone(),
         chunk_period_ns: args.chunk_period_ms * 1_000_000,
         zstd_level: args.zstd_level,
+        camera_view_every: args.camera_view_every,
         start_ns: clock.monotonic_ns,
         wall_minus_monotonic_ns: i64::try_from(clock.offset_ns()).unwrap_or(0),
         metadata: meta::records(&inputs, &clock),
@@ -479,6 +493,27 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
             None => " until SIGINT / SIGTERM".to_owned(),
         }
     );
+    if services.contains(&Service::CameraTop) {
+        // Measured on the default scene (25 Hz, 320 x 240, docs/BENCHMARKS.md
+        // "Recorder"): say what an hour costs before it is spent.
+        let mib_s = match args.camera_view_every {
+            0 => CAMERA_MIB_S_NO_VIEW,
+            1 => CAMERA_MIB_S_WITH_VIEW,
+            n => {
+                CAMERA_MIB_S_NO_VIEW
+                    + (CAMERA_MIB_S_WITH_VIEW - CAMERA_MIB_S_NO_VIEW) / f64::from(n)
+            }
+        };
+        eprintln!(
+            "apprentice-recorder: the camera costs about {mib_s:.1} MiB/s ({:.0} GiB an hour) at the default scene's rate{}",
+            mib_s * 3600.0 / 1024.0,
+            if args.camera_view_every == 1 {
+                "; --camera-view-every 0 drops the Foxglove image view (half), --services without camera/top leaves about 0.1 MiB/s (no re-execution)"
+            } else {
+                ""
+            }
+        );
+    }
     while !apprentice_daemon::rt::stop_requested() {
         if args.duration.is_some_and(|d| started.elapsed() >= d) {
             apprentice_daemon::rt::request_stop();

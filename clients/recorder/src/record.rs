@@ -269,6 +269,9 @@ pub struct RecordingOptions {
     pub chunk_period_ns: u64,
     /// zstd level (0: the library default).
     pub zstd_level: u32,
+    /// The camera's image view for every N-th frame only (0: never); the
+    /// exact channel, its calibration and transform views keep every frame.
+    pub camera_view_every: u32,
     /// CLOCK_MONOTONIC time the recording starts, ns (attachment times,
     /// moved to the wall clock as the log times are).
     pub start_ns: u64,
@@ -319,6 +322,10 @@ pub struct Recording<W: Write + Seek> {
     last_flush_ns: u64,
     /// See [`RecordingOptions::wall_minus_monotonic_ns`].
     log_offset_ns: i64,
+    /// See [`RecordingOptions::camera_view_every`].
+    camera_view_every: u32,
+    /// Camera frames written so far.
+    camera_frames: u64,
     scratch: Vec<u8>,
     /// Per service: last warning time, warnings held back since.
     warned: [(u64, u64); crate::catalog::SERVICE_COUNT],
@@ -471,6 +478,8 @@ impl<W: Write + Seek> Recording<W> {
             chunk_period_ns: options.chunk_period_ns.max(1),
             last_flush_ns: options.start_ns,
             log_offset_ns: options.wall_minus_monotonic_ns,
+            camera_view_every: options.camera_view_every,
+            camera_frames: 0,
             scratch: Vec::new(),
             warned: [(0, 0); crate::catalog::SERVICE_COUNT],
         })
@@ -588,13 +597,16 @@ impl<W: Write + Seek> Recording<W> {
             }
             Sample::ObstacleTracks(_) | Sample::Status(_) => Ok(vec![]),
             Sample::Camera { header, pixels } => {
+                let every = u64::from(self.camera_view_every);
+                let image_too = every > 0 && self.camera_frames.is_multiple_of(every);
+                self.camera_frames += 1;
                 foxglove::camera_views(header, pixels, &self.robot).map(
                     |(image, calibration, tf)| {
-                        vec![
-                            (View::Image, image),
-                            (View::Calibration, calibration),
-                            (View::Transforms, tf),
-                        ]
+                        let mut v = vec![(View::Calibration, calibration), (View::Transforms, tf)];
+                        if image_too {
+                            v.insert(0, (View::Image, image));
+                        }
+                        v
                     },
                 )
             }

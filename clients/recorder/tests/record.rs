@@ -32,6 +32,40 @@ fn stamp(service: u64, i: u64) -> u64 {
     1_000_000_000 * (service + 1) + 4_000_000 * i + 17
 }
 
+type CameraPublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [u8], CameraFrameHeader>;
+
+/// A publisher of W x H frames.
+fn camera_publisher(
+    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        [u8],
+        CameraFrameHeader,
+    >,
+) -> CameraPublisher {
+    f.publisher_builder()
+        .initial_max_slice_len((H * W * 3) as usize)
+        .create()
+        .unwrap()
+}
+
+/// The header of test frame `i` (W x H, a camera 1.5 m above the table).
+fn camera_header(i: u64) -> CameraFrameHeader {
+    CameraFrameHeader {
+        stamp_ns: stamp(4, i),
+        seq: i + 1,
+        width_px: W,
+        height_px: H,
+        stride_bytes: 3 * W,
+        fx_px: 10.0,
+        fy_px: 10.0,
+        cx_px: 3.5,
+        cy_px: 1.5,
+        base_p_camera_m: [0.5, 0.0, 1.5],
+        base_quat_camera_xyzw: [1.0, 0.0, 0.0, 0.0],
+        ..Default::default()
+    }
+}
+
 fn joint_state(i: u64) -> JointState {
     let mut s = JointState {
         stamp_ns: stamp(0, i),
@@ -170,11 +204,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let ot = ot_f.publisher_builder().create().unwrap();
     let st = st_f.publisher_builder().create().unwrap();
     let frame_len = (H * W * 3) as usize;
-    let cam = cam_f
-        .publisher_builder()
-        .initial_max_slice_len(frame_len)
-        .create()
-        .unwrap();
+    let cam = camera_publisher(&cam_f);
     let wt = wt_f.publisher_builder().create().unwrap();
     let tm = tm_f.publisher_builder().create().unwrap();
     let pp = pp_f.publisher_builder().create().unwrap();
@@ -252,20 +282,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         })
         .unwrap();
         let mut frame = cam.loan_slice_uninit(frame_len).unwrap();
-        *frame.user_header_mut() = CameraFrameHeader {
-            stamp_ns: stamp(4, i),
-            seq: i + 1,
-            width_px: W,
-            height_px: H,
-            stride_bytes: 3 * W,
-            fx_px: 10.0,
-            fy_px: 10.0,
-            cx_px: 3.5,
-            cy_px: 1.5,
-            base_p_camera_m: [0.5, 0.0, 1.5],
-            base_quat_camera_xyzw: [1.0, 0.0, 0.0, 0.0],
-            ..Default::default()
-        };
+        *frame.user_header_mut() = camera_header(i);
         let pixels: Vec<u8> = (0..frame_len).map(|k| (k as u64 + i) as u8).collect();
         frame.write_from_slice(&pixels).send().unwrap();
         let mut truth = WorldTruth {
@@ -728,4 +745,68 @@ fn bad_arguments_exit_with_code_2_and_say_why() {
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(std::fs::read(&out).unwrap(), b"keep");
     let _ = std::fs::remove_file(&out);
+}
+
+/// `--camera-view-every N`: every frame on the exact channel (re-execution
+/// needs them), the Foxglove image view for every N-th only; 0: none.
+#[test]
+fn camera_view_every_thins_the_image_view_and_keeps_every_exact_frame() {
+    for (every, images) in [(3u32, 3usize), (0, 0)] {
+        let prefix = unique_prefix(&format!("camview{every}"));
+        let out = temp_mcap(&format!("camview{every}"));
+        let mut rec = start_recorder(
+            &prefix,
+            &out,
+            &[
+                "--services",
+                "camera/top",
+                "--camera-view-every",
+                &every.to_string(),
+                "--retry-ms",
+                "50",
+            ],
+        );
+        let config = services::bus_config(Some(&prefix)).unwrap();
+        let node = services::node::<ipc::Service>("recorder-camview-test", &config).unwrap();
+        let cam_f = services::camera_top(&node).unwrap();
+        let frame_len = (H * W * 3) as usize;
+        let cam = camera_publisher(&cam_f);
+        assert!(wait_for(Duration::from_secs(20), || {
+            cam_f.dynamic_config().number_of_subscribers() >= 1
+        }));
+        const FRAMES: u64 = 7;
+        for i in 0..FRAMES {
+            let mut frame = cam.loan_slice_uninit(frame_len).unwrap();
+            *frame.user_header_mut() = camera_header(i);
+            frame
+                .write_from_slice(&vec![i as u8; frame_len])
+                .send()
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        signal(&rec, libc::SIGTERM);
+        let (status, _) = wait(&mut rec, Duration::from_secs(30));
+        assert!(status.success(), "{status}");
+        let buf = std::fs::read(&out).unwrap();
+        let _ = std::fs::remove_file(&out);
+        let (msgs, damage) = read_messages(&buf);
+        assert!(damage.is_none(), "{damage:?}");
+        let c = counts(&msgs);
+        assert_eq!(
+            c.get("/apprentice/camera/top").copied(),
+            Some(FRAMES as usize),
+            "{c:?}"
+        );
+        assert_eq!(
+            c.get("/apprentice/camera/top/image").copied().unwrap_or(0),
+            images,
+            "every {every}: {c:?}"
+        );
+        assert_eq!(
+            c.get("/apprentice/camera/top/calibration").copied(),
+            Some(FRAMES as usize),
+            "{c:?}"
+        );
+    }
 }

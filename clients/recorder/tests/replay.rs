@@ -41,6 +41,7 @@ fn write_file(samples: &[(u64, Sample)]) -> Vec<u8> {
         services,
         chunk_period_ns: 100_000_000,
         zstd_level: 0,
+        camera_view_every: 1,
         start_ns: 1,
         wall_minus_monotonic_ns: 0,
         metadata: vec![],
