@@ -9,7 +9,7 @@ The offline part parses the layout, enum, value, flag and service tables of
 docs/SCHEMAS.md (the same tables shm_schemas/tests/layout_doc.rs checks
 against the Rust structs) and compares every size, offset, alignment, type
 name, enum value, value constant, flag bit and service name with the ctypes
-mirrors in apprentice_schemas.py. Together the two tests pin
+mirrors in apprentice/schemas.py. Together the two tests pin
 Rust == doc == Python.
 """
 
@@ -23,7 +23,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-import apprentice_schemas as s  # noqa: E402
+from apprentice import schemas as s  # noqa: E402
 
 DEFAULT_DOC = os.path.join(HERE, "..", "..", "docs", "SCHEMAS.md")
 
@@ -283,7 +283,7 @@ def check_offline(doc_path):
 
 
 def check_live(prefix):
-    import apprentice_client as client
+    from apprentice import client
 
     problems = []
     bus = client.Bus(prefix, node_name="apprentice-py-selftest")

@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
-"""Example Python client of the Apprentice daemon over iceoryx2.
+"""The bus side of the Apprentice Python client, and its command line.
 
-    python apprentice_client.py [--bus-prefix P] status
-    python apprentice_client.py [--bus-prefix P] joint-state [--count N]
-    python apprentice_client.py [--bus-prefix P] move X Y Z [--speed M_S]
-                                [--quat QX QY QZ QW] [--timeout S]
+    apprentice-py [--bus-prefix P] status          (or: python -m apprentice.client)
+    apprentice-py [--bus-prefix P] joint-state [--count N]
+    apprentice-py [--bus-prefix P] move X Y Z [--speed M_S]
+                  [--quat QX QY QZ QW] [--timeout S]
 
 Exit codes: 0 done; 1 the daemon refused the command or the motion failed;
 2 no daemon answered (service missing, no sample, no response) or bad input.
@@ -19,12 +19,12 @@ import os
 import sys
 import time
 
-import apprentice_schemas as s
+from . import schemas as s
 
 try:
     import iceoryx2 as iox2
 except ImportError:  # pragma: no cover - depends on the environment
-    sys.exit("error: the iceoryx2 Python package is missing: pip install -r requirements.txt")
+    sys.exit("error: the iceoryx2 Python package is missing: pip install ./clients/python")
 
 
 class NoDaemon(Exception):
@@ -320,9 +320,14 @@ def main(argv=None):
         return 2
 
 
-if __name__ == "__main__":
+def console_main():
+    """The `apprentice-py` command."""
     try:
         sys.exit(main())
     except BrokenPipeError:  # output piped into `head`
         sys.stderr.close()
         sys.exit(0)
+
+
+if __name__ == "__main__":
+    console_main()
