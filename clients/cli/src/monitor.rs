@@ -25,12 +25,12 @@ use std::collections::VecDeque;
 use std::io::IsTerminal;
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use apprentice_daemon::rt::{self, monotonic_ns};
 use apprentice_daemon::tgp::pipeline::{ModelError, WireRejection};
 use apprentice_learner::bus::daemon_client::{
-    ClientError, StatusSource, effective_prefix, status_source, wait_for_status,
+    ClientError, DaemonClient, StatusSource, effective_prefix, status_source, wait_for_status,
 };
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -42,8 +42,9 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Paragraph, Wrap};
 use serde_json::{Value, json};
 use shm_schemas::{
-    DaemonMode, DaemonStatus, DemoRequest, ErrorCode, GraspOutcome, GraspResult, GraspTrial,
-    ModelRejection, MotionState, grasp_phase, ik_flags, safety_flags, services,
+    CommandKind, DaemonLimits, DaemonMode, DaemonStatus, DemoRequest, ErrorCode, GraspOutcome, GraspResult,
+    GraspTrial, MAX_JOINTS, ModelRejection, MotionState, grasp_phase, ik_flags, safety_flags,
+    services,
 };
 
 type Svc = ipc::Service;
@@ -120,6 +121,11 @@ fn push_front_bounded<T>(q: &mut VecDeque<T>, v: T) {
 }
 
 impl GraspActivity {
+    /// Nothing of the grasp learner seen yet (its panel is then left out).
+    pub fn is_empty(&self) -> bool {
+        self.trial.is_none() && self.outcomes_seen == 0 && self.requests_seen == 0
+    }
+
     /// Folds in a demonstration request (a repeat of a known id only
     /// refreshes it).
     pub fn on_request(&mut self, r: &DemoRequest) {
@@ -191,6 +197,8 @@ pub struct Snapshot {
     pub status_age_ms: f64,
     /// Where `status` comes from: a running daemon or a replay.
     pub source: StatusSource,
+    /// The daemon's limits (published once at its start), for the joints.
+    pub limits: Option<DaemonLimits>,
     /// The grasp learner's activity.
     pub grasp: GraspActivity,
 }
@@ -656,9 +664,67 @@ pub fn sections(snap: &Snapshot) -> Vec<Section> {
             )],
         }],
     };
-    out.push(grasp_section(&snap.grasp));
+    if let Some(st) = &snap.status {
+        out.insert(0, joints_section(st, snap.limits.as_ref()));
+    }
+    if !snap.grasp.is_empty() {
+        out.push(grasp_section(&snap.grasp));
+    }
     out
 }
+
+/// Where `q` stands in `lo..=hi` as an 11-character gauge, `[----o-----]`.
+fn gauge(q: f64, lo: f64, hi: f64) -> String {
+    const W: usize = 9;
+    if !(q.is_finite() && lo.is_finite() && hi.is_finite() && hi > lo) {
+        return format!("[{}]", "?".repeat(W));
+    }
+    let f = ((q - lo) / (hi - lo)).clamp(0.0, 1.0);
+    let at = (f * (W - 1) as f64).round() as usize;
+    let mut g: String = (0..W).map(|i| if i == at { 'o' } else { '-' }).collect();
+    g.insert(0, '[');
+    g.push(']');
+    g
+}
+
+/// One line per joint: position against its limits, command, following
+/// error (command - measured).
+fn joints_section(s: &DaemonStatus, limits: Option<&DaemonLimits>) -> Section {
+    let n = (s.joint_count as usize).min(MAX_JOINTS);
+    let lines = (0..n)
+        .map(|j| {
+            let (q, cmd) = (s.q_measured_rad[j], s.q_command_rad[j]);
+            let err_mrad = (cmd - q) * 1e3;
+            let (text, near) = match limits {
+                Some(l) => {
+                    let (lo, hi) = (l.joint_lower_rad[j], l.joint_upper_rad[j]);
+                    let near = q - lo < 0.05 * (hi - lo) || hi - q < 0.05 * (hi - lo);
+                    (gauge(q, lo, hi), near)
+                }
+                None => ("[limits?]  ".to_owned(), false),
+            };
+            Line::from(vec![
+                Span::styled(JOINT_LABELS[j], Style::new().fg(Color::DarkGray)),
+                Span::raw(format!("{q:+.3} ")),
+                Span::styled(
+                    text,
+                    if near {
+                        Style::new().fg(Color::Red)
+                    } else {
+                        Style::new()
+                    },
+                ),
+                Span::raw(format!(" c{cmd:+.3} e{err_mrad:+.1}")),
+            ])
+        })
+        .collect();
+    Section {
+        title: "Joints: q rad [limits] c command e error mrad",
+        lines,
+    }
+}
+
+const JOINT_LABELS: [&str; MAX_JOINTS] = ["j1 ", "j2 ", "j3 ", "j4 ", "j5 ", "j6 ", "j7 ", "j8 "];
 
 fn header(snap: &Snapshot) -> Line<'static> {
     let mut spans = vec![
@@ -702,10 +768,74 @@ fn panel(frame: &mut Frame, area: Rect, s: &Section) {
     frame.render_widget(p, area);
 }
 
+/// The keys of the live monitor and what the last one did.
+#[derive(Debug, Default, Clone)]
+pub struct Keys {
+    /// `r` was pressed: `y` before this instant resumes.
+    resume_armed_until: Option<Instant>,
+    /// What the last command key did.
+    last: Option<String>,
+}
+
+/// How long `y` confirms a resume after `r`.
+const RESUME_CONFIRM: Duration = Duration::from_secs(3);
+
+/// What a key press asks of the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyAction {
+    /// Leave the monitor.
+    Quit,
+    /// Send this command.
+    Send(CommandKind),
+    /// Nothing to send (a resume being armed, an unbound key).
+    None,
+}
+
+impl Keys {
+    /// What `key` does at `now`: `e` (or space) e-stops at once, `h` holds,
+    /// `r` then `y` within 3 s resumes (a resume moves the arm: it is
+    /// confirmed), `q` / Esc / Ctrl-C quit.
+    pub fn on_key(&mut self, code: KeyCode, modifiers: KeyModifiers, now: Instant) -> KeyAction {
+        let armed = self.resume_armed_until.take().is_some_and(|t| now < t);
+        match code {
+            KeyCode::Char('q') | KeyCode::Esc => KeyAction::Quit,
+            KeyCode::Char('c') if modifiers.contains(KeyModifiers::CONTROL) => KeyAction::Quit,
+            KeyCode::Char('e') | KeyCode::Char(' ') => KeyAction::Send(CommandKind::EStop),
+            KeyCode::Char('h') => KeyAction::Send(CommandKind::Hold),
+            KeyCode::Char('r') => {
+                self.resume_armed_until = Some(now + RESUME_CONFIRM);
+                self.last = Some("resume? press y within 3 s".into());
+                KeyAction::None
+            }
+            KeyCode::Char('y') if armed => KeyAction::Send(CommandKind::Resume),
+            _ => KeyAction::None,
+        }
+    }
+
+    /// Notes what a sent command did.
+    pub fn done(&mut self, what: String) {
+        self.last = Some(what);
+    }
+
+    fn footer(&self) -> Line<'static> {
+        let mut spans = vec![Span::styled(
+            "q quit  e/space E-STOP  h hold  r resume (then y)",
+            Style::new().fg(Color::DarkGray),
+        )];
+        if let Some(l) = &self.last {
+            spans.push(Span::styled(
+                format!("  | {l}"),
+                Style::new().fg(Color::Yellow),
+            ));
+        }
+        Line::from(spans)
+    }
+}
+
 /// Draws the snapshot on the whole frame: a header line, the panels in a
-/// two-column grid, a key help line. Pure: the same snapshot gives the
+/// two-column grid, the key line. Pure: the same snapshot and keys give the
 /// same picture.
-pub fn render(frame: &mut Frame, snap: &Snapshot) {
+pub fn render_with(frame: &mut Frame, snap: &Snapshot, keys: &Keys) {
     let [top, body, bottom] = Layout::vertical([
         Constraint::Length(1),
         Constraint::Min(0),
@@ -713,17 +843,17 @@ pub fn render(frame: &mut Frame, snap: &Snapshot) {
     ])
     .areas(frame.area());
     frame.render_widget(Paragraph::new(header(snap)), top);
-    frame.render_widget(
-        Paragraph::new(Line::styled("q quits", Style::new().fg(Color::DarkGray))),
-        bottom,
-    );
+    frame.render_widget(Paragraph::new(keys.footer()), bottom);
     let secs = sections(snap);
     // Rows of two panels, each as tall as its taller panel (+ borders); the
-    // grasp learner (the last panel, the longest lines) gets the full width
-    // and the rest of the height.
-    let (daemon, learner) = secs.split_at(secs.len().saturating_sub(1));
+    // grasp learner (the last panel, the longest lines), once it has
+    // something to show, gets the full width and the rest of the height.
+    let learner_shown = !snap.grasp.is_empty();
+    let (daemon, learner) = secs.split_at(secs.len().saturating_sub(usize::from(learner_shown)));
     let mut rows: Vec<&[Section]> = daemon.chunks(2).collect();
-    rows.push(learner);
+    if learner_shown {
+        rows.push(learner);
+    }
     let constraints: Vec<Constraint> = rows
         .iter()
         .enumerate()
@@ -842,6 +972,8 @@ pub struct BusWatch {
     trial: Subscriber<Svc, GraspTrial, ()>,
     outcome: Subscriber<Svc, GraspOutcome, ()>,
     request: Subscriber<Svc, DemoRequest, ()>,
+    limits: Subscriber<Svc, DaemonLimits, ()>,
+    latest_limits: Option<DaemonLimits>,
     latest: Option<DaemonStatus>,
     /// When `latest` was received, and how many distinct statuses were.
     received_ns: u64,
@@ -868,6 +1000,11 @@ impl BusWatch {
             .subscriber_builder()
             .create()
             .map_err(bus_err("status subscriber"))?;
+        let limits = services::limits(&node)
+            .map_err(open)?
+            .subscriber_builder()
+            .create()
+            .map_err(bus_err("limits subscriber"))?;
         let trial = services::grasp_trial(&node)
             .map_err(open)?
             .subscriber_builder()
@@ -890,6 +1027,8 @@ impl BusWatch {
             trial,
             outcome,
             request,
+            limits,
+            latest_limits: None,
             latest: None,
             received_ns: 0,
             received: 0,
@@ -902,6 +1041,9 @@ impl BusWatch {
     /// # Errors
     /// [`ClientError::Bus`] if a receive fails.
     pub fn poll(&mut self) -> Result<(), ClientError> {
+        while let Some(l) = self.limits.receive().map_err(bus_err("limits receive"))? {
+            self.latest_limits = Some(*l);
+        }
         while let Some(s) = self.status.receive().map_err(bus_err("status receive"))? {
             if self
                 .latest
@@ -966,6 +1108,7 @@ impl BusWatch {
                 status_source(s.stamp_ns, self.received_ns, self.received, monotonic_ns())
             }),
             grasp: self.grasp.clone(),
+            limits: self.latest_limits,
         }
     }
 }
@@ -1026,17 +1169,40 @@ pub fn run(prefix: Option<&str>, args: &MonitorArgs) -> Result<ExitCode, AnyErro
             return Err(format!("cannot set up the terminal: {e}").into());
         }
     };
+    let mut keys = Keys::default();
+    // The command client is made on the first command key: watching alone
+    // opens no request port.
+    let mut commands: Option<DaemonClient> = None;
     while !stop.load(Ordering::Relaxed) {
         watch.poll()?;
         let snap = watch.snapshot();
-        term.0.draw(|f| render(f, &snap))?;
+        term.0.draw(|f| render_with(f, &snap, &keys))?;
         if event::poll(REFRESH)?
             && let Event::Key(k) = event::read()?
             && k.kind == KeyEventKind::Press
-            && (matches!(k.code, KeyCode::Char('q') | KeyCode::Esc)
-                || (k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL)))
         {
-            break;
+            match keys.on_key(k.code, k.modifiers, Instant::now()) {
+                KeyAction::Quit => break,
+                KeyAction::None => {}
+                KeyAction::Send(kind) => {
+                    let result = match &mut commands {
+                        Some(c) => c.simple(kind),
+                        None => DaemonClient::connect(prefix).and_then(|c| {
+                            let c = commands.insert(c);
+                            c.simple(kind)
+                        }),
+                    };
+                    let name = match kind {
+                        CommandKind::EStop => "e-stop",
+                        CommandKind::Hold => "hold",
+                        _ => "resume",
+                    };
+                    keys.done(match result {
+                        Ok(_) => format!("{name}: accepted"),
+                        Err(e) => format!("{name}: {e}"),
+                    });
+                }
+            }
         }
     }
     drop(term);
@@ -1052,6 +1218,7 @@ mod tests {
     fn status() -> DaemonStatus {
         let mut s = DaemonStatus {
             stamp_ns: 1,
+            joint_count: 7,
             ik_cycles: 12_345,
             ik_overruns: 2,
             ik_skipped_cycles: 3,
@@ -1126,12 +1293,68 @@ mod tests {
             status_age_ms: 42.0,
             source: StatusSource::Live,
             grasp: g,
+            limits: Some(limits()),
         }
+    }
+
+    fn limits() -> DaemonLimits {
+        let mut l = DaemonLimits::default();
+        l.joint_lower_rad[..7].copy_from_slice(&[-2.9, -1.76, -2.9, -3.07, -2.9, -0.02, -2.9]);
+        l.joint_upper_rad[..7].copy_from_slice(&[2.9, 1.76, 2.9, -0.07, 2.9, 3.75, 2.9]);
+        l
+    }
+
+    /// Joints against their limits, command and following error; a joint
+    /// near a limit is red; the grasp panel only with something in it; the
+    /// keys: e-stop at once, resume only confirmed.
+    #[test]
+    fn joints_keys_and_panels_that_appear_with_content() {
+        let mut snap = snapshot();
+        let st = snap.status.as_mut().unwrap();
+        st.q_measured_rad[..7].copy_from_slice(&[0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 2.85]);
+        st.q_command_rad[..7].copy_from_slice(&[0.001, -0.785, 0.0, -2.356, 0.0, 1.571, 2.85]);
+        let text = screen(&snap, 160, 50);
+        assert!(text.contains("Joints"), "{text}");
+        assert!(text.contains("j1 +0.000 [----o----] c+0.001 e+1.0"), "{text}");
+        assert!(text.contains("j7 +2.850 [--------o]"), "{text}");
+        // The key line stays at 80 x 24.
+        assert!(screen(&snap, 80, 24).contains("E-STOP"));
+        // Mid-range gauge of j1 at 0 rad in -2.9..2.9.
+        assert_eq!(gauge(0.0, -2.9, 2.9), "[----o----]");
+        assert_eq!(gauge(-3.0, -2.9, 2.9), "[o--------]");
+        assert_eq!(gauge(f64::NAN, -2.9, 2.9), "[?????????]");
+        // No learner activity: no learner panel.
+        assert!(text.contains("Grasp learner"), "{text}");
+        snap.grasp = GraspActivity::default();
+        assert!(!screen(&snap, 80, 24).contains("Grasp learner"));
+        let mut k = Keys::default();
+        let t0 = Instant::now();
+        let none = KeyModifiers::NONE;
+        assert_eq!(k.on_key(KeyCode::Char('e'), none, t0), KeyAction::Send(CommandKind::EStop));
+        assert_eq!(k.on_key(KeyCode::Char(' '), none, t0), KeyAction::Send(CommandKind::EStop));
+        assert_eq!(k.on_key(KeyCode::Char('h'), none, t0), KeyAction::Send(CommandKind::Hold));
+        // y alone does nothing; r then y resumes; r, then y too late, not.
+        assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::None);
+        assert_eq!(k.on_key(KeyCode::Char('r'), none, t0), KeyAction::None);
+        assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::Send(CommandKind::Resume));
+        assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::None);
+        k.on_key(KeyCode::Char('r'), none, t0);
+        let late = t0 + RESUME_CONFIRM + Duration::from_millis(1);
+        assert_eq!(k.on_key(KeyCode::Char('y'), none, late), KeyAction::None);
+        // Another key in between disarms it.
+        k.on_key(KeyCode::Char('r'), none, t0);
+        k.on_key(KeyCode::Char('x'), none, t0);
+        assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::None);
+        assert_eq!(k.on_key(KeyCode::Char('q'), none, t0), KeyAction::Quit);
+        assert_eq!(
+            k.on_key(KeyCode::Char('c'), KeyModifiers::CONTROL, t0),
+            KeyAction::Quit
+        );
     }
 
     fn screen(snap: &Snapshot, w: u16, h: u16) -> String {
         let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
-        t.draw(|f| render(f, snap)).unwrap();
+        t.draw(|f| render_with(f, snap, &Keys::default())).unwrap();
         let buf = t.backend().buffer().clone();
         (0..h)
             .map(|y| {
@@ -1169,7 +1392,7 @@ mod tests {
             "trial #100 grasped reward 0.900",
             "ask for a demonstration (request #11, degraded value none)",
             "trial #101: practise",
-            "q quits",
+            "q quit  e/space E-STOP",
         ] {
             assert!(text.contains(want), "missing {want:?} in\n{text}");
         }
