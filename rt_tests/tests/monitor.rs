@@ -114,3 +114,111 @@ fn monitor_without_a_daemon_says_so_and_fails() {
         assert!(out.stdout.is_empty(), "{args:?}");
     }
 }
+
+/// Runs `tmux` with `args`; its stdout.
+fn tmux(args: &[&str]) -> String {
+    let out = std::process::Command::new("tmux")
+        .args(args)
+        .output()
+        .expect("run tmux");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The live monitor in a real terminal (tmux) at 160x50 and at 80x24: its
+/// panels and key line are drawn, and its keys command the daemon: h holds,
+/// r then y resumes, e e-stops, q quits. Skips when tmux is missing.
+#[test]
+fn the_live_monitor_draws_and_commands_in_tmux_at_160x50_and_80x24() {
+    if std::process::Command::new("tmux")
+        .arg("-V")
+        .output()
+        .is_err()
+    {
+        println!("skipped: tmux is not installed");
+        return;
+    }
+    let prefix = unique_prefix("monitor_tmux");
+    let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let bin = binary("apprentice");
+    let wait_mode = |probe: &mut Probe, mode: DaemonMode| {
+        probe.wait_status(mode.name(), Duration::from_secs(10), |s| {
+            s.mode == mode as u32
+        });
+    };
+    for (w, h) in [(160, 50), (80, 24)] {
+        let session = format!("{prefix}{w}x{h}");
+        let cmd = format!("{} --bus-prefix {prefix} monitor", bin.display());
+        tmux(&[
+            "new-session",
+            "-d",
+            "-s",
+            &session,
+            "-x",
+            &w.to_string(),
+            "-y",
+            &h.to_string(),
+            &cmd,
+        ]);
+        let capture = || tmux(&["capture-pane", "-p", "-t", &session]);
+        let mut screen = String::new();
+        for _ in 0..50 {
+            screen = capture();
+            if screen.contains("IK loop") {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        println!("{w}x{h}:\n{screen}");
+        assert!(screen.contains("apprentice monitor"), "{screen}");
+        assert!(screen.contains("IK loop"), "{screen}");
+        assert!(screen.contains("Joints"), "{screen}");
+        assert!(screen.contains("j1 "), "{screen}");
+        assert!(
+            screen.contains("E-STOP"),
+            "the key line at {w}x{h}: {screen}"
+        );
+        assert!(
+            !screen.contains("Grasp learner"),
+            "no learner, no panel: {screen}"
+        );
+        if (w, h) == (160, 50) {
+            assert!(screen.contains("j7 "), "{screen}");
+            assert!(screen.contains("Safety"), "{screen}");
+            // h holds; r then y resumes.
+            tmux(&["send-keys", "-t", &session, "h"]);
+            wait_mode(&mut probe, DaemonMode::Hold);
+            tmux(&["send-keys", "-t", &session, "r"]);
+            std::thread::sleep(Duration::from_millis(300));
+            assert!(capture().contains("press y"), "{}", capture());
+            tmux(&["send-keys", "-t", &session, "y"]);
+            probe.wait_status("out of the hold", Duration::from_secs(10), |s| {
+                s.mode != DaemonMode::Hold as u32
+            });
+        } else {
+            // One key e-stops.
+            tmux(&["send-keys", "-t", &session, "e"]);
+            wait_mode(&mut probe, DaemonMode::EStop);
+            std::thread::sleep(Duration::from_millis(300));
+            assert!(capture().contains("e-stop: accepted"), "{}", capture());
+        }
+        tmux(&["send-keys", "-t", &session, "q"]);
+        let mut gone = false;
+        for _ in 0..50 {
+            if !tmux(&["list-sessions"]).contains(&session) {
+                gone = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        if !gone {
+            tmux(&["kill-session", "-t", &session]);
+        }
+        assert!(gone, "q did not end the monitor at {w}x{h}");
+    }
+    let _ = servo.terminate(Duration::from_secs(3));
+    let _ = daemon.terminate(Duration::from_secs(3));
+}

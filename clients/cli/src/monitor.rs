@@ -42,9 +42,9 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Paragraph, Wrap};
 use serde_json::{Value, json};
 use shm_schemas::{
-    CommandKind, DaemonLimits, DaemonMode, DaemonStatus, DemoRequest, ErrorCode, GraspOutcome, GraspResult,
-    GraspTrial, MAX_JOINTS, ModelRejection, MotionState, grasp_phase, ik_flags, safety_flags,
-    services,
+    CommandKind, DaemonLimits, DaemonMode, DaemonStatus, DemoRequest, ErrorCode, GraspOutcome,
+    GraspResult, GraspTrial, MAX_JOINTS, ModelRejection, MotionState, grasp_phase, ik_flags,
+    safety_flags, services,
 };
 
 type Svc = ipc::Service;
@@ -1315,7 +1315,10 @@ mod tests {
         st.q_command_rad[..7].copy_from_slice(&[0.001, -0.785, 0.0, -2.356, 0.0, 1.571, 2.85]);
         let text = screen(&snap, 160, 50);
         assert!(text.contains("Joints"), "{text}");
-        assert!(text.contains("j1 +0.000 [----o----] c+0.001 e+1.0"), "{text}");
+        assert!(
+            text.contains("j1 +0.000 [----o----] c+0.001 e+1.0"),
+            "{text}"
+        );
         assert!(text.contains("j7 +2.850 [--------o]"), "{text}");
         // The key line stays at 80 x 24.
         assert!(screen(&snap, 80, 24).contains("E-STOP"));
@@ -1330,13 +1333,25 @@ mod tests {
         let mut k = Keys::default();
         let t0 = Instant::now();
         let none = KeyModifiers::NONE;
-        assert_eq!(k.on_key(KeyCode::Char('e'), none, t0), KeyAction::Send(CommandKind::EStop));
-        assert_eq!(k.on_key(KeyCode::Char(' '), none, t0), KeyAction::Send(CommandKind::EStop));
-        assert_eq!(k.on_key(KeyCode::Char('h'), none, t0), KeyAction::Send(CommandKind::Hold));
+        assert_eq!(
+            k.on_key(KeyCode::Char('e'), none, t0),
+            KeyAction::Send(CommandKind::EStop)
+        );
+        assert_eq!(
+            k.on_key(KeyCode::Char(' '), none, t0),
+            KeyAction::Send(CommandKind::EStop)
+        );
+        assert_eq!(
+            k.on_key(KeyCode::Char('h'), none, t0),
+            KeyAction::Send(CommandKind::Hold)
+        );
         // y alone does nothing; r then y resumes; r, then y too late, not.
         assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::None);
         assert_eq!(k.on_key(KeyCode::Char('r'), none, t0), KeyAction::None);
-        assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::Send(CommandKind::Resume));
+        assert_eq!(
+            k.on_key(KeyCode::Char('y'), none, t0),
+            KeyAction::Send(CommandKind::Resume)
+        );
         assert_eq!(k.on_key(KeyCode::Char('y'), none, t0), KeyAction::None);
         k.on_key(KeyCode::Char('r'), none, t0);
         let late = t0 + RESUME_CONFIRM + Duration::from_millis(1);
