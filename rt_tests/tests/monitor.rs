@@ -188,6 +188,20 @@ fn the_live_monitor_draws_and_commands_in_tmux_at_160x50_and_80x24() {
         if (w, h) == (160, 50) {
             assert!(screen.contains("j7 "), "{screen}");
             assert!(screen.contains("Safety"), "{screen}");
+            // The rates come after a full second of counting.
+            std::thread::sleep(Duration::from_millis(1500));
+            let screen = capture();
+            assert!(screen.contains("Topics"), "{screen}");
+            let rate = screen
+                .split("trace/ik ")
+                .nth(1)
+                .and_then(|r| r.split_whitespace().next())
+                .and_then(|r| r.parse::<f64>().ok());
+            // The IK loop traces every 4 ms cycle: a rate, not a speed bound.
+            assert!(
+                rate.is_some_and(|r| (100.0..=400.0).contains(&r)),
+                "trace/ik rate {rate:?}: {screen}"
+            );
             // h holds; r then y resumes.
             tmux(&["send-keys", "-t", &session, "h"]);
             wait_mode(&mut probe, DaemonMode::Hold);

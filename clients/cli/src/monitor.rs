@@ -43,8 +43,8 @@ use ratatui::widgets::{Block, Borders, Paragraph, Wrap};
 use serde_json::{Value, json};
 use shm_schemas::{
     CommandKind, DaemonLimits, DaemonMode, DaemonStatus, DemoRequest, ErrorCode, GraspOutcome,
-    GraspResult, GraspTrial, MAX_JOINTS, ModelRejection, MotionState, grasp_phase, ik_flags,
-    safety_flags, services,
+    GraspResult, GraspTrial, IkCycleTrace, JointCommand, JointState, MAX_JOINTS, ModelRejection,
+    MotionState, TaskCycleTrace, TaskSetpoint, grasp_phase, ik_flags, safety_flags, services,
 };
 
 type Svc = ipc::Service;
@@ -199,8 +199,146 @@ pub struct Snapshot {
     pub source: StatusSource,
     /// The daemon's limits (published once at its start), for the joints.
     pub limits: Option<DaemonLimits>,
+    /// Topic rates and the recent history of the loops.
+    pub activity: Activity,
     /// The grasp learner's activity.
     pub grasp: GraspActivity,
+}
+
+/// Topics whose rate the monitor shows, in this order.
+pub const RATE_TOPICS: [&str; 5] = [
+    "joint_state",
+    "joint_command",
+    "task_setpoint",
+    "trace/ik",
+    "trace/task",
+];
+
+/// Buckets of the history lines.
+pub const HISTORY_BUCKETS: usize = 30;
+/// Length of one bucket, ns (30 x 0.2 s: the last 6 s).
+pub const BUCKET_NS: u64 = 200_000_000;
+
+/// What the monitor measures itself from the topics: their rates over the
+/// last second, and per 0.2 s bucket the IK loop's largest wake-to-wake
+/// jitter (|period - nominal|, from the IK trace stamps) and the task
+/// step's longest time (the task trace's `step_us`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Activity {
+    counts: [u64; RATE_TOPICS.len()],
+    window_start_ns: u64,
+    /// Samples per second over the last full window (None: not yet).
+    pub rates_hz: [Option<f64>; RATE_TOPICS.len()],
+    /// Largest IK period jitter per bucket, us, oldest first.
+    pub ik_jitter_us: VecDeque<f64>,
+    /// Longest task step per bucket, us, oldest first.
+    pub task_step_us: VecDeque<f64>,
+    bucket_start_ns: u64,
+    bucket_jitter_us: f64,
+    bucket_step_us: f64,
+    last_ik_stamp_ns: Option<u64>,
+}
+
+impl Activity {
+    /// A sample of topic `i` ([`RATE_TOPICS`]) received at `now_ns`.
+    pub fn count(&mut self, i: usize, now_ns: u64) {
+        self.roll(now_ns);
+        self.counts[i] += 1;
+    }
+
+    /// An IK cycle trace stamped `stamp_ns` (the wake), nominal period
+    /// `period_ns`.
+    pub fn ik_cycle(&mut self, stamp_ns: u64, period_ns: u64, now_ns: u64) {
+        self.roll(now_ns);
+        if let Some(last) = self.last_ik_stamp_ns
+            && stamp_ns > last
+            && period_ns > 0
+        {
+            let jitter = (stamp_ns - last).abs_diff(period_ns) as f64 * 1e-3;
+            self.bucket_jitter_us = self.bucket_jitter_us.max(jitter);
+        }
+        self.last_ik_stamp_ns = Some(stamp_ns);
+    }
+
+    /// A task cycle trace whose step took `step_us`.
+    pub fn task_cycle(&mut self, step_us: u32, now_ns: u64) {
+        self.roll(now_ns);
+        self.bucket_step_us = self.bucket_step_us.max(f64::from(step_us));
+    }
+
+    /// Closes the rate window each second and the history bucket every
+    /// [`BUCKET_NS`].
+    pub fn roll(&mut self, now_ns: u64) {
+        if self.window_start_ns == 0 {
+            self.window_start_ns = now_ns;
+            self.bucket_start_ns = now_ns;
+        }
+        let window = now_ns.saturating_sub(self.window_start_ns);
+        if window >= 1_000_000_000 {
+            let secs = window as f64 * 1e-9;
+            for (r, c) in self.rates_hz.iter_mut().zip(self.counts.iter_mut()) {
+                *r = Some(*c as f64 / secs);
+                *c = 0;
+            }
+            self.window_start_ns = now_ns;
+        }
+        while now_ns.saturating_sub(self.bucket_start_ns) >= BUCKET_NS {
+            for (h, v) in [
+                (&mut self.ik_jitter_us, &mut self.bucket_jitter_us),
+                (&mut self.task_step_us, &mut self.bucket_step_us),
+            ] {
+                h.push_back(*v);
+                if h.len() > HISTORY_BUCKETS {
+                    h.pop_front();
+                }
+                *v = 0.0;
+            }
+            self.bucket_start_ns += BUCKET_NS;
+        }
+    }
+}
+
+/// `values` as a line of block characters scaled to their maximum.
+pub fn sparkline(values: &VecDeque<f64>) -> String {
+    const BLOCKS: [char; 8] = ['▁', '▂', '▃', '▄', '▅', '▆', '▇', '█'];
+    let max = values.iter().copied().fold(0.0f64, f64::max);
+    values
+        .iter()
+        .map(|&v| {
+            if max <= 0.0 || !v.is_finite() {
+                BLOCKS[0]
+            } else {
+                BLOCKS[((v / max) * 7.0).round().clamp(0.0, 7.0) as usize]
+            }
+        })
+        .collect()
+}
+
+fn activity_section(a: &Activity) -> Section {
+    let rates: Vec<String> = RATE_TOPICS
+        .iter()
+        .zip(a.rates_hz.iter())
+        .map(|(t, r)| match r {
+            Some(hz) => format!("{t} {hz:.0}"),
+            None => format!("{t} -"),
+        })
+        .collect();
+    let history = |name: &'static str, v: &VecDeque<f64>| {
+        let max = v.iter().copied().fold(0.0f64, f64::max);
+        Line::from(vec![
+            label(name),
+            Span::raw(format!("{} max {max:.0} us", sparkline(v))),
+        ])
+    };
+    Section {
+        title: "Topics (Hz) and the last 6 s",
+        lines: vec![
+            Line::raw(rates[..3].join("  ")),
+            Line::raw(rates[3..].join("  ")),
+            history("IK jitter", &a.ik_jitter_us),
+            history("task step", &a.task_step_us),
+        ],
+    }
 }
 
 impl Snapshot {
@@ -666,6 +804,7 @@ pub fn sections(snap: &Snapshot) -> Vec<Section> {
     };
     if let Some(st) = &snap.status {
         out.insert(0, joints_section(st, snap.limits.as_ref()));
+        out.push(activity_section(&snap.activity));
     }
     if !snap.grasp.is_empty() {
         out.push(grasp_section(&snap.grasp));
@@ -964,6 +1103,21 @@ fn bus_err<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> ClientEr
     move |e| ClientError::Bus(format!("{what}: {e:?}"))
 }
 
+/// Takes every pending sample of `sub`, each to `f`.
+fn drain<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    sub: &Subscriber<Svc, T, ()>,
+    what: &'static str,
+    mut f: impl FnMut(&T),
+) -> Result<(), ClientError> {
+    while let Some(sample) = sub
+        .receive()
+        .map_err(|e| ClientError::Bus(format!("{what} receive: {e:?}")))?
+    {
+        f(sample.payload());
+    }
+    Ok(())
+}
+
 /// The monitor's subscriptions and what they delivered.
 pub struct BusWatch {
     _node: Node<Svc>,
@@ -974,6 +1128,12 @@ pub struct BusWatch {
     request: Subscriber<Svc, DemoRequest, ()>,
     limits: Subscriber<Svc, DaemonLimits, ()>,
     latest_limits: Option<DaemonLimits>,
+    joint_state: Subscriber<Svc, JointState, ()>,
+    joint_command: Subscriber<Svc, JointCommand, ()>,
+    setpoint: Subscriber<Svc, TaskSetpoint, ()>,
+    trace_ik: Subscriber<Svc, IkCycleTrace, ()>,
+    trace_task: Subscriber<Svc, TaskCycleTrace, ()>,
+    activity: Activity,
     latest: Option<DaemonStatus>,
     /// When `latest` was received, and how many distinct statuses were.
     received_ns: u64,
@@ -1005,6 +1165,33 @@ impl BusWatch {
             .subscriber_builder()
             .create()
             .map_err(bus_err("limits subscriber"))?;
+        // For the topic rates and the history (the traces' buffers hold
+        // 256 samples, 1 s of IK cycles: a refresh of 100 ms keeps up).
+        let joint_state = services::joint_state(&node)
+            .map_err(open)?
+            .subscriber_builder()
+            .create()
+            .map_err(bus_err("joint state subscriber"))?;
+        let joint_command = services::joint_command(&node)
+            .map_err(open)?
+            .subscriber_builder()
+            .create()
+            .map_err(bus_err("joint command subscriber"))?;
+        let setpoint = services::task_setpoint(&node)
+            .map_err(open)?
+            .subscriber_builder()
+            .create()
+            .map_err(bus_err("task setpoint subscriber"))?;
+        let trace_ik = services::trace_ik(&node)
+            .map_err(open)?
+            .subscriber_builder()
+            .create()
+            .map_err(bus_err("IK trace subscriber"))?;
+        let trace_task = services::trace_task(&node)
+            .map_err(open)?
+            .subscriber_builder()
+            .create()
+            .map_err(bus_err("task trace subscriber"))?;
         let trial = services::grasp_trial(&node)
             .map_err(open)?
             .subscriber_builder()
@@ -1029,6 +1216,12 @@ impl BusWatch {
             request,
             limits,
             latest_limits: None,
+            joint_state,
+            joint_command,
+            setpoint,
+            trace_ik,
+            trace_task,
+            activity: Activity::default(),
             latest: None,
             received_ns: 0,
             received: 0,
@@ -1044,6 +1237,21 @@ impl BusWatch {
         while let Some(l) = self.limits.receive().map_err(bus_err("limits receive"))? {
             self.latest_limits = Some(*l);
         }
+        let now = monotonic_ns();
+        let a = &mut self.activity;
+        drain(&self.joint_state, "joint state", |_| a.count(0, now))?;
+        drain(&self.joint_command, "joint command", |_| a.count(1, now))?;
+        drain(&self.setpoint, "task setpoint", |_| a.count(2, now))?;
+        let period_ns = self.latest.map_or(0, |s| s.ik_period_ns);
+        drain(&self.trace_ik, "IK trace", |t| {
+            a.count(3, now);
+            a.ik_cycle(t.stamp_ns, period_ns, now);
+        })?;
+        drain(&self.trace_task, "task trace", |t| {
+            a.count(4, now);
+            a.task_cycle(t.step_us, now);
+        })?;
+        a.roll(now);
         while let Some(s) = self.status.receive().map_err(bus_err("status receive"))? {
             if self
                 .latest
@@ -1109,6 +1317,7 @@ impl BusWatch {
             }),
             grasp: self.grasp.clone(),
             limits: self.latest_limits,
+            activity: self.activity.clone(),
         }
     }
 }
@@ -1294,6 +1503,7 @@ mod tests {
             source: StatusSource::Live,
             grasp: g,
             limits: Some(limits()),
+            activity: Activity::default(),
         }
     }
 
@@ -1365,6 +1575,43 @@ mod tests {
             k.on_key(KeyCode::Char('c'), KeyModifiers::CONTROL, t0),
             KeyAction::Quit
         );
+    }
+
+    /// Rates over a second, per-bucket maxima of the IK jitter and the task
+    /// step, oldest first, and the sparkline scaled to the largest.
+    #[test]
+    fn activity_measures_rates_and_keeps_six_seconds_of_history() {
+        let mut a = Activity::default();
+        let t0 = 1_000_000_000u64;
+        // 2 s of a 250 Hz IK trace, one cycle 1 ms late at 0.5 s; a task
+        // step of 300 us at 1.1 s, 100 us otherwise, at 50 Hz.
+        for i in 0..500u64 {
+            let late = if i == 125 { 1_000_000 } else { 0 };
+            let t = t0 + i * 4_000_000;
+            a.count(3, t);
+            a.ik_cycle(t + late, 4_000_000, t);
+            if i % 5 == 0 {
+                a.count(4, t);
+                a.task_cycle(if i == 275 { 300 } else { 100 }, t);
+            }
+        }
+        a.roll(t0 + 2_000_000_000);
+        assert_eq!(a.rates_hz[3].map(|r| r.round()), Some(250.0));
+        assert_eq!(a.rates_hz[4].map(|r| r.round()), Some(50.0));
+        assert_eq!(a.rates_hz[0], Some(0.0));
+        assert_eq!(a.ik_jitter_us.len(), 10);
+        // The late cycle (bucket 2: 0.4-0.6 s) is 1 ms late, its successor
+        // 1 ms early.
+        assert_eq!(a.ik_jitter_us[2], 1000.0);
+        assert_eq!(a.ik_jitter_us[0], 0.0);
+        assert_eq!(a.task_step_us[5], 300.0);
+        assert_eq!(a.task_step_us[0], 100.0);
+        let line = sparkline(&a.task_step_us);
+        assert_eq!(line.chars().count(), 10);
+        assert_eq!(line.chars().nth(5), Some('\u{2588}'));
+        // Only the last 30 buckets are kept.
+        a.roll(t0 + 20_000_000_000);
+        assert_eq!(a.task_step_us.len(), HISTORY_BUCKETS);
     }
 
     fn screen(snap: &Snapshot, w: u16, h: u16) -> String {
