@@ -72,10 +72,14 @@ fn monitor_once_shows_the_live_loop_and_a_stopped_daemon_is_reported() {
         " Hz (period 4000 us)",
         "lateness",
         "mode        idle",
-        "Grasp learner",
+        "Joints",
+        "j7 ",
+        "Topics",
     ] {
         assert!(text.contains(want), "missing {want:?} in\n{text}");
     }
+    // No grasp learner on this bus: no panel for it.
+    assert!(!text.contains("Grasp learner"), "{text}");
 
     // A stopped daemon's last status is not taken for a live one.
     drop(servo);
