@@ -982,12 +982,32 @@ pub fn render_with(frame: &mut Frame, snap: &Snapshot, keys: &Keys) {
     ])
     .areas(frame.area());
     frame.render_widget(Paragraph::new(header(snap)), top);
-    frame.render_widget(Paragraph::new(keys.footer()), bottom);
-    let secs = sections(snap);
-    // Rows of two panels, each as tall as its taller panel (+ borders); the
-    // grasp learner (the last panel, the longest lines), once it has
-    // something to show, gets the full width and the rest of the height.
+    let mut secs = sections(snap);
+    // Rows of two panels, each as tall as its taller panel's wrapped lines
+    // (+ borders); the grasp learner (the last panel, the longest lines),
+    // once it has something to show, gets the full width and the rest of
+    // the height. When the panels do not fit (80 x 24), the least urgent
+    // ones give way, and the key line says which.
     let learner_shown = !snap.grasp.is_empty();
+    let mut hidden: Vec<&'static str> = Vec::new();
+    loop {
+        let daemon_len = secs.len().saturating_sub(usize::from(learner_shown));
+        let needed: usize = secs[..daemon_len]
+            .chunks(2)
+            .map(|row| row_height(row, body.width))
+            .sum();
+        let room = usize::from(body.height).saturating_sub(if learner_shown { 3 } else { 0 });
+        if needed <= room {
+            break;
+        }
+        let Some(i) = GIVE_WAY
+            .iter()
+            .find_map(|t| secs[..daemon_len].iter().position(|s| s.title == *t))
+        else {
+            break;
+        };
+        hidden.push(secs.remove(i).title);
+    }
     let (daemon, learner) = secs.split_at(secs.len().saturating_sub(usize::from(learner_shown)));
     let mut rows: Vec<&[Section]> = daemon.chunks(2).collect();
     if learner_shown {
@@ -1000,8 +1020,7 @@ pub fn render_with(frame: &mut Frame, snap: &Snapshot, keys: &Keys) {
             if i + 1 == rows.len() {
                 Constraint::Min(0)
             } else {
-                let h = r.iter().map(|s| s.lines.len()).max().unwrap_or(0) + 2;
-                Constraint::Length(h as u16)
+                Constraint::Length(row_height(r, body.width) as u16)
             }
         })
         .collect();
@@ -1017,6 +1036,40 @@ pub fn render_with(frame: &mut Frame, snap: &Snapshot, keys: &Keys) {
             panel(frame, r, r_panel);
         }
     }
+    let mut footer = keys.footer();
+    if !hidden.is_empty() {
+        footer.spans.push(Span::styled(
+            format!("  | hidden at this size: {}", hidden.join(", ")),
+            Style::new().fg(Color::DarkGray),
+        ));
+    }
+    frame.render_widget(Paragraph::new(footer), bottom);
+}
+
+/// The panels that give way when the terminal is too small, first first.
+const GIVE_WAY: [&str; 4] = [
+    "Topics (Hz) and the last 6 s",
+    "Task models",
+    "Task loop (50 Hz)",
+    "Motion",
+];
+
+/// Rows a row of panels takes at `width` columns (two panels share it):
+/// the taller panel's lines as wrapped, plus its borders.
+fn row_height(row: &[Section], width: u16) -> usize {
+    let inner = (usize::from(width) / row.len().max(1))
+        .saturating_sub(2)
+        .max(1);
+    row.iter()
+        .map(|s| {
+            s.lines
+                .iter()
+                .map(|l| l.width().div_ceil(inner).max(1))
+                .sum::<usize>()
+        })
+        .max()
+        .unwrap_or(0)
+        + 2
 }
 
 fn plain(line: &Line<'_>) -> String {
@@ -1612,6 +1665,33 @@ mod tests {
         // Only the last 30 buckets are kept.
         a.roll(t0 + 20_000_000_000);
         assert_eq!(a.task_step_us.len(), HISTORY_BUCKETS);
+    }
+
+    /// At 80 x 24 every line of the joints, IK loop and safety panels is
+    /// on screen (the lower panels give way, and the key line says so); at
+    /// 160 x 50 nothing is hidden.
+    #[test]
+    fn at_80x24_the_urgent_panels_are_whole() {
+        let mut snap = snapshot();
+        snap.grasp = GraspActivity::default();
+        let small = screen(&snap, 80, 24);
+        println!("{small}");
+        for want in [
+            "j7 ",
+            "IK loop",
+            "compute ",
+            "Safety",
+            "camera",
+            "E-STOP",
+            "hidden at this size",
+        ] {
+            assert!(small.contains(want), "missing {want:?} at 80x24:\n{small}");
+        }
+        let big = screen(&snap, 160, 50);
+        assert!(!big.contains("hidden at this size"), "{big}");
+        for want in ["Task models", "Motion", "Topics", "Task loop"] {
+            assert!(big.contains(want), "missing {want:?} at 160x50:\n{big}");
+        }
     }
 
     fn screen(snap: &Snapshot, w: u16, h: u16) -> String {
