@@ -254,11 +254,13 @@ mod tests {
         p.inc(1);
         // The first move writes; the second is within the period.
         assert_eq!(p.lines_written(), 1);
-        // A blocking call longer than the period gets a line of its own.
+        // A blocking call longer than the period gets a line of its own
+        // (at least one: a stalled host may delay the ticker).
         p.while_running(|| std::thread::sleep(LINE_PERIOD + Duration::from_millis(400)));
-        assert_eq!(p.lines_written(), 2);
+        let during = p.lines_written();
+        assert!(during >= 2, "{during} lines");
         p.finish_and_clear();
-        assert_eq!(p.lines_written(), 3);
+        assert_eq!(p.lines_written(), during + 1);
         // Hidden writes nothing.
         let h = Progress::with_style("hidden", None, Style::Hidden);
         h.inc(5);

@@ -119,6 +119,18 @@ fn monitor_without_a_daemon_says_so_and_fails() {
     }
 }
 
+/// Whether `capture` shows `text` within 10 s (the monitor redraws every
+/// 100 ms; a loaded host may take longer).
+fn shows(capture: &impl Fn() -> String, text: &str) -> bool {
+    for _ in 0..100 {
+        if capture().contains(text) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    false
+}
+
 /// Runs `tmux` with `args`; its stdout.
 fn tmux(args: &[&str]) -> String {
     let out = std::process::Command::new("tmux")
@@ -193,7 +205,12 @@ fn the_live_monitor_draws_and_commands_in_tmux_at_160x50_and_80x24() {
             assert!(screen.contains("j7 "), "{screen}");
             assert!(screen.contains("Safety"), "{screen}");
             // The rates come after a full second of counting.
-            std::thread::sleep(Duration::from_millis(1500));
+            for _ in 0..100 {
+                if !capture().contains("trace/ik -") {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
             let screen = capture();
             assert!(screen.contains("Topics"), "{screen}");
             let rate = screen
@@ -210,8 +227,7 @@ fn the_live_monitor_draws_and_commands_in_tmux_at_160x50_and_80x24() {
             tmux(&["send-keys", "-t", &session, "h"]);
             wait_mode(&mut probe, DaemonMode::Hold);
             tmux(&["send-keys", "-t", &session, "r"]);
-            std::thread::sleep(Duration::from_millis(300));
-            assert!(capture().contains("press y"), "{}", capture());
+            assert!(shows(&capture, "press y"), "{}", capture());
             tmux(&["send-keys", "-t", &session, "y"]);
             probe.wait_status("out of the hold", Duration::from_secs(10), |s| {
                 s.mode != DaemonMode::Hold as u32
@@ -220,8 +236,7 @@ fn the_live_monitor_draws_and_commands_in_tmux_at_160x50_and_80x24() {
             // One key e-stops.
             tmux(&["send-keys", "-t", &session, "e"]);
             wait_mode(&mut probe, DaemonMode::EStop);
-            std::thread::sleep(Duration::from_millis(300));
-            assert!(capture().contains("e-stop: accepted"), "{}", capture());
+            assert!(shows(&capture, "e-stop: accepted"), "{}", capture());
         }
         tmux(&["send-keys", "-t", &session, "q"]);
         let mut gone = false;
