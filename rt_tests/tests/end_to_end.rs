@@ -499,6 +499,9 @@ fn an_operator_hold_refuses_moves_until_resume() {
 
 #[test]
 fn the_real_daemon_loop_allocates_nothing_over_ten_thousand_cycles() {
+    // A 1 kHz stack with 50 ms staleness: not beside another whole stack
+    // of this file on a 2-core host (a stall made its move stale).
+    let _one = one_stack();
     let prefix = unique_prefix("alloc");
     let cfg = config_file(&prefix, RELAXED_STALE_CYCLES);
     let _daemon = start_daemon(
@@ -871,6 +874,7 @@ fn the_locked_camera_sends_each_frame_just_before_the_task_cycle_that_takes_it()
 /// recording of it onto another prefix (no daemon there).
 #[test]
 fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
+    let _one = one_stack();
     let prefix = unique_prefix("bus_cli");
     let (daemon, servo) = relaxed_stack(&prefix);
     let mut probe = Probe::new(&prefix);
