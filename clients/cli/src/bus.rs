@@ -174,6 +174,41 @@ fn subscribe(
     }
 }
 
+/// What `echo` and `hz` read: one service, subscribed, and when to stop.
+struct Stream {
+    service: Service,
+    duration: Option<Duration>,
+    stop: &'static std::sync::atomic::AtomicBool,
+    sub: Subscription,
+    // The subscription's node, declared after it: dropped after it.
+    _node: Node<ipc::Service>,
+}
+
+impl Stream {
+    fn open(
+        config: &iceoryx2::config::Config,
+        name: &str,
+        wait_s: f64,
+        duration_s: Option<f64>,
+    ) -> Result<Self, AnyError> {
+        let service = one_service(name)?;
+        let wait = check_s("--wait-s", wait_s, 0.0, 3600.0)?;
+        let duration = duration_s
+            .map(|d| check_s("--duration-s", d, 0.0, 1e6))
+            .transpose()?;
+        let stop = rt::install_stop_signals()?;
+        let node = node(config)?;
+        let sub = subscribe(service, &node, config, wait)?;
+        Ok(Self {
+            service,
+            duration,
+            stop,
+            _node: node,
+            sub,
+        })
+    }
+}
+
 struct Listed {
     name: String,
     pattern: &'static str,
@@ -350,15 +385,8 @@ fn text_lines(prefix: &str, v: &Value, out: &mut Vec<String>) {
 }
 
 fn echo(config: &iceoryx2::config::Config, a: &EchoArgs) -> Result<ExitCode, AnyError> {
-    let service = one_service(&a.service)?;
-    let wait = check_s("--wait-s", a.wait_s, 0.0, 3600.0)?;
-    let duration = a
-        .duration_s
-        .map(|d| check_s("--duration-s", d, 0.0, 1e6))
-        .transpose()?;
-    let stop = rt::install_stop_signals()?;
-    let node = node(config)?;
-    let sub = subscribe(service, &node, config, wait)?;
+    let st = Stream::open(config, &a.service, a.wait_s, a.duration_s)?;
+    let (service, duration, stop, sub) = (st.service, st.duration, st.stop, &st.sub);
     let t0 = Instant::now();
     let mut printed = 0u64;
     let mut lines = Vec::new();
@@ -441,16 +469,9 @@ impl Window {
 }
 
 fn hz(config: &iceoryx2::config::Config, a: &HzArgs) -> Result<ExitCode, AnyError> {
-    let service = one_service(&a.service)?;
     let window = check_s("--window-s", a.window_s, 0.1, 3600.0)?;
-    let wait = check_s("--wait-s", a.wait_s, 0.0, 3600.0)?;
-    let duration = a
-        .duration_s
-        .map(|d| check_s("--duration-s", d, 0.0, 1e6))
-        .transpose()?;
-    let stop = rt::install_stop_signals()?;
-    let node = node(config)?;
-    let sub = subscribe(service, &node, config, wait)?;
+    let st = Stream::open(config, &a.service, a.wait_s, a.duration_s)?;
+    let (service, duration, stop, sub) = (st.service, st.duration, st.stop, &st.sub);
     let _ = sub.drain(|_| {});
     let t0 = Instant::now();
     let mut total = Window::default();
