@@ -782,8 +782,22 @@ fn a_client_that_attaches_late_receives_the_limits_the_daemon_enforces() {
     assert_eq!(r.detail_index, 2);
 }
 
+/// How the camera's frames sit on the task grid, from a test subscriber.
+struct CameraPhase {
+    /// Frames a task cycle took.
+    matched: usize,
+    /// Of those, frames the cycle took at most 2.5 ms after their send.
+    just_in_time: usize,
+    /// Mean resultant length of the phases below: 1 when every frame sits
+    /// at the same place on the 20 ms grid, near 0 when spread evenly.
+    phase_concentration: f64,
+    /// Circular mean of (taking cycle's wake - camera's wake) mod the task
+    /// period, ms.
+    mean_phase_ms: f64,
+}
+
 /// Frames seen by a test subscriber and the task cycles that took them.
-fn camera_phase(prefix: &str, world_args: &[&str]) -> (usize, usize) {
+fn camera_phase(prefix: &str, world_args: &[&str]) -> CameraPhase {
     use iceoryx2::prelude::*;
     use shm_schemas::services;
     let _one = one_stack();
@@ -810,11 +824,13 @@ fn camera_phase(prefix: &str, world_args: &[&str]) -> (usize, usize) {
     std::thread::sleep(Duration::from_secs(1));
     while let Ok(Some(_)) = frames.receive() {}
     while let Ok(Some(_)) = cycles.receive() {}
+    // (seq, camera's wake, sent)
     let (mut published, mut taken) = (Vec::new(), Vec::new());
     let t0 = std::time::Instant::now();
     while t0.elapsed() < Duration::from_secs(2) {
         while let Ok(Some(f)) = frames.receive() {
-            published.push((f.user_header().seq, f.user_header().publish_ns));
+            let h = f.user_header();
+            published.push((h.seq, h.render_start_ns, h.publish_ns));
         }
         while let Ok(Some(c)) = cycles.receive() {
             if c.frame_count > 0 {
@@ -826,47 +842,83 @@ fn camera_phase(prefix: &str, world_args: &[&str]) -> (usize, usize) {
     let _ = world.terminate(Duration::from_secs(3));
     let _ = servo.terminate(Duration::from_secs(3));
     let _ = daemon.terminate(Duration::from_secs(3));
-    // A frame is "just in time" when the task cycle that took it woke at
-    // most 2.5 ms (the lead of 2 ms and a little) after it was sent.
-    let mut just_in_time = 0;
-    let mut matched = 0;
-    for (seq, sent) in &published {
+    const TASK_PERIOD_NS: f64 = 20e6;
+    let (mut matched, mut just_in_time) = (0, 0);
+    let (mut sum_cos, mut sum_sin) = (0.0, 0.0);
+    for (seq, woke_camera, sent) in &published {
         if let Some((_, _, woke)) = taken.iter().find(|(a, b, _)| a <= seq && seq <= b) {
             matched += 1;
             if *woke >= *sent && woke - sent <= 2_500_000 {
                 just_in_time += 1;
             }
+            // Where the camera woke on the task grid. A render that ends
+            // after its cycle's wake lands a period later, at the same
+            // phase: the lock, not the render's speed, sets this.
+            let offset_ns = *woke as f64 - *woke_camera as f64;
+            let angle = std::f64::consts::TAU * offset_ns / TASK_PERIOD_NS;
+            sum_cos += angle.cos();
+            sum_sin += angle.sin();
         }
     }
+    let n = matched.max(1) as f64;
+    let phase = CameraPhase {
+        matched,
+        just_in_time,
+        phase_concentration: (sum_cos * sum_cos + sum_sin * sum_sin).sqrt() / n,
+        mean_phase_ms: sum_sin.atan2(sum_cos).rem_euclid(std::f64::consts::TAU)
+            / std::f64::consts::TAU
+            * TASK_PERIOD_NS
+            / 1e6,
+    };
     println!(
-        "{world_args:?}: {} frames, {matched} taken by a task cycle, {just_in_time} of them within 2.5 ms of their send",
-        published.len()
+        "{world_args:?}: {} frames, {matched} taken by a task cycle, {just_in_time} of them within 2.5 ms of their send; phase concentration {:.2} at {:.2} ms before the cycle",
+        published.len(),
+        phase.phase_concentration,
+        phase.mean_phase_ms,
     );
     assert!(published.len() >= 30, "{} frames in 2 s", published.len());
-    (matched, just_in_time)
+    assert!(matched >= 30, "{matched} frames taken in 2 s");
+    phase
 }
 
-/// `camera.sync = "task_cycle"` (the scene's default): the camera exposes
-/// 2 ms before every other task cycle, so the frames reach the task loop
-/// just before a cycle takes them; a free-running 30 Hz camera hands most
-/// of its frames over with a wait of up to a task period.
+/// `camera.sync = "task_cycle"` (the scene's default): the camera wakes
+/// 2 ms before every other task cycle, so its frames sit at one place on
+/// the task grid; a free-running 30 Hz camera's frames fall on three
+/// places spread evenly over the 20 ms period (33.3 ms mod 20 ms).
+///
+/// The assertion is on the phase (where the camera wakes), not on the
+/// latency: a loaded host delays the camera's render (normal priority)
+/// past its 2 ms lead now and then, which moves a frame to the next
+/// cycle but not off its phase. The share of frames just in time is
+/// printed, and measured in `bench e2e`.
 #[test]
-fn the_locked_camera_sends_each_frame_just_before_the_task_cycle_that_takes_it() {
-    // Loose on purpose: a loaded host delays the camera's render (normal
-    // priority) past its 2 ms lead now and then; locked, most frames are
-    // still in time, free-running at most one in three can be.
-    let (matched, in_time) = camera_phase(&unique_prefix("cam_lock"), &[]);
+fn the_locked_camera_wakes_at_one_place_on_the_task_grid_just_before_a_cycle() {
+    let locked = camera_phase(&unique_prefix("cam_lock"), &[]);
     assert!(
-        in_time * 2 >= matched,
-        "locked: only {in_time} of {matched} frames just in time"
+        locked.phase_concentration >= 0.7,
+        "locked: phase concentration {:.2}",
+        locked.phase_concentration
     );
-    let (matched_free, in_time_free) = camera_phase(
+    // The lead is 2 ms; the camera's late wakes make it less, the task
+    // thread's late wakes more.
+    assert!(
+        (0.5..=5.0).contains(&locked.mean_phase_ms),
+        "locked: the camera wakes {:.2} ms before the cycle, not about 2",
+        locked.mean_phase_ms
+    );
+    let free = camera_phase(
         &unique_prefix("cam_free"),
         &["--camera-sync", "free", "--camera-hz", "30"],
     );
     assert!(
-        in_time_free * 2 < matched_free,
-        "free-running: {in_time_free} of {matched_free} frames just in time (the lock is not what makes them so)"
+        free.phase_concentration < 0.4,
+        "free-running: phase concentration {:.2} (the lock is not what places the frames)",
+        free.phase_concentration
+    );
+    // For the log; `bench e2e` measures what the lock saves.
+    println!(
+        "just in time: locked {} of {}, free {} of {}",
+        locked.just_in_time, locked.matched, free.just_in_time, free.matched
     );
 }
 
