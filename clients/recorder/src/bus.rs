@@ -59,6 +59,9 @@ pub enum BusError {
     /// The node could not be created.
     #[error(transparent)]
     Open(#[from] OpenError),
+    /// The receive thread could not start, or ended before it reported.
+    #[error("the receive thread: {0}")]
+    Thread(String),
 }
 
 type Sub<P, H = ()> = Subscriber<ipc::Service, P, H>;
@@ -363,7 +366,7 @@ pub fn receive_loop(
                 }
                 match open(slot.service, &node) {
                     Ok(p) => {
-                        tracing::info!("recording {}", slot.service);
+                        tracing::info!("subscribed to {}", slot.service);
                         // SYNC: Relaxed: a status flag for the statistics, see
                         // `Counters::bump`.
                         counters
@@ -425,5 +428,46 @@ pub fn receive_loop(
             }
         }
         std::thread::sleep(options.poll_period);
+    }
+}
+
+/// Starts [`receive_loop`] on a thread of its own named `name`, stopped by
+/// `apprentice_daemon::rt::stop_requested`, and waits for its set-up:
+/// the thread and the services its first pass opened.
+///
+/// # Errors
+/// [`BusError`] when the thread cannot start or its set-up failed (the
+/// thread has then ended).
+pub fn spawn_receive_thread(
+    name: &str,
+    options: BusOptions,
+    tx: Sender<Received>,
+    counters: Arc<Counters>,
+) -> Result<(std::thread::JoinHandle<()>, Vec<Service>), BusError> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+    let handle = std::thread::Builder::new()
+        .name(name.to_owned())
+        .spawn(move || {
+            receive_loop(
+                options,
+                tx,
+                counters,
+                apprentice_daemon::rt::stop_requested,
+                ready_tx,
+            )
+        })
+        .map_err(|e| BusError::Thread(e.to_string()))?;
+    match ready_rx.recv() {
+        Ok(Ok(opened)) => Ok((handle, opened)),
+        Ok(Err(e)) => {
+            let _ = handle.join();
+            Err(e)
+        }
+        Err(_) => {
+            let _ = handle.join();
+            Err(BusError::Thread(
+                "it ended before reporting its set-up".into(),
+            ))
+        }
     }
 }

@@ -24,11 +24,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use apprentice_daemon::config::{ConfigError as DaemonConfigError, DEFAULT_TOML, DaemonConfig};
-use apprentice_daemon::robot::{PANDA_URDF, RobotError, RobotModel, UR5_URDF};
 use apprentice_daemon::tgp::pipeline::{EMBEDDED_TASK_TOML, TaskConfig, TaskConfigError};
 use apprentice_recorder::bus::{self, BusError, BusOptions};
 use apprentice_recorder::catalog::{self, NoMatch, Service};
-use apprentice_recorder::foxglove::{RobotInfo, RobotInfoError, SceneInfo};
+use apprentice_recorder::foxglove::{LoadRobotError, RobotInfo, SceneInfo, load_robot};
 use apprentice_recorder::meta::{self, ClockPair, MetaInputs};
 use apprentice_recorder::record::{
     AttachmentSpec, ChannelCount, Received, RecordError, Recording, RecordingOptions,
@@ -143,13 +142,7 @@ enum AppError {
     Robot {
         spec: String,
         #[source]
-        source: RobotError,
-    },
-    #[error("--robot {spec}: {source}")]
-    RobotLinks {
-        spec: String,
-        #[source]
-        source: RobotInfoError,
+        source: LoadRobotError,
     },
     #[error("{flag} {path}: {source}")]
     Read {
@@ -191,6 +184,10 @@ impl From<BusError> for AppError {
     fn from(e: BusError) -> Self {
         match e {
             BusError::Open(o) => AppError::Bus(o),
+            BusError::Thread(reason) => AppError::Thread {
+                what: "receive",
+                reason,
+            },
         }
     }
 }
@@ -245,32 +242,16 @@ fn default_output() -> PathBuf {
 }
 
 fn robot(spec: &str) -> Result<(RobotInfo, AttachmentSpec), AppError> {
-    let model = RobotModel::load(spec).map_err(|source| AppError::Robot {
-        spec: spec.to_owned(),
-        source,
-    })?;
-    let (name, urdf) = match spec {
-        "panda" => ("panda.urdf".to_owned(), PANDA_URDF.to_owned()),
-        "ur5" => ("ur5.urdf".to_owned(), UR5_URDF.to_owned()),
-        path => {
-            let p = std::path::Path::new(path);
-            let name = p
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "robot.urdf".to_owned());
-            (name, read("--robot", p)?)
-        }
-    };
-    let info = RobotInfo::new(model, &urdf).map_err(|source| AppError::RobotLinks {
+    let files = load_robot(spec).map_err(|source| AppError::Robot {
         spec: spec.to_owned(),
         source,
     })?;
     Ok((
-        info,
+        files.info,
         AttachmentSpec {
-            name,
+            name: files.urdf_name,
             media_type: "application/xml".to_owned(),
-            data: urdf.into_bytes(),
+            data: files.urdf.into_bytes(),
         },
     ))
 }
@@ -423,7 +404,6 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
             what: "writer",
             reason: e.to_string(),
         })?;
-    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
     let bus_options = BusOptions {
         config,
         services: services.clone(),
@@ -431,41 +411,16 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         create: args.create_services,
         poll_period: Duration::from_millis(1),
     };
-    let receiver = {
-        let counters = counters.clone();
-        std::thread::Builder::new()
-            .name("recorder-receive".into())
-            .spawn(move || {
-                bus::receive_loop(
-                    bus_options,
-                    tx,
-                    counters,
-                    apprentice_daemon::rt::stop_requested,
-                    ready_tx,
-                )
-            })
-            .map_err(|e| AppError::Thread {
-                what: "receive",
-                reason: e.to_string(),
-            })?
-    };
-    let setup = match ready_rx.recv() {
-        Ok(r) => r.map_err(AppError::from),
-        Err(_) => Err(AppError::Thread {
-            what: "receive",
-            reason: "it ended before reporting its set-up".into(),
-        }),
-    };
-    let opened = match setup {
-        Ok(o) => o,
-        Err(e) => {
-            apprentice_daemon::rt::request_stop();
-            let _ = receiver.join();
-            let _ = writer.join();
-            let _ = std::fs::remove_file(&path);
-            return Err(e);
-        }
-    };
+    let (receiver, opened) =
+        match bus::spawn_receive_thread("recorder-receive", bus_options, tx, counters.clone()) {
+            Ok(r) => r,
+            Err(e) => {
+                apprentice_daemon::rt::request_stop();
+                let _ = writer.join();
+                let _ = std::fs::remove_file(&path);
+                return Err(e.into());
+            }
+        };
     if let Some(ready) = &args.ready_file {
         // Written after the first pass over the bus: whoever waits for this
         // file knows every service that existed is recorded from now on.

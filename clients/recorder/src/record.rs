@@ -171,6 +171,63 @@ impl Sample {
     }
 }
 
+/// The Foxglove views of one sample (the recorder's and the live viewer's
+/// one conversion): none for the services that have only an exact channel;
+/// a camera frame's image view only when `camera_image`.
+///
+/// # Errors
+/// [`ViewError`] for a sample that cannot be shown.
+pub fn views_of(
+    s: &Sample,
+    robot: &RobotInfo,
+    scene: &SceneInfo,
+    camera_image: bool,
+) -> Result<Vec<(View, Value)>, ViewError> {
+    match s {
+        Sample::JointState(v) => {
+            let joints = foxglove::measured_joints(v, robot)?;
+            let (pose, tf) = foxglove::fk_views(v, robot)?;
+            Ok(vec![
+                (View::MeasuredJoints, joints),
+                (View::FlangePose, pose),
+                (View::Transforms, tf),
+            ])
+        }
+        Sample::JointCommand(v) => {
+            foxglove::commanded_joints(v, robot).map(|j| vec![(View::CommandedJoints, j)])
+        }
+        Sample::TaskSetpoint(v) => {
+            foxglove::setpoint_pose(v, robot).map(|p| vec![(View::SetpointPose, p)])
+        }
+        Sample::ObstacleTracks(_) | Sample::Status(_) => Ok(vec![]),
+        Sample::Camera { header, pixels } => {
+            foxglove::camera_views(header, pixels, robot).map(|(image, calibration, tf)| {
+                let mut v = vec![(View::Calibration, calibration), (View::Transforms, tf)];
+                if camera_image {
+                    v.insert(0, (View::Image, image));
+                }
+                v
+            })
+        }
+        Sample::WorldTruth(v) => foxglove::scene(v, scene, robot).map(|sc| vec![(View::Scene, sc)]),
+        Sample::TaskModel(v) => {
+            foxglove::nominal_path(v, robot).map(|p| vec![(View::NominalPath, p)])
+        }
+        Sample::PosePath(v) => foxglove::pose_path(v, robot)
+            .map(|(poses, scene)| vec![(View::PathPoses, poses), (View::PathScene, scene)]),
+        Sample::GraspTrial(_)
+        | Sample::DemoRequest(_)
+        | Sample::TraceIk(_)
+        | Sample::TraceTask(_) => Ok(vec![]),
+        Sample::GraspOutcome(v) => {
+            foxglove::grasp_outcome(v).map(|o| vec![(View::GraspOutcome, o)])
+        }
+        Sample::GraspDemonstration(v) => {
+            foxglove::demonstration_scene(v, robot).map(|sc| vec![(View::DemonstrationScene, sc)])
+        }
+    }
+}
+
 /// A sample and when the recorder received it.
 #[derive(Debug, Clone)]
 pub struct Received {
@@ -579,55 +636,14 @@ impl<W: Write + Seek> Recording<W> {
             }
         }
         Counters::bump(&self.counters.of(service).written, 1);
-        let views: Result<Vec<(View, Value)>, ViewError> = match s {
-            Sample::JointState(v) => (|| {
-                let joints = foxglove::measured_joints(v, &self.robot)?;
-                let (pose, tf) = foxglove::fk_views(v, &self.robot)?;
-                Ok(vec![
-                    (View::MeasuredJoints, joints),
-                    (View::FlangePose, pose),
-                    (View::Transforms, tf),
-                ])
-            })(),
-            Sample::JointCommand(v) => {
-                foxglove::commanded_joints(v, &self.robot).map(|j| vec![(View::CommandedJoints, j)])
-            }
-            Sample::TaskSetpoint(v) => {
-                foxglove::setpoint_pose(v, &self.robot).map(|p| vec![(View::SetpointPose, p)])
-            }
-            Sample::ObstacleTracks(_) | Sample::Status(_) => Ok(vec![]),
-            Sample::Camera { header, pixels } => {
-                let every = u64::from(self.camera_view_every);
-                let image_too = every > 0 && self.camera_frames.is_multiple_of(every);
-                self.camera_frames += 1;
-                foxglove::camera_views(header, pixels, &self.robot).map(
-                    |(image, calibration, tf)| {
-                        let mut v = vec![(View::Calibration, calibration), (View::Transforms, tf)];
-                        if image_too {
-                            v.insert(0, (View::Image, image));
-                        }
-                        v
-                    },
-                )
-            }
-            Sample::WorldTruth(v) => {
-                foxglove::scene(v, &self.scene, &self.robot).map(|sc| vec![(View::Scene, sc)])
-            }
-            Sample::TaskModel(v) => {
-                foxglove::nominal_path(v, &self.robot).map(|p| vec![(View::NominalPath, p)])
-            }
-            Sample::PosePath(v) => foxglove::pose_path(v, &self.robot)
-                .map(|(poses, scene)| vec![(View::PathPoses, poses), (View::PathScene, scene)]),
-            Sample::GraspTrial(_)
-            | Sample::DemoRequest(_)
-            | Sample::TraceIk(_)
-            | Sample::TraceTask(_) => Ok(vec![]),
-            Sample::GraspOutcome(v) => {
-                foxglove::grasp_outcome(v).map(|o| vec![(View::GraspOutcome, o)])
-            }
-            Sample::GraspDemonstration(v) => foxglove::demonstration_scene(v, &self.robot)
-                .map(|sc| vec![(View::DemonstrationScene, sc)]),
-        };
+        let every = u64::from(self.camera_view_every);
+        let image_too = matches!(s, Sample::Camera { .. })
+            && every > 0
+            && self.camera_frames.is_multiple_of(every);
+        if matches!(s, Sample::Camera { .. }) {
+            self.camera_frames += 1;
+        }
+        let views = views_of(s, &self.robot, &self.scene, image_too);
         match views {
             Ok(vs) => {
                 for (view, value) in &vs {

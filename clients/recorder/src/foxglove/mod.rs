@@ -18,7 +18,9 @@
 //! optical frame is [`CAMERA_FRAME`] (OpenCV convention, as Foxglove
 //! expects).
 
-use apprentice_daemon::robot::{JointKind, JointVector, RobotModel, pose_to_arrays};
+use apprentice_daemon::robot::{
+    JointKind, JointVector, PANDA_URDF, RobotError, RobotModel, UR5_URDF, pose_to_arrays,
+};
 use apprentice_sim_world::config::{ObjectShape, WorldConfig};
 use base64::Engine;
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
@@ -260,6 +262,68 @@ impl RobotInfo {
         }
         out
     }
+}
+
+/// A robot model with the URDF text it came from.
+#[derive(Debug)]
+pub struct RobotFiles {
+    /// The model and its link names.
+    pub info: RobotInfo,
+    /// A file name for the URDF (`panda.urdf`, or the given file's name).
+    pub urdf_name: String,
+    /// The URDF text.
+    pub urdf: String,
+}
+
+/// Why [`load_robot`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadRobotError {
+    /// The model does not load.
+    #[error(transparent)]
+    Model(#[from] RobotError),
+    /// The URDF file cannot be read.
+    #[error("cannot read the URDF {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The URDF's links do not match the model.
+    #[error(transparent)]
+    Links(#[from] RobotInfoError),
+}
+
+/// The robot of a `--robot` argument: `panda`, `ur5` (the embedded URDFs)
+/// or a URDF path.
+///
+/// # Errors
+/// [`LoadRobotError`] naming what failed.
+pub fn load_robot(spec: &str) -> Result<RobotFiles, LoadRobotError> {
+    let model = RobotModel::load(spec)?;
+    let (urdf_name, urdf) = match spec {
+        "panda" => ("panda.urdf".to_owned(), PANDA_URDF.to_owned()),
+        "ur5" => ("ur5.urdf".to_owned(), UR5_URDF.to_owned()),
+        path => {
+            let p = std::path::Path::new(path);
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "robot.urdf".to_owned());
+            let text = std::fs::read_to_string(p).map_err(|source| LoadRobotError::Read {
+                path: path.to_owned(),
+                source,
+            })?;
+            (name, text)
+        }
+    };
+    let info = RobotInfo::new(model, &urdf)?;
+    Ok(RobotFiles {
+        info,
+        urdf_name,
+        urdf,
+    })
 }
 
 fn transform_json(stamp_ns: u64, parent: &str, child: &str, t: &Isometry3<f64>) -> Value {
