@@ -107,6 +107,10 @@ enum Cmd {
     /// Republish a recording's samples on the bus with their original
     /// timing (onto a bus where their producers do not run).
     Replay(record::ReplayArgs),
+    /// Serve the bus live to Foxglove (WebSocket, ws://127.0.0.1:8765:
+    /// "Open connection"): the recording's views, live; a low-priority
+    /// process of its own.
+    View(record::ViewArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -704,6 +708,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
             reach_table::run(&up_options(prefix, &a.up, true), &a.options())
         }
         Cmd::Record(a) => record::record(prefix, &a),
+        Cmd::View(a) => record::view(prefix, &a),
         Cmd::Replay(a) => record::replay(prefix, &a),
         Cmd::Learn(LearnCmd::Lift(a)) => lift::learn(&lift::LearnLiftOptions {
             exploration: a.lift.exploration.as_deref(),

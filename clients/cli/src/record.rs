@@ -83,6 +83,27 @@ pub struct ReplayArgs {
     json: bool,
 }
 
+/// `apprentice view`.
+#[derive(Debug, Args)]
+pub struct ViewArgs {
+    /// Address to listen on (default 127.0.0.1: this host only; the
+    /// protocol has no authentication).
+    #[arg(long)]
+    host: Option<String>,
+    /// TCP port (default 8765, Foxglove's; 0: any free port).
+    #[arg(long)]
+    port: Option<u16>,
+    /// Services to serve (as `record --services`). Default: all.
+    #[arg(long, num_args = 1.., value_name = "PATTERN")]
+    services: Vec<String>,
+    /// Send every N-th camera image (0: none).
+    #[arg(long, value_name = "N")]
+    camera_every: Option<u32>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S", value_parser = apprentice_daemon::numeric::timeout_s)]
+    duration: Option<f64>,
+}
+
 /// Makes a child get SIGTERM when this process dies.
 fn die_with_parent(cmd: &mut Command) {
     use std::os::unix::process::CommandExt;
@@ -157,6 +178,30 @@ pub fn record(prefix: Option<&str>, a: &RecordArgs) -> Result<ExitCode, AnyError
         cmd.arg("--json");
     }
     foreground("apprentice-recorder", cmd)
+}
+
+/// `apprentice view`: runs `apprentice-view` (the Foxglove WebSocket
+/// server) on the bus prefix until Ctrl-C or `--duration`.
+pub fn view(prefix: Option<&str>, a: &ViewArgs) -> Result<ExitCode, AnyError> {
+    let bin = sibling_binary("apprentice-view")?;
+    let mut cmd = Command::new(bin);
+    prefix_args(&mut cmd, prefix);
+    if let Some(h) = &a.host {
+        cmd.arg("--host").arg(h);
+    }
+    if let Some(p) = a.port {
+        cmd.arg("--port").arg(p.to_string());
+    }
+    if !a.services.is_empty() {
+        cmd.arg("--services").args(&a.services);
+    }
+    if let Some(n) = a.camera_every {
+        cmd.arg("--camera-every").arg(n.to_string());
+    }
+    if let Some(d) = a.duration {
+        cmd.arg("--duration").arg(d.to_string());
+    }
+    foreground("apprentice-view", cmd)
 }
 
 /// `apprentice replay`: runs `apprentice-replay` on the bus prefix.
