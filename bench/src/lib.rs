@@ -21,6 +21,8 @@
 
 use std::ffi::CStr;
 
+pub mod procs;
+
 use apprentice_daemon::rt::RtConfig;
 use hdrhistogram::Histogram;
 use serde_json::{Map, Value, json};

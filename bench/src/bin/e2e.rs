@@ -29,19 +29,16 @@
 //! Frames whose measurement never reached a command (superseded within one
 //! task cycle, or no obstacle tracked) have no e2e sample.
 //!
-//! Children get SIGTERM when the bench's main thread dies
-//! (`PR_SET_PDEATHSIG`), are stopped with SIGTERM (SIGKILL after 3 s) and
-//! reaped on every exit path (end, error, panic, Ctrl-C); their stderr goes
-//! to log files that are removed after a clean run and named otherwise.
+//! The children are started and reaped by [`apprentice_bench::procs`].
 
-use std::fs::File;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use apprentice_bench::{BenchError, Figures, Out, SampleStats, fail, goal, ratio, setup_rt_thread};
+use apprentice_bench::{
+    BenchError, Figures, Out, SampleStats, fail, goal, procs, ratio, setup_rt_thread,
+};
 use apprentice_daemon::rt::{self, monotonic_ns};
 use clap::Parser;
 use iceoryx2::port::client::Client;
@@ -133,193 +130,8 @@ fn main() {
 
 /// Finds the three binaries; one error naming every missing one.
 fn binaries(args: &Args) -> Result<[PathBuf; 3], BenchError> {
-    let dir = match &args.bin_dir {
-        Some(d) => d.clone(),
-        None => std::env::current_exe()
-            .map_err(|e| fail("locating this executable", e))?
-            .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_else(|| PathBuf::from(".")),
-    };
-    let paths = [DAEMON, SERVO, WORLD].map(|n| dir.join(n));
-    let missing: Vec<&str> = [DAEMON, SERVO, WORLD]
-        .into_iter()
-        .zip(&paths)
-        .filter(|(_, p)| !p.is_file())
-        .map(|(n, _)| n)
-        .collect();
-    if !missing.is_empty() {
-        return Err(BenchError(format!(
-            "{} not found in {} (the bench starts the release binaries); build them with `{BUILD_HINT}`{}",
-            missing.join(", "),
-            dir.display(),
-            if args.bin_dir.is_none() {
-                " or pass --bin-dir"
-            } else {
-                ""
-            }
-        )));
-    }
-    Ok(paths)
-}
-
-/// A warning when a binary is older than this bench (built before a schema
-/// change, it would refuse the bench's services).
-fn staleness_note(paths: &[PathBuf]) -> Option<String> {
-    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    let me = std::env::current_exe().ok().and_then(|p| modified(&p))?;
-    let old: Vec<String> = paths
-        .iter()
-        .filter(|p| modified(p).is_some_and(|t| t < me))
-        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-        .collect();
-    (!old.is_empty()).then(|| {
-        format!(
-            "{} older than this bench; if they predate a schema change they refuse its services: `{BUILD_HINT}`",
-            old.join(", ")
-        )
-    })
-}
-
-struct ChildProc {
-    name: &'static str,
-    child: Child,
-    log: PathBuf,
-}
-
-/// The started processes: stopped and reaped on drop, whatever happened.
-struct Children {
-    procs: Vec<ChildProc>,
-    prefix: String,
-}
-
-impl Children {
-    fn new(prefix: &str) -> Self {
-        Self {
-            procs: Vec::new(),
-            prefix: prefix.to_owned(),
-        }
-    }
-
-    /// Starts `path` with `args`; its stderr and stdout go to a log file.
-    fn spawn(
-        &mut self,
-        name: &'static str,
-        path: &Path,
-        args: &[String],
-    ) -> Result<(), BenchError> {
-        use std::os::unix::process::CommandExt;
-        let log = std::env::temp_dir().join(format!("{}{name}.log", self.prefix));
-        let file =
-            File::create(&log).map_err(|e| fail(&format!("creating {}", log.display()), e))?;
-        let file2 = file
-            .try_clone()
-            .map_err(|e| fail(&format!("duplicating {}", log.display()), e))?;
-        let mut cmd = Command::new(path);
-        cmd.args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::from(file2))
-            .stderr(Stdio::from(file));
-        // SAFETY: prctl is async-signal-safe; nothing else runs in the hook.
-        // The signal fires when the spawning thread (this main thread, which
-        // lives until the end) dies.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
-        let child = cmd
-            .spawn()
-            .map_err(|e| fail(&format!("starting {}", path.display()), e))?;
-        self.procs.push(ChildProc { name, child, log });
-        Ok(())
-    }
-
-    /// An error naming the first child that exited, with its log's tail.
-    fn check_alive(&mut self) -> Result<(), BenchError> {
-        for p in &mut self.procs {
-            if let Ok(Some(status)) = p.child.try_wait() {
-                return Err(BenchError(format!(
-                    "{} exited unexpectedly ({status}); its log ({}) ends with:\n{}",
-                    p.name,
-                    p.log.display(),
-                    log_tail(&p.log, 12)
-                )));
-            }
-        }
-        Ok(())
-    }
-
-    /// SIGTERM (servo and world first, the daemon last), SIGKILL after 3 s;
-    /// returns how each ended.
-    fn stop(&mut self) -> Vec<(&'static str, Option<ExitStatus>)> {
-        for p in self.procs.iter_mut().rev() {
-            if let Ok(None) = p.child.try_wait() {
-                // SAFETY: kill(2) on our own, not yet reaped child.
-                unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
-            }
-        }
-        let deadline = Instant::now() + Duration::from_secs(3);
-        let mut out = Vec::new();
-        for mut p in self.procs.drain(..).rev() {
-            let status = loop {
-                match p.child.try_wait() {
-                    Ok(Some(s)) => break Some(s),
-                    Ok(None) if Instant::now() < deadline => {
-                        std::thread::sleep(Duration::from_millis(10))
-                    }
-                    _ => {
-                        let _ = p.child.kill();
-                        break p.child.wait().ok();
-                    }
-                }
-            };
-            if status.is_some_and(|s| s.success()) {
-                let _ = std::fs::remove_file(&p.log);
-            } else {
-                eprintln!(
-                    "e2e: {} ended with {:?}; its log is {}",
-                    p.name,
-                    status,
-                    p.log.display()
-                );
-            }
-            out.push((p.name, status));
-        }
-        out
-    }
-}
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        if !self.procs.is_empty() {
-            self.stop();
-        }
-    }
-}
-
-/// Removes a temporary file on every exit path.
-struct RemoveOnDrop(PathBuf);
-
-impl Drop for RemoveOnDrop {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
-}
-
-fn log_tail(path: &Path, lines: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let all: Vec<&str> = text.lines().collect();
-    let tail = &all[all.len().saturating_sub(lines)..];
-    if tail.is_empty() {
-        "  (empty)".into()
-    } else {
-        tail.iter()
-            .map(|l| format!("  {l}"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    }
+    let found = procs::find_binaries(args.bin_dir.as_deref(), &[DAEMON, SERVO, WORLD], BUILD_HINT)?;
+    Ok([found[0].clone(), found[1].clone(), found[2].clone()])
 }
 
 // ---------------------------------------------------------------------------
@@ -594,7 +406,7 @@ struct TaskTally {
 fn drive_tasks(
     args: &Args,
     view: &mut DaemonView,
-    children: &mut Children,
+    children: &mut procs::Children,
     flags: &Flags,
     stop_signal: &AtomicBool,
     out: &Out,
@@ -708,28 +520,10 @@ fn run(args: &Args) -> Result<(), BenchError> {
         flags.stop.store(true, Ordering::Relaxed);
     };
 
-    let mut children = Children::new(&prefix);
+    let mut children = procs::Children::new("e2e", &prefix);
     let p = |s: &str| s.to_owned();
-    let daemon_config = std::env::temp_dir().join(format!("{prefix}daemon.toml"));
-    let default_stale = "stale_cycles = 3";
-    if !apprentice_daemon::config::DEFAULT_TOML.contains(default_stale) {
-        return Err(BenchError(format!(
-            "the embedded daemon config no longer contains `{default_stale}`; update the bench"
-        )));
-    }
-    // A staleness beyond a watched drive's needs the explicit opt-in (the
-    // daemon then flags its status SIMULATION_RELAXED).
-    std::fs::write(
-        &daemon_config,
-        apprentice_daemon::config::DEFAULT_TOML
-            .replace(
-                default_stale,
-                &format!("stale_cycles = {}", args.stale_cycles),
-            )
-            .replace("relaxed = false", "relaxed = true"),
-    )
-    .map_err(|e| fail(&format!("writing {}", daemon_config.display()), e))?;
-    let _config_file = RemoveOnDrop(daemon_config.clone());
+    let config_file = procs::relaxed_daemon_config(&prefix, args.stale_cycles)?;
+    let daemon_config = config_file.0.clone();
     let mut servo_args = vec![p("--bus-prefix"), prefix.clone()];
     let mut daemon_args = servo_args.clone();
     daemon_args.extend([p("--config"), daemon_config.display().to_string()]);
@@ -769,12 +563,12 @@ fn run(args: &Args) -> Result<(), BenchError> {
         // Ready: a status past Starting, and camera frames arriving.
         let t0 = Instant::now();
         loop {
-            children
-                .check_alive()
-                .map_err(|e| match staleness_note(&paths) {
+            children.check_alive().map_err(|e| {
+                match procs::staleness_note(&paths, BUILD_HINT) {
                     Some(note) => BenchError(format!("{e}\nnote: {note}")),
                     None => e,
-                })?;
+                }
+            })?;
             let ready = view.poll().is_some_and(|s| {
                 DaemonMode::from_u32(s.mode).is_some_and(|m| m != DaemonMode::Starting)
             });
@@ -787,7 +581,8 @@ fn run(args: &Args) -> Result<(), BenchError> {
                     "the stack did not come up within 20 s (daemon status: {}, camera frames: {}){}",
                     if ready { "ready" } else { "none or starting" },
                     flags.frames.load(Ordering::Relaxed),
-                    staleness_note(&paths).map_or(String::new(), |n| format!("; {n}"))
+                    procs::staleness_note(&paths, BUILD_HINT)
+                        .map_or(String::new(), |n| format!("; {n}"))
                 )));
             }
             // SYNC: Relaxed, see `command_receiver`.
