@@ -78,11 +78,14 @@ pub enum View {
     GraspOutcome,
     /// `foxglove.SceneUpdate` of a demonstrated grasp (the hand's line strip).
     DemonstrationScene,
+    /// `foxglove.SceneUpdate` of the task loop's obstacle estimates: each
+    /// track, its uncertainty and its constant-velocity prediction.
+    TrackScene,
 }
 
 impl View {
     /// Every view, in channel order.
-    pub const ALL: [View; 13] = [
+    pub const ALL: [View; 14] = [
         View::MeasuredJoints,
         View::FlangePose,
         View::Transforms,
@@ -96,6 +99,7 @@ impl View {
         View::PathScene,
         View::GraspOutcome,
         View::DemonstrationScene,
+        View::TrackScene,
     ];
 
     /// The MCAP topic.
@@ -114,6 +118,7 @@ impl View {
             Self::PathScene => "/apprentice/motion/path/scene",
             Self::GraspOutcome => "/apprentice/grasp/outcome/view",
             Self::DemonstrationScene => "/apprentice/grasp/demonstration/scene",
+            Self::TrackScene => "/apprentice/obstacle_tracks/scene",
         }
     }
 
@@ -125,9 +130,11 @@ impl View {
             Self::Transforms => "foxglove.FrameTransforms",
             Self::Image => "foxglove.RawImage",
             Self::Calibration => "foxglove.CameraCalibration",
-            Self::Scene | Self::NominalPath | Self::PathScene | Self::DemonstrationScene => {
-                "foxglove.SceneUpdate"
-            }
+            Self::Scene
+            | Self::NominalPath
+            | Self::PathScene
+            | Self::DemonstrationScene
+            | Self::TrackScene => "foxglove.SceneUpdate",
             Self::PathPoses => "foxglove.PosesInFrame",
             Self::GraspOutcome => "apprentice.GraspOutcome",
         }
@@ -213,7 +220,8 @@ impl Service {
             Self::JointState => &[View::MeasuredJoints, View::FlangePose, View::Transforms],
             Self::JointCommand => &[View::CommandedJoints],
             Self::TaskSetpoint => &[View::SetpointPose],
-            Self::ObstacleTracks | Self::Status => &[],
+            Self::ObstacleTracks => &[View::TrackScene],
+            Self::Status => &[],
             // The camera also adds its pose to `/tf`.
             Self::CameraTop => &[View::Image, View::Calibration],
             Self::WorldTruth => &[View::Scene],

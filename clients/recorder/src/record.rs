@@ -199,7 +199,10 @@ pub fn views_of(
         Sample::TaskSetpoint(v) => {
             foxglove::setpoint_pose(v, robot).map(|p| vec![(View::SetpointPose, p)])
         }
-        Sample::ObstacleTracks(_) | Sample::Status(_) => Ok(vec![]),
+        Sample::ObstacleTracks(v) => {
+            foxglove::track_scene(v, scene, robot).map(|sc| vec![(View::TrackScene, sc)])
+        }
+        Sample::Status(_) => Ok(vec![]),
         Sample::Camera { header, pixels } => {
             foxglove::camera_views(header, pixels, robot).map(|(image, calibration, tf)| {
                 let mut v = vec![(View::Calibration, calibration), (View::Transforms, tf)];

@@ -7,11 +7,10 @@
 //! What it serves is what the recorder writes, from the same conversion
 //! ([`apprentice_recorder::record::views_of`]): the same topics, schema
 //! names and JSON, so a Foxglove layout made on a recording works live and
-//! back. On top, each service the recorder keeps only as an exact
-//! `#[repr(C)]` channel (status, obstacle tracks, the cycle traces, the
-//! grasp trial and request) is served as JSON of its fields by the
-//! `shm_schemas` names ([`FIELDS_SUFFIX`]): Foxglove's Raw Messages and
-//! Plot panels read them.
+//! back. On top, every service is served as JSON of its fields by the
+//! `shm_schemas` names ([`FIELDS_SUFFIX`]; the camera: its header), where
+//! a recording has the exact `#[repr(C)]` bytes: Foxglove's Raw Messages
+//! and Plot panels read them (the status, the traces, any raw field).
 //!
 //! [`ViewChannels`] owns one SDK channel per topic; [`ViewChannels::log`]
 //! converts a sample only when a client subscribed to one of its topics,
@@ -71,16 +70,9 @@ pub fn fields_topic(s: Service) -> String {
     format!("{}{FIELDS_SUFFIX}", s.exact_topic())
 }
 
-/// Whether the recorder writes Foxglove views for `s` (else the viewer
-/// serves its fields).
-fn has_views(s: Service) -> bool {
-    !s.views().is_empty()
-}
-
 impl ViewChannels {
     /// Channels for `services` in `ctx`: their Foxglove views (the camera
-    /// also feeds `/tf`), and a fields channel for each service without
-    /// views.
+    /// also feeds `/tf`), and each one's fields channel.
     ///
     /// # Errors
     /// [`ChannelError`] when the SDK refuses a channel.
@@ -124,18 +116,16 @@ impl ViewChannels {
                 )?;
                 views.insert(v, c);
             }
-            if !has_views(s) {
-                let (type_name, _) = exact_schema(s);
-                let schema = json!({
-                    "title": type_name,
-                    "description": format!(
-                        "Every field of {type_name} by its shm_schemas name (docs/SCHEMAS.md)"
-                    ),
-                    "type": "object",
-                });
-                let c = build(&fields_topic(s), &type_name, &schema, s.service_name())?;
-                fields.insert(s, c);
-            }
+            let (type_name, _) = exact_schema(s);
+            let schema = json!({
+                "title": type_name,
+                "description": format!(
+                    "Every field of {type_name} by its shm_schemas name (docs/SCHEMAS.md)"
+                ),
+                "type": "object",
+            });
+            let c = build(&fields_topic(s), &type_name, &schema, s.service_name())?;
+            fields.insert(s, c);
         }
         Ok(Self {
             views,

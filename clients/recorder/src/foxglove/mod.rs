@@ -28,7 +28,7 @@ use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, ENCODING_RGB8, GraspDemonstration, GraspOutcome, GraspResult, JointCommand,
     JointState, MAX_DEMO_SAMPLES, MAX_JOINTS, MAX_MODEL_POINTS, MAX_OBSTACLES, MAX_PATH_POSES,
-    PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    MAX_TRACKED_OBSTACLES, ObstacleTracks, PosePath, TaskModel, TaskSetpoint, WorldTruth,
 };
 
 mod schemas;
@@ -107,6 +107,12 @@ pub enum ViewError {
     PoseCount {
         /// The value in the sample.
         pose_count: u32,
+    },
+    /// `count` of obstacle tracks above [`MAX_TRACKED_OBSTACLES`].
+    #[error("count {count} exceeds {MAX_TRACKED_OBSTACLES} tracks")]
+    TrackCount {
+        /// The value in the sample.
+        count: u32,
     },
     /// `sample_count` of a demonstration above [`MAX_DEMO_SAMPLES`].
     #[error("sample_count {sample_count} exceeds {MAX_DEMO_SAMPLES}")]
@@ -699,6 +705,85 @@ pub fn scene(t: &WorldTruth, info: &SceneInfo, robot: &RobotInfo) -> Result<Valu
     Ok(json!({"deletions": deletions, "entities": entities}))
 }
 
+/// Look-ahead of the prediction line drawn from each track, s.
+pub const TRACK_PREDICTION_S: f64 = 1.0;
+
+/// `foxglove.SceneUpdate` of the task loop's obstacle estimates: per
+/// track, its class's cylinder at the estimate (half transparent), a wider
+/// one of radius + 2 sigma of the position (the uncertainty), and a line
+/// to where the estimated velocity takes it in [`TRACK_PREDICTION_S`].
+/// Slots beyond `count` are deleted.
+///
+/// # Errors
+/// A count above the slots or non-finite estimates.
+pub fn track_scene(
+    t: &ObstacleTracks,
+    info: &SceneInfo,
+    robot: &RobotInfo,
+) -> Result<Value, ViewError> {
+    let n = t.count as usize;
+    if n > MAX_TRACKED_OBSTACLES {
+        return Err(ViewError::TrackCount { count: t.count });
+    }
+    let frame = robot.base_frame();
+    let s = t.stamp_ns;
+    let mut entities = Vec::new();
+    let mut deletions = Vec::new();
+    for (i, tr) in t.tracks.iter().enumerate() {
+        let id = format!("track/{i}");
+        if i >= n {
+            deletions.push(json!({"timestamp": time(s), "type": 0, "id": id}));
+            continue;
+        }
+        finite("tracks.base_p_m", &tr.base_p_m)?;
+        finite("tracks.base_v_m_s", &tr.base_v_m_s)?;
+        finite(
+            "tracks.radius_m, height_m, position_sigma_m",
+            &[tr.radius_m, tr.height_m, tr.position_sigma_m],
+        )?;
+        let (name, rgb) = info
+            .classes
+            .get(tr.class_id as usize)
+            .cloned()
+            .unwrap_or_else(|| (format!("class {}", tr.class_id), [200, 200, 200]));
+        let mut e = entity(
+            s,
+            frame,
+            &id,
+            vec![
+                json!({"key": "class", "value": name}),
+                json!({"key": "track_id", "value": tr.id.to_string()}),
+                json!({"key": "position_sigma_m", "value": format!("{:.4}", tr.position_sigma_m)}),
+            ],
+        );
+        let p = tr.base_p_m;
+        let h = tr.height_m;
+        let centre = [p[0], p[1], p[2] + 0.5 * h];
+        let d = 2.0 * tr.radius_m;
+        let du = 2.0 * (tr.radius_m + 2.0 * tr.position_sigma_m.max(0.0));
+        e.insert(
+            "cylinders".into(),
+            json!([
+                cylinder(centre, [d, d, h], rgb, 0.5),
+                cylinder(centre, [du, du, h], rgb, 0.15)
+            ]),
+        );
+        let v = tr.base_v_m_s;
+        let top = p[2] + h;
+        let ahead = [
+            p[0] + v[0] * TRACK_PREDICTION_S,
+            p[1] + v[1] * TRACK_PREDICTION_S,
+            top,
+        ];
+        e.insert(
+            "lines".into(),
+            line_strip(vec![vec3([p[0], p[1], top]), vec3(ahead)], rgb),
+        );
+        entities.push(Value::Object(e));
+    }
+    Ok(json!({"deletions": deletions, "entities": entities}))
+}
+
 /// `foxglove.SceneUpdate` of a task model's nominal path (a line strip).
 ///
 /// # Errors
@@ -956,6 +1041,58 @@ mod tests {
         check(&schema(View::NominalPath), &p).unwrap();
         m.point_count = 5000;
         assert!(nominal_path(&m, &r).is_err());
+    }
+
+    #[test]
+    fn track_scene_draws_each_estimate_its_uncertainty_and_its_prediction() {
+        let r = panda();
+        let cfg = WorldConfig::default_with(&Default::default()).unwrap();
+        let info = SceneInfo::from_world(&cfg);
+        let mut t = ObstacleTracks {
+            stamp_ns: 5,
+            count: 2,
+            ..Default::default()
+        };
+        t.tracks[1] = shm_schemas::TrackedObstacle {
+            base_p_m: [0.5, -0.1, 0.02],
+            base_v_m_s: [0.2, 0.3, 0.0],
+            position_sigma_m: 0.01,
+            radius_m: 0.04,
+            height_m: 0.3,
+            id: 9,
+            class_id: 1,
+            ..Default::default()
+        };
+        let v = track_scene(&t, &info, &r).unwrap();
+        check(&schema(View::TrackScene), &v).unwrap();
+        assert_eq!(v["entities"].as_array().unwrap().len(), 2);
+        assert_eq!(
+            v["deletions"].as_array().unwrap().len(),
+            MAX_TRACKED_OBSTACLES - 2
+        );
+        let e = &v["entities"][1];
+        assert_eq!(e["id"], "track/1");
+        // The estimate (diameter 2 r) and the uncertainty (2 (r + 2 sigma)).
+        assert_eq!(e["cylinders"][0]["size"]["x"], 0.08);
+        assert!((e["cylinders"][1]["size"]["x"].as_f64().unwrap() - 0.12).abs() < 1e-12);
+        assert!(
+            (e["cylinders"][0]["pose"]["position"]["z"].as_f64().unwrap() - 0.17).abs() < 1e-12
+        );
+        // The prediction: 1 s at the estimated velocity, at the top face.
+        let end = &e["lines"][0]["points"][1];
+        assert!((end["x"].as_f64().unwrap() - 0.7).abs() < 1e-12, "{end}");
+        assert!((end["y"].as_f64().unwrap() - 0.2).abs() < 1e-12, "{end}");
+        assert!((end["z"].as_f64().unwrap() - 0.32).abs() < 1e-12, "{end}");
+        t.tracks[0].base_v_m_s[1] = f64::NAN;
+        assert!(matches!(
+            track_scene(&t, &info, &r),
+            Err(ViewError::NonFinite { .. })
+        ));
+        t.count = 33;
+        assert!(matches!(
+            track_scene(&t, &info, &r),
+            Err(ViewError::TrackCount { count: 33 })
+        ));
     }
 
     #[test]

@@ -596,9 +596,11 @@ pub fn schema(view: View) -> Value {
         View::Transforms => frame_transforms_schema(),
         View::Image => raw_image_schema(),
         View::Calibration => camera_calibration_schema(),
-        View::Scene | View::NominalPath | View::PathScene | View::DemonstrationScene => {
-            scene_update_schema()
-        }
+        View::Scene
+        | View::NominalPath
+        | View::PathScene
+        | View::DemonstrationScene
+        | View::TrackScene => scene_update_schema(),
         View::PathPoses => poses_in_frame_schema(),
         View::GraspOutcome => grasp_outcome_schema(),
     }
