@@ -13,8 +13,9 @@
 //!   well-known schema fits: `foxglove.JointStates`, `foxglove.PoseInFrame`
 //!   (flange by FK, setpoint), `foxglove.FrameTransforms` (`/tf`: the arm's
 //!   links and the camera), `foxglove.SceneUpdate` (table, object, goal,
-//!   obstacles; the task model's nominal path; a client's pose path; a
-//!   demonstrated grasp), `foxglove.PosesInFrame` (the pose path),
+//!   obstacles; the task loop's obstacle estimates with their uncertainty
+//!   and prediction; the task model's nominal path; a client's pose path;
+//!   a demonstrated grasp), `foxglove.PosesInFrame` (the pose path),
 //!   `foxglove.RawImage`, `foxglove.CameraCalibration`, and
 //!   `apprentice.GraspOutcome` (a trial's reward, for plots).
 //!
