@@ -23,13 +23,15 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use apprentice_daemon::robot::{JointVector, RobotModel};
+use apprentice_learner::plot::{tick_label, whole_label};
 use apprentice_recorder::layout::schema_layout;
 use apprentice_recorder::walk::{FileEnd, walk};
 use iceoryx2::prelude::ZeroCopySend;
 use mcap::records::Record;
 use plotters::prelude::*;
 use shm_schemas::{
-    DaemonStatus, GraspOutcome, GraspResult, JointState, MAX_JOINTS, TaskSetpoint, services,
+    DaemonStatus, GraspOutcome, GraspResult, IkCycleTrace, JointState, MAX_JOINTS, MAX_OBSTACLES,
+    TaskCycleTrace, TaskSetpoint, WorldTruth, services,
 };
 
 type AnyError = Box<dyn std::error::Error>;
@@ -178,6 +180,12 @@ unsafe impl Wire for JointState {}
 unsafe impl Wire for TaskSetpoint {}
 // SAFETY: as above.
 unsafe impl Wire for GraspOutcome {}
+// SAFETY: as above.
+unsafe impl Wire for IkCycleTrace {}
+// SAFETY: as above.
+unsafe impl Wire for TaskCycleTrace {}
+// SAFETY: as above (the obstacles are an array of such structs).
+unsafe impl Wire for WorldTruth {}
 
 fn type_name<T: Wire>() -> &'static str {
     // SAFETY: `type_name` only returns the name the derive stored.
@@ -210,6 +218,12 @@ pub struct Recording {
     pub setpoints: Vec<TaskSetpoint>,
     /// `apprentice/grasp/outcome`.
     pub outcomes: Vec<GraspOutcome>,
+    /// `apprentice/trace/ik`.
+    pub trace_ik: Vec<IkCycleTrace>,
+    /// `apprentice/trace/task`.
+    pub trace_task: Vec<TaskCycleTrace>,
+    /// `apprentice/world/truth` (the simulator's ground truth).
+    pub world: Vec<WorldTruth>,
     /// Every topic with at least one message.
     pub topics: BTreeSet<String>,
     /// Messages read (all topics).
@@ -295,6 +309,11 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, PlotError> {
         topic_of(services::TASK_SETPOINT),
         topic_of(services::GRASP_OUTCOME),
     );
+    let (trace_ik, trace_task, world) = (
+        topic_of(services::TRACE_IK),
+        topic_of(services::TRACE_TASK),
+        topic_of(services::WORLD_TRUTH),
+    );
     let mut checked = BTreeSet::new();
     let mut schemas: BTreeMap<u16, SchemaInfo> = BTreeMap::new();
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
@@ -333,6 +352,12 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, PlotError> {
                     take(&mut rec.setpoints, ch, &data, &mut checked)?;
                 } else if topic == outcomes {
                     take(&mut rec.outcomes, ch, &data, &mut checked)?;
+                } else if topic == trace_ik {
+                    take(&mut rec.trace_ik, ch, &data, &mut checked)?;
+                } else if topic == trace_task {
+                    take(&mut rec.trace_task, ch, &data, &mut checked)?;
+                } else if topic == world {
+                    take(&mut rec.world, ch, &data, &mut checked)?;
                 }
             }
             Record::Metadata(md) if md.name == "apprentice.recorder" => {
@@ -406,10 +431,92 @@ impl Percentiles {
     }
 }
 
+/// Percentiles of one figure per interval (not since start), us.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct IntervalPercentiles {
+    /// Middle of each interval from the first status, s.
+    pub t_s: Vec<f64>,
+    /// Median, us.
+    pub p50_us: Vec<f64>,
+    /// 99th percentile, us.
+    pub p99_us: Vec<f64>,
+    /// Maximum, us.
+    pub max_us: Vec<f64>,
+    /// The deadline the figure is held against, us.
+    pub deadline_us: f64,
+}
+
+impl IntervalPercentiles {
+    /// Bins `(t_s, value_us)` into intervals of `interval_s` from 0 and
+    /// takes each one's nearest-rank percentiles.
+    fn of(mut values: Vec<(f64, f64)>, interval_s: f64, deadline_us: f64) -> Self {
+        values.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut out = Self {
+            deadline_us,
+            ..Self::default()
+        };
+        let mut bin: Vec<f64> = Vec::new();
+        let mut k = 0i64;
+        let flush = |out: &mut Self, bin: &mut Vec<f64>, k: i64| {
+            if bin.is_empty() {
+                return;
+            }
+            bin.sort_by(f64::total_cmp);
+            let at = |q: f64| bin[((q * bin.len() as f64).ceil() as usize).clamp(1, bin.len()) - 1];
+            out.t_s.push((k as f64 + 0.5) * interval_s);
+            out.p50_us.push(at(0.5));
+            out.p99_us.push(at(0.99));
+            out.max_us.push(bin[bin.len() - 1]);
+            bin.clear();
+        };
+        for (t, v) in values {
+            let kt = (t / interval_s).floor() as i64;
+            if kt != k {
+                flush(&mut out, &mut bin, k);
+                k = kt;
+            }
+            bin.push(v);
+        }
+        flush(&mut out, &mut bin, k);
+        out
+    }
+}
+
+/// Length of the intervals of [`IntervalPercentiles`], s.
+pub const LATENCY_INTERVAL_S: f64 = 1.0;
+
+/// The IK thread's wake lateness of each trace stamp on its `period_ns`
+/// grid, whose phase is the earliest wake (a wake is never early): `(stamp,
+/// lateness ns)`. Lateness beyond a period aliases (a skipped cycle).
+pub fn grid_lateness_ns(stamps: &[u64], period_ns: u64) -> Vec<(u64, u64)> {
+    let Some(&first) = stamps.first() else {
+        return Vec::new();
+    };
+    let p = i128::from(period_ns.max(1));
+    let wrap = |d: i128| (d + p / 2).rem_euclid(p) - p / 2;
+    let earliest = stamps
+        .iter()
+        .map(|&s| wrap(i128::from(s) - i128::from(first)))
+        .min()
+        .unwrap_or(0);
+    let grid = i128::from(first) + earliest;
+    stamps
+        .iter()
+        .map(|&s| (s, (i128::from(s) - grid).rem_euclid(p) as u64))
+        .collect()
+}
+
 /// The daemon status' loop figures over time (the percentiles are since
-/// the daemon's start, as the status carries them).
+/// the daemon's start, as the status carries them), and per interval from
+/// the cycle traces when the recording has them.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LatencySeries {
+    /// IK wake lateness per interval (trace stamps on the IK grid);
+    /// deadline: the IK period.
+    pub ik_lateness_intervals: Option<IntervalPercentiles>,
+    /// Task step time per interval (the trace's `step_us`); deadline: the
+    /// task period.
+    pub task_step_intervals: Option<IntervalPercentiles>,
     /// Time of each status from the first, s.
     pub t_s: Vec<f64>,
     /// IK wake-up lateness.
@@ -450,6 +557,64 @@ pub fn latency_series(rec: &Recording) -> Result<LatencySeries, PlotError> {
         out.task_compute.push(&s.task_compute);
         out.ik_rate_hz.push(s.ik_rate_hz);
     }
+    let since = |stamp: u64| (stamp as f64 - t0 as f64) / 1e9;
+    let last = status.last();
+    let ik_period_ns = last.map_or(0, |s| s.ik_period_ns);
+    let ik_period_ns = if ik_period_ns > 0 {
+        ik_period_ns
+    } else {
+        // A status without it: the median spacing of consecutive cycles.
+        let mut t: Vec<&IkCycleTrace> = rec.trace_ik.iter().collect();
+        t.sort_by_key(|x| x.stamp_ns);
+        let mut d: Vec<u64> = t
+            .windows(2)
+            .filter(|w| w[1].seq == w[0].seq + 1)
+            .map(|w| w[1].stamp_ns - w[0].stamp_ns)
+            .collect();
+        d.sort_unstable();
+        d.get(d.len() / 2).copied().unwrap_or(0)
+    };
+    let mut ik: Vec<u64> = rec
+        .trace_ik
+        .iter()
+        .map(|t| t.stamp_ns)
+        .filter(|&s| s >= t0)
+        .collect();
+    ik.sort_unstable();
+    if !ik.is_empty() && ik_period_ns > 0 {
+        let lateness = grid_lateness_ns(&ik, ik_period_ns);
+        out.ik_lateness_intervals = Some(IntervalPercentiles::of(
+            lateness
+                .iter()
+                .map(|&(s, l)| (since(s), l as f64 / 1e3))
+                .collect(),
+            LATENCY_INTERVAL_S,
+            ik_period_ns as f64 / 1e3,
+        ));
+    }
+    let mut traces: Vec<&TaskCycleTrace> =
+        rec.trace_task.iter().filter(|t| t.stamp_ns >= t0).collect();
+    traces.sort_by_key(|t| t.stamp_ns);
+    let task: Vec<(f64, f64)> = traces
+        .iter()
+        .map(|t| (since(t.stamp_ns), f64::from(t.step_us)))
+        .collect();
+    // The task period is not in the status: the median spacing of
+    // consecutive cycles (a skipped deadline does not count).
+    let mut spacing: Vec<u64> = traces
+        .windows(2)
+        .filter(|w| w[1].seq == w[0].seq + 1)
+        .map(|w| w[1].stamp_ns - w[0].stamp_ns)
+        .collect();
+    spacing.sort_unstable();
+    let task_period_ns = spacing.get(spacing.len() / 2).copied().unwrap_or(0);
+    if !task.is_empty() && task_period_ns > 0 {
+        out.task_step_intervals = Some(IntervalPercentiles::of(
+            task,
+            LATENCY_INTERVAL_S,
+            task_period_ns as f64 / 1e3,
+        ));
+    }
     Ok(out)
 }
 
@@ -471,6 +636,27 @@ pub struct TrajectorySeries {
     pub setpoints: Vec<TimedPoint>,
     /// Samples left out (non-finite values).
     pub skipped: usize,
+    /// Each obstacle slot's ground-truth path while active (sim-world's
+    /// `apprentice/world/truth`; empty without it).
+    pub obstacles: Vec<ObstaclePath>,
+    /// The object where the run found it (the first ground truth): the
+    /// pick point.
+    pub pick_m: Option<[f64; 3]>,
+    /// The goal box (the last ground truth): the place point.
+    pub place_m: Option<[f64; 3]>,
+}
+
+/// One obstacle's ground-truth path.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ObstaclePath {
+    /// Its slot in `WorldTruth::obstacles`.
+    pub slot: usize,
+    /// Its class.
+    pub class_id: u32,
+    /// Cylinder radius, m.
+    pub radius_m: f64,
+    /// Where it was, base frame.
+    pub points: Vec<TimedPoint>,
 }
 
 /// The robot model for the trajectory: `--robot`, else the recording's
@@ -560,6 +746,34 @@ pub fn trajectory_series(
             out.skipped += 1;
         }
     }
+    let world = sorted_by_stamp(&rec.world, |w| w.stamp_ns);
+    let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+    out.pick_m = world.iter().map(|w| w.object_base_p_m).find(|p| finite(p));
+    out.place_m = world
+        .iter()
+        .rev()
+        .map(|w| w.goal_base_p_m)
+        .find(|p| finite(p));
+    let mut paths: BTreeMap<usize, ObstaclePath> = BTreeMap::new();
+    for w in world.iter().filter(|w| w.stamp_ns >= t0) {
+        let n = (w.obstacle_count as usize).min(MAX_OBSTACLES);
+        for (slot, o) in w.obstacles[..n].iter().enumerate() {
+            if o.active == 0 || !finite(&o.base_p_m) || !o.radius_m.is_finite() {
+                continue;
+            }
+            let path = paths.entry(slot).or_insert_with(|| ObstaclePath {
+                slot,
+                class_id: o.class_id,
+                radius_m: o.radius_m,
+                points: Vec::new(),
+            });
+            path.points.push(TimedPoint {
+                t_s: t(w.stamp_ns),
+                base_p_m: o.base_p_m,
+            });
+        }
+    }
+    out.obstacles = paths.into_values().collect();
     Ok(out)
 }
 
@@ -630,41 +844,111 @@ const COLOURS: [RGBColor; 3] = [
     RGBColor(200, 0, 0),
 ];
 
-/// The latency plot as SVG text.
+/// Draws one figure's percentiles per interval on a log axis with its
+/// deadline dashed.
+fn draw_intervals(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    caption: &str,
+    p: &IntervalPercentiles,
+    t1: f64,
+) -> Result<(), PlotError> {
+    // Room above the deadline (or the largest value) for the legend.
+    let top = p
+        .max_us
+        .iter()
+        .copied()
+        .fold(p.deadline_us, f64::max)
+        .max(10.0)
+        * 300.0;
+    let mut c = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..t1, (1f64..top).log_scale())
+        .map_err(draw_err)?;
+    let ft = tick_label(0.0, t1);
+    c.configure_mesh()
+        .x_desc("t, s")
+        .y_desc("us (log)")
+        .x_label_formatter(&ft)
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .draw()
+        .map_err(draw_err)?;
+    for ((name, v), colour) in [
+        ("p50 per second", &p.p50_us),
+        ("p99 per second", &p.p99_us),
+        ("max per second", &p.max_us),
+    ]
+    .into_iter()
+    .zip(COLOURS)
+    {
+        c.draw_series(LineSeries::new(
+            p.t_s.iter().copied().zip(v.iter().map(|x| x.max(1.0))),
+            colour.stroke_width(2),
+        ))
+        .map_err(draw_err)?
+        .label(name)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    let deadline = BLACK.stroke_width(2);
+    c.draw_series(DashedLineSeries::new(
+        [(0.0, p.deadline_us), (t1, p.deadline_us)],
+        8,
+        5,
+        deadline,
+    ))
+    .map_err(draw_err)?
+    .label(format!("deadline: the period, {:.0} us", p.deadline_us))
+    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], deadline));
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(draw_err)
+}
+
+/// The latency plot as SVG text: per second (from the cycle traces) the
+/// IK wake lateness and the task step against their periods, the status'
+/// IK compute since start, and the IK rate. Without traces in the file the
+/// first two are the status' since-start figures, and say so.
 ///
 /// # Errors
 /// [`PlotError::Draw`].
 pub fn draw_latency(s: &LatencySeries, title: &str) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (1100, 1000)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1100, 1300)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
         let root = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
         let panels = root.split_evenly((4, 1));
         let t1 = s.t_s.last().copied().unwrap_or(1.0).max(1e-3);
-        let figures = [
-            ("IK wake-up lateness (since start)", &s.ik_lateness),
-            ("IK cycle compute (since start)", &s.ik_compute),
-            ("task-loop cycle compute (since start)", &s.task_compute),
-        ];
-        for ((caption, p), area) in figures.iter().zip(panels.iter()) {
+        let ft = tick_label(0.0, t1);
+        let cumulative = |area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+                          caption: &str,
+                          p: &Percentiles|
+         -> Result<(), PlotError> {
             let (_, y1) = range(p.all(), 0.05);
             let mut c = ChartBuilder::on(area)
-                .caption(*caption, ("sans-serif", 18))
+                .caption(caption, ("sans-serif", 18))
                 .margin(10)
                 .x_label_area_size(30)
                 .y_label_area_size(60)
                 .build_cartesian_2d(0f64..t1, 0f64..y1.max(1.0))
                 .map_err(draw_err)?;
+            let fy = tick_label(0.0, y1.max(1.0));
             c.configure_mesh()
                 .x_desc("t, s")
                 .y_desc("us")
+                .x_label_formatter(&ft)
+                .y_label_formatter(&fy)
                 .draw()
                 .map_err(draw_err)?;
             for ((name, v), colour) in [
-                ("p50", &p.p50_us),
-                ("p99", &p.p99_us),
-                ("p99.9", &p.p999_us),
+                ("p50 since start", &p.p50_us),
+                ("p99 since start", &p.p99_us),
+                ("p99.9 since start", &p.p999_us),
             ]
             .into_iter()
             .zip(COLOURS)
@@ -679,13 +963,45 @@ pub fn draw_latency(s: &LatencySeries, title: &str) -> Result<String, PlotError>
                     PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
                 });
             }
+            // Since-start figures settle: the upper right is the emptiest.
             c.configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
+                .position(SeriesLabelPosition::UpperRight)
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .draw()
-                .map_err(draw_err)?;
+                .map_err(draw_err)
+        };
+        match &s.ik_lateness_intervals {
+            Some(p) => draw_intervals(
+                &panels[0],
+                "IK wake-up lateness, per second (cycle traces)",
+                p,
+                t1,
+            )?,
+            None => cumulative(
+                &panels[0],
+                "IK wake-up lateness since start (the status; no IK traces in the file)",
+                &s.ik_lateness,
+            )?,
         }
+        match &s.task_step_intervals {
+            Some(p) => draw_intervals(
+                &panels[1],
+                "task-loop step, per second (cycle traces)",
+                p,
+                t1,
+            )?,
+            None => cumulative(
+                &panels[1],
+                "task-loop cycle compute since start (the status; no task traces in the file)",
+                &s.task_compute,
+            )?,
+        }
+        cumulative(
+            &panels[2],
+            "IK cycle compute since start (the status; the traces do not time it)",
+            &s.ik_compute,
+        )?;
         let (r0, r1) = range(s.ik_rate_hz.iter().copied(), 0.1);
         let mut c = ChartBuilder::on(&panels[3])
             .caption("IK loop rate", ("sans-serif", 18))
@@ -694,16 +1010,27 @@ pub fn draw_latency(s: &LatencySeries, title: &str) -> Result<String, PlotError>
             .y_label_area_size(60)
             .build_cartesian_2d(0f64..t1, r0..r1)
             .map_err(draw_err)?;
+        let fr = tick_label(r0, r1);
         c.configure_mesh()
             .x_desc("t, s")
             .y_desc("Hz")
+            .x_label_formatter(&ft)
+            .y_label_formatter(&fr)
             .draw()
             .map_err(draw_err)?;
         c.draw_series(LineSeries::new(
             s.t_s.iter().copied().zip(s.ik_rate_hz.iter().copied()),
             BLUE.stroke_width(2),
         ))
-        .map_err(draw_err)?;
+        .map_err(draw_err)?
+        .label("measured rate (the status)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
         root.present().map_err(draw_err)?;
     }
     Ok(svg)
@@ -722,25 +1049,105 @@ pub fn draw_trajectory(s: &TrajectorySeries, title: &str) -> Result<String, Plot
         let root = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
         let (left, right) = root.split_horizontally(620);
         let all = s.measured.iter().chain(&s.setpoints);
-        let (x0, x1) = range(all.clone().map(|p| p.base_p_m[0]), 0.05);
-        let (y0, y1) = range(all.clone().map(|p| p.base_p_m[1]), 0.05);
+        // Obstacles with their footprints: the extent holds them whole.
+        let marks: Vec<[f64; 3]> = s
+            .obstacles
+            .iter()
+            .flat_map(|o| {
+                o.points.iter().flat_map(move |p| {
+                    let [x, y, z] = p.base_p_m;
+                    let r = o.radius_m;
+                    [[x - r, y - r, z], [x + r, y + r, z]]
+                })
+            })
+            .chain(s.pick_m)
+            .chain(s.place_m)
+            .collect();
+        let xs = all
+            .clone()
+            .map(|p| p.base_p_m[0])
+            .chain(marks.iter().map(|p| p[0]));
+        let ys = all
+            .clone()
+            .map(|p| p.base_p_m[1])
+            .chain(marks.iter().map(|p| p[1]));
+        let (x0, x1) = range(xs, 0.05);
+        let (y0, y1) = range(ys, 0.05);
         let span = (x1 - x0).max(y1 - y0);
         let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        // The upper quarter (larger x) stays free for the legend.
+        let (v0, v1) = (cx - 0.5 * span, cx + 0.5 * span + 0.35 * span);
+        let (h0, h1) = (cy + 0.5 * span, cy - 0.5 * span);
         let mut top = ChartBuilder::on(&left)
             .caption("flange seen from above (base frame)", ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(55)
-            .build_cartesian_2d(
-                cy + 0.5 * span..cy - 0.5 * span,
-                cx - 0.5 * span..cx + 0.5 * span,
-            )
+            .build_cartesian_2d(h0..h1, v0..v1)
             .map_err(draw_err)?;
+        let (fh, fv) = (tick_label(h1, h0), tick_label(v0, v1));
         top.configure_mesh()
             .x_desc("y, m")
             .y_desc("x, m")
+            .x_label_formatter(&fh)
+            .y_label_formatter(&fv)
             .draw()
             .map_err(draw_err)?;
+        let grey = RGBColor(120, 120, 120);
+        for (i, o) in s.obstacles.iter().enumerate() {
+            let path = top
+                .draw_series(LineSeries::new(
+                    o.points.iter().map(|p| (p.base_p_m[1], p.base_p_m[0])),
+                    grey.stroke_width(1),
+                ))
+                .map_err(draw_err)?;
+            if i == 0 {
+                path.label("obstacle path (ground truth)")
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey));
+            }
+            // Its footprint, to scale, where it started and where it ended.
+            let ends = [o.points.first(), o.points.last()];
+            let footprint = top
+                .draw_series(ends.into_iter().flatten().map(|p| {
+                    let c = p.base_p_m;
+                    Polygon::new(
+                        (0..24)
+                            .map(|k| {
+                                let a = k as f64 / 24.0 * std::f64::consts::TAU;
+                                (c[1] + o.radius_m * a.sin(), c[0] + o.radius_m * a.cos())
+                            })
+                            .collect::<Vec<_>>(),
+                        grey.mix(0.3).filled(),
+                    )
+                }))
+                .map_err(draw_err)?;
+            if i == 0 {
+                footprint
+                    .label("obstacle at the start and the end, to scale")
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 5, grey.mix(0.3).filled()));
+            }
+        }
+        let green = RGBColor(0, 150, 60);
+        if let Some(p) = s.pick_m {
+            top.draw_series(std::iter::once(Cross::new(
+                (p[1], p[0]),
+                7,
+                green.stroke_width(3),
+            )))
+            .map_err(draw_err)?
+            .label("pick: the object where the run found it")
+            .legend(move |(x, y)| Cross::new((x + 9, y), 6, green.stroke_width(3)));
+        }
+        if let Some(p) = s.place_m {
+            top.draw_series(std::iter::once(TriangleMarker::new(
+                (p[1], p[0]),
+                8,
+                green.filled(),
+            )))
+            .map_err(draw_err)?
+            .label("place: the goal box")
+            .legend(move |(x, y)| TriangleMarker::new((x + 9, y), 6, green.filled()));
+        }
         // Setpoints wide and pale under the measured path, so both show
         // where they coincide.
         let measured_style = BLUE.stroke_width(1);
@@ -760,11 +1167,13 @@ pub fn draw_trajectory(s: &TrajectorySeries, title: &str) -> Result<String, Plot
         .label("measured (FK of the joint state)")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], measured_style));
         top.configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
             .map_err(draw_err)?;
         let t1 = all.map(|p| p.t_s).fold(0.0f64, f64::max).max(1e-3);
+        let ft = tick_label(0.0, t1);
         for (axis, area) in right.split_evenly((3, 1)).iter().enumerate() {
             let (v0, v1) = range(
                 s.measured
@@ -779,9 +1188,12 @@ pub fn draw_trajectory(s: &TrajectorySeries, title: &str) -> Result<String, Plot
                 .y_label_area_size(60)
                 .build_cartesian_2d(0f64..t1, v0..v1)
                 .map_err(draw_err)?;
+            let fa = tick_label(v0, v1);
             c.configure_mesh()
                 .x_desc("t, s")
                 .y_desc(format!("{}, m", ["x", "y", "z"][axis]))
+                .x_label_formatter(&ft)
+                .y_label_formatter(&fa)
                 .draw()
                 .map_err(draw_err)?;
             c.draw_series(LineSeries::new(
@@ -830,9 +1242,12 @@ pub fn draw_reward(points: &[RewardPoint], title: &str) -> Result<String, PlotEr
             .y_label_area_size(55)
             .build_cartesian_2d(0.5f64..n + 0.5, r0..r1)
             .map_err(draw_err)?;
+        let fy = tick_label(r0, r1);
         c.configure_mesh()
             .x_desc("trial (in the order of the outcomes)")
             .y_desc("reward (eq. 10)")
+            .x_label_formatter(&whole_label)
+            .y_label_formatter(&fy)
             .draw()
             .map_err(draw_err)?;
         let mean: Vec<(f64, f64)> = points
@@ -1017,6 +1432,9 @@ mod tests {
                 (type_name::<JointState>(), size_of::<JointState>()),
                 (type_name::<TaskSetpoint>(), size_of::<TaskSetpoint>()),
                 (type_name::<GraspOutcome>(), size_of::<GraspOutcome>()),
+                (type_name::<IkCycleTrace>(), size_of::<IkCycleTrace>()),
+                (type_name::<TaskCycleTrace>(), size_of::<TaskCycleTrace>()),
+                (type_name::<WorldTruth>(), size_of::<WorldTruth>()),
             ]
             .iter()
             .find(|(n, _)| *n == schema)
@@ -1129,7 +1547,164 @@ mod tests {
             };
             w.put(outcomes, o.stamp_ns, bytes_of(&o));
         }
+        // 2 s of IK traces on a 4 ms grid: every wake 10 us late, every
+        // 100th 300 us late; task traces at 20 ms, step 100 us, every 50th
+        // 1.5 ms.
+        let ik = w.channel(services::TRACE_IK, type_name::<IkCycleTrace>());
+        let task = w.channel(services::TRACE_TASK, type_name::<TaskCycleTrace>());
+        for i in 0..500u64 {
+            let late = if i % 100 == 7 { 300_000 } else { 10_000 };
+            let t = IkCycleTrace {
+                stamp_ns: T0_NS + 2_000_000 + i * 4_000_000 + late,
+                seq: i + 1,
+                ..IkCycleTrace::default()
+            };
+            w.put(ik, t.stamp_ns, bytes_of(&t));
+        }
+        for i in 0..100u64 {
+            let t = TaskCycleTrace {
+                stamp_ns: T0_NS + 1_000_000 + i * 20_000_000,
+                seq: i + 1,
+                step_us: if i % 50 == 3 { 1500 } else { 100 },
+                ..TaskCycleTrace::default()
+            };
+            w.put(task, t.stamp_ns, bytes_of(&t));
+        }
+        // Ground truth: the object, the goal and one obstacle walking.
+        let world = w.channel(services::WORLD_TRUTH, type_name::<WorldTruth>());
+        for i in 0..10u64 {
+            let mut t = WorldTruth {
+                stamp_ns: T0_NS + 60_000_000 + i * 20_000_000,
+                seq: i + 1,
+                object_base_p_m: [0.5, -0.1, 0.02],
+                goal_base_p_m: [0.4, 0.25, 0.02],
+                obstacle_count: 1,
+                ..WorldTruth::default()
+            };
+            t.obstacles[0].active = 1;
+            t.obstacles[0].radius_m = 0.04;
+            t.obstacles[0].base_p_m = [0.45, -0.2 + 0.04 * i as f64, 0.02];
+            w.put(world, t.stamp_ns, bytes_of(&t));
+        }
         w.finish()
+    }
+
+    /// Renders `svg` to PNG; the share of pixels drawn (not white).
+    fn rendered_ink(svg: &str) -> f64 {
+        let opts = resvg::usvg::Options::default();
+        let tree = resvg::usvg::Tree::from_str(svg, &opts, &resvg::usvg::Resolvers::default())
+            .expect("the SVG parses");
+        let size = tree.size().to_int_size();
+        let mut pix = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).unwrap();
+        resvg::render(
+            &tree,
+            resvg::tiny_skia::Transform::default(),
+            &mut pix.as_mut(),
+        );
+        let png = pix.encode_png().unwrap();
+        assert!(png.len() > 1000);
+        // APPRENTICE_PLOT_DIR=dir keeps the rendered plots, to look at.
+        if let Some(dir) = std::env::var_os("APPRENTICE_PLOT_DIR") {
+            let name = std::thread::current()
+                .name()
+                .unwrap_or("plot")
+                .replace("::", "_");
+            std::fs::write(Path::new(&dir).join(format!("{name}.png")), &png).unwrap();
+        }
+        let drawn = pix
+            .pixels()
+            .iter()
+            .filter(|p| p.red() < 250 || p.blue() < 250);
+        drawn.count() as f64 / pix.pixels().len() as f64
+    }
+
+    /// Each `<text>` element's text (plotters writes it on a line of its own).
+    fn texts(svg: &str) -> Vec<String> {
+        svg.split("<text")
+            .skip(1)
+            .filter_map(|t| Some(t.split_once('>')?.1.split_once("</text>")?.0.trim()))
+            .map(|t| t.replace("&apos;", "'").replace("&amp;", "&"))
+            .collect()
+    }
+
+    fn assert_legend(svg: &str, entries: &[&str]) {
+        assert!(rendered_ink(svg) > 0.01, "a blank plot");
+        let t = texts(svg);
+        for e in entries {
+            assert!(
+                t.iter().any(|x| x.contains(e)),
+                "no legend entry {e:?} in {t:?}"
+            );
+        }
+        let negative_zero = |x: &&String| x.starts_with('-') && x.parse::<f64>() == Ok(0.0);
+        assert!(!t.iter().any(|x| negative_zero(&x)), "a -0 label in {t:?}");
+    }
+
+    #[test]
+    fn latency_intervals_come_from_the_traces_with_the_periods_as_deadlines() {
+        let rec = read_recording(&recording()).unwrap();
+        let s = latency_series(&rec).unwrap();
+        let ik = s.ik_lateness_intervals.as_ref().unwrap();
+        assert_eq!(ik.deadline_us, 4000.0);
+        // 250 wakes per second; the grid is the earliest wake (10 us late),
+        // so the lateness is 0 but for the 300 us ones (290 beyond).
+        assert_eq!(ik.t_s, [0.5, 1.5]);
+        assert_eq!(ik.p50_us[0], 0.0);
+        assert_eq!(ik.max_us[0], 290.0);
+        let task = s.task_step_intervals.as_ref().unwrap();
+        assert_eq!(task.deadline_us, 20_000.0);
+        assert_eq!(task.p50_us[0], 100.0);
+        assert_eq!(task.max_us[0], 1500.0);
+        assert_eq!(task.max_us[1], 1500.0);
+        let svg = draw_latency(&s, "test").unwrap();
+        assert_legend(
+            &svg,
+            &[
+                "IK wake-up lateness, per second (cycle traces)",
+                "task-loop step, per second (cycle traces)",
+                "p50 per second",
+                "p99 per second",
+                "max per second",
+                "deadline: the period, 4000 us",
+                "deadline: the period, 20000 us",
+                "p99.9 since start",
+                "measured rate (the status)",
+            ],
+        );
+        // Without traces: the status' figures, said to be since start.
+        let mut bare = rec.clone();
+        bare.trace_ik.clear();
+        bare.trace_task.clear();
+        let s = latency_series(&bare).unwrap();
+        assert!(s.ik_lateness_intervals.is_none() && s.task_step_intervals.is_none());
+        let svg = draw_latency(&s, "test").unwrap();
+        assert!(
+            svg.contains("IK wake-up lateness since start (the status; no IK traces in the file)")
+        );
+    }
+
+    #[test]
+    fn the_trajectory_shows_the_obstacles_and_the_pick_and_place_points() {
+        let rec = read_recording(&recording()).unwrap();
+        let robot = robot_for(&rec, None).unwrap();
+        let s = trajectory_series(&rec, &robot).unwrap();
+        assert_eq!(s.pick_m, Some([0.5, -0.1, 0.02]));
+        assert_eq!(s.place_m, Some([0.4, 0.25, 0.02]));
+        assert_eq!(s.obstacles.len(), 1);
+        assert_eq!(s.obstacles[0].points.len(), 10);
+        assert!((s.obstacles[0].points[9].base_p_m[1] - 0.16).abs() < 1e-12);
+        let svg = draw_trajectory(&s, "test").unwrap();
+        assert_legend(
+            &svg,
+            &[
+                "setpoints",
+                "measured (FK of the joint state)",
+                "obstacle path (ground truth)",
+                "obstacle at the start and the end, to scale",
+                "pick: the object where the run found it",
+                "place: the goal box",
+            ],
+        );
     }
 
     #[test]
@@ -1185,7 +1760,17 @@ mod tests {
         assert_eq!((p[0].trial, p[0].trial_id, p[0].reward), (1, 40, 0.9));
         assert_eq!(p[1].result, "missed");
         assert_eq!((p[2].trial, p[2].result), (3, "collision"));
-        assert!(draw_reward(&p, "test").unwrap().contains("collision"));
+        let svg = draw_reward(&p, "test").unwrap();
+        assert_legend(
+            &svg,
+            &["mean of the last 10", "grasped", "missed", "collision"],
+        );
+        // Whole trial numbers: "2", not "2.0".
+        let t = texts(&svg);
+        assert!(
+            t.iter().any(|x| x == "2") && !t.iter().any(|x| x == "2.0"),
+            "{t:?}"
+        );
     }
 
     #[test]

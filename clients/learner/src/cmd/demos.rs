@@ -221,7 +221,11 @@ pub(crate) fn learn(args: &LearnArgs) -> Result<bool, AnyError> {
     std::fs::write(&out, model_toml(&learned, &points, model_id))
         .map_err(|e| format!("{}: {e}", out.display()))?;
     if let Some(p) = &plot {
-        apprentice_learner::plot::plot_task(&learned, &demos, p)?;
+        let extras = apprentice_learner::plot::TaskPlotExtras {
+            model_path_m: Some(&points),
+            goal_m: to.goal_m,
+        };
+        apprentice_learner::plot::plot_task(&learned, &demos, extras, p)?;
     }
     let verdict = match handoff.as_mut() {
         Some(h) => Some(h.publish_and_wait(

@@ -9,7 +9,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::experiment::{ExplorationReport, LiftReport};
-use crate::plot::PlotError;
+use crate::plot::{PlotError, tick_label, whole_label};
 
 /// Writes the lift experiment's figure to `path` (SVG).
 pub fn plot_lift(report: &LiftReport, path: &Path) -> Result<(), PlotError> {
@@ -51,6 +51,8 @@ pub fn plot_lift(report: &LiftReport, path: &Path) -> Result<(), PlotError> {
         c.configure_mesh()
             .x_desc("iteration")
             .y_desc("states with the optimal greedy action")
+            .x_label_formatter(&whole_label)
+            .y_label_formatter(&whole_label)
             .draw()
             .map_err(|e| err(&e))?;
         c.draw_series(LineSeries::new(
@@ -101,9 +103,12 @@ pub fn plot_lift(report: &LiftReport, path: &Path) -> Result<(), PlotError> {
         .y_label_area_size(50)
         .build_cartesian_2d((1f64..n).log_scale(), 0f64..1.02)
         .map_err(|e| err(&e))?;
+    let ff = tick_label(0.0, 1.02);
     c.configure_mesh()
         .x_desc("iteration (log scale)")
         .y_desc("fraction reached")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&ff)
         .draw()
         .map_err(|e| err(&e))?;
     for (r, colour) in [(&report.random, colours[0]), (&report.guided, colours[1])] {

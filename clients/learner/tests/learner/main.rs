@@ -23,3 +23,4 @@ mod lift_qlearn;
 mod lift_reach_files;
 mod nominal;
 mod pipeline;
+mod plots;

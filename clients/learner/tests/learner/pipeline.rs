@@ -117,6 +117,32 @@ fn the_teachers_task_is_learned_and_generalises_to_a_new_goal() {
         pts.len()
     );
     assert!(miss < 1e-3);
+    // The plot (`learn demos --plot`): every kind of mark in the legend,
+    // the model's path to the new goal drawn and the goal marked.
+    let path =
+        std::env::temp_dir().join(format!("apprentice_task_plot_{}.svg", std::process::id()));
+    let extras = apprentice_learner::plot::TaskPlotExtras {
+        model_path_m: Some(&pts),
+        goal_m: Some(goal),
+    };
+    apprentice_learner::plot::plot_task(&learned, &demos, extras, &path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    crate::plots::check_plot(
+        &svg,
+        &[
+            "demonstration, no obstacle",
+            "demonstration around obstacles",
+            "nominal (GP mean)",
+            "learned utility's solution (eq. 4) for a demonstration's obstacles",
+            "learned 1-sigma ellipse of the obstacle's class",
+            "obstacle",
+            "the model's path (DMP) to the requested start and goal",
+            "requested goal",
+            "demonstration samples",
+            "2-sigma band",
+        ],
+    );
     // A new start and duration too: from it, one point per period, coming
     // to rest at the goal (the DMP's phase ends at 0.01, not 0: the last
     // period still moves ~0.14 mm, 7 mm/s).
