@@ -8,6 +8,8 @@ docs/SCHEMAS.md and checked against it in CI), returning numpy arrays:
     js = arm.joint_state()                    # JointState: q_rad, qd_rad_s, tau_nm (np.ndarray)
     st = arm.status()                         # Status: mode, position_m, q_measured_rad, ...
     arm.move([0.4, 0.1, 0.45])                # waits until it arrives; MotionFailed if not
+    path = arm.record_flange(5.0)             # rows t_s, x, y, z, qx, qy, qz, qw
+    arm.push_model(points, terms)             # a task model; ModelRefused with the reason
 
 The client only opens services (never creates them): without a daemon on
 the prefix it raises NoDaemon at once. iceoryx2 must be 0.10.0, the
@@ -18,7 +20,16 @@ release every peer of the bus runs.
 # a bare Python); the API loads them on first use (PEP 562).
 from . import schemas
 
-_API = {"Client", "JointState", "Status", "NoDaemon", "MotionFailed", "Refused"}
+_API = {
+    "Client",
+    "JointState",
+    "Status",
+    "ObstacleTerm",
+    "NoDaemon",
+    "MotionFailed",
+    "Refused",
+    "ModelRefused",
+}
 
 __all__ = sorted(_API) + ["schemas"]
 

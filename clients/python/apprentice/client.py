@@ -62,17 +62,23 @@ class Bus:
             f"is apprentice-daemon running with {s.PREFIX_ENV}={self.prefix} (or --bus-prefix {self.prefix})?"
         )
 
-    def subscriber(self, service, payload):
-        """A subscriber on an existing pub/sub service of `payload`."""
+    def _pubsub(self, service, payload):
         try:
-            factory = (
+            return (
                 self.node.service_builder(iox2.ServiceName.new(service))
                 .publish_subscribe(payload)
                 .open()
             )
         except iox2.PublishSubscribeOpenError as err:
             raise self._missing(service, err) from err
-        return factory.subscriber_builder().create()
+
+    def subscriber(self, service, payload):
+        """A subscriber on an existing pub/sub service of `payload`."""
+        return self._pubsub(service, payload).subscriber_builder().create()
+
+    def publisher(self, service, payload):
+        """A publisher on an existing pub/sub service of `payload`."""
+        return self._pubsub(service, payload).publisher_builder().create()
 
     def command_client(self):
         """A client of `apprentice/command`."""
