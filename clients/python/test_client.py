@@ -55,6 +55,7 @@ SERVICES = {
     s.JOINT_COMMAND_EVENT: (),
     s.TASK_SETPOINT: (s.TaskSetpoint,),
     s.OBSTACLE_TRACKS: (s.ObstacleTracks,),
+    s.MPC_PLAN: (s.MpcPlan,),
     s.STATUS: (s.DaemonStatus,),
     s.COMMAND: (s.CommandRequest, s.CommandResponse),
     s.LIMITS: (s.DaemonLimits,),
@@ -79,6 +80,7 @@ FLAGS = {
     "world_flags": s.WorldFlags,
     "model_point_flags": s.ModelPointFlags,
     "trace_flags": s.TraceFlags,
+    "plan_flags": s.PlanFlags,
 }
 
 

@@ -49,6 +49,10 @@ pub trait TaskIo {
     fn send_setpoint(&mut self, sp: &TaskSetpoint) -> bool;
     /// Publishes the obstacle tracks (for the IK loop's separation monitor).
     fn send_tracks(&mut self, tracks: &ObstacleTracks);
+    /// Publishes the MPC's plan while a task runs (for viewers and
+    /// recorders; nothing in the control path reads it). Without a bus
+    /// (re-execution, the lockstep stack) there is nowhere to send it.
+    fn send_plan(&mut self, _plan: &shm_schemas::MpcPlan) {}
     /// Where motion progress goes.
     fn board(&self) -> &MotionBoard;
     /// The model outcomes changed.
@@ -118,6 +122,8 @@ pub struct TaskLoop {
     models: ModelReport,
     /// The tracks sample, refilled each cycle.
     tracks: Box<ObstacleTracks>,
+    /// The MPC plan sample, refilled each task cycle.
+    plan: Box<shm_schemas::MpcPlan>,
     /// The last step's phases.
     profile: StepProfile,
 }
@@ -169,6 +175,7 @@ impl TaskLoop {
             active_path: Box::default(),
             models: ModelReport::default(),
             tracks: Box::default(),
+            plan: Box::default(),
             profile: StepProfile::default(),
         }
     }
@@ -229,6 +236,7 @@ impl TaskLoop {
         let t2 = monotonic_ns();
         if let Some((sample, source_frame_stamp_ns)) = planned {
             self.emit(now, io, &sample, source_frame_stamp_ns, measured_pose);
+            self.publish_plan(now, io);
         }
         self.publish_tracks(now, io);
         let t3 = monotonic_ns();
@@ -689,6 +697,42 @@ impl TaskLoop {
                 }
             }
         }
+    }
+
+    /// The MPC's plan of this cycle while a task runs (viewers, recorders).
+    fn publish_plan(&mut self, now: u64, io: &mut impl TaskIo) {
+        let Self {
+            generator,
+            active,
+            plan,
+            period_ns,
+            ..
+        } = self;
+        let (Some(a), Some((g, _, _))) = (active.as_ref(), generator.as_ref()) else {
+            return;
+        };
+        if !a.task_running {
+            return;
+        }
+        let (points, solved) = g.plan();
+        let n = points.len().min(shm_schemas::MAX_PLAN_POINTS);
+        if n == 0 {
+            return;
+        }
+        for (i, p) in points[..n].iter().enumerate() {
+            plan.base_p_m[3 * i..3 * i + 3].copy_from_slice(p.as_slice());
+        }
+        plan.stamp_ns = now;
+        plan.seq += 1;
+        plan.motion_id = a.id;
+        plan.step_ns = *period_ns;
+        plan.point_count = n as u32;
+        plan.flags = if solved {
+            shm_schemas::plan_flags::SOLVED
+        } else {
+            0
+        };
+        io.send_plan(plan);
     }
 
     /// The tracks, every cycle, for the IK loop's separation monitor

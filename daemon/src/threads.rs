@@ -438,6 +438,11 @@ impl TaskIo for LiveTaskIo<'_> {
         let _ = self.ports.send_tracks(tracks);
     }
 
+    fn send_plan(&mut self, plan: &shm_schemas::MpcPlan) {
+        // For viewers and recorders only: a lost one is a gap in a picture.
+        let _ = self.ports.send_plan(plan);
+    }
+
     fn board(&self) -> &MotionBoard {
         &self.shared.board
     }

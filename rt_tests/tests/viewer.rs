@@ -179,3 +179,102 @@ fn a_client_gets_the_joint_states_it_subscribed_to_and_nothing_else() {
     let _ = daemon.terminate(Duration::from_secs(3));
     let _ = std::fs::remove_file(&ready);
 }
+
+/// While a task runs, the task loop publishes its MPC plan every cycle
+/// (`apprentice/mpc_plan`, what the viewer's `/apprentice/mpc_plan/scene`
+/// draws): the horizon's 16 points, the first of them the setpoint the
+/// same cycle sent.
+#[test]
+fn a_running_task_publishes_its_plan_whose_first_point_is_the_cycles_setpoint() {
+    use iceoryx2::prelude::*;
+    use shm_schemas::{CommandKind, CommandRequest, DaemonMode, ErrorCode, MotionState, services};
+    let _one = one_stack();
+    let prefix = unique_prefix("view_plan");
+    let cfg = config_file(&prefix, 50);
+    let daemon = start_daemon(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let servo = start_servo(&prefix, &[]);
+    let world = start_quiet_world(&prefix);
+    let mut probe = Probe::new(&prefix);
+    probe.wait_ready();
+    let config = services::bus_config(Some(&prefix)).unwrap();
+    let node = services::node::<ipc::Service>("rt-view-plan", &config).unwrap();
+    let plans = services::mpc_plan(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let setpoints = services::task_setpoint(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let mut id = None;
+    for _ in 0..3 {
+        let r = probe.request(CommandRequest {
+            kind: CommandKind::RunTask as u32,
+            ..CommandRequest::default()
+        });
+        if r.error == ErrorCode::Ok as u32 {
+            id = Some(r.motion_id);
+            break;
+        }
+        // A host stall beyond the relaxed staleness: hold, resume, retry.
+        assert_eq!(r.error, ErrorCode::NotReady as u32, "{r:?}");
+        probe.wait_status("hold", Duration::from_secs(10), |s| {
+            s.mode == DaemonMode::Hold as u32
+        });
+        probe.request(CommandRequest {
+            kind: CommandKind::Resume as u32,
+            ..CommandRequest::default()
+        });
+    }
+    let id = id.expect("RunTask accepted");
+    let (mut got_plans, mut got_setpoints) = (Vec::new(), Vec::new());
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(6) && got_plans.len() < 100 {
+        while let Ok(Some(p)) = plans.receive() {
+            got_plans.push(*p);
+        }
+        while let Ok(Some(s)) = setpoints.receive() {
+            got_setpoints.push(*s);
+        }
+        probe.poll();
+        if probe
+            .last_status
+            .is_some_and(|s| s.motion_id == id && s.motion_state == MotionState::Failed as u32)
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = world.terminate(Duration::from_secs(3));
+    let _ = servo.terminate(Duration::from_secs(3));
+    let _ = daemon.terminate(Duration::from_secs(3));
+    assert!(got_plans.len() >= 20, "{} plans", got_plans.len());
+    let mut matched = 0;
+    for p in &got_plans {
+        assert_eq!(p.motion_id, id);
+        assert_eq!(p.point_count, 16, "horizon 15 and the first point");
+        assert_eq!(p.step_ns, 20_000_000);
+        if let Some(sp) = got_setpoints.iter().find(|s| s.stamp_ns == p.stamp_ns) {
+            // The setpoint is the plan's first point unless the pipeline
+            // refused it (then it held the previous one).
+            if sp.base_p_ee_m == p.point(0).unwrap() {
+                matched += 1;
+            }
+        }
+    }
+    println!(
+        "{} plans, {matched} with their cycle's setpoint as their first point, {} solved",
+        got_plans.len(),
+        got_plans
+            .iter()
+            .filter(|p| p.flags & shm_schemas::plan_flags::SOLVED != 0)
+            .count()
+    );
+    assert!(
+        matched * 10 >= got_plans.len() * 9,
+        "{matched} of {}",
+        got_plans.len()
+    );
+}

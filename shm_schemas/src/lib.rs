@@ -33,6 +33,7 @@
 pub mod grasp;
 pub mod model;
 pub mod motion;
+pub mod plan;
 pub mod services;
 pub mod trace;
 pub mod tracks;
@@ -52,6 +53,7 @@ pub use model::{
     ClassDims, DmpModel, MAX_DMP_WEIGHTS_PER_DIM, MAX_MODEL_CLASSES, MAX_MODEL_POINTS,
     ModelRejection, ObstacleClassModel, TaskModel, model_point_flags,
 };
+pub use plan::{MAX_PLAN_POINTS, MpcPlan, plan_flags};
 pub use tracks::{MAX_TRACKED_OBSTACLES, ObstacleTracks, TrackedObstacle};
 pub use world::{
     CameraFrameHeader, ENCODING_RGB8, MAX_OBSTACLES, ObstacleTruth, WorldTruth, world_flags,

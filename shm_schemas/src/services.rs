@@ -49,6 +49,8 @@ pub const JOINT_COMMAND_EVENT: &str = "apprentice/joint_command/event";
 pub const TASK_SETPOINT: &str = "apprentice/task_setpoint";
 /// Service name of [`ObstacleTracks`].
 pub const OBSTACLE_TRACKS: &str = "apprentice/obstacle_tracks";
+/// Service name of the MPC's plan ([`crate::MpcPlan`], while a task runs).
+pub const MPC_PLAN: &str = "apprentice/mpc_plan";
 /// Service name of [`DaemonStatus`].
 pub const STATUS: &str = "apprentice/status";
 /// Request/response service of [`CommandRequest`] / [`CommandResponse`].
@@ -226,6 +228,14 @@ pub fn obstacle_tracks<S: Service>(
     node: &Node<S>,
 ) -> Result<publish_subscribe::PortFactory<S, ObstacleTracks, ()>, OpenError> {
     joint_rate_topic(node, OBSTACLE_TRACKS)
+}
+
+/// [`MPC_PLAN`]: as [`OBSTACLE_TRACKS`] (50 Hz while a task runs; only
+/// recorders and viewers read it).
+pub fn mpc_plan<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, crate::MpcPlan, ()>, OpenError> {
+    joint_rate_topic(node, MPC_PLAN)
 }
 
 /// [`STATUS`]: history 1 so a late reader sees the newest status at once.

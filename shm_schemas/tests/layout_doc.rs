@@ -21,10 +21,10 @@ use shm_schemas::{
     IkCycleTrace, JointCommand, JointCommandMode, JointState, LatencySummary, MAX_DEMO_SAMPLES,
     MAX_DMP_WEIGHTS_PER_DIM, MAX_JOINTS, MAX_MODEL_CLASSES, MAX_MODEL_POINTS, MAX_OBSTACLES,
     MAX_PATH_POSES, MAX_TRACED_MODE_REQUESTS, MAX_TRACKED_OBSTACLES, ModelRejection, MotionState,
-    ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath, TaskCycleTrace,
+    MpcPlan, ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath, TaskCycleTrace,
     TaskModel, TaskSetpoint, TaskStage, TrackedObstacle, WorldTruth, demo_status, grasp_phase,
-    ik_flags, joint_state_flags, model_point_flags, safety_flags, services, setpoint_flags,
-    target_flags, trace_flags, traced_mode_request, traced_motion, world_flags,
+    ik_flags, joint_state_flags, model_point_flags, plan_flags, safety_flags, services,
+    setpoint_flags, target_flags, trace_flags, traced_mode_request, traced_motion, world_flags,
 };
 
 const DOC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/SCHEMAS.md");
@@ -137,6 +137,15 @@ fn layouts() -> Vec<Layout> {
             tracks,
             count,
             reserved,
+        }),
+        layout!(MpcPlan {
+            stamp_ns,
+            seq,
+            motion_id,
+            step_ns,
+            base_p_m,
+            point_count,
+            flags,
         }),
         layout!(LatencySummary {
             p50_ns,
@@ -906,6 +915,7 @@ fn documented_flag_bits_match_the_rust_constants() {
                 ("MOVING", world_flags::MOVING),
             ],
         ),
+        ("plan_flags", &[("SOLVED", plan_flags::SOLVED)]),
         (
             "trace_flags",
             &[
@@ -1005,6 +1015,7 @@ fn documented_services_and_constants_match_shm_schemas() {
             (services::JOINT_COMMAND, &[JointCommand::type_name()]),
             (services::TASK_SETPOINT, &[TaskSetpoint::type_name()]),
             (services::OBSTACLE_TRACKS, &[ObstacleTracks::type_name()]),
+            (services::MPC_PLAN, &[MpcPlan::type_name()]),
             (services::STATUS, &[DaemonStatus::type_name()]),
             (
                 services::COMMAND,

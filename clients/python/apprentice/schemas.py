@@ -29,6 +29,7 @@ JOINT_COMMAND = "apprentice/joint_command"
 JOINT_COMMAND_EVENT = "apprentice/joint_command/event"
 TASK_SETPOINT = "apprentice/task_setpoint"
 OBSTACLE_TRACKS = "apprentice/obstacle_tracks"
+MPC_PLAN = "apprentice/mpc_plan"
 STATUS = "apprentice/status"
 COMMAND = "apprentice/command"
 LIMITS = "apprentice/limits"
@@ -305,6 +306,12 @@ class TraceFlags(enum.IntFlag):
     HAS_TRACKS = 1 << 9
 
 
+class PlanFlags(enum.IntFlag):
+    """`MpcPlan.flags` bits (Rust: `plan_flags`)."""
+
+    SOLVED = 1 << 0
+
+
 def enum_name(enum_type, value):
     """Lower-case name of a wire value, or `unknown(<value>)`."""
     try:
@@ -450,6 +457,28 @@ class ObstacleTracks(ctypes.Structure):
     def type_name() -> str:
         """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
         return "apprentice::ObstacleTracks/1"
+
+
+MAX_PLAN_POINTS = 33
+
+
+class MpcPlan(ctypes.Structure):
+    """The MPC's plan of one task cycle while a task runs (recorders, viewers)."""
+
+    _fields_ = [
+        ("stamp_ns", _u64),
+        ("seq", _u64),
+        ("motion_id", _u64),
+        ("step_ns", _u64),
+        ("base_p_m", _f64 * (3 * MAX_PLAN_POINTS)),
+        ("point_count", _u32),
+        ("flags", _u32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The Rust `#[type_name]`; iceoryx2 matches peers by it."""
+        return "apprentice::MpcPlan/1"
 
 
 class LatencySummary(ctypes.Structure):

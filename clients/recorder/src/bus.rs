@@ -22,8 +22,8 @@ use iceoryx2::service::Service as _;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
-    TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, MpcPlan, ObstacleTracks, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::Service;
@@ -82,6 +82,7 @@ enum Port {
     GraspDemonstration(Sub<GraspDemonstration>),
     TraceIk(Sub<IkCycleTrace>),
     TraceTask(Sub<TaskCycleTrace>),
+    MpcPlan(Sub<MpcPlan>),
 }
 
 fn port_err(
@@ -195,6 +196,12 @@ fn open(service: Service, node: &Node<ipc::Service>) -> Result<Port, OpenError> 
                 .create()
                 .map_err(e)?,
         ),
+        Service::MpcPlan => Port::MpcPlan(
+            services::mpc_plan(node)?
+                .subscriber_builder()
+                .create()
+                .map_err(e)?,
+        ),
     })
 }
 
@@ -233,6 +240,7 @@ impl Port {
             }
             Self::TraceIk(s) => drain_typed(s, |p| Sample::TraceIk(*p), take),
             Self::TraceTask(s) => drain_typed(s, |p| Sample::TraceTask(*p), take),
+            Self::MpcPlan(s) => drain_typed(s, |p| Sample::MpcPlan(Box::new(*p)), take),
             Self::Camera(sub) => {
                 let mut take = take;
                 while let Some(s) = sub.receive()? {
@@ -312,6 +320,7 @@ pub fn census(service: Service, node: &Node<ipc::Service>) -> Result<(usize, usi
         Service::GraspDemonstration => count!(services::grasp_demonstration(node)),
         Service::TraceIk => count!(services::trace_ik(node)),
         Service::TraceTask => count!(services::trace_task(node)),
+        Service::MpcPlan => count!(services::mpc_plan(node)),
     })
 }
 

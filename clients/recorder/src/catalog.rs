@@ -43,10 +43,12 @@ pub enum Service {
     TraceIk,
     /// `apprentice/trace/task` (the daemon's task cycle traces).
     TraceTask,
+    /// `apprentice/mpc_plan` (the MPC's plan while a task runs).
+    MpcPlan,
 }
 
 /// Number of [`Service`]s.
-pub const SERVICE_COUNT: usize = 15;
+pub const SERVICE_COUNT: usize = 16;
 
 /// A Foxglove view: a JSON channel derived from a service's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -81,11 +83,13 @@ pub enum View {
     /// `foxglove.SceneUpdate` of the task loop's obstacle estimates: each
     /// track, its uncertainty and its constant-velocity prediction.
     TrackScene,
+    /// `foxglove.SceneUpdate` of the MPC's plan (a line strip).
+    PlanScene,
 }
 
 impl View {
     /// Every view, in channel order.
-    pub const ALL: [View; 14] = [
+    pub const ALL: [View; 15] = [
         View::MeasuredJoints,
         View::FlangePose,
         View::Transforms,
@@ -100,6 +104,7 @@ impl View {
         View::GraspOutcome,
         View::DemonstrationScene,
         View::TrackScene,
+        View::PlanScene,
     ];
 
     /// The MCAP topic.
@@ -119,6 +124,7 @@ impl View {
             Self::GraspOutcome => "/apprentice/grasp/outcome/view",
             Self::DemonstrationScene => "/apprentice/grasp/demonstration/scene",
             Self::TrackScene => "/apprentice/obstacle_tracks/scene",
+            Self::PlanScene => "/apprentice/mpc_plan/scene",
         }
     }
 
@@ -134,7 +140,8 @@ impl View {
             | Self::NominalPath
             | Self::PathScene
             | Self::DemonstrationScene
-            | Self::TrackScene => "foxglove.SceneUpdate",
+            | Self::TrackScene
+            | Self::PlanScene => "foxglove.SceneUpdate",
             Self::PathPoses => "foxglove.PosesInFrame",
             Self::GraspOutcome => "apprentice.GraspOutcome",
         }
@@ -159,6 +166,7 @@ impl Service {
         Service::GraspDemonstration,
         Service::TraceIk,
         Service::TraceTask,
+        Service::MpcPlan,
     ];
 
     /// Index into per-service arrays (0..[`SERVICE_COUNT`]).
@@ -184,6 +192,7 @@ impl Service {
             Self::GraspDemonstration => services::GRASP_DEMONSTRATION,
             Self::TraceIk => services::TRACE_IK,
             Self::TraceTask => services::TRACE_TASK,
+            Self::MpcPlan => services::MPC_PLAN,
         }
     }
 
@@ -211,6 +220,7 @@ impl Service {
             Self::GraspDemonstration => "/apprentice/grasp/demonstration",
             Self::TraceIk => "/apprentice/trace/ik",
             Self::TraceTask => "/apprentice/trace/task",
+            Self::MpcPlan => "/apprentice/mpc_plan",
         }
     }
 
@@ -230,6 +240,7 @@ impl Service {
             Self::GraspTrial | Self::DemoRequest | Self::TraceIk | Self::TraceTask => &[],
             Self::GraspOutcome => &[View::GraspOutcome],
             Self::GraspDemonstration => &[View::DemonstrationScene],
+            Self::MpcPlan => &[View::PlanScene],
         }
     }
 

@@ -23,7 +23,7 @@ use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, DemoSample, DmpModel, GraspDemonstration,
     GraspOutcome, GraspSceneSpec, GraspTrial, IkCycleTrace, JointCommand, JointState,
-    LatencySummary, ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath,
+    LatencySummary, MpcPlan, ObstacleClassModel, ObstacleTracks, ObstacleTruth, PathPose, PosePath,
     TaskCycleTrace, TaskModel, TaskSetpoint, TrackedObstacle, WorldTruth,
 };
 
@@ -292,6 +292,7 @@ const POSES: usize = shm_schemas::MAX_PATH_POSES;
 const DEMO: usize = shm_schemas::MAX_DEMO_SAMPLES;
 const MODE_REQUESTS: usize = shm_schemas::MAX_TRACED_MODE_REQUESTS;
 const TRACKS: usize = shm_schemas::MAX_TRACKED_OBSTACLES;
+const PLAN_COORDS: usize = 3 * shm_schemas::MAX_PLAN_POINTS;
 
 repr_c!(JointState, {
     stamp_ns: u64, seq: u64, q_rad: [f64; J], qd_rad_s: [f64; J], tau_nm: [f64; J],
@@ -396,6 +397,10 @@ repr_c!(TaskCycleTrace, {
     motion_quat_xyzw: [f64; 4], motion_q_rad: [f64; J], flags: u32, step_us: u32,
     speed_scale: f64,
 });
+repr_c!(MpcPlan, {
+    stamp_ns: u64, seq: u64, motion_id: u64, step_ns: u64, base_p_m: [f64; PLAN_COORDS],
+    point_count: u32, flags: u32,
+});
 repr_c!(GraspDemonstration, {
     stamp_ns: u64, seq: u64, request_id: u64, sample_count: u32, status: u32,
     samples: [DemoSample; DEMO],
@@ -475,6 +480,7 @@ mod tests {
             GraspDemonstration::layout(),
             IkCycleTrace::layout(),
             TaskCycleTrace::layout(),
+            MpcPlan::layout(),
         ] {
             check_covers(&l);
         }

@@ -29,8 +29,8 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
-    TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, MpcPlan, ObstacleTracks, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::{Service, View};
@@ -76,6 +76,8 @@ pub enum Sample {
     TraceIk(IkCycleTrace),
     /// From `apprentice/trace/task`.
     TraceTask(TaskCycleTrace),
+    /// From `apprentice/mpc_plan` (832 bytes: boxed).
+    MpcPlan(Box<MpcPlan>),
 }
 
 impl Sample {
@@ -97,6 +99,7 @@ impl Sample {
             Self::GraspDemonstration(_) => Service::GraspDemonstration,
             Self::TraceIk(_) => Service::TraceIk,
             Self::TraceTask(_) => Service::TraceTask,
+            Self::MpcPlan(_) => Service::MpcPlan,
         }
     }
 
@@ -125,6 +128,7 @@ impl Sample {
             Self::GraspDemonstration(v) => j(&**v),
             Self::TraceIk(v) => j(v),
             Self::TraceTask(v) => j(v),
+            Self::MpcPlan(v) => j(&**v),
         }
     }
 
@@ -146,6 +150,7 @@ impl Sample {
             Self::GraspDemonstration(s) => s.stamp_ns,
             Self::TraceIk(s) => s.stamp_ns,
             Self::TraceTask(s) => s.stamp_ns,
+            Self::MpcPlan(s) => s.stamp_ns,
         }
     }
 
@@ -167,6 +172,7 @@ impl Sample {
             Self::GraspDemonstration(s) => s.seq,
             Self::TraceIk(s) => s.seq,
             Self::TraceTask(s) => s.seq,
+            Self::MpcPlan(s) => s.seq,
         }
     }
 }
@@ -228,6 +234,7 @@ pub fn views_of(
         Sample::GraspDemonstration(v) => {
             foxglove::demonstration_scene(v, robot).map(|sc| vec![(View::DemonstrationScene, sc)])
         }
+        Sample::MpcPlan(v) => foxglove::plan_scene(v, robot).map(|sc| vec![(View::PlanScene, sc)]),
     }
 }
 
@@ -257,6 +264,7 @@ pub fn exact_schema(s: Service) -> (String, Value) {
         Service::GraspDemonstration => (GraspDemonstration::layout(), None, None, None),
         Service::TraceIk => (IkCycleTrace::layout(), None, None, None),
         Service::TraceTask => (TaskCycleTrace::layout(), None, None, None),
+        Service::MpcPlan => (MpcPlan::layout(), None, None, None),
         Service::CameraTop => (
             CameraFrameHeader::layout(),
             Some(
@@ -628,6 +636,7 @@ impl<W: Write + Seek> Recording<W> {
             Sample::GraspDemonstration(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::TraceIk(v) => self.put(exact, log, stamp, bytes_of(v))?,
             Sample::TraceTask(v) => self.put(exact, log, stamp, bytes_of(v))?,
+            Sample::MpcPlan(v) => self.put(exact, log, stamp, bytes_of(&**v))?,
             Sample::Camera { header, pixels } => {
                 let mut buf = std::mem::take(&mut self.scratch);
                 buf.clear();

@@ -43,8 +43,8 @@ use serde::Serialize;
 use shm_schemas::services::{self, OpenError};
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
-    TaskSetpoint, WorldTruth,
+    IkCycleTrace, JointCommand, JointState, MpcPlan, ObstacleTracks, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, WorldTruth,
 };
 
 use crate::catalog::{SERVICE_COUNT, Service};
@@ -200,6 +200,7 @@ pub fn payload_layout(s: Service) -> layout::Layout {
         Service::GraspDemonstration => GraspDemonstration::layout(),
         Service::TraceIk => IkCycleTrace::layout(),
         Service::TraceTask => TaskCycleTrace::layout(),
+        Service::MpcPlan => MpcPlan::layout(),
     }
 }
 
@@ -418,6 +419,7 @@ enum Port {
     GraspDemonstration(Pub<GraspDemonstration>),
     TraceIk(Pub<IkCycleTrace>),
     TraceTask(Pub<TaskCycleTrace>),
+    MpcPlan(Pub<MpcPlan>),
 }
 
 /// Sends `data` (exactly `size_of::<T>()` bytes, checked by the reader) as
@@ -466,6 +468,7 @@ impl Port {
             Self::GraspDemonstration(p) => send_bytes(p, data),
             Self::TraceIk(p) => send_bytes(p, data),
             Self::TraceTask(p) => send_bytes(p, data),
+            Self::MpcPlan(p) => send_bytes(p, data),
             Self::Camera(p) => {
                 let h = core::mem::size_of::<CameraFrameHeader>();
                 let header: CameraFrameHeader = data
@@ -624,6 +627,7 @@ impl Publishers {
                 Service::TraceTask => {
                     typed_port!(services::trace_task(&node)?, TraceTask, s, &prefix)
                 }
+                Service::MpcPlan => typed_port!(services::mpc_plan(&node)?, MpcPlan, s, &prefix),
                 Service::CameraTop => {
                     let f = services::camera_top(&node)?;
                     let counts = (
@@ -708,6 +712,9 @@ impl Publishers {
                     .dynamic_config()
                     .number_of_subscribers(),
                 Service::TraceTask => services::trace_task(&self.node)?
+                    .dynamic_config()
+                    .number_of_subscribers(),
+                Service::MpcPlan => services::mpc_plan(&self.node)?
                     .dynamic_config()
                     .number_of_subscribers(),
             };

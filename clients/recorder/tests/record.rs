@@ -15,8 +15,8 @@ use iceoryx2::prelude::*;
 use shm_schemas::services;
 use shm_schemas::{
     CameraFrameHeader, DaemonStatus, DemoRequest, GraspDemonstration, GraspOutcome, GraspTrial,
-    IkCycleTrace, JointCommand, JointState, ObstacleTracks, PosePath, TaskCycleTrace, TaskModel,
-    TaskSetpoint, WorldTruth, trace_flags,
+    IkCycleTrace, JointCommand, JointState, MpcPlan, ObstacleTracks, PosePath, TaskCycleTrace,
+    TaskModel, TaskSetpoint, WorldTruth, trace_flags,
 };
 
 /// Samples published per service.
@@ -198,6 +198,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let gd_f = services::grasp_demonstration(&node).unwrap();
     let ti_f = services::trace_ik(&node).unwrap();
     let tt_f = services::trace_task(&node).unwrap();
+    let mp_f = services::mpc_plan(&node).unwrap();
     let js = js_f.publisher_builder().create().unwrap();
     let jc = jc_f.publisher_builder().create().unwrap();
     let sp = sp_f.publisher_builder().create().unwrap();
@@ -214,6 +215,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let gd = gd_f.publisher_builder().create().unwrap();
     let ti = ti_f.publisher_builder().create().unwrap();
     let tt = tt_f.publisher_builder().create().unwrap();
+    let mp = mp_f.publisher_builder().create().unwrap();
 
     let subscribed = wait_for(Duration::from_secs(20), || {
         [
@@ -232,6 +234,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             gd_f.dynamic_config().number_of_subscribers(),
             ti_f.dynamic_config().number_of_subscribers(),
             tt_f.dynamic_config().number_of_subscribers(),
+            mp_f.dynamic_config().number_of_subscribers(),
         ]
         .iter()
         .all(|&n| n >= 1)
@@ -249,6 +252,7 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
     let mut published_traces = Vec::new();
     let mut published_task_traces = Vec::new();
     let mut published_tracks = Vec::new();
+    let mut published_plans = Vec::new();
     for i in 0..N {
         let s = joint_state(i);
         js.send_copy(s).unwrap();
@@ -341,6 +345,20 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
             ..Default::default()
         };
         tt.send_copy(task_trace).unwrap();
+        let mut plan = MpcPlan {
+            stamp_ns: stamp(9, i),
+            seq: i + 1,
+            motion_id: 3,
+            step_ns: 20_000_000,
+            point_count: 4,
+            flags: shm_schemas::plan_flags::SOLVED,
+            ..Default::default()
+        };
+        for k in 0..4 {
+            plan.base_p_m[3 * k..3 * k + 3].copy_from_slice(&[0.4, 0.01 * k as f64, 0.3]);
+        }
+        mp.send_copy(plan).unwrap();
+        published_plans.push(plan);
         published_task_traces.push(task_trace);
         published_grasp.push((p, t, o, r, d));
         std::thread::sleep(ROUND);
@@ -437,6 +455,9 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         ("/apprentice/grasp/demonstration/scene", n),
         ("/apprentice/trace/ik", n),
         ("/apprentice/trace/task", n),
+        ("/apprentice/obstacle_tracks/scene", n),
+        ("/apprentice/mpc_plan", n),
+        ("/apprentice/mpc_plan/scene", n),
     ]);
     for (topic, count) in &want {
         assert_eq!(c.get(*topic).copied().unwrap_or(0), *count, "{topic}");
@@ -503,6 +524,15 @@ fn recording_of_every_service_reads_back_complete_and_valid() {
         })
         .collect();
     assert_eq!(task_traces, published_task_traces);
+    let plans: Vec<MpcPlan> = exact
+        .iter()
+        .filter(|m| m.topic == "/apprentice/mpc_plan")
+        .map(|m| {
+            assert_eq!(m.schema_name, "apprentice::MpcPlan/1");
+            decode(&m.data)
+        })
+        .collect();
+    assert_eq!(plans, published_plans);
     let tracks: Vec<ObstacleTracks> = exact
         .iter()
         .filter(|m| m.topic == "/apprentice/obstacle_tracks")

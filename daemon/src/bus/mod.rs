@@ -236,6 +236,7 @@ pub struct TaskPorts {
     joint_state: Subscriber<Svc, JointState, ()>,
     setpoint: Publisher<Svc, TaskSetpoint, ()>,
     tracks: Publisher<Svc, ObstacleTracks, ()>,
+    plan: Publisher<Svc, shm_schemas::MpcPlan, ()>,
     camera: Subscriber<Svc, [u8], shm_schemas::CameraFrameHeader>,
     model: Subscriber<Svc, TaskModel, ()>,
     trace: Publisher<Svc, TaskCycleTrace, ()>,
@@ -258,6 +259,10 @@ impl TaskPorts {
             .publisher_builder()
             .create()
             .map_err(|e| port_err(services::OBSTACLE_TRACKS, e))?;
+        let plan = services::mpc_plan(&node)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(services::MPC_PLAN, e))?;
         let camera = services::camera_top(&node)?
             .subscriber_builder()
             .create()
@@ -275,6 +280,7 @@ impl TaskPorts {
             joint_state,
             setpoint,
             tracks,
+            plan,
             camera,
             model,
             trace,
@@ -297,7 +303,8 @@ impl TaskPorts {
         let d = self.camera.update_connections();
         let e = self.model.update_connections();
         let f = self.trace.update_connections();
-        if a.is_ok() && b.is_ok() && c.is_ok() && d.is_ok() && e.is_ok() && f.is_ok() {
+        let g = self.plan.update_connections();
+        if [a, b, c, d, e, f, g].iter().all(Result::is_ok) {
             Ok(())
         } else {
             Err(IoFault::Connect)
@@ -317,6 +324,11 @@ impl TaskPorts {
     /// Sends the obstacle tracks.
     pub fn send_tracks(&self, tracks: &ObstacleTracks) -> Result<(), IoFault> {
         publish(&self.tracks, tracks)
+    }
+
+    /// Sends the MPC's plan.
+    pub fn send_plan(&self, plan: &shm_schemas::MpcPlan) -> Result<(), IoFault> {
+        publish(&self.plan, plan)
     }
 
     /// Sends the cycle's trace.

@@ -199,6 +199,10 @@ pub struct TaskGenerator {
     retimed_cycles: u64,
     /// The last step held its setpoint (the next one does not advance).
     held: bool,
+    /// The last step had a plan (solved, or the last good one shifted).
+    plan_valid: bool,
+    /// The last step's MPC solved.
+    plan_solved: bool,
     /// Predicted separation of the last plan, m.
     last_plan_separation_m: f64,
     arrival_tol_m: f64,
@@ -272,6 +276,8 @@ impl TaskGenerator {
             max_retime_cycles: (cfg.task.max_retime_s / cfg.period_s).round() as u64,
             retimed_cycles: 0,
             held: false,
+            plan_valid: false,
+            plan_solved: false,
             last_plan_separation_m: f64::INFINITY,
             arrival_tol_m: cfg.task.arrival_tolerance_m,
             start_tol_m: cfg.task.start_tolerance_m,
@@ -354,6 +360,8 @@ impl TaskGenerator {
         self.waited_cycles = 0;
         self.retimed_cycles = 0;
         self.held = false;
+        self.plan_valid = false;
+        self.plan_solved = false;
         self.last_plan_separation_m = f64::INFINITY;
         self.setpoint = current_base_p_m;
         self.rejected = 0;
@@ -388,6 +396,17 @@ impl TaskGenerator {
     pub fn on_tracker_output(&mut self, out: &TrackerOutput) {
         (*self.tracker_out).clone_from(out);
         self.estimator.absorb(&self.tracker_out);
+    }
+
+    /// The MPC's plan as the last [`step`](Self::step) left it: its points
+    /// (the first is the setpoint it chose), and whether that step solved
+    /// (else the last good plan, shifted). Empty before a first plan.
+    pub fn plan(&self) -> (&[Vector3<f64>], bool) {
+        if self.plan_valid {
+            (self.mpc.plan(), self.plan_solved)
+        } else {
+            (&[], false)
+        }
     }
 
     /// One task period at `now_ns`: runs the Kalman predict / update and
@@ -516,6 +535,8 @@ impl TaskGenerator {
             status = TaskStatus::HoldingLastPlan;
         }
         self.held = status == TaskStatus::HoldingLastPlan;
+        self.plan_valid = have_plan;
+        self.plan_solved = out.status.is_ok();
         diag.rejected_setpoints = self.rejected;
         diag.dropped_tracks = self.estimator.dropped();
         diag.min_predicted_clearance_m = self.min_predicted_clearance();

@@ -28,7 +28,8 @@ use serde_json::{Value, json};
 use shm_schemas::{
     CameraFrameHeader, ENCODING_RGB8, GraspDemonstration, GraspOutcome, GraspResult, JointCommand,
     JointState, MAX_DEMO_SAMPLES, MAX_JOINTS, MAX_MODEL_POINTS, MAX_OBSTACLES, MAX_PATH_POSES,
-    MAX_TRACKED_OBSTACLES, ObstacleTracks, PosePath, TaskModel, TaskSetpoint, WorldTruth,
+    MAX_PLAN_POINTS, MAX_TRACKED_OBSTACLES, MpcPlan, ObstacleTracks, PosePath, TaskModel,
+    TaskSetpoint, WorldTruth,
 };
 
 mod schemas;
@@ -107,6 +108,12 @@ pub enum ViewError {
     PoseCount {
         /// The value in the sample.
         pose_count: u32,
+    },
+    /// `point_count` of an MPC plan above [`MAX_PLAN_POINTS`].
+    #[error("point_count {point_count} exceeds {MAX_PLAN_POINTS}")]
+    PlanPointCount {
+        /// The value in the sample.
+        point_count: u32,
     },
     /// `count` of obstacle tracks above [`MAX_TRACKED_OBSTACLES`].
     #[error("count {count} exceeds {MAX_TRACKED_OBSTACLES} tracks")]
@@ -784,6 +791,36 @@ pub fn track_scene(
     Ok(json!({"deletions": deletions, "entities": entities}))
 }
 
+/// `foxglove.SceneUpdate` of the MPC's plan: a line strip through its
+/// points (green when the MPC solved this cycle, orange for the last good
+/// plan shifted), empty when it has none.
+///
+/// # Errors
+/// A point count above the slots or non-finite points.
+pub fn plan_scene(p: &MpcPlan, robot: &RobotInfo) -> Result<Value, ViewError> {
+    let n = p.point_count as usize;
+    if n > MAX_PLAN_POINTS {
+        return Err(ViewError::PlanPointCount {
+            point_count: p.point_count,
+        });
+    }
+    finite("base_p_m", &p.base_p_m[..3 * n])?;
+    let points: Vec<Value> = (0..n).filter_map(|i| p.point(i)).map(vec3).collect();
+    let solved = p.flags & shm_schemas::plan_flags::SOLVED != 0;
+    let rgb = if solved { [0, 170, 80] } else { [240, 140, 0] };
+    let mut e = entity(
+        p.stamp_ns,
+        robot.base_frame(),
+        "mpc_plan",
+        vec![
+            json!({"key": "motion_id", "value": p.motion_id.to_string()}),
+            json!({"key": "solved", "value": solved.to_string()}),
+        ],
+    );
+    e.insert("lines".into(), line_strip(points, rgb));
+    Ok(json!({"deletions": [], "entities": [Value::Object(e)]}))
+}
+
 /// `foxglove.SceneUpdate` of a task model's nominal path (a line strip).
 ///
 /// # Errors
@@ -1092,6 +1129,35 @@ mod tests {
         assert!(matches!(
             track_scene(&t, &info, &r),
             Err(ViewError::TrackCount { count: 33 })
+        ));
+    }
+
+    #[test]
+    fn plan_scene_is_a_line_through_the_plans_points() {
+        let r = panda();
+        let mut p = MpcPlan {
+            stamp_ns: 9,
+            motion_id: 4,
+            point_count: 3,
+            ..Default::default()
+        };
+        p.base_p_m[..9].copy_from_slice(&[0.4, 0.0, 0.3, 0.41, 0.01, 0.3, 0.42, 0.02, 0.31]);
+        let v = plan_scene(&p, &r).unwrap();
+        check(&schema(View::PlanScene), &v).unwrap();
+        let line = &v["entities"][0]["lines"][0];
+        assert_eq!(line["points"].as_array().unwrap().len(), 3);
+        assert_eq!(line["points"][2]["z"], 0.31);
+        // Not solved this cycle: the shifted last good plan, orange.
+        assert_eq!(line["color"]["g"].as_f64().unwrap(), 140.0 / 255.0);
+        p.base_p_m[4] = f64::NAN;
+        assert!(matches!(
+            plan_scene(&p, &r),
+            Err(ViewError::NonFinite { .. })
+        ));
+        p.point_count = 34;
+        assert!(matches!(
+            plan_scene(&p, &r),
+            Err(ViewError::PlanPointCount { point_count: 34 })
         ));
     }
 

@@ -600,7 +600,8 @@ pub fn schema(view: View) -> Value {
         | View::NominalPath
         | View::PathScene
         | View::DemonstrationScene
-        | View::TrackScene => scene_update_schema(),
+        | View::TrackScene
+        | View::PlanScene => scene_update_schema(),
         View::PathPoses => poses_in_frame_schema(),
         View::GraspOutcome => grasp_outcome_schema(),
     }
