@@ -421,6 +421,8 @@ impl TaskGenerator {
     /// (`claim_task_pool`; tests/task_step_alloc.rs). No lock, no syscall.
     /// Bounded: at most `2 sqp_iterations` SQP iterations per side.
     pub fn step(&mut self, now_ns: u64) -> TaskOutput {
+        // A plan only from this step (not a finished or idle one's).
+        self.plan_valid = false;
         let mut diag = TaskDiagnostics {
             mpc_status: None,
             mpc_cost: f64::NAN,
