@@ -129,27 +129,6 @@ fn trace_thread(prefix: &str, shared: &Shared) -> Result<Vec<(u64, usize)>, Benc
     Ok(out)
 }
 
-/// Wake lateness of each stamp on the `period_ns` grid whose phase is the
-/// earliest wake: `(stamp - grid) mod period`, from the first stamp's
-/// residue so a grid near the wrap is found too.
-fn grid_lateness(stamps: &[(u64, usize)], period_ns: u64) -> Vec<(u64, usize)> {
-    let Some(&(first, _)) = stamps.first() else {
-        return Vec::new();
-    };
-    let p = period_ns as i128;
-    let wrap = |d: i128| (d + p / 2).rem_euclid(p) - p / 2;
-    let earliest = stamps
-        .iter()
-        .map(|&(s, _)| wrap(s as i128 - first as i128))
-        .min()
-        .unwrap_or(0);
-    let grid = first as i128 + earliest;
-    stamps
-        .iter()
-        .map(|&(s, phase)| ((s as i128 - grid).rem_euclid(p) as u64, phase))
-        .collect()
-}
-
 /// One WebSocket client: subscribes to every advertised channel and
 /// counts what arrives until the stop flag.
 fn client_thread(port: u16, shared: &Shared) -> Result<(), BenchError> {
@@ -399,9 +378,10 @@ fn run(args: &Args) -> Result<(), BenchError> {
     drop(config_file);
     let (viewer_cpu, clients) = result?;
 
-    let lateness = grid_lateness(&stamps, 4_000_000);
+    let wakes: Vec<u64> = stamps.iter().map(|&(s, _)| s).collect();
+    let lateness = rt::grid_lateness_ns(&wakes, 4_000_000);
     let mut ik: Vec<LatencyRecorder> = PHASES.iter().map(|_| LatencyRecorder::new()).collect();
-    for &(l, phase) in &lateness {
+    for (&l, &(_, phase)) in lateness.iter().zip(&stamps) {
         ik[phase.min(2)].record_ns(l);
     }
     let on_s = args.phase_s;

@@ -485,27 +485,6 @@ impl IntervalPercentiles {
 /// Length of the intervals of [`IntervalPercentiles`], s.
 pub const LATENCY_INTERVAL_S: f64 = 1.0;
 
-/// The IK thread's wake lateness of each trace stamp on its `period_ns`
-/// grid, whose phase is the earliest wake (a wake is never early): `(stamp,
-/// lateness ns)`. Lateness beyond a period aliases (a skipped cycle).
-pub fn grid_lateness_ns(stamps: &[u64], period_ns: u64) -> Vec<(u64, u64)> {
-    let Some(&first) = stamps.first() else {
-        return Vec::new();
-    };
-    let p = i128::from(period_ns.max(1));
-    let wrap = |d: i128| (d + p / 2).rem_euclid(p) - p / 2;
-    let earliest = stamps
-        .iter()
-        .map(|&s| wrap(i128::from(s) - i128::from(first)))
-        .min()
-        .unwrap_or(0);
-    let grid = i128::from(first) + earliest;
-    stamps
-        .iter()
-        .map(|&s| (s, (i128::from(s) - grid).rem_euclid(p) as u64))
-        .collect()
-}
-
 /// The daemon status' loop figures over time (the percentiles are since
 /// the daemon's start, as the status carries them), and per interval from
 /// the cycle traces when the recording has them.
@@ -582,11 +561,11 @@ pub fn latency_series(rec: &Recording) -> Result<LatencySeries, PlotError> {
         .collect();
     ik.sort_unstable();
     if !ik.is_empty() && ik_period_ns > 0 {
-        let lateness = grid_lateness_ns(&ik, ik_period_ns);
+        let lateness = apprentice_daemon::rt::grid_lateness_ns(&ik, ik_period_ns);
         out.ik_lateness_intervals = Some(IntervalPercentiles::of(
-            lateness
-                .iter()
-                .map(|&(s, l)| (since(s), l as f64 / 1e3))
+            ik.iter()
+                .zip(&lateness)
+                .map(|(&s, &l)| (since(s), l as f64 / 1e3))
                 .collect(),
             LATENCY_INTERVAL_S,
             ik_period_ns as f64 / 1e3,

@@ -324,8 +324,50 @@ impl PeriodicClock {
     }
 }
 
+/// Wake lateness of each stamp (a [`Tick::woke_ns`] of a
+/// [`PeriodicClock`] with `period_ns`, in the order given), ns, on the grid
+/// whose phase is the earliest wake: a wake is never before its deadline,
+/// so the earliest residue is the grid (low by that wake's own lateness).
+/// The residues are taken from the first stamp's, so a grid near the
+/// period's wrap is found too; lateness beyond a period aliases (a skipped
+/// cycle). For readers of cycle traces (benches, plots), not for a loop.
+pub fn grid_lateness_ns(stamps: &[u64], period_ns: u64) -> Vec<u64> {
+    let Some(&first) = stamps.first() else {
+        return Vec::new();
+    };
+    let p = i128::from(period_ns.max(1));
+    let wrap = |d: i128| (d + p / 2).rem_euclid(p) - p / 2;
+    let earliest = stamps
+        .iter()
+        .map(|&s| wrap(i128::from(s) - i128::from(first)))
+        .min()
+        .unwrap_or(0);
+    let grid = i128::from(first) + earliest;
+    stamps
+        .iter()
+        .map(|&s| (i128::from(s) - grid).rem_euclid(p) as u64)
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn grid_lateness_finds_the_grid_from_the_earliest_wake_even_across_the_wrap() {
+        // Grid phase 3.9 ms on a 4 ms period; wakes 50, 150 and 20 us late;
+        // the first stamp's residue (3.95 ms) is past the wrap of the next.
+        let grid = 1_000_003_900_000u64;
+        let stamps = [
+            grid + 50_000,
+            grid + 4_000_000 + 150_000,
+            grid + 8_000_000 + 20_000,
+        ];
+        assert_eq!(
+            super::grid_lateness_ns(&stamps, 4_000_000),
+            [30_000, 130_000, 0]
+        );
+        assert!(super::grid_lateness_ns(&[], 4_000_000).is_empty());
+    }
+
     use super::*;
 
     #[test]
