@@ -419,7 +419,7 @@ impl TaskGenerator {
     /// allocate; its clarabel fallback makes one small allocation per solve
     /// (its solve timer), which the task thread's pool serves
     /// (`claim_task_pool`; tests/task_step_alloc.rs). No lock, no syscall.
-    /// Bounded: at most `2 sqp_iterations` SQP iterations per side.
+    /// Bounded: the MPC's SQP iterations (see `Mpc::step`).
     pub fn step(&mut self, now_ns: u64) -> TaskOutput {
         // A plan only from this step (not a finished or idle one's).
         self.plan_valid = false;

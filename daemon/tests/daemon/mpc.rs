@@ -67,6 +67,8 @@ struct Run {
     statuses: Vec<MpcStatus>,
     sides: usize,
     sqp: u64,
+    /// Most SQP iterations of one two-sided cycle.
+    sqp_two_sided_max: u32,
     /// clarabel interior-point and dual active-set iterations.
     qp_iters: u64,
     active_set_iters: u64,
@@ -88,6 +90,7 @@ fn run(
         statuses: Vec::new(),
         sides: 0,
         sqp: 0,
+        sqp_two_sided_max: 0,
         qp_iters: 0,
         active_set_iters: 0,
         cost: 0.0,
@@ -105,6 +108,9 @@ fn run(
         r.statuses.push(out.status);
         r.sides += out.sides_evaluated as usize;
         r.sqp += out.sqp_iterations as u64;
+        if out.sides_evaluated {
+            r.sqp_two_sided_max = r.sqp_two_sided_max.max(out.sqp_iterations);
+        }
         r.qp_iters += out.qp_iterations as u64;
         r.active_set_iters += out.active_set_iterations as u64;
         if out.status.is_ok() {
@@ -189,32 +195,36 @@ fn a_static_obstacle_near_the_path_causes_a_local_deviation_that_keeps_the_clear
     }
 }
 
+/// The straight nominal past a static obstacle exactly on it (at the
+/// origin), closed loop: the run, the nominal and the smallest planar
+/// distance to the obstacle.
+fn on_path_run(cfg: MpcConfig) -> (Run, Vec<Vector3<f64>>, f64) {
+    let mut mpc = Mpc::new(cfg, &[planar_class()]).unwrap();
+    let nominal = straight_nominal();
+    mpc.set_nominal(&nominal).unwrap();
+    let obstacle = Vector3::new(0.0, 0.0, 0.0);
+    let r = run(
+        &mut mpc,
+        nominal.len() + 20,
+        false,
+        static_obstacle(obstacle),
+    );
+    let min_d = r
+        .executed
+        .iter()
+        .map(|p| planar_dist(p, &obstacle))
+        .fold(f64::INFINITY, f64::min);
+    (r, nominal, min_d)
+}
+
 #[test]
 fn an_obstacle_exactly_on_the_path_is_passed_on_one_side_without_stalling() {
     let d_star = 0.10;
     for both_sides in [true, false] {
-        let mut mpc = Mpc::new(
-            MpcConfig {
-                both_sides,
-                ..config()
-            },
-            &[planar_class()],
-        )
-        .unwrap();
-        let nominal = straight_nominal();
-        mpc.set_nominal(&nominal).unwrap();
-        let obstacle = Vector3::new(0.0, 0.0, 0.0);
-        let r = run(
-            &mut mpc,
-            nominal.len() + 20,
-            false,
-            static_obstacle(obstacle),
-        );
-        let min_d = r
-            .executed
-            .iter()
-            .map(|p| planar_dist(p, &obstacle))
-            .fold(f64::INFINITY, f64::min);
+        let (r, nominal, min_d) = on_path_run(MpcConfig {
+            both_sides,
+            ..config()
+        });
         println!(
             "on-path obstacle, both_sides = {both_sides}: min distance {min_d:.4} m, two-sided evaluations {}",
             r.sides
@@ -240,6 +250,54 @@ fn an_obstacle_exactly_on_the_path_is_passed_on_one_side_without_stalling() {
             assert!(min_d < 0.5 * d_star, "without both sides: {min_d}");
         }
     }
+}
+
+/// The two-sided evaluation probes each candidate with one SQP iteration and
+/// gives only the winner the rest of the budget: in the on-path scene it
+/// takes the same side, keeps the clearance and ends on the nominal, with at
+/// most 4 + (budget - 1) iterations in a cycle, where giving every
+/// candidate the whole budget takes more.
+#[test]
+fn probing_the_side_candidates_bounds_the_two_sided_cycle_and_keeps_the_choice() {
+    let d_star = 0.10;
+    let budget = 3;
+    let mut runs = Vec::new();
+    for probe in [0, 1] {
+        let cfg = MpcConfig {
+            sqp_iterations: budget,
+            // Every candidate runs its budget unless it converges.
+            sqp_continue_step_m: 0.0,
+            side_probe_iterations: probe,
+            ..config()
+        };
+        let (r, nominal, min_d) = on_path_run(cfg);
+        assert!(r.statuses.iter().all(|s| s.is_ok()), "probe {probe}");
+        assert!(r.sides >= 1, "probe {probe}");
+        assert!(min_d >= 0.9 * d_star, "probe {probe}: min distance {min_d}");
+        let end = r.executed.last().unwrap();
+        assert!(
+            (end - nominal.last().unwrap()).norm() < 1e-4,
+            "probe {probe}"
+        );
+        let side = r
+            .executed
+            .iter()
+            .find(|p| p.y.abs() > 1e-3)
+            .map(|p| p.y.signum())
+            .unwrap();
+        println!(
+            "probe {probe}: two-sided cycles {}, most SQP iterations in one {}, all cycles {}, min distance {min_d:.4} m, side {side}",
+            r.sides, r.sqp_two_sided_max, r.sqp
+        );
+        runs.push((r, side));
+    }
+    let (whole, probed) = (&runs[0], &runs[1]);
+    // At most four candidates of one iteration, then the winner's rest.
+    let probe = 1;
+    let bound = 4 * probe + (budget - probe);
+    assert!(probed.0.sqp_two_sided_max as usize <= bound);
+    assert!(whole.0.sqp_two_sided_max > probed.0.sqp_two_sided_max);
+    assert_eq!(whole.1, probed.1, "the side taken");
 }
 
 /// A smooth random 3-D nominal and moving obstacles with noisy predictions.

@@ -240,19 +240,23 @@ pub(crate) enum Choice {
     Rti,
     /// Two-sided evaluation only when the obstacle threatens the warm start.
     SideThreat,
+    /// Each two-sided candidate probed with part of the budget, the winner
+    /// given the rest.
+    SideProbe,
     /// The unconstrained Newton step when it satisfies every row.
     NewtonShortcut,
     /// The dual active-set QP method before clarabel.
     ActiveSet,
 }
 
-pub(crate) const CHOICES: [(&str, Choice); 7] = [
+pub(crate) const CHOICES: [(&str, Choice); 8] = [
     ("active_set", Choice::ActiveSet),
     ("qp_tolerances", Choice::QpTolerances),
     ("refinement", Choice::Refinement),
     ("reduced_rows", Choice::ReducedRows),
     ("rti", Choice::Rti),
     ("side_threat", Choice::SideThreat),
+    ("side_probe", Choice::SideProbe),
     ("newton_shortcut", Choice::NewtonShortcut),
 ];
 
@@ -271,6 +275,7 @@ pub(crate) fn with_choice(cfg: &MpcConfig, choice: Choice, from: &MpcConfig) -> 
         Choice::ReducedRows => c.drop_slack_workspace_rows = from.drop_slack_workspace_rows,
         Choice::Rti => c.sqp_continue_step_m = from.sqp_continue_step_m,
         Choice::SideThreat => c.side_threat_sigmas = from.side_threat_sigmas,
+        Choice::SideProbe => c.side_probe_iterations = from.side_probe_iterations,
         Choice::NewtonShortcut => c.newton_shortcut = from.newton_shortcut,
         Choice::ActiveSet => c.active_set_qp = from.active_set_qp,
     }
@@ -364,6 +369,12 @@ pub(crate) fn ablation_variants(chosen: &MpcConfig) -> Vec<(String, MpcConfig)> 
         let mut c = chosen.clone();
         c.side_threat_sigmas = sigmas;
         v.push((format!("side_threat_{name}_sigma"), c));
+    }
+    // 0: every candidate to the whole budget.
+    for n in [0, 1] {
+        let mut c = chosen.clone();
+        c.side_probe_iterations = n;
+        v.push((format!("side_probe_{n}"), c));
     }
     let mut c = chosen.clone();
     c.both_sides = false;

@@ -195,6 +195,11 @@ struct Args {
     /// and 0.15; issue 20's goals: also 2.0).
     #[arg(long, value_parser = apprentice_daemon::numeric::finite)]
     obstacle_speed: Option<f64>,
+    /// SQP iterations each two-sided candidate gets before the winner runs
+    /// the rest (`MpcConfig::side_probe_iterations`; 0: each candidate the
+    /// whole budget, the solver before 2026-12-25). Default: the MPC's.
+    #[arg(long)]
+    side_probe_iterations: Option<usize>,
     /// Seed of the scene (camera noise) and of the uncertainty samples.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -406,7 +411,12 @@ fn run(args: &Args) -> Result<(), String> {
         nominal_len.max(args.scaling_iterations + horizon + 2),
         high_z_m,
     );
-    let mcfg = mpc_config(horizon, nom.len());
+    let mut mcfg = mpc_config(horizon, nom.len());
+    if let Some(p) = args.side_probe_iterations {
+        mcfg.side_probe_iterations = p;
+        mcfg.validate()
+            .map_err(|e| format!("--side-probe-iterations {p}: {e}"))?;
+    }
     let classes = match args.terms {
         Terms::Columns => column_classes(&world_cfg)?,
         Terms::Planar => mpc_classes(&world_cfg, mcfg.attraction_per_m2),
@@ -754,6 +764,7 @@ fn run(args: &Args) -> Result<(), String> {
     f.set("ring_wrap_jump_m", ring.wrap_jump_m);
     f.set("scene_obstacles", args.obstacles as u64);
     f.set("scene_obstacle_speed_m_s", args.obstacle_speed);
+    f.set("mpc_side_probe_iterations", mcfg.side_probe_iterations);
     f.set("frame_errors", frame_errors);
     f.set("horizon_steps", horizon);
     f.set("kalman_samples_per_step", kalman_cfg.samples_per_step);

@@ -143,6 +143,12 @@ pub struct MpcConfig {
     /// but its effect on the cost depends on the scene (bench `tgp`,
     /// `ablation_side_threat_*`: -0.3 % to +1.7 % in the recordings tried).
     pub side_threat_sigmas: f64,
+    /// With `both_sides`: SQP iterations each candidate gets before they
+    /// are compared; the cheapest then runs the rest of
+    /// [`sqp_iterations`](Self::sqp_iterations). 0: every candidate runs the
+    /// whole budget (the solver before 2026-12-25: up to 4x the one-sided
+    /// work in one cycle).
+    pub side_probe_iterations: usize,
     /// Tangent used when the nominal trajectory never moves.
     pub fallback_tangent: Vector3<f64>,
     /// clarabel settings.
@@ -153,7 +159,8 @@ impl MpcConfig {
     /// The solver before tuning, the rest as `self` (for comparisons):
     /// clarabel solves every QP, with all rows and
     /// [`QpTolerances::untuned`]; always `sqp_iterations` iterations; the
-    /// two-sided evaluation whenever the side is undecided.
+    /// two-sided evaluation whenever the side is undecided, each candidate
+    /// to the whole budget.
     pub fn untuned(&self) -> Self {
         Self {
             constraint_margin_m: 1e-6,
@@ -162,6 +169,7 @@ impl MpcConfig {
             newton_shortcut: false,
             active_set_qp: false,
             side_threat_sigmas: f64::INFINITY,
+            side_probe_iterations: 0,
             qp: QpTolerances::untuned(),
             ..self.clone()
         }
@@ -195,6 +203,7 @@ impl Default for MpcConfig {
             switch_hysteresis: 0.1,
             side_influence_fraction: 0.05,
             side_threat_sigmas: f64::INFINITY,
+            side_probe_iterations: 1,
             fallback_tangent: Vector3::z(),
             qp: QpTolerances::default(),
         }
@@ -267,6 +276,9 @@ impl MpcConfig {
         }
         if self.side_threat_sigmas.is_nan() || self.side_threat_sigmas <= 0.0 {
             return Err(bad("side_threat_sigmas", self.side_threat_sigmas));
+        }
+        if self.side_probe_iterations > MAX_SQP_ITERATIONS {
+            return Err(bad("side_probe_iterations", self.side_probe_iterations));
         }
         if !positive(self.fallback_tangent.norm()) {
             return Err(bad("fallback_tangent", self.fallback_tangent));

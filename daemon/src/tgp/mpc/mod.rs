@@ -232,6 +232,27 @@ pub struct MpcOutcome {
     pub sides_evaluated: bool,
 }
 
+/// How one SQP run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SqpEnd {
+    /// Stationary, no descent step, or a step below the tolerance.
+    Converged,
+    /// The real-time iteration's cut-off: a small step, the next cycle
+    /// goes on from here.
+    RealTime,
+    /// The iteration budget ran out.
+    Budget,
+}
+
+impl SqpEnd {
+    fn status(self) -> MpcStatus {
+        match self {
+            Self::Converged => MpcStatus::Solved,
+            Self::RealTime | Self::Budget => MpcStatus::MaxIterations,
+        }
+    }
+}
+
 /// Inputs of one cycle.
 #[derive(Debug, Clone, Copy)]
 pub struct MpcInput<'a> {
@@ -535,10 +556,12 @@ impl Mpc {
     /// # Real-time
     /// No allocation in this crate's code (a clarabel solve, the fallback,
     /// allocates one timer map, see tests/daemon/mpc.rs and `rt::alloc_counter`),
-    /// no lock, no syscall. Bounded: at most `4 (2 sqp_iterations)` QPs
-    /// (the previous plan, two sides and over the columns, each iteration possibly retried
-    /// without the trust region), each at most `8 (t_p + 1)` active-set
-    /// iterations and one clarabel solve.
+    /// no lock, no syscall. Bounded: at most `2 (4 p + sqp_iterations - p)`
+    /// QPs, `p` = `side_probe_iterations` (0: `sqp_iterations`): the
+    /// previous plan, two sides and over the columns probed with `p`
+    /// iterations each, the winner the rest, each iteration possibly
+    /// retried without the trust region; each QP at most `8 (t_p + 1)`
+    /// active-set iterations and one clarabel solve.
     pub fn step(&mut self, input: &MpcInput<'_>) -> MpcOutcome {
         self.step_with(input, None)
     }
@@ -597,15 +620,25 @@ impl Mpc {
         } else {
             None
         };
+        let full = self.cfg.sqp_iterations;
         let result = match side {
             None => {
                 self.u.copy_from_slice(&self.u_ws);
-                self.sqp(obs, &mut out)
+                self.sqp(obs, &mut out, full)
             }
             Some((j, e3)) => {
                 out.sides_evaluated = true;
+                // Each candidate gets `side_probe_iterations` of the budget
+                // and only the winner the rest: the candidates' full runs
+                // were the task loop's slowest cycles (bench `tgp`,
+                // `worst_mpc_path`), and one iteration already ranks them
+                // (`ablation_side_probe_*`).
+                let probe = match self.cfg.side_probe_iterations {
+                    0 => full,
+                    p => p.min(full),
+                };
                 // (cost compared, true cost, result) of the best so far.
-                let mut best: Option<(f64, f64, Result<MpcStatus, MpcFailure>)> = None;
+                let mut best: Option<(f64, f64, Result<SqpEnd, MpcFailure>)> = None;
                 // The incumbent (the previous plan, when there is one) is a
                 // candidate too, and another must beat it by the hysteresis:
                 // without it the plan flips between passing beside and over
@@ -627,7 +660,7 @@ impl Mpc {
                     } else {
                         self.seed_side(obs, j, &e3, kind);
                     }
-                    let r = self.sqp(obs, &mut out);
+                    let r = self.sqp(obs, &mut out, probe);
                     if r.is_ok() {
                         let c = self.u_cost;
                         let compared = if kind == 2.0 {
@@ -647,14 +680,18 @@ impl Mpc {
                     Some((_, c, r)) if c.is_finite() => {
                         self.u.copy_from_slice(&self.u_best);
                         self.u_cost = c;
-                        r
+                        if r == Ok(SqpEnd::Budget) && full > probe {
+                            self.sqp(obs, &mut out, full - probe)
+                        } else {
+                            r
+                        }
                     }
                     Some((_, _, r)) => r,
                     None => Err(MpcFailure::Numerical),
                 }
             }
         };
-        match result {
+        match result.map(SqpEnd::status) {
             Ok(status) => {
                 self.fill_plan();
                 if !self.plan_is_valid() {
@@ -956,9 +993,10 @@ impl Mpc {
         &mut self,
         obs: &PredictedObstacles,
         out: &mut MpcOutcome,
-    ) -> Result<MpcStatus, MpcFailure> {
+        budget: usize,
+    ) -> Result<SqpEnd, MpcFailure> {
         let n = 2 * self.h;
-        for _ in 0..self.cfg.sqp_iterations {
+        for _ in 0..budget {
             out.sqp_iterations += 1;
             let f0 = self.linearise(obs);
             self.u_cost = f0;
@@ -966,7 +1004,7 @@ impl Mpc {
             let feasible = violation <= self.cfg.constraint_margin_m;
             if feasible && self.q.iter().all(|g| g.abs() <= GRADIENT_ZERO) {
                 // Stationary and feasible: the QP step is zero.
-                return Ok(MpcStatus::Solved);
+                return Ok(SqpEnd::Converged);
             }
             let trust = feasible.then_some(self.cfg.trust_region_m);
             let mut status = self.solve_qp(trust, out)?;
@@ -998,22 +1036,22 @@ impl Mpc {
                 }
             }
             if accepted == 0.0 {
-                return Ok(MpcStatus::Solved);
+                return Ok(SqpEnd::Converged);
             }
             std::mem::swap(&mut self.u, &mut self.u_trial);
             let step = self.delta.iter().fold(0.0f64, |m, d| m.max(d.abs())) * accepted;
             if feasible && step < self.cfg.step_tolerance_m {
-                return Ok(MpcStatus::Solved);
+                return Ok(SqpEnd::Converged);
             }
             if feasible && step <= self.cfg.sqp_continue_step_m {
                 // Real-time iteration: good enough for this cycle, the next
                 // cycle continues from here.
-                return Ok(MpcStatus::MaxIterations);
+                return Ok(SqpEnd::RealTime);
             }
         }
         // One more check of the final iterate's feasibility happens in
         // `plan_is_valid`.
-        Ok(MpcStatus::MaxIterations)
+        Ok(SqpEnd::Budget)
     }
 
     /// Solves the QP at the iterate with the trust region `trust` (none:
