@@ -253,7 +253,14 @@ impl PersonMotion {
                     }
                 }
                 let f = *s_m / *len_m;
-                [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f]
+                let script = [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f];
+                // The script says where the person wants to be, not where
+                // the obstacle can get: held at a keep-out while the script
+                // runs on, it would jump to the script's point the moment
+                // that point leaves the keep-out (seen: 0.29 m in one step,
+                // a contact no speed-and-separation monitor can prevent).
+                // The person walks there at the speed instead.
+                toward(old, script, speed * dt_s)
             }
             Mode::Sine {
                 centre,
@@ -262,7 +269,12 @@ impl PersonMotion {
                 omega_rad_s,
             } => {
                 let d = *amplitude_m * (*omega_rad_s * self.t_s).sin();
-                [centre[0] + dir[0] * d, centre[1] + dir[1] * d]
+                // As for the line.
+                toward(
+                    old,
+                    [centre[0] + dir[0] * d, centre[1] + dir[1] * d],
+                    speed * dt_s,
+                )
             }
             Mode::Walk {
                 rng,
@@ -317,6 +329,17 @@ impl PersonMotion {
         }
         self.vel = [(new[0] - old[0]) / dt_s, (new[1] - old[1]) / dt_s];
         self.pos = new;
+    }
+}
+
+/// `to`, or the point `step_m` from `from` towards it when it is farther.
+fn toward(from: [f64; 2], to: [f64; 2], step_m: f64) -> [f64; 2] {
+    let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
+    let d = (dx * dx + dy * dy).sqrt();
+    if d <= step_m || !d.is_finite() {
+        to
+    } else {
+        [from[0] + dx / d * step_m, from[1] + dy / d * step_m]
     }
 }
 
@@ -402,6 +425,27 @@ mod tests {
                 assert!((end[1] - goal.y_max_m).abs() < 1e-9, "{end:?}");
             }
         }
+    }
+
+    /// A line through a keep-out: held at its near edge while the script
+    /// crosses it, the obstacle does not jump to the far side when the
+    /// script comes out there (it did: the speed check of `run` failed).
+    #[test]
+    fn a_line_through_a_keep_out_waits_at_its_edge_and_never_jumps_across() {
+        let w = scene();
+        let r = 0.05;
+        let object = Bounds::around([0.45, -0.05], [0.03, 0.03], r);
+        let mut o = obstacle(MotionKind::Line, 0.45);
+        o.start_m = [0.45, 0.2];
+        o.end_m = Some([0.45, -0.3]);
+        let mut m = PersonMotion::new(&o, &w.table, r, 0);
+        m.set_keep_out(0, Some(object));
+        let path = run(&mut m, 0.45, None);
+        assert!(path.iter().all(|p| !object.strictly_inside(*p)));
+        // It reaches the near edge and never gets past the keep-out.
+        let near = object.y_max_m;
+        assert!(path.iter().any(|p| (p[1] - near).abs() < 1e-9));
+        assert!(path.iter().all(|p| p[1] >= near - 1e-9), "crossed");
     }
 
     #[test]

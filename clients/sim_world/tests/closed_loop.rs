@@ -438,7 +438,11 @@ mod slow {
     /// the occlusion hold: sine 2 of 3 placed, walk 2 of 3, adversarial 0 of
     /// 3, 0 contacts while moving; a sine run that stays stopped with the
     /// obstacle 0.33 m away is an open problem of the hold's release; without
-    /// the monitor, seed 1007 (adversarial) touched the moving arm, -8.9 mm). Over 400 runs (release,
+    /// the monitor, seed 1007 (adversarial) touched the moving arm, -8.9 mm;
+    /// 2026-12-25, 48 runs: 0 contacts while moving, every line run placed;
+    /// before that day's fix seed 1016 (line) touched the moving arm, -7 mm,
+    /// because the scripted person jumped 0.29 m across the object's
+    /// keep-out in one step, see `person.rs`). Over 400 runs (release,
     /// 2026-12-13, `closed_loop_200_runs` with 200): 0 collisions, all placed;
     /// at 1.0 m/s line 17 of 100 runs with a collision, sine 7, walk 1,
     /// adversarial 0, all placed. Those figures predate the one contact
