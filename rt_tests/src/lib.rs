@@ -4,9 +4,10 @@
 //! The binaries come from the same `target/<profile>/` directory as the test
 //! executable: build the workspace first (`cargo build --workspace`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, Once};
 use std::time::{Duration, Instant};
 
 use apprentice_daemon::rt::monotonic_ns;
@@ -25,7 +26,23 @@ pub mod fuzz;
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
-/// A bus prefix no other test or process uses.
+/// The prefixes this test process handed out: their iceoryx2 files go when
+/// it exits. A peer a test kills (SIGKILL, a frozen process) leaves its
+/// shared memory and node files behind, and nothing else ever opens a
+/// test's prefix again to clean them up: about 40 files a test, 13,000 in
+/// /dev/shm on a development host after a day of CI runs.
+static PREFIXES: Mutex<Vec<String>> = Mutex::new(Vec::new());
+static CLEAN_AT_EXIT: Once = Once::new();
+
+extern "C" fn remove_bus_files_at_exit() {
+    // The tests have ended and their `Proc`s are reaped.
+    if let Ok(prefixes) = PREFIXES.lock() {
+        remove_bus_files(&prefixes);
+    }
+}
+
+/// A bus prefix no other test or process uses (its files are removed when
+/// the test process exits, see [`remove_bus_files`]).
 pub fn unique_prefix(test: &str) -> String {
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let short: String = test
@@ -33,7 +50,63 @@ pub fn unique_prefix(test: &str) -> String {
         .filter(char::is_ascii_alphanumeric)
         .take(12)
         .collect();
-    format!("rt_{short}_{}_{n}_", std::process::id())
+    let prefix = format!("rt_{short}_{}_{n}_", std::process::id());
+    if let Ok(mut all) = PREFIXES.lock() {
+        all.push(prefix.clone());
+    }
+    CLEAN_AT_EXIT.call_once(|| {
+        // SAFETY: registers a plain function without captures.
+        unsafe { libc::atexit(remove_bus_files_at_exit) };
+    });
+    prefix
+}
+
+/// iceoryx2's files (its default configuration, which every process here
+/// uses): shared memory in /dev/shm, services and per-node directories
+/// under /tmp/iceoryx2; each name starts with the bus prefix.
+pub const SHM_DIR: &str = "/dev/shm";
+pub const ICEORYX2_SERVICES_DIR: &str = "/tmp/iceoryx2/services";
+pub const ICEORYX2_NODES_DIR: &str = "/tmp/iceoryx2/nodes";
+
+/// Removes every iceoryx2 file of the bus prefixes `prefixes` (shared
+/// memory, service files, node files, and node directories left empty);
+/// returns how many files went. For prefixes no live process uses.
+pub fn remove_bus_files(prefixes: &[String]) -> usize {
+    let ours = |name: &str| prefixes.iter().any(|p| name.starts_with(p.as_str()));
+    let mut removed = remove_files_in(Path::new(SHM_DIR), &ours)
+        + remove_files_in(Path::new(ICEORYX2_SERVICES_DIR), &ours);
+    if let Ok(nodes) = std::fs::read_dir(ICEORYX2_NODES_DIR) {
+        for node in nodes.flatten() {
+            let dir = node.path();
+            let n = remove_files_in(&dir, &ours);
+            if n > 0 {
+                // Only succeeds when empty: another prefix's node stays.
+                let _ = std::fs::remove_dir(&dir);
+            }
+            removed += n;
+        }
+    }
+    removed
+}
+
+/// Names of the files in `dir` that `ours` accepts (none when `dir` is not
+/// readable).
+pub fn files_in(dir: &Path, ours: &dyn Fn(&str) -> bool) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter(|e| e.file_name().to_str().is_some_and(ours))
+        .map(|e| e.path())
+        .collect()
+}
+
+fn remove_files_in(dir: &Path, ours: &dyn Fn(&str) -> bool) -> usize {
+    files_in(dir, ours)
+        .into_iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count()
 }
 
 /// Path of a workspace binary next to the test executable.

@@ -1069,3 +1069,48 @@ fn bus_list_echo_and_hz_see_a_live_bus_and_a_replayed_one() {
     }
     let _ = std::fs::remove_file(&file);
 }
+
+/// A killed peer leaves its iceoryx2 files behind; `remove_bus_files`
+/// (run when each test process exits) removes every file of its prefix,
+/// in /dev/shm and under /tmp/iceoryx2, and none of another prefix's.
+#[test]
+fn a_killed_peers_bus_files_are_removed_for_its_prefix_and_no_other() {
+    let prefix = unique_prefix("files");
+    let other = unique_prefix("filesother");
+    let servo = start_servo(&prefix, &[]);
+    let other_servo = start_servo(&other, &[]);
+    let with = |p: &str| {
+        let p = p.to_string();
+        move |name: &str| name.starts_with(&p)
+    };
+    let all_of = |p: &str| {
+        let mut v = files_in(std::path::Path::new(SHM_DIR), &with(p));
+        v.extend(files_in(
+            std::path::Path::new(ICEORYX2_SERVICES_DIR),
+            &with(p),
+        ));
+        v
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while all_of(&prefix).is_empty() || all_of(&other).is_empty() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the servos made no bus files"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    servo.kill9();
+    let left = all_of(&prefix);
+    assert!(!left.is_empty(), "a SIGKILLed servo left nothing behind");
+    let other_before = all_of(&other).len();
+
+    let removed = remove_bus_files(std::slice::from_ref(&prefix));
+    assert!(removed >= left.len(), "removed {removed} of {}", left.len());
+    assert_eq!(all_of(&prefix), Vec::<std::path::PathBuf>::new());
+    let nodes = std::fs::read_dir(ICEORYX2_NODES_DIR).unwrap();
+    for node in nodes.flatten() {
+        assert!(files_in(&node.path(), &with(&prefix)).is_empty());
+    }
+    assert_eq!(all_of(&other).len(), other_before, "another prefix's files");
+    drop(other_servo);
+}
