@@ -439,6 +439,39 @@ pub fn trace_task<S: Service>(
     trace_topic(node, TRACE_TASK)
 }
 
+/// Prefix of the link's staging services (`apprentice-link`, clients/link):
+/// the only services the tunnel to another host carries. The link copies
+/// one way between a real service and its stage, so the real services
+/// keep their one writer and an outgoing service never takes input.
+pub const LINK_STAGE_PREFIX: &str = "apprentice/link/";
+
+/// The link's staging service of `service` (`apprentice/link/<service>`,
+/// the same payload type): history 1 (a late reader gets the newest status
+/// or limits), a buffer of 64, two publishers (the link's copy and the
+/// tunnel), four subscribers.
+pub fn link_stage<S: Service, T: core::fmt::Debug + ZeroCopySend>(
+    node: &Node<S>,
+    service: &'static str,
+) -> Result<publish_subscribe::PortFactory<S, T, ()>, OpenError> {
+    let stage = format!("{LINK_STAGE_PREFIX}{service}");
+    let stage_err = |e: &dyn fmt::Debug| OpenError {
+        service,
+        reason: format!("its link stage {stage}: {e:?}"),
+    };
+    let n = ServiceName::new(&stage).map_err(|e| stage_err(&e))?;
+    node.service_builder(&n)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(64)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(2)
+        .max_subscribers(4)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| stage_err(&e))
+}
+
 /// A notifier on an event service, for the writer side of a topic pair.
 pub fn notifier<S: Service>(
     factory: &event::PortFactory<S>,

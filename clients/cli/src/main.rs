@@ -111,6 +111,10 @@ enum Cmd {
     /// "Open connection"): the recording's views, live; a low-priority
     /// process of its own.
     View(record::ViewArgs),
+    /// Join this bus to another host's over Zenoh (iceoryx2's link
+    /// tunnel): state, status and traces out, paths, task models and
+    /// demonstrations in (`--role robot`; `remote` is the mirror image).
+    Link(record::LinkArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -709,6 +713,7 @@ fn run(cli: Cli) -> Result<ExitCode, AnyError> {
         }
         Cmd::Record(a) => record::record(prefix, &a),
         Cmd::View(a) => record::view(prefix, &a),
+        Cmd::Link(a) => record::link(prefix, &a),
         Cmd::Replay(a) => record::replay(prefix, &a),
         Cmd::Learn(LearnCmd::Lift(a)) => lift::learn(&lift::LearnLiftOptions {
             exploration: a.lift.exploration.as_deref(),

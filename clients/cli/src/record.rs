@@ -104,6 +104,51 @@ pub struct ViewArgs {
     duration: Option<f64>,
 }
 
+/// `apprentice link` flags (passed to `apprentice-link`).
+#[derive(Debug, clap::Args)]
+pub struct LinkArgs {
+    /// `robot` (the daemon's host: state out, paths, models and
+    /// demonstrations in) or `remote` (the mirror image).
+    #[arg(long, default_value = "robot", value_parser = ["robot", "remote"])]
+    role: String,
+    /// A link configuration file instead of the role's embedded one
+    /// (config/link_robot.toml, config/link_remote.toml).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Zenoh endpoints to listen on (tcp/<address>:<port>), replacing the
+    /// file's.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Zenoh endpoints to connect to, replacing the file's.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S", value_parser = apprentice_daemon::numeric::timeout_s)]
+    duration: Option<f64>,
+}
+
+/// `apprentice link`: runs `apprentice-link` (the bus to another host over
+/// Zenoh) on the bus prefix until Ctrl-C or `--duration`.
+pub fn link(prefix: Option<&str>, a: &LinkArgs) -> Result<ExitCode, AnyError> {
+    let bin = sibling_binary("apprentice-link")?;
+    let mut cmd = Command::new(bin);
+    prefix_args(&mut cmd, prefix);
+    cmd.arg("--role").arg(&a.role);
+    if let Some(c) = &a.config {
+        cmd.arg("--config").arg(c);
+    }
+    for e in &a.listen {
+        cmd.arg("--listen").arg(e);
+    }
+    for e in &a.connect {
+        cmd.arg("--connect").arg(e);
+    }
+    if let Some(d) = a.duration {
+        cmd.arg("--duration").arg(d.to_string());
+    }
+    foreground("apprentice-link", cmd)
+}
+
 /// Makes a child get SIGTERM when this process dies.
 fn die_with_parent(cmd: &mut Command) {
     use std::os::unix::process::CommandExt;

@@ -1,0 +1,192 @@
+//! `apprentice-link`: joins this host's bus to another host's over Zenoh,
+//! through iceoryx2's link tunnel; the chosen services cross, one
+//! direction each (see the library's docs for the staging services).
+//!
+//! A process of its own at low priority (nice +10): the loops never wait
+//! on it or on the network. One thread: discovery, propagation through the
+//! tunnel and the copies between the real services and their stages,
+//! every millisecond. SIGINT / SIGTERM or `--duration` stop it. Exit code
+//! 0; bad arguments or set-up failures 2.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use apprentice_daemon::rt;
+use apprentice_link::{
+    Direction, LinkConfig, LinkError, REMOTE_TOML, ROBOT_TOML, Route, admits, open_route,
+};
+use clap::{Parser, ValueEnum};
+use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
+use iceoryx2_link::Link;
+use iceoryx2_link_tunnel::Tunnel;
+use shm_schemas::services;
+use zenoh::Wait;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Role {
+    /// The daemon's host: state out, paths and models in.
+    Robot,
+    /// A remote host: the mirror image.
+    Remote,
+}
+
+/// Relays chosen bus services to another host over Zenoh (iceoryx2's link
+/// tunnel), one direction per service.
+#[derive(Debug, Parser)]
+#[command(name = "apprentice-link", version, about)]
+struct Args {
+    /// Which embedded configuration to start from.
+    #[arg(long, value_enum, default_value = "robot")]
+    role: Role,
+    /// A link configuration file instead of the role's embedded one
+    /// (config/link_robot.toml, config/link_remote.toml).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Zenoh endpoints to listen on, replacing the file's (tcp/<addr>:<port>).
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Zenoh endpoints to connect to, replacing the file's.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// iceoryx2 prefix of the bus (default: $APPRENTICE_BUS_PREFIX, else
+    /// `apprentice_`).
+    #[arg(long)]
+    bus_prefix: Option<String>,
+    /// Niceness of the process (0..=19).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+    nice: i32,
+    /// Stop after this many seconds (default: until SIGINT / SIGTERM).
+    #[arg(long, value_name = "S", value_parser = apprentice_daemon::numeric::timeout_s)]
+    duration: Option<f64>,
+    /// Once the session is open and the routes exist, write "ready" to FILE.
+    #[arg(long, value_name = "FILE")]
+    ready_file: Option<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+enum AppError {
+    #[error(transparent)]
+    Config(#[from] LinkError),
+    #[error(transparent)]
+    Open(#[from] services::OpenError),
+    #[error("cannot open the Zenoh session: {0}")]
+    Session(String),
+    #[error("cannot install the signal handlers: {0}")]
+    Signal(String),
+    #[error("--ready-file {path}: {source}")]
+    ReadyFile {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("apprentice-link: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), AppError> {
+    let mut cfg = match &args.config {
+        Some(path) => LinkConfig::from_file(path)?,
+        None => match args.role {
+            Role::Robot => LinkConfig::parse(ROBOT_TOML, "<embedded config/link_robot.toml>")?,
+            Role::Remote => LinkConfig::parse(REMOTE_TOML, "<embedded config/link_remote.toml>")?,
+        },
+    };
+    if !args.listen.is_empty() {
+        cfg.zenoh.listen = args.listen.clone();
+    }
+    if !args.connect.is_empty() {
+        cfg.zenoh.connect = args.connect.clone();
+    }
+    // The flags' endpoints pass the file's checks too.
+    cfg.check("--listen/--connect")?;
+    if let Err(e) = rt::set_nice(args.nice) {
+        eprintln!(
+            "apprentice-link: nice {}: {e} (running at the default)",
+            args.nice
+        );
+    }
+    let stop = rt::install_stop_signals().map_err(|e| AppError::Signal(e.to_string()))?;
+
+    let bus = services::bus_config(args.bus_prefix.as_deref())?;
+    let node = services::node::<apprentice_link::Bus>("apprentice-link", &bus)?;
+    let mut routes: Vec<Box<dyn Route>> = Vec::new();
+    for (service, direction) in cfg.routes() {
+        routes.push(open_route(&node, &service, direction)?);
+    }
+    // The session opened here (not by the carrier) so that its error says
+    // why (an address in use, an unreachable endpoint, a TLS file).
+    let session = zenoh::open(cfg.zenoh_config()?).wait().map_err(|e| {
+        AppError::Session(format!(
+            "listen {:?} connect {:?}: {e}",
+            cfg.zenoh.listen, cfg.zenoh.connect
+        ))
+    })?;
+    let carrier = ZenohCarrier::open(session).map_err(|e| AppError::Session(format!("{e:?}")))?;
+    let tunnel_node = services::node::<apprentice_link::Bus>("apprentice-link-tunnel", &bus)?;
+    let tunnel = Tunnel::new(carrier, &bus);
+    let mut link = Link::new(tunnel_node, tunnel).with_filter(admits);
+    let (outs, ins) = routes.iter().fold((0, 0), |(o, i), r| match r.direction() {
+        Direction::Out => (o + 1, i),
+        Direction::In => (o, i + 1),
+    });
+    eprintln!(
+        "apprentice-link: {outs} services out, {ins} in; zenoh {} listen {:?} connect {:?}",
+        cfg.zenoh.mode, cfg.zenoh.listen, cfg.zenoh.connect
+    );
+    if let Some(path) = &args.ready_file {
+        std::fs::write(path, "ready\n").map_err(|source| AppError::ReadyFile {
+            path: path.display().to_string(),
+            source,
+        })?;
+    }
+
+    let start = Instant::now();
+    let mut last_discovery = None::<Instant>;
+    let mut last_error = None::<String>;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed)
+        && args
+            .duration
+            .is_none_or(|d| start.elapsed().as_secs_f64() < d)
+    {
+        // Discovery lists both buses: every 100 ms is enough to see a
+        // service appear; propagation and the copies every millisecond.
+        if last_discovery.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+            if let Err(e) = link.discover() {
+                report(&mut last_error, format!("discovery: {e:?}"));
+            }
+            last_discovery = Some(Instant::now());
+        }
+        for r in routes
+            .iter_mut()
+            .filter(|r| r.direction() == Direction::Out)
+        {
+            r.pump();
+        }
+        if let Err(e) = link.propagate() {
+            report(&mut last_error, format!("propagation: {e:?}"));
+        }
+        for r in routes.iter_mut().filter(|r| r.direction() == Direction::In) {
+            r.pump();
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
+/// Prints an error once until a different one happens.
+fn report(last: &mut Option<String>, e: String) {
+    if last.as_deref() != Some(e.as_str()) {
+        eprintln!("apprentice-link: {e}");
+        *last = Some(e);
+    }
+}

@@ -1,0 +1,204 @@
+//! `apprentice-link` between two buses on this host (two iceoryx2 prefixes
+//! stand for two hosts; the namespaces test of issue 22 is not built yet),
+//! over a Zenoh session on loopback with multicast scouting off.
+
+use std::time::{Duration, Instant};
+
+use apprentice_link::stage;
+use apprentice_rt_tests::*;
+use shm_schemas::{JointState, PosePath, services};
+
+/// A TCP port on loopback nothing listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+fn start_link(prefix: &str, role: &str, endpoint_flag: &str, endpoint: &str) -> Proc {
+    let args: Vec<String> = [
+        "--role",
+        role,
+        "--bus-prefix",
+        prefix,
+        endpoint_flag,
+        endpoint,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    Proc::start("apprentice-link", &args)
+}
+
+/// Host A runs the daemon, the servo and the robot's link; host B only
+/// the remote link. B sees the daemon's status and the servo's joint
+/// states; a writer on B that pushes joint states into the joint state's
+/// stage (what the tunnel carries) never reaches A's joint state, which
+/// goes out only.
+#[test]
+fn the_link_carries_the_robots_state_out_and_no_joint_state_back() {
+    let a = unique_prefix("linka");
+    let b = unique_prefix("linkb");
+    let cfg = config_file(&a, 50);
+    let _daemon = start_daemon(&a, &["--config", cfg.to_str().unwrap()]);
+    let _servo = start_servo(&a, &[]);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _link_a = start_link(&a, "robot", "--listen", &endpoint);
+    let _link_b = start_link(&b, "remote", "--connect", &endpoint);
+
+    let mut on_a = Probe::new(&a);
+    on_a.wait_ready();
+    let mut on_b = Probe::new(&b);
+    // Through the link: the daemon's status, fresh (one clock on this host).
+    let st = on_b.wait_ready();
+    assert_eq!(st.ik_step_allocations, 0);
+    let start = Instant::now();
+    while on_b.last_state.is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "no joint state on B"
+        );
+        on_b.watch(Duration::from_millis(20));
+    }
+    on_a.watch(Duration::from_millis(50));
+    let (qa, qb) = (on_a.last_state.unwrap(), on_b.last_state.unwrap());
+    for (x, y) in qa.q_rad.iter().zip(qb.q_rad.iter()) {
+        assert!((x - y).abs() < 1e-3, "A {:?} B {:?}", qa.q_rad, qb.q_rad);
+    }
+
+    // A writer on B's stage of the joint state.
+    let bus_b = services::bus_config(Some(&b)).unwrap();
+    let node_b = services::node::<apprentice_link::Bus>("rt-rogue", &bus_b).unwrap();
+    let rogue = stage::<JointState>(&node_b, services::JOINT_STATE)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let fake = JointState {
+        q_rad: [1.234; shm_schemas::MAX_JOINTS],
+        ..qb
+    };
+    // A's stage of the joint state, where the tunnel delivers what B's
+    // stage gets: the fake arrives there, so the tunnel carries it, and
+    // only the link's one-way copy keeps it from A's joint state.
+    let bus_a = services::bus_config(Some(&a)).unwrap();
+    let node_a = services::node::<apprentice_link::Bus>("rt-stage-reader", &bus_a).unwrap();
+    let stage_a = stage::<JointState>(&node_a, services::JOINT_STATE)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let mut fakes_on_a_stage = 0;
+    let watch_start = Instant::now();
+    while watch_start.elapsed() < Duration::from_secs(2) {
+        rogue.send_copy(fake).unwrap();
+        on_a.watch(Duration::from_millis(10));
+        if let Some(s) = on_a.last_state {
+            assert_ne!(s.q_rad, fake.q_rad, "a joint state written on B reached A");
+        }
+        while let Ok(Some(s)) = stage_a.receive() {
+            fakes_on_a_stage += usize::from(s.q_rad == fake.q_rad);
+        }
+    }
+    assert!(fakes_on_a_stage > 0, "the fake never crossed the tunnel");
+    assert!(
+        on_a.last_state.is_some_and(|s| s.stamp_ns > qa.stamp_ns),
+        "A's own joint states went on"
+    );
+}
+
+/// The other way: a path published on B's bus arrives on A's, as written
+/// (the daemon then checks it as any local peer's), and A's own writer of
+/// an incoming service is the link (its one local writer). B's link starts
+/// first and connects once A's listens.
+#[test]
+fn a_path_published_on_the_remote_bus_arrives_on_the_robots() {
+    let a = unique_prefix("linkpa");
+    let b = unique_prefix("linkpb");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _link_b = start_link(&b, "remote", "--connect", &endpoint);
+    std::thread::sleep(Duration::from_millis(1500));
+    let _link_a = start_link(&a, "robot", "--listen", &endpoint);
+    let node_a = services::node::<apprentice_link::Bus>(
+        "rt-path-reader",
+        &services::bus_config(Some(&a)).unwrap(),
+    )
+    .unwrap();
+    let node_b = services::node::<apprentice_link::Bus>(
+        "rt-path-writer",
+        &services::bus_config(Some(&b)).unwrap(),
+    )
+    .unwrap();
+    let reader = services::pose_path(&node_a)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let writer = services::pose_path(&node_b)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let path = PosePath {
+        path_id: 42,
+        dt_ns: 20_000_000,
+        pose_count: 2,
+        ..PosePath::default()
+    };
+    let start = Instant::now();
+    let got = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "no path arrived on A"
+        );
+        writer.send_copy(path).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        if let Ok(Some(p)) = reader.receive() {
+            break *p;
+        }
+    };
+    assert_eq!(got, path);
+}
+
+/// Bad input ends in exit code 2 and a message naming what and where: an
+/// endpoint that is not one, a file naming a service the link does not
+/// carry, a port already taken.
+#[test]
+fn bad_link_arguments_and_files_are_refused_with_the_reason() {
+    let prefix = unique_prefix("linkbad");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(binary("apprentice-link"))
+            .args(["--bus-prefix", &prefix, "--duration", "2"])
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run(&["--listen", "nonsense"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("zenoh.listen = nonsense"), "{err}");
+
+    let file = std::env::temp_dir().join(format!("{prefix}link.toml"));
+    std::fs::write(
+        &file,
+        "[zenoh]\nmode = \"peer\"\n[services]\nout = [\"apprentice/joint_command\"]\n",
+    )
+    .unwrap();
+    let (code, err) = run(&["--config", file.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(file.to_str().unwrap()) && err.contains("services.out"),
+        "{err}"
+    );
+
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let (code, err) = run(&["--listen", &format!("tcp/127.0.0.1:{port}")]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("Address already in use"), "{err}");
+    let _ = std::fs::remove_file(file);
+}
