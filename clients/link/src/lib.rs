@@ -297,6 +297,14 @@ pub struct Moved {
     pub failed: u64,
 }
 
+impl Moved {
+    /// Adds `other`'s counts.
+    pub fn add(&mut self, other: Moved) {
+        self.samples += other.samples;
+        self.failed += other.failed;
+    }
+}
+
 /// One service's copy between the real service and its stage.
 pub trait Route {
     /// The real service's name.
@@ -306,6 +314,9 @@ pub trait Route {
     /// Copies what is pending; never blocks.
     fn pump(&mut self) -> Moved;
 }
+
+/// Most samples one route copies per pump (a subscriber buffer holds 64).
+const MAX_PER_PUMP: usize = 256;
 
 /// A typed copy from `from` to `to`, notifying `event` after each sample.
 struct Copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
@@ -327,7 +338,8 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Route for Copier<T> {
 
     fn pump(&mut self) -> Moved {
         let mut m = Moved::default();
-        loop {
+        // Bounded: a writer faster than the link cannot hold the loop here.
+        for _ in 0..MAX_PER_PUMP {
             match self.from.receive() {
                 Ok(Some(sample)) => {
                     if self.to.send_copy(*sample).is_ok() {
@@ -366,9 +378,17 @@ pub fn stage<T: std::fmt::Debug + ZeroCopySend + 'static>(
 fn port_err(service: &str, e: impl std::fmt::Debug) -> LinkError {
     LinkError::Port {
         service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+
+/// The writer of an incoming service: the link is its one local writer.
+fn writer_err(service: &str, e: impl std::fmt::Debug) -> LinkError {
+    LinkError::Port {
+        service: service.to_string(),
         reason: format!(
-            "{e:?} (an incoming service has this link as its one local writer: is another \
-             writer, a local learner or servo, already running?)"
+            "{e:?} (the link is the one local writer of an incoming service: is another \
+             writer, a local learner or tool, already running on this host?)"
         ),
     }
 }
@@ -398,7 +418,7 @@ fn copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
                 .map_err(|e| port_err(service, e))?,
             real.publisher_builder()
                 .create()
-                .map_err(|e| port_err(service, e))?,
+                .map_err(|e| writer_err(service, e))?,
         ),
     };
     // Local readers of an incoming joint state may sleep on its event.

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use apprentice_daemon::rt;
 use apprentice_link::{
-    Direction, LinkConfig, LinkError, REMOTE_TOML, ROBOT_TOML, Route, admits, open_route,
+    Direction, LinkConfig, LinkError, Moved, REMOTE_TOML, ROBOT_TOML, Route, admits, open_route,
 };
 use clap::{Parser, ValueEnum};
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
@@ -153,6 +153,7 @@ fn run(args: &Args) -> Result<(), AppError> {
     let start = Instant::now();
     let mut last_discovery = None::<Instant>;
     let mut last_error = None::<String>;
+    let (mut total_out, mut total_in) = (Moved::default(), Moved::default());
     while !stop.load(std::sync::atomic::Ordering::Relaxed)
         && args
             .duration
@@ -170,16 +171,24 @@ fn run(args: &Args) -> Result<(), AppError> {
             .iter_mut()
             .filter(|r| r.direction() == Direction::Out)
         {
-            r.pump();
+            total_out.add(r.pump());
         }
         if let Err(e) = link.propagate() {
             report(&mut last_error, format!("propagation: {e:?}"));
         }
         for r in routes.iter_mut().filter(|r| r.direction() == Direction::In) {
-            r.pump();
+            total_in.add(r.pump());
         }
         std::thread::sleep(Duration::from_millis(1));
     }
+    eprintln!(
+        "apprentice-link: copied {} samples out, {} in; {} lost ({} out, {} in)",
+        total_out.samples,
+        total_in.samples,
+        total_out.failed + total_in.failed,
+        total_out.failed,
+        total_in.failed
+    );
     Ok(())
 }
 
