@@ -512,8 +512,14 @@ mod tests {
                 .inbound
                 .contains(&services::JOINT_STATE.to_string())
         );
-        let z = robot.zenoh_config().unwrap();
-        assert!(z.to_string().contains("multicast"));
+        for cfg in [&robot, &remote] {
+            let z = cfg.zenoh_config().unwrap();
+            assert_eq!(z.get_json("scouting/multicast/enabled").unwrap(), "false");
+            assert_eq!(z.get_json("mode").unwrap(), "\"peer\"");
+        }
+        // Loopback only by default.
+        assert_eq!(robot.zenoh.listen, ["tcp/127.0.0.1:7447"]);
+        assert_eq!(remote.zenoh.connect, ["tcp/127.0.0.1:7447"]);
     }
 
     #[test]
