@@ -35,8 +35,9 @@ static PREFIXES: Mutex<Vec<String>> = Mutex::new(Vec::new());
 static CLEAN_AT_EXIT: Once = Once::new();
 
 extern "C" fn remove_bus_files_at_exit() {
-    // The tests have ended and their `Proc`s are reaped.
-    if let Ok(prefixes) = PREFIXES.lock() {
+    // The tests have ended and their `Proc`s are reaped. try_lock: a
+    // thread that still held the lock at exit must not hang the exit.
+    if let Ok(prefixes) = PREFIXES.try_lock() {
         remove_bus_files(&prefixes);
     }
 }
