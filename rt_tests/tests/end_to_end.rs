@@ -1102,7 +1102,9 @@ fn a_killed_peers_bus_files_are_removed_for_its_prefix_and_no_other() {
     servo.kill9();
     let left = all_of(&prefix);
     assert!(!left.is_empty(), "a SIGKILLed servo left nothing behind");
-    let other_before = all_of(&other).len();
+    // The other servo may still be creating files: none of those there
+    // now may go.
+    let other_before = all_of(&other);
 
     let removed = remove_bus_files(std::slice::from_ref(&prefix));
     assert!(removed >= left.len(), "removed {removed} of {}", left.len());
@@ -1111,6 +1113,8 @@ fn a_killed_peers_bus_files_are_removed_for_its_prefix_and_no_other() {
     for node in nodes.flatten() {
         assert!(files_in(&node.path(), &with(&prefix)).is_empty());
     }
-    assert_eq!(all_of(&other).len(), other_before, "another prefix's files");
+    for f in &other_before {
+        assert!(f.exists(), "another prefix's file went: {}", f.display());
+    }
     drop(other_servo);
 }
