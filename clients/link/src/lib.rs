@@ -283,11 +283,6 @@ impl LinkConfig {
     }
 }
 
-/// The staging service of `service`.
-pub fn stage_name(service: &str) -> String {
-    format!("{STAGE_PREFIX}{service}")
-}
-
 /// Samples moved by one [`Route::pump`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Moved {
@@ -307,8 +302,6 @@ impl Moved {
 
 /// One service's copy between the real service and its stage.
 pub trait Route {
-    /// The real service's name.
-    fn service(&self) -> &str;
     /// Its direction.
     fn direction(&self) -> Direction;
     /// Copies what is pending; never blocks.
@@ -320,7 +313,6 @@ const MAX_PER_PUMP: usize = 256;
 
 /// A typed copy from `from` to `to`, notifying `event` after each sample.
 struct Copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
-    service: String,
     direction: Direction,
     from: Subscriber<Bus, T, ()>,
     to: Publisher<Bus, T, ()>,
@@ -328,10 +320,6 @@ struct Copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Route for Copier<T> {
-    fn service(&self) -> &str {
-        &self.service
-    }
-
     fn direction(&self) -> Direction {
         self.direction
     }
@@ -435,7 +423,6 @@ fn copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
         _ => None,
     };
     Ok(Box::new(Copier {
-        service: service.to_string(),
         direction,
         from,
         to,
