@@ -478,6 +478,20 @@ impl Probe {
     }
 }
 
+/// A slow Cartesian move to `xyz` (0.08 m/s: several seconds, so a fault
+/// lands mid-motion).
+pub fn slow_move_request(xyz: [f64; 3]) -> CommandRequest {
+    CommandRequest {
+        kind: shm_schemas::CommandKind::MoveCartesian as u32,
+        target: shm_schemas::CartesianTarget {
+            base_p_target_m: xyz,
+            max_speed_m_s: 0.08,
+            ..shm_schemas::CartesianTarget::default()
+        },
+        ..CommandRequest::default()
+    }
+}
+
 /// Checks a stream of joint commands against the limits every command must
 /// keep, over each run of consecutive `seq` (a probe may drop samples under
 /// load): no step faster than a joint's velocity limit, and no change of

@@ -22,15 +22,7 @@ const RELAXED_STALE_CYCLES: u32 = 50;
 
 /// A slow Cartesian move that takes several seconds: a fault lands mid-motion.
 fn slow_move(probe: &mut Probe, xyz: [f64; 3]) -> u64 {
-    let r = probe.request(CommandRequest {
-        kind: CommandKind::MoveCartesian as u32,
-        target: CartesianTarget {
-            base_p_target_m: xyz,
-            max_speed_m_s: 0.08,
-            ..CartesianTarget::default()
-        },
-        ..CommandRequest::default()
-    });
+    let r = probe.request(slow_move_request(xyz));
     assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
     r.motion_id
 }

@@ -6,7 +6,10 @@ use std::time::{Duration, Instant};
 
 use apprentice_link::stage;
 use apprentice_rt_tests::*;
-use shm_schemas::{JointState, PosePath, services};
+use shm_schemas::{
+    CommandKind, CommandRequest, CommandResponse, DaemonMode, ErrorCode, JointCommandMode,
+    JointState, MotionState, PosePath, services,
+};
 
 /// A TCP port on loopback nothing listens on now.
 fn free_port() -> u16 {
@@ -16,8 +19,8 @@ fn free_port() -> u16 {
         .expect("a free loopback port")
 }
 
-fn start_link(prefix: &str, role: &str, endpoint_flag: &str, endpoint: &str) -> Proc {
-    let args: Vec<String> = [
+fn link_args(prefix: &str, role: &str, endpoint_flag: &str, endpoint: &str) -> Vec<String> {
+    [
         "--role",
         role,
         "--bus-prefix",
@@ -27,8 +30,179 @@ fn start_link(prefix: &str, role: &str, endpoint_flag: &str, endpoint: &str) -> 
     ]
     .iter()
     .map(|s| s.to_string())
-    .collect();
-    Proc::start("apprentice-link", &args)
+    .collect()
+}
+
+fn start_link(prefix: &str, role: &str, endpoint_flag: &str, endpoint: &str) -> Proc {
+    Proc::start(
+        "apprentice-link",
+        &link_args(prefix, role, endpoint_flag, endpoint),
+    )
+}
+
+/// As [`start_link`], returning once the link's session and routes exist.
+fn start_link_ready(prefix: &str, role: &str, endpoint_flag: &str, endpoint: &str) -> Proc {
+    let ready = std::env::temp_dir().join(format!("{prefix}{role}.ready"));
+    let _ = std::fs::remove_file(&ready);
+    let mut args = link_args(prefix, role, endpoint_flag, endpoint);
+    args.extend(["--ready-file".to_string(), ready.display().to_string()]);
+    let p = Proc::start("apprentice-link", &args);
+    let start = Instant::now();
+    while !ready.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "{role} link not ready"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = std::fs::remove_file(&ready);
+    p
+}
+
+fn kind(kind: CommandKind) -> CommandRequest {
+    CommandRequest {
+        kind: kind as u32,
+        ..CommandRequest::default()
+    }
+}
+
+/// Sends `req` from `probe` until the link has a clock estimate of its
+/// peer (the first heartbeat round trip): `LinkDown` until then.
+fn request_when_linked(probe: &mut Probe, req: CommandRequest) -> CommandResponse {
+    let start = Instant::now();
+    loop {
+        let r = probe.request(req);
+        if r.error != ErrorCode::LinkDown as u32 {
+            return r;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "LinkDown for 20 s: {r:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Whether the last two joint commands are equal: the arm at rest.
+fn at_rest(commands: &[shm_schemas::JointCommand]) -> bool {
+    commands.len() >= 2 && {
+        let (x, y) = (commands[commands.len() - 2], commands[commands.len() - 1]);
+        x.q_rad == y.q_rad
+    }
+}
+
+/// Commands from the remote host: B's link is the command server of B's
+/// bus and forwards each request to A's daemon (a Zenoh query, answered
+/// through A's link as a local client). Without the robot's link they fail
+/// at once with `LinkDown`; linked, a remote request gets the daemon's own
+/// checks (a request stamped 2 s ago is `StaleRequest`: its stamp was
+/// translated into A's clock) and moves the arm. When B's link freezes
+/// mid-move (SIGSTOP: no heartbeats, a lost link) A's link holds the arm
+/// on its behalf; nothing moves until B, linked again, says `resume`.
+#[test]
+fn remote_commands_pass_the_daemons_checks_and_a_lost_link_holds_the_arm() {
+    let a = unique_prefix("linkca");
+    let b = unique_prefix("linkcb");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let link_b = start_link_ready(&b, "remote", "--connect", &endpoint);
+    let mut on_b = Probe::new(&b);
+    let r = on_b.request(kind(CommandKind::Resume));
+    assert_eq!(r.error, ErrorCode::LinkDown as u32, "{r:?}");
+    assert_eq!(r.detail_value, -1.0, "no heartbeat ever: {r:?}");
+
+    let cfg = config_file(&a, 50);
+    let _daemon = start_daemon(&a, &["--config", cfg.to_str().unwrap()]);
+    let _servo = start_servo(&a, &[]);
+    let mut on_a = Probe::new(&a);
+    on_a.wait_ready();
+    let _link_a = start_link_ready(&a, "robot", "--listen", &endpoint);
+    on_b.wait_ready();
+
+    // The daemon's checks, across the link.
+    let mut stale = kind(CommandKind::Resume);
+    stale.seq = 1_000;
+    let r = loop {
+        stale.seq += 1;
+        stale.stamp_ns = apprentice_daemon::rt::monotonic_ns() - 2_000_000_000;
+        let r = on_b.request_as_is(stale);
+        if r.error != ErrorCode::LinkDown as u32 {
+            break r;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(r.error, ErrorCode::StaleRequest as u32, "{r:?}");
+    assert!(
+        (2.0..2.5).contains(&r.detail_value),
+        "age of a 2 s old remote request, s: {r:?}"
+    );
+    assert_eq!(r.request_seq, stale.seq, "the response names B's seq");
+    let r = request_when_linked(&mut on_b, slow_move_request([0.4, 0.0, 2.0]));
+    assert_eq!(r.error, ErrorCode::OutsideWorkspace as u32, "{r:?}");
+
+    // A remote move, under way on A.
+    let r = request_when_linked(&mut on_b, slow_move_request([0.45, 0.25, 0.35]));
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    let id = r.motion_id;
+    on_a.wait_status("remote motion under way", Duration::from_secs(20), |s| {
+        s.motion_id == id && s.motion_state == MotionState::Moving as u32
+    });
+    on_a.watch(Duration::from_millis(300));
+
+    // B's link freezes: A's link hears no heartbeat and holds.
+    link_b.signal(libc::SIGSTOP);
+    let frozen = Instant::now();
+    let held = on_a.wait_status("hold after the lost link", Duration::from_secs(10), |s| {
+        s.mode == DaemonMode::Hold as u32
+    });
+    eprintln!(
+        "lost link: hold {} ms after the freeze (peer.timeout_ms 500)",
+        frozen.elapsed().as_millis()
+    );
+    assert_eq!(held.motion_id, id);
+    assert_ne!(held.motion_state, MotionState::Arrived as u32, "{held:?}");
+    // The stop kept the limits, and the arm stays still.
+    let limits = apprentice_daemon::robot::RobotModel::builtin("panda")
+        .unwrap()
+        .limits;
+    check_command_steps(
+        &on_a.commands,
+        &limits.velocity_rad_s.as_slice()[..7],
+        8.0,
+        0.004,
+    )
+    .unwrap();
+    let start = Instant::now();
+    while !at_rest(&on_a.commands) {
+        assert!(start.elapsed() < Duration::from_secs(5), "not at rest");
+        on_a.watch(Duration::from_millis(20));
+    }
+    on_a.commands.clear();
+    on_a.watch(Duration::from_millis(500));
+    let first = on_a.commands.first().copied().expect("commands while held");
+    for c in &on_a.commands {
+        assert_eq!(c.mode, JointCommandMode::Hold as u32);
+        assert_eq!(
+            c.q_rad, first.q_rad,
+            "the arm moved while the link was lost"
+        );
+    }
+
+    // B's link back: a move is refused (on hold) until B resumes.
+    link_b.signal(libc::SIGCONT);
+    let r = request_when_linked(&mut on_b, slow_move_request([0.45, -0.25, 0.35]));
+    assert_eq!(r.error, ErrorCode::OnHold as u32, "{r:?}");
+    let r = request_when_linked(&mut on_b, kind(CommandKind::Resume));
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    let r = request_when_linked(&mut on_b, slow_move_request([0.45, -0.25, 0.35]));
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
+    let id = r.motion_id;
+    on_a.wait_status(
+        "the remote move after the resume",
+        Duration::from_secs(20),
+        |s| s.motion_id == id && s.motion_state == MotionState::Moving as u32,
+    );
+    let r = request_when_linked(&mut on_b, kind(CommandKind::Hold));
+    assert_eq!(r.error, ErrorCode::Ok as u32, "{r:?}");
 }
 
 /// Host A runs the daemon, the servo and the robot's link; host B only

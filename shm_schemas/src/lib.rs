@@ -816,6 +816,13 @@ pub enum ErrorCode {
     /// none had arrived: the daemon does not plan around obstacles it can
     /// no longer see (`detail_value` in a response: unused).
     PerceptionStale = 22,
+    /// The command could not cross the link to the robot's host
+    /// (`apprentice link`): no heartbeat from the robot's link within its
+    /// timeout, no clock estimate yet, or no answer within the link's
+    /// request timeout; whether a request that timed out was served is
+    /// unknown (`detail_value` = seconds since the robot's last heartbeat,
+    /// -1 for none yet).
+    LinkDown = 23,
 }
 
 impl ErrorCode {
@@ -845,6 +852,7 @@ impl ErrorCode {
             20 => Self::ReplayedRequest,
             21 => Self::StaleRequest,
             22 => Self::PerceptionStale,
+            23 => Self::LinkDown,
             _ => return None,
         })
     }
@@ -875,6 +883,7 @@ impl ErrorCode {
             Self::ReplayedRequest => "replayed_request",
             Self::StaleRequest => "stale_request",
             Self::PerceptionStale => "perception_stale",
+            Self::LinkDown => "link_down",
         }
     }
 }

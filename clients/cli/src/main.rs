@@ -112,8 +112,8 @@ enum Cmd {
     /// process of its own.
     View(record::ViewArgs),
     /// Join this bus to another host's over Zenoh (iceoryx2's link
-    /// tunnel): state, status and traces out, paths, task models and
-    /// demonstrations in (`--role robot`; `remote` is the mirror image).
+    /// tunnel): state, status and traces out, commands, paths, task models
+    /// and demonstrations in (`--role robot`; `remote` is the mirror image).
     Link(record::LinkArgs),
 }
 

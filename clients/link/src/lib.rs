@@ -25,7 +25,12 @@
 //!
 //! The remote side's samples are trusted as far as their shape (the
 //! tunnel checks the type description); their content goes through the
-//! daemon's checks like any local peer's.
+//! daemon's checks like any local peer's. Their stamps are translated
+//! into this host's clock ([`clock`]), and the command service, which the
+//! tunnel does not carry, is bridged as Zenoh queries ([`command`]).
+
+pub mod clock;
+pub mod command;
 
 use std::path::Path;
 
@@ -35,6 +40,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde::Deserialize;
 use shm_schemas::services::{self, OpenError};
+
+use crate::clock::{Offset, translate};
 
 /// The bus.
 pub type Bus = ipc::Service;
@@ -86,6 +93,36 @@ pub struct ServicesSection {
     pub inbound: Vec<String>,
 }
 
+/// `[peer]`: the heartbeats, and when the other side counts as lost.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PeerSection {
+    /// Period of this link's heartbeat, ms.
+    pub heartbeat_ms: u64,
+    /// A peer silent this long is lost, ms: its samples stop being
+    /// forwarded, and a motion it commanded is held.
+    pub timeout_ms: u64,
+    /// A command that has no answer after this long fails with
+    /// `LinkDown`, ms.
+    pub request_timeout_ms: u64,
+    /// A heartbeat round trip longer than this gives no clock bound, ms:
+    /// the bound's slack (what a translated stamp may look older than it
+    /// is) is at most one round trip, and the daemon's request age bound
+    /// is 500 ms.
+    pub max_round_trip_ms: u64,
+}
+
+impl Default for PeerSection {
+    fn default() -> Self {
+        Self {
+            heartbeat_ms: 50,
+            timeout_ms: 500,
+            request_timeout_ms: 1000,
+            max_round_trip_ms: 100,
+        }
+    }
+}
+
 /// A link configuration file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -94,6 +131,9 @@ pub struct LinkConfig {
     pub zenoh: ZenohSection,
     /// What crosses.
     pub services: ServicesSection,
+    /// Heartbeats and timeouts.
+    #[serde(default)]
+    pub peer: PeerSection,
 }
 
 /// A configuration or set-up error, naming what and where.
@@ -136,7 +176,8 @@ pub enum LinkError {
 }
 
 /// Every service a link can carry, with its type.
-pub const KNOWN_SERVICES: [&str; 10] = [
+pub const KNOWN_SERVICES: [&str; 11] = [
+    services::COMMAND,
     services::JOINT_STATE,
     services::STATUS,
     services::LIMITS,
@@ -222,6 +263,28 @@ impl LinkConfig {
                 }
             }
         }
+        let p = &self.peer;
+        for (key, value, range) in [
+            ("peer.heartbeat_ms", p.heartbeat_ms, 1..=1_000),
+            ("peer.timeout_ms", p.timeout_ms, 10..=60_000),
+            ("peer.request_timeout_ms", p.request_timeout_ms, 10..=60_000),
+            ("peer.max_round_trip_ms", p.max_round_trip_ms, 1..=400),
+        ] {
+            if !range.contains(&value) {
+                return Err(bad(
+                    key,
+                    &value.to_string(),
+                    &format!("{}..={}", range.start(), range.end()),
+                ));
+            }
+        }
+        if p.timeout_ms < 2 * p.heartbeat_ms {
+            return Err(bad(
+                "peer.timeout_ms",
+                &p.timeout_ms.to_string(),
+                "at least twice peer.heartbeat_ms (one late heartbeat must not lose the peer)",
+            ));
+        }
         if let Some(s) = self
             .services
             .out
@@ -267,7 +330,22 @@ impl LinkConfig {
         Ok(c)
     }
 
-    /// The services and their directions.
+    /// The command service's direction: `In` on the robot's host (remote
+    /// requests are served by its daemon), `Out` on a remote one (local
+    /// requests go to the robot), `None` when it does not cross.
+    pub fn command(&self) -> Option<Direction> {
+        let c = services::COMMAND.to_string();
+        if self.services.inbound.contains(&c) {
+            Some(Direction::In)
+        } else if self.services.out.contains(&c) {
+            Some(Direction::Out)
+        } else {
+            None
+        }
+    }
+
+    /// The published services and their directions (the command service
+    /// is [`command`](Self::command)'s).
     pub fn routes(&self) -> Vec<(String, Direction)> {
         let out = self
             .services
@@ -279,7 +357,9 @@ impl LinkConfig {
             .inbound
             .iter()
             .map(|s| (s.clone(), Direction::In));
-        out.chain(inbound).collect()
+        out.chain(inbound)
+            .filter(|(s, _)| s != services::COMMAND)
+            .collect()
     }
 }
 
@@ -290,6 +370,9 @@ pub struct Moved {
     pub samples: u64,
     /// Lost: receive or send failed.
     pub failed: u64,
+    /// Dropped on the way in: no clock estimate of the peer (none heard,
+    /// or lost), so its stamps cannot be translated.
+    pub unsynced: u64,
 }
 
 impl Moved {
@@ -297,6 +380,7 @@ impl Moved {
     pub fn add(&mut self, other: Moved) {
         self.samples += other.samples;
         self.failed += other.failed;
+        self.unsynced += other.unsynced;
     }
 }
 
@@ -304,33 +388,85 @@ impl Moved {
 pub trait Route {
     /// Its direction.
     fn direction(&self) -> Direction;
-    /// Copies what is pending; never blocks.
-    fn pump(&mut self) -> Moved;
+    /// Copies what is pending; never blocks. An incoming sample's stamps
+    /// are translated by `offset` (the peer's clock into ours); with none,
+    /// incoming samples are dropped.
+    fn pump(&mut self, offset: Option<Offset>) -> Moved;
+}
+
+/// A sample whose CLOCK_MONOTONIC stamps are translated when it crosses.
+pub trait Restamp {
+    /// Translates its stamps by `offset`.
+    fn restamp(&mut self, offset: Offset);
+}
+
+macro_rules! restamp_stamp_ns {
+    ($($t:ty),*) => {$(
+        impl Restamp for $t {
+            fn restamp(&mut self, offset: Offset) {
+                self.stamp_ns = translate(self.stamp_ns, offset);
+            }
+        }
+    )*};
+}
+
+// The top-level stamp of each carried type; the other time fields of the
+// traces and the status are durations or the sender's clock (docs/MULTIHOST.md).
+restamp_stamp_ns!(
+    shm_schemas::JointState,
+    shm_schemas::DaemonStatus,
+    shm_schemas::DaemonLimits,
+    shm_schemas::MpcPlan,
+    shm_schemas::IkCycleTrace,
+    shm_schemas::TaskCycleTrace,
+    shm_schemas::PosePath,
+    shm_schemas::TaskModel,
+    shm_schemas::GraspDemonstration
+);
+
+impl Restamp for shm_schemas::ObstacleTracks {
+    fn restamp(&mut self, offset: Offset) {
+        self.stamp_ns = translate(self.stamp_ns, offset);
+        self.source_frame_stamp_ns = translate(self.source_frame_stamp_ns, offset);
+        for t in &mut self.tracks {
+            t.measured_stamp_ns = translate(t.measured_stamp_ns, offset);
+        }
+    }
 }
 
 /// Most samples one route copies per pump (a subscriber buffer holds 64).
 const MAX_PER_PUMP: usize = 256;
 
 /// A typed copy from `from` to `to`, notifying `event` after each sample.
-struct Copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
+struct Copier<T: std::fmt::Debug + ZeroCopySend + Copy + Restamp + 'static> {
     direction: Direction,
     from: Subscriber<Bus, T, ()>,
     to: Publisher<Bus, T, ()>,
     event: Option<Notifier<Bus>>,
 }
 
-impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Route for Copier<T> {
+impl<T: std::fmt::Debug + ZeroCopySend + Copy + Restamp + 'static> Route for Copier<T> {
     fn direction(&self) -> Direction {
         self.direction
     }
 
-    fn pump(&mut self) -> Moved {
+    fn pump(&mut self, offset: Option<Offset>) -> Moved {
         let mut m = Moved::default();
         // Bounded: a writer faster than the link cannot hold the loop here.
         for _ in 0..MAX_PER_PUMP {
             match self.from.receive() {
                 Ok(Some(sample)) => {
-                    if self.to.send_copy(*sample).is_ok() {
+                    let mut value = *sample;
+                    if self.direction == Direction::In {
+                        match offset {
+                            Some(o) => value.restamp(o),
+                            None => {
+                                m.unsynced += 1;
+                                continue;
+                            }
+                        }
+                    }
+                    if self.to.send_copy(value).is_ok() {
                         m.samples += 1;
                         if let Some(n) = &self.event {
                             let _ = n.notify();
@@ -381,7 +517,7 @@ fn writer_err(service: &str, e: impl std::fmt::Debug) -> LinkError {
     }
 }
 
-fn copier<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+fn copier<T: std::fmt::Debug + ZeroCopySend + Copy + Restamp + 'static>(
     node: &Node<Bus>,
     service: &'static str,
     direction: Direction,

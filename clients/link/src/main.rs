@@ -13,6 +13,8 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use apprentice_daemon::rt;
+use apprentice_link::clock::{Clocks, HEARTBEAT_KEY, Heartbeat};
+use apprentice_link::command::{CommandCounts, CommandIn, CommandOut};
 use apprentice_link::{
     Direction, LinkConfig, LinkError, Moved, REMOTE_TOML, ROBOT_TOML, Route, admits, open_route,
 };
@@ -25,7 +27,7 @@ use zenoh::Wait;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Role {
-    /// The daemon's host: state out, paths and models in.
+    /// The daemon's host: state out; commands, paths and models in.
     Robot,
     /// A remote host: the mirror image.
     Remote,
@@ -131,6 +133,39 @@ fn run(args: &Args) -> Result<(), AppError> {
             cfg.zenoh.listen, cfg.zenoh.connect
         ))
     })?;
+    let own_id = u128::from_le_bytes(session.zid().to_le_bytes());
+    let peer = cfg.peer.clone();
+    let ms = 1_000_000u64;
+    let mut clocks = Clocks::new(own_id, peer.timeout_ms * ms, peer.max_round_trip_ms * ms);
+    let heartbeat_out = session
+        .declare_publisher(HEARTBEAT_KEY)
+        .wait()
+        .map_err(|e| AppError::Session(format!("heartbeat publisher: {e}")))?;
+    let heartbeat_in = session
+        .declare_subscriber(HEARTBEAT_KEY)
+        .allowed_origin(zenoh::sample::Locality::Remote)
+        .wait()
+        .map_err(|e| AppError::Session(format!("heartbeat subscriber: {e}")))?;
+    let (mut command_in, mut command_out) = match cfg.command() {
+        Some(Direction::In) => (
+            Some(CommandIn::open(
+                &node,
+                &session,
+                peer.request_timeout_ms * ms,
+            )?),
+            None,
+        ),
+        Some(Direction::Out) => (
+            None,
+            Some(CommandOut::open(
+                &node,
+                session.clone(),
+                own_id,
+                peer.request_timeout_ms * ms,
+            )?),
+        ),
+        None => (None, None),
+    };
     let carrier = ZenohCarrier::open(session).map_err(|e| AppError::Session(format!("{e:?}")))?;
     let tunnel_node = services::node::<apprentice_link::Bus>("apprentice-link-tunnel", &bus)?;
     let tunnel = Tunnel::new(carrier, &bus);
@@ -140,8 +175,16 @@ fn run(args: &Args) -> Result<(), AppError> {
         Direction::In => (o, i + 1),
     });
     eprintln!(
-        "apprentice-link: {outs} services out, {ins} in; zenoh {} listen {:?} connect {:?}",
-        cfg.zenoh.mode, cfg.zenoh.listen, cfg.zenoh.connect
+        "apprentice-link: {outs} services out, {ins} in, commands {}; zenoh {} listen {:?} \
+         connect {:?}",
+        match cfg.command() {
+            Some(Direction::In) => "in",
+            Some(Direction::Out) => "out",
+            None => "not crossing",
+        },
+        cfg.zenoh.mode,
+        cfg.zenoh.listen,
+        cfg.zenoh.connect
     );
     if let Some(path) = &args.ready_file {
         std::fs::write(path, "ready\n").map_err(|source| AppError::ReadyFile {
@@ -154,6 +197,9 @@ fn run(args: &Args) -> Result<(), AppError> {
     let mut last_discovery = None::<Instant>;
     let mut last_error = None::<String>;
     let (mut total_out, mut total_in) = (Moved::default(), Moved::default());
+    let mut last_heartbeat = None::<Instant>;
+    let mut bad_heartbeats = 0u64;
+    let mut was_alive = false;
     while !stop.load(std::sync::atomic::Ordering::Relaxed)
         && args
             .duration
@@ -167,28 +213,82 @@ fn run(args: &Args) -> Result<(), AppError> {
             }
             last_discovery = Some(Instant::now());
         }
+        let now_ns = rt::monotonic_ns();
+        while let Ok(Some(sample)) = heartbeat_in.try_recv() {
+            match Heartbeat::decode(&sample.payload().to_bytes()) {
+                Ok(hb) => {
+                    clocks.heard(&hb, now_ns);
+                }
+                Err(e) => {
+                    bad_heartbeats += 1;
+                    report(&mut last_error, format!("heartbeat ignored: {e}"));
+                }
+            }
+        }
+        if last_heartbeat.is_none_or(|t| t.elapsed() >= Duration::from_millis(peer.heartbeat_ms)) {
+            // Best effort: a heartbeat that cannot be sent is a silence
+            // the peer notices.
+            let _ = heartbeat_out.put(clocks.heartbeat(now_ns).encode()).wait();
+            last_heartbeat = Some(Instant::now());
+        }
+        let alive = clocks.any_alive(now_ns);
+        if alive != was_alive {
+            eprintln!(
+                "apprentice-link: peer {}",
+                if alive {
+                    "heard"
+                } else {
+                    "lost (no heartbeat)"
+                }
+            );
+            was_alive = alive;
+        }
+        if let Some(c) = &mut command_in {
+            c.pump(&clocks, now_ns);
+        }
+        if let Some(c) = &mut command_out {
+            c.pump(&clocks, now_ns);
+        }
         for r in routes
             .iter_mut()
             .filter(|r| r.direction() == Direction::Out)
         {
-            total_out.add(r.pump());
+            total_out.add(r.pump(None));
         }
         if let Err(e) = link.propagate() {
             report(&mut last_error, format!("propagation: {e:?}"));
         }
+        let offset = clocks.sole_offset(rt::monotonic_ns());
         for r in routes.iter_mut().filter(|r| r.direction() == Direction::In) {
-            total_in.add(r.pump());
+            total_in.add(r.pump(offset));
         }
         std::thread::sleep(Duration::from_millis(1));
     }
     eprintln!(
-        "apprentice-link: copied {} samples out, {} in; {} lost ({} out, {} in)",
+        "apprentice-link: copied {} samples out, {} in; {} lost ({} out, {} in); {} in dropped \
+         without a clock estimate of the peer; {bad_heartbeats} bad heartbeats",
         total_out.samples,
         total_in.samples,
         total_out.failed + total_in.failed,
         total_out.failed,
-        total_in.failed
+        total_in.failed,
+        total_in.unsynced
     );
+    let counts = command_in
+        .as_ref()
+        .map(|c| c.counts)
+        .or(command_out.as_ref().map(|c| c.counts));
+    if let Some(CommandCounts {
+        answered,
+        refused,
+        holds_for_lost_peers,
+    }) = counts
+    {
+        eprintln!(
+            "apprentice-link: commands: {answered} answered, {refused} refused (LinkDown or \
+             malformed), {holds_for_lost_peers} holds sent for lost peers"
+        );
+    }
     Ok(())
 }
 

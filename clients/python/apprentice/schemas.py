@@ -139,6 +139,7 @@ class ErrorCode(enum.IntEnum):
     REPLAYED_REQUEST = 20
     STALE_REQUEST = 21
     PERCEPTION_STALE = 22
+    LINK_DOWN = 23
 
 
 class ClassDims(enum.IntEnum):
