@@ -137,8 +137,15 @@ pub struct Proc {
 impl Proc {
     /// Starts `name` with `args`; stderr is kept in the test's output.
     pub fn start(name: &'static str, args: &[String]) -> Self {
-        let child = Command::new(binary(name))
-            .args(args)
+        let mut command = Command::new(binary(name));
+        command.args(args);
+        Self::spawn(name, command)
+    }
+
+    /// Starts `command` (a binary run through a wrapper, e.g. `nsenter`);
+    /// `name` is for messages.
+    pub fn spawn(name: &'static str, mut command: Command) -> Self {
+        let child = command
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())

@@ -85,6 +85,12 @@ fn detail(index: &i32, value: &f64, code: ErrorCode) -> String {
         ErrorCode::PathTooFast => format!(" (pose {index}: {value} m/s or rad/s)"),
         ErrorCode::ReplayedRequest => format!(" (seq not above {value}, the last accepted)"),
         ErrorCode::StaleRequest => format!(" (stamped {value} s before the daemon's clock)"),
+        ErrorCode::LinkDown if *value < 0.0 => {
+            " (apprentice link: no heartbeat from the robot's link yet)".to_string()
+        }
+        ErrorCode::LinkDown => format!(
+            " (apprentice link: the robot's link last heard {value:.2} s ago, or no answer in time)"
+        ),
         _ => String::new(),
     }
 }
