@@ -151,12 +151,18 @@ impl Host {
         Self { holder }
     }
 
-    /// `binary args` in this host's namespaces.
+    /// The workspace binary `binary_name` with `args` in this host's
+    /// namespaces.
     fn command(&self, binary_name: &str, args: &[&str]) -> Command {
+        self.program(&binary(binary_name).display().to_string(), args)
+    }
+
+    /// `program args` (found on PATH) in this host's namespaces.
+    fn program(&self, program: &str, args: &[&str]) -> Command {
         let pid = self.holder.id().to_string();
         let mut c = Command::new("nsenter");
         c.args(["-t", &pid, "-m", "-n", "--"])
-            .arg(binary(binary_name))
+            .arg(program)
             .args(args)
             .env_remove("APPRENTICE_BUS_PREFIX");
         c
@@ -258,6 +264,68 @@ fn simple_from_b(b: &Host, kind: &str) -> Output {
     }
 }
 
+/// Runs clients/python/examples/zenoh_joint_states.py on `b` against
+/// `endpoint` and compares what it decoded with A's status. Skipped, with
+/// a message, where `python3` has no eclipse-zenoh (.ci/run installs it).
+fn zenoh_python_reads_joint_states(a: &Host, b: &Host, endpoint: &str) {
+    let probe = Command::new("python3")
+        .args(["-c", "import zenoh"])
+        .output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        eprintln!(
+            "SKIPPED the eclipse-zenoh check: python3 has no `zenoh` (pip install \
+             eclipse-zenoh==1.10.2)"
+        );
+        return;
+    }
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../clients/python/examples/zenoh_joint_states.py"
+    );
+    let out = b
+        .program(
+            "python3",
+            &[
+                script,
+                "--connect",
+                endpoint,
+                "--count",
+                "50",
+                "--timeout",
+                "30",
+            ],
+        )
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let states: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(states.len(), 50, "{out:?}");
+    let seqs: Vec<u64> = states.iter().map(|s| s["seq"].as_u64().unwrap()).collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "seq not increasing: {seqs:?}"
+    );
+    // The arm at rest: the decoded joints are A's measured ones.
+    let on_a = a.cli_json(&["status"]).1;
+    let measured = on_a["q_measured_rad"].as_array().unwrap();
+    let last = &states[states.len() - 1];
+    assert_eq!(last["joint_count"], 7, "{last}");
+    let q = last["q_rad"].as_array().unwrap();
+    assert_eq!(q.len(), measured.len(), "{last} vs {on_a}");
+    for (x, y) in q.iter().zip(measured) {
+        let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+        assert!(
+            (x - y).abs() < 1e-6,
+            "decoded {q:?}, A measures {measured:?}"
+        );
+    }
+    eprintln!("eclipse-zenoh on B decoded 50 joint states: {last}");
+}
+
 #[test]
 fn a_remote_host_moves_the_arm_over_a_veth_and_a_cut_link_holds_it() {
     let net = match Net::create() {
@@ -288,6 +356,11 @@ fn a_remote_host_moves_the_arm_over_a_veth_and_a_cut_link_holds_it() {
     let ready = |v: &serde_json::Value| v["mode"] != "starting";
     a.wait_status("the daemon ready on A", Duration::from_secs(30), ready);
     b.wait_status("A's status on B", Duration::from_secs(30), ready);
+
+    // The independent check: a Python Zenoh peer on B (eclipse-zenoh from
+    // PyPI, nothing of ours) decodes the joint states from the layout in
+    // docs/SCHEMAS.md, straight off A's link.
+    zenoh_python_reads_joint_states(&a, &b, &endpoint);
 
     // B moves the arm.
     let (code, v) = move_from_b(&b, "0.45,0.2,0.4", "0.1");
