@@ -376,3 +376,94 @@ fn bad_link_arguments_and_files_are_refused_with_the_reason() {
     assert!(err.contains("Address already in use"), "{err}");
     let _ = std::fs::remove_file(file);
 }
+
+/// Camera frames cross (configured: the defaults leave the camera out):
+/// on B each frame has A's pixels byte for byte and A's header, its stamps
+/// translated into B's clock (one clock on this host: never later than
+/// A's, and within the bound's slack, one round trip).
+#[test]
+fn camera_frames_cross_with_every_pixel_and_their_header() {
+    let a = unique_prefix("linkcama");
+    let b = unique_prefix("linkcamb");
+    let port = free_port();
+    let robot = temp_file(
+        &a,
+        "link.toml",
+        &format!(
+            "[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\
+             [services]\nout = [\"apprentice/camera/top\"]\n"
+        ),
+    );
+    let remote = temp_file(
+        &b,
+        "link.toml",
+        &format!(
+            "[zenoh]\nmode = \"peer\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\n\
+             [services]\nin = [\"apprentice/camera/top\"]\n"
+        ),
+    );
+    let _world = start_world(&a, &["--camera-sync", "free", "--camera-hz", "30"]);
+    let link = |prefix: &str, cfg: &std::path::Path| {
+        let args: Vec<String> = ["--bus-prefix", prefix, "--config", cfg.to_str().unwrap()]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        Proc::start("apprentice-link", &args)
+    };
+    let _link_a = link(&a, &robot);
+    let _link_b = link(&b, &remote);
+    let open = |prefix: &str, name: &str| {
+        let node = services::node::<apprentice_link::Bus>(
+            name,
+            &services::bus_config(Some(prefix)).unwrap(),
+        )
+        .unwrap();
+        let sub = services::camera_top(&node)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        (node, sub)
+    };
+    let (_na, on_a) = open(&a, "rt-camera-a");
+    let (_nb, on_b) = open(&b, "rt-camera-b");
+    let mut sent = std::collections::HashMap::new();
+    let (mut matched, mut frame_bytes) = (0, 0);
+    let start = Instant::now();
+    while matched < 10 {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "{matched} frames matched in 30 s ({} seen on A)",
+            sent.len()
+        );
+        while let Ok(Some(f)) = on_a.receive() {
+            sent.insert(
+                f.user_header().seq,
+                (*f.user_header(), f.payload().to_vec()),
+            );
+        }
+        while let Ok(Some(f)) = on_b.receive() {
+            let h = *f.user_header();
+            let Some((ha, pixels)) = sent.get(&h.seq) else {
+                continue;
+            };
+            assert_eq!(f.payload(), &pixels[..], "frame {}: pixels differ", h.seq);
+            assert_eq!(
+                (h.width_px, h.height_px, h.stride_bytes, h.encoding),
+                (ha.width_px, ha.height_px, ha.stride_bytes, ha.encoding)
+            );
+            assert_eq!(h.base_p_camera_m, ha.base_p_camera_m);
+            for (b_ns, a_ns) in [(h.stamp_ns, ha.stamp_ns), (h.publish_ns, ha.publish_ns)] {
+                assert!(
+                    b_ns <= a_ns && a_ns - b_ns < 100_000_000,
+                    "frame {}: stamp {b_ns} on B, {a_ns} on A",
+                    h.seq
+                );
+            }
+            frame_bytes = pixels.len();
+            matched += 1;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(frame_bytes, 320 * 240 * 3);
+}

@@ -453,17 +453,50 @@ pub fn link_stage<S: Service, T: core::fmt::Debug + ZeroCopySend>(
     node: &Node<S>,
     service: &'static str,
 ) -> Result<publish_subscribe::PortFactory<S, T, ()>, OpenError> {
-    let stage = format!("{LINK_STAGE_PREFIX}{service}");
-    let stage_err = |e: &dyn fmt::Debug| OpenError {
-        service,
-        reason: format!("its link stage {stage}: {e:?}"),
-    };
-    let n = ServiceName::new(&stage).map_err(|e| stage_err(&e))?;
+    let (n, stage_err) = stage_name(service)?;
     node.service_builder(&n)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
         .history_size(1)
         .subscriber_max_buffer_size(64)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(2)
+        .max_subscribers(4)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| stage_err(&e))
+}
+
+/// The name of `service`'s link stage, and the error naming both.
+fn stage_name(
+    service: &'static str,
+) -> Result<(ServiceName, impl Fn(&dyn fmt::Debug) -> OpenError), OpenError> {
+    let stage = format!("{LINK_STAGE_PREFIX}{service}");
+    let n = ServiceName::new(&stage).map_err(|e| OpenError {
+        service,
+        reason: format!("its link stage {stage}: {e:?}"),
+    })?;
+    let stage_err = move |e: &dyn fmt::Debug| OpenError {
+        service,
+        reason: format!("its link stage {stage}: {e:?}"),
+    };
+    Ok((n, stage_err))
+}
+
+/// The link stage of the camera topic [`CAMERA_TOP`] (a `[u8]` image with
+/// its [`crate::CameraFrameHeader`]): history 1, buffer 2 frames, 2
+/// publishers (the link's copy and the tunnel's), 4 subscribers. Its
+/// writers size their slices themselves (power-of-two growth).
+pub fn link_stage_camera<S: Service>(
+    node: &Node<S>,
+) -> Result<publish_subscribe::PortFactory<S, [u8], crate::CameraFrameHeader>, OpenError> {
+    let (n, stage_err) = stage_name(CAMERA_TOP)?;
+    node.service_builder(&n)
+        .publish_subscribe::<[u8]>()
+        .user_header::<crate::CameraFrameHeader>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(2)
         .subscriber_max_borrowed_samples(2)
         .max_publishers(2)
         .max_subscribers(4)

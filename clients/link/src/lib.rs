@@ -176,8 +176,9 @@ pub enum LinkError {
 }
 
 /// Every service a link can carry, with its type.
-pub const KNOWN_SERVICES: [&str; 11] = [
+pub const KNOWN_SERVICES: [&str; 12] = [
     services::COMMAND,
+    services::CAMERA_TOP,
     services::JOINT_STATE,
     services::STATUS,
     services::LIMITS,
@@ -486,6 +487,119 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + Restamp + 'static> Route for Cop
     }
 }
 
+/// Most camera frames one pump copies (its subscriber buffer holds 2).
+const MAX_FRAMES_PER_PUMP: usize = 4;
+
+/// The camera's copy: a `[u8]` image and its header, the slice sized per
+/// frame (a publisher grows its slices by powers of two).
+struct FrameCopier {
+    direction: Direction,
+    from: Subscriber<Bus, [u8], shm_schemas::CameraFrameHeader>,
+    to: Publisher<Bus, [u8], shm_schemas::CameraFrameHeader>,
+    event: Option<Notifier<Bus>>,
+}
+
+impl Route for FrameCopier {
+    fn direction(&self) -> Direction {
+        self.direction
+    }
+
+    fn pump(&mut self, offset: Option<Offset>) -> Moved {
+        let mut m = Moved::default();
+        for _ in 0..MAX_FRAMES_PER_PUMP {
+            let sample = match self.from.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(_) => {
+                    m.failed += 1;
+                    break;
+                }
+            };
+            let mut header = *sample.user_header();
+            if self.direction == Direction::In {
+                match offset {
+                    Some(o) => {
+                        header.stamp_ns = translate(header.stamp_ns, o);
+                        header.render_start_ns = translate(header.render_start_ns, o);
+                        header.publish_ns = translate(header.publish_ns, o);
+                    }
+                    None => {
+                        m.unsynced += 1;
+                        continue;
+                    }
+                }
+            }
+            let pixels = sample.payload();
+            let sent = match self.to.loan_slice_uninit(pixels.len()) {
+                Ok(mut out) => {
+                    *out.user_header_mut() = header;
+                    out.write_from_slice(pixels).send().is_ok()
+                }
+                Err(_) => false,
+            };
+            if sent {
+                m.samples += 1;
+                if let Some(n) = &self.event {
+                    let _ = n.notify();
+                }
+            } else {
+                m.failed += 1;
+            }
+        }
+        m
+    }
+}
+
+/// The camera's route: the real topic and its stage, and the camera event
+/// on the incoming side.
+fn frame_copier(node: &Node<Bus>, direction: Direction) -> Result<Box<dyn Route>, LinkError> {
+    use iceoryx2::prelude::AllocationStrategy;
+    let service = services::CAMERA_TOP;
+    let real = services::camera_top(node)?;
+    let staged = services::link_stage_camera(node)?;
+    // The first frame sets the size; a larger one grows the slice.
+    let frame_bytes = 320 * 240 * 3;
+    let (from, to) = match direction {
+        Direction::Out => (
+            real.subscriber_builder()
+                .create()
+                .map_err(|e| port_err(service, e))?,
+            staged
+                .publisher_builder()
+                .initial_max_slice_len(frame_bytes)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                .create()
+                .map_err(|e| port_err(service, e))?,
+        ),
+        Direction::In => (
+            staged
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port_err(service, e))?,
+            real.publisher_builder()
+                .initial_max_slice_len(frame_bytes)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                .create()
+                .map_err(|e| writer_err(service, e))?,
+        ),
+    };
+    let event = match direction {
+        Direction::In => Some(
+            services::camera_top_event(node)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| port_err(services::CAMERA_TOP_EVENT, e))?,
+        ),
+        Direction::Out => None,
+    };
+    Ok(Box::new(FrameCopier {
+        direction,
+        from,
+        to,
+        event,
+    }))
+}
+
 /// The staging service of `service` for `T` (the tunnel carries it; its
 /// QoS is `shm_schemas::services::link_stage`'s).
 ///
@@ -586,6 +700,7 @@ pub fn open_route(
             s::joint_state(node)?,
             Some(s::JOINT_STATE_EVENT),
         ),
+        s::CAMERA_TOP => frame_copier(node, d),
         s::STATUS => copier(node, s::STATUS, d, s::status(node)?, None),
         s::LIMITS => copier(node, s::LIMITS, d, s::limits(node)?, None),
         s::OBSTACLE_TRACKS => copier(node, s::OBSTACLE_TRACKS, d, s::obstacle_tracks(node)?, None),
