@@ -39,6 +39,16 @@ pub struct RecordArgs {
     /// re-execution.
     #[arg(long, value_name = "N")]
     camera_view_every: Option<u32>,
+    /// File format: `apprentice` (default; exact channels for replay and
+    /// re-execution, Foxglove views) or `ros2` (a rosbag2 for ROS 2 tools:
+    /// CDR messages on /joint_states, /tf, /apprentice/status, ...; it
+    /// cannot be replayed onto the bus).
+    #[arg(long, value_parser = ["apprentice", "ros2"])]
+    format: Option<String>,
+    /// With --format ros2: the clock of the header stamps, `monotonic`
+    /// (default, as on the bus) or `wall` (the log times' clock).
+    #[arg(long, value_name = "CLOCK", value_parser = ["monotonic", "wall"])]
+    ros2_stamps: Option<String>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -218,6 +228,12 @@ pub fn record(prefix: Option<&str>, a: &RecordArgs) -> Result<ExitCode, AnyError
     }
     if let Some(n) = a.camera_view_every {
         cmd.arg("--camera-view-every").arg(n.to_string());
+    }
+    if let Some(f) = &a.format {
+        cmd.arg("--format").arg(f);
+    }
+    if let Some(c) = &a.ros2_stamps {
+        cmd.arg("--ros2-stamps").arg(c);
     }
     if a.json {
         cmd.arg("--json");

@@ -30,6 +30,10 @@
 //! counted ([`stats`]) and written to `/recorder/stats`. Chunks are closed
 //! every 0.5 s, so a killed recorder leaves its closed chunks readable.
 //!
+//! With `--format ros2` the file is a rosbag2 instead ([`ros2`]): profile
+//! `ros2`, `cdr` channels with `ros2msg` schemas (`/joint_states`, `/tf`,
+//! `/apprentice/status`, ...) that `ros2 bag` and rosbags read.
+//!
 //! [`replay`] (the `apprentice-replay` binary) reads a recording back
 //! record by record and republishes its exact channels with their timing;
 //! it and [`bus`] are the modules that import iceoryx2. Every reader of a
@@ -53,5 +57,6 @@ pub mod meta;
 pub mod record;
 pub mod reexec;
 pub mod replay;
+pub mod ros2;
 pub mod stats;
 pub mod walk;

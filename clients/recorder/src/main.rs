@@ -30,8 +30,9 @@ use apprentice_recorder::catalog::{self, NoMatch, Service};
 use apprentice_recorder::foxglove::{LoadRobotError, RobotInfo, SceneInfo, load_robot};
 use apprentice_recorder::meta::{self, ClockPair, MetaInputs};
 use apprentice_recorder::record::{
-    AttachmentSpec, ChannelCount, Received, RecordError, Recording, RecordingOptions,
+    AttachmentSpec, ChannelCount, Format, Received, RecordError, Recording, RecordingOptions,
 };
+use apprentice_recorder::ros2;
 use apprentice_recorder::stats::{Counters, ServiceStats};
 use apprentice_sim_world::config::{
     ConfigError as WorldConfigError, DEFAULT_WORLD_TOML, Overrides, WorldConfig,
@@ -64,9 +65,26 @@ struct Args {
     #[arg(long)]
     force: bool,
     /// Services to record: full names (apprentice/camera/top), short names
-    /// (camera/top) or topics, `*` as a wildcard (joint_*). Default: all.
+    /// (camera/top) or topics, `*` as a wildcard (joint_*). Default: all
+    /// (with --format ros2: all that have a ROS 2 message).
     #[arg(long, num_args = 1.., value_name = "PATTERN")]
     services: Vec<String>,
+    /// The file's format. `apprentice`: exact channels for replay and
+    /// re-execution, Foxglove JSON views. `ros2`: a rosbag2 that ROS 2
+    /// tools read (`ros2 bag info/play FILE.mcap`, rosbags): CDR messages
+    /// with ros2msg schemas on /joint_states, /tf (FK of the links),
+    /// /apprentice/joint_command, /apprentice/task_setpoint and
+    /// /apprentice/status (diagnostic_msgs/DiagnosticArray); it cannot be
+    /// replayed onto the bus.
+    #[arg(long, value_enum, default_value_t = FormatArg::Apprentice)]
+    format: FormatArg,
+    /// With --format ros2: the clock of the header stamps. `monotonic`
+    /// (default): the bus stamps as they are, CLOCK_MONOTONIC of the robot
+    /// host; `wall`: moved to the wall clock by the offset measured at
+    /// start, the clock of the log times (what `ros2 bag play --clock`
+    /// and use_sim_time need).
+    #[arg(long, value_enum, value_name = "CLOCK")]
+    ros2_stamps: Option<Ros2Stamps>,
     /// Stop after this many seconds (default: until SIGINT / SIGTERM).
     #[arg(long, value_name = "S", value_parser = parse_duration)]
     duration: Option<Duration>,
@@ -134,10 +152,30 @@ struct Args {
     ready_file: Option<PathBuf>,
 }
 
+/// `--format`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum FormatArg {
+    /// Exact channels and Foxglove views.
+    Apprentice,
+    /// A rosbag2 (CDR, ros2msg).
+    Ros2,
+}
+
+/// `--ros2-stamps`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Ros2Stamps {
+    /// CLOCK_MONOTONIC of the robot host, as on the bus.
+    Monotonic,
+    /// The wall clock (the log times' clock).
+    Wall,
+}
+
 #[derive(Debug, thiserror::Error)]
 enum AppError {
     #[error(transparent)]
     Services(#[from] NoMatch),
+    #[error("{0}")]
+    Usage(String),
     #[error("--robot {spec}: {source}")]
     Robot {
         spec: String,
@@ -307,7 +345,21 @@ fn write_all(
 }
 
 fn run(args: Args) -> Result<(Summary, bool), AppError> {
-    let services = catalog::select(&args.services)?;
+    let format = match args.format {
+        FormatArg::Apprentice => Format::Apprentice,
+        FormatArg::Ros2 => Format::Ros2,
+    };
+    let services = match format {
+        Format::Apprentice => {
+            if args.ros2_stamps.is_some() {
+                return Err(AppError::Usage(
+                    "--ros2-stamps needs --format ros2".to_owned(),
+                ));
+            }
+            catalog::select(&args.services)?
+        }
+        Format::Ros2 => ros2::select(&args.services).map_err(AppError::Usage)?,
+    };
     let (robot, urdf) = robot(&args.robot)?;
     let daemon_config = match &args.config {
         None => (
@@ -368,13 +420,19 @@ fn run(args: Args) -> Result<(Summary, bool), AppError> {
         seeds: args.seed_info.clone(),
     };
     let counters = Arc::new(Counters::default());
+    let wall_minus_monotonic_ns = i64::try_from(clock.offset_ns()).unwrap_or(0);
     let options = RecordingOptions {
+        format,
+        ros2_stamp_offset_ns: match args.ros2_stamps {
+            Some(Ros2Stamps::Wall) => wall_minus_monotonic_ns,
+            Some(Ros2Stamps::Monotonic) | None => 0,
+        },
         services: services.clone(),
         chunk_period_ns: args.chunk_period_ms * 1_000_000,
         zstd_level: args.zstd_level,
         camera_view_every: args.camera_view_every,
         start_ns: clock.monotonic_ns,
-        wall_minus_monotonic_ns: i64::try_from(clock.offset_ns()).unwrap_or(0),
+        wall_minus_monotonic_ns,
         metadata: meta::records(&inputs, &clock),
         attachments: vec![urdf],
     };

@@ -74,6 +74,9 @@ pub struct MetaInputs {
     pub seeds: Vec<(String, String)>,
 }
 
+/// Name of the metadata record about the recorder and its clocks.
+pub const RECORDER_RECORD: &str = "apprentice.recorder";
+
 /// The metadata records (name, map) for the start of a recording.
 pub fn records(inputs: &MetaInputs, clock: &ClockPair) -> Vec<(String, BTreeMap<String, String>)> {
     let s = |v: &str| v.to_owned();
@@ -117,7 +120,7 @@ pub fn records(inputs: &MetaInputs, clock: &ClockPair) -> Vec<(String, BTreeMap<
     ]);
     let seeds: BTreeMap<String, String> = inputs.seeds.iter().cloned().collect();
     vec![
-        (s("apprentice.recorder"), recorder),
+        (s(RECORDER_RECORD), recorder),
         (s("apprentice.config"), config),
         (s("apprentice.seeds"), seeds),
     ]

@@ -19,6 +19,10 @@
 //! `/recorder/stats` message with the counts is written before each chunk
 //! is closed; the last one (`"final": true`) and the metadata record
 //! `apprentice.recorder.stats` are written on [`Recording::finish`].
+//!
+//! [`Format::Ros2`] writes a rosbag2 instead ([`crate::ros2`]): profile
+//! `ros2`, only CDR channels of the services that have a ROS 2 message, no
+//! `/recorder/stats` channel (the final statistics stay a metadata record).
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -36,6 +40,7 @@ use shm_schemas::{
 use crate::catalog::{Service, View};
 use crate::foxglove::{self, RobotInfo, SceneInfo, ViewError};
 use crate::layout::{self, ReprC, bytes_of};
+use crate::ros2;
 use crate::stats::Counters;
 
 /// One sample taken from the bus (a copy; the bus sample was released).
@@ -328,10 +333,28 @@ pub struct AttachmentSpec {
     pub data: Vec<u8>,
 }
 
+/// What kind of file a recording is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Format {
+    /// Exact `#[repr(C)]` channels (replay, re-execution) and Foxglove
+    /// JSON views.
+    #[default]
+    Apprentice,
+    /// A rosbag2 ([`crate::ros2`]): `cdr` / `ros2msg` channels only.
+    Ros2,
+}
+
 /// How to write the recording.
 #[derive(Debug, Clone)]
 pub struct RecordingOptions {
-    /// Services to create channels for.
+    /// The kind of file.
+    pub format: Format,
+    /// With [`Format::Ros2`]: added to every sample stamp for its ROS 2
+    /// header stamp, ns (0: CLOCK_MONOTONIC as on the bus;
+    /// [`RecordingOptions::wall_minus_monotonic_ns`]: the wall clock).
+    pub ros2_stamp_offset_ns: i64,
+    /// Services to create channels for (with [`Format::Ros2`], those
+    /// without a ROS 2 message get none).
     pub services: Vec<Service>,
     /// Close (and flush) a chunk at least this often, ns.
     pub chunk_period_ns: u64,
@@ -380,7 +403,12 @@ pub struct Recording<W: Write + Seek> {
     writer: mcap::Writer<W>,
     exact: [Option<usize>; crate::catalog::SERVICE_COUNT],
     views: BTreeMap<View, usize>,
-    stats: usize,
+    /// The ROS 2 channels ([`Format::Ros2`]).
+    ros2: BTreeMap<ros2::Topic, usize>,
+    /// The `/recorder/stats` channel (none in a rosbag2).
+    stats: Option<usize>,
+    format: Format,
+    ros2_offset_ns: i64,
     channels: Vec<Channel>,
     services: Vec<Service>,
     robot: RobotInfo,
@@ -420,14 +448,32 @@ impl<W: Write + Seek> Recording<W> {
             .compression_threads(0)
             .chunk_size(Some(mcap::WriteOptions::DEFAULT_CHUNK_SIZE))
             .library(concat!("apprentice-recorder/", env!("CARGO_PKG_VERSION")));
+        let ros2_file = options.format == Format::Ros2;
+        let write_options = if ros2_file {
+            write_options.profile(ros2::PROFILE)
+        } else {
+            write_options
+        };
         let mut writer = write_options
             .create(out)
             .map_err(mcap_err("starting the file"))?;
-        for (name, map) in &options.metadata {
+        let mut metadata = options.metadata.clone();
+        if ros2_file {
+            for (name, map) in &mut metadata {
+                if name == crate::meta::RECORDER_RECORD {
+                    ros2::describe_times(map, options.ros2_stamp_offset_ns != 0);
+                }
+            }
+            metadata.push((
+                ros2::METADATA_NAME.to_owned(),
+                BTreeMap::from([("ROS_DISTRO".to_owned(), ros2::ROS_DISTRO.to_owned())]),
+            ));
+        }
+        for (name, map) in metadata {
             writer
                 .write_metadata(&Metadata {
-                    name: name.clone(),
-                    metadata: map.clone(),
+                    name,
+                    metadata: map,
                 })
                 .map_err(mcap_err("writing the metadata"))?;
         }
@@ -447,6 +493,36 @@ impl<W: Write + Seek> Recording<W> {
                 .map_err(mcap_err("writing an attachment"))?;
         }
         let mut channels = Vec::new();
+        let mut ros2_channels = BTreeMap::new();
+        if ros2_file {
+            let qos = ros2::offered_qos_profiles();
+            for &s in &options.services {
+                for &t in ros2::Topic::of(s) {
+                    let data = ros2::msgdefs::full_text(t.type_name()).unwrap_or_default();
+                    let schema_id = writer
+                        .add_schema(t.type_name(), ros2::SCHEMA_ENCODING, data.as_bytes())
+                        .map_err(mcap_err("adding a schema"))?;
+                    let meta = BTreeMap::from([
+                        ("offered_qos_profiles".to_owned(), qos.clone()),
+                        (
+                            "topic_type_hash".to_owned(),
+                            ros2::type_hash(t.type_name()).unwrap_or("").to_owned(),
+                        ),
+                        ("service".to_owned(), s.service_name().to_owned()),
+                    ]);
+                    let id = writer
+                        .add_channel(schema_id, t.name(), ros2::MESSAGE_ENCODING, &meta)
+                        .map_err(mcap_err("adding a channel"))?;
+                    channels.push(Channel {
+                        id,
+                        topic: t.name(),
+                        schema: t.type_name().to_owned(),
+                        messages: 0,
+                    });
+                    ros2_channels.insert(t, channels.len() - 1);
+                }
+            }
+        }
         let mut add = |writer: &mut mcap::Writer<W>,
                        topic: &'static str,
                        schema_name: String,
@@ -486,7 +562,8 @@ impl<W: Write + Seek> Recording<W> {
         };
         let mut exact = [None; crate::catalog::SERVICE_COUNT];
         let mut views = BTreeMap::new();
-        for &s in &options.services {
+        let exact_services: &[Service] = if ros2_file { &[] } else { &options.services };
+        for &s in exact_services {
             let (name, doc) = exact_schema(s);
             exact[s.index()] = Some(add(
                 &mut writer,
@@ -517,18 +594,22 @@ impl<W: Write + Seek> Recording<W> {
                 views.insert(v, idx);
             }
         }
-        let stats = add(
-            &mut writer,
-            foxglove::STATS_TOPIC,
-            foxglove::STATS_SCHEMA_NAME.to_owned(),
-            foxglove::SCHEMA_ENCODING,
-            &foxglove::stats_schema(),
-            foxglove::MESSAGE_ENCODING,
-            BTreeMap::from([(
-                "publish_time".to_owned(),
-                "CLOCK_MONOTONIC ns of the counts".to_owned(),
-            )]),
-        )?;
+        let stats = if ros2_file {
+            None
+        } else {
+            Some(add(
+                &mut writer,
+                foxglove::STATS_TOPIC,
+                foxglove::STATS_SCHEMA_NAME.to_owned(),
+                foxglove::SCHEMA_ENCODING,
+                &foxglove::stats_schema(),
+                foxglove::MESSAGE_ENCODING,
+                BTreeMap::from([(
+                    "publish_time".to_owned(),
+                    "CLOCK_MONOTONIC ns of the counts".to_owned(),
+                )]),
+            )?)
+        };
         // Everything so far is on disk before the first sample.
         writer
             .flush()
@@ -537,7 +618,10 @@ impl<W: Write + Seek> Recording<W> {
             writer,
             exact,
             views,
+            ros2: ros2_channels,
             stats,
+            format: options.format,
+            ros2_offset_ns: options.ros2_stamp_offset_ns,
             channels,
             services: options.services.clone(),
             robot,
@@ -599,8 +683,12 @@ impl<W: Write + Seek> Recording<W> {
         let (last, held) = &mut self.warned[service.index()];
         let now = apprentice_daemon::rt::monotonic_ns();
         if *last == 0 || now.saturating_sub(*last) >= WARN_INTERVAL_NS {
+            let kept = match self.format {
+                Format::Apprentice => "recorded on its exact channel only",
+                Format::Ros2 => "left out of the rosbag2",
+            };
             tracing::warn!(
-                "{service} sample seq {seq} (stamp {stamp_ns} ns): {e}; recorded on its exact channel only ({held} more such samples since the last warning)"
+                "{service} sample seq {seq} (stamp {stamp_ns} ns): {e}; {kept} ({held} more such samples since the last warning)"
             );
             *last = now;
             *held = 0;
@@ -615,6 +703,9 @@ impl<W: Write + Seek> Recording<W> {
     /// # Errors
     /// [`RecordError`] if writing fails.
     pub fn write(&mut self, r: &Received) -> Result<(), RecordError> {
+        if self.format == Format::Ros2 {
+            return self.write_ros2(r);
+        }
         let s = &r.sample;
         let service = s.service();
         let Some(exact) = self.exact[service.index()] else {
@@ -667,7 +758,49 @@ impl<W: Write + Seek> Recording<W> {
         Ok(())
     }
 
+    /// [`Format::Ros2`]: the sample's ROS 2 messages, `publish_time` =
+    /// `log_time` (the wall-clock receive time, as rosbag2 writes them).
+    fn write_ros2(&mut self, r: &Received) -> Result<(), RecordError> {
+        let s = &r.sample;
+        let service = s.service();
+        if !self.services.contains(&service) || ros2::Topic::of(service).is_empty() {
+            return Ok(());
+        }
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        let converted = ros2::messages(s, &self.robot, self.ros2_offset_ns, &mut buf);
+        let res = match converted {
+            Ok(list) => {
+                let log = r.log_time_ns;
+                let publish = log.saturating_add_signed(self.log_offset_ns);
+                let mut res = Ok(());
+                for (topic, range) in list {
+                    let Some(&channel) = self.ros2.get(&topic) else {
+                        continue;
+                    };
+                    res = self.put(channel, log, publish, &buf[range]);
+                    if res.is_err() {
+                        break;
+                    }
+                }
+                if res.is_ok() {
+                    Counters::bump(&self.counters.of(service).written, 1);
+                }
+                res
+            }
+            Err(e) => {
+                self.invalid(service, s.stamp_ns(), s.seq(), &e);
+                Ok(())
+            }
+        };
+        self.scratch = buf;
+        res
+    }
+
     fn write_stats(&mut self, now_ns: u64, last: bool) -> Result<(), RecordError> {
+        let Some(stats) = self.stats else {
+            return Ok(());
+        };
         let services = self.counters.snapshot(&self.services);
         let v = json!({
             "timestamp": foxglove::time(now_ns),
@@ -680,7 +813,7 @@ impl<W: Write + Seek> Recording<W> {
             topic: foxglove::STATS_TOPIC,
             source,
         });
-        let r = r.and_then(|()| self.put(self.stats, now_ns, now_ns, &buf));
+        let r = r.and_then(|()| self.put(stats, now_ns, now_ns, &buf));
         self.scratch = buf;
         r
     }

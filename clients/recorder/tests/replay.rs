@@ -38,6 +38,8 @@ fn write_file(samples: &[(u64, Sample)]) -> Vec<u8> {
     services.sort();
     services.dedup();
     let options = RecordingOptions {
+        format: Default::default(),
+        ros2_stamp_offset_ns: 0,
         services,
         chunk_period_ns: 100_000_000,
         zstd_level: 0,

@@ -121,6 +121,17 @@ pub enum ViewError {
         /// The value in the sample.
         count: u32,
     },
+    /// A stamp (moved by an offset) outside a ROS 2 time (`int32`
+    /// seconds since the clock's origin).
+    #[error(
+        "stamp {stamp_ns} ns (moved by {offset_ns} ns) is outside a ROS 2 time (int32 seconds)"
+    )]
+    StampRange {
+        /// The sample's stamp, ns.
+        stamp_ns: u64,
+        /// The offset added, ns.
+        offset_ns: i64,
+    },
     /// `sample_count` of a demonstration above [`MAX_DEMO_SAMPLES`].
     #[error("sample_count {sample_count} exceeds {MAX_DEMO_SAMPLES}")]
     SampleCount {
@@ -138,7 +149,7 @@ pub fn time(stamp_ns: u64) -> Value {
     json!({"sec": stamp_ns / 1_000_000_000, "nsec": stamp_ns % 1_000_000_000})
 }
 
-fn finite(field: &'static str, values: &[f64]) -> Result<(), ViewError> {
+pub(crate) fn finite(field: &'static str, values: &[f64]) -> Result<(), ViewError> {
     if values.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
@@ -167,7 +178,7 @@ fn color(rgb: [u8; 3], a: f64) -> Value {
 }
 
 /// A normalised quaternion, or an error naming the field.
-fn unit_quat(field: &'static str, q: [f64; 4]) -> Result<[f64; 4], ViewError> {
+pub(crate) fn unit_quat(field: &'static str, q: [f64; 4]) -> Result<[f64; 4], ViewError> {
     finite(field, &q)?;
     let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
     if norm < 1e-9 {
@@ -176,7 +187,7 @@ fn unit_quat(field: &'static str, q: [f64; 4]) -> Result<[f64; 4], ViewError> {
     Ok(q.map(|v| v / norm))
 }
 
-fn joint_count(n: u32) -> Result<usize, ViewError> {
+pub(crate) fn joint_count(n: u32) -> Result<usize, ViewError> {
     let k = n as usize;
     if (1..=MAX_JOINTS).contains(&k) {
         Ok(k)
@@ -237,7 +248,9 @@ impl RobotInfo {
         &self.model.base_link
     }
 
-    fn joint_name(&self, i: usize, n: usize) -> String {
+    /// The name of joint `i` of a sample with `n` joints: the model's when
+    /// `n` is its joint count, else `joint1`, `joint2`, ...
+    pub fn joint_name(&self, i: usize, n: usize) -> String {
         if n == self.model.joint_count() {
             self.model.joint_names[i].clone()
         } else {
