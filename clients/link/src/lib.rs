@@ -31,6 +31,7 @@
 
 pub mod clock;
 pub mod command;
+pub mod ros2;
 
 use std::path::Path;
 
@@ -134,6 +135,9 @@ pub struct LinkConfig {
     /// Heartbeats and timeouts.
     #[serde(default)]
     pub peer: PeerSection,
+    /// The ROS 2 peer (rmw_zenoh conventions; off by default).
+    #[serde(default)]
+    pub ros2: ros2::Ros2Section,
 }
 
 /// A configuration or set-up error, naming what and where.
@@ -165,6 +169,9 @@ pub enum LinkError {
     /// A bus service could not be opened.
     #[error(transparent)]
     Open(#[from] OpenError),
+    /// The ROS 2 peer's key, publisher or liveliness token was refused.
+    #[error("ros2: {0}")]
+    Ros2(String),
     /// A port could not be created (a second writer on a one-writer service).
     #[error("{service}: {reason}")]
     Port {
@@ -298,6 +305,7 @@ impl LinkConfig {
                 "also in services.out: one direction per service",
             ));
         }
+        self.ros2.check(origin)?;
         Ok(())
     }
 

@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use apprentice_daemon::rt;
 use apprentice_link::clock::{Clocks, HEARTBEAT_KEY, Heartbeat};
 use apprentice_link::command::{CommandCounts, CommandIn, CommandOut};
+use apprentice_link::ros2::Ros2Peer;
 use apprentice_link::{
     Direction, LinkConfig, LinkError, Moved, REMOTE_TOML, ROBOT_TOML, Route, admits, open_route,
 };
@@ -166,6 +167,25 @@ fn run(args: &Args) -> Result<(), AppError> {
         ),
         None => (None, None),
     };
+    // The ROS 2 peer shares the session (declared before the carrier takes it).
+    let mut ros2 = if cfg.ros2.enabled {
+        let r = Ros2Peer::open(&node, &session, &cfg.ros2)?;
+        eprintln!(
+            "apprentice-link: ros2: node {} in {} on domain {}; publishing {} (every joint \
+             state), {} (one in {} joint states), {}; stamps {}",
+            cfg.ros2.node_name,
+            cfg.ros2.namespace,
+            cfg.ros2.domain_id,
+            r.keys[0],
+            r.keys[1],
+            cfg.ros2.tf_decimation,
+            r.keys[2],
+            cfg.ros2.stamps
+        );
+        Some(r)
+    } else {
+        None
+    };
     let carrier = ZenohCarrier::open(session).map_err(|e| AppError::Session(format!("{e:?}")))?;
     let tunnel_node = services::node::<apprentice_link::Bus>("apprentice-link-tunnel", &bus)?;
     let tunnel = Tunnel::new(carrier, &bus);
@@ -255,6 +275,9 @@ fn run(args: &Args) -> Result<(), AppError> {
         {
             total_out.add(r.pump(None));
         }
+        if let Some(r) = &mut ros2 {
+            r.pump();
+        }
         if let Err(e) = link.propagate() {
             report(&mut last_error, format!("propagation: {e:?}"));
         }
@@ -274,6 +297,14 @@ fn run(args: &Args) -> Result<(), AppError> {
         total_in.failed,
         total_in.unsynced
     );
+    if let Some(r) = &ros2 {
+        let c = r.counts;
+        eprintln!(
+            "apprentice-link: ros2: published {} joint states, {} tf, {} statuses; {} bus samples \
+             skipped (joint count, stamp or non-finite positions); {} failed",
+            c.joint_states, c.tf, c.status, c.skipped, c.failed
+        );
+    }
     let counts = command_in
         .as_ref()
         .map(|c| c.counts)
