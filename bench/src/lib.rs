@@ -21,6 +21,8 @@
 
 use std::ffi::CStr;
 
+pub mod link_rtt;
+pub mod links;
 pub mod procs;
 
 use apprentice_daemon::rt::RtConfig;
@@ -358,6 +360,42 @@ impl Default for Breather {
     }
 }
 
+/// Wake lateness of each cycle of a loop on a fixed `period_ns` grid, from
+/// `(woke_ns, seq)` pairs (the IK thread's cycle traces: `stamp_ns` is the
+/// wake, `seq` counts the clock's waits from 1), ns.
+///
+/// Cycle `seq` is due at `grid + seq * period` while no deadline is
+/// skipped, so `woke - seq * period` is the grid plus that cycle's
+/// lateness: its minimum over the run is the grid (low by that earliest
+/// wake's own lateness, a few us), found without reading residues modulo
+/// the period. A wake later than a period, or the cycles after a skipped
+/// deadline (a [`apprentice_daemon::rt::PeriodicClock`] skips missed
+/// ones), are read modulo the period. Traces a reader lost do not matter
+/// (their `seq` is known). `apprentice_daemon::rt::grid_lateness_ns`,
+/// which `view-load` uses, reads residues wrapped at half a period: one
+/// wake more than 2 ms late on a 4 ms grid becomes the grid there and
+/// shifts every other lateness by about 2 ms.
+///
+/// ```
+/// let p = 4_000_000u64;
+/// let grid = 1_000_003_900_000u64;
+/// let cycles = [(grid + p + 50_000, 1), (grid + 2 * p + 150_000, 2), (grid + 3 * p + 20_000, 3),
+///               (grid + 4 * p + 2_500_000, 4), (grid + 6 * p + 30_000, 6)];
+/// let l = apprentice_bench::cycle_lateness_ns(&cycles, p);
+/// assert_eq!(l, vec![30_000, 130_000, 0, 2_480_000, 10_000]);
+/// ```
+pub fn cycle_lateness_ns(cycles: &[(u64, u64)], period_ns: u64) -> Vec<u64> {
+    let p = i128::from(period_ns.max(1));
+    let offset = |&(woke, seq): &(u64, u64)| i128::from(woke) - i128::from(seq) * p;
+    let Some(grid) = cycles.iter().map(offset).min() else {
+        return Vec::new();
+    };
+    cycles
+        .iter()
+        .map(|c| (offset(c) - grid).rem_euclid(p) as u64)
+        .collect()
+}
+
 /// A goal of docs/BENCHMARKS.md as it appears in a bench's JSON
 /// (`goal_*` keys): `"pass"` or `"fail"`.
 pub fn goal(met: bool) -> &'static str {
@@ -546,6 +584,28 @@ mod tests {
         let runtime = h["sched_rt_runtime_us"].as_i64().unwrap();
         let period = h["sched_rt_period_us"].as_i64().unwrap();
         assert!(period > 0 && runtime <= period, "{h}");
+    }
+
+    #[test]
+    fn cycle_lateness_reads_a_wake_later_than_half_a_period_as_late() {
+        let p = 4_000_000u64;
+        // Grid phase near the wrap; typical wakes 10..60 us late, one 2.6 ms
+        // and one 3.9 ms late, a lost trace (seq 6) and, before the last
+        // cycle, a skipped deadline.
+        let grid = 7 * p + 3_990_000;
+        let late = [
+            40_000u64, 10_000, 60_000, 2_600_000, 30_000, 3_900_000, 20_000, 25_000,
+        ];
+        let seqs = [1u64, 2, 3, 4, 5, 7, 8, 9];
+        let cycles: Vec<(u64, u64)> = late
+            .iter()
+            .zip(seqs)
+            .map(|(&l, seq)| (grid + (seq + u64::from(seq == 9)) * p + l, seq))
+            .collect();
+        let got = cycle_lateness_ns(&cycles, p);
+        let want: Vec<u64> = late.iter().map(|l| l - 10_000).collect();
+        assert_eq!(got, want);
+        assert!(cycle_lateness_ns(&[], p).is_empty());
     }
 
     #[test]

@@ -152,6 +152,20 @@ impl Children {
     /// SIGTERM (servo and world first, the daemon last), SIGKILL after 3 s;
     /// returns how each ended.
     pub fn stop(&mut self) -> Vec<(&'static str, Option<ExitStatus>)> {
+        self.stop_inner(false)
+            .into_iter()
+            .map(|(name, status, _)| (name, status))
+            .collect()
+    }
+
+    /// As [`stop`](Self::stop), and returns each child's log as it was when
+    /// the child had ended (what a process prints at exit, its counts, is
+    /// read before a clean exit's log is removed).
+    pub fn stop_with_logs(&mut self) -> Vec<(&'static str, Option<ExitStatus>, String)> {
+        self.stop_inner(true)
+    }
+
+    fn stop_inner(&mut self, read_logs: bool) -> Vec<(&'static str, Option<ExitStatus>, String)> {
         for p in self.procs.iter_mut().rev() {
             if let Ok(None) = p.child.try_wait() {
                 // SAFETY: kill(2) on our own, not yet reaped child.
@@ -173,6 +187,11 @@ impl Children {
                     }
                 }
             };
+            let log = if read_logs {
+                std::fs::read_to_string(&p.log).unwrap_or_default()
+            } else {
+                String::new()
+            };
             if status.is_some_and(|s| s.success()) {
                 let _ = std::fs::remove_file(&p.log);
             } else {
@@ -184,7 +203,7 @@ impl Children {
                     p.log.display()
                 );
             }
-            out.push((p.name, status));
+            out.push((p.name, status, log));
         }
         out
     }
@@ -243,4 +262,46 @@ pub fn relaxed_daemon_config(prefix: &str, stale_cycles: u32) -> Result<RemoveOn
     )
     .map_err(|e| fail(&format!("writing {}", path.display()), e))?;
     Ok(RemoveOnDrop(path))
+}
+
+/// iceoryx2's files (its default configuration, which every process here
+/// uses): shared memory in /dev/shm, service files and per-node
+/// directories under /tmp/iceoryx2; each name starts with the bus prefix.
+const BUS_FILE_DIRS: [&str; 2] = ["/dev/shm", "/tmp/iceoryx2/services"];
+const BUS_NODE_DIR: &str = "/tmp/iceoryx2/nodes";
+
+/// Removes every iceoryx2 file of the bus prefixes `prefixes` (shared
+/// memory, service files, node files, and node directories left empty);
+/// returns how many files went. Only for prefixes no live process uses:
+/// call it after the children are reaped and the bench's own nodes
+/// dropped.
+pub fn remove_bus_files(prefixes: &[&str]) -> usize {
+    let ours = |name: &str| {
+        prefixes
+            .iter()
+            .any(|p| !p.is_empty() && name.starts_with(p))
+    };
+    let remove_in = |dir: &Path| -> usize {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return 0;
+        };
+        entries
+            .flatten()
+            .filter(|e| e.file_name().to_str().is_some_and(ours))
+            .filter(|e| std::fs::remove_file(e.path()).is_ok())
+            .count()
+    };
+    let mut removed: usize = BUS_FILE_DIRS.iter().map(|d| remove_in(Path::new(d))).sum();
+    if let Ok(nodes) = std::fs::read_dir(BUS_NODE_DIR) {
+        for node in nodes.flatten() {
+            let dir = node.path();
+            let n = remove_in(&dir);
+            if n > 0 {
+                // Only succeeds when empty: another prefix's node stays.
+                let _ = std::fs::remove_dir(&dir);
+            }
+            removed += n;
+        }
+    }
+    removed
 }

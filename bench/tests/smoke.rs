@@ -73,3 +73,56 @@ fn bus_rtt_runs_to_its_json_line() {
     );
     assert_eq!(v["bench"], "bus-rtt");
 }
+
+/// Whether the release or debug binaries `names` sit beside `bin` (the
+/// link benches start them; `cargo build --workspace` puts them there).
+fn beside(bin: &str, names: &[&str]) -> bool {
+    let dir = std::path::Path::new(bin)
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default();
+    let missing: Vec<&&str> = names.iter().filter(|n| !dir.join(n).is_file()).collect();
+    if !missing.is_empty() {
+        eprintln!(
+            "SKIPPED: {missing:?} not in {} (cargo build --workspace first)",
+            dir.display()
+        );
+    }
+    missing.is_empty()
+}
+
+#[test]
+fn bus_rtt_link_runs_to_its_json_line() {
+    let bin = env!("CARGO_BIN_EXE_bus-rtt");
+    if !beside(bin, &["apprentice-link"]) {
+        return;
+    }
+    let v = final_json(
+        bin,
+        &["--link", "--link-iterations", "20", "--link-warmup", "5"],
+    );
+    assert_eq!(v["bench"], "bus-rtt-link");
+    assert_eq!(
+        v["link_samples"].as_u64().unwrap() + v["link_lost"].as_u64().unwrap(),
+        20,
+        "{v}"
+    );
+}
+
+#[test]
+fn link_load_runs_to_its_json_line() {
+    let bin = env!("CARGO_BIN_EXE_link-load");
+    if !beside(
+        bin,
+        &[
+            "apprentice-daemon",
+            "apprentice-sim-servo",
+            "apprentice-link",
+        ],
+    ) {
+        return;
+    }
+    let v = final_json(bin, &["--phase-s", "1", "--phases", "2"]);
+    assert_eq!(v["bench"], "link-load");
+    assert_eq!(v["phases"], 2, "{v}");
+}

@@ -39,13 +39,19 @@
 //! The bus prefix (`bench_rtt_<pid>_`, and `bench_rtt_sem_<pid>_` for the
 //! semaphore mode's other service type) is private to the run; the echo
 //! child dies with the pinger (`PR_SET_PDEATHSIG`) and is always reaped.
+//!
+//! `--link` runs another figure instead of the six modes: the round trip
+//! through two `apprentice-link` tunnels between two bus prefixes, against
+//! plain Zenoh pub-sub and a TCP socket (`apprentice_bench::link_rtt`).
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::fd::{AsFd, OwnedFd};
 use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+use apprentice_bench::link_rtt;
 use apprentice_bench::{
     BenchError, Figures, LatencyRecorder, Out, fail, goal, nproc, ratio, setup_rt_thread,
 };
@@ -190,13 +196,57 @@ struct Args {
     /// Internal: CPU of the echo process.
     #[arg(long, hide = true)]
     cpu: Option<usize>,
+    /// Instead of the six modes: the round trip through two apprentice-link
+    /// tunnels (two bus prefixes, Zenoh over TCP on 127.0.0.1), against
+    /// plain Zenoh pub-sub and a TCP socket. Every process SCHED_OTHER,
+    /// unpinned.
+    #[arg(
+        long,
+        conflicts_with_all = ["iterations", "warmup", "no_fifo", "fifo_priority", "no_pin", "echo_cpu"]
+    )]
+    link: bool,
+    /// With --link: measured round trips per mode.
+    #[arg(long, default_value_t = 10_000, requires = "link",
+          value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    link_iterations: u64,
+    /// With --link: unmeasured round trips per mode after the first echo.
+    #[arg(long, default_value_t = 200, requires = "link")]
+    link_warmup: u64,
+    /// With --link: how often the pinger looks for the reply on A's status
+    /// (it has no event), us.
+    #[arg(long, default_value_t = 100, requires = "link",
+          value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    link_poll_us: u64,
+    /// With --link: directory of apprentice-link (default: this
+    /// executable's).
+    #[arg(long, requires = "link")]
+    bin_dir: Option<PathBuf>,
+    /// Internal: run as the echo process of a --link mode.
+    #[arg(long, hide = true, value_enum)]
+    link_echo_role: Option<link_rtt::EchoRole>,
+    /// Internal: the --link echo's endpoint.
+    #[arg(long, hide = true)]
+    link_endpoint: Option<String>,
 }
 
 fn main() {
     let args = Args::parse();
-    let result = match args.echo_role {
-        Some(mode) => echo_main(&args, mode),
-        None => pinger_main(&args),
+    let result = match (args.link_echo_role, args.echo_role) {
+        (Some(role), _) => link_rtt::echo_main(
+            role,
+            args.prefix.as_deref(),
+            args.link_endpoint.as_deref(),
+            args.parent_pid,
+        ),
+        (None, Some(mode)) => echo_main(&args, mode),
+        (None, None) if args.link => link_rtt::run(&link_rtt::Options {
+            json: args.json,
+            iterations: args.link_iterations,
+            warmup: args.link_warmup,
+            poll_us: args.link_poll_us,
+            bin_dir: args.bin_dir.clone(),
+        }),
+        (None, None) => pinger_main(&args),
     };
     if let Err(e) = result {
         eprintln!("bus-rtt: {e}");
@@ -681,20 +731,7 @@ fn echo_uds(mut sock: UnixStream) -> Result<(), BenchError> {
 /// that spins without syscalls by up to a scheduler tick.) `None` if the
 /// clock cannot be read.
 fn cpu_time_ns(pid: u32) -> Option<u64> {
-    let mut clock: libc::clockid_t = 0;
-    // SAFETY: writes one clockid_t into `clock`.
-    if unsafe { libc::clock_getcpuclockid(pid as libc::pid_t, &mut clock) } != 0 {
-        return None;
-    }
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: writes one timespec into `ts`.
-    if unsafe { libc::clock_gettime(clock, &mut ts) } != 0 {
-        return None;
-    }
-    Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+    apprentice_bench::links::process_cpu_ns(pid)
 }
 
 /// The echo process; killed and reaped on drop, whatever happened.
