@@ -400,6 +400,22 @@ pub mod safety_flags {
     /// The daemon runs with `[simulation] relaxed = true`: a safety check
     /// is relaxed for simulation or tests (the log names which).
     pub const SIMULATION_RELAXED: u32 = 1 << 10;
+
+    /// Every flag with its snake-case name (for humans, JSON and the
+    /// ROS 2 diagnostics), in bit order.
+    pub const NAMES: [(u32, &str); 11] = [
+        (JOINT_STATE_STALE, "joint_state_stale"),
+        (SETPOINT_STALE, "setpoint_stale"),
+        (COMMAND_REJECTED, "command_rejected"),
+        (ESTOP_LATCHED, "estop_latched"),
+        (NO_RT_PRIORITY, "no_rt_priority"),
+        (BAD_PEER_SAMPLE, "bad_peer_sample"),
+        (FOLLOWING_ERROR, "following_error"),
+        (PERCEPTION_STALE, "perception_stale"),
+        (SEPARATION_STOP, "separation_stop"),
+        (SPEED_SCALED, "speed_scaled"),
+        (SIMULATION_RELAXED, "simulation_relaxed"),
+    ];
 }
 
 /// Bits of [`DaemonStatus::ik_flags`] (of the last IK step).

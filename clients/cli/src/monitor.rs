@@ -391,20 +391,6 @@ fn cycles_s(cycles: u64, period_ns: u64) -> f64 {
 // Names
 // ---------------------------------------------------------------------------
 
-const SAFETY_NAMES: [(u32, &str); 11] = [
-    (safety_flags::JOINT_STATE_STALE, "joint_state_stale"),
-    (safety_flags::SETPOINT_STALE, "setpoint_stale"),
-    (safety_flags::COMMAND_REJECTED, "command_rejected"),
-    (safety_flags::ESTOP_LATCHED, "estop_latched"),
-    (safety_flags::NO_RT_PRIORITY, "no_rt_priority"),
-    (safety_flags::BAD_PEER_SAMPLE, "bad_peer_sample"),
-    (safety_flags::FOLLOWING_ERROR, "following_error"),
-    (safety_flags::PERCEPTION_STALE, "perception_stale"),
-    (safety_flags::SEPARATION_STOP, "separation_stop"),
-    (safety_flags::SPEED_SCALED, "speed_scaled"),
-    (safety_flags::SIMULATION_RELAXED, "simulation_relaxed"),
-];
-
 const IK_NAMES: [(u32, &str); 4] = [
     (ik_flags::NEAR_SINGULAR, "near_singular"),
     (ik_flags::JOINT_LIMIT_ACTIVE, "joint_limit_active"),
@@ -431,7 +417,7 @@ fn flag_names(flags: u32, table: &[(u32, &'static str)]) -> Vec<String> {
 
 /// The safety flags' names.
 pub fn safety_names(flags: u32) -> Vec<String> {
-    flag_names(flags, &SAFETY_NAMES)
+    flag_names(flags, &safety_flags::NAMES)
 }
 
 /// The IK flags' names.

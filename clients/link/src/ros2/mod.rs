@@ -719,23 +719,6 @@ impl Ros2Peer {
     }
 }
 
-const FLAG_NAMES: [(u32, &str); 11] = {
-    use shm_schemas::safety_flags as f;
-    [
-        (f::JOINT_STATE_STALE, "joint_state_stale"),
-        (f::SETPOINT_STALE, "setpoint_stale"),
-        (f::COMMAND_REJECTED, "command_rejected"),
-        (f::ESTOP_LATCHED, "estop_latched"),
-        (f::NO_RT_PRIORITY, "no_rt_priority"),
-        (f::BAD_PEER_SAMPLE, "bad_peer_sample"),
-        (f::FOLLOWING_ERROR, "following_error"),
-        (f::PERCEPTION_STALE, "perception_stale"),
-        (f::SEPARATION_STOP, "separation_stop"),
-        (f::SPEED_SCALED, "speed_scaled"),
-        (f::SIMULATION_RELAXED, "simulation_relaxed"),
-    ]
-};
-
 /// The status as one `DiagnosticStatus` (the recorder's rules): named
 /// [`STATUS_NAME`], `hardware_id` the robot model's name; level `ERROR` in
 /// e-stop or fault hold, an unknown mode, or with `estop_latched` /
@@ -748,7 +731,7 @@ pub fn diagnostic_status(s: &DaemonStatus, hardware_id: &str) -> DiagnosticStatu
     use shm_schemas::safety_flags as f;
     let mode = DaemonMode::from_u32(s.mode);
     let mode_name = mode.map_or_else(|| format!("unknown({})", s.mode), |m| m.name().to_string());
-    let flags: Vec<&str> = FLAG_NAMES
+    let flags: Vec<&str> = shm_schemas::safety_flags::NAMES
         .iter()
         .filter(|(bit, _)| s.safety_flags & bit != 0)
         .map(|(_, n)| *n)

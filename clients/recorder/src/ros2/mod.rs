@@ -365,20 +365,6 @@ pub fn setpoint(
     })
 }
 
-const FLAG_NAMES: [(u32, &str); 11] = [
-    (safety_flags::JOINT_STATE_STALE, "joint_state_stale"),
-    (safety_flags::SETPOINT_STALE, "setpoint_stale"),
-    (safety_flags::COMMAND_REJECTED, "command_rejected"),
-    (safety_flags::ESTOP_LATCHED, "estop_latched"),
-    (safety_flags::NO_RT_PRIORITY, "no_rt_priority"),
-    (safety_flags::BAD_PEER_SAMPLE, "bad_peer_sample"),
-    (safety_flags::FOLLOWING_ERROR, "following_error"),
-    (safety_flags::PERCEPTION_STALE, "perception_stale"),
-    (safety_flags::SEPARATION_STOP, "separation_stop"),
-    (safety_flags::SPEED_SCALED, "speed_scaled"),
-    (safety_flags::SIMULATION_RELAXED, "simulation_relaxed"),
-];
-
 /// Flags that make the status an `ERROR`.
 const ERROR_FLAGS: u32 = safety_flags::ESTOP_LATCHED | safety_flags::FOLLOWING_ERROR;
 /// Flags that make it a `WARN` (the rest, `speed_scaled` and
@@ -410,7 +396,7 @@ pub fn status(
 ) -> Result<DiagnosticArray, ViewError> {
     let mode = DaemonMode::from_u32(s.mode);
     let mode_name = mode.map_or_else(|| format!("unknown({})", s.mode), |m| m.name().to_owned());
-    let flags: Vec<&str> = FLAG_NAMES
+    let flags: Vec<&str> = safety_flags::NAMES
         .iter()
         .filter(|(bit, _)| s.safety_flags & bit != 0)
         .map(|(_, n)| *n)
